@@ -1,0 +1,31 @@
+//! Design-time numerics: models, discretisation, frequency responses, ZPETC,
+//! FIR design and the DVRC stability criterion (8).
+//!
+//! Everything here may allocate and returns `Result<_, DesignError>`; the
+//! outputs are turned into [`crate::rt`] filters for the real-time loop.
+//!
+//! Conventions: continuous polynomials are in `s`, discrete ones in `z⁻¹`,
+//! both stored with ascending powers (`c[0] + c[1]·x + …`). Frequencies are
+//! in Hz, sample times in s.
+
+mod continuous;
+mod criterion;
+mod discrete;
+mod discretize;
+mod dvrc;
+mod error;
+mod fir_design;
+mod freq;
+mod poly;
+mod zpetc;
+
+pub use continuous::{ContinuousTf, Zpk};
+pub use criterion::{CriterionGrid, CriterionReport, DelayRange};
+pub use discrete::DiscreteTf;
+pub use discretize::{tustin, zoh};
+pub use dvrc::{DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant};
+pub use error::DesignError;
+pub use fir_design::{Window, lowpass_fir};
+pub use freq::{ClosedLoop, Peak, bandwidth_hz, feedback, lin_grid, log_grid, peak};
+pub use poly::Poly;
+pub use zpetc::{Zpetc, ZpetcOptions, zpetc};

@@ -1,0 +1,16 @@
+//! The mathematics of piezod, in two faces.
+//!
+//! * [`rt`] — run-time types (`Fir`, `Sos`, `StateSpace`, `DelayLine`, `Pi`).
+//!   Each is sized at construction; its `step` neither allocates nor panics,
+//!   so it may run on the real-time thread.
+//! * [`design`] — design-time functions (continuous and discrete models,
+//!   discretisation, frequency responses, ZPETC, FIR design, the DVRC
+//!   stability criterion (8)). They may allocate, return `Result`, and
+//!   produce the run-time types.
+
+pub mod design;
+pub mod rt;
+
+pub use nalgebra::Complex;
+/// Complex numbers used throughout frequency-domain work.
+pub type C64 = Complex<f64>;

@@ -1,0 +1,35 @@
+//! Run-time filters: sized at construction, allocation-free and panic-free `step`.
+//!
+//! State handling is uniform: `reset()` sets the state to zero (the filter's
+//! output for zero input history), `reset_to(x)` sets it to the steady state
+//! reached after a constant input `x` for ever, so a filter switched in while
+//! a signal is already flowing starts without a jump.
+//!
+//! Non-finite input is not checked here (that is a per-sample branch every
+//! caller would pay for twice); it propagates to the output, where the
+//! supervisors of the loop see it. Construction rejects non-finite coefficients.
+
+mod delay;
+mod error;
+mod fir;
+mod pi;
+mod sos;
+mod state_space;
+
+pub use delay::DelayLine;
+pub use error::FilterError;
+pub use fir::Fir;
+pub use pi::Pi;
+pub use sos::{Biquad, Sos};
+pub use state_space::StateSpace;
+
+/// Rejects empty or non-finite coefficient sets with a message naming `what`.
+pub(crate) fn check_coefficients(what: &'static str, c: &[f64]) -> Result<(), FilterError> {
+    if c.is_empty() {
+        return Err(FilterError::Empty(what));
+    }
+    if let Some(i) = c.iter().position(|v| !v.is_finite()) {
+        return Err(FilterError::NonFinite { what, index: i });
+    }
+    Ok(())
+}
