@@ -1,1 +1,3 @@
-//! Workspace-level tests live in `tests/tests/`; this library is empty.
+//! Helpers shared by the workspace-level tests in `tests/tests/`.
+
+pub mod alloc_counter;

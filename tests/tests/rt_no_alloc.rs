@@ -1,0 +1,77 @@
+//! Every run-time type of control-core steps 10⁶ times in steady state
+//! without a single heap allocation.
+
+use control_core::design::{DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant, ZpetcOptions};
+use control_core::rt::{DelayLine, Fir, Pi, Sos, StateSpace};
+use nalgebra::{DMatrix, DVector};
+use tests::alloc_counter::{CountingAllocator, count_allocations};
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator;
+
+const STEPS: usize = 1_000_000;
+
+fn input(k: usize) -> f64 {
+    // Deterministic, non-trivial excitation without calling into libm.
+    let x = (k.wrapping_mul(2_654_435_761) % 10_007) as f64;
+    x / 10_007.0 - 0.5
+}
+
+#[test]
+fn allocation_counter_sees_allocations() {
+    // The counter must be able to fail: a Vec allocation is seen.
+    let (_, n) = count_allocations(|| std::hint::black_box(vec![1u8; 64]));
+    assert_eq!(n, 1);
+}
+
+#[test]
+fn run_time_types_do_not_allocate_per_step() {
+    let params = DvrcDesignParams {
+        sample_rate_hz: 4000.0,
+        plant: WalkingPiezoPlant::default(),
+        feedback: PiParams::default(),
+        learning: ZpetcOptions::default(),
+        q_filter: QFilterParams::default(),
+        delay_variation_samples: 180,
+        criterion_grid_points: 2001,
+    };
+    let design = DvrcDesign::new(&params).unwrap();
+    let mut set = RtSet {
+        fir: Fir::new(&design.q_taps).unwrap(),
+        sos: design.learning.filter.to_sos().unwrap(),
+        pi: params.feedback.runtime(params.sample_rate_hz).unwrap(),
+        delay: DelayLine::new(2020, 2200).unwrap(),
+        ss: StateSpace::new(
+            &DMatrix::from_row_slice(2, 2, &[0.9, 0.2, -0.2, 0.9]),
+            &DVector::from_column_slice(&[1.0, 0.0]),
+            &DVector::from_column_slice(&[0.0, 1.0]),
+            0.1,
+        )
+        .unwrap(),
+    };
+    // Warm-up outside the counted region, then 10⁶ counted steps of each.
+    set.run(10_000);
+    let (acc, allocs) = count_allocations(|| set.run(STEPS));
+    assert!(acc.is_finite());
+    assert_eq!(allocs, 0, "run-time filters allocated {allocs} times in {STEPS} steps");
+}
+
+struct RtSet {
+    fir: Fir,
+    sos: Sos,
+    pi: Pi,
+    delay: DelayLine,
+    ss: StateSpace,
+}
+
+impl RtSet {
+    fn run(&mut self, n: usize) -> f64 {
+        let mut acc = 0.0;
+        for k in 0..n {
+            let x = input(k);
+            acc += self.fir.step(x) + self.sos.step(x) + self.pi.step(x) + self.ss.step(x);
+            acc += self.delay.step(x) + self.delay.delayed(k % 2200);
+        }
+        acc
+    }
+}
