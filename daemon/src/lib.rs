@@ -1,1 +1,6 @@
+//! piezod and piezoctl: configuration, reports and plots shared by both
+//! binaries. The real-time loop and the IPC services land in later modules.
 
+pub mod config;
+pub mod design_report;
+pub mod plot;

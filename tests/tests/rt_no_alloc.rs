@@ -1,7 +1,9 @@
 //! Every run-time type of control-core steps 10⁶ times in steady state
 //! without a single heap allocation.
 
-use control_core::design::{DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant, ZpetcOptions};
+use control_core::design::{
+    DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant, ZpetcOptions,
+};
 use control_core::rt::{DelayLine, Fir, Pi, Sos, StateSpace};
 use nalgebra::{DMatrix, DVector};
 use tests::alloc_counter::{CountingAllocator, count_allocations};
@@ -53,7 +55,10 @@ fn run_time_types_do_not_allocate_per_step() {
     set.run(10_000);
     let (acc, allocs) = count_allocations(|| set.run(STEPS));
     assert!(acc.is_finite());
-    assert_eq!(allocs, 0, "run-time filters allocated {allocs} times in {STEPS} steps");
+    assert_eq!(
+        allocs, 0,
+        "run-time filters allocated {allocs} times in {STEPS} steps"
+    );
 }
 
 struct RtSet {

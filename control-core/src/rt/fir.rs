@@ -17,7 +17,11 @@ impl Fir {
     /// Builds the filter from its impulse response `taps` (`h_0` first).
     pub fn new(taps: &[f64]) -> Result<Self, FilterError> {
         check_coefficients("FIR taps", taps)?;
-        Ok(Self { taps: taps.to_vec(), history: vec![0.0; 2 * taps.len()], pos: 0 })
+        Ok(Self {
+            taps: taps.to_vec(),
+            history: vec![0.0; 2 * taps.len()],
+            pos: 0,
+        })
     }
 
     pub fn taps(&self) -> &[f64] {
@@ -84,7 +88,9 @@ mod tests {
     fn impulse_response_equals_taps() {
         let taps = [0.5, -0.25, 0.125, 2.0, 1.0, -3.0];
         let mut f = Fir::new(&taps).unwrap();
-        let out: Vec<f64> = (0..10).map(|k| f.step(if k == 0 { 1.0 } else { 0.0 })).collect();
+        let out: Vec<f64> = (0..10)
+            .map(|k| f.step(if k == 0 { 1.0 } else { 0.0 }))
+            .collect();
         assert_eq!(&out[..6], &taps);
         assert!(out[6..].iter().all(|&y| y == 0.0));
     }
@@ -100,13 +106,26 @@ mod tests {
 
     #[test]
     fn symmetry_detects_linear_phase() {
-        assert_eq!(Fir::new(&[1.0, 2.0, 1.0]).unwrap().linear_phase_delay_samples(), Some(1.0));
-        assert_eq!(Fir::new(&[1.0, 2.0, 3.0]).unwrap().linear_phase_delay_samples(), None);
+        assert_eq!(
+            Fir::new(&[1.0, 2.0, 1.0])
+                .unwrap()
+                .linear_phase_delay_samples(),
+            Some(1.0)
+        );
+        assert_eq!(
+            Fir::new(&[1.0, 2.0, 3.0])
+                .unwrap()
+                .linear_phase_delay_samples(),
+            None
+        );
     }
 
     #[test]
     fn rejects_bad_taps() {
         assert_eq!(Fir::new(&[]).unwrap_err(), FilterError::Empty("FIR taps"));
-        assert!(matches!(Fir::new(&[1.0, f64::NAN]), Err(FilterError::NonFinite { index: 1, .. })));
+        assert!(matches!(
+            Fir::new(&[1.0, f64::NAN]),
+            Err(FilterError::NonFinite { index: 1, .. })
+        ));
     }
 }

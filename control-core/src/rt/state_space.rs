@@ -103,8 +103,13 @@ mod tests {
     #[test]
     fn first_order_matches_recursion() {
         let a = DMatrix::from_element(1, 1, 0.8);
-        let mut ss = StateSpace::new(&a, &DVector::from_element(1, 1.0), &DVector::from_element(1, 0.2), 0.0)
-            .unwrap();
+        let mut ss = StateSpace::new(
+            &a,
+            &DVector::from_element(1, 1.0),
+            &DVector::from_element(1, 0.2),
+            0.0,
+        )
+        .unwrap();
         let mut x = 0.0;
         for k in 0..20 {
             let u = if k % 3 == 0 { 1.0 } else { -0.5 };

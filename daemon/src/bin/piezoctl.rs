@@ -1,1 +1,115 @@
-fn main() {}
+//! piezoctl: the user's tool for piezod — design reports now; simulation,
+//! scope, record and set as their issues land.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use control_core::design::DvrcDesign;
+use daemon::config::Config;
+use daemon::design_report::DesignSummary;
+use daemon::plot::{self, Panel, Series};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "piezoctl",
+    version,
+    about = "Design, simulate and steer piezod-controlled piezo stages"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the DVRC design (T, L, Q and stability criterion (8)) of a config.
+    ///
+    /// Exits 0 when criterion (8) holds with Q, 2 when it does not, 1 on error.
+    Design {
+        #[arg(long)]
+        config: PathBuf,
+        /// Print one JSON object instead of the text report.
+        #[arg(long)]
+        json: bool,
+        /// Draw criterion (8) with and without Q against the bound (PNG).
+        #[arg(long, value_name = "FILE.png")]
+        plot: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("piezoctl: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode, String> {
+    match cli.command {
+        Command::Design { config, json, plot } => design(&config, json, plot.as_deref()),
+    }
+}
+
+fn design(config: &Path, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, String> {
+    let cfg = Config::load(config).map_err(|e| e.to_string())?;
+    let params = cfg.dvrc_design_params();
+    let d = DvrcDesign::new(&params).map_err(|e| format!("design failed: {e}"))?;
+    let summary = DesignSummary::new(&params, &d);
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{summary}");
+    }
+    if let Some(path) = plot_path {
+        plot::render_png(path, &[criterion_panel(&d)], 1000, 600)?;
+        if !json {
+            println!("plot written to {}", path.display());
+        }
+    }
+    Ok(if summary.criterion_holds {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    })
+}
+
+/// Criterion (8) with and without Q against the bound, as the paper's Fig. 6.
+fn criterion_panel(d: &DvrcDesign) -> Panel {
+    // From 1 Hz (DC cannot sit on a log axis; the curve is −∞ dB there), with
+    // a floor so the exact nulls of Q stay drawable.
+    const FROM_HZ: f64 = 1.0;
+    const FLOOR_DB: f64 = -140.0;
+    let curve = |db: &[f64]| -> Vec<(f64, f64)> {
+        let freqs = d.criterion.freqs_hz().iter();
+        freqs
+            .zip(db)
+            .filter(|(f, _)| **f >= FROM_HZ)
+            .map(|(&f, &v)| (f, v.max(FLOOR_DB)))
+            .collect()
+    };
+    let nyquist = d.criterion.freqs_hz().last().copied().unwrap_or(FROM_HZ);
+    let bound = vec![(FROM_HZ, d.with_q.bound_db), (nyquist, d.with_q.bound_db)];
+    Panel {
+        title: "Criterion (8): |Q(1 − T L z^ld)| against 1/√(M − m + 1)".into(),
+        x_label: "frequency (Hz)".into(),
+        y_label: "magnitude (dB)".into(),
+        log_x: true,
+        series: vec![
+            Series::new("without Q", curve(&d.without_q.curve_db), plot::BLACK_LINE),
+            Series::new("with Q", curve(&d.with_q.curve_db), plot::BLUE_LINE),
+            Series::new(
+                format!("bound {:.1} dB", d.with_q.bound_db),
+                bound,
+                plot::GREY_LINE,
+            )
+            .dashed(),
+        ],
+    }
+}

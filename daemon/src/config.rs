@@ -1,0 +1,142 @@
+//! The TOML configuration of a stage. Unknown keys are errors (a typo must
+//! not silently fall back to a default); every parameter defaults to the
+//! paper's value, so a file lists only what differs.
+
+use std::path::{Path, PathBuf};
+
+use control_core::design::{
+    DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant, ZpetcOptions,
+};
+use serde::Deserialize;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config {path} is invalid: {message}")]
+    Parse { path: PathBuf, message: String },
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    #[serde(rename = "loop")]
+    pub rt_loop: LoopConfig,
+    pub plant: WalkingPiezoPlant,
+    pub feedback: PiParams,
+    pub learning: ZpetcOptions,
+    pub q_filter: QFilterParams,
+    pub repetitive: RepetitiveConfig,
+    pub design: DesignConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopConfig {
+    pub sample_rate_hz: f64,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self {
+            sample_rate_hz: 4000.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RepetitiveConfig {
+    /// Worst-case `M − m` over the stage's velocity range (paper: 180).
+    pub delay_variation_samples: usize,
+}
+
+impl Default for RepetitiveConfig {
+    fn default() -> Self {
+        Self {
+            delay_variation_samples: 180,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DesignConfig {
+    /// Points of the DC-to-Nyquist grid on which criterion (8) is checked.
+    pub criterion_grid_points: usize,
+}
+
+impl Default for DesignConfig {
+    fn default() -> Self {
+        Self {
+            criterion_grid_points: 20_001,
+        }
+    }
+}
+
+impl Config {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|message| ConfigError::Parse {
+            path: path.to_owned(),
+            message,
+        })
+    }
+
+    pub fn parse(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    pub fn dvrc_design_params(&self) -> DvrcDesignParams {
+        DvrcDesignParams {
+            sample_rate_hz: self.rt_loop.sample_rate_hz,
+            plant: self.plant.clone(),
+            feedback: self.feedback,
+            learning: self.learning,
+            q_filter: self.q_filter,
+            delay_variation_samples: self.repetitive.delay_variation_samples,
+            criterion_grid_points: self.design.criterion_grid_points,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_the_paper() {
+        let c = Config::parse("").unwrap();
+        assert_eq!(c, Config::default());
+        assert_eq!(c.q_filter.taps, 101);
+        assert_eq!(c.plant.c, 14.9e9);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_their_name() {
+        let e = Config::parse("[q_filter]\ntap = 101\n").unwrap_err();
+        assert!(e.contains("tap"), "{e}");
+        let e = Config::parse("[nonsense]\n").unwrap_err();
+        assert!(e.contains("nonsense"), "{e}");
+    }
+
+    #[test]
+    fn wrong_types_are_rejected() {
+        assert!(Config::parse("[q_filter]\ntaps = \"many\"\n").is_err());
+        assert!(Config::parse("[q_filter]\nwindow = \"kaiser\"\n").is_err());
+        assert!(Config::parse("[repetitive]\ndelay_variation_samples = -5\n").is_err());
+    }
+
+    #[test]
+    fn shipped_profile_parses_and_is_the_paper() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/walking-piezo-dvrc.toml");
+        assert_eq!(Config::load(&path).unwrap(), Config::default());
+    }
+}
