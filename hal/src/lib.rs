@@ -1,2 +1,106 @@
-//! Device traits for piezod: encoder, capacitive sensor, piezo DAC, ticker. Filled by the HAL issue.
+//! Device traits of piezod, in the style of embedded-hal 1.0: each device has
+//! an associated error type whose [`Error::kind`] maps onto the small
+//! [`ErrorKind`] set the daemon's fault handling understands.
+//!
+//! Traits only; backends (the simulator, EtherCAT, PCIe cards) live in their
+//! own crates. A backend works on a cycle-level process image ([`CycleIo`]):
+//! inputs are latched at the start of a cycle and read from there, outputs are
+//! written during the cycle and committed at its end. That fits a fieldbus
+//! frame as well as a simulator that advances its physics by one period.
 #![no_std]
+
+use core::fmt::Debug;
+
+/// What went wrong, as far as fault handling needs to know.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// The device did not answer in time.
+    Timeout,
+    /// A value outside what the device can represent or accept.
+    OutOfRange,
+    /// The device or its link is gone.
+    Disconnected,
+    /// Data were lost because a cycle came too late.
+    Overrun,
+    /// Anything else; the backend's error says more.
+    Other,
+}
+
+impl ErrorKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ErrorKind::Timeout => "timeout",
+            ErrorKind::OutOfRange => "out of range",
+            ErrorKind::Disconnected => "disconnected",
+            ErrorKind::Overrun => "overrun",
+            ErrorKind::Other => "other",
+        }
+    }
+}
+
+/// A backend's error.
+pub trait Error: Debug {
+    fn kind(&self) -> ErrorKind;
+}
+
+impl Error for ErrorKind {
+    fn kind(&self) -> ErrorKind {
+        *self
+    }
+}
+
+/// Declares the error type of a device.
+pub trait ErrorType {
+    type Error: Error;
+}
+
+/// The cycle of a process image.
+pub trait CycleIo: ErrorType {
+    /// Latches this cycle's inputs (fieldbus: receive the frame; simulator:
+    /// sample the sensors at the current instant).
+    fn begin_cycle(&mut self) -> Result<(), Self::Error>;
+    /// Commits the outputs written during the cycle (fieldbus: send the
+    /// frame; simulator: apply them and advance by one period).
+    fn end_cycle(&mut self) -> Result<(), Self::Error>;
+}
+
+/// Incremental position encoder.
+pub trait Encoder: ErrorType {
+    /// Latched position in counts.
+    fn counts(&mut self) -> Result<i64, Self::Error>;
+    /// Length of one count in nm.
+    fn resolution_nm(&self) -> f64;
+    /// Count at which the index mark was last seen, if the encoder has one.
+    fn index_counts(&mut self) -> Result<Option<i64>, Self::Error> {
+        Ok(None)
+    }
+}
+
+/// Capacitive displacement sensor.
+pub trait CapacitiveSensor: ErrorType {
+    /// Latched displacement in nm.
+    fn displacement_nm(&mut self) -> Result<f64, Self::Error>;
+    /// Resolution in nm.
+    fn resolution_nm(&self) -> f64;
+}
+
+/// Number of channels of the piezo waveform DAC.
+pub const DAC_CHANNELS: usize = 4;
+
+/// Four-channel piezo waveform DAC.
+pub trait PiezoDac: ErrorType {
+    /// Sets the four output voltages for this cycle. Values outside
+    /// [`limits_v`](Self::limits_v) are an `OutOfRange` error, never clipped
+    /// silently: clamping is the controller's job, where it is visible.
+    fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), Self::Error>;
+    /// `(min, max)` output voltage.
+    fn limits_v(&self) -> (f64, f64);
+}
+
+/// Paces the loop: returns once per period.
+pub trait Ticker: ErrorType {
+    /// Waits for the next period and returns its index.
+    fn wait_next(&mut self) -> Result<u64, Self::Error>;
+    fn period_ns(&self) -> u64;
+}

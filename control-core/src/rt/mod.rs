@@ -9,17 +9,23 @@
 //! caller would pay for twice); it propagates to the output, where the
 //! supervisors of the loop see it. Construction rejects non-finite coefficients.
 
+mod actuator;
 mod delay;
+mod delay_estimator;
 mod error;
 mod fir;
 mod pi;
+mod repetitive;
 mod sos;
 mod state_space;
 
+pub use actuator::{LegActuator, WaveformTable};
 pub use delay::DelayLine;
+pub use delay_estimator::{AlphaAnomalies, DelayEstimate, DelayEstimator};
 pub use error::FilterError;
 pub use fir::Fir;
 pub use pi::Pi;
+pub use repetitive::{MAX_ORDER, RcState, RcTrip, RepetitiveController};
 pub use sos::{Biquad, Sos};
 pub use state_space::StateSpace;
 

@@ -1,0 +1,297 @@
+use super::{DelayLine, FilterError, Fir, Sos};
+
+/// Most memory loops a high-order repetitive controller may have.
+pub const MAX_ORDER: usize = 4;
+
+/// Why the supervisor took the repetitive controller out of the loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RcTrip {
+    /// The memory-loop signal exceeded its bound (value in nm).
+    MemoryBound { value_nm: f64, bound_nm: f64 },
+    /// The memory loop produced NaN or infinity.
+    NonFinite,
+}
+
+impl core::fmt::Display for RcTrip {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            RcTrip::MemoryBound { value_nm, bound_nm } => write!(
+                f,
+                "memory-loop signal {value_nm:.1} nm exceeded its bound {bound_nm:.1} nm: the learning diverges, RC faded out and reset"
+            ),
+            RcTrip::NonFinite => write!(f, "memory-loop signal became non-finite: RC switched off and reset"),
+        }
+    }
+}
+
+/// State of the repetitive controller as the supervisor sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RcState {
+    Active,
+    /// Fading out after a trip; `remaining` samples until off.
+    FadingOut { remaining: usize },
+    /// Off after a trip, state reset; [`RepetitiveController::rearm`] restarts it.
+    Off,
+}
+
+/// The plug-in repetitive controller `M(z, α)` of Fig. 1, generalised to
+/// high order:
+///
+/// `M = L W Q z^{−(N − q_d − l_d)} / (1 − Q W z^{−(N − q_d)})`,
+/// `W = Σ wᵢ z^{−(i−1)N}` (`W = 1`: eq. (1); `W = 2 − z^{−N}`: M_HO).
+///
+/// Realisation: the output is `w_k = Q(Σ wᵢ a_{k−D_k−(i−1)N_k})` with
+/// `D_k = N_k − l_d − q_d`, and `a_k = L(e)_k + w_{k−l_d}` is stored in the memory.
+/// The delays of L and Q are thereby compensated inside the memory loop and
+/// the loop delay is exactly `N_k`. `N_k` may change every sample (DVRC); the
+/// FIR Q then filters the sequence read at the varying delay, which is the
+/// varying-delay block `v_k = q_{k−N_k}` of Fig. 2.
+///
+/// A supervisor watches `a`: beyond `bound_nm` the output fades out linearly
+/// over `fade_samples` and the state resets; a non-finite value switches it
+/// off at once. The trip reason is kept for the user (NOTES.md: criterion (8)
+/// treats N as exogenous, the closed loop need not obey it).
+#[derive(Debug, Clone)]
+pub struct RepetitiveController {
+    learning: Sos,
+    q: Fir,
+    preview_samples: usize,
+    q_delay_samples: usize,
+    weights: [f64; MAX_ORDER],
+    order: usize,
+    memory: DelayLine,
+    recent_output: DelayLine,
+    bound_nm: f64,
+    fade_samples: usize,
+    state: RcState,
+    trip: Option<RcTrip>,
+}
+
+impl RepetitiveController {
+    /// `weights` is W (`[1.0]` standard, `[2.0, −1.0]` second order);
+    /// `max_delay_samples` sizes the memory for delays up to that value.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        learning: Sos,
+        preview_samples: usize,
+        q_taps: &[f64],
+        weights: &[f64],
+        max_delay_samples: usize,
+        bound_nm: f64,
+        fade_samples: usize,
+    ) -> Result<Self, FilterError> {
+        let invalid = |reason: String| FilterError::Invalid { what: "repetitive controller", reason };
+        let q = Fir::new(q_taps)?;
+        let q_delay_samples = q
+            .linear_phase_delay_samples()
+            .filter(|d| d.fract() == 0.0)
+            .ok_or_else(|| invalid("Q must be linear phase with an odd tap count (whole-sample delay)".into()))?
+            as usize;
+        if weights.is_empty() || weights.len() > MAX_ORDER || weights.iter().any(|w| !w.is_finite()) {
+            return Err(invalid(format!("W needs 1 to {MAX_ORDER} finite weights, got {weights:?}")));
+        }
+        if !(bound_nm.is_finite() && bound_nm > 0.0) {
+            return Err(invalid(format!("memory bound {bound_nm} nm must be finite and > 0")));
+        }
+        if max_delay_samples <= preview_samples + q_delay_samples {
+            return Err(invalid(format!(
+                "maximum delay {max_delay_samples} must exceed l_d + q_d = {}",
+                preview_samples + q_delay_samples
+            )));
+        }
+        let mut w = [0.0; MAX_ORDER];
+        w[..weights.len()].copy_from_slice(weights);
+        let capacity = weights.len() * max_delay_samples;
+        Ok(Self {
+            learning,
+            q,
+            preview_samples,
+            q_delay_samples,
+            weights: w,
+            order: weights.len(),
+            memory: DelayLine::new(0, capacity)?,
+            recent_output: DelayLine::new(preview_samples, preview_samples)?,
+            bound_nm,
+            fade_samples,
+            state: RcState::Active,
+            trip: None,
+        })
+    }
+
+    /// Smallest delay N the memory loop can realise: `l_d + q_d + 1`.
+    pub fn min_delay_samples(&self) -> usize {
+        self.preview_samples + self.q_delay_samples + 1
+    }
+
+    /// Largest delay N the memory holds.
+    pub fn max_delay_samples(&self) -> usize {
+        self.memory.max_delay_samples() / self.order
+    }
+
+    pub fn state(&self) -> RcState {
+        self.state
+    }
+
+    /// Why the supervisor last tripped, if it did.
+    pub fn trip(&self) -> Option<RcTrip> {
+        self.trip
+    }
+
+    /// Clears all learned state (memory, L, Q), keeps the trip record.
+    pub fn reset(&mut self) {
+        self.learning.reset();
+        self.q.reset();
+        self.memory.reset();
+        self.recent_output.reset();
+    }
+
+    /// Back to `Active` with a clean state after a trip.
+    pub fn rearm(&mut self) {
+        self.reset();
+        self.state = RcState::Active;
+    }
+
+    /// One sample: tracking error in, RC output `w` out (added to the error
+    /// before the feedback controller). `delay_samples` is N for this sample
+    /// (`None` while α has not yet covered one period: output 0). Delays are
+    /// clamped into what the memory can realise. O(taps), no allocation.
+    #[inline]
+    pub fn step(&mut self, e: f64, delay_samples: Option<usize>) -> f64 {
+        if self.state == RcState::Off {
+            return 0.0;
+        }
+        // w_k first: it reads a_{k−D} with D ≥ 1, stored before a_k exists
+        // (so "D samples ago" is `delayed(D − 1)` in the memory).
+        let loop_out = match delay_samples {
+            None => self.q.step(0.0),
+            Some(n) => {
+                let n = n.clamp(self.min_delay_samples(), self.max_delay_samples());
+                let d = n - self.preview_samples - self.q_delay_samples;
+                let mut read = 0.0;
+                for (i, w) in self.weights[..self.order].iter().enumerate() {
+                    read += w * self.memory.delayed(d - 1 + i * n);
+                }
+                self.q.step(read)
+            }
+        };
+        self.recent_output.push(loop_out);
+        let a = self.learning.step(e) + self.recent_output.delayed(self.preview_samples);
+        self.memory.push(a);
+        self.supervise(a, loop_out)
+    }
+
+    /// Applies the fade gain and trips on divergence.
+    #[inline]
+    fn supervise(&mut self, a: f64, loop_out: f64) -> f64 {
+        if !(a.is_finite() && loop_out.is_finite()) {
+            self.trip_now(RcTrip::NonFinite);
+            return 0.0;
+        }
+        match self.state {
+            RcState::Active if a.abs() > self.bound_nm => {
+                self.trip = Some(RcTrip::MemoryBound { value_nm: a.abs(), bound_nm: self.bound_nm });
+                self.state = RcState::FadingOut { remaining: self.fade_samples };
+                self.fade(loop_out)
+            }
+            RcState::Active => loop_out,
+            RcState::FadingOut { .. } => self.fade(loop_out),
+            RcState::Off => 0.0,
+        }
+    }
+
+    fn fade(&mut self, loop_out: f64) -> f64 {
+        let RcState::FadingOut { remaining } = self.state else { return 0.0 };
+        if remaining == 0 {
+            self.reset();
+            self.state = RcState::Off;
+            return 0.0;
+        }
+        self.state = RcState::FadingOut { remaining: remaining - 1 };
+        loop_out * remaining as f64 / (self.fade_samples as f64 + 1.0)
+    }
+
+    fn trip_now(&mut self, why: RcTrip) {
+        self.trip = Some(why);
+        self.reset();
+        self.state = RcState::Off;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rt::Biquad;
+
+    fn identity_sos() -> Sos {
+        Sos::new(1.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }]).unwrap()
+    }
+
+    fn rc(weights: &[f64], bound: f64) -> RepetitiveController {
+        RepetitiveController::new(identity_sos(), 0, &[1.0], weights, 100, bound, 10).unwrap()
+    }
+
+    #[test]
+    fn standard_memory_loop_accumulates_each_period() {
+        // L = Q = 1, l_d = q_d = 0: w_k = a_{k−N}, a_k = e_k + w_k, so with a
+        // constant error the output grows by e every N samples.
+        let mut m = rc(&[1.0], 1e9);
+        let n = 10;
+        let mut w = 0.0;
+        for _ in 0..(3 * n) {
+            w = m.step(1.0, Some(n));
+        }
+        assert_eq!(w, 2.0, "after three periods the output holds two periods of learning");
+    }
+
+    #[test]
+    fn high_order_weights_extrapolate() {
+        // W = 2 − z^{−N}: w_k = 2 a_{k−N} − a_{k−2N}.
+        let mut m = rc(&[2.0, -1.0], 1e9);
+        let mut outs = Vec::new();
+        for k in 0..40 {
+            outs.push(m.step(if k < 5 { 1.0 } else { 0.0 }, Some(10)));
+        }
+        assert_eq!(outs[10], 2.0);
+        assert_eq!(outs[20], 3.0, "2·a[k−10] − a[k−20] = 2·2 − 1");
+    }
+
+    #[test]
+    fn no_output_while_warming_up() {
+        let mut m = rc(&[1.0], 1e9);
+        for _ in 0..50 {
+            assert_eq!(m.step(1.0, None), 0.0);
+        }
+    }
+
+    #[test]
+    fn supervisor_fades_out_on_growth_and_resets() {
+        let mut m = rc(&[1.0], 5.0);
+        let mut outs = Vec::new();
+        for _ in 0..200 {
+            outs.push(m.step(1.0, Some(10)));
+        }
+        assert!(matches!(m.trip(), Some(RcTrip::MemoryBound { .. })));
+        assert_eq!(m.state(), RcState::Off);
+        assert!(outs.iter().all(|w| w.abs() <= 5.0 + 1.0));
+        assert_eq!(*outs.last().unwrap(), 0.0);
+        m.rearm();
+        assert_eq!(m.state(), RcState::Active);
+    }
+
+    #[test]
+    fn supervisor_switches_off_on_nan() {
+        let mut m = rc(&[1.0], 5.0);
+        m.step(f64::NAN, Some(10));
+        assert_eq!(m.trip(), Some(RcTrip::NonFinite));
+        assert_eq!(m.step(1.0, Some(10)), 0.0);
+    }
+
+    #[test]
+    fn rejects_bad_construction() {
+        let even_q = RepetitiveController::new(identity_sos(), 0, &[0.5, 0.5], &[1.0], 100, 1.0, 1);
+        assert!(even_q.is_err());
+        assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[], 100, 1.0, 1).is_err());
+        assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[1.0], 100, f64::NAN, 1).is_err());
+        assert!(RepetitiveController::new(identity_sos(), 60, &[1.0; 81], &[1.0], 100, 1.0, 1).is_err());
+    }
+}
