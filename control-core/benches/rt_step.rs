@@ -7,9 +7,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use control_core::design::{
-    DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant, ZpetcOptions,
-};
+use control_core::design::{DvrcDesign, DvrcDesignParams};
 use control_core::rt::{DelayLine, Fir, StateSpace};
 use nalgebra::{DMatrix, DVector};
 
@@ -35,13 +33,8 @@ fn bench(name: &str, mut step: impl FnMut(f64) -> f64) {
 
 fn main() {
     let params = DvrcDesignParams {
-        sample_rate_hz: 4000.0,
-        plant: WalkingPiezoPlant::default(),
-        feedback: PiParams::default(),
-        learning: ZpetcOptions::default(),
-        q_filter: QFilterParams::default(),
-        delay_variation_samples: 180,
         criterion_grid_points: 2001,
+        ..DvrcDesignParams::default()
     };
     let design = DvrcDesign::new(&params).expect("paper design");
 

@@ -2,19 +2,13 @@
 
 use control_core::C64;
 use control_core::design::{
-    DelayRange, DesignError, DvrcDesign, DvrcDesignParams, PiParams, QFilterParams,
-    WalkingPiezoPlant, ZpetcOptions,
+    DelayRange, DesignError, DvrcDesign, DvrcDesignParams, WalkingPiezoPlant,
 };
 
 fn paper_params() -> DvrcDesignParams {
     DvrcDesignParams {
-        sample_rate_hz: 4000.0,
-        plant: WalkingPiezoPlant::default(),
-        feedback: PiParams::default(),
-        learning: ZpetcOptions::default(),
-        q_filter: QFilterParams::default(),
-        delay_variation_samples: 180,
         criterion_grid_points: 20_001,
+        ..DvrcDesignParams::default()
     }
 }
 

@@ -5,7 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use control_core::design::{
-    DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant, ZpetcOptions,
+    ActuatorParams, DvrcDesignParams, PiParams, QFilterParams, RepetitiveParams, WalkingPiezoPlant,
+    ZpetcOptions,
 };
 use serde::Deserialize;
 use thiserror::Error;
@@ -30,7 +31,8 @@ pub struct Config {
     pub feedback: PiParams,
     pub learning: ZpetcOptions,
     pub q_filter: QFilterParams,
-    pub repetitive: RepetitiveConfig,
+    pub repetitive: RepetitiveParams,
+    pub actuator: ActuatorParams,
     pub design: DesignConfig,
 }
 
@@ -101,7 +103,7 @@ impl Config {
             feedback: self.feedback,
             learning: self.learning,
             q_filter: self.q_filter,
-            delay_variation_samples: self.repetitive.delay_variation_samples,
+            repetitive: self.repetitive.clone(),
             criterion_grid_points: self.design.criterion_grid_points,
         }
     }

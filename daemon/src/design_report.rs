@@ -45,7 +45,7 @@ impl DesignSummary {
             q_cutoff_hz: params.q_filter.cutoff_hz,
             cancelled_zeros: pairs(&d.learning.cancelled_zeros),
             uncancelled_zeros: pairs(&d.learning.uncancelled_zeros),
-            delay_variation_samples: params.delay_variation_samples,
+            delay_variation_samples: params.repetitive.delay_variation_samples,
             bound_db: d.with_q.bound_db,
             no_q_first_violation_hz: d.without_q.first_violation_hz,
             no_q_peak_db: d.without_q.peak_db,

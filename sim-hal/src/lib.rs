@@ -1,1 +1,11 @@
-//! Simulated stages behind the HAL traits: the walking piezo (4 kHz) and the nanopositioner (20 kHz). Filled by later issues.
+//! Simulated stages behind the HAL traits, deterministic for a seed and far
+//! faster than real time, so the daemon and its tests run on any laptop or
+//! CI machine. Physical parameters default to `shared/papers/NOTES.md`.
+
+mod error;
+mod rng;
+mod walking_piezo;
+
+pub use error::SimError;
+pub use rng::Rng;
+pub use walking_piezo::{WalkingPiezoSim, WalkingPiezoSimParams};

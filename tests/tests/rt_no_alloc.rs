@@ -1,9 +1,7 @@
 //! Every run-time type of control-core steps 10⁶ times in steady state
 //! without a single heap allocation.
 
-use control_core::design::{
-    DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant, ZpetcOptions,
-};
+use control_core::design::{DvrcDesign, DvrcDesignParams};
 use control_core::rt::{DelayLine, Fir, Pi, Sos, StateSpace};
 use nalgebra::{DMatrix, DVector};
 use tests::alloc_counter::{CountingAllocator, count_allocations};
@@ -29,13 +27,8 @@ fn allocation_counter_sees_allocations() {
 #[test]
 fn run_time_types_do_not_allocate_per_step() {
     let params = DvrcDesignParams {
-        sample_rate_hz: 4000.0,
-        plant: WalkingPiezoPlant::default(),
-        feedback: PiParams::default(),
-        learning: ZpetcOptions::default(),
-        q_filter: QFilterParams::default(),
-        delay_variation_samples: 180,
         criterion_grid_points: 2001,
+        ..DvrcDesignParams::default()
     };
     let design = DvrcDesign::new(&params).unwrap();
     let mut set = RtSet {

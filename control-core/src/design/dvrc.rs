@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 use super::error::positive;
 use super::{
     ClosedLoop, ContinuousTf, CriterionGrid, CriterionReport, DelayRange, DesignError, DiscreteTf,
-    Peak, Window, Zpetc, ZpetcOptions, Zpk, bandwidth_hz, feedback, log_grid, lowpass_fir, peak,
-    tustin, zoh, zpetc,
+    Peak, RepetitiveParams, Window, Zpetc, ZpetcOptions, Zpk, bandwidth_hz, feedback, log_grid,
+    lowpass_fir, peak, tustin, zoh, zpetc,
 };
 use crate::C64;
 use crate::rt::{FilterError, Pi};
@@ -63,15 +63,31 @@ impl WalkingPiezoPlant {
     }
 
     pub fn continuous(&self) -> Result<ContinuousTf, DesignError> {
+        let mut zpk = self.mechanics_zpk()?;
+        zpk.poles.push(C64::new(0.0, 0.0));
+        zpk.gain = 2.0 * std::f64::consts::PI * self.c;
+        zpk.to_tf()
+    }
+
+    /// The mechanics alone, from drive displacement to stage position,
+    /// normalised to unit DC gain: `Ĝ(s) = (2π/s) · K0 · H_m(s)` with
+    /// `K0 = travel_per_rad_nm()`. The simulator drives it.
+    pub fn mechanics_unit_dc(&self) -> Result<ContinuousTf, DesignError> {
+        let mut zpk = self.mechanics_zpk()?;
+        zpk.gain = self.c / self.travel_per_rad_nm();
+        zpk.to_tf()
+    }
+
+    /// Zeros and poles of the mechanics; the gain is set by the callers.
+    fn mechanics_zpk(&self) -> Result<Zpk, DesignError> {
         self.validate()?;
         let [p1a, p1b] = Zpk::paper_quadratic_roots(self.f_p1_hz, self.b_p1);
         let [p2a, p2b] = Zpk::paper_quadratic_roots(self.f_p2_hz, self.b_p2);
-        let zpk = Zpk {
+        Ok(Zpk {
             zeros: Zpk::paper_quadratic_roots(self.f_z1_hz, self.b_z1).to_vec(),
-            poles: vec![C64::new(0.0, 0.0), p1a, p1b, p2a, p2b],
-            gain: 2.0 * std::f64::consts::PI * self.c,
-        };
-        zpk.to_tf()
+            poles: vec![p1a, p1b, p2a, p2b],
+            gain: 1.0,
+        })
     }
 
     pub fn discrete(&self, sample_rate_hz: f64) -> Result<DiscreteTf, DesignError> {
@@ -159,10 +175,26 @@ pub struct DvrcDesignParams {
     pub feedback: PiParams,
     pub learning: ZpetcOptions,
     pub q_filter: QFilterParams,
-    /// Worst-case width `M − m` of the repetitive delay (180 in the paper).
-    pub delay_variation_samples: usize,
+    /// The memory loop: delay range, supervisor (`delay_variation_samples`
+    /// is the worst-case `M − m` the design is checked for).
+    pub repetitive: RepetitiveParams,
     /// Points of the linear DC-to-Nyquist grid for criterion (8).
     pub criterion_grid_points: usize,
+}
+
+impl Default for DvrcDesignParams {
+    /// The paper's design: 4 kHz, its plant and K, ZPETC, 101-tap 220 Hz Q, M − m = 180.
+    fn default() -> Self {
+        Self {
+            sample_rate_hz: 4000.0,
+            plant: WalkingPiezoPlant::default(),
+            feedback: PiParams::default(),
+            learning: ZpetcOptions::default(),
+            q_filter: QFilterParams::default(),
+            repetitive: RepetitiveParams::default(),
+            criterion_grid_points: 20_001,
+        }
+    }
 }
 
 /// The designed filters and the figures a user checks before running.
@@ -195,7 +227,7 @@ impl DvrcDesign {
             learning.preview_samples,
             p.criterion_grid_points,
         )?;
-        let range = DelayRange::new(0, p.delay_variation_samples)?;
+        let range = DelayRange::new(0, p.repetitive.delay_variation_samples)?;
         let with_q = criterion.evaluate(Some(&q_taps), range)?;
         let without_q = criterion.evaluate(None, range)?;
         let t_grid = log_grid(0.1, fs / 2.0, 4000)?;

@@ -22,6 +22,15 @@ pub enum DesignError {
         pole: String,
         radius: f64,
     },
+    #[error(
+        "stability criterion violated for delay range {range}: peak {peak_db:.2} dB at {peak_hz:.1} Hz exceeds the bound {bound_db:.2} dB"
+    )]
+    CriterionViolated {
+        range: String,
+        peak_db: f64,
+        peak_hz: f64,
+        bound_db: f64,
+    },
     #[error("numerical failure: {0}")]
     Numerical(String),
     #[error(transparent)]

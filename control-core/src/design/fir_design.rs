@@ -15,11 +15,23 @@ pub enum Window {
 }
 
 impl Window {
+    /// Symmetric window of `taps` points (for filter design).
     fn weight(self, n: usize, taps: usize) -> f64 {
         if taps == 1 {
             return 1.0;
         }
-        let x = 2.0 * std::f64::consts::PI * n as f64 / (taps - 1) as f64;
+        self.at(n as f64 / (taps - 1) as f64)
+    }
+
+    /// Periodic window of period `len` (for spectral estimation: the DFT of a
+    /// segment sees it as one period of a periodic signal).
+    pub(crate) fn weight_periodic(self, n: usize, len: usize) -> f64 {
+        self.at(n as f64 / len as f64)
+    }
+
+    /// The window at relative position `t ∈ [0, 1]`.
+    fn at(self, t: f64) -> f64 {
+        let x = 2.0 * std::f64::consts::PI * t;
         match self {
             Window::Rectangular => 1.0,
             Window::Hann => 0.5 - 0.5 * x.cos(),

@@ -17,6 +17,8 @@ mod error;
 mod fir_design;
 mod freq;
 mod poly;
+mod spectral;
+mod walking_controller;
 mod zpetc;
 
 pub use continuous::{ContinuousTf, Zpk};
@@ -28,4 +30,8 @@ pub use error::DesignError;
 pub use fir_design::{Window, lowpass_fir};
 pub use freq::{ClosedLoop, Peak, bandwidth_hz, feedback, lin_grid, log_grid, peak};
 pub use poly::Poly;
+pub use spectral::welch_psd;
+pub use walking_controller::{
+    ActuatorParams, ControllerKind, ControllerPlan, RepetitiveParams, build_walking_controller,
+};
 pub use zpetc::{Zpetc, ZpetcOptions, zpetc};

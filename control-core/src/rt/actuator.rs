@@ -23,21 +23,37 @@ impl WaveformTable {
             .map(|i| {
                 let a = 2.0 * std::f64::consts::PI * i as f64 / points as f64;
                 let (s, c) = a.sin_cos();
-                [offset_v + amplitude_v * s, offset_v - amplitude_v * s, offset_v + amplitude_v * c, offset_v - amplitude_v * c]
+                [
+                    offset_v + amplitude_v * s,
+                    offset_v - amplitude_v * s,
+                    offset_v + amplitude_v * c,
+                    offset_v - amplitude_v * c,
+                ]
             })
             .collect();
         Self::from_rows(rows, limits_v)
     }
 
     /// A user-defined table: `rows[i]` holds the volts at `α = 2π i / rows.len()`.
-    pub fn from_rows(mut rows: Vec<[f64; DAC_CHANNELS]>, limits_v: (f64, f64)) -> Result<Self, FilterError> {
-        let invalid = |reason: String| FilterError::Invalid { what: "waveform table", reason };
+    pub fn from_rows(
+        mut rows: Vec<[f64; DAC_CHANNELS]>,
+        limits_v: (f64, f64),
+    ) -> Result<Self, FilterError> {
+        let invalid = |reason: String| FilterError::Invalid {
+            what: "waveform table",
+            reason,
+        };
         let (lo, hi) = limits_v;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(invalid(format!("voltage limits [{lo}, {hi}] V are not an interval")));
+            return Err(invalid(format!(
+                "voltage limits [{lo}, {hi}] V are not an interval"
+            )));
         }
         if rows.len() < 4 {
-            return Err(invalid(format!("{} points are too few for one period", rows.len())));
+            return Err(invalid(format!(
+                "{} points are too few for one period",
+                rows.len()
+            )));
         }
         if rows.iter().flatten().any(|v| !v.is_finite()) {
             return Err(invalid("table holds non-finite voltages".into()));
@@ -55,7 +71,11 @@ impl WaveformTable {
     pub fn volts(&self, alpha_rad: f64) -> [f64; DAC_CHANNELS] {
         let points = self.rows.len() - 1;
         // A non-finite angle gives the rest row rather than NaN volts.
-        let alpha_rad = if alpha_rad.is_finite() { alpha_rad } else { 0.0 };
+        let alpha_rad = if alpha_rad.is_finite() {
+            alpha_rad
+        } else {
+            0.0
+        };
         let phase = alpha_rad.rem_euclid(2.0 * std::f64::consts::PI) / (2.0 * std::f64::consts::PI);
         let x = phase * points as f64;
         // `min` guards the rounding case phase·points == points.
@@ -89,9 +109,16 @@ pub struct LegActuator {
 impl LegActuator {
     pub fn new(table: WaveformTable, ts_s: f64) -> Result<Self, FilterError> {
         if !(ts_s.is_finite() && ts_s > 0.0) {
-            return Err(FilterError::Invalid { what: "leg actuator", reason: format!("sample time {ts_s} s must be > 0") });
+            return Err(FilterError::Invalid {
+                what: "leg actuator",
+                reason: format!("sample time {ts_s} s must be > 0"),
+            });
         }
-        Ok(Self { alpha_rad: 0.0, ts_s, table })
+        Ok(Self {
+            alpha_rad: 0.0,
+            ts_s,
+            table,
+        })
     }
 
     pub fn alpha_rad(&self) -> f64 {

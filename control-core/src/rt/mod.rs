@@ -1,4 +1,4 @@
-//! Run-time filters: sized at construction, allocation-free and panic-free `step`.
+//! Run-time filters and controllers: sized at construction, allocation-free and panic-free `step`.
 //!
 //! State handling is uniform: `reset()` sets the state to zero (the filter's
 //! output for zero input history), `reset_to(x)` sets it to the steady state
@@ -18,6 +18,7 @@ mod pi;
 mod repetitive;
 mod sos;
 mod state_space;
+mod walking_controller;
 
 pub use actuator::{LegActuator, WaveformTable};
 pub use delay::DelayLine;
@@ -28,6 +29,7 @@ pub use pi::Pi;
 pub use repetitive::{MAX_ORDER, RcState, RcTrip, RepetitiveController};
 pub use sos::{Biquad, Sos};
 pub use state_space::StateSpace;
+pub use walking_controller::{ControlOutput, Repetition, StepError, WalkingPiezoController};
 
 /// Rejects empty or non-finite coefficient sets with a message naming `what`.
 pub(crate) fn check_coefficients(what: &'static str, c: &[f64]) -> Result<(), FilterError> {

@@ -19,7 +19,10 @@ impl core::fmt::Display for RcTrip {
                 f,
                 "memory-loop signal {value_nm:.1} nm exceeded its bound {bound_nm:.1} nm: the learning diverges, RC faded out and reset"
             ),
-            RcTrip::NonFinite => write!(f, "memory-loop signal became non-finite: RC switched off and reset"),
+            RcTrip::NonFinite => write!(
+                f,
+                "memory-loop signal became non-finite: RC switched off and reset"
+            ),
         }
     }
 }
@@ -29,7 +32,9 @@ impl core::fmt::Display for RcTrip {
 pub enum RcState {
     Active,
     /// Fading out after a trip; `remaining` samples until off.
-    FadingOut { remaining: usize },
+    FadingOut {
+        remaining: usize,
+    },
     /// Off after a trip, state reset; [`RepetitiveController::rearm`] restarts it.
     Off,
 }
@@ -80,18 +85,27 @@ impl RepetitiveController {
         bound_nm: f64,
         fade_samples: usize,
     ) -> Result<Self, FilterError> {
-        let invalid = |reason: String| FilterError::Invalid { what: "repetitive controller", reason };
+        let invalid = |reason: String| FilterError::Invalid {
+            what: "repetitive controller",
+            reason,
+        };
         let q = Fir::new(q_taps)?;
         let q_delay_samples = q
             .linear_phase_delay_samples()
             .filter(|d| d.fract() == 0.0)
-            .ok_or_else(|| invalid("Q must be linear phase with an odd tap count (whole-sample delay)".into()))?
-            as usize;
-        if weights.is_empty() || weights.len() > MAX_ORDER || weights.iter().any(|w| !w.is_finite()) {
-            return Err(invalid(format!("W needs 1 to {MAX_ORDER} finite weights, got {weights:?}")));
+            .ok_or_else(|| {
+                invalid("Q must be linear phase with an odd tap count (whole-sample delay)".into())
+            })? as usize;
+        if weights.is_empty() || weights.len() > MAX_ORDER || weights.iter().any(|w| !w.is_finite())
+        {
+            return Err(invalid(format!(
+                "W needs 1 to {MAX_ORDER} finite weights, got {weights:?}"
+            )));
         }
         if !(bound_nm.is_finite() && bound_nm > 0.0) {
-            return Err(invalid(format!("memory bound {bound_nm} nm must be finite and > 0")));
+            return Err(invalid(format!(
+                "memory bound {bound_nm} nm must be finite and > 0"
+            )));
         }
         if max_delay_samples <= preview_samples + q_delay_samples {
             return Err(invalid(format!(
@@ -189,8 +203,13 @@ impl RepetitiveController {
         }
         match self.state {
             RcState::Active if a.abs() > self.bound_nm => {
-                self.trip = Some(RcTrip::MemoryBound { value_nm: a.abs(), bound_nm: self.bound_nm });
-                self.state = RcState::FadingOut { remaining: self.fade_samples };
+                self.trip = Some(RcTrip::MemoryBound {
+                    value_nm: a.abs(),
+                    bound_nm: self.bound_nm,
+                });
+                self.state = RcState::FadingOut {
+                    remaining: self.fade_samples,
+                };
                 self.fade(loop_out)
             }
             RcState::Active => loop_out,
@@ -200,13 +219,17 @@ impl RepetitiveController {
     }
 
     fn fade(&mut self, loop_out: f64) -> f64 {
-        let RcState::FadingOut { remaining } = self.state else { return 0.0 };
+        let RcState::FadingOut { remaining } = self.state else {
+            return 0.0;
+        };
         if remaining == 0 {
             self.reset();
             self.state = RcState::Off;
             return 0.0;
         }
-        self.state = RcState::FadingOut { remaining: remaining - 1 };
+        self.state = RcState::FadingOut {
+            remaining: remaining - 1,
+        };
         loop_out * remaining as f64 / (self.fade_samples as f64 + 1.0)
     }
 
@@ -223,7 +246,17 @@ mod tests {
     use crate::rt::Biquad;
 
     fn identity_sos() -> Sos {
-        Sos::new(1.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }]).unwrap()
+        Sos::new(
+            1.0,
+            vec![Biquad {
+                b0: 1.0,
+                b1: 0.0,
+                b2: 0.0,
+                a1: 0.0,
+                a2: 0.0,
+            }],
+        )
+        .unwrap()
     }
 
     fn rc(weights: &[f64], bound: f64) -> RepetitiveController {
@@ -240,7 +273,10 @@ mod tests {
         for _ in 0..(3 * n) {
             w = m.step(1.0, Some(n));
         }
-        assert_eq!(w, 2.0, "after three periods the output holds two periods of learning");
+        assert_eq!(
+            w, 2.0,
+            "after three periods the output holds two periods of learning"
+        );
     }
 
     #[test]
@@ -291,7 +327,11 @@ mod tests {
         let even_q = RepetitiveController::new(identity_sos(), 0, &[0.5, 0.5], &[1.0], 100, 1.0, 1);
         assert!(even_q.is_err());
         assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[], 100, 1.0, 1).is_err());
-        assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[1.0], 100, f64::NAN, 1).is_err());
-        assert!(RepetitiveController::new(identity_sos(), 60, &[1.0; 81], &[1.0], 100, 1.0, 1).is_err());
+        assert!(
+            RepetitiveController::new(identity_sos(), 0, &[1.0], &[1.0], 100, f64::NAN, 1).is_err()
+        );
+        assert!(
+            RepetitiveController::new(identity_sos(), 60, &[1.0; 81], &[1.0], 100, 1.0, 1).is_err()
+        );
     }
 }

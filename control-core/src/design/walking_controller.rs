@@ -1,0 +1,254 @@
+//! Builds the run-time walking-piezo controller (feedback + RC variant +
+//! actuator) from a DVRC design, and checks it before it may run.
+
+use serde::{Deserialize, Serialize};
+
+use super::error::positive;
+use super::{CriterionReport, DelayRange, DesignError, DvrcDesign, DvrcDesignParams};
+use crate::rt::{
+    DelayEstimator, LegActuator, Repetition, RepetitiveController, WalkingPiezoController,
+    WaveformTable,
+};
+
+/// Which repetitive controller runs on top of the feedback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// Feedback only.
+    None,
+    /// Standard RC, fixed N (eq. (1)).
+    Rc,
+    /// High-order RC with fixed N and the configured W (paper: order 2, W = (2, −1)).
+    Horc,
+    /// Delay-varying RC, N(α) on line.
+    Dvrc,
+}
+
+impl ControllerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::None => "none",
+            ControllerKind::Rc => "rc",
+            ControllerKind::Horc => "horc",
+            ControllerKind::Dvrc => "dvrc",
+        }
+    }
+}
+
+/// The leg waveform and the limits of the drive.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorParams {
+    pub offset_v: f64,
+    pub amplitude_v: f64,
+    pub table_points: usize,
+    pub min_v: f64,
+    pub max_v: f64,
+    /// Limit of |u|, the commanded leg frequency (anti-windup limit of K).
+    pub max_leg_frequency_hz: f64,
+}
+
+impl Default for ActuatorParams {
+    fn default() -> Self {
+        Self {
+            offset_v: 24.0,
+            amplitude_v: 20.0,
+            table_points: 1024,
+            min_v: 0.0,
+            max_v: 48.0,
+            max_leg_frequency_hz: 1000.0,
+        }
+    }
+}
+
+/// The repetitive controller's memory loop and its supervisor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RepetitiveParams {
+    /// Repetitive period P_α of the leg angle.
+    pub period_rad: f64,
+    /// Worst-case `M − m` over the velocity range (paper: 180).
+    pub delay_variation_samples: usize,
+    /// Explicit `[m, M]`; when absent, `M − m = delay_variation_samples`
+    /// centred on the nominal N of the commanded velocity.
+    pub delay_min_samples: Option<usize>,
+    pub delay_max_samples: Option<usize>,
+    /// W of high-order RC (paper: (2, −1)).
+    pub high_order_weights: Vec<f64>,
+    /// Supervisor bound on the memory-loop signal.
+    pub memory_bound_nm: f64,
+    /// Fade-out time after a trip.
+    pub fade_out_s: f64,
+}
+
+impl Default for RepetitiveParams {
+    fn default() -> Self {
+        Self {
+            period_rad: 2.0 * std::f64::consts::PI,
+            delay_variation_samples: 180,
+            delay_min_samples: None,
+            delay_max_samples: None,
+            high_order_weights: vec![2.0, -1.0],
+            memory_bound_nm: 2000.0,
+            fade_out_s: 0.1,
+        }
+    }
+}
+
+/// What was built, for reports.
+#[derive(Debug, Clone)]
+pub struct ControllerPlan {
+    pub kind: ControllerKind,
+    /// `P_α K0 / (|v| Ts)`: samples per leg period at the commanded velocity.
+    pub nominal_delay_samples: usize,
+    /// The delay range the memory loop is designed for (`[N, N]` for fixed N).
+    pub delay_range: Option<DelayRange>,
+    /// The stability check that admitted the controller.
+    pub criterion: Option<CriterionReport>,
+}
+
+/// Builds and checks the controller for a ramp at `velocity_nm_s`.
+///
+/// Stability gates, all on the designed T, L and Q: DVRC needs criterion (8)
+/// for its `[m, M]`; standard RC needs criterion (4) (`|Q(1 − TLz^{l_d})| < 1`);
+/// high-order RC needs `Σ|wᵢ| · |Q(1 − TLz^{l_d})| < 1`, a sufficient small-gain
+/// form of its condition. A failed gate is an error naming the figures.
+pub fn build_walking_controller(
+    params: &DvrcDesignParams,
+    design: &DvrcDesign,
+    actuator: &ActuatorParams,
+    kind: ControllerKind,
+    velocity_nm_s: f64,
+) -> Result<(WalkingPiezoController, ControllerPlan), DesignError> {
+    let fs = params.sample_rate_hz;
+    let rep = &params.repetitive;
+    positive("repetitive.period_rad", rep.period_rad)?;
+    if !(velocity_nm_s.is_finite() && velocity_nm_s != 0.0) {
+        return Err(DesignError::param(
+            "velocity",
+            format!("{velocity_nm_s} nm/s must be finite and non-zero"),
+        ));
+    }
+    let k0 = params.plant.travel_per_rad_nm();
+    let nominal = (rep.period_rad * k0 / (velocity_nm_s.abs() / fs)).round() as usize;
+    let direction = velocity_nm_s.signum();
+
+    let feedback = params.feedback.runtime(fs)?.with_output_limits(
+        -actuator.max_leg_frequency_hz,
+        actuator.max_leg_frequency_hz,
+    )?;
+    let table = WaveformTable::sinusoidal(
+        actuator.offset_v,
+        actuator.amplitude_v,
+        actuator.table_points,
+        (actuator.min_v, actuator.max_v),
+    )?;
+    let legs = LegActuator::new(table, 1.0 / fs)?;
+    let fade = (positive("repetitive.fade_out_s", rep.fade_out_s)? * fs).round() as usize;
+    let new_rc = |weights: &[f64], max_delay: usize| {
+        RepetitiveController::new(
+            design.learning.filter.to_sos()?,
+            design.learning.preview_samples,
+            &design.q_taps,
+            weights,
+            max_delay,
+            rep.memory_bound_nm,
+            fade,
+        )
+        .map_err(DesignError::from)
+    };
+    let gate = |range: DelayRange, gain: f64| -> Result<CriterionReport, DesignError> {
+        let mut report = design.criterion.evaluate(Some(&design.q_taps), range)?;
+        report.peak *= gain;
+        report.peak_db += 20.0 * gain.log10();
+        report.margin_db = report.bound_db - report.peak_db;
+        report.holds = report.peak < report.bound;
+        if report.holds {
+            Ok(report)
+        } else {
+            Err(DesignError::CriterionViolated {
+                range: format!("[{}, {}]", range.min_samples, range.max_samples),
+                peak_db: report.peak_db,
+                peak_hz: report.peak_hz,
+                bound_db: report.bound_db,
+            })
+        }
+    };
+
+    let (repetition, range, criterion) = match kind {
+        ControllerKind::None => (Repetition::None, None, None),
+        ControllerKind::Rc | ControllerKind::Horc => {
+            let weights: &[f64] = if kind == ControllerKind::Rc {
+                &[1.0]
+            } else {
+                &rep.high_order_weights
+            };
+            let range = DelayRange::new(nominal, nominal)?;
+            let report = gate(range, weights.iter().map(|w| w.abs()).sum())?;
+            let rc = new_rc(weights, nominal)?;
+            check_min_delay(&rc, nominal)?;
+            (
+                Repetition::Fixed {
+                    rc,
+                    delay_samples: nominal,
+                },
+                Some(range),
+                Some(report),
+            )
+        }
+        ControllerKind::Dvrc => {
+            let half = rep.delay_variation_samples / 2;
+            let range = match (rep.delay_min_samples, rep.delay_max_samples) {
+                (Some(m), Some(big_m)) => DelayRange::new(m, big_m)?,
+                (None, None) => {
+                    let m = nominal.saturating_sub(half);
+                    DelayRange::new(m, m + rep.delay_variation_samples)?
+                }
+                _ => {
+                    return Err(DesignError::param(
+                        "repetitive.delay_min_samples/delay_max_samples",
+                        "give both or neither",
+                    ));
+                }
+            };
+            let report = gate(range, 1.0)?;
+            let rc = new_rc(&[1.0], range.max_samples)?;
+            check_min_delay(&rc, range.min_samples)?;
+            let estimator =
+                DelayEstimator::new(rep.period_rad, range.min_samples, range.max_samples)?;
+            (
+                Repetition::Varying {
+                    rc,
+                    estimator,
+                    direction,
+                },
+                Some(range),
+                Some(report),
+            )
+        }
+    };
+    let mut controller = WalkingPiezoController::new(feedback, repetition, legs);
+    controller.preset_leg_frequency(velocity_nm_s / (rep.period_rad * k0));
+    Ok((
+        controller,
+        ControllerPlan {
+            kind,
+            nominal_delay_samples: nominal,
+            delay_range: range,
+            criterion,
+        },
+    ))
+}
+
+fn check_min_delay(rc: &RepetitiveController, n: usize) -> Result<(), DesignError> {
+    if n < rc.min_delay_samples() {
+        return Err(DesignError::param(
+            "delay range",
+            format!(
+                "N = {n} is below l_d + q_d + 1 = {}: the memory loop cannot realise it",
+                rc.min_delay_samples()
+            ),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,131 @@
+use super::{DelayEstimate, DelayEstimator, LegActuator, Pi, RepetitiveController};
+use hal::DAC_CHANNELS;
+
+/// How the repetitive controller gets its delay N, if there is one.
+#[derive(Debug, Clone)]
+pub enum Repetition {
+    /// Feedback only.
+    None,
+    /// Fixed N: standard RC (W = 1) or high-order RC (W = 2 − z^{−N}).
+    Fixed {
+        rc: RepetitiveController,
+        delay_samples: usize,
+    },
+    /// DVRC: N(α_k) estimated on line from the leg angle; `direction` (±1)
+    /// makes the repetitive variable `direction·α` increasing for either
+    /// direction of motion (footnote 1 of the paper).
+    Varying {
+        rc: RepetitiveController,
+        estimator: DelayEstimator,
+        direction: f64,
+    },
+}
+
+/// Everything one control step produced, for the HAL and for telemetry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    pub e_nm: f64,
+    /// Output of the repetitive controller, added to the error before K.
+    pub w_nm: f64,
+    /// Leg frequency commanded.
+    pub u_hz: f64,
+    pub alpha_rad: f64,
+    /// The memory-loop delay used this sample.
+    pub delay: Option<DelayEstimate>,
+    pub volts: [f64; DAC_CHANNELS],
+}
+
+/// A control step refused its input; the controller's state is unchanged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepError {
+    /// The reference or the measurement was NaN or infinite.
+    NonFiniteInput { r_nm: f64, y_nm: f64 },
+}
+
+impl core::fmt::Display for StepError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            StepError::NonFiniteInput { r_nm, y_nm } => {
+                write!(
+                    f,
+                    "non-finite input: reference {r_nm} nm, measurement {y_nm} nm"
+                )
+            }
+        }
+    }
+}
+
+/// The walking-piezo control law of Fig. 1: `u = K(e + M(e))`, then the
+/// leg actuator turns the leg frequency u into α and four volts.
+#[derive(Debug, Clone)]
+pub struct WalkingPiezoController {
+    feedback: Pi,
+    repetition: Repetition,
+    actuator: LegActuator,
+}
+
+impl WalkingPiezoController {
+    pub fn new(feedback: Pi, repetition: Repetition, actuator: LegActuator) -> Self {
+        Self {
+            feedback,
+            repetition,
+            actuator,
+        }
+    }
+
+    pub fn repetition(&self) -> &Repetition {
+        &self.repetition
+    }
+
+    pub fn repetitive_controller(&self) -> Option<&RepetitiveController> {
+        match &self.repetition {
+            Repetition::None => None,
+            Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => Some(rc),
+        }
+    }
+
+    pub fn actuator(&self) -> &LegActuator {
+        &self.actuator
+    }
+
+    /// Presets the feedback integrator so that the first output is `u_hz`
+    /// (bumpless start at a known leg frequency, e.g. a ramp's feed-forward).
+    pub fn preset_leg_frequency(&mut self, u_hz: f64) {
+        self.feedback.reset_to_output(u_hz);
+    }
+
+    /// One sample. O(taps), no allocation, no panic.
+    #[inline]
+    pub fn step(&mut self, r_nm: f64, y_nm: f64) -> Result<ControlOutput, StepError> {
+        if !(r_nm.is_finite() && y_nm.is_finite()) {
+            return Err(StepError::NonFiniteInput { r_nm, y_nm });
+        }
+        let e = r_nm - y_nm;
+        let alpha = self.actuator.alpha_rad();
+        let (w, delay) = match &mut self.repetition {
+            Repetition::None => (0.0, None),
+            Repetition::Fixed { rc, delay_samples } => (
+                rc.step(e, Some(*delay_samples)),
+                Some(DelayEstimate::InRange(*delay_samples)),
+            ),
+            Repetition::Varying {
+                rc,
+                estimator,
+                direction,
+            } => {
+                let d = estimator.update(*direction * alpha);
+                (rc.step(e, d.samples()), Some(d))
+            }
+        };
+        let u = self.feedback.step(e + w);
+        let volts = self.actuator.step(u);
+        Ok(ControlOutput {
+            e_nm: e,
+            w_nm: w,
+            u_hz: u,
+            alpha_rad: self.actuator.alpha_rad(),
+            delay,
+            volts,
+        })
+    }
+}

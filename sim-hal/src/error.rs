@@ -1,0 +1,20 @@
+use hal::ErrorKind;
+
+/// A simulated device's error: its HAL kind and what caused it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimError {
+    pub kind: ErrorKind,
+    pub what: &'static str,
+}
+
+impl hal::Error for SimError {
+    fn kind(&self) -> ErrorKind {
+        self.kind
+    }
+}
+
+impl core::fmt::Display for SimError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{} ({})", self.what, self.kind.as_str())
+    }
+}
