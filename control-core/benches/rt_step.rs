@@ -15,9 +15,7 @@ const STEPS: usize = 2_000_000;
 const REPEATS: usize = 7;
 
 fn bench(name: &str, mut step: impl FnMut(f64) -> f64) {
-    let inputs: Vec<f64> = (0..4096)
-        .map(|k| ((k * 7919) % 4096) as f64 / 4096.0 - 0.5)
-        .collect();
+    let inputs: Vec<f64> = (0..4096).map(|k| ((k * 7919) % 4096) as f64 / 4096.0 - 0.5).collect();
     let mut best = f64::INFINITY;
     for _ in 0..REPEATS {
         let start = Instant::now();
@@ -32,10 +30,7 @@ fn bench(name: &str, mut step: impl FnMut(f64) -> f64) {
 }
 
 fn main() {
-    let params = DvrcDesignParams {
-        criterion_grid_points: 2001,
-        ..DvrcDesignParams::default()
-    };
+    let params = DvrcDesignParams { criterion_grid_points: 2001, ..DvrcDesignParams::default() };
     let design = DvrcDesign::new(&params).expect("paper design");
 
     let mut fir = Fir::new(&design.q_taps).expect("Q taps");
@@ -52,19 +47,8 @@ fn main() {
     bench("DelayLine, 2020 samples", |x| delay.step(x));
 
     let n = 9;
-    let a = DMatrix::from_fn(n, n, |i, j| {
-        if i == j {
-            0.5
-        } else {
-            0.01 * (i as f64 - j as f64)
-        }
-    });
-    let mut ss = StateSpace::new(
-        &a,
-        &DVector::from_element(n, 1.0),
-        &DVector::from_element(n, 0.1),
-        0.0,
-    )
-    .expect("state space");
+    let a = DMatrix::from_fn(n, n, |i, j| if i == j { 0.5 } else { 0.01 * (i as f64 - j as f64) });
+    let mut ss =
+        StateSpace::new(&a, &DVector::from_element(n, 1.0), &DVector::from_element(n, 0.1), 0.0).expect("state space");
     bench("StateSpace, 9 states", |x| ss.step(x));
 }

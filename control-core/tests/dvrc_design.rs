@@ -1,42 +1,26 @@
 //! The DVRC design of the walking-piezo paper, reproduced from the printed model.
 
 use control_core::C64;
-use control_core::design::{
-    DelayRange, DesignError, DvrcDesign, DvrcDesignParams, WalkingPiezoPlant,
-};
+use control_core::design::{DelayRange, DesignError, DvrcDesign, DvrcDesignParams, WalkingPiezoPlant};
 
 fn paper_params() -> DvrcDesignParams {
-    DvrcDesignParams {
-        criterion_grid_points: 20_001,
-        ..DvrcDesignParams::default()
-    }
+    DvrcDesignParams { criterion_grid_points: 20_001, ..DvrcDesignParams::default() }
 }
 
 #[test]
 fn plant_gain_is_1252_nm_per_radian() {
     // NOTES.md: the mechanics' DC gain is ≈1252 nm of travel per rad of α.
     let p = WalkingPiezoPlant::default();
-    assert!(
-        (p.travel_per_rad_nm() - 1252.0).abs() < 1.0,
-        "{}",
-        p.travel_per_rad_nm()
-    );
+    assert!((p.travel_per_rad_nm() - 1252.0).abs() < 1.0, "{}", p.travel_per_rad_nm());
     // The discrete model, times (1 − z⁻¹)/(2π·Ts) to remove the integrator, has the same DC gain.
     let g = p.discrete(4000.0).unwrap();
     let f = 0.01;
     let ts = 1.0 / 4000.0;
-    let integrator = 2.0 * std::f64::consts::PI * ts
-        / (1.0 - C64::from_polar(1.0, -2.0 * std::f64::consts::PI * f * ts));
+    let integrator =
+        2.0 * std::f64::consts::PI * ts / (1.0 - C64::from_polar(1.0, -2.0 * std::f64::consts::PI * f * ts));
     let mech = g.eval_hz(f) / integrator;
-    assert!(
-        (mech.norm() - p.travel_per_rad_nm()).abs() / p.travel_per_rad_nm() < 1e-3,
-        "{mech}"
-    );
-    assert_eq!(
-        g.delay_samples(),
-        4,
-        "ZOH adds one sample, the I/O delay three"
-    );
+    assert!((mech.norm() - p.travel_per_rad_nm()).abs() / p.travel_per_rad_nm() < 1e-3, "{mech}");
+    assert_eq!(g.delay_samples(), 4, "ZOH adds one sample, the I/O delay three");
 }
 
 #[test]
@@ -53,23 +37,12 @@ fn plant_discretisation_matches_continuous_response() {
 #[test]
 fn paper_design_meets_criterion_with_q_and_fails_without() {
     let d = DvrcDesign::new(&paper_params()).unwrap();
-    assert!(
-        (d.with_q.bound_db - (-22.6)).abs() < 0.05,
-        "bound {}",
-        d.with_q.bound_db
-    );
-    assert!(
-        d.with_q.holds,
-        "with Q: peak {} dB at {} Hz",
-        d.with_q.peak_db, d.with_q.peak_hz
-    );
+    assert!((d.with_q.bound_db - (-22.6)).abs() < 0.05, "bound {}", d.with_q.bound_db);
+    assert!(d.with_q.holds, "with Q: peak {} dB at {} Hz", d.with_q.peak_db, d.with_q.peak_hz);
     assert!(d.with_q.margin_db > 0.0);
     assert!(!d.without_q.holds);
     let f = d.without_q.first_violation_hz.unwrap();
-    assert!(
-        f > 100.0 && f < 2000.0,
-        "without Q the criterion must fail at high frequency, failed at {f} Hz"
-    );
+    assert!(f > 100.0 && f < 2000.0, "without Q the criterion must fail at high frequency, failed at {f} Hz");
     assert_eq!(d.q_delay_samples, 50);
     println!(
         "ld {} | T bw {:?} Hz, peak {:.2} dB at {:.1} Hz | without Q fails above {f:.1} Hz | with Q peak {:.2} dB, margin {:.2} dB",
@@ -85,20 +58,11 @@ fn paper_design_meets_criterion_with_q_and_fails_without() {
 #[test]
 fn t_l_preview_is_real_and_one_at_dc() {
     let d = DvrcDesign::new(&paper_params()).unwrap();
-    let (t, l, ld) = (
-        &d.closed_loop.t,
-        &d.learning.filter,
-        d.learning.preview_samples,
-    );
-    assert!(
-        (t.dc_gain() - 1.0).abs() < 1e-9,
-        "integral action makes T(1) = 1"
-    );
+    let (t, l, ld) = (&d.closed_loop.t, &d.learning.filter, d.learning.preview_samples);
+    assert!((t.dc_gain() - 1.0).abs() < 1e-9, "integral action makes T(1) = 1");
     let ts = t.ts_s();
     for f in [0.0, 5.0, 50.0, 220.0, 527.0, 624.0, 1000.0, 1999.0] {
-        let v = t.eval_hz(f)
-            * l.eval_hz(f)
-            * C64::from_polar(1.0, 2.0 * std::f64::consts::PI * f * ts * ld as f64);
+        let v = t.eval_hz(f) * l.eval_hz(f) * C64::from_polar(1.0, 2.0 * std::f64::consts::PI * f * ts * ld as f64);
         assert!(v.im.abs() < 1e-6, "{f} Hz: {v}");
         if f == 0.0 {
             assert!((v.re - 1.0).abs() < 1e-9, "DC: {v}");
@@ -118,10 +82,7 @@ fn closed_loop_bandwidth_is_near_paper() {
 fn bad_design_inputs_give_clear_errors() {
     let mut p = paper_params();
     p.q_filter.taps = 100;
-    assert!(matches!(
-        DvrcDesign::new(&p),
-        Err(DesignError::InvalidParameter { name: "taps", .. })
-    ));
+    assert!(matches!(DvrcDesign::new(&p), Err(DesignError::InvalidParameter { name: "taps", .. })));
     let mut p = paper_params();
     p.q_filter.cutoff_hz = 2000.0;
     assert!(DvrcDesign::new(&p).is_err());
@@ -130,10 +91,7 @@ fn bad_design_inputs_give_clear_errors() {
     assert!(DvrcDesign::new(&p).is_err());
     let mut p = paper_params();
     p.feedback.k = 1.0; // far too much gain for this plant: unstable loop
-    assert!(matches!(
-        DvrcDesign::new(&p),
-        Err(DesignError::Unstable { .. })
-    ));
+    assert!(matches!(DvrcDesign::new(&p), Err(DesignError::Unstable { .. })));
     let mut p = paper_params();
     p.sample_rate_hz = -1.0;
     assert!(DvrcDesign::new(&p).is_err());

@@ -5,19 +5,16 @@
 use std::path::{Path, PathBuf};
 
 use control_core::design::{
-    ActuatorParams, DvrcDesignParams, PiParams, QFilterParams, RepetitiveParams, WalkingPiezoPlant,
-    ZpetcOptions,
+    ActuatorParams, DvrcDesignParams, PiParams, QFilterParams, RepetitiveParams, WalkingPiezoPlant, ZpetcOptions,
 };
 use serde::Deserialize;
+use sim_hal::WalkingPiezoSimParams;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum ConfigError {
     #[error("cannot read config {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("config {path} is invalid: {message}")]
     Parse { path: PathBuf, message: String },
 }
@@ -33,6 +30,8 @@ pub struct Config {
     pub q_filter: QFilterParams,
     pub repetitive: RepetitiveParams,
     pub actuator: ActuatorParams,
+    /// The simulated stage (`--hal sim`, `piezoctl simulate`).
+    pub sim: WalkingPiezoSimParams,
     pub design: DesignConfig,
 }
 
@@ -44,9 +43,7 @@ pub struct LoopConfig {
 
 impl Default for LoopConfig {
     fn default() -> Self {
-        Self {
-            sample_rate_hz: 4000.0,
-        }
+        Self { sample_rate_hz: 4000.0 }
     }
 }
 
@@ -59,9 +56,7 @@ pub struct RepetitiveConfig {
 
 impl Default for RepetitiveConfig {
     fn default() -> Self {
-        Self {
-            delay_variation_samples: 180,
-        }
+        Self { delay_variation_samples: 180 }
     }
 }
 
@@ -74,22 +69,14 @@ pub struct DesignConfig {
 
 impl Default for DesignConfig {
     fn default() -> Self {
-        Self {
-            criterion_grid_points: 20_001,
-        }
+        Self { criterion_grid_points: 20_001 }
     }
 }
 
 impl Config {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        Self::parse(&text).map_err(|message| ConfigError::Parse {
-            path: path.to_owned(),
-            message,
-        })
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
+        Self::parse(&text).map_err(|message| ConfigError::Parse { path: path.to_owned(), message })
     }
 
     pub fn parse(text: &str) -> Result<Self, String> {

@@ -101,11 +101,7 @@ impl fmt::Display for DesignSummary {
             self.with_q_peak_db,
             self.with_q_peak_hz,
             self.with_q_margin_db,
-            if self.criterion_holds {
-                "HOLDS"
-            } else {
-                "FAILS — DVRC is not guaranteed stable"
-            }
+            if self.criterion_holds { "HOLDS" } else { "FAILS — DVRC is not guaranteed stable" }
         )
     }
 }

@@ -4,3 +4,5 @@
 pub mod config;
 pub mod design_report;
 pub mod plot;
+pub mod sim_report;
+pub mod simulate;

@@ -59,7 +59,7 @@ impl Default for WalkingPiezoSimParams {
             gain_variation: 0.006,
             gain_variation_wavelength_um: 100.0,
             disturbance_harmonics: vec![2, 3, 4, 5, 6],
-            disturbance_amplitude_nm: 100.0,
+            disturbance_amplitude_nm: 64.0,
             housing_coupling: 0.5,
             io_delay_samples: 3,
             dac_min_v: 0.0,
@@ -102,14 +102,22 @@ pub struct WalkingPiezoSim {
 impl WalkingPiezoSim {
     pub fn new(p: &WalkingPiezoSimParams, sample_rate_hz: f64) -> Result<Self, DesignError> {
         let check = |name: &'static str, v: f64, ok: bool| {
-            if v.is_finite() && ok { Ok(()) } else { Err(DesignError::InvalidParameter { name, reason: format!("{v} is out of range") }) }
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(DesignError::InvalidParameter { name, reason: format!("{v} is out of range") })
+            }
         };
         check("sim.encoder_resolution_nm", p.encoder_resolution_nm, p.encoder_resolution_nm > 0.0)?;
         check("sim.capacitive_resolution_nm", p.capacitive_resolution_nm, p.capacitive_resolution_nm > 0.0)?;
         check("sim.encoder_noise_nm", p.encoder_noise_nm, p.encoder_noise_nm >= 0.0)?;
         check("sim.capacitive_noise_nm", p.capacitive_noise_nm, p.capacitive_noise_nm >= 0.0)?;
         check("sim.gain_variation", p.gain_variation, p.gain_variation.abs() < 0.5)?;
-        check("sim.gain_variation_wavelength_um", p.gain_variation_wavelength_um, p.gain_variation_wavelength_um > 0.0)?;
+        check(
+            "sim.gain_variation_wavelength_um",
+            p.gain_variation_wavelength_um,
+            p.gain_variation_wavelength_um > 0.0,
+        )?;
         check("sim.disturbance_amplitude_nm", p.disturbance_amplitude_nm, true)?;
         check("sim.housing_coupling", p.housing_coupling, true)?;
         check("sim.dac_min_v", p.dac_min_v, p.dac_min_v < p.dac_max_v)?;
@@ -125,12 +133,9 @@ impl WalkingPiezoSim {
         let h = zoh(&p.plant.mechanics_unit_dc()?, 1.0 / sample_rate_hz, 0)?;
         let advanced = DiscreteTf::new(h.num().coeffs()[1..].to_vec(), h.den().coeffs().to_vec(), h.ts_s())?;
         let mut rng = Rng::new(p.seed);
-        let harmonics = p
-            .disturbance_harmonics
-            .iter()
-            .map(|&h| (h as f64, 2.0 * std::f64::consts::PI * rng.uniform()))
-            .collect();
-        Ok(Self {
+        let harmonics =
+            p.disturbance_harmonics.iter().map(|&h| (h as f64, 2.0 * std::f64::consts::PI * rng.uniform())).collect();
+        let mut sim = Self {
             k0_nm_per_rad: p.plant.travel_per_rad_nm(),
             gain_variation: p.gain_variation,
             wavenumber_per_nm: 2.0 * std::f64::consts::PI / (p.gain_variation_wavelength_um * 1e3),
@@ -155,7 +160,13 @@ impl WalkingPiezoSim {
             latched_counts: 0,
             latched_capacitive_nm: 0.0,
             samples: 0,
-        })
+        };
+        // The stage starts at rest where the legs stand: mechanics settled
+        // on the drive at α = 0 (d_r(0) is not zero in general).
+        let rest = sim.disturbance_nm(0.0);
+        sim.mechanics.reset_to(rest);
+        sim.stage_nm = rest;
+        Ok(sim)
     }
 
     /// True stage position (not available to a controller; for tests and plots).
@@ -205,8 +216,8 @@ impl CycleIo for WalkingPiezoSim {
     fn begin_cycle(&mut self) -> Result<(), SimError> {
         let noisy = self.stage_nm + self.encoder_noise_nm * self.rng.normal();
         self.latched_counts = (noisy / self.encoder_resolution_nm).round() as i64;
-        let housing = self.housing_coupling * self.disturbance_nm(self.alpha_rad)
-            + self.capacitive_noise_nm * self.rng.normal();
+        let housing =
+            self.housing_coupling * self.disturbance_nm(self.alpha_rad) + self.capacitive_noise_nm * self.rng.normal();
         self.latched_capacitive_nm = Self::quantise(housing, self.capacitive_resolution_nm);
         Ok(())
     }

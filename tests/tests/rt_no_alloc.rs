@@ -26,10 +26,7 @@ fn allocation_counter_sees_allocations() {
 
 #[test]
 fn run_time_types_do_not_allocate_per_step() {
-    let params = DvrcDesignParams {
-        criterion_grid_points: 2001,
-        ..DvrcDesignParams::default()
-    };
+    let params = DvrcDesignParams { criterion_grid_points: 2001, ..DvrcDesignParams::default() };
     let design = DvrcDesign::new(&params).unwrap();
     let mut set = RtSet {
         fir: Fir::new(&design.q_taps).unwrap(),
@@ -48,10 +45,7 @@ fn run_time_types_do_not_allocate_per_step() {
     set.run(10_000);
     let (acc, allocs) = count_allocations(|| set.run(STEPS));
     assert!(acc.is_finite());
-    assert_eq!(
-        allocs, 0,
-        "run-time filters allocated {allocs} times in {STEPS} steps"
-    );
+    assert_eq!(allocs, 0, "run-time filters allocated {allocs} times in {STEPS} steps");
 }
 
 struct RtSet {

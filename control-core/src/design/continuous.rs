@@ -12,24 +12,17 @@ impl ContinuousTf {
     /// Rejects empty, non-finite, zero-denominator and improper models.
     pub fn new(num: Vec<f64>, den: Vec<f64>) -> Result<Self, DesignError> {
         if num.is_empty() || den.is_empty() {
-            return Err(DesignError::InvalidModel(
-                "numerator and denominator need coefficients".into(),
-            ));
+            return Err(DesignError::InvalidModel("numerator and denominator need coefficients".into()));
         }
         let (num, den) = (Poly::new(num), Poly::new(den));
         if !num.is_finite() || !den.is_finite() {
-            return Err(DesignError::InvalidModel(
-                "coefficients must be finite".into(),
-            ));
+            return Err(DesignError::InvalidModel("coefficients must be finite".into()));
         }
         if den.is_zero() {
             return Err(DesignError::InvalidModel("denominator is zero".into()));
         }
         if num.degree() > den.degree() && !num.is_zero() {
-            return Err(DesignError::Improper {
-                num_degree: num.degree(),
-                den_degree: den.degree(),
-            });
+            return Err(DesignError::Improper { num_degree: num.degree(), den_degree: den.degree() });
         }
         Ok(Self { num, den })
     }

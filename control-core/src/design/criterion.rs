@@ -14,15 +14,9 @@ pub struct DelayRange {
 impl DelayRange {
     pub fn new(min_samples: usize, max_samples: usize) -> Result<Self, DesignError> {
         if max_samples < min_samples {
-            return Err(DesignError::param(
-                "delay range",
-                format!("M = {max_samples} is below m = {min_samples}"),
-            ));
+            return Err(DesignError::param("delay range", format!("M = {max_samples} is below m = {min_samples}")));
         }
-        Ok(Self {
-            min_samples,
-            max_samples,
-        })
+        Ok(Self { min_samples, max_samples })
     }
 
     /// `1/√(M − m + 1)`: the ℓ₂ gain bound of the varying delay (Theorem 3).
@@ -61,12 +55,7 @@ pub struct CriterionReport {
 
 impl CriterionGrid {
     /// `T` must be stable (condition (a): the poles of S̄ are those of T).
-    pub fn new(
-        t: &DiscreteTf,
-        l: &DiscreteTf,
-        preview_samples: usize,
-        points: usize,
-    ) -> Result<Self, DesignError> {
+    pub fn new(t: &DiscreteTf, l: &DiscreteTf, preview_samples: usize, points: usize) -> Result<Self, DesignError> {
         t.same_rate(l)?;
         t.check_stable("closed loop T (condition (a) of criterion (8))")?;
         let ts_s = t.ts_s();
@@ -74,26 +63,14 @@ impl CriterionGrid {
         let one_minus_tl = freqs_hz
             .iter()
             .map(|&f| {
-                let lead = C64::from_polar(
-                    1.0,
-                    2.0 * std::f64::consts::PI * f * ts_s * preview_samples as f64,
-                );
+                let lead = C64::from_polar(1.0, 2.0 * std::f64::consts::PI * f * ts_s * preview_samples as f64);
                 C64::new(1.0, 0.0) - t.eval_hz(f) * l.eval_hz(f) * lead
             })
             .collect::<Vec<_>>();
-        if one_minus_tl
-            .iter()
-            .any(|v| !(v.re.is_finite() && v.im.is_finite()))
-        {
-            return Err(DesignError::Numerical(
-                "T·L is not finite on the unit circle".into(),
-            ));
+        if one_minus_tl.iter().any(|v| !(v.re.is_finite() && v.im.is_finite())) {
+            return Err(DesignError::Numerical("T·L is not finite on the unit circle".into()));
         }
-        Ok(Self {
-            freqs_hz,
-            ts_s,
-            one_minus_tl,
-        })
+        Ok(Self { freqs_hz, ts_s, one_minus_tl })
     }
 
     pub fn freqs_hz(&self) -> &[f64] {
@@ -101,11 +78,7 @@ impl CriterionGrid {
     }
 
     /// Criterion (8) for the FIR `q_taps` (`None`: without Q, i.e. Q = 1).
-    pub fn evaluate(
-        &self,
-        q_taps: Option<&[f64]>,
-        range: DelayRange,
-    ) -> Result<CriterionReport, DesignError> {
+    pub fn evaluate(&self, q_taps: Option<&[f64]>, range: DelayRange) -> Result<CriterionReport, DesignError> {
         if let Some(q) = q_taps {
             if q.is_empty() || q.iter().any(|v| !v.is_finite()) {
                 return Err(DesignError::param("Q taps", "must be non-empty and finite"));
@@ -117,13 +90,9 @@ impl CriterionGrid {
             .iter()
             .zip(&self.one_minus_tl)
             .map(|(&f, v)| {
-                let qv = q.as_ref().map_or(1.0, |q| {
-                    q.eval(C64::from_polar(
-                        1.0,
-                        -2.0 * std::f64::consts::PI * f * self.ts_s,
-                    ))
-                    .norm()
-                });
+                let qv = q
+                    .as_ref()
+                    .map_or(1.0, |q| q.eval(C64::from_polar(1.0, -2.0 * std::f64::consts::PI * f * self.ts_s)).norm());
                 qv * v.norm()
             })
             .collect();
@@ -166,9 +135,7 @@ mod tests {
         let t = DiscreteTf::new(vec![0.0, 0.5], vec![1.0, -0.5], ts).unwrap();
         let l = DiscreteTf::new(vec![1.0, -0.5], vec![0.5], ts).unwrap();
         let grid = CriterionGrid::new(&t, &l, 1, 501).unwrap();
-        let rep = grid
-            .evaluate(None, DelayRange::new(0, 10_000).unwrap())
-            .unwrap();
+        let rep = grid.evaluate(None, DelayRange::new(0, 10_000).unwrap()).unwrap();
         assert!(rep.holds && rep.peak < 1e-12 && rep.first_violation_hz.is_none());
     }
 

@@ -21,14 +21,10 @@ impl DiscreteTf {
     pub fn new(num: Vec<f64>, den: Vec<f64>, ts_s: f64) -> Result<Self, DesignError> {
         super::error::positive("sample time ts_s", ts_s)?;
         if num.is_empty() || den.is_empty() {
-            return Err(DesignError::InvalidModel(
-                "numerator and denominator need coefficients".into(),
-            ));
+            return Err(DesignError::InvalidModel("numerator and denominator need coefficients".into()));
         }
         if num.iter().chain(&den).any(|c| !c.is_finite()) {
-            return Err(DesignError::InvalidModel(
-                "coefficients must be finite".into(),
-            ));
+            return Err(DesignError::InvalidModel("coefficients must be finite".into()));
         }
         let lead = den.iter().take_while(|&&c| c == 0.0).count();
         if lead == den.len() {
@@ -43,17 +39,9 @@ impl DiscreteTf {
         }
         let a0 = den[lead];
         let den: Vec<f64> = den[lead..].iter().map(|c| c / a0).collect();
-        let num: Vec<f64> = num
-            .iter()
-            .skip(lead.min(num.len()))
-            .map(|c| c / a0)
-            .collect();
+        let num: Vec<f64> = num.iter().skip(lead.min(num.len())).map(|c| c / a0).collect();
         let num = if num.is_empty() { vec![0.0] } else { num };
-        Ok(Self {
-            num: Poly::new(num),
-            den: Poly::new(den),
-            ts_s,
-        })
+        Ok(Self { num: Poly::new(num), den: Poly::new(den), ts_s })
     }
 
     pub(crate) fn from_polys(num: &Poly, den: &Poly, ts_s: f64) -> Result<Self, DesignError> {
@@ -109,16 +97,11 @@ impl DiscreteTf {
 
     /// `Ok` when every pole lies strictly inside the unit circle.
     pub fn check_stable(&self, what: &'static str) -> Result<(), DesignError> {
-        let worst = self
-            .poles()?
-            .into_iter()
-            .max_by(|a, b| a.norm().total_cmp(&b.norm()));
+        let worst = self.poles()?.into_iter().max_by(|a, b| a.norm().total_cmp(&b.norm()));
         match worst {
-            Some(p) if p.norm() >= 1.0 - 1e-12 => Err(DesignError::Unstable {
-                what,
-                pole: format!("{p:.6}"),
-                radius: p.norm(),
-            }),
+            Some(p) if p.norm() >= 1.0 - 1e-12 => {
+                Err(DesignError::Unstable { what, pole: format!("{p:.6}"), radius: p.norm() })
+            }
             _ => Ok(()),
         }
     }
@@ -126,20 +109,12 @@ impl DiscreteTf {
     /// Series connection `self · other`.
     pub fn series(&self, other: &DiscreteTf) -> Result<DiscreteTf, DesignError> {
         self.same_rate(other)?;
-        Self::from_polys(
-            &self.num.mul(&other.num),
-            &self.den.mul(&other.den),
-            self.ts_s,
-        )
+        Self::from_polys(&self.num.mul(&other.num), &self.den.mul(&other.den), self.ts_s)
     }
 
     /// `z^{−d} · self`.
     pub fn delayed(&self, d: usize) -> DiscreteTf {
-        Self {
-            num: self.num.shift(d),
-            den: self.den.clone(),
-            ts_s: self.ts_s,
-        }
+        Self { num: self.num.shift(d), den: self.den.clone(), ts_s: self.ts_s }
     }
 
     pub(crate) fn same_rate(&self, other: &DiscreteTf) -> Result<(), DesignError> {
@@ -166,24 +141,15 @@ impl DiscreteTf {
         pole_factors.sort_by(|a, b| max_radius(b).total_cmp(&max_radius(a)));
         let mut sections = Vec::new();
         for poles in &pole_factors {
-            let nearest = (0..zero_factors.len()).min_by(|&i, &j| {
-                distance(&zero_factors[i], poles).total_cmp(&distance(&zero_factors[j], poles))
-            });
-            let zeros = nearest
-                .map(|i| zero_factors.swap_remove(i))
-                .unwrap_or_default();
+            let nearest = (0..zero_factors.len())
+                .min_by(|&i, &j| distance(&zero_factors[i], poles).total_cmp(&distance(&zero_factors[j], poles)));
+            let zeros = nearest.map(|i| zero_factors.swap_remove(i)).unwrap_or_default();
             sections.push(biquad(&zeros, poles)?);
         }
         for zeros in &zero_factors {
             sections.push(biquad(zeros, &[])?);
         }
-        let pure_delay = |b1, b2| Biquad {
-            b0: 0.0,
-            b1,
-            b2,
-            a1: 0.0,
-            a2: 0.0,
-        };
+        let pure_delay = |b1, b2| Biquad { b0: 0.0, b1, b2, a1: 0.0, a2: 0.0 };
         sections.extend(std::iter::repeat_n(pure_delay(0.0, 1.0), d / 2));
         if !d.is_multiple_of(2) {
             sections.push(pure_delay(1.0, 0.0));
@@ -224,13 +190,7 @@ fn biquad(zeros: &[C64], poles: &[C64]) -> Result<Biquad, DesignError> {
     };
     let b = quad(zeros)?;
     let a = quad(poles)?;
-    Ok(Biquad {
-        b0: b[0],
-        b1: b[1],
-        b2: b[2],
-        a1: a[1],
-        a2: a[2],
-    })
+    Ok(Biquad { b0: b[0], b1: b[1], b2: b[2], a1: a[1], a2: a[2] })
 }
 
 #[cfg(test)]
@@ -259,14 +219,10 @@ mod tests {
     #[test]
     fn sos_realisation_matches_transfer_function() {
         let ts = 1e-3;
-        let num = Poly::from_reciprocal_roots(&[
-            C64::new(0.9, 0.3),
-            C64::new(0.9, -0.3),
-            C64::new(-3.0, 0.0),
-        ])
-        .unwrap()
-        .shift(2)
-        .scale(0.7);
+        let num = Poly::from_reciprocal_roots(&[C64::new(0.9, 0.3), C64::new(0.9, -0.3), C64::new(-3.0, 0.0)])
+            .unwrap()
+            .shift(2)
+            .scale(0.7);
         let den = Poly::from_reciprocal_roots(&[
             C64::new(0.95, 0.2),
             C64::new(0.95, -0.2),
@@ -297,9 +253,6 @@ mod tests {
     #[test]
     fn stability_check_names_the_pole() {
         let tf = DiscreteTf::new(vec![1.0], vec![1.0, -1.5], 1e-3).unwrap();
-        assert!(matches!(
-            tf.check_stable("test"),
-            Err(DesignError::Unstable { .. })
-        ));
+        assert!(matches!(tf.check_stable("test"), Err(DesignError::Unstable { .. })));
     }
 }

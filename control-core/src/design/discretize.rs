@@ -22,9 +22,7 @@ pub fn zoh(g: &ContinuousTf, ts_s: f64, delay_samples: usize) -> Result<Discrete
     let w0 = frequency_scale(den);
     // G(ω₀σ): divide coefficient i by d_n·ω₀^{n−i} to make the σ-denominator monic.
     let scaled = |c: &[f64]| -> Vec<f64> {
-        (0..=n)
-            .map(|i| c.get(i).copied().unwrap_or(0.0) / (den[n] * w0.powi((n - i) as i32)))
-            .collect()
+        (0..=n).map(|i| c.get(i).copied().unwrap_or(0.0) / (den[n] * w0.powi((n - i) as i32))).collect()
     };
     let (sn, sd) = (scaled(num), scaled(den));
     let d_through = sn[n];
@@ -41,9 +39,7 @@ pub fn zoh(g: &ContinuousTf, ts_s: f64, delay_samples: usize) -> Result<Discrete
     m[(n - 1, n)] = w0 * ts_s;
     let phi = m.exp();
     if phi.iter().any(|v| !v.is_finite()) {
-        return Err(DesignError::Numerical(
-            "matrix exponential overflowed".into(),
-        ));
+        return Err(DesignError::Numerical("matrix exponential overflowed".into()));
     }
     let ad = phi.view((0, 0), (n, n)).into_owned();
     let bd = phi.view((0, n), (n, 1)).into_owned();
@@ -57,21 +53,14 @@ pub fn zoh(g: &ContinuousTf, ts_s: f64, delay_samples: usize) -> Result<Discrete
 /// Tustin (bilinear) discretisation `s = c·(1 − z⁻¹)/(1 + z⁻¹)` with
 /// `c = 2/Ts`, or with `c = ω_p / tan(ω_p Ts/2)` when `prewarp_hz` is given
 /// (the response is then exact at that frequency).
-pub fn tustin(
-    g: &ContinuousTf,
-    ts_s: f64,
-    prewarp_hz: Option<f64>,
-) -> Result<DiscreteTf, DesignError> {
+pub fn tustin(g: &ContinuousTf, ts_s: f64, prewarp_hz: Option<f64>) -> Result<DiscreteTf, DesignError> {
     positive("sample time ts_s", ts_s)?;
     let c = match prewarp_hz {
         None => 2.0 / ts_s,
         Some(f) => {
             positive("prewarp frequency", f)?;
             if f >= 0.5 / ts_s {
-                return Err(DesignError::param(
-                    "prewarp frequency",
-                    format!("{f} Hz is not below Nyquist"),
-                ));
+                return Err(DesignError::param("prewarp frequency", format!("{f} Hz is not below Nyquist")));
             }
             let w = 2.0 * std::f64::consts::PI * f;
             w / (w * ts_s / 2.0).tan()
@@ -80,14 +69,10 @@ pub fn tustin(
     let n = g.den().degree();
     // Σ pᵢ cⁱ (1 − z⁻¹)ⁱ (1 + z⁻¹)ⁿ⁻ⁱ
     let map = |p: &Poly| {
-        p.coeffs()
-            .iter()
-            .enumerate()
-            .fold(Poly::new(vec![0.0]), |acc, (i, &pi)| {
-                let term =
-                    Poly::binomial_power(1.0, -1.0, i).mul(&Poly::binomial_power(1.0, 1.0, n - i));
-                acc.add(&term.scale(pi * c.powi(i as i32)))
-            })
+        p.coeffs().iter().enumerate().fold(Poly::new(vec![0.0]), |acc, (i, &pi)| {
+            let term = Poly::binomial_power(1.0, -1.0, i).mul(&Poly::binomial_power(1.0, 1.0, n - i));
+            acc.add(&term.scale(pi * c.powi(i as i32)))
+        })
     };
     DiscreteTf::from_polys(&map(g.num()), &map(g.den()), ts_s)
 }
@@ -108,9 +93,7 @@ fn frequency_scale(den: &[f64]) -> f64 {
 fn char_poly_z_inv(x: &DMatrix<f64>) -> Result<Poly, DesignError> {
     let eig: Vec<C64> = x.complex_eigenvalues().iter().copied().collect();
     if eig.iter().any(|l| !(l.re.is_finite() && l.im.is_finite())) {
-        return Err(DesignError::Numerical(
-            "eigenvalues did not converge".into(),
-        ));
+        return Err(DesignError::Numerical("eigenvalues did not converge".into()));
     }
     Poly::from_reciprocal_roots(&eig)
 }
@@ -136,12 +119,7 @@ mod tests {
     fn zoh_integrator_and_extra_delay() {
         // 1/s → Ts z⁻¹/(1 − z⁻¹), then ·z⁻³
         let ts = 2.5e-4;
-        let gd = zoh(
-            &ContinuousTf::new(vec![1.0], vec![0.0, 1.0]).unwrap(),
-            ts,
-            3,
-        )
-        .unwrap();
+        let gd = zoh(&ContinuousTf::new(vec![1.0], vec![0.0, 1.0]).unwrap(), ts, 3).unwrap();
         assert_eq!(gd.delay_samples(), 4);
         assert!((gd.num().coeffs()[4] - ts).abs() < 1e-15);
         assert!((gd.den().coeffs()[1] + 1.0).abs() < 1e-12);
@@ -156,10 +134,7 @@ mod tests {
         let gd = zoh(&g, 5e-5, 0).unwrap();
         for f in [1.0, 50.0, 200.0] {
             let (c, d) = (g.eval_hz(f), gd.eval_hz(f));
-            assert!(
-                (c.norm() - d.norm()).abs() / c.norm() < 1e-3,
-                "at {f} Hz: {c} vs {d}"
-            );
+            assert!((c.norm() - d.norm()).abs() / c.norm() < 1e-3, "at {f} Hz: {c} vs {d}");
         }
         assert!((gd.dc_gain() - 1.0).abs() < 1e-9);
     }

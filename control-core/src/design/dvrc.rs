@@ -6,9 +6,9 @@ use serde::{Deserialize, Serialize};
 
 use super::error::positive;
 use super::{
-    ClosedLoop, ContinuousTf, CriterionGrid, CriterionReport, DelayRange, DesignError, DiscreteTf,
-    Peak, RepetitiveParams, Window, Zpetc, ZpetcOptions, Zpk, bandwidth_hz, feedback, log_grid,
-    lowpass_fir, peak, tustin, zoh, zpetc,
+    ClosedLoop, ContinuousTf, CriterionGrid, CriterionReport, DelayRange, DesignError, DiscreteTf, Peak,
+    RepetitiveParams, Window, Zpetc, ZpetcOptions, Zpk, bandwidth_hz, feedback, log_grid, lowpass_fir, peak, tustin,
+    zoh, zpetc,
 };
 use crate::C64;
 use crate::rt::{FilterError, Pi};
@@ -48,10 +48,7 @@ impl Default for WalkingPiezoPlant {
 impl WalkingPiezoPlant {
     fn validate(&self) -> Result<(), DesignError> {
         if !(self.c.is_finite() && self.c != 0.0) {
-            return Err(DesignError::param(
-                "plant.c",
-                format!("{} must be finite and non-zero", self.c),
-            ));
+            return Err(DesignError::param("plant.c", format!("{} must be finite and non-zero", self.c)));
         }
         positive("plant.f_p1_hz", self.f_p1_hz)?;
         positive("plant.f_z1_hz", self.f_z1_hz)?;
@@ -91,11 +88,7 @@ impl WalkingPiezoPlant {
     }
 
     pub fn discrete(&self, sample_rate_hz: f64) -> Result<DiscreteTf, DesignError> {
-        zoh(
-            &self.continuous()?,
-            1.0 / positive("sample_rate_hz", sample_rate_hz)?,
-            self.io_delay_samples,
-        )
+        zoh(&self.continuous()?, 1.0 / positive("sample_rate_hz", sample_rate_hz)?, self.io_delay_samples)
     }
 
     /// Static stage travel per radian of leg angle α: the mechanics' DC gain.
@@ -116,10 +109,7 @@ pub struct PiParams {
 
 impl Default for PiParams {
     fn default() -> Self {
-        Self {
-            k: 2.8e-3,
-            f_zc_hz: 5.0,
-        }
+        Self { k: 2.8e-3, f_zc_hz: 5.0 }
     }
 }
 
@@ -148,11 +138,7 @@ pub struct QFilterParams {
 
 impl Default for QFilterParams {
     fn default() -> Self {
-        Self {
-            taps: 101,
-            cutoff_hz: 220.0,
-            window: Window::Hamming,
-        }
+        Self { taps: 101, cutoff_hz: 220.0, window: Window::Hamming }
     }
 }
 
@@ -221,12 +207,8 @@ impl DvrcDesign {
         let closed_loop = feedback(&plant, &controller)?;
         let learning = zpetc(&closed_loop.t, p.learning)?;
         let q_taps = p.q_filter.design(fs)?;
-        let criterion = CriterionGrid::new(
-            &closed_loop.t,
-            &learning.filter,
-            learning.preview_samples,
-            p.criterion_grid_points,
-        )?;
+        let criterion =
+            CriterionGrid::new(&closed_loop.t, &learning.filter, learning.preview_samples, p.criterion_grid_points)?;
         let range = DelayRange::new(0, p.repetitive.delay_variation_samples)?;
         let with_q = criterion.evaluate(Some(&q_taps), range)?;
         let without_q = criterion.evaluate(None, range)?;

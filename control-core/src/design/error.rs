@@ -9,28 +9,14 @@ pub enum DesignError {
     InvalidParameter { name: &'static str, reason: String },
     #[error("invalid model: {0}")]
     InvalidModel(String),
-    #[error(
-        "improper model: numerator degree {num_degree} exceeds denominator degree {den_degree}"
-    )]
-    Improper {
-        num_degree: usize,
-        den_degree: usize,
-    },
+    #[error("improper model: numerator degree {num_degree} exceeds denominator degree {den_degree}")]
+    Improper { num_degree: usize, den_degree: usize },
     #[error("{what} is unstable: pole at {pole} with |z| = {radius:.6} ≥ 1")]
-    Unstable {
-        what: &'static str,
-        pole: String,
-        radius: f64,
-    },
+    Unstable { what: &'static str, pole: String, radius: f64 },
     #[error(
         "stability criterion violated for delay range {range}: peak {peak_db:.2} dB at {peak_hz:.1} Hz exceeds the bound {bound_db:.2} dB"
     )]
-    CriterionViolated {
-        range: String,
-        peak_db: f64,
-        peak_hz: f64,
-        bound_db: f64,
-    },
+    CriterionViolated { range: String, peak_db: f64, peak_hz: f64, bound_db: f64 },
     #[error("numerical failure: {0}")]
     Numerical(String),
     #[error(transparent)]
@@ -39,21 +25,11 @@ pub enum DesignError {
 
 impl DesignError {
     pub(crate) fn param(name: &'static str, reason: impl Into<String>) -> Self {
-        Self::InvalidParameter {
-            name,
-            reason: reason.into(),
-        }
+        Self::InvalidParameter { name, reason: reason.into() }
     }
 }
 
 /// Checks that `x` is finite and strictly positive.
 pub(crate) fn positive(name: &'static str, x: f64) -> Result<f64, DesignError> {
-    if x.is_finite() && x > 0.0 {
-        Ok(x)
-    } else {
-        Err(DesignError::param(
-            name,
-            format!("{x} must be finite and > 0"),
-        ))
-    }
+    if x.is_finite() && x > 0.0 { Ok(x) } else { Err(DesignError::param(name, format!("{x} must be finite and > 0"))) }
 }

@@ -47,30 +47,19 @@ impl Window {
 /// `taps` must be odd so the group delay `q_d = (taps − 1)/2` is a whole
 /// number of samples and the memory loop of repetitive control stays
 /// sample-aligned (an even count gives a half-sample delay).
-pub fn lowpass_fir(
-    taps: usize,
-    cutoff_hz: f64,
-    fs_hz: f64,
-    window: Window,
-) -> Result<Vec<f64>, DesignError> {
+pub fn lowpass_fir(taps: usize, cutoff_hz: f64, fs_hz: f64, window: Window) -> Result<Vec<f64>, DesignError> {
     positive("sample rate", fs_hz)?;
     positive("cut-off frequency", cutoff_hz)?;
     if taps.is_multiple_of(2) {
         return Err(DesignError::param(
             "taps",
-            format!(
-                "{taps} is even: the group delay would be a half sample; use an odd count such as {}",
-                taps + 1
-            ),
+            format!("{taps} is even: the group delay would be a half sample; use an odd count such as {}", taps + 1),
         ));
     }
     if cutoff_hz >= fs_hz / 2.0 {
         return Err(DesignError::param(
             "cut-off frequency",
-            format!(
-                "{cutoff_hz} Hz is not below the Nyquist frequency {} Hz",
-                fs_hz / 2.0
-            ),
+            format!("{cutoff_hz} Hz is not below the Nyquist frequency {} Hz", fs_hz / 2.0),
         ));
     }
     let fc = cutoff_hz / fs_hz; // cycles per sample
@@ -116,9 +105,10 @@ mod tests {
         let h = lowpass_fir(101, 220.0, fs, Window::Hamming).unwrap();
         let mag = |f: f64| {
             let w = 2.0 * std::f64::consts::PI * f / fs;
-            let (re, im) = h.iter().enumerate().fold((0.0, 0.0), |(r, i), (n, v)| {
-                (r + v * (w * n as f64).cos(), i - v * (w * n as f64).sin())
-            });
+            let (re, im) = h
+                .iter()
+                .enumerate()
+                .fold((0.0, 0.0), |(r, i), (n, v)| (r + v * (w * n as f64).cos(), i - v * (w * n as f64).sin()));
             (re * re + im * im).sqrt()
         };
         assert!((mag(220.0) - 0.5).abs() < 0.02, "{}", mag(220.0));

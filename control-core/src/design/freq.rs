@@ -4,17 +4,13 @@ use super::{DesignError, DiscreteTf};
 pub fn log_grid(f_lo_hz: f64, f_hi_hz: f64, n: usize) -> Result<Vec<f64>, DesignError> {
     check_grid(f_lo_hz, f_hi_hz, n, true)?;
     let (a, b) = (f_lo_hz.ln(), f_hi_hz.ln());
-    Ok((0..n)
-        .map(|i| (a + (b - a) * i as f64 / (n - 1) as f64).exp())
-        .collect())
+    Ok((0..n).map(|i| (a + (b - a) * i as f64 / (n - 1) as f64).exp()).collect())
 }
 
 /// `n` frequencies spaced linearly from `f_lo_hz` to `f_hi_hz` inclusive.
 pub fn lin_grid(f_lo_hz: f64, f_hi_hz: f64, n: usize) -> Result<Vec<f64>, DesignError> {
     check_grid(f_lo_hz, f_hi_hz, n, false)?;
-    Ok((0..n)
-        .map(|i| f_lo_hz + (f_hi_hz - f_lo_hz) * i as f64 / (n - 1) as f64)
-        .collect())
+    Ok((0..n).map(|i| f_lo_hz + (f_hi_hz - f_lo_hz) * i as f64 / (n - 1) as f64).collect())
 }
 
 fn check_grid(lo: f64, hi: f64, n: usize, log: bool) -> Result<(), DesignError> {
@@ -23,10 +19,7 @@ fn check_grid(lo: f64, hi: f64, n: usize, log: bool) -> Result<(), DesignError> 
     }
     let lo_ok = if log { lo > 0.0 } else { lo >= 0.0 };
     if !(lo.is_finite() && hi.is_finite() && lo_ok && hi > lo) {
-        return Err(DesignError::param(
-            "grid range",
-            format!("[{lo}, {hi}] Hz is not a valid range"),
-        ));
+        return Err(DesignError::param("grid range", format!("[{lo}, {hi}] Hz is not a valid range")));
     }
     Ok(())
 }
@@ -49,10 +42,7 @@ pub fn feedback(g: &DiscreteTf, k: &DiscreteTf) -> Result<ClosedLoop, DesignErro
     let ts = g.ts_s();
     let s = DiscreteTf::from_polys(&ol_den, &cl_den, ts)?;
     s.check_stable("closed loop S = 1/(1 + GK)")?;
-    Ok(ClosedLoop {
-        t: DiscreteTf::from_polys(&ol_num, &cl_den, ts)?,
-        s,
-    })
+    Ok(ClosedLoop { t: DiscreteTf::from_polys(&ol_num, &cl_den, ts)?, s })
 }
 
 /// Largest magnitude on a grid and where it occurs.
@@ -71,17 +61,8 @@ impl Peak {
 pub fn peak(tf: &DiscreteTf, freqs_hz: &[f64]) -> Peak {
     freqs_hz
         .iter()
-        .map(|&f| Peak {
-            magnitude: tf.eval_hz(f).norm(),
-            f_hz: f,
-        })
-        .fold(
-            Peak {
-                magnitude: 0.0,
-                f_hz: 0.0,
-            },
-            |a, b| if b.magnitude > a.magnitude { b } else { a },
-        )
+        .map(|&f| Peak { magnitude: tf.eval_hz(f).norm(), f_hz: f })
+        .fold(Peak { magnitude: 0.0, f_hz: 0.0 }, |a, b| if b.magnitude > a.magnitude { b } else { a })
 }
 
 /// First frequency (interpolated) at which `|tf|` falls below `1/√2` of its
@@ -134,9 +115,6 @@ mod tests {
         let ts = 1e-3;
         let g = DiscreteTf::new(vec![0.0, 0.0, 0.0, 1.0], vec![1.0, -1.0], ts).unwrap();
         let k = DiscreteTf::gain(5.0, ts).unwrap();
-        assert!(matches!(
-            feedback(&g, &k),
-            Err(DesignError::Unstable { .. })
-        ));
+        assert!(matches!(feedback(&g, &k), Err(DesignError::Unstable { .. })));
     }
 }

@@ -40,10 +40,7 @@ impl Poly {
 
     /// Horner evaluation at a complex point.
     pub fn eval(&self, x: C64) -> C64 {
-        self.coeffs
-            .iter()
-            .rev()
-            .fold(C64::new(0.0, 0.0), |acc, &c| acc * x + c)
+        self.coeffs.iter().rev().fold(C64::new(0.0, 0.0), |acc, &c| acc * x + c)
     }
 
     pub fn mul(&self, other: &Poly) -> Poly {
@@ -86,14 +83,10 @@ impl Poly {
     /// Roots, as eigenvalues of the companion matrix.
     pub fn roots(&self) -> Result<Vec<C64>, DesignError> {
         if !self.is_finite() {
-            return Err(DesignError::Numerical(
-                "polynomial has non-finite coefficients".into(),
-            ));
+            return Err(DesignError::Numerical("polynomial has non-finite coefficients".into()));
         }
         if self.is_zero() {
-            return Err(DesignError::Numerical(
-                "the zero polynomial has no defined roots".into(),
-            ));
+            return Err(DesignError::Numerical("the zero polynomial has no defined roots".into()));
         }
         let zeros_at_origin = self.coeffs.iter().take_while(|&&c| c == 0.0).count();
         let rest = &self.coeffs[zeros_at_origin..];
@@ -114,9 +107,7 @@ impl Poly {
         });
         let eig = companion.complex_eigenvalues();
         if eig.iter().any(|r| !(r.re.is_finite() && r.im.is_finite())) {
-            return Err(DesignError::Numerical(
-                "root finding did not converge".into(),
-            ));
+            return Err(DesignError::Numerical("root finding did not converge".into()));
         }
         roots.extend(eig.iter().copied());
         Ok(roots)
@@ -144,11 +135,7 @@ impl Poly {
     /// Reversal as a polynomial of formal degree `n`: `xⁿ·p(1/x)`, keeping
     /// the low-order zeros that [`reversed`](Self::reversed) would lose.
     pub(crate) fn reversed_to_degree(&self, n: usize) -> Poly {
-        Poly::new(
-            (0..=n)
-                .map(|i| self.coeffs.get(n - i).copied().unwrap_or(0.0))
-                .collect(),
-        )
+        Poly::new((0..=n).map(|i| self.coeffs.get(n - i).copied().unwrap_or(0.0)).collect())
     }
 }
 
@@ -167,16 +154,13 @@ fn real_part(c: Vec<C64>) -> Result<Poly, DesignError> {
 /// two. Each factor is given by its roots (one or two).
 pub(crate) fn real_factors(roots: &[C64]) -> Result<Vec<Vec<C64>>, DesignError> {
     let tol = |r: &C64| 1e-7 * r.norm().max(1.0);
-    let (mut complex, mut real): (Vec<C64>, Vec<C64>) =
-        roots.iter().partition(|r| r.im.abs() > tol(r));
+    let (mut complex, mut real): (Vec<C64>, Vec<C64>) = roots.iter().partition(|r| r.im.abs() > tol(r));
     real.sort_by(|a, b| b.re.abs().total_cmp(&a.re.abs()));
     let mut factors = Vec::new();
     complex.retain(|r| r.im > 0.0);
     let negatives = roots.iter().filter(|r| r.im < -tol(r)).count();
     if negatives != complex.len() {
-        return Err(DesignError::Numerical(
-            "complex roots without conjugate partner".into(),
-        ));
+        return Err(DesignError::Numerical("complex roots without conjugate partner".into()));
     }
     for r in complex {
         factors.push(vec![r, r.conj()]);
@@ -193,12 +177,7 @@ mod tests {
 
     #[test]
     fn roots_round_trip() {
-        let roots = [
-            C64::new(-0.5, 0.3),
-            C64::new(-0.5, -0.3),
-            C64::new(2.0, 0.0),
-            C64::new(0.0, 0.0),
-        ];
+        let roots = [C64::new(-0.5, 0.3), C64::new(-0.5, -0.3), C64::new(2.0, 0.0), C64::new(0.0, 0.0)];
         let p = Poly::from_roots(&roots).unwrap();
         let mut found = p.roots().unwrap();
         found.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));

@@ -44,7 +44,7 @@ pub fn welch_psd(x: &[f64], fs_hz: f64, segment_len: usize) -> Result<(Vec<f64>,
     let scale = 1.0 / (fs_hz * window_power * segments as f64);
     for (i, p) in psd.iter_mut().enumerate() {
         // One-sided: double all bins but DC and (for even n) Nyquist.
-        let one_sided = if i == 0 || (n % 2 == 0 && i == bins - 1) { 1.0 } else { 2.0 };
+        let one_sided = if i == 0 || (n.is_multiple_of(2) && i == bins - 1) { 1.0 } else { 2.0 };
         *p *= scale * one_sided;
     }
     let freqs = (0..bins).map(|i| i as f64 * fs_hz / n as f64).collect();
@@ -58,7 +58,8 @@ mod tests {
     #[test]
     fn sine_power_lands_at_its_frequency_and_integrates_to_variance() {
         let fs = 4000.0;
-        let x: Vec<f64> = (0..40_000).map(|k| 3.0 * (2.0 * std::f64::consts::PI * 250.0 * k as f64 / fs).sin()).collect();
+        let x: Vec<f64> =
+            (0..40_000).map(|k| 3.0 * (2.0 * std::f64::consts::PI * 250.0 * k as f64 / fs).sin()).collect();
         let (f, p) = welch_psd(&x, fs, 4000).unwrap();
         let (i_max, _) = p.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap();
         assert!((f[i_max] - 250.0).abs() < 1.0);

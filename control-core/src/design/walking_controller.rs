@@ -6,8 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::error::positive;
 use super::{CriterionReport, DelayRange, DesignError, DvrcDesign, DvrcDesignParams};
 use crate::rt::{
-    DelayEstimator, LegActuator, Repetition, RepetitiveController, WalkingPiezoController,
-    WaveformTable,
+    DelayEstimator, DelaySmoother, LegActuator, Repetition, RepetitiveController, WalkingPiezoController, WaveformTable,
 };
 
 /// Which repetitive controller runs on top of the feedback.
@@ -75,6 +74,9 @@ pub struct RepetitiveParams {
     pub delay_max_samples: Option<usize>,
     /// W of high-order RC (paper: (2, −1)).
     pub high_order_weights: Vec<f64>,
+    /// Bandwidth of the tracking filter on N(α) (0: use the raw N of
+    /// eqs. (6)–(7), as the paper). See `rt::DelaySmoother` for why.
+    pub delay_smoothing_hz: f64,
     /// Supervisor bound on the memory-loop signal.
     pub memory_bound_nm: f64,
     /// Fade-out time after a trip.
@@ -89,6 +91,7 @@ impl Default for RepetitiveParams {
             delay_min_samples: None,
             delay_max_samples: None,
             high_order_weights: vec![2.0, -1.0],
+            delay_smoothing_hz: 0.5,
             memory_bound_nm: 2000.0,
             fade_out_s: 0.1,
         }
@@ -124,19 +127,16 @@ pub fn build_walking_controller(
     let rep = &params.repetitive;
     positive("repetitive.period_rad", rep.period_rad)?;
     if !(velocity_nm_s.is_finite() && velocity_nm_s != 0.0) {
-        return Err(DesignError::param(
-            "velocity",
-            format!("{velocity_nm_s} nm/s must be finite and non-zero"),
-        ));
+        return Err(DesignError::param("velocity", format!("{velocity_nm_s} nm/s must be finite and non-zero")));
     }
     let k0 = params.plant.travel_per_rad_nm();
     let nominal = (rep.period_rad * k0 / (velocity_nm_s.abs() / fs)).round() as usize;
     let direction = velocity_nm_s.signum();
 
-    let feedback = params.feedback.runtime(fs)?.with_output_limits(
-        -actuator.max_leg_frequency_hz,
-        actuator.max_leg_frequency_hz,
-    )?;
+    let feedback = params
+        .feedback
+        .runtime(fs)?
+        .with_output_limits(-actuator.max_leg_frequency_hz, actuator.max_leg_frequency_hz)?;
     let table = WaveformTable::sinusoidal(
         actuator.offset_v,
         actuator.amplitude_v,
@@ -178,23 +178,12 @@ pub fn build_walking_controller(
     let (repetition, range, criterion) = match kind {
         ControllerKind::None => (Repetition::None, None, None),
         ControllerKind::Rc | ControllerKind::Horc => {
-            let weights: &[f64] = if kind == ControllerKind::Rc {
-                &[1.0]
-            } else {
-                &rep.high_order_weights
-            };
+            let weights: &[f64] = if kind == ControllerKind::Rc { &[1.0] } else { &rep.high_order_weights };
             let range = DelayRange::new(nominal, nominal)?;
             let report = gate(range, weights.iter().map(|w| w.abs()).sum())?;
             let rc = new_rc(weights, nominal)?;
             check_min_delay(&rc, nominal)?;
-            (
-                Repetition::Fixed {
-                    rc,
-                    delay_samples: nominal,
-                },
-                Some(range),
-                Some(report),
-            )
+            (Repetition::Fixed { rc, delay_samples: nominal }, Some(range), Some(report))
         }
         ControllerKind::Dvrc => {
             let half = rep.delay_variation_samples / 2;
@@ -214,40 +203,24 @@ pub fn build_walking_controller(
             let report = gate(range, 1.0)?;
             let rc = new_rc(&[1.0], range.max_samples)?;
             check_min_delay(&rc, range.min_samples)?;
-            let estimator =
-                DelayEstimator::new(rep.period_rad, range.min_samples, range.max_samples)?;
-            (
-                Repetition::Varying {
-                    rc,
-                    estimator,
-                    direction,
-                },
-                Some(range),
-                Some(report),
-            )
+            let estimator = DelayEstimator::new(rep.period_rad, range.min_samples, range.max_samples)?;
+            let smoother = match rep.delay_smoothing_hz {
+                0.0 => None,
+                f => Some(DelaySmoother::new(f, fs)?),
+            };
+            (Repetition::Varying { rc, estimator, smoother, direction }, Some(range), Some(report))
         }
     };
     let mut controller = WalkingPiezoController::new(feedback, repetition, legs);
     controller.preset_leg_frequency(velocity_nm_s / (rep.period_rad * k0));
-    Ok((
-        controller,
-        ControllerPlan {
-            kind,
-            nominal_delay_samples: nominal,
-            delay_range: range,
-            criterion,
-        },
-    ))
+    Ok((controller, ControllerPlan { kind, nominal_delay_samples: nominal, delay_range: range, criterion }))
 }
 
 fn check_min_delay(rc: &RepetitiveController, n: usize) -> Result<(), DesignError> {
     if n < rc.min_delay_samples() {
         return Err(DesignError::param(
             "delay range",
-            format!(
-                "N = {n} is below l_d + q_d + 1 = {}: the memory loop cannot realise it",
-                rc.min_delay_samples()
-            ),
+            format!("N = {n} is below l_d + q_d + 1 = {}: the memory loop cannot realise it", rc.min_delay_samples()),
         ));
     }
     Ok(())

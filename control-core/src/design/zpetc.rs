@@ -16,9 +16,7 @@ pub struct ZpetcOptions {
 
 impl Default for ZpetcOptions {
     fn default() -> Self {
-        Self {
-            min_zero_damping: 0.0,
-        }
+        Self { min_zero_damping: 0.0 }
     }
 }
 
@@ -42,31 +40,22 @@ pub struct Zpetc {
 /// real and non-negative on the unit circle and 1 at DC.
 pub fn zpetc(t: &DiscreteTf, options: ZpetcOptions) -> Result<Zpetc, DesignError> {
     if !(options.min_zero_damping.is_finite() && (0.0..1.0).contains(&options.min_zero_damping)) {
-        return Err(DesignError::param(
-            "min_zero_damping",
-            format!("{} must lie in [0, 1)", options.min_zero_damping),
-        ));
+        return Err(DesignError::param("min_zero_damping", format!("{} must lie in [0, 1)", options.min_zero_damping)));
     }
     t.check_stable("T (ZPETC needs a stable system to invert)")?;
     if t.num().is_zero() {
-        return Err(DesignError::InvalidModel(
-            "T is identically zero: nothing to invert".into(),
-        ));
+        return Err(DesignError::InvalidModel("T is identically zero: nothing to invert".into()));
     }
     let ts = t.ts_s();
     let d = t.delay_samples();
     let lead = t.num().coeffs()[d];
-    let (cancelled, uncancelled): (Vec<C64>, Vec<C64>) = t
-        .zeros()?
-        .into_iter()
-        .partition(|z| z.norm() < 1.0 - 1e-9 && damping_ratio(*z) >= options.min_zero_damping);
+    let (cancelled, uncancelled): (Vec<C64>, Vec<C64>) =
+        t.zeros()?.into_iter().partition(|z| z.norm() < 1.0 - 1e-9 && damping_ratio(*z) >= options.min_zero_damping);
     let b_a = Poly::from_reciprocal_roots(&cancelled)?.scale(lead);
     let b_u = Poly::from_reciprocal_roots(&uncancelled)?;
     let b_u_dc: f64 = b_u.coeffs().iter().sum();
     if b_u_dc.abs() < 1e-12 {
-        return Err(DesignError::InvalidModel(
-            "T has a zero at z = 1: no inverse with unit DC gain exists".into(),
-        ));
+        return Err(DesignError::InvalidModel("T has a zero at z = 1: no inverse with unit DC gain exists".into()));
     }
     let s = uncancelled.len();
     let num = t.den().mul(&b_u.reversed_to_degree(s));
@@ -82,11 +71,7 @@ pub fn zpetc(t: &DiscreteTf, options: ZpetcOptions) -> Result<Zpetc, DesignError
 /// Damping ratio of the continuous pole `ln(z)/Ts` (independent of Ts).
 fn damping_ratio(z: C64) -> f64 {
     let s = z.ln();
-    if s.norm() == 0.0 {
-        1.0
-    } else {
-        -s.re / s.norm()
-    }
+    if s.norm() == 0.0 { 1.0 } else { -s.re / s.norm() }
 }
 
 #[cfg(test)]
@@ -96,12 +81,7 @@ mod tests {
     fn t_with_outside_zero() -> DiscreteTf {
         // T = z⁻² (1 − 0.5 z⁻¹)(1 + 2 z⁻¹) / A with A stable and T(1) = 1.
         let num = Poly::from_reciprocal_roots(&[C64::new(0.5, 0.0), C64::new(-2.0, 0.0)]).unwrap();
-        let den = Poly::from_reciprocal_roots(&[
-            C64::new(0.6, 0.2),
-            C64::new(0.6, -0.2),
-            C64::new(0.3, 0.0),
-        ])
-        .unwrap();
+        let den = Poly::from_reciprocal_roots(&[C64::new(0.6, 0.2), C64::new(0.6, -0.2), C64::new(0.3, 0.0)]).unwrap();
         let k = den.coeffs().iter().sum::<f64>() / num.coeffs().iter().sum::<f64>();
         DiscreteTf::from_polys(&num.scale(k).shift(2), &den, 1e-3).unwrap()
     }
@@ -115,9 +95,7 @@ mod tests {
         let ts = t.ts_s();
         for f in [0.0, 10.0, 100.0, 300.0, 499.0] {
             let w = 2.0 * std::f64::consts::PI * f * ts;
-            let v = t.eval_hz(f)
-                * z.filter.eval_hz(f)
-                * C64::from_polar(1.0, w * z.preview_samples as f64);
+            let v = t.eval_hz(f) * z.filter.eval_hz(f) * C64::from_polar(1.0, w * z.preview_samples as f64);
             assert!(v.im.abs() < 1e-9, "imaginary part {} at {f} Hz", v.im);
             assert!(v.re > 0.0 && v.re <= 1.0 + 1e-12);
         }
@@ -130,20 +108,8 @@ mod tests {
         let zeros = [C64::from_polar(0.99, 0.5), C64::from_polar(0.99, -0.5)];
         let num = Poly::from_reciprocal_roots(&zeros).unwrap().shift(1);
         let t = DiscreteTf::from_polys(&num, &Poly::new(vec![1.0, -0.5]), 1e-3).unwrap();
-        assert_eq!(
-            zpetc(&t, ZpetcOptions::default())
-                .unwrap()
-                .cancelled_zeros
-                .len(),
-            2
-        );
-        let strict = zpetc(
-            &t,
-            ZpetcOptions {
-                min_zero_damping: 0.1,
-            },
-        )
-        .unwrap();
+        assert_eq!(zpetc(&t, ZpetcOptions::default()).unwrap().cancelled_zeros.len(), 2);
+        let strict = zpetc(&t, ZpetcOptions { min_zero_damping: 0.1 }).unwrap();
         assert_eq!(strict.uncancelled_zeros.len(), 2);
         assert_eq!(strict.preview_samples, 3);
     }
@@ -151,20 +117,9 @@ mod tests {
     #[test]
     fn rejects_unstable_and_bad_options() {
         let t = DiscreteTf::new(vec![0.0, 1.0], vec![1.0, -1.2], 1e-3).unwrap();
-        assert!(matches!(
-            zpetc(&t, ZpetcOptions::default()),
-            Err(DesignError::Unstable { .. })
-        ));
+        assert!(matches!(zpetc(&t, ZpetcOptions::default()), Err(DesignError::Unstable { .. })));
         let t = t_with_outside_zero();
-        assert!(
-            zpetc(
-                &t,
-                ZpetcOptions {
-                    min_zero_damping: f64::NAN
-                }
-            )
-            .is_err()
-        );
+        assert!(zpetc(&t, ZpetcOptions { min_zero_damping: f64::NAN }).is_err());
         let zero_at_one = DiscreteTf::new(vec![0.0, 1.0, -1.0], vec![1.0, -0.5], 1e-3).unwrap();
         assert!(zpetc(&zero_at_one, ZpetcOptions::default()).is_err());
     }

@@ -35,25 +35,14 @@ impl WaveformTable {
     }
 
     /// A user-defined table: `rows[i]` holds the volts at `α = 2π i / rows.len()`.
-    pub fn from_rows(
-        mut rows: Vec<[f64; DAC_CHANNELS]>,
-        limits_v: (f64, f64),
-    ) -> Result<Self, FilterError> {
-        let invalid = |reason: String| FilterError::Invalid {
-            what: "waveform table",
-            reason,
-        };
+    pub fn from_rows(mut rows: Vec<[f64; DAC_CHANNELS]>, limits_v: (f64, f64)) -> Result<Self, FilterError> {
+        let invalid = |reason: String| FilterError::Invalid { what: "waveform table", reason };
         let (lo, hi) = limits_v;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(invalid(format!(
-                "voltage limits [{lo}, {hi}] V are not an interval"
-            )));
+            return Err(invalid(format!("voltage limits [{lo}, {hi}] V are not an interval")));
         }
         if rows.len() < 4 {
-            return Err(invalid(format!(
-                "{} points are too few for one period",
-                rows.len()
-            )));
+            return Err(invalid(format!("{} points are too few for one period", rows.len())));
         }
         if rows.iter().flatten().any(|v| !v.is_finite()) {
             return Err(invalid("table holds non-finite voltages".into()));
@@ -71,11 +60,7 @@ impl WaveformTable {
     pub fn volts(&self, alpha_rad: f64) -> [f64; DAC_CHANNELS] {
         let points = self.rows.len() - 1;
         // A non-finite angle gives the rest row rather than NaN volts.
-        let alpha_rad = if alpha_rad.is_finite() {
-            alpha_rad
-        } else {
-            0.0
-        };
+        let alpha_rad = if alpha_rad.is_finite() { alpha_rad } else { 0.0 };
         let phase = alpha_rad.rem_euclid(2.0 * std::f64::consts::PI) / (2.0 * std::f64::consts::PI);
         let x = phase * points as f64;
         // `min` guards the rounding case phase·points == points.
@@ -114,11 +99,7 @@ impl LegActuator {
                 reason: format!("sample time {ts_s} s must be > 0"),
             });
         }
-        Ok(Self {
-            alpha_rad: 0.0,
-            ts_s,
-            table,
-        })
+        Ok(Self { alpha_rad: 0.0, ts_s, table })
     }
 
     pub fn alpha_rad(&self) -> f64 {

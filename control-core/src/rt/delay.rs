@@ -17,16 +17,10 @@ impl DelayLine {
         if delay_samples > max_delay_samples {
             return Err(FilterError::Invalid {
                 what: "delay line",
-                reason: format!(
-                    "delay {delay_samples} samples exceeds capacity {max_delay_samples}"
-                ),
+                reason: format!("delay {delay_samples} samples exceeds capacity {max_delay_samples}"),
             });
         }
-        Ok(Self {
-            buf: vec![0.0; max_delay_samples + 1],
-            head: 0,
-            delay: delay_samples,
-        })
+        Ok(Self { buf: vec![0.0; max_delay_samples + 1], head: 0, delay: delay_samples })
     }
 
     pub fn max_delay_samples(&self) -> usize {
@@ -59,11 +53,7 @@ impl DelayLine {
     pub fn delayed(&self, d: usize) -> f64 {
         let len = self.buf.len();
         let d = d.min(len - 1);
-        let idx = if self.head >= d {
-            self.head - d
-        } else {
-            self.head + len - d
-        };
+        let idx = if self.head >= d { self.head - d } else { self.head + len - d };
         self.buf[idx]
     }
 

@@ -62,19 +62,12 @@ impl DelayEstimator {
     /// `period` is `P_α` (2π for the walking piezo's legs); `[min, max]` is
     /// the designed delay range `[m, M]` in samples.
     pub fn new(period: f64, min_samples: usize, max_samples: usize) -> Result<Self, FilterError> {
-        let invalid = |reason: String| FilterError::Invalid {
-            what: "delay estimator",
-            reason,
-        };
+        let invalid = |reason: String| FilterError::Invalid { what: "delay estimator", reason };
         if !(period.is_finite() && period > 0.0) {
-            return Err(invalid(format!(
-                "repetitive period P_α = {period} must be finite and > 0"
-            )));
+            return Err(invalid(format!("repetitive period P_α = {period} must be finite and > 0")));
         }
         if min_samples == 0 || max_samples < min_samples {
-            return Err(invalid(format!(
-                "delay range [{min_samples}, {max_samples}] must have 0 < m ≤ M"
-            )));
+            return Err(invalid(format!("delay range [{min_samples}, {max_samples}] must have 0 < m ≤ M")));
         }
         Ok(Self {
             period,
@@ -147,20 +140,13 @@ impl DelayEstimator {
         }
         // k* is the pointer or its successor, whichever lies closer (ties: the earlier, as argmin).
         let p = self.pointer;
-        let k_star = if p < k && (self.at(p + 1) - target).powi(2) < (self.at(p) - target).powi(2) {
-            p + 1
-        } else {
-            p
-        };
+        let k_star = if p < k && (self.at(p + 1) - target).powi(2) < (self.at(p) - target).powi(2) { p + 1 } else { p };
         let raw = (k - k_star) as usize;
         if (self.min_samples..=self.max_samples).contains(&raw) {
             DelayEstimate::InRange(raw)
         } else {
             self.anomalies.clamped += 1;
-            DelayEstimate::Clamped {
-                raw,
-                used: raw.clamp(self.min_samples, self.max_samples),
-            }
+            DelayEstimate::Clamped { raw, used: raw.clamp(self.min_samples, self.max_samples) }
         }
     }
 }
@@ -171,9 +157,7 @@ mod tests {
 
     /// A small deterministic generator for the randomised tests.
     fn lcg(state: &mut u64) -> f64 {
-        *state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (*state >> 11) as f64 / (1u64 << 53) as f64
     }
 
@@ -209,11 +193,7 @@ mod tests {
                 if alphas[k] - alphas[0] < period {
                     assert_eq!(e, DelayEstimate::WarmingUp, "trial {trial}, k {k}");
                 } else {
-                    assert_eq!(
-                        e,
-                        DelayEstimate::InRange(brute_force(&alphas, k, period)),
-                        "trial {trial}, k {k}"
-                    );
+                    assert_eq!(e, DelayEstimate::InRange(brute_force(&alphas, k, period)), "trial {trial}, k {k}");
                 }
             }
             assert_eq!(est.anomalies(), AlphaAnomalies::default());
@@ -235,14 +215,7 @@ mod tests {
             a += 0.005;
             last = est.update(a);
         }
-        assert_eq!(
-            last,
-            DelayEstimate::Clamped {
-                raw: 111,
-                used: 110
-            },
-            "history holds M + 2 samples"
-        );
+        assert_eq!(last, DelayEstimate::Clamped { raw: 111, used: 110 }, "history holds M + 2 samples");
         assert!(est.anomalies().clamped > 0);
     }
 

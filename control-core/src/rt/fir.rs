@@ -17,11 +17,7 @@ impl Fir {
     /// Builds the filter from its impulse response `taps` (`h_0` first).
     pub fn new(taps: &[f64]) -> Result<Self, FilterError> {
         check_coefficients("FIR taps", taps)?;
-        Ok(Self {
-            taps: taps.to_vec(),
-            history: vec![0.0; 2 * taps.len()],
-            pos: 0,
-        })
+        Ok(Self { taps: taps.to_vec(), history: vec![0.0; 2 * taps.len()], pos: 0 })
     }
 
     pub fn taps(&self) -> &[f64] {
@@ -38,8 +34,7 @@ impl Fir {
     pub fn linear_phase_delay_samples(&self) -> Option<f64> {
         let n = self.taps.len();
         let scale = self.taps.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
-        let symmetric =
-            (0..n / 2).all(|i| (self.taps[i] - self.taps[n - 1 - i]).abs() <= 1e-12 * scale);
+        let symmetric = (0..n / 2).all(|i| (self.taps[i] - self.taps[n - 1 - i]).abs() <= 1e-12 * scale);
         symmetric.then(|| (n as f64 - 1.0) / 2.0)
     }
 
@@ -88,9 +83,7 @@ mod tests {
     fn impulse_response_equals_taps() {
         let taps = [0.5, -0.25, 0.125, 2.0, 1.0, -3.0];
         let mut f = Fir::new(&taps).unwrap();
-        let out: Vec<f64> = (0..10)
-            .map(|k| f.step(if k == 0 { 1.0 } else { 0.0 }))
-            .collect();
+        let out: Vec<f64> = (0..10).map(|k| f.step(if k == 0 { 1.0 } else { 0.0 })).collect();
         assert_eq!(&out[..6], &taps);
         assert!(out[6..].iter().all(|&y| y == 0.0));
     }
@@ -106,26 +99,13 @@ mod tests {
 
     #[test]
     fn symmetry_detects_linear_phase() {
-        assert_eq!(
-            Fir::new(&[1.0, 2.0, 1.0])
-                .unwrap()
-                .linear_phase_delay_samples(),
-            Some(1.0)
-        );
-        assert_eq!(
-            Fir::new(&[1.0, 2.0, 3.0])
-                .unwrap()
-                .linear_phase_delay_samples(),
-            None
-        );
+        assert_eq!(Fir::new(&[1.0, 2.0, 1.0]).unwrap().linear_phase_delay_samples(), Some(1.0));
+        assert_eq!(Fir::new(&[1.0, 2.0, 3.0]).unwrap().linear_phase_delay_samples(), None);
     }
 
     #[test]
     fn rejects_bad_taps() {
         assert_eq!(Fir::new(&[]).unwrap_err(), FilterError::Empty("FIR taps"));
-        assert!(matches!(
-            Fir::new(&[1.0, f64::NAN]),
-            Err(FilterError::NonFinite { index: 1, .. })
-        ));
+        assert!(matches!(Fir::new(&[1.0, f64::NAN]), Err(FilterError::NonFinite { index: 1, .. })));
     }
 }

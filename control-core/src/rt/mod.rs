@@ -12,6 +12,7 @@
 mod actuator;
 mod delay;
 mod delay_estimator;
+mod delay_smoother;
 mod error;
 mod fir;
 mod pi;
@@ -23,6 +24,7 @@ mod walking_controller;
 pub use actuator::{LegActuator, WaveformTable};
 pub use delay::DelayLine;
 pub use delay_estimator::{AlphaAnomalies, DelayEstimate, DelayEstimator};
+pub use delay_smoother::DelaySmoother;
 pub use error::FilterError;
 pub use fir::Fir;
 pub use pi::Pi;

@@ -21,22 +21,15 @@ pub struct Pi {
 
 impl Pi {
     pub fn new(k: f64, f_zc_hz: f64, ts_s: f64) -> Result<Self, FilterError> {
-        let invalid = |reason: String| FilterError::Invalid {
-            what: "PI controller",
-            reason,
-        };
+        let invalid = |reason: String| FilterError::Invalid { what: "PI controller", reason };
         if !k.is_finite() {
             return Err(invalid(format!("gain k = {k} is not finite")));
         }
         if !(f_zc_hz.is_finite() && f_zc_hz >= 0.0) {
-            return Err(invalid(format!(
-                "zero frequency {f_zc_hz} Hz must be finite and ≥ 0"
-            )));
+            return Err(invalid(format!("zero frequency {f_zc_hz} Hz must be finite and ≥ 0")));
         }
         if !(ts_s.is_finite() && ts_s > 0.0) {
-            return Err(invalid(format!(
-                "sample time {ts_s} s must be finite and > 0"
-            )));
+            return Err(invalid(format!("sample time {ts_s} s must be finite and > 0")));
         }
         if f_zc_hz >= 0.5 / ts_s {
             return Err(invalid(format!(
@@ -129,10 +122,7 @@ mod tests {
 
     #[test]
     fn limits_stop_windup() {
-        let mut pi = Pi::new(1.0, 10.0, 1e-3)
-            .unwrap()
-            .with_output_limits(-1.0, 1.0)
-            .unwrap();
+        let mut pi = Pi::new(1.0, 10.0, 1e-3).unwrap().with_output_limits(-1.0, 1.0).unwrap();
         for _ in 0..10_000 {
             assert!(pi.step(5.0) <= 1.0);
         }
@@ -146,11 +136,6 @@ mod tests {
         assert!(Pi::new(f64::NAN, 5.0, 1e-3).is_err());
         assert!(Pi::new(1.0, 600.0, 1e-3).is_err());
         assert!(Pi::new(1.0, 5.0, 0.0).is_err());
-        assert!(
-            Pi::new(1.0, 5.0, 1e-3)
-                .unwrap()
-                .with_output_limits(1.0, -1.0)
-                .is_err()
-        );
+        assert!(Pi::new(1.0, 5.0, 1e-3).unwrap().with_output_limits(1.0, -1.0).is_err());
     }
 }

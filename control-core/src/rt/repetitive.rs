@@ -6,7 +6,7 @@ pub const MAX_ORDER: usize = 4;
 /// Why the supervisor took the repetitive controller out of the loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RcTrip {
-    /// The memory-loop signal exceeded its bound (value in nm).
+    /// The memory-loop output exceeded its bound (value in nm).
     MemoryBound { value_nm: f64, bound_nm: f64 },
     /// The memory loop produced NaN or infinity.
     NonFinite,
@@ -17,12 +17,9 @@ impl core::fmt::Display for RcTrip {
         match self {
             RcTrip::MemoryBound { value_nm, bound_nm } => write!(
                 f,
-                "memory-loop signal {value_nm:.1} nm exceeded its bound {bound_nm:.1} nm: the learning diverges, RC faded out and reset"
+                "memory-loop output {value_nm:.1} nm exceeded its bound {bound_nm:.1} nm: the learning diverges, RC faded out and reset"
             ),
-            RcTrip::NonFinite => write!(
-                f,
-                "memory-loop signal became non-finite: RC switched off and reset"
-            ),
+            RcTrip::NonFinite => write!(f, "memory-loop signal became non-finite: RC switched off and reset"),
         }
     }
 }
@@ -45,14 +42,17 @@ pub enum RcState {
 /// `M = L W Q z^{−(N − q_d − l_d)} / (1 − Q W z^{−(N − q_d)})`,
 /// `W = Σ wᵢ z^{−(i−1)N}` (`W = 1`: eq. (1); `W = 2 − z^{−N}`: M_HO).
 ///
-/// Realisation: the output is `w_k = Q(Σ wᵢ a_{k−D_k−(i−1)N_k})` with
-/// `D_k = N_k − l_d − q_d`, and `a_k = L(e)_k + w_{k−l_d}` is stored in the memory.
+/// Realisation: `q_k = Q(Σ wᵢ m_{k−D_k−(i−1)N_k})` with `D_k = N_k − l_d − q_d`,
+/// the memory stores `m_k = e_k + q_{k−l_d}`, and the output is `w_k = L(q)_k`.
 /// The delays of L and Q are thereby compensated inside the memory loop and
-/// the loop delay is exactly `N_k`. `N_k` may change every sample (DVRC); the
+/// the loop delay is exactly `N_k`. L sits after the memory, not before it:
+/// the memory then holds a signal of the size of the error, not L's large
+/// high-frequency gain on the measurement noise, which a varying read
+/// position would otherwise fold down into Q's pass band. `N_k` may change every sample (DVRC); the
 /// FIR Q then filters the sequence read at the varying delay, which is the
 /// varying-delay block `v_k = q_{k−N_k}` of Fig. 2.
 ///
-/// A supervisor watches `a`: beyond `bound_nm` the output fades out linearly
+/// A supervisor watches the output `w`: beyond `bound_nm` it fades out linearly
 /// over `fade_samples` and the state resets; a non-finite value switches it
 /// off at once. The trip reason is kept for the user (NOTES.md: criterion (8)
 /// treats N as exogenous, the closed loop need not obey it).
@@ -65,7 +65,7 @@ pub struct RepetitiveController {
     weights: [f64; MAX_ORDER],
     order: usize,
     memory: DelayLine,
-    recent_output: DelayLine,
+    recent_q: DelayLine,
     bound_nm: f64,
     fade_samples: usize,
     state: RcState,
@@ -85,27 +85,18 @@ impl RepetitiveController {
         bound_nm: f64,
         fade_samples: usize,
     ) -> Result<Self, FilterError> {
-        let invalid = |reason: String| FilterError::Invalid {
-            what: "repetitive controller",
-            reason,
-        };
+        let invalid = |reason: String| FilterError::Invalid { what: "repetitive controller", reason };
         let q = Fir::new(q_taps)?;
         let q_delay_samples = q
             .linear_phase_delay_samples()
             .filter(|d| d.fract() == 0.0)
-            .ok_or_else(|| {
-                invalid("Q must be linear phase with an odd tap count (whole-sample delay)".into())
-            })? as usize;
-        if weights.is_empty() || weights.len() > MAX_ORDER || weights.iter().any(|w| !w.is_finite())
-        {
-            return Err(invalid(format!(
-                "W needs 1 to {MAX_ORDER} finite weights, got {weights:?}"
-            )));
+            .ok_or_else(|| invalid("Q must be linear phase with an odd tap count (whole-sample delay)".into()))?
+            as usize;
+        if weights.is_empty() || weights.len() > MAX_ORDER || weights.iter().any(|w| !w.is_finite()) {
+            return Err(invalid(format!("W needs 1 to {MAX_ORDER} finite weights, got {weights:?}")));
         }
         if !(bound_nm.is_finite() && bound_nm > 0.0) {
-            return Err(invalid(format!(
-                "memory bound {bound_nm} nm must be finite and > 0"
-            )));
+            return Err(invalid(format!("memory bound {bound_nm} nm must be finite and > 0")));
         }
         if max_delay_samples <= preview_samples + q_delay_samples {
             return Err(invalid(format!(
@@ -124,7 +115,7 @@ impl RepetitiveController {
             weights: w,
             order: weights.len(),
             memory: DelayLine::new(0, capacity)?,
-            recent_output: DelayLine::new(preview_samples, preview_samples)?,
+            recent_q: DelayLine::new(preview_samples, preview_samples)?,
             bound_nm,
             fade_samples,
             state: RcState::Active,
@@ -156,7 +147,7 @@ impl RepetitiveController {
         self.learning.reset();
         self.q.reset();
         self.memory.reset();
-        self.recent_output.reset();
+        self.recent_q.reset();
     }
 
     /// Back to `Active` with a clean state after a trip.
@@ -174,9 +165,9 @@ impl RepetitiveController {
         if self.state == RcState::Off {
             return 0.0;
         }
-        // w_k first: it reads a_{k−D} with D ≥ 1, stored before a_k exists
+        // q_k first: it reads m_{k−D} with D ≥ 1, stored before m_k exists
         // (so "D samples ago" is `delayed(D − 1)` in the memory).
-        let loop_out = match delay_samples {
+        let q = match delay_samples {
             None => self.q.step(0.0),
             Some(n) => {
                 let n = n.clamp(self.min_delay_samples(), self.max_delay_samples());
@@ -188,28 +179,24 @@ impl RepetitiveController {
                 self.q.step(read)
             }
         };
-        self.recent_output.push(loop_out);
-        let a = self.learning.step(e) + self.recent_output.delayed(self.preview_samples);
-        self.memory.push(a);
-        self.supervise(a, loop_out)
+        self.recent_q.push(q);
+        let m = e + self.recent_q.delayed(self.preview_samples);
+        self.memory.push(m);
+        let w = self.learning.step(q);
+        self.supervise(m, w)
     }
 
     /// Applies the fade gain and trips on divergence.
     #[inline]
-    fn supervise(&mut self, a: f64, loop_out: f64) -> f64 {
-        if !(a.is_finite() && loop_out.is_finite()) {
+    fn supervise(&mut self, m: f64, loop_out: f64) -> f64 {
+        if !(m.is_finite() && loop_out.is_finite()) {
             self.trip_now(RcTrip::NonFinite);
             return 0.0;
         }
         match self.state {
-            RcState::Active if a.abs() > self.bound_nm => {
-                self.trip = Some(RcTrip::MemoryBound {
-                    value_nm: a.abs(),
-                    bound_nm: self.bound_nm,
-                });
-                self.state = RcState::FadingOut {
-                    remaining: self.fade_samples,
-                };
+            RcState::Active if loop_out.abs() > self.bound_nm => {
+                self.trip = Some(RcTrip::MemoryBound { value_nm: loop_out.abs(), bound_nm: self.bound_nm });
+                self.state = RcState::FadingOut { remaining: self.fade_samples };
                 self.fade(loop_out)
             }
             RcState::Active => loop_out,
@@ -227,9 +214,7 @@ impl RepetitiveController {
             self.state = RcState::Off;
             return 0.0;
         }
-        self.state = RcState::FadingOut {
-            remaining: remaining - 1,
-        };
+        self.state = RcState::FadingOut { remaining: remaining - 1 };
         loop_out * remaining as f64 / (self.fade_samples as f64 + 1.0)
     }
 
@@ -246,17 +231,7 @@ mod tests {
     use crate::rt::Biquad;
 
     fn identity_sos() -> Sos {
-        Sos::new(
-            1.0,
-            vec![Biquad {
-                b0: 1.0,
-                b1: 0.0,
-                b2: 0.0,
-                a1: 0.0,
-                a2: 0.0,
-            }],
-        )
-        .unwrap()
+        Sos::new(1.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }]).unwrap()
     }
 
     fn rc(weights: &[f64], bound: f64) -> RepetitiveController {
@@ -273,10 +248,7 @@ mod tests {
         for _ in 0..(3 * n) {
             w = m.step(1.0, Some(n));
         }
-        assert_eq!(
-            w, 2.0,
-            "after three periods the output holds two periods of learning"
-        );
+        assert_eq!(w, 2.0, "after three periods the output holds two periods of learning");
     }
 
     #[test]
@@ -327,11 +299,7 @@ mod tests {
         let even_q = RepetitiveController::new(identity_sos(), 0, &[0.5, 0.5], &[1.0], 100, 1.0, 1);
         assert!(even_q.is_err());
         assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[], 100, 1.0, 1).is_err());
-        assert!(
-            RepetitiveController::new(identity_sos(), 0, &[1.0], &[1.0], 100, f64::NAN, 1).is_err()
-        );
-        assert!(
-            RepetitiveController::new(identity_sos(), 60, &[1.0; 81], &[1.0], 100, 1.0, 1).is_err()
-        );
+        assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[1.0], 100, f64::NAN, 1).is_err());
+        assert!(RepetitiveController::new(identity_sos(), 60, &[1.0; 81], &[1.0], 100, 1.0, 1).is_err());
     }
 }

@@ -51,11 +51,7 @@ impl Sos {
             }
         }
         let state = vec![[0.0; 2]; sections.len()];
-        Ok(Self {
-            sections,
-            state,
-            gain,
-        })
+        Ok(Self { sections, state, gain })
     }
 
     pub fn sections(&self) -> &[Biquad] {
@@ -110,13 +106,7 @@ mod tests {
     use super::*;
 
     fn one_pole(p: f64) -> Biquad {
-        Biquad {
-            b0: 1.0 - p,
-            b1: 0.0,
-            b2: 0.0,
-            a1: -p,
-            a2: 0.0,
-        }
+        Biquad { b0: 1.0 - p, b1: 0.0, b2: 0.0, a1: -p, a2: 0.0 }
     }
 
     #[test]
@@ -133,13 +123,7 @@ mod tests {
 
     #[test]
     fn reset_to_is_steady_state() {
-        let s = Biquad {
-            b0: 0.2,
-            b1: 0.3,
-            b2: -0.1,
-            a1: -1.2,
-            a2: 0.5,
-        };
+        let s = Biquad { b0: 0.2, b1: 0.3, b2: -0.1, a1: -1.2, a2: 0.5 };
         let mut f = Sos::new(1.5, vec![s, one_pole(0.9)]).unwrap();
         f.reset_to(2.0);
         let g = 1.5 * s.dc_gain().unwrap();
@@ -150,17 +134,8 @@ mod tests {
 
     #[test]
     fn rejects_unstable_section() {
-        let s = Biquad {
-            b0: 1.0,
-            b1: 0.0,
-            b2: 0.0,
-            a1: 0.0,
-            a2: -1.5,
-        };
-        assert!(matches!(
-            Sos::new(1.0, vec![s]),
-            Err(FilterError::Invalid { .. })
-        ));
+        let s = Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: -1.5 };
+        assert!(matches!(Sos::new(1.0, vec![s]), Err(FilterError::Invalid { .. })));
         assert!(Sos::new(f64::NAN, vec![]).is_err());
     }
 }

@@ -21,30 +21,16 @@ pub struct StateSpace {
 
 impl StateSpace {
     /// `a` is n×n, `b` and `c` have n entries.
-    pub fn new(
-        a: &DMatrix<f64>,
-        b: &DVector<f64>,
-        c: &DVector<f64>,
-        d: f64,
-    ) -> Result<Self, FilterError> {
+    pub fn new(a: &DMatrix<f64>, b: &DVector<f64>, c: &DVector<f64>, d: f64) -> Result<Self, FilterError> {
         let n = a.nrows();
         if a.ncols() != n || b.len() != n || c.len() != n {
             return Err(FilterError::Invalid {
                 what: "state space",
-                reason: format!(
-                    "dimensions do not agree: A {}×{}, B {}, C {}",
-                    a.nrows(),
-                    a.ncols(),
-                    b.len(),
-                    c.len()
-                ),
+                reason: format!("dimensions do not agree: A {}×{}, B {}, C {}", a.nrows(), a.ncols(), b.len(), c.len()),
             });
         }
         let a_flat: Vec<f64> = a.transpose().as_slice().to_vec();
-        check_coefficients(
-            "state-space A, B, C, D",
-            &[a_flat.as_slice(), b.as_slice(), c.as_slice(), &[d]].concat(),
-        )?;
+        check_coefficients("state-space A, B, C, D", &[a_flat.as_slice(), b.as_slice(), c.as_slice(), &[d]].concat())?;
         let steady_state_per_input = (DMatrix::identity(n, n) - a)
             .lu()
             .solve(b)
@@ -103,13 +89,7 @@ mod tests {
     #[test]
     fn first_order_matches_recursion() {
         let a = DMatrix::from_element(1, 1, 0.8);
-        let mut ss = StateSpace::new(
-            &a,
-            &DVector::from_element(1, 1.0),
-            &DVector::from_element(1, 0.2),
-            0.0,
-        )
-        .unwrap();
+        let mut ss = StateSpace::new(&a, &DVector::from_element(1, 1.0), &DVector::from_element(1, 0.2), 0.0).unwrap();
         let mut x = 0.0;
         for k in 0..20 {
             let u = if k % 3 == 0 { 1.0 } else { -0.5 };

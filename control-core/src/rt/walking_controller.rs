@@ -1,4 +1,4 @@
-use super::{DelayEstimate, DelayEstimator, LegActuator, Pi, RepetitiveController};
+use super::{DelayEstimate, DelayEstimator, DelaySmoother, LegActuator, Pi, RepetitiveController};
 use hal::DAC_CHANNELS;
 
 /// How the repetitive controller gets its delay N, if there is one.
@@ -7,18 +7,12 @@ pub enum Repetition {
     /// Feedback only.
     None,
     /// Fixed N: standard RC (W = 1) or high-order RC (W = 2 − z^{−N}).
-    Fixed {
-        rc: RepetitiveController,
-        delay_samples: usize,
-    },
+    Fixed { rc: RepetitiveController, delay_samples: usize },
     /// DVRC: N(α_k) estimated on line from the leg angle; `direction` (±1)
     /// makes the repetitive variable `direction·α` increasing for either
     /// direction of motion (footnote 1 of the paper).
-    Varying {
-        rc: RepetitiveController,
-        estimator: DelayEstimator,
-        direction: f64,
-    },
+    /// `smoother`, when present, tracks N with a low bandwidth before use.
+    Varying { rc: RepetitiveController, estimator: DelayEstimator, smoother: Option<DelaySmoother>, direction: f64 },
 }
 
 /// Everything one control step produced, for the HAL and for telemetry.
@@ -46,10 +40,7 @@ impl core::fmt::Display for StepError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             StepError::NonFiniteInput { r_nm, y_nm } => {
-                write!(
-                    f,
-                    "non-finite input: reference {r_nm} nm, measurement {y_nm} nm"
-                )
+                write!(f, "non-finite input: reference {r_nm} nm, measurement {y_nm} nm")
             }
         }
     }
@@ -66,11 +57,7 @@ pub struct WalkingPiezoController {
 
 impl WalkingPiezoController {
     pub fn new(feedback: Pi, repetition: Repetition, actuator: LegActuator) -> Self {
-        Self {
-            feedback,
-            repetition,
-            actuator,
-        }
+        Self { feedback, repetition, actuator }
     }
 
     pub fn repetition(&self) -> &Repetition {
@@ -104,28 +91,20 @@ impl WalkingPiezoController {
         let alpha = self.actuator.alpha_rad();
         let (w, delay) = match &mut self.repetition {
             Repetition::None => (0.0, None),
-            Repetition::Fixed { rc, delay_samples } => (
-                rc.step(e, Some(*delay_samples)),
-                Some(DelayEstimate::InRange(*delay_samples)),
-            ),
-            Repetition::Varying {
-                rc,
-                estimator,
-                direction,
-            } => {
-                let d = estimator.update(*direction * alpha);
+            Repetition::Fixed { rc, delay_samples } => {
+                (rc.step(e, Some(*delay_samples)), Some(DelayEstimate::InRange(*delay_samples)))
+            }
+            Repetition::Varying { rc, estimator, smoother, direction } => {
+                let mut d = estimator.update(*direction * alpha);
+                if let (Some(s), Some(raw)) = (smoother.as_mut(), d.samples()) {
+                    let (m, big_m) = estimator.range();
+                    d = DelayEstimate::InRange(s.update(raw).clamp(m, big_m));
+                }
                 (rc.step(e, d.samples()), Some(d))
             }
         };
         let u = self.feedback.step(e + w);
         let volts = self.actuator.step(u);
-        Ok(ControlOutput {
-            e_nm: e,
-            w_nm: w,
-            u_hz: u,
-            alpha_rad: self.actuator.alpha_rad(),
-            delay,
-            volts,
-        })
+        Ok(ControlOutput { e_nm: e, w_nm: w, u_hz: u, alpha_rad: self.actuator.alpha_rad(), delay, volts })
     }
 }

@@ -5,17 +5,15 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use control_core::design::DvrcDesign;
+use control_core::design::{ControllerKind, DvrcDesign};
 use daemon::config::Config;
 use daemon::design_report::DesignSummary;
 use daemon::plot::{self, Panel, Series};
+use daemon::sim_report;
+use daemon::simulate::{SimulationSpec, simulate};
 
 #[derive(Debug, Parser)]
-#[command(
-    name = "piezoctl",
-    version,
-    about = "Design, simulate and steer piezod-controlled piezo stages"
-)]
+#[command(name = "piezoctl", version, about = "Design, simulate and steer piezod-controlled piezo stages")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -36,6 +34,51 @@ enum Command {
         #[arg(long, value_name = "FILE.png")]
         plot: Option<PathBuf>,
     },
+    /// Run the closed loop against the simulated stage in virtual time.
+    ///
+    /// Exits 0 when the run stayed stable, 2 when the supervisor had to
+    /// intervene or samples were rejected, 1 on error.
+    Simulate {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long, value_enum, default_value_t = Controller::Dvrc)]
+        controller: Controller,
+        /// Ramp velocity of the reference.
+        #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+        velocity_um_s: f64,
+        #[arg(long, default_value_t = 120.0)]
+        duration_s: f64,
+        /// Start of the steady-state window (default: half the duration).
+        #[arg(long)]
+        settle_s: Option<f64>,
+        #[arg(long)]
+        json: bool,
+        /// Error, its PSD and N(α) as the paper's Figs. 5 and 7 (PNG).
+        #[arg(long, value_name = "FILE.png")]
+        plot: Option<PathBuf>,
+        /// Every sample as CSV.
+        #[arg(long, value_name = "FILE.csv")]
+        record: Option<PathBuf>,
+    },
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Controller {
+    None,
+    Rc,
+    Horc,
+    Dvrc,
+}
+
+impl From<Controller> for ControllerKind {
+    fn from(c: Controller) -> Self {
+        match c {
+            Controller::None => ControllerKind::None,
+            Controller::Rc => ControllerKind::Rc,
+            Controller::Horc => ControllerKind::Horc,
+            Controller::Dvrc => ControllerKind::Dvrc,
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -51,6 +94,15 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
         Command::Design { config, json, plot } => design(&config, json, plot.as_deref()),
+        Command::Simulate { config, controller, velocity_um_s, duration_s, settle_s, json, plot, record } => {
+            let spec = SimulationSpec {
+                kind: controller.into(),
+                velocity_um_s,
+                duration_s,
+                settle_s: settle_s.unwrap_or(duration_s / 2.0),
+            };
+            simulate_cmd(&config, &spec, json, plot.as_deref(), record.as_deref())
+        }
     }
 }
 
@@ -60,10 +112,7 @@ fn design(config: &Path, json: bool, plot_path: Option<&Path>) -> Result<ExitCod
     let d = DvrcDesign::new(&params).map_err(|e| format!("design failed: {e}"))?;
     let summary = DesignSummary::new(&params, &d);
     if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?);
     } else {
         print!("{summary}");
     }
@@ -73,11 +122,7 @@ fn design(config: &Path, json: bool, plot_path: Option<&Path>) -> Result<ExitCod
             println!("plot written to {}", path.display());
         }
     }
-    Ok(if summary.criterion_holds {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(2)
-    })
+    Ok(if summary.criterion_holds { ExitCode::SUCCESS } else { ExitCode::from(2) })
 }
 
 /// Criterion (8) with and without Q against the bound, as the paper's Fig. 6.
@@ -88,11 +133,7 @@ fn criterion_panel(d: &DvrcDesign) -> Panel {
     const FLOOR_DB: f64 = -140.0;
     let curve = |db: &[f64]| -> Vec<(f64, f64)> {
         let freqs = d.criterion.freqs_hz().iter();
-        freqs
-            .zip(db)
-            .filter(|(f, _)| **f >= FROM_HZ)
-            .map(|(&f, &v)| (f, v.max(FLOOR_DB)))
-            .collect()
+        freqs.zip(db).filter(|(f, _)| **f >= FROM_HZ).map(|(&f, &v)| (f, v.max(FLOOR_DB))).collect()
     };
     let nyquist = d.criterion.freqs_hz().last().copied().unwrap_or(FROM_HZ);
     let bound = vec![(FROM_HZ, d.with_q.bound_db), (nyquist, d.with_q.bound_db)];
@@ -104,12 +145,31 @@ fn criterion_panel(d: &DvrcDesign) -> Panel {
         series: vec![
             Series::new("without Q", curve(&d.without_q.curve_db), plot::BLACK_LINE),
             Series::new("with Q", curve(&d.with_q.curve_db), plot::BLUE_LINE),
-            Series::new(
-                format!("bound {:.1} dB", d.with_q.bound_db),
-                bound,
-                plot::GREY_LINE,
-            )
-            .dashed(),
+            Series::new(format!("bound {:.1} dB", d.with_q.bound_db), bound, plot::GREY_LINE).dashed(),
         ],
     }
+}
+
+fn simulate_cmd(
+    config: &Path,
+    spec: &SimulationSpec,
+    json: bool,
+    plot_path: Option<&Path>,
+    record: Option<&Path>,
+) -> Result<ExitCode, String> {
+    let cfg = Config::load(config).map_err(|e| e.to_string())?;
+    let (report, trace) = simulate(&cfg, spec)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+    } else {
+        print!("{}", sim_report::text(&report));
+    }
+    if let Some(path) = record {
+        sim_report::write_csv(path, &trace).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    if let Some(path) = plot_path {
+        let fs = cfg.rt_loop.sample_rate_hz;
+        plot::render_png(path, &sim_report::panels(&report, &trace, fs)?, 1000, 380)?;
+    }
+    Ok(if report.stable { ExitCode::SUCCESS } else { ExitCode::from(2) })
 }
