@@ -2,13 +2,16 @@
 //!
 //! `cargo bench -p control-core`. Each figure is the best of several
 //! repetitions of 2·10⁶ steps (the best run is the one least disturbed by the
-//! rest of the machine). Target: the 101-tap Q FIR under 100 ns per step.
+//! rest of the machine). Targets: the 101-tap Q FIR under 100 ns per step;
+//! the whole DVRC control step under 1 µs (0.4 % of the 250 µs period); the
+//! delay estimator's cost independent of N.
 
 use std::hint::black_box;
 use std::time::Instant;
 
+use control_core::design::{ActuatorParams, ControllerKind, build_walking_controller};
 use control_core::design::{DvrcDesign, DvrcDesignParams};
-use control_core::rt::{DelayLine, Fir, StateSpace};
+use control_core::rt::{DelayEstimator, DelayLine, Fir, StateSpace};
 use nalgebra::{DMatrix, DVector};
 
 const STEPS: usize = 2_000_000;
@@ -27,6 +30,20 @@ fn bench(name: &str, mut step: impl FnMut(f64) -> f64) {
         best = best.min(start.elapsed().as_secs_f64() * 1e9 / STEPS as f64);
     }
     println!("{name:<40} {best:>8.1} ns/step");
+}
+
+/// Cost per update of the delay estimator at a given N: α advancing by
+/// 2π/N per sample with a ±30 % wobble, so the pointer really moves.
+fn bench_estimator(n: usize) {
+    let mut est = DelayEstimator::new(2.0 * std::f64::consts::PI, n - n / 10, n + n / 10).expect("estimator");
+    let step = 2.0 * std::f64::consts::PI / n as f64;
+    let mut alpha = 0.0;
+    let mut k = 0u32;
+    bench(&format!("DelayEstimator, N = {n}"), |x| {
+        k = k.wrapping_add(1);
+        alpha += step * (1.0 + 0.6 * x);
+        est.update(alpha).samples().unwrap_or(0) as f64
+    });
 }
 
 fn main() {
@@ -51,4 +68,28 @@ fn main() {
     let mut ss =
         StateSpace::new(&a, &DVector::from_element(n, 1.0), &DVector::from_element(n, 0.1), 0.0).expect("state space");
     bench("StateSpace, 9 states", |x| ss.step(x));
+
+    bench_estimator(2000);
+    bench_estimator(20_000);
+
+    // The whole DVRC control step: PI + delay estimate + smoother + RC
+    // (L, Q, memory) + actuator table, fed a ramp with a small error. Open
+    // loop the memory integrates that error for ever, so the supervisor bound
+    // is lifted: the benchmark must time the RC path, not a tripped RC.
+    let velocity_nm_s = 10_000.0;
+    let mut open_loop = params.clone();
+    open_loop.repetitive.memory_bound_nm = f64::MAX;
+    let (mut dvrc, _) =
+        build_walking_controller(&open_loop, &design, &ActuatorParams::default(), ControllerKind::Dvrc, velocity_nm_s)
+            .expect("DVRC controller");
+    let ts = 1.0 / params.sample_rate_hz;
+    let mut k = 0u64;
+    bench("DVRC control step (feedback+RC+actuator)", |x| {
+        k += 1;
+        let r = velocity_nm_s * k as f64 * ts;
+        dvrc.step(r, r + x).map(|o| o.u_hz).unwrap_or(0.0)
+    });
+    // The figure only counts if RC was in the loop all along.
+    let rc = dvrc.repetitive_controller().expect("DVRC has an RC");
+    assert_eq!(rc.trip(), None, "RC tripped during the benchmark: {:?}", rc.trip());
 }

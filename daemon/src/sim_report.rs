@@ -112,7 +112,11 @@ pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>,
             x_label: "time (s)".into(),
             y_label: "e (nm)".into(),
             log_x: false,
-            series: vec![Series::new("e = r − y", envelope(&t.t_s, t.e_nm.iter().copied(), 2000), BLUE_LINE)],
+            series: vec![Series::new(
+                "e = r − y",
+                envelope(&t.t_s[from..], t.e_nm[from..].iter().copied(), 2000),
+                BLUE_LINE,
+            )],
         },
         Panel {
             title: "PSD of the steady-state error".into(),

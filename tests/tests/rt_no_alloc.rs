@@ -1,6 +1,8 @@
 //! Every run-time type of control-core steps 10⁶ times in steady state
 //! without a single heap allocation.
 
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
 use control_core::design::{DvrcDesign, DvrcDesignParams};
 use control_core::rt::{DelayLine, Fir, Pi, Sos, StateSpace};
 use nalgebra::{DMatrix, DVector};
@@ -66,4 +68,37 @@ impl RtSet {
         }
         acc
     }
+}
+
+#[test]
+fn whole_dvrc_cycle_does_not_allocate() {
+    // Feedback + DVRC + actuator, closed around the simulated stage through
+    // the HAL traits: the loop the daemon runs, 10⁶ cycles (250 s at 4 kHz).
+    use control_core::design::{ActuatorParams, ControllerKind, build_walking_controller};
+    use hal::{CycleIo, Encoder, PiezoDac};
+    use sim_hal::{WalkingPiezoSim, WalkingPiezoSimParams};
+
+    let params = DvrcDesignParams { criterion_grid_points: 2001, ..DvrcDesignParams::default() };
+    let design = DvrcDesign::new(&params).unwrap();
+    let velocity_nm_s = 10_000.0;
+    let (mut controller, _) =
+        build_walking_controller(&params, &design, &ActuatorParams::default(), ControllerKind::Dvrc, velocity_nm_s)
+            .unwrap();
+    let mut stage = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), params.sample_rate_hz).unwrap();
+    let ts = 1.0 / params.sample_rate_hz;
+    let mut cycle = |k: usize| -> f64 {
+        stage.begin_cycle().unwrap();
+        let y = stage.counts().unwrap() as f64 * stage.resolution_nm();
+        let out = controller.step(velocity_nm_s * k as f64 * ts, y).unwrap();
+        stage.write_volts(&out.volts).unwrap();
+        stage.end_cycle().unwrap();
+        out.e_nm
+    };
+    for k in 0..40_000 {
+        cycle(k);
+    }
+    let (sum_sq, allocs) = count_allocations(|| (40_000..40_000 + STEPS).map(|k| cycle(k).powi(2)).sum::<f64>());
+    assert!(sum_sq.is_finite());
+    assert!((sum_sq / STEPS as f64).sqrt() < 10.0, "DVRC must be running, not just stepping");
+    assert_eq!(allocs, 0, "the DVRC cycle allocated {allocs} times in {STEPS} cycles");
 }
