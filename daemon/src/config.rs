@@ -30,6 +30,7 @@ pub struct Config {
     pub q_filter: QFilterParams,
     pub repetitive: RepetitiveParams,
     pub actuator: ActuatorParams,
+    pub reference: ReferenceConfig,
     /// The simulated stage (`--hal sim`, `piezoctl simulate`).
     pub sim: WalkingPiezoSimParams,
     pub design: DesignConfig,
@@ -57,6 +58,20 @@ pub struct RepetitiveConfig {
 impl Default for RepetitiveConfig {
     fn default() -> Self {
         Self { delay_variation_samples: 180 }
+    }
+}
+
+/// The motion the stage runs when the daemon starts.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceConfig {
+    /// Ramp velocity from the position at start (paper: 10 µm/s).
+    pub velocity_um_s: f64,
+}
+
+impl Default for ReferenceConfig {
+    fn default() -> Self {
+        Self { velocity_um_s: 10.0 }
     }
 }
 

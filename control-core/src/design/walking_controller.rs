@@ -23,6 +23,17 @@ pub enum ControllerKind {
     Dvrc,
 }
 
+impl std::str::FromStr for ControllerKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [ControllerKind::None, ControllerKind::Rc, ControllerKind::Horc, ControllerKind::Dvrc]
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown controller '{s}': expected none, rc, horc or dvrc"))
+    }
+}
+
 impl ControllerKind {
     pub fn name(self) -> &'static str {
         match self {
@@ -64,6 +75,8 @@ impl Default for ActuatorParams {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RepetitiveParams {
+    /// Which controller runs by default (`piezoctl simulate --controller` overrides).
+    pub controller: ControllerKind,
     /// Repetitive period P_α of the leg angle.
     pub period_rad: f64,
     /// Worst-case `M − m` over the velocity range (paper: 180).
@@ -86,6 +99,7 @@ pub struct RepetitiveParams {
 impl Default for RepetitiveParams {
     fn default() -> Self {
         Self {
+            controller: ControllerKind::Dvrc,
             period_rad: 2.0 * std::f64::consts::PI,
             delay_variation_samples: 180,
             delay_min_samples: None,

@@ -41,11 +41,12 @@ enum Command {
     Simulate {
         #[arg(long)]
         config: PathBuf,
-        #[arg(long, value_enum, default_value_t = Controller::Dvrc)]
-        controller: Controller,
-        /// Ramp velocity of the reference.
-        #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
-        velocity_um_s: f64,
+        /// none, rc, horc or dvrc (default: `repetitive.controller` of the config).
+        #[arg(long)]
+        controller: Option<ControllerKind>,
+        /// Ramp velocity of the reference (default: `reference.velocity_um_s`).
+        #[arg(long, allow_negative_numbers = true)]
+        velocity_um_s: Option<f64>,
         #[arg(long, default_value_t = 120.0)]
         duration_s: f64,
         /// Start of the steady-state window (default: half the duration).
@@ -62,25 +63,6 @@ enum Command {
     },
 }
 
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-enum Controller {
-    None,
-    Rc,
-    Horc,
-    Dvrc,
-}
-
-impl From<Controller> for ControllerKind {
-    fn from(c: Controller) -> Self {
-        match c {
-            Controller::None => ControllerKind::None,
-            Controller::Rc => ControllerKind::Rc,
-            Controller::Horc => ControllerKind::Horc,
-            Controller::Dvrc => ControllerKind::Dvrc,
-        }
-    }
-}
-
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(code) => code,
@@ -95,13 +77,14 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
         Command::Design { config, json, plot } => design(&config, json, plot.as_deref()),
         Command::Simulate { config, controller, velocity_um_s, duration_s, settle_s, json, plot, record } => {
+            let cfg = Config::load(&config).map_err(|e| e.to_string())?;
             let spec = SimulationSpec {
-                kind: controller.into(),
-                velocity_um_s,
+                kind: controller.unwrap_or(cfg.repetitive.controller),
+                velocity_um_s: velocity_um_s.unwrap_or(cfg.reference.velocity_um_s),
                 duration_s,
                 settle_s: settle_s.unwrap_or(duration_s / 2.0),
             };
-            simulate_cmd(&config, &spec, json, plot.as_deref(), record.as_deref())
+            simulate_cmd(&cfg, &spec, json, plot.as_deref(), record.as_deref())
         }
     }
 }
@@ -151,14 +134,13 @@ fn criterion_panel(d: &DvrcDesign) -> Panel {
 }
 
 fn simulate_cmd(
-    config: &Path,
+    cfg: &Config,
     spec: &SimulationSpec,
     json: bool,
     plot_path: Option<&Path>,
     record: Option<&Path>,
 ) -> Result<ExitCode, String> {
-    let cfg = Config::load(config).map_err(|e| e.to_string())?;
-    let (report, trace) = simulate(&cfg, spec)?;
+    let (report, trace) = simulate(cfg, spec)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
     } else {
