@@ -9,6 +9,8 @@ use control_core::design::{
 };
 use serde::Deserialize;
 use sim_hal::WalkingPiezoSimParams;
+
+use crate::runtime::OverrunPolicy;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -31,6 +33,8 @@ pub struct Config {
     pub repetitive: RepetitiveParams,
     pub actuator: ActuatorParams,
     pub reference: ReferenceConfig,
+    /// The daemon: real-time settings, fault limits, safe stop.
+    pub daemon: DaemonConfig,
     /// The simulated stage (`--hal sim`, `piezoctl simulate`).
     pub sim: WalkingPiezoSimParams,
     pub design: DesignConfig,
@@ -58,6 +62,50 @@ pub struct RepetitiveConfig {
 impl Default for RepetitiveConfig {
     fn default() -> Self {
         Self { delay_variation_samples: 180 }
+    }
+}
+
+/// How piezod runs the loop.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// Names this daemon instance (systemd instance, IPC service prefix).
+    pub instance: String,
+    /// SCHED_FIFO priority of the RT thread (1–99).
+    pub rt_priority: i32,
+    /// CPU the RT thread is pinned to; none: no pinning.
+    pub rt_cpu: Option<usize>,
+    pub rt_stack_kib: usize,
+    pub overrun_policy: OverrunPolicy,
+    /// More consecutive overruns than this is a fault.
+    pub max_consecutive_overruns: u64,
+    /// Largest credible encoder change per cycle.
+    pub encoder_jump_limit_nm: f64,
+    /// Cycles of an unchanged encoder count while moving that mean "stuck" (0: off).
+    pub encoder_stuck_cycles: u64,
+    /// Voltage every DAC channel is driven to on fault and stop.
+    pub safe_v: f64,
+    /// Time of the ramp to the safe voltage on a stop.
+    pub stop_ramp_s: f64,
+    /// Interval of the live summary and the systemd STATUS line.
+    pub summary_interval_s: f64,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            instance: "walking-piezo".into(),
+            rt_priority: 80,
+            rt_cpu: None,
+            rt_stack_kib: 512,
+            overrun_policy: OverrunPolicy::CatchUp,
+            max_consecutive_overruns: 10,
+            encoder_jump_limit_nm: 5000.0,
+            encoder_stuck_cycles: 2000,
+            safe_v: 0.0,
+            stop_ramp_s: 0.1,
+            summary_interval_s: 1.0,
+        }
     }
 }
 

@@ -6,11 +6,11 @@ use std::time::Instant;
 
 use control_core::design::{ControllerKind, ControllerPlan, DvrcDesign, build_walking_controller};
 use control_core::rt::{DelayEstimate, RcState, Repetition, WalkingPiezoController};
-use hal::{CapacitiveSensor, CycleIo, Encoder, PiezoDac};
 use serde::Serialize;
 use sim_hal::WalkingPiezoSim;
 
 use crate::config::Config;
+use crate::runtime::{CycleSample, SensorLimits, Station};
 
 /// What to simulate.
 #[derive(Debug, Clone, Copy)]
@@ -39,6 +39,20 @@ pub struct Trace {
 }
 
 impl Trace {
+    fn push(&mut self, t: f64, s: &CycleSample) {
+        let n = s.out.delay.and_then(DelayEstimate::samples).unwrap_or(0);
+        self.t_s.push(t);
+        self.r_nm.push(s.r_nm);
+        self.y_nm.push(s.y_nm);
+        self.capacitive_nm.push(s.capacitive_nm);
+        self.e_nm.push(s.out.e_nm);
+        self.w_nm.push(s.out.w_nm);
+        self.u_hz.push(s.out.u_hz);
+        self.alpha_rad.push(s.out.alpha_rad);
+        self.delay_samples.push(n as u32);
+        self.volts.push(s.out.volts);
+    }
+
     fn with_capacity(n: usize) -> Self {
         Self {
             t_s: Vec::with_capacity(n),
@@ -79,7 +93,7 @@ pub struct SimulationReport {
     pub delay_min: Option<usize>,
     pub delay_max: Option<usize>,
     pub criterion_margin_db: Option<f64>,
-    /// No supervisor trip, no rejected sample, everything finite.
+    /// No supervisor trip, no device fault, everything finite.
     pub stable: bool,
     pub events: Vec<Event>,
     pub alpha_not_increasing: u64,
@@ -100,65 +114,37 @@ pub fn simulate(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport
     let params = cfg.dvrc_design_params();
     let design = DvrcDesign::new(&params).map_err(|e| format!("design failed: {e}"))?;
     let velocity_nm_s = spec.velocity_um_s * 1e3;
-    let (mut controller, plan) = build_walking_controller(&params, &design, &cfg.actuator, spec.kind, velocity_nm_s)
+    let (controller, plan) = build_walking_controller(&params, &design, &cfg.actuator, spec.kind, velocity_nm_s)
         .map_err(|e| format!("controller {}: {e}", spec.kind.name()))?;
     let fs = params.sample_rate_hz;
-    let mut stage = WalkingPiezoSim::new(&cfg.sim, fs).map_err(|e| format!("simulator: {e}"))?;
+    let stage = WalkingPiezoSim::new(&cfg.sim, fs).map_err(|e| format!("simulator: {e}"))?;
+    let limits = SensorLimits {
+        encoder_jump_nm: cfg.daemon.encoder_jump_limit_nm,
+        stuck_cycles: cfg.daemon.encoder_stuck_cycles,
+    };
+    let mut station = Station::new(stage, controller, velocity_nm_s, fs, limits, cfg.daemon.safe_v);
 
     let samples = (spec.duration_s * fs).round() as usize;
     let mut trace = Trace::with_capacity(samples);
     let mut events = Vec::new();
-    let mut rejected = 0u64;
+    let mut faulted = false;
     let mut last_state = RcState::Active;
     let wall = Instant::now();
-    // The ramp starts where the stage stands, as a move from rest does.
-    let mut start_nm = None;
     for k in 0..samples {
         let t = k as f64 / fs;
-        let (y, c) = read_sensors(&mut stage).map_err(|e| format!("at {t:.4} s: sensor: {e}"))?;
-        let r = *start_nm.get_or_insert(y) + velocity_nm_s * t;
-        match controller.step(r, y) {
-            Ok(out) => {
-                stage.write_volts(&out.volts).map_err(|e| format!("at {t:.4} s: DAC: {e}"))?;
-                let n = out.delay.and_then(DelayEstimate::samples).unwrap_or(0);
-                record(&mut trace, t, r, y, c, out.e_nm, out.w_nm, out.u_hz, out.alpha_rad, n, out.volts);
-            }
-            Err(e) => {
-                rejected += 1;
-                if rejected == 1 {
-                    events.push(Event { t_s: t, message: format!("sample rejected, outputs held: {e}") });
-                }
+        match station.cycle() {
+            Ok(s) => trace.push(t, &s),
+            Err(reason) => {
+                events.push(Event { t_s: t, message: format!("fault: {reason}; outputs driven safe, run ended") });
+                faulted = true;
+                break;
             }
         }
-        stage.end_cycle().map_err(|e| format!("at {t:.4} s: cycle: {e}"))?;
-        watch_supervisor(&controller, &mut last_state, t, &mut events);
+        watch_supervisor(station.controller(), &mut last_state, t, &mut events);
     }
-    let speed = spec.duration_s / wall.elapsed().as_secs_f64().max(1e-9);
-    if rejected > 1 {
-        events.push(Event { t_s: spec.duration_s, message: format!("{rejected} samples rejected in all") });
-    }
-    let report = summarise(spec, &plan, &controller, &trace, events, rejected, speed);
+    let speed = trace.t_s.last().copied().unwrap_or(0.0) / wall.elapsed().as_secs_f64().max(1e-9);
+    let report = summarise(spec, &plan, station.controller(), &trace, events, faulted, speed);
     Ok((report, trace))
-}
-
-fn read_sensors(stage: &mut WalkingPiezoSim) -> Result<(f64, f64), sim_hal::SimError> {
-    stage.begin_cycle()?;
-    let y = stage.counts()? as f64 * Encoder::resolution_nm(stage);
-    Ok((y, stage.displacement_nm()?))
-}
-
-#[allow(clippy::too_many_arguments)]
-fn record(tr: &mut Trace, t: f64, r: f64, y: f64, c: f64, e: f64, w: f64, u: f64, a: f64, n: usize, v: [f64; 4]) {
-    tr.t_s.push(t);
-    tr.r_nm.push(r);
-    tr.y_nm.push(y);
-    tr.capacitive_nm.push(c);
-    tr.e_nm.push(e);
-    tr.w_nm.push(w);
-    tr.u_hz.push(u);
-    tr.alpha_rad.push(a);
-    tr.delay_samples.push(n as u32);
-    tr.volts.push(v);
 }
 
 fn watch_supervisor(controller: &WalkingPiezoController, last: &mut RcState, t: f64, events: &mut Vec<Event>) {
@@ -180,7 +166,7 @@ fn summarise(
     controller: &WalkingPiezoController,
     trace: &Trace,
     events: Vec<Event>,
-    rejected: u64,
+    faulted: bool,
     speed: f64,
 ) -> SimulationReport {
     let from = trace.t_s.partition_point(|&t| t < spec.settle_s);
@@ -207,7 +193,7 @@ fn summarise(
         delay_min,
         delay_max,
         criterion_margin_db: plan.criterion.as_ref().map(|c| c.margin_db),
-        stable: !tripped && rejected == 0 && rms.is_finite(),
+        stable: !tripped && !faulted && rms.is_finite(),
         events,
         alpha_not_increasing: not_increasing,
         delay_clamped: clamped,

@@ -8,4 +8,4 @@ mod walking_piezo;
 
 pub use error::SimError;
 pub use rng::Rng;
-pub use walking_piezo::{WalkingPiezoSim, WalkingPiezoSimParams};
+pub use walking_piezo::{SimFault, SimFaultKind, WalkingPiezoSim, WalkingPiezoSimParams};

@@ -45,6 +45,35 @@ pub struct WalkingPiezoSimParams {
     pub io_delay_samples: usize,
     pub dac_min_v: f64,
     pub dac_max_v: f64,
+    /// A device fault to inject, for testing the daemon's fault handling.
+    pub fault: Option<SimFault>,
+}
+
+/// What breaks, and when.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimFault {
+    pub kind: SimFaultKind,
+    /// Simulated time from which the fault is present.
+    pub at_s: f64,
+    /// Size of an `encoder-jump`.
+    #[serde(default)]
+    pub jump_nm: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SimFaultKind {
+    /// The capacitive sensor reads NaN.
+    NanReading,
+    /// The encoder keeps returning the same count.
+    StuckEncoder,
+    /// The encoder count jumps by `jump_nm` (a lost or spurious count burst).
+    EncoderJump,
+    /// The encoder stops answering.
+    EncoderDisconnect,
+    /// The DAC rejects writes.
+    DacError,
 }
 
 impl Default for WalkingPiezoSimParams {
@@ -64,6 +93,7 @@ impl Default for WalkingPiezoSimParams {
             io_delay_samples: 3,
             dac_min_v: 0.0,
             dac_max_v: 48.0,
+            fault: None,
         }
     }
 }
@@ -97,6 +127,7 @@ pub struct WalkingPiezoSim {
     latched_counts: i64,
     latched_capacitive_nm: f64,
     samples: u64,
+    fault: Option<(SimFaultKind, u64, f64)>,
 }
 
 impl WalkingPiezoSim {
@@ -160,6 +191,7 @@ impl WalkingPiezoSim {
             latched_counts: 0,
             latched_capacitive_nm: 0.0,
             samples: 0,
+            fault: p.fault.map(|f| (f.kind, (f.at_s.max(0.0) * sample_rate_hz).round() as u64, f.jump_nm)),
         };
         // The stage starts at rest where the legs stand: mechanics settled
         // on the drive at α = 0 (d_r(0) is not zero in general).
@@ -181,6 +213,11 @@ impl WalkingPiezoSim {
 
     pub fn samples(&self) -> u64 {
         self.samples
+    }
+
+    /// The injected fault, once its time has come.
+    fn active_fault(&self) -> Option<(SimFaultKind, f64)> {
+        self.fault.filter(|&(_, at, _)| self.samples >= at).map(|(kind, _, jump)| (kind, jump))
     }
 
     /// `d_r(α)`.
@@ -215,10 +252,21 @@ impl ErrorType for WalkingPiezoSim {
 impl CycleIo for WalkingPiezoSim {
     fn begin_cycle(&mut self) -> Result<(), SimError> {
         let noisy = self.stage_nm + self.encoder_noise_nm * self.rng.normal();
-        self.latched_counts = (noisy / self.encoder_resolution_nm).round() as i64;
+        let counts = (noisy / self.encoder_resolution_nm).round() as i64;
         let housing =
             self.housing_coupling * self.disturbance_nm(self.alpha_rad) + self.capacitive_noise_nm * self.rng.normal();
         self.latched_capacitive_nm = Self::quantise(housing, self.capacitive_resolution_nm);
+        match self.active_fault() {
+            Some((SimFaultKind::StuckEncoder, _)) => {}
+            Some((SimFaultKind::EncoderJump, jump_nm)) => {
+                self.latched_counts = counts + (jump_nm / self.encoder_resolution_nm).round() as i64;
+            }
+            Some((SimFaultKind::NanReading, _)) => {
+                self.latched_counts = counts;
+                self.latched_capacitive_nm = f64::NAN;
+            }
+            _ => self.latched_counts = counts,
+        }
         Ok(())
     }
 
@@ -240,7 +288,12 @@ impl CycleIo for WalkingPiezoSim {
 
 impl Encoder for WalkingPiezoSim {
     fn counts(&mut self) -> Result<i64, SimError> {
-        Ok(self.latched_counts)
+        match self.active_fault() {
+            Some((SimFaultKind::EncoderDisconnect, _)) => {
+                Err(SimError { kind: ErrorKind::Disconnected, what: "encoder does not answer" })
+            }
+            _ => Ok(self.latched_counts),
+        }
     }
 
     fn resolution_nm(&self) -> f64 {
@@ -260,6 +313,9 @@ impl CapacitiveSensor for WalkingPiezoSim {
 
 impl PiezoDac for WalkingPiezoSim {
     fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), SimError> {
+        if let Some((SimFaultKind::DacError, _)) = self.active_fault() {
+            return Err(SimError { kind: ErrorKind::Disconnected, what: "DAC link lost" });
+        }
         let (lo, hi) = self.dac_limits_v;
         if volts.iter().any(|v| !(lo..=hi).contains(v)) {
             return Err(SimError { kind: ErrorKind::OutOfRange, what: "DAC voltage outside its limits" });
@@ -349,6 +405,41 @@ mod tests {
         let e = sim.write_volts(&[0.0, 0.0, 0.0, 49.0]).unwrap_err();
         assert_eq!(hal::Error::kind(&e), ErrorKind::OutOfRange);
         assert!(sim.write_volts(&[f64::NAN, 0.0, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn injected_faults_appear_at_their_time() {
+        let at =
+            |kind| WalkingPiezoSimParams { fault: Some(SimFault { kind, at_s: 0.01, jump_nm: 1000.0 }), ..quiet() };
+        let mut sim = WalkingPiezoSim::new(&at(SimFaultKind::EncoderDisconnect), 4000.0).unwrap();
+        let mut first_error = None;
+        for k in 0..100 {
+            sim.begin_cycle().unwrap();
+            if sim.counts().is_err() && first_error.is_none() {
+                first_error = Some(k);
+            }
+            sim.end_cycle().unwrap();
+        }
+        assert_eq!(first_error, Some(40));
+        let mut sim = WalkingPiezoSim::new(&at(SimFaultKind::NanReading), 4000.0).unwrap();
+        for _ in 0..41 {
+            sim.end_cycle().unwrap();
+        }
+        sim.begin_cycle().unwrap();
+        assert!(sim.displacement_nm().unwrap().is_nan());
+        let mut sim = WalkingPiezoSim::new(&at(SimFaultKind::EncoderJump), 4000.0).unwrap();
+        sim.begin_cycle().unwrap();
+        let before = sim.counts().unwrap();
+        for _ in 0..41 {
+            sim.end_cycle().unwrap();
+        }
+        sim.begin_cycle().unwrap();
+        assert_eq!(sim.counts().unwrap() - before, (1000.0_f64 / 0.64).round() as i64);
+        let mut sim = WalkingPiezoSim::new(&at(SimFaultKind::DacError), 4000.0).unwrap();
+        for _ in 0..41 {
+            sim.end_cycle().unwrap();
+        }
+        assert!(sim.write_volts(&[24.0; 4]).is_err());
     }
 
     #[test]

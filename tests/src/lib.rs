@@ -1,3 +1,1 @@
-//! Helpers shared by the workspace-level tests in `tests/tests/`.
-
-pub mod alloc_counter;
+//! Workspace-level tests live in `tests/tests/`; they share no helpers beyond the crates they test.

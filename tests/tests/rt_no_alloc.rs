@@ -5,8 +5,8 @@
 
 use control_core::design::{DvrcDesign, DvrcDesignParams};
 use control_core::rt::{DelayLine, Fir, Pi, Sos, StateSpace};
+use daemon::alloc_counter::{CountingAllocator, count_allocations};
 use nalgebra::{DMatrix, DVector};
-use tests::alloc_counter::{CountingAllocator, count_allocations};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;

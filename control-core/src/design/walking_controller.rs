@@ -171,7 +171,8 @@ pub fn build_walking_controller(
         )
         .map_err(DesignError::from)
     };
-    let gate = |range: DelayRange, gain: f64| -> Result<CriterionReport, DesignError> {
+    // `source` names the configuration that set the range, for the error.
+    let gate = |range: DelayRange, gain: f64, source: &str| -> Result<CriterionReport, DesignError> {
         let mut report = design.criterion.evaluate(Some(&design.q_taps), range)?;
         report.peak *= gain;
         report.peak_db += 20.0 * gain.log10();
@@ -181,7 +182,7 @@ pub fn build_walking_controller(
             Ok(report)
         } else {
             Err(DesignError::CriterionViolated {
-                range: format!("[{}, {}]", range.min_samples, range.max_samples),
+                range: format!("[{}, {}] ({source})", range.min_samples, range.max_samples),
                 peak_db: report.peak_db,
                 peak_hz: report.peak_hz,
                 bound_db: report.bound_db,
@@ -194,18 +195,23 @@ pub fn build_walking_controller(
         ControllerKind::Rc | ControllerKind::Horc => {
             let weights: &[f64] = if kind == ControllerKind::Rc { &[1.0] } else { &rep.high_order_weights };
             let range = DelayRange::new(nominal, nominal)?;
-            let report = gate(range, weights.iter().map(|w| w.abs()).sum())?;
+            let report = gate(range, weights.iter().map(|w| w.abs()).sum(), "fixed N of the reference velocity")?;
             let rc = new_rc(weights, nominal)?;
             check_min_delay(&rc, nominal)?;
             (Repetition::Fixed { rc, delay_samples: nominal }, Some(range), Some(report))
         }
         ControllerKind::Dvrc => {
             let half = rep.delay_variation_samples / 2;
-            let range = match (rep.delay_min_samples, rep.delay_max_samples) {
-                (Some(m), Some(big_m)) => DelayRange::new(m, big_m)?,
+            let (range, source) = match (rep.delay_min_samples, rep.delay_max_samples) {
+                (Some(m), Some(big_m)) => {
+                    (DelayRange::new(m, big_m)?, "repetitive.delay_min_samples and repetitive.delay_max_samples")
+                }
                 (None, None) => {
                     let m = nominal.saturating_sub(half);
-                    DelayRange::new(m, m + rep.delay_variation_samples)?
+                    (
+                        DelayRange::new(m, m + rep.delay_variation_samples)?,
+                        "repetitive.delay_variation_samples around the nominal N",
+                    )
                 }
                 _ => {
                     return Err(DesignError::param(
@@ -214,7 +220,7 @@ pub fn build_walking_controller(
                     ));
                 }
             };
-            let report = gate(range, 1.0)?;
+            let report = gate(range, 1.0, source)?;
             let rc = new_rc(&[1.0], range.max_samples)?;
             check_min_delay(&rc, range.min_samples)?;
             let estimator = DelayEstimator::new(rep.period_rad, range.min_samples, range.max_samples)?;

@@ -1,0 +1,286 @@
+//! The real-time thread: absolute-deadline periodic loop, lifecycle, safe
+//! stop, and allocation-free statistics handed over through lock-free queues.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
+
+use control_core::rt::DelayEstimate;
+use crossbeam_queue::ArrayQueue;
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, PiezoDac};
+use serde::Deserialize;
+
+use super::histogram::LatencyHistogram;
+use super::lifecycle::{FaultReason, State};
+use super::os;
+use super::station::Station;
+use crate::alloc_counter::count_allocations;
+
+/// What to do when a cycle ends after the next deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OverrunPolicy {
+    /// Stay on the grid: the late cycles run at once, back to back.
+    CatchUp,
+    /// Skip to the next future grid point; the missed periods are counted.
+    Skip,
+}
+
+/// How the RT thread runs.
+#[derive(Debug, Clone)]
+pub struct RtParams {
+    pub period_ns: i64,
+    pub priority: i32,
+    pub cpu: Option<usize>,
+    pub prefault_stack_bytes: usize,
+    pub overrun_policy: OverrunPolicy,
+    pub max_consecutive_overruns: u64,
+    /// Whether too many consecutive overruns are a fault. Off for the
+    /// simulator without `--require-rt`: there a late cycle harms no
+    /// hardware, and laptops and CI machines give no latency guarantee.
+    pub fault_on_overruns: bool,
+    /// Cycles per interval summary (one second).
+    pub summary_cycles: u64,
+    pub stop_ramp_cycles: u64,
+    pub require_rt: bool,
+}
+
+/// One interval's figures, handed to the supervisor.
+#[derive(Debug, Clone, Copy)]
+pub struct Interval {
+    pub cycles: u64,
+    pub state: State,
+    pub rms_error_nm: f64,
+    /// Range of the memory-loop delay in the interval (`None`: no RC delay).
+    pub delay_range: Option<(usize, usize)>,
+    pub overruns_total: u64,
+    pub wake_p99_us: f64,
+    pub wake_max_us: f64,
+    pub exec_max_us: f64,
+}
+
+/// State the RT thread shares with the supervisor: atomics and bounded
+/// lock-free queues only, so neither side can block the other.
+#[derive(Debug)]
+pub struct RtShared {
+    state: AtomicU8,
+    pub cycles: AtomicU64,
+    pub stop: AtomicBool,
+    pub intervals: ArrayQueue<Interval>,
+    pub intervals_dropped: AtomicU64,
+    pub faults: ArrayQueue<FaultReason>,
+}
+
+impl RtShared {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self {
+            state: AtomicU8::new(State::Inactive as u8),
+            cycles: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+            intervals: ArrayQueue::new(64),
+            intervals_dropped: AtomicU64::new(0),
+            faults: ArrayQueue::new(8),
+        })
+    }
+
+    pub fn state(&self) -> State {
+        State::from_u8(self.state.load(Ordering::Acquire))
+    }
+
+    fn set_state(&self, s: State) {
+        self.state.store(s as u8, Ordering::Release);
+    }
+}
+
+/// Everything the RT thread knows when it ends.
+#[derive(Debug, Clone)]
+pub struct RtOutcome {
+    /// Real-time setup steps that failed (empty: fully real-time).
+    pub degraded: Vec<String>,
+    /// True when the loop did not run (`require_rt` and `degraded`).
+    pub refused: bool,
+    pub wake: LatencyHistogram,
+    pub exec: LatencyHistogram,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub skipped_periods: u64,
+    pub fault: Option<FaultReason>,
+    /// Heap allocations made by the RT thread inside the loop.
+    pub rt_allocations: u64,
+    pub final_volts: [f64; DAC_CHANNELS],
+}
+
+/// Sets the thread up for real time, then runs the loop until stopped.
+pub fn run<S>(mut station: Station<S>, p: RtParams, shared: Arc<RtShared>) -> RtOutcome
+where
+    S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
+{
+    let mut degraded = Vec::new();
+    os::prefault_stack(p.prefault_stack_bytes);
+    if let Err(e) = os::set_fifo_priority(p.priority) {
+        degraded.push(e);
+    }
+    if let Some(cpu) = p.cpu {
+        if let Err(e) = os::pin_to_cpu(cpu) {
+            degraded.push(e);
+        }
+    }
+    let mut out = RtOutcome {
+        refused: p.require_rt && !degraded.is_empty(),
+        degraded,
+        wake: LatencyHistogram::default(),
+        exec: LatencyHistogram::default(),
+        cycles: 0,
+        overruns: 0,
+        skipped_periods: 0,
+        fault: None,
+        rt_allocations: 0,
+        final_volts: station.last_volts(),
+    };
+    if out.refused {
+        return out;
+    }
+    let mut lp = Loop::default();
+    let ((), allocations) = count_allocations(|| lp.run(&mut station, &p, &shared, &mut out));
+    out.rt_allocations = allocations;
+    out.final_volts = station.last_volts();
+    out
+}
+
+/// The loop's running accumulators (fixed size).
+#[derive(Debug, Default)]
+struct Loop {
+    interval_wake: LatencyHistogram,
+    interval_exec_max_ns: i64,
+    interval_sum_e2: f64,
+    interval_n: u64,
+    interval_delay: Option<(usize, usize)>,
+    consecutive_overruns: u64,
+}
+
+impl Loop {
+    fn run<S>(&mut self, station: &mut Station<S>, p: &RtParams, shared: &RtShared, out: &mut RtOutcome)
+    where
+        S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
+    {
+        let mut state = State::Active;
+        shared.set_state(state);
+        let mut ramp_from = station.last_volts();
+        let mut ramp_k = 0u64;
+        let mut deadline = os::monotonic_ns() + p.period_ns;
+        loop {
+            os::sleep_until(deadline);
+            let wake = os::monotonic_ns();
+            out.wake.record(wake - deadline);
+            self.interval_wake.record(wake - deadline);
+            let stop = shared.stop.load(Ordering::Acquire);
+
+            match state {
+                State::Active if stop => {
+                    state = State::Stopping;
+                    shared.set_state(state);
+                    ramp_from = station.last_volts();
+                }
+                State::Active => match station.cycle() {
+                    Ok(s) => self.account(s.out.e_nm, s.out.delay),
+                    Err(reason) => {
+                        let _ = station.hold(station.safe_volts());
+                        state = self.fault(reason, shared, out);
+                    }
+                },
+                State::Fault if stop => break,
+                State::Fault => {
+                    let _ = station.hold(station.safe_volts());
+                }
+                _ => {}
+            }
+            if state == State::Stopping {
+                ramp_k += 1;
+                let f = (ramp_k as f64 / p.stop_ramp_cycles.max(1) as f64).min(1.0);
+                let safe = station.safe_volts();
+                let mut v = ramp_from;
+                for (vi, si) in v.iter_mut().zip(safe) {
+                    *vi += f * (si - *vi);
+                }
+                let _ = station.hold(v);
+                if f >= 1.0 {
+                    break;
+                }
+            }
+
+            let done = os::monotonic_ns();
+            out.exec.record(done - wake);
+            self.interval_exec_max_ns = self.interval_exec_max_ns.max(done - wake);
+            out.cycles += 1;
+            shared.cycles.store(out.cycles, Ordering::Release);
+
+            deadline += p.period_ns;
+            if done > deadline {
+                out.overruns += 1;
+                self.consecutive_overruns += 1;
+                if p.overrun_policy == OverrunPolicy::Skip {
+                    let missed = (done - deadline) / p.period_ns + 1;
+                    deadline += missed * p.period_ns;
+                    out.skipped_periods += missed as u64;
+                }
+                if p.fault_on_overruns
+                    && state == State::Active
+                    && self.consecutive_overruns > p.max_consecutive_overruns
+                {
+                    let _ = station.hold(station.safe_volts());
+                    let reason = FaultReason::Overruns { consecutive: self.consecutive_overruns };
+                    state = self.fault(reason, shared, out);
+                }
+            } else {
+                self.consecutive_overruns = 0;
+            }
+            if out.cycles.is_multiple_of(p.summary_cycles) {
+                self.publish(state, out, shared);
+            }
+        }
+        shared.set_state(state);
+    }
+
+    #[inline]
+    fn account(&mut self, e_nm: f64, delay: Option<DelayEstimate>) {
+        self.interval_sum_e2 += e_nm * e_nm;
+        self.interval_n += 1;
+        if let Some(n) = delay.and_then(DelayEstimate::samples) {
+            self.interval_delay = Some(match self.interval_delay {
+                None => (n, n),
+                Some((lo, hi)) => (lo.min(n), hi.max(n)),
+            });
+        }
+    }
+
+    fn fault(&mut self, reason: FaultReason, shared: &RtShared, out: &mut RtOutcome) -> State {
+        out.fault = Some(reason);
+        let _ = shared.faults.push(reason);
+        shared.set_state(State::Fault);
+        State::Fault
+    }
+
+    fn publish(&mut self, state: State, out: &RtOutcome, shared: &RtShared) {
+        let interval = Interval {
+            cycles: out.cycles,
+            state,
+            rms_error_nm: if self.interval_n > 0 {
+                (self.interval_sum_e2 / self.interval_n as f64).sqrt()
+            } else {
+                f64::NAN
+            },
+            delay_range: self.interval_delay,
+            overruns_total: out.overruns,
+            wake_p99_us: self.interval_wake.quantile_us(0.99),
+            wake_max_us: self.interval_wake.max_us(),
+            exec_max_us: self.interval_exec_max_ns as f64 / 1000.0,
+        };
+        if shared.intervals.push(interval).is_err() {
+            shared.intervals_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        self.interval_wake.reset();
+        self.interval_exec_max_ns = 0;
+        self.interval_sum_e2 = 0.0;
+        self.interval_n = 0;
+        self.interval_delay = None;
+    }
+}

@@ -1,0 +1,144 @@
+//! One control cycle against any HAL backend: read, check, control, write.
+//! The daemon's RT loop and `piezoctl simulate` both drive this, so what is
+//! simulated is exactly what runs.
+
+use control_core::rt::{ControlOutput, WalkingPiezoController};
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
+
+use super::lifecycle::FaultReason;
+
+/// Limits the sensor plausibility checks use.
+#[derive(Debug, Clone, Copy)]
+pub struct SensorLimits {
+    /// Largest credible change of the encoder reading in one cycle.
+    pub encoder_jump_nm: f64,
+    /// Cycles with an identical encoder count, while the legs are commanded
+    /// to move, before the encoder counts as stuck (0: never).
+    pub stuck_cycles: u64,
+}
+
+/// What one healthy cycle measured and commanded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleSample {
+    pub k: u64,
+    pub r_nm: f64,
+    pub y_nm: f64,
+    pub capacitive_nm: f64,
+    pub out: ControlOutput,
+}
+
+/// The stage, its controller and the reference, as one cycle-able unit.
+#[derive(Debug)]
+pub struct Station<S> {
+    stage: S,
+    controller: WalkingPiezoController,
+    velocity_nm_s: f64,
+    ts_s: f64,
+    limits: SensorLimits,
+    safe_v: [f64; DAC_CHANNELS],
+    start_nm: Option<f64>,
+    k: u64,
+    last_counts: Option<i64>,
+    same_counts: u64,
+    last_volts: [f64; DAC_CHANNELS],
+}
+
+impl<S> Station<S>
+where
+    S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
+{
+    pub fn new(
+        stage: S,
+        controller: WalkingPiezoController,
+        velocity_nm_s: f64,
+        sample_rate_hz: f64,
+        limits: SensorLimits,
+        safe_v: f64,
+    ) -> Self {
+        let safe_v = [safe_v; DAC_CHANNELS];
+        Self {
+            stage,
+            controller,
+            velocity_nm_s,
+            ts_s: 1.0 / sample_rate_hz,
+            limits,
+            safe_v,
+            start_nm: None,
+            k: 0,
+            last_counts: None,
+            same_counts: 0,
+            last_volts: safe_v,
+        }
+    }
+
+    pub fn controller(&self) -> &WalkingPiezoController {
+        &self.controller
+    }
+
+    pub fn stage(&self) -> &S {
+        &self.stage
+    }
+
+    pub fn last_volts(&self) -> [f64; DAC_CHANNELS] {
+        self.last_volts
+    }
+
+    pub fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
+        self.safe_v
+    }
+
+    /// One control cycle. On `Err` nothing was written this cycle: the
+    /// caller must drive the outputs safe ([`hold`](Self::hold)).
+    #[inline]
+    pub fn cycle(&mut self) -> Result<CycleSample, FaultReason> {
+        let k = self.k;
+        self.k += 1;
+        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        let counts = self.stage.counts().map_err(|e| FaultReason::EncoderError(e.kind()))?;
+        let capacitive_nm = self.stage.displacement_nm().map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
+        self.check_readings(counts, capacitive_nm)?;
+        let y = counts as f64 * Encoder::resolution_nm(&self.stage);
+        // The ramp starts where the stage stands, as a move from rest does.
+        let r = *self.start_nm.get_or_insert(y) + self.velocity_nm_s * k as f64 * self.ts_s;
+        let out =
+            self.controller.step(r, y).map_err(|_| FaultReason::NonFiniteReading { what: "encoder or reference" })?;
+        self.stage.write_volts(&out.volts).map_err(|e| FaultReason::DacError(e.kind()))?;
+        self.last_volts = out.volts;
+        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        Ok(CycleSample { k, r_nm: r, y_nm: y, capacitive_nm, out })
+    }
+
+    fn check_readings(&mut self, counts: i64, capacitive_nm: f64) -> Result<(), FaultReason> {
+        if !capacitive_nm.is_finite() {
+            return Err(FaultReason::NonFiniteReading { what: "capacitive sensor" });
+        }
+        if let Some(last) = self.last_counts {
+            let delta_nm = (counts - last) as f64 * Encoder::resolution_nm(&self.stage);
+            if delta_nm.abs() > self.limits.encoder_jump_nm {
+                return Err(FaultReason::EncoderJump { delta_nm, limit_nm: self.limits.encoder_jump_nm });
+            }
+            let moving = self.velocity_nm_s != 0.0;
+            self.same_counts = if counts == last && moving { self.same_counts + 1 } else { 0 };
+            if self.limits.stuck_cycles > 0 && self.same_counts >= self.limits.stuck_cycles {
+                return Err(FaultReason::EncoderStuck { cycles: self.same_counts });
+            }
+        }
+        self.last_counts = Some(counts);
+        Ok(())
+    }
+
+    /// A cycle that only writes `volts` (safe values, or a step of the stop
+    /// ramp) and keeps the process image running. Errors are returned for the
+    /// record; in Fault there is nothing further to do about them.
+    #[inline]
+    pub fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
+        self.k += 1;
+        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        let written = self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
+        if written.is_ok() {
+            self.last_volts = volts;
+        }
+        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        written
+    }
+}

@@ -1,0 +1,157 @@
+//! The real `piezod` binary in simulation: bounded runs, safe stop on
+//! SIGTERM, refused configs, injected device faults, and the RT thread's
+//! allocation count at 20 kHz.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
+
+/// The shipped profile with `extra` appended, in a file of its own.
+fn config(name: &str, extra: &str) -> PathBuf {
+    let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}.toml", std::process::id()));
+    let base = std::fs::read_to_string(PROFILE).unwrap();
+    std::fs::write(&path, format!("{base}\n{extra}\n")).unwrap();
+    path
+}
+
+/// A config with one key replaced, so TOML sees no duplicate.
+fn config_replacing(name: &str, from: &str, to: &str) -> PathBuf {
+    let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}.toml", std::process::id()));
+    let base = std::fs::read_to_string(PROFILE).unwrap();
+    assert!(base.contains(from), "profile lacks {from}");
+    std::fs::write(&path, base.replacen(from, to, 1)).unwrap();
+    path
+}
+
+fn piezod(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_piezod")).args(args).output().unwrap()
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("no JSON summary ({e}) in:\n{stdout}"))
+}
+
+#[test]
+fn a_bounded_run_exits_0_and_its_summary_shows_dvrc_working() {
+    let out = piezod(&["run", "--config", PROFILE, "--duration", "8", "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = json(&out);
+    assert_eq!(s["fault"], serde_json::Value::Null);
+    assert_eq!(s["controller"], "dvrc");
+    let rms = s["rms_error_last_interval_nm"].as_f64().unwrap();
+    // Feedback alone leaves ≈110 nm; after 8 s DVRC is down to a few nm.
+    assert!(rms < 15.0, "rms {rms} nm");
+    assert!(s["cycles"].as_u64().unwrap() >= 31_000);
+    assert_eq!(s["rt_heap_allocations"], 0);
+    // Live lines were printed once a second before the summary.
+    assert!(String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.contains(" active ")).count() >= 5);
+}
+
+#[test]
+fn sigterm_mid_run_ramps_to_safe_outputs_within_a_second_and_exits_0() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_piezod"))
+        .args(["run", "--config", PROFILE, "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    // Wait for two live lines: the loop is running.
+    let first = lines.next().unwrap().unwrap();
+    assert!(first.contains("active"), "{first}");
+    lines.next().unwrap().unwrap();
+    // SAFETY: kill() with a valid pid of our own child and a valid signal.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let sent = Instant::now();
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    let status = child.wait().unwrap();
+    let took = sent.elapsed();
+    assert!(took < Duration::from_secs(1), "safe stop took {took:?}");
+    assert_eq!(status.code(), Some(0));
+    let summary: serde_json::Value = serde_json::from_str(rest.last().unwrap()).unwrap();
+    assert_eq!(summary["final_state"], "stopping");
+    assert_eq!(summary["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]));
+}
+
+fn refused(cfg: &std::path::Path) -> String {
+    for sub in [vec!["check-config", cfg.to_str().unwrap()], vec!["run", "--config", cfg.to_str().unwrap()]] {
+        let out = piezod(&sub);
+        assert_eq!(out.status.code(), Some(1), "{sub:?} should refuse");
+        assert!(out.stdout.is_empty() || !String::from_utf8_lossy(&out.stdout).contains("active"));
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        if sub[0] == "run" {
+            return err;
+        }
+    }
+    unreachable!()
+}
+
+#[test]
+fn bad_configs_are_refused_naming_the_field() {
+    let err = refused(&config_replacing("typo", "taps = 101", "tapz = 101"));
+    assert!(err.contains("tapz"), "{err}");
+    let err = refused(&config_replacing("negative-rate", "sample_rate_hz = 4000.0", "sample_rate_hz = -4000.0"));
+    assert!(err.contains("sample_rate_hz"), "{err}");
+    let err = refused(&config_replacing(
+        "criterion",
+        "delay_variation_samples = 180",
+        "delay_variation_samples = 180\ndelay_min_samples = 100\ndelay_max_samples = 9000",
+    ));
+    assert!(err.contains("criterion") && err.contains("repetitive.delay"), "{err}");
+}
+
+#[test]
+fn check_config_accepts_the_shipped_profile_and_says_what_would_run() {
+    let out = piezod(&["check-config", PROFILE]);
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("HOLDS") && text.contains("would run: dvrc"), "{text}");
+}
+
+fn fault_run(kind: &str, extra: &str) -> serde_json::Value {
+    let cfg = config(&format!("fault-{kind}"), &format!("[sim.fault]\nkind = \"{kind}\"\nat_s = 0.5\n{extra}"));
+    let out = piezod(&["run", "--config", cfg.to_str().unwrap(), "--duration", "2", "--json"]);
+    assert_eq!(out.status.code(), Some(3), "a fault must end in exit code 3");
+    let s = json(&out);
+    assert_eq!(s["final_state"], "fault");
+    s
+}
+
+#[test]
+fn injected_sensor_faults_drive_the_outputs_safe_and_keep_the_reason() {
+    for (kind, extra, reason) in [
+        ("nan-reading", "", "non-finite reading from the capacitive sensor"),
+        ("encoder-jump", "jump_nm = 20000.0", "encoder jumped"),
+        ("stuck-encoder", "", "encoder count unchanged"),
+        ("encoder-disconnect", "", "encoder error: disconnected"),
+    ] {
+        let s = fault_run(kind, extra);
+        let fault = s["fault"].as_str().unwrap();
+        assert!(fault.contains(reason), "{kind}: {fault}");
+        assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]), "{kind}");
+    }
+}
+
+#[test]
+fn an_injected_dac_error_is_a_fault_with_its_reason() {
+    // A DAC that rejects writes cannot be driven safe; the fault says why.
+    let s = fault_run("dac-error", "");
+    assert!(s["fault"].as_str().unwrap().contains("DAC error: disconnected"), "{s}");
+}
+
+#[test]
+fn the_rt_thread_does_not_allocate_over_10_s_at_20_khz() {
+    let cfg = config_replacing("20khz", "sample_rate_hz = 4000.0", "sample_rate_hz = 20000.0");
+    let out = piezod(&["run", "--config", cfg.to_str().unwrap(), "--duration", "10.5", "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = json(&out);
+    assert!(s["cycles"].as_u64().unwrap() >= 200_000, "{s}");
+    assert_eq!(s["rt_heap_allocations"], 0, "{s}");
+}
