@@ -155,3 +155,32 @@ fn the_rt_thread_does_not_allocate_over_10_s_at_20_khz() {
     assert!(s["cycles"].as_u64().unwrap() >= 200_000, "{s}");
     assert_eq!(s["rt_heap_allocations"], 0, "{s}");
 }
+
+#[test]
+fn systemd_hears_ready_status_watchdog_and_stopping() {
+    use std::os::unix::net::UnixDatagram;
+    let path = std::env::temp_dir().join(format!("piezod-test-{}-notify.sock", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    let socket = UnixDatagram::bind(&path).unwrap();
+    socket.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_piezod"))
+        .args(["run", "--config", PROFILE, "--duration", "3"])
+        .env("NOTIFY_SOCKET", &path)
+        .env("WATCHDOG_USEC", "1000000")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let mut messages = Vec::new();
+    let mut buf = [0u8; 4096];
+    while let Ok(n) = socket.recv(&mut buf) {
+        messages.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+    }
+    let _ = std::fs::remove_file(&path);
+    let first = |m: &str| messages.iter().position(|x| x.starts_with(m));
+    let ready = first("READY=1").expect("READY=1");
+    assert!(first("STATUS=").is_some_and(|s| s > ready), "{messages:?}");
+    assert!(messages.iter().any(|m| m.starts_with("STATUS=") && m.contains("active") && m.contains("rms")));
+    // 1 s watchdog: pinged every 0.5 s while the loop runs, so several times in 3 s.
+    assert!(messages.iter().filter(|m| *m == "WATCHDOG=1").count() >= 4, "{messages:?}");
+    assert!(first("STOPPING=1").is_some_and(|s| s > ready));
+}

@@ -114,6 +114,9 @@ pub struct RunReport {
     pub wake_latency_p50_us: f64,
     pub wake_latency_p99_us: f64,
     pub wake_latency_max_us: f64,
+    /// Non-empty 1 µs bins `[µs, count]` of the wake-up latency.
+    pub wake_latency_histogram_us: Vec<(usize, u64)>,
+    pub wake_latency_overflow: u64,
     pub exec_time_p99_us: f64,
     pub exec_time_max_us: f64,
     pub rt_heap_allocations: u64,
@@ -212,6 +215,8 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         wake_latency_p50_us: outcome.wake.quantile_us(0.5),
         wake_latency_p99_us: outcome.wake.quantile_us(0.99),
         wake_latency_max_us: outcome.wake.max_us(),
+        wake_latency_histogram_us: outcome.wake.nonzero_bins().collect(),
+        wake_latency_overflow: outcome.wake.overflow(),
         exec_time_p99_us: outcome.exec.quantile_us(0.99),
         exec_time_max_us: outcome.exec.max_us(),
         rt_heap_allocations: outcome.rt_allocations,
