@@ -10,44 +10,40 @@ use sim_hal::{WalkingPiezoSim, WalkingPiezoSimParams};
 
 const SIMULATED_S: f64 = 600.0;
 
+/// Runs `samples` cycles of `step` and prints the speed as a multiple of real time.
+fn timed(label: &str, samples: usize, mut step: impl FnMut(usize)) {
+    let start = Instant::now();
+    for k in 0..samples {
+        step(k);
+    }
+    let took = start.elapsed().as_secs_f64();
+    println!("{label:<34} {:>8.0}× real time ({:.0} ns/sample)", SIMULATED_S / took, took * 1e9 / samples as f64);
+}
+
 fn main() {
     let params = DvrcDesignParams { criterion_grid_points: 2001, ..DvrcDesignParams::default() };
     let fs = params.sample_rate_hz;
     let samples = (SIMULATED_S * fs) as usize;
 
     let mut stage = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), fs).expect("simulator");
-    let start = Instant::now();
-    for k in 0..samples {
+    timed("walking-piezo simulator alone", samples, |k| {
         let (s, c) = (k as f64 * 0.002).sin_cos();
         stage.begin_cycle().expect("cycle");
         black_box(stage.counts().expect("encoder"));
         stage.write_volts(&[24.0 + 20.0 * s, 24.0 - 20.0 * s, 24.0 + 20.0 * c, 24.0 - 20.0 * c]).expect("dac");
         stage.end_cycle().expect("cycle");
-    }
-    let alone = start.elapsed().as_secs_f64();
-    println!(
-        "walking-piezo simulator alone      {:>8.0}× real time ({:.0} ns/sample)",
-        SIMULATED_S / alone,
-        alone * 1e9 / samples as f64
-    );
+    });
 
     let design = DvrcDesign::new(&params).expect("design");
     let v = 10_000.0;
     let (mut ctl, _) = build_walking_controller(&params, &design, &ActuatorParams::default(), ControllerKind::Dvrc, v)
         .expect("controller");
     let mut stage = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), fs).expect("simulator");
-    let start = Instant::now();
-    for k in 0..samples {
+    timed("simulator + DVRC closed loop", samples, |k| {
         stage.begin_cycle().expect("cycle");
         let y = stage.counts().expect("encoder") as f64 * stage.resolution_nm();
         let out = ctl.step(v * k as f64 / fs, y).expect("step");
         stage.write_volts(&out.volts).expect("dac");
         stage.end_cycle().expect("cycle");
-    }
-    let closed = start.elapsed().as_secs_f64();
-    println!(
-        "simulator + DVRC closed loop       {:>8.0}× real time ({:.0} ns/sample)",
-        SIMULATED_S / closed,
-        closed * 1e9 / samples as f64
-    );
+    });
 }
