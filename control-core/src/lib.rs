@@ -9,6 +9,7 @@
 //!   produce the run-time types.
 
 pub mod design;
+pub mod iic;
 pub mod rt;
 
 pub use nalgebra::Complex;

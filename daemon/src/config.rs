@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 use control_core::design::{
     ActuatorParams, DvrcDesignParams, PiParams, QFilterParams, RepetitiveParams, WalkingPiezoPlant, ZpetcOptions,
 };
+use control_core::iic::FeedbackControllerParams;
 use serde::Deserialize;
-use sim_hal::WalkingPiezoSimParams;
+use sim_hal::{NanopositionerSimParams, WalkingPiezoSimParams};
 
 use crate::runtime::OverrunPolicy;
 use thiserror::Error;
@@ -24,6 +25,8 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
+    /// Which stage the profile describes.
+    pub stage: StageKind,
     #[serde(rename = "loop")]
     pub rt_loop: LoopConfig,
     pub plant: WalkingPiezoPlant,
@@ -37,6 +40,10 @@ pub struct Config {
     pub daemon: DaemonConfig,
     /// The simulated stage (`--hal sim`, `piezoctl simulate`).
     pub sim: WalkingPiezoSimParams,
+    /// Robust IIC (nanopositioner profiles).
+    pub iic: IicConfig,
+    /// The simulated nanopositioner axis.
+    pub nanopositioner: NanopositionerSimParams,
     pub design: DesignConfig,
 }
 
@@ -62,6 +69,61 @@ pub struct RepetitiveConfig {
 impl Default for RepetitiveConfig {
     fn default() -> Self {
         Self { delay_variation_samples: 180 }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StageKind {
+    /// Walking piezo actuator, DVRC family, 4 kHz.
+    #[default]
+    WalkingPiezo,
+    /// Nanopositioner x axis, robust IIC, 20 kHz.
+    Nanopositioner,
+}
+
+/// Robust IIC: trials, learning gains, identification (paper values).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IicConfig {
+    /// C_fb of eq. (25).
+    pub feedback: FeedbackControllerParams,
+    /// Triangle reference: frequency, periods per trial, amplitude.
+    pub reference_frequency_hz: f64,
+    pub periods_per_trial: usize,
+    pub amplitude_nm: f64,
+    /// Initial ρ on every usable bin up to `learning_cutoff_hz`, φ everywhere.
+    pub rho: f64,
+    pub phi: f64,
+    pub learning_cutoff_hz: f64,
+    /// Identification: MLS order, amplitude, trials recorded, coherence threshold.
+    pub prbs_bits: u32,
+    pub prbs_amplitude_v: f64,
+    pub identification_trials: usize,
+    pub min_coherence: f64,
+    /// A measured error this many times the best so far rolls the feed-forward back.
+    pub divergence_factor: f64,
+    /// Let the tuner adjust ρ and φ per bin.
+    pub auto_tune: bool,
+}
+
+impl Default for IicConfig {
+    fn default() -> Self {
+        Self {
+            feedback: FeedbackControllerParams::default(),
+            reference_frequency_hz: 50.0,
+            periods_per_trial: 10,
+            amplitude_nm: 5000.0,
+            rho: 0.6,
+            phi: 1.0,
+            learning_cutoff_hz: 3700.0,
+            prbs_bits: 12,
+            prbs_amplitude_v: 0.5,
+            identification_trials: 20,
+            min_coherence: 0.9,
+            divergence_factor: 3.0,
+            auto_tune: true,
+        }
     }
 }
 

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use control_core::design::welch_psd;
 
+use crate::iic_simulate::{IicReport, IicTraces};
 use crate::plot::{BLUE_LINE, GREY_LINE, ORANGE_LINE, Panel, Series};
 use crate::simulate::{SimulationReport, Trace};
 
@@ -145,4 +146,96 @@ pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>,
         });
     }
     Ok(out)
+}
+
+pub fn iic_text(r: &IicReport) -> String {
+    let m = &r.feedback_margins;
+    let mut s = format!(
+        "robust IIC, trial {} samples; feedback loop: crossover {}, phase margin {}, gain margin {}\n",
+        r.trial_samples,
+        m.crossover_hz.map_or("—".into(), |f| format!("{f:.1} Hz")),
+        m.phase_margin_deg.map_or("—".into(), |p| format!("{p:.1}°")),
+        m.gain_margin_db.map_or("—".into(), |g| format!("{g:.1} dB")),
+    );
+    s += &format!(
+        "  identification       {} bins usable, {} left out; median |Ĥ − H|/|H| = {:.2} %\n",
+        r.identified_bins,
+        r.unusable_bins.len(),
+        100.0 * r.identification_median_error
+    );
+    s += "  rms error per iteration (nm):";
+    for (i, v) in r.rms_per_iteration_nm.iter().enumerate() {
+        if i % 10 == 0 {
+            s += "\n   ";
+        }
+        s += &format!(" {v:9.3}");
+    }
+    s += &format!(
+        "\n  converged max |e|     {:.2} nm = {:.3} % of the amplitude\n",
+        r.max_error_nm,
+        100.0 * r.max_error_fraction
+    );
+    if let Some(f) = r.mismatch_bin_hz {
+        s += &format!(
+            "  |E| at {f:.0} Hz (nm): {:?}\n",
+            r.mismatch_bin_error_nm.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>()
+        );
+    }
+    if let Some(i) = r.rolled_back_at {
+        s += &format!("  DIVERGED at iteration {i}: feed-forward rolled back to the best one, learning stopped\n");
+    }
+    if r.tuning_events.is_empty() {
+        s += "  tuner                no changes\n";
+    }
+    for e in &r.tuning_events {
+        s += &format!(
+            "  tuner, iteration {:>2}: bin {} ({:.0} Hz) {} → ρ = {}, φ = {}\n",
+            e.iteration, e.bin, e.f_hz, e.action, e.rho, e.phi
+        );
+    }
+    s
+}
+
+/// The paper's Fig. 5: reference and errors, rms per iteration, PSD before/after.
+pub fn iic_panels(r: &IicReport, t: &IicTraces) -> Result<Vec<Panel>, String> {
+    let time: Vec<f64> = (0..t.reference_nm.len()).map(|k| k as f64 / t.fs_hz).collect();
+    let series = |y: &[f64], scale: f64| time.iter().zip(y).map(|(&x, &v)| (x, v * scale)).collect::<Vec<_>>();
+    let psd = |e: &[f64]| -> Result<Vec<(f64, f64)>, String> {
+        let (f, p) = welch_psd(e, t.fs_hz, e.len()).map_err(|e| format!("PSD: {e}"))?;
+        Ok(f.into_iter().zip(p).skip(1).map(|(f, p)| (f, 10.0 * p.max(1e-12).log10())).collect())
+    };
+    Ok(vec![
+        Panel {
+            title: "Reference, initial error, converged error × 100".into(),
+            x_label: "time (s)".into(),
+            y_label: "nm".into(),
+            log_x: false,
+            series: vec![
+                Series::new("r", series(&t.reference_nm, 1.0), GREY_LINE),
+                Series::new("e_0", series(&t.first_error_nm, 1.0), ORANGE_LINE),
+                Series::new("100 · e_last", series(&t.last_error_nm, 100.0), BLUE_LINE),
+            ],
+        },
+        Panel {
+            title: "RMS error per iteration".into(),
+            x_label: "iteration".into(),
+            y_label: "log10 rms (nm)".into(),
+            log_x: false,
+            series: vec![Series::new(
+                "rms",
+                r.rms_per_iteration_nm.iter().enumerate().map(|(i, v)| (i as f64, v.log10())).collect(),
+                BLUE_LINE,
+            )],
+        },
+        Panel {
+            title: "PSD of the initial and the converged error".into(),
+            x_label: "frequency (Hz)".into(),
+            y_label: "PSD (dB nm²/Hz)".into(),
+            log_x: true,
+            series: vec![
+                Series::new("e_0", psd(&t.first_error_nm)?, ORANGE_LINE),
+                Series::new("e_last", psd(&t.last_error_nm)?, BLUE_LINE),
+            ],
+        },
+    ])
 }

@@ -3,9 +3,11 @@
 //! CI machine. Physical parameters default to `shared/papers/NOTES.md`.
 
 mod error;
+mod nanopositioner;
 mod rng;
 mod walking_piezo;
 
 pub use error::SimError;
+pub use nanopositioner::{NanopositionerSim, NanopositionerSimParams};
 pub use rng::Rng;
 pub use walking_piezo::{SimFault, SimFaultKind, WalkingPiezoSim, WalkingPiezoSimParams};

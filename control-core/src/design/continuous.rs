@@ -54,8 +54,12 @@ impl Zpk {
     /// A second-order factor `s² + 2π f b s + (2π f)²` written as in the
     /// DVRC paper: its damping term is read literally, so ζ = b/2.
     pub fn paper_quadratic_roots(f_hz: f64, b: f64) -> [C64; 2] {
+        Self::quadratic_roots(f_hz, b / 2.0)
+    }
+
+    /// Roots of `s² + 2ζω s + ω²`, `ω = 2π f`.
+    pub fn quadratic_roots(f_hz: f64, zeta: f64) -> [C64; 2] {
         let w = 2.0 * std::f64::consts::PI * f_hz;
-        let zeta = b / 2.0;
         let re = -zeta * w;
         let disc = zeta * zeta - 1.0;
         if disc < 0.0 {

@@ -1,3 +1,5 @@
+use serde::Serialize;
+
 use super::{DesignError, DiscreteTf};
 
 /// `n` frequencies spaced logarithmically from `f_lo_hz` to `f_hi_hz`.
@@ -63,6 +65,53 @@ pub fn peak(tf: &DiscreteTf, freqs_hz: &[f64]) -> Peak {
         .iter()
         .map(|&f| Peak { magnitude: tf.eval_hz(f).norm(), f_hz: f })
         .fold(Peak { magnitude: 0.0, f_hz: 0.0 }, |a, b| if b.magnitude > a.magnitude { b } else { a })
+}
+
+/// Classical margins of an open loop `L = G·K`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Margins {
+    /// First frequency where |L| falls through 1.
+    pub crossover_hz: Option<f64>,
+    pub phase_margin_deg: Option<f64>,
+    /// First frequency above the crossover where the phase crosses −180°.
+    pub phase_crossover_hz: Option<f64>,
+    pub gain_margin_db: Option<f64>,
+}
+
+/// Margins of `open_loop` on `freqs_hz` (ascending; a log grid is best).
+pub fn margins(open_loop: &DiscreteTf, freqs_hz: &[f64]) -> Margins {
+    let l = open_loop.response(freqs_hz);
+    let mags: Vec<f64> = l.iter().map(|v| v.norm()).collect();
+    let crossover_hz = crossover_index(&mags).map(|i| freqs_hz[i]);
+    let phase_margin_deg = crossover_index(&mags).map(|i| 180.0 + l[i].arg().to_degrees());
+    // Unwrapped phase; the first crossing of −180° at or after the crossover.
+    let mut unwrapped = Vec::with_capacity(l.len());
+    let mut offset = 0.0;
+    for (i, v) in l.iter().enumerate() {
+        let p = v.arg().to_degrees();
+        if i > 0 {
+            let prev: f64 = unwrapped[i - 1];
+            while p + offset - prev > 180.0 {
+                offset -= 360.0;
+            }
+            while p + offset - prev < -180.0 {
+                offset += 360.0;
+            }
+        }
+        unwrapped.push(p + offset);
+    }
+    let start = crossover_index(&mags).unwrap_or(0);
+    let pc = (start.max(1)..l.len()).find(|&i| (unwrapped[i - 1] + 180.0) * (unwrapped[i] + 180.0) <= 0.0);
+    Margins {
+        crossover_hz,
+        phase_margin_deg,
+        phase_crossover_hz: pc.map(|i| freqs_hz[i]),
+        gain_margin_db: pc.map(|i| -20.0 * mags[i].log10()),
+    }
+}
+
+fn crossover_index(mags: &[f64]) -> Option<usize> {
+    (1..mags.len()).find(|&i| mags[i - 1] >= 1.0 && mags[i] < 1.0)
 }
 
 /// First frequency (interpolated) at which `|tf|` falls below `1/√2` of its

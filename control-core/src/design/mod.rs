@@ -28,9 +28,9 @@ pub use discretize::{tustin, zoh};
 pub use dvrc::{DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant};
 pub use error::DesignError;
 pub use fir_design::{Window, lowpass_fir};
-pub use freq::{ClosedLoop, Peak, bandwidth_hz, feedback, lin_grid, log_grid, peak};
+pub use freq::{ClosedLoop, Margins, Peak, bandwidth_hz, feedback, lin_grid, log_grid, margins, peak};
 pub use poly::Poly;
-pub use spectral::welch_psd;
+pub use spectral::{CrossSpectra, welch_psd, welch_spectra};
 pub use walking_controller::{
     ActuatorParams, ControllerKind, ControllerPlan, RepetitiveParams, build_walking_controller,
 };

@@ -6,8 +6,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use control_core::design::{ControllerKind, DvrcDesign};
-use daemon::config::Config;
+use daemon::config::{Config, StageKind};
 use daemon::design_report::DesignSummary;
+use daemon::iic_simulate::{IicSpec, Mismatch, simulate_iic};
 use daemon::plot::{self, Panel, Series};
 use daemon::sim_report;
 use daemon::simulate::{SimulationSpec, simulate};
@@ -60,6 +61,21 @@ enum Command {
         /// Every sample as CSV.
         #[arg(long, value_name = "FILE.csv")]
         record: Option<PathBuf>,
+        /// Nanopositioner profiles: learning iterations after identification.
+        #[arg(long, default_value_t = 30)]
+        iterations: usize,
+        /// Nanopositioner: the Fig. 6 experiment at this frequency.
+        #[arg(long, requires = "mismatch")]
+        mismatch_bin_hz: Option<f64>,
+        /// rho-minus-one or model-sign (NOTES.md's two readings).
+        #[arg(long, requires = "mismatch_bin_hz")]
+        mismatch: Option<Mismatch>,
+        /// φ at the mismatch bin.
+        #[arg(long, default_value_t = 1.0)]
+        mismatch_phi: f64,
+        /// Nanopositioner: keep ρ and φ as configured (no automated tuning).
+        #[arg(long)]
+        no_auto_tune: bool,
     },
 }
 
@@ -76,8 +92,30 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
         Command::Design { config, json, plot } => design(&config, json, plot.as_deref()),
-        Command::Simulate { config, controller, velocity_um_s, duration_s, settle_s, json, plot, record } => {
+        Command::Simulate {
+            config,
+            controller,
+            velocity_um_s,
+            duration_s,
+            settle_s,
+            json,
+            plot,
+            record,
+            iterations,
+            mismatch_bin_hz,
+            mismatch,
+            mismatch_phi,
+            no_auto_tune,
+        } => {
             let cfg = Config::load(&config).map_err(|e| e.to_string())?;
+            if cfg.stage == StageKind::Nanopositioner {
+                let spec = IicSpec {
+                    iterations,
+                    mismatch: mismatch_bin_hz.zip(mismatch).map(|(f, m)| (f, m, mismatch_phi)),
+                    auto_tune: cfg.iic.auto_tune && !no_auto_tune,
+                };
+                return iic_cmd(&cfg, &spec, json, plot.as_deref());
+            }
             let spec = SimulationSpec {
                 kind: controller.unwrap_or(cfg.repetitive.controller),
                 velocity_um_s: velocity_um_s.unwrap_or(cfg.reference.velocity_um_s),
@@ -154,4 +192,17 @@ fn simulate_cmd(
         plot::render_png(path, &sim_report::panels(&report, &trace, fs)?, 1000, 380)?;
     }
     Ok(if report.stable { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+fn iic_cmd(cfg: &Config, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, String> {
+    let (report, traces) = simulate_iic(cfg, spec)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+    } else {
+        print!("{}", sim_report::iic_text(&report));
+    }
+    if let Some(path) = plot_path {
+        plot::render_png(path, &sim_report::iic_panels(&report, &traces)?, 1000, 380)?;
+    }
+    Ok(if report.rolled_back_at.is_none() { ExitCode::SUCCESS } else { ExitCode::from(2) })
 }
