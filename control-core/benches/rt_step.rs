@@ -11,6 +11,8 @@ use std::time::Instant;
 
 use control_core::design::{ActuatorParams, ControllerKind, build_walking_controller};
 use control_core::design::{DvrcDesign, DvrcDesignParams};
+use control_core::C64;
+use control_core::iic::{FeedbackControllerParams, IicTrial, IicUpdater};
 use control_core::rt::{DelayEstimator, DelayLine, Fir, StateSpace};
 use nalgebra::{DMatrix, DVector};
 
@@ -89,6 +91,23 @@ fn main() {
         let r = velocity_nm_s * k as f64 * ts;
         dvrc.step(r, r + x).map(|o| o.u_hz).unwrap_or(0.0)
     });
+    // IIC at 20 kHz: feedback C_fb (eq. (25)) plus trial playback and capture.
+    let n = 4000;
+    let cfb = FeedbackControllerParams::default().discrete(20_000.0).expect("C_fb").to_sos().expect("SOS");
+    let mut trial = IicTrial::new(cfb, n).expect("trial");
+    bench("IIC run-time step (C_fb + playback)", |x| trial.step(x));
+    let bins = n / 2 + 1;
+    let g_m: Vec<C64> = (0..bins).map(|k| C64::from_polar(1000.0, -0.001 * k as f64)).collect();
+    let mut updater = IicUpdater::new(n, &g_m, &vec![0.6; bins], &vec![1.0; bins], f64::MAX).expect("updater");
+    let error: Vec<f64> = (0..n).map(|k| (k as f64 * 0.05).sin()).collect();
+    let mut best = f64::INFINITY;
+    for _ in 0..200 {
+        let start = Instant::now();
+        black_box(updater.update(black_box(&error)).expect("update"));
+        best = best.min(start.elapsed().as_secs_f64() * 1e6);
+    }
+    println!("{:<40} {best:>8.1} µs/update (N = {n})", "IIC between-trial update");
+
     // The figure only counts if RC was in the loop all along.
     let rc = dvrc.repetitive_controller().expect("DVRC has an RC");
     assert_eq!(rc.trip(), None, "RC tripped during the benchmark: {:?}", rc.trip());

@@ -249,6 +249,16 @@ mod tests {
     }
 
     #[test]
+    fn shipped_nanopositioner_profile_is_the_paper() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/nanopositioner-iic.toml");
+        let c = Config::load(&path).unwrap();
+        assert_eq!(c.stage, StageKind::Nanopositioner);
+        assert_eq!(c.rt_loop.sample_rate_hz, 20_000.0);
+        assert_eq!(c.iic, IicConfig::default());
+        assert_eq!(c.nanopositioner, NanopositionerSimParams::default());
+    }
+
+    #[test]
     fn shipped_profile_parses_and_is_the_paper() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/walking-piezo-dvrc.toml");
         assert_eq!(Config::load(&path).unwrap(), Config::default());

@@ -102,3 +102,36 @@ fn whole_dvrc_cycle_does_not_allocate() {
     assert!((sum_sq / STEPS as f64).sqrt() < 10.0, "DVRC must be running, not just stepping");
     assert_eq!(allocs, 0, "the DVRC cycle allocated {allocs} times in {STEPS} cycles");
 }
+
+#[test]
+fn iic_run_time_step_and_between_trial_update_do_not_allocate() {
+    use control_core::C64;
+    use control_core::iic::{FeedbackControllerParams, IicTrial, IicUpdater};
+
+    let fs = 20_000.0;
+    let n = 4000;
+    let cfb = FeedbackControllerParams::default().discrete(fs).unwrap().to_sos().unwrap();
+    let mut trial = IicTrial::new(cfb, n).unwrap();
+    let bins = n / 2 + 1;
+    let g_m: Vec<C64> = (0..bins).map(|k| C64::from_polar(1000.0 / (1.0 + k as f64 / 100.0), -0.001 * k as f64)).collect();
+    let mut rho = vec![0.6; bins];
+    rho[0] = 0.0;
+    let mut updater = IicUpdater::new(n, &g_m, &rho, &vec![1.0; bins], 1e9).unwrap();
+    for k in 0..2 * n {
+        trial.step(input(k));
+    }
+    // 10⁶ samples at 20 kHz (50 s), with an update at every captured trial
+    // and the new feed-forward staged back: the whole IIC data path.
+    let ((), allocs) = count_allocations(|| {
+        for k in 0..STEPS {
+            std::hint::black_box(trial.step(100.0 * input(k)));
+            if trial.capture_ready() {
+                updater.update(trial.capture()).unwrap();
+                trial.release_capture();
+                trial.load_feedforward(updater.feedforward()).unwrap();
+            }
+        }
+    });
+    assert!(trial.trials_completed() > 200, "updates must have run");
+    assert_eq!(allocs, 0, "the IIC path allocated {allocs} times");
+}

@@ -129,6 +129,11 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
 
 fn design(config: &Path, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, String> {
     let cfg = Config::load(config).map_err(|e| e.to_string())?;
+    if cfg.stage == StageKind::Nanopositioner {
+        return Err("the design report is for DVRC profiles; for a nanopositioner profile, \
+                    `piezoctl simulate` reports the feedback margins, the identification and the learning"
+            .into());
+    }
     let params = cfg.dvrc_design_params();
     let d = DvrcDesign::new(&params).map_err(|e| format!("design failed: {e}"))?;
     let summary = DesignSummary::new(&params, &d);

@@ -24,7 +24,7 @@ pub use lifecycle::{FaultReason, State};
 pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared};
 pub use station::{CycleSample, SensorLimits, Station};
 
-use crate::config::Config;
+use crate::config::{Config, StageKind};
 use notify::Notifier;
 
 /// How `piezod run` was asked to run.
@@ -48,6 +48,11 @@ pub struct Prepared {
 /// Validates the config completely and builds the loop (the work of
 /// `check-config`, and the first half of `run`). Errors name the field.
 pub fn prepare(cfg: &Config, require_rt: bool) -> Result<Prepared, String> {
+    if cfg.stage == StageKind::Nanopositioner {
+        return Err("stage = \"nanopositioner\": piezod does not run robust IIC yet; \
+                    `piezoctl simulate --config FILE` runs it against the simulated axis"
+            .into());
+    }
     let d = &cfg.daemon;
     if !(1..=99).contains(&d.rt_priority) {
         return Err(format!("daemon.rt_priority = {} must lie in 1..=99", d.rt_priority));

@@ -1,0 +1,94 @@
+//! The robust-IIC paper's results on the simulated nanopositioner.
+//!
+//! Paper: rms falls nearly 3 decades in 9 iterations; after 30 the maximum
+//! error is below 0.5 % of the 5 µm amplitude; at the third resonance
+//! (3050 Hz) a wrong model diverges with φ = 1 and converges with φ = 0.5.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+use daemon::config::Config;
+use daemon::iic_simulate::{IicReport, IicSpec, Mismatch, simulate_iic};
+
+fn profile() -> Config {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
+    Config::load(std::path::Path::new(path)).unwrap()
+}
+
+fn run(spec: IicSpec) -> IicReport {
+    let (r, _) = simulate_iic(&profile(), &spec).unwrap();
+    println!(
+        "rms {:?}\nmax {:.3} %, bin {:?}: {:?}, rolled back {:?}, tuner {:?}",
+        r.rms_per_iteration_nm.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>(),
+        100.0 * r.max_error_fraction,
+        r.mismatch_bin_hz,
+        r.mismatch_bin_error_nm,
+        r.rolled_back_at,
+        r.tuning_events.iter().map(|e| (e.bin, e.action)).collect::<Vec<_>>()
+    );
+    r
+}
+
+const HAND: IicSpec = IicSpec { iterations: 30, mismatch: None, auto_tune: false };
+
+#[test]
+fn identification_matches_the_true_plant_within_5_percent_median_below_3700_hz() {
+    let r = run(IicSpec { iterations: 0, ..HAND });
+    assert!(r.identification_median_error < 0.05, "{}", r.identification_median_error);
+    assert!(r.identified_bins > 700, "most bins up to 3700 Hz must be usable: {}", r.identified_bins);
+    // The feedback loop of eq. (25) with the stage is stable, with margins.
+    assert!(r.feedback_margins.phase_margin_deg.unwrap() > 30.0);
+    assert!(r.feedback_margins.gain_margin_db.unwrap() > 3.0);
+}
+
+#[test]
+fn rms_falls_two_and_a_half_decades_in_9_iterations_and_max_error_ends_below_0_6_percent() {
+    let r = run(HAND);
+    let e = &r.rms_per_iteration_nm;
+    let decades = (e[0] / e[9]).log10();
+    assert!(decades >= 2.5, "only {decades:.2} decades in 9 iterations");
+    assert_eq!(e.len(), 31);
+    assert!(r.max_error_fraction < 0.006, "max error {:.3} % of the amplitude", 100.0 * r.max_error_fraction);
+    assert!(r.rolled_back_at.is_none());
+}
+
+#[test]
+fn a_model_with_the_wrong_sign_at_3050_hz_diverges_with_phi_1_and_converges_with_phi_half() {
+    let at = |phi| IicSpec { mismatch: Some((3050.0, Mismatch::ModelSign, phi)), ..HAND };
+    let diverging = run(at(1.0));
+    let b = &diverging.mismatch_bin_error_nm;
+    // γ = |1 + ρ| = 1.6 per iteration: ten times larger within 6 iterations.
+    assert!(b[6] > 10.0 * b[0], "{b:?}");
+    // The divergence is caught: rolled back to the best feed-forward, stopped.
+    assert!(diverging.rolled_back_at.is_some());
+
+    let robust = run(at(0.5));
+    let b = &robust.mismatch_bin_error_nm;
+    // γ = |0.5 (1 + 0.6)| = 0.8: converges, to E∞ = 0.5 R/(1 − 0.8) = 2.5 R.
+    let (late, last) = (b[b.len() - 6], b[b.len() - 1]);
+    assert!((last - late).abs() < 0.02 * last, "bin still moving: {b:?}");
+    assert!(last < 5.0 * b[0], "converged far from the predicted 2.5 R: {b:?}");
+    assert!(robust.rolled_back_at.is_none());
+}
+
+#[test]
+fn the_literal_rho_minus_one_reading_does_not_converge() {
+    // NOTES.md: |0.5 (1 + Δ)| ≈ 1 for Δ ≈ 1, so ρ(ω*) = −1 with φ = 0.5 does
+    // not converge; reported, not hidden.
+    let r = run(IicSpec { mismatch: Some((3050.0, Mismatch::RhoMinusOne, 0.5)), ..HAND });
+    let b = &r.mismatch_bin_error_nm;
+    assert!(b[b.len() - 1] > 2.0 * b[0], "{b:?}");
+}
+
+#[test]
+fn the_tuner_finds_the_bad_bin_itself_and_matches_the_hand_settings() {
+    // Hand settings: the paper's fix at the known bad bin (φ = 0.5 there).
+    let hand = run(IicSpec { mismatch: Some((3050.0, Mismatch::ModelSign, 0.5)), ..HAND });
+    // The tuner is given the same wrong model and φ = 1, and no hint.
+    let auto = run(IicSpec { mismatch: Some((3050.0, Mismatch::ModelSign, 1.0)), auto_tune: true, ..HAND });
+    assert!(auto.rolled_back_at.is_none());
+    assert!(auto.tuning_events.iter().all(|e| e.bin == 610), "only the 3050 Hz bin is touched");
+    let (h, a) = (hand.rms_per_iteration_nm.last().unwrap(), auto.rms_per_iteration_nm.last().unwrap());
+    assert!(a <= &(1.05 * h), "auto {a} nm vs hand {h} nm");
+    assert!(auto.max_error_fraction <= hand.max_error_fraction * 1.05);
+    assert!(auto.max_error_fraction < 0.006);
+}
