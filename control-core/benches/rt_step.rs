@@ -9,9 +9,9 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use control_core::C64;
 use control_core::design::{ActuatorParams, ControllerKind, build_walking_controller};
 use control_core::design::{DvrcDesign, DvrcDesignParams};
-use control_core::C64;
 use control_core::iic::{FeedbackControllerParams, IicTrial, IicUpdater};
 use control_core::rt::{DelayEstimator, DelayLine, Fir, StateSpace};
 use nalgebra::{DMatrix, DVector};

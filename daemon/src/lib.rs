@@ -5,6 +5,7 @@ pub mod alloc_counter;
 pub mod config;
 pub mod design_report;
 pub mod iic_simulate;
+pub mod ipc;
 pub mod plot;
 pub mod runtime;
 pub mod sim_report;

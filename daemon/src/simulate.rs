@@ -151,10 +151,10 @@ fn watch_supervisor(controller: &WalkingPiezoController, last: &mut RcState, t: 
     let Some(rc) = controller.repetitive_controller() else { return };
     let state = rc.state();
     if std::mem::discriminant(&state) != std::mem::discriminant(last) {
-        if let (RcState::FadingOut { .. } | RcState::Off, Some(trip)) = (state, rc.trip()) {
-            if matches!(last, RcState::Active) {
-                events.push(Event { t_s: t, message: format!("supervisor: {trip}") });
-            }
+        if let (RcState::FadingOut { .. } | RcState::Off, Some(trip)) = (state, rc.trip())
+            && matches!(last, RcState::Active)
+        {
+            events.push(Event { t_s: t, message: format!("supervisor: {trip}") });
         }
         *last = state;
     }

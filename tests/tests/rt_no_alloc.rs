@@ -113,7 +113,8 @@ fn iic_run_time_step_and_between_trial_update_do_not_allocate() {
     let cfb = FeedbackControllerParams::default().discrete(fs).unwrap().to_sos().unwrap();
     let mut trial = IicTrial::new(cfb, n).unwrap();
     let bins = n / 2 + 1;
-    let g_m: Vec<C64> = (0..bins).map(|k| C64::from_polar(1000.0 / (1.0 + k as f64 / 100.0), -0.001 * k as f64)).collect();
+    let g_m: Vec<C64> =
+        (0..bins).map(|k| C64::from_polar(1000.0 / (1.0 + k as f64 / 100.0), -0.001 * k as f64)).collect();
     let mut rho = vec![0.6; bins];
     rho[0] = 0.0;
     let mut updater = IicUpdater::new(n, &g_m, &rho, &vec![1.0; bins], 1e9).unwrap();

@@ -79,10 +79,10 @@ impl CriterionGrid {
 
     /// Criterion (8) for the FIR `q_taps` (`None`: without Q, i.e. Q = 1).
     pub fn evaluate(&self, q_taps: Option<&[f64]>, range: DelayRange) -> Result<CriterionReport, DesignError> {
-        if let Some(q) = q_taps {
-            if q.is_empty() || q.iter().any(|v| !v.is_finite()) {
-                return Err(DesignError::param("Q taps", "must be non-empty and finite"));
-            }
+        if let Some(q) = q_taps
+            && (q.is_empty() || q.iter().any(|v| !v.is_finite()))
+        {
+            return Err(DesignError::param("Q taps", "must be non-empty and finite"));
         }
         let q = q_taps.map(|taps| Poly::new(taps.to_vec()));
         let mags: Vec<f64> = self

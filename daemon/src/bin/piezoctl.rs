@@ -9,9 +9,11 @@ use control_core::design::{ControllerKind, DvrcDesign};
 use daemon::config::{Config, StageKind};
 use daemon::design_report::DesignSummary;
 use daemon::iic_simulate::{IicSpec, Mismatch, simulate_iic};
+use daemon::ipc;
 use daemon::plot::{self, Panel, Series};
 use daemon::sim_report;
 use daemon::simulate::{SimulationSpec, simulate};
+use std::time::Duration;
 
 #[derive(Debug, Parser)]
 #[command(name = "piezoctl", version, about = "Design, simulate and steer piezod-controlled piezo stages")]
@@ -22,6 +24,32 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The running daemon's state and statistics (one line).
+    Status {
+        /// `daemon.instance` of its profile.
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Live numbers of a running daemon, once a second.
+    Scope {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        /// Stop after this many seconds (default: until Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+    },
+    /// Record telemetry to CSV (exact floats) plus a JSON sidecar with the
+    /// sample count, sequence gaps, lost samples and latency.
+    Record {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Print the DVRC design (T, L, Q and stability criterion (8)) of a config.
     ///
     /// Exits 0 when criterion (8) holds with Q, 2 when it does not, 1 on error.
@@ -91,6 +119,43 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
+        Command::Status { instance, json } => {
+            let s = ipc::subscriber::read_status(&instance, Duration::from_secs(3))?;
+            if json {
+                let line = ipc::subscriber::status_line(&s);
+                println!(
+                    "{}",
+                    serde_json::json!({"instance": instance, "state": s.state, "cycles": s.cycles,
+                    "rms_error_nm": s.rms_error_nm, "overruns": s.overruns, "telemetry_dropped": s.telemetry_dropped,
+                    "fault": ipc::messages::text(&s.fault), "line": line})
+                );
+            } else {
+                println!("{instance}: {}", ipc::subscriber::status_line(&s));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Scope { instance, duration } => {
+            let start = std::time::Instant::now();
+            let mut last = u64::MAX;
+            while duration.is_none_or(|d| start.elapsed().as_secs_f64() < d) {
+                let s = ipc::subscriber::read_status(&instance, Duration::from_secs(3))?;
+                if s.sequence != last {
+                    println!("{}", ipc::subscriber::status_line(&s));
+                    last = s.sequence;
+                }
+                std::thread::sleep(Duration::from_millis(250));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Record { instance, duration, out } => {
+            if !(duration.is_finite() && duration > 0.0) {
+                return Err(format!("--duration {duration} must be > 0"));
+            }
+            let r = ipc::subscriber::record(&instance, Duration::from_secs_f64(duration), out.as_deref())?;
+            println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+            let clean = r.sequence_gaps == 0 && r.lost_samples == 0;
+            Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
+        }
         Command::Design { config, json, plot } => design(&config, json, plot.as_deref()),
         Command::Simulate {
             config,

@@ -80,10 +80,10 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run { config, hal: Hal::Sim, duration, require_rt, json } => {
-            if let Some(d) = duration {
-                if !(d.is_finite() && d > 0.0) {
-                    return Err(format!("--duration {d} must be > 0"));
-                }
+            if let Some(d) = duration
+                && !(d.is_finite() && d > 0.0)
+            {
+                return Err(format!("--duration {d} must be > 0"));
             }
             let cfg = Config::load(&config).map_err(|e| e.to_string())?;
             let report = runtime::run(&cfg, &RunOptions { duration_s: duration, require_rt })?;

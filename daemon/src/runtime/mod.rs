@@ -21,10 +21,13 @@ use sim_hal::WalkingPiezoSim;
 
 pub use histogram::LatencyHistogram;
 pub use lifecycle::{FaultReason, State};
+pub use os::monotonic_ns;
 pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared};
 pub use station::{CycleSample, SensorLimits, Station};
 
 use crate::config::{Config, StageKind};
+use crate::ipc::messages;
+use crate::ipc::publisher::{self, IpcShared};
 use notify::Notifier;
 
 /// How `piezod run` was asked to run.
@@ -128,6 +131,9 @@ pub struct RunReport {
     pub degraded: Vec<String>,
     pub final_volts: [f64; 4],
     pub intervals_dropped: u64,
+    /// Telemetry samples the ring could not take (the IPC thread fell behind).
+    pub telemetry_dropped: u64,
+    pub telemetry_batches: u64,
 }
 
 /// Runs the daemon until a signal, the duration, or the RT thread ends.
@@ -150,7 +156,10 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         ));
     }
 
-    let shared = RtShared::new();
+    let fs = cfg.rt_loop.sample_rate_hz;
+    let shared = RtShared::new((fs / 2.0) as usize);
+    let ipc = IpcShared::new();
+    let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc)?;
     let rt_shared = Arc::clone(&shared);
     let Prepared { station, rt, .. } = prepared;
     let rt_handle = std::thread::Builder::new()
@@ -165,7 +174,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
     let mut last_ping = Instant::now();
     let mut last_pinged_cycles = 0;
     let mut last_interval: Option<Interval> = None;
-    let fs = cfg.rt_loop.sample_rate_hz;
+    let mut last_fault: Option<String> = None;
     while !rt_handle.is_finished() {
         std::thread::sleep(Duration::from_millis(10));
         let stop_due =
@@ -179,11 +188,13 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         }
         while let Some(reason) = shared.faults.pop() {
             eprintln!("piezod: FAULT: {reason}; outputs driven to {} V", cfg.daemon.safe_v);
+            last_fault = Some(reason.to_string());
         }
         while let Some(i) = shared.intervals.pop() {
             let line = live_line(&i, fs);
             println!("{line}");
             notifier.send(&format!("STATUS={line}"));
+            publish_status(&ipc, &shared, &i, last_fault.as_deref());
             last_interval = Some(i);
         }
         // The watchdog is fed only while the loop makes progress.
@@ -197,6 +208,8 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         }
     }
     let outcome = rt_handle.join().map_err(|_| "the RT thread panicked".to_string())?;
+    ipc.stop.store(true, Ordering::Release);
+    let _ = ipc_handle.join();
     if outcome.refused {
         return Err(format!(
             "refusing to run without real-time scheduling (--require-rt): {}",
@@ -228,7 +241,45 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         degraded,
         final_volts: outcome.final_volts,
         intervals_dropped: shared.intervals_dropped.load(Ordering::Relaxed),
+        telemetry_dropped: shared.telemetry_dropped.load(Ordering::Relaxed),
+        telemetry_batches: ipc.batches.load(Ordering::Relaxed),
     })
+}
+
+/// Starts the IPC thread and waits until its services exist.
+fn spawn_ipc(
+    instance: &str,
+    rt: &Arc<RtShared>,
+    ipc: &Arc<IpcShared>,
+) -> Result<std::thread::JoinHandle<Result<(), String>>, String> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
+    let (instance, rt, ipc) = (instance.to_owned(), Arc::clone(rt), Arc::clone(ipc));
+    let handle = std::thread::Builder::new()
+        .name("piezod-ipc".into())
+        .spawn(move || publisher::run(&instance, &rt, &ipc, ready_tx))
+        .map_err(|e| format!("cannot start the IPC thread: {e}"))?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(handle),
+        Ok(Err(e)) => Err(e),
+        Err(_) => Err("the IPC thread ended before its services were up".into()),
+    }
+}
+
+fn publish_status(ipc: &IpcShared, rt: &RtShared, i: &Interval, fault: Option<&str>) {
+    if let Ok(mut s) = ipc.status.lock() {
+        s.sequence = s.sequence.wrapping_add(1);
+        s.state = i.state as u32;
+        s.cycles = i.cycles;
+        s.overruns = i.overruns_total;
+        s.telemetry_dropped = rt.telemetry_dropped.load(Ordering::Relaxed);
+        s.telemetry_batches = ipc.batches.load(Ordering::Relaxed);
+        s.rms_error_nm = i.rms_error_nm;
+        (s.delay_min, s.delay_max) = i.delay_range.map_or((0, 0), |(a, b)| (a as u32, b as u32));
+        s.wake_p99_us = i.wake_p99_us;
+        s.wake_max_us = i.wake_max_us;
+        s.exec_max_us = i.exec_max_us;
+        messages::put_text(&mut s.fault, fault.unwrap_or(""));
+    }
 }
 
 /// The one-line live summary (also the systemd STATUS).

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
 
-use control_core::rt::DelayEstimate;
+use control_core::rt::{DelayEstimate, RcState, WalkingPiezoController};
 use crossbeam_queue::ArrayQueue;
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, PiezoDac};
 use serde::Deserialize;
@@ -12,8 +12,9 @@ use serde::Deserialize;
 use super::histogram::LatencyHistogram;
 use super::lifecycle::{FaultReason, State};
 use super::os;
-use super::station::Station;
+use super::station::{CycleSample, Station};
 use crate::alloc_counter::count_allocations;
+use crate::ipc::messages::{FLAG_DELAY_CLAMPED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample};
 
 /// What to do when a cycle ends after the next deadline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -68,10 +69,14 @@ pub struct RtShared {
     pub intervals: ArrayQueue<Interval>,
     pub intervals_dropped: AtomicU64,
     pub faults: ArrayQueue<FaultReason>,
+    /// Every Active cycle, for the IPC thread; full: the sample is counted, not waited for.
+    pub telemetry: ArrayQueue<TelemetrySample>,
+    pub telemetry_dropped: AtomicU64,
 }
 
 impl RtShared {
-    pub fn new() -> Arc<Self> {
+    /// `telemetry_capacity`: samples the ring holds (half a second is plenty).
+    pub fn new(telemetry_capacity: usize) -> Arc<Self> {
         Arc::new(Self {
             state: AtomicU8::new(State::Inactive as u8),
             cycles: AtomicU64::new(0),
@@ -79,6 +84,8 @@ impl RtShared {
             intervals: ArrayQueue::new(64),
             intervals_dropped: AtomicU64::new(0),
             faults: ArrayQueue::new(8),
+            telemetry: ArrayQueue::new(telemetry_capacity.max(1)),
+            telemetry_dropped: AtomicU64::new(0),
         })
     }
 
@@ -119,10 +126,10 @@ where
     if let Err(e) = os::set_fifo_priority(p.priority) {
         degraded.push(e);
     }
-    if let Some(cpu) = p.cpu {
-        if let Err(e) = os::pin_to_cpu(cpu) {
-            degraded.push(e);
-        }
+    if let Some(cpu) = p.cpu
+        && let Err(e) = os::pin_to_cpu(cpu)
+    {
+        degraded.push(e);
     }
     let mut out = RtOutcome {
         refused: p.require_rt && !degraded.is_empty(),
@@ -144,6 +151,39 @@ where
     out.rt_allocations = allocations;
     out.final_volts = station.last_volts();
     out
+}
+
+fn telemetry_sample(s: &CycleSample, wake_ns: i64, flags: u32) -> TelemetrySample {
+    TelemetrySample {
+        k: s.k,
+        t_ns: wake_ns,
+        r_nm: s.r_nm,
+        y_nm: s.y_nm,
+        e_nm: s.out.e_nm,
+        w_nm: s.out.w_nm,
+        u_hz: s.out.u_hz,
+        alpha_rad: s.out.alpha_rad,
+        capacitive_nm: s.capacitive_nm,
+        volts: s.out.volts,
+        delay_samples: s.out.delay.and_then(DelayEstimate::samples).unwrap_or(0) as u32,
+        flags,
+    }
+}
+
+fn rc_flags(controller: &WalkingPiezoController, delay: Option<DelayEstimate>) -> u32 {
+    let mut flags = 0;
+    if let Some(rc) = controller.repetitive_controller() {
+        if rc.state() == RcState::Active {
+            flags |= FLAG_RC_ACTIVE;
+        }
+        if rc.trip().is_some() {
+            flags |= FLAG_RC_TRIPPED;
+        }
+    }
+    if matches!(delay, Some(DelayEstimate::Clamped { .. })) {
+        flags |= FLAG_DELAY_CLAMPED;
+    }
+    flags
 }
 
 /// The loop's running accumulators (fixed size).
@@ -181,7 +221,13 @@ impl Loop {
                     ramp_from = station.last_volts();
                 }
                 State::Active => match station.cycle() {
-                    Ok(s) => self.account(s.out.e_nm, s.out.delay),
+                    Ok(s) => {
+                        self.account(s.out.e_nm, s.out.delay);
+                        let flags = rc_flags(station.controller(), s.out.delay);
+                        if shared.telemetry.push(telemetry_sample(&s, wake, flags)).is_err() {
+                            shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
                     Err(reason) => {
                         let _ = station.hold(station.safe_volts());
                         state = self.fault(reason, shared, out);

@@ -1,0 +1,159 @@
+//! The iceoryx2 payloads piezod publishes and serves, shared by the daemon
+//! and every tool. `#[repr(C)]`, fixed size, no pointers; each `type_name`
+//! carries a version, and so does every message, so a tool built against
+//! another layout is refused by iceoryx2 instead of misreading memory. A
+//! Python `ctypes.Structure` with the same fields in the same order, and a
+//! `type_name()` returning the same string, reads them.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Layout version of every message below.
+pub const VERSION: u32 = 1;
+/// Samples per telemetry batch.
+pub const BATCH_SAMPLES: usize = 64;
+/// Bytes of a reason or fault text (UTF-8, NUL-padded).
+pub const TEXT_BYTES: usize = 128;
+
+/// One control cycle as the RT thread saw it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("piezod::TelemetrySample::v1")]
+pub struct TelemetrySample {
+    /// Cycle index since the loop started.
+    pub k: u64,
+    /// CLOCK_MONOTONIC at the cycle's wake-up, ns.
+    pub t_ns: i64,
+    pub r_nm: f64,
+    pub y_nm: f64,
+    pub e_nm: f64,
+    /// Repetitive controller output.
+    pub w_nm: f64,
+    pub u_hz: f64,
+    pub alpha_rad: f64,
+    pub capacitive_nm: f64,
+    pub volts: [f64; 4],
+    /// Memory-loop delay N(α) used, 0 when none.
+    pub delay_samples: u32,
+    /// Bit 0: RC active; bit 1: RC tripped; bit 2: delay clamped.
+    pub flags: u32,
+}
+
+pub const FLAG_RC_ACTIVE: u32 = 1;
+pub const FLAG_RC_TRIPPED: u32 = 2;
+pub const FLAG_DELAY_CLAMPED: u32 = 4;
+
+/// Consecutive samples of one stretch of cycles.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("piezod::TelemetryBatch::v1")]
+pub struct TelemetryBatch {
+    pub version: u32,
+    /// Valid entries of `samples`.
+    pub count: u32,
+    /// Increments by one per batch: a gap means batches lost to a slow subscriber.
+    pub sequence: u64,
+    /// Samples the RT thread could not hand over (ring full) since start: a
+    /// jump of `k` that this does not explain was lost in transport.
+    pub dropped_before: u64,
+    /// CLOCK_REALTIME when the batch was published, ns (for wall-clock stamps).
+    pub realtime_ns: i64,
+    pub samples: [TelemetrySample; BATCH_SAMPLES],
+}
+
+impl Default for TelemetryBatch {
+    fn default() -> Self {
+        Self {
+            version: VERSION,
+            count: 0,
+            sequence: 0,
+            dropped_before: 0,
+            realtime_ns: 0,
+            samples: [TelemetrySample::default(); BATCH_SAMPLES],
+        }
+    }
+}
+
+/// Once a second: the daemon's state and statistics.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("piezod::Status::v1")]
+pub struct Status {
+    pub version: u32,
+    /// `runtime::State` as its number (0 unconfigured … 4 stopping).
+    pub state: u32,
+    pub sequence: u64,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub telemetry_dropped: u64,
+    pub telemetry_batches: u64,
+    pub rms_error_nm: f64,
+    pub delay_min: u32,
+    pub delay_max: u32,
+    pub wake_p99_us: f64,
+    pub wake_max_us: f64,
+    pub exec_max_us: f64,
+    pub fault: [u8; TEXT_BYTES],
+}
+
+impl Default for Status {
+    fn default() -> Self {
+        Self {
+            version: VERSION,
+            state: 0,
+            sequence: 0,
+            cycles: 0,
+            overruns: 0,
+            telemetry_dropped: 0,
+            telemetry_batches: 0,
+            rms_error_nm: f64::NAN,
+            delay_min: 0,
+            delay_max: 0,
+            wake_p99_us: 0.0,
+            wake_max_us: 0.0,
+            exec_max_us: 0.0,
+            fault: [0; TEXT_BYTES],
+        }
+    }
+}
+
+/// Writes `s` into a NUL-padded text field, cut at a character boundary.
+pub fn put_text(field: &mut [u8; TEXT_BYTES], s: &str) {
+    field.fill(0);
+    let mut end = s.len().min(TEXT_BYTES - 1);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    field[..end].copy_from_slice(&s.as_bytes()[..end]);
+}
+
+/// The text of a NUL-padded field.
+pub fn text(field: &[u8; TEXT_BYTES]) -> String {
+    let end = field.iter().position(|&b| b == 0).unwrap_or(TEXT_BYTES);
+    String::from_utf8_lossy(&field[..end]).into_owned()
+}
+
+/// Service names of one daemon instance.
+pub fn service_name(instance: &str, what: &str) -> String {
+    format!("piezod/{instance}/{what}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_fields_round_trip_and_cut_safely() {
+        let mut f = [0u8; TEXT_BYTES];
+        put_text(&mut f, "encoder jumped 20000.0 nm");
+        assert_eq!(text(&f), "encoder jumped 20000.0 nm");
+        put_text(&mut f, &"µ".repeat(100));
+        assert!(text(&f).chars().all(|c| c == 'µ'));
+    }
+
+    #[test]
+    fn layouts_are_fixed() {
+        assert_eq!(size_of::<TelemetrySample>(), 8 * 13 + 8);
+        assert_eq!(size_of::<TelemetryBatch>(), 32 + BATCH_SAMPLES * size_of::<TelemetrySample>());
+        assert_eq!(align_of::<TelemetryBatch>(), 8);
+    }
+}

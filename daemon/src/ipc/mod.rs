@@ -1,0 +1,6 @@
+//! iceoryx2 services of piezod: telemetry batches and status out.
+//! Message layouts in [`messages`], shared with the tools.
+
+pub mod messages;
+pub mod publisher;
+pub mod subscriber;

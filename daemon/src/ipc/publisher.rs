@@ -1,0 +1,155 @@
+//! The IPC thread of piezod: drains the RT thread's telemetry ring into
+//! iceoryx2 batches, publishes the status once a second. It owns every
+//! iceoryx2 port (they are not `Send`, and their first sends allocate: the
+//! RT thread must never own one).
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use iceoryx2::config::Config as IoxConfig;
+use iceoryx2::prelude::*;
+
+use super::messages::{BATCH_SAMPLES, Status, TelemetryBatch, VERSION, service_name};
+use crate::runtime::RtShared;
+
+/// What the IPC thread needs from the others.
+#[derive(Debug)]
+pub struct IpcShared {
+    /// The latest status, written by the supervisor each second.
+    pub status: Mutex<Status>,
+    pub batches: AtomicU64,
+    pub stop: AtomicBool,
+}
+
+impl IpcShared {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self {
+            status: Mutex::new(Status::default()),
+            batches: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+        })
+    }
+}
+
+/// Subscriber buffer of the telemetry service, in batches: one second at
+/// 20 kHz with batches of ≥ 20 samples, so a tool that stalls briefly
+/// loses nothing; beyond that safe overflow drops its oldest batches.
+const SUBSCRIBER_BUFFER: usize = 1024;
+const MAX_SUBSCRIBERS: usize = 16;
+/// Poll period of the IPC thread: bounds the telemetry latency.
+const POLL: Duration = Duration::from_millis(1);
+
+/// Removes what dead processes left of their nodes, so a daemon restarted
+/// after a crash can create its services again.
+pub fn clean_up_dead_nodes(config: &IoxConfig) {
+    let _ = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::<ipc::Service>::Dead(view) = state {
+            let _ = view.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+}
+
+/// Runs until `ipc.stop`; `ready` reports whether the services exist.
+pub fn run(
+    instance: &str,
+    rt: &RtShared,
+    ipc: &IpcShared,
+    ready: std::sync::mpsc::SyncSender<Result<(), String>>,
+) -> Result<(), String> {
+    let setup = || -> Result<_, String> {
+        let config = IoxConfig::default();
+        clean_up_dead_nodes(&config);
+        let node = NodeBuilder::new()
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| format!("iceoryx2 node: {e:?}"))?;
+        let name = |what| -> Result<ServiceName, String> {
+            service_name(instance, what).as_str().try_into().map_err(|e| format!("service name: {e:?}"))
+        };
+        let telemetry = node
+            .service_builder(&name("telemetry")?)
+            .publish_subscribe::<TelemetryBatch>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .history_size(0)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(1)
+            .create()
+            .map_err(|e| format!("telemetry service (is instance '{instance}' already running?): {e:?}"))?;
+        let status = node
+            .service_builder(&name("status")?)
+            .publish_subscribe::<Status>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(4)
+            .history_size(1)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(1)
+            .create()
+            .map_err(|e| format!("status service: {e:?}"))?;
+        let tp = telemetry.publisher_builder().create().map_err(|e| format!("telemetry publisher: {e:?}"))?;
+        let sp = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
+        Ok((node, tp, sp))
+    };
+    let (node, telemetry, status) = match setup() {
+        Ok(ports) => {
+            let _ = ready.send(Ok(()));
+            ports
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e.clone()));
+            return Err(e);
+        }
+    };
+
+    let mut batch = TelemetryBatch::default();
+    let mut sequence = 0u64;
+    let mut last_status_sequence = u64::MAX;
+    loop {
+        // Read the flag before draining, so the samples of the loop's last
+        // cycles still go out after it stopped.
+        let stopping = ipc.stop.load(Ordering::Acquire);
+        let _ = node.wait(POLL);
+        // Drain everything the RT thread queued, in batches.
+        loop {
+            let mut n = 0;
+            while n < BATCH_SAMPLES {
+                match rt.telemetry.pop() {
+                    Some(s) => {
+                        batch.samples[n] = s;
+                        n += 1;
+                    }
+                    None => break,
+                }
+            }
+            if n == 0 {
+                break;
+            }
+            batch.version = VERSION;
+            batch.count = n as u32;
+            batch.sequence = sequence;
+            batch.dropped_before = rt.telemetry_dropped.load(Ordering::Relaxed);
+            batch.realtime_ns = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
+            sequence += 1;
+            if let Ok(sample) = telemetry.loan_uninit() {
+                let _ = sample.write_payload(batch).send();
+            }
+            ipc.batches.store(sequence, Ordering::Relaxed);
+            if n < BATCH_SAMPLES {
+                break;
+            }
+        }
+        let snapshot = ipc.status.lock().map(|s| *s).ok();
+        if let Some(s) = snapshot.filter(|s| s.sequence != last_status_sequence) {
+            last_status_sequence = s.sequence;
+            if let Ok(sample) = status.loan_uninit() {
+                let _ = sample.write_payload(s).send();
+            }
+        }
+        if stopping {
+            return Ok(());
+        }
+    }
+}

@@ -1,0 +1,193 @@
+//! The tools' side: open a running daemon's services, record telemetry
+//! with gap accounting, read its status.
+
+use std::io::{BufWriter, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use iceoryx2::config::Config as IoxConfig;
+use iceoryx2::prelude::*;
+use serde::Serialize;
+
+use super::messages::{Status, TelemetryBatch, service_name, text};
+use super::publisher::clean_up_dead_nodes;
+use crate::runtime::{LatencyHistogram, State, monotonic_ns};
+
+fn node() -> Result<Node<ipc::Service>, String> {
+    let config = IoxConfig::default();
+    clean_up_dead_nodes(&config);
+    NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| format!("iceoryx2 node: {e:?}"))
+}
+
+fn name(instance: &str, what: &str) -> Result<ServiceName, String> {
+    service_name(instance, what).as_str().try_into().map_err(|e| format!("service name: {e:?}"))
+}
+
+/// The daemon's latest status (it keeps one in history, so this answers at once).
+pub fn read_status(instance: &str, timeout: Duration) -> Result<Status, String> {
+    let node = node()?;
+    let service = node
+        .service_builder(&name(instance, "status")?)
+        .publish_subscribe::<Status>()
+        .open()
+        .map_err(|e| format!("no piezod instance '{instance}' is running (status service: {e:?})"))?;
+    let sub = service.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if let Some(s) = sub.receive().map_err(|e| format!("status: {e:?}"))? {
+            return Ok(*s);
+        }
+        let _ = node.wait(Duration::from_millis(10));
+    }
+    Err(format!("instance '{instance}' published no status within {timeout:?}"))
+}
+
+pub fn status_line(s: &Status) -> String {
+    let fault = text(&s.fault);
+    format!(
+        "{} cycles {} rms {:.2} nm N {}–{} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {}{}",
+        State::from_u8(s.state as u8).name(),
+        s.cycles,
+        s.rms_error_nm,
+        s.delay_min,
+        s.delay_max,
+        s.overruns,
+        s.wake_p99_us,
+        s.wake_max_us,
+        s.telemetry_batches,
+        s.telemetry_dropped,
+        if fault.is_empty() { String::new() } else { format!(" FAULT: {fault}") }
+    )
+}
+
+/// What a recording got, and what it missed (the JSON sidecar of the CSV).
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordReport {
+    pub instance: String,
+    pub samples: u64,
+    pub batches: u64,
+    /// Batches missing by sequence number (lost to this subscriber's full buffer).
+    pub sequence_gaps: u64,
+    /// Samples missing by cycle index, in all.
+    pub lost_samples: u64,
+    /// Of those, samples the daemon's RT ring could not hand over.
+    pub rt_dropped: u64,
+    /// Sample taken (RT wake-up) → this tool has it, µs.
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+    pub latency_max_us: f64,
+    pub columns: Vec<&'static str>,
+}
+
+const COLUMNS: [&str; 15] = [
+    "k",
+    "t_ns",
+    "r_nm",
+    "y_nm",
+    "e_nm",
+    "w_nm",
+    "u_hz",
+    "alpha_rad",
+    "capacitive_nm",
+    "v1_v",
+    "v2_v",
+    "v3_v",
+    "v4_v",
+    "delay_samples",
+    "flags",
+];
+
+/// Records `duration` of telemetry to CSV (`None`: only count). Floats are
+/// written with Rust's shortest round-trip formatting: they read back exactly.
+pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<RecordReport, String> {
+    let node = node()?;
+    let service = node
+        .service_builder(&name(instance, "telemetry")?)
+        .publish_subscribe::<TelemetryBatch>()
+        .open()
+        .map_err(|e| format!("no piezod instance '{instance}' is running (telemetry service: {e:?})"))?;
+    let sub = service.subscriber_builder().create().map_err(|e| format!("telemetry subscriber: {e:?}"))?;
+    let mut csv = match out {
+        Some(p) => {
+            let mut w = BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?);
+            writeln!(w, "{}", COLUMNS.join(",")).map_err(|e| e.to_string())?;
+            Some(w)
+        }
+        None => None,
+    };
+    let mut latency = LatencyHistogram::default();
+    let (mut samples, mut batches, mut gaps, mut lost) = (0u64, 0u64, 0u64, 0u64);
+    let (mut next_seq, mut next_k, mut first_dropped, mut last_dropped) = (None::<u64>, None::<u64>, None, 0);
+    let start = Instant::now();
+    while start.elapsed() < duration {
+        while let Some(sample) = sub.receive().map_err(|e| format!("telemetry: {e:?}"))? {
+            let now = monotonic_ns();
+            let b: &TelemetryBatch = &sample;
+            if let Some(expected) = next_seq {
+                gaps += b.sequence.saturating_sub(expected);
+            }
+            next_seq = Some(b.sequence + 1);
+            first_dropped.get_or_insert(b.dropped_before);
+            last_dropped = b.dropped_before;
+            batches += 1;
+            for s in &b.samples[..(b.count as usize).min(b.samples.len())] {
+                if let Some(expected) = next_k {
+                    lost += s.k.saturating_sub(expected);
+                }
+                next_k = Some(s.k + 1);
+                samples += 1;
+                if let Some(w) = csv.as_mut() {
+                    writeln!(
+                        w,
+                        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                        s.k,
+                        s.t_ns,
+                        s.r_nm,
+                        s.y_nm,
+                        s.e_nm,
+                        s.w_nm,
+                        s.u_hz,
+                        s.alpha_rad,
+                        s.capacitive_nm,
+                        s.volts[0],
+                        s.volts[1],
+                        s.volts[2],
+                        s.volts[3],
+                        s.delay_samples,
+                        s.flags
+                    )
+                    .map_err(|e| e.to_string())?;
+                }
+            }
+            if let Some(last) = b.samples[..b.count as usize].last() {
+                latency.record(now - last.t_ns);
+            }
+        }
+        let _ = node.wait(Duration::from_micros(200));
+    }
+    if let Some(mut w) = csv {
+        w.flush().map_err(|e| e.to_string())?;
+    }
+    let report = RecordReport {
+        instance: instance.to_owned(),
+        samples,
+        batches,
+        sequence_gaps: gaps,
+        lost_samples: lost,
+        rt_dropped: last_dropped - first_dropped.unwrap_or(last_dropped),
+        latency_p50_us: latency.quantile_us(0.5),
+        latency_p99_us: latency.quantile_us(0.99),
+        latency_max_us: latency.max_us(),
+        columns: COLUMNS.to_vec(),
+    };
+    if let Some(p) = out {
+        let sidecar = p.with_extension("csv.json");
+        std::fs::write(&sidecar, serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?)
+            .map_err(|e| format!("{}: {e}", sidecar.display()))?;
+    }
+    Ok(report)
+}
