@@ -5,42 +5,16 @@
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
-
-/// The shipped profile with `extra` appended, in a file of its own.
-fn config(name: &str, extra: &str) -> PathBuf {
-    let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}.toml", std::process::id()));
-    let base = std::fs::read_to_string(PROFILE).unwrap();
-    std::fs::write(&path, format!("{base}\n{extra}\n")).unwrap();
-    path
-}
-
-/// A config with one key replaced, so TOML sees no duplicate.
-fn config_replacing(name: &str, from: &str, to: &str) -> PathBuf {
-    let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}.toml", std::process::id()));
-    let base = std::fs::read_to_string(PROFILE).unwrap();
-    assert!(base.contains(from), "profile lacks {from}");
-    std::fs::write(&path, base.replacen(from, to, 1)).unwrap();
-    path
-}
-
-fn piezod(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_piezod")).args(args).output().unwrap()
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let last = stdout.lines().last().unwrap_or_default();
-    serde_json::from_str(last).unwrap_or_else(|e| panic!("no JSON summary ({e}) in:\n{stdout}"))
-}
+mod common;
+use common::{PROFILE, arg, config, config_replacing, json, piezod};
 
 #[test]
 fn a_bounded_run_exits_0_and_its_summary_shows_dvrc_working() {
-    let out = piezod(&["run", "--config", PROFILE, "--duration", "8", "--json"]);
+    let cfg = config("bounded", "");
+    let out = piezod(&["run", "--config", arg(&cfg), "--duration", "8", "--json"]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let s = json(&out);
     assert_eq!(s["fault"], serde_json::Value::Null);
@@ -56,8 +30,9 @@ fn a_bounded_run_exits_0_and_its_summary_shows_dvrc_working() {
 
 #[test]
 fn sigterm_mid_run_ramps_to_safe_outputs_within_a_second_and_exits_0() {
+    let cfg = config("sigterm", "");
     let mut child = Command::new(env!("CARGO_BIN_EXE_piezod"))
-        .args(["run", "--config", PROFILE, "--json"])
+        .args(["run", "--config", arg(&cfg), "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -163,8 +138,9 @@ fn systemd_hears_ready_status_watchdog_and_stopping() {
     let _ = std::fs::remove_file(&path);
     let socket = UnixDatagram::bind(&path).unwrap();
     socket.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let cfg = config("notify", "");
     let out = Command::new(env!("CARGO_BIN_EXE_piezod"))
-        .args(["run", "--config", PROFILE, "--duration", "3"])
+        .args(["run", "--config", arg(&cfg), "--duration", "3"])
         .env("NOTIFY_SOCKET", &path)
         .env("WATCHDOG_USEC", "1000000")
         .output()

@@ -1,0 +1,110 @@
+//! piezod and its tools over iceoryx2: a subscriber that keeps up loses
+//! nothing at 20 kHz; a subscriber killed and restarted leaves the loop alone
+//! and resumes; a stalled subscriber loses batches on its side only.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+mod common;
+
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use common::{arg, config_with};
+use daemon::ipc::messages::{TelemetryBatch, service_name};
+use iceoryx2::prelude::*;
+
+fn start_daemon(name: &str, rate: &str, seconds: &str) -> (Child, String) {
+    let cfg = config_with(name, "sample_rate_hz = 4000.0", &format!("sample_rate_hz = {rate}"), "");
+    let child = Command::new(env!("CARGO_BIN_EXE_piezod"))
+        .args(["run", "--config", arg(&cfg), "--duration", seconds, "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Until the services exist.
+    let instance = format!("test-{}-{name}", std::process::id());
+    for _ in 0..100 {
+        let out = piezoctl(&["status", "--instance", &instance]);
+        if out.status.success() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    (child, instance)
+}
+
+fn piezoctl(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_piezoctl")).args(args).output().unwrap()
+}
+
+fn record(instance: &str, seconds: &str) -> serde_json::Value {
+    let out = piezoctl(&["record", "--instance", instance, "--duration", seconds]);
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)))
+}
+
+fn finish(child: Child) -> serde_json::Value {
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+}
+
+#[test]
+fn a_subscriber_that_keeps_up_sees_no_gap_over_10_s_at_20_khz() {
+    let (daemon, instance) = start_daemon("keeps-up", "20000.0", "13");
+    let r = record(&instance, "10");
+    assert_eq!(r["sequence_gaps"], 0, "{r}");
+    assert_eq!(r["lost_samples"], 0, "{r}");
+    assert!(r["samples"].as_u64().unwrap() >= 190_000, "{r}");
+    let s = finish(daemon);
+    assert_eq!(s["telemetry_dropped"], 0, "{s}");
+    assert_eq!(s["rt_heap_allocations"], 0, "{s}");
+    println!("telemetry latency p50 {} µs, p99 {} µs", r["latency_p50_us"], r["latency_p99_us"]);
+}
+
+#[test]
+fn a_killed_subscriber_leaves_the_loop_alone_and_a_new_one_resumes() {
+    let (daemon, instance) = start_daemon("killed", "4000.0", "9");
+    let mut victim = Command::new(env!("CARGO_BIN_EXE_piezoctl"))
+        .args(["record", "--instance", &instance, "--duration", "30"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    victim.kill().unwrap(); // SIGKILL: no clean-up of its iceoryx2 resources
+    victim.wait().unwrap();
+    let r = record(&instance, "3");
+    assert_eq!(r["sequence_gaps"], 0, "{r}");
+    assert!(r["samples"].as_u64().unwrap() >= 11_000, "{r}");
+    let s = finish(daemon);
+    assert_eq!(s["fault"], serde_json::Value::Null);
+    assert_eq!(s["telemetry_dropped"], 0, "the RT ring never filled: {s}");
+}
+
+#[test]
+fn a_stalled_subscriber_loses_batches_only_on_its_side() {
+    let (daemon, instance) = start_daemon("stalled", "4000.0", "9");
+    let node = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>().unwrap();
+    let name: ServiceName = service_name(&instance, "telemetry").as_str().try_into().unwrap();
+    let service = node.service_builder(&name).publish_subscribe::<TelemetryBatch>().open().unwrap();
+    let slow = service.subscriber_builder().create().unwrap();
+    // While `slow` takes nothing for 3 s, another subscriber records cleanly.
+    let r = record(&instance, "3");
+    assert_eq!(r["sequence_gaps"], 0, "{r}");
+    let mut sequences = Vec::new();
+    while let Some(b) = slow.receive().unwrap() {
+        sequences.push(b.sequence);
+    }
+    // Safe overflow keeps the newest batches (a contiguous run) and drops
+    // the oldest: the stalled one holds at most its buffer, far fewer than
+    // the recorder received meanwhile.
+    assert!(sequences.windows(2).all(|w| w[1] == w[0] + 1));
+    let recorded = r["batches"].as_u64().unwrap() as usize;
+    assert!(
+        sequences.len() <= 1024 + 1 && sequences.len() < recorded / 2,
+        "{} kept, {recorded} recorded",
+        sequences.len()
+    );
+    let s = finish(daemon);
+    assert_eq!(s["telemetry_dropped"], 0, "the daemon lost nothing: {s}");
+}
