@@ -108,3 +108,78 @@ fn a_stalled_subscriber_loses_batches_only_on_its_side() {
     let s = finish(daemon);
     assert_eq!(s["telemetry_dropped"], 0, "the daemon lost nothing: {s}");
 }
+
+fn set(instance: &str, what: &[&str]) -> serde_json::Value {
+    let mut args = vec!["set", "--instance", instance];
+    args.extend_from_slice(what);
+    serde_json::from_slice(&piezoctl(&args).stdout).unwrap()
+}
+
+/// Columns `k`, `r_nm`, `u_hz`, `delay_samples` of a recorded CSV.
+fn read_csv(path: &std::path::Path) -> Vec<(u64, f64, f64, u32)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[2].parse().unwrap(), f[6].parse().unwrap(), f[13].parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn bad_requests_are_rejected_with_a_reason_and_change_nothing() {
+    let (daemon, instance) = start_daemon("rejects", "4000.0", "8");
+    std::thread::sleep(Duration::from_secs(1));
+    let nan = set(&instance, &["feedback-gain", "NaN"]);
+    assert_eq!((nan["accepted"].as_bool(), nan["code"].as_u64()), (Some(false), Some(3)), "{nan}");
+    let unstable = set(&instance, &["feedback-gain", "1.0"]);
+    assert_eq!(unstable["code"], 5, "{unstable}");
+    assert!(unstable["reason"].as_str().unwrap().contains("unstable"));
+    let too_wide = set(&instance, &["delay-range", "100", "9000"]);
+    assert_eq!(too_wide["code"], 4, "{too_wide}");
+    let mismatched = set(&instance, &["feedback-gain", "3.0e-3"]);
+    assert_eq!(mismatched["code"], 6, "criterion (8) with the new T must refuse: {mismatched}");
+    // The loop runs on the designed range [3058, 3238] as before.
+    let out = std::env::temp_dir().join(format!("piezod-test-{}-rejects.csv", std::process::id()));
+    let r = record_to(&instance, "2", &out);
+    assert_eq!(r["lost_samples"], 0);
+    let rows = read_csv(&out);
+    assert!(rows.iter().all(|&(_, _, _, n)| (3058..=3238).contains(&n)), "delay left the designed range");
+    let s = finish(daemon);
+    assert_eq!(s["fault"], serde_json::Value::Null);
+}
+
+fn record_to(instance: &str, seconds: &str, out: &std::path::Path) -> serde_json::Value {
+    let o = piezoctl(&["record", "--instance", instance, "--duration", seconds, "--out", out.to_str().unwrap()]);
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn valid_changes_take_effect_at_the_next_cycle_without_a_jump() {
+    let (daemon, instance) = start_daemon("accepts", "4000.0", "9");
+    std::thread::sleep(Duration::from_secs(3));
+    let out = std::env::temp_dir().join(format!("piezod-test-{}-accepts.csv", std::process::id()));
+    let recorder = {
+        let (instance, out) = (instance.clone(), out.clone());
+        std::thread::spawn(move || record_to(&instance, "3", &out))
+    };
+    std::thread::sleep(Duration::from_millis(1200));
+    assert_eq!(set(&instance, &["feedback-gain", "2.85e-3"])["accepted"], true);
+    assert_eq!(set(&instance, &["velocity", "12"])["accepted"], true);
+    let r = recorder.join().unwrap();
+    assert_eq!(r["lost_samples"], 0, "{r}");
+    let rows = read_csv(&out);
+    // The reference slope goes from 10 to 12 µm/s (per sample at 4 kHz: 2.5 → 3 nm).
+    let slope = |w: &[(u64, f64, f64, u32)]| (w[w.len() - 1].1 - w[0].1) / (w.len() - 1) as f64;
+    assert!((slope(&rows[..1000]) - 2.5).abs() < 1e-6, "{}", slope(&rows[..1000]));
+    let tail = &rows[rows.len() - 1000..];
+    assert!((slope(tail) - 3.0).abs() < 1e-6, "{}", slope(tail));
+    // No jump in u: the largest sample-to-sample change after the switch is
+    // within twice the largest before it (the P-path step is |Δk|·|e| ≈ 10⁻⁴ Hz).
+    let steps = |w: &[(u64, f64, f64, u32)]| w.windows(2).map(|p| (p[1].2 - p[0].2).abs()).fold(0.0, f64::max);
+    let before = steps(&rows[..rows.len() / 3]);
+    let after = steps(&rows[rows.len() / 3..]);
+    assert!(after <= 2.0 * before, "u stepped by {after} Hz after the change, at most {before} Hz before");
+    finish(daemon);
+}

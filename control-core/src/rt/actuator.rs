@@ -106,6 +106,10 @@ impl LegActuator {
         self.alpha_rad
     }
 
+    pub fn ts_s(&self) -> f64 {
+        self.ts_s
+    }
+
     pub fn table(&self) -> &WaveformTable {
         &self.table
     }

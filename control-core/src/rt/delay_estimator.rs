@@ -85,6 +85,23 @@ impl DelayEstimator {
         (self.min_samples, self.max_samples)
     }
 
+    /// A new `[m, M]` within the history this estimator was built for
+    /// (`M ≤` the original M); the history is kept.
+    pub fn set_range(&mut self, min_samples: usize, max_samples: usize) -> Result<(), FilterError> {
+        if min_samples == 0 || max_samples < min_samples || max_samples + 2 > self.history.len() {
+            return Err(FilterError::Invalid {
+                what: "delay estimator",
+                reason: format!(
+                    "range [{min_samples}, {max_samples}] must have 0 < m ≤ M ≤ {}",
+                    self.history.len() - 2
+                ),
+            });
+        }
+        self.min_samples = min_samples;
+        self.max_samples = max_samples;
+        Ok(())
+    }
+
     pub fn anomalies(&self) -> AlphaAnomalies {
         self.anomalies
     }

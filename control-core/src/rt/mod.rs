@@ -31,7 +31,7 @@ pub use pi::Pi;
 pub use repetitive::{MAX_ORDER, RcState, RcTrip, RepetitiveController};
 pub use sos::{Biquad, Sos};
 pub use state_space::StateSpace;
-pub use walking_controller::{ControlOutput, Repetition, StepError, WalkingPiezoController};
+pub use walking_controller::{ControlChange, ControlOutput, Repetition, StepError, WalkingPiezoController};
 
 /// Rejects empty or non-finite coefficient sets with a message naming `what`.
 pub(crate) fn check_coefficients(what: &'static str, c: &[f64]) -> Result<(), FilterError> {

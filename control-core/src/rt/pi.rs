@@ -47,6 +47,15 @@ impl Pi {
         })
     }
 
+    /// New gain and zero, keeping the integrator: the output moves by
+    /// `Δk·e` at once (no integrator bump). Refuses what `new` refuses.
+    pub fn retune(&mut self, k: f64, f_zc_hz: f64, ts_s: f64) -> Result<(), FilterError> {
+        let fresh = Self::new(k, f_zc_hz, ts_s)?;
+        self.kp = fresh.kp;
+        self.ki_half = fresh.ki_half;
+        Ok(())
+    }
+
     /// Clamps the output to `[lo, hi]` with anti-windup.
     pub fn with_output_limits(mut self, lo: f64, hi: f64) -> Result<Self, FilterError> {
         if lo.is_nan() || hi.is_nan() || lo > hi {

@@ -150,6 +150,12 @@ impl RepetitiveController {
         self.recent_q.reset();
     }
 
+    /// Off by request (no trip recorded); [`rearm`](Self::rearm) restarts it.
+    pub fn disable(&mut self) {
+        self.reset();
+        self.state = RcState::Off;
+    }
+
     /// Back to `Active` with a clean state after a trip.
     pub fn rearm(&mut self) {
         self.reset();

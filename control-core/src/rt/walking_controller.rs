@@ -15,6 +15,15 @@ pub enum Repetition {
     Varying { rc: RepetitiveController, estimator: DelayEstimator, smoother: Option<DelaySmoother>, direction: f64 },
 }
 
+/// A parameter change for the running controller, validated beforehand
+/// (stability, criterion (8)) and applied between two samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControlChange {
+    FeedbackGain { k: f64, f_zc_hz: f64 },
+    Repetitive { enabled: bool },
+    DelayRange { min_samples: usize, max_samples: usize },
+}
+
 /// Everything one control step produced, for the HAL and for telemetry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlOutput {
@@ -73,6 +82,37 @@ impl WalkingPiezoController {
 
     pub fn actuator(&self) -> &LegActuator {
         &self.actuator
+    }
+
+    /// Applies a change between two samples. Allocation-free. On `Err`
+    /// nothing changed.
+    pub fn apply(&mut self, change: ControlChange) -> Result<(), &'static str> {
+        match change {
+            ControlChange::FeedbackGain { k, f_zc_hz } => {
+                let ts = self.actuator.ts_s();
+                self.feedback.retune(k, f_zc_hz, ts).map_err(|_| "invalid feedback gain")
+            }
+            ControlChange::Repetitive { enabled } => match &mut self.repetition {
+                Repetition::None => Err("this controller has no repetitive part"),
+                Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => {
+                    if enabled {
+                        rc.rearm()
+                    } else {
+                        rc.disable()
+                    }
+                    Ok(())
+                }
+            },
+            ControlChange::DelayRange { min_samples, max_samples } => match &mut self.repetition {
+                Repetition::Varying { estimator, rc, .. }
+                    if min_samples >= rc.min_delay_samples() && max_samples <= rc.max_delay_samples() =>
+                {
+                    estimator.set_range(min_samples, max_samples).map_err(|_| "delay range beyond the estimator")
+                }
+                Repetition::Varying { .. } => Err("delay range beyond what the memory holds"),
+                _ => Err("only DVRC has a delay range"),
+            },
+        }
     }
 
     /// Presets the feedback integrator so that the first output is `u_hz`

@@ -116,6 +116,56 @@ impl Default for Status {
     }
 }
 
+/// A request to change the running loop. `kind` selects the meaning of `args`:
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("piezod::Command::v1")]
+pub struct Command {
+    pub version: u32,
+    pub kind: u32,
+    pub args: [f64; 4],
+}
+
+/// `args[0]` = k, `args[1]` = f_zc (Hz) of the PI feedback.
+pub const CMD_FEEDBACK_GAIN: u32 = 1;
+/// `args[0]` = 1 to enable (rearm) the repetitive controller, 0 to disable.
+pub const CMD_REPETITIVE: u32 = 2;
+/// `args[0]` = m, `args[1]` = M (samples) of DVRC.
+pub const CMD_DELAY_RANGE: u32 = 3;
+/// `args[0]` = ramp velocity (µm/s).
+pub const CMD_VELOCITY: u32 = 4;
+
+/// The daemon's answer to a [`Command`].
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("piezod::CommandReply::v1")]
+pub struct CommandReply {
+    pub version: u32,
+    /// 1 accepted (applied at the next cycle), 0 rejected.
+    pub accepted: u32,
+    /// 0 ok; else one of the `REJECT_*` codes.
+    pub code: u32,
+    pub reserved: u32,
+    pub text: [u8; TEXT_BYTES],
+}
+
+pub const REJECT_VERSION: u32 = 1;
+pub const REJECT_UNKNOWN: u32 = 2;
+pub const REJECT_NOT_FINITE: u32 = 3;
+pub const REJECT_OUT_OF_RANGE: u32 = 4;
+pub const REJECT_UNSTABLE: u32 = 5;
+pub const REJECT_CRITERION: u32 = 6;
+pub const REJECT_NOT_APPLICABLE: u32 = 7;
+pub const REJECT_BUSY: u32 = 8;
+
+impl CommandReply {
+    pub fn new(accepted: bool, code: u32, message: &str) -> Self {
+        let mut r = Self { version: VERSION, accepted: accepted as u32, code, reserved: 0, text: [0; TEXT_BYTES] };
+        put_text(&mut r.text, message);
+        r
+    }
+}
+
 /// Writes `s` into a NUL-padded text field, cut at a character boundary.
 pub fn put_text(field: &mut [u8; TEXT_BYTES], s: &str) {
     field.fill(0);

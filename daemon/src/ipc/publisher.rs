@@ -10,7 +10,10 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use iceoryx2::config::Config as IoxConfig;
 use iceoryx2::prelude::*;
 
-use super::messages::{BATCH_SAMPLES, Status, TelemetryBatch, VERSION, service_name};
+use super::commands::Validator;
+use super::messages::{
+    BATCH_SAMPLES, Command, CommandReply, REJECT_BUSY, Status, TelemetryBatch, VERSION, service_name,
+};
 use crate::runtime::RtShared;
 
 /// What the IPC thread needs from the others.
@@ -56,6 +59,7 @@ pub fn run(
     instance: &str,
     rt: &RtShared,
     ipc: &IpcShared,
+    mut validator: Validator,
     ready: std::sync::mpsc::SyncSender<Result<(), String>>,
 ) -> Result<(), String> {
     let setup = || -> Result<_, String> {
@@ -89,11 +93,20 @@ pub fn run(
             .max_publishers(1)
             .create()
             .map_err(|e| format!("status service: {e:?}"))?;
+        let command = node
+            .service_builder(&name("command")?)
+            .request_response::<Command, CommandReply>()
+            .max_servers(1)
+            .max_clients(MAX_SUBSCRIBERS)
+            .enable_safe_overflow_for_responses(true)
+            .create()
+            .map_err(|e| format!("command service: {e:?}"))?;
         let tp = telemetry.publisher_builder().create().map_err(|e| format!("telemetry publisher: {e:?}"))?;
         let sp = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
-        Ok((node, tp, sp))
+        let server = command.server_builder().create().map_err(|e| format!("command server: {e:?}"))?;
+        Ok((node, tp, sp, server))
     };
-    let (node, telemetry, status) = match setup() {
+    let (node, telemetry, status, server) = match setup() {
         Ok(ports) => {
             let _ = ready.send(Ok(()));
             ports
@@ -147,6 +160,17 @@ pub fn run(
             if let Ok(sample) = status.loan_uninit() {
                 let _ = sample.write_payload(s).send();
             }
+        }
+        // Commands: validated here, queued for the RT thread's next safe point.
+        while let Ok(Some(request)) = server.receive() {
+            let reply = match validator.validate(request.payload()) {
+                Ok(change) => match rt.changes.push(change) {
+                    Ok(()) => CommandReply::new(true, 0, "accepted: applied before the next cycle"),
+                    Err(_) => CommandReply::new(false, REJECT_BUSY, "too many changes pending; retry"),
+                },
+                Err((code, why)) => CommandReply::new(false, code, &why),
+            };
+            let _ = request.send_copy(reply);
         }
         if stopping {
             return Ok(());

@@ -9,7 +9,7 @@ use iceoryx2::config::Config as IoxConfig;
 use iceoryx2::prelude::*;
 use serde::Serialize;
 
-use super::messages::{Status, TelemetryBatch, service_name, text};
+use super::messages::{Command, CommandReply, Status, TelemetryBatch, service_name, text};
 use super::publisher::clean_up_dead_nodes;
 use crate::runtime::{LatencyHistogram, State, monotonic_ns};
 
@@ -190,4 +190,24 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
             .map_err(|e| format!("{}: {e}", sidecar.display()))?;
     }
     Ok(report)
+}
+
+/// Sends one command and waits for the daemon's answer.
+pub fn send_command(instance: &str, command: Command, timeout: Duration) -> Result<CommandReply, String> {
+    let node = node()?;
+    let service = node
+        .service_builder(&name(instance, "command")?)
+        .request_response::<Command, CommandReply>()
+        .open()
+        .map_err(|e| format!("no piezod instance '{instance}' is running (command service: {e:?})"))?;
+    let client = service.client_builder().create().map_err(|e| format!("command client: {e:?}"))?;
+    let pending = client.send_copy(command).map_err(|e| format!("sending the command: {e:?}"))?;
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if let Some(reply) = pending.receive().map_err(|e| format!("reply: {e:?}"))? {
+            return Ok(*reply);
+        }
+        let _ = node.wait(Duration::from_millis(1));
+    }
+    Err(format!("instance '{instance}' did not answer within {timeout:?}"))
 }

@@ -23,9 +23,10 @@ pub use histogram::LatencyHistogram;
 pub use lifecycle::{FaultReason, State};
 pub use os::monotonic_ns;
 pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared};
-pub use station::{CycleSample, SensorLimits, Station};
+pub use station::{CycleSample, SensorLimits, Station, StationChange};
 
 use crate::config::{Config, StageKind};
+use crate::ipc::commands::Validator;
 use crate::ipc::messages;
 use crate::ipc::publisher::{self, IpcShared};
 use notify::Notifier;
@@ -159,9 +160,16 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
     let fs = cfg.rt_loop.sample_rate_hz;
     let shared = RtShared::new((fs / 2.0) as usize);
     let ipc = IpcShared::new();
-    let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc)?;
+    let Prepared { station, rt, plan, design } = prepared;
+    let validator = Validator::new(
+        cfg.dvrc_design_params(),
+        design,
+        plan.kind,
+        plan.delay_range,
+        cfg.actuator.max_leg_frequency_hz,
+    );
+    let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc, validator)?;
     let rt_shared = Arc::clone(&shared);
-    let Prepared { station, rt, .. } = prepared;
     let rt_handle = std::thread::Builder::new()
         .name("piezod-rt".into())
         .stack_size(cfg.daemon.rt_stack_kib * 1024)
@@ -251,12 +259,13 @@ fn spawn_ipc(
     instance: &str,
     rt: &Arc<RtShared>,
     ipc: &Arc<IpcShared>,
+    validator: Validator,
 ) -> Result<std::thread::JoinHandle<Result<(), String>>, String> {
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
     let (instance, rt, ipc) = (instance.to_owned(), Arc::clone(rt), Arc::clone(ipc));
     let handle = std::thread::Builder::new()
         .name("piezod-ipc".into())
-        .spawn(move || publisher::run(&instance, &rt, &ipc, ready_tx))
+        .spawn(move || publisher::run(&instance, &rt, &ipc, validator, ready_tx))
         .map_err(|e| format!("cannot start the IPC thread: {e}"))?;
     match ready_rx.recv() {
         Ok(Ok(())) => Ok(handle),

@@ -12,7 +12,7 @@ use serde::Deserialize;
 use super::histogram::LatencyHistogram;
 use super::lifecycle::{FaultReason, State};
 use super::os;
-use super::station::{CycleSample, Station};
+use super::station::{CycleSample, Station, StationChange};
 use crate::alloc_counter::count_allocations;
 use crate::ipc::messages::{FLAG_DELAY_CLAMPED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample};
 
@@ -72,6 +72,9 @@ pub struct RtShared {
     /// Every Active cycle, for the IPC thread; full: the sample is counted, not waited for.
     pub telemetry: ArrayQueue<TelemetrySample>,
     pub telemetry_dropped: AtomicU64,
+    /// Validated changes from the IPC thread, applied before the next cycle.
+    pub changes: ArrayQueue<StationChange>,
+    pub changes_applied: AtomicU64,
 }
 
 impl RtShared {
@@ -86,6 +89,8 @@ impl RtShared {
             faults: ArrayQueue::new(8),
             telemetry: ArrayQueue::new(telemetry_capacity.max(1)),
             telemetry_dropped: AtomicU64::new(0),
+            changes: ArrayQueue::new(16),
+            changes_applied: AtomicU64::new(0),
         })
     }
 
@@ -220,7 +225,10 @@ impl Loop {
                     shared.set_state(state);
                     ramp_from = station.last_volts();
                 }
-                State::Active => match station.cycle() {
+                State::Active => match {
+                    Self::apply_changes(station, shared);
+                    station.cycle()
+                } {
                     Ok(s) => {
                         self.account(s.out.e_nm, s.out.delay);
                         let flags = rc_flags(station.controller(), s.out.delay);
@@ -284,6 +292,20 @@ impl Loop {
             }
         }
         shared.set_state(state);
+    }
+
+    /// The safe point: between two cycles, before the sensors are read.
+    fn apply_changes<S>(station: &mut Station<S>, shared: &RtShared)
+    where
+        S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
+    {
+        while let Some(change) = shared.changes.pop() {
+            // Validated off this thread; a refusal here would be a bug there,
+            // and leaves the controller unchanged.
+            if station.apply(change).is_ok() {
+                shared.changes_applied.fetch_add(1, Ordering::Release);
+            }
+        }
     }
 
     #[inline]

@@ -2,7 +2,7 @@
 //! The daemon's RT loop and `piezoctl simulate` both drive this, so what is
 //! simulated is exactly what runs.
 
-use control_core::rt::{ControlOutput, WalkingPiezoController};
+use control_core::rt::{ControlChange, ControlOutput, WalkingPiezoController};
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
 
 use super::lifecycle::FaultReason;
@@ -15,6 +15,16 @@ pub struct SensorLimits {
     /// Cycles with an identical encoder count, while the legs are commanded
     /// to move, before the encoder counts as stuck (0: never).
     pub stuck_cycles: u64,
+}
+
+/// A change the RT thread applies between two cycles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StationChange {
+    Control(ControlChange),
+    /// New ramp velocity, continuing from where the reference stands now.
+    Velocity {
+        nm_s: f64,
+    },
 }
 
 /// What one healthy cycle measured and commanded.
@@ -85,6 +95,22 @@ where
 
     pub fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
         self.safe_v
+    }
+
+    /// Applies a validated change between two cycles. Allocation-free.
+    pub fn apply(&mut self, change: StationChange) -> Result<(), &'static str> {
+        match change {
+            StationChange::Control(c) => self.controller.apply(c),
+            StationChange::Velocity { nm_s } if nm_s.is_finite() => {
+                let t = self.k as f64 * self.ts_s;
+                if let Some(start) = self.start_nm.as_mut() {
+                    *start += (self.velocity_nm_s - nm_s) * t;
+                }
+                self.velocity_nm_s = nm_s;
+                Ok(())
+            }
+            StationChange::Velocity { .. } => Err("non-finite velocity"),
+        }
     }
 
     /// One control cycle. On `Err` nothing was written this cycle: the
