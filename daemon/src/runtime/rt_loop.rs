@@ -225,22 +225,22 @@ impl Loop {
                     shared.set_state(state);
                     ramp_from = station.last_volts();
                 }
-                State::Active => match {
+                State::Active => {
                     Self::apply_changes(station, shared);
-                    station.cycle()
-                } {
-                    Ok(s) => {
-                        self.account(s.out.e_nm, s.out.delay);
-                        let flags = rc_flags(station.controller(), s.out.delay);
-                        if shared.telemetry.push(telemetry_sample(&s, wake, flags)).is_err() {
-                            shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
+                    match station.cycle() {
+                        Ok(s) => {
+                            self.account(s.out.e_nm, s.out.delay);
+                            let flags = rc_flags(station.controller(), s.out.delay);
+                            if shared.telemetry.push(telemetry_sample(&s, wake, flags)).is_err() {
+                                shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        Err(reason) => {
+                            let _ = station.hold(station.safe_volts());
+                            state = self.fault(reason, shared, out);
                         }
                     }
-                    Err(reason) => {
-                        let _ = station.hold(station.safe_volts());
-                        state = self.fault(reason, shared, out);
-                    }
-                },
+                }
                 State::Fault if stop => break,
                 State::Fault => {
                     let _ = station.hold(station.safe_volts());
