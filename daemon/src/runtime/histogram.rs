@@ -3,10 +3,12 @@ pub const BINS_US: usize = 1000;
 
 /// Latency histogram measured as cyclictest defines wake-up latency: wake
 /// time minus the programmed absolute deadline. 1 µs bins up to 1 ms, an
-/// overflow bin, the exact maximum. Fixed size: recording never allocates.
+/// overflow bin, the exact maximum. The bins live on the heap, allocated at
+/// construction (8 KB would crowd the RT thread's stack); recording and
+/// [`reset`](Self::reset) never allocate.
 #[derive(Debug, Clone)]
 pub struct LatencyHistogram {
-    bins: [u64; BINS_US],
+    bins: Box<[u64]>,
     overflow: u64,
     count: u64,
     max_ns: i64,
@@ -14,7 +16,7 @@ pub struct LatencyHistogram {
 
 impl Default for LatencyHistogram {
     fn default() -> Self {
-        Self { bins: [0; BINS_US], overflow: 0, count: 0, max_ns: 0 }
+        Self { bins: vec![0; BINS_US].into_boxed_slice(), overflow: 0, count: 0, max_ns: 0 }
     }
 }
 
@@ -60,17 +62,11 @@ impl LatencyHistogram {
         self.max_us()
     }
 
-    pub fn merge(&mut self, other: &LatencyHistogram) {
-        for (a, b) in self.bins.iter_mut().zip(&other.bins) {
-            *a += b;
-        }
-        self.overflow += other.overflow;
-        self.count += other.count;
-        self.max_ns = self.max_ns.max(other.max_ns);
-    }
-
     pub fn reset(&mut self) {
-        *self = Self::default();
+        self.bins.fill(0);
+        self.overflow = 0;
+        self.count = 0;
+        self.max_ns = 0;
     }
 
     /// Non-empty bins as `(µs, count)`, for reports.

@@ -61,8 +61,8 @@ pub fn prepare(cfg: &Config, require_rt: bool) -> Result<Prepared, String> {
     if !(1..=99).contains(&d.rt_priority) {
         return Err(format!("daemon.rt_priority = {} must lie in 1..=99", d.rt_priority));
     }
-    if d.rt_stack_kib < 64 {
-        return Err(format!("daemon.rt_stack_kib = {} must be at least 64", d.rt_stack_kib));
+    if d.rt_stack_kib < 256 {
+        return Err(format!("daemon.rt_stack_kib = {} must be at least 256", d.rt_stack_kib));
     }
     let (lo, hi) = (cfg.actuator.min_v, cfg.actuator.max_v);
     if !(lo..=hi).contains(&d.safe_v) {
@@ -93,8 +93,9 @@ pub fn prepare(cfg: &Config, require_rt: bool) -> Result<Prepared, String> {
         period_ns: (1e9 / fs).round() as i64,
         priority: d.rt_priority,
         cpu: d.rt_cpu,
-        // Leave a quarter of the stack for what the loop itself uses.
-        prefault_stack_bytes: d.rt_stack_kib * 1024 * 3 / 4,
+        // A quarter of the stack: more than the loop uses (≈ 50 KiB), with
+        // room for unoptimised builds, whose frames of the prefault are larger.
+        prefault_stack_bytes: d.rt_stack_kib * 1024 / 4,
         overrun_policy: d.overrun_policy,
         max_consecutive_overruns: d.max_consecutive_overruns,
         // Only the simulator exists as a backend so far: see RtParams.

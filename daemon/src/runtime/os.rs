@@ -89,7 +89,7 @@ pub fn hold_dma_latency_zero() -> Result<DmaLatencyGuard, String> {
 /// locked) before the loop starts.
 #[inline(never)]
 pub fn prefault_stack(bytes: usize) {
-    const CHUNK: usize = 16 * 1024;
+    const CHUNK: usize = 8 * 1024;
     fn touch(remaining: usize) {
         let buf = [0u8; CHUNK];
         std::hint::black_box(&buf);
