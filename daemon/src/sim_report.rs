@@ -93,10 +93,22 @@ fn envelope(x: &[f64], y: impl Iterator<Item = f64>, buckets: usize) -> Vec<(f64
     out
 }
 
-/// Error over time, PSD of the steady-state error, and N(α) over time.
-pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>, String> {
-    let from = t.t_s.partition_point(|&s| s < r.settle_s);
-    let (f, psd) = welch_psd(&t.e_nm[from..], fs_hz, 1 << 15).map_err(|e| format!("PSD: {e}"))?;
+/// What the error, PSD and N(α) panels show.
+#[derive(Debug)]
+pub struct ErrorView<'a> {
+    pub title: String,
+    /// The error and its time axis (the window the PSD is taken over).
+    pub t_s: &'a [f64],
+    pub e_nm: &'a [f64],
+    /// The memory-loop delay (0: none) on its own time axis.
+    pub delay_t_s: &'a [f64],
+    pub delays: &'a [u32],
+    pub designed: Option<(usize, usize)>,
+}
+
+/// Error over time, its PSD, and N(α) over time (the paper's Figs. 5 and 7).
+pub fn error_panels(v: &ErrorView, fs_hz: f64) -> Result<Vec<Panel>, String> {
+    let (f, psd) = welch_psd(v.e_nm, fs_hz, 1 << 15).map_err(|e| format!("PSD: {e}"))?;
     let psd_points = f
         .iter()
         .zip(&psd)
@@ -106,21 +118,14 @@ pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>,
         .collect();
     let mut out = vec![
         Panel {
-            title: format!(
-                "Tracking error, {} at {} µm/s (rms {:.2} nm from {} s)",
-                r.controller, r.velocity_um_s, r.rms_error_nm, r.settle_s
-            ),
+            title: v.title.clone(),
             x_label: "time (s)".into(),
             y_label: "e (nm)".into(),
             log_x: false,
-            series: vec![Series::new(
-                "e = r − y",
-                envelope(&t.t_s[from..], t.e_nm[from..].iter().copied(), 2000),
-                BLUE_LINE,
-            )],
+            series: vec![Series::new("e = r − y", envelope(v.t_s, v.e_nm.iter().copied(), 2000), BLUE_LINE)],
         },
         Panel {
-            title: "PSD of the steady-state error".into(),
+            title: "PSD of the error".into(),
             x_label: "frequency (Hz)".into(),
             y_label: "PSD (dB nm²/Hz)".into(),
             log_x: true,
@@ -128,12 +133,11 @@ pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>,
         },
     ];
     let delays: Vec<(f64, f64)> =
-        t.t_s.iter().zip(&t.delay_samples).filter(|(_, n)| **n > 0).map(|(&s, &n)| (s, n as f64)).collect();
-    if !delays.is_empty() {
+        v.delay_t_s.iter().zip(v.delays).filter(|(_, n)| **n > 0).map(|(&s, &n)| (s, n as f64)).collect();
+    if let (Some(&(t0, _)), Some(&(t1, _))) = (delays.first(), delays.last()) {
         let (xs, ys): (Vec<f64>, Vec<f64>) = delays.into_iter().unzip();
         let mut series = vec![Series::new("N(α)", envelope(&xs, ys.into_iter(), 2000), ORANGE_LINE)];
-        if let (Some(m), Some(big_m)) = (r.designed_delay_min, r.designed_delay_max) {
-            let (t0, t1) = (t.t_s[0], *t.t_s.last().unwrap_or(&t.t_s[0]));
+        if let Some((m, big_m)) = v.designed {
             series.push(Series::new("designed m", vec![(t0, m as f64), (t1, m as f64)], GREY_LINE).dashed());
             series.push(Series::new("designed M", vec![(t0, big_m as f64), (t1, big_m as f64)], GREY_LINE).dashed());
         }
@@ -146,6 +150,57 @@ pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>,
         });
     }
     Ok(out)
+}
+
+/// A simulation's panels: the error over the steady-state window, N(α) over the run.
+pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>, String> {
+    let from = t.t_s.partition_point(|&s| s < r.settle_s);
+    let view = ErrorView {
+        title: format!(
+            "Steady-state tracking error, {} at {} µm/s (rms {:.2} nm from {} s)",
+            r.controller, r.velocity_um_s, r.rms_error_nm, r.settle_s
+        ),
+        t_s: &t.t_s[from..],
+        e_nm: &t.e_nm[from..],
+        delay_t_s: &t.t_s,
+        delays: &t.delay_samples,
+        designed: r.designed_delay_min.zip(r.designed_delay_max),
+    };
+    error_panels(&view, fs_hz)
+}
+
+/// The panels of a `piezoctl record` CSV: time from `t_ns`, the sample rate
+/// from the time stamps.
+pub fn record_panels(csv: &Path) -> Result<Vec<Panel>, String> {
+    let text = std::fs::read_to_string(csv).map_err(|e| format!("{}: {e}", csv.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).ok_or(format!("{}: no column {name}", csv.display()));
+    let (ct, ce, cn) = (col("t_ns")?, col("e_nm")?, col("delay_samples")?);
+    let (mut t, mut e, mut n) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = || format!("{}: line {} is malformed", csv.display(), i + 2);
+        let get = |c: usize| f.get(c).ok_or_else(bad);
+        t.push(get(ct)?.parse::<i64>().map_err(|_| bad())?);
+        e.push(get(ce)?.parse::<f64>().map_err(|_| bad())?);
+        n.push(get(cn)?.parse::<u32>().map_err(|_| bad())?);
+    }
+    if t.len() < 2 {
+        return Err(format!("{}: fewer than two samples", csv.display()));
+    }
+    let t_s: Vec<f64> = t.iter().map(|&v| (v - t[0]) as f64 * 1e-9).collect();
+    let fs_hz = (t_s.len() - 1) as f64 / t_s[t_s.len() - 1].max(1e-9);
+    let rms = (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+    let view = ErrorView {
+        title: format!("Recorded tracking error (rms {rms:.2} nm, {} samples)", e.len()),
+        t_s: &t_s,
+        e_nm: &e,
+        delay_t_s: &t_s,
+        delays: &n,
+        designed: None,
+    };
+    error_panels(&view, fs_hz)
 }
 
 pub fn iic_text(r: &IicReport) -> String {

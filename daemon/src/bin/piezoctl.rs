@@ -40,6 +40,12 @@ enum Command {
         #[arg(long)]
         duration: Option<f64>,
     },
+    /// Plot a `record` CSV: error, its PSD, and N(α).
+    Plot {
+        csv: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Change a running daemon's parameters; prints its answer. Exit 0 when
     /// accepted, 2 when rejected (the loop then runs on unchanged).
     Set {
@@ -188,6 +194,11 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
                 }
                 std::thread::sleep(Duration::from_millis(250));
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Plot { csv, out } => {
+            plot::render_png(&out, &sim_report::record_panels(&csv)?, 1000, 380)?;
+            println!("plot written to {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Set { instance, what } => {
