@@ -7,6 +7,17 @@ pub struct SimError {
     pub what: &'static str,
 }
 
+impl SimError {
+    /// `OutOfRange` unless every voltage lies within `(lo, hi)` (NaN never does).
+    pub fn check_volts(volts: &[f64], (lo, hi): (f64, f64)) -> Result<(), SimError> {
+        if volts.iter().all(|v| (lo..=hi).contains(v)) {
+            Ok(())
+        } else {
+            Err(SimError { kind: ErrorKind::OutOfRange, what: "DAC voltage outside its limits" })
+        }
+    }
+}
+
 impl hal::Error for SimError {
     fn kind(&self) -> ErrorKind {
         self.kind

@@ -5,7 +5,7 @@
 use control_core::design::{DesignError, DiscreteTf};
 use control_core::iic::NanopositionerPlant;
 use control_core::rt::Sos;
-use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorKind, ErrorType, PiezoDac};
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorType, PiezoDac};
 use serde::{Deserialize, Serialize};
 
 use crate::{Rng, SimError};
@@ -111,10 +111,7 @@ impl CapacitiveSensor for NanopositionerSim {
 impl PiezoDac for NanopositionerSim {
     /// Channel 1 (index 0) is the amplifier input; the others are unused.
     fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), SimError> {
-        let (lo, hi) = self.limits_v;
-        if volts.iter().any(|v| !(lo..=hi).contains(v)) {
-            return Err(SimError { kind: ErrorKind::OutOfRange, what: "DAC voltage outside its limits" });
-        }
+        SimError::check_volts(volts, self.limits_v)?;
         self.pending_v = volts[0];
         Ok(())
     }

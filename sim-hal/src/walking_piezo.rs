@@ -316,10 +316,7 @@ impl PiezoDac for WalkingPiezoSim {
         if let Some((SimFaultKind::DacError, _)) = self.active_fault() {
             return Err(SimError { kind: ErrorKind::Disconnected, what: "DAC link lost" });
         }
-        let (lo, hi) = self.dac_limits_v;
-        if volts.iter().any(|v| !(lo..=hi).contains(v)) {
-            return Err(SimError { kind: ErrorKind::OutOfRange, what: "DAC voltage outside its limits" });
-        }
+        SimError::check_volts(volts, self.dac_limits_v)?;
         self.pending_v = *volts;
         Ok(())
     }

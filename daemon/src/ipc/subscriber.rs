@@ -36,14 +36,24 @@ pub fn read_status(instance: &str, timeout: Duration) -> Result<Status, String> 
         .open()
         .map_err(|e| format!("no piezod instance '{instance}' is running (status service: {e:?})"))?;
     let sub = service.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
+    poll(&node, timeout, || Ok(sub.receive().map_err(|e| format!("status: {e:?}"))?.map(|s| *s)))?
+        .ok_or_else(|| format!("instance '{instance}' published no status within {timeout:?}"))
+}
+
+/// Calls `f` until it yields something or `timeout` passes, waiting 1 ms between calls.
+fn poll<T>(
+    node: &Node<ipc::Service>,
+    timeout: Duration,
+    mut f: impl FnMut() -> Result<Option<T>, String>,
+) -> Result<Option<T>, String> {
     let start = Instant::now();
     while start.elapsed() < timeout {
-        if let Some(s) = sub.receive().map_err(|e| format!("status: {e:?}"))? {
-            return Ok(*s);
+        if let Some(v) = f()? {
+            return Ok(Some(v));
         }
-        let _ = node.wait(Duration::from_millis(10));
+        let _ = node.wait(Duration::from_millis(1));
     }
-    Err(format!("instance '{instance}' published no status within {timeout:?}"))
+    Ok(None)
 }
 
 pub fn status_line(s: &Status) -> String {
@@ -202,12 +212,6 @@ pub fn send_command(instance: &str, command: Command, timeout: Duration) -> Resu
         .map_err(|e| format!("no piezod instance '{instance}' is running (command service: {e:?})"))?;
     let client = service.client_builder().create().map_err(|e| format!("command client: {e:?}"))?;
     let pending = client.send_copy(command).map_err(|e| format!("sending the command: {e:?}"))?;
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if let Some(reply) = pending.receive().map_err(|e| format!("reply: {e:?}"))? {
-            return Ok(*reply);
-        }
-        let _ = node.wait(Duration::from_millis(1));
-    }
-    Err(format!("instance '{instance}' did not answer within {timeout:?}"))
+    poll(&node, timeout, || Ok(pending.receive().map_err(|e| format!("reply: {e:?}"))?.map(|r| *r)))?
+        .ok_or_else(|| format!("instance '{instance}' did not answer within {timeout:?}"))
 }
