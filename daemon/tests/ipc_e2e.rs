@@ -183,3 +183,37 @@ fn valid_changes_take_effect_at_the_next_cycle_without_a_jump() {
     assert!(after <= 2.0 * before, "u stepped by {after} Hz after the change, at most {before} Hz before");
     finish(daemon);
 }
+
+#[test]
+fn a_cleared_fault_returns_to_active_from_where_the_stage_stands() {
+    let extra = "[sim.fault]\nkind = \"encoder-jump\"\nat_s = 1.0\njump_nm = 20000.0";
+    let cfg = config_with("clear", "", "", extra);
+    let daemon = Command::new(env!("CARGO_BIN_EXE_piezod"))
+        .args(["run", "--config", arg(&cfg), "--duration", "7", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let instance = format!("test-{}-clear", std::process::id());
+    let state = |instance: &str| -> String {
+        let out = piezoctl(&["status", "--instance", instance, "--json"]);
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).map(|v| v["line"].to_string()).unwrap_or_default()
+    };
+    let mut saw_fault = false;
+    for _ in 0..60 {
+        if state(&instance).contains("fault") {
+            saw_fault = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(saw_fault, "the injected jump must fault the loop");
+    let reply = set(&instance, &["clear-fault"]);
+    assert_eq!(reply["accepted"], true, "{reply}");
+    std::thread::sleep(Duration::from_millis(2500));
+    assert!(state(&instance).contains("active"), "{}", state(&instance));
+    let s = finish(daemon);
+    assert_eq!(s["fault"], serde_json::Value::Null, "{s}");
+    assert_eq!(s["faults_cleared"], 1, "{s}");
+    assert!(s["rms_error_last_interval_nm"].as_f64().unwrap() < 200.0, "control resumed: {s}");
+}

@@ -115,6 +115,24 @@ impl WalkingPiezoController {
         }
     }
 
+    /// Starts over after a fault: the repetitive controller rearmed with a
+    /// clean memory, the delay estimate warming up anew. The feedback keeps
+    /// its integrator (the last good state: faults are caught before the
+    /// control step), so the restart is bumpless; the leg angle carries on.
+    pub fn restart(&mut self) {
+        match &mut self.repetition {
+            Repetition::None => {}
+            Repetition::Fixed { rc, .. } => rc.rearm(),
+            Repetition::Varying { rc, estimator, smoother, .. } => {
+                rc.rearm();
+                estimator.reset();
+                if let Some(s) = smoother.as_mut() {
+                    s.reset();
+                }
+            }
+        }
+    }
+
     /// Presets the feedback integrator so that the first output is `u_hz`
     /// (bumpless start at a known leg frequency, e.g. a ramp's feed-forward).
     pub fn preset_leg_frequency(&mut self, u_hz: f64) {

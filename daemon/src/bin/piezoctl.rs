@@ -135,6 +135,8 @@ enum SetWhat {
     DelayRange { m: f64, big_m: f64 },
     /// Ramp velocity, continuing from where the reference stands.
     Velocity { um_s: f64 },
+    /// Leave the Fault state and start over from where the stage stands.
+    ClearFault,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -151,6 +153,7 @@ impl SetWhat {
             SetWhat::Rc { state } => (m::CMD_REPETITIVE, [matches!(state, OnOff::On) as u8 as f64, 0.0, 0.0, 0.0]),
             SetWhat::DelayRange { m, big_m } => (m::CMD_DELAY_RANGE, [m, big_m, 0.0, 0.0]),
             SetWhat::Velocity { um_s } => (m::CMD_VELOCITY, [um_s, 0.0, 0.0, 0.0]),
+            SetWhat::ClearFault => (m::CMD_CLEAR_FAULT, [0.0; 4]),
         };
         m::Command { version: m::VERSION, kind, args }
     }

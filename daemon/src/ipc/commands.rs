@@ -75,6 +75,7 @@ impl Validator {
                 }
                 Ok(StationChange::Velocity { nm_s: v * 1e3 })
             }
+            CMD_CLEAR_FAULT => Ok(StationChange::ClearFault),
             k => Err((REJECT_UNKNOWN, format!("unknown command kind {k}"))),
         }
     }

@@ -134,6 +134,9 @@ pub const CMD_REPETITIVE: u32 = 2;
 pub const CMD_DELAY_RANGE: u32 = 3;
 /// `args[0]` = ramp velocity (µm/s).
 pub const CMD_VELOCITY: u32 = 4;
+/// Leave the Fault state (outputs were safe): the loop starts over from
+/// where the stage stands. If the cause persists, it faults again.
+pub const CMD_CLEAR_FAULT: u32 = 5;
 
 /// The daemon's answer to a [`Command`].
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

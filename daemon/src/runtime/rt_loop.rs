@@ -115,7 +115,9 @@ pub struct RtOutcome {
     pub cycles: u64,
     pub overruns: u64,
     pub skipped_periods: u64,
+    /// The fault the loop is in when it ends (`None` after a cleared one).
     pub fault: Option<FaultReason>,
+    pub faults_cleared: u64,
     /// Heap allocations made by the RT thread inside the loop.
     pub rt_allocations: u64,
     pub final_volts: [f64; DAC_CHANNELS],
@@ -145,6 +147,7 @@ where
         overruns: 0,
         skipped_periods: 0,
         fault: None,
+        faults_cleared: 0,
         rt_allocations: 0,
         final_volts: station.last_volts(),
     };
@@ -226,7 +229,8 @@ impl Loop {
                     ramp_from = station.last_volts();
                 }
                 State::Active => {
-                    Self::apply_changes(station, shared);
+                    // A clear-fault request while active has nothing to clear.
+                    let _ = Self::apply_changes(station, shared);
                     match station.cycle() {
                         Ok(s) => {
                             self.account(s.out.e_nm, s.out.delay);
@@ -242,6 +246,14 @@ impl Loop {
                     }
                 }
                 State::Fault if stop => break,
+                State::Fault if Self::apply_changes(station, shared) => {
+                    station.restart();
+                    out.fault = None;
+                    out.faults_cleared += 1;
+                    state = State::Active;
+                    shared.set_state(state);
+                    let _ = station.hold(station.safe_volts());
+                }
                 State::Fault => {
                     let _ = station.hold(station.safe_volts());
                 }
@@ -295,17 +307,22 @@ impl Loop {
     }
 
     /// The safe point: between two cycles, before the sensors are read.
-    fn apply_changes<S>(station: &mut Station<S>, shared: &RtShared)
+    /// Returns whether a clear-fault request was among the changes.
+    fn apply_changes<S>(station: &mut Station<S>, shared: &RtShared) -> bool
     where
         S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
     {
+        let mut clear = false;
         while let Some(change) = shared.changes.pop() {
-            // Validated off this thread; a refusal here would be a bug there,
-            // and leaves the controller unchanged.
-            if station.apply(change).is_ok() {
+            if change == StationChange::ClearFault {
+                clear = true;
+            } else if station.apply(change).is_ok() {
+                // Validated off this thread; a refusal here would be a bug
+                // there, and leaves the controller unchanged.
                 shared.changes_applied.fetch_add(1, Ordering::Release);
             }
         }
+        clear
     }
 
     #[inline]

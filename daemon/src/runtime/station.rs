@@ -25,6 +25,8 @@ pub enum StationChange {
     Velocity {
         nm_s: f64,
     },
+    /// Leave the Fault state: start over from where the stage stands.
+    ClearFault,
 }
 
 /// What one healthy cycle measured and commanded.
@@ -48,6 +50,8 @@ pub struct Station<S> {
     safe_v: [f64; DAC_CHANNELS],
     start_nm: Option<f64>,
     k: u64,
+    /// Cycle at which the ramp (re)started.
+    k0: u64,
     last_counts: Option<i64>,
     same_counts: u64,
     last_volts: [f64; DAC_CHANNELS],
@@ -75,6 +79,7 @@ where
             safe_v,
             start_nm: None,
             k: 0,
+            k0: 0,
             last_counts: None,
             same_counts: 0,
             last_volts: safe_v,
@@ -102,7 +107,7 @@ where
         match change {
             StationChange::Control(c) => self.controller.apply(c),
             StationChange::Velocity { nm_s } if nm_s.is_finite() => {
-                let t = self.k as f64 * self.ts_s;
+                let t = (self.k - self.k0) as f64 * self.ts_s;
                 if let Some(start) = self.start_nm.as_mut() {
                     *start += (self.velocity_nm_s - nm_s) * t;
                 }
@@ -110,7 +115,19 @@ where
                 Ok(())
             }
             StationChange::Velocity { .. } => Err("non-finite velocity"),
+            StationChange::ClearFault => Err("clearing a fault is the loop's to do"),
         }
+    }
+
+    /// Starts the control over after a fault: the ramp restarts from the
+    /// next measurement, the sensor checks forget their history, the
+    /// repetitive part starts learning anew.
+    pub fn restart(&mut self) {
+        self.start_nm = None;
+        self.k0 = self.k;
+        self.last_counts = None;
+        self.same_counts = 0;
+        self.controller.restart();
     }
 
     /// One control cycle. On `Err` nothing was written this cycle: the
@@ -125,7 +142,7 @@ where
         self.check_readings(counts, capacitive_nm)?;
         let y = counts as f64 * Encoder::resolution_nm(&self.stage);
         // The ramp starts where the stage stands, as a move from rest does.
-        let r = *self.start_nm.get_or_insert(y) + self.velocity_nm_s * k as f64 * self.ts_s;
+        let r = *self.start_nm.get_or_insert(y) + self.velocity_nm_s * (k - self.k0) as f64 * self.ts_s;
         let out =
             self.controller.step(r, y).map_err(|_| FaultReason::NonFiniteReading { what: "encoder or reference" })?;
         self.stage.write_volts(&out.volts).map_err(|e| FaultReason::DacError(e.kind()))?;
