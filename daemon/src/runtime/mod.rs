@@ -160,7 +160,8 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
     }
 
     let fs = cfg.rt_loop.sample_rate_hz;
-    let shared = RtShared::new((fs / 2.0) as usize);
+    // One second of telemetry: the IPC thread may stall that long unnoticed.
+    let shared = RtShared::new(fs as usize);
     let ipc = IpcShared::new();
     let Prepared { station, rt, plan, design } = prepared;
     let validator = Validator::new(

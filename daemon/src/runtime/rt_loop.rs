@@ -78,7 +78,7 @@ pub struct RtShared {
 }
 
 impl RtShared {
-    /// `telemetry_capacity`: samples the ring holds (half a second is plenty).
+    /// `telemetry_capacity`: samples the ring holds.
     pub fn new(telemetry_capacity: usize) -> Arc<Self> {
         Arc::new(Self {
             state: AtomicU8::new(State::Inactive as u8),
