@@ -7,13 +7,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use iceoryx2::config::Config as IoxConfig;
-use iceoryx2::prelude::*;
-
 use super::commands::Validator;
-use super::messages::{
-    BATCH_SAMPLES, Command, CommandReply, REJECT_BUSY, Status, TelemetryBatch, VERSION, service_name,
-};
+use super::messages::{BATCH_SAMPLES, Command, CommandReply, REJECT_BUSY, Status, TelemetryBatch, VERSION};
 use crate::runtime::RtShared;
 
 /// What the IPC thread needs from the others.
@@ -43,17 +38,6 @@ const MAX_SUBSCRIBERS: usize = 16;
 /// Poll period of the IPC thread: bounds the telemetry latency.
 const POLL: Duration = Duration::from_millis(1);
 
-/// Removes what dead processes left of their nodes, so a daemon restarted
-/// after a crash can create its services again.
-pub fn clean_up_dead_nodes(config: &IoxConfig) {
-    let _ = Node::<ipc::Service>::list(config, |state| {
-        if let NodeState::<ipc::Service>::Dead(view) = state {
-            let _ = view.try_remove_stale_resources();
-        }
-        CallbackProgression::Continue
-    });
-}
-
 /// Runs until `ipc.stop`; `ready` reports whether the services exist.
 pub fn run(
     instance: &str,
@@ -63,16 +47,8 @@ pub fn run(
     ready: std::sync::mpsc::SyncSender<Result<(), String>>,
 ) -> Result<(), String> {
     let setup = || -> Result<_, String> {
-        let config = IoxConfig::default();
-        clean_up_dead_nodes(&config);
-        let node = NodeBuilder::new()
-            .config(&config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| format!("iceoryx2 node: {e:?}"))?;
-        let name = |what| -> Result<ServiceName, String> {
-            service_name(instance, what).as_str().try_into().map_err(|e| format!("service name: {e:?}"))
-        };
+        let node = super::node()?;
+        let name = |what| super::service_name(instance, what);
         let telemetry = node
             .service_builder(&name("telemetry")?)
             .publish_subscribe::<TelemetryBatch>()

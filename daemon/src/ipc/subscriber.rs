@@ -5,37 +5,32 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use iceoryx2::config::Config as IoxConfig;
 use iceoryx2::prelude::*;
 use serde::Serialize;
 
-use super::messages::{Command, CommandReply, Status, TelemetryBatch, service_name, text};
-use super::publisher::clean_up_dead_nodes;
+use super::messages::{Command, CommandReply, Status, TelemetryBatch, text};
+use super::{node, service_name};
 use crate::runtime::{LatencyHistogram, State, monotonic_ns};
 
-fn node() -> Result<Node<ipc::Service>, String> {
-    let config = IoxConfig::default();
-    clean_up_dead_nodes(&config);
-    NodeBuilder::new()
-        .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| format!("iceoryx2 node: {e:?}"))
-}
-
-fn name(instance: &str, what: &str) -> Result<ServiceName, String> {
-    service_name(instance, what).as_str().try_into().map_err(|e| format!("service name: {e:?}"))
+/// Opens a running daemon's publish-subscribe service and subscribes to it.
+fn subscribe<T: std::fmt::Debug + ZeroCopySend>(
+    node: &Node<ipc::Service>,
+    instance: &str,
+    what: &str,
+) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>, String> {
+    node.service_builder(&service_name(instance, what)?)
+        .publish_subscribe::<T>()
+        .open()
+        .map_err(|e| format!("no piezod instance '{instance}' is running ({what} service: {e:?})"))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("{what} subscriber: {e:?}"))
 }
 
 /// The daemon's latest status (it keeps one in history, so this answers at once).
 pub fn read_status(instance: &str, timeout: Duration) -> Result<Status, String> {
     let node = node()?;
-    let service = node
-        .service_builder(&name(instance, "status")?)
-        .publish_subscribe::<Status>()
-        .open()
-        .map_err(|e| format!("no piezod instance '{instance}' is running (status service: {e:?})"))?;
-    let sub = service.subscriber_builder().create().map_err(|e| format!("status subscriber: {e:?}"))?;
+    let sub = subscribe::<Status>(&node, instance, "status")?;
     poll(&node, timeout, || Ok(sub.receive().map_err(|e| format!("status: {e:?}"))?.map(|s| *s)))?
         .ok_or_else(|| format!("instance '{instance}' published no status within {timeout:?}"))
 }
@@ -115,12 +110,7 @@ const COLUMNS: [&str; 15] = [
 /// written with Rust's shortest round-trip formatting: they read back exactly.
 pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<RecordReport, String> {
     let node = node()?;
-    let service = node
-        .service_builder(&name(instance, "telemetry")?)
-        .publish_subscribe::<TelemetryBatch>()
-        .open()
-        .map_err(|e| format!("no piezod instance '{instance}' is running (telemetry service: {e:?})"))?;
-    let sub = service.subscriber_builder().create().map_err(|e| format!("telemetry subscriber: {e:?}"))?;
+    let sub = subscribe::<TelemetryBatch>(&node, instance, "telemetry")?;
     let mut csv = match out {
         Some(p) => {
             let mut w = BufWriter::new(std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?);
@@ -206,7 +196,7 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
 pub fn send_command(instance: &str, command: Command, timeout: Duration) -> Result<CommandReply, String> {
     let node = node()?;
     let service = node
-        .service_builder(&name(instance, "command")?)
+        .service_builder(&service_name(instance, "command")?)
         .request_response::<Command, CommandReply>()
         .open()
         .map_err(|e| format!("no piezod instance '{instance}' is running (command service: {e:?})"))?;
