@@ -206,15 +206,6 @@ impl WalkingPiezoSim {
         self.stage_nm
     }
 
-    /// True leg angle as decoded from the applied volts.
-    pub fn alpha_rad(&self) -> f64 {
-        self.alpha_rad
-    }
-
-    pub fn samples(&self) -> u64 {
-        self.samples
-    }
-
     /// The injected fault, once its time has come.
     fn active_fault(&self) -> Option<(SimFaultKind, f64)> {
         self.fault.filter(|&(_, at, _)| self.samples >= at).map(|(kind, _, jump)| (kind, jump))

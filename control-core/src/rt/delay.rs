@@ -31,12 +31,6 @@ impl DelayLine {
         self.delay
     }
 
-    /// Changes the fixed delay used by [`step`](Self::step); values beyond the
-    /// capacity are clamped to it.
-    pub fn set_delay_samples(&mut self, delay_samples: usize) {
-        self.delay = delay_samples.min(self.max_delay_samples());
-    }
-
     /// Stores `x` as the newest sample.
     #[inline]
     pub fn push(&mut self, x: f64) {

@@ -48,10 +48,6 @@ impl StateSpace {
         })
     }
 
-    pub fn order(&self) -> usize {
-        self.n
-    }
-
     pub fn state(&self) -> &[f64] {
         &self.x
     }

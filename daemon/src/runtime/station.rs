@@ -90,10 +90,6 @@ where
         &self.controller
     }
 
-    pub fn stage(&self) -> &S {
-        &self.stage
-    }
-
     pub fn last_volts(&self) -> [f64; DAC_CHANNELS] {
         self.last_volts
     }
