@@ -96,12 +96,13 @@ fn a_stalled_subscriber_loses_batches_only_on_its_side() {
         sequences.push(b.sequence);
     }
     // Safe overflow keeps the newest batches (a contiguous run) and drops
-    // the oldest: the stalled one holds at most its buffer, far fewer than
-    // the recorder received meanwhile.
+    // the oldest: the stalled one holds its buffer (plus the few batches
+    // published while it drains, about one per ms), far fewer than the
+    // recorder received meanwhile.
     assert!(sequences.windows(2).all(|w| w[1] == w[0] + 1));
     let recorded = r["batches"].as_u64().unwrap() as usize;
     assert!(
-        sequences.len() <= 1024 + 1 && sequences.len() < recorded / 2,
+        sequences.len() <= 1024 + 16 && sequences.len() < recorded / 2,
         "{} kept, {recorded} recorded",
         sequences.len()
     );
