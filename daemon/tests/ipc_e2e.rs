@@ -58,6 +58,7 @@ fn a_subscriber_that_keeps_up_sees_no_gap_over_10_s_at_20_khz() {
     assert!(r["samples"].as_u64().unwrap() >= 190_000, "{r}");
     let s = finish(daemon);
     assert_eq!(s["telemetry_dropped"], 0, "{s}");
+    assert_eq!(s["subscriber_lost_batches"], 0, "{s}");
     assert_eq!(s["rt_heap_allocations"], 0, "{s}");
     println!("telemetry latency p50 {} µs, p99 {} µs", r["latency_p50_us"], r["latency_p99_us"]);
 }
@@ -84,7 +85,11 @@ fn a_killed_subscriber_leaves_the_loop_alone_and_a_new_one_resumes() {
 #[test]
 fn a_stalled_subscriber_loses_batches_only_on_its_side() {
     let (daemon, instance) = start_daemon("stalled", "4000.0", "9");
-    let node = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>().unwrap();
+    let node = NodeBuilder::new()
+        .config(&iceoryx2::config::Config::default())
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
     let name: ServiceName = service_name(&instance, "telemetry").as_str().try_into().unwrap();
     let service = node.service_builder(&name).publish_subscribe::<TelemetryBatch>().open().unwrap();
     let slow = service.subscriber_builder().create().unwrap();
@@ -95,17 +100,23 @@ fn a_stalled_subscriber_loses_batches_only_on_its_side() {
     while let Some(b) = slow.receive().unwrap() {
         sequences.push(b.sequence);
     }
-    // Safe overflow keeps the newest batches (a contiguous run) and drops
-    // the oldest: the stalled one holds its buffer (plus the few batches
-    // published while it drains, about one per ms), far fewer than the
-    // recorder received meanwhile.
-    assert!(sequences.windows(2).all(|w| w[1] == w[0] + 1));
+    // The batches it had no room for were not delivered to it: it holds
+    // the oldest run since it subscribed (its buffer) plus the few batches
+    // published while it drains (about one per ms), far fewer than the
+    // recorder received meanwhile — and the daemon counted the difference.
+    let first_run = sequences.windows(2).take_while(|w| w[1] == w[0] + 1).count() + 1;
+    assert!((1000..=1024).contains(&first_run), "{first_run} contiguous batches kept");
     let recorded = r["batches"].as_u64().unwrap() as usize;
     assert!(
         sequences.len() <= 1024 + 16 && sequences.len() < recorded / 2,
         "{} kept, {recorded} recorded",
         sequences.len()
     );
+    std::thread::sleep(Duration::from_millis(1500)); // the next status
+    let status: serde_json::Value =
+        serde_json::from_slice(&piezoctl(&["status", "--instance", &instance, "--json"]).stdout).unwrap();
+    let lost = status["subscriber_lost_batches"].as_u64().unwrap() as usize;
+    assert!(lost + sequences.len() >= recorded, "status counts {lost} lost: {status}");
     let s = finish(daemon);
     assert_eq!(s["telemetry_dropped"], 0, "the daemon lost nothing: {s}");
 }

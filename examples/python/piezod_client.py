@@ -23,7 +23,8 @@ import iceoryx2 as iox2
 
 TEXT_BYTES = 128
 BATCH_SAMPLES = 64
-VERSION = 1
+VERSION = 2
+COMMAND_DATA = 4096
 CMD_VELOCITY = 4
 
 
@@ -45,7 +46,7 @@ class TelemetrySample(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::TelemetrySample::v1"
+        return "piezod::TelemetrySample::v2"
 
 
 class TelemetryBatch(ctypes.Structure):
@@ -60,19 +61,22 @@ class TelemetryBatch(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::TelemetryBatch::v1"
+        return "piezod::TelemetryBatch::v2"
 
 
 class Command(ctypes.Structure):
     _fields_ = [
         ("version", ctypes.c_uint32),
         ("kind", ctypes.c_uint32),
+        ("len", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("args", ctypes.c_double * 4),
+        ("data", ctypes.c_double * COMMAND_DATA),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::Command::v1"
+        return "piezod::Command::v2"
 
 
 class CommandReply(ctypes.Structure):
@@ -86,7 +90,7 @@ class CommandReply(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::CommandReply::v1"
+        return "piezod::CommandReply::v2"
 
 
 def service(instance: str, what: str) -> "iox2.ServiceName":

@@ -155,7 +155,7 @@ impl SetWhat {
             SetWhat::Velocity { um_s } => (m::CMD_VELOCITY, [um_s, 0.0, 0.0, 0.0]),
             SetWhat::ClearFault => (m::CMD_CLEAR_FAULT, [0.0; 4]),
         };
-        m::Command { version: m::VERSION, kind, args }
+        m::Command::new(kind, args)
     }
 }
 
@@ -179,6 +179,7 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
                     "{}",
                     serde_json::json!({"instance": instance, "state": s.state, "cycles": s.cycles,
                     "rms_error_nm": s.rms_error_nm, "overruns": s.overruns, "telemetry_dropped": s.telemetry_dropped,
+                    "subscribers": s.subscribers, "subscriber_lost_batches": s.subscriber_lost_batches,
                     "fault": ipc::messages::text(&s.fault), "line": line})
                 );
             } else {

@@ -8,7 +8,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Layout version of every message below.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// Samples per telemetry batch.
 pub const BATCH_SAMPLES: usize = 64;
 /// Bytes of a reason or fault text (UTF-8, NUL-padded).
@@ -17,7 +17,7 @@ pub const TEXT_BYTES: usize = 128;
 /// One control cycle as the RT thread saw it.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::TelemetrySample::v1")]
+#[type_name("piezod::TelemetrySample::v2")]
 pub struct TelemetrySample {
     /// Cycle index since the loop started.
     pub k: u64,
@@ -45,7 +45,7 @@ pub const FLAG_DELAY_CLAMPED: u32 = 4;
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::TelemetryBatch::v1")]
+#[type_name("piezod::TelemetryBatch::v2")]
 pub struct TelemetryBatch {
     pub version: u32,
     /// Valid entries of `samples`.
@@ -76,7 +76,7 @@ impl Default for TelemetryBatch {
 /// Once a second: the daemon's state and statistics.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::Status::v1")]
+#[type_name("piezod::Status::v2")]
 pub struct Status {
     pub version: u32,
     /// `runtime::State` as its number (0 unconfigured … 4 stopping).
@@ -86,6 +86,12 @@ pub struct Status {
     pub overruns: u64,
     pub telemetry_dropped: u64,
     pub telemetry_batches: u64,
+    /// Telemetry subscribers connected at the last publish.
+    pub subscribers: u64,
+    /// Batches not delivered because a subscriber's buffer was full, summed
+    /// over subscribers since start: what slow (or dead, until cleaned up)
+    /// subscribers lost. The loop and the other subscribers lose nothing.
+    pub subscriber_lost_batches: u64,
     pub rms_error_nm: f64,
     pub delay_min: u32,
     pub delay_max: u32,
@@ -105,6 +111,8 @@ impl Default for Status {
             overruns: 0,
             telemetry_dropped: 0,
             telemetry_batches: 0,
+            subscribers: 0,
+            subscriber_lost_batches: 0,
             rms_error_nm: f64::NAN,
             delay_min: 0,
             delay_max: 0,
@@ -116,14 +124,43 @@ impl Default for Status {
     }
 }
 
-/// A request to change the running loop. `kind` selects the meaning of `args`:
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+/// Entries of a command's array argument: a Q or L filter, or a per-bin
+/// IIC gain array (`N/2 + 1` bins: trials of up to 8190 samples).
+pub const COMMAND_DATA: usize = 4096;
+
+/// A request to change the running loop. `kind` selects the meaning of
+/// `args` and of the first `len` entries of `data`:
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::Command::v1")]
+#[type_name("piezod::Command::v2")]
 pub struct Command {
     pub version: u32,
     pub kind: u32,
+    /// Valid entries of `data`.
+    pub len: u32,
+    pub reserved: u32,
     pub args: [f64; 4],
+    pub data: [f64; COMMAND_DATA],
+}
+
+impl Command {
+    /// A command of `kind` with scalar arguments only.
+    pub fn new(kind: u32, args: [f64; 4]) -> Self {
+        Self { version: VERSION, kind, len: 0, reserved: 0, args, data: [0.0; COMMAND_DATA] }
+    }
+
+    /// A command of `kind` carrying `data`; `None` when it does not fit.
+    pub fn with_data(kind: u32, args: [f64; 4], data: &[f64]) -> Option<Self> {
+        let mut c = Self::new(kind, args);
+        c.data.get_mut(..data.len())?.copy_from_slice(data);
+        c.len = data.len() as u32;
+        Some(c)
+    }
+
+    /// The valid entries of `data` (a `len` beyond the array is cut).
+    pub fn data(&self) -> &[f64] {
+        &self.data[..(self.len as usize).min(COMMAND_DATA)]
+    }
 }
 
 /// `args[0]` = k, `args[1]` = f_zc (Hz) of the PI feedback.
@@ -141,7 +178,7 @@ pub const CMD_CLEAR_FAULT: u32 = 5;
 /// The daemon's answer to a [`Command`].
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::CommandReply::v1")]
+#[type_name("piezod::CommandReply::v2")]
 pub struct CommandReply {
     pub version: u32,
     /// 1 accepted (applied at the next cycle), 0 rejected.

@@ -15,17 +15,24 @@ use iceoryx2::prelude::*;
 /// create its services again and a tool finds no stale ports.
 fn node() -> Result<Node<ipc::Service>, String> {
     let config = IoxConfig::default();
-    let _ = Node::<ipc::Service>::list(&config, |state| {
-        if let NodeState::<ipc::Service>::Dead(view) = state {
-            let _ = view.try_remove_stale_resources();
-        }
-        CallbackProgression::Continue
-    });
+    remove_dead_nodes(&config);
     NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| format!("iceoryx2 node: {e:?}"))
+}
+
+/// Releases the ports of processes that died without cleaning up (a
+/// SIGKILLed tool): until then the daemon counts every batch it cannot
+/// deliver to their full buffers as lost.
+fn remove_dead_nodes(config: &IoxConfig) {
+    let _ = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::<ipc::Service>::Dead(view) = state {
+            let _ = view.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
 }
 
 /// `piezod/<instance>/<what>` as an iceoryx2 service name.

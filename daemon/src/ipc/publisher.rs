@@ -5,7 +5,9 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use iceoryx2::prelude::*;
 
 use super::commands::Validator;
 use super::messages::{BATCH_SAMPLES, Command, CommandReply, REJECT_BUSY, Status, TelemetryBatch, VERSION};
@@ -17,6 +19,10 @@ pub struct IpcShared {
     /// The latest status, written by the supervisor each second.
     pub status: Mutex<Status>,
     pub batches: AtomicU64,
+    /// Telemetry subscribers at the last publish.
+    pub subscribers: AtomicU64,
+    /// Batches a full subscriber buffer refused, summed over subscribers.
+    pub subscriber_lost: AtomicU64,
     pub stop: AtomicBool,
 }
 
@@ -25,6 +31,8 @@ impl IpcShared {
         Arc::new(Self {
             status: Mutex::new(Status::default()),
             batches: AtomicU64::new(0),
+            subscribers: AtomicU64::new(0),
+            subscriber_lost: AtomicU64::new(0),
             stop: AtomicBool::new(false),
         })
     }
@@ -32,11 +40,16 @@ impl IpcShared {
 
 /// Subscriber buffer of the telemetry service, in batches: one second at
 /// 20 kHz with batches of ≥ 20 samples, so a tool that stalls briefly
-/// loses nothing; beyond that safe overflow drops its oldest batches.
+/// loses nothing. Beyond that the batches it has no room for are not
+/// delivered to it (and counted here): safe overflow would drop its oldest
+/// ones just as harmlessly, but silently — the daemon could not say in its
+/// status what a slow subscriber lost. Discarding never blocks `send`.
 const SUBSCRIBER_BUFFER: usize = 1024;
 const MAX_SUBSCRIBERS: usize = 16;
 /// Poll period of the IPC thread: bounds the telemetry latency.
 const POLL: Duration = Duration::from_millis(1);
+/// How often ports of dead processes are released.
+const CLEANUP_EVERY: Duration = Duration::from_secs(1);
 
 /// Runs until `ipc.stop`; `ready` reports whether the services exist.
 pub fn run(
@@ -52,7 +65,7 @@ pub fn run(
         let telemetry = node
             .service_builder(&name("telemetry")?)
             .publish_subscribe::<TelemetryBatch>()
-            .enable_safe_overflow(true)
+            .enable_safe_overflow(false)
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
             .history_size(0)
             .max_subscribers(MAX_SUBSCRIBERS)
@@ -77,12 +90,16 @@ pub fn run(
             .enable_safe_overflow_for_responses(true)
             .create()
             .map_err(|e| format!("command service: {e:?}"))?;
-        let tp = telemetry.publisher_builder().create().map_err(|e| format!("telemetry publisher: {e:?}"))?;
+        let tp = telemetry
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| format!("telemetry publisher: {e:?}"))?;
         let sp = status.publisher_builder().create().map_err(|e| format!("status publisher: {e:?}"))?;
         let server = command.server_builder().create().map_err(|e| format!("command server: {e:?}"))?;
-        Ok((node, tp, sp, server))
+        Ok((node, telemetry, tp, sp, server))
     };
-    let (node, telemetry, status, server) = match setup() {
+    let (node, telemetry_service, telemetry, status, server) = match setup() {
         Ok(ports) => {
             let _ = ready.send(Ok(()));
             ports
@@ -96,6 +113,8 @@ pub fn run(
     let mut batch = TelemetryBatch::default();
     let mut sequence = 0u64;
     let mut last_status_sequence = u64::MAX;
+    let mut last_cleanup = Instant::now();
+    let subscribers = || telemetry_service.dynamic_config().number_of_subscribers();
     loop {
         // Read the flag before draining, so the samples of the loop's last
         // cycles still go out after it stopped.
@@ -122,8 +141,15 @@ pub fn run(
             batch.dropped_before = rt.telemetry_dropped.load(Ordering::Relaxed);
             batch.realtime_ns = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
             sequence += 1;
-            if let Ok(sample) = telemetry.loan_uninit() {
-                let _ = sample.write_payload(batch).send();
+            // A subscriber attaching or leaving during `send` would be
+            // counted as a loss: count against the smaller of the two counts.
+            let before = subscribers();
+            if let Ok(sample) = telemetry.loan_uninit()
+                && let Ok(recipients) = sample.write_payload(batch).send()
+            {
+                let connected = before.min(subscribers());
+                ipc.subscribers.store(connected as u64, Ordering::Relaxed);
+                ipc.subscriber_lost.fetch_add(connected.saturating_sub(recipients) as u64, Ordering::Relaxed);
             }
             ipc.batches.store(sequence, Ordering::Relaxed);
             if n < BATCH_SAMPLES {
@@ -147,6 +173,10 @@ pub fn run(
                 Err((code, why)) => CommandReply::new(false, code, &why),
             };
             let _ = request.send_copy(reply);
+        }
+        if last_cleanup.elapsed() >= CLEANUP_EVERY {
+            last_cleanup = Instant::now();
+            super::remove_dead_nodes(node.config());
         }
         if stopping {
             return Ok(());

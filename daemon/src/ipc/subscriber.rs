@@ -54,7 +54,7 @@ fn poll<T>(
 pub fn status_line(s: &Status) -> String {
     let fault = text(&s.fault);
     format!(
-        "{} cycles {} rms {:.2} nm N {}–{} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {}{}",
+        "{} cycles {} rms {:.2} nm N {}–{} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){}",
         State::from_u8(s.state as u8).name(),
         s.cycles,
         s.rms_error_nm,
@@ -65,6 +65,8 @@ pub fn status_line(s: &Status) -> String {
         s.wake_max_us,
         s.telemetry_batches,
         s.telemetry_dropped,
+        s.subscribers,
+        s.subscriber_lost_batches,
         if fault.is_empty() { String::new() } else { format!(" FAULT: {fault}") }
     )
 }

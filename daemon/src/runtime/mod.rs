@@ -137,6 +137,8 @@ pub struct RunReport {
     /// Telemetry samples the ring could not take (the IPC thread fell behind).
     pub telemetry_dropped: u64,
     pub telemetry_batches: u64,
+    /// Batches slow or dead subscribers had no room for (summed over them).
+    pub subscriber_lost_batches: u64,
 }
 
 /// Runs the daemon until a signal, the duration, or the RT thread ends.
@@ -255,6 +257,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         intervals_dropped: shared.intervals_dropped.load(Ordering::Relaxed),
         telemetry_dropped: shared.telemetry_dropped.load(Ordering::Relaxed),
         telemetry_batches: ipc.batches.load(Ordering::Relaxed),
+        subscriber_lost_batches: ipc.subscriber_lost.load(Ordering::Relaxed),
     })
 }
 
@@ -286,6 +289,8 @@ fn publish_status(ipc: &IpcShared, rt: &RtShared, i: &Interval, fault: Option<&s
         s.overruns = i.overruns_total;
         s.telemetry_dropped = rt.telemetry_dropped.load(Ordering::Relaxed);
         s.telemetry_batches = ipc.batches.load(Ordering::Relaxed);
+        s.subscribers = ipc.subscribers.load(Ordering::Relaxed);
+        s.subscriber_lost_batches = ipc.subscriber_lost.load(Ordering::Relaxed);
         s.rms_error_nm = i.rms_error_nm;
         (s.delay_min, s.delay_max) = i.delay_range.map_or((0, 0), |(a, b)| (a as u32, b as u32));
         s.wake_p99_us = i.wake_p99_us;
