@@ -86,7 +86,7 @@ fn a_killed_subscriber_leaves_the_loop_alone_and_a_new_one_resumes() {
 fn a_stalled_subscriber_loses_batches_only_on_its_side() {
     let (daemon, instance) = start_daemon("stalled", "4000.0", "9");
     let node = NodeBuilder::new()
-        .config(&iceoryx2::config::Config::default())
+        .config(&Config::default())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
@@ -150,8 +150,14 @@ fn bad_requests_are_rejected_with_a_reason_and_change_nothing() {
     assert!(unstable["reason"].as_str().unwrap().contains("unstable"));
     let too_wide = set(&instance, &["delay-range", "100", "9000"]);
     assert_eq!(too_wide["code"], 4, "{too_wide}");
-    let mismatched = set(&instance, &["feedback-gain", "3.0e-3"]);
-    assert_eq!(mismatched["code"], 6, "criterion (8) with the new T must refuse: {mismatched}");
+    let short_q = set(&instance, &["q-filter", "--cutoff-hz", "150", "--taps", "99"]);
+    assert_eq!(short_q["code"], 9, "a Q of another length must be refused: {short_q}");
+    let tripled_l = set(&instance, &["learning-filter", arg(&learning_file("tripled", 3.0))]);
+    assert_eq!(tripled_l["code"], 6, "criterion (8) with L·3 must refuse: {tripled_l}");
+    // A wider Q is still safe for the designed [m, M], not for a wide range.
+    assert_eq!(set(&instance, &["q-filter", "--cutoff-hz", "300"])["accepted"], true);
+    let wide = set(&instance, &["delay-range", "56", "3238"]);
+    assert_eq!(wide["code"], 6, "criterion (8) must refuse [56, 3238] with this Q: {wide}");
     // The loop runs on the designed range [3058, 3238] as before.
     let out = std::env::temp_dir().join(format!("piezod-test-{}-rejects.csv", std::process::id()));
     let r = record_to(&instance, "2", &out);
@@ -162,13 +168,31 @@ fn bad_requests_are_rejected_with_a_reason_and_change_nothing() {
     assert_eq!(s["fault"], serde_json::Value::Null);
 }
 
+/// The `flags` column of a recorded CSV.
+fn flags(path: &std::path::Path) -> Vec<u32> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect()
+}
+
+/// The designed L of the profile, its numerator scaled by `gain`, as a
+/// `set learning-filter` file.
+fn learning_file(name: &str, gain: f64) -> std::path::PathBuf {
+    let cfg = daemon::config::Config::load(std::path::Path::new(common::PROFILE)).unwrap();
+    let l = control_core::design::DvrcDesign::new(&cfg.dvrc_design_params()).unwrap().learning;
+    let num: Vec<f64> = l.filter.num().coeffs().iter().map(|b| b * gain).collect();
+    let text = format!("num = {num:?}\nden = {:?}\npreview_samples = {}\n", l.filter.den().coeffs(), l.preview_samples);
+    let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}-l.toml", std::process::id()));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 fn record_to(instance: &str, seconds: &str, out: &std::path::Path) -> serde_json::Value {
     let o = piezoctl(&["record", "--instance", instance, "--duration", seconds, "--out", out.to_str().unwrap()]);
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
 #[test]
-fn valid_changes_take_effect_at_the_next_cycle_without_a_jump() {
+fn valid_changes_take_effect_at_the_next_safe_point_without_a_jump() {
     let (daemon, instance) = start_daemon("accepts", "4000.0", "9");
     std::thread::sleep(Duration::from_secs(3));
     let out = std::env::temp_dir().join(format!("piezod-test-{}-accepts.csv", std::process::id()));
@@ -193,6 +217,10 @@ fn valid_changes_take_effect_at_the_next_cycle_without_a_jump() {
     let before = steps(&rows[..rows.len() / 3]);
     let after = steps(&rows[rows.len() / 3..]);
     assert!(after <= 2.0 * before, "u stepped by {after} Hz after the change, at most {before} Hz before");
+    // The gain waited for its redesigned L to settle (flag 8), then both switched.
+    let staged = flags(&out).iter().map(|f| f & 8 != 0).collect::<Vec<_>>();
+    assert!(staged.iter().any(|&s| s), "the new L was never staged");
+    assert!(!staged[staged.len() - 1], "the new L never took over");
     finish(daemon);
 }
 

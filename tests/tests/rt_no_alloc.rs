@@ -75,6 +75,7 @@ fn whole_dvrc_cycle_does_not_allocate() {
     // Feedback + DVRC + actuator, closed around the simulated stage through
     // the HAL traits: the loop the daemon runs, 10⁶ cycles (250 s at 4 kHz).
     use control_core::design::{ActuatorParams, ControllerKind, build_walking_controller};
+    use control_core::rt::{ControlChange, LearningFilter, QTaps};
     use hal::{CycleIo, Encoder, PiezoDac};
     use sim_hal::{WalkingPiezoSim, WalkingPiezoSimParams};
 
@@ -86,7 +87,19 @@ fn whole_dvrc_cycle_does_not_allocate() {
             .unwrap();
     let mut stage = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), params.sample_rate_hz).unwrap();
     let ts = 1.0 / params.sample_rate_hz;
+    // Changes the IPC thread hands over, built beforehand: applying and
+    // dropping them is part of the counted steady state.
+    let learning = LearningFilter::from_sos(&design.learning.filter.to_sos().unwrap(), 3000).unwrap();
+    let mut changes = vec![
+        (200_000, ControlChange::QFilter(QTaps::from_slice(&design.q_taps).unwrap())),
+        (400_000, ControlChange::FeedbackGain { k: 2.8e-3, f_zc_hz: 5.0, learning: Some(learning.clone()) }),
+        (600_000, ControlChange::LearningFilter(learning)),
+        (800_000, ControlChange::DelayRange { min_samples: 3050, max_samples: 3238 }),
+    ];
     let mut cycle = |k: usize| -> f64 {
+        if changes.first().is_some_and(|c| c.0 == k) {
+            controller.apply(&changes.remove(0).1).unwrap();
+        }
         stage.begin_cycle().unwrap();
         let y = stage.counts().unwrap() as f64 * stage.resolution_nm();
         let out = controller.step(velocity_nm_s * k as f64 * ts, y).unwrap();

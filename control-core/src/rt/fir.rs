@@ -38,6 +38,21 @@ impl Fir {
         symmetric.then(|| (n as f64 - 1.0) / 2.0)
     }
 
+    /// Replaces the taps in place, keeping the history (the input sequence
+    /// is the same for the old and the new filter, so the output moves on
+    /// smoothly). Allocation-free: the count must stay the one the storage
+    /// was sized for. On `Err` nothing changed.
+    pub fn set_taps(&mut self, taps: &[f64]) -> Result<(), &'static str> {
+        if taps.len() != self.taps.len() {
+            return Err("FIR tap count differs from the running filter's");
+        }
+        if taps.iter().any(|h| !h.is_finite()) {
+            return Err("FIR taps not finite");
+        }
+        self.taps.copy_from_slice(taps);
+        Ok(())
+    }
+
     /// Filters one sample. O(taps), no allocation, no panic.
     #[inline]
     pub fn step(&mut self, x: f64) -> f64 {

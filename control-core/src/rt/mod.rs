@@ -28,7 +28,9 @@ pub use delay_smoother::DelaySmoother;
 pub use error::FilterError;
 pub use fir::Fir;
 pub use pi::Pi;
-pub use repetitive::{MAX_ORDER, RcState, RcTrip, RepetitiveController};
+pub use repetitive::{
+    LearningFilter, MAX_LEARNING_SECTIONS, MAX_ORDER, MAX_Q_TAPS, QTaps, RcState, RcTrip, RepetitiveController,
+};
 pub use sos::{Biquad, Sos};
 pub use state_space::StateSpace;
 pub use walking_controller::{ControlChange, ControlOutput, Repetition, StepError, WalkingPiezoController};

@@ -37,10 +37,9 @@ impl Pi {
                 0.5 / ts_s
             )));
         }
-        let w = 2.0 * std::f64::consts::PI * f_zc_hz;
         Ok(Self {
             kp: k,
-            ki_half: k * w * ts_s / 2.0,
+            ki_half: ki_half(k, f_zc_hz, ts_s),
             integrator: 0.0,
             e_prev: 0.0,
             limits: (f64::NEG_INFINITY, f64::INFINITY),
@@ -49,10 +48,16 @@ impl Pi {
 
     /// New gain and zero, keeping the integrator: the output moves by
     /// `Δk·e` at once (no integrator bump). Refuses what `new` refuses.
-    pub fn retune(&mut self, k: f64, f_zc_hz: f64, ts_s: f64) -> Result<(), FilterError> {
-        let fresh = Self::new(k, f_zc_hz, ts_s)?;
-        self.kp = fresh.kp;
-        self.ki_half = fresh.ki_half;
+    /// The checks of [`new`](Self::new) without its messages, for the RT thread.
+    pub fn check_gains(k: f64, f_zc_hz: f64, ts_s: f64) -> Result<(), &'static str> {
+        let valid = k.is_finite() && f_zc_hz.is_finite() && f_zc_hz >= 0.0 && ts_s.is_finite() && ts_s > 0.0;
+        if valid && f_zc_hz < 0.5 / ts_s { Ok(()) } else { Err("PI gains out of range") }
+    }
+
+    pub fn retune(&mut self, k: f64, f_zc_hz: f64, ts_s: f64) -> Result<(), &'static str> {
+        Self::check_gains(k, f_zc_hz, ts_s)?;
+        self.kp = k;
+        self.ki_half = ki_half(k, f_zc_hz, ts_s);
         Ok(())
     }
 
@@ -100,6 +105,11 @@ impl Pi {
         self.integrator = u;
         self.e_prev = 0.0;
     }
+}
+
+/// `k·ω_zc·Ts/2`: the Tustin integrator gain of `k (s + ω_zc)/s`.
+fn ki_half(k: f64, f_zc_hz: f64, ts_s: f64) -> f64 {
+    k * 2.0 * std::f64::consts::PI * f_zc_hz * ts_s / 2.0
 }
 
 #[cfg(test)]

@@ -1,7 +1,35 @@
-use super::{DelayLine, FilterError, Fir, Sos};
+use super::{Biquad, DelayLine, FilterError, Fir, Sos};
 
 /// Most memory loops a high-order repetitive controller may have.
 pub const MAX_ORDER: usize = 4;
+/// Most taps of a Q filter handed to a running controller.
+pub const MAX_Q_TAPS: usize = 255;
+/// Most sections of a learning filter handed to a running controller.
+pub const MAX_LEARNING_SECTIONS: usize = 16;
+
+/// Q taps in fixed storage, so that a change carrying them can cross to
+/// the RT thread and be dropped there without touching the heap.
+pub type QTaps = heapless::Vec<f64, MAX_Q_TAPS>;
+
+/// A learning filter L as second-order sections in fixed storage (see [`QTaps`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearningFilter {
+    pub gain: f64,
+    pub sections: heapless::Vec<Biquad, MAX_LEARNING_SECTIONS>,
+    /// Samples the filter runs in the shadow of the old one before it takes
+    /// over: by then its start from rest has decayed (its slowest pole).
+    pub settle_samples: usize,
+}
+
+impl LearningFilter {
+    pub fn from_sos(sos: &Sos, settle_samples: usize) -> Result<Self, FilterError> {
+        let sections = heapless::Vec::from_slice(sos.sections()).map_err(|_| FilterError::Invalid {
+            what: "learning filter",
+            reason: format!("{} sections, at most {MAX_LEARNING_SECTIONS}", sos.sections().len()),
+        })?;
+        Ok(Self { gain: sos.gain(), sections, settle_samples })
+    }
+}
 
 /// Why the supervisor took the repetitive controller out of the loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,6 +87,11 @@ pub enum RcState {
 #[derive(Debug, Clone)]
 pub struct RepetitiveController {
     learning: Sos,
+    /// A staged L, fed the same input as `learning` until it has settled.
+    shadow: Sos,
+    shadow_remaining: Option<usize>,
+    /// Set in the sample the staged L took over.
+    switched: bool,
     q: Fir,
     preview_samples: usize,
     q_delay_samples: usize,
@@ -108,6 +141,9 @@ impl RepetitiveController {
         w[..weights.len()].copy_from_slice(weights);
         let capacity = weights.len() * max_delay_samples;
         Ok(Self {
+            shadow: learning.clone(),
+            shadow_remaining: None,
+            switched: false,
             learning,
             q,
             preview_samples,
@@ -142,8 +178,64 @@ impl RepetitiveController {
         self.trip
     }
 
+    pub fn q_taps(&self) -> &[f64] {
+        self.q.taps()
+    }
+
+    pub fn learning(&self) -> &Sos {
+        &self.learning
+    }
+
+    /// A new Q, same tap count and linear phase (so q_d, the delay the
+    /// memory loop compensates, is unchanged). The memory keeps what it
+    /// learned: it stores `e + q`, which the next Q simply filters on.
+    /// Allocation-free; on `Err` nothing changed.
+    pub fn set_q_taps(&mut self, taps: &[f64]) -> Result<(), &'static str> {
+        let n = taps.len();
+        let scale = taps.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
+        if !(0..n / 2).all(|i| (taps[i] - taps[n - 1 - i]).abs() <= 1e-12 * scale) {
+            return Err("Q must be linear phase (symmetric taps)");
+        }
+        self.q.set_taps(taps)
+    }
+
+    /// Stages a new L (the running one's section count and preview l_d):
+    /// it runs from rest beside the old one for `l.settle_samples`, then
+    /// takes over — swapping coefficients under a running state would kick
+    /// the output by L's large high-frequency gain. L sits after the memory,
+    /// so what the memory holds does not depend on it. Allocation-free; on
+    /// `Err` nothing changed.
+    pub fn stage_learning(&mut self, l: &LearningFilter) -> Result<(), &'static str> {
+        self.shadow.set_coefficients(l.gain, &l.sections)?;
+        self.shadow.reset();
+        self.shadow_remaining = Some(l.settle_samples);
+        Ok(())
+    }
+
+    /// Whether a staged L waits to take over.
+    pub fn learning_staged(&self) -> bool {
+        self.shadow_remaining.is_some()
+    }
+
+    /// True once after the step at whose end a staged L took over: the
+    /// next step is the first with the new L.
+    pub fn take_switched(&mut self) -> bool {
+        core::mem::take(&mut self.switched)
+    }
+
+    /// The staged L takes over now (both filters are at rest, or the
+    /// shadow has settled).
+    fn switch_learning(&mut self) {
+        core::mem::swap(&mut self.learning, &mut self.shadow);
+        self.shadow_remaining = None;
+        self.switched = true;
+    }
+
     /// Clears all learned state (memory, L, Q), keeps the trip record.
     pub fn reset(&mut self) {
+        if self.learning_staged() {
+            self.switch_learning();
+        }
         self.learning.reset();
         self.q.reset();
         self.memory.reset();
@@ -169,6 +261,9 @@ impl RepetitiveController {
     #[inline]
     pub fn step(&mut self, e: f64, delay_samples: Option<usize>) -> f64 {
         if self.state == RcState::Off {
+            if self.learning_staged() {
+                self.switch_learning();
+            }
             return 0.0;
         }
         // q_k first: it reads m_{k−D} with D ≥ 1, stored before m_k exists
@@ -189,6 +284,16 @@ impl RepetitiveController {
         let m = e + self.recent_q.delayed(self.preview_samples);
         self.memory.push(m);
         let w = self.learning.step(q);
+        if let Some(n) = self.shadow_remaining {
+            // The shadow sees q_k too, so from the next sample on it carries
+            // on exactly where a filter running all along would be.
+            self.shadow.step(q);
+            if n <= 1 {
+                self.switch_learning();
+            } else {
+                self.shadow_remaining = Some(n - 1);
+            }
+        }
         self.supervise(m, w)
     }
 
@@ -298,6 +403,42 @@ mod tests {
         m.step(f64::NAN, Some(10));
         assert_eq!(m.trip(), Some(RcTrip::NonFinite));
         assert_eq!(m.step(1.0, Some(10)), 0.0);
+    }
+
+    #[test]
+    fn a_staged_l_takes_over_where_a_filter_running_all_along_would_be() {
+        // L₁ = 0.5/(1 − 0.5 z⁻¹): with memory. B runs L₀ = 1 and stages L₁
+        // at sample 30 with 40 samples to settle; from then on it must
+        // match A, which ran L₁ throughout (the memory does not depend on L).
+        let l1 = || Sos::new(0.5, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: -0.5, a2: 0.0 }]).unwrap();
+        let mut a = RepetitiveController::new(l1(), 0, &[1.0], &[1.0], 100, 1e9, 10).unwrap();
+        let mut b = rc(&[1.0], 1e9);
+        let staged = LearningFilter::from_sos(&l1(), 40).unwrap();
+        for k in 0..200 {
+            if k == 30 {
+                b.stage_learning(&staged).unwrap();
+            }
+            let e = (k as f64 * 0.3).sin();
+            let (wa, wb) = (a.step(e, Some(10)), b.step(e, Some(10)));
+            if k >= 70 {
+                assert!((wa - wb).abs() < 1e-9, "sample {k}: {wa} vs {wb}");
+            }
+            assert_eq!(b.learning_staged(), (30..69).contains(&k), "sample {k}");
+        }
+        let two_sections = Sos::new(1.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }; 2]).unwrap();
+        let wrong = LearningFilter::from_sos(&two_sections, 0).unwrap();
+        assert!(b.stage_learning(&wrong).is_err(), "another section count must be refused");
+        assert!(!b.learning_staged());
+    }
+
+    #[test]
+    fn a_new_q_must_keep_length_and_symmetry() {
+        let mut m = RepetitiveController::new(identity_sos(), 0, &[0.25, 0.5, 0.25], &[1.0], 100, 1e9, 10).unwrap();
+        assert!(m.set_q_taps(&[0.2, 0.6, 0.2]).is_ok());
+        assert_eq!(m.q_taps(), &[0.2, 0.6, 0.2]);
+        assert!(m.set_q_taps(&[0.2, 0.6, 0.3]).is_err(), "asymmetric");
+        assert!(m.set_q_taps(&[1.0]).is_err(), "shorter");
+        assert_eq!(m.q_taps(), &[0.2, 0.6, 0.2], "a refused Q changes nothing");
     }
 
     #[test]

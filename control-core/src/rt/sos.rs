@@ -54,6 +54,27 @@ impl Sos {
         Ok(Self { sections, state, gain })
     }
 
+    /// Replaces gain and sections in place, keeping the state. Allocation-
+    /// free: the section count must stay the same. On `Err` nothing changed.
+    pub fn set_coefficients(&mut self, gain: f64, sections: &[Biquad]) -> Result<(), &'static str> {
+        self.check_replacement(gain, sections)?;
+        self.gain = gain;
+        self.sections.copy_from_slice(sections);
+        Ok(())
+    }
+
+    /// Whether [`set_coefficients`](Self::set_coefficients) would take these.
+    pub fn check_replacement(&self, gain: f64, sections: &[Biquad]) -> Result<(), &'static str> {
+        if sections.len() != self.sections.len() {
+            return Err("SOS section count differs from the running filter's");
+        }
+        let finite = |s: &Biquad| [s.b0, s.b1, s.b2, s.a1, s.a2].iter().all(|c| c.is_finite());
+        if !gain.is_finite() || !sections.iter().all(|s| finite(s) && s.poles_not_outside()) {
+            return Err("SOS coefficients not finite or a pole outside the unit circle");
+        }
+        Ok(())
+    }
+
     pub fn sections(&self) -> &[Biquad] {
         &self.sections
     }

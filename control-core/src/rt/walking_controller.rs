@@ -1,4 +1,6 @@
-use super::{DelayEstimate, DelayEstimator, DelaySmoother, LegActuator, Pi, RepetitiveController};
+use super::{
+    DelayEstimate, DelayEstimator, DelaySmoother, LearningFilter, LegActuator, Pi, QTaps, RepetitiveController,
+};
 use hal::DAC_CHANNELS;
 
 /// How the repetitive controller gets its delay N, if there is one.
@@ -16,12 +18,27 @@ pub enum Repetition {
 }
 
 /// A parameter change for the running controller, validated beforehand
-/// (stability, criterion (8)) and applied between two samples.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// (stability, criterion (8)) and applied between two samples. Fixed-size:
+/// dropping one on the RT thread frees nothing.
+#[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // boxing the taps would put the heap back on the RT thread
 pub enum ControlChange {
-    FeedbackGain { k: f64, f_zc_hz: f64 },
-    Repetitive { enabled: bool },
-    DelayRange { min_samples: usize, max_samples: usize },
+    /// New PI gains and, when the repetitive part has one, the L redesigned
+    /// for the new T: both switch in the same sample.
+    FeedbackGain {
+        k: f64,
+        f_zc_hz: f64,
+        learning: Option<LearningFilter>,
+    },
+    Repetitive {
+        enabled: bool,
+    },
+    DelayRange {
+        min_samples: usize,
+        max_samples: usize,
+    },
+    QFilter(QTaps),
+    LearningFilter(LearningFilter),
 }
 
 /// Everything one control step produced, for the HAL and for telemetry.
@@ -60,13 +77,15 @@ impl core::fmt::Display for StepError {
 #[derive(Debug, Clone)]
 pub struct WalkingPiezoController {
     feedback: Pi,
+    /// PI gains waiting for their L to take over.
+    pending_gain: Option<(f64, f64)>,
     repetition: Repetition,
     actuator: LegActuator,
 }
 
 impl WalkingPiezoController {
     pub fn new(feedback: Pi, repetition: Repetition, actuator: LegActuator) -> Self {
-        Self { feedback, repetition, actuator }
+        Self { feedback, pending_gain: None, repetition, actuator }
     }
 
     pub fn repetition(&self) -> &Repetition {
@@ -86,12 +105,37 @@ impl WalkingPiezoController {
 
     /// Applies a change between two samples. Allocation-free. On `Err`
     /// nothing changed.
-    pub fn apply(&mut self, change: ControlChange) -> Result<(), &'static str> {
-        match change {
-            ControlChange::FeedbackGain { k, f_zc_hz } => {
-                let ts = self.actuator.ts_s();
-                self.feedback.retune(k, f_zc_hz, ts).map_err(|_| "invalid feedback gain")
+    pub fn apply(&mut self, change: &ControlChange) -> Result<(), &'static str> {
+        let ts = self.actuator.ts_s();
+        let rc = match &mut self.repetition {
+            Repetition::None => None,
+            Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => Some(rc),
+        };
+        match (change, rc) {
+            (ControlChange::FeedbackGain { k, f_zc_hz, learning: None }, _) => {
+                self.pending_gain = None;
+                self.feedback.retune(*k, *f_zc_hz, ts)
             }
+            (ControlChange::FeedbackGain { k, f_zc_hz, learning: Some(l) }, Some(rc)) => {
+                // T changes with the gain, and L must invert the new T: the
+                // gain waits until the new L takes over, then both switch.
+                Pi::check_gains(*k, *f_zc_hz, ts)?;
+                rc.stage_learning(l)?;
+                self.pending_gain = Some((*k, *f_zc_hz));
+                Ok(())
+            }
+            (ControlChange::QFilter(taps), Some(rc)) => rc.set_q_taps(taps),
+            (ControlChange::LearningFilter(l), Some(rc)) => {
+                self.pending_gain = None;
+                rc.stage_learning(l)
+            }
+            (ControlChange::Repetitive { .. } | ControlChange::DelayRange { .. }, _) => self.apply_repetition(change),
+            (_, None) => Err("this controller has no repetitive part"),
+        }
+    }
+
+    fn apply_repetition(&mut self, change: &ControlChange) -> Result<(), &'static str> {
+        match *change {
             ControlChange::Repetitive { enabled } => match &mut self.repetition {
                 Repetition::None => Err("this controller has no repetitive part"),
                 Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => {
@@ -112,6 +156,7 @@ impl WalkingPiezoController {
                 Repetition::Varying { .. } => Err("delay range beyond what the memory holds"),
                 _ => Err("only DVRC has a delay range"),
             },
+            _ => Err("not a change of the repetition"),
         }
     }
 
@@ -147,6 +192,10 @@ impl WalkingPiezoController {
         }
         let e = r_nm - y_nm;
         let alpha = self.actuator.alpha_rad();
+        let l_switched = match &mut self.repetition {
+            Repetition::None => false,
+            Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => rc.take_switched(),
+        };
         let (w, delay) = match &mut self.repetition {
             Repetition::None => (0.0, None),
             Repetition::Fixed { rc, delay_samples } => {
@@ -161,6 +210,10 @@ impl WalkingPiezoController {
                 (rc.step(e, d.samples()), Some(d))
             }
         };
+        if l_switched && let Some((k, f_zc_hz)) = self.pending_gain.take() {
+            // Checked when staged; the new L is in use from this sample on.
+            let _ = self.feedback.retune(k, f_zc_hz, self.actuator.ts_s());
+        }
         let u = self.feedback.step(e + w);
         let volts = self.actuator.step(u);
         Ok(ControlOutput { e_nm: e, w_nm: w, u_hz: u, alpha_rad: self.actuator.alpha_rad(), delay, volts })

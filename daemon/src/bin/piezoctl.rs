@@ -52,7 +52,7 @@ enum Command {
         #[arg(long, default_value = "walking-piezo")]
         instance: String,
         #[command(subcommand)]
-        what: SetWhat,
+        what: ipc::requests::SetWhat,
     },
     /// Record telemetry to CSV (exact floats) plus a JSON sidecar with the
     /// sample count, sequence gaps, lost samples and latency.
@@ -121,44 +121,6 @@ enum Command {
     },
 }
 
-#[derive(Debug, Subcommand)]
-enum SetWhat {
-    /// PI feedback K(s) = k (s + 2π f_zc)/s (checked: loop stable, criterion (8)).
-    FeedbackGain {
-        k: f64,
-        #[arg(default_value_t = 5.0)]
-        f_zc_hz: f64,
-    },
-    /// Repetitive controller on (rearm, clean memory) or off.
-    Rc { state: OnOff },
-    /// DVRC delay range [m, M] in samples (checked against criterion (8)).
-    DelayRange { m: f64, big_m: f64 },
-    /// Ramp velocity, continuing from where the reference stands.
-    Velocity { um_s: f64 },
-    /// Leave the Fault state and start over from where the stage stands.
-    ClearFault,
-}
-
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-enum OnOff {
-    On,
-    Off,
-}
-
-impl SetWhat {
-    fn command(&self) -> ipc::messages::Command {
-        use ipc::messages as m;
-        let (kind, args) = match *self {
-            SetWhat::FeedbackGain { k, f_zc_hz } => (m::CMD_FEEDBACK_GAIN, [k, f_zc_hz, 0.0, 0.0]),
-            SetWhat::Rc { state } => (m::CMD_REPETITIVE, [matches!(state, OnOff::On) as u8 as f64, 0.0, 0.0, 0.0]),
-            SetWhat::DelayRange { m, big_m } => (m::CMD_DELAY_RANGE, [m, big_m, 0.0, 0.0]),
-            SetWhat::Velocity { um_s } => (m::CMD_VELOCITY, [um_s, 0.0, 0.0, 0.0]),
-            SetWhat::ClearFault => (m::CMD_CLEAR_FAULT, [0.0; 4]),
-        };
-        m::Command::new(kind, args)
-    }
-}
-
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(code) => code,
@@ -206,7 +168,7 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Set { instance, what } => {
-            let reply = ipc::subscriber::send_command(&instance, what.command(), Duration::from_secs(5))?;
+            let reply = ipc::subscriber::send_command(&instance, what.command()?, Duration::from_secs(5))?;
             let text = ipc::messages::text(&reply.text);
             println!("{}", serde_json::json!({"accepted": reply.accepted == 1, "code": reply.code, "reason": text}));
             Ok(if reply.accepted == 1 { ExitCode::SUCCESS } else { ExitCode::from(2) })

@@ -1,30 +1,42 @@
-//! Validation of commands, off the RT thread: a command reaches the loop
-//! only when it is finite, in range, keeps the feedback loop stable and —
-//! for anything that changes T or [m, M] — satisfies criterion (8).
+//! Validation of the walking-piezo commands, off the RT thread: a command
+//! reaches the loop only when it is finite, of the right length, in range,
+//! keeps the feedback loop stable and — for anything that changes Q, L, T or
+//! [m, M] — satisfies criterion (8) with everything else as it runs.
 
 use control_core::design::{
-    ControllerKind, CriterionGrid, DelayRange, DvrcDesign, DvrcDesignParams, PiParams, feedback,
+    ControllerKind, CriterionGrid, DelayRange, DiscreteTf, DvrcDesign, DvrcDesignParams, PiParams, feedback, zpetc,
 };
-use control_core::rt::ControlChange;
+use control_core::rt::{ControlChange, LearningFilter, MAX_Q_TAPS, QTaps};
 
 use super::messages::*;
 use crate::runtime::StationChange;
 
-/// What the validator knows of the running loop.
+/// What the validator knows of the running loop: the filters and ranges
+/// the RT thread runs on, updated with every change it accepts.
 #[derive(Debug)]
 pub struct Validator {
     params: DvrcDesignParams,
-    design: DvrcDesign,
+    plant: DiscreteTf,
     kind: ControllerKind,
-    feedback: PiParams,
+    /// Σ|wᵢ| of W: the factor criterion (4) puts on the RC/HORC curve.
+    weight_gain: f64,
+    t: DiscreteTf,
+    learning: DiscreteTf,
+    preview_samples: usize,
+    learning_sections: usize,
+    q_taps: Vec<f64>,
     grid: CriterionGrid,
+    /// The checked delays: DVRC's [m, M], RC's [N, N]; `None` without RC.
     range: Option<DelayRange>,
-    /// What the preallocated memory can realise: `[l_d + q_d + 1, M at start]`.
-    capacity: Option<(usize, usize)>,
+    /// Largest N the preallocated memory holds.
+    memory_samples: usize,
     max_velocity_um_s: f64,
 }
 
 type Rejection = (u32, String);
+
+/// Longest a new L may take to settle before it takes over.
+const SETTLE_LIMIT_S: f64 = 10.0;
 
 impl Validator {
     pub fn new(
@@ -33,20 +45,29 @@ impl Validator {
         kind: ControllerKind,
         range: Option<DelayRange>,
         max_leg_frequency_hz: f64,
-    ) -> Self {
-        let capacity = range.map(|r| (design.learning.preview_samples + design.q_delay_samples + 1, r.max_samples));
+    ) -> Result<Self, String> {
         let max_velocity_um_s =
             max_leg_frequency_hz * params.repetitive.period_rad * params.plant.travel_per_rad_nm() / 1e3;
-        Self {
-            feedback: params.feedback,
-            grid: design.criterion.clone(),
+        let weight_gain = match kind {
+            ControllerKind::Horc => params.repetitive.high_order_weights.iter().map(|w| w.abs()).sum(),
+            _ => 1.0,
+        };
+        let learning_sections = design.learning.filter.to_sos().map_err(|e| e.to_string())?.sections().len();
+        Ok(Self {
+            plant: design.plant,
+            t: design.closed_loop.t,
+            learning: design.learning.filter,
+            preview_samples: design.learning.preview_samples,
+            learning_sections,
+            q_taps: design.q_taps,
+            grid: design.criterion,
             params,
-            design,
             kind,
+            weight_gain,
             range,
-            capacity,
+            memory_samples: range.map_or(0, |r| r.max_samples),
             max_velocity_um_s,
-        }
+        })
     }
 
     /// The change to queue, or why not. Accepted changes become the new
@@ -55,68 +76,187 @@ impl Validator {
         if c.version != VERSION {
             return Err((REJECT_VERSION, format!("command version {} ≠ {VERSION}", c.version)));
         }
-        if let Some(i) = c.args.iter().position(|a| !a.is_finite()) {
-            return Err((REJECT_NOT_FINITE, format!("argument {i} is not finite")));
+        if c.len as usize > COMMAND_DATA {
+            return Err((REJECT_LENGTH, format!("len {} exceeds the {COMMAND_DATA} entries of data", c.len)));
         }
+        let not_finite = |what: &str, v: &[f64]| {
+            v.iter().position(|a| !a.is_finite()).map(|i| (REJECT_NOT_FINITE, format!("{what} {i} is not finite")))
+        };
+        if let Some(r) = not_finite("argument", &c.args).or_else(|| not_finite("data entry", c.data())) {
+            return Err(r);
+        }
+        let control = |c| Ok(StationChange::Control(c));
         match c.kind {
             CMD_FEEDBACK_GAIN => self.feedback_gain(c.args[0], c.args[1]),
-            CMD_REPETITIVE => match self.kind {
-                ControllerKind::None => Err((REJECT_NOT_APPLICABLE, "no repetitive controller runs".into())),
-                _ => Ok(StationChange::Control(ControlChange::Repetitive { enabled: c.args[0] != 0.0 })),
-            },
-            CMD_DELAY_RANGE => self.delay_range(c.args[0], c.args[1]),
-            CMD_VELOCITY => {
-                let v = c.args[0];
-                if v.abs() > self.max_velocity_um_s || v == 0.0 {
-                    return Err((
-                        REJECT_OUT_OF_RANGE,
-                        format!("velocity {v} µm/s must be non-zero and within ±{:.0}", self.max_velocity_um_s),
-                    ));
-                }
-                Ok(StationChange::Velocity { nm_s: v * 1e3 })
+            CMD_REPETITIVE => {
+                self.repetitive_part()?;
+                control(ControlChange::Repetitive { enabled: c.args[0] != 0.0 })
             }
+            CMD_DELAY_RANGE => self.delay_range(c.args[0], c.args[1]),
+            CMD_VELOCITY => self.velocity(c.args[0]),
+            CMD_Q_FILTER => self.q_filter(c.data()),
+            CMD_LEARNING_FILTER => self.learning_filter(c.args[0], c.args[1], c.data()),
             CMD_CLEAR_FAULT => Ok(StationChange::ClearFault),
             k => Err((REJECT_UNKNOWN, format!("unknown command kind {k}"))),
         }
     }
 
+    fn repetitive_part(&self) -> Result<DelayRange, Rejection> {
+        self.range.ok_or_else(|| (REJECT_NOT_APPLICABLE, "no repetitive controller runs".into()))
+    }
+
+    /// Criterion (8) (for RC/HORC: (4) times Σ|wᵢ|) on `grid` with `q_taps`.
+    fn check(&self, grid: &CriterionGrid, q_taps: &[f64], range: DelayRange, what: &str) -> Result<(), Rejection> {
+        let report = grid.evaluate(Some(q_taps), range).map_err(|e| (REJECT_CRITERION, e.to_string()))?;
+        let peak_db = report.peak_db + 20.0 * self.weight_gain.log10();
+        if peak_db < report.bound_db {
+            return Ok(());
+        }
+        Err((
+            REJECT_CRITERION,
+            format!(
+                "criterion (8) fails {what}: peak {peak_db:.1} dB at {:.0} Hz > bound {:.1} dB for [{}, {}]",
+                report.peak_hz, report.bound_db, range.min_samples, range.max_samples
+            ),
+        ))
+    }
+
+    /// New PI gains. With a repetitive part, L is redesigned as the ZPETC
+    /// inverse of the new T (the old L would no longer invert it) and
+    /// criterion (8) is checked with the new T and L; both switch together.
     fn feedback_gain(&mut self, k: f64, f_zc_hz: f64) -> Result<StationChange, Rejection> {
         let fs = self.params.sample_rate_hz;
-        let candidate = PiParams { k, f_zc_hz };
         if !(k > 0.0 && f_zc_hz >= 0.0 && f_zc_hz < fs / 2.0) {
             return Err((REJECT_OUT_OF_RANGE, format!("k = {k} must be > 0 and f_zc = {f_zc_hz} Hz in [0, f_s/2)")));
         }
-        let kz = candidate.discrete(fs).map_err(|e| (REJECT_OUT_OF_RANGE, e.to_string()))?;
-        let loop_ = feedback(&self.design.plant, &kz).map_err(|e| (REJECT_UNSTABLE, e.to_string()))?;
-        let grid = CriterionGrid::new(
-            &loop_.t,
-            &self.design.learning.filter,
-            self.design.learning.preview_samples,
-            self.params.criterion_grid_points,
-        )
-        .map_err(|e| (REJECT_UNSTABLE, e.to_string()))?;
-        if let Some(range) = self.range {
-            let report =
-                grid.evaluate(Some(&self.design.q_taps), range).map_err(|e| (REJECT_CRITERION, e.to_string()))?;
-            if !report.holds {
-                return Err((
-                    REJECT_CRITERION,
-                    format!(
-                        "criterion (8) fails with the new T: peak {:.1} dB at {:.0} Hz > bound {:.1} dB",
-                        report.peak_db, report.peak_hz, report.bound_db
-                    ),
-                ));
-            }
+        let kz = PiParams { k, f_zc_hz }.discrete(fs).map_err(|e| (REJECT_OUT_OF_RANGE, e.to_string()))?;
+        let t = feedback(&self.plant, &kz).map_err(|e| (REJECT_UNSTABLE, e.to_string()))?.t;
+        let Some(range) = self.range else {
+            self.t = t;
+            return Ok(StationChange::Control(ControlChange::FeedbackGain { k, f_zc_hz, learning: None }));
+        };
+        let l = zpetc(&t, self.params.learning).map_err(|e| (REJECT_UNSTABLE, format!("L for the new T: {e}")))?;
+        let (learning, grid) = self.learning_candidate(&t, &l.filter, l.preview_samples)?;
+        self.check(&grid, &self.q_taps, range, "with the new T and its L")?;
+        (self.t, self.learning, self.grid) = (t, l.filter, grid);
+        Ok(StationChange::Control(ControlChange::FeedbackGain { k, f_zc_hz, learning: Some(learning) }))
+    }
+
+    /// L as the RT thread takes it, and the criterion grid with it, if its
+    /// structure matches the running one (storage sized at start).
+    fn learning_candidate(
+        &self,
+        t: &DiscreteTf,
+        l: &DiscreteTf,
+        preview_samples: usize,
+    ) -> Result<(LearningFilter, CriterionGrid), Rejection> {
+        if preview_samples != self.preview_samples {
+            return Err((
+                REJECT_NOT_APPLICABLE,
+                format!(
+                    "L has preview {preview_samples}, the running loop compensates {}: restart with the new design",
+                    self.preview_samples
+                ),
+            ));
         }
-        self.feedback = candidate;
-        self.grid = grid;
-        Ok(StationChange::Control(ControlChange::FeedbackGain { k, f_zc_hz }))
+        let sos = l.to_sos().map_err(|e| (REJECT_UNSTABLE, format!("L: {e}")))?;
+        if sos.sections().len() != self.learning_sections {
+            return Err((
+                REJECT_LENGTH,
+                format!("L has {} sections, the running L {}", sos.sections().len(), self.learning_sections),
+            ));
+        }
+        let filter =
+            LearningFilter::from_sos(&sos, self.settle_samples(l)?).map_err(|e| (REJECT_LENGTH, e.to_string()))?;
+        let grid = CriterionGrid::new(t, l, preview_samples, self.params.criterion_grid_points)
+            .map_err(|e| (REJECT_UNSTABLE, e.to_string()))?;
+        Ok((filter, grid))
+    }
+
+    /// How long a new L runs from rest beside the old one before it takes
+    /// over: until its slowest pole has decayed to 10⁻⁹ and its FIR part
+    /// is full. Longer than `SETTLE_LIMIT_S` is refused.
+    fn settle_samples(&self, l: &DiscreteTf) -> Result<usize, Rejection> {
+        let poles = l.poles().map_err(|e| (REJECT_UNSTABLE, format!("L: {e}")))?;
+        let r = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
+        let decay = if r < 1e-9 { 0.0 } else { (1e-9_f64).ln() / r.ln() };
+        let samples = decay.ceil() + l.num().coeffs().len() as f64;
+        let limit = SETTLE_LIMIT_S * self.params.sample_rate_hz;
+        if samples.is_nan() || samples > limit {
+            return Err((
+                REJECT_UNSTABLE,
+                format!(
+                    "L's slowest pole (|p| = {r}) needs {samples:.0} samples to settle, more than {SETTLE_LIMIT_S} s"
+                ),
+            ));
+        }
+        Ok(samples as usize)
+    }
+
+    /// A new Q: as many taps as the running one, symmetric, criterion (8).
+    fn q_filter(&mut self, taps: &[f64]) -> Result<StationChange, Rejection> {
+        let range = self.repetitive_part()?;
+        let want = self.q_taps.len();
+        if taps.len() != want {
+            return Err((
+                REJECT_LENGTH,
+                format!("Q has {} taps, the running Q {want} (storage sized at start)", taps.len()),
+            ));
+        }
+        let n = taps.len();
+        let scale = taps.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
+        if let Some(i) = (0..n / 2).find(|&i| (taps[i] - taps[n - 1 - i]).abs() > 1e-12 * scale) {
+            return Err((REJECT_OUT_OF_RANGE, format!("Q must be linear phase: tap {i} ≠ tap {}", n - 1 - i)));
+        }
+        self.check(&self.grid, taps, range, "with the new Q")?;
+        self.q_taps = taps.to_vec();
+        let fixed =
+            QTaps::from_slice(taps).map_err(|_| (REJECT_LENGTH, format!("Q has more than {MAX_Q_TAPS} taps")))?;
+        Ok(StationChange::Control(ControlChange::QFilter(fixed)))
+    }
+
+    /// A new L as `num ++ den` (ascending powers of z⁻¹) with its preview.
+    fn learning_filter(&mut self, num_len: f64, preview: f64, data: &[f64]) -> Result<StationChange, Rejection> {
+        let range = self.repetitive_part()?;
+        if num_len.fract() != 0.0 || !(1.0..data.len() as f64).contains(&num_len) || preview.fract() != 0.0 {
+            return Err((
+                REJECT_LENGTH,
+                format!("num length {num_len} must be whole and leave a denominator in the {} entries", data.len()),
+            ));
+        }
+        let (num, den) = data.split_at(num_len as usize);
+        let l = DiscreteTf::new(num.to_vec(), den.to_vec(), self.t.ts_s())
+            .map_err(|e| (REJECT_OUT_OF_RANGE, format!("L: {e}")))?;
+        l.check_stable("L").map_err(|e| (REJECT_UNSTABLE, e.to_string()))?;
+        let (learning, grid) = self.learning_candidate(&self.t, &l, preview.max(0.0) as usize)?;
+        self.check(&grid, &self.q_taps, range, "with the new L")?;
+        (self.learning, self.grid) = (l, grid);
+        Ok(StationChange::Control(ControlChange::LearningFilter(learning)))
+    }
+
+    fn velocity(&self, v_um_s: f64) -> Result<StationChange, Rejection> {
+        if matches!(self.kind, ControllerKind::Rc | ControllerKind::Horc) {
+            return Err((
+                REJECT_NOT_APPLICABLE,
+                "standard and high-order RC fix N from the velocity at start: restart with the new one, or run DVRC"
+                    .into(),
+            ));
+        }
+        if v_um_s.abs() > self.max_velocity_um_s || v_um_s == 0.0 {
+            return Err((
+                REJECT_OUT_OF_RANGE,
+                format!("velocity {v_um_s} µm/s must be non-zero and within ±{:.0}", self.max_velocity_um_s),
+            ));
+        }
+        Ok(StationChange::Velocity { nm_s: v_um_s * 1e3 })
     }
 
     fn delay_range(&mut self, m: f64, big_m: f64) -> Result<StationChange, Rejection> {
-        let Some((lo, hi)) = self.capacity else {
+        if self.kind != ControllerKind::Dvrc {
             return Err((REJECT_NOT_APPLICABLE, "only DVRC has a delay range".into()));
-        };
+        }
+        let lo = self.preview_samples + (self.q_taps.len() - 1) / 2 + 1;
+        let hi = self.memory_samples;
         if m.fract() != 0.0 || big_m.fract() != 0.0 || m < lo as f64 || big_m > hi as f64 || m > big_m {
             return Err((
                 REJECT_OUT_OF_RANGE,
@@ -124,17 +264,7 @@ impl Validator {
             ));
         }
         let range = DelayRange::new(m as usize, big_m as usize).map_err(|e| (REJECT_OUT_OF_RANGE, e.to_string()))?;
-        let report =
-            self.grid.evaluate(Some(&self.design.q_taps), range).map_err(|e| (REJECT_CRITERION, e.to_string()))?;
-        if !report.holds {
-            return Err((
-                REJECT_CRITERION,
-                format!(
-                    "criterion (8) fails for [{m}, {big_m}]: peak {:.1} dB > bound {:.1} dB",
-                    report.peak_db, report.bound_db
-                ),
-            ));
-        }
+        self.check(&self.grid, &self.q_taps, range, "for the new range")?;
         self.range = Some(range);
         Ok(StationChange::Control(ControlChange::DelayRange {
             min_samples: range.min_samples,

@@ -34,13 +34,15 @@ pub struct TelemetrySample {
     pub volts: [f64; 4],
     /// Memory-loop delay N(α) used, 0 when none.
     pub delay_samples: u32,
-    /// Bit 0: RC active; bit 1: RC tripped; bit 2: delay clamped.
+    /// Bit 0: RC active; bit 1: RC tripped; bit 2: delay clamped; bit 3: a
+    /// new L (and the gain that goes with it) settles, not yet in use.
     pub flags: u32,
 }
 
 pub const FLAG_RC_ACTIVE: u32 = 1;
 pub const FLAG_RC_TRIPPED: u32 = 2;
 pub const FLAG_DELAY_CLAMPED: u32 = 4;
+pub const FLAG_LEARNING_STAGED: u32 = 8;
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -171,6 +173,12 @@ pub const CMD_REPETITIVE: u32 = 2;
 pub const CMD_DELAY_RANGE: u32 = 3;
 /// `args[0]` = ramp velocity (µm/s).
 pub const CMD_VELOCITY: u32 = 4;
+/// `data` = the taps of a new Q: as many as the running Q, symmetric.
+pub const CMD_Q_FILTER: u32 = 6;
+/// A new learning filter L: `data` = numerator then denominator (ascending
+/// powers of z⁻¹), `args[0]` = numerator length, `args[1]` = preview l_d
+/// (samples; must equal the running one). Same section count as running.
+pub const CMD_LEARNING_FILTER: u32 = 7;
 /// Leave the Fault state (outputs were safe): the loop starts over from
 /// where the stage stands. If the cause persists, it faults again.
 pub const CMD_CLEAR_FAULT: u32 = 5;
@@ -197,6 +205,8 @@ pub const REJECT_UNSTABLE: u32 = 5;
 pub const REJECT_CRITERION: u32 = 6;
 pub const REJECT_NOT_APPLICABLE: u32 = 7;
 pub const REJECT_BUSY: u32 = 8;
+/// An array argument of the wrong length (or a filter of another structure).
+pub const REJECT_LENGTH: u32 = 9;
 
 impl CommandReply {
     pub fn new(accepted: bool, code: u32, message: &str) -> Self {

@@ -4,6 +4,7 @@
 pub mod commands;
 pub mod messages;
 pub mod publisher;
+pub mod requests;
 pub mod subscriber;
 
 use iceoryx2::config::Config as IoxConfig;

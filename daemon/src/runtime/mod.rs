@@ -172,7 +172,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         plan.kind,
         plan.delay_range,
         cfg.actuator.max_leg_frequency_hz,
-    );
+    )?;
     let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc, validator)?;
     let rt_shared = Arc::clone(&shared);
     let rt_handle = std::thread::Builder::new()

@@ -14,7 +14,9 @@ use super::lifecycle::{FaultReason, State};
 use super::os;
 use super::station::{CycleSample, Station, StationChange};
 use crate::alloc_counter::count_allocations;
-use crate::ipc::messages::{FLAG_DELAY_CLAMPED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample};
+use crate::ipc::messages::{
+    FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
+};
 
 /// What to do when a cycle ends after the next deadline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -187,6 +189,9 @@ fn rc_flags(controller: &WalkingPiezoController, delay: Option<DelayEstimate>) -
         if rc.trip().is_some() {
             flags |= FLAG_RC_TRIPPED;
         }
+        if rc.learning_staged() {
+            flags |= FLAG_LEARNING_STAGED;
+        }
     }
     if matches!(delay, Some(DelayEstimate::Clamped { .. })) {
         flags |= FLAG_DELAY_CLAMPED;
@@ -316,7 +321,7 @@ impl Loop {
         while let Some(change) = shared.changes.pop() {
             if change == StationChange::ClearFault {
                 clear = true;
-            } else if station.apply(change).is_ok() {
+            } else if station.apply(&change).is_ok() {
                 // Validated off this thread; a refusal here would be a bug
                 // there, and leaves the controller unchanged.
                 shared.changes_applied.fetch_add(1, Ordering::Release);

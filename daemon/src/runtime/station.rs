@@ -18,7 +18,8 @@ pub struct SensorLimits {
 }
 
 /// A change the RT thread applies between two cycles.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // fixed size on purpose, see `ControlChange`
 pub enum StationChange {
     Control(ControlChange),
     /// New ramp velocity, continuing from where the reference stands now.
@@ -99,9 +100,9 @@ where
     }
 
     /// Applies a validated change between two cycles. Allocation-free.
-    pub fn apply(&mut self, change: StationChange) -> Result<(), &'static str> {
-        match change {
-            StationChange::Control(c) => self.controller.apply(c),
+    pub fn apply(&mut self, change: &StationChange) -> Result<(), &'static str> {
+        match *change {
+            StationChange::Control(ref c) => self.controller.apply(c),
             StationChange::Velocity { nm_s } if nm_s.is_finite() => {
                 let t = (self.k - self.k0) as f64 * self.ts_s;
                 if let Some(start) = self.start_nm.as_mut() {

@@ -1,0 +1,106 @@
+//! `piezoctl set …`: the user's arguments and files turned into the
+//! [`Command`] a running daemon validates. Arrays come from plain files
+//! (numbers separated by white space or commas, `#` comments), so taps
+//! exported from MATLAB or NumPy load as they are.
+
+use std::path::{Path, PathBuf};
+
+use clap::Subcommand;
+use control_core::design::{QFilterParams, Window};
+use serde::Deserialize;
+
+use super::messages::{self as m, Command};
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SetWhat {
+    /// PI feedback K(s) = k (s + 2π f_zc)/s. With a repetitive part the
+    /// daemon redesigns L for the new T; checked: loop stable, criterion (8).
+    FeedbackGain {
+        k: f64,
+        #[arg(default_value_t = 5.0)]
+        f_zc_hz: f64,
+    },
+    /// Repetitive controller on (rearm, clean memory) or off.
+    Rc { state: OnOff },
+    /// DVRC delay range [m, M] in samples (checked against criterion (8)).
+    DelayRange { m: f64, big_m: f64 },
+    /// Ramp velocity, continuing from where the reference stands.
+    Velocity { um_s: f64 },
+    /// A new Q filter: taps from a file, or a windowed low-pass designed
+    /// here (as many taps as the running Q; checked against criterion (8)).
+    QFilter {
+        #[arg(long, conflicts_with = "cutoff_hz")]
+        taps_file: Option<PathBuf>,
+        #[arg(long)]
+        cutoff_hz: Option<f64>,
+        #[arg(long, default_value_t = QFilterParams::default().taps)]
+        taps: usize,
+        #[arg(long, default_value_t = 4000.0)]
+        sample_rate_hz: f64,
+    },
+    /// A new learning filter L from a TOML file with `num`, `den` (ascending
+    /// powers of z⁻¹) and `preview_samples` (checked against criterion (8)).
+    LearningFilter { file: PathBuf },
+    /// Leave the Fault state and start over from where the stage stands.
+    ClearFault,
+}
+
+/// The file format of `set learning-filter`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LearningFile {
+    num: Vec<f64>,
+    den: Vec<f64>,
+    preview_samples: usize,
+}
+
+impl SetWhat {
+    pub fn command(&self) -> Result<Command, String> {
+        let scalar = |kind, args| Ok(Command::new(kind, args));
+        match self {
+            SetWhat::FeedbackGain { k, f_zc_hz } => scalar(m::CMD_FEEDBACK_GAIN, [*k, *f_zc_hz, 0.0, 0.0]),
+            SetWhat::Rc { state } => {
+                scalar(m::CMD_REPETITIVE, [matches!(state, OnOff::On) as u8 as f64, 0.0, 0.0, 0.0])
+            }
+            SetWhat::DelayRange { m, big_m } => scalar(m::CMD_DELAY_RANGE, [*m, *big_m, 0.0, 0.0]),
+            SetWhat::Velocity { um_s } => scalar(m::CMD_VELOCITY, [*um_s, 0.0, 0.0, 0.0]),
+            SetWhat::QFilter { taps_file: Some(path), .. } => {
+                with_data(m::CMD_Q_FILTER, [0.0; 4], &read_numbers(path)?)
+            }
+            SetWhat::QFilter { cutoff_hz: Some(cutoff_hz), taps, sample_rate_hz, .. } => {
+                let q = QFilterParams { taps: *taps, cutoff_hz: *cutoff_hz, window: Window::Hamming };
+                with_data(m::CMD_Q_FILTER, [0.0; 4], &q.design(*sample_rate_hz).map_err(|e| e.to_string())?)
+            }
+            SetWhat::QFilter { .. } => Err("q-filter needs --taps-file or --cutoff-hz".into()),
+            SetWhat::LearningFilter { file } => {
+                let text = std::fs::read_to_string(file).map_err(|e| format!("{}: {e}", file.display()))?;
+                let l: LearningFile = toml::from_str(&text).map_err(|e| format!("{}: {e}", file.display()))?;
+                let data: Vec<f64> = l.num.iter().chain(&l.den).copied().collect();
+                with_data(m::CMD_LEARNING_FILTER, [l.num.len() as f64, l.preview_samples as f64, 0.0, 0.0], &data)
+            }
+            SetWhat::ClearFault => scalar(m::CMD_CLEAR_FAULT, [0.0; 4]),
+        }
+    }
+}
+
+fn with_data(kind: u32, args: [f64; 4], data: &[f64]) -> Result<Command, String> {
+    Command::with_data(kind, args, data)
+        .ok_or_else(|| format!("{} values do not fit one request ({} at most)", data.len(), m::COMMAND_DATA))
+}
+
+/// Numbers separated by white space or commas; `#` starts a comment.
+pub fn read_numbers(path: &Path) -> Result<Vec<f64>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    text.lines()
+        .map(|l| l.split('#').next().unwrap_or_default())
+        .flat_map(|l| l.split(|c: char| c == ',' || c.is_whitespace()))
+        .filter(|w| !w.is_empty())
+        .map(|w| w.parse::<f64>().map_err(|e| format!("{}: '{w}': {e}", path.display())))
+        .collect()
+}
