@@ -4,10 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
+use control_core::C64;
 use control_core::design::{
     ActuatorParams, DvrcDesignParams, PiParams, QFilterParams, RepetitiveParams, WalkingPiezoPlant, ZpetcOptions,
 };
-use control_core::iic::FeedbackControllerParams;
+use control_core::iic::{FeedbackControllerParams, prbs_mls};
 use serde::Deserialize;
 use sim_hal::{NanopositionerSimParams, WalkingPiezoSimParams};
 
@@ -105,6 +106,13 @@ pub struct IicConfig {
     pub divergence_factor: f64,
     /// Let the tuner adjust ρ and φ per bin.
     pub auto_tune: bool,
+    /// Longest trial piezod can switch to while running (buffers are sized
+    /// for it at start).
+    pub max_trial_samples: usize,
+    /// Largest |reference| (centre ± amplitude) the stage may be asked for.
+    pub travel_nm: f64,
+    /// Centre of the triangle (the setpoint when the amplitude is 0).
+    pub offset_nm: f64,
 }
 
 impl Default for IicConfig {
@@ -123,7 +131,63 @@ impl Default for IicConfig {
             min_coherence: 0.9,
             divergence_factor: 3.0,
             auto_tune: true,
+            max_trial_samples: 8000,
+            travel_nm: 10_000.0,
+            offset_nm: 0.0,
         }
+    }
+}
+
+/// Samples per trial: `periods` periods of `f_hz`, each a whole number of samples.
+pub fn trial_samples(sample_rate_hz: f64, f_hz: f64, periods: usize) -> Result<usize, String> {
+    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0 && f_hz.is_finite() && f_hz > 0.0 && periods > 0) {
+        return Err(format!(
+            "sample rate {sample_rate_hz} Hz, reference frequency {f_hz} Hz and periods per trial {periods} must be > 0"
+        ));
+    }
+    let period = sample_rate_hz / f_hz;
+    if (period - period.round()).abs() > 1e-9 {
+        return Err(format!("reference frequency {f_hz} Hz: a period of {period} samples is not whole"));
+    }
+    Ok(period.round() as usize * periods)
+}
+
+impl IicConfig {
+    /// The ranges the learner relies on, checked at start.
+    pub fn validate(&self) -> Result<(), String> {
+        let checks = [
+            ("iic.rho", self.rho.abs() <= 2.0),
+            ("iic.phi", (0.0..=1.0).contains(&self.phi)),
+            ("iic.learning_cutoff_hz", self.learning_cutoff_hz > 0.0),
+            ("iic.prbs_amplitude_v", self.prbs_amplitude_v > 0.0),
+            ("iic.identification_trials", self.identification_trials >= 2),
+            ("iic.min_coherence", (0.0..1.0).contains(&self.min_coherence)),
+            ("iic.divergence_factor", self.divergence_factor > 1.0),
+            ("iic.travel_nm", self.travel_nm > 0.0),
+            ("iic.amplitude_nm", self.amplitude_nm >= 0.0),
+            ("iic.offset_nm", self.offset_nm.is_finite()),
+        ];
+        match checks.iter().find(|(_, ok)| !ok) {
+            Some((name, _)) => Err(format!(
+                "{name} is out of range (ρ within ±2, φ in [0, 1], coherence in [0, 1), divergence > 1, \
+                 at least 2 identification trials, the rest > 0)"
+            )),
+            None => Ok(()),
+        }
+    }
+
+    /// The identification's feed-forward: the MLS repeated over a trial.
+    pub fn excitation_v(&self, n: usize) -> Result<Vec<f64>, String> {
+        let mls = prbs_mls(self.prbs_bits).map_err(|e| format!("iic.prbs_bits: {e}"))?;
+        Ok((0..n).map(|k| self.prbs_amplitude_v * mls[k % mls.len()]).collect())
+    }
+
+    /// ρ on every bin with a model up to the cut-off, 0 elsewhere; φ everywhere.
+    pub fn initial_gains(&self, g_m: &[C64], bin_hz: f64) -> (Vec<f64>, Vec<f64>) {
+        let rho = (0..g_m.len())
+            .map(|k| if g_m[k].norm() > 0.0 && k as f64 * bin_hz <= self.learning_cutoff_hz { self.rho } else { 0.0 })
+            .collect();
+        (rho, vec![self.phi; g_m.len()])
     }
 }
 

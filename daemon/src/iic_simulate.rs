@@ -6,12 +6,12 @@ use std::time::Instant;
 
 use control_core::C64;
 use control_core::design::{DiscreteTf, Margins, feedback, log_grid, margins};
-use control_core::iic::{Identified, IicTrial, IicUpdater, Tuner, TuningEvent, UpdateOutcome, identify, prbs_mls};
+use control_core::iic::{Identified, IicTrial, IicUpdater, Tuner, TuningEvent, UpdateOutcome, identify, triangle_nm};
 use hal::{CapacitiveSensor, CycleIo, PiezoDac};
 use serde::Serialize;
 use sim_hal::NanopositionerSim;
 
-use crate::config::Config;
+use crate::config::{Config, trial_samples};
 
 /// The two readings of the paper's Fig. 6 experiment (NOTES.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -109,23 +109,6 @@ impl Axis {
     }
 }
 
-fn triangle(n: usize, fs: f64, f_hz: f64, amplitude_nm: f64) -> Vec<f64> {
-    (0..n)
-        .map(|k| {
-            // Starts at 0 rising, as a scan from the centre does.
-            let p = (k as f64 * f_hz / fs).fract();
-            let tri = if p < 0.25 {
-                4.0 * p
-            } else if p < 0.75 {
-                2.0 - 4.0 * p
-            } else {
-                4.0 * p - 4.0
-            };
-            amplitude_nm * tri
-        })
-        .collect()
-}
-
 fn rms(x: &[f64]) -> f64 {
     (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt()
 }
@@ -133,14 +116,7 @@ fn rms(x: &[f64]) -> f64 {
 pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTraces), String> {
     let c = &cfg.iic;
     let fs = cfg.rt_loop.sample_rate_hz;
-    if !(fs.is_finite() && fs > 0.0 && c.reference_frequency_hz > 0.0 && c.periods_per_trial > 0) {
-        return Err("loop.sample_rate_hz, iic.reference_frequency_hz and iic.periods_per_trial must be > 0".into());
-    }
-    let period = fs / c.reference_frequency_hz;
-    if (period - period.round()).abs() > 1e-9 {
-        return Err(format!("iic.reference_frequency_hz: a period of {period} samples is not whole"));
-    }
-    let n = period.round() as usize * c.periods_per_trial;
+    let n = trial_samples(fs, c.reference_frequency_hz, c.periods_per_trial)?;
     let cfb = c.feedback.discrete(fs).map_err(|e| format!("iic.feedback: {e}"))?;
     let true_h = cfg.nanopositioner.plant.discrete(fs).map_err(|e| format!("nanopositioner.plant: {e}"))?;
     feedback(&true_h, &cfb).map_err(|e| format!("iic.feedback with the stage: {e}"))?;
@@ -155,8 +131,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
 
     // Identification: the PRBS is played as a feed-forward with r = 0.
     let mut axis = Axis { stage, trial, reference: vec![0.0; n] };
-    let mls = prbs_mls(c.prbs_bits).map_err(|e| format!("iic.prbs_bits: {e}"))?;
-    let excitation: Vec<f64> = (0..n).map(|k| c.prbs_amplitude_v * mls[k % mls.len()]).collect();
+    let excitation = c.excitation_v(n)?;
     axis.trial.load_feedforward(&excitation).map_err(|e| e.to_string())?;
     axis.run_trial(None)?; // the old (zero) buffer plays out; the PRBS starts next trial
     axis.run_trial(None)?; // settle on the PRBS
@@ -168,13 +143,9 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
     let identification_median_error = median_error(&ident, &true_h, c.learning_cutoff_hz);
 
     // Learning gains.
-    let bins = n / 2 + 1;
     let bin_hz = fs / n as f64;
     let mut g_m = ident.g_m.clone();
-    let mut rho: Vec<f64> = (0..bins)
-        .map(|k| if g_m[k].norm() > 0.0 && k as f64 * bin_hz <= c.learning_cutoff_hz { c.rho } else { 0.0 })
-        .collect();
-    let mut phi = vec![c.phi; bins];
+    let (mut rho, mut phi) = c.initial_gains(&g_m, bin_hz);
     let mismatch_bin = spec.mismatch.map(|(f, kind, phi_star)| {
         let k = (f / bin_hz).round() as usize;
         match kind {
@@ -188,7 +159,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
     let mut tuner = Tuner::new(&rho, &phi, bin_hz);
 
     // Iterations on the triangle.
-    axis.reference = triangle(n, fs, c.reference_frequency_hz, c.amplitude_nm);
+    axis.reference = triangle_nm(n, fs, c.reference_frequency_hz, c.amplitude_nm);
     axis.trial.load_feedforward(&vec![0.0; n]).map_err(|e| e.to_string())?;
     axis.trial.release_capture(); // the identification's, not ours
     let mut errors = vec![axis.measure()?];
@@ -220,7 +191,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
     let report = IicReport {
         trial_samples: n,
         feedback_margins,
-        identified_bins: bins - ident.unusable.len(),
+        identified_bins: n / 2 + 1 - ident.unusable.len(),
         unusable_bins: ident.unusable.clone(),
         identification_median_error,
         rms_per_iteration_nm: errors.iter().map(|e| rms(e)).collect(),

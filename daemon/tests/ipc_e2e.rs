@@ -171,7 +171,7 @@ fn bad_requests_are_rejected_with_a_reason_and_change_nothing() {
 /// The `flags` column of a recorded CSV.
 fn flags(path: &std::path::Path) -> Vec<u32> {
     let text = std::fs::read_to_string(path).unwrap();
-    text.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect()
+    text.lines().skip(1).map(|l| l.split(',').nth(14).unwrap().parse().unwrap()).collect()
 }
 
 /// The designed L of the profile, its numerator scaled by `gain`, as a

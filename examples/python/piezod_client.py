@@ -42,6 +42,8 @@ class TelemetrySample(ctypes.Structure):
         ("volts", ctypes.c_double * 4),
         ("delay_samples", ctypes.c_uint32),
         ("flags", ctypes.c_uint32),
+        ("feedforward_v", ctypes.c_double),
+        ("trial", ctypes.c_uint64),
     ]
 
     @staticmethod

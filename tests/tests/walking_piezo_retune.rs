@@ -8,17 +8,19 @@
 use daemon::config::Config;
 use daemon::ipc::commands::Validator;
 use daemon::ipc::messages::{CMD_FEEDBACK_GAIN, CMD_Q_FILTER, Command};
-use daemon::runtime::{Prepared, prepare};
+use daemon::runtime::{PreparedStage, prepare};
 
 const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
 
 /// rms of e over `[from_s, to_s)` of a run that applies `command` at `at_s`.
 fn run(command: Option<Command>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64> {
     let cfg = Config::load(std::path::Path::new(PROFILE)).unwrap();
-    let Prepared { mut station, plan, design, .. } = prepare(&cfg, false).unwrap();
+    let PreparedStage::Walking { mut station, plan, design } = prepare(&cfg, false).unwrap().stage else {
+        panic!("the profile is a walking piezo")
+    };
     let mut validator = Validator::new(
         cfg.dvrc_design_params(),
-        design,
+        *design,
         plan.kind,
         plan.delay_range,
         cfg.actuator.max_leg_frequency_hz,

@@ -22,6 +22,24 @@ pub use update::{IicError, IicUpdater, UpdateOutcome};
 
 use crate::C64;
 
+/// A triangle of `amplitude_nm` at `f_hz` over `n` samples, starting at 0
+/// rising, as a scan from the centre does.
+pub fn triangle_nm(n: usize, sample_rate_hz: f64, f_hz: f64, amplitude_nm: f64) -> Vec<f64> {
+    (0..n)
+        .map(|k| {
+            let p = (k as f64 * f_hz / sample_rate_hz).fract();
+            let tri = if p < 0.25 {
+                4.0 * p
+            } else if p < 0.75 {
+                2.0 - 4.0 * p
+            } else {
+                4.0 * p - 4.0
+            };
+            amplitude_nm * tri
+        })
+        .collect()
+}
+
 /// Predicted convergence rate `γ = |φ (1 − ρ Δ)|` (eq. (24)).
 pub fn convergence_rate(phi: f64, rho: f64, delta: C64) -> f64 {
     (phi * (C64::new(1.0, 0.0) - rho * delta)).norm()

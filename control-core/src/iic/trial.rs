@@ -15,20 +15,33 @@ pub enum TrialPhase {
 
 /// Feedback `C_fb` plus feed-forward playback: `u = C_fb(e) + u_ff[k mod N]`.
 ///
-/// The feed-forward is double-buffered: [`load_feedforward`] stages a new
-/// buffer, which takes effect at the next trial boundary (a safe point: the
-/// playback never mixes two buffers inside one trial). After a change, one
-/// trial settles and the next is measured; then [`capture`] holds its error
-/// and [`capture_ready`] is true until [`release_capture`] — or until a new
+/// The feed-forward is double-buffered: [`load_feedforward`] (a copy) or
+/// [`stage_buffer`] (a swap, for handing buffers across threads) stages a
+/// new buffer, which takes effect at the next trial boundary (a safe point:
+/// the playback never mixes two buffers inside one trial). A staged buffer
+/// may bring a new trial length N, up to the capacity fixed at
+/// construction. After a change, one trial settles and the next is
+/// measured; then [`capture`] holds its error and [`capture_ready`] is true
+/// until [`release_capture`] or [`take_capture`] — or until a new
 /// feed-forward takes effect, since the capture then describes the old one.
+///
+/// [`load_feedforward`]: Self::load_feedforward
+/// [`stage_buffer`]: Self::stage_buffer
+/// [`capture`]: Self::capture
+/// [`capture_ready`]: Self::capture_ready
+/// [`release_capture`]: Self::release_capture
+/// [`take_capture`]: Self::take_capture
 #[derive(Debug, Clone)]
 pub struct IicTrial {
     feedback: Sos,
+    /// Buffers of `capacity` samples, the first `n` (`staged_n`) in use.
     active: Vec<f64>,
     staged: Vec<f64>,
     staged_pending: bool,
     capture: Vec<f64>,
     capture_ready: bool,
+    n: usize,
+    staged_n: usize,
     k: usize,
     phase: TrialPhase,
     trials: u64,
@@ -36,19 +49,26 @@ pub struct IicTrial {
 
 impl IicTrial {
     pub fn new(feedback: Sos, trial_samples: usize) -> Result<Self, FilterError> {
-        if trial_samples < 2 {
+        Self::with_capacity(feedback, trial_samples, trial_samples)
+    }
+
+    /// Room for trials of up to `capacity` samples, starting with `trial_samples`.
+    pub fn with_capacity(feedback: Sos, trial_samples: usize, capacity: usize) -> Result<Self, FilterError> {
+        if trial_samples < 2 || trial_samples > capacity {
             return Err(FilterError::Invalid {
                 what: "IIC trial",
-                reason: format!("{trial_samples} samples per trial"),
+                reason: format!("{trial_samples} samples per trial (2 to {capacity})"),
             });
         }
         Ok(Self {
             feedback,
-            active: vec![0.0; trial_samples],
-            staged: vec![0.0; trial_samples],
+            active: vec![0.0; capacity],
+            staged: vec![0.0; capacity],
             staged_pending: false,
-            capture: vec![0.0; trial_samples],
+            capture: vec![0.0; capacity],
             capture_ready: false,
+            n: trial_samples,
+            staged_n: trial_samples,
             k: 0,
             phase: TrialPhase::Settling,
             trials: 0,
@@ -56,6 +76,12 @@ impl IicTrial {
     }
 
     pub fn trial_samples(&self) -> usize {
+        self.n
+    }
+
+    /// Length of the buffers [`stage_buffer`](Self::stage_buffer) and
+    /// [`take_capture`](Self::take_capture) exchange.
+    pub fn capacity(&self) -> usize {
         self.active.len()
     }
 
@@ -73,20 +99,49 @@ impl IicTrial {
     }
 
     pub fn feedforward(&self) -> &[f64] {
-        &self.active
+        &self.active[..self.n]
     }
 
-    /// Stages a feed-forward buffer for the next trial boundary. Rejects a
-    /// wrong length or non-finite values and leaves everything as it was.
+    /// The feed-forward the next step plays.
+    pub fn feedforward_now(&self) -> f64 {
+        self.active[self.k]
+    }
+
+    /// Whether a staged buffer waits for the trial boundary.
+    pub fn has_staged(&self) -> bool {
+        self.staged_pending
+    }
+
+    /// Stages a copy of `u_v` (the current trial length) for the next trial
+    /// boundary. Rejects a wrong length or non-finite values and leaves
+    /// everything as it was.
     pub fn load_feedforward(&mut self, u_v: &[f64]) -> Result<(), FilterError> {
         let invalid = |reason: String| FilterError::Invalid { what: "IIC feed-forward", reason };
-        if u_v.len() != self.active.len() {
-            return Err(invalid(format!("{} samples, the trial has {}", u_v.len(), self.active.len())));
+        if u_v.len() != self.n {
+            return Err(invalid(format!("{} samples, the trial has {}", u_v.len(), self.n)));
         }
         if let Some(i) = u_v.iter().position(|v| !v.is_finite()) {
             return Err(invalid(format!("sample {i} is not finite")));
         }
-        self.staged.copy_from_slice(u_v);
+        self.staged[..self.n].copy_from_slice(u_v);
+        self.staged_n = self.n;
+        self.staged_pending = true;
+        Ok(())
+    }
+
+    /// Stages `buf` (a `capacity()`-long buffer whose first `trial_samples`
+    /// entries are the feed-forward) for the next trial boundary, which then
+    /// also switches the trial length; `buf` gets the previously staged
+    /// buffer back. Allocation-free; on `Err` nothing changed.
+    pub fn stage_buffer(&mut self, buf: &mut Vec<f64>, trial_samples: usize) -> Result<(), &'static str> {
+        if buf.len() != self.capacity() || !(2..=self.capacity()).contains(&trial_samples) {
+            return Err("feed-forward buffer or trial length does not fit the trial's capacity");
+        }
+        if buf[..trial_samples].iter().any(|v| !v.is_finite()) {
+            return Err("feed-forward not finite");
+        }
+        core::mem::swap(&mut self.staged, buf);
+        self.staged_n = trial_samples;
         self.staged_pending = true;
         Ok(())
     }
@@ -97,11 +152,34 @@ impl IicTrial {
 
     /// The measured trial's error (nm), valid while `capture_ready()`.
     pub fn capture(&self) -> &[f64] {
-        &self.capture
+        &self.capture[..self.n]
     }
 
     /// Hands the capture buffer back; the next measured trial refills it.
     pub fn release_capture(&mut self) {
+        self.capture_ready = false;
+    }
+
+    /// Swaps a ready capture into `buf` (`capacity()` long; the first
+    /// `trial_samples()` entries are the error) and gives the trial `buf`'s
+    /// storage to fill next. False, and nothing changed, when no capture is
+    /// ready or `buf` does not fit. Allocation-free.
+    pub fn take_capture(&mut self, buf: &mut Vec<f64>) -> bool {
+        if !self.capture_ready || buf.len() != self.capacity() {
+            return false;
+        }
+        core::mem::swap(&mut self.capture, buf);
+        self.capture_ready = false;
+        true
+    }
+
+    /// Starts the trial over after the outputs were held (a fault): the
+    /// feedback from rest, a new trial from its first sample, settling
+    /// first. The feed-forward buffers are kept.
+    pub fn restart(&mut self) {
+        self.feedback.reset();
+        self.k = 0;
+        self.phase = TrialPhase::Settling;
         self.capture_ready = false;
     }
 
@@ -113,7 +191,7 @@ impl IicTrial {
             self.capture[self.k] = e_nm;
         }
         self.k += 1;
-        if self.k == self.active.len() {
+        if self.k >= self.n {
             self.end_of_trial();
         }
         u
@@ -130,7 +208,8 @@ impl IicTrial {
             TrialPhase::Settling => TrialPhase::Measuring,
         };
         if self.staged_pending {
-            std::mem::swap(&mut self.active, &mut self.staged);
+            core::mem::swap(&mut self.active, &mut self.staged);
+            self.n = self.staged_n;
             self.staged_pending = false;
             // Whatever was measured belongs to the old feed-forward: a
             // half-finished measurement restarts, a finished one is dropped.
@@ -204,5 +283,27 @@ mod tests {
         for _ in 0..6 {
             assert_eq!(t.step(0.0), 0.0);
         }
+    }
+
+    #[test]
+    fn swapped_buffers_change_the_trial_length_at_the_boundary() {
+        let mut t = IicTrial::with_capacity(zero_feedback(), 2, 4).unwrap();
+        let mut buf = vec![1.0, 2.0, 3.0, 9.0];
+        t.stage_buffer(&mut buf, 3).unwrap();
+        assert_eq!(buf, vec![0.0; 4], "the old staged buffer comes back");
+        assert!(t.has_staged());
+        assert_eq!([t.step(0.0), t.step(0.0)], [0.0, 0.0]);
+        assert_eq!(t.trial_samples(), 3);
+        assert_eq!([t.step(0.0), t.step(0.0), t.step(0.0)], [1.0, 2.0, 3.0]);
+        assert!(t.stage_buffer(&mut vec![0.0; 3], 2).is_err(), "buffer shorter than the capacity");
+        assert!(t.stage_buffer(&mut vec![0.0; 4], 5).is_err(), "trial longer than the capacity");
+        // Measure the next trial, then take the capture by swapping.
+        for k in 0..3 {
+            t.step(k as f64 + 5.0);
+        }
+        let mut spare = vec![0.0; 4];
+        assert!(t.take_capture(&mut spare));
+        assert_eq!(&spare[..3], &[5.0, 6.0, 7.0]);
+        assert!(!t.capture_ready());
     }
 }

@@ -132,6 +132,18 @@ impl IicUpdater {
         self.halted
     }
 
+    /// Scales the learned feed-forward (and the best one kept for a roll-
+    /// back) by `factor`: the plant is linear, so a reference scaled by
+    /// `factor` needs exactly this feed-forward. Non-finite factors are ignored.
+    pub fn scale_feedforward(&mut self, factor: f64) {
+        if !factor.is_finite() {
+            return;
+        }
+        self.u_spec.iter_mut().chain(self.best_u_spec.iter_mut()).for_each(|u| *u *= factor);
+        self.u_time.iter_mut().for_each(|u| *u *= factor);
+        self.best_rms_nm *= factor.abs();
+    }
+
     /// Replaces ρ and φ (validated: lengths, finite, |ρ| ≤ 2, 0 ≤ φ ≤ 1,
     /// ρ = 0 where G_m is zero). On error nothing changes. Clears a halt.
     pub fn set_gains(&mut self, rho: &[f64], phi: &[f64]) -> Result<(), IicError> {

@@ -142,6 +142,8 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
                     serde_json::json!({"instance": instance, "state": s.state, "cycles": s.cycles,
                     "rms_error_nm": s.rms_error_nm, "overruns": s.overruns, "telemetry_dropped": s.telemetry_dropped,
                     "subscribers": s.subscribers, "subscriber_lost_batches": s.subscriber_lost_batches,
+                    "iic_state": s.iic_state, "iic_iteration": s.iic_iteration, "iic_trial_rms_nm": s.iic_trial_rms_nm,
+                    "iic_trial_samples": s.iic_trial_samples,
                     "fault": ipc::messages::text(&s.fault), "line": line})
                 );
             } else {

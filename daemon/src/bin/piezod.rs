@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use daemon::alloc_counter::CountingAllocator;
 use daemon::config::Config;
 use daemon::design_report::DesignSummary;
-use daemon::runtime::{self, RunOptions};
+use daemon::runtime::{self, PreparedStage, RunOptions};
 
 /// Counts allocations per thread, so the final summary can show that the RT
 /// thread made none (a check that costs one thread-local flag test).
@@ -65,13 +65,27 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
         Command::CheckConfig { file } => {
             let cfg = Config::load(&file).map_err(|e| e.to_string())?;
             let p = runtime::prepare(&cfg, false)?;
-            print!("{}", DesignSummary::new(&cfg.dvrc_design_params(), &p.design));
-            let range = p.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
+            let what = match &p.stage {
+                PreparedStage::Walking { plan, design, .. } => {
+                    print!("{}", DesignSummary::new(&cfg.dvrc_design_params(), design));
+                    let range =
+                        plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
+                    format!(
+                        "{} at {} µm/s, nominal N = {}, delay range {range}",
+                        p.controller, cfg.reference.velocity_um_s, plan.nominal_delay_samples
+                    )
+                }
+                PreparedStage::Nanopositioner { .. } => format!(
+                    "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
+                    p.controller,
+                    cfg.iic.identification_trials,
+                    cfg.iic.amplitude_nm,
+                    cfg.iic.reference_frequency_hz,
+                    cfg.iic.periods_per_trial
+                ),
+            };
             println!(
-                "would run: {} at {} µm/s, nominal N = {}, delay range {range}, {} Hz, SCHED_FIFO {} on CPU {}, overruns: {:?}",
-                p.plan.kind.name(),
-                cfg.reference.velocity_um_s,
-                p.plan.nominal_delay_samples,
+                "would run: {what}, {} Hz, SCHED_FIFO {} on CPU {}, overruns: {:?}",
                 cfg.rt_loop.sample_rate_hz,
                 cfg.daemon.rt_priority,
                 cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),

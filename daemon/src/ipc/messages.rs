@@ -35,14 +35,22 @@ pub struct TelemetrySample {
     /// Memory-loop delay N(α) used, 0 when none.
     pub delay_samples: u32,
     /// Bit 0: RC active; bit 1: RC tripped; bit 2: delay clamped; bit 3: a
-    /// new L (and the gain that goes with it) settles, not yet in use.
+    /// new L (and the gain that goes with it) settles, not yet in use;
+    /// IIC: bit 4 identifying, bit 5 a measured trial, bit 6 learning off.
     pub flags: u32,
+    /// IIC: the feed-forward part of `volts[0]`.
+    pub feedforward_v: f64,
+    /// IIC: trials completed (the trial this sample belongs to).
+    pub trial: u64,
 }
 
 pub const FLAG_RC_ACTIVE: u32 = 1;
 pub const FLAG_RC_TRIPPED: u32 = 2;
 pub const FLAG_DELAY_CLAMPED: u32 = 4;
 pub const FLAG_LEARNING_STAGED: u32 = 8;
+pub const FLAG_IIC_IDENTIFYING: u32 = 16;
+pub const FLAG_IIC_MEASURING: u32 = 32;
+pub const FLAG_IIC_LEARNING_OFF: u32 = 64;
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -100,6 +108,14 @@ pub struct Status {
     pub wake_p99_us: f64,
     pub wake_max_us: f64,
     pub exec_max_us: f64,
+    /// Nanopositioner: the learner's state (0 identifying, 1 learning, 2
+    /// off, 3 halted), iterations done, the last measured trial's rms
+    /// error, and the trial length. Zero for the walking piezo.
+    pub iic_state: u32,
+    pub reserved: u32,
+    pub iic_iteration: u64,
+    pub iic_trial_rms_nm: f64,
+    pub iic_trial_samples: u64,
     pub fault: [u8; TEXT_BYTES],
 }
 
@@ -121,6 +137,11 @@ impl Default for Status {
             wake_p99_us: 0.0,
             wake_max_us: 0.0,
             exec_max_us: 0.0,
+            iic_state: 0,
+            reserved: 0,
+            iic_iteration: 0,
+            iic_trial_rms_nm: 0.0,
+            iic_trial_samples: 0,
             fault: [0; TEXT_BYTES],
         }
     }
@@ -179,6 +200,22 @@ pub const CMD_Q_FILTER: u32 = 6;
 /// powers of z⁻¹), `args[0]` = numerator length, `args[1]` = preview l_d
 /// (samples; must equal the running one). Same section count as running.
 pub const CMD_LEARNING_FILTER: u32 = 7;
+/// Nanopositioner: `args[0]` = 1 learning on, 0 off (the feed-forward stays).
+pub const CMD_IIC_LEARNING: u32 = 8;
+/// Nanopositioner: feed-forward back to zero, learning anew on the model.
+pub const CMD_IIC_RESET: u32 = 9;
+/// Nanopositioner: `data` = ρ on each of the trial's N/2 + 1 DFT bins.
+pub const CMD_IIC_RHO: u32 = 10;
+/// Nanopositioner: `data` = φ on each bin.
+pub const CMD_IIC_PHI: u32 = 11;
+/// Nanopositioner: triangle `args[0]` = amplitude (nm), `args[1]` =
+/// frequency (Hz; 0 keeps it). A new trial length identifies G_m anew.
+pub const CMD_TRIANGLE: u32 = 12;
+/// Nanopositioner: `args[0]` = periods of the triangle per trial.
+pub const CMD_TRIAL: u32 = 13;
+/// Nanopositioner: `args[0]` = centre of the reference (nm), the setpoint
+/// when the amplitude is 0.
+pub const CMD_SETPOINT: u32 = 14;
 /// Leave the Fault state (outputs were safe): the loop starts over from
 /// where the stage stands. If the cause persists, it faults again.
 pub const CMD_CLEAR_FAULT: u32 = 5;
@@ -252,7 +289,7 @@ mod tests {
 
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<TelemetrySample>(), 8 * 13 + 8);
+        assert_eq!(size_of::<TelemetrySample>(), 8 * 13 + 8 + 16);
         assert_eq!(size_of::<TelemetryBatch>(), 32 + BATCH_SAMPLES * size_of::<TelemetrySample>());
         assert_eq!(align_of::<TelemetryBatch>(), 8);
     }

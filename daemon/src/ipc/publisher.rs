@@ -9,8 +9,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use iceoryx2::prelude::*;
 
-use super::commands::Validator;
-use super::messages::{BATCH_SAMPLES, Command, CommandReply, REJECT_BUSY, Status, TelemetryBatch, VERSION};
+use super::commands::Steering;
+use super::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
 use crate::runtime::RtShared;
 
 /// What the IPC thread needs from the others.
@@ -56,7 +56,7 @@ pub fn run(
     instance: &str,
     rt: &RtShared,
     ipc: &IpcShared,
-    mut validator: Validator,
+    mut steering: Steering,
     ready: std::sync::mpsc::SyncSender<Result<(), String>>,
 ) -> Result<(), String> {
     let setup = || -> Result<_, String> {
@@ -163,15 +163,9 @@ pub fn run(
                 let _ = sample.write_payload(s).send();
             }
         }
-        // Commands: validated here, queued for the RT thread's next safe point.
+        // Commands: validated off the RT thread, applied at its next safe point.
         while let Ok(Some(request)) = server.receive() {
-            let reply = match validator.validate(request.payload()) {
-                Ok(change) => match rt.changes.push(change) {
-                    Ok(()) => CommandReply::new(true, 0, "accepted: applied before the next cycle"),
-                    Err(_) => CommandReply::new(false, REJECT_BUSY, "too many changes pending; retry"),
-                },
-                Err((code, why)) => CommandReply::new(false, code, &why),
-            };
+            let reply = steering.handle(request.payload(), &rt.changes);
             let _ = request.send_copy(reply);
         }
         if last_cleanup.elapsed() >= CLEANUP_EVERY {

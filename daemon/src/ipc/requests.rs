@@ -49,6 +49,29 @@ pub enum SetWhat {
     LearningFilter { file: PathBuf },
     /// Leave the Fault state and start over from where the stage stands.
     ClearFault,
+    /// Nanopositioner: IIC learning on or off (the feed-forward stays).
+    IicLearning { state: OnOff },
+    /// Nanopositioner: feed-forward to zero, learning anew (identifying
+    /// first when there is no model).
+    IicReset,
+    /// Nanopositioner: ρ per DFT bin of the trial (N/2 + 1 values) from a file.
+    IicRho { file: PathBuf },
+    /// Nanopositioner: φ per DFT bin from a file.
+    IicPhi { file: PathBuf },
+    /// Nanopositioner: triangle amplitude (nm) and frequency (Hz; 0 keeps
+    /// it). The learned feed-forward scales with the amplitude; a new trial
+    /// length identifies G_m anew.
+    Triangle {
+        amplitude_nm: f64,
+        #[arg(default_value_t = 0.0)]
+        frequency_hz: f64,
+    },
+    /// Nanopositioner: triangle periods per trial (a new trial length
+    /// identifies G_m anew).
+    Trial { periods: f64 },
+    /// Nanopositioner: centre of the reference (the setpoint at amplitude 0).
+    #[command(allow_negative_numbers = true)]
+    Setpoint { nm: f64 },
 }
 
 /// The file format of `set learning-filter`.
@@ -85,6 +108,17 @@ impl SetWhat {
                 with_data(m::CMD_LEARNING_FILTER, [l.num.len() as f64, l.preview_samples as f64, 0.0, 0.0], &data)
             }
             SetWhat::ClearFault => scalar(m::CMD_CLEAR_FAULT, [0.0; 4]),
+            SetWhat::IicLearning { state } => {
+                scalar(m::CMD_IIC_LEARNING, [matches!(state, OnOff::On) as u8 as f64, 0.0, 0.0, 0.0])
+            }
+            SetWhat::IicReset => scalar(m::CMD_IIC_RESET, [0.0; 4]),
+            SetWhat::IicRho { file } => with_data(m::CMD_IIC_RHO, [0.0; 4], &read_numbers(file)?),
+            SetWhat::IicPhi { file } => with_data(m::CMD_IIC_PHI, [0.0; 4], &read_numbers(file)?),
+            SetWhat::Triangle { amplitude_nm, frequency_hz } => {
+                scalar(m::CMD_TRIANGLE, [*amplitude_nm, *frequency_hz, 0.0, 0.0])
+            }
+            SetWhat::Trial { periods } => scalar(m::CMD_TRIAL, [*periods, 0.0, 0.0, 0.0]),
+            SetWhat::Setpoint { nm } => scalar(m::CMD_SETPOINT, [*nm, 0.0, 0.0, 0.0]),
         }
     }
 }

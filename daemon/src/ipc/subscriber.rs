@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::messages::{Command, CommandReply, Status, TelemetryBatch, text};
 use super::{node, service_name};
+use crate::iic_learner::LearnerState;
 use crate::runtime::{LatencyHistogram, State, monotonic_ns};
 
 /// Opens a running daemon's publish-subscribe service and subscribes to it.
@@ -53,8 +54,19 @@ fn poll<T>(
 
 pub fn status_line(s: &Status) -> String {
     let fault = text(&s.fault);
+    let iic = if s.iic_trial_samples > 0 {
+        format!(
+            " IIC {} iteration {} trial rms {:.2} nm (N = {})",
+            LearnerState::name(s.iic_state),
+            s.iic_iteration,
+            s.iic_trial_rms_nm,
+            s.iic_trial_samples
+        )
+    } else {
+        String::new()
+    };
     format!(
-        "{} cycles {} rms {:.2} nm N {}–{} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){}",
+        "{} cycles {} rms {:.2} nm N {}–{} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){iic}{}",
         State::from_u8(s.state as u8).name(),
         s.cycles,
         s.rms_error_nm,
@@ -90,7 +102,7 @@ pub struct RecordReport {
     pub columns: Vec<&'static str>,
 }
 
-const COLUMNS: [&str; 15] = [
+const COLUMNS: [&str; 17] = [
     "k",
     "t_ns",
     "r_nm",
@@ -106,6 +118,8 @@ const COLUMNS: [&str; 15] = [
     "v4_v",
     "delay_samples",
     "flags",
+    "feedforward_v",
+    "trial",
 ];
 
 /// Records `duration` of telemetry to CSV (`None`: only count). Floats are
@@ -145,7 +159,7 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
                 if let Some(w) = csv.as_mut() {
                     writeln!(
                         w,
-                        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                         s.k,
                         s.t_ns,
                         s.r_nm,
@@ -160,7 +174,9 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
                         s.volts[2],
                         s.volts[3],
                         s.delay_samples,
-                        s.flags
+                        s.flags,
+                        s.feedforward_v,
+                        s.trial
                     )
                     .map_err(|e| e.to_string())?;
                 }

@@ -4,9 +4,11 @@
 //! bounded lock-free queues.
 
 mod histogram;
+mod iic_station;
 mod lifecycle;
 mod notify;
 mod os;
+mod prepare;
 mod rt_loop;
 mod station;
 
@@ -15,18 +17,19 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use control_core::design::{ControllerPlan, DvrcDesign, build_walking_controller};
 use serde::Serialize;
-use sim_hal::WalkingPiezoSim;
 
 pub use histogram::LatencyHistogram;
+pub use iic_station::{FromRt, IicLink, IicStation, ToRt};
 pub use lifecycle::{FaultReason, State};
 pub use os::monotonic_ns;
+pub use prepare::{Prepared, PreparedStage, prepare};
 pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared};
-pub use station::{CycleSample, SensorLimits, Station, StationChange};
+pub use station::{CycleSample, RtStation, SensorLimits, Station, StationChange};
 
-use crate::config::{Config, StageKind};
-use crate::ipc::commands::Validator;
+use crate::config::Config;
+use crate::iic_learner::{IicStats, LearnerState};
+use crate::ipc::commands::{Steering, Validator};
 use crate::ipc::messages;
 use crate::ipc::publisher::{self, IpcShared};
 use notify::Notifier;
@@ -38,73 +41,6 @@ pub struct RunOptions {
     pub duration_s: Option<f64>,
     /// Refuse to run without SCHED_FIFO (and the other RT settings).
     pub require_rt: bool,
-}
-
-/// Everything checked and built before the loop may start.
-#[derive(Debug)]
-pub struct Prepared {
-    pub plan: ControllerPlan,
-    pub design: DvrcDesign,
-    pub station: Station<WalkingPiezoSim>,
-    pub rt: RtParams,
-}
-
-/// Validates the config completely and builds the loop (the work of
-/// `check-config`, and the first half of `run`). Errors name the field.
-pub fn prepare(cfg: &Config, require_rt: bool) -> Result<Prepared, String> {
-    if cfg.stage == StageKind::Nanopositioner {
-        return Err("stage = \"nanopositioner\": piezod does not run robust IIC yet; \
-                    `piezoctl simulate --config FILE` runs it against the simulated axis"
-            .into());
-    }
-    let d = &cfg.daemon;
-    if !(1..=99).contains(&d.rt_priority) {
-        return Err(format!("daemon.rt_priority = {} must lie in 1..=99", d.rt_priority));
-    }
-    if d.rt_stack_kib < 256 {
-        return Err(format!("daemon.rt_stack_kib = {} must be at least 256", d.rt_stack_kib));
-    }
-    let (lo, hi) = (cfg.actuator.min_v, cfg.actuator.max_v);
-    if !(lo..=hi).contains(&d.safe_v) {
-        return Err(format!("daemon.safe_v = {} V lies outside the actuator limits [{lo}, {hi}] V", d.safe_v));
-    }
-    for (name, v) in [("daemon.stop_ramp_s", d.stop_ramp_s), ("daemon.summary_interval_s", d.summary_interval_s)] {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(format!("{name} = {v} must be finite and ≥ 0"));
-        }
-    }
-    if !(d.encoder_jump_limit_nm.is_finite() && d.encoder_jump_limit_nm > 0.0) {
-        return Err(format!("daemon.encoder_jump_limit_nm = {} must be > 0", d.encoder_jump_limit_nm));
-    }
-    if !cfg.reference.velocity_um_s.is_finite() {
-        return Err(format!("reference.velocity_um_s = {} must be finite", cfg.reference.velocity_um_s));
-    }
-    let params = cfg.dvrc_design_params();
-    let design = DvrcDesign::new(&params).map_err(|e| format!("design: {e}"))?;
-    let velocity_nm_s = cfg.reference.velocity_um_s * 1e3;
-    let kind = cfg.repetitive.controller;
-    let (controller, plan) = build_walking_controller(&params, &design, &cfg.actuator, kind, velocity_nm_s)
-        .map_err(|e| format!("controller {}: {e}", kind.name()))?;
-    let fs = params.sample_rate_hz;
-    let stage = WalkingPiezoSim::new(&cfg.sim, fs).map_err(|e| format!("simulator: {e}"))?;
-    let limits = SensorLimits { encoder_jump_nm: d.encoder_jump_limit_nm, stuck_cycles: d.encoder_stuck_cycles };
-    let station = Station::new(stage, controller, velocity_nm_s, fs, limits, d.safe_v);
-    let rt = RtParams {
-        period_ns: (1e9 / fs).round() as i64,
-        priority: d.rt_priority,
-        cpu: d.rt_cpu,
-        // A quarter of the stack: more than the loop uses (≈ 50 KiB), with
-        // room for unoptimised builds, whose frames of the prefault are larger.
-        prefault_stack_bytes: d.rt_stack_kib * 1024 / 4,
-        overrun_policy: d.overrun_policy,
-        max_consecutive_overruns: d.max_consecutive_overruns,
-        // Only the simulator exists as a backend so far: see RtParams.
-        fault_on_overruns: require_rt,
-        summary_cycles: ((d.summary_interval_s * fs).round() as u64).max(1),
-        stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,
-        require_rt,
-    };
-    Ok(Prepared { plan, design, station, rt })
 }
 
 /// The final report of a run.
@@ -139,12 +75,15 @@ pub struct RunReport {
     pub telemetry_batches: u64,
     /// Batches slow or dead subscribers had no room for (summed over them).
     pub subscriber_lost_batches: u64,
+    /// Nanopositioner: the learner's state, iterations and last trial's rms error.
+    pub iic_state: Option<&'static str>,
+    pub iic_iterations: Option<u64>,
+    pub iic_trial_rms_nm: Option<f64>,
 }
 
 /// Runs the daemon until a signal, the duration, or the RT thread ends.
 pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
-    let prepared = prepare(cfg, opts.require_rt)?;
-    let controller = prepared.plan.kind.name();
+    let Prepared { stage, rt, controller } = prepare(cfg, opts.require_rt)?;
     let term = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&term)).map_err(|e| format!("signal handler: {e}"))?;
@@ -165,21 +104,31 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
     // One second of telemetry: the IPC thread may stall that long unnoticed.
     let shared = RtShared::new(fs as usize);
     let ipc = IpcShared::new();
-    let Prepared { station, rt, plan, design } = prepared;
-    let validator = Validator::new(
-        cfg.dvrc_design_params(),
-        design,
-        plan.kind,
-        plan.delay_range,
-        cfg.actuator.max_leg_frequency_hz,
-    )?;
-    let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc, validator)?;
-    let rt_shared = Arc::clone(&shared);
-    let rt_handle = std::thread::Builder::new()
-        .name("piezod-rt".into())
-        .stack_size(cfg.daemon.rt_stack_kib * 1024)
-        .spawn(move || rt_loop::run(station, rt, rt_shared))
-        .map_err(|e| format!("cannot start the RT thread: {e}"))?;
+    let stack = cfg.daemon.rt_stack_kib * 1024;
+    let learner_stop = Arc::new(AtomicBool::new(false));
+    let (rt_handle, ipc_handle, learner, iic_stats) = match stage {
+        PreparedStage::Walking { plan, design, station } => {
+            let validator = Validator::new(
+                cfg.dvrc_design_params(),
+                *design,
+                plan.kind,
+                plan.delay_range,
+                cfg.actuator.max_leg_frequency_hz,
+            )?;
+            let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc, Steering::Walking(Box::new(validator)))?;
+            (spawn_rt(*station, rt, &shared, stack)?, ipc_handle, None, None)
+        }
+        PreparedStage::Nanopositioner { station, learner, stats } => {
+            let (requests, inbox) = std::sync::mpsc::sync_channel(8);
+            let stop = Arc::clone(&learner_stop);
+            let learner = std::thread::Builder::new()
+                .name("piezod-iic".into())
+                .spawn(move || learner.run(inbox, stop))
+                .map_err(|e| format!("cannot start the IIC learner: {e}"))?;
+            let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc, Steering::Nanopositioner(requests))?;
+            (spawn_rt(*station, rt, &shared, stack)?, ipc_handle, Some(learner), Some(stats))
+        }
+    };
 
     let notifier = Notifier::from_env();
     let started = Instant::now();
@@ -205,9 +154,10 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         }
         while let Some(i) = shared.intervals.pop() {
             let line = live_line(&i, fs);
+            let line = iic_stats.as_deref().map_or(line.clone(), |st| format!("{line}  {}", iic_line(st)));
             println!("{line}");
             notifier.send(&format!("STATUS={line}"));
-            publish_status(&ipc, &shared, &i, last_fault.as_deref());
+            publish_status(&ipc, &shared, &i, last_fault.as_deref(), iic_stats.as_deref());
             last_interval = Some(i);
         }
         // The watchdog is fed only while the loop makes progress.
@@ -221,6 +171,10 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         }
     }
     let outcome = rt_handle.join().map_err(|_| "the RT thread panicked".to_string())?;
+    learner_stop.store(true, Ordering::Release);
+    if let Some(l) = learner {
+        let _ = l.join();
+    }
     ipc.stop.store(true, Ordering::Release);
     let _ = ipc_handle.join();
     if outcome.refused {
@@ -258,21 +212,51 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         telemetry_dropped: shared.telemetry_dropped.load(Ordering::Relaxed),
         telemetry_batches: ipc.batches.load(Ordering::Relaxed),
         subscriber_lost_batches: ipc.subscriber_lost.load(Ordering::Relaxed),
+        iic_state: iic_stats.as_deref().map(|s| LearnerState::name(s.state.load(Ordering::Relaxed))),
+        iic_iterations: iic_stats.as_deref().map(|s| s.iteration.load(Ordering::Relaxed)),
+        iic_trial_rms_nm: iic_stats.as_deref().map(IicStats::trial_rms_nm),
     })
 }
 
 /// Starts the IPC thread and waits until its services exist.
+fn spawn_rt<T: RtStation + Send + 'static>(
+    station: T,
+    rt: RtParams,
+    shared: &Arc<RtShared>,
+    stack_bytes: usize,
+) -> Result<std::thread::JoinHandle<RtOutcome>, String> {
+    let shared = Arc::clone(shared);
+    std::thread::Builder::new()
+        .name("piezod-rt".into())
+        .stack_size(stack_bytes)
+        .spawn(move || rt_loop::run(station, rt, shared))
+        .map_err(|e| format!("cannot start the RT thread: {e}"))
+}
+
+/// The learner's part of the live summary.
+fn iic_line(s: &IicStats) -> String {
+    let mut line = format!(
+        "IIC {} iteration {}",
+        LearnerState::name(s.state.load(Ordering::Relaxed)),
+        s.iteration.load(Ordering::Relaxed)
+    );
+    if s.trial_rms_nm().is_finite() && s.trial_rms_nm() > 0.0 {
+        let _ = write!(line, " trial rms {:.2} nm", s.trial_rms_nm());
+    }
+    line
+}
+
 fn spawn_ipc(
     instance: &str,
     rt: &Arc<RtShared>,
     ipc: &Arc<IpcShared>,
-    validator: Validator,
+    steering: Steering,
 ) -> Result<std::thread::JoinHandle<Result<(), String>>, String> {
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
     let (instance, rt, ipc) = (instance.to_owned(), Arc::clone(rt), Arc::clone(ipc));
     let handle = std::thread::Builder::new()
         .name("piezod-ipc".into())
-        .spawn(move || publisher::run(&instance, &rt, &ipc, validator, ready_tx))
+        .spawn(move || publisher::run(&instance, &rt, &ipc, steering, ready_tx))
         .map_err(|e| format!("cannot start the IPC thread: {e}"))?;
     match ready_rx.recv() {
         Ok(Ok(())) => Ok(handle),
@@ -281,8 +265,14 @@ fn spawn_ipc(
     }
 }
 
-fn publish_status(ipc: &IpcShared, rt: &RtShared, i: &Interval, fault: Option<&str>) {
+fn publish_status(ipc: &IpcShared, rt: &RtShared, i: &Interval, fault: Option<&str>, iic: Option<&IicStats>) {
     if let Ok(mut s) = ipc.status.lock() {
+        if let Some(st) = iic {
+            s.iic_state = st.state.load(Ordering::Relaxed);
+            s.iic_iteration = st.iteration.load(Ordering::Relaxed);
+            s.iic_trial_rms_nm = st.trial_rms_nm();
+            s.iic_trial_samples = st.trial_samples.load(Ordering::Relaxed);
+        }
         s.sequence = s.sequence.wrapping_add(1);
         s.state = i.state as u32;
         s.cycles = i.cycles;
@@ -329,6 +319,10 @@ pub fn summary_text(r: &RunReport) -> String {
     }
     if let (Some(lo), Some(hi)) = (r.delay_min, r.delay_max) {
         let _ = writeln!(s, "  N(α) (last s)       {lo}–{hi}");
+    }
+    if let (Some(state), Some(i)) = (r.iic_state, r.iic_iterations) {
+        let rms = r.iic_trial_rms_nm.map_or(String::new(), |e| format!(", last measured trial {e:.2} nm rms"));
+        let _ = writeln!(s, "  IIC                 {state}, {i} iterations{rms}");
     }
     let _ = writeln!(s, "  overruns            {} ({} periods skipped)", r.overruns, r.skipped_periods);
     let _ = writeln!(

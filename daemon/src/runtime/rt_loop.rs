@@ -4,19 +4,16 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
 
-use control_core::rt::{DelayEstimate, RcState, WalkingPiezoController};
 use crossbeam_queue::ArrayQueue;
-use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, PiezoDac};
+use hal::DAC_CHANNELS;
 use serde::Deserialize;
 
 use super::histogram::LatencyHistogram;
 use super::lifecycle::{FaultReason, State};
 use super::os;
-use super::station::{CycleSample, Station, StationChange};
+use super::station::{RtStation, StationChange};
 use crate::alloc_counter::count_allocations;
-use crate::ipc::messages::{
-    FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
-};
+use crate::ipc::messages::TelemetrySample;
 
 /// What to do when a cycle ends after the next deadline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -126,10 +123,7 @@ pub struct RtOutcome {
 }
 
 /// Sets the thread up for real time, then runs the loop until stopped.
-pub fn run<S>(mut station: Station<S>, p: RtParams, shared: Arc<RtShared>) -> RtOutcome
-where
-    S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
-{
+pub fn run<T: RtStation>(mut station: T, p: RtParams, shared: Arc<RtShared>) -> RtOutcome {
     let mut degraded = Vec::new();
     os::prefault_stack(p.prefault_stack_bytes);
     if let Err(e) = os::set_fifo_priority(p.priority) {
@@ -163,42 +157,6 @@ where
     out
 }
 
-fn telemetry_sample(s: &CycleSample, wake_ns: i64, flags: u32) -> TelemetrySample {
-    TelemetrySample {
-        k: s.k,
-        t_ns: wake_ns,
-        r_nm: s.r_nm,
-        y_nm: s.y_nm,
-        e_nm: s.out.e_nm,
-        w_nm: s.out.w_nm,
-        u_hz: s.out.u_hz,
-        alpha_rad: s.out.alpha_rad,
-        capacitive_nm: s.capacitive_nm,
-        volts: s.out.volts,
-        delay_samples: s.out.delay.and_then(DelayEstimate::samples).unwrap_or(0) as u32,
-        flags,
-    }
-}
-
-fn rc_flags(controller: &WalkingPiezoController, delay: Option<DelayEstimate>) -> u32 {
-    let mut flags = 0;
-    if let Some(rc) = controller.repetitive_controller() {
-        if rc.state() == RcState::Active {
-            flags |= FLAG_RC_ACTIVE;
-        }
-        if rc.trip().is_some() {
-            flags |= FLAG_RC_TRIPPED;
-        }
-        if rc.learning_staged() {
-            flags |= FLAG_LEARNING_STAGED;
-        }
-    }
-    if matches!(delay, Some(DelayEstimate::Clamped { .. })) {
-        flags |= FLAG_DELAY_CLAMPED;
-    }
-    flags
-}
-
 /// The loop's running accumulators (fixed size).
 #[derive(Debug, Default)]
 struct Loop {
@@ -211,10 +169,7 @@ struct Loop {
 }
 
 impl Loop {
-    fn run<S>(&mut self, station: &mut Station<S>, p: &RtParams, shared: &RtShared, out: &mut RtOutcome)
-    where
-        S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
-    {
+    fn run<T: RtStation>(&mut self, station: &mut T, p: &RtParams, shared: &RtShared, out: &mut RtOutcome) {
         let mut state = State::Active;
         shared.set_state(state);
         let mut ramp_from = station.last_volts();
@@ -236,11 +191,10 @@ impl Loop {
                 State::Active => {
                     // A clear-fault request while active has nothing to clear.
                     let _ = Self::apply_changes(station, shared);
-                    match station.cycle() {
+                    match station.run_cycle(wake) {
                         Ok(s) => {
-                            self.account(s.out.e_nm, s.out.delay);
-                            let flags = rc_flags(station.controller(), s.out.delay);
-                            if shared.telemetry.push(telemetry_sample(&s, wake, flags)).is_err() {
+                            self.account(s.e_nm, s.delay_samples as usize);
+                            if shared.telemetry.push(s).is_err() {
                                 shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
                             }
                         }
@@ -313,10 +267,7 @@ impl Loop {
 
     /// The safe point: between two cycles, before the sensors are read.
     /// Returns whether a clear-fault request was among the changes.
-    fn apply_changes<S>(station: &mut Station<S>, shared: &RtShared) -> bool
-    where
-        S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
-    {
+    fn apply_changes<T: RtStation>(station: &mut T, shared: &RtShared) -> bool {
         let mut clear = false;
         while let Some(change) = shared.changes.pop() {
             if change == StationChange::ClearFault {
@@ -331,10 +282,11 @@ impl Loop {
     }
 
     #[inline]
-    fn account(&mut self, e_nm: f64, delay: Option<DelayEstimate>) {
+    /// `delay_samples` 0: no memory-loop delay this cycle.
+    fn account(&mut self, e_nm: f64, delay_samples: usize) {
         self.interval_sum_e2 += e_nm * e_nm;
         self.interval_n += 1;
-        if let Some(n) = delay.and_then(DelayEstimate::samples) {
+        if let Some(n) = Some(delay_samples).filter(|&n| n > 0) {
             self.interval_delay = Some(match self.interval_delay {
                 None => (n, n),
                 Some((lo, hi)) => (lo.min(n), hi.max(n)),

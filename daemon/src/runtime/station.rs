@@ -1,11 +1,32 @@
 //! One control cycle against any HAL backend: read, check, control, write.
 //! The daemon's RT loop and `piezoctl simulate` both drive this, so what is
-//! simulated is exactly what runs.
+//! simulated is exactly what runs. [`RtStation`] is what the RT loop needs
+//! of a stage; the walking piezo's [`Station`] and the nanopositioner's
+//! `IicStation` implement it.
 
-use control_core::rt::{ControlChange, ControlOutput, WalkingPiezoController};
+use control_core::rt::{ControlChange, ControlOutput, DelayEstimate, RcState, WalkingPiezoController};
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
 
 use super::lifecycle::FaultReason;
+use crate::ipc::messages::{
+    FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
+};
+
+/// A stage and its controller as the RT loop drives them. Every method is
+/// allocation-free and panic-free.
+pub trait RtStation {
+    /// One control cycle; `wake_ns` stamps its telemetry. On `Err` nothing
+    /// was written this cycle: the caller must drive the outputs safe.
+    fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason>;
+    /// A cycle that only writes `volts` (safe values, a stop ramp's step).
+    fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason>;
+    /// A validated change, between two cycles.
+    fn apply(&mut self, change: &StationChange) -> Result<(), &'static str>;
+    /// Start over after a fault from where the stage stands.
+    fn restart(&mut self);
+    fn last_volts(&self) -> [f64; DAC_CHANNELS];
+    fn safe_volts(&self) -> [f64; DAC_CHANNELS];
+}
 
 /// Limits the sensor plausibility checks use.
 #[derive(Debug, Clone, Copy)]
@@ -91,14 +112,6 @@ where
         &self.controller
     }
 
-    pub fn last_volts(&self) -> [f64; DAC_CHANNELS] {
-        self.last_volts
-    }
-
-    pub fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
-        self.safe_v
-    }
-
     /// Applies a validated change between two cycles. Allocation-free.
     pub fn apply(&mut self, change: &StationChange) -> Result<(), &'static str> {
         match *change {
@@ -181,4 +194,68 @@ where
         self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
         written
     }
+}
+
+impl<S> RtStation for Station<S>
+where
+    S: CycleIo + Encoder + CapacitiveSensor + PiezoDac,
+{
+    #[inline]
+    fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason> {
+        let s = self.cycle()?;
+        Ok(TelemetrySample {
+            k: s.k,
+            t_ns: wake_ns,
+            r_nm: s.r_nm,
+            y_nm: s.y_nm,
+            e_nm: s.out.e_nm,
+            w_nm: s.out.w_nm,
+            u_hz: s.out.u_hz,
+            alpha_rad: s.out.alpha_rad,
+            capacitive_nm: s.capacitive_nm,
+            volts: s.out.volts,
+            delay_samples: s.out.delay.and_then(DelayEstimate::samples).unwrap_or(0) as u32,
+            flags: rc_flags(&self.controller, s.out.delay),
+            ..TelemetrySample::default()
+        })
+    }
+
+    fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
+        Station::hold(self, volts)
+    }
+
+    fn apply(&mut self, change: &StationChange) -> Result<(), &'static str> {
+        Station::apply(self, change)
+    }
+
+    fn restart(&mut self) {
+        Station::restart(self)
+    }
+
+    fn last_volts(&self) -> [f64; DAC_CHANNELS] {
+        self.last_volts
+    }
+
+    fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
+        self.safe_v
+    }
+}
+
+fn rc_flags(controller: &WalkingPiezoController, delay: Option<DelayEstimate>) -> u32 {
+    let mut flags = 0;
+    if let Some(rc) = controller.repetitive_controller() {
+        if rc.state() == RcState::Active {
+            flags |= FLAG_RC_ACTIVE;
+        }
+        if rc.trip().is_some() {
+            flags |= FLAG_RC_TRIPPED;
+        }
+        if rc.learning_staged() {
+            flags |= FLAG_LEARNING_STAGED;
+        }
+    }
+    if matches!(delay, Some(DelayEstimate::Clamped { .. })) {
+        flags |= FLAG_DELAY_CLAMPED;
+    }
+    flags
 }

@@ -7,16 +7,24 @@ use std::path::PathBuf;
 use std::process::{Command, Output};
 
 pub const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
+pub const IIC_PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
 
-/// The shipped profile with a daemon instance name of its own (tests run in
-/// parallel and must never share an iceoryx2 service), one key replaced
-/// (`from` → `to`, so TOML sees no duplicate) and `extra` appended.
+/// The walking-piezo profile with a daemon instance name of its own (tests
+/// run in parallel and must never share an iceoryx2 service), one key
+/// replaced (`from` → `to`, so TOML sees no duplicate) and `extra` appended.
 pub fn config_with(name: &str, from: &str, to: &str, extra: &str) -> PathBuf {
+    profile_with(PROFILE, name, from, to, extra)
+}
+
+/// [`config_with`] for any shipped profile.
+pub fn profile_with(profile: &str, name: &str, from: &str, to: &str, extra: &str) -> PathBuf {
     let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}.toml", std::process::id()));
-    let base = std::fs::read_to_string(PROFILE).unwrap();
+    let base = std::fs::read_to_string(profile).unwrap();
     assert!(base.contains(from), "profile lacks {from}");
-    let unique = format!("instance = \"test-{}-{name}\"", std::process::id());
-    let text = base.replacen(from, to, 1).replacen("instance = \"walking-piezo\"", &unique, 1);
+    let (head, tail) = base.split_once("\ninstance = ").expect("the profile names its instance");
+    let rest = tail.split_once('\n').map_or("", |(_, r)| r);
+    let unique = format!("{head}\ninstance = \"test-{}-{name}\"\n{rest}", std::process::id());
+    let text = unique.replacen(from, to, 1);
     std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
     path
 }

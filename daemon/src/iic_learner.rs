@@ -1,0 +1,431 @@
+//! The learner thread of a nanopositioner profile: everything of robust IIC
+//! that is not per-sample. It identifies G_m from a PRBS trial recording,
+//! then turns each measured trial's error into the next feed-forward
+//! (`U ← φ(U + ρ G_m⁻¹ E)`, with the tuner watching every bin), and it
+//! validates and carries out the IIC commands. It talks to the RT thread
+//! only through the [`IicLink`]: whole buffers, swapped, never shared.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender};
+use std::time::Duration;
+
+use control_core::C64;
+use control_core::design::DiscreteTf;
+use control_core::iic::{IicError, IicUpdater, Tuner, UpdateOutcome, identify, triangle_nm};
+
+use crate::config::{IicConfig, trial_samples};
+use crate::ipc::messages::*;
+use crate::runtime::{FromRt, IicLink, ToRt};
+
+/// A command for the learner and where its answer goes.
+#[derive(Debug)]
+pub struct IicRequest {
+    pub command: Box<Command>,
+    pub reply: SyncSender<CommandReply>,
+}
+
+/// What the learner is doing, as `IicStats::state` holds it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum LearnerState {
+    Identifying = 0,
+    Learning = 1,
+    /// Learning switched off by command: the feed-forward stays as it is.
+    Off = 2,
+    /// A diverging iteration was rolled back, or identification failed:
+    /// new gains (or a reset) resume.
+    Halted = 3,
+}
+
+impl LearnerState {
+    pub fn name(v: u32) -> &'static str {
+        ["identifying", "learning", "off", "halted"].get(v as usize).copied().unwrap_or("?")
+    }
+}
+
+/// The learner's figures for the status message and the live summary.
+#[derive(Debug, Default)]
+pub struct IicStats {
+    pub state: AtomicU32,
+    pub iteration: AtomicU64,
+    /// rms of the last measured trial's error (f64 bits).
+    pub trial_rms_bits: AtomicU64,
+    pub trial_samples: AtomicU64,
+}
+
+impl IicStats {
+    pub fn trial_rms_nm(&self) -> f64 {
+        f64::from_bits(self.trial_rms_bits.load(Ordering::Relaxed))
+    }
+}
+
+/// Everything fixed at start.
+#[derive(Debug, Clone)]
+pub struct LearnerParams {
+    pub iic: IicConfig,
+    pub sample_rate_hz: f64,
+    pub cfb: DiscreteTf,
+    /// Length of every buffer exchanged with the RT thread.
+    pub capacity: usize,
+}
+
+/// The reference as the user defined it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Reference {
+    frequency_hz: f64,
+    periods: usize,
+    amplitude_nm: f64,
+    offset_nm: f64,
+}
+
+#[derive(Debug)]
+struct Learning {
+    updater: IicUpdater,
+    tuner: Tuner,
+    g_m: Vec<C64>,
+}
+
+type Rejection = (u32, String);
+
+#[derive(Debug)]
+pub struct Learner {
+    p: LearnerParams,
+    link: Arc<IicLink>,
+    stats: Arc<IicStats>,
+    pool: Vec<Vec<f64>>,
+    generation: u64,
+    reference: Reference,
+    n: usize,
+    learning: Option<Learning>,
+    enabled: bool,
+}
+
+/// Capture buffers in circulation between the two threads.
+const SPARES: usize = 2;
+/// Buffers the learner keeps for reuse.
+const POOL_LIMIT: usize = 16;
+const POLL: Duration = Duration::from_millis(1);
+
+impl Learner {
+    pub fn new(p: LearnerParams, link: Arc<IicLink>, stats: Arc<IicStats>) -> Result<Self, String> {
+        let c = &p.iic;
+        let reference = Reference {
+            frequency_hz: c.reference_frequency_hz,
+            periods: c.periods_per_trial,
+            amplitude_nm: c.amplitude_nm,
+            offset_nm: c.offset_nm,
+        };
+        let n = trial_samples(p.sample_rate_hz, reference.frequency_hz, reference.periods)?;
+        let me = Self { p, link, stats, pool: Vec::new(), generation: 0, reference, n, learning: None, enabled: true };
+        me.check_reference(&reference, n).map_err(|(_, why)| why)?;
+        Ok(me)
+    }
+
+    /// Runs until `stop`, answering `requests` between buffers.
+    pub fn run(mut self, requests: Receiver<IicRequest>, stop: Arc<AtomicBool>) {
+        for _ in 0..SPARES {
+            let spare = self.buffer();
+            self.send(ToRt::Spare(spare));
+        }
+        self.identify();
+        while !stop.load(Ordering::Acquire) {
+            while let Some(m) = self.link.from_rt.pop() {
+                self.receive(m);
+            }
+            while let Ok(r) = requests.try_recv() {
+                let reply = match self.command(&r.command) {
+                    Ok(text) => CommandReply::new(true, 0, &text),
+                    Err((code, why)) => CommandReply::new(false, code, &why),
+                };
+                let _ = r.reply.send(reply);
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    fn buffer(&mut self) -> Vec<f64> {
+        self.pool.pop().unwrap_or_else(|| vec![0.0; self.p.capacity])
+    }
+
+    fn buffer_from(&mut self, data: &[f64]) -> Vec<f64> {
+        let mut b = self.buffer();
+        b[..data.len()].copy_from_slice(data);
+        b[data.len()..].fill(0.0);
+        b
+    }
+
+    fn recycle(&mut self, b: Vec<f64>) {
+        if b.len() == self.p.capacity && self.pool.len() < POOL_LIMIT {
+            self.pool.push(b);
+        }
+    }
+
+    fn send(&self, m: ToRt) {
+        // The RT thread takes every message at its next cycle; the queue
+        // fills only if it stopped, and then nothing is lost that matters.
+        let _ = self.link.to_rt.push(m);
+    }
+
+    fn set_state(&self, s: LearnerState) {
+        self.stats.state.store(s as u32, Ordering::Relaxed);
+        self.link.identifying.store(s == LearnerState::Identifying, Ordering::Relaxed);
+        self.link.learning_off.store(s == LearnerState::Off, Ordering::Relaxed);
+    }
+
+    /// Plays `feedforward` (of `self.n` samples) from the next trial boundary.
+    fn load(&mut self, feedforward: &[f64], with_reference: bool) {
+        self.generation += 1;
+        let ff = self.buffer_from(feedforward);
+        let reference = with_reference.then(|| {
+            let r = reference_nm(&self.reference, self.n, self.p.sample_rate_hz);
+            self.buffer_from(&r)
+        });
+        self.send(ToRt::Load { feedforward: ff, reference, trial_samples: self.n, generation: self.generation });
+        self.stats.trial_samples.store(self.n as u64, Ordering::Relaxed);
+    }
+
+    /// Starts an identification: the PRBS around the centre, recorded after
+    /// one settling trial.
+    fn identify(&mut self) {
+        self.learning = None;
+        self.set_state(LearnerState::Identifying);
+        let n = self.n;
+        let excitation = match self.p.iic.excitation_v(n) {
+            Ok(x) => x,
+            Err(e) => return self.halt(&e),
+        };
+        let still = Reference { amplitude_nm: 0.0, ..self.reference };
+        self.generation += 1;
+        let ff = self.buffer_from(&excitation);
+        let r = self.buffer_from(&reference_nm(&still, n, self.p.sample_rate_hz));
+        self.send(ToRt::Load { feedforward: ff, reference: Some(r), trial_samples: n, generation: self.generation });
+        let samples = self.p.iic.identification_trials * n;
+        self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
+        self.stats.trial_samples.store(n as u64, Ordering::Relaxed);
+    }
+
+    fn halt(&self, why: &str) {
+        eprintln!("piezod: IIC halted: {why}");
+        self.set_state(LearnerState::Halted);
+    }
+
+    fn receive(&mut self, m: FromRt) {
+        match m {
+            FromRt::Recorded { u, y } => self.identified(&u, &y),
+            FromRt::Captured { error, trial_samples, generation } => {
+                if generation == self.generation && trial_samples == self.n {
+                    self.learn(&error[..trial_samples]);
+                }
+                self.send(ToRt::Spare(error));
+            }
+            FromRt::Spent(b) => self.recycle(b),
+            FromRt::Refused { feedforward, reference, reason } => {
+                eprintln!("piezod: the RT thread refused an IIC load: {reason}");
+                self.recycle(feedforward);
+                if let Some(r) = reference {
+                    self.recycle(r);
+                }
+            }
+        }
+    }
+
+    fn identified(&mut self, u: &[f64], y: &[f64]) {
+        let c = &self.p.iic;
+        let ident = match identify(u, y, &self.p.cfb, self.n, c.min_coherence) {
+            Ok(i) => i,
+            Err(e) => return self.halt(&format!("identification failed: {e}; `piezoctl set iic-reset` retries")),
+        };
+        let bin_hz = self.p.sample_rate_hz / self.n as f64;
+        let (rho, phi) = c.initial_gains(&ident.g_m, bin_hz);
+        let updater = match IicUpdater::new(self.n, &ident.g_m, &rho, &phi, c.divergence_factor) {
+            Ok(u) => u,
+            Err(e) => return self.halt(&format!("learning gains: {e}")),
+        };
+        eprintln!(
+            "piezod: IIC identified G_m on {} bins ({} unusable); learning on the triangle",
+            ident.g_m.len(),
+            ident.unusable.len()
+        );
+        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m: ident.g_m });
+        self.stats.iteration.store(0, Ordering::Relaxed);
+        self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
+        self.load(&vec![0.0; self.n], true);
+    }
+
+    fn learn(&mut self, error: &[f64]) {
+        let rms = (error.iter().map(|e| e * e).sum::<f64>() / error.len().max(1) as f64).sqrt();
+        self.stats.trial_rms_bits.store(rms.to_bits(), Ordering::Relaxed);
+        let auto_tune = self.p.iic.auto_tune;
+        let Some(l) = self.learning.as_mut().filter(|_| self.enabled) else { return };
+        if l.updater.halted() {
+            return;
+        }
+        let outcome = l.updater.update(error);
+        if let Ok(UpdateOutcome::Updated { .. }) = outcome {
+            if auto_tune && l.tuner.observe(l.updater.error_spectrum()) {
+                // The tuner's gains are valid by construction; a refusal keeps the old ones.
+                let _ = l.updater.set_gains(l.tuner.rho(), l.tuner.phi());
+            }
+            self.stats.iteration.fetch_add(1, Ordering::Relaxed);
+        }
+        let ff = l.updater.feedforward().to_vec();
+        match outcome {
+            Ok(UpdateOutcome::Updated { .. }) => {}
+            Ok(UpdateOutcome::RolledBack { error_rms_nm, best_rms_nm }) => self.halt(&format!(
+                "error {error_rms_nm:.2} nm rms grew beyond {}× the best {best_rms_nm:.2} nm: rolled back to the best feed-forward; set new ρ/φ to resume",
+                self.p.iic.divergence_factor
+            )),
+            Err(e) => return self.halt(&format!("update: {e}")),
+        }
+        self.load(&ff, false);
+    }
+
+    /// Validates and carries out one command; the text of an acceptance.
+    fn command(&mut self, c: &Command) -> Result<String, Rejection> {
+        if c.version != VERSION {
+            return Err((REJECT_VERSION, format!("command version {} ≠ {VERSION}", c.version)));
+        }
+        if c.len as usize > COMMAND_DATA {
+            return Err((REJECT_LENGTH, format!("len {} exceeds the {COMMAND_DATA} entries of data", c.len)));
+        }
+        if let Some(i) = c.args.iter().chain(c.data()).position(|a| !a.is_finite()) {
+            return Err((REJECT_NOT_FINITE, format!("argument {i} is not finite")));
+        }
+        let applied = "accepted: takes effect at the next trial boundary".to_string();
+        match c.kind {
+            CMD_IIC_LEARNING => {
+                self.enabled = c.args[0] != 0.0;
+                if self.learning.is_some() {
+                    self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
+                }
+                Ok(format!("accepted: learning {}", if self.enabled { "on" } else { "off" }))
+            }
+            CMD_IIC_RESET => {
+                match self.learning.take() {
+                    Some(l) => self.relearn(l.g_m)?,
+                    None => self.identify(),
+                }
+                Ok(applied)
+            }
+            CMD_IIC_RHO | CMD_IIC_PHI => {
+                let l = self.learning.as_mut().ok_or_else(identifying)?;
+                let (rho, phi) = match c.kind {
+                    CMD_IIC_RHO => (c.data().to_vec(), l.updater.phi().to_vec()),
+                    _ => (l.updater.rho().to_vec(), c.data().to_vec()),
+                };
+                l.updater.set_gains(&rho, &phi).map_err(rejection)?;
+                l.tuner = Tuner::new(&rho, &phi, self.p.sample_rate_hz / self.n as f64);
+                if self.enabled {
+                    self.set_state(LearnerState::Learning);
+                }
+                Ok("accepted: used from the next update".into())
+            }
+            CMD_TRIANGLE => {
+                let (amplitude_nm, f_hz) = (c.args[0], c.args[1]);
+                let frequency_hz = if f_hz == 0.0 { self.reference.frequency_hz } else { f_hz };
+                self.redefine(Reference { amplitude_nm, frequency_hz, ..self.reference })?;
+                Ok(applied)
+            }
+            CMD_TRIAL => {
+                let periods = c.args[0];
+                if periods.fract() != 0.0 || periods < 1.0 {
+                    return Err((REJECT_OUT_OF_RANGE, format!("{periods} periods per trial must be a whole ≥ 1")));
+                }
+                self.redefine(Reference { periods: periods as usize, ..self.reference })?;
+                Ok(applied)
+            }
+            CMD_SETPOINT => {
+                self.redefine(Reference { offset_nm: c.args[0], ..self.reference })?;
+                Ok(applied)
+            }
+            CMD_FEEDBACK_GAIN => Err((
+                REJECT_NOT_APPLICABLE,
+                "C_fb (eq. (25)) is fixed while G_m is identified with it: restart with a new [iic.feedback]".into(),
+            )),
+            k => Err((REJECT_NOT_APPLICABLE, format!("command kind {k} does not apply to a nanopositioner"))),
+        }
+    }
+
+    fn check_reference(&self, r: &Reference, n: usize) -> Result<(), Rejection> {
+        let travel = self.p.iic.travel_nm;
+        if !(r.amplitude_nm >= 0.0 && r.offset_nm.abs() + r.amplitude_nm <= travel) {
+            return Err((
+                REJECT_OUT_OF_RANGE,
+                format!(
+                    "centre {} nm ± amplitude {} nm must stay within ±{travel} nm (iic.travel_nm)",
+                    r.offset_nm, r.amplitude_nm
+                ),
+            ));
+        }
+        if n > self.p.capacity {
+            return Err((
+                REJECT_OUT_OF_RANGE,
+                format!("a trial of {n} samples exceeds iic.max_trial_samples = {}", self.p.capacity),
+            ));
+        }
+        Ok(())
+    }
+
+    /// A new reference. Only the amplitude or the centre changed: the
+    /// learned feed-forward scales with the amplitude (the plant is linear)
+    /// and the centre is the feedback's. The same trial length with another
+    /// frequency: learning restarts on the same model. Another trial length:
+    /// G_m must be identified on its bins first.
+    fn redefine(&mut self, next: Reference) -> Result<(), Rejection> {
+        let n = trial_samples(self.p.sample_rate_hz, next.frequency_hz, next.periods)
+            .map_err(|e| (REJECT_OUT_OF_RANGE, e))?;
+        self.check_reference(&next, n)?;
+        let before = std::mem::replace(&mut self.reference, next);
+        if n != self.n {
+            self.n = n;
+            self.identify();
+            return Ok(());
+        }
+        match self.learning.take() {
+            None => self.identify(),
+            Some(l) if next.frequency_hz != before.frequency_hz || next.periods != before.periods => {
+                self.relearn(l.g_m)?
+            }
+            Some(mut l) => {
+                let factor = if before.amplitude_nm > 0.0 { next.amplitude_nm / before.amplitude_nm } else { 0.0 };
+                l.updater.scale_feedforward(factor);
+                let ff = l.updater.feedforward().to_vec();
+                self.learning = Some(l);
+                self.load(&ff, true);
+            }
+        }
+        Ok(())
+    }
+
+    /// Learning from a zero feed-forward on an identified model.
+    fn relearn(&mut self, g_m: Vec<C64>) -> Result<(), Rejection> {
+        let bin_hz = self.p.sample_rate_hz / self.n as f64;
+        let (rho, phi) = self.p.iic.initial_gains(&g_m, bin_hz);
+        let updater = IicUpdater::new(self.n, &g_m, &rho, &phi, self.p.iic.divergence_factor).map_err(rejection)?;
+        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m });
+        self.stats.iteration.store(0, Ordering::Relaxed);
+        self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
+        self.load(&vec![0.0; self.n], true);
+        Ok(())
+    }
+}
+
+fn identifying() -> Rejection {
+    (REJECT_BUSY, "no model yet: the identification is running (or failed; iic-reset retries)".into())
+}
+
+fn rejection(e: IicError) -> Rejection {
+    let code = match e {
+        IicError::WrongLength { .. } => REJECT_LENGTH,
+        IicError::NonFinite { .. } => REJECT_NOT_FINITE,
+        IicError::Halted => REJECT_BUSY,
+        IicError::OutOfRange { .. } | IicError::LearningOnZeroModel { .. } => REJECT_OUT_OF_RANGE,
+    };
+    (code, e.to_string())
+}
+
+/// One trial of the reference: the triangle around its centre.
+fn reference_nm(r: &Reference, n: usize, sample_rate_hz: f64) -> Vec<f64> {
+    triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm).into_iter().map(|x| x + r.offset_nm).collect()
+}

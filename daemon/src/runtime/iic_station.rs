@@ -1,0 +1,310 @@
+//! The nanopositioner's RT side of robust IIC: read the capacitive sensor,
+//! play the trial (feedback + feed-forward), write the amplifier input.
+//! Everything that learns — identification, the per-bin update, tuning,
+//! commands — runs on the learner thread; the two exchange whole buffers
+//! through bounded lock-free queues ([`IicLink`]). The RT thread swaps the
+//! buffers it is given with the ones it holds and hands the old ones back,
+//! so it never allocates or frees.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use control_core::iic::{IicTrial, TrialPhase};
+use crossbeam_queue::ArrayQueue;
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Error as _, PiezoDac};
+
+use super::lifecycle::FaultReason;
+use super::station::{RtStation, StationChange};
+use crate::ipc::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING, TelemetrySample};
+
+/// Learner → RT thread. Every buffer is `capacity` samples long.
+#[derive(Debug)]
+pub enum ToRt {
+    /// From the next trial boundary on: play `feedforward` (and follow
+    /// `reference`, when given) with `trial_samples` per trial.
+    Load { feedforward: Vec<f64>, reference: Option<Vec<f64>>, trial_samples: usize, generation: u64 },
+    /// Storage the next measured trial's error is handed back in.
+    Spare(Vec<f64>),
+    /// Record the plant input and output over `u.len()` samples, from the
+    /// start of the `skip_trials + 1`-th trial after the last load took effect.
+    Record { u: Vec<f64>, y: Vec<f64>, skip_trials: u32 },
+}
+
+/// RT thread → learner.
+#[derive(Debug)]
+pub enum FromRt {
+    /// A measured trial's error, of the feed-forward of `generation`.
+    Captured {
+        error: Vec<f64>,
+        trial_samples: usize,
+        generation: u64,
+    },
+    Recorded {
+        u: Vec<f64>,
+        y: Vec<f64>,
+    },
+    /// A buffer the RT thread no longer holds.
+    Spent(Vec<f64>),
+    /// A load the RT thread could not take (a learner bug), its buffers back.
+    Refused {
+        feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        reason: &'static str,
+    },
+}
+
+/// The queues between the two threads and the learner's state the RT
+/// thread puts into its telemetry flags.
+#[derive(Debug)]
+pub struct IicLink {
+    pub to_rt: ArrayQueue<ToRt>,
+    /// Holds what the RT thread can hand back for every message `to_rt`
+    /// holds (≤ 2 each) and more, so it is never full in practice.
+    pub from_rt: ArrayQueue<FromRt>,
+    /// Buffers leaked because `from_rt` was full after all (freeing them
+    /// here would call the allocator on the RT thread).
+    pub leaked: AtomicU64,
+    pub identifying: AtomicBool,
+    pub learning_off: AtomicBool,
+}
+
+impl IicLink {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self {
+            to_rt: ArrayQueue::new(16),
+            from_rt: ArrayQueue::new(64),
+            leaked: AtomicU64::new(0),
+            identifying: AtomicBool::new(true),
+            learning_off: AtomicBool::new(false),
+        })
+    }
+
+    fn hand_back(&self, m: FromRt) {
+        if let Err(m) = self.from_rt.push(m) {
+            std::mem::forget(m);
+            self.leaked.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Recording {
+    u: Vec<f64>,
+    y: Vec<f64>,
+    skip_trials: u32,
+    started: bool,
+    pos: usize,
+}
+
+/// The nanopositioner axis and its trial.
+#[derive(Debug)]
+pub struct IicStation<S> {
+    stage: S,
+    trial: IicTrial,
+    reference: Vec<f64>,
+    staged_reference: Option<Vec<f64>>,
+    generation: u64,
+    staged_generation: u64,
+    spare: Option<Vec<f64>>,
+    recording: Option<Recording>,
+    link: Arc<IicLink>,
+    safe_v: [f64; DAC_CHANNELS],
+    last_volts: [f64; DAC_CHANNELS],
+    k: u64,
+}
+
+impl<S> IicStation<S>
+where
+    S: CycleIo + CapacitiveSensor + PiezoDac,
+{
+    /// Starts on a zero reference with no feed-forward; the learner's first
+    /// load (the identification) follows.
+    pub fn new(stage: S, trial: IicTrial, link: Arc<IicLink>, safe_v: f64) -> Self {
+        let safe_v = [safe_v; DAC_CHANNELS];
+        Self {
+            stage,
+            reference: vec![0.0; trial.capacity()],
+            trial,
+            staged_reference: None,
+            generation: 0,
+            staged_generation: 0,
+            spare: None,
+            recording: None,
+            link,
+            safe_v,
+            last_volts: safe_v,
+            k: 0,
+        }
+    }
+
+    /// Takes what the learner sent. Bounded: the queue holds at most 16.
+    fn take_messages(&mut self) {
+        while let Some(m) = self.link.to_rt.pop() {
+            match m {
+                ToRt::Load { feedforward, reference, trial_samples, generation } => {
+                    self.load(feedforward, reference, trial_samples, generation)
+                }
+                ToRt::Spare(buf) => {
+                    if let Some(old) = self.spare.replace(buf) {
+                        self.link.hand_back(FromRt::Spent(old));
+                    }
+                }
+                ToRt::Record { u, y, skip_trials } => {
+                    let rec = Recording { u, y, skip_trials, started: false, pos: 0 };
+                    if let Some(old) = self.recording.replace(rec) {
+                        self.link.hand_back(FromRt::Spent(old.u));
+                        self.link.hand_back(FromRt::Spent(old.y));
+                    }
+                }
+            }
+        }
+    }
+
+    fn load(&mut self, mut feedforward: Vec<f64>, reference: Option<Vec<f64>>, n: usize, generation: u64) {
+        let refuse = |link: &IicLink, feedforward, reference, reason| {
+            link.hand_back(FromRt::Refused { feedforward, reference, reason })
+        };
+        let fits = |r: &Vec<f64>| r.len() == self.trial.capacity() && r[..n.min(r.len())].iter().all(|v| v.is_finite());
+        match &reference {
+            None if n != self.trial.trial_samples() => {
+                return refuse(&self.link, feedforward, reference, "a new trial length needs its reference");
+            }
+            Some(r) if !fits(r) => return refuse(&self.link, feedforward, reference, "reference does not fit"),
+            _ => {}
+        }
+        if let Err(reason) = self.trial.stage_buffer(&mut feedforward, n) {
+            return refuse(&self.link, feedforward, reference, reason);
+        }
+        // `feedforward` now holds the buffer staged before, if any.
+        self.link.hand_back(FromRt::Spent(feedforward));
+        if let Some(old) = std::mem::replace(&mut self.staged_reference, reference) {
+            self.link.hand_back(FromRt::Spent(old));
+        }
+        self.staged_generation = generation;
+    }
+
+    /// After a step that ended a trial with a staged load: the reference
+    /// and the generation switch with the feed-forward.
+    fn loaded(&mut self) {
+        if let Some(mut r) = self.staged_reference.take() {
+            std::mem::swap(&mut self.reference, &mut r);
+            self.link.hand_back(FromRt::Spent(r));
+        }
+        self.generation = self.staged_generation;
+    }
+
+    fn record(&mut self, u: f64, y: f64, trial_ended: bool) {
+        let Some(rec) = self.recording.as_mut() else { return };
+        if rec.started {
+            rec.u[rec.pos] = u;
+            rec.y[rec.pos] = y;
+            rec.pos += 1;
+            if rec.pos >= rec.u.len().min(rec.y.len())
+                && let Some(rec) = self.recording.take()
+            {
+                self.link.hand_back(FromRt::Recorded { u: rec.u, y: rec.y });
+            }
+        } else if trial_ended && !self.trial.has_staged() {
+            if rec.skip_trials == 0 {
+                rec.started = true;
+            } else {
+                rec.skip_trials -= 1;
+            }
+        }
+    }
+
+    fn flags(&self, measuring: bool) -> u32 {
+        let mut flags = 0;
+        if self.link.identifying.load(Ordering::Relaxed) {
+            flags |= FLAG_IIC_IDENTIFYING;
+        }
+        if measuring {
+            flags |= FLAG_IIC_MEASURING;
+        }
+        if self.link.learning_off.load(Ordering::Relaxed) {
+            flags |= FLAG_IIC_LEARNING_OFF;
+        }
+        flags
+    }
+}
+
+impl<S> RtStation for IicStation<S>
+where
+    S: CycleIo + CapacitiveSensor + PiezoDac,
+{
+    #[inline]
+    fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason> {
+        self.take_messages();
+        let k = self.k;
+        self.k += 1;
+        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        let y = self.stage.displacement_nm().map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
+        if !y.is_finite() {
+            return Err(FaultReason::NonFiniteReading { what: "capacitive sensor" });
+        }
+        let j = self.trial.sample_in_trial();
+        let r = self.reference[j];
+        let (feedforward_v, trial) = (self.trial.feedforward_now(), self.trial.trials_completed());
+        let measuring = self.trial.phase() == TrialPhase::Measuring;
+        let had_staged = self.trial.has_staged();
+        let u = self.trial.step(r - y);
+        let volts = [u, 0.0, 0.0, 0.0];
+        self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()))?;
+        self.last_volts = volts;
+        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        let trial_ended = self.trial.sample_in_trial() == 0;
+        if had_staged && !self.trial.has_staged() {
+            self.loaded();
+        }
+        self.record(u, y, trial_ended);
+        if self.trial.capture_ready()
+            && let Some(mut buf) = self.spare.take()
+        {
+            self.trial.take_capture(&mut buf);
+            let n = self.trial.trial_samples();
+            self.link.hand_back(FromRt::Captured { error: buf, trial_samples: n, generation: self.generation });
+        }
+        Ok(TelemetrySample {
+            k,
+            t_ns: wake_ns,
+            r_nm: r,
+            y_nm: y,
+            e_nm: r - y,
+            capacitive_nm: y,
+            volts,
+            flags: self.flags(measuring),
+            feedforward_v,
+            trial,
+            ..TelemetrySample::default()
+        })
+    }
+
+    fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
+        self.k += 1;
+        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        let written = self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
+        if written.is_ok() {
+            self.last_volts = volts;
+        }
+        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        written
+    }
+
+    /// The IIC's changes travel through the [`IicLink`]; only clearing a
+    /// fault comes this way, and the loop handles that.
+    fn apply(&mut self, _change: &StationChange) -> Result<(), &'static str> {
+        Err("the nanopositioner takes its changes from the learner")
+    }
+
+    fn restart(&mut self) {
+        self.trial.restart();
+    }
+
+    fn last_volts(&self) -> [f64; DAC_CHANNELS] {
+        self.last_volts
+    }
+
+    fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
+        self.safe_v
+    }
+}
