@@ -224,6 +224,50 @@ fn valid_changes_take_effect_at_the_next_safe_point_without_a_jump() {
     finish(daemon);
 }
 
+/// Rows `(k, r_nm, e_nm, flags)` of a recorded CSV.
+fn read_motion(path: &std::path::Path) -> Vec<(u64, f64, f64, u32)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let col = |l: &str, i: usize| l.split(',').nth(i).unwrap().to_owned();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            (
+                col(l, 0).parse().unwrap(),
+                col(l, 2).parse().unwrap(),
+                col(l, 4).parse().unwrap(),
+                col(l, 14).parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_setpoint_is_reached_and_held_and_motion_resumes_with_rc_relearning() {
+    let (daemon, instance) = start_daemon("setpoint", "4000.0", "10");
+    std::thread::sleep(Duration::from_secs(2));
+    let out = std::env::temp_dir().join(format!("piezod-test-{}-setpoint.csv", std::process::id()));
+    record_to(&instance, "0.3", &out);
+    let here = read_motion(&out).last().unwrap().1;
+    // 3 µm ahead at 10 µm/s: there in 0.3 s, then held.
+    let target = (here + 3000.0).round();
+    let reply = set(&instance, &["setpoint", &target.to_string()]);
+    assert_eq!(reply["accepted"], true, "{reply}");
+    record_to(&instance, "1.5", &out);
+    let rows = read_motion(&out);
+    let held = &rows[rows.len() - 1000..];
+    assert!(held.iter().all(|&(_, r, _, _)| r == target), "the reference must hold {target} nm");
+    let worst = held.iter().map(|&(_, _, e, _)| e.abs()).fold(0.0, f64::max);
+    assert!(worst < 10.0, "holding with feedback alone, |e| ≤ {worst} nm");
+    assert!(held.iter().all(|&(_, _, _, f)| f & 1 == 0), "RC is off while α stands still");
+    // Moving again: RC relearns.
+    assert_eq!(set(&instance, &["velocity", "10"])["accepted"], true);
+    record_to(&instance, "1.5", &out);
+    let rows = read_motion(&out);
+    assert!(rows[rows.len() - 1].3 & 1 == 1, "RC active again once the stage moves");
+    assert!(rows[rows.len() - 1].1 > target + 10_000.0 * 1.0, "the ramp continues from the setpoint");
+    finish(daemon);
+}
+
 #[test]
 fn a_cleared_fault_returns_to_active_from_where_the_stage_stands() {
     let extra = "[sim.fault]\nkind = \"encoder-jump\"\nat_s = 1.0\njump_nm = 20000.0";

@@ -24,6 +24,7 @@ fn run(command: Option<Command>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64
         plan.kind,
         plan.delay_range,
         cfg.actuator.max_leg_frequency_hz,
+        cfg.reference.velocity_um_s,
     )
     .unwrap();
     let fs = cfg.rt_loop.sample_rate_hz;

@@ -231,7 +231,7 @@ pub fn build_walking_controller(
             (Repetition::Varying { rc, estimator, smoother, direction }, Some(range), Some(report))
         }
     };
-    let mut controller = WalkingPiezoController::new(feedback, repetition, legs);
+    let mut controller = WalkingPiezoController::new(feedback, repetition, legs, 1.0 / (rep.period_rad * k0));
     controller.preset_leg_frequency(velocity_nm_s / (rep.period_rad * k0));
     Ok((controller, ControllerPlan { kind, nominal_delay_samples: nominal, delay_range: range, criterion }))
 }

@@ -79,13 +79,24 @@ pub struct WalkingPiezoController {
     feedback: Pi,
     /// PI gains waiting for their L to take over.
     pending_gain: Option<(f64, f64)>,
+    /// Whether the user wants the repetitive part on.
+    rc_wanted: bool,
+    /// Direction of the reference's motion (0: holding), see `set_motion`.
+    motion: i8,
+    /// Leg frequency per reference velocity: the stage's `1/(period · K0)`.
+    hz_per_nm_s: f64,
     repetition: Repetition,
     actuator: LegActuator,
 }
 
 impl WalkingPiezoController {
-    pub fn new(feedback: Pi, repetition: Repetition, actuator: LegActuator) -> Self {
-        Self { feedback, pending_gain: None, repetition, actuator }
+    /// `hz_per_nm_s`: the leg frequency that moves the stage at 1 nm/s.
+    pub fn new(feedback: Pi, repetition: Repetition, actuator: LegActuator, hz_per_nm_s: f64) -> Self {
+        let motion = match &repetition {
+            Repetition::Varying { direction, .. } => *direction as i8,
+            _ => 1,
+        };
+        Self { feedback, pending_gain: None, rc_wanted: true, motion, hz_per_nm_s, repetition, actuator }
     }
 
     pub fn repetition(&self) -> &Repetition {
@@ -136,17 +147,14 @@ impl WalkingPiezoController {
 
     fn apply_repetition(&mut self, change: &ControlChange) -> Result<(), &'static str> {
         match *change {
-            ControlChange::Repetitive { enabled } => match &mut self.repetition {
-                Repetition::None => Err("this controller has no repetitive part"),
-                Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => {
-                    if enabled {
-                        rc.rearm()
-                    } else {
-                        rc.disable()
-                    }
-                    Ok(())
-                }
-            },
+            ControlChange::Repetitive { .. } if matches!(self.repetition, Repetition::None) => {
+                Err("this controller has no repetitive part")
+            }
+            ControlChange::Repetitive { enabled } => {
+                self.rc_wanted = enabled;
+                self.relearn();
+                Ok(())
+            }
             ControlChange::DelayRange { min_samples, max_samples } => match &mut self.repetition {
                 Repetition::Varying { estimator, rc, .. }
                     if min_samples >= rc.min_delay_samples() && max_samples <= rc.max_delay_samples() =>
@@ -165,8 +173,46 @@ impl WalkingPiezoController {
     /// its integrator (the last good state: faults are caught before the
     /// control step), so the restart is bumpless; the leg angle carries on.
     pub fn restart(&mut self) {
+        self.relearn();
+    }
+
+    /// Tells the controller how the reference moves (0 while it holds a
+    /// setpoint). The disturbance is periodic in α; while α stands still
+    /// there is no period to learn, and after a reversal the memory holds
+    /// the other direction's sequence: the repetitive part is off while
+    /// holding and learns anew when motion (re)starts. A start or reversal
+    /// presets the leg frequency for the new velocity — α, and with it the
+    /// volts, stay continuous — so the stage is at speed when learning starts.
+    pub fn set_motion(&mut self, velocity_nm_s: f64) {
+        let direction = if velocity_nm_s > 0.0 {
+            1
+        } else if velocity_nm_s < 0.0 {
+            -1
+        } else {
+            0
+        };
+        if direction == self.motion {
+            return;
+        }
+        self.motion = direction;
+        if direction != 0 {
+            self.preset_leg_frequency(velocity_nm_s * self.hz_per_nm_s);
+        }
+        if let Repetition::Varying { direction: d, .. } = &mut self.repetition
+            && direction != 0
+        {
+            *d = f64::from(direction);
+        }
+        self.relearn();
+    }
+
+    /// The repetitive part from a clean memory, on when the user wants it
+    /// and the stage moves; the delay estimate warms up anew.
+    fn relearn(&mut self) {
+        let on = self.rc_wanted && self.motion != 0;
         match &mut self.repetition {
             Repetition::None => {}
+            Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } if !on => rc.disable(),
             Repetition::Fixed { rc, .. } => rc.rearm(),
             Repetition::Varying { rc, estimator, smoother, .. } => {
                 rc.rearm();

@@ -76,6 +76,10 @@ pub struct Validator {
     /// Largest N the preallocated memory holds.
     memory_samples: usize,
     max_velocity_um_s: f64,
+    /// |velocity| the stage moves at now (a setpoint without a speed uses it).
+    cruise_um_s: f64,
+    /// |velocity| at start: RC and HORC fix N from it.
+    start_um_s: f64,
 }
 
 type Rejection = (u32, String);
@@ -90,6 +94,7 @@ impl Validator {
         kind: ControllerKind,
         range: Option<DelayRange>,
         max_leg_frequency_hz: f64,
+        velocity_um_s: f64,
     ) -> Result<Self, String> {
         let max_velocity_um_s =
             max_leg_frequency_hz * params.repetitive.period_rad * params.plant.travel_per_rad_nm() / 1e3;
@@ -112,6 +117,8 @@ impl Validator {
             range,
             memory_samples: range.map_or(0, |r| r.max_samples),
             max_velocity_um_s,
+            cruise_um_s: velocity_um_s.abs(),
+            start_um_s: velocity_um_s.abs(),
         })
     }
 
@@ -139,6 +146,7 @@ impl Validator {
             }
             CMD_DELAY_RANGE => self.delay_range(c.args[0], c.args[1]),
             CMD_VELOCITY => self.velocity(c.args[0]),
+            CMD_SETPOINT => self.setpoint(c.args[0], c.args[1]),
             CMD_Q_FILTER => self.q_filter(c.data()),
             CMD_LEARNING_FILTER => self.learning_filter(c.args[0], c.args[1], c.data()),
             CMD_CLEAR_FAULT => Ok(StationChange::ClearFault),
@@ -279,7 +287,7 @@ impl Validator {
         Ok(StationChange::Control(ControlChange::LearningFilter(learning)))
     }
 
-    fn velocity(&self, v_um_s: f64) -> Result<StationChange, Rejection> {
+    fn velocity(&mut self, v_um_s: f64) -> Result<StationChange, Rejection> {
         if matches!(self.kind, ControllerKind::Rc | ControllerKind::Horc) {
             return Err((
                 REJECT_NOT_APPLICABLE,
@@ -287,13 +295,66 @@ impl Validator {
                     .into(),
             ));
         }
-        if v_um_s.abs() > self.max_velocity_um_s || v_um_s == 0.0 {
+        self.check_speed(v_um_s.abs())?;
+        let delay_range = self.range_for(v_um_s.abs())?;
+        self.cruise_um_s = v_um_s.abs();
+        Ok(StationChange::Velocity { nm_s: v_um_s * 1e3, delay_range })
+    }
+
+    /// Move to `target_nm` at `speed_um_s` (0: at the current speed), then hold.
+    fn setpoint(&mut self, target_nm: f64, speed_um_s: f64) -> Result<StationChange, Rejection> {
+        let speed = if speed_um_s == 0.0 { self.cruise_um_s } else { speed_um_s };
+        let fixed_n = matches!(self.kind, ControllerKind::Rc | ControllerKind::Horc);
+        if fixed_n && (speed - self.start_um_s).abs() > 1e-9 * self.start_um_s {
             return Err((
-                REJECT_OUT_OF_RANGE,
-                format!("velocity {v_um_s} µm/s must be non-zero and within ±{:.0}", self.max_velocity_um_s),
+                REJECT_NOT_APPLICABLE,
+                format!("RC and HORC move at the start speed {} µm/s (their N is fixed)", self.start_um_s),
             ));
         }
-        Ok(StationChange::Velocity { nm_s: v_um_s * 1e3 })
+        self.check_speed(speed)?;
+        let delay_range = self.range_for(speed)?;
+        self.cruise_um_s = speed;
+        Ok(StationChange::MoveTo { target_nm, speed_nm_s: speed * 1e3, delay_range })
+    }
+
+    fn check_speed(&self, speed_um_s: f64) -> Result<(), Rejection> {
+        if speed_um_s > self.max_velocity_um_s || speed_um_s <= 0.0 {
+            return Err((
+                REJECT_OUT_OF_RANGE,
+                format!("speed {speed_um_s} µm/s must be non-zero and within {:.0}", self.max_velocity_um_s),
+            ));
+        }
+        Ok(())
+    }
+
+    /// DVRC's [m, M] for a new speed: unchanged when it holds the new
+    /// nominal N; else widened to take it, since N(α) moves from the old
+    /// value to the new one while the stage changes speed — if the memory
+    /// holds it and criterion (8) passes for the wider range.
+    fn range_for(&mut self, speed_um_s: f64) -> Result<Option<(usize, usize)>, Rejection> {
+        let (Some(range), ControllerKind::Dvrc) = (self.range, self.kind) else { return Ok(None) };
+        let p = &self.params;
+        let n = (p.repetitive.period_rad * p.plant.travel_per_rad_nm() * p.sample_rate_hz / (speed_um_s * 1e3)).round();
+        if (range.min_samples as f64..=range.max_samples as f64).contains(&n) {
+            return Ok(None);
+        }
+        let half = ((range.max_samples - range.min_samples) / 2) as f64;
+        let lo = self.preview_samples + (self.q_taps.len() - 1) / 2 + 1;
+        let (m, big_m) = ((n - half).min(range.min_samples as f64), (n + half).max(range.max_samples as f64));
+        if m < lo as f64 || big_m > self.memory_samples as f64 {
+            return Err((
+                REJECT_OUT_OF_RANGE,
+                format!(
+                    "at {speed_um_s} µm/s N = {n} needs [{m}, {big_m}], beyond what the memory holds ([{lo}, {}]): \
+                     restart with a profile for this speed",
+                    self.memory_samples
+                ),
+            ));
+        }
+        let moved = DelayRange::new(m as usize, big_m as usize).map_err(|e| (REJECT_OUT_OF_RANGE, e.to_string()))?;
+        self.check(&self.grid, &self.q_taps, moved, "for the range the speed change needs")?;
+        self.range = Some(moved);
+        Ok(Some((moved.min_samples, moved.max_samples)))
     }
 
     fn delay_range(&mut self, m: f64, big_m: f64) -> Result<StationChange, Rejection> {

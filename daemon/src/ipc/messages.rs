@@ -213,8 +213,9 @@ pub const CMD_IIC_PHI: u32 = 11;
 pub const CMD_TRIANGLE: u32 = 12;
 /// Nanopositioner: `args[0]` = periods of the triangle per trial.
 pub const CMD_TRIAL: u32 = 13;
-/// Nanopositioner: `args[0]` = centre of the reference (nm), the setpoint
-/// when the amplitude is 0.
+/// Walking piezo: move to `args[0]` (nm) at `args[1]` (µm/s; 0: the
+/// current speed), then hold. Nanopositioner: `args[0]` = centre of the
+/// reference (nm), the setpoint when the amplitude is 0.
 pub const CMD_SETPOINT: u32 = 14;
 /// Leave the Fault state (outputs were safe): the loop starts over from
 /// where the stage stands. If the cause persists, it faults again.

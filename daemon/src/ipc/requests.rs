@@ -69,9 +69,15 @@ pub enum SetWhat {
     /// Nanopositioner: triangle periods per trial (a new trial length
     /// identifies G_m anew).
     Trial { periods: f64 },
-    /// Nanopositioner: centre of the reference (the setpoint at amplitude 0).
+    /// Walking piezo: move to this position at `--speed-um-s` (default: the
+    /// current speed), then hold. Nanopositioner: the centre of the
+    /// reference (the setpoint when the amplitude is 0).
     #[command(allow_negative_numbers = true)]
-    Setpoint { nm: f64 },
+    Setpoint {
+        nm: f64,
+        #[arg(long, default_value_t = 0.0)]
+        speed_um_s: f64,
+    },
 }
 
 /// The file format of `set learning-filter`.
@@ -118,7 +124,7 @@ impl SetWhat {
                 scalar(m::CMD_TRIANGLE, [*amplitude_nm, *frequency_hz, 0.0, 0.0])
             }
             SetWhat::Trial { periods } => scalar(m::CMD_TRIAL, [*periods, 0.0, 0.0, 0.0]),
-            SetWhat::Setpoint { nm } => scalar(m::CMD_SETPOINT, [*nm, 0.0, 0.0, 0.0]),
+            SetWhat::Setpoint { nm, speed_um_s } => scalar(m::CMD_SETPOINT, [*nm, *speed_um_s, 0.0, 0.0]),
         }
     }
 }

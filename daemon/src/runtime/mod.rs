@@ -9,6 +9,7 @@ mod lifecycle;
 mod notify;
 mod os;
 mod prepare;
+mod reference;
 mod rt_loop;
 mod station;
 
@@ -114,6 +115,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
                 plan.kind,
                 plan.delay_range,
                 cfg.actuator.max_leg_frequency_hz,
+                cfg.reference.velocity_um_s,
             )?;
             let ipc_handle = spawn_ipc(&cfg.daemon.instance, &shared, &ipc, Steering::Walking(Box::new(validator)))?;
             (spawn_rt(*station, rt, &shared, stack)?, ipc_handle, None, None)

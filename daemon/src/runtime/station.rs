@@ -8,6 +8,7 @@ use control_core::rt::{ControlChange, ControlOutput, DelayEstimate, RcState, Wal
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
 
 use super::lifecycle::FaultReason;
+use super::reference::MotionReference;
 use crate::ipc::messages::{
     FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
 };
@@ -43,9 +44,17 @@ pub struct SensorLimits {
 #[allow(clippy::large_enum_variant)] // fixed size on purpose, see `ControlChange`
 pub enum StationChange {
     Control(ControlChange),
-    /// New ramp velocity, continuing from where the reference stands now.
+    /// New ramp velocity, continuing from where the reference stands now;
+    /// DVRC's [m, M] re-centred on the new N when it left the old range.
     Velocity {
         nm_s: f64,
+        delay_range: Option<(usize, usize)>,
+    },
+    /// Move to `target_nm` at `speed_nm_s`, then hold there.
+    MoveTo {
+        target_nm: f64,
+        speed_nm_s: f64,
+        delay_range: Option<(usize, usize)>,
     },
     /// Leave the Fault state: start over from where the stage stands.
     ClearFault,
@@ -66,14 +75,10 @@ pub struct CycleSample {
 pub struct Station<S> {
     stage: S,
     controller: WalkingPiezoController,
-    velocity_nm_s: f64,
-    ts_s: f64,
+    reference: MotionReference,
     limits: SensorLimits,
     safe_v: [f64; DAC_CHANNELS],
-    start_nm: Option<f64>,
     k: u64,
-    /// Cycle at which the ramp (re)started.
-    k0: u64,
     last_counts: Option<i64>,
     same_counts: u64,
     last_volts: [f64; DAC_CHANNELS],
@@ -95,13 +100,10 @@ where
         Self {
             stage,
             controller,
-            velocity_nm_s,
-            ts_s: 1.0 / sample_rate_hz,
+            reference: MotionReference::ramp(velocity_nm_s, sample_rate_hz),
             limits,
             safe_v,
-            start_nm: None,
             k: 0,
-            k0: 0,
             last_counts: None,
             same_counts: 0,
             last_volts: safe_v,
@@ -116,16 +118,29 @@ where
     pub fn apply(&mut self, change: &StationChange) -> Result<(), &'static str> {
         match *change {
             StationChange::Control(ref c) => self.controller.apply(c),
-            StationChange::Velocity { nm_s } if nm_s.is_finite() => {
-                let t = (self.k - self.k0) as f64 * self.ts_s;
-                if let Some(start) = self.start_nm.as_mut() {
-                    *start += (self.velocity_nm_s - nm_s) * t;
-                }
-                self.velocity_nm_s = nm_s;
+            StationChange::Velocity { nm_s, delay_range } if nm_s.is_finite() => {
+                self.recentre(delay_range)?;
+                self.reference.set_velocity(self.k, nm_s);
                 Ok(())
             }
-            StationChange::Velocity { .. } => Err("non-finite velocity"),
+            StationChange::MoveTo { target_nm, speed_nm_s, delay_range }
+                if target_nm.is_finite() && speed_nm_s.is_finite() && speed_nm_s > 0.0 =>
+            {
+                self.recentre(delay_range)?;
+                self.reference.move_to(self.k, target_nm, speed_nm_s);
+                Ok(())
+            }
+            StationChange::Velocity { .. } | StationChange::MoveTo { .. } => Err("non-finite motion"),
             StationChange::ClearFault => Err("clearing a fault is the loop's to do"),
+        }
+    }
+
+    fn recentre(&mut self, delay_range: Option<(usize, usize)>) -> Result<(), &'static str> {
+        match delay_range {
+            Some((min_samples, max_samples)) => {
+                self.controller.apply(&ControlChange::DelayRange { min_samples, max_samples })
+            }
+            None => Ok(()),
         }
     }
 
@@ -133,8 +148,7 @@ where
     /// next measurement, the sensor checks forget their history, the
     /// repetitive part starts learning anew.
     pub fn restart(&mut self) {
-        self.start_nm = None;
-        self.k0 = self.k;
+        self.reference.restart(self.k);
         self.last_counts = None;
         self.same_counts = 0;
         self.controller.restart();
@@ -149,10 +163,11 @@ where
         self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
         let counts = self.stage.counts().map_err(|e| FaultReason::EncoderError(e.kind()))?;
         let capacitive_nm = self.stage.displacement_nm().map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
-        self.check_readings(counts, capacitive_nm)?;
+        let velocity = self.reference.velocity_nm_s(k);
+        self.check_readings(counts, capacitive_nm, velocity != 0.0)?;
         let y = counts as f64 * Encoder::resolution_nm(&self.stage);
-        // The ramp starts where the stage stands, as a move from rest does.
-        let r = *self.start_nm.get_or_insert(y) + self.velocity_nm_s * (k - self.k0) as f64 * self.ts_s;
+        let r = self.reference.at(k, y);
+        self.controller.set_motion(velocity);
         let out =
             self.controller.step(r, y).map_err(|_| FaultReason::NonFiniteReading { what: "encoder or reference" })?;
         self.stage.write_volts(&out.volts).map_err(|e| FaultReason::DacError(e.kind()))?;
@@ -161,7 +176,8 @@ where
         Ok(CycleSample { k, r_nm: r, y_nm: y, capacitive_nm, out })
     }
 
-    fn check_readings(&mut self, counts: i64, capacitive_nm: f64) -> Result<(), FaultReason> {
+    /// `moving`: the legs are commanded to move (a held setpoint is not).
+    fn check_readings(&mut self, counts: i64, capacitive_nm: f64, moving: bool) -> Result<(), FaultReason> {
         if !capacitive_nm.is_finite() {
             return Err(FaultReason::NonFiniteReading { what: "capacitive sensor" });
         }
@@ -170,7 +186,6 @@ where
             if delta_nm.abs() > self.limits.encoder_jump_nm {
                 return Err(FaultReason::EncoderJump { delta_nm, limit_nm: self.limits.encoder_jump_nm });
             }
-            let moving = self.velocity_nm_s != 0.0;
             self.same_counts = if counts == last && moving { self.same_counts + 1 } else { 0 };
             if self.limits.stuck_cycles > 0 && self.same_counts >= self.limits.stuck_cycles {
                 return Err(FaultReason::EncoderStuck { cycles: self.same_counts });
