@@ -2,9 +2,10 @@
 //!
 //! Install it in a test binary with
 //! `#[global_allocator] static A: CountingAllocator = CountingAllocator;`
-//! and wrap the code under test in [`count_allocations`]. Only allocations
-//! made by the calling thread while it counts are seen, so the test harness's
-//! own threads cannot spoil (or fake) the figure.
+//! and wrap the code under test in [`count_allocations`]. Frees count too:
+//! they enter the allocator just as allocations do. Only calls made by the
+//! calling thread while it counts are seen, so the test harness's own
+//! threads cannot spoil (or fake) the figure.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -48,13 +49,14 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        note();
         // SAFETY: same contract as the caller's.
         unsafe { System.dealloc(ptr, layout) }
     }
 }
 
-/// Runs `f` and returns its result with the number of heap allocations
-/// (including reallocations) the calling thread made meanwhile.
+/// Runs `f` and returns its result with the number of allocator calls
+/// (allocations, reallocations and frees) the calling thread made meanwhile.
 pub fn count_allocations<R>(f: impl FnOnce() -> R) -> (R, u64) {
     COUNT.with(|c| c.set(0));
     COUNTING.with(|on| on.set(true));

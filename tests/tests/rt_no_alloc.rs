@@ -149,3 +149,48 @@ fn iic_run_time_step_and_between_trial_update_do_not_allocate() {
     assert!(trial.trials_completed() > 200, "updates must have run");
     assert_eq!(allocs, 0, "the IIC path allocated {allocs} times");
 }
+
+#[test]
+fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
+    // piezod's nanopositioner loop as it runs: the RT side steps the
+    // station 10⁶ times (50 s at 20 kHz) while the learner thread
+    // identifies, learns and hands buffers back and forth.
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    use daemon::config::Config;
+    use daemon::iic_learner::LearnerState;
+    use daemon::runtime::{PreparedStage, RtStation, prepare};
+
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
+    let cfg = Config::load(std::path::Path::new(path)).unwrap();
+    let PreparedStage::Nanopositioner { mut station, learner, stats } = prepare(&cfg, false).unwrap().stage else {
+        panic!("a nanopositioner profile")
+    };
+    let (_requests, inbox) = std::sync::mpsc::sync_channel(1);
+    let stop = Arc::new(AtomicBool::new(false));
+    let learner = {
+        let stop = Arc::clone(&stop);
+        std::thread::spawn(move || learner.run(inbox, stop))
+    };
+    let n = 4000;
+    // Each trial's end gives the learner (which polls each ms) time to answer.
+    let mut run = |cycles: usize| {
+        for k in 0..cycles {
+            station.run_cycle(0).unwrap();
+            if k % n == n - 1 {
+                std::thread::sleep(std::time::Duration::from_millis(3));
+            }
+        }
+    };
+    run(n);
+    let ((), allocs) = count_allocations(|| run(STEPS));
+    stop.store(true, Ordering::Release);
+    learner.join().unwrap();
+    let (state, iterations, rms) =
+        (stats.state.load(Ordering::Relaxed), stats.iteration.load(Ordering::Relaxed), stats.trial_rms_nm());
+    println!("{} after {iterations} iterations, trial rms {rms:.2} nm", LearnerState::name(state));
+    assert_eq!(state, LearnerState::Learning as u32);
+    assert!(iterations >= 20 && rms < 5.0, "the learner must have worked: {iterations} iterations, {rms} nm");
+    assert_eq!(allocs, 0, "the RT side called the allocator {allocs} times in {STEPS} cycles");
+}
