@@ -1,5 +1,6 @@
-//! Every run-time type of control-core steps 10⁶ times in steady state
-//! without a single heap allocation.
+//! Every run-time type of control-core, the whole DVRC cycle and the IIC
+//! station with its learner step 10⁶ times in steady state without a
+//! single allocator call (allocation or free).
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
