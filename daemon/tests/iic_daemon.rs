@@ -7,10 +7,10 @@
 
 mod common;
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
-use common::{IIC_PROFILE, arg, profile_with};
+use common::{IIC_PROFILE, arg, profile_with, spawn_run};
 
 fn piezoctl(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_piezoctl")).args(args).output().unwrap()
@@ -46,13 +46,7 @@ fn wait(instance: &str, timeout: Duration, until: impl Fn(&serde_json::Value) ->
 
 fn start(name: &str, seconds: &str) -> (Child, String) {
     let cfg = profile_with(IIC_PROFILE, name, "", "", "");
-    let child = Command::new(env!("CARGO_BIN_EXE_piezod"))
-        .args(["run", "--config", arg(&cfg), "--duration", seconds, "--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    (child, format!("test-{}-{name}", std::process::id()))
+    (spawn_run(&cfg, seconds), format!("test-{}-{name}", std::process::id()))
 }
 
 #[test]

@@ -9,18 +9,13 @@ mod common;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use common::{arg, config_with};
+use common::{arg, config_with, spawn_run};
 use daemon::ipc::messages::{TelemetryBatch, service_name};
 use iceoryx2::prelude::*;
 
 fn start_daemon(name: &str, rate: &str, seconds: &str) -> (Child, String) {
     let cfg = config_with(name, "sample_rate_hz = 4000.0", &format!("sample_rate_hz = {rate}"), "");
-    let child = Command::new(env!("CARGO_BIN_EXE_piezod"))
-        .args(["run", "--config", arg(&cfg), "--duration", seconds, "--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = spawn_run(&cfg, seconds);
     // Until the services exist.
     let instance = format!("test-{}-{name}", std::process::id());
     for _ in 0..100 {
@@ -272,12 +267,7 @@ fn a_setpoint_is_reached_and_held_and_motion_resumes_with_rc_relearning() {
 fn a_cleared_fault_returns_to_active_from_where_the_stage_stands() {
     let extra = "[sim.fault]\nkind = \"encoder-jump\"\nat_s = 1.0\njump_nm = 20000.0";
     let cfg = config_with("clear", "", "", extra);
-    let daemon = Command::new(env!("CARGO_BIN_EXE_piezod"))
-        .args(["run", "--config", arg(&cfg), "--duration", "7", "--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let daemon = spawn_run(&cfg, "7");
     let instance = format!("test-{}-clear", std::process::id());
     let state = |instance: &str| -> String {
         let out = piezoctl(&["status", "--instance", instance, "--json"]);

@@ -14,7 +14,7 @@ use crossbeam_queue::ArrayQueue;
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Error as _, PiezoDac};
 
 use super::lifecycle::FaultReason;
-use super::station::{RtStation, StationChange};
+use super::station::{RtStation, StationChange, hold_cycle};
 use crate::ipc::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING, TelemetrySample};
 
 /// Learner → RT thread. Every buffer is `capacity` samples long.
@@ -281,13 +281,7 @@ where
 
     fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
         self.k += 1;
-        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
-        let written = self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
-        if written.is_ok() {
-            self.last_volts = volts;
-        }
-        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
-        written
+        hold_cycle(&mut self.stage, volts, &mut self.last_volts)
     }
 
     /// The IIC's changes travel through the [`IicLink`]; only clearing a

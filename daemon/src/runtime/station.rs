@@ -201,13 +201,7 @@ where
     #[inline]
     pub fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
         self.k += 1;
-        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
-        let written = self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
-        if written.is_ok() {
-            self.last_volts = volts;
-        }
-        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
-        written
+        hold_cycle(&mut self.stage, volts, &mut self.last_volts)
     }
 }
 
@@ -254,6 +248,23 @@ where
     fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
         self.safe_v
     }
+}
+
+/// One process-image cycle that only writes `volts` (kept in `last_volts`
+/// when the DAC took them), for every stage.
+#[inline]
+pub(super) fn hold_cycle<S: CycleIo + PiezoDac>(
+    stage: &mut S,
+    volts: [f64; DAC_CHANNELS],
+    last_volts: &mut [f64; DAC_CHANNELS],
+) -> Result<(), FaultReason> {
+    stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+    let written = stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
+    if written.is_ok() {
+        *last_volts = volts;
+    }
+    stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+    written
 }
 
 fn rc_flags(controller: &WalkingPiezoController, delay: Option<DelayEstimate>) -> u32 {

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 
 pub const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
 pub const IIC_PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
@@ -49,4 +49,15 @@ pub fn json(out: &Output) -> serde_json::Value {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let last = stdout.lines().last().unwrap_or_default();
     serde_json::from_str(last).unwrap_or_else(|e| panic!("no JSON summary ({e}) in:\n{stdout}"))
+}
+
+/// `piezod run --config cfg --duration seconds --json`, stdout piped for the
+/// final JSON report.
+pub fn spawn_run(cfg: &std::path::Path, seconds: &str) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_piezod"))
+        .args(["run", "--config", arg(cfg), "--duration", seconds, "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
 }
