@@ -107,6 +107,11 @@ impl IicTrial {
         self.active[self.k]
     }
 
+    /// The trial length from the next boundary on (the staged one, if any).
+    pub fn next_trial_samples(&self) -> usize {
+        if self.staged_pending { self.staged_n } else { self.n }
+    }
+
     /// Whether a staged buffer waits for the trial boundary.
     pub fn has_staged(&self) -> bool {
         self.staged_pending

@@ -150,6 +150,9 @@ impl Validator {
             CMD_Q_FILTER => self.q_filter(c.data()),
             CMD_LEARNING_FILTER => self.learning_filter(c.args[0], c.args[1], c.data()),
             CMD_CLEAR_FAULT => Ok(StationChange::ClearFault),
+            CMD_IIC_LEARNING..=CMD_TRIAL => {
+                Err((REJECT_NOT_APPLICABLE, "IIC commands apply to nanopositioner profiles".into()))
+            }
             k => Err((REJECT_UNKNOWN, format!("unknown command kind {k}"))),
         }
     }

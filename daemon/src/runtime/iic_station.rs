@@ -166,7 +166,7 @@ where
         };
         let fits = |r: &Vec<f64>| r.len() == self.trial.capacity() && r[..n.min(r.len())].iter().all(|v| v.is_finite());
         match &reference {
-            None if n != self.trial.trial_samples() => {
+            None if n != self.trial.next_trial_samples() => {
                 return refuse(&self.link, feedforward, reference, "a new trial length needs its reference");
             }
             Some(r) if !fits(r) => return refuse(&self.link, feedforward, reference, "reference does not fit"),
@@ -177,7 +177,10 @@ where
         }
         // `feedforward` now holds the buffer staged before, if any.
         self.link.hand_back(FromRt::Spent(feedforward));
-        if let Some(old) = std::mem::replace(&mut self.staged_reference, reference) {
+        // No reference: the one that will be current stays (a staged one too).
+        if let Some(r) = reference
+            && let Some(old) = self.staged_reference.replace(r)
+        {
             self.link.hand_back(FromRt::Spent(old));
         }
         self.staged_generation = generation;
@@ -300,5 +303,74 @@ where
 
     fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
         self.safe_v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use control_core::rt::{Biquad, Sos};
+    use sim_hal::{NanopositionerSim, NanopositionerSimParams};
+
+    fn station(n: usize, capacity: usize) -> (IicStation<NanopositionerSim>, Arc<IicLink>) {
+        let zero = Sos::new(0.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }]).unwrap();
+        let trial = IicTrial::with_capacity(zero, n, capacity).unwrap();
+        let stage = NanopositionerSim::new(&NanopositionerSimParams::default(), 20_000.0).unwrap();
+        let link = IicLink::new();
+        (IicStation::new(stage, trial, Arc::clone(&link), 0.0), link)
+    }
+
+    fn returned(link: &IicLink) -> Vec<FromRt> {
+        std::iter::from_fn(|| link.from_rt.pop()).collect()
+    }
+
+    #[test]
+    fn loads_switch_reference_and_feedforward_together_at_the_boundary() {
+        let (mut s, link) = station(4, 8);
+        s.run_cycle(0).unwrap();
+        let mut ff = vec![0.0; 8];
+        ff[..4].copy_from_slice(&[0.1, 0.2, 0.3, 0.4]);
+        let reference = Some(vec![7.0; 8]);
+        link.to_rt.push(ToRt::Load { feedforward: ff, reference, trial_samples: 4, generation: 1 }).unwrap();
+        // A later load without a reference keeps the staged one.
+        let mut ff2 = vec![0.0; 8];
+        ff2[..4].copy_from_slice(&[0.5; 4]);
+        link.to_rt.push(ToRt::Load { feedforward: ff2, reference: None, trial_samples: 4, generation: 2 }).unwrap();
+        let mid: Vec<_> = (0..3).map(|_| s.run_cycle(0).unwrap()).collect();
+        assert!(mid.iter().all(|t| t.r_nm == 0.0 && t.feedforward_v == 0.0), "nothing changes inside a trial");
+        let next = s.run_cycle(0).unwrap();
+        assert_eq!((next.r_nm, next.feedforward_v), (7.0, 0.5));
+        assert_eq!(s.generation, 2);
+        let spent = returned(&link).iter().filter(|m| matches!(m, FromRt::Spent(_))).count();
+        assert_eq!(spent, 3, "the zero feed-forward staged before, the first load's, and the old reference");
+    }
+
+    #[test]
+    fn a_load_that_does_not_fit_comes_back_refused_and_changes_nothing() {
+        let (mut s, link) = station(4, 8);
+        link.to_rt
+            .push(ToRt::Load { feedforward: vec![0.0; 3], reference: None, trial_samples: 4, generation: 1 })
+            .unwrap();
+        link.to_rt
+            .push(ToRt::Load { feedforward: vec![0.0; 8], reference: None, trial_samples: 6, generation: 2 })
+            .unwrap();
+        s.run_cycle(0).unwrap();
+        let back = returned(&link);
+        assert_eq!(back.len(), 2);
+        assert!(back.iter().all(|m| matches!(m, FromRt::Refused { .. })), "{back:?}");
+        assert!(!s.trial.has_staged());
+    }
+
+    #[test]
+    fn a_measured_trial_comes_back_in_a_spare_with_its_generation() {
+        let (mut s, link) = station(4, 8);
+        link.to_rt.push(ToRt::Spare(vec![0.0; 8])).unwrap();
+        for _ in 0..8 {
+            s.run_cycle(0).unwrap(); // settle, then measure
+        }
+        match returned(&link).as_slice() {
+            [FromRt::Captured { trial_samples: 4, generation: 0, error }] => assert_eq!(error.len(), 8),
+            other => panic!("{other:?}"),
+        }
     }
 }
