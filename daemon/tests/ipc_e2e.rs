@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use common::{arg, config_with, spawn_run};
 use daemon::ipc::messages::{TelemetryBatch, service_name};
+use daemon::ipc::requests::LearningFile;
 use iceoryx2::prelude::*;
 
 fn start_daemon(name: &str, rate: &str, seconds: &str) -> (Child, String) {
@@ -169,15 +170,15 @@ fn flags(path: &std::path::Path) -> Vec<u32> {
     text.lines().skip(1).map(|l| l.split(',').nth(14).unwrap().parse().unwrap()).collect()
 }
 
-/// The designed L of the profile, its numerator scaled by `gain`, as a
-/// `set learning-filter` file.
+/// The designed L of the profile as `piezoctl design --export-learning`
+/// writes it, its numerator scaled by `gain`.
 fn learning_file(name: &str, gain: f64) -> std::path::PathBuf {
-    let cfg = daemon::config::Config::load(std::path::Path::new(common::PROFILE)).unwrap();
-    let l = control_core::design::DvrcDesign::new(&cfg.dvrc_design_params()).unwrap().learning;
-    let num: Vec<f64> = l.filter.num().coeffs().iter().map(|b| b * gain).collect();
-    let text = format!("num = {num:?}\nden = {:?}\npreview_samples = {}\n", l.filter.den().coeffs(), l.preview_samples);
     let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}-l.toml", std::process::id()));
-    std::fs::write(&path, text).unwrap();
+    let out = piezoctl(&["design", "--config", common::PROFILE, "--export-learning", arg(&path)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut l: LearningFile = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    l.num.iter_mut().for_each(|b| *b *= gain);
+    std::fs::write(&path, toml::to_string(&l).unwrap()).unwrap();
     path
 }
 
@@ -197,6 +198,10 @@ fn valid_changes_take_effect_at_the_next_safe_point_without_a_jump() {
     };
     std::thread::sleep(Duration::from_millis(1200));
     assert_eq!(set(&instance, &["feedback-gain", "2.85e-3"])["accepted"], true);
+    // The designed L, exported and loaded back: close enough to the new T's
+    // inverse for criterion (8); the pending gain waits for it instead.
+    let designed = set(&instance, &["learning-filter", arg(&learning_file("designed", 1.0))]);
+    assert_eq!(designed["accepted"], true, "{designed}");
     assert_eq!(set(&instance, &["velocity", "12"])["accepted"], true);
     let r = recorder.join().unwrap();
     assert_eq!(r["lost_samples"], 0, "{r}");

@@ -136,10 +136,8 @@ impl WalkingPiezoController {
                 Ok(())
             }
             (ControlChange::QFilter(taps), Some(rc)) => rc.set_q_taps(taps),
-            (ControlChange::LearningFilter(l), Some(rc)) => {
-                self.pending_gain = None;
-                rc.stage_learning(l)
-            }
+            // A gain waiting for its L now waits for this one.
+            (ControlChange::LearningFilter(l), Some(rc)) => rc.stage_learning(l),
             (ControlChange::Repetitive { .. } | ControlChange::DelayRange { .. }, _) => self.apply_repetition(change),
             (_, None) => Err("this controller has no repetitive part"),
         }

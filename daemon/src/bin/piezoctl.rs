@@ -76,6 +76,12 @@ enum Command {
         /// Draw criterion (8) with and without Q against the bound (PNG).
         #[arg(long, value_name = "FILE.png")]
         plot: Option<PathBuf>,
+        /// Write the ZPETC L in the format of `set learning-filter`.
+        #[arg(long, value_name = "FILE.toml")]
+        export_learning: Option<PathBuf>,
+        /// Write the Q taps in the format of `set q-filter --taps-file`.
+        #[arg(long, value_name = "FILE.txt")]
+        export_q: Option<PathBuf>,
     },
     /// Run the closed loop against the simulated stage in virtual time.
     ///
@@ -184,7 +190,9 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             let clean = r.sequence_gaps == 0 && r.lost_samples == 0;
             Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
-        Command::Design { config, json, plot } => design(&config, json, plot.as_deref()),
+        Command::Design { config, json, plot, export_learning, export_q } => {
+            design(&config, json, plot.as_deref(), export_learning.as_deref(), export_q.as_deref())
+        }
         Command::Simulate {
             config,
             controller,
@@ -220,7 +228,13 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
     }
 }
 
-fn design(config: &Path, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, String> {
+fn design(
+    config: &Path,
+    json: bool,
+    plot_path: Option<&Path>,
+    export_learning: Option<&Path>,
+    export_q: Option<&Path>,
+) -> Result<ExitCode, String> {
     let cfg = Config::load(config).map_err(|e| e.to_string())?;
     if cfg.stage == StageKind::Nanopositioner {
         return Err("the design report is for DVRC profiles; for a nanopositioner profile, \
@@ -240,6 +254,18 @@ fn design(config: &Path, json: bool, plot_path: Option<&Path>) -> Result<ExitCod
         if !json {
             println!("plot written to {}", path.display());
         }
+    }
+    let write = |path: &Path, text: String| std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()));
+    if let Some(path) = export_learning {
+        let l = ipc::requests::LearningFile {
+            num: d.learning.filter.num().coeffs().to_vec(),
+            den: d.learning.filter.den().coeffs().to_vec(),
+            preview_samples: d.learning.preview_samples,
+        };
+        write(path, toml::to_string(&l).map_err(|e| e.to_string())?)?;
+    }
+    if let Some(path) = export_q {
+        write(path, d.q_taps.iter().map(|h| format!("{h}\n")).collect())?;
     }
     Ok(if summary.criterion_holds { ExitCode::SUCCESS } else { ExitCode::from(2) })
 }

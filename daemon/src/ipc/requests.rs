@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Subcommand;
 use control_core::design::{QFilterParams, Window};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::messages::{self as m, Command};
 
@@ -80,13 +80,14 @@ pub enum SetWhat {
     },
 }
 
-/// The file format of `set learning-filter`.
-#[derive(Debug, Deserialize)]
+/// The file format of `set learning-filter` (and `piezoctl design --export-learning`).
+#[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct LearningFile {
-    num: Vec<f64>,
-    den: Vec<f64>,
-    preview_samples: usize,
+pub struct LearningFile {
+    /// Ascending powers of z⁻¹.
+    pub num: Vec<f64>,
+    pub den: Vec<f64>,
+    pub preview_samples: usize,
 }
 
 impl SetWhat {
