@@ -112,7 +112,9 @@ fn a_stalled_subscriber_loses_batches_only_on_its_side() {
     let status: serde_json::Value =
         serde_json::from_slice(&piezoctl(&["status", "--instance", &instance, "--json"]).stdout).unwrap();
     let lost = status["subscriber_lost_batches"].as_u64().unwrap() as usize;
-    assert!(lost + sequences.len() >= recorded, "status counts {lost} lost: {status}");
+    // ± 2: a send while the recorder attaches or leaves counts against the
+    // smaller subscriber count.
+    assert!(lost + sequences.len() + 2 >= recorded, "status counts {lost} lost: {status}");
     let s = finish(daemon);
     assert_eq!(s["telemetry_dropped"], 0, "the daemon lost nothing: {s}");
 }
