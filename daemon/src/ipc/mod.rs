@@ -5,6 +5,7 @@ pub mod commands;
 pub mod messages;
 pub mod publisher;
 pub mod requests;
+pub mod steering;
 pub mod subscriber;
 
 use iceoryx2::config::Config as IoxConfig;

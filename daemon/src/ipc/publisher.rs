@@ -9,8 +9,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use iceoryx2::prelude::*;
 
-use super::commands::Steering;
 use super::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
+use super::steering::Steering;
 use crate::runtime::RtShared;
 
 /// What the IPC thread needs from the others.

@@ -30,9 +30,10 @@ pub use station::{CycleSample, RtStation, SensorLimits, Station, StationChange};
 
 use crate::config::Config;
 use crate::iic_learner::{IicStats, LearnerState};
-use crate::ipc::commands::{Steering, Validator};
+use crate::ipc::commands::Validator;
 use crate::ipc::messages;
 use crate::ipc::publisher::{self, IpcShared};
+use crate::ipc::steering::Steering;
 use notify::Notifier;
 
 /// How `piezod run` was asked to run.

@@ -1,0 +1,133 @@
+/*
+ * piezod's iceoryx2 payloads for C and C++ tools: the structs of
+ * daemon/src/ipc/messages.rs, layout version 2, field for field.
+ * `cargo test -p daemon --test c_header` compiles this header and checks
+ * every size and offset against the Rust definitions.
+ *
+ * Services of a daemon instance I: "piezod/I/telemetry" (publish-subscribe,
+ * piezod_telemetry_batch), "piezod/I/status" (publish-subscribe,
+ * piezod_status, history 1), "piezod/I/command" (request-response,
+ * piezod_command -> piezod_command_reply). Open them, never create them:
+ * the daemon creates them with the settings it needs. The iceoryx2 type name
+ * of each payload is the PIEZOD_*_TYPE_NAME beside it. Shared memory belongs
+ * to the daemon's user (mode 0600): run the tool as that user.
+ */
+#ifndef PIEZOD_MESSAGES_H
+#define PIEZOD_MESSAGES_H
+
+#include <stdint.h>
+
+#define PIEZOD_VERSION 2u
+#define PIEZOD_BATCH_SAMPLES 64
+#define PIEZOD_TEXT_BYTES 128
+#define PIEZOD_COMMAND_DATA 4096
+
+/* TelemetrySample.flags */
+#define PIEZOD_FLAG_RC_ACTIVE 1u
+#define PIEZOD_FLAG_RC_TRIPPED 2u
+#define PIEZOD_FLAG_DELAY_CLAMPED 4u
+#define PIEZOD_FLAG_LEARNING_STAGED 8u
+#define PIEZOD_FLAG_IIC_IDENTIFYING 16u
+#define PIEZOD_FLAG_IIC_MEASURING 32u
+#define PIEZOD_FLAG_IIC_LEARNING_OFF 64u
+
+/* Command.kind (arguments: see messages.rs) */
+#define PIEZOD_CMD_FEEDBACK_GAIN 1u
+#define PIEZOD_CMD_REPETITIVE 2u
+#define PIEZOD_CMD_DELAY_RANGE 3u
+#define PIEZOD_CMD_VELOCITY 4u
+#define PIEZOD_CMD_CLEAR_FAULT 5u
+#define PIEZOD_CMD_Q_FILTER 6u
+#define PIEZOD_CMD_LEARNING_FILTER 7u
+#define PIEZOD_CMD_IIC_LEARNING 8u
+#define PIEZOD_CMD_IIC_RESET 9u
+#define PIEZOD_CMD_IIC_RHO 10u
+#define PIEZOD_CMD_IIC_PHI 11u
+#define PIEZOD_CMD_TRIANGLE 12u
+#define PIEZOD_CMD_TRIAL 13u
+#define PIEZOD_CMD_SETPOINT 14u
+
+/* CommandReply.code */
+#define PIEZOD_REJECT_VERSION 1u
+#define PIEZOD_REJECT_UNKNOWN 2u
+#define PIEZOD_REJECT_NOT_FINITE 3u
+#define PIEZOD_REJECT_OUT_OF_RANGE 4u
+#define PIEZOD_REJECT_UNSTABLE 5u
+#define PIEZOD_REJECT_CRITERION 6u
+#define PIEZOD_REJECT_NOT_APPLICABLE 7u
+#define PIEZOD_REJECT_BUSY 8u
+#define PIEZOD_REJECT_LENGTH 9u
+
+#define PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME "piezod::TelemetrySample::v2"
+typedef struct {
+    uint64_t k;
+    int64_t t_ns;
+    double r_nm;
+    double y_nm;
+    double e_nm;
+    double w_nm;
+    double u_hz;
+    double alpha_rad;
+    double capacitive_nm;
+    double volts[4];
+    uint32_t delay_samples;
+    uint32_t flags;
+    double feedforward_v;
+    uint64_t trial;
+} piezod_telemetry_sample;
+
+#define PIEZOD_TELEMETRY_BATCH_TYPE_NAME "piezod::TelemetryBatch::v2"
+typedef struct {
+    uint32_t version;
+    uint32_t count;
+    uint64_t sequence;
+    uint64_t dropped_before;
+    int64_t realtime_ns;
+    piezod_telemetry_sample samples[PIEZOD_BATCH_SAMPLES];
+} piezod_telemetry_batch;
+
+#define PIEZOD_STATUS_TYPE_NAME "piezod::Status::v2"
+typedef struct {
+    uint32_t version;
+    uint32_t state;
+    uint64_t sequence;
+    uint64_t cycles;
+    uint64_t overruns;
+    uint64_t telemetry_dropped;
+    uint64_t telemetry_batches;
+    uint64_t subscribers;
+    uint64_t subscriber_lost_batches;
+    double rms_error_nm;
+    uint32_t delay_min;
+    uint32_t delay_max;
+    double wake_p99_us;
+    double wake_max_us;
+    double exec_max_us;
+    uint32_t iic_state;
+    uint32_t reserved;
+    uint64_t iic_iteration;
+    double iic_trial_rms_nm;
+    uint64_t iic_trial_samples;
+    uint8_t fault[PIEZOD_TEXT_BYTES];
+} piezod_status;
+
+#define PIEZOD_COMMAND_TYPE_NAME "piezod::Command::v2"
+typedef struct {
+    uint32_t version;
+    uint32_t kind;
+    uint32_t len;
+    uint32_t reserved;
+    double args[4];
+    double data[PIEZOD_COMMAND_DATA];
+} piezod_command;
+
+#define PIEZOD_COMMAND_REPLY_TYPE_NAME "piezod::CommandReply::v2"
+typedef struct {
+    uint32_t version;
+    uint32_t accepted;
+    uint32_t code;
+    uint32_t reserved;
+    uint8_t text[PIEZOD_TEXT_BYTES];
+} piezod_command_reply;
+
+#endif /* PIEZOD_MESSAGES_H */
