@@ -104,7 +104,13 @@ pub struct ErrorView<'a> {
     pub delay_t_s: &'a [f64],
     pub delays: &'a [u32],
     pub designed: Option<(usize, usize)>,
+    /// Upper end of the PSD panel.
+    pub psd_max_hz: f64,
 }
+
+/// The band of the paper's DVRC PSD figures: the disturbance harmonics of a
+/// walking piezo lie well below it.
+const DVRC_PSD_MAX_HZ: f64 = 200.0;
 
 /// Error over time, its PSD, and N(α) over time (the paper's Figs. 5 and 7).
 pub fn error_panels(v: &ErrorView, fs_hz: f64) -> Result<Vec<Panel>, String> {
@@ -113,7 +119,7 @@ pub fn error_panels(v: &ErrorView, fs_hz: f64) -> Result<Vec<Panel>, String> {
         .iter()
         .zip(&psd)
         .skip(1)
-        .filter(|(f, _)| **f <= 200.0)
+        .filter(|(f, _)| **f <= v.psd_max_hz)
         .map(|(&f, &p)| (f, 10.0 * p.max(1e-12).log10()))
         .collect();
     let mut out = vec![
@@ -164,6 +170,7 @@ pub fn panels(r: &SimulationReport, t: &Trace, fs_hz: f64) -> Result<Vec<Panel>,
         e_nm: &t.e_nm[from..],
         delay_t_s: &t.t_s,
         delays: &t.delay_samples,
+        psd_max_hz: DVRC_PSD_MAX_HZ,
         designed: r.designed_delay_min.zip(r.designed_delay_max),
     };
     error_panels(&view, fs_hz)
@@ -199,6 +206,9 @@ pub fn record_panels(csv: &Path) -> Result<Vec<Panel>, String> {
         delay_t_s: &t_s,
         delays: &n,
         designed: None,
+        // A recording without a memory-loop delay is a nanopositioner's: its
+        // error lives up to the Nyquist frequency.
+        psd_max_hz: if n.iter().any(|&d| d > 0) { DVRC_PSD_MAX_HZ } else { fs_hz / 2.0 },
     };
     error_panels(&view, fs_hz)
 }
