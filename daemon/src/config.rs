@@ -132,7 +132,7 @@ impl Default for IicConfig {
             divergence_factor: 3.0,
             auto_tune: true,
             max_trial_samples: 8000,
-            travel_nm: 10_000.0,
+            travel_nm: 9_000.0,
             offset_nm: 0.0,
         }
     }

@@ -161,10 +161,29 @@ impl Learner {
         }
     }
 
+    /// Spares and recordings: the RT thread takes every message at its next
+    /// cycle, so the queue fills only while it holds a fault, and commands
+    /// are refused before that (`command`).
     fn send(&self, m: ToRt) {
-        // The RT thread takes every message at its next cycle; the queue
-        // fills only if it stopped, and then nothing is lost that matters.
         let _ = self.link.to_rt.push(m);
+    }
+
+    /// A load of the next generation; the generation advances only if the
+    /// RT thread will see it, so its captures keep matching.
+    fn send_load(&mut self, feedforward: Vec<f64>, reference: Option<Vec<f64>>, trial_samples: usize) {
+        let generation = self.generation + 1;
+        match self.link.to_rt.push(ToRt::Load { feedforward, reference, trial_samples, generation }) {
+            Ok(()) => {
+                self.generation = generation;
+                self.stats.trial_samples.store(trial_samples as u64, Ordering::Relaxed);
+            }
+            Err(ToRt::Load { feedforward, reference, .. }) => {
+                eprintln!("piezod: the RT thread takes no IIC buffers (in Fault?): load dropped");
+                self.recycle(feedforward);
+                reference.into_iter().for_each(|r| self.recycle(r));
+            }
+            Err(_) => {}
+        }
     }
 
     fn set_state(&self, s: LearnerState) {
@@ -175,14 +194,12 @@ impl Learner {
 
     /// Plays `feedforward` (of `self.n` samples) from the next trial boundary.
     fn load(&mut self, feedforward: &[f64], with_reference: bool) {
-        self.generation += 1;
         let ff = self.buffer_from(feedforward);
         let reference = with_reference.then(|| {
             let r = reference_nm(&self.reference, self.n, self.p.sample_rate_hz);
             self.buffer_from(&r)
         });
-        self.send(ToRt::Load { feedforward: ff, reference, trial_samples: self.n, generation: self.generation });
-        self.stats.trial_samples.store(self.n as u64, Ordering::Relaxed);
+        self.send_load(ff, reference, self.n);
     }
 
     /// Starts an identification: the PRBS around the centre, recorded after
@@ -196,13 +213,11 @@ impl Learner {
             Err(e) => return self.halt(&e),
         };
         let still = Reference { amplitude_nm: 0.0, ..self.reference };
-        self.generation += 1;
         let ff = self.buffer_from(&excitation);
         let r = self.buffer_from(&reference_nm(&still, n, self.p.sample_rate_hz));
-        self.send(ToRt::Load { feedforward: ff, reference: Some(r), trial_samples: n, generation: self.generation });
+        self.send_load(ff, Some(r), n);
         let samples = self.p.iic.identification_trials * n;
         self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
-        self.stats.trial_samples.store(n as u64, Ordering::Relaxed);
     }
 
     fn halt(&self, why: &str) {
@@ -291,6 +306,9 @@ impl Learner {
         }
         if let Some(i) = c.args.iter().chain(c.data()).position(|a| !a.is_finite()) {
             return Err((REJECT_NOT_FINITE, format!("argument {i} is not finite")));
+        }
+        if 2 * self.link.to_rt.len() > self.link.to_rt.capacity() {
+            return Err((REJECT_BUSY, "the loop is not taking changes (in Fault?): clear the fault first".into()));
         }
         let applied = "accepted: takes effect at the next trial boundary".to_string();
         match c.kind {
