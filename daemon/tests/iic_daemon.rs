@@ -44,14 +44,14 @@ fn wait(instance: &str, timeout: Duration, until: impl Fn(&serde_json::Value) ->
     }
 }
 
-fn start(name: &str, seconds: &str) -> (Child, String) {
-    let cfg = profile_with(IIC_PROFILE, name, "", "", "");
+fn start(name: &str, seconds: &str, extra: &str) -> (Child, String) {
+    let cfg = profile_with(IIC_PROFILE, name, "", "", extra);
     (spawn_run(&cfg, seconds), format!("test-{}-{name}", std::process::id()))
 }
 
 #[test]
 fn piezod_learns_the_triangle_and_takes_iic_commands() {
-    let (daemon, instance) = start("iic", "30");
+    let (daemon, instance) = start("iic", "30", "");
     // Identification (20 trials of PRBS, 4 s), then learning: the paper's
     // 2.8 decades take about 10 iterations of two 0.2 s trials each.
     let learned = wait(&instance, Duration::from_secs(25), |s| s["iic_state"] == 1 && iterations(s) >= 12);
@@ -99,8 +99,10 @@ fn piezod_learns_the_triangle_and_takes_iic_commands() {
 }
 
 #[test]
-fn a_new_trial_length_identifies_again_and_learns_on_it() {
-    let (daemon, instance) = start("iic-trial", "30");
+fn a_new_trial_length_identifies_again_and_a_cleared_fault_resumes_learning() {
+    // The capacitive sensor reads NaN for 50 ms at 16 s, after the new trial is learned.
+    let fault = "[nanopositioner.fault]\nkind = \"nan-reading\"\nat_s = 16.0\nduration_s = 0.05";
+    let (daemon, instance) = start("iic-trial", "30", fault);
     wait(&instance, Duration::from_secs(25), |s| s["iic_state"] == 1 && iterations(s) >= 2);
     let too_long = set(&instance, &["trial", "21"]);
     assert_eq!(too_long["code"], 4, "8400 samples exceed iic.max_trial_samples: {too_long}");
@@ -110,6 +112,14 @@ fn a_new_trial_length_identifies_again_and_learns_on_it() {
     let learned = wait(&instance, Duration::from_secs(20), |s| s["iic_state"] == 1 && iterations(s) >= 12);
     println!("N = 2000: trial rms {:.2} nm", learned["iic_trial_rms_nm"]);
     assert!(learned["iic_trial_rms_nm"].as_f64().unwrap() < 5.0, "{learned}");
+
+    let faulted = wait(&instance, Duration::from_secs(12), |s| s["state"] == 3);
+    assert!(faulted["fault"].as_str().unwrap().contains("non-finite"), "{faulted}");
+    let before = iterations(&faulted);
+    assert_eq!(set(&instance, &["clear-fault"])["accepted"], true);
+    let resumed = wait(&instance, Duration::from_secs(5), |s| s["state"] == 2 && iterations(s) >= before + 3);
+    println!("after the cleared fault: trial rms {:.2} nm", resumed["iic_trial_rms_nm"]);
+    assert!(resumed["iic_trial_rms_nm"].as_f64().unwrap() < 5.0, "learning resumed where it was: {resumed}");
     let mut daemon = daemon;
     terminate(&mut daemon);
     assert_eq!(daemon.wait().unwrap().code(), Some(0));

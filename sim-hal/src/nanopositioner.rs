@@ -5,10 +5,10 @@
 use control_core::design::{DesignError, DiscreteTf};
 use control_core::iic::NanopositionerPlant;
 use control_core::rt::Sos;
-use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorType, PiezoDac};
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorKind, ErrorType, PiezoDac};
 use serde::{Deserialize, Serialize};
 
-use crate::{Rng, SimError};
+use crate::{Rng, SimError, SimFault, SimFaultKind};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -20,6 +20,9 @@ pub struct NanopositionerSimParams {
     pub capacitive_noise_nm: f64,
     pub dac_min_v: f64,
     pub dac_max_v: f64,
+    /// A device fault to inject (`nan-reading` or `dac-error`), for testing
+    /// the daemon's fault handling.
+    pub fault: Option<SimFault>,
 }
 
 impl Default for NanopositionerSimParams {
@@ -31,6 +34,7 @@ impl Default for NanopositionerSimParams {
             capacitive_noise_nm: 0.3,
             dac_min_v: -10.0,
             dac_max_v: 10.0,
+            fault: None,
         }
     }
 }
@@ -47,6 +51,8 @@ pub struct NanopositionerSim {
     resolution_nm: f64,
     noise_nm: f64,
     limits_v: (f64, f64),
+    fault: Option<(SimFaultKind, u64, u64, f64)>,
+    samples: u64,
 }
 
 impl NanopositionerSim {
@@ -72,7 +78,13 @@ impl NanopositionerSim {
             resolution_nm: p.capacitive_resolution_nm,
             noise_nm: p.capacitive_noise_nm,
             limits_v: (p.dac_min_v, p.dac_max_v),
+            fault: p.fault.map(|f| f.in_samples(sample_rate_hz)),
+            samples: 0,
         })
+    }
+
+    fn fault_now(&self, kind: SimFaultKind) -> bool {
+        self.fault.is_some_and(|(k, at, end, _)| k == kind && (at..end).contains(&self.samples))
     }
 
     /// True position (for tests and plots).
@@ -88,12 +100,17 @@ impl ErrorType for NanopositionerSim {
 impl CycleIo for NanopositionerSim {
     fn begin_cycle(&mut self) -> Result<(), SimError> {
         let noisy = self.position_nm + self.noise_nm * self.rng.normal();
-        self.latched_nm = (noisy / self.resolution_nm).round() * self.resolution_nm;
+        self.latched_nm = if self.fault_now(SimFaultKind::NanReading) {
+            f64::NAN
+        } else {
+            (noisy / self.resolution_nm).round() * self.resolution_nm
+        };
         Ok(())
     }
 
     fn end_cycle(&mut self) -> Result<(), SimError> {
         self.position_nm = self.plant.step(self.pending_v);
+        self.samples += 1;
         Ok(())
     }
 }
@@ -111,6 +128,9 @@ impl CapacitiveSensor for NanopositionerSim {
 impl PiezoDac for NanopositionerSim {
     /// Channel 1 (index 0) is the amplifier input; the others are unused.
     fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), SimError> {
+        if self.fault_now(SimFaultKind::DacError) {
+            return Err(SimError { kind: ErrorKind::Disconnected, what: "DAC link lost" });
+        }
         SimError::check_volts(volts, self.limits_v)?;
         self.pending_v = volts[0];
         Ok(())
@@ -142,5 +162,22 @@ mod tests {
         // Written in cycle 0: ZOH (1) + extra delay (1) → seen in cycle 2.
         assert_eq!(first_motion, Some(2));
         assert!(sim.write_volts(&[11.0, 0.0, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn an_injected_fault_lasts_its_duration() {
+        let fault = SimFault { kind: SimFaultKind::NanReading, at_s: 0.001, jump_nm: 0.0, duration_s: Some(0.0005) };
+        let p = NanopositionerSimParams { fault: Some(fault), ..NanopositionerSimParams::default() };
+        let mut sim = NanopositionerSim::new(&p, 20_000.0).unwrap();
+        let nan: Vec<bool> = (0..40)
+            .map(|_| {
+                sim.begin_cycle().unwrap();
+                let v = sim.displacement_nm().unwrap();
+                sim.end_cycle().unwrap();
+                v.is_nan()
+            })
+            .collect();
+        assert_eq!(nan.iter().position(|&b| b), Some(20));
+        assert_eq!(nan.iter().filter(|&&b| b).count(), 10);
     }
 }

@@ -59,6 +59,18 @@ pub struct SimFault {
     /// Size of an `encoder-jump`.
     #[serde(default)]
     pub jump_nm: f64,
+    /// How long the fault lasts (absent: for good).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+}
+
+impl SimFault {
+    /// `(kind, first sample, first sample after it, jump)` at `sample_rate_hz`.
+    pub(crate) fn in_samples(&self, sample_rate_hz: f64) -> (SimFaultKind, u64, u64, f64) {
+        let at = (self.at_s.max(0.0) * sample_rate_hz).round() as u64;
+        let end = self.duration_s.map_or(u64::MAX, |d| at + (d.max(0.0) * sample_rate_hz).round() as u64);
+        (self.kind, at, end, self.jump_nm)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -127,7 +139,7 @@ pub struct WalkingPiezoSim {
     latched_counts: i64,
     latched_capacitive_nm: f64,
     samples: u64,
-    fault: Option<(SimFaultKind, u64, f64)>,
+    fault: Option<(SimFaultKind, u64, u64, f64)>,
 }
 
 impl WalkingPiezoSim {
@@ -191,7 +203,7 @@ impl WalkingPiezoSim {
             latched_counts: 0,
             latched_capacitive_nm: 0.0,
             samples: 0,
-            fault: p.fault.map(|f| (f.kind, (f.at_s.max(0.0) * sample_rate_hz).round() as u64, f.jump_nm)),
+            fault: p.fault.map(|f| f.in_samples(sample_rate_hz)),
         };
         // The stage starts at rest where the legs stand: mechanics settled
         // on the drive at α = 0 (d_r(0) is not zero in general).
@@ -208,7 +220,7 @@ impl WalkingPiezoSim {
 
     /// The injected fault, once its time has come.
     fn active_fault(&self) -> Option<(SimFaultKind, f64)> {
-        self.fault.filter(|&(_, at, _)| self.samples >= at).map(|(kind, _, jump)| (kind, jump))
+        self.fault.filter(|&(_, at, end, _)| (at..end).contains(&self.samples)).map(|(kind, _, _, jump)| (kind, jump))
     }
 
     /// `d_r(α)`.
@@ -397,18 +409,23 @@ mod tests {
 
     #[test]
     fn injected_faults_appear_at_their_time() {
-        let at =
-            |kind| WalkingPiezoSimParams { fault: Some(SimFault { kind, at_s: 0.01, jump_nm: 1000.0 }), ..quiet() };
-        let mut sim = WalkingPiezoSim::new(&at(SimFaultKind::EncoderDisconnect), 4000.0).unwrap();
-        let mut first_error = None;
-        for k in 0..100 {
-            sim.begin_cycle().unwrap();
-            if sim.counts().is_err() && first_error.is_none() {
-                first_error = Some(k);
-            }
-            sim.end_cycle().unwrap();
-        }
-        assert_eq!(first_error, Some(40));
+        let fault = |kind, duration_s| SimFault { kind, at_s: 0.01, jump_nm: 1000.0, duration_s };
+        let at = |kind| WalkingPiezoSimParams { fault: Some(fault(kind, None)), ..quiet() };
+        let erring = |p: &WalkingPiezoSimParams| {
+            let mut sim = WalkingPiezoSim::new(p, 4000.0).unwrap();
+            (0..100)
+                .filter(|_| {
+                    sim.begin_cycle().unwrap();
+                    let failed = sim.counts().is_err();
+                    sim.end_cycle().unwrap();
+                    failed
+                })
+                .count()
+        };
+        assert_eq!(erring(&at(SimFaultKind::EncoderDisconnect)), 60, "from sample 40 on, for good");
+        let brief =
+            WalkingPiezoSimParams { fault: Some(fault(SimFaultKind::EncoderDisconnect, Some(0.0025))), ..quiet() };
+        assert_eq!(erring(&brief), 10, "samples 40 to 49 only");
         let mut sim = WalkingPiezoSim::new(&at(SimFaultKind::NanReading), 4000.0).unwrap();
         for _ in 0..41 {
             sim.end_cycle().unwrap();
