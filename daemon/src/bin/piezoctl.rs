@@ -39,6 +39,9 @@ enum Command {
         /// Stop after this many seconds (default: until Ctrl-C).
         #[arg(long)]
         duration: Option<f64>,
+        /// Characters of the error trace.
+        #[arg(long, default_value_t = 60)]
+        width: usize,
     },
     /// Plot a `record` CSV: error, its PSD, and N(α).
     Plot {
@@ -157,17 +160,13 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Scope { instance, duration } => {
-            let start = std::time::Instant::now();
-            let mut last = u64::MAX;
-            while duration.is_none_or(|d| start.elapsed().as_secs_f64() < d) {
-                let s = ipc::subscriber::read_status(&instance, Duration::from_secs(3))?;
-                if s.sequence != last {
-                    println!("{}", ipc::subscriber::status_line(&s));
-                    last = s.sequence;
-                }
-                std::thread::sleep(Duration::from_millis(250));
+        Command::Scope { instance, duration, width } => {
+            if let Some(d) = duration
+                && !(d.is_finite() && d > 0.0)
+            {
+                return Err(format!("--duration {d} must be > 0"));
             }
+            ipc::scope::run(&instance, duration.map(Duration::from_secs_f64), width)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Plot { csv, out } => {

@@ -5,6 +5,7 @@ pub mod commands;
 pub mod messages;
 pub mod publisher;
 pub mod requests;
+pub mod scope;
 pub mod steering;
 pub mod subscriber;
 

@@ -14,7 +14,7 @@ use crate::iic_learner::LearnerState;
 use crate::runtime::{LatencyHistogram, State, monotonic_ns};
 
 /// Opens a running daemon's publish-subscribe service and subscribes to it.
-fn subscribe<T: std::fmt::Debug + ZeroCopySend>(
+pub(super) fn subscribe<T: std::fmt::Debug + ZeroCopySend>(
     node: &Node<ipc::Service>,
     instance: &str,
     what: &str,
@@ -65,13 +65,12 @@ pub fn status_line(s: &Status) -> String {
     } else {
         String::new()
     };
+    let delay = if s.delay_max > 0 { format!(" N {}–{}", s.delay_min, s.delay_max) } else { String::new() };
     format!(
-        "{} cycles {} rms {:.2} nm N {}–{} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){iic}{}",
+        "{} cycles {} rms {:.2} nm{delay} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){iic}{}",
         State::from_u8(s.state as u8).name(),
         s.cycles,
         s.rms_error_nm,
-        s.delay_min,
-        s.delay_max,
         s.overruns,
         s.wake_p99_us,
         s.wake_max_us,
