@@ -293,8 +293,13 @@ where
         Err("the nanopositioner takes its changes from the learner")
     }
 
+    /// The trial starts over; an identification recording in progress
+    /// starts over too (the held outputs broke its periodic steady state).
     fn restart(&mut self) {
         self.trial.restart();
+        if let Some(rec) = self.recording.as_mut() {
+            (rec.started, rec.pos, rec.skip_trials) = (false, 0, 1);
+        }
     }
 
     fn last_volts(&self) -> [f64; DAC_CHANNELS] {
