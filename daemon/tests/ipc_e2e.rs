@@ -70,6 +70,12 @@ fn a_killed_subscriber_leaves_the_loop_alone_and_a_new_one_resumes() {
     std::thread::sleep(Duration::from_secs(2));
     victim.kill().unwrap(); // SIGKILL: no clean-up of its iceoryx2 resources
     victim.wait().unwrap();
+    // The daemon releases the dead process's port within about a second
+    // (until then it counts the batches its full buffer refuses).
+    std::thread::sleep(Duration::from_millis(2500));
+    let status: serde_json::Value =
+        serde_json::from_slice(&piezoctl(&["status", "--instance", &instance, "--json"]).stdout).unwrap();
+    assert_eq!(status["subscribers"], 0, "the dead subscriber was not cleaned up: {status}");
     let r = record(&instance, "3");
     assert_eq!(r["sequence_gaps"], 0, "{r}");
     assert!(r["samples"].as_u64().unwrap() >= 11_000, "{r}");
