@@ -113,6 +113,8 @@ pub struct IicConfig {
     pub travel_nm: f64,
     /// Centre of the triangle (the setpoint when the amplitude is 0).
     pub offset_nm: f64,
+    /// Gain margin a C_fb gain change must leave on the identified loop.
+    pub min_gain_margin_db: f64,
 }
 
 impl Default for IicConfig {
@@ -134,6 +136,7 @@ impl Default for IicConfig {
             max_trial_samples: 8000,
             travel_nm: 9_000.0,
             offset_nm: 0.0,
+            min_gain_margin_db: 6.0,
         }
     }
 }
@@ -166,6 +169,7 @@ impl IicConfig {
             ("iic.travel_nm", self.travel_nm > 0.0),
             ("iic.amplitude_nm", self.amplitude_nm >= 0.0),
             ("iic.offset_nm", self.offset_nm.is_finite()),
+            ("iic.min_gain_margin_db", self.min_gain_margin_db >= 0.0),
         ];
         match checks.iter().find(|(_, ok)| !ok) {
             Some((name, _)) => Err(format!(

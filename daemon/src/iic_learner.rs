@@ -12,11 +12,11 @@ use std::time::Duration;
 
 use control_core::C64;
 use control_core::design::DiscreteTf;
-use control_core::iic::{IicError, IicUpdater, Tuner, UpdateOutcome, identify, triangle_nm};
+use control_core::iic::{FeedbackControllerParams, IicError, IicUpdater, Tuner, UpdateOutcome, identify, triangle_nm};
 
 use crate::config::{IicConfig, trial_samples};
 use crate::ipc::messages::*;
-use crate::runtime::{FromRt, IicLink, ToRt};
+use crate::runtime::{FeedbackCoefficients, FromRt, IicLink, MAX_FEEDBACK_SECTIONS, ToRt};
 
 /// A command for the learner and where its answer goes.
 #[derive(Debug)]
@@ -84,6 +84,8 @@ struct Learning {
     updater: IicUpdater,
     tuner: Tuner,
     g_m: Vec<C64>,
+    /// The identified plant Ĥ, for a new G_m when C_fb changes.
+    h: Vec<C64>,
 }
 
 type Rejection = (u32, String);
@@ -99,6 +101,9 @@ pub struct Learner {
     n: usize,
     learning: Option<Learning>,
     enabled: bool,
+    /// C_fb as the RT thread runs it (or will from the next boundary).
+    feedback: FeedbackControllerParams,
+    cfb: DiscreteTf,
 }
 
 /// Capture buffers in circulation between the two threads.
@@ -117,7 +122,20 @@ impl Learner {
             offset_nm: c.offset_nm,
         };
         let n = trial_samples(p.sample_rate_hz, reference.frequency_hz, reference.periods)?;
-        let me = Self { p, link, stats, pool: Vec::new(), generation: 0, reference, n, learning: None, enabled: true };
+        let (feedback, cfb) = (p.iic.feedback.clone(), p.cfb.clone());
+        let me = Self {
+            p,
+            link,
+            stats,
+            pool: Vec::new(),
+            generation: 0,
+            reference,
+            n,
+            learning: None,
+            enabled: true,
+            feedback,
+            cfb,
+        };
         me.check_reference(&reference, n).map_err(|(_, why)| why)?;
         Ok(me)
     }
@@ -170,19 +188,27 @@ impl Learner {
 
     /// A load of the next generation; the generation advances only if the
     /// RT thread will see it, so its captures keep matching.
-    fn send_load(&mut self, feedforward: Vec<f64>, reference: Option<Vec<f64>>, trial_samples: usize) {
+    fn send_load(
+        &mut self,
+        feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        feedback: Option<FeedbackCoefficients>,
+        trial_samples: usize,
+    ) -> bool {
         let generation = self.generation + 1;
-        match self.link.to_rt.push(ToRt::Load { feedforward, reference, trial_samples, generation }) {
+        match self.link.to_rt.push(ToRt::Load { feedforward, reference, feedback, trial_samples, generation }) {
             Ok(()) => {
                 self.generation = generation;
                 self.stats.trial_samples.store(trial_samples as u64, Ordering::Relaxed);
+                true
             }
             Err(ToRt::Load { feedforward, reference, .. }) => {
                 eprintln!("piezod: the RT thread takes no IIC buffers (in Fault?): load dropped");
                 self.recycle(feedforward);
                 reference.into_iter().for_each(|r| self.recycle(r));
+                false
             }
-            Err(_) => {}
+            Err(_) => false,
         }
     }
 
@@ -199,7 +225,7 @@ impl Learner {
             let r = reference_nm(&self.reference, self.n, self.p.sample_rate_hz);
             self.buffer_from(&r)
         });
-        self.send_load(ff, reference, self.n);
+        self.send_load(ff, reference, None, self.n);
     }
 
     /// Starts an identification: the PRBS around the centre, recorded after
@@ -215,7 +241,7 @@ impl Learner {
         let still = Reference { amplitude_nm: 0.0, ..self.reference };
         let ff = self.buffer_from(&excitation);
         let r = self.buffer_from(&reference_nm(&still, n, self.p.sample_rate_hz));
-        self.send_load(ff, Some(r), n);
+        self.send_load(ff, Some(r), None, n);
         let samples = self.p.iic.identification_trials * n;
         self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
     }
@@ -247,7 +273,7 @@ impl Learner {
 
     fn identified(&mut self, u: &[f64], y: &[f64]) {
         let c = &self.p.iic;
-        let ident = match identify(u, y, &self.p.cfb, self.n, c.min_coherence) {
+        let ident = match identify(u, y, &self.cfb, self.n, c.min_coherence) {
             Ok(i) => i,
             Err(e) => return self.halt(&format!("identification failed: {e}; `piezoctl set iic-reset` retries")),
         };
@@ -262,7 +288,7 @@ impl Learner {
             ident.g_m.len(),
             ident.unusable.len()
         );
-        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m: ident.g_m });
+        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m: ident.g_m, h: ident.h });
         self.stats.iteration.store(0, Ordering::Relaxed);
         self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
         self.load(&vec![0.0; self.n], true);
@@ -321,7 +347,7 @@ impl Learner {
             }
             CMD_IIC_RESET => {
                 match self.learning.take() {
-                    Some(l) => self.relearn(l.g_m)?,
+                    Some(l) => self.relearn(l.g_m, l.h)?,
                     None => self.identify(),
                 }
                 Ok(applied)
@@ -357,12 +383,56 @@ impl Learner {
                 self.redefine(Reference { offset_nm: c.args[0], ..self.reference })?;
                 Ok(applied)
             }
-            CMD_FEEDBACK_GAIN => Err((
-                REJECT_NOT_APPLICABLE,
-                "C_fb (eq. (25)) is fixed while G_m is identified with it: restart with a new [iic.feedback]".into(),
-            )),
+            CMD_FEEDBACK_GAIN => {
+                self.feedback_gain(c.args[0])?;
+                Ok(applied)
+            }
             k => Err((REJECT_NOT_APPLICABLE, format!("command kind {k} does not apply to a nanopositioner"))),
         }
+    }
+
+    /// A new gain of C_fb (its zeros and poles stay). Checked on the
+    /// identified plant: the loop Ĥ·C_new must keep `iic.min_gain_margin_db`
+    /// at every crossing of the negative real axis. G_m becomes
+    /// Ĥ/(1 + Ĥ C_new) on the usable bins; the learned feed-forward stays
+    /// as the starting point, and C_fb switches with it at a trial boundary.
+    fn feedback_gain(&mut self, gain: f64) -> Result<(), Rejection> {
+        if gain <= 0.0 {
+            return Err((REJECT_OUT_OF_RANGE, format!("C_fb gain {gain} must be > 0")));
+        }
+        let l = self.learning.as_ref().ok_or_else(identifying)?;
+        let fs = self.p.sample_rate_hz;
+        let params = FeedbackControllerParams { gain, ..self.feedback.clone() };
+        let cfb = params.discrete(fs).map_err(|e| (REJECT_OUT_OF_RANGE, e.to_string()))?;
+        let freqs: Vec<f64> = (0..l.h.len()).map(|k| k as f64 * fs / self.n as f64).collect();
+        let margin_db = gain_margin_db(&l.h, &self.cfb, &freqs, gain / self.feedback.gain);
+        let want_db = self.p.iic.min_gain_margin_db;
+        if margin_db < want_db {
+            return Err((
+                REJECT_UNSTABLE,
+                format!(
+                    "with C_fb gain {gain} the identified loop keeps {margin_db:.2} dB gain margin, below {want_db} dB"
+                ),
+            ));
+        }
+        let sos = cfb.to_sos().map_err(|e| (REJECT_OUT_OF_RANGE, e.to_string()))?;
+        let sections = heapless::Vec::from_slice(sos.sections())
+            .map_err(|_| (REJECT_LENGTH, format!("C_fb has more than {MAX_FEEDBACK_SECTIONS} sections")))?;
+        let coefficients = FeedbackCoefficients { gain: sos.gain(), sections };
+        let one = C64::new(1.0, 0.0);
+        let g_m: Vec<C64> = (0..l.h.len())
+            .map(|k| if l.g_m[k].norm() == 0.0 { l.g_m[k] } else { l.h[k] / (one + l.h[k] * cfb.eval_hz(freqs[k])) })
+            .collect();
+        let l = self.learning.as_mut().ok_or_else(identifying)?;
+        l.updater.set_model(&g_m).map_err(rejection)?;
+        l.g_m = g_m;
+        let ff = l.updater.feedforward().to_vec();
+        let ff = self.buffer_from(&ff);
+        if !self.send_load(ff, None, Some(coefficients), self.n) {
+            return Err((REJECT_BUSY, "the loop is not taking changes".into()));
+        }
+        (self.feedback, self.cfb) = (params, cfb);
+        Ok(())
     }
 
     fn check_reference(&self, r: &Reference, n: usize) -> Result<(), Rejection> {
@@ -403,7 +473,7 @@ impl Learner {
         match self.learning.take() {
             None => self.identify(),
             Some(l) if next.frequency_hz != before.frequency_hz || next.periods != before.periods => {
-                self.relearn(l.g_m)?
+                self.relearn(l.g_m, l.h)?
             }
             Some(mut l) => {
                 let factor = if before.amplitude_nm > 0.0 { next.amplitude_nm / before.amplitude_nm } else { 0.0 };
@@ -417,11 +487,11 @@ impl Learner {
     }
 
     /// Learning from a zero feed-forward on an identified model.
-    fn relearn(&mut self, g_m: Vec<C64>) -> Result<(), Rejection> {
+    fn relearn(&mut self, g_m: Vec<C64>, h: Vec<C64>) -> Result<(), Rejection> {
         let bin_hz = self.p.sample_rate_hz / self.n as f64;
         let (rho, phi) = self.p.iic.initial_gains(&g_m, bin_hz);
         let updater = IicUpdater::new(self.n, &g_m, &rho, &phi, self.p.iic.divergence_factor).map_err(rejection)?;
-        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m });
+        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m, h });
         self.stats.iteration.store(0, Ordering::Relaxed);
         self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
         self.load(&vec![0.0; self.n], true);
@@ -443,7 +513,48 @@ fn rejection(e: IicError) -> Rejection {
     (code, e.to_string())
 }
 
+/// The gain margin, in dB, the running loop `h·c` (stable: it runs) keeps
+/// when its gain is scaled by `factor`. A pure gain keeps the phase, so the
+/// crossings of the negative real axis (interpolated between bins; DC left
+/// out for C_fb's integrator) stay where they are and move to `factor·x`:
+/// one that passes −1 on the way means a closed-loop pole crossed the unit
+/// circle (−∞); else the margin is the least distance of `factor·x` from
+/// −1 in dB. ∞ without crossings.
+fn gain_margin_db(h: &[C64], c: &DiscreteTf, freqs_hz: &[f64], factor: f64) -> f64 {
+    let l: Vec<C64> = h.iter().zip(freqs_hz).skip(1).map(|(h, &f)| h * c.eval_hz(f)).collect();
+    l.windows(2)
+        .filter(|w| (w[0].im < 0.0) != (w[1].im < 0.0))
+        .map(|w| {
+            let t = w[0].im / (w[0].im - w[1].im);
+            w[0].re + t * (w[1].re - w[0].re)
+        })
+        .filter(|&x| x < 0.0)
+        .map(|x| {
+            let (now, then) = (x.abs(), factor * x.abs());
+            if (now < 1.0) == (then < 1.0) { (20.0 * then.log10()).abs() } else { f64::NEG_INFINITY }
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// One trial of the reference: the triangle around its centre.
 fn reference_nm(r: &Reference, n: usize, sample_rate_hz: f64) -> Vec<f64> {
     triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm).into_iter().map(|x| x + r.offset_nm).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_gain_margin_refuses_a_scaling_that_carries_a_crossing_past_minus_one() {
+        // A loop that crosses the negative real axis at −0.5 (between bins
+        // 1 and 2): 6 dB of margin; doubling it lands on −1.
+        let c = DiscreteTf::gain(1.0, 1e-3).unwrap();
+        let h = [C64::new(1.0, 0.0), C64::new(-0.5, 0.1), C64::new(-0.5, -0.1)];
+        let f = [0.0, 1.0, 2.0];
+        assert!((gain_margin_db(&h, &c, &f, 1.0) - 6.02).abs() < 0.01);
+        assert!((gain_margin_db(&h, &c, &f, 1.5) - 2.50).abs() < 0.01);
+        assert_eq!(gain_margin_db(&h, &c, &f, 4.0), f64::NEG_INFINITY, "passed −1: unstable");
+        assert!((gain_margin_db(&h, &c, &f, 0.5) - 12.04).abs() < 0.01);
+    }
 }

@@ -69,8 +69,14 @@ fn piezod_learns_the_triangle_and_takes_iic_commands() {
     assert_eq!(far["code"], 4, "beyond the travel: {far}");
     let nan = set(&instance, &["setpoint", "NaN"]);
     assert_eq!(nan["code"], 3, "{nan}");
-    let gain = set(&instance, &["feedback-gain", "1e-5"]);
-    assert_eq!(gain["code"], 7, "{gain}");
+    let unstable = set(&instance, &["feedback-gain", "6e-5"]);
+    assert_eq!(unstable["code"], 5, "10× C_fb carries the loop past −1 on the identified Ĥ: {unstable}");
+
+    // 80 % of C_fb's gain: G_m is recomputed from Ĥ, the feed-forward kept.
+    let before = iterations(&status(&instance).unwrap());
+    assert_eq!(set(&instance, &["feedback-gain", "4.886e-6"])["accepted"], true);
+    let retuned = wait(&instance, Duration::from_secs(5), |s| iterations(s) >= before + 3);
+    assert!(retuned["iic_trial_rms_nm"].as_f64().unwrap() < 5.0, "a gain change must not undo the learning: {retuned}");
 
     // Half the amplitude: the learned feed-forward scales, so the error
     // stays small at once instead of starting over from ≈ 780 nm.

@@ -107,6 +107,17 @@ impl IicTrial {
         self.active[self.k]
     }
 
+    /// C_fb as it runs.
+    pub fn feedback(&self) -> &Sos {
+        &self.feedback
+    }
+
+    /// New C_fb coefficients (same sections), keeping its state: with only
+    /// the gain changed, the output moves on without a jump. Allocation-free.
+    pub fn set_feedback(&mut self, gain: f64, sections: &[crate::rt::Biquad]) -> Result<(), &'static str> {
+        self.feedback.set_coefficients(gain, sections)
+    }
+
     /// The trial length from the next boundary on (the staged one, if any).
     pub fn next_trial_samples(&self) -> usize {
         if self.staged_pending { self.staged_n } else { self.n }

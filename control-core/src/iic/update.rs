@@ -169,11 +169,37 @@ impl IicUpdater {
         }
         self.rho.copy_from_slice(rho);
         self.phi.copy_from_slice(phi);
-        for (g, (&r, gm)) in self.gain.iter_mut().zip(rho.iter().zip(&self.g_m)) {
-            *g = if r == 0.0 { C64::new(0.0, 0.0) } else { r / gm };
-        }
+        self.refresh_gain();
         self.halted = false;
         Ok(())
+    }
+
+    /// Replaces G_m (after a change of the feedback it was computed with),
+    /// keeping the feed-forward and ρ, φ; the divergence watch starts over.
+    /// Rejects a wrong length, non-finite values, or a zero model where ρ
+    /// learns; on error nothing changes.
+    pub fn set_model(&mut self, g_m: &[C64]) -> Result<(), IicError> {
+        check_len("G_m", g_m.len(), self.bins())?;
+        for (bin, (g, &r)) in g_m.iter().zip(&self.rho).enumerate() {
+            if !(g.re.is_finite() && g.im.is_finite()) {
+                return Err(IicError::NonFinite { what: "G_m", bin, value: g.norm() });
+            }
+            if r != 0.0 && g.norm() == 0.0 {
+                return Err(IicError::LearningOnZeroModel { bin, rho: r });
+            }
+        }
+        self.g_m.copy_from_slice(g_m);
+        self.refresh_gain();
+        self.best_rms_nm = f64::INFINITY;
+        self.halted = false;
+        Ok(())
+    }
+
+    /// `ρ/G_m` per bin, 0 where ρ is 0.
+    fn refresh_gain(&mut self) {
+        for (g, (&r, gm)) in self.gain.iter_mut().zip(self.rho.iter().zip(&self.g_m)) {
+            *g = if r == 0.0 { C64::new(0.0, 0.0) } else { r / gm };
+        }
     }
 
     /// One learning step from the measured trial's error (nm). Returns the

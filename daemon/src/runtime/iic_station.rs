@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use control_core::iic::{IicTrial, TrialPhase};
+use control_core::rt::Biquad;
 use crossbeam_queue::ArrayQueue;
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Error as _, PiezoDac};
 
@@ -17,12 +18,30 @@ use super::lifecycle::FaultReason;
 use super::station::{RtStation, StationChange, hold_cycle};
 use crate::ipc::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING, TelemetrySample};
 
+/// Most second-order sections of a C_fb a running loop takes.
+pub const MAX_FEEDBACK_SECTIONS: usize = 8;
+
+/// C_fb's coefficients in fixed storage: dropped on the RT thread, they free nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeedbackCoefficients {
+    pub gain: f64,
+    pub sections: heapless::Vec<Biquad, MAX_FEEDBACK_SECTIONS>,
+}
+
 /// Learner → RT thread. Every buffer is `capacity` samples long.
 #[derive(Debug)]
+#[allow(clippy::large_enum_variant)] // C_fb inline on purpose: see `FeedbackCoefficients`
 pub enum ToRt {
     /// From the next trial boundary on: play `feedforward` (and follow
-    /// `reference`, when given) with `trial_samples` per trial.
-    Load { feedforward: Vec<f64>, reference: Option<Vec<f64>>, trial_samples: usize, generation: u64 },
+    /// `reference`, and run `feedback` as C_fb, when given) with
+    /// `trial_samples` per trial.
+    Load {
+        feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        feedback: Option<FeedbackCoefficients>,
+        trial_samples: usize,
+        generation: u64,
+    },
     /// Storage the next measured trial's error is handed back in.
     Spare(Vec<f64>),
     /// Record the plant input and output over `u.len()` samples, from the
@@ -103,6 +122,7 @@ pub struct IicStation<S> {
     trial: IicTrial,
     reference: Vec<f64>,
     staged_reference: Option<Vec<f64>>,
+    staged_feedback: Option<FeedbackCoefficients>,
     generation: u64,
     staged_generation: u64,
     spare: Option<Vec<f64>>,
@@ -126,6 +146,7 @@ where
             reference: vec![0.0; trial.capacity()],
             trial,
             staged_reference: None,
+            staged_feedback: None,
             generation: 0,
             staged_generation: 0,
             spare: None,
@@ -141,8 +162,8 @@ where
     fn take_messages(&mut self) {
         while let Some(m) = self.link.to_rt.pop() {
             match m {
-                ToRt::Load { feedforward, reference, trial_samples, generation } => {
-                    self.load(feedforward, reference, trial_samples, generation)
+                ToRt::Load { feedforward, reference, feedback, trial_samples, generation } => {
+                    self.load(feedforward, reference, feedback, trial_samples, generation)
                 }
                 ToRt::Spare(buf) => {
                     if let Some(old) = self.spare.replace(buf) {
@@ -160,7 +181,14 @@ where
         }
     }
 
-    fn load(&mut self, mut feedforward: Vec<f64>, reference: Option<Vec<f64>>, n: usize, generation: u64) {
+    fn load(
+        &mut self,
+        mut feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        feedback: Option<FeedbackCoefficients>,
+        n: usize,
+        generation: u64,
+    ) {
         let refuse = |link: &IicLink, feedforward, reference, reason| {
             link.hand_back(FromRt::Refused { feedforward, reference, reason })
         };
@@ -171,6 +199,11 @@ where
             }
             Some(r) if !fits(r) => return refuse(&self.link, feedforward, reference, "reference does not fit"),
             _ => {}
+        }
+        if let Some(f) = &feedback
+            && let Err(reason) = self.trial.feedback().check_replacement(f.gain, &f.sections)
+        {
+            return refuse(&self.link, feedforward, reference, reason);
         }
         if let Err(reason) = self.trial.stage_buffer(&mut feedforward, n) {
             return refuse(&self.link, feedforward, reference, reason);
@@ -183,6 +216,9 @@ where
         {
             self.link.hand_back(FromRt::Spent(old));
         }
+        if feedback.is_some() {
+            self.staged_feedback = feedback;
+        }
         self.staged_generation = generation;
     }
 
@@ -192,6 +228,10 @@ where
         if let Some(mut r) = self.staged_reference.take() {
             std::mem::swap(&mut self.reference, &mut r);
             self.link.hand_back(FromRt::Spent(r));
+        }
+        if let Some(f) = self.staged_feedback.take() {
+            // Checked when staged: the section count cannot have changed.
+            let _ = self.trial.set_feedback(f.gain, &f.sections);
         }
         self.generation = self.staged_generation;
     }
@@ -314,7 +354,7 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use control_core::rt::{Biquad, Sos};
+    use control_core::rt::Sos;
     use sim_hal::{NanopositionerSim, NanopositionerSimParams};
 
     fn station(n: usize, capacity: usize) -> (IicStation<NanopositionerSim>, Arc<IicLink>) {
@@ -336,11 +376,15 @@ mod tests {
         let mut ff = vec![0.0; 8];
         ff[..4].copy_from_slice(&[0.1, 0.2, 0.3, 0.4]);
         let reference = Some(vec![7.0; 8]);
-        link.to_rt.push(ToRt::Load { feedforward: ff, reference, trial_samples: 4, generation: 1 }).unwrap();
+        link.to_rt
+            .push(ToRt::Load { feedforward: ff, reference, feedback: None, trial_samples: 4, generation: 1 })
+            .unwrap();
         // A later load without a reference keeps the staged one.
         let mut ff2 = vec![0.0; 8];
         ff2[..4].copy_from_slice(&[0.5; 4]);
-        link.to_rt.push(ToRt::Load { feedforward: ff2, reference: None, trial_samples: 4, generation: 2 }).unwrap();
+        link.to_rt
+            .push(ToRt::Load { feedforward: ff2, reference: None, feedback: None, trial_samples: 4, generation: 2 })
+            .unwrap();
         let mid: Vec<_> = (0..3).map(|_| s.run_cycle(0).unwrap()).collect();
         assert!(mid.iter().all(|t| t.r_nm == 0.0 && t.feedforward_v == 0.0), "nothing changes inside a trial");
         let next = s.run_cycle(0).unwrap();
@@ -354,10 +398,22 @@ mod tests {
     fn a_load_that_does_not_fit_comes_back_refused_and_changes_nothing() {
         let (mut s, link) = station(4, 8);
         link.to_rt
-            .push(ToRt::Load { feedforward: vec![0.0; 3], reference: None, trial_samples: 4, generation: 1 })
+            .push(ToRt::Load {
+                feedforward: vec![0.0; 3],
+                reference: None,
+                feedback: None,
+                trial_samples: 4,
+                generation: 1,
+            })
             .unwrap();
         link.to_rt
-            .push(ToRt::Load { feedforward: vec![0.0; 8], reference: None, trial_samples: 6, generation: 2 })
+            .push(ToRt::Load {
+                feedforward: vec![0.0; 8],
+                reference: None,
+                feedback: None,
+                trial_samples: 6,
+                generation: 2,
+            })
             .unwrap();
         s.run_cycle(0).unwrap();
         let back = returned(&link);

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 pub use histogram::LatencyHistogram;
-pub use iic_station::{FromRt, IicLink, IicStation, ToRt};
+pub use iic_station::{FeedbackCoefficients, FromRt, IicLink, IicStation, MAX_FEEDBACK_SECTIONS, ToRt};
 pub use lifecycle::{FaultReason, State};
 pub use os::monotonic_ns;
 pub use prepare::{Prepared, PreparedStage, prepare};
