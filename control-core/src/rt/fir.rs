@@ -32,10 +32,7 @@ impl Fir {
     /// `Some((taps − 1)/2)` when the taps are symmetric (linear phase, constant
     /// group delay), else `None`.
     pub fn linear_phase_delay_samples(&self) -> Option<f64> {
-        let n = self.taps.len();
-        let scale = self.taps.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
-        let symmetric = (0..n / 2).all(|i| (self.taps[i] - self.taps[n - 1 - i]).abs() <= 1e-12 * scale);
-        symmetric.then(|| (n as f64 - 1.0) / 2.0)
+        asymmetric_tap(&self.taps).is_none().then(|| (self.taps.len() as f64 - 1.0) / 2.0)
     }
 
     /// Replaces the taps in place, keeping the history (the input sequence
@@ -88,6 +85,15 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     }
     let tail: f64 = a_rest.iter().zip(b_rest).map(|(x, y)| x * y).sum();
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// The first tap `i` that differs from its mirror `taps[n − 1 − i]` (beyond
+/// rounding), or `None` when the taps are symmetric: linear phase.
+/// Allocation-free.
+pub fn asymmetric_tap(taps: &[f64]) -> Option<usize> {
+    let n = taps.len();
+    let scale = taps.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
+    (0..n / 2).find(|&i| (taps[i] - taps[n - 1 - i]).abs() > 1e-12 * scale)
 }
 
 #[cfg(test)]

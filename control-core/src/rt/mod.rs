@@ -26,7 +26,7 @@ pub use delay::DelayLine;
 pub use delay_estimator::{AlphaAnomalies, DelayEstimate, DelayEstimator};
 pub use delay_smoother::DelaySmoother;
 pub use error::FilterError;
-pub use fir::Fir;
+pub use fir::{Fir, asymmetric_tap};
 pub use pi::Pi;
 pub use repetitive::{
     LearningFilter, MAX_LEARNING_SECTIONS, MAX_ORDER, MAX_Q_TAPS, QTaps, RcState, RcTrip, RepetitiveController,

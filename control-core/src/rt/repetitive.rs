@@ -1,4 +1,4 @@
-use super::{Biquad, DelayLine, FilterError, Fir, Sos};
+use super::{Biquad, DelayLine, FilterError, Fir, Sos, asymmetric_tap};
 
 /// Most memory loops a high-order repetitive controller may have.
 pub const MAX_ORDER: usize = 4;
@@ -191,9 +191,7 @@ impl RepetitiveController {
     /// learned: it stores `e + q`, which the next Q simply filters on.
     /// Allocation-free; on `Err` nothing changed.
     pub fn set_q_taps(&mut self, taps: &[f64]) -> Result<(), &'static str> {
-        let n = taps.len();
-        let scale = taps.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
-        if !(0..n / 2).all(|i| (taps[i] - taps[n - 1 - i]).abs() <= 1e-12 * scale) {
+        if asymmetric_tap(taps).is_some() {
             return Err("Q must be linear phase (symmetric taps)");
         }
         self.q.set_taps(taps)

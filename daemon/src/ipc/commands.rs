@@ -6,7 +6,7 @@
 use control_core::design::{
     ControllerKind, CriterionGrid, DelayRange, DiscreteTf, DvrcDesign, DvrcDesignParams, PiParams, feedback, zpetc,
 };
-use control_core::rt::{ControlChange, LearningFilter, MAX_Q_TAPS, QTaps};
+use control_core::rt::{ControlChange, LearningFilter, MAX_Q_TAPS, QTaps, asymmetric_tap};
 
 use super::messages::*;
 use crate::runtime::StationChange;
@@ -214,10 +214,8 @@ impl Validator {
                 format!("Q has {} taps, the running Q {want} (storage sized at start)", taps.len()),
             ));
         }
-        let n = taps.len();
-        let scale = taps.iter().fold(0.0_f64, |m, h| m.max(h.abs()));
-        if let Some(i) = (0..n / 2).find(|&i| (taps[i] - taps[n - 1 - i]).abs() > 1e-12 * scale) {
-            return Err((REJECT_OUT_OF_RANGE, format!("Q must be linear phase: tap {i} ≠ tap {}", n - 1 - i)));
+        if let Some(i) = asymmetric_tap(taps) {
+            return Err((REJECT_OUT_OF_RANGE, format!("Q must be linear phase: tap {i} ≠ tap {}", taps.len() - 1 - i)));
         }
         self.check(&self.grid, taps, range, "with the new Q")?;
         self.q_taps = taps.to_vec();
