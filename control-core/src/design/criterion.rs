@@ -79,6 +79,17 @@ impl CriterionGrid {
 
     /// Criterion (8) for the FIR `q_taps` (`None`: without Q, i.e. Q = 1).
     pub fn evaluate(&self, q_taps: Option<&[f64]>, range: DelayRange) -> Result<CriterionReport, DesignError> {
+        self.evaluate_scaled(q_taps, range, 1.0)
+    }
+
+    /// [`evaluate`](Self::evaluate) with the curve multiplied by `gain`:
+    /// `Σ|wᵢ|` makes it the high-order RC's sufficient condition from (4).
+    pub fn evaluate_scaled(
+        &self,
+        q_taps: Option<&[f64]>,
+        range: DelayRange,
+        gain: f64,
+    ) -> Result<CriterionReport, DesignError> {
         if let Some(q) = q_taps
             && (q.is_empty() || q.iter().any(|v| !v.is_finite()))
         {
@@ -93,7 +104,7 @@ impl CriterionGrid {
                 let qv = q
                     .as_ref()
                     .map_or(1.0, |q| q.eval(C64::from_polar(1.0, -2.0 * std::f64::consts::PI * f * self.ts_s)).norm());
-                qv * v.norm()
+                gain * qv * v.norm()
             })
             .collect();
         let bound = range.bound();

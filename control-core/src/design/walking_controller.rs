@@ -173,11 +173,7 @@ pub fn build_walking_controller(
     };
     // `source` names the configuration that set the range, for the error.
     let gate = |range: DelayRange, gain: f64, source: &str| -> Result<CriterionReport, DesignError> {
-        let mut report = design.criterion.evaluate(Some(&design.q_taps), range)?;
-        report.peak *= gain;
-        report.peak_db += 20.0 * gain.log10();
-        report.margin_db = report.bound_db - report.peak_db;
-        report.holds = report.peak < report.bound;
+        let report = design.criterion.evaluate_scaled(Some(&design.q_taps), range, gain)?;
         if report.holds {
             Ok(report)
         } else {

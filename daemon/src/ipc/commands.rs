@@ -118,16 +118,17 @@ impl Validator {
 
     /// Criterion (8) (for RC/HORC: (4) times Σ|wᵢ|) on `grid` with `q_taps`.
     fn check(&self, grid: &CriterionGrid, q_taps: &[f64], range: DelayRange, what: &str) -> Result<(), Rejection> {
-        let report = grid.evaluate(Some(q_taps), range).map_err(|e| (REJECT_CRITERION, e.to_string()))?;
-        let peak_db = report.peak_db + 20.0 * self.weight_gain.log10();
-        if peak_db < report.bound_db {
+        let report = grid
+            .evaluate_scaled(Some(q_taps), range, self.weight_gain)
+            .map_err(|e| (REJECT_CRITERION, e.to_string()))?;
+        if report.holds {
             return Ok(());
         }
         Err((
             REJECT_CRITERION,
             format!(
-                "criterion (8) fails {what}: peak {peak_db:.1} dB at {:.0} Hz > bound {:.1} dB for [{}, {}]",
-                report.peak_hz, report.bound_db, range.min_samples, range.max_samples
+                "criterion (8) fails {what}: peak {:.1} dB at {:.0} Hz > bound {:.1} dB for [{}, {}]",
+                report.peak_db, report.peak_hz, report.bound_db, range.min_samples, range.max_samples
             ),
         ))
     }
