@@ -168,6 +168,18 @@ pub struct DvrcDesignParams {
     pub criterion_grid_points: usize,
 }
 
+impl DvrcDesignParams {
+    /// Stage travel in one period of the repetitive variable: `period · K0`.
+    pub fn travel_per_period_nm(&self) -> f64 {
+        self.repetitive.period_rad * self.plant.travel_per_rad_nm()
+    }
+
+    /// The memory-loop delay N at a constant speed: samples per period.
+    pub fn nominal_delay_samples(&self, velocity_nm_s: f64) -> usize {
+        (self.travel_per_period_nm() * self.sample_rate_hz / velocity_nm_s.abs()).round() as usize
+    }
+}
+
 impl Default for DvrcDesignParams {
     /// The paper's design: 4 kHz, its plant and K, ZPETC, 101-tap 220 Hz Q, M − m = 180.
     fn default() -> Self {

@@ -143,8 +143,7 @@ pub fn build_walking_controller(
     if !(velocity_nm_s.is_finite() && velocity_nm_s != 0.0) {
         return Err(DesignError::param("velocity", format!("{velocity_nm_s} nm/s must be finite and non-zero")));
     }
-    let k0 = params.plant.travel_per_rad_nm();
-    let nominal = (rep.period_rad * k0 / (velocity_nm_s.abs() / fs)).round() as usize;
+    let nominal = params.nominal_delay_samples(velocity_nm_s);
     let direction = velocity_nm_s.signum();
 
     let feedback = params
@@ -227,8 +226,9 @@ pub fn build_walking_controller(
             (Repetition::Varying { rc, estimator, smoother, direction }, Some(range), Some(report))
         }
     };
-    let mut controller = WalkingPiezoController::new(feedback, repetition, legs, 1.0 / (rep.period_rad * k0));
-    controller.preset_leg_frequency(velocity_nm_s / (rep.period_rad * k0));
+    let hz_per_nm_s = 1.0 / params.travel_per_period_nm();
+    let mut controller = WalkingPiezoController::new(feedback, repetition, legs, hz_per_nm_s);
+    controller.preset_leg_frequency(velocity_nm_s * hz_per_nm_s);
     Ok((controller, ControllerPlan { kind, nominal_delay_samples: nominal, delay_range: range, criterion }))
 }
 

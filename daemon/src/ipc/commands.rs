@@ -51,8 +51,7 @@ impl Validator {
         max_leg_frequency_hz: f64,
         velocity_um_s: f64,
     ) -> Result<Self, String> {
-        let max_velocity_um_s =
-            max_leg_frequency_hz * params.repetitive.period_rad * params.plant.travel_per_rad_nm() / 1e3;
+        let max_velocity_um_s = max_leg_frequency_hz * params.travel_per_period_nm() / 1e3;
         let weight_gain = match kind {
             ControllerKind::Horc => params.repetitive.high_order_weights.iter().map(|w| w.abs()).sum(),
             _ => 1.0,
@@ -110,6 +109,12 @@ impl Validator {
             }
             k => Err((REJECT_UNKNOWN, format!("unknown command kind {k}"))),
         }
+    }
+
+    /// The shortest N the memory loop realises, `l_d + q_d + 1` (as
+    /// `RepetitiveController::min_delay_samples`; neither changes while running).
+    fn min_delay_samples(&self) -> usize {
+        self.preview_samples + (self.q_taps.len() - 1) / 2 + 1
     }
 
     fn repetitive_part(&self) -> Result<DelayRange, Rejection> {
@@ -290,13 +295,12 @@ impl Validator {
     /// holds it and criterion (8) passes for the wider range.
     fn range_for(&mut self, speed_um_s: f64) -> Result<Option<(usize, usize)>, Rejection> {
         let (Some(range), ControllerKind::Dvrc) = (self.range, self.kind) else { return Ok(None) };
-        let p = &self.params;
-        let n = (p.repetitive.period_rad * p.plant.travel_per_rad_nm() * p.sample_rate_hz / (speed_um_s * 1e3)).round();
+        let n = self.params.nominal_delay_samples(speed_um_s * 1e3) as f64;
         if (range.min_samples as f64..=range.max_samples as f64).contains(&n) {
             return Ok(None);
         }
         let half = ((range.max_samples - range.min_samples) / 2) as f64;
-        let lo = self.preview_samples + (self.q_taps.len() - 1) / 2 + 1;
+        let lo = self.min_delay_samples();
         let (m, big_m) = ((n - half).min(range.min_samples as f64), (n + half).max(range.max_samples as f64));
         if m < lo as f64 || big_m > self.memory_samples as f64 {
             return Err((
@@ -318,7 +322,7 @@ impl Validator {
         if self.kind != ControllerKind::Dvrc {
             return Err((REJECT_NOT_APPLICABLE, "only DVRC has a delay range".into()));
         }
-        let lo = self.preview_samples + (self.q_taps.len() - 1) / 2 + 1;
+        let lo = self.min_delay_samples();
         let hi = self.memory_samples;
         if m.fract() != 0.0 || big_m.fract() != 0.0 || m < lo as f64 || big_m > hi as f64 || m > big_m {
             return Err((
