@@ -272,26 +272,17 @@ impl Learner {
     }
 
     fn identified(&mut self, u: &[f64], y: &[f64]) {
-        let c = &self.p.iic;
-        let ident = match identify(u, y, &self.cfb, self.n, c.min_coherence) {
+        let ident = match identify(u, y, &self.cfb, self.n, self.p.iic.min_coherence) {
             Ok(i) => i,
             Err(e) => return self.halt(&format!("identification failed: {e}; `piezoctl set iic-reset` retries")),
         };
-        let bin_hz = self.p.sample_rate_hz / self.n as f64;
-        let (rho, phi) = c.initial_gains(&ident.g_m, bin_hz);
-        let updater = match IicUpdater::new(self.n, &ident.g_m, &rho, &phi, c.divergence_factor) {
-            Ok(u) => u,
-            Err(e) => return self.halt(&format!("learning gains: {e}")),
-        };
-        eprintln!(
-            "piezod: IIC identified G_m on {} bins ({} unusable); learning on the triangle",
-            ident.g_m.len(),
-            ident.unusable.len()
-        );
-        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m: ident.g_m, h: ident.h });
-        self.stats.iteration.store(0, Ordering::Relaxed);
-        self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
-        self.load(&vec![0.0; self.n], true);
+        let (bins, unusable) = (ident.g_m.len(), ident.unusable.len());
+        match self.relearn(ident.g_m, ident.h) {
+            Ok(()) => {
+                eprintln!("piezod: IIC identified G_m on {bins} bins ({unusable} unusable); learning on the triangle")
+            }
+            Err((_, why)) => self.halt(&format!("learning gains: {why}")),
+        }
     }
 
     fn learn(&mut self, error: &[f64]) {
@@ -324,15 +315,7 @@ impl Learner {
 
     /// Validates and carries out one command; the text of an acceptance.
     fn command(&mut self, c: &Command) -> Result<String, Rejection> {
-        if c.version != VERSION {
-            return Err((REJECT_VERSION, format!("command version {} ≠ {VERSION}", c.version)));
-        }
-        if c.len as usize > COMMAND_DATA {
-            return Err((REJECT_LENGTH, format!("len {} exceeds the {COMMAND_DATA} entries of data", c.len)));
-        }
-        if let Some(i) = c.args.iter().chain(c.data()).position(|a| !a.is_finite()) {
-            return Err((REJECT_NOT_FINITE, format!("argument {i} is not finite")));
-        }
+        c.check()?;
         if 2 * self.link.to_rt.len() > self.link.to_rt.capacity() {
             return Err((REJECT_BUSY, "the loop is not taking changes (in Fault?): clear the fault first".into()));
         }

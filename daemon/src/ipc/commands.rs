@@ -79,18 +79,7 @@ impl Validator {
     /// The change to queue, or why not. Accepted changes become the new
     /// baseline for the next validation.
     pub fn validate(&mut self, c: &Command) -> Result<StationChange, Rejection> {
-        if c.version != VERSION {
-            return Err((REJECT_VERSION, format!("command version {} ≠ {VERSION}", c.version)));
-        }
-        if c.len as usize > COMMAND_DATA {
-            return Err((REJECT_LENGTH, format!("len {} exceeds the {COMMAND_DATA} entries of data", c.len)));
-        }
-        let not_finite = |what: &str, v: &[f64]| {
-            v.iter().position(|a| !a.is_finite()).map(|i| (REJECT_NOT_FINITE, format!("{what} {i} is not finite")))
-        };
-        if let Some(r) = not_finite("argument", &c.args).or_else(|| not_finite("data entry", c.data())) {
-            return Err(r);
-        }
+        c.check()?;
         let control = |c| Ok(StationChange::Control(c));
         match c.kind {
             CMD_FEEDBACK_GAIN => self.feedback_gain(c.args[0], c.args[1]),

@@ -180,6 +180,24 @@ impl Command {
         Some(c)
     }
 
+    /// What every receiver checks first: the layout version, `len`, and
+    /// that every argument and data entry is finite. `Err((code, reason))`.
+    pub fn check(&self) -> Result<(), (u32, String)> {
+        if self.version != VERSION {
+            return Err((REJECT_VERSION, format!("command version {} ≠ {VERSION}", self.version)));
+        }
+        if self.len as usize > COMMAND_DATA {
+            return Err((REJECT_LENGTH, format!("len {} exceeds the {COMMAND_DATA} entries of data", self.len)));
+        }
+        let not_finite = |what: &str, v: &[f64]| {
+            v.iter().position(|a| !a.is_finite()).map(|i| (REJECT_NOT_FINITE, format!("{what} {i} is not finite")))
+        };
+        match not_finite("argument", &self.args).or_else(|| not_finite("data entry", self.data())) {
+            Some(r) => Err(r),
+            None => Ok(()),
+        }
+    }
+
     /// The valid entries of `data` (a `len` beyond the array is cut).
     pub fn data(&self) -> &[f64] {
         &self.data[..(self.len as usize).min(COMMAND_DATA)]
