@@ -110,6 +110,13 @@ impl WalkingPiezoController {
         }
     }
 
+    fn repetitive_controller_mut(&mut self) -> Option<&mut RepetitiveController> {
+        match &mut self.repetition {
+            Repetition::None => None,
+            Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => Some(rc),
+        }
+    }
+
     pub fn actuator(&self) -> &LegActuator {
         &self.actuator
     }
@@ -118,11 +125,7 @@ impl WalkingPiezoController {
     /// nothing changed.
     pub fn apply(&mut self, change: &ControlChange) -> Result<(), &'static str> {
         let ts = self.actuator.ts_s();
-        let rc = match &mut self.repetition {
-            Repetition::None => None,
-            Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => Some(rc),
-        };
-        match (change, rc) {
+        match (change, self.repetitive_controller_mut()) {
             (ControlChange::FeedbackGain { k, f_zc_hz, learning: None }, _) => {
                 self.pending_gain = None;
                 self.feedback.retune(*k, *f_zc_hz, ts)
@@ -236,10 +239,7 @@ impl WalkingPiezoController {
         }
         let e = r_nm - y_nm;
         let alpha = self.actuator.alpha_rad();
-        let l_switched = match &mut self.repetition {
-            Repetition::None => false,
-            Repetition::Fixed { rc, .. } | Repetition::Varying { rc, .. } => rc.take_switched(),
-        };
+        let l_switched = self.repetitive_controller_mut().is_some_and(RepetitiveController::take_switched);
         let (w, delay) = match &mut self.repetition {
             Repetition::None => (0.0, None),
             Repetition::Fixed { rc, delay_samples } => {
