@@ -8,6 +8,9 @@ pub struct SimError {
 }
 
 impl SimError {
+    /// An injected `dac-error`: the DAC stops answering.
+    pub const DAC_LINK_LOST: SimError = SimError { kind: ErrorKind::Disconnected, what: "DAC link lost" };
+
     /// `OutOfRange` unless every voltage lies within `(lo, hi)` (NaN never does).
     pub fn check_volts(volts: &[f64], (lo, hi): (f64, f64)) -> Result<(), SimError> {
         if volts.iter().all(|v| (lo..=hi).contains(v)) {

@@ -3,11 +3,13 @@
 //! CI machine. Physical parameters default to `shared/papers/NOTES.md`.
 
 mod error;
+mod fault;
 mod nanopositioner;
 mod rng;
 mod walking_piezo;
 
 pub use error::SimError;
+pub use fault::{SimFault, SimFaultKind};
 pub use nanopositioner::{NanopositionerSim, NanopositionerSimParams};
 pub use rng::Rng;
-pub use walking_piezo::{SimFault, SimFaultKind, WalkingPiezoSim, WalkingPiezoSimParams};
+pub use walking_piezo::{WalkingPiezoSim, WalkingPiezoSimParams};

@@ -5,9 +5,10 @@
 use control_core::design::{DesignError, DiscreteTf};
 use control_core::iic::NanopositionerPlant;
 use control_core::rt::Sos;
-use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorKind, ErrorType, PiezoDac};
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorType, PiezoDac};
 use serde::{Deserialize, Serialize};
 
+use crate::fault::ScheduledFault;
 use crate::{Rng, SimError, SimFault, SimFaultKind};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,7 +52,7 @@ pub struct NanopositionerSim {
     resolution_nm: f64,
     noise_nm: f64,
     limits_v: (f64, f64),
-    fault: Option<(SimFaultKind, u64, u64, f64)>,
+    fault: Option<ScheduledFault>,
     samples: u64,
 }
 
@@ -84,7 +85,7 @@ impl NanopositionerSim {
     }
 
     fn fault_now(&self, kind: SimFaultKind) -> bool {
-        self.fault.is_some_and(|(k, at, end, _)| k == kind && (at..end).contains(&self.samples))
+        self.fault.and_then(|f| f.active(self.samples)).is_some_and(|(k, _)| k == kind)
     }
 
     /// True position (for tests and plots).
@@ -129,7 +130,7 @@ impl PiezoDac for NanopositionerSim {
     /// Channel 1 (index 0) is the amplifier input; the others are unused.
     fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), SimError> {
         if self.fault_now(SimFaultKind::DacError) {
-            return Err(SimError { kind: ErrorKind::Disconnected, what: "DAC link lost" });
+            return Err(SimError::DAC_LINK_LOST);
         }
         SimError::check_volts(volts, self.limits_v)?;
         self.pending_v = volts[0];

@@ -15,7 +15,8 @@ use control_core::rt::Sos;
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
 use serde::{Deserialize, Serialize};
 
-use crate::{Rng, SimError};
+use crate::fault::ScheduledFault;
+use crate::{Rng, SimError, SimFault, SimFaultKind};
 
 /// Longest I/O delay the simulator models.
 const MAX_IO_DELAY_SAMPLES: usize = 64;
@@ -47,45 +48,6 @@ pub struct WalkingPiezoSimParams {
     pub dac_max_v: f64,
     /// A device fault to inject, for testing the daemon's fault handling.
     pub fault: Option<SimFault>,
-}
-
-/// What breaks, and when.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SimFault {
-    pub kind: SimFaultKind,
-    /// Simulated time from which the fault is present.
-    pub at_s: f64,
-    /// Size of an `encoder-jump`.
-    #[serde(default)]
-    pub jump_nm: f64,
-    /// How long the fault lasts (absent: for good).
-    #[serde(default)]
-    pub duration_s: Option<f64>,
-}
-
-impl SimFault {
-    /// `(kind, first sample, first sample after it, jump)` at `sample_rate_hz`.
-    pub(crate) fn in_samples(&self, sample_rate_hz: f64) -> (SimFaultKind, u64, u64, f64) {
-        let at = (self.at_s.max(0.0) * sample_rate_hz).round() as u64;
-        let end = self.duration_s.map_or(u64::MAX, |d| at + (d.max(0.0) * sample_rate_hz).round() as u64);
-        (self.kind, at, end, self.jump_nm)
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum SimFaultKind {
-    /// The capacitive sensor reads NaN.
-    NanReading,
-    /// The encoder keeps returning the same count.
-    StuckEncoder,
-    /// The encoder count jumps by `jump_nm` (a lost or spurious count burst).
-    EncoderJump,
-    /// The encoder stops answering.
-    EncoderDisconnect,
-    /// The DAC rejects writes.
-    DacError,
 }
 
 impl Default for WalkingPiezoSimParams {
@@ -139,7 +101,7 @@ pub struct WalkingPiezoSim {
     latched_counts: i64,
     latched_capacitive_nm: f64,
     samples: u64,
-    fault: Option<(SimFaultKind, u64, u64, f64)>,
+    fault: Option<ScheduledFault>,
 }
 
 impl WalkingPiezoSim {
@@ -220,7 +182,7 @@ impl WalkingPiezoSim {
 
     /// The injected fault, once its time has come.
     fn active_fault(&self) -> Option<(SimFaultKind, f64)> {
-        self.fault.filter(|&(_, at, end, _)| (at..end).contains(&self.samples)).map(|(kind, _, _, jump)| (kind, jump))
+        self.fault.and_then(|f| f.active(self.samples))
     }
 
     /// `d_r(α)`.
@@ -317,7 +279,7 @@ impl CapacitiveSensor for WalkingPiezoSim {
 impl PiezoDac for WalkingPiezoSim {
     fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), SimError> {
         if let Some((SimFaultKind::DacError, _)) = self.active_fault() {
-            return Err(SimError { kind: ErrorKind::Disconnected, what: "DAC link lost" });
+            return Err(SimError::DAC_LINK_LOST);
         }
         SimError::check_volts(volts, self.dac_limits_v)?;
         self.pending_v = *volts;
