@@ -243,11 +243,7 @@ fn design(
     let params = cfg.dvrc_design_params();
     let d = DvrcDesign::new(&params).map_err(|e| format!("design failed: {e}"))?;
     let summary = DesignSummary::new(&params, &d);
-    if json {
-        println!("{}", serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?);
-    } else {
-        print!("{summary}");
-    }
+    print_report(json, &summary, |s| s.to_string())?;
     if let Some(path) = plot_path {
         plot::render_png(path, &[criterion_panel(&d)], 1000, 600)?;
         if !json {
@@ -302,11 +298,7 @@ fn simulate_cmd(
     record: Option<&Path>,
 ) -> Result<ExitCode, String> {
     let (report, trace) = simulate(cfg, spec)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
-    } else {
-        print!("{}", sim_report::text(&report));
-    }
+    print_report(json, &report, sim_report::text)?;
     if let Some(path) = record {
         sim_report::write_csv(path, &trace).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
@@ -319,13 +311,19 @@ fn simulate_cmd(
 
 fn iic_cmd(cfg: &Config, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, String> {
     let (report, traces) = simulate_iic(cfg, spec)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
-    } else {
-        print!("{}", sim_report::iic_text(&report));
-    }
+    print_report(json, &report, sim_report::iic_text)?;
     if let Some(path) = plot_path {
         plot::render_png(path, &sim_report::iic_panels(&report, &traces)?, 1000, 380)?;
     }
     Ok(if report.rolled_back_at.is_none() { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// A report as one pretty JSON object (`--json`) or as its text.
+fn print_report<T: serde::Serialize>(json: bool, report: &T, text: impl FnOnce(&T) -> String) -> Result<(), String> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(report).map_err(|e| e.to_string())?);
+    } else {
+        print!("{}", text(report));
+    }
+    Ok(())
 }
