@@ -131,16 +131,21 @@ fn set(instance: &str, what: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&piezoctl(&args).stdout).unwrap()
 }
 
+/// One column of a recorded CSV, by its header name.
+fn column<T: std::str::FromStr>(path: &std::path::Path, name: &str) -> Vec<T>
+where
+    T::Err: std::fmt::Debug,
+{
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let i = lines.next().unwrap().split(',').position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"));
+    lines.map(|l| l.split(',').nth(i).unwrap().parse().unwrap()).collect()
+}
+
 /// Columns `k`, `r_nm`, `u_hz`, `delay_samples` of a recorded CSV.
 fn read_csv(path: &std::path::Path) -> Vec<(u64, f64, f64, u32)> {
-    let text = std::fs::read_to_string(path).unwrap();
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (f[0].parse().unwrap(), f[2].parse().unwrap(), f[6].parse().unwrap(), f[13].parse().unwrap())
-        })
-        .collect()
+    let (k, r, u, n) = (column(path, "k"), column(path, "r_nm"), column(path, "u_hz"), column(path, "delay_samples"));
+    k.into_iter().zip(r).zip(u).zip(n).map(|(((k, r), u), n)| (k, r, u, n)).collect()
 }
 
 #[test]
@@ -174,8 +179,7 @@ fn bad_requests_are_rejected_with_a_reason_and_change_nothing() {
 
 /// The `flags` column of a recorded CSV.
 fn flags(path: &std::path::Path) -> Vec<u32> {
-    let text = std::fs::read_to_string(path).unwrap();
-    text.lines().skip(1).map(|l| l.split(',').nth(14).unwrap().parse().unwrap()).collect()
+    column(path, "flags")
 }
 
 /// The designed L of the profile as `piezoctl design --export-learning`
@@ -234,19 +238,8 @@ fn valid_changes_take_effect_at_the_next_safe_point_without_a_jump() {
 
 /// Rows `(k, r_nm, e_nm, flags)` of a recorded CSV.
 fn read_motion(path: &std::path::Path) -> Vec<(u64, f64, f64, u32)> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let col = |l: &str, i: usize| l.split(',').nth(i).unwrap().to_owned();
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            (
-                col(l, 0).parse().unwrap(),
-                col(l, 2).parse().unwrap(),
-                col(l, 4).parse().unwrap(),
-                col(l, 14).parse().unwrap(),
-            )
-        })
-        .collect()
+    let (k, r, e) = (column(path, "k"), column(path, "r_nm"), column(path, "e_nm"));
+    k.into_iter().zip(r).zip(e).zip(flags(path)).map(|(((k, r), e), f)| (k, r, e, f)).collect()
 }
 
 #[test]
