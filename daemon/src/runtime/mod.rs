@@ -156,8 +156,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
             last_fault = Some(reason.to_string());
         }
         while let Some(i) = shared.intervals.pop() {
-            let line = live_line(&i, fs);
-            let line = iic_stats.as_deref().map_or(line.clone(), |st| format!("{line}  {}", iic_line(st)));
+            let line = live_line(&i, fs, iic_stats.as_deref());
             println!("{line}");
             notifier.send(&format!("STATUS={line}"));
             publish_status(&ipc, &shared, &i, last_fault.as_deref(), iic_stats.as_deref());
@@ -221,7 +220,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
     })
 }
 
-/// Starts the IPC thread and waits until its services exist.
+/// Starts the RT thread with its own stack size.
 fn spawn_rt<T: RtStation + Send + 'static>(
     station: T,
     rt: RtParams,
@@ -249,6 +248,7 @@ fn iic_line(s: &IicStats) -> String {
     line
 }
 
+/// Starts the IPC thread and waits until its services exist.
 fn spawn_ipc(
     instance: &str,
     rt: &Arc<RtShared>,
@@ -293,8 +293,9 @@ fn publish_status(ipc: &IpcShared, rt: &RtShared, i: &Interval, fault: Option<&s
     }
 }
 
-/// The one-line live summary (also the systemd STATUS).
-fn live_line(i: &Interval, fs: f64) -> String {
+/// The one-line live summary (also the systemd STATUS), with the learner's
+/// part for a nanopositioner.
+fn live_line(i: &Interval, fs: f64, iic: Option<&IicStats>) -> String {
     let mut s = format!("[{:>8.1} s] {:<8}", i.cycles as f64 / fs, i.state.name());
     if i.rms_error_nm.is_finite() {
         let _ = write!(s, " rms {:>8.2} nm", i.rms_error_nm);
@@ -307,6 +308,9 @@ fn live_line(i: &Interval, fs: f64) -> String {
         "  overruns {}  wake p99 {:.0} µs max {:.0} µs  exec max {:.1} µs",
         i.overruns_total, i.wake_p99_us, i.wake_max_us, i.exec_max_us
     );
+    if let Some(st) = iic {
+        let _ = write!(s, "  {}", iic_line(st));
+    }
     s
 }
 

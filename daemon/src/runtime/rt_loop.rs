@@ -286,11 +286,9 @@ impl Loop {
     fn account(&mut self, e_nm: f64, delay_samples: usize) {
         self.interval_sum_e2 += e_nm * e_nm;
         self.interval_n += 1;
-        if let Some(n) = Some(delay_samples).filter(|&n| n > 0) {
-            self.interval_delay = Some(match self.interval_delay {
-                None => (n, n),
-                Some((lo, hi)) => (lo.min(n), hi.max(n)),
-            });
+        let n = delay_samples;
+        if n > 0 {
+            self.interval_delay = Some(self.interval_delay.map_or((n, n), |(lo, hi)| (lo.min(n), hi.max(n))));
         }
     }
 
