@@ -21,7 +21,7 @@ pub struct Validator {
     /// Σ|wᵢ| of W: the factor criterion (4) puts on the RC/HORC curve.
     weight_gain: f64,
     t: DiscreteTf,
-    learning: DiscreteTf,
+    /// The running L's preview and section count (T and L live on in `grid`).
     preview_samples: usize,
     learning_sections: usize,
     q_taps: Vec<f64>,
@@ -60,7 +60,6 @@ impl Validator {
         Ok(Self {
             plant: design.plant,
             t: design.closed_loop.t,
-            learning: design.learning.filter,
             preview_samples: design.learning.preview_samples,
             learning_sections,
             q_taps: design.q_taps,
@@ -144,7 +143,7 @@ impl Validator {
         let l = zpetc(&t, self.params.learning).map_err(|e| (REJECT_UNSTABLE, format!("L for the new T: {e}")))?;
         let (learning, grid) = self.learning_candidate(&t, &l.filter, l.preview_samples)?;
         self.check(&grid, &self.q_taps, range, "with the new T and its L")?;
-        (self.t, self.learning, self.grid) = (t, l.filter, grid);
+        (self.t, self.grid) = (t, grid);
         Ok(StationChange::Control(ControlChange::FeedbackGain { k, f_zc_hz, learning: Some(learning) }))
     }
 
@@ -234,7 +233,7 @@ impl Validator {
         l.check_stable("L").map_err(|e| (REJECT_UNSTABLE, e.to_string()))?;
         let (learning, grid) = self.learning_candidate(&self.t, &l, preview.max(0.0) as usize)?;
         self.check(&grid, &self.q_taps, range, "with the new L")?;
-        (self.learning, self.grid) = (l, grid);
+        self.grid = grid;
         Ok(StationChange::Control(ControlChange::LearningFilter(learning)))
     }
 
