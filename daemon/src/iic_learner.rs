@@ -147,7 +147,13 @@ impl Learner {
             self.send(ToRt::Spare(spare));
         }
         self.identify();
+        let mut leaked = 0;
         while !stop.load(Ordering::Acquire) {
+            let now_leaked = self.link.leaked.load(Ordering::Relaxed);
+            if now_leaked > leaked {
+                eprintln!("piezod: the RT thread leaked {now_leaked} IIC buffers: its return queue was full");
+                leaked = now_leaked;
+            }
             while let Some(m) = self.link.from_rt.pop() {
                 self.receive(m);
             }

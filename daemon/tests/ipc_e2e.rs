@@ -175,6 +175,7 @@ fn bad_requests_are_rejected_with_a_reason_and_change_nothing() {
     assert!(rows.iter().all(|&(_, _, _, n)| (3058..=3238).contains(&n)), "delay left the designed range");
     let s = finish(daemon);
     assert_eq!(s["fault"], serde_json::Value::Null);
+    assert_eq!(s["changes_applied"], 1, "only the accepted Q reached the loop: {s}");
 }
 
 /// The `flags` column of a recorded CSV.
@@ -233,7 +234,7 @@ fn valid_changes_take_effect_at_the_next_safe_point_without_a_jump() {
     let staged = flags(&out).iter().map(|f| f & 8 != 0).collect::<Vec<_>>();
     assert!(staged.iter().any(|&s| s), "the new L was never staged");
     assert!(!staged[staged.len() - 1], "the new L never took over");
-    finish(daemon);
+    assert_eq!(finish(daemon)["changes_applied"], 3, "gain, L and velocity");
 }
 
 /// Rows `(k, r_nm, e_nm, flags)` of a recorded CSV.

@@ -77,6 +77,8 @@ pub struct RunReport {
     pub telemetry_batches: u64,
     /// Batches slow or dead subscribers had no room for (summed over them).
     pub subscriber_lost_batches: u64,
+    /// Validated changes the RT thread applied.
+    pub changes_applied: u64,
     /// Nanopositioner: the learner's state, iterations and last trial's rms error.
     pub iic_state: Option<&'static str>,
     pub iic_iterations: Option<u64>,
@@ -214,6 +216,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> Result<RunReport, String> {
         telemetry_dropped: shared.telemetry_dropped.load(Ordering::Relaxed),
         telemetry_batches: ipc.batches.load(Ordering::Relaxed),
         subscriber_lost_batches: ipc.subscriber_lost.load(Ordering::Relaxed),
+        changes_applied: shared.changes_applied.load(Ordering::Acquire),
         iic_state: iic_stats.as_deref().map(|s| LearnerState::name(s.state.load(Ordering::Relaxed))),
         iic_iterations: iic_stats.as_deref().map(|s| s.iteration.load(Ordering::Relaxed)),
         iic_trial_rms_nm: iic_stats.as_deref().map(IicStats::trial_rms_nm),
