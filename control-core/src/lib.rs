@@ -15,3 +15,8 @@ pub mod rt;
 pub use nalgebra::Complex;
 /// Complex numbers used throughout frequency-domain work.
 pub type C64 = Complex<f64>;
+
+/// Root mean square (0 for no samples). Allocation-free.
+pub fn rms(x: &[f64]) -> f64 {
+    (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt()
+}

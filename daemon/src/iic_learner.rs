@@ -292,7 +292,7 @@ impl Learner {
     }
 
     fn learn(&mut self, error: &[f64]) {
-        let rms = (error.iter().map(|e| e * e).sum::<f64>() / error.len().max(1) as f64).sqrt();
+        let rms = control_core::rms(error);
         self.stats.trial_rms_bits.store(rms.to_bits(), Ordering::Relaxed);
         let auto_tune = self.p.iic.auto_tune;
         let Some(l) = self.learning.as_mut().filter(|_| self.enabled) else { return };

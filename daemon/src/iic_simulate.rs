@@ -4,9 +4,9 @@
 
 use std::time::Instant;
 
-use control_core::C64;
 use control_core::design::{DiscreteTf, Margins, feedback, log_grid, margins};
 use control_core::iic::{Identified, IicTrial, IicUpdater, Tuner, TuningEvent, UpdateOutcome, identify, triangle_nm};
+use control_core::{C64, rms};
 use hal::{CapacitiveSensor, CycleIo, PiezoDac};
 use serde::Serialize;
 use sim_hal::NanopositionerSim;
@@ -107,10 +107,6 @@ impl Axis {
         self.trial.release_capture();
         Ok(e)
     }
-}
-
-fn rms(x: &[f64]) -> f64 {
-    (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt()
 }
 
 pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTraces), String> {

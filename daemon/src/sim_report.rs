@@ -198,7 +198,7 @@ pub fn record_panels(csv: &Path) -> Result<Vec<Panel>, String> {
     }
     let t_s: Vec<f64> = t.iter().map(|&v| (v - t[0]) as f64 * 1e-9).collect();
     let fs_hz = (t_s.len() - 1) as f64 / t_s[t_s.len() - 1].max(1e-9);
-    let rms = (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+    let rms = control_core::rms(&e);
     let view = ErrorView {
         title: format!("Recorded tracking error (rms {rms:.2} nm, {} samples)", e.len()),
         t_s: &t_s,

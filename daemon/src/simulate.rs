@@ -171,7 +171,7 @@ fn summarise(
 ) -> SimulationReport {
     let from = trace.t_s.partition_point(|&t| t < spec.settle_s);
     let window = &trace.e_nm[from..];
-    let rms = (window.iter().map(|e| e * e).sum::<f64>() / window.len().max(1) as f64).sqrt();
+    let rms = control_core::rms(window);
     let max_abs = window.iter().fold(0.0_f64, |m, e| m.max(e.abs()));
     let delays = trace.delay_samples[from..].iter().filter(|&&n| n > 0).map(|&n| n as usize);
     let (delay_min, delay_max) = (delays.clone().min(), delays.max());

@@ -40,10 +40,7 @@ fn run(command: Option<Command>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64
         e.push(station.cycle().unwrap().out.e_nm);
         assert!(station.controller().repetitive_controller().unwrap().trip().is_none(), "tripped at {k}");
     }
-    let rms = |(a, b): (f64, f64)| {
-        let w = &e[(a * fs) as usize..(b * fs) as usize];
-        (w.iter().map(|x| x * x).sum::<f64>() / w.len() as f64).sqrt()
-    };
+    let rms = |(a, b): (f64, f64)| control_core::rms(&e[(a * fs) as usize..(b * fs) as usize]);
     windows_s.iter().map(|&w| rms(w)).collect()
 }
 

@@ -212,7 +212,7 @@ impl IicUpdater {
         if self.halted {
             return Err(IicError::Halted);
         }
-        let rms = (error_nm.iter().map(|e| e * e).sum::<f64>() / self.n as f64).sqrt();
+        let rms = crate::rms(error_nm);
         self.forward_dft(error_nm);
         if rms > self.divergence_factor * self.best_rms_nm {
             self.u_spec.copy_from_slice(&self.best_u_spec);
