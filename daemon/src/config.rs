@@ -8,6 +8,7 @@ use control_core::C64;
 use control_core::design::{
     ActuatorParams, DvrcDesignParams, PiParams, QFilterParams, RepetitiveParams, WalkingPiezoPlant, ZpetcOptions,
 };
+use control_core::design::{DiscreteTf, feedback};
 use control_core::iic::{FeedbackControllerParams, prbs_mls};
 use serde::Deserialize;
 use sim_hal::{NanopositionerSimParams, WalkingPiezoSimParams};
@@ -138,6 +139,31 @@ impl Default for IicConfig {
             offset_nm: 0.0,
             min_gain_margin_db: 6.0,
         }
+    }
+}
+
+/// The IIC loop a nanopositioner profile describes, checked.
+#[derive(Debug, Clone)]
+pub struct IicLoop {
+    pub trial_samples: usize,
+    /// C_fb of eq. (25).
+    pub cfb: DiscreteTf,
+    /// The simulated axis' true plant.
+    pub axis: DiscreteTf,
+}
+
+impl Config {
+    /// Validates `[iic]`, sizes the trial and discretises C_fb; the
+    /// simulated axis is known, so a C_fb that cannot hold it is refused.
+    pub fn iic_loop(&self) -> Result<IicLoop, String> {
+        let (c, fs) = (&self.iic, self.rt_loop.sample_rate_hz);
+        c.validate()?;
+        let trial_samples =
+            trial_samples(fs, c.reference_frequency_hz, c.periods_per_trial).map_err(|e| format!("iic: {e}"))?;
+        let cfb = c.feedback.discrete(fs).map_err(|e| format!("iic.feedback: {e}"))?;
+        let axis = self.nanopositioner.plant.discrete(fs).map_err(|e| format!("nanopositioner.plant: {e}"))?;
+        feedback(&axis, &cfb).map_err(|e| format!("iic.feedback with the simulated axis: {e}"))?;
+        Ok(IicLoop { trial_samples, cfb, axis })
     }
 }
 

@@ -4,14 +4,14 @@
 
 use std::time::Instant;
 
-use control_core::design::{DiscreteTf, Margins, feedback, log_grid, margins};
+use control_core::design::{DiscreteTf, Margins, log_grid, margins};
 use control_core::iic::{Identified, IicTrial, IicUpdater, Tuner, TuningEvent, UpdateOutcome, identify, triangle_nm};
 use control_core::{C64, rms};
 use hal::{CapacitiveSensor, CycleIo, PiezoDac};
 use serde::Serialize;
 use sim_hal::NanopositionerSim;
 
-use crate::config::{Config, trial_samples};
+use crate::config::{Config, IicLoop};
 
 /// The two readings of the paper's Fig. 6 experiment (NOTES.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -112,10 +112,7 @@ impl Axis {
 pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTraces), String> {
     let c = &cfg.iic;
     let fs = cfg.rt_loop.sample_rate_hz;
-    let n = trial_samples(fs, c.reference_frequency_hz, c.periods_per_trial)?;
-    let cfb = c.feedback.discrete(fs).map_err(|e| format!("iic.feedback: {e}"))?;
-    let true_h = cfg.nanopositioner.plant.discrete(fs).map_err(|e| format!("nanopositioner.plant: {e}"))?;
-    feedback(&true_h, &cfb).map_err(|e| format!("iic.feedback with the stage: {e}"))?;
+    let IicLoop { trial_samples: n, cfb, axis: true_h } = cfg.iic_loop()?;
     let feedback_margins = margins(
         &true_h.series(&cfb).map_err(|e| e.to_string())?,
         &log_grid(1.0, fs / 2.0, 20_000).map_err(|e| e.to_string())?,

@@ -4,14 +4,14 @@
 
 use std::sync::Arc;
 
-use control_core::design::{ControllerPlan, DvrcDesign, build_walking_controller, feedback};
+use control_core::design::{ControllerPlan, DvrcDesign, build_walking_controller};
 use control_core::iic::IicTrial;
 use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 
 use super::iic_station::{IicLink, IicStation};
 use super::rt_loop::RtParams;
 use super::station::{SensorLimits, Station};
-use crate::config::{Config, StageKind, trial_samples};
+use crate::config::{Config, IicLoop, StageKind};
 use crate::iic_learner::{IicStats, Learner, LearnerParams};
 
 /// The stage-specific half of what `prepare` built.
@@ -98,15 +98,9 @@ fn walking(cfg: &Config) -> Result<(PreparedStage, &'static str), String> {
 }
 
 fn nanopositioner(cfg: &Config) -> Result<PreparedStage, String> {
-    let c = &cfg.iic;
-    let fs = cfg.rt_loop.sample_rate_hz;
-    c.validate()?;
-    let n = trial_samples(fs, c.reference_frequency_hz, c.periods_per_trial).map_err(|e| format!("iic: {e}"))?;
+    let (c, fs) = (&cfg.iic, cfg.rt_loop.sample_rate_hz);
+    let IicLoop { trial_samples: n, cfb, .. } = cfg.iic_loop()?;
     let capacity = c.max_trial_samples.max(n);
-    let cfb = c.feedback.discrete(fs).map_err(|e| format!("iic.feedback: {e}"))?;
-    // The simulated axis is known: refuse a C_fb that cannot hold it.
-    let axis = cfg.nanopositioner.plant.discrete(fs).map_err(|e| format!("nanopositioner.plant: {e}"))?;
-    feedback(&axis, &cfb).map_err(|e| format!("iic.feedback with the simulated axis: {e}"))?;
     let sos = cfb.to_sos().map_err(|e| format!("iic.feedback: {e}"))?;
     let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| format!("iic: {e}"))?;
     let stage = NanopositionerSim::new(&cfg.nanopositioner, fs).map_err(|e| format!("simulator: {e}"))?;
