@@ -4,13 +4,12 @@
 
 use std::time::Instant;
 
-use control_core::design::{ControllerKind, ControllerPlan, DvrcDesign, build_walking_controller};
+use control_core::design::{ControllerKind, ControllerPlan};
 use control_core::rt::{DelayEstimate, RcState, Repetition, WalkingPiezoController};
 use serde::Serialize;
-use sim_hal::WalkingPiezoSim;
 
 use crate::config::Config;
-use crate::runtime::{CycleSample, SensorLimits, Station};
+use crate::runtime::{CycleSample, walking_station};
 
 /// What to simulate.
 #[derive(Debug, Clone, Copy)]
@@ -111,18 +110,8 @@ pub fn simulate(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport
     if !(spec.settle_s.is_finite() && (0.0..spec.duration_s).contains(&spec.settle_s)) {
         return Err(format!("settle time {} s must lie in [0, duration)", spec.settle_s));
     }
-    let params = cfg.dvrc_design_params();
-    let design = DvrcDesign::new(&params).map_err(|e| format!("design failed: {e}"))?;
-    let velocity_nm_s = spec.velocity_um_s * 1e3;
-    let (controller, plan) = build_walking_controller(&params, &design, &cfg.actuator, spec.kind, velocity_nm_s)
-        .map_err(|e| format!("controller {}: {e}", spec.kind.name()))?;
-    let fs = params.sample_rate_hz;
-    let stage = WalkingPiezoSim::new(&cfg.sim, fs).map_err(|e| format!("simulator: {e}"))?;
-    let limits = SensorLimits {
-        encoder_jump_nm: cfg.daemon.encoder_jump_limit_nm,
-        stuck_cycles: cfg.daemon.encoder_stuck_cycles,
-    };
-    let mut station = Station::new(stage, controller, velocity_nm_s, fs, limits, cfg.daemon.safe_v);
+    let (mut station, plan, _) = walking_station(cfg, spec.kind, spec.velocity_um_s)?;
+    let fs = cfg.rt_loop.sample_rate_hz;
 
     let samples = (spec.duration_s * fs).round() as usize;
     let mut trace = Trace::with_capacity(samples);

@@ -24,7 +24,7 @@ pub use histogram::LatencyHistogram;
 pub use iic_station::{FeedbackCoefficients, FromRt, IicLink, IicStation, MAX_FEEDBACK_SECTIONS, ToRt};
 pub use lifecycle::{FaultReason, State};
 pub use os::monotonic_ns;
-pub use prepare::{Prepared, PreparedStage, prepare};
+pub use prepare::{Prepared, PreparedStage, prepare, walking_station};
 pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared};
 pub use station::{CycleSample, RtStation, SensorLimits, Station, StationChange};
 

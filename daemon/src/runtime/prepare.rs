@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use control_core::design::{ControllerPlan, DvrcDesign, build_walking_controller};
+use control_core::design::{ControllerKind, ControllerPlan, DvrcDesign, build_walking_controller};
 use control_core::iic::IicTrial;
 use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 
@@ -77,24 +77,35 @@ pub fn prepare(cfg: &Config, require_rt: bool) -> Result<Prepared, String> {
 }
 
 fn walking(cfg: &Config) -> Result<(PreparedStage, &'static str), String> {
+    if !cfg.reference.velocity_um_s.is_finite() {
+        return Err(format!("reference.velocity_um_s = {} must be finite", cfg.reference.velocity_um_s));
+    }
+    let kind = cfg.repetitive.controller;
+    let (station, plan, design) = walking_station(cfg, kind, cfg.reference.velocity_um_s)?;
+    Ok((PreparedStage::Walking { plan, design: Box::new(design), station: Box::new(station) }, kind.name()))
+}
+
+/// The walking piezo's loop running `kind` at `velocity_um_s` against the
+/// simulated stage: design, stability gates, sensor limits — what piezod
+/// runs and `piezoctl simulate` simulates.
+pub fn walking_station(
+    cfg: &Config,
+    kind: ControllerKind,
+    velocity_um_s: f64,
+) -> Result<(Station<WalkingPiezoSim>, ControllerPlan, DvrcDesign), String> {
     let d = &cfg.daemon;
     if !(d.encoder_jump_limit_nm.is_finite() && d.encoder_jump_limit_nm > 0.0) {
         return Err(format!("daemon.encoder_jump_limit_nm = {} must be > 0", d.encoder_jump_limit_nm));
     }
-    if !cfg.reference.velocity_um_s.is_finite() {
-        return Err(format!("reference.velocity_um_s = {} must be finite", cfg.reference.velocity_um_s));
-    }
     let params = cfg.dvrc_design_params();
-    let design = DvrcDesign::new(&params).map_err(|e| format!("design: {e}"))?;
-    let velocity_nm_s = cfg.reference.velocity_um_s * 1e3;
-    let kind = cfg.repetitive.controller;
+    let design = DvrcDesign::new(&params).map_err(|e| format!("design failed: {e}"))?;
+    let velocity_nm_s = velocity_um_s * 1e3;
     let (controller, plan) = build_walking_controller(&params, &design, &cfg.actuator, kind, velocity_nm_s)
         .map_err(|e| format!("controller {}: {e}", kind.name()))?;
     let fs = params.sample_rate_hz;
     let stage = WalkingPiezoSim::new(&cfg.sim, fs).map_err(|e| format!("simulator: {e}"))?;
     let limits = SensorLimits { encoder_jump_nm: d.encoder_jump_limit_nm, stuck_cycles: d.encoder_stuck_cycles };
-    let station = Station::new(stage, controller, velocity_nm_s, fs, limits, d.safe_v);
-    Ok((PreparedStage::Walking { plan, design: Box::new(design), station: Box::new(station) }, kind.name()))
+    Ok((Station::new(stage, controller, velocity_nm_s, fs, limits, d.safe_v), plan, design))
 }
 
 fn nanopositioner(cfg: &Config) -> Result<PreparedStage, String> {
