@@ -21,7 +21,7 @@ rounds=${5:-3}
 period_us=$(( 1000000 / rate ))
 
 command -v cyclictest >/dev/null || apt-get install -y rt-tests >/dev/null
-cargo build --quiet --release -p daemon --bin piezod
+cargo build --quiet --release -p piezod
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

@@ -9,7 +9,7 @@ fn paper_params() -> DvrcDesignParams {
 
 #[test]
 fn plant_gain_is_1252_nm_per_radian() {
-    // NOTES.md: the mechanics' DC gain is ≈1252 nm of travel per rad of α.
+    // sim-hal/MODELLING.md: the mechanics' DC gain is ≈1252 nm of travel per rad of α.
     let p = WalkingPiezoPlant::default();
     assert!((p.travel_per_rad_nm() - 1252.0).abs() < 1.0, "{}", p.travel_per_rad_nm());
     // The discrete model, times (1 − z⁻¹)/(2π·Ts) to remove the integrator, has the same DC gain.

@@ -1,7 +1,7 @@
 /*
  * piezod's iceoryx2 payloads for C and C++ tools: the structs of
- * daemon/src/ipc/messages.rs, layout version 2, field for field.
- * `cargo test -p daemon --test c_header` compiles this header and checks
+ * daemon/protocol/src/messages.rs, layout version 2, field for field.
+ * `cargo test -p protocol --test c_header` compiles this header and checks
  * every size and offset against the Rust definitions.
  *
  * Services of a daemon instance I: "piezod/I/telemetry" (publish-subscribe,
@@ -31,7 +31,7 @@
 #define PIEZOD_FLAG_IIC_MEASURING 32u
 #define PIEZOD_FLAG_IIC_LEARNING_OFF 64u
 
-/* Command.kind (arguments: see messages.rs) */
+/* Command.kind (arguments: see daemon/protocol/src/request.rs) */
 #define PIEZOD_CMD_FEEDBACK_GAIN 1u
 #define PIEZOD_CMD_REPETITIVE 2u
 #define PIEZOD_CMD_DELAY_RANGE 3u
@@ -57,6 +57,19 @@
 #define PIEZOD_REJECT_NOT_APPLICABLE 7u
 #define PIEZOD_REJECT_BUSY 8u
 #define PIEZOD_REJECT_LENGTH 9u
+
+/* Status.state */
+#define PIEZOD_STATE_UNCONFIGURED 0u
+#define PIEZOD_STATE_INACTIVE 1u
+#define PIEZOD_STATE_ACTIVE 2u
+#define PIEZOD_STATE_FAULT 3u
+#define PIEZOD_STATE_STOPPING 4u
+
+/* Status.iic_state */
+#define PIEZOD_LEARNER_IDENTIFYING 0u
+#define PIEZOD_LEARNER_LEARNING 1u
+#define PIEZOD_LEARNER_OFF 2u
+#define PIEZOD_LEARNER_HALTED 3u
 
 #define PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME "piezod::TelemetrySample::v2"
 typedef struct {

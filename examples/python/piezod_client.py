@@ -9,7 +9,7 @@ gap was seen, or the request was not answered.
 
 Shared memory is created by the daemon for its own user (mode 0600): run
 this as the same user as piezod (or see deploy/piezod.service for sharing).
-The structures below mirror daemon/src/ipc/messages.rs field by field;
+The structures below mirror daemon/protocol/src/messages.rs field by field;
 `type_name()` must return the same string as the Rust `#[type_name]`.
 """
 

@@ -8,6 +8,7 @@
 //! written during the cycle and committed at its end. That fits a fieldbus
 //! frame as well as a simulator that advances its physics by one period.
 #![no_std]
+#![warn(missing_docs)]
 
 use core::fmt::Debug;
 
@@ -28,6 +29,7 @@ pub enum ErrorKind {
 }
 
 impl ErrorKind {
+    /// The kind in words, for fault messages.
     pub fn as_str(self) -> &'static str {
         match self {
             ErrorKind::Timeout => "timeout",
@@ -39,8 +41,17 @@ impl ErrorKind {
     }
 }
 
+impl core::fmt::Display for ErrorKind {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl core::error::Error for ErrorKind {}
+
 /// A backend's error.
 pub trait Error: Debug {
+    /// What went wrong, in the terms fault handling understands.
     fn kind(&self) -> ErrorKind;
 }
 
@@ -52,7 +63,14 @@ impl Error for ErrorKind {
 
 /// Declares the error type of a device.
 pub trait ErrorType {
+    /// The backend's error.
     type Error: Error;
+}
+
+/// A device borrowed mutably is the device (as embedded-hal does): a
+/// station can drive a stage it does not own.
+impl<T: ErrorType + ?Sized> ErrorType for &mut T {
+    type Error = T::Error;
 }
 
 /// The cycle of a process image.
@@ -70,7 +88,7 @@ pub trait Encoder: ErrorType {
     /// Latched position in counts.
     fn counts(&mut self) -> Result<i64, Self::Error>;
     /// Length of one count in nm.
-    fn resolution_nm(&self) -> f64;
+    fn nm_per_count(&self) -> f64;
     /// Count at which the index mark was last seen, if the encoder has one.
     fn index_counts(&mut self) -> Result<Option<i64>, Self::Error> {
         Ok(None)
@@ -98,9 +116,46 @@ pub trait PiezoDac: ErrorType {
     fn limits_v(&self) -> (f64, f64);
 }
 
-/// Paces the loop: returns once per period.
-pub trait Ticker: ErrorType {
-    /// Waits for the next period and returns its index.
-    fn wait_next(&mut self) -> Result<u64, Self::Error>;
-    fn period_ns(&self) -> u64;
+impl<T: CycleIo + ?Sized> CycleIo for &mut T {
+    fn begin_cycle(&mut self) -> Result<(), Self::Error> {
+        T::begin_cycle(self)
+    }
+
+    fn end_cycle(&mut self) -> Result<(), Self::Error> {
+        T::end_cycle(self)
+    }
+}
+
+impl<T: Encoder + ?Sized> Encoder for &mut T {
+    fn counts(&mut self) -> Result<i64, Self::Error> {
+        T::counts(self)
+    }
+
+    fn nm_per_count(&self) -> f64 {
+        T::nm_per_count(self)
+    }
+
+    fn index_counts(&mut self) -> Result<Option<i64>, Self::Error> {
+        T::index_counts(self)
+    }
+}
+
+impl<T: CapacitiveSensor + ?Sized> CapacitiveSensor for &mut T {
+    fn displacement_nm(&mut self) -> Result<f64, Self::Error> {
+        T::displacement_nm(self)
+    }
+
+    fn resolution_nm(&self) -> f64 {
+        T::resolution_nm(self)
+    }
+}
+
+impl<T: PiezoDac + ?Sized> PiezoDac for &mut T {
+    fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), Self::Error> {
+        T::write_volts(self, volts)
+    }
+
+    fn limits_v(&self) -> (f64, f64) {
+        T::limits_v(self)
+    }
 }

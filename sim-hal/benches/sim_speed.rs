@@ -41,7 +41,7 @@ fn main() {
     let mut stage = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), fs).expect("simulator");
     timed("simulator + DVRC closed loop", samples, |k| {
         stage.begin_cycle().expect("cycle");
-        let y = stage.counts().expect("encoder") as f64 * stage.resolution_nm();
+        let y = stage.counts().expect("encoder") as f64 * stage.nm_per_count();
         let out = ctl.step(v * k as f64 / fs, y).expect("step");
         stage.write_volts(&out.volts).expect("dac");
         stage.end_cycle().expect("cycle");

@@ -1,6 +1,6 @@
 //! Simulated stages behind the HAL traits, deterministic for a seed and far
 //! faster than real time, so the daemon and its tests run on any laptop or
-//! CI machine. Physical parameters default to `shared/papers/NOTES.md`.
+//! CI machine. Physical parameters default to `sim-hal/MODELLING.md`.
 
 mod error;
 mod fault;

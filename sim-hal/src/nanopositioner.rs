@@ -1,5 +1,5 @@
 //! The x axis of the robust-IIC paper's nanopositioner at 20 kHz, with the
-//! plant NOTES.md specifies: DAC channel 1 (index 0) drives the amplifier,
+//! plant sim-hal/MODELLING.md specifies: DAC channel 1 (index 0) drives the amplifier,
 //! the capacitive sensor reads the position.
 
 use control_core::design::{DesignError, DiscreteTf};

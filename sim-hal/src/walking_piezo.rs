@@ -1,4 +1,4 @@
-//! The walking piezo stage of the DVRC paper, as NOTES.md models it.
+//! The walking piezo stage of the DVRC paper, as sim-hal/MODELLING.md models it.
 //!
 //! Per sample (4 kHz): the four DAC volts written `io_delay_samples` cycles
 //! ago are decoded into the leg angle α (atan2 of the two differential pairs,
@@ -21,7 +21,7 @@ use crate::{Rng, SimError, SimFault, SimFaultKind};
 /// Longest I/O delay the simulator models.
 const MAX_IO_DELAY_SAMPLES: usize = 64;
 
-/// Physical parameters of the simulated stage (NOTES.md defaults).
+/// Physical parameters of the simulated stage (sim-hal/MODELLING.md defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WalkingPiezoSimParams {
@@ -261,7 +261,7 @@ impl Encoder for WalkingPiezoSim {
         }
     }
 
-    fn resolution_nm(&self) -> f64 {
+    fn nm_per_count(&self) -> f64 {
         self.encoder_resolution_nm
     }
 }

@@ -6,8 +6,8 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
-use daemon::config::Config;
-use daemon::iic_simulate::{IicReport, IicSpec, Mismatch, simulate_iic};
+use piezoctl::sim::nanopositioner::{IicReport, IicSpec, Mismatch, simulate_iic};
+use piezod::config::Config;
 
 fn profile() -> Config {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
@@ -72,7 +72,7 @@ fn a_model_with_the_wrong_sign_at_3050_hz_diverges_with_phi_1_and_converges_with
 
 #[test]
 fn the_literal_rho_minus_one_reading_does_not_converge() {
-    // NOTES.md: |0.5 (1 + Δ)| ≈ 1 for Δ ≈ 1, so ρ(ω*) = −1 with φ = 0.5 does
+    // sim-hal/MODELLING.md: |0.5 (1 + Δ)| ≈ 1 for Δ ≈ 1, so ρ(ω*) = −1 with φ = 0.5 does
     // not converge; reported, not hidden.
     let r = run(IicSpec { mismatch: Some((3050.0, Mismatch::RhoMinusOne, 0.5)), ..HAND });
     let b = &r.mismatch_bin_error_nm;

@@ -6,8 +6,8 @@
 
 use control_core::design::{DvrcDesign, DvrcDesignParams};
 use control_core::rt::{DelayLine, Fir, Pi, Sos, StateSpace};
-use daemon::alloc_counter::{CountingAllocator, count_allocations};
 use nalgebra::{DMatrix, DVector};
+use piezod::rt::alloc_counter::{CountingAllocator, count_allocations};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
@@ -102,7 +102,7 @@ fn whole_dvrc_cycle_does_not_allocate() {
             controller.apply(&changes.remove(0).1).unwrap();
         }
         stage.begin_cycle().unwrap();
-        let y = stage.counts().unwrap() as f64 * stage.resolution_nm();
+        let y = stage.counts().unwrap() as f64 * stage.nm_per_count();
         let out = controller.step(velocity_nm_s * k as f64 * ts, y).unwrap();
         stage.write_volts(&out.volts).unwrap();
         stage.end_cycle().unwrap();
@@ -159,13 +159,16 @@ fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
 
-    use daemon::config::Config;
-    use daemon::iic_learner::LearnerState;
-    use daemon::runtime::{PreparedStage, RtStation, prepare};
+    use piezod::assemble::{NanopositionerParts, PreparedStage, Simulator, prepare};
+    use piezod::config::Config;
+    use piezod::rt::{LoopCommand, RtStation};
+    use protocol::LearnerState;
 
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
     let cfg = Config::load(std::path::Path::new(path)).unwrap();
-    let PreparedStage::Nanopositioner { mut station, learner, stats } = prepare(&cfg, false).unwrap().stage else {
+    let PreparedStage::Nanopositioner(NanopositionerParts { mut station, shared, learner, stats }) =
+        prepare(&cfg, &Simulator, false).unwrap().stage
+    else {
         panic!("a nanopositioner profile")
     };
     let (_requests, inbox) = std::sync::mpsc::sync_channel(1);
@@ -178,6 +181,10 @@ fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
     // Each trial's end gives the learner (which polls each ms) time to answer.
     let mut run = |cycles: usize| {
         for k in 0..cycles {
+            // The RT loop's safe point: the learner's buffers arrive as changes.
+            while let Some(LoopCommand::Station(change)) = shared.changes.pop() {
+                station.apply(change).unwrap();
+            }
             station.run_cycle(0).unwrap();
             if k % n == n - 1 {
                 std::thread::sleep(std::time::Duration::from_millis(3));
@@ -190,7 +197,7 @@ fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
     learner.join().unwrap();
     let (state, iterations, rms) =
         (stats.state.load(Ordering::Relaxed), stats.iteration.load(Ordering::Relaxed), stats.trial_rms_nm());
-    println!("{} after {iterations} iterations, trial rms {rms:.2} nm", LearnerState::name(state));
+    println!("{} after {iterations} iterations, trial rms {rms:.2} nm", stats.state());
     assert_eq!(state, LearnerState::Learning as u32);
     assert!(iterations >= 20 && rms < 5.0, "the learner must have worked: {iterations} iterations, {rms} nm");
     assert_eq!(allocs, 0, "the RT side called the allocator {allocs} times in {STEPS} cycles");

@@ -5,8 +5,8 @@
 
 use control_core::design::{ActuatorParams, ControllerKind, DvrcDesign, DvrcDesignParams, build_walking_controller};
 use control_core::rt::{Repetition, StepError, WalkingPiezoController};
-use daemon::config::Config;
-use daemon::simulate::{SimulationSpec, simulate};
+use piezoctl::sim::walking::{SimulationSpec, simulate};
+use piezod::config::Config;
 
 fn dvrc_controller(params: &DvrcDesignParams) -> Result<WalkingPiezoController, String> {
     let design = DvrcDesign::new(params).map_err(|e| e.to_string())?;
@@ -23,10 +23,12 @@ fn a_delay_range_that_fails_criterion_8_is_refused_with_the_figures() {
     cfg.repetitive.delay_max_samples = Some(9000);
     let spec = SimulationSpec { kind: ControllerKind::Dvrc, velocity_um_s: 10.0, duration_s: 1.0, settle_s: 0.0 };
     let err = simulate(&cfg, &spec).unwrap_err();
+    assert_eq!(err.exit_code(), 2, "a failed stability gate: {err}");
+    let err = err.to_string();
     assert!(err.contains("stability criterion violated") && err.contains("[100, 9000]"), "{err}");
     // The same range with only one bound given is refused too.
     cfg.repetitive.delay_max_samples = None;
-    assert!(simulate(&cfg, &spec).unwrap_err().contains("both or neither"));
+    assert!(simulate(&cfg, &spec).unwrap_err().to_string().contains("both or neither"));
 }
 
 #[test]

@@ -1,15 +1,15 @@
-//! The DVRC paper's result, reproduced in simulation (NOTES.md modelling).
+//! The DVRC paper's result, reproduced in simulation (sim-hal/MODELLING.md modelling).
 //!
 //! Paper (10 µm/s): no RC 109 nm, RC 18.3 nm, high-order RC 13.7 nm,
 //! DVRC 2.77 nm (−97 %), N ∈ [2006, 2029]. The printed model gives N ≈ 3150
-//! at 10 µm/s; the paper's N ≈ 2020 regime is 15.6 µm/s (NOTES.md), so both
+//! at 10 µm/s; the paper's N ≈ 2020 regime is 15.6 µm/s (sim-hal/MODELLING.md), so both
 //! are run. Each assertion states the paper's figure it stands for.
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
 use control_core::design::ControllerKind;
-use daemon::config::Config;
-use daemon::simulate::{SimulationReport, SimulationSpec, simulate};
+use piezoctl::sim::walking::{SimulationReport, SimulationSpec, simulate};
+use piezod::config::Config;
 
 fn run(cfg: &Config, kind: ControllerKind, velocity_um_s: f64) -> SimulationReport {
     let spec = SimulationSpec { kind, velocity_um_s, duration_s: 120.0, settle_s: 60.0 };
@@ -93,7 +93,7 @@ fn high_order_rc_loses_stability_at_the_default_disturbance_and_beats_rc_on_a_sm
 
 #[test]
 fn strong_high_harmonics_end_in_a_supervised_fade_out_not_a_divergence() {
-    // NOTES.md closed-loop caveat: criterion (8) holds, yet harmonics up to 20
+    // sim-hal/MODELLING.md closed-loop caveat: criterion (8) holds, yet harmonics up to 20
     // make the learning diverge. The supervisor must fade RC out and say so.
     let mut cfg = Config::default();
     cfg.sim.disturbance_harmonics = (2..=20).collect();

@@ -127,7 +127,7 @@ impl PiParams {
 }
 
 /// Linear-phase low-pass Q filter (Sect. 5.3: 220 Hz; 101 taps instead of the
-/// paper's 100 so that q_d is a whole 50 samples, see NOTES.md).
+/// paper's 100 so that q_d is a whole 50 samples, see sim-hal/MODELLING.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QFilterParams {

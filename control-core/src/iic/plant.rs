@@ -1,5 +1,5 @@
 //! The nanopositioner of the robust-IIC paper: the simulator's plant H
-//! (NOTES.md, since the paper shows only a measured FRF) and the feedback
+//! (sim-hal/MODELLING.md, since the paper shows only a measured FRF) and the feedback
 //! controller C_fb of eq. (25).
 
 use serde::{Deserialize, Serialize};

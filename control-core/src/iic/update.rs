@@ -1,5 +1,5 @@
 //! Between trials: the per-bin robust-IIC update
-//! `U_{i+1}(ω) = φ(ω) (U_i(ω) + ρ(ω) G_m⁻¹(ω) E_i(ω))` (eq. (20), NOTES.md
+//! `U_{i+1}(ω) = φ(ω) (U_i(ω) + ρ(ω) G_m⁻¹(ω) E_i(ω))` (eq. (20), sim-hal/MODELLING.md
 //! erratum) on the DFT of the trial, with FFT plans and buffers allocated at
 //! construction: an update allocates nothing.
 

@@ -82,7 +82,7 @@ pub enum RcState {
 ///
 /// A supervisor watches the output `w`: beyond `bound_nm` it fades out linearly
 /// over `fade_samples` and the state resets; a non-finite value switches it
-/// off at once. The trip reason is kept for the user (NOTES.md: criterion (8)
+/// off at once. The trip reason is kept for the user (sim-hal/MODELLING.md: criterion (8)
 /// treats N as exogenous, the closed loop need not obey it).
 #[derive(Debug, Clone)]
 pub struct RepetitiveController {

@@ -1,0 +1,230 @@
+//! The tools' side of a running daemon's services: read its status, record
+//! telemetry with gap accounting, watch it ([`scope`]), change it ([`set`]).
+
+pub mod scope;
+pub mod set;
+
+use std::io::{BufWriter, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use serde::Serialize;
+
+use piezod::rt::{LatencyHistogram, monotonic_ns};
+use protocol::iox::{self, TransportError, node, service_name};
+use protocol::messages::{Command, CommandReply, Status, TelemetryBatch, text};
+use protocol::{LearnerState, State};
+
+use crate::error::Error;
+
+/// Opens a running daemon's publish-subscribe service and subscribes to it.
+fn subscribe<T: std::fmt::Debug + ZeroCopySend>(
+    node: &Node<ipc::Service>,
+    instance: &str,
+    what: &str,
+) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>, TransportError> {
+    node.service_builder(&service_name(instance, what)?)
+        .publish_subscribe::<T>()
+        .open()
+        .map_err(|e| TransportError::new(format!("no piezod instance '{instance}' is running ({what} service)"), e))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| TransportError::new(format!("{what} subscriber"), e))
+}
+
+/// The daemon's latest status (it keeps one in history, so this answers at once).
+pub fn read_status(instance: &str, timeout: Duration) -> Result<Status, Error> {
+    let node = node()?;
+    let sub = subscribe::<Status>(&node, instance, iox::STATUS)?;
+    poll(&node, timeout, || Ok(sub.receive().map_err(|e| TransportError::new("status", e))?.map(|s| *s)))?
+        .ok_or_else(|| Error::Invalid(format!("instance '{instance}' published no status within {timeout:?}")))
+}
+
+/// Calls `f` until it yields something or `timeout` passes, waiting 1 ms between calls.
+fn poll<T>(
+    node: &Node<ipc::Service>,
+    timeout: Duration,
+    mut f: impl FnMut() -> Result<Option<T>, TransportError>,
+) -> Result<Option<T>, TransportError> {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if let Some(v) = f()? {
+            return Ok(Some(v));
+        }
+        let _ = node.wait(Duration::from_millis(1));
+    }
+    Ok(None)
+}
+
+pub fn status_line(s: &Status) -> String {
+    let fault = text(&s.fault);
+    let iic = if s.iic_trial_samples > 0 {
+        format!(
+            " IIC {} iteration {} trial rms {:.2} nm (N = {})",
+            LearnerState::try_from(s.iic_state).map_or("?", LearnerState::name),
+            s.iic_iteration,
+            s.iic_trial_rms_nm,
+            s.iic_trial_samples
+        )
+    } else {
+        String::new()
+    };
+    let delay = if s.delay_max > 0 { format!(" N {}–{}", s.delay_min, s.delay_max) } else { String::new() };
+    format!(
+        "{} cycles {} rms {:.2} nm{delay} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){iic}{}",
+        State::try_from(s.state).map_or("?", State::name),
+        s.cycles,
+        s.rms_error_nm,
+        s.overruns,
+        s.wake_p99_us,
+        s.wake_max_us,
+        s.telemetry_batches,
+        s.telemetry_dropped,
+        s.subscribers,
+        s.subscriber_lost_batches,
+        if fault.is_empty() { String::new() } else { format!(" FAULT: {fault}") }
+    )
+}
+
+/// What a recording got, and what it missed (the JSON sidecar of the CSV).
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordReport {
+    pub instance: String,
+    pub samples: u64,
+    pub batches: u64,
+    /// Batches missing by sequence number (lost to this subscriber's full buffer).
+    pub sequence_gaps: u64,
+    /// Samples missing by cycle index, in all.
+    pub lost_samples: u64,
+    /// Of those, samples the daemon's RT ring could not hand over.
+    pub rt_dropped: u64,
+    /// Sample taken (RT wake-up) → this tool has it, µs.
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+    pub latency_max_us: f64,
+    pub columns: Vec<&'static str>,
+}
+
+const COLUMNS: [&str; 17] = [
+    "k",
+    "t_ns",
+    "r_nm",
+    "y_nm",
+    "e_nm",
+    "w_nm",
+    "u_hz",
+    "alpha_rad",
+    "capacitive_nm",
+    "v1_v",
+    "v2_v",
+    "v3_v",
+    "v4_v",
+    "delay_samples",
+    "flags",
+    "feedforward_v",
+    "trial",
+];
+
+/// Records `duration` of telemetry to CSV (`None`: only count). Floats are
+/// written with Rust's shortest round-trip formatting: they read back exactly.
+pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<RecordReport, Error> {
+    let node = node()?;
+    let sub = subscribe::<TelemetryBatch>(&node, instance, iox::TELEMETRY)?;
+    let mut csv = match out {
+        Some(p) => {
+            let mut w = BufWriter::new(std::fs::File::create(p).map_err(|e| Error::file(p, e))?);
+            writeln!(w, "{}", COLUMNS.join(",")).map_err(|e| Error::file(p, e))?;
+            Some(w)
+        }
+        None => None,
+    };
+    let csv_path = out.unwrap_or(Path::new("-"));
+    let mut latency = LatencyHistogram::default();
+    let (mut samples, mut batches, mut gaps, mut lost) = (0u64, 0u64, 0u64, 0u64);
+    let (mut next_seq, mut next_k, mut first_dropped, mut last_dropped) = (None::<u64>, None::<u64>, None, 0);
+    let start = Instant::now();
+    while start.elapsed() < duration {
+        while let Some(sample) = sub.receive().map_err(|e| TransportError::new("telemetry", e))? {
+            let now = monotonic_ns();
+            let b: &TelemetryBatch = &sample;
+            if let Some(expected) = next_seq {
+                gaps += b.sequence.saturating_sub(expected);
+            }
+            next_seq = Some(b.sequence + 1);
+            first_dropped.get_or_insert(b.dropped_before);
+            last_dropped = b.dropped_before;
+            batches += 1;
+            for s in &b.samples[..(b.count as usize).min(b.samples.len())] {
+                if let Some(expected) = next_k {
+                    lost += s.k.saturating_sub(expected);
+                }
+                next_k = Some(s.k + 1);
+                samples += 1;
+                if let Some(w) = csv.as_mut() {
+                    writeln!(
+                        w,
+                        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                        s.k,
+                        s.t_ns,
+                        s.r_nm,
+                        s.y_nm,
+                        s.e_nm,
+                        s.w_nm,
+                        s.u_hz,
+                        s.alpha_rad,
+                        s.capacitive_nm,
+                        s.volts[0],
+                        s.volts[1],
+                        s.volts[2],
+                        s.volts[3],
+                        s.delay_samples,
+                        s.flags,
+                        s.feedforward_v,
+                        s.trial
+                    )
+                    .map_err(|e| Error::file(csv_path, e))?;
+                }
+            }
+            if let Some(last) = b.samples[..b.count as usize].last() {
+                latency.record(now - last.t_ns);
+            }
+        }
+        let _ = node.wait(Duration::from_micros(200));
+    }
+    if let Some(mut w) = csv {
+        w.flush().map_err(|e| Error::file(csv_path, e))?;
+    }
+    let report = RecordReport {
+        instance: instance.to_owned(),
+        samples,
+        batches,
+        sequence_gaps: gaps,
+        lost_samples: lost,
+        rt_dropped: last_dropped - first_dropped.unwrap_or(last_dropped),
+        latency_p50_us: latency.quantile_us(0.5),
+        latency_p99_us: latency.quantile_us(0.99),
+        latency_max_us: latency.max_us(),
+        columns: COLUMNS.to_vec(),
+    };
+    if let Some(p) = out {
+        let sidecar = p.with_extension("csv.json");
+        let json = serde_json::to_string_pretty(&report).map_err(|e| Error::file(&sidecar, e))?;
+        std::fs::write(&sidecar, json).map_err(|e| Error::file(&sidecar, e))?;
+    }
+    Ok(report)
+}
+
+/// Sends one command and waits for the daemon's answer.
+pub fn send_command(instance: &str, command: Command, timeout: Duration) -> Result<CommandReply, Error> {
+    let node = node()?;
+    let service = node
+        .service_builder(&service_name(instance, iox::COMMAND)?)
+        .request_response::<Command, CommandReply>()
+        .open()
+        .map_err(|e| TransportError::new(format!("no piezod instance '{instance}' is running (command service)"), e))?;
+    let client = service.client_builder().create().map_err(|e| TransportError::new("command client", e))?;
+    let pending = client.send_copy(command).map_err(|e| TransportError::new("sending the command", e))?;
+    poll(&node, timeout, || Ok(pending.receive().map_err(|e| TransportError::new("reply", e))?.map(|r| *r)))?
+        .ok_or_else(|| Error::Invalid(format!("instance '{instance}' did not answer within {timeout:?}")))
+}

@@ -1,0 +1,139 @@
+//! `piezoctl set …`: the user's arguments and files turned into the typed
+//! [`Request`] (and so the `Command`) a running daemon validates. Arrays come from plain files
+//! (numbers separated by white space or commas, `#` comments), so taps
+//! exported from MATLAB or NumPy load as they are.
+
+use std::path::{Path, PathBuf};
+
+use clap::Subcommand;
+use control_core::design::{QFilterParams, Window};
+use serde::{Deserialize, Serialize};
+
+use protocol::Request;
+
+use crate::error::Error;
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SetWhat {
+    /// PI feedback K(s) = k (s + 2π f_zc)/s. With a repetitive part the
+    /// daemon redesigns L for the new T; checked: loop stable, criterion (8).
+    FeedbackGain {
+        k: f64,
+        #[arg(default_value_t = 5.0)]
+        f_zc_hz: f64,
+    },
+    /// Repetitive controller on (rearm, clean memory) or off.
+    Rc { state: OnOff },
+    /// DVRC delay range [m, M] in samples (checked against criterion (8)).
+    DelayRange { m: usize, big_m: usize },
+    /// Ramp velocity, continuing from where the reference stands.
+    Velocity { um_s: f64 },
+    /// A new Q filter: taps from a file, or a windowed low-pass designed
+    /// here (as many taps as the running Q; checked against criterion (8)).
+    QFilter {
+        #[arg(long, conflicts_with = "cutoff_hz")]
+        taps_file: Option<PathBuf>,
+        #[arg(long)]
+        cutoff_hz: Option<f64>,
+        #[arg(long, default_value_t = QFilterParams::default().taps)]
+        taps: usize,
+        #[arg(long, default_value_t = 4000.0)]
+        sample_rate_hz: f64,
+    },
+    /// A new learning filter L from a TOML file with `num`, `den` (ascending
+    /// powers of z⁻¹) and `preview_samples` (checked against criterion (8)).
+    LearningFilter { file: PathBuf },
+    /// Leave the Fault state and start over from where the stage stands.
+    ClearFault,
+    /// Nanopositioner: IIC learning on or off (the feed-forward stays).
+    IicLearning { state: OnOff },
+    /// Nanopositioner: feed-forward to zero, learning anew (identifying
+    /// first when there is no model).
+    IicReset,
+    /// Nanopositioner: ρ per DFT bin of the trial (N/2 + 1 values) from a file.
+    IicRho { file: PathBuf },
+    /// Nanopositioner: φ per DFT bin from a file.
+    IicPhi { file: PathBuf },
+    /// Nanopositioner: triangle amplitude (nm) and frequency (Hz; 0 keeps
+    /// it). The learned feed-forward scales with the amplitude; a new trial
+    /// length identifies G_m anew.
+    Triangle {
+        amplitude_nm: f64,
+        #[arg(default_value_t = 0.0)]
+        frequency_hz: f64,
+    },
+    /// Nanopositioner: triangle periods per trial (a new trial length
+    /// identifies G_m anew).
+    Trial { periods: usize },
+    /// Walking piezo: move to this position at `--speed-um-s` (default: the
+    /// current speed), then hold. Nanopositioner: the centre of the
+    /// reference (the setpoint when the amplitude is 0).
+    #[command(allow_negative_numbers = true)]
+    Setpoint {
+        nm: f64,
+        #[arg(long, default_value_t = 0.0)]
+        speed_um_s: f64,
+    },
+}
+
+/// The file format of `set learning-filter` (and `piezoctl design --export-learning`).
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearningFile {
+    /// Ascending powers of z⁻¹.
+    pub num: Vec<f64>,
+    pub den: Vec<f64>,
+    pub preview_samples: usize,
+}
+
+impl SetWhat {
+    /// The request this asks for; files are read here.
+    pub fn request(&self) -> Result<Request, Error> {
+        let on = |s: &OnOff| matches!(s, OnOff::On);
+        let nonzero = |v: f64| (v != 0.0).then_some(v);
+        Ok(match self {
+            SetWhat::FeedbackGain { k, f_zc_hz } => Request::FeedbackGain { k: *k, f_zc_hz: *f_zc_hz },
+            SetWhat::Rc { state } => Request::Repetitive { enabled: on(state) },
+            SetWhat::DelayRange { m, big_m } => Request::DelayRange { min_samples: *m, max_samples: *big_m },
+            SetWhat::Velocity { um_s } => Request::Velocity { um_s: *um_s },
+            SetWhat::QFilter { taps_file: Some(path), .. } => Request::QFilter { taps: read_numbers(path)? },
+            SetWhat::QFilter { cutoff_hz: Some(cutoff_hz), taps, sample_rate_hz, .. } => {
+                let q = QFilterParams { taps: *taps, cutoff_hz: *cutoff_hz, window: Window::Hamming };
+                Request::QFilter { taps: q.design(*sample_rate_hz).map_err(|e| Error::Invalid(e.to_string()))? }
+            }
+            SetWhat::QFilter { .. } => return Err(Error::Invalid("q-filter needs --taps-file or --cutoff-hz".into())),
+            SetWhat::LearningFilter { file } => {
+                let text = std::fs::read_to_string(file).map_err(|e| Error::file(file, e))?;
+                let l: LearningFile = toml::from_str(&text).map_err(|e| Error::file(file, e))?;
+                Request::LearningFilter { num: l.num, den: l.den, preview_samples: l.preview_samples }
+            }
+            SetWhat::ClearFault => Request::ClearFault,
+            SetWhat::IicLearning { state } => Request::IicLearning { enabled: on(state) },
+            SetWhat::IicReset => Request::IicReset,
+            SetWhat::IicRho { file } => Request::IicRho { rho: read_numbers(file)? },
+            SetWhat::IicPhi { file } => Request::IicPhi { phi: read_numbers(file)? },
+            SetWhat::Triangle { amplitude_nm, frequency_hz } => {
+                Request::Triangle { amplitude_nm: *amplitude_nm, frequency_hz: nonzero(*frequency_hz) }
+            }
+            SetWhat::Trial { periods } => Request::Trial { periods: *periods },
+            SetWhat::Setpoint { nm, speed_um_s } => Request::Setpoint { nm: *nm, speed_um_s: nonzero(*speed_um_s) },
+        })
+    }
+}
+
+/// Numbers separated by white space or commas; `#` starts a comment.
+pub fn read_numbers(path: &Path) -> Result<Vec<f64>, Error> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
+    text.lines()
+        .map(|l| l.split('#').next().unwrap_or_default())
+        .flat_map(|l| l.split(|c: char| c == ',' || c.is_whitespace()))
+        .filter(|w| !w.is_empty())
+        .map(|w| w.parse::<f64>().map_err(|e| Error::file(path, format!("'{w}': {e}"))))
+        .collect()
+}

@@ -1,0 +1,337 @@
+//! piezoctl: the user's tool for piezod — a running daemon's status,
+//! scope, record and set; the design report; simulations in virtual time;
+//! plots.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand};
+use control_core::design::{ControllerKind, DvrcDesign};
+use piezoctl::client::{self, set::SetWhat};
+use piezoctl::error::Error;
+use piezoctl::report::plot::{self, Panel, Series};
+use piezoctl::report::sim as sim_report;
+use piezoctl::sim::nanopositioner::{IicSpec, Mismatch, simulate_iic};
+use piezoctl::sim::walking::{SimulationSpec, simulate};
+use piezod::config::{Config, StageKind};
+use piezod::design_report::DesignSummary;
+use protocol::messages::Command as WireCommand;
+
+#[derive(Debug, Parser)]
+#[command(name = "piezoctl", version, about = "Design, simulate and steer piezod-controlled piezo stages")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// The running daemon's state and statistics (one line).
+    Status {
+        /// `daemon.instance` of its profile.
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Live numbers of a running daemon, once a second.
+    Scope {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        /// Stop after this many seconds (default: until Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Characters of the error trace.
+        #[arg(long, default_value_t = 60)]
+        width: usize,
+    },
+    /// Plot a `record` CSV: error, its PSD, and N(α).
+    Plot {
+        csv: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Change a running daemon's parameters; prints its answer. Exit 0 when
+    /// accepted, 2 when rejected (the loop then runs on unchanged).
+    Set {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        #[command(subcommand)]
+        what: SetWhat,
+    },
+    /// Record telemetry to CSV (exact floats) plus a JSON sidecar with the
+    /// sample count, sequence gaps, lost samples and latency.
+    Record {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Print the DVRC design (T, L, Q and stability criterion (8)) of a config.
+    ///
+    /// Exits 0 when criterion (8) holds with Q, 2 when it does not, 1 on error.
+    Design {
+        #[arg(long)]
+        config: PathBuf,
+        /// Print one JSON object instead of the text report.
+        #[arg(long)]
+        json: bool,
+        /// Draw criterion (8) with and without Q against the bound (PNG).
+        #[arg(long, value_name = "FILE.png")]
+        plot: Option<PathBuf>,
+        /// Write the ZPETC L in the format of `set learning-filter`.
+        #[arg(long, value_name = "FILE.toml")]
+        export_learning: Option<PathBuf>,
+        /// Write the Q taps in the format of `set q-filter --taps-file`.
+        #[arg(long, value_name = "FILE.txt")]
+        export_q: Option<PathBuf>,
+    },
+    /// Run the closed loop against the simulated stage in virtual time.
+    ///
+    /// Exits 0 when the run stayed stable, 2 when the supervisor had to
+    /// intervene or samples were rejected, 1 on error.
+    Simulate {
+        #[arg(long)]
+        config: PathBuf,
+        /// none, rc, horc or dvrc (default: `repetitive.controller` of the config).
+        #[arg(long)]
+        controller: Option<ControllerKind>,
+        /// Ramp velocity of the reference (default: `reference.velocity_um_s`).
+        #[arg(long, allow_negative_numbers = true)]
+        velocity_um_s: Option<f64>,
+        #[arg(long, default_value_t = 120.0)]
+        duration_s: f64,
+        /// Start of the steady-state window (default: half the duration).
+        #[arg(long)]
+        settle_s: Option<f64>,
+        #[arg(long)]
+        json: bool,
+        /// Error, its PSD and N(α) as the paper's Figs. 5 and 7 (PNG).
+        #[arg(long, value_name = "FILE.png")]
+        plot: Option<PathBuf>,
+        /// Every sample as CSV.
+        #[arg(long, value_name = "FILE.csv")]
+        record: Option<PathBuf>,
+        /// Nanopositioner profiles: learning iterations after identification.
+        #[arg(long, default_value_t = 30)]
+        iterations: usize,
+        /// Nanopositioner: the Fig. 6 experiment at this frequency.
+        #[arg(long, requires = "mismatch")]
+        mismatch_bin_hz: Option<f64>,
+        /// rho-minus-one or model-sign (sim-hal/MODELLING.md's two readings).
+        #[arg(long, requires = "mismatch_bin_hz")]
+        mismatch: Option<Mismatch>,
+        /// φ at the mismatch bin.
+        #[arg(long, default_value_t = 1.0)]
+        mismatch_phi: f64,
+        /// Nanopositioner: keep ρ and φ as configured (no automated tuning).
+        #[arg(long)]
+        no_auto_tune: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("piezoctl: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+/// `--duration` and its kin: finite and positive.
+fn positive_s(flag: &str, v: f64) -> Result<Duration, Error> {
+    if v.is_finite() && v > 0.0 {
+        Ok(Duration::from_secs_f64(v))
+    } else {
+        Err(Error::Invalid(format!("{flag} {v} must be > 0")))
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode, Error> {
+    match cli.command {
+        Command::Status { instance, json } => {
+            let s = client::read_status(&instance, Duration::from_secs(3))?;
+            if json {
+                let line = client::status_line(&s);
+                println!(
+                    "{}",
+                    serde_json::json!({"instance": instance, "state": s.state, "cycles": s.cycles,
+                    "rms_error_nm": s.rms_error_nm, "overruns": s.overruns, "telemetry_dropped": s.telemetry_dropped,
+                    "subscribers": s.subscribers, "subscriber_lost_batches": s.subscriber_lost_batches,
+                    "iic_state": s.iic_state, "iic_iteration": s.iic_iteration, "iic_trial_rms_nm": s.iic_trial_rms_nm,
+                    "iic_trial_samples": s.iic_trial_samples,
+                    "fault": protocol::messages::text(&s.fault), "line": line})
+                );
+            } else {
+                println!("{instance}: {}", client::status_line(&s));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Scope { instance, duration, width } => {
+            let duration = duration.map(|d| positive_s("--duration", d)).transpose()?;
+            client::scope::run(&instance, duration, width)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Plot { csv, out } => {
+            plot::render_png(&out, &sim_report::record_panels(&csv)?, 1000, 380)?;
+            println!("plot written to {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Set { instance, what } => {
+            let command = WireCommand::try_from(&what.request()?)?;
+            let reply = client::send_command(&instance, command, Duration::from_secs(5))?;
+            let text = reply.text();
+            println!("{}", serde_json::json!({"accepted": reply.accepted == 1, "code": reply.code, "reason": text}));
+            Ok(if reply.accepted == 1 { ExitCode::SUCCESS } else { ExitCode::from(2) })
+        }
+        Command::Record { instance, duration, out } => {
+            let r = client::record(&instance, positive_s("--duration", duration)?, out.as_deref())?;
+            println!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
+            let clean = r.sequence_gaps == 0 && r.lost_samples == 0;
+            Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
+        }
+        Command::Design { config, json, plot, export_learning, export_q } => {
+            design(&config, json, plot.as_deref(), export_learning.as_deref(), export_q.as_deref())
+        }
+        Command::Simulate {
+            config,
+            controller,
+            velocity_um_s,
+            duration_s,
+            settle_s,
+            json,
+            plot,
+            record,
+            iterations,
+            mismatch_bin_hz,
+            mismatch,
+            mismatch_phi,
+            no_auto_tune,
+        } => {
+            let cfg = Config::load(&config).map_err(piezod::error::Error::from)?;
+            if cfg.stage == StageKind::Nanopositioner {
+                let spec = IicSpec {
+                    iterations,
+                    mismatch: mismatch_bin_hz.zip(mismatch).map(|(f, m)| (f, m, mismatch_phi)),
+                    auto_tune: cfg.iic.auto_tune && !no_auto_tune,
+                };
+                return iic_cmd(&cfg, &spec, json, plot.as_deref());
+            }
+            let spec = SimulationSpec {
+                kind: controller.unwrap_or(cfg.repetitive.controller),
+                velocity_um_s: velocity_um_s.unwrap_or(cfg.reference.velocity_um_s),
+                duration_s,
+                settle_s: settle_s.unwrap_or(duration_s / 2.0),
+            };
+            simulate_cmd(&cfg, &spec, json, plot.as_deref(), record.as_deref())
+        }
+    }
+}
+
+fn design(
+    config: &Path,
+    json: bool,
+    plot_path: Option<&Path>,
+    export_learning: Option<&Path>,
+    export_q: Option<&Path>,
+) -> Result<ExitCode, Error> {
+    let cfg = Config::load(config).map_err(piezod::error::Error::from)?;
+    if cfg.stage == StageKind::Nanopositioner {
+        return Err(Error::Invalid(
+            "the design report is for DVRC profiles; for a nanopositioner profile, \
+             `piezoctl simulate` reports the feedback margins, the identification and the learning"
+                .into(),
+        ));
+    }
+    let params = cfg.dvrc_design_params();
+    let d = DvrcDesign::new(&params).map_err(|e| piezod::error::Error::design("design failed", e))?;
+    let summary = DesignSummary::new(&params, &d);
+    print_report(json, &summary, |s| s.to_string())?;
+    if let Some(path) = plot_path {
+        plot::render_png(path, &[criterion_panel(&d)], 1000, 600)?;
+        if !json {
+            println!("plot written to {}", path.display());
+        }
+    }
+    let write = |path: &Path, text: String| std::fs::write(path, text).map_err(|e| Error::file(path, e));
+    if let Some(path) = export_learning {
+        let l = client::set::LearningFile {
+            num: d.learning.filter.num().coeffs().to_vec(),
+            den: d.learning.filter.den().coeffs().to_vec(),
+            preview_samples: d.learning.preview_samples,
+        };
+        write(path, toml::to_string(&l).map_err(|e| Error::file(path, e))?)?;
+    }
+    if let Some(path) = export_q {
+        write(path, d.q_taps.iter().map(|h| format!("{h}\n")).collect())?;
+    }
+    Ok(if summary.criterion_holds { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// Criterion (8) with and without Q against the bound, as the paper's Fig. 6.
+fn criterion_panel(d: &DvrcDesign) -> Panel {
+    // From 1 Hz (DC cannot sit on a log axis; the curve is −∞ dB there), with
+    // a floor so the exact nulls of Q stay drawable.
+    const FROM_HZ: f64 = 1.0;
+    const FLOOR_DB: f64 = -140.0;
+    let curve = |db: &[f64]| -> Vec<(f64, f64)> {
+        let freqs = d.criterion.freqs_hz().iter();
+        freqs.zip(db).filter(|(f, _)| **f >= FROM_HZ).map(|(&f, &v)| (f, v.max(FLOOR_DB))).collect()
+    };
+    let nyquist = d.criterion.freqs_hz().last().copied().unwrap_or(FROM_HZ);
+    let bound = vec![(FROM_HZ, d.with_q.bound_db), (nyquist, d.with_q.bound_db)];
+    Panel {
+        title: "Criterion (8): |Q(1 − T L z^ld)| against 1/√(M − m + 1)".into(),
+        x_label: "frequency (Hz)".into(),
+        y_label: "magnitude (dB)".into(),
+        log_x: true,
+        series: vec![
+            Series::new("without Q", curve(&d.without_q.curve_db), plot::BLACK_LINE),
+            Series::new("with Q", curve(&d.with_q.curve_db), plot::BLUE_LINE),
+            Series::new(format!("bound {:.1} dB", d.with_q.bound_db), bound, plot::GREY_LINE).dashed(),
+        ],
+    }
+}
+
+fn simulate_cmd(
+    cfg: &Config,
+    spec: &SimulationSpec,
+    json: bool,
+    plot_path: Option<&Path>,
+    record: Option<&Path>,
+) -> Result<ExitCode, Error> {
+    let (report, trace) = simulate(cfg, spec)?;
+    print_report(json, &report, sim_report::text)?;
+    if let Some(path) = record {
+        sim_report::write_csv(path, &trace).map_err(|e| Error::file(path, e))?;
+    }
+    if let Some(path) = plot_path {
+        let fs = cfg.rt_loop.sample_rate_hz;
+        plot::render_png(path, &sim_report::panels(&report, &trace, fs)?, 1000, 380)?;
+    }
+    Ok(if report.stable { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+fn iic_cmd(cfg: &Config, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, Error> {
+    let (report, traces) = simulate_iic(cfg, spec)?;
+    print_report(json, &report, sim_report::iic_text)?;
+    if let Some(path) = plot_path {
+        plot::render_png(path, &sim_report::iic_panels(&report, &traces)?, 1000, 380)?;
+    }
+    Ok(if report.rolled_back_at.is_none() { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// A report as one pretty JSON object (`--json`) or as its text.
+fn print_report<T: serde::Serialize>(json: bool, report: &T, text: impl FnOnce(&T) -> String) -> Result<(), Error> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(report).map_err(|e| Error::Invalid(e.to_string()))?);
+    } else {
+        print!("{}", text(report));
+    }
+    Ok(())
+}

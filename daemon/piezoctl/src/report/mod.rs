@@ -1,0 +1,4 @@
+//! How runs are shown: text, CSV and PNG plots.
+
+pub mod plot;
+pub mod sim;

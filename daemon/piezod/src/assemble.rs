@@ -1,0 +1,211 @@
+//! Start-up: the profile validated completely and the loop built — the
+//! work of `piezod check-config`, and the first half of `run`. The one
+//! place that opens the backend a profile names ([`Backend`]); stations are
+//! built generically over what it returns. Errors name the field.
+
+use std::sync::Arc;
+
+use control_core::design::{ControllerKind, ControllerPlan, DvrcDesign, build_walking_controller};
+use control_core::iic::IicTrial;
+use hal::PiezoDac;
+use sim_hal::{NanopositionerSim, WalkingPiezoSim};
+
+use crate::config::{Config, IicLoop, StageKind};
+use crate::error::{Error, ensure};
+use crate::rt::{RtParams, RtShared};
+use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, ToRt};
+use crate::stations::walking::{SensorLimits, WalkingChange, WalkingStation};
+use crate::stations::{NanopositionerStage, WalkingStage};
+
+/// A HAL backend: opens the stage a profile describes.
+pub trait Backend {
+    type Walking: WalkingStage + Send + 'static;
+    type Nanopositioner: NanopositionerStage + Send + 'static;
+    /// Names the backend in reports and logs.
+    const NAME: &'static str;
+    fn walking(&self, cfg: &Config) -> Result<Self::Walking, Error>;
+    fn nanopositioner(&self, cfg: &Config) -> Result<Self::Nanopositioner, Error>;
+}
+
+/// The simulated stages of the profile's `[sim]` and `[nanopositioner]`
+/// sections, paced by the loop like hardware.
+#[derive(Debug, Clone, Copy)]
+pub struct Simulator;
+
+impl Backend for Simulator {
+    type Walking = WalkingPiezoSim;
+    type Nanopositioner = NanopositionerSim;
+    const NAME: &'static str = "sim";
+
+    fn walking(&self, cfg: &Config) -> Result<WalkingPiezoSim, Error> {
+        WalkingPiezoSim::new(&cfg.sim, cfg.rt_loop.sample_rate_hz).map_err(|e| Error::design("simulator", e))
+    }
+
+    fn nanopositioner(&self, cfg: &Config) -> Result<NanopositionerSim, Error> {
+        NanopositionerSim::new(&cfg.nanopositioner, cfg.rt_loop.sample_rate_hz)
+            .map_err(|e| Error::design("simulator", e))
+    }
+}
+
+/// The walking piezo, built: its station, the queues it shares, and what
+/// the request validator needs to know of its design.
+#[derive(Debug)]
+pub struct WalkingParts<S> {
+    pub station: Box<WalkingStation<S>>,
+    pub shared: Arc<RtShared<WalkingChange>>,
+    pub plan: ControllerPlan,
+    pub design: Box<DvrcDesign>,
+}
+
+/// The nanopositioner, built: its station, the queues it shares, its learner.
+#[derive(Debug)]
+pub struct NanopositionerParts<S> {
+    pub station: Box<IicStation<S>>,
+    pub shared: Arc<RtShared<ToRt>>,
+    pub learner: Box<Learner>,
+    pub stats: Arc<IicStats>,
+}
+
+/// The stage-specific half of what `prepare` built.
+#[derive(Debug)]
+pub enum PreparedStage<W, N> {
+    Walking(WalkingParts<W>),
+    Nanopositioner(NanopositionerParts<N>),
+}
+
+/// Everything checked and built before the loop may start.
+#[derive(Debug)]
+pub struct Prepared<W, N> {
+    pub stage: PreparedStage<W, N>,
+    pub rt: RtParams,
+    /// What runs: "none", "rc", "horc", "dvrc" or "robust-iic".
+    pub controller: &'static str,
+    /// The backend's name.
+    pub backend: &'static str,
+}
+
+/// Validates the whole profile, opens the stage through `backend` and
+/// builds its loop.
+pub fn prepare<B: Backend>(
+    cfg: &Config,
+    backend: &B,
+    require_rt: bool,
+) -> Result<Prepared<B::Walking, B::Nanopositioner>, Error> {
+    let d = &cfg.daemon;
+    ensure((1..=99).contains(&d.rt_priority), || format!("daemon.rt_priority = {} must lie in 1..=99", d.rt_priority))?;
+    ensure(d.rt_stack_kib >= 256, || format!("daemon.rt_stack_kib = {} must be at least 256", d.rt_stack_kib))?;
+    for (name, v) in [("daemon.stop_ramp_s", d.stop_ramp_s), ("daemon.summary_interval_s", d.summary_interval_s)] {
+        ensure(v.is_finite() && v >= 0.0, || format!("{name} = {v} must be finite and ≥ 0"))?;
+    }
+    let fs = cfg.rt_loop.sample_rate_hz;
+    ensure(fs.is_finite() && fs > 0.0, || format!("loop.sample_rate_hz = {fs} must be > 0"))?;
+    let (stage, controller) = match cfg.stage {
+        StageKind::WalkingPiezo => {
+            ensure(cfg.reference.velocity_um_s.is_finite(), || {
+                format!("reference.velocity_um_s = {} must be finite", cfg.reference.velocity_um_s)
+            })?;
+            let kind = cfg.repetitive.controller;
+            let (station, plan, design) =
+                walking_station(cfg, backend.walking(cfg)?, kind, cfg.reference.velocity_um_s)?;
+            let parts = WalkingParts {
+                station: Box::new(station),
+                shared: RtShared::new(telemetry_samples(fs)),
+                plan,
+                design: Box::new(design),
+            };
+            (PreparedStage::Walking(parts), kind.name())
+        }
+        StageKind::Nanopositioner => {
+            (PreparedStage::Nanopositioner(nanopositioner(cfg, backend.nanopositioner(cfg)?)?), "robust-iic")
+        }
+    };
+    let rt = RtParams {
+        period_ns: (1e9 / fs).round() as i64,
+        priority: d.rt_priority,
+        cpu: d.rt_cpu,
+        // A quarter of the stack: more than the loop uses (≈ 50 KiB), with
+        // room for unoptimised builds, whose frames of the prefault are larger.
+        prefault_stack_bytes: d.rt_stack_kib * 1024 / 4,
+        overrun_policy: d.overrun_policy,
+        max_consecutive_overruns: d.max_consecutive_overruns,
+        // On the simulator a late cycle harms no hardware (see RtParams);
+        // on any other backend too many overruns are a fault.
+        fault_on_overruns: require_rt || B::NAME != Simulator::NAME,
+        summary_cycles: ((d.summary_interval_s * fs).round() as u64).max(1),
+        stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,
+        require_rt,
+    };
+    Ok(Prepared { stage, rt, controller, backend: B::NAME })
+}
+
+/// One second of telemetry: the IPC thread may stall that long unnoticed.
+fn telemetry_samples(sample_rate_hz: f64) -> usize {
+    sample_rate_hz as usize
+}
+
+/// The device's output range, read once: `safe_v` and the range the
+/// controller drives must lie inside it, or the profile is refused naming
+/// both.
+fn check_device_limits(dac: &impl PiezoDac, safe_v: f64, drives: Option<(&str, f64, f64)>) -> Result<(), Error> {
+    let (lo, hi) = dac.limits_v();
+    ensure((lo..=hi).contains(&safe_v), || {
+        format!("daemon.safe_v = {safe_v} V lies outside the device's output range [{lo}, {hi}] V")
+    })?;
+    if let Some((what, min_v, max_v)) = drives {
+        ensure(lo <= min_v && max_v <= hi, || {
+            format!("{what} [{min_v}, {max_v}] V exceeds the device's output range [{lo}, {hi}] V")
+        })?;
+    }
+    Ok(())
+}
+
+/// The walking piezo's loop running `kind` at `velocity_um_s` against
+/// `stage`: device limits, design, stability gates, sensor limits — what
+/// piezod runs and `piezoctl simulate` simulates.
+pub fn walking_station<S: WalkingStage>(
+    cfg: &Config,
+    stage: S,
+    kind: ControllerKind,
+    velocity_um_s: f64,
+) -> Result<(WalkingStation<S>, ControllerPlan, DvrcDesign), Error> {
+    let d = &cfg.daemon;
+    let a = &cfg.actuator;
+    ensure(a.min_v.is_finite() && a.max_v.is_finite() && a.min_v < a.max_v, || {
+        format!("actuator.min_v = {} V must be finite and below actuator.max_v = {} V", a.min_v, a.max_v)
+    })?;
+    ensure((a.min_v..=a.max_v).contains(&d.safe_v), || {
+        format!("daemon.safe_v = {} V lies outside the actuator limits [{}, {}] V", d.safe_v, a.min_v, a.max_v)
+    })?;
+    check_device_limits(&stage, d.safe_v, Some(("the actuator limits actuator.min_v/max_v", a.min_v, a.max_v)))?;
+    ensure(d.encoder_jump_limit_nm.is_finite() && d.encoder_jump_limit_nm > 0.0, || {
+        format!("daemon.encoder_jump_limit_nm = {} must be > 0", d.encoder_jump_limit_nm)
+    })?;
+    let params = cfg.dvrc_design_params();
+    let design = DvrcDesign::new(&params).map_err(|e| Error::design("design failed", e))?;
+    let velocity_nm_s = velocity_um_s * 1e3;
+    let (controller, plan) = build_walking_controller(&params, &design, a, kind, velocity_nm_s)
+        .map_err(|e| Error::design(format!("controller {}", kind.name()), e))?;
+    let fs = params.sample_rate_hz;
+    let limits = SensorLimits { encoder_jump_nm: d.encoder_jump_limit_nm, stuck_cycles: d.encoder_stuck_cycles };
+    Ok((WalkingStation::new(stage, controller, velocity_nm_s, fs, limits, d.safe_v), plan, design))
+}
+
+/// The nanopositioner's station and learner against `stage`, sharing the
+/// queues the RT loop will use: what piezod runs and `piezoctl simulate`
+/// simulates.
+pub fn nanopositioner<S: NanopositionerStage>(cfg: &Config, stage: S) -> Result<NanopositionerParts<S>, Error> {
+    let (c, fs) = (&cfg.iic, cfg.rt_loop.sample_rate_hz);
+    check_device_limits(&stage, cfg.daemon.safe_v, None)?;
+    let IicLoop { trial_samples: n, cfb, .. } = cfg.iic_loop()?;
+    let capacity = c.max_trial_samples.max(n);
+    let sos = cfb.to_sos().map_err(|e| Error::design("iic.feedback", e))?;
+    let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| Error::Invalid(format!("iic: {e}")))?;
+    let link = IicLink::new();
+    let shared = RtShared::new(telemetry_samples(fs));
+    let stats = Arc::new(IicStats::default());
+    let params = LearnerParams { iic: c.clone(), sample_rate_hz: fs, cfb, capacity };
+    let learner = Learner::new(params, Arc::clone(&link), Arc::clone(&shared), Arc::clone(&stats))
+        .map_err(|e| Error::Invalid(format!("iic: {}", e.reason)))?;
+    let station = IicStation::new(stage, trial, link, cfg.daemon.safe_v);
+    Ok(NanopositionerParts { station: Box::new(station), shared, learner: Box::new(learner), stats })
+}

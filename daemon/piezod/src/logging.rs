@@ -1,0 +1,91 @@
+//! piezod's log: `tracing` on every thread but the RT one. Under systemd
+//! (`JOURNAL_STREAM` set) events go to journald with their fields; in a
+//! terminal to stderr, beside the live line on stdout. `RUST_LOG` filters
+//! (default `info`). The RT thread's fixed-size records become events here
+//! ([`RtEventLog`]), on the supervisor's thread.
+
+use std::io::IsTerminal as _;
+
+use protocol::State;
+use tracing_subscriber::EnvFilter;
+use tracing_subscriber::layer::SubscriberExt as _;
+use tracing_subscriber::util::SubscriberInitExt as _;
+
+use crate::rt::{EventKind, EventRing, RtEvent};
+
+/// Installs the subscriber: journald when started by systemd and its
+/// socket answers, else formatted lines on stderr.
+pub fn init() {
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let journald = std::env::var_os("JOURNAL_STREAM")
+        .and_then(|_| tracing_journald::layer().ok())
+        .map(|l| l.with_syslog_identifier("piezod".into()));
+    let colour = std::io::stderr().is_terminal();
+    let stderr =
+        journald.is_none().then(|| tracing_subscriber::fmt::layer().with_ansi(colour).with_writer(std::io::stderr));
+    // A second init (tests) keeps the first subscriber.
+    let _ = tracing_subscriber::registry().with(filter).with(journald).with(stderr).try_init();
+}
+
+/// Turns the RT thread's records into `tracing` events and reports the
+/// records the ring dropped.
+#[derive(Debug)]
+pub struct RtEventLog {
+    instance: String,
+    sample_rate_hz: f64,
+    dropped_reported: u64,
+}
+
+impl RtEventLog {
+    pub fn new(instance: &str, sample_rate_hz: f64) -> Self {
+        Self { instance: instance.to_owned(), sample_rate_hz, dropped_reported: 0 }
+    }
+
+    /// Logs every record waiting in `ring`; returns the last fault's reason.
+    pub fn drain(&mut self, ring: &EventRing, safe_v: f64) -> Option<String> {
+        let mut fault = None;
+        while let Some(e) = ring.pop() {
+            if let Some(reason) = self.log(&e, safe_v) {
+                fault = Some(reason);
+            }
+        }
+        let dropped = ring.dropped();
+        if dropped > self.dropped_reported {
+            tracing::warn!(instance = %self.instance, dropped, "the RT thread's event ring was full: records lost");
+            self.dropped_reported = dropped;
+        }
+        fault
+    }
+
+    fn log(&self, e: &RtEvent, safe_v: f64) -> Option<String> {
+        let (instance, k, t_ns) = (self.instance.as_str(), e.k, e.t_ns);
+        let t_s = k as f64 / self.sample_rate_hz;
+        match e.kind {
+            EventKind::State { from, to } => {
+                tracing::info!(instance, k, t_ns, from = from.name(), state = to.name(), "state {from} → {to}");
+            }
+            EventKind::Fault(reason) => {
+                let reason = reason.to_string();
+                tracing::error!(
+                    instance, k, t_ns, t_s, state = State::Fault.name(), reason = %reason, safe_v,
+                    "FAULT: {reason}; outputs driven to {safe_v} V"
+                );
+                return Some(reason);
+            }
+            EventKind::SafeWriteFailed(reason) => {
+                tracing::error!(instance, k, t_ns, reason = %reason, safe_v, "the safe outputs were NOT written: {reason}; retrying every cycle");
+            }
+            EventKind::OverrunBurst { cycles } => {
+                tracing::warn!(instance, k, t_ns, cycles, "{cycles} consecutive cycle overruns");
+            }
+            EventKind::ChangeApplied { what } => tracing::info!(instance, k, t_ns, change = what, "change applied"),
+            EventKind::ChangeRefused { what, reason } => {
+                tracing::error!(instance, k, t_ns, change = what, reason, "the RT thread refused a validated change");
+            }
+            EventKind::RcTripped(trip) => {
+                tracing::warn!(instance, k, t_ns, reason = %trip, "repetitive-control supervisor: {trip}");
+            }
+        }
+        None
+    }
+}

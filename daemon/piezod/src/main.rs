@@ -1,0 +1,125 @@
+//! piezod: the real-time control daemon for piezo motion stages.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use piezod::assemble::{self, PreparedStage, Simulator};
+use piezod::config::{Config, HalBackend};
+use piezod::design_report::DesignSummary;
+use piezod::error::{Error, ensure};
+use piezod::rt::alloc_counter::CountingAllocator;
+use piezod::supervisor::{self, RunOptions};
+
+/// Counts allocations per thread, so the final summary can show that the RT
+/// thread made none (a check that costs one thread-local flag test).
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+#[derive(Debug, Parser)]
+#[command(name = "piezod", version, about = "Hard real-time control daemon for piezo motion stages")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the control loop. Exit 0 after a clean stop, 3 after a fault, 2
+    /// when the design is not stable, 1 on another error.
+    Run {
+        #[arg(long)]
+        config: PathBuf,
+        /// The backend (default: the profile's `daemon.hal`).
+        #[arg(long, value_enum)]
+        hal: Option<HalBackend>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Refuse to run without SCHED_FIFO, locked memory and CPU pinning.
+        #[arg(long)]
+        require_rt: bool,
+        /// Final summary as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Validate a config: parse it, run the design and criterion (8), and
+    /// print what would run. Exit 0 if it would run, 2 if a stability gate
+    /// fails, 1 on another error.
+    CheckConfig { file: PathBuf },
+}
+
+fn main() -> ExitCode {
+    piezod::logging::init();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if !matches!(e, Error::Faulted(_)) {
+                eprintln!("piezod: {e}");
+            }
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Error> {
+    match cli.command {
+        Command::CheckConfig { file } => check_config(&Config::load(&file)?),
+        Command::Run { config, hal, duration, require_rt, json } => {
+            if let Some(d) = duration {
+                ensure(d.is_finite() && d > 0.0, || format!("--duration {d} must be > 0"))?;
+            }
+            let mut cfg = Config::load(&config)?;
+            if let Some(hal) = hal {
+                cfg.daemon.hal = hal;
+            }
+            let opts = RunOptions { duration_s: duration, require_rt };
+            // The one place a backend is chosen; each runs the same stations.
+            let report = match cfg.daemon.hal {
+                HalBackend::Sim => supervisor::run(&cfg, assemble::prepare(&cfg, &Simulator, require_rt)?, &opts)?,
+            };
+            if json {
+                println!("{}", serde_json::to_string(&report).map_err(|e| Error::Setup(e.to_string()))?);
+            } else {
+                print!("{}", supervisor::summary_text(&report));
+            }
+            match report.fault {
+                Some(f) => Err(Error::Faulted(f)),
+                None => Ok(()),
+            }
+        }
+    }
+}
+
+fn check_config(cfg: &Config) -> Result<(), Error> {
+    let p = match cfg.daemon.hal {
+        HalBackend::Sim => assemble::prepare(cfg, &Simulator, false)?,
+    };
+    let what = match &p.stage {
+        PreparedStage::Walking(w) => {
+            print!("{}", DesignSummary::new(&cfg.dvrc_design_params(), &w.design));
+            let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
+            format!(
+                "{} at {} µm/s, nominal N = {}, delay range {range}",
+                p.controller, cfg.reference.velocity_um_s, w.plan.nominal_delay_samples
+            )
+        }
+        PreparedStage::Nanopositioner(_) => format!(
+            "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
+            p.controller,
+            cfg.iic.identification_trials,
+            cfg.iic.amplitude_nm,
+            cfg.iic.reference_frequency_hz,
+            cfg.iic.periods_per_trial
+        ),
+    };
+    println!(
+        "would run: {what}, {} Hz on {}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
+        cfg.rt_loop.sample_rate_hz,
+        p.backend,
+        cfg.daemon.rt_priority,
+        cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
+        cfg.daemon.overrun_policy,
+    );
+    Ok(())
+}

@@ -1,0 +1,20 @@
+//! The bottom floor of piezod: what runs on the real-time thread. The
+//! periodic loop ([`rt_loop`]) drives any [`RtStation`]; it shares with the
+//! rest of the process only atomics and bounded lock-free queues
+//! ([`RtShared`]). Nothing here knows the profile, the IPC server or the
+//! learner: they sit above and hand in what the loop needs.
+
+pub mod alloc_counter;
+mod events;
+mod histogram;
+mod lifecycle;
+mod os;
+mod rt_loop;
+mod station;
+
+pub use events::{EventKind, EventRing, RtEvent};
+pub use histogram::LatencyHistogram;
+pub use lifecycle::FaultReason;
+pub use os::{hold_dma_latency_zero, lock_memory, monotonic_ns};
+pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared, run};
+pub use station::{LoopCommand, RtStation};

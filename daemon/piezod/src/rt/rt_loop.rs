@@ -1,0 +1,374 @@
+//! The real-time thread: absolute-deadline periodic loop, lifecycle, safe
+//! stop, and allocation-free statistics handed over through lock-free queues.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+
+use crossbeam_queue::ArrayQueue;
+use hal::DAC_CHANNELS;
+use protocol::State;
+use protocol::messages::TelemetrySample;
+use serde::Deserialize;
+
+use super::alloc_counter::count_allocations;
+use super::events::{EventKind, EventRing, RtEvent};
+use super::histogram::LatencyHistogram;
+use super::lifecycle::FaultReason;
+use super::os;
+use super::station::{LoopCommand, RtStation};
+
+/// What to do when a cycle ends after the next deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OverrunPolicy {
+    /// Stay on the grid: the late cycles run at once, back to back.
+    CatchUp,
+    /// Skip to the next future grid point; the missed periods are counted.
+    Skip,
+}
+
+/// How the RT thread runs.
+#[derive(Debug, Clone)]
+pub struct RtParams {
+    pub period_ns: i64,
+    pub priority: i32,
+    pub cpu: Option<usize>,
+    pub prefault_stack_bytes: usize,
+    pub overrun_policy: OverrunPolicy,
+    pub max_consecutive_overruns: u64,
+    /// Whether too many consecutive overruns are a fault. Off for the
+    /// simulator without `--require-rt`: there a late cycle harms no
+    /// hardware, and laptops and CI machines give no latency guarantee.
+    pub fault_on_overruns: bool,
+    /// Cycles per interval summary (one second).
+    pub summary_cycles: u64,
+    pub stop_ramp_cycles: u64,
+    pub require_rt: bool,
+}
+
+/// One interval's figures, handed to the supervisor.
+#[derive(Debug, Clone, Copy)]
+pub struct Interval {
+    pub cycles: u64,
+    pub state: State,
+    pub rms_error_nm: f64,
+    /// Range of the memory-loop delay in the interval (`None`: no RC delay).
+    pub delay_range: Option<(usize, usize)>,
+    pub overruns_total: u64,
+    pub wake_p99_us: f64,
+    pub wake_max_us: f64,
+    pub exec_max_us: f64,
+}
+
+/// State the RT thread shares with the supervisor: atomics and bounded
+/// lock-free queues only, so neither side can block the other. `C` is the
+/// station's change type.
+#[derive(Debug)]
+pub struct RtShared<C> {
+    state: AtomicU32,
+    pub cycles: AtomicU64,
+    pub stop: AtomicBool,
+    pub intervals: ArrayQueue<Interval>,
+    pub intervals_dropped: AtomicU64,
+    /// What the RT thread has to say (state changes, faults, overrun
+    /// bursts, changes applied), for the logger.
+    pub events: EventRing,
+    /// Every Active cycle, for the IPC thread; full: the sample is counted, not waited for.
+    pub telemetry: ArrayQueue<TelemetrySample>,
+    pub telemetry_dropped: AtomicU64,
+    /// Validated changes, applied before the next cycle.
+    pub changes: ArrayQueue<LoopCommand<C>>,
+    pub changes_applied: AtomicU64,
+}
+
+impl<C> RtShared<C> {
+    /// `telemetry_capacity`: samples the ring holds.
+    pub fn new(telemetry_capacity: usize) -> Arc<Self> {
+        Arc::new(Self {
+            state: AtomicU32::new(State::Inactive as u32),
+            cycles: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+            intervals: ArrayQueue::new(64),
+            intervals_dropped: AtomicU64::new(0),
+            events: EventRing::new(256),
+            telemetry: ArrayQueue::new(telemetry_capacity.max(1)),
+            telemetry_dropped: AtomicU64::new(0),
+            changes: ArrayQueue::new(16),
+            changes_applied: AtomicU64::new(0),
+        })
+    }
+
+    pub fn state(&self) -> State {
+        State::try_from(self.state.load(Ordering::Acquire)).unwrap_or(State::Unconfigured)
+    }
+
+    fn set_state(&self, s: State) {
+        self.state.store(s as u32, Ordering::Release);
+    }
+}
+
+/// Everything the RT thread knows when it ends.
+#[derive(Debug, Clone)]
+pub struct RtOutcome {
+    /// Real-time setup steps that failed (empty: fully real-time).
+    pub degraded: Vec<String>,
+    /// True when the loop did not run (`require_rt` and `degraded`).
+    pub refused: bool,
+    pub wake: LatencyHistogram,
+    pub exec: LatencyHistogram,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub skipped_periods: u64,
+    /// The fault the loop is in when it ends (`None` after a cleared one).
+    pub fault: Option<FaultReason>,
+    pub faults_cleared: u64,
+    /// Heap allocations made by the RT thread inside the loop.
+    pub rt_allocations: u64,
+    pub final_volts: [f64; DAC_CHANNELS],
+}
+
+/// Sets the thread up for real time, then runs the loop until stopped.
+pub fn run<T: RtStation>(mut station: T, p: RtParams, shared: Arc<RtShared<T::Change>>) -> RtOutcome {
+    let mut degraded = Vec::new();
+    os::prefault_stack(p.prefault_stack_bytes);
+    if let Err(e) = os::set_fifo_priority(p.priority) {
+        degraded.push(e);
+    }
+    if let Some(cpu) = p.cpu
+        && let Err(e) = os::pin_to_cpu(cpu)
+    {
+        degraded.push(e);
+    }
+    let mut out = RtOutcome {
+        refused: p.require_rt && !degraded.is_empty(),
+        degraded,
+        wake: LatencyHistogram::default(),
+        exec: LatencyHistogram::default(),
+        cycles: 0,
+        overruns: 0,
+        skipped_periods: 0,
+        fault: None,
+        faults_cleared: 0,
+        rt_allocations: 0,
+        final_volts: station.last_volts(),
+    };
+    if out.refused {
+        return out;
+    }
+    let mut lp = Loop::default();
+    let ((), allocations) = count_allocations(|| lp.run(&mut station, &p, &shared, &mut out));
+    out.rt_allocations = allocations;
+    out.final_volts = station.last_volts();
+    out
+}
+
+/// The loop's running accumulators (fixed size).
+#[derive(Debug, Default)]
+struct Loop {
+    interval_wake: LatencyHistogram,
+    interval_exec_max_ns: i64,
+    interval_sum_e2: f64,
+    interval_n: u64,
+    interval_delay: Option<(usize, usize)>,
+    consecutive_overruns: u64,
+    /// Cycles done (the k of the next) and the wake time, for event records.
+    k: u64,
+    now_ns: i64,
+}
+
+impl Loop {
+    fn run<T: RtStation>(&mut self, station: &mut T, p: &RtParams, shared: &RtShared<T::Change>, out: &mut RtOutcome) {
+        let mut state = State::Inactive;
+        let mut ramp_from = station.last_volts();
+        let mut ramp_k = 0u64;
+        let mut deadline = os::monotonic_ns() + p.period_ns;
+        self.now_ns = deadline;
+        state = self.enter(State::Active, state, shared);
+        loop {
+            os::sleep_until(deadline);
+            let wake = os::monotonic_ns();
+            self.now_ns = wake;
+            out.wake.record(wake - deadline);
+            self.interval_wake.record(wake - deadline);
+            let stop = shared.stop.load(Ordering::Acquire);
+
+            match state {
+                State::Active if stop => {
+                    state = self.enter(State::Stopping, state, shared);
+                    ramp_from = station.last_volts();
+                }
+                State::Active => {
+                    // A clear-fault request while active has nothing to clear.
+                    let _ = self.apply_changes(station, shared);
+                    match station.run_cycle(wake) {
+                        Ok(s) => {
+                            self.account(s.e_nm, s.delay_samples as usize);
+                            if shared.telemetry.push(s).is_err() {
+                                shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        Err(reason) => state = self.fault(reason, station, state, shared, out),
+                    }
+                    if let Some(kind) = station.take_event() {
+                        self.event(kind, shared);
+                    }
+                }
+                State::Fault if stop => break,
+                State::Fault if self.apply_changes(station, shared) => {
+                    station.restart();
+                    out.fault = None;
+                    out.faults_cleared += 1;
+                    state = self.enter(State::Active, state, shared);
+                    let _ = station.hold(station.safe_volts());
+                }
+                State::Fault => {
+                    // Retried every cycle: a device that refused the safe
+                    // write may take it later.
+                    let _ = station.hold(station.safe_volts());
+                }
+                _ => {}
+            }
+            if state == State::Stopping {
+                ramp_k += 1;
+                let f = (ramp_k as f64 / p.stop_ramp_cycles.max(1) as f64).min(1.0);
+                let safe = station.safe_volts();
+                let mut v = ramp_from;
+                for (vi, si) in v.iter_mut().zip(safe) {
+                    *vi += f * (si - *vi);
+                }
+                if let Err(reason) = station.hold(v) {
+                    self.event(EventKind::SafeWriteFailed(reason), shared);
+                }
+                if f >= 1.0 {
+                    break;
+                }
+            }
+
+            let done = os::monotonic_ns();
+            out.exec.record(done - wake);
+            self.interval_exec_max_ns = self.interval_exec_max_ns.max(done - wake);
+            out.cycles += 1;
+            self.k = out.cycles;
+            shared.cycles.store(out.cycles, Ordering::Release);
+
+            deadline += p.period_ns;
+            if done > deadline {
+                out.overruns += 1;
+                self.consecutive_overruns += 1;
+                if p.overrun_policy == OverrunPolicy::Skip {
+                    let missed = (done - deadline) / p.period_ns + 1;
+                    deadline += missed * p.period_ns;
+                    out.skipped_periods += missed as u64;
+                }
+                if p.fault_on_overruns
+                    && state == State::Active
+                    && self.consecutive_overruns > p.max_consecutive_overruns
+                {
+                    let reason = FaultReason::Overruns { consecutive: self.consecutive_overruns };
+                    state = self.fault(reason, station, state, shared, out);
+                }
+            } else {
+                if self.consecutive_overruns > 0 {
+                    self.event(EventKind::OverrunBurst { cycles: self.consecutive_overruns }, shared);
+                }
+                self.consecutive_overruns = 0;
+            }
+            if out.cycles.is_multiple_of(p.summary_cycles) {
+                self.publish(state, out, shared);
+            }
+        }
+        shared.set_state(state);
+    }
+
+    #[inline]
+    fn event<C>(&self, kind: EventKind, shared: &RtShared<C>) {
+        shared.events.push(RtEvent { k: self.k, t_ns: self.now_ns, kind });
+    }
+
+    /// Moves the lifecycle to `to` and says so.
+    fn enter<C>(&self, to: State, from: State, shared: &RtShared<C>) -> State {
+        shared.set_state(to);
+        self.event(EventKind::State { from, to }, shared);
+        to
+    }
+
+    /// The safe point: between two cycles, before the sensors are read.
+    /// Returns whether a clear-fault request was among the changes.
+    fn apply_changes<T: RtStation>(&self, station: &mut T, shared: &RtShared<T::Change>) -> bool {
+        let mut clear = false;
+        while let Some(command) = shared.changes.pop() {
+            match command {
+                LoopCommand::ClearFault => clear = true,
+                LoopCommand::Station(change) => {
+                    let what = T::change_name(&change);
+                    // Validated off this thread; a refusal here would be a
+                    // bug there, and leaves the station unchanged.
+                    match station.apply(change) {
+                        Ok(()) => {
+                            shared.changes_applied.fetch_add(1, Ordering::Release);
+                            if T::LOG_CHANGES {
+                                self.event(EventKind::ChangeApplied { what }, shared);
+                            }
+                        }
+                        Err(reason) => self.event(EventKind::ChangeRefused { what, reason }, shared),
+                    }
+                }
+            }
+        }
+        clear
+    }
+
+    #[inline]
+    /// `delay_samples` 0: no memory-loop delay this cycle.
+    fn account(&mut self, e_nm: f64, delay_samples: usize) {
+        self.interval_sum_e2 += e_nm * e_nm;
+        self.interval_n += 1;
+        let n = delay_samples;
+        if n > 0 {
+            self.interval_delay = Some(self.interval_delay.map_or((n, n), |(lo, hi)| (lo.min(n), hi.max(n))));
+        }
+    }
+
+    /// Outputs to their safe values in the same cycle, the reason kept.
+    fn fault<T: RtStation>(
+        &mut self,
+        reason: FaultReason,
+        station: &mut T,
+        from: State,
+        shared: &RtShared<T::Change>,
+        out: &mut RtOutcome,
+    ) -> State {
+        let held = station.hold(station.safe_volts());
+        out.fault = Some(reason);
+        self.event(EventKind::Fault(reason), shared);
+        if let Err(e) = held {
+            self.event(EventKind::SafeWriteFailed(e), shared);
+        }
+        self.enter(State::Fault, from, shared)
+    }
+
+    fn publish<C>(&mut self, state: State, out: &RtOutcome, shared: &RtShared<C>) {
+        let interval = Interval {
+            cycles: out.cycles,
+            state,
+            rms_error_nm: if self.interval_n > 0 {
+                (self.interval_sum_e2 / self.interval_n as f64).sqrt()
+            } else {
+                f64::NAN
+            },
+            delay_range: self.interval_delay,
+            overruns_total: out.overruns,
+            wake_p99_us: self.interval_wake.quantile_us(0.99),
+            wake_max_us: self.interval_wake.max_us(),
+            exec_max_us: self.interval_exec_max_ns as f64 / 1000.0,
+        };
+        if shared.intervals.push(interval).is_err() {
+            shared.intervals_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        self.interval_wake.reset();
+        self.interval_exec_max_ns = 0;
+        self.interval_sum_e2 = 0.0;
+        self.interval_n = 0;
+        self.interval_delay = None;
+    }
+}

@@ -1,0 +1,184 @@
+//! The IPC thread of piezod: drains the RT thread's telemetry ring into
+//! iceoryx2 batches, publishes the status once a second, and hands each
+//! request to its [`Steer`]. It owns every iceoryx2 port (they are not
+//! `Send`, and their first sends allocate: the RT thread must never own one).
+
+mod steering;
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use iceoryx2::prelude::*;
+use protocol::iox::{self, TransportError};
+use protocol::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
+
+use crate::rt::RtShared;
+pub use steering::{NanopositionerSteering, Steer, WalkingSteering};
+
+/// What the IPC thread needs from the others.
+#[derive(Debug)]
+pub struct IpcShared {
+    /// The latest status, written by the supervisor each second.
+    pub status: Mutex<Status>,
+    pub batches: AtomicU64,
+    /// Telemetry subscribers at the last publish.
+    pub subscribers: AtomicU64,
+    /// Batches a full subscriber buffer refused, summed over subscribers.
+    pub subscriber_lost: AtomicU64,
+    pub stop: AtomicBool,
+}
+
+impl IpcShared {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self {
+            status: Mutex::new(Status::default()),
+            batches: AtomicU64::new(0),
+            subscribers: AtomicU64::new(0),
+            subscriber_lost: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+        })
+    }
+}
+
+/// Subscriber buffer of the telemetry service, in batches: one second at
+/// 20 kHz with batches of ≥ 20 samples, so a tool that stalls briefly
+/// loses nothing. Beyond that the batches it has no room for are not
+/// delivered to it (and counted here): safe overflow would drop its oldest
+/// ones just as harmlessly, but silently — the daemon could not say in its
+/// status what a slow subscriber lost. Discarding never blocks `send`.
+const SUBSCRIBER_BUFFER: usize = 1024;
+const MAX_SUBSCRIBERS: usize = 16;
+/// Poll period of the IPC thread: bounds the telemetry latency.
+const POLL: Duration = Duration::from_millis(1);
+/// How often ports of dead processes are released.
+const CLEANUP_EVERY: Duration = Duration::from_secs(1);
+
+/// Runs until `ipc.stop`; `ready` reports whether the services exist.
+pub fn run<C>(
+    instance: &str,
+    rt: &RtShared<C>,
+    ipc: &IpcShared,
+    mut steering: impl Steer,
+    ready: std::sync::mpsc::SyncSender<Result<(), TransportError>>,
+) -> Result<(), TransportError> {
+    let setup = || -> Result<_, TransportError> {
+        let node = iox::node()?;
+        let name = |what| iox::service_name(instance, what);
+        let telemetry = node
+            .service_builder(&name(iox::TELEMETRY)?)
+            .publish_subscribe::<TelemetryBatch>()
+            .enable_safe_overflow(false)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .history_size(0)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(1)
+            .create()
+            .map_err(|e| {
+                TransportError::new(format!("telemetry service (is instance '{instance}' already running?)"), e)
+            })?;
+        let status = node
+            .service_builder(&name(iox::STATUS)?)
+            .publish_subscribe::<Status>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(4)
+            .history_size(1)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(1)
+            .create()
+            .map_err(|e| TransportError::new("status service", e))?;
+        let command = node
+            .service_builder(&name(iox::COMMAND)?)
+            .request_response::<Command, CommandReply>()
+            .max_servers(1)
+            .max_clients(MAX_SUBSCRIBERS)
+            .enable_safe_overflow_for_responses(true)
+            .create()
+            .map_err(|e| TransportError::new("command service", e))?;
+        let tp = telemetry
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| TransportError::new("telemetry publisher", e))?;
+        let sp = status.publisher_builder().create().map_err(|e| TransportError::new("status publisher", e))?;
+        let server = command.server_builder().create().map_err(|e| TransportError::new("command server", e))?;
+        Ok((node, telemetry, tp, sp, server))
+    };
+    let (node, telemetry_service, telemetry, status, server) = match setup() {
+        Ok(ports) => {
+            let _ = ready.send(Ok(()));
+            ports
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e.clone()));
+            return Err(e);
+        }
+    };
+
+    let mut batch = TelemetryBatch::default();
+    let mut sequence = 0u64;
+    let mut last_status_sequence = u64::MAX;
+    let mut last_cleanup = Instant::now();
+    let subscribers = || telemetry_service.dynamic_config().number_of_subscribers();
+    loop {
+        // Read the flag before draining, so the samples of the loop's last
+        // cycles still go out after it stopped.
+        let stopping = ipc.stop.load(Ordering::Acquire);
+        let _ = node.wait(POLL);
+        // Drain everything the RT thread queued, in batches.
+        loop {
+            let mut n = 0;
+            while n < BATCH_SAMPLES {
+                match rt.telemetry.pop() {
+                    Some(s) => {
+                        batch.samples[n] = s;
+                        n += 1;
+                    }
+                    None => break,
+                }
+            }
+            if n == 0 {
+                break;
+            }
+            batch.version = VERSION;
+            batch.count = n as u32;
+            batch.sequence = sequence;
+            batch.dropped_before = rt.telemetry_dropped.load(Ordering::Relaxed);
+            batch.realtime_ns = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
+            sequence += 1;
+            // A subscriber attaching or leaving during `send` would be
+            // counted as a loss: count against the smaller of the two counts.
+            let before = subscribers();
+            if let Ok(sample) = telemetry.loan_uninit()
+                && let Ok(recipients) = sample.write_payload(batch).send()
+            {
+                let connected = before.min(subscribers());
+                ipc.subscribers.store(connected as u64, Ordering::Relaxed);
+                ipc.subscriber_lost.fetch_add(connected.saturating_sub(recipients) as u64, Ordering::Relaxed);
+            }
+            ipc.batches.store(sequence, Ordering::Relaxed);
+            if n < BATCH_SAMPLES {
+                break;
+            }
+        }
+        let snapshot = ipc.status.lock().map(|s| *s).ok();
+        if let Some(s) = snapshot.filter(|s| s.sequence != last_status_sequence) {
+            last_status_sequence = s.sequence;
+            if let Ok(sample) = status.loan_uninit() {
+                let _ = sample.write_payload(s).send();
+            }
+        }
+        // Commands: validated off the RT thread, applied at its next safe point.
+        while let Ok(Some(request)) = server.receive() {
+            let reply = steering.handle(request.payload());
+            let _ = request.send_copy(reply);
+        }
+        if last_cleanup.elapsed() >= CLEANUP_EVERY {
+            last_cleanup = Instant::now();
+            iox::remove_dead_nodes(node.config());
+        }
+        if stopping {
+            return Ok(());
+        }
+    }
+}

@@ -1,0 +1,35 @@
+//! The stations the RT loop drives: a stage (any HAL backend) with its
+//! controller. Each is generic over the traits it needs, so the simulator
+//! and a real backend run the same code.
+
+pub mod nanopositioner;
+pub mod walking;
+
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
+
+use crate::rt::FaultReason;
+
+/// What the walking piezo's station needs of a backend.
+pub trait WalkingStage: CycleIo + Encoder + CapacitiveSensor + PiezoDac {}
+impl<T: CycleIo + Encoder + CapacitiveSensor + PiezoDac> WalkingStage for T {}
+
+/// What the nanopositioner's station needs of a backend.
+pub trait NanopositionerStage: CycleIo + CapacitiveSensor + PiezoDac {}
+impl<T: CycleIo + CapacitiveSensor + PiezoDac> NanopositionerStage for T {}
+
+/// One process-image cycle that only writes `volts` (kept in `last_volts`
+/// when the DAC took them), for every stage.
+#[inline]
+fn hold_cycle<S: CycleIo + PiezoDac>(
+    stage: &mut S,
+    volts: [f64; DAC_CHANNELS],
+    last_volts: &mut [f64; DAC_CHANNELS],
+) -> Result<(), FaultReason> {
+    stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+    let written = stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
+    if written.is_ok() {
+        *last_volts = volts;
+    }
+    stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+    written
+}

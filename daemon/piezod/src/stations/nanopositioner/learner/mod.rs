@@ -1,0 +1,414 @@
+//! The learner thread of a nanopositioner profile: everything of robust IIC
+//! that is not per-sample. It identifies G_m from a PRBS trial recording,
+//! then turns each measured trial's error into the next feed-forward
+//! (`U ← φ(U + ρ G_m⁻¹ E)`, with the tuner watching every bin), and it
+//! validates and carries out the IIC requests ([`requests`]). It talks to
+//! the RT thread only through the loop's change queue and the [`IicLink`]:
+//! whole buffers, swapped, never shared. One [`Learner::poll`] is one pass
+//! of its work: piezod calls it every millisecond on its own thread,
+//! `piezoctl simulate` between station cycles in virtual time.
+
+mod requests;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender};
+use std::time::Duration;
+
+use control_core::C64;
+use control_core::design::DiscreteTf;
+use control_core::iic::{
+    FeedbackControllerParams, Identified, IicError, IicUpdater, Tuner, UpdateOutcome, identify, triangle_nm,
+};
+use protocol::messages::CommandReply;
+use protocol::{LearnerState, Reject, Rejection, Request};
+
+use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
+use crate::config::{IicConfig, trial_samples};
+use crate::rt::{LoopCommand, RtShared};
+
+/// A request for the learner and where its answer goes.
+#[derive(Debug)]
+pub struct IicRequest {
+    pub request: Request,
+    pub reply: SyncSender<CommandReply>,
+}
+
+/// The learner's figures for the status message and the live summary.
+#[derive(Debug, Default)]
+pub struct IicStats {
+    pub state: AtomicU32,
+    pub iteration: AtomicU64,
+    /// rms of the last measured trial's error (f64 bits).
+    pub trial_rms_bits: AtomicU64,
+    pub trial_samples: AtomicU64,
+}
+
+impl IicStats {
+    pub fn trial_rms_nm(&self) -> f64 {
+        f64::from_bits(self.trial_rms_bits.load(Ordering::Relaxed))
+    }
+
+    pub fn state(&self) -> LearnerState {
+        LearnerState::try_from(self.state.load(Ordering::Relaxed)).unwrap_or(LearnerState::Halted)
+    }
+}
+
+/// Everything fixed at start.
+#[derive(Debug, Clone)]
+pub struct LearnerParams {
+    pub iic: IicConfig,
+    pub sample_rate_hz: f64,
+    pub cfb: DiscreteTf,
+    /// Length of every buffer exchanged with the RT thread.
+    pub capacity: usize,
+}
+
+/// The reference as the user defined it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Reference {
+    frequency_hz: f64,
+    periods: usize,
+    amplitude_nm: f64,
+    offset_nm: f64,
+}
+
+#[derive(Debug)]
+struct Learning {
+    updater: IicUpdater,
+    tuner: Tuner,
+    g_m: Vec<C64>,
+    /// The identified plant Ĥ, for a new G_m when C_fb changes.
+    h: Vec<C64>,
+}
+
+/// Changes the model and the initial gains of every learning start:
+/// `(G_m, ρ, φ)` per bin. For studies of a mismatched model (the paper's
+/// Fig. 6) under `piezoctl simulate`; piezod never sets one.
+pub struct ModelHook(pub Box<ModelEdit>);
+
+/// Edits `(G_m, ρ, φ)` in place.
+pub type ModelEdit = dyn FnMut(&mut [C64], &mut [f64], &mut [f64]) + Send;
+
+impl std::fmt::Debug for ModelHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ModelHook")
+    }
+}
+
+#[derive(Debug)]
+pub struct Learner {
+    p: LearnerParams,
+    link: Arc<IicLink>,
+    rt: Arc<RtShared<ToRt>>,
+    stats: Arc<IicStats>,
+    pool: Vec<Vec<f64>>,
+    generation: u64,
+    reference: Reference,
+    n: usize,
+    learning: Option<Learning>,
+    enabled: bool,
+    /// C_fb as the RT thread runs it (or will from the next boundary).
+    feedback: FeedbackControllerParams,
+    cfb: DiscreteTf,
+    identified: Option<Identified>,
+    hook: Option<ModelHook>,
+    /// Buffers the RT thread leaked, as last reported.
+    leaked: u64,
+    /// Measured trials taken while learning, and the last one's error.
+    learned: (u64, Vec<f64>),
+}
+
+/// Capture buffers in circulation between the two threads.
+const SPARES: usize = 2;
+/// Buffers the learner keeps for reuse.
+const POOL_LIMIT: usize = 16;
+const POLL: Duration = Duration::from_millis(1);
+
+impl Learner {
+    pub fn new(
+        p: LearnerParams,
+        link: Arc<IicLink>,
+        rt: Arc<RtShared<ToRt>>,
+        stats: Arc<IicStats>,
+    ) -> Result<Self, Rejection> {
+        let c = &p.iic;
+        let reference = Reference {
+            frequency_hz: c.reference_frequency_hz,
+            periods: c.periods_per_trial,
+            amplitude_nm: c.amplitude_nm,
+            offset_nm: c.offset_nm,
+        };
+        let n = trial_samples(p.sample_rate_hz, reference.frequency_hz, reference.periods)
+            .map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
+        let (feedback, cfb) = (p.iic.feedback.clone(), p.cfb.clone());
+        let me = Self {
+            p,
+            link,
+            rt,
+            stats,
+            pool: Vec::new(),
+            generation: 0,
+            reference,
+            n,
+            learning: None,
+            enabled: true,
+            feedback,
+            cfb,
+            identified: None,
+            hook: None,
+            leaked: 0,
+            learned: (0, Vec::new()),
+        };
+        me.check_reference(&reference, n)?;
+        Ok(me)
+    }
+
+    /// Every learning start's model and gains pass through `hook` first.
+    pub fn with_model_hook(mut self, hook: ModelHook) -> Self {
+        self.hook = Some(hook);
+        self
+    }
+
+    /// The last identification, if one succeeded.
+    pub fn identification(&self) -> Option<&Identified> {
+        self.identified.as_ref()
+    }
+
+    /// How many measured trials the learning took (an update each, unless
+    /// halted), and the last one's error.
+    pub fn learned(&self) -> (u64, &[f64]) {
+        (self.learned.0, &self.learned.1)
+    }
+
+    /// The tuner of the running learning, if there is one.
+    pub fn tuner(&self) -> Option<&Tuner> {
+        self.learning.as_ref().map(|l| &l.tuner)
+    }
+
+    /// Hands the RT thread its capture buffers and starts the identification.
+    pub fn start(&mut self) {
+        for _ in 0..SPARES {
+            let spare = self.buffer();
+            self.send(ToRt::Spare(spare));
+        }
+        self.identify();
+    }
+
+    /// One pass: everything the RT thread handed back, then the requests
+    /// that wait. Never blocks.
+    pub fn poll(&mut self, requests: &Receiver<IicRequest>) {
+        let leaked = self.link.leaked.load(Ordering::Relaxed);
+        if leaked > self.leaked {
+            tracing::warn!(leaked, "the RT thread leaked IIC buffers: its return queue was full");
+            self.leaked = leaked;
+        }
+        while let Some(m) = self.link.from_rt.pop() {
+            self.receive(m);
+        }
+        while let Ok(r) = requests.try_recv() {
+            let reply = match self.request(&r.request) {
+                Ok(text) => CommandReply::accepted(&text),
+                Err(e) => e.into(),
+            };
+            let _ = r.reply.send(reply);
+        }
+    }
+
+    /// The learner thread: [`start`](Self::start), then [`poll`](Self::poll)
+    /// every millisecond until `stop`.
+    pub fn run(mut self, requests: Receiver<IicRequest>, stop: Arc<AtomicBool>) {
+        self.start();
+        while !stop.load(Ordering::Acquire) {
+            self.poll(&requests);
+            std::thread::sleep(POLL);
+        }
+    }
+
+    fn buffer(&mut self) -> Vec<f64> {
+        self.pool.pop().unwrap_or_else(|| vec![0.0; self.p.capacity])
+    }
+
+    fn buffer_from(&mut self, data: &[f64]) -> Vec<f64> {
+        let mut b = self.buffer();
+        b[..data.len()].copy_from_slice(data);
+        b[data.len()..].fill(0.0);
+        b
+    }
+
+    fn recycle(&mut self, b: Vec<f64>) {
+        if b.len() == self.p.capacity && self.pool.len() < POOL_LIMIT {
+            self.pool.push(b);
+        }
+    }
+
+    /// Spares and recordings: the RT thread takes every change at its next
+    /// cycle, so the queue fills only when the loop has ended, and requests
+    /// are refused before that (`request`).
+    fn send(&self, m: ToRt) {
+        let _ = self.rt.changes.push(LoopCommand::Station(m));
+    }
+
+    /// A load of the next generation; the generation advances only if the
+    /// RT thread will see it, so its captures keep matching.
+    fn send_load(
+        &mut self,
+        feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        feedback: Option<FeedbackCoefficients>,
+        trial_samples: usize,
+    ) -> bool {
+        let generation = self.generation + 1;
+        let load = ToRt::Load { feedforward, reference, feedback, trial_samples, generation };
+        match self.rt.changes.push(LoopCommand::Station(load)) {
+            Ok(()) => {
+                self.generation = generation;
+                self.stats.trial_samples.store(trial_samples as u64, Ordering::Relaxed);
+                true
+            }
+            Err(LoopCommand::Station(ToRt::Load { feedforward, reference, .. })) => {
+                tracing::warn!("the RT thread takes no changes: IIC load dropped");
+                self.recycle(feedforward);
+                reference.into_iter().for_each(|r| self.recycle(r));
+                false
+            }
+            Err(_) => false,
+        }
+    }
+
+    fn set_state(&self, s: LearnerState) {
+        self.stats.state.store(s as u32, Ordering::Relaxed);
+        self.link.identifying.store(s == LearnerState::Identifying, Ordering::Relaxed);
+        self.link.learning_off.store(s == LearnerState::Off, Ordering::Relaxed);
+    }
+
+    /// Plays `feedforward` (of `self.n` samples) from the next trial boundary.
+    fn load(&mut self, feedforward: &[f64], with_reference: bool) {
+        let ff = self.buffer_from(feedforward);
+        let reference = with_reference.then(|| {
+            let r = reference_nm(&self.reference, self.n, self.p.sample_rate_hz);
+            self.buffer_from(&r)
+        });
+        self.send_load(ff, reference, None, self.n);
+    }
+
+    /// Starts an identification: the PRBS around the centre, recorded after
+    /// one settling trial.
+    fn identify(&mut self) {
+        self.learning = None;
+        self.set_state(LearnerState::Identifying);
+        let n = self.n;
+        let excitation = match self.p.iic.excitation_v(n) {
+            Ok(x) => x,
+            Err(e) => return self.halt(&e.to_string()),
+        };
+        let still = Reference { amplitude_nm: 0.0, ..self.reference };
+        let ff = self.buffer_from(&excitation);
+        let r = self.buffer_from(&reference_nm(&still, n, self.p.sample_rate_hz));
+        self.send_load(ff, Some(r), None, n);
+        let samples = self.p.iic.identification_trials * n;
+        self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
+    }
+
+    fn halt(&self, why: &str) {
+        tracing::warn!(learner = LearnerState::Halted.name(), reason = why, "IIC halted");
+        self.set_state(LearnerState::Halted);
+    }
+
+    fn receive(&mut self, m: FromRt) {
+        match m {
+            FromRt::Recorded { u, y } => self.identified(&u, &y),
+            FromRt::Captured { error, trial_samples, generation } => {
+                if generation == self.generation && trial_samples == self.n {
+                    self.learn(&error[..trial_samples]);
+                }
+                self.send(ToRt::Spare(error));
+            }
+            FromRt::Spent(b) => self.recycle(b),
+            FromRt::Refused { feedforward, reference, reason } => {
+                tracing::error!(reason, "the RT thread refused an IIC load");
+                self.recycle(feedforward);
+                if let Some(r) = reference {
+                    self.recycle(r);
+                }
+            }
+        }
+    }
+
+    fn identified(&mut self, u: &[f64], y: &[f64]) {
+        let ident = match identify(u, y, &self.cfb, self.n, self.p.iic.min_coherence) {
+            Ok(i) => i,
+            Err(e) => return self.halt(&format!("identification failed: {e}; `piezoctl set iic-reset` retries")),
+        };
+        let (bins, unusable) = (ident.g_m.len(), ident.unusable.len());
+        let (g_m, h) = (ident.g_m.clone(), ident.h.clone());
+        self.identified = Some(ident);
+        match self.relearn(g_m, h) {
+            Ok(()) => tracing::info!(bins, unusable, "IIC identified G_m; learning on the triangle"),
+            Err(e) => self.halt(&format!("learning gains: {}", e.reason)),
+        }
+    }
+
+    fn learn(&mut self, error: &[f64]) {
+        let rms = control_core::rms(error);
+        self.stats.trial_rms_bits.store(rms.to_bits(), Ordering::Relaxed);
+        let auto_tune = self.p.iic.auto_tune;
+        let Some(l) = self.learning.as_mut().filter(|_| self.enabled) else { return };
+        self.learned.0 += 1;
+        self.learned.1.clear();
+        self.learned.1.extend_from_slice(error);
+        if l.updater.halted() {
+            return;
+        }
+        let outcome = l.updater.update(error);
+        if let Ok(UpdateOutcome::Updated { .. }) = outcome {
+            if auto_tune && l.tuner.observe(l.updater.error_spectrum()) {
+                // The tuner's gains are valid by construction; a refusal keeps the old ones.
+                let _ = l.updater.set_gains(l.tuner.rho(), l.tuner.phi());
+            }
+            self.stats.iteration.fetch_add(1, Ordering::Relaxed);
+        }
+        let ff = l.updater.feedforward().to_vec();
+        match outcome {
+            Ok(UpdateOutcome::Updated { .. }) => {}
+            Ok(UpdateOutcome::RolledBack { error_rms_nm, best_rms_nm }) => self.halt(&format!(
+                "error {error_rms_nm:.2} nm rms grew beyond {}× the best {best_rms_nm:.2} nm: rolled back to the best feed-forward; set new ρ/φ to resume",
+                self.p.iic.divergence_factor
+            )),
+            Err(e) => return self.halt(&format!("update: {e}")),
+        }
+        self.load(&ff, false);
+    }
+
+    /// Learning from a zero feed-forward on an identified model.
+    fn relearn(&mut self, g_m: Vec<C64>, h: Vec<C64>) -> Result<(), Rejection> {
+        let bin_hz = self.p.sample_rate_hz / self.n as f64;
+        let (mut rho, mut phi) = self.p.iic.initial_gains(&g_m, bin_hz);
+        let mut model = g_m.clone();
+        if let Some(ModelHook(hook)) = self.hook.as_mut() {
+            hook(&mut model, &mut rho, &mut phi);
+        }
+        let updater = IicUpdater::new(self.n, &model, &rho, &phi, self.p.iic.divergence_factor).map_err(rejection)?;
+        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m, h });
+        self.stats.iteration.store(0, Ordering::Relaxed);
+        self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
+        self.load(&vec![0.0; self.n], true);
+        Ok(())
+    }
+}
+
+/// An updater's refusal as a request's.
+fn rejection(e: IicError) -> Rejection {
+    let code = match e {
+        IicError::WrongLength { .. } => Reject::Length,
+        IicError::NonFinite { .. } => Reject::NotFinite,
+        IicError::Halted => Reject::Busy,
+        IicError::OutOfRange { .. } | IicError::LearningOnZeroModel { .. } => Reject::OutOfRange,
+    };
+    Rejection::new(code, e.to_string())
+}
+
+/// One trial of the reference: the triangle around its centre.
+fn reference_nm(r: &Reference, n: usize, sample_rate_hz: f64) -> Vec<f64> {
+    triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm).into_iter().map(|x| x + r.offset_nm).collect()
+}

@@ -1,0 +1,109 @@
+//! The nanopositioner's two threads exchange whole buffers, never share
+//! them: the learner sends [`ToRt`] messages through the RT loop's change
+//! queue (they are the station's changes), the RT thread swaps what it is
+//! given with what it holds and hands the old buffers back as [`FromRt`]
+//! through the [`IicLink`], so it never allocates or frees.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use control_core::rt::Biquad;
+use crossbeam_queue::ArrayQueue;
+
+/// Most second-order sections of a C_fb a running loop takes.
+pub const MAX_FEEDBACK_SECTIONS: usize = 8;
+
+/// C_fb's coefficients in fixed storage: dropped on the RT thread, they free nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeedbackCoefficients {
+    pub gain: f64,
+    pub sections: heapless::Vec<Biquad, MAX_FEEDBACK_SECTIONS>,
+}
+
+/// Learner → RT thread: the nanopositioner station's change type. Every
+/// buffer is `capacity` samples long.
+#[derive(Debug)]
+#[allow(clippy::large_enum_variant)] // C_fb inline on purpose: see `FeedbackCoefficients`
+pub enum ToRt {
+    /// From the next trial boundary on: play `feedforward` (and follow
+    /// `reference`, and run `feedback` as C_fb, when given) with
+    /// `trial_samples` per trial.
+    Load {
+        feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        feedback: Option<FeedbackCoefficients>,
+        trial_samples: usize,
+        generation: u64,
+    },
+    /// Storage the next measured trial's error is handed back in.
+    Spare(Vec<f64>),
+    /// Record the plant input and output over `u.len()` samples, from the
+    /// start of the `skip_trials + 1`-th trial after the last load took effect.
+    Record { u: Vec<f64>, y: Vec<f64>, skip_trials: u32 },
+}
+
+/// RT thread → learner.
+#[derive(Debug)]
+pub enum FromRt {
+    /// A measured trial's error, of the feed-forward of `generation`.
+    Captured {
+        error: Vec<f64>,
+        trial_samples: usize,
+        generation: u64,
+    },
+    Recorded {
+        u: Vec<f64>,
+        y: Vec<f64>,
+    },
+    /// A buffer the RT thread no longer holds.
+    Spent(Vec<f64>),
+    /// A load the RT thread could not take (a learner bug), its buffers back.
+    Refused {
+        feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        reason: &'static str,
+    },
+}
+
+/// The RT thread's way back to the learner, and the learner's state the
+/// RT thread puts into its telemetry flags.
+#[derive(Debug)]
+pub struct IicLink {
+    /// Holds what the RT thread can hand back for every message the change
+    /// queue holds (≤ 2 each) and more, so it is never full in practice.
+    pub from_rt: ArrayQueue<FromRt>,
+    /// Buffers leaked because `from_rt` was full after all (freeing them
+    /// here would call the allocator on the RT thread).
+    pub leaked: AtomicU64,
+    pub identifying: AtomicBool,
+    pub learning_off: AtomicBool,
+}
+
+impl ToRt {
+    /// A short name for the event log.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ToRt::Load { .. } => "feed-forward load",
+            ToRt::Spare(_) => "capture buffer",
+            ToRt::Record { .. } => "identification recording",
+        }
+    }
+}
+
+impl IicLink {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self {
+            from_rt: ArrayQueue::new(64),
+            leaked: AtomicU64::new(0),
+            identifying: AtomicBool::new(true),
+            learning_off: AtomicBool::new(false),
+        })
+    }
+
+    pub(super) fn hand_back(&self, m: FromRt) {
+        if let Err(m) = self.from_rt.push(m) {
+            std::mem::forget(m);
+            self.leaked.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}

@@ -1,0 +1,274 @@
+//! The composition root of piezod: takes what [`assemble`](crate::assemble)
+//! built, sets the process up for real time (memory lock, DMA latency,
+//! signals), starts the RT, IPC and learner threads, and supervises them
+//! from the main thread — systemd notify, the live line, the status, and the
+//! RT thread's event records turned into `tracing` events — until a signal,
+//! the duration, or the loop ends.
+
+mod notify;
+mod report;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use protocol::iox::TransportError;
+use protocol::{LearnerState, State};
+
+use crate::assemble::{NanopositionerParts, Prepared, PreparedStage, WalkingParts};
+use crate::config::Config;
+use crate::error::Error;
+use crate::logging;
+use crate::rt::{self, Interval, RtOutcome, RtParams, RtShared, RtStation};
+use crate::server::{self, IpcShared, NanopositionerSteering, Steer, WalkingSteering};
+use crate::stations::nanopositioner::IicStats;
+use crate::stations::walking::Validator;
+use crate::stations::{NanopositionerStage, WalkingStage};
+use notify::Notifier;
+pub use report::{RunReport, summary_text};
+
+/// How `piezod run` was asked to run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// Stop after this long (wall time); `None`: until a signal.
+    pub duration_s: Option<f64>,
+    /// Refuse to run without SCHED_FIFO (and the other RT settings).
+    pub require_rt: bool,
+}
+
+/// What every stage's run shares: the profile, the options, the signal flag.
+struct Run<'a> {
+    cfg: &'a Config,
+    opts: &'a RunOptions,
+    term: Arc<AtomicBool>,
+    process_degraded: Vec<String>,
+    ipc: Arc<IpcShared>,
+}
+
+/// Runs the daemon until a signal, the duration, or the RT thread ends.
+pub fn run<W, N>(cfg: &Config, prepared: Prepared<W, N>, opts: &RunOptions) -> Result<RunReport, Error>
+where
+    W: WalkingStage + Send + 'static,
+    N: NanopositionerStage + Send + 'static,
+{
+    let Prepared { stage, rt, controller, backend } = prepared;
+    let term = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&term))
+            .map_err(|e| Error::Setup(format!("signal handler: {e}")))?;
+    }
+    let mut process_degraded = Vec::new();
+    if let Err(e) = rt::lock_memory() {
+        process_degraded.push(e.to_string());
+    }
+    let _dma = rt::hold_dma_latency_zero().map_err(|e| process_degraded.push(e.to_string())).ok();
+    if opts.require_rt && !process_degraded.is_empty() {
+        return Err(Error::Setup(format!(
+            "refusing to run without real-time settings (--require-rt): {}",
+            process_degraded.join("; ")
+        )));
+    }
+    let run = Run { cfg, opts, term, process_degraded, ipc: IpcShared::new() };
+    let mut report = match stage {
+        PreparedStage::Walking(parts) => run.walking(parts, rt)?,
+        PreparedStage::Nanopositioner(parts) => run.nanopositioner(parts, rt)?,
+    };
+    report.controller = controller;
+    report.backend = backend;
+    Ok(report)
+}
+
+impl Run<'_> {
+    fn walking<S: WalkingStage + Send + 'static>(self, p: WalkingParts<S>, rt: RtParams) -> Result<RunReport, Error> {
+        let cfg = self.cfg;
+        let validator = Validator::new(
+            cfg.dvrc_design_params(),
+            *p.design,
+            p.plan.kind,
+            p.plan.delay_range,
+            cfg.actuator.max_leg_frequency_hz,
+            cfg.reference.velocity_um_s,
+        )?;
+        let steering = WalkingSteering { validator: Box::new(validator), shared: Arc::clone(&p.shared) };
+        let ipc = spawn_ipc(&cfg.daemon.instance, &p.shared, &self.ipc, steering)?;
+        let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
+        self.supervise(station, ipc, &p.shared, None, None)
+    }
+
+    fn nanopositioner<S: NanopositionerStage + Send + 'static>(
+        self,
+        p: NanopositionerParts<S>,
+        rt: RtParams,
+    ) -> Result<RunReport, Error> {
+        let cfg = self.cfg;
+        let (requests, inbox) = std::sync::mpsc::sync_channel(8);
+        let stop = Arc::new(AtomicBool::new(false));
+        let learner = {
+            let (learner, stop) = (p.learner, Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name("piezod-iic".into())
+                .spawn(move || learner.run(inbox, stop))
+                .map_err(|e| Error::Setup(format!("cannot start the IIC learner: {e}")))?
+        };
+        let steering = NanopositionerSteering { learner: requests, shared: Arc::clone(&p.shared) };
+        let ipc = spawn_ipc(&cfg.daemon.instance, &p.shared, &self.ipc, steering)?;
+        let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
+        self.supervise(station, ipc, &p.shared, Some((learner, stop)), Some(&p.stats))
+    }
+
+    /// The main thread's loop: every 10 ms until the RT thread ends.
+    fn supervise<C>(
+        self,
+        rt_handle: JoinHandle<RtOutcome>,
+        ipc_handle: JoinHandle<Result<(), TransportError>>,
+        shared: &RtShared<C>,
+        learner: Option<(JoinHandle<()>, Arc<AtomicBool>)>,
+        iic: Option<&IicStats>,
+    ) -> Result<RunReport, Error> {
+        let (cfg, fs) = (self.cfg, self.cfg.rt_loop.sample_rate_hz);
+        let instance = cfg.daemon.instance.as_str();
+        let notifier = Notifier::from_env();
+        let started = Instant::now();
+        let mut ready_sent = false;
+        let mut last_ping = Instant::now();
+        let mut last_pinged_cycles = 0;
+        let mut last_interval: Option<Interval> = None;
+        let mut last_fault: Option<String> = None;
+        let mut events = logging::RtEventLog::new(instance, fs);
+        let mut learner_state = None;
+        while !rt_handle.is_finished() {
+            std::thread::sleep(Duration::from_millis(10));
+            let elapsed_s = started.elapsed().as_secs_f64();
+            let stop_due = self.term.load(Ordering::Relaxed) || self.opts.duration_s.is_some_and(|d| elapsed_s >= d);
+            if stop_due && !shared.stop.swap(true, Ordering::AcqRel) {
+                tracing::info!(instance, "stopping: outputs ramp to daemon.safe_v = {} V", cfg.daemon.safe_v);
+                notifier.send("STOPPING=1");
+            }
+            if !ready_sent && shared.state() != State::Inactive {
+                ready_sent = true;
+                notifier.send("READY=1");
+            }
+            if let Some(fault) = events.drain(&shared.events, cfg.daemon.safe_v) {
+                last_fault = Some(fault);
+            }
+            if let Some(st) = iic.map(IicStats::state).filter(|s| learner_state != Some(*s)) {
+                learner_state = Some(st);
+                log_learner(instance, st, iic);
+            }
+            while let Some(i) = shared.intervals.pop() {
+                let line = report::live_line(&i, fs, iic);
+                println!("{line}");
+                notifier.send(&format!("STATUS={line}"));
+                let dropped = shared.telemetry_dropped.load(Ordering::Relaxed);
+                report::publish_status(&self.ipc, dropped, &i, last_fault.as_deref(), iic);
+                last_interval = Some(i);
+            }
+            // The watchdog is fed only while the loop makes progress.
+            if let Some(every) = notifier.watchdog_ping_interval() {
+                let cycles = shared.cycles.load(Ordering::Acquire);
+                if last_ping.elapsed() >= every && cycles > last_pinged_cycles {
+                    notifier.send("WATCHDOG=1");
+                    last_ping = Instant::now();
+                    last_pinged_cycles = cycles;
+                }
+            }
+        }
+        let outcome = rt_handle.join().map_err(|_| Error::Setup("the RT thread panicked".into()))?;
+        events.drain(&shared.events, cfg.daemon.safe_v);
+        if let Some((handle, stop)) = learner {
+            stop.store(true, Ordering::Release);
+            let _ = handle.join();
+        }
+        self.ipc.stop.store(true, Ordering::Release);
+        if let Ok(Err(e)) = ipc_handle.join() {
+            tracing::error!(instance, error = %e, "the IPC thread failed");
+        }
+        if outcome.refused {
+            return Err(Error::Setup(format!(
+                "refusing to run without real-time scheduling (--require-rt): {}",
+                outcome.degraded.join("; ")
+            )));
+        }
+        let mut degraded = self.process_degraded;
+        degraded.extend(outcome.degraded.iter().cloned());
+        let final_state = match shared.state() {
+            State::Stopping if outcome.fault.is_none() => "stopped",
+            s => s.name(),
+        };
+        Ok(RunReport {
+            instance: instance.to_owned(),
+            controller: "",
+            backend: "",
+            final_state,
+            fault: outcome.fault.map(|f| f.to_string()),
+            faults_cleared: outcome.faults_cleared,
+            cycles: outcome.cycles,
+            run_time_s: outcome.cycles as f64 / fs,
+            rms_error_last_interval_nm: last_interval.map(|i| i.rms_error_nm).filter(|v| v.is_finite()),
+            delay_min: last_interval.and_then(|i| i.delay_range).map(|r| r.0),
+            delay_max: last_interval.and_then(|i| i.delay_range).map(|r| r.1),
+            overruns: outcome.overruns,
+            skipped_periods: outcome.skipped_periods,
+            wake_latency_p50_us: outcome.wake.quantile_us(0.5),
+            wake_latency_p99_us: outcome.wake.quantile_us(0.99),
+            wake_latency_max_us: outcome.wake.max_us(),
+            wake_latency_histogram_us: outcome.wake.nonzero_bins().collect(),
+            wake_latency_overflow: outcome.wake.overflow(),
+            exec_time_p99_us: outcome.exec.quantile_us(0.99),
+            exec_time_max_us: outcome.exec.max_us(),
+            rt_heap_allocations: outcome.rt_allocations,
+            degraded,
+            final_volts: outcome.final_volts,
+            intervals_dropped: shared.intervals_dropped.load(Ordering::Relaxed),
+            telemetry_dropped: shared.telemetry_dropped.load(Ordering::Relaxed),
+            telemetry_batches: self.ipc.batches.load(Ordering::Relaxed),
+            subscriber_lost_batches: self.ipc.subscriber_lost.load(Ordering::Relaxed),
+            changes_applied: shared.changes_applied.load(Ordering::Acquire),
+            events_dropped: shared.events.dropped(),
+            iic_state: iic.map(|s| s.state().name()),
+            iic_iterations: iic.map(|s| s.iteration.load(Ordering::Relaxed)),
+            iic_trial_rms_nm: iic.map(IicStats::trial_rms_nm),
+        })
+    }
+}
+
+fn log_learner(instance: &str, state: LearnerState, iic: Option<&IicStats>) {
+    let iteration = iic.map_or(0, |s| s.iteration.load(Ordering::Relaxed));
+    tracing::info!(instance, learner = state.name(), iteration, "IIC learner state");
+}
+
+/// Starts the RT thread with its own stack size.
+fn spawn_rt<T: RtStation + Send + 'static>(
+    station: T,
+    rt: RtParams,
+    shared: &Arc<RtShared<T::Change>>,
+    stack_bytes: usize,
+) -> Result<JoinHandle<RtOutcome>, Error> {
+    let shared = Arc::clone(shared);
+    std::thread::Builder::new()
+        .name("piezod-rt".into())
+        .stack_size(stack_bytes)
+        .spawn(move || rt::run(station, rt, shared))
+        .map_err(|e| Error::Setup(format!("cannot start the RT thread: {e}")))
+}
+
+/// Starts the IPC thread and waits until its services exist.
+fn spawn_ipc<C: Send + 'static>(
+    instance: &str,
+    rt: &Arc<RtShared<C>>,
+    ipc: &Arc<IpcShared>,
+    steering: impl Steer + 'static,
+) -> Result<JoinHandle<Result<(), TransportError>>, Error> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
+    let (instance, rt, ipc) = (instance.to_owned(), Arc::clone(rt), Arc::clone(ipc));
+    let handle = std::thread::Builder::new()
+        .name("piezod-ipc".into())
+        .spawn(move || server::run(&instance, &rt, &ipc, steering, ready_tx))
+        .map_err(|e| Error::Setup(format!("cannot start the IPC thread: {e}")))?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(handle),
+        Ok(Err(e)) => Err(e.into()),
+        Err(_) => Err(Error::Setup("the IPC thread ended before its services were up".into())),
+    }
+}

@@ -1,0 +1,153 @@
+//! What the supervisor says about a run: the live line (also systemd's
+//! STATUS), the status the IPC thread publishes, and the final report.
+
+use std::fmt::Write as _;
+use std::sync::atomic::Ordering;
+
+use protocol::messages;
+use serde::Serialize;
+
+use crate::rt::Interval;
+use crate::server::IpcShared;
+use crate::stations::nanopositioner::IicStats;
+
+/// The final report of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    pub instance: String,
+    pub controller: &'static str,
+    /// The HAL backend that drove the stage.
+    pub backend: &'static str,
+    /// "stopped" after a clean stop, "fault" when it ended in one.
+    pub final_state: &'static str,
+    pub fault: Option<String>,
+    pub faults_cleared: u64,
+    pub cycles: u64,
+    pub run_time_s: f64,
+    pub rms_error_last_interval_nm: Option<f64>,
+    pub delay_min: Option<usize>,
+    pub delay_max: Option<usize>,
+    pub overruns: u64,
+    pub skipped_periods: u64,
+    pub wake_latency_p50_us: f64,
+    pub wake_latency_p99_us: f64,
+    pub wake_latency_max_us: f64,
+    /// Non-empty 1 µs bins `[µs, count]` of the wake-up latency.
+    pub wake_latency_histogram_us: Vec<(usize, u64)>,
+    pub wake_latency_overflow: u64,
+    pub exec_time_p99_us: f64,
+    pub exec_time_max_us: f64,
+    pub rt_heap_allocations: u64,
+    pub degraded: Vec<String>,
+    pub final_volts: [f64; 4],
+    pub intervals_dropped: u64,
+    /// Telemetry samples the ring could not take (the IPC thread fell behind).
+    pub telemetry_dropped: u64,
+    pub telemetry_batches: u64,
+    /// Batches slow or dead subscribers had no room for (summed over them).
+    pub subscriber_lost_batches: u64,
+    /// Validated changes the RT thread applied.
+    pub changes_applied: u64,
+    /// Event records of the RT thread its ring had no room for.
+    pub events_dropped: u64,
+    /// Nanopositioner: the learner's state, iterations and last trial's rms error.
+    pub iic_state: Option<&'static str>,
+    pub iic_iterations: Option<u64>,
+    pub iic_trial_rms_nm: Option<f64>,
+}
+
+/// The learner's part of the live summary.
+fn iic_line(s: &IicStats) -> String {
+    let mut line = format!("IIC {} iteration {}", s.state().name(), s.iteration.load(Ordering::Relaxed));
+    if s.trial_rms_nm().is_finite() && s.trial_rms_nm() > 0.0 {
+        let _ = write!(line, " trial rms {:.2} nm", s.trial_rms_nm());
+    }
+    line
+}
+
+/// The status the IPC thread publishes next.
+pub(super) fn publish_status(
+    ipc: &IpcShared,
+    telemetry_dropped: u64,
+    i: &Interval,
+    fault: Option<&str>,
+    iic: Option<&IicStats>,
+) {
+    if let Ok(mut s) = ipc.status.lock() {
+        if let Some(st) = iic {
+            s.iic_state = st.state.load(Ordering::Relaxed);
+            s.iic_iteration = st.iteration.load(Ordering::Relaxed);
+            s.iic_trial_rms_nm = st.trial_rms_nm();
+            s.iic_trial_samples = st.trial_samples.load(Ordering::Relaxed);
+        }
+        s.sequence = s.sequence.wrapping_add(1);
+        s.state = i.state as u32;
+        s.cycles = i.cycles;
+        s.overruns = i.overruns_total;
+        s.telemetry_dropped = telemetry_dropped;
+        s.telemetry_batches = ipc.batches.load(Ordering::Relaxed);
+        s.subscribers = ipc.subscribers.load(Ordering::Relaxed);
+        s.subscriber_lost_batches = ipc.subscriber_lost.load(Ordering::Relaxed);
+        s.rms_error_nm = i.rms_error_nm;
+        (s.delay_min, s.delay_max) = i.delay_range.map_or((0, 0), |(a, b)| (a as u32, b as u32));
+        s.wake_p99_us = i.wake_p99_us;
+        s.wake_max_us = i.wake_max_us;
+        s.exec_max_us = i.exec_max_us;
+        messages::put_text(&mut s.fault, fault.unwrap_or(""));
+    }
+}
+
+/// The one-line live summary (also the systemd STATUS), with the learner's
+/// part for a nanopositioner.
+pub(super) fn live_line(i: &Interval, fs: f64, iic: Option<&IicStats>) -> String {
+    let mut s = format!("[{:>8.1} s] {:<8}", i.cycles as f64 / fs, i.state.name());
+    if i.rms_error_nm.is_finite() {
+        let _ = write!(s, " rms {:>8.2} nm", i.rms_error_nm);
+    }
+    if let Some((lo, hi)) = i.delay_range {
+        let _ = write!(s, "  N {lo}–{hi}");
+    }
+    let _ = write!(
+        s,
+        "  overruns {}  wake p99 {:.0} µs max {:.0} µs  exec max {:.1} µs",
+        i.overruns_total, i.wake_p99_us, i.wake_max_us, i.exec_max_us
+    );
+    if let Some(st) = iic {
+        let _ = write!(s, "  {}", iic_line(st));
+    }
+    s
+}
+
+/// The final summary as text.
+pub fn summary_text(r: &RunReport) -> String {
+    let mut s = format!(
+        "piezod {}: {} cycles ({:.2} s) of {} on {}, {}\n",
+        r.instance, r.cycles, r.run_time_s, r.controller, r.backend, r.final_state
+    );
+    let _ = writeln!(s, "  fault               {}", r.fault.as_deref().unwrap_or("none"));
+    if let Some(e) = r.rms_error_last_interval_nm {
+        let _ = writeln!(s, "  rms error (last s)  {e:.2} nm");
+    }
+    if let (Some(lo), Some(hi)) = (r.delay_min, r.delay_max) {
+        let _ = writeln!(s, "  N(α) (last s)       {lo}–{hi}");
+    }
+    if let (Some(state), Some(i)) = (r.iic_state, r.iic_iterations) {
+        let rms = r.iic_trial_rms_nm.map_or(String::new(), |e| format!(", last measured trial {e:.2} nm rms"));
+        let _ = writeln!(s, "  IIC                 {state}, {i} iterations{rms}");
+    }
+    let _ = writeln!(s, "  overruns            {} ({} periods skipped)", r.overruns, r.skipped_periods);
+    let _ = writeln!(
+        s,
+        "  wake-up latency     p50 {:.0} µs, p99 {:.0} µs, max {:.1} µs (wake − deadline, as cyclictest)",
+        r.wake_latency_p50_us, r.wake_latency_p99_us, r.wake_latency_max_us
+    );
+    let _ = writeln!(s, "  execution time      p99 {:.0} µs, max {:.1} µs", r.exec_time_p99_us, r.exec_time_max_us);
+    let _ = writeln!(s, "  RT heap allocations {}", r.rt_heap_allocations);
+    let _ = writeln!(s, "  outputs at exit     {:?} V", r.final_volts);
+    if r.degraded.is_empty() {
+        let _ = writeln!(s, "  real time           SCHED_FIFO, memory locked, DMA latency held");
+    } else {
+        let _ = writeln!(s, "  real time           DEGRADED: {}", r.degraded.join("; "));
+    }
+    s
+}

@@ -1,0 +1,14 @@
+//! piezod's wire contract, shared by the daemon and every tool: the
+//! `#[repr(C)]` iceoryx2 payloads with their versions and type names
+//! ([`messages`]), the wire enums ([`State`], [`LearnerState`]), the typed
+//! [`Request`] with its [`Reject`] codes, and how to reach a daemon's
+//! services ([`iox`]). A C header (`examples/c/piezod_messages.h`) and the
+//! Python mirrors are checked against this crate.
+
+pub mod iox;
+pub mod messages;
+pub mod request;
+mod state;
+
+pub use request::{CommandKind, Reject, Rejection, Request};
+pub use state::{LearnerState, State, UnknownValue};

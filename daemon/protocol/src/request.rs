@@ -1,0 +1,313 @@
+//! Typed requests: the one place that knows what each argument of a
+//! [`Command`] means, in both directions. The daemon decodes every command
+//! it receives with `Request::try_from(&command)`; the tools build commands
+//! with `Command::try_from(&request)`.
+
+use core::fmt;
+
+use crate::messages::{COMMAND_DATA, Command, CommandReply, VERSION};
+use crate::state::wire_enum;
+
+wire_enum! {
+    /// Why a request was refused: `CommandReply::code`.
+    Reject {
+        /// The command's layout version is not this protocol's.
+        Version = 1 => "version",
+        /// An unknown command kind (or reply code).
+        Unknown = 2 => "unknown",
+        /// A NaN or infinity anywhere in the arguments or the data.
+        NotFinite = 3 => "not finite",
+        OutOfRange = 4 => "out of range",
+        /// The feedback loop would not be stable.
+        Unstable = 5 => "unstable",
+        /// Criterion (8) (or (4)) fails.
+        Criterion = 6 => "criterion",
+        /// The request does not apply to this stage or controller.
+        NotApplicable = 7 => "not applicable",
+        /// The daemon cannot take it now; retrying may succeed.
+        Busy = 8 => "busy",
+        /// An array argument of the wrong length (or a filter of another structure).
+        Length = 9 => "length",
+    }
+}
+
+wire_enum! {
+    /// `Command::kind`.
+    CommandKind {
+        FeedbackGain = 1 => "feedback-gain",
+        Repetitive = 2 => "repetitive",
+        DelayRange = 3 => "delay-range",
+        Velocity = 4 => "velocity",
+        ClearFault = 5 => "clear-fault",
+        QFilter = 6 => "q-filter",
+        LearningFilter = 7 => "learning-filter",
+        IicLearning = 8 => "iic-learning",
+        IicReset = 9 => "iic-reset",
+        IicRho = 10 => "iic-rho",
+        IicPhi = 11 => "iic-phi",
+        Triangle = 12 => "triangle",
+        Trial = 13 => "trial",
+        Setpoint = 14 => "setpoint",
+    }
+}
+
+/// A refused request: its code and the reason, for the user.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rejection {
+    pub code: Reject,
+    pub reason: String,
+}
+
+impl Rejection {
+    pub fn new(code: Reject, reason: impl Into<String>) -> Self {
+        Self { code, reason: reason.into() }
+    }
+}
+
+impl fmt::Display for Rejection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "rejected ({}, code {}): {}", self.code, self.code as u32, self.reason)
+    }
+}
+
+impl std::error::Error for Rejection {}
+
+impl From<Rejection> for CommandReply {
+    fn from(r: Rejection) -> Self {
+        CommandReply::rejected(r.code as u32, &r.reason)
+    }
+}
+
+/// `None` for an acceptance, else the rejection a reply carries (an
+/// unknown code reads as [`Reject::Unknown`]).
+pub fn rejection(reply: &CommandReply) -> Option<Rejection> {
+    (reply.accepted != 1).then(|| Rejection::new(Reject::try_from(reply.code).unwrap_or(Reject::Unknown), reply.text()))
+}
+
+/// What every receiver checks first: the layout version, `len`, and that
+/// every argument and data entry is finite.
+fn check(c: &Command) -> Result<(), Rejection> {
+    if c.version != VERSION {
+        return Err(Rejection::new(Reject::Version, format!("command version {} ≠ {VERSION}", c.version)));
+    }
+    if c.len as usize > COMMAND_DATA {
+        return Err(Rejection::new(
+            Reject::Length,
+            format!("len {} exceeds the {COMMAND_DATA} entries of data", c.len),
+        ));
+    }
+    let not_finite = |what: &str, v: &[f64]| {
+        v.iter()
+            .position(|a| !a.is_finite())
+            .map(|i| Rejection::new(Reject::NotFinite, format!("{what} {i} is not finite")))
+    };
+    match not_finite("argument", &c.args).or_else(|| not_finite("data entry", c.data())) {
+        Some(r) => Err(r),
+        None => Ok(()),
+    }
+}
+
+/// A change to the running loop, decoded.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    /// Walking piezo: the PI feedback k (s + 2π f_zc)/s. Nanopositioner:
+    /// `k` is C_fb's gain (its zeros and poles stay; `f_zc_hz` is not used).
+    FeedbackGain { k: f64, f_zc_hz: f64 },
+    /// The repetitive controller on (rearmed, clean memory) or off.
+    Repetitive { enabled: bool },
+    /// DVRC's delay range [m, M] in samples.
+    DelayRange { min_samples: usize, max_samples: usize },
+    /// Ramp velocity, continuing from where the reference stands.
+    Velocity { um_s: f64 },
+    /// Leave the Fault state: start over from where the stage stands.
+    ClearFault,
+    /// A new Q: as many taps as the running one, symmetric.
+    QFilter { taps: Vec<f64> },
+    /// A new learning filter L (ascending powers of z⁻¹) with its preview.
+    LearningFilter { num: Vec<f64>, den: Vec<f64>, preview_samples: usize },
+    /// Nanopositioner: learning on or off (the feed-forward stays).
+    IicLearning { enabled: bool },
+    /// Nanopositioner: feed-forward to zero, learning anew on the model.
+    IicReset,
+    /// Nanopositioner: ρ on each of the trial's N/2 + 1 DFT bins.
+    IicRho { rho: Vec<f64> },
+    /// Nanopositioner: φ on each bin.
+    IicPhi { phi: Vec<f64> },
+    /// Nanopositioner: the triangle's amplitude, and its frequency (`None` keeps it).
+    Triangle { amplitude_nm: f64, frequency_hz: Option<f64> },
+    /// Nanopositioner: triangle periods per trial.
+    Trial { periods: usize },
+    /// Walking piezo: move to `nm` at `speed_um_s` (`None`: the current
+    /// speed), then hold. Nanopositioner: the centre of the reference.
+    Setpoint { nm: f64, speed_um_s: Option<f64> },
+}
+
+/// `v` as a whole number of at least `min`, or why not.
+fn whole(v: f64, min: usize, what: &str) -> Result<usize, Rejection> {
+    if v.fract() != 0.0 || v < min as f64 || v > u32::MAX as f64 {
+        return Err(Rejection::new(Reject::OutOfRange, format!("{what} {v} must be a whole number ≥ {min}")));
+    }
+    Ok(v as usize)
+}
+
+/// 0 on the wire means "keep what runs".
+fn unless_zero(v: f64) -> Option<f64> {
+    (v != 0.0).then_some(v)
+}
+
+impl TryFrom<&Command> for Request {
+    type Error = Rejection;
+
+    /// Checks the version, `len` and that everything is finite, then
+    /// decodes the arguments of the kind.
+    fn try_from(c: &Command) -> Result<Self, Rejection> {
+        check(c)?;
+        let kind = CommandKind::try_from(c.kind)
+            .map_err(|_| Rejection::new(Reject::Unknown, format!("unknown command kind {}", c.kind)))?;
+        let [a0, a1, ..] = c.args;
+        let on = a0 != 0.0;
+        Ok(match kind {
+            CommandKind::FeedbackGain => Request::FeedbackGain { k: a0, f_zc_hz: a1 },
+            CommandKind::Repetitive => Request::Repetitive { enabled: on },
+            CommandKind::DelayRange => {
+                Request::DelayRange { min_samples: whole(a0, 0, "m")?, max_samples: whole(a1, 0, "M")? }
+            }
+            CommandKind::Velocity => Request::Velocity { um_s: a0 },
+            CommandKind::ClearFault => Request::ClearFault,
+            CommandKind::QFilter => Request::QFilter { taps: c.data().to_vec() },
+            CommandKind::LearningFilter => {
+                let data = c.data();
+                if a0.fract() != 0.0 || !(1.0..data.len() as f64).contains(&a0) {
+                    return Err(Rejection::new(
+                        Reject::Length,
+                        format!("num length {a0} must be whole and leave a denominator in the {} entries", data.len()),
+                    ));
+                }
+                let (num, den) = data.split_at(a0 as usize);
+                Request::LearningFilter {
+                    num: num.to_vec(),
+                    den: den.to_vec(),
+                    preview_samples: whole(a1, 0, "preview")?,
+                }
+            }
+            CommandKind::IicLearning => Request::IicLearning { enabled: on },
+            CommandKind::IicReset => Request::IicReset,
+            CommandKind::IicRho => Request::IicRho { rho: c.data().to_vec() },
+            CommandKind::IicPhi => Request::IicPhi { phi: c.data().to_vec() },
+            CommandKind::Triangle => Request::Triangle { amplitude_nm: a0, frequency_hz: unless_zero(a1) },
+            CommandKind::Trial => Request::Trial { periods: whole(a0, 1, "periods per trial")? },
+            CommandKind::Setpoint => Request::Setpoint { nm: a0, speed_um_s: unless_zero(a1) },
+        })
+    }
+}
+
+impl Request {
+    pub fn kind(&self) -> CommandKind {
+        match self {
+            Request::FeedbackGain { .. } => CommandKind::FeedbackGain,
+            Request::Repetitive { .. } => CommandKind::Repetitive,
+            Request::DelayRange { .. } => CommandKind::DelayRange,
+            Request::Velocity { .. } => CommandKind::Velocity,
+            Request::ClearFault => CommandKind::ClearFault,
+            Request::QFilter { .. } => CommandKind::QFilter,
+            Request::LearningFilter { .. } => CommandKind::LearningFilter,
+            Request::IicLearning { .. } => CommandKind::IicLearning,
+            Request::IicReset => CommandKind::IicReset,
+            Request::IicRho { .. } => CommandKind::IicRho,
+            Request::IicPhi { .. } => CommandKind::IicPhi,
+            Request::Triangle { .. } => CommandKind::Triangle,
+            Request::Trial { .. } => CommandKind::Trial,
+            Request::Setpoint { .. } => CommandKind::Setpoint,
+        }
+    }
+
+    /// The scalar arguments and the array of the wire form.
+    fn wire(&self) -> ([f64; 4], Vec<f64>) {
+        let flag = |b: bool| if b { 1.0 } else { 0.0 };
+        let args = |a: f64, b: f64| [a, b, 0.0, 0.0];
+        match self {
+            Request::FeedbackGain { k, f_zc_hz } => (args(*k, *f_zc_hz), Vec::new()),
+            Request::Repetitive { enabled } | Request::IicLearning { enabled } => {
+                (args(flag(*enabled), 0.0), Vec::new())
+            }
+            Request::DelayRange { min_samples, max_samples } => {
+                (args(*min_samples as f64, *max_samples as f64), Vec::new())
+            }
+            Request::Velocity { um_s } => (args(*um_s, 0.0), Vec::new()),
+            Request::ClearFault | Request::IicReset => ([0.0; 4], Vec::new()),
+            Request::QFilter { taps: v } | Request::IicRho { rho: v } | Request::IicPhi { phi: v } => {
+                ([0.0; 4], v.clone())
+            }
+            Request::LearningFilter { num, den, preview_samples } => {
+                (args(num.len() as f64, *preview_samples as f64), num.iter().chain(den).copied().collect())
+            }
+            Request::Triangle { amplitude_nm, frequency_hz } => {
+                (args(*amplitude_nm, frequency_hz.unwrap_or(0.0)), Vec::new())
+            }
+            Request::Trial { periods } => (args(*periods as f64, 0.0), Vec::new()),
+            Request::Setpoint { nm, speed_um_s } => (args(*nm, speed_um_s.unwrap_or(0.0)), Vec::new()),
+        }
+    }
+}
+
+impl TryFrom<&Request> for Command {
+    type Error = Rejection;
+
+    /// The wire form; an array longer than a command holds is refused.
+    fn try_from(r: &Request) -> Result<Self, Rejection> {
+        let (args, data) = r.wire();
+        Command::with_data(r.kind() as u32, args, &data).ok_or_else(|| {
+            Rejection::new(
+                Reject::Length,
+                format!("{} values do not fit one request ({COMMAND_DATA} at most)", data.len()),
+            )
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn round_trip(r: Request) {
+        let c = Command::try_from(&r).unwrap();
+        assert_eq!(Request::try_from(&c).unwrap(), r);
+    }
+
+    #[test]
+    fn every_request_survives_the_wire() {
+        round_trip(Request::FeedbackGain { k: 2.8e-3, f_zc_hz: 5.0 });
+        round_trip(Request::Repetitive { enabled: true });
+        round_trip(Request::DelayRange { min_samples: 3050, max_samples: 3238 });
+        round_trip(Request::Velocity { um_s: -12.5 });
+        round_trip(Request::ClearFault);
+        round_trip(Request::QFilter { taps: vec![0.25, 0.5, 0.25] });
+        round_trip(Request::LearningFilter { num: vec![1.0, 2.0], den: vec![1.0, -0.5], preview_samples: 7 });
+        round_trip(Request::IicLearning { enabled: false });
+        round_trip(Request::IicReset);
+        round_trip(Request::IicRho { rho: vec![0.6; 2001] });
+        round_trip(Request::IicPhi { phi: vec![1.0; 3] });
+        round_trip(Request::Triangle { amplitude_nm: 2500.0, frequency_hz: None });
+        round_trip(Request::Triangle { amplitude_nm: 2500.0, frequency_hz: Some(25.0) });
+        round_trip(Request::Trial { periods: 5 });
+        round_trip(Request::Setpoint { nm: -300.0, speed_um_s: Some(4.0) });
+    }
+
+    #[test]
+    fn bad_commands_are_refused_with_their_code() {
+        let code = |c: &Command| Request::try_from(c).unwrap_err().code;
+        let mut c = Command::new(CommandKind::Velocity as u32, [f64::NAN, 0.0, 0.0, 0.0]);
+        assert_eq!(code(&c), Reject::NotFinite);
+        c.args[0] = 1.0;
+        c.version = 1;
+        assert_eq!(code(&c), Reject::Version);
+        assert_eq!(code(&Command::new(99, [0.0; 4])), Reject::Unknown);
+        assert_eq!(code(&Command::new(CommandKind::Trial as u32, [2.5, 0.0, 0.0, 0.0])), Reject::OutOfRange);
+        assert_eq!(code(&Command::new(CommandKind::Trial as u32, [0.0; 4])), Reject::OutOfRange);
+        assert_eq!(code(&Command::new(CommandKind::DelayRange as u32, [-1.0, 3.0, 0.0, 0.0])), Reject::OutOfRange);
+        let l = Command::with_data(CommandKind::LearningFilter as u32, [2.0, 0.0, 0.0, 0.0], &[1.0, 2.0]).unwrap();
+        assert_eq!(code(&l), Reject::Length, "no denominator left");
+        let long = Request::QFilter { taps: vec![0.0; COMMAND_DATA + 1] };
+        assert_eq!(Command::try_from(&long).unwrap_err().code, Reject::Length);
+    }
+}

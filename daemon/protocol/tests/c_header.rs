@@ -1,0 +1,110 @@
+//! `examples/c/piezod_messages.h` says exactly what `ipc::messages` says:
+//! the header is compiled with the system C compiler and every size, field
+//! offset, constant and iceoryx2 type name is compared with the Rust side.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+use std::mem::{offset_of, size_of};
+use std::process::Command as Process;
+
+use iceoryx2::prelude::ZeroCopySend;
+use protocol::messages::*;
+use protocol::{CommandKind, LearnerState, Reject, State};
+
+const HEADER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/c/piezod_messages.h");
+
+/// `(C expression, value)` pairs: sizes and offsets of every field.
+macro_rules! layout {
+    ($($rust:ty => $c:literal { $($field:ident),* $(,)? }),* $(,)?) => {{
+        let mut v: Vec<(String, String)> = Vec::new();
+        $(
+            v.push((format!("sizeof({})", $c), size_of::<$rust>().to_string()));
+            $(v.push((format!("offsetof({}, {})", $c, stringify!($field)), offset_of!($rust, $field).to_string()));)*
+        )*
+        v
+    }};
+}
+
+/// The iceoryx2 type name of a payload.
+fn type_name<T: ZeroCopySend>() -> String {
+    // SAFETY: only reads the name; the layouts are what this test checks.
+    unsafe { <T as ZeroCopySend>::type_name() }.to_owned()
+}
+
+#[test]
+fn the_c_header_matches_the_rust_messages() {
+    let mut expected = layout! {
+        TelemetrySample => "piezod_telemetry_sample" {
+            k, t_ns, r_nm, y_nm, e_nm, w_nm, u_hz, alpha_rad, capacitive_nm, volts, delay_samples, flags,
+            feedforward_v, trial,
+        },
+        TelemetryBatch => "piezod_telemetry_batch" { version, count, sequence, dropped_before, realtime_ns, samples },
+        Status => "piezod_status" {
+            version, state, sequence, cycles, overruns, telemetry_dropped, telemetry_batches, subscribers,
+            subscriber_lost_batches, rms_error_nm, delay_min, delay_max, wake_p99_us, wake_max_us, exec_max_us,
+            iic_state, reserved, iic_iteration, iic_trial_rms_nm, iic_trial_samples, fault,
+        },
+        Command => "piezod_command" { version, kind, len, reserved, args, data },
+        CommandReply => "piezod_command_reply" { version, accepted, code, reserved, text },
+    };
+    let mut constants: Vec<(String, u32)> = [
+        ("PIEZOD_VERSION", VERSION),
+        ("PIEZOD_BATCH_SAMPLES", BATCH_SAMPLES as u32),
+        ("PIEZOD_TEXT_BYTES", TEXT_BYTES as u32),
+        ("PIEZOD_COMMAND_DATA", COMMAND_DATA as u32),
+        ("PIEZOD_FLAG_RC_ACTIVE", FLAG_RC_ACTIVE),
+        ("PIEZOD_FLAG_RC_TRIPPED", FLAG_RC_TRIPPED),
+        ("PIEZOD_FLAG_DELAY_CLAMPED", FLAG_DELAY_CLAMPED),
+        ("PIEZOD_FLAG_LEARNING_STAGED", FLAG_LEARNING_STAGED),
+        ("PIEZOD_FLAG_IIC_IDENTIFYING", FLAG_IIC_IDENTIFYING),
+        ("PIEZOD_FLAG_IIC_MEASURING", FLAG_IIC_MEASURING),
+        ("PIEZOD_FLAG_IIC_LEARNING_OFF", FLAG_IIC_LEARNING_OFF),
+    ]
+    .iter()
+    .map(|(c, v)| (c.to_string(), *v))
+    .collect();
+    // Every wire enum's variants, named as the header names them.
+    let macro_name = |prefix: &str, name: &str| format!("{prefix}_{}", name.replace(['-', ' '], "_").to_uppercase());
+    constants.extend(CommandKind::ALL.iter().map(|k| (macro_name("PIEZOD_CMD", k.name()), *k as u32)));
+    constants.extend(Reject::ALL.iter().map(|r| (macro_name("PIEZOD_REJECT", r.name()), *r as u32)));
+    constants.extend(State::ALL.iter().map(|s| (macro_name("PIEZOD_STATE", s.name()), *s as u32)));
+    constants.extend(LearnerState::ALL.iter().map(|s| (macro_name("PIEZOD_LEARNER", s.name()), *s as u32)));
+    expected.extend(constants.iter().map(|(c, v)| (format!("(unsigned long) {c}"), v.to_string())));
+    let names = [
+        ("PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME", type_name::<TelemetrySample>()),
+        ("PIEZOD_TELEMETRY_BATCH_TYPE_NAME", type_name::<TelemetryBatch>()),
+        ("PIEZOD_STATUS_TYPE_NAME", type_name::<Status>()),
+        ("PIEZOD_COMMAND_TYPE_NAME", type_name::<Command>()),
+        ("PIEZOD_COMMAND_REPLY_TYPE_NAME", type_name::<CommandReply>()),
+    ];
+
+    let dir = std::env::temp_dir().join(format!("piezod-c-header-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut program = format!("#include <stddef.h>\n#include <stdio.h>\n#include \"{HEADER}\"\nint main(void) {{\n");
+    for (expr, _) in &expected {
+        program += &format!("    printf(\"%lu\\n\", (unsigned long) {expr});\n");
+    }
+    for (name, _) in &names {
+        program += &format!("    printf(\"%s\\n\", {name});\n");
+    }
+    program += "    return 0;\n}\n";
+    let (source, binary) = (dir.join("layout.c"), dir.join("layout"));
+    std::fs::write(&source, program).unwrap();
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let built = Process::new(&cc).args(["-std=c11", "-Wall", "-Werror", "-o"]).arg(&binary).arg(&source).output();
+    let built = built.unwrap_or_else(|e| panic!("no C compiler '{cc}' ({e}): set CC"));
+    assert!(built.status.success(), "{}", String::from_utf8_lossy(&built.stderr));
+    let out = Process::new(&binary).output().unwrap();
+    let lines: Vec<String> = String::from_utf8(out.stdout).unwrap().lines().map(str::to_owned).collect();
+    let want = expected
+        .iter()
+        .map(|(e, v)| (e.clone(), v.clone()))
+        .chain(names.iter().map(|(n, v)| (n.to_string(), v.clone())));
+    let mismatches: Vec<String> = want
+        .zip(&lines)
+        .filter(|((_, v), got)| v != *got)
+        .map(|((e, v), got)| format!("{e}: C says {got}, Rust {v}"))
+        .collect();
+    assert_eq!(lines.len(), expected.len() + names.len());
+    assert!(mismatches.is_empty(), "the header is out of date:\n{}", mismatches.join("\n"));
+}

@@ -1,0 +1,83 @@
+//! Helpers of the end-to-end tests, which start the real binaries of two
+//! other packages: `cargo test --workspace` builds them (each package with
+//! an integration test has its binaries built) next to this test's own
+//! executable, where [`bin`] finds them.
+
+#![allow(dead_code)] // each test file uses its own subset
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Output, Stdio};
+
+pub const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
+pub const IIC_PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
+
+/// The walking-piezo profile with a daemon instance name of its own (tests
+/// run in parallel and must never share an iceoryx2 service), one key
+/// replaced (`from` → `to`, so TOML sees no duplicate) and `extra` appended.
+pub fn config_with(name: &str, from: &str, to: &str, extra: &str) -> PathBuf {
+    profile_with(PROFILE, name, from, to, extra)
+}
+
+/// [`config_with`] for any shipped profile.
+pub fn profile_with(profile: &str, name: &str, from: &str, to: &str, extra: &str) -> PathBuf {
+    let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}.toml", std::process::id()));
+    let base = std::fs::read_to_string(profile).unwrap();
+    assert!(base.contains(from), "profile lacks {from}");
+    let (head, tail) = base.split_once("\ninstance = ").expect("the profile names its instance");
+    let rest = tail.split_once('\n').map_or("", |(_, r)| r);
+    let unique = format!("{head}\ninstance = \"test-{}-{name}\"\n{rest}", std::process::id());
+    let text = unique.replacen(from, to, 1);
+    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
+    path
+}
+
+pub fn config(name: &str, extra: &str) -> PathBuf {
+    config_with(name, "", "", extra)
+}
+
+pub fn config_replacing(name: &str, from: &str, to: &str) -> PathBuf {
+    config_with(name, from, to, "")
+}
+
+pub fn arg(path: &std::path::Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// The binary `name` of this build (target/<profile>/<name>).
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().and_then(|deps| deps.parent()).unwrap();
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: `cargo test --workspace` (or `cargo build -p {name}`) builds it",
+        path.display()
+    );
+    path
+}
+
+pub fn piezod(args: &[&str]) -> Output {
+    Command::new(bin("piezod")).args(args).output().unwrap()
+}
+
+pub fn piezoctl(args: &[&str]) -> Output {
+    Command::new(bin("piezoctl")).args(args).output().unwrap()
+}
+
+pub fn json(out: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("no JSON summary ({e}) in:\n{stdout}"))
+}
+
+/// `piezod run --config cfg --duration seconds --json`, stdout piped for the
+/// final JSON report.
+pub fn spawn_run(cfg: &std::path::Path, seconds: &str) -> Child {
+    Command::new(bin("piezod"))
+        .args(["run", "--config", arg(cfg), "--duration", seconds, "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}

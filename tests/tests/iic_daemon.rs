@@ -1,0 +1,134 @@
+//! piezod running robust IIC on the simulated nanopositioner at 20 kHz:
+//! it identifies G_m, learns the triangle down to a few nm, and takes the
+//! IIC commands over iceoryx2 — refusing bad ones with a reason and keeping
+//! what it learned across an amplitude change.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+mod common;
+
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use common::{IIC_PROFILE, arg, piezoctl, profile_with, spawn_run};
+
+fn status(instance: &str) -> Option<serde_json::Value> {
+    let out = piezoctl(&["status", "--instance", instance, "--json"]);
+    out.status.success().then(|| serde_json::from_slice(&out.stdout).unwrap())
+}
+
+fn set(instance: &str, what: &[&str]) -> serde_json::Value {
+    let mut args = vec!["set", "--instance", instance];
+    args.extend_from_slice(what);
+    serde_json::from_slice(&piezoctl(&args).stdout).unwrap()
+}
+
+fn iterations(s: &serde_json::Value) -> u64 {
+    s["iic_iteration"].as_u64().unwrap()
+}
+
+/// Polls the status until `until` holds or `timeout` passes; the last status.
+fn wait(instance: &str, timeout: Duration, until: impl Fn(&serde_json::Value) -> bool) -> serde_json::Value {
+    let start = Instant::now();
+    loop {
+        let s = status(instance);
+        match s {
+            Some(s) if until(&s) || start.elapsed() > timeout => return s,
+            _ if start.elapsed() > timeout => panic!("no status from {instance}"),
+            _ => std::thread::sleep(Duration::from_millis(200)),
+        }
+    }
+}
+
+fn start(name: &str, seconds: &str, extra: &str) -> (Child, String) {
+    let cfg = profile_with(IIC_PROFILE, name, "", "", extra);
+    (spawn_run(&cfg, seconds), format!("test-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn piezod_learns_the_triangle_and_takes_iic_commands() {
+    let (daemon, instance) = start("iic", "30", "");
+    // Identification (20 trials of PRBS, 4 s), then learning: the paper's
+    // 2.8 decades take about 10 iterations of two 0.2 s trials each.
+    let learned = wait(&instance, Duration::from_secs(25), |s| s["iic_state"] == 1 && iterations(s) >= 12);
+    let rms = learned["iic_trial_rms_nm"].as_f64().unwrap();
+    println!("after {} iterations: trial rms {rms:.2} nm", learned["iic_iteration"]);
+    assert_eq!(learned["iic_trial_samples"], 4000, "{learned}");
+    assert!(rms < 5.0, "IIC did not learn the 5 µm triangle: {learned}");
+
+    // Bad requests change nothing.
+    let rho = std::env::temp_dir().join(format!("piezod-test-{}-rho.txt", std::process::id()));
+    std::fs::write(&rho, "0.5 0.5 0.5\n").unwrap();
+    let short = set(&instance, &["iic-rho", arg(&rho)]);
+    assert_eq!(short["code"], 9, "a ρ of 3 bins must be refused: {short}");
+    let far = set(&instance, &["triangle", "20000"]);
+    assert_eq!(far["code"], 4, "beyond the travel: {far}");
+    let nan = set(&instance, &["setpoint", "NaN"]);
+    assert_eq!(nan["code"], 3, "{nan}");
+    let unstable = set(&instance, &["feedback-gain", "6e-5"]);
+    assert_eq!(unstable["code"], 5, "10× C_fb carries the loop past −1 on the identified Ĥ: {unstable}");
+
+    // 80 % of C_fb's gain: G_m is recomputed from Ĥ, the feed-forward kept.
+    let before = iterations(&status(&instance).unwrap());
+    assert_eq!(set(&instance, &["feedback-gain", "4.886e-6"])["accepted"], true);
+    let retuned = wait(&instance, Duration::from_secs(5), |s| iterations(s) >= before + 3);
+    assert!(retuned["iic_trial_rms_nm"].as_f64().unwrap() < 5.0, "a gain change must not undo the learning: {retuned}");
+
+    // Half the amplitude: the learned feed-forward scales, so the error
+    // stays small at once instead of starting over from ≈ 780 nm.
+    let before = status(&instance).unwrap()["iic_iteration"].as_u64().unwrap();
+    assert_eq!(set(&instance, &["triangle", "2500"])["accepted"], true);
+    let after = wait(&instance, Duration::from_secs(5), |s| iterations(s) >= before + 2);
+    let halved = after["iic_trial_rms_nm"].as_f64().unwrap();
+    println!("after halving the amplitude: trial rms {halved:.2} nm");
+    assert!(halved < 5.0, "the scaled feed-forward should keep the error small: {after}");
+
+    // Learning off: iterations stop, the feed-forward keeps working.
+    assert_eq!(set(&instance, &["iic-learning", "off"])["accepted"], true);
+    let off = wait(&instance, Duration::from_secs(3), |s| s["iic_state"] == 2);
+    std::thread::sleep(Duration::from_millis(1500));
+    let later = status(&instance).unwrap();
+    assert_eq!(later["iic_iteration"], off["iic_iteration"], "no update while off");
+    assert!(later["iic_trial_rms_nm"].as_f64().unwrap() < 5.0, "{later}");
+
+    let out = daemon.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let report: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!(report["controller"], "robust-iic");
+    assert_eq!(report["fault"], serde_json::Value::Null);
+    assert_eq!(report["rt_heap_allocations"], 0, "the RT thread swapped buffers, never allocated: {report}");
+}
+
+#[test]
+fn a_new_trial_length_identifies_again_and_a_cleared_fault_resumes_learning() {
+    // The capacitive sensor reads NaN for 50 ms at 16 s, after the new trial is learned.
+    let fault = "[nanopositioner.fault]\nkind = \"nan-reading\"\nat_s = 16.0\nduration_s = 0.05";
+    let (daemon, instance) = start("iic-trial", "30", fault);
+    wait(&instance, Duration::from_secs(25), |s| s["iic_state"] == 1 && iterations(s) >= 2);
+    let too_long = set(&instance, &["trial", "21"]);
+    assert_eq!(too_long["code"], 4, "8400 samples exceed iic.max_trial_samples: {too_long}");
+    assert_eq!(set(&instance, &["trial", "5"])["accepted"], true);
+    let identifying = wait(&instance, Duration::from_secs(3), |s| s["iic_state"] == 0);
+    assert_eq!(identifying["iic_trial_samples"], 2000, "{identifying}");
+    let learned = wait(&instance, Duration::from_secs(20), |s| s["iic_state"] == 1 && iterations(s) >= 12);
+    println!("N = 2000: trial rms {:.2} nm", learned["iic_trial_rms_nm"]);
+    assert!(learned["iic_trial_rms_nm"].as_f64().unwrap() < 5.0, "{learned}");
+
+    let faulted = wait(&instance, Duration::from_secs(12), |s| s["state"] == 3);
+    assert!(faulted["fault"].as_str().unwrap().contains("non-finite"), "{faulted}");
+    let before = iterations(&faulted);
+    assert_eq!(set(&instance, &["clear-fault"])["accepted"], true);
+    let resumed = wait(&instance, Duration::from_secs(5), |s| s["state"] == 2 && iterations(s) >= before + 3);
+    println!("after the cleared fault: trial rms {:.2} nm", resumed["iic_trial_rms_nm"]);
+    assert!(resumed["iic_trial_rms_nm"].as_f64().unwrap() < 5.0, "learning resumed where it was: {resumed}");
+    let mut daemon = daemon;
+    terminate(&mut daemon);
+    assert_eq!(daemon.wait().unwrap().code(), Some(0));
+}
+
+/// SIGTERM: the daemon ramps the outputs safe and exits 0.
+fn terminate(child: &mut Child) {
+    let status = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+}
