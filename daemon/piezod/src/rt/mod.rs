@@ -15,6 +15,6 @@ mod station;
 pub use events::{EventKind, EventRing, RtEvent};
 pub use histogram::LatencyHistogram;
 pub use lifecycle::FaultReason;
-pub use os::{hold_dma_latency_zero, lock_memory, monotonic_ns};
+pub use os::{RtSetupError, hold_dma_latency_zero, lock_memory, monotonic_ns};
 pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared, run};
 pub use station::{LoopCommand, RtStation};

@@ -4,20 +4,33 @@
 use std::fs::File;
 use std::io::Write;
 
-fn last_os_error(call: &str) -> String {
-    format!("{call}: {}", std::io::Error::last_os_error())
+/// A real-time setting the OS refused: the call and its reason. The loop
+/// runs degraded (and says so) unless `--require-rt` was asked for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RtSetupError(String);
+
+impl std::fmt::Display for RtSetupError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for RtSetupError {}
+
+fn last_os_error(call: &str) -> RtSetupError {
+    RtSetupError(format!("{call}: {}", std::io::Error::last_os_error()))
 }
 
 /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page of the process may be
 /// swapped out or faulted in lazily once the loop runs.
-pub fn lock_memory() -> Result<(), String> {
+pub fn lock_memory() -> Result<(), RtSetupError> {
     // SAFETY: mlockall takes flags only and touches no Rust-managed memory.
     let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
     if rc == 0 { Ok(()) } else { Err(last_os_error("mlockall")) }
 }
 
 /// SCHED_FIFO at `priority` for the calling thread.
-pub fn set_fifo_priority(priority: i32) -> Result<(), String> {
+pub fn set_fifo_priority(priority: i32) -> Result<(), RtSetupError> {
     let param = libc::sched_param { sched_priority: priority };
     // SAFETY: `param` is a valid sched_param for the duration of the call;
     // pthread_self() is always a valid handle for the calling thread.
@@ -25,14 +38,17 @@ pub fn set_fifo_priority(priority: i32) -> Result<(), String> {
     if rc == 0 {
         Ok(())
     } else {
-        Err(format!("pthread_setschedparam(SCHED_FIFO, {priority}): {}", std::io::Error::from_raw_os_error(rc)))
+        Err(RtSetupError(format!(
+            "pthread_setschedparam(SCHED_FIFO, {priority}): {}",
+            std::io::Error::from_raw_os_error(rc)
+        )))
     }
 }
 
 /// Pins the calling thread to one CPU.
-pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+pub fn pin_to_cpu(cpu: usize) -> Result<(), RtSetupError> {
     if cpu >= libc::CPU_SETSIZE as usize {
-        return Err(format!("CPU {cpu} is beyond CPU_SETSIZE"));
+        return Err(RtSetupError(format!("CPU {cpu} is beyond CPU_SETSIZE")));
     }
     // SAFETY: cpu_set_t is plain data, zero is a valid empty set; CPU_SET is
     // given an index below CPU_SETSIZE; pid 0 means the calling thread.
@@ -76,12 +92,12 @@ pub struct DmaLatencyGuard {
     _file: File,
 }
 
-pub fn hold_dma_latency_zero() -> Result<DmaLatencyGuard, String> {
+pub fn hold_dma_latency_zero() -> Result<DmaLatencyGuard, RtSetupError> {
     let mut file = std::fs::OpenOptions::new()
         .write(true)
         .open("/dev/cpu_dma_latency")
-        .map_err(|e| format!("open /dev/cpu_dma_latency: {e}"))?;
-    file.write_all(&0i32.to_ne_bytes()).map_err(|e| format!("write /dev/cpu_dma_latency: {e}"))?;
+        .map_err(|e| RtSetupError(format!("open /dev/cpu_dma_latency: {e}")))?;
+    file.write_all(&0i32.to_ne_bytes()).map_err(|e| RtSetupError(format!("write /dev/cpu_dma_latency: {e}")))?;
     Ok(DmaLatencyGuard { _file: file })
 }
 

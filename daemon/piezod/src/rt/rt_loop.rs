@@ -132,12 +132,12 @@ pub fn run<T: RtStation>(mut station: T, p: RtParams, shared: Arc<RtShared<T::Ch
     let mut degraded = Vec::new();
     os::prefault_stack(p.prefault_stack_bytes);
     if let Err(e) = os::set_fifo_priority(p.priority) {
-        degraded.push(e);
+        degraded.push(e.to_string());
     }
     if let Some(cpu) = p.cpu
         && let Err(e) = os::pin_to_cpu(cpu)
     {
-        degraded.push(e);
+        degraded.push(e.to_string());
     }
     let mut out = RtOutcome {
         refused: p.require_rt && !degraded.is_empty(),
