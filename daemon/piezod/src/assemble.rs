@@ -23,6 +23,10 @@ pub trait Backend {
     type Nanopositioner: NanopositionerStage + Send + 'static;
     /// Names the backend in reports and logs.
     const NAME: &'static str;
+    /// Whether a late cycle harms nothing (a simulator: no hardware, and
+    /// laptops and CI machines give no latency guarantee). Otherwise too
+    /// many consecutive overruns are a fault.
+    const OVERRUNS_HARMLESS: bool = false;
     fn walking(&self, cfg: &Config) -> Result<Self::Walking, Error>;
     fn nanopositioner(&self, cfg: &Config) -> Result<Self::Nanopositioner, Error>;
 }
@@ -36,6 +40,7 @@ impl Backend for Simulator {
     type Walking = WalkingPiezoSim;
     type Nanopositioner = NanopositionerSim;
     const NAME: &'static str = "sim";
+    const OVERRUNS_HARMLESS: bool = true;
 
     fn walking(&self, cfg: &Config) -> Result<WalkingPiezoSim, Error> {
         WalkingPiezoSim::new(&cfg.sim, cfg.rt_loop.sample_rate_hz).map_err(|e| Error::design("simulator", e))
@@ -128,9 +133,7 @@ pub fn prepare<B: Backend>(
         prefault_stack_bytes: d.rt_stack_kib * 1024 / 4,
         overrun_policy: d.overrun_policy,
         max_consecutive_overruns: d.max_consecutive_overruns,
-        // On the simulator a late cycle harms no hardware (see RtParams);
-        // on any other backend too many overruns are a fault.
-        fault_on_overruns: require_rt || B::NAME != Simulator::NAME,
+        fault_on_overruns: require_rt || !B::OVERRUNS_HARMLESS,
         summary_cycles: ((d.summary_interval_s * fs).round() as u64).max(1),
         stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,
         require_rt,

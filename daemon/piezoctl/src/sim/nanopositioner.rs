@@ -98,9 +98,8 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
     let NanopositionerParts { mut station, shared, learner, stats } = assemble::nanopositioner(&cfg, stage)?;
     let bin_hz = fs / n as f64;
     let mismatch_bin = spec.mismatch.map(|(f, ..)| (f / bin_hz).round() as usize);
-    let mut learner = match spec.mismatch {
-        Some((f, kind, phi_star)) => learner.with_model_hook(ModelHook(Box::new(move |g_m, rho, phi| {
-            let k = (f / bin_hz).round() as usize;
+    let mut learner = match spec.mismatch.zip(mismatch_bin) {
+        Some(((_, kind, phi_star), k)) => learner.with_model_hook(ModelHook(Box::new(move |g_m, rho, phi| {
             match kind {
                 Mismatch::ModelSign => g_m[k] = -g_m[k],
                 Mismatch::RhoMinusOne => rho[k] = -1.0,

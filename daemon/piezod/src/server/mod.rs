@@ -1,6 +1,6 @@
 //! The IPC thread of piezod: drains the RT thread's telemetry ring into
 //! iceoryx2 batches, publishes the status once a second, and hands each
-//! request to its [`Steer`]. It owns every iceoryx2 port (they are not
+//! request to its [`Steering`]. It owns every iceoryx2 port (they are not
 //! `Send`, and their first sends allocate: the RT thread must never own one).
 
 mod steering;
@@ -14,7 +14,7 @@ use protocol::iox::{self, TransportError};
 use protocol::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
 
 use crate::rt::RtShared;
-pub use steering::{NanopositionerSteering, Steer, WalkingSteering};
+pub use steering::{LearnerInbox, StageRequests, Steering};
 
 /// What the IPC thread needs from the others.
 #[derive(Debug)]
@@ -55,11 +55,11 @@ const POLL: Duration = Duration::from_millis(1);
 const CLEANUP_EVERY: Duration = Duration::from_secs(1);
 
 /// Runs until `ipc.stop`; `ready` reports whether the services exist.
-pub fn run<C>(
+pub fn run<S: StageRequests>(
     instance: &str,
-    rt: &RtShared<C>,
+    rt: &RtShared<S::Change>,
     ipc: &IpcShared,
-    mut steering: impl Steer,
+    mut steering: Steering<S>,
     ready: std::sync::mpsc::SyncSender<Result<(), TransportError>>,
 ) -> Result<(), TransportError> {
     let setup = || -> Result<_, TransportError> {

@@ -1,6 +1,7 @@
-//! Where the IPC thread takes a request: the walking piezo's validator
-//! (changes then go to the RT thread), or the nanopositioner's learner,
-//! which owns everything IIC. Clearing a fault always goes to the RT thread.
+//! Where the IPC thread takes a request: clearing a fault goes to the RT
+//! loop for either stage; everything else to the stage's own
+//! [`StageRequests`] — the walking piezo's validator (its changes then go to
+//! the RT thread), or the nanopositioner's learner, which owns everything IIC.
 
 use std::sync::Arc;
 use std::sync::mpsc::{SyncSender, sync_channel};
@@ -13,13 +14,40 @@ use crate::rt::{LoopCommand, RtShared};
 use crate::stations::nanopositioner::{IicRequest, ToRt};
 use crate::stations::walking::{Validator, WalkingChange};
 
-/// What the IPC thread hands each request it receives to.
-pub trait Steer: Send {
+/// A stage's side of the requests: all but clearing a fault.
+pub trait StageRequests: Send {
+    /// The change type of the stage's station.
+    type Change: Send;
+    /// One decoded request; the text of an acceptance. `changes` is the RT
+    /// loop's queue, for what the stage queues itself.
+    fn steer(&mut self, r: Request, changes: &RtShared<Self::Change>) -> Result<String, Rejection>;
+}
+
+/// What the IPC thread hands each command it receives to.
+#[derive(Debug)]
+pub struct Steering<S: StageRequests> {
+    stage: S,
+    shared: Arc<RtShared<S::Change>>,
+}
+
+impl<S: StageRequests> Steering<S> {
+    pub fn new(stage: S, shared: Arc<RtShared<S::Change>>) -> Self {
+        Self { stage, shared }
+    }
+
+    /// The RT loop's queues the requests go to.
+    pub fn shared(&self) -> Arc<RtShared<S::Change>> {
+        Arc::clone(&self.shared)
+    }
+
     /// Decodes, validates and carries out (or queues) one command.
-    fn handle(&mut self, c: &Command) -> CommandReply {
+    pub fn handle(&mut self, c: &Command) -> CommandReply {
         let outcome = Request::try_from(c).and_then(|r| {
             let what = r.kind().name();
-            let reply = self.steer(r);
+            let reply = match r {
+                Request::ClearFault => queue(&self.shared, LoopCommand::ClearFault),
+                r => self.stage.steer(r, &self.shared),
+            };
             match &reply {
                 Ok(text) => tracing::info!(request = what, "{text}"),
                 Err(e) => tracing::info!(request = what, code = e.code.name(), reason = %e.reason, "request rejected"),
@@ -31,9 +59,6 @@ pub trait Steer: Send {
             Err(e) => e.into(),
         }
     }
-
-    /// One decoded request; the text of an acceptance.
-    fn steer(&mut self, r: Request) -> Result<String, Rejection>;
 }
 
 /// Queues `command` for the RT thread's next safe point.
@@ -46,39 +71,29 @@ fn queue<C>(changes: &RtShared<C>, command: LoopCommand<C>) -> Result<String, Re
 }
 
 /// The walking piezo: validated here, applied by the RT thread.
-#[derive(Debug)]
-pub struct WalkingSteering {
-    pub validator: Box<Validator>,
-    pub shared: Arc<RtShared<WalkingChange>>,
-}
+impl StageRequests for Validator {
+    type Change = WalkingChange;
 
-impl Steer for WalkingSteering {
-    fn steer(&mut self, r: Request) -> Result<String, Rejection> {
-        if r == Request::ClearFault {
-            return queue(&self.shared, LoopCommand::ClearFault);
-        }
-        let change = self.validator.validate(&r)?;
-        queue(&self.shared, LoopCommand::Station(change))
+    fn steer(&mut self, r: Request, changes: &RtShared<WalkingChange>) -> Result<String, Rejection> {
+        let change = self.validate(&r)?;
+        queue(changes, LoopCommand::Station(change))
     }
 }
 
 /// How long the IPC thread waits for the learner's answer.
 const LEARNER_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// The nanopositioner: the learner validates and carries out.
+/// The nanopositioner: the learner validates and carries out (its buffers
+/// reach the RT thread through the change queue by its own hand).
 #[derive(Debug)]
-pub struct NanopositionerSteering {
-    pub learner: SyncSender<IicRequest>,
-    pub shared: Arc<RtShared<ToRt>>,
-}
+pub struct LearnerInbox(pub SyncSender<IicRequest>);
 
-impl Steer for NanopositionerSteering {
-    fn steer(&mut self, r: Request) -> Result<String, Rejection> {
-        if r == Request::ClearFault {
-            return queue(&self.shared, LoopCommand::ClearFault);
-        }
+impl StageRequests for LearnerInbox {
+    type Change = ToRt;
+
+    fn steer(&mut self, r: Request, _changes: &RtShared<ToRt>) -> Result<String, Rejection> {
         let (reply, answer) = sync_channel(1);
-        if self.learner.send(IicRequest { request: r, reply }).is_err() {
+        if self.0.send(IicRequest { request: r, reply }).is_err() {
             return Err(Rejection::new(Reject::Busy, "the IIC learner has stopped"));
         }
         let reply = answer

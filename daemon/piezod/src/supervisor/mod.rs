@@ -21,7 +21,7 @@ use crate::config::Config;
 use crate::error::Error;
 use crate::logging;
 use crate::rt::{self, Interval, RtOutcome, RtParams, RtShared, RtStation};
-use crate::server::{self, IpcShared, NanopositionerSteering, Steer, WalkingSteering};
+use crate::server::{self, IpcShared, LearnerInbox, StageRequests, Steering};
 use crate::stations::nanopositioner::IicStats;
 use crate::stations::walking::Validator;
 use crate::stations::{NanopositionerStage, WalkingStage};
@@ -37,9 +37,12 @@ pub struct RunOptions {
     pub require_rt: bool,
 }
 
-/// What every stage's run shares: the profile, the options, the signal flag.
+/// What every stage's run shares: the profile, what runs, the options,
+/// the signal flag.
 struct Run<'a> {
     cfg: &'a Config,
+    controller: &'static str,
+    backend: &'static str,
     opts: &'a RunOptions,
     term: Arc<AtomicBool>,
     process_degraded: Vec<String>,
@@ -69,14 +72,11 @@ where
             process_degraded.join("; ")
         )));
     }
-    let run = Run { cfg, opts, term, process_degraded, ipc: IpcShared::new() };
-    let mut report = match stage {
-        PreparedStage::Walking(parts) => run.walking(parts, rt)?,
-        PreparedStage::Nanopositioner(parts) => run.nanopositioner(parts, rt)?,
-    };
-    report.controller = controller;
-    report.backend = backend;
-    Ok(report)
+    let run = Run { cfg, controller, backend, opts, term, process_degraded, ipc: IpcShared::new() };
+    match stage {
+        PreparedStage::Walking(parts) => run.walking(parts, rt),
+        PreparedStage::Nanopositioner(parts) => run.nanopositioner(parts, rt),
+    }
 }
 
 impl Run<'_> {
@@ -90,8 +90,7 @@ impl Run<'_> {
             cfg.actuator.max_leg_frequency_hz,
             cfg.reference.velocity_um_s,
         )?;
-        let steering = WalkingSteering { validator: Box::new(validator), shared: Arc::clone(&p.shared) };
-        let ipc = spawn_ipc(&cfg.daemon.instance, &p.shared, &self.ipc, steering)?;
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.ipc, Steering::new(validator, Arc::clone(&p.shared)))?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, None)
     }
@@ -111,8 +110,8 @@ impl Run<'_> {
                 .spawn(move || learner.run(inbox, stop))
                 .map_err(|e| Error::Setup(format!("cannot start the IIC learner: {e}")))?
         };
-        let steering = NanopositionerSteering { learner: requests, shared: Arc::clone(&p.shared) };
-        let ipc = spawn_ipc(&cfg.daemon.instance, &p.shared, &self.ipc, steering)?;
+        let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared));
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.ipc, inbox)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), Some(&p.stats))
     }
@@ -198,8 +197,8 @@ impl Run<'_> {
         };
         Ok(RunReport {
             instance: instance.to_owned(),
-            controller: "",
-            backend: "",
+            controller: self.controller,
+            backend: self.backend,
             final_state,
             fault: outcome.fault.map(|f| f.to_string()),
             faults_cleared: outcome.faults_cleared,
@@ -254,14 +253,13 @@ fn spawn_rt<T: RtStation + Send + 'static>(
 }
 
 /// Starts the IPC thread and waits until its services exist.
-fn spawn_ipc<C: Send + 'static>(
+fn spawn_ipc<S: StageRequests + 'static>(
     instance: &str,
-    rt: &Arc<RtShared<C>>,
     ipc: &Arc<IpcShared>,
-    steering: impl Steer + 'static,
+    steering: Steering<S>,
 ) -> Result<JoinHandle<Result<(), TransportError>>, Error> {
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
-    let (instance, rt, ipc) = (instance.to_owned(), Arc::clone(rt), Arc::clone(ipc));
+    let (instance, rt, ipc) = (instance.to_owned(), steering.shared(), Arc::clone(ipc));
     let handle = std::thread::Builder::new()
         .name("piezod-ipc".into())
         .spawn(move || server::run(&instance, &rt, &ipc, steering, ready_tx))

@@ -73,13 +73,14 @@ struct Reference {
     offset_nm: f64,
 }
 
+/// Learning on the model of the last identification (whose Ĥ gives a new
+/// G_m when C_fb changes).
 #[derive(Debug)]
 struct Learning {
     updater: IicUpdater,
     tuner: Tuner,
+    /// G_m as identified, or recomputed for a new C_fb gain.
     g_m: Vec<C64>,
-    /// The identified plant Ĥ, for a new G_m when C_fb changes.
-    h: Vec<C64>,
 }
 
 /// Changes the model and the initial gains of every learning start:
@@ -111,6 +112,7 @@ pub struct Learner {
     /// C_fb as the RT thread runs it (or will from the next boundary).
     feedback: FeedbackControllerParams,
     cfb: DiscreteTf,
+    /// The last successful identification; `learning` is always on its model.
     identified: Option<Identified>,
     hook: Option<ModelHook>,
     /// Buffers the RT thread leaked, as last reported.
@@ -341,9 +343,9 @@ impl Learner {
             Err(e) => return self.halt(&format!("identification failed: {e}; `piezoctl set iic-reset` retries")),
         };
         let (bins, unusable) = (ident.g_m.len(), ident.unusable.len());
-        let (g_m, h) = (ident.g_m.clone(), ident.h.clone());
+        let g_m = ident.g_m.clone();
         self.identified = Some(ident);
-        match self.relearn(g_m, h) {
+        match self.relearn(g_m) {
             Ok(()) => tracing::info!(bins, unusable, "IIC identified G_m; learning on the triangle"),
             Err(e) => self.halt(&format!("learning gains: {}", e.reason)),
         }
@@ -381,7 +383,7 @@ impl Learner {
     }
 
     /// Learning from a zero feed-forward on an identified model.
-    fn relearn(&mut self, g_m: Vec<C64>, h: Vec<C64>) -> Result<(), Rejection> {
+    fn relearn(&mut self, g_m: Vec<C64>) -> Result<(), Rejection> {
         let bin_hz = self.p.sample_rate_hz / self.n as f64;
         let (mut rho, mut phi) = self.p.iic.initial_gains(&g_m, bin_hz);
         let mut model = g_m.clone();
@@ -389,7 +391,7 @@ impl Learner {
             hook(&mut model, &mut rho, &mut phi);
         }
         let updater = IicUpdater::new(self.n, &model, &rho, &phi, self.p.iic.divergence_factor).map_err(rejection)?;
-        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m, h });
+        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m });
         self.stats.iteration.store(0, Ordering::Relaxed);
         self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
         self.load(&vec![0.0; self.n], true);

@@ -28,7 +28,7 @@ impl Learner {
             }
             Request::IicReset => {
                 match self.learning.take() {
-                    Some(l) => self.relearn(l.g_m, l.h)?,
+                    Some(l) => self.relearn(l.g_m)?,
                     None => self.identify(),
                 }
                 Ok(applied)
@@ -86,11 +86,12 @@ impl Learner {
             return Err(Rejection::new(Reject::OutOfRange, format!("C_fb gain {gain} must be > 0")));
         }
         let l = self.learning.as_ref().ok_or_else(identifying)?;
+        let h = &self.identified.as_ref().ok_or_else(identifying)?.h;
         let fs = self.p.sample_rate_hz;
         let params = FeedbackControllerParams { gain, ..self.feedback.clone() };
         let cfb = params.discrete(fs).map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
-        let freqs: Vec<f64> = (0..l.h.len()).map(|k| k as f64 * fs / self.n as f64).collect();
-        let margin_db = gain_margin_db(&l.h, &self.cfb, &freqs, gain / self.feedback.gain);
+        let freqs: Vec<f64> = (0..h.len()).map(|k| k as f64 * fs / self.n as f64).collect();
+        let margin_db = gain_margin_db(h, &self.cfb, &freqs, gain / self.feedback.gain);
         let want_db = self.p.iic.min_gain_margin_db;
         if margin_db < want_db {
             return Err(Rejection::new(
@@ -106,8 +107,8 @@ impl Learner {
         })?;
         let coefficients = FeedbackCoefficients { gain: sos.gain(), sections };
         let one = C64::new(1.0, 0.0);
-        let g_m: Vec<C64> = (0..l.h.len())
-            .map(|k| if l.g_m[k].norm() == 0.0 { l.g_m[k] } else { l.h[k] / (one + l.h[k] * cfb.eval_hz(freqs[k])) })
+        let g_m: Vec<C64> = (0..h.len())
+            .map(|k| if l.g_m[k].norm() == 0.0 { l.g_m[k] } else { h[k] / (one + h[k] * cfb.eval_hz(freqs[k])) })
             .collect();
         let l = self.learning.as_mut().ok_or_else(identifying)?;
         l.updater.set_model(&g_m).map_err(rejection)?;
@@ -159,7 +160,7 @@ impl Learner {
         match self.learning.take() {
             None => self.identify(),
             Some(l) if next.frequency_hz != before.frequency_hz || next.periods != before.periods => {
-                self.relearn(l.g_m, l.h)?
+                self.relearn(l.g_m)?
             }
             Some(mut l) => {
                 let factor = if before.amplitude_nm > 0.0 { next.amplitude_nm / before.amplitude_nm } else { 0.0 };
