@@ -97,3 +97,40 @@ fn bad_design_inputs_give_clear_errors() {
     assert!(DvrcDesign::new(&p).is_err());
     assert!(DelayRange::new(2200, 2020).is_err());
 }
+
+#[test]
+fn a_coarse_grid_from_the_profile_cannot_hide_a_violation() {
+    // Issue 11, defect 1: with 2 grid points a 1500 Hz Q "held by 46.9 dB".
+    let wide_q = |points| {
+        let mut p = DvrcDesignParams { criterion_grid_points: points, ..DvrcDesignParams::default() };
+        p.q_filter.cutoff_hz = 1500.0;
+        DvrcDesign::new(&p).unwrap()
+    };
+    let (coarse, fine) = (wide_q(2), wide_q(20_001));
+    assert!(!fine.with_q.holds, "the reference: a 1500 Hz Q violates (8) on the paper's grid");
+    assert!(!coarse.with_q.holds, "2 points asked for, yet the design must still see the violation");
+    assert!(
+        (coarse.with_q.margin_db - fine.with_q.margin_db).abs() < 0.5,
+        "{} vs {}",
+        coarse.with_q.margin_db,
+        fine.with_q.margin_db
+    );
+    let needed = coarse.criterion.freqs_hz().len();
+    assert!(needed > 100 && needed < 20_001, "the design's own minimum: {needed} points");
+    // The paper's design on the minimum grid gives the paper's margin.
+    let paper = DvrcDesign::new(&DvrcDesignParams { criterion_grid_points: 2, ..DvrcDesignParams::default() }).unwrap();
+    let reference = DvrcDesign::new(&paper_params()).unwrap();
+    assert!((paper.with_q.margin_db - reference.with_q.margin_db).abs() < 0.1);
+    println!(
+        "minimum grid {needed} points; 1500 Hz Q margin {:.2} dB (20001 points: {:.2} dB)",
+        coarse.with_q.margin_db, fine.with_q.margin_db
+    );
+}
+
+#[test]
+fn a_q_longer_than_the_grid_resolves_is_refused() {
+    let d = DvrcDesign::new(&DvrcDesignParams { criterion_grid_points: 2, ..DvrcDesignParams::default() }).unwrap();
+    let long = vec![1.0 / 4001.0; d.criterion.max_q_taps() + 2];
+    let e = d.criterion.evaluate(Some(&long), DelayRange::new(0, 180).unwrap()).unwrap_err().to_string();
+    assert!(e.contains("criterion_grid_points"), "{e}");
+}

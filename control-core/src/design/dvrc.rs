@@ -219,8 +219,13 @@ impl DvrcDesign {
         let closed_loop = feedback(&plant, &controller)?;
         let learning = zpetc(&closed_loop.t, p.learning)?;
         let q_taps = p.q_filter.design(fs)?;
-        let criterion =
-            CriterionGrid::new(&closed_loop.t, &learning.filter, learning.preview_samples, p.criterion_grid_points)?;
+        let criterion = CriterionGrid::new(
+            &closed_loop.t,
+            &learning.filter,
+            learning.preview_samples,
+            p.criterion_grid_points,
+            q_taps.len(),
+        )?;
         let range = DelayRange::new(0, p.repetitive.delay_variation_samples)?;
         let with_q = criterion.evaluate(Some(&q_taps), range)?;
         let without_q = criterion.evaluate(None, range)?;

@@ -22,7 +22,7 @@ mod walking_controller;
 mod zpetc;
 
 pub use continuous::{ContinuousTf, Zpk};
-pub use criterion::{CriterionGrid, CriterionReport, DelayRange};
+pub use criterion::{CriterionGrid, CriterionReport, DelayRange, MAX_GRID_POINTS};
 pub use discrete::DiscreteTf;
 pub use discretize::{tustin, zoh};
 pub use dvrc::{DvrcDesign, DvrcDesignParams, PiParams, QFilterParams, WalkingPiezoPlant};

@@ -22,6 +22,9 @@ pub struct DesignSummary {
     pub cancelled_zeros: Vec<[f64; 2]>,
     pub uncancelled_zeros: Vec<[f64; 2]>,
     pub delay_variation_samples: usize,
+    /// Points of the grid criterion (8) was checked on: the profile's, or
+    /// more where the filters need a finer one.
+    pub grid_points: usize,
     pub bound_db: f64,
     pub no_q_first_violation_hz: Option<f64>,
     pub no_q_peak_db: f64,
@@ -46,6 +49,7 @@ impl DesignSummary {
             cancelled_zeros: pairs(&d.learning.cancelled_zeros),
             uncancelled_zeros: pairs(&d.learning.uncancelled_zeros),
             delay_variation_samples: params.repetitive.delay_variation_samples,
+            grid_points: d.criterion.freqs_hz().len(),
             bound_db: d.with_q.bound_db,
             no_q_first_violation_hz: d.without_q.first_violation_hz,
             no_q_peak_db: d.without_q.peak_db,
@@ -86,8 +90,8 @@ impl fmt::Display for DesignSummary {
         )?;
         writeln!(
             f,
-            "  criterion (8)      bound 1/√(M−m+1) = {:.2} dB for M − m = {}",
-            self.bound_db, self.delay_variation_samples
+            "  criterion (8)      bound 1/√(M−m+1) = {:.2} dB for M − m = {}, on {} points DC to Nyquist",
+            self.bound_db, self.delay_variation_samples, self.grid_points
         )?;
         writeln!(
             f,

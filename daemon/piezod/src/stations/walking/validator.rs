@@ -189,8 +189,9 @@ impl Validator {
         }
         let filter = LearningFilter::from_sos(&sos, self.settle_samples(l)?)
             .map_err(|e| Rejection::new(Reject::Length, e.to_string()))?;
-        let grid = CriterionGrid::new(t, l, preview_samples, self.params.criterion_grid_points)
-            .map_err(|e| Rejection::new(Reject::Unstable, e.to_string()))?;
+        let grid =
+            CriterionGrid::new(t, l, preview_samples, self.params.criterion_grid_points, self.params.q_filter.taps)
+                .map_err(|e| Rejection::new(Reject::Unstable, e.to_string()))?;
         Ok((filter, grid))
     }
 
