@@ -30,6 +30,7 @@
 #define PIEZOD_FLAG_IIC_IDENTIFYING 16u
 #define PIEZOD_FLAG_IIC_MEASURING 32u
 #define PIEZOD_FLAG_IIC_LEARNING_OFF 64u
+#define PIEZOD_FLAG_AT_TRAVEL_LIMIT 128u
 
 /* Command.kind (arguments: see daemon/protocol/src/request.rs) */
 #define PIEZOD_CMD_FEEDBACK_GAIN 1u

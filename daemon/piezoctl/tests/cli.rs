@@ -32,7 +32,7 @@ fn an_unreadable_array_file_is_refused_before_anything_is_sent() {
 fn a_design_that_fails_criterion_8_exits_2() {
     let path = std::env::temp_dir().join(format!("piezoctl-cli-{}-wide.toml", std::process::id()));
     // A Q that passes everything up to 1500 Hz cannot hold criterion (8).
-    std::fs::write(&path, "[q_filter]\ncutoff_hz = 1500.0\n").unwrap();
+    std::fs::write(&path, "stage = \"walking-piezo\"\n[q_filter]\ncutoff_hz = 1500.0\n").unwrap();
     let out = piezoctl(&["design", "--config", path.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stdout));
     assert!(String::from_utf8_lossy(&out.stdout).contains("FAILS"));

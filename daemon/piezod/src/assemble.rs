@@ -10,11 +10,11 @@ use control_core::iic::IicTrial;
 use hal::PiezoDac;
 use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 
-use crate::config::{Config, IicLoop, StageKind};
+use crate::config::{Checked, Config, IicLoop, StageKind};
 use crate::error::{Error, ensure};
 use crate::rt::{RtParams, RtShared};
 use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, ToRt};
-use crate::stations::walking::{SensorLimits, WalkingChange, WalkingStation};
+use crate::stations::walking::{Limits, Validator, WalkingChange, WalkingStation};
 use crate::stations::{NanopositionerStage, WalkingStage};
 
 /// A HAL backend: opens the stage a profile describes.
@@ -87,6 +87,8 @@ pub struct Prepared<W, N> {
     pub controller: &'static str,
     /// The backend's name.
     pub backend: &'static str,
+    /// Protective limits switched off, and the memory the profile needs.
+    pub checked: Checked,
 }
 
 /// Validates the whole profile, opens the stage through `backend` and
@@ -96,19 +98,10 @@ pub fn prepare<B: Backend>(
     backend: &B,
     require_rt: bool,
 ) -> Result<Prepared<B::Walking, B::Nanopositioner>, Error> {
-    let d = &cfg.daemon;
-    ensure((1..=99).contains(&d.rt_priority), || format!("daemon.rt_priority = {} must lie in 1..=99", d.rt_priority))?;
-    ensure(d.rt_stack_kib >= 256, || format!("daemon.rt_stack_kib = {} must be at least 256", d.rt_stack_kib))?;
-    for (name, v) in [("daemon.stop_ramp_s", d.stop_ramp_s), ("daemon.summary_interval_s", d.summary_interval_s)] {
-        ensure(v.is_finite() && v >= 0.0, || format!("{name} = {v} must be finite and ≥ 0"))?;
-    }
-    let fs = cfg.rt_loop.sample_rate_hz;
-    ensure(fs.is_finite() && fs > 0.0, || format!("loop.sample_rate_hz = {fs} must be > 0"))?;
+    let checked = cfg.check()?;
+    let (d, fs) = (&cfg.daemon, cfg.rt_loop.sample_rate_hz);
     let (stage, controller) = match cfg.stage {
         StageKind::WalkingPiezo => {
-            ensure(cfg.reference.velocity_um_s.is_finite(), || {
-                format!("reference.velocity_um_s = {} must be finite", cfg.reference.velocity_um_s)
-            })?;
             let kind = cfg.repetitive.controller;
             let (station, plan, design) =
                 walking_station(cfg, backend.walking(cfg)?, kind, cfg.reference.velocity_um_s)?;
@@ -138,7 +131,7 @@ pub fn prepare<B: Backend>(
         stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,
         require_rt,
     };
-    Ok(Prepared { stage, rt, controller, backend: B::NAME })
+    Ok(Prepared { stage, rt, controller, backend: B::NAME, checked })
 }
 
 /// One second of telemetry: the IPC thread may stall that long unnoticed.
@@ -173,24 +166,36 @@ pub fn walking_station<S: WalkingStage>(
 ) -> Result<(WalkingStation<S>, ControllerPlan, DvrcDesign), Error> {
     let d = &cfg.daemon;
     let a = &cfg.actuator;
-    ensure(a.min_v.is_finite() && a.max_v.is_finite() && a.min_v < a.max_v, || {
-        format!("actuator.min_v = {} V must be finite and below actuator.max_v = {} V", a.min_v, a.max_v)
-    })?;
     ensure((a.min_v..=a.max_v).contains(&d.safe_v), || {
         format!("daemon.safe_v = {} V lies outside the actuator limits [{}, {}] V", d.safe_v, a.min_v, a.max_v)
     })?;
     check_device_limits(&stage, d.safe_v, Some(("the actuator limits actuator.min_v/max_v", a.min_v, a.max_v)))?;
-    ensure(d.encoder_jump_limit_nm.is_finite() && d.encoder_jump_limit_nm > 0.0, || {
-        format!("daemon.encoder_jump_limit_nm = {} must be > 0", d.encoder_jump_limit_nm)
-    })?;
     let params = cfg.dvrc_design_params();
     let design = DvrcDesign::new(&params).map_err(|e| Error::design("design failed", e))?;
     let velocity_nm_s = velocity_um_s * 1e3;
     let (controller, plan) = build_walking_controller(&params, &design, a, kind, velocity_nm_s)
         .map_err(|e| Error::design(format!("controller {}", kind.name()), e))?;
     let fs = params.sample_rate_hz;
-    let limits = SensorLimits { encoder_jump_nm: d.encoder_jump_limit_nm, stuck_cycles: d.encoder_stuck_cycles };
+    let limits = Limits {
+        encoder_jump_nm: d.encoder_jump_limit_nm,
+        stuck_cycles: d.encoder_stuck_cycles,
+        following_error_nm: cfg.following_error_limit_nm(),
+        travel_nm: (cfg.reference.min_position_nm, cfg.reference.max_position_nm),
+    };
     Ok((WalkingStation::new(stage, controller, velocity_nm_s, fs, limits, d.safe_v), plan, design))
+}
+
+/// The request validator of a walking piezo built from `cfg` with `design` and `plan`.
+pub fn walking_validator(cfg: &Config, design: DvrcDesign, plan: &ControllerPlan) -> Result<Validator, Error> {
+    Validator::new(
+        cfg.dvrc_design_params(),
+        design,
+        plan.kind,
+        plan.delay_range,
+        cfg.actuator.max_leg_frequency_hz,
+        cfg.reference.velocity_um_s,
+        (cfg.reference.min_position_nm, cfg.reference.max_position_nm),
+    )
 }
 
 /// The nanopositioner's station and learner against `stage`, sharing the
@@ -198,7 +203,9 @@ pub fn walking_station<S: WalkingStage>(
 /// simulates.
 pub fn nanopositioner<S: NanopositionerStage>(cfg: &Config, stage: S) -> Result<NanopositionerParts<S>, Error> {
     let (c, fs) = (&cfg.iic, cfg.rt_loop.sample_rate_hz);
-    check_device_limits(&stage, cfg.daemon.safe_v, None)?;
+    // The identification drives ±prbs_amplitude_v open loop: the device must take it.
+    let prbs = ("the identification's PRBS ±iic.prbs_amplitude_v", -c.prbs_amplitude_v, c.prbs_amplitude_v);
+    check_device_limits(&stage, cfg.daemon.safe_v, Some(prbs))?;
     let IicLoop { trial_samples: n, cfb, .. } = cfg.iic_loop()?;
     let capacity = c.max_trial_samples.max(n);
     let sos = cfb.to_sos().map_err(|e| Error::design("iic.feedback", e))?;
@@ -209,6 +216,6 @@ pub fn nanopositioner<S: NanopositionerStage>(cfg: &Config, stage: S) -> Result<
     let params = LearnerParams { iic: c.clone(), sample_rate_hz: fs, cfb, capacity };
     let learner = Learner::new(params, Arc::clone(&link), Arc::clone(&shared), Arc::clone(&stats))
         .map_err(|e| Error::Invalid(format!("iic: {}", e.reason)))?;
-    let station = IicStation::new(stage, trial, link, cfg.daemon.safe_v);
+    let station = IicStation::new(stage, trial, link, cfg.daemon.safe_v, cfg.following_error_limit_nm());
     Ok(NanopositionerParts { station: Box::new(station), shared, learner: Box::new(learner), stats })
 }

@@ -121,5 +121,15 @@ fn check_config(cfg: &Config) -> Result<(), Error> {
         cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
         cfg.daemon.overrun_policy,
     );
+    println!(
+        "limits: following error {} nm, safe output {} V, stop ramp {} s",
+        cfg.following_error_limit_nm(),
+        cfg.daemon.safe_v,
+        cfg.daemon.stop_ramp_s
+    );
+    println!("memory: {}", p.checked.memory);
+    for w in &p.checked.warnings {
+        println!("WARNING: {w}");
+    }
     Ok(())
 }

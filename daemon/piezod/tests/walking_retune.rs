@@ -5,9 +5,8 @@
 
 #![allow(clippy::unwrap_used)]
 
-use piezod::assemble::{PreparedStage, Simulator, WalkingParts, prepare};
+use piezod::assemble::{PreparedStage, Simulator, WalkingParts, prepare, walking_validator};
 use piezod::config::Config;
-use piezod::stations::walking::Validator;
 use protocol::Request;
 
 const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/walking-piezo-dvrc.toml");
@@ -20,15 +19,7 @@ fn run(request: Option<Request>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64
     else {
         panic!("the profile is a walking piezo")
     };
-    let mut validator = Validator::new(
-        cfg.dvrc_design_params(),
-        *design,
-        plan.kind,
-        plan.delay_range,
-        cfg.actuator.max_leg_frequency_hz,
-        cfg.reference.velocity_um_s,
-    )
-    .unwrap();
+    let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
     let fs = cfg.rt_loop.sample_rate_hz;
     let end_s = windows_s.iter().map(|w| w.1).fold(0.0, f64::max);
     let mut e = Vec::new();

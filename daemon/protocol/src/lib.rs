@@ -7,8 +7,10 @@
 
 pub mod iox;
 pub mod messages;
+pub mod number;
 pub mod request;
 mod state;
 
+pub use number::Compact;
 pub use request::{CommandKind, Reject, Rejection, Request};
 pub use state::{LearnerState, State, UnknownValue};

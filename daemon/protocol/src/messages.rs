@@ -51,6 +51,8 @@ pub const FLAG_LEARNING_STAGED: u32 = 8;
 pub const FLAG_IIC_IDENTIFYING: u32 = 16;
 pub const FLAG_IIC_MEASURING: u32 = 32;
 pub const FLAG_IIC_LEARNING_OFF: u32 = 64;
+/// The reference is held at a soft travel limit (it would go beyond).
+pub const FLAG_AT_TRAVEL_LIMIT: u32 = 128;
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

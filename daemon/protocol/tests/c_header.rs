@@ -59,6 +59,7 @@ fn the_c_header_matches_the_rust_messages() {
         ("PIEZOD_FLAG_IIC_IDENTIFYING", FLAG_IIC_IDENTIFYING),
         ("PIEZOD_FLAG_IIC_MEASURING", FLAG_IIC_MEASURING),
         ("PIEZOD_FLAG_IIC_LEARNING_OFF", FLAG_IIC_LEARNING_OFF),
+        ("PIEZOD_FLAG_AT_TRAVEL_LIMIT", FLAG_AT_TRAVEL_LIMIT),
     ]
     .iter()
     .map(|(c, v)| (c.to_string(), *v))

@@ -11,10 +11,34 @@ pub enum FaultReason {
     CapacitiveError(hal::ErrorKind),
     DacError(hal::ErrorKind),
     CycleError(hal::ErrorKind),
-    NonFiniteReading { what: &'static str },
-    EncoderJump { delta_nm: f64, limit_nm: f64 },
-    EncoderStuck { cycles: u64 },
-    Overruns { consecutive: u64 },
+    NonFiniteReading {
+        what: &'static str,
+    },
+    EncoderJump {
+        delta_nm: f64,
+        limit_nm: f64,
+    },
+    EncoderStuck {
+        cycles: u64,
+    },
+    /// |reference − position| beyond the limit (LinuxCNC's FERROR).
+    FollowingError {
+        error_nm: f64,
+        limit_nm: f64,
+    },
+    /// The stage stands outside its soft travel limits.
+    OutsideTravel {
+        position_nm: f64,
+        min_nm: f64,
+        max_nm: f64,
+    },
+    Overruns {
+        consecutive: u64,
+    },
+    /// One wake-up this many periods late (a stall of the host).
+    Late {
+        periods: u64,
+    },
 }
 
 impl fmt::Display for FaultReason {
@@ -31,7 +55,14 @@ impl fmt::Display for FaultReason {
             FaultReason::EncoderStuck { cycles } => {
                 write!(f, "encoder count unchanged for {cycles} cycles while the legs move")
             }
+            FaultReason::FollowingError { error_nm, limit_nm } => {
+                write!(f, "following error {error_nm:.1} nm exceeds the limit {limit_nm:.1} nm")
+            }
+            FaultReason::OutsideTravel { position_nm, min_nm, max_nm } => {
+                write!(f, "stage at {position_nm:.1} nm lies outside the travel limits [{min_nm:.1}, {max_nm:.1}] nm")
+            }
             FaultReason::Overruns { consecutive } => write!(f, "{consecutive} consecutive cycle overruns"),
+            FaultReason::Late { periods } => write!(f, "a wake-up {periods} periods late (the host stalled)"),
         }
     }
 }

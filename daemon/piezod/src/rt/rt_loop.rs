@@ -8,7 +8,7 @@ use crossbeam_queue::ArrayQueue;
 use hal::DAC_CHANNELS;
 use protocol::State;
 use protocol::messages::TelemetrySample;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::alloc_counter::count_allocations;
 use super::events::{EventKind, EventRing, RtEvent};
@@ -18,7 +18,7 @@ use super::os;
 use super::station::{LoopCommand, RtStation};
 
 /// What to do when a cycle ends after the next deadline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum OverrunPolicy {
     /// Stay on the grid: the late cycles run at once, back to back.

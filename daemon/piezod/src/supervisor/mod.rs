@@ -16,14 +16,13 @@ use std::time::{Duration, Instant};
 use protocol::iox::TransportError;
 use protocol::{LearnerState, State};
 
-use crate::assemble::{NanopositionerParts, Prepared, PreparedStage, WalkingParts};
+use crate::assemble::{self, NanopositionerParts, Prepared, PreparedStage, WalkingParts};
 use crate::config::Config;
 use crate::error::Error;
 use crate::logging;
 use crate::rt::{self, Interval, RtOutcome, RtParams, RtShared, RtStation};
 use crate::server::{self, IpcShared, LearnerInbox, StageRequests, Steering};
 use crate::stations::nanopositioner::IicStats;
-use crate::stations::walking::Validator;
 use crate::stations::{NanopositionerStage, WalkingStage};
 use notify::Notifier;
 pub use report::{RunReport, summary_text};
@@ -46,6 +45,8 @@ struct Run<'a> {
     opts: &'a RunOptions,
     term: Arc<AtomicBool>,
     process_degraded: Vec<String>,
+    /// Protective limits the profile switched off (warned at start, in every status line).
+    limits_off: Vec<String>,
     ipc: Arc<IpcShared>,
 }
 
@@ -55,7 +56,10 @@ where
     W: WalkingStage + Send + 'static,
     N: NanopositionerStage + Send + 'static,
 {
-    let Prepared { stage, rt, controller, backend } = prepared;
+    let Prepared { stage, rt, controller, backend, checked } = prepared;
+    for w in &checked.warnings {
+        tracing::warn!("protective limit switched off by the profile: {w}");
+    }
     let term = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&term))
@@ -72,7 +76,8 @@ where
             process_degraded.join("; ")
         )));
     }
-    let run = Run { cfg, controller, backend, opts, term, process_degraded, ipc: IpcShared::new() };
+    let limits_off = checked.warnings;
+    let run = Run { cfg, controller, backend, opts, term, process_degraded, limits_off, ipc: IpcShared::new() };
     match stage {
         PreparedStage::Walking(parts) => run.walking(parts, rt),
         PreparedStage::Nanopositioner(parts) => run.nanopositioner(parts, rt),
@@ -82,14 +87,7 @@ where
 impl Run<'_> {
     fn walking<S: WalkingStage + Send + 'static>(self, p: WalkingParts<S>, rt: RtParams) -> Result<RunReport, Error> {
         let cfg = self.cfg;
-        let validator = Validator::new(
-            cfg.dvrc_design_params(),
-            *p.design,
-            p.plan.kind,
-            p.plan.delay_range,
-            cfg.actuator.max_leg_frequency_hz,
-            cfg.reference.velocity_um_s,
-        )?;
+        let validator = assemble::walking_validator(cfg, *p.design, &p.plan)?;
         let ipc = spawn_ipc(&cfg.daemon.instance, &self.ipc, Steering::new(validator, Arc::clone(&p.shared)))?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, None)
@@ -156,7 +154,7 @@ impl Run<'_> {
                 log_learner(instance, st, iic);
             }
             while let Some(i) = shared.intervals.pop() {
-                let line = report::live_line(&i, fs, iic);
+                let line = report::live_line(&i, fs, iic, &self.limits_off);
                 println!("{line}");
                 notifier.send(&format!("STATUS={line}"));
                 let dropped = shared.telemetry_dropped.load(Ordering::Relaxed);
@@ -218,6 +216,7 @@ impl Run<'_> {
             exec_time_max_us: outcome.exec.max_us(),
             rt_heap_allocations: outcome.rt_allocations,
             degraded,
+            limits_off: self.limits_off,
             final_volts: outcome.final_volts,
             intervals_dropped: shared.intervals_dropped.load(Ordering::Relaxed),
             telemetry_dropped: shared.telemetry_dropped.load(Ordering::Relaxed),

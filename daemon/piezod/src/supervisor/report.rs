@@ -39,6 +39,8 @@ pub struct RunReport {
     pub exec_time_max_us: f64,
     pub rt_heap_allocations: u64,
     pub degraded: Vec<String>,
+    /// Protective limits the profile switched off.
+    pub limits_off: Vec<String>,
     pub final_volts: [f64; 4],
     pub intervals_dropped: u64,
     /// Telemetry samples the ring could not take (the IPC thread fell behind).
@@ -99,7 +101,7 @@ pub(super) fn publish_status(
 
 /// The one-line live summary (also the systemd STATUS), with the learner's
 /// part for a nanopositioner.
-pub(super) fn live_line(i: &Interval, fs: f64, iic: Option<&IicStats>) -> String {
+pub(super) fn live_line(i: &Interval, fs: f64, iic: Option<&IicStats>, limits_off: &[String]) -> String {
     let mut s = format!("[{:>8.1} s] {:<8}", i.cycles as f64 / fs, i.state.name());
     if i.rms_error_nm.is_finite() {
         let _ = write!(s, " rms {:>8.2} nm", i.rms_error_nm);
@@ -114,6 +116,9 @@ pub(super) fn live_line(i: &Interval, fs: f64, iic: Option<&IicStats>) -> String
     );
     if let Some(st) = iic {
         let _ = write!(s, "  {}", iic_line(st));
+    }
+    if !limits_off.is_empty() {
+        let _ = write!(s, "  LIMITS OFF: {}", limits_off.join("; "));
     }
     s
 }
@@ -148,6 +153,9 @@ pub fn summary_text(r: &RunReport) -> String {
         let _ = writeln!(s, "  real time           SCHED_FIFO, memory locked, DMA latency held");
     } else {
         let _ = writeln!(s, "  real time           DEGRADED: {}", r.degraded.join("; "));
+    }
+    if !r.limits_off.is_empty() {
+        let _ = writeln!(s, "  limits switched off {}", r.limits_off.join("; "));
     }
     s
 }

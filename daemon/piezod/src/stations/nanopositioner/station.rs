@@ -38,13 +38,15 @@ pub struct IicStation<S> {
     link: Arc<IicLink>,
     safe_v: [f64; DAC_CHANNELS],
     last_volts: [f64; DAC_CHANNELS],
+    /// Largest |r − y| before the loop faults (LinuxCNC's FERROR).
+    following_error_nm: f64,
     k: u64,
 }
 
 impl<S: NanopositionerStage> IicStation<S> {
     /// Starts on a zero reference with no feed-forward; the learner's first
     /// load (the identification) follows.
-    pub fn new(stage: S, trial: IicTrial, link: Arc<IicLink>, safe_v: f64) -> Self {
+    pub fn new(stage: S, trial: IicTrial, link: Arc<IicLink>, safe_v: f64, following_error_nm: f64) -> Self {
         let safe_v = [safe_v; DAC_CHANNELS];
         Self {
             stage,
@@ -59,6 +61,7 @@ impl<S: NanopositionerStage> IicStation<S> {
             link,
             safe_v,
             last_volts: safe_v,
+            following_error_nm,
             k: 0,
         }
     }
@@ -189,6 +192,9 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
         }
         let j = self.trial.sample_in_trial();
         let r = self.reference[j];
+        if (r - y).abs() > self.following_error_nm {
+            return Err(FaultReason::FollowingError { error_nm: r - y, limit_nm: self.following_error_nm });
+        }
         let (feedforward_v, trial) = (self.trial.feedforward_now(), self.trial.trials_completed());
         let measuring = self.trial.phase() == TrialPhase::Measuring;
         let had_staged = self.trial.has_staged();
@@ -269,7 +275,7 @@ mod tests {
         let trial = IicTrial::with_capacity(zero, n, capacity).unwrap();
         let stage = NanopositionerSim::new(&NanopositionerSimParams::default(), 20_000.0).unwrap();
         let link = IicLink::new();
-        (IicStation::new(stage, trial, Arc::clone(&link), 0.0), link)
+        (IicStation::new(stage, trial, Arc::clone(&link), 0.0, 1e9), link)
     }
 
     fn returned(link: &IicLink) -> Vec<FromRt> {

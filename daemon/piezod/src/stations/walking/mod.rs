@@ -10,7 +10,9 @@ mod validator;
 
 use control_core::rt::{ControlChange, ControlOutput, DelayEstimate, RcState, RcTrip, WalkingPiezoController};
 use hal::{DAC_CHANNELS, Error as _};
-use protocol::messages::{FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample};
+use protocol::messages::{
+    FLAG_AT_TRAVEL_LIMIT, FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
+};
 
 use super::{WalkingStage, hold_cycle};
 use crate::rt::{EventKind, FaultReason, RtStation};
@@ -18,14 +20,19 @@ pub use change::WalkingChange;
 pub use reference::MotionReference;
 pub use validator::Validator;
 
-/// Limits the sensor plausibility checks use.
+/// The protective limits of a cycle: sensor plausibility, following
+/// error, soft travel.
 #[derive(Debug, Clone, Copy)]
-pub struct SensorLimits {
+pub struct Limits {
     /// Largest credible change of the encoder reading in one cycle.
     pub encoder_jump_nm: f64,
     /// Cycles with an identical encoder count, while the legs are commanded
     /// to move, before the encoder counts as stuck (0: never).
     pub stuck_cycles: u64,
+    /// Largest |r − y| (LinuxCNC's FERROR).
+    pub following_error_nm: f64,
+    /// Soft travel limits `[min, max]`: the reference never leaves them.
+    pub travel_nm: (f64, f64),
 }
 
 /// What one healthy cycle measured and commanded.
@@ -44,7 +51,7 @@ pub struct WalkingStation<S> {
     stage: S,
     controller: WalkingPiezoController,
     reference: MotionReference,
-    limits: SensorLimits,
+    limits: Limits,
     safe_v: [f64; DAC_CHANNELS],
     k: u64,
     last_counts: Option<i64>,
@@ -60,14 +67,14 @@ impl<S: WalkingStage> WalkingStation<S> {
         controller: WalkingPiezoController,
         velocity_nm_s: f64,
         sample_rate_hz: f64,
-        limits: SensorLimits,
+        limits: Limits,
         safe_v: f64,
     ) -> Self {
         let safe_v = [safe_v; DAC_CHANNELS];
         Self {
             stage,
             controller,
-            reference: MotionReference::ramp(velocity_nm_s, sample_rate_hz),
+            reference: MotionReference::ramp(velocity_nm_s, sample_rate_hz, limits.travel_nm),
             limits,
             safe_v,
             k: 0,
@@ -92,14 +99,22 @@ impl<S: WalkingStage> WalkingStation<S> {
                 Ok(())
             }
             WalkingChange::MoveTo { target_nm, speed_nm_s, delay_range }
-                if target_nm.is_finite() && speed_nm_s.is_finite() && speed_nm_s > 0.0 =>
+                if self.within_travel(target_nm) && speed_nm_s.is_finite() && speed_nm_s > 0.0 =>
             {
                 self.recentre(delay_range)?;
                 self.reference.move_to(self.k, target_nm, speed_nm_s);
                 Ok(())
             }
-            WalkingChange::Velocity { .. } | WalkingChange::MoveTo { .. } => Err("non-finite motion"),
+            WalkingChange::Velocity { .. } | WalkingChange::MoveTo { .. } => {
+                Err("non-finite motion or a target beyond the travel limits")
+            }
         }
+    }
+
+    /// Whether `x_nm` lies within the soft travel limits (NaN does not).
+    pub fn within_travel(&self, x_nm: f64) -> bool {
+        let (lo, hi) = self.limits.travel_nm;
+        (lo..=hi).contains(&x_nm)
     }
 
     fn recentre(&mut self, delay_range: Option<(usize, usize)>) -> Result<(), &'static str> {
@@ -133,7 +148,17 @@ impl<S: WalkingStage> WalkingStation<S> {
         let velocity = self.reference.velocity_nm_s(k);
         self.check_readings(counts, capacitive_nm, velocity != 0.0)?;
         let y = counts as f64 * self.stage.nm_per_count();
+        // Beyond the limits only the start (or a restart) can find the
+        // stage: the reference stays inside them and the following-error
+        // limit keeps the stage near it.
+        if !self.reference.anchored() && !self.within_travel(y) {
+            let (min_nm, max_nm) = self.limits.travel_nm;
+            return Err(FaultReason::OutsideTravel { position_nm: y, min_nm, max_nm });
+        }
         let r = self.reference.at(k, y);
+        if (r - y).abs() > self.limits.following_error_nm {
+            return Err(FaultReason::FollowingError { error_nm: r - y, limit_nm: self.limits.following_error_nm });
+        }
         self.controller.set_motion(velocity);
         let out =
             self.controller.step(r, y).map_err(|_| FaultReason::NonFiniteReading { what: "encoder or reference" })?;
@@ -190,7 +215,8 @@ impl<S: WalkingStage> RtStation for WalkingStation<S> {
             capacitive_nm: s.capacitive_nm,
             volts: s.out.volts,
             delay_samples: s.out.delay.and_then(DelayEstimate::samples).unwrap_or(0) as u32,
-            flags: rc_flags(&self.controller, s.out.delay),
+            flags: rc_flags(&self.controller, s.out.delay)
+                | if self.reference.at_limit(s.k) { FLAG_AT_TRAVEL_LIMIT } else { 0 },
             ..TelemetrySample::default()
         })
     }

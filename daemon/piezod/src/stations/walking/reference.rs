@@ -13,6 +13,8 @@ enum Segment {
 #[derive(Debug, Clone)]
 pub struct MotionReference {
     ts_s: f64,
+    /// Soft travel limits: r never leaves them.
+    travel_nm: (f64, f64),
     /// r at `k_start`; `None` until the first measurement (or a restart).
     from_nm: Option<f64>,
     k_start: u64,
@@ -20,14 +22,19 @@ pub struct MotionReference {
 }
 
 impl MotionReference {
-    pub fn ramp(velocity_nm_s: f64, sample_rate_hz: f64) -> Self {
-        Self { ts_s: 1.0 / sample_rate_hz, from_nm: None, k_start: 0, segment: Segment::Ramp { velocity_nm_s } }
+    /// A ramp at `velocity_nm_s` that stops at the travel limits `travel_nm`.
+    pub fn ramp(velocity_nm_s: f64, sample_rate_hz: f64, travel_nm: (f64, f64)) -> Self {
+        Self {
+            ts_s: 1.0 / sample_rate_hz,
+            travel_nm,
+            from_nm: None,
+            k_start: 0,
+            segment: Segment::Ramp { velocity_nm_s },
+        }
     }
 
-    /// r at sample `k`; the first call (after a restart) anchors it at `y_nm`.
-    #[inline]
-    pub fn at(&mut self, k: u64, y_nm: f64) -> f64 {
-        let from = *self.from_nm.get_or_insert(y_nm);
+    /// The unlimited r at `k` from the anchor `from`.
+    fn unlimited(&self, k: u64, from: f64) -> f64 {
         let t = k.saturating_sub(self.k_start) as f64 * self.ts_s;
         match self.segment {
             Segment::Ramp { velocity_nm_s } => from + velocity_nm_s * t,
@@ -38,9 +45,30 @@ impl MotionReference {
         }
     }
 
-    /// dr/dt at sample `k`: 0 once a move has arrived.
+    /// r at sample `k`, held at the travel limits; the first call (after a
+    /// restart) anchors it at `y_nm`.
+    #[inline]
+    pub fn at(&mut self, k: u64, y_nm: f64) -> f64 {
+        let from = *self.from_nm.get_or_insert(y_nm);
+        self.unlimited(k, from).clamp(self.travel_nm.0, self.travel_nm.1)
+    }
+
+    /// Whether r is held at a travel limit at `k` (it wants to go beyond).
+    #[inline]
+    pub fn at_limit(&self, k: u64) -> bool {
+        self.from_nm.is_some_and(|from| {
+            let r = self.unlimited(k, from);
+            r <= self.travel_nm.0 || r >= self.travel_nm.1
+        }) && self.velocity_unlimited(k) != 0.0
+    }
+
+    /// dr/dt at sample `k`: 0 once a move has arrived or a limit holds it.
     #[inline]
     pub fn velocity_nm_s(&self, k: u64) -> f64 {
+        if self.at_limit(k) { 0.0 } else { self.velocity_unlimited(k) }
+    }
+
+    fn velocity_unlimited(&self, k: u64) -> f64 {
         match self.segment {
             Segment::Ramp { velocity_nm_s } => velocity_nm_s,
             Segment::Move { target_nm, speed_nm_s } => {
@@ -51,9 +79,20 @@ impl MotionReference {
         }
     }
 
+    /// Whether r is anchored (a measurement since the start or a restart).
+    pub fn anchored(&self) -> bool {
+        self.from_nm.is_some()
+    }
+
+    /// The soft travel limits.
+    pub fn travel_nm(&self) -> (f64, f64) {
+        self.travel_nm
+    }
+
     fn continue_from(&mut self, k: u64, segment: Segment) {
         if let Some(from) = self.from_nm {
-            // `at` with a known anchor ignores the measurement.
+            // `at` with a known anchor ignores the measurement; a ramp held
+            // at a limit continues from the limit.
             self.from_nm = Some(self.at(k, from));
         }
         self.k_start = k;
@@ -81,7 +120,7 @@ mod tests {
 
     #[test]
     fn ramps_from_the_stage_and_continues_without_a_jump() {
-        let mut r = MotionReference::ramp(1000.0, 1000.0);
+        let mut r = MotionReference::ramp(1000.0, 1000.0, (-1e9, 1e9));
         assert_eq!(r.at(0, 50.0), 50.0);
         assert_eq!(r.at(10, 999.0), 60.0, "anchored once");
         r.set_velocity(10, -2000.0);
@@ -91,7 +130,7 @@ mod tests {
 
     #[test]
     fn a_move_arrives_and_holds() {
-        let mut r = MotionReference::ramp(1000.0, 1000.0);
+        let mut r = MotionReference::ramp(1000.0, 1000.0, (-1e9, 1e9));
         r.at(0, 0.0);
         r.move_to(0, -5.0, 1000.0);
         assert_eq!(r.velocity_nm_s(2), -1000.0);
@@ -99,5 +138,19 @@ mod tests {
         assert_eq!(r.at(5, 0.0), -5.0);
         assert_eq!(r.at(500, 0.0), -5.0);
         assert_eq!(r.velocity_nm_s(500), 0.0);
+    }
+
+    #[test]
+    fn a_ramp_stops_at_the_travel_limit_and_holds() {
+        let mut r = MotionReference::ramp(1000.0, 1000.0, (-100.0, 20.0));
+        assert_eq!(r.at(0, 0.0), 0.0);
+        assert!(!r.at_limit(10) && r.velocity_nm_s(10) == 1000.0);
+        assert_eq!(r.at(20, 0.0), 20.0);
+        assert_eq!(r.at(500, 0.0), 20.0, "held at the limit");
+        assert!(r.at_limit(500));
+        assert_eq!(r.velocity_nm_s(500), 0.0);
+        r.set_velocity(500, -1000.0);
+        assert!(!r.at_limit(501), "moving back inside is free");
+        assert_eq!(r.at(510, 0.0), 10.0, "continues from the limit, not from where the ramp would be");
     }
 }

@@ -10,7 +10,7 @@ use control_core::design::{
 };
 use control_core::rt::{ControlChange, LearningFilter, MAX_Q_TAPS, QTaps, asymmetric_tap};
 
-use protocol::{Reject, Rejection, Request};
+use protocol::{Compact, Reject, Rejection, Request};
 
 use super::change::WalkingChange;
 use crate::error::Error;
@@ -39,6 +39,8 @@ pub struct Validator {
     cruise_um_s: f64,
     /// |velocity| at start: RC and HORC fix N from it.
     start_um_s: f64,
+    /// Soft travel limits: a setpoint must lie within them.
+    travel_nm: (f64, f64),
 }
 
 /// Longest a new L may take to settle before it takes over.
@@ -52,6 +54,7 @@ impl Validator {
         range: Option<DelayRange>,
         max_leg_frequency_hz: f64,
         velocity_um_s: f64,
+        travel_nm: (f64, f64),
     ) -> Result<Self, Error> {
         let max_velocity_um_s = max_leg_frequency_hz * params.travel_per_period_nm() / 1e3;
         let weight_gain = match kind {
@@ -75,6 +78,7 @@ impl Validator {
             max_velocity_um_s,
             cruise_um_s: velocity_um_s.abs(),
             start_um_s: velocity_um_s.abs(),
+            travel_nm,
         })
     }
 
@@ -265,6 +269,18 @@ impl Validator {
 
     /// Move to `target_nm` at `speed_um_s` (`None`: at the current speed), then hold.
     fn setpoint(&mut self, target_nm: f64, speed_um_s: Option<f64>) -> Result<WalkingChange, Rejection> {
+        let (lo, hi) = self.travel_nm;
+        if !(lo..=hi).contains(&target_nm) {
+            return Err(Rejection::new(
+                Reject::OutOfRange,
+                format!(
+                    "setpoint {} nm lies beyond the travel limits [{}, {}] nm",
+                    Compact(target_nm),
+                    Compact(lo),
+                    Compact(hi)
+                ),
+            ));
+        }
         let speed = speed_um_s.unwrap_or(self.cruise_um_s);
         let fixed_n = matches!(self.kind, ControllerKind::Rc | ControllerKind::Horc);
         if fixed_n && (speed - self.start_um_s).abs() > 1e-9 * self.start_um_s {

@@ -1,0 +1,151 @@
+//! The memory a profile needs, computed from its sizes before anything is
+//! allocated: a profile beyond [`MEMORY_BUDGET_BYTES`] is refused naming
+//! what makes it large, instead of aborting on an allocation at start-up.
+//! The figures are upper estimates of the buffers that scale with the
+//! profile (fixed costs — code, threads' stacks, iceoryx2's segments — are
+//! not in them); `check-config` prints the total.
+
+use protocol::Compact;
+use protocol::messages::TelemetrySample;
+
+use super::{Config, StageKind, trial_samples};
+use crate::error::Error;
+
+/// Largest estimate a profile may need.
+pub const MEMORY_BUDGET_BYTES: u64 = 512 << 20;
+
+/// Longest memory-loop delay (samples per repetitive period): 250 s at 4 kHz.
+pub const MAX_DELAY_SAMPLES: u64 = 1_000_000;
+
+/// What a profile's buffers need, and the largest of them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MemoryBudget {
+    pub bytes: u64,
+    /// The largest contribution, as "what (key): bytes".
+    pub largest: String,
+}
+
+impl std::fmt::Display for MemoryBudget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "~{:.1} MiB of buffers (budget {} MiB; largest: {})",
+            self.bytes as f64 / (1 << 20) as f64,
+            MEMORY_BUDGET_BYTES >> 20,
+            self.largest
+        )
+    }
+}
+
+const F64: u64 = 8;
+const C64: u64 = 16;
+
+impl MemoryBudget {
+    /// The estimate for `cfg`, whose values are already within their bounds.
+    pub fn of(cfg: &Config) -> Result<Self, Error> {
+        let fs = cfg.rt_loop.sample_rate_hz;
+        let telemetry = fs.ceil() as u64 * size_of::<TelemetrySample>() as u64;
+        let mut parts = vec![("telemetry ring (loop.sample_rate_hz)", telemetry)];
+        match cfg.stage {
+            StageKind::WalkingPiezo => walking(cfg, &mut parts)?,
+            StageKind::Nanopositioner => nanopositioner(cfg, &mut parts)?,
+        }
+        let bytes = parts.iter().map(|(_, b)| b).sum();
+        let (what, most) = parts.iter().max_by_key(|(_, b)| *b).copied().unwrap_or(("nothing", 0));
+        let largest = format!("{what}: {:.1} MiB", most as f64 / (1 << 20) as f64);
+        if bytes > MEMORY_BUDGET_BYTES {
+            return Err(Error::Invalid(format!(
+                "the profile needs ~{} MiB, more than the {} MiB budget; largest: {largest}",
+                Compact((bytes >> 20) as f64),
+                MEMORY_BUDGET_BYTES >> 20
+            )));
+        }
+        Ok(Self { bytes, largest })
+    }
+}
+
+fn walking(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Error> {
+    let params = cfg.dvrc_design_params();
+    let v_nm_s = cfg.reference.velocity_um_s * 1e3;
+    // N = P_α K0 f_s / |v|, computed in floating point: a slow ramp must
+    // not become a huge allocation.
+    let nominal = params.travel_per_period_nm() * params.sample_rate_hz / v_nm_s.abs();
+    if !(nominal.is_finite() && nominal <= MAX_DELAY_SAMPLES as f64) {
+        let slowest = params.travel_per_period_nm() * params.sample_rate_hz / MAX_DELAY_SAMPLES as f64 / 1e3;
+        return Err(Error::Invalid(format!(
+            "reference.velocity_um_s = {}: one leg period would take {} samples, more than the memory loop's {}; \
+             the ramp must be at least {} µm/s",
+            Compact(cfg.reference.velocity_um_s),
+            Compact(nominal),
+            Compact(MAX_DELAY_SAMPLES as f64),
+            Compact(slowest)
+        )));
+    }
+    let rep = &cfg.repetitive;
+    let delay = (nominal as u64 + rep.delay_variation_samples as u64).max(rep.delay_max_samples.unwrap_or(0) as u64);
+    let order = rep.high_order_weights.len().max(1) as u64;
+    // The memory loop keeps `order` periods of w and of its filtered input,
+    // and the delay estimator one period of α.
+    parts.push(("memory loop (reference.velocity_um_s, repetitive.*)", delay * (2 * order + 1) * F64));
+    // Frequencies, 1 − TL, and two reports' curves (with and without Q).
+    let grid = cfg.design.criterion_grid_points as u64 * (F64 + C64 + 4 * F64);
+    parts.push(("criterion grid (design.criterion_grid_points)", grid));
+    parts.push(("leg waveform table (actuator.table_points)", cfg.actuator.table_points as u64 * 4 * F64));
+    parts.push(("Q filter (q_filter.taps)", cfg.q_filter.taps as u64 * 4 * F64));
+    Ok(())
+}
+
+fn nanopositioner(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Error> {
+    let c = &cfg.iic;
+    let n = trial_samples(cfg.rt_loop.sample_rate_hz, c.reference_frequency_hz, c.periods_per_trial)
+        .map_err(|e| Error::Invalid(format!("iic: {e}")))? as u64;
+    if n > c.max_trial_samples as u64 {
+        return Err(Error::Invalid(format!(
+            "iic: a trial of {n} samples ({} periods of {} Hz at {} Hz) is longer than iic.max_trial_samples = {}",
+            c.periods_per_trial,
+            Compact(c.reference_frequency_hz),
+            Compact(cfg.rt_loop.sample_rate_hz),
+            c.max_trial_samples
+        )));
+    }
+    let capacity = c.max_trial_samples as u64;
+    // RT trial (active, staged, capture), reference and spare, the learner's
+    // pool of trial buffers, and its spectra (per bin: G_m, gains, U, E…).
+    parts.push(("trial buffers (iic.max_trial_samples)", capacity * 16 * F64 + (capacity / 2 + 1) * 12 * C64));
+    let recorded = c.identification_trials as u64 * n;
+    parts.push(("identification record (iic.identification_trials × trial)", recorded * 4 * F64));
+    parts.push(("PRBS (iic.prbs_bits)", (1u64 << c.prbs_bits.min(16)) * F64));
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_profiles_fit_with_room() {
+        for stage in [StageKind::WalkingPiezo, StageKind::Nanopositioner] {
+            let mut cfg = Config { stage, ..Config::default() };
+            if stage == StageKind::Nanopositioner {
+                cfg.rt_loop.sample_rate_hz = 20_000.0;
+            }
+            let b = MemoryBudget::of(&cfg).unwrap();
+            assert!(b.bytes < MEMORY_BUDGET_BYTES / 10, "{stage:?}: {b}");
+        }
+    }
+
+    #[test]
+    fn sizes_beyond_the_budget_are_refused_before_allocating() {
+        let mut cfg = Config::default();
+        cfg.reference.velocity_um_s = 1e-9;
+        let e = MemoryBudget::of(&cfg).unwrap_err().to_string();
+        assert!(e.contains("reference.velocity_um_s = 1e-9") && e.contains("at least"), "{e}");
+        let mut cfg = Config { stage: StageKind::Nanopositioner, ..Config::default() };
+        cfg.rt_loop.sample_rate_hz = 20_000.0;
+        cfg.iic.identification_trials = 200;
+        cfg.iic.max_trial_samples = 1_000_000;
+        cfg.iic.reference_frequency_hz = 0.2;
+        let e = MemoryBudget::of(&cfg).unwrap_err().to_string();
+        assert!(e.contains("budget") && e.contains("identification"), "{e}");
+    }
+}

@@ -1,0 +1,137 @@
+//! `[iic]`: the nanopositioner's robust IIC — trials, learning gains,
+//! identification — and the loop it describes, checked.
+
+use control_core::C64;
+use control_core::design::{DiscreteTf, feedback};
+use control_core::iic::{FeedbackControllerParams, prbs_mls};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::Config;
+use crate::error::Error;
+
+/// Robust IIC: trials, learning gains, identification (paper values).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IicConfig {
+    /// C_fb of eq. (25).
+    pub feedback: FeedbackControllerParams,
+    /// Triangle reference: frequency, periods per trial, amplitude.
+    pub reference_frequency_hz: f64,
+    pub periods_per_trial: usize,
+    pub amplitude_nm: f64,
+    /// Initial ρ on every usable bin up to `learning_cutoff_hz`, φ everywhere.
+    pub rho: f64,
+    pub phi: f64,
+    pub learning_cutoff_hz: f64,
+    /// Identification: MLS order, amplitude, trials recorded, coherence threshold.
+    pub prbs_bits: u32,
+    pub prbs_amplitude_v: f64,
+    pub identification_trials: usize,
+    pub min_coherence: f64,
+    /// A measured error this many times the best so far rolls the feed-forward back.
+    pub divergence_factor: f64,
+    /// Iterations without a new best error after which learning is
+    /// reported as stalled rather than learning.
+    pub stall_iterations: u32,
+    /// Let the tuner adjust ρ and φ per bin.
+    pub auto_tune: bool,
+    /// Longest trial piezod can switch to while running (buffers are sized
+    /// for it at start).
+    pub max_trial_samples: usize,
+    /// Largest |reference| (centre ± amplitude) the stage may be asked for.
+    pub travel_nm: f64,
+    /// Centre of the triangle (the setpoint when the amplitude is 0).
+    pub offset_nm: f64,
+    /// Gain margin a C_fb gain change must leave on the identified loop.
+    pub min_gain_margin_db: f64,
+}
+
+impl Default for IicConfig {
+    fn default() -> Self {
+        Self {
+            feedback: FeedbackControllerParams::default(),
+            reference_frequency_hz: 50.0,
+            periods_per_trial: 10,
+            amplitude_nm: 5000.0,
+            rho: 0.6,
+            phi: 1.0,
+            learning_cutoff_hz: 3700.0,
+            prbs_bits: 12,
+            prbs_amplitude_v: 0.5,
+            identification_trials: 20,
+            min_coherence: 0.9,
+            divergence_factor: 3.0,
+            stall_iterations: 10,
+            auto_tune: true,
+            max_trial_samples: 8000,
+            travel_nm: 9_000.0,
+            offset_nm: 0.0,
+            min_gain_margin_db: 6.0,
+        }
+    }
+}
+
+/// The IIC loop a nanopositioner profile describes, checked.
+#[derive(Debug, Clone)]
+pub struct IicLoop {
+    pub trial_samples: usize,
+    /// C_fb of eq. (25).
+    pub cfb: DiscreteTf,
+    /// The simulated axis' true plant.
+    pub axis: DiscreteTf,
+}
+
+impl Config {
+    /// Sizes the trial and discretises C_fb of a [checked](Config::check)
+    /// profile; the simulated axis is known, so a C_fb that cannot hold it
+    /// is refused.
+    pub fn iic_loop(&self) -> Result<IicLoop, Error> {
+        let (c, fs) = (&self.iic, self.rt_loop.sample_rate_hz);
+        let trial_samples = trial_samples(fs, c.reference_frequency_hz, c.periods_per_trial)
+            .map_err(|e| Error::Invalid(format!("iic: {e}")))?;
+        let cfb = c.feedback.discrete(fs).map_err(|e| Error::design("iic.feedback", e))?;
+        let axis = self.nanopositioner.plant.discrete(fs).map_err(|e| Error::design("nanopositioner.plant", e))?;
+        feedback(&axis, &cfb).map_err(|e| Error::design("iic.feedback with the simulated axis", e))?;
+        Ok(IicLoop { trial_samples, cfb, axis })
+    }
+}
+
+/// Why a trial cannot be sized.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum TrialError {
+    #[error(
+        "sample rate {sample_rate_hz} Hz, reference frequency {f_hz} Hz and periods per trial {periods} must be > 0"
+    )]
+    NotPositive { sample_rate_hz: f64, f_hz: f64, periods: usize },
+    #[error("reference frequency {f_hz} Hz: a period of {period} samples is not whole")]
+    NotWhole { f_hz: f64, period: f64 },
+}
+
+/// Samples per trial: `periods` periods of `f_hz`, each a whole number of samples.
+pub fn trial_samples(sample_rate_hz: f64, f_hz: f64, periods: usize) -> Result<usize, TrialError> {
+    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0 && f_hz.is_finite() && f_hz > 0.0 && periods > 0) {
+        return Err(TrialError::NotPositive { sample_rate_hz, f_hz, periods });
+    }
+    let period = sample_rate_hz / f_hz;
+    if (period - period.round()).abs() > 1e-9 {
+        return Err(TrialError::NotWhole { f_hz, period });
+    }
+    Ok(period.round() as usize * periods)
+}
+
+impl IicConfig {
+    /// The identification's feed-forward: the MLS repeated over a trial.
+    pub fn excitation_v(&self, n: usize) -> Result<Vec<f64>, Error> {
+        let mls = prbs_mls(self.prbs_bits).map_err(|e| Error::Invalid(format!("iic.prbs_bits: {e}")))?;
+        Ok((0..n).map(|k| self.prbs_amplitude_v * mls[k % mls.len()]).collect())
+    }
+
+    /// ρ on every bin with a model up to the cut-off, 0 elsewhere; φ everywhere.
+    pub fn initial_gains(&self, g_m: &[C64], bin_hz: f64) -> (Vec<f64>, Vec<f64>) {
+        let rho = (0..g_m.len())
+            .map(|k| if g_m[k].norm() > 0.0 && k as f64 * bin_hz <= self.learning_cutoff_hz { self.rho } else { 0.0 })
+            .collect();
+        (rho, vec![self.phi; g_m.len()])
+    }
+}

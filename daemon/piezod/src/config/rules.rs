@@ -1,0 +1,118 @@
+//! The rules between fields, checked after every value is within its
+//! bound ([`super::bounds`]) and before anything is built: what the device
+//! does not know (the device's own limits are checked when it is opened).
+
+use protocol::Compact;
+
+use super::{Config, StageKind};
+use crate::error::{Error, ensure};
+
+/// Longest instance name: it becomes a file name and an iceoryx2 service prefix.
+pub const MAX_INSTANCE_CHARS: usize = 64;
+
+pub(super) fn check(cfg: &Config) -> Result<(), Error> {
+    daemon(cfg)?;
+    match cfg.stage {
+        StageKind::WalkingPiezo => walking(cfg),
+        StageKind::Nanopositioner => nanopositioner(cfg),
+    }
+}
+
+fn daemon(cfg: &Config) -> Result<(), Error> {
+    let name = &cfg.daemon.instance;
+    let valid = |c: char| c.is_ascii_alphanumeric() || c == '-' || c == '_';
+    ensure(!name.is_empty() && name.chars().count() <= MAX_INSTANCE_CHARS && name.chars().all(valid), || {
+        format!(
+            "daemon.instance = {name:?}: 1 to {MAX_INSTANCE_CHARS} characters of letters, digits, '-' and '_' \
+             (it names files and IPC services)"
+        )
+    })?;
+    if let Some(cpu) = cfg.daemon.rt_cpu {
+        let cpus = online_cpus();
+        ensure(cpu < cpus, || format!("daemon.rt_cpu = {cpu}: this host has CPUs 0 to {}", cpus - 1))?;
+    }
+    Ok(())
+}
+
+/// CPUs the kernel has configured (ids run from 0).
+fn online_cpus() -> usize {
+    // SAFETY: sysconf only reads a system value.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+    usize::try_from(n).unwrap_or(1).max(1)
+}
+
+fn walking(cfg: &Config) -> Result<(), Error> {
+    let (a, fs, r) = (&cfg.actuator, cfg.rt_loop.sample_rate_hz, &cfg.reference);
+    let nyquist = fs / 2.0;
+    ensure(a.min_v < a.max_v, || {
+        format!("actuator.min_v = {} V must be below actuator.max_v = {} V", Compact(a.min_v), Compact(a.max_v))
+    })?;
+    let (lo, hi) = (a.offset_v - a.amplitude_v, a.offset_v + a.amplitude_v);
+    ensure(a.min_v <= lo && hi <= a.max_v, || {
+        format!(
+            "actuator.offset_v ± amplitude_v = [{}, {}] V exceeds [actuator.min_v, actuator.max_v] = [{}, {}] V: \
+             the legs would be clipped",
+            Compact(lo),
+            Compact(hi),
+            Compact(a.min_v),
+            Compact(a.max_v)
+        )
+    })?;
+    ensure(a.max_leg_frequency_hz <= fs / 4.0, || {
+        format!(
+            "actuator.max_leg_frequency_hz = {} must be at most f_s/4 = {} Hz (four samples per leg period)",
+            Compact(a.max_leg_frequency_hz),
+            Compact(fs / 4.0)
+        )
+    })?;
+    ensure(cfg.q_filter.cutoff_hz < nyquist, || {
+        format!(
+            "q_filter.cutoff_hz = {} must be below Nyquist, {} Hz",
+            Compact(cfg.q_filter.cutoff_hz),
+            Compact(nyquist)
+        )
+    })?;
+    ensure(r.velocity_um_s != 0.0, || "reference.velocity_um_s must not be 0 (the ramp the stage starts on)".into())?;
+    ensure(r.min_position_nm < r.max_position_nm, || {
+        format!(
+            "reference.min_position_nm = {} must be below reference.max_position_nm = {}",
+            Compact(r.min_position_nm),
+            Compact(r.max_position_nm)
+        )
+    })?;
+    let rep = &cfg.repetitive;
+    if let (Some(m), Some(big_m)) = (rep.delay_min_samples, rep.delay_max_samples) {
+        ensure(m <= big_m, || {
+            format!("repetitive.delay_min_samples = {m} must not exceed repetitive.delay_max_samples = {big_m}")
+        })?;
+    }
+    ensure(cfg.sim.dac_min_v < cfg.sim.dac_max_v, || "sim.dac_min_v must be below sim.dac_max_v".into())
+}
+
+fn nanopositioner(cfg: &Config) -> Result<(), Error> {
+    let (c, nyquist) = (&cfg.iic, cfg.rt_loop.sample_rate_hz / 2.0);
+    ensure(c.learning_cutoff_hz < nyquist, || {
+        format!(
+            "iic.learning_cutoff_hz = {} must be below Nyquist, {} Hz",
+            Compact(c.learning_cutoff_hz),
+            Compact(nyquist)
+        )
+    })?;
+    ensure(c.offset_nm.abs() + c.amplitude_nm <= c.travel_nm, || {
+        format!(
+            "iic.offset_nm ± iic.amplitude_nm = {} ± {} nm must stay within ±iic.travel_nm = {} nm",
+            Compact(c.offset_nm),
+            Compact(c.amplitude_nm),
+            Compact(c.travel_nm)
+        )
+    })?;
+    let period = cfg.rt_loop.sample_rate_hz / c.reference_frequency_hz;
+    ensure(period >= 4.0, || {
+        format!(
+            "iic.reference_frequency_hz = {}: a period must be at least 4 samples",
+            Compact(c.reference_frequency_hz)
+        )
+    })?;
+    let sim = &cfg.nanopositioner;
+    ensure(sim.dac_min_v < sim.dac_max_v, || "nanopositioner.dac_min_v must be below nanopositioner.dac_max_v".into())
+}
