@@ -126,6 +126,7 @@ pub fn prepare<B: Backend>(
         prefault_stack_bytes: d.rt_stack_kib * 1024 / 4,
         overrun_policy: d.overrun_policy,
         max_consecutive_overruns: d.max_consecutive_overruns,
+        max_lateness_periods: d.max_lateness_periods,
         fault_on_overruns: require_rt || !B::OVERRUNS_HARMLESS,
         summary_cycles: ((d.summary_interval_s * fs).round() as u64).max(1),
         stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,

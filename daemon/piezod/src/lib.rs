@@ -8,6 +8,7 @@
 
 pub mod assemble;
 pub mod config;
+pub mod console;
 pub mod design_report;
 pub mod error;
 pub mod logging;

@@ -21,8 +21,11 @@ pub fn init() {
         .and_then(|_| tracing_journald::layer().ok())
         .map(|l| l.with_syslog_identifier("piezod".into()));
     let colour = std::io::stderr().is_terminal();
-    let stderr =
-        journald.is_none().then(|| tracing_subscriber::fmt::layer().with_ansi(colour).with_writer(std::io::stderr));
+    // No internal-error report: it is an `eprintln!`, which panics when
+    // stderr is closed or full (see `console`).
+    let stderr = journald.is_none().then(|| {
+        tracing_subscriber::fmt::layer().with_ansi(colour).log_internal_errors(false).with_writer(std::io::stderr)
+    });
     // A second init (tests) keeps the first subscriber.
     let _ = tracing_subscriber::registry().with(filter).with(journald).with(stderr).try_init();
 }
@@ -64,16 +67,40 @@ impl RtEventLog {
             EventKind::State { from, to } => {
                 tracing::info!(instance, k, t_ns, from = from.name(), state = to.name(), "state {from} → {to}");
             }
-            EventKind::Fault(reason) => {
+            EventKind::Fault { reason, safe_written } => {
                 let reason = reason.to_string();
+                let outputs = if safe_written {
+                    format!("outputs driven to {safe_v} V")
+                } else {
+                    format!("the outputs could NOT be driven to {safe_v} V")
+                };
                 tracing::error!(
-                    instance, k, t_ns, t_s, state = State::Fault.name(), reason = %reason, safe_v,
-                    "FAULT: {reason}; outputs driven to {safe_v} V"
+                    instance, k, t_ns, t_s, state = State::Fault.name(), reason = %reason, safe_v, safe_written,
+                    "FAULT: {reason}; {outputs}"
                 );
                 return Some(reason);
             }
+            EventKind::SafeWriteRecovered { cycles } => {
+                tracing::warn!(
+                    instance,
+                    k,
+                    t_ns,
+                    cycles,
+                    safe_v,
+                    "the safe outputs reached the device after {cycles} failed cycles"
+                );
+            }
             EventKind::SafeWriteFailed(reason) => {
                 tracing::error!(instance, k, t_ns, reason = %reason, safe_v, "the safe outputs were NOT written: {reason}; retrying every cycle");
+            }
+            EventKind::Stalled { periods } => {
+                tracing::warn!(
+                    instance,
+                    k,
+                    t_ns,
+                    periods,
+                    "a wake-up {periods} periods late: the missed cycles were skipped, not replayed"
+                );
             }
             EventKind::OverrunBurst { cycles } => {
                 tracing::warn!(instance, k, t_ns, cycles, "{cycles} consecutive cycle overruns");

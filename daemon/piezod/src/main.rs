@@ -2,10 +2,13 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 use clap::{Parser, Subcommand};
 use piezod::assemble::{self, PreparedStage, Simulator};
 use piezod::config::{Config, HalBackend};
+use piezod::console;
 use piezod::design_report::DesignSummary;
 use piezod::error::{Error, ensure};
 use piezod::rt::alloc_counter::CountingAllocator;
@@ -50,19 +53,27 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // First: a stop signal from here on ends piezod through the safe stop.
+    let term = match supervisor::signals::install() {
+        Ok(term) => term,
+        Err(e) => {
+            console::error(&format!("piezod: {e}"));
+            return ExitCode::from(e.exit_code());
+        }
+    };
     piezod::logging::init();
-    match run(Cli::parse()) {
+    match run(Cli::parse(), term) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             if !matches!(e, Error::Faulted(_)) {
-                eprintln!("piezod: {e}");
+                console::error(&format!("piezod: {e}"));
             }
             ExitCode::from(e.exit_code())
         }
     }
 }
 
-fn run(cli: Cli) -> Result<(), Error> {
+fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     match cli.command {
         Command::CheckConfig { file } => check_config(&Config::load(&file)?),
         Command::Run { config, hal, duration, require_rt, json } => {
@@ -73,15 +84,15 @@ fn run(cli: Cli) -> Result<(), Error> {
             if let Some(hal) = hal {
                 cfg.daemon.hal = hal;
             }
-            let opts = RunOptions { duration_s: duration, require_rt };
+            let opts = RunOptions { term, duration_s: duration, require_rt };
             // The one place a backend is chosen; each runs the same stations.
             let report = match cfg.daemon.hal {
                 HalBackend::Sim => supervisor::run(&cfg, assemble::prepare(&cfg, &Simulator, require_rt)?, &opts)?,
             };
             if json {
-                println!("{}", serde_json::to_string(&report).map_err(|e| Error::Setup(e.to_string()))?);
+                console::line(&serde_json::to_string(&report).map_err(|e| Error::Setup(e.to_string()))?);
             } else {
-                print!("{}", supervisor::summary_text(&report));
+                console::text(&supervisor::summary_text(&report));
             }
             match report.fault {
                 Some(f) => Err(Error::Faulted(f)),
@@ -97,7 +108,7 @@ fn check_config(cfg: &Config) -> Result<(), Error> {
     };
     let what = match &p.stage {
         PreparedStage::Walking(w) => {
-            print!("{}", DesignSummary::new(&cfg.dvrc_design_params(), &w.design));
+            console::text(&DesignSummary::new(&cfg.dvrc_design_params(), &w.design).to_string());
             let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
             format!(
                 "{} at {} µm/s, nominal N = {}, delay range {range}",
@@ -113,23 +124,23 @@ fn check_config(cfg: &Config) -> Result<(), Error> {
             cfg.iic.periods_per_trial
         ),
     };
-    println!(
+    console::line(&format!(
         "would run: {what}, {} Hz on {}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
         cfg.rt_loop.sample_rate_hz,
         p.backend,
         cfg.daemon.rt_priority,
         cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
         cfg.daemon.overrun_policy,
-    );
-    println!(
+    ));
+    console::line(&format!(
         "limits: following error {} nm, safe output {} V, stop ramp {} s",
         cfg.following_error_limit_nm(),
         cfg.daemon.safe_v,
         cfg.daemon.stop_ramp_s
-    );
-    println!("memory: {}", p.checked.memory);
+    ));
+    console::line(&format!("memory: {}", p.checked.memory));
     for w in &p.checked.warnings {
-        println!("WARNING: {w}");
+        console::line(&format!("WARNING: {w}"));
     }
     Ok(())
 }

@@ -329,6 +329,18 @@ mod tests {
     }
 
     #[test]
+    fn the_longest_stop_ramp_fits_the_units_stop_timeout() {
+        for unit in ["piezod.service", "piezod@.service"] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy").join(unit);
+            let text = std::fs::read_to_string(&path).unwrap();
+            let line = text.lines().find_map(|l| l.strip_prefix("TimeoutStopSec=")).unwrap();
+            let timeout_s: f64 = line.trim_end_matches('s').parse().unwrap();
+            // Ramp, then thread joins and the report: a second is plenty.
+            assert!(MAX_STOP_RAMP_S + 1.0 < timeout_s, "{unit}: TimeoutStopSec={line}");
+        }
+    }
+
+    #[test]
     fn long_arrays_are_refused() {
         let mut cfg = Config::default();
         cfg.iic.feedback.poles = vec![0.5; 1000];

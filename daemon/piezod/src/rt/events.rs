@@ -17,10 +17,16 @@ use super::lifecycle::FaultReason;
 pub enum EventKind {
     /// The lifecycle moved.
     State { from: State, to: State },
-    /// The loop went to Fault for this reason (outputs driven safe).
-    Fault(FaultReason),
-    /// The safe write of a fault or stop did not reach the device.
+    /// The loop went to Fault for this reason; `safe_written`: the safe
+    /// outputs reached the device in the same cycle.
+    Fault { reason: FaultReason, safe_written: bool },
+    /// The safe write of a fault or stop did not reach the device (it is
+    /// retried every cycle).
     SafeWriteFailed(FaultReason),
+    /// A retried safe write reached the device after `cycles` failed cycles.
+    SafeWriteRecovered { cycles: u64 },
+    /// A wake-up `periods` periods late: those cycles were skipped.
+    Stalled { periods: u64 },
     /// A run of consecutive overruns ended after `cycles` cycles.
     OverrunBurst { cycles: u64 },
     /// A validated change took effect (`what` names it).

@@ -36,6 +36,10 @@ pub struct RtParams {
     pub prefault_stack_bytes: usize,
     pub overrun_policy: OverrunPolicy,
     pub max_consecutive_overruns: u64,
+    /// A wake-up this many periods late is a stall: its missed cycles are
+    /// skipped (not replayed back to back) and, when overruns are faults,
+    /// it is a fault at once.
+    pub max_lateness_periods: u64,
     /// Whether too many consecutive overruns are a fault. Off for the
     /// simulator without `--require-rt`: there a late cycle harms no
     /// hardware, and laptops and CI machines give no latency guarantee.
@@ -171,6 +175,8 @@ struct Loop {
     interval_n: u64,
     interval_delay: Option<(usize, usize)>,
     consecutive_overruns: u64,
+    /// Consecutive cycles in Fault whose safe write failed (0: it holds).
+    unsafe_cycles: u64,
     /// Cycles done (the k of the next) and the wake time, for event records.
     k: u64,
     now_ns: i64,
@@ -190,6 +196,17 @@ impl Loop {
             self.now_ns = wake;
             out.wake.record(wake - deadline);
             self.interval_wake.record(wake - deadline);
+            let late_periods = u64::try_from((wake - deadline) / p.period_ns).unwrap_or(0);
+            if late_periods >= p.max_lateness_periods {
+                // A stall: its cycles would run back to back on stale
+                // readings. Skip to the grid point of now and count them.
+                deadline += late_periods as i64 * p.period_ns;
+                out.skipped_periods += late_periods;
+                self.event(EventKind::Stalled { periods: late_periods }, shared);
+                if p.fault_on_overruns && state == State::Active {
+                    state = self.fault(FaultReason::Late { periods: late_periods }, station, state, shared, out);
+                }
+            }
             let stop = shared.stop.load(Ordering::Acquire);
 
             match state {
@@ -223,8 +240,14 @@ impl Loop {
                 }
                 State::Fault => {
                     // Retried every cycle: a device that refused the safe
-                    // write may take it later.
-                    let _ = station.hold(station.safe_volts());
+                    // write may take it later; the record says when.
+                    let held = station.hold(station.safe_volts());
+                    if held.is_ok() && self.unsafe_cycles > 0 {
+                        self.event(EventKind::SafeWriteRecovered { cycles: self.unsafe_cycles }, shared);
+                        self.unsafe_cycles = 0;
+                    } else if held.is_err() && self.unsafe_cycles > 0 {
+                        self.unsafe_cycles += 1;
+                    }
                 }
                 _ => {}
             }
@@ -340,8 +363,9 @@ impl Loop {
     ) -> State {
         let held = station.hold(station.safe_volts());
         out.fault = Some(reason);
-        self.event(EventKind::Fault(reason), shared);
+        self.event(EventKind::Fault { reason, safe_written: held.is_ok() }, shared);
         if let Err(e) = held {
+            self.unsafe_cycles = 1;
             self.event(EventKind::SafeWriteFailed(e), shared);
         }
         self.enter(State::Fault, from, shared)

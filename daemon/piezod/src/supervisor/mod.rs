@@ -7,6 +7,7 @@
 
 mod notify;
 mod report;
+pub mod signals;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -28,8 +29,10 @@ use notify::Notifier;
 pub use report::{RunReport, summary_text};
 
 /// How `piezod run` was asked to run.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct RunOptions {
+    /// Set by a stop signal ([`signals::install`]).
+    pub term: Arc<AtomicBool>,
     /// Stop after this long (wall time); `None`: until a signal.
     pub duration_s: Option<f64>,
     /// Refuse to run without SCHED_FIFO (and the other RT settings).
@@ -60,11 +63,7 @@ where
     for w in &checked.warnings {
         tracing::warn!("protective limit switched off by the profile: {w}");
     }
-    let term = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&term))
-            .map_err(|e| Error::Setup(format!("signal handler: {e}")))?;
-    }
+    let term = Arc::clone(&opts.term);
     let mut process_degraded = Vec::new();
     if let Err(e) = rt::lock_memory() {
         process_degraded.push(e.to_string());
@@ -155,7 +154,7 @@ impl Run<'_> {
             }
             while let Some(i) = shared.intervals.pop() {
                 let line = report::live_line(&i, fs, iic, &self.limits_off);
-                println!("{line}");
+                crate::console::line(&line);
                 notifier.send(&format!("STATUS={line}"));
                 let dropped = shared.telemetry_dropped.load(Ordering::Relaxed);
                 report::publish_status(&self.ipc, dropped, &i, last_fault.as_deref(), iic);

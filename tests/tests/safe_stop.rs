@@ -1,0 +1,99 @@
+//! Every way of ending reaches the safe stop (issue 11, defects 5 and 9):
+//! each terminating signal, a closed stdout, a stall of the whole process.
+//! Against the simulator, on whatever latency this host gives: these prove
+//! the logic of the stop and of the catch-up bound, not hardware timing.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+mod common;
+
+use std::io::Read as _;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{arg, bin, config, config_replacing, json, spawn_run};
+
+fn kill(pid: u32, signal: &str) {
+    let status = Command::new("kill").args([&format!("-{signal}"), &pid.to_string()]).status().unwrap();
+    assert!(status.success(), "kill -{signal}");
+}
+
+#[test]
+fn every_terminating_signal_ramps_to_the_safe_outputs_and_exits_0() {
+    for signal in ["HUP", "QUIT", "USR1", "USR2", "TERM", "INT"] {
+        let cfg = config(&format!("signal-{signal}"), "");
+        let daemon = spawn_run(&cfg, "20");
+        std::thread::sleep(Duration::from_millis(1500));
+        let sent = Instant::now();
+        kill(daemon.id(), signal);
+        let out = daemon.wait_with_output().unwrap();
+        let took = sent.elapsed();
+        assert_eq!(out.status.code(), Some(0), "{signal}: a safe stop, not death by signal");
+        let s = json(&out);
+        assert_eq!(s["final_state"], "stopped", "{signal}");
+        assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]), "{signal}");
+        assert!(took < Duration::from_secs(3), "{signal}: stopped in {took:?}");
+    }
+}
+
+#[test]
+fn a_closed_stdout_changes_nothing_but_the_output() {
+    // `piezod run | head -n 1`: the live line's write fails with EPIPE
+    // from the second line on; before, that was a panic and an abort (134).
+    let cfg = config("closed-stdout", "");
+    let mut daemon = Command::new(bin("piezod"))
+        .args(["run", "--config", arg(&cfg), "--duration", "3"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = [0u8; 16];
+    daemon.stdout.take().unwrap().read_exact(&mut first).unwrap();
+    // The pipe's read end is dropped here: every later write fails.
+    let status = daemon.wait().unwrap();
+    assert_eq!(status.code(), Some(0), "the run ends as it would have, with a safe stop");
+}
+
+#[test]
+fn a_second_signal_ends_a_stop_that_hangs() {
+    // The first signal asks for the safe stop; a second, while it is being
+    // honoured, ends the process at once (128 + SIGTERM).
+    let cfg = config_replacing("second-signal", "stop_ramp_s = 0.1", "stop_ramp_s = 2.0");
+    let daemon = spawn_run(&cfg, "20");
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(daemon.id(), "TERM");
+    std::thread::sleep(Duration::from_millis(200));
+    kill(daemon.id(), "TERM");
+    let out = daemon.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(128 + 15));
+}
+
+/// Runs `cfg` for `seconds`, stopping the whole process for 2 s after 1 s.
+fn run_with_a_stall(cfg: &std::path::Path, seconds: &str, require_rt: bool) -> serde_json::Value {
+    let mut args = vec!["run", "--config", arg(cfg), "--duration", seconds, "--json"];
+    if require_rt {
+        args.push("--require-rt");
+    }
+    let daemon = Command::new(bin("piezod")).args(&args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(1000));
+    kill(daemon.id(), "STOP");
+    std::thread::sleep(Duration::from_millis(2000));
+    kill(daemon.id(), "CONT");
+    json(&daemon.wait_with_output().unwrap())
+}
+
+#[test]
+fn a_stall_is_skipped_not_replayed_and_with_require_rt_is_a_fault_at_once() {
+    // Issue 11, defect 9: a 2 s stall replayed ~8000 cycles back to back.
+    let s = run_with_a_stall(&config("stall", ""), "5", false);
+    let skipped = s["skipped_periods"].as_u64().unwrap();
+    assert!(skipped > 7000, "the ~8000 stalled periods are skipped: {s}");
+    assert_eq!(s["fault"], serde_json::Value::Null, "the simulator is not hurt by a stall: {s}");
+    // With --require-rt the first wake-up after the stall faults; no stale
+    // cycles run first (ordinary overruns may not fault first on a busy host).
+    let cfg = config_replacing("stall-rt", "max_consecutive_overruns = 10", "max_consecutive_overruns = 10000");
+    let s = run_with_a_stall(&cfg, "5", true);
+    let fault = s["fault"].as_str().unwrap_or_default();
+    assert!(fault.contains("periods late"), "{s}");
+    assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]));
+}
