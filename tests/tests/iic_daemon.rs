@@ -63,6 +63,8 @@ fn piezod_learns_the_triangle_and_takes_iic_commands() {
     assert_eq!(short["code"], 9, "a ρ of 3 bins must be refused: {short}");
     let far = set(&instance, &["triangle", "20000"]);
     assert_eq!(far["code"], 4, "beyond the travel: {far}");
+    let two_samples = set(&instance, &["triangle", "4000", "10000"]);
+    assert_eq!(two_samples["code"], 4, "a 2-sample period is no triangle: {two_samples}");
     let nan = set(&instance, &["setpoint", "NaN"]);
     assert_eq!(nan["code"], 3, "{nan}");
     let unstable = set(&instance, &["feedback-gain", "6e-5"]);

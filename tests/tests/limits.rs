@@ -72,6 +72,9 @@ fn setpoints_beyond_the_travel_limits_are_refused_and_a_ramp_stops_at_one() {
         let reason = reply["reason"].as_str().unwrap();
         assert!(reason.contains("beyond the travel limits [-5e6, 4000] nm"), "{reason}");
     }
+    let reply = set(&instance, &["clear-fault"]);
+    assert_eq!(reply["accepted"], false, "{reply}");
+    assert!(reply["reason"].as_str().unwrap().contains("nothing to clear: the loop is active"), "{reply}");
     // The ramp from ≈ 0 reaches 4 µm at ≈ 0.4 s, stops there and holds.
     std::thread::sleep(Duration::from_millis(800));
     let out = std::env::temp_dir().join(format!("piezod-test-{}-travel.csv", std::process::id()));

@@ -99,9 +99,16 @@ impl DiscreteTf {
     pub fn check_stable(&self, what: &'static str) -> Result<(), DesignError> {
         let worst = self.poles()?.into_iter().max_by(|a, b| a.norm().total_cmp(&b.norm()));
         match worst {
-            Some(p) if p.norm() >= 1.0 - 1e-12 => {
-                Err(DesignError::Unstable { what, pole: format!("{p:.6}"), radius: p.norm() })
-            }
+            Some(p) if p.norm() >= 1.0 - 1e-12 => Err(DesignError::Unstable {
+                what,
+                pole: format!(
+                    "{}{}{}i",
+                    super::error::short(p.re),
+                    if p.im < 0.0 { "" } else { "+" },
+                    super::error::short(p.im)
+                ),
+                radius: p.norm(),
+            }),
             _ => Ok(()),
         }
     }

@@ -11,7 +11,7 @@ pub enum DesignError {
     InvalidModel(String),
     #[error("improper model: numerator degree {num_degree} exceeds denominator degree {den_degree}")]
     Improper { num_degree: usize, den_degree: usize },
-    #[error("{what} is unstable: pole at {pole} with |z| = {radius:.6} ≥ 1")]
+    #[error("{what} is unstable: pole at {pole} with |z| = {} ≥ 1", short(*.radius))]
     Unstable { what: &'static str, pole: String, radius: f64 },
     #[error(
         "stability criterion violated for delay range {range}: peak {peak_db:.2} dB at {peak_hz:.1} Hz exceeds the bound {bound_db:.2} dB"
@@ -27,6 +27,12 @@ impl DesignError {
     pub(crate) fn param(name: &'static str, reason: impl Into<String>) -> Self {
         Self::InvalidParameter { name, reason: reason.into() }
     }
+}
+
+/// `x` in at most a dozen characters: fixed below 10⁴, else scientific (a
+/// message must fit the 128 bytes of a reply).
+pub(crate) fn short(x: f64) -> String {
+    if x.abs() < 1e4 { format!("{x:.6}") } else { format!("{x:.4e}") }
 }
 
 /// Checks that `x` is finite and strictly positive.

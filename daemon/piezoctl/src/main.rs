@@ -93,6 +93,7 @@ enum Command {
     ///
     /// Exits 0 when the run stayed stable, 2 when the supervisor had to
     /// intervene or samples were rejected, 1 on error.
+    #[command(allow_negative_numbers = true)]
     Simulate {
         #[arg(long)]
         config: PathBuf,
@@ -102,8 +103,9 @@ enum Command {
         /// Ramp velocity of the reference (default: `reference.velocity_um_s`).
         #[arg(long, allow_negative_numbers = true)]
         velocity_um_s: Option<f64>,
-        #[arg(long, default_value_t = 120.0)]
-        duration_s: f64,
+        /// Walking piezo: simulated seconds (default 120, at most 600).
+        #[arg(long)]
+        duration_s: Option<f64>,
         /// Start of the steady-state window (default: half the duration).
         #[arg(long)]
         settle_s: Option<f64>,
@@ -115,32 +117,62 @@ enum Command {
         /// Every sample as CSV.
         #[arg(long, value_name = "FILE.csv")]
         record: Option<PathBuf>,
-        /// Nanopositioner profiles: learning iterations after identification.
-        #[arg(long, default_value_t = 30)]
-        iterations: usize,
+        /// Nanopositioner profiles: learning iterations after identification
+        /// (default 30, at most 1000).
+        #[arg(long)]
+        iterations: Option<usize>,
         /// Nanopositioner: the Fig. 6 experiment at this frequency.
         #[arg(long, requires = "mismatch")]
         mismatch_bin_hz: Option<f64>,
         /// rho-minus-one or model-sign (sim-hal/MODELLING.md's two readings).
         #[arg(long, requires = "mismatch_bin_hz")]
         mismatch: Option<Mismatch>,
-        /// φ at the mismatch bin.
-        #[arg(long, default_value_t = 1.0)]
-        mismatch_phi: f64,
+        /// φ at the mismatch bin (default 1).
+        #[arg(long, requires = "mismatch")]
+        mismatch_phi: Option<f64>,
         /// Nanopositioner: keep ρ and φ as configured (no automated tuning).
         #[arg(long)]
         no_auto_tune: bool,
     },
 }
 
+/// Exit code of a usage error (BSD's EX_USAGE): not 2, which means "rejected".
+const EXIT_USAGE: u8 = 64;
+
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let usage = e.use_stderr();
+            let _ = e.print();
+            return if usage { ExitCode::from(EXIT_USAGE) } else { ExitCode::SUCCESS };
+        }
+    };
+    match run(cli) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("piezoctl: {e}");
             ExitCode::from(e.exit_code())
         }
     }
+}
+
+/// Longest walking-piezo simulation: its trace is kept in memory
+/// (≈ 100 bytes a sample: 240 MB at 4 kHz).
+const MAX_SIMULATED_S: f64 = 600.0;
+
+/// Most IIC iterations one simulation runs.
+const MAX_ITERATIONS: f64 = 1000.0;
+
+/// `v` if it lies in `[lo, hi]` (NaN does not), else an error naming `flag`.
+fn bounded(flag: &str, v: f64, lo: f64, hi: f64) -> Result<f64, Error> {
+    if (lo..=hi).contains(&v) { Ok(v) } else { Err(Error::Invalid(format!("{flag} {v} must lie in [{lo}, {hi}]"))) }
+}
+
+/// Refuses the flags that were given (`true`) but belong to `other`.
+fn refuse_flags(flags: &[(&str, bool)], other: &str) -> Result<(), Error> {
+    let given: Vec<&str> = flags.iter().filter(|(_, on)| *on).map(|(f, _)| *f).collect();
+    if given.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("{} applies to {other} only", given.join(", ")))) }
 }
 
 /// `--duration` and its kin: finite and positive.
@@ -192,6 +224,12 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         Command::Record { instance, duration, out } => {
             let r = client::record(&instance, positive_s("--duration", duration)?, out.as_deref())?;
             println!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
+            if let Some(why) = &r.partial {
+                return Err(Error::Invalid(format!("the record is partial: {why}")));
+            }
+            if r.samples == 0 {
+                return Err(Error::Invalid(format!("no samples from '{instance}' in {duration} s")));
+            }
             let clean = r.sequence_gaps == 0 && r.lost_samples == 0;
             Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
@@ -213,20 +251,50 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             mismatch_phi,
             no_auto_tune,
         } => {
-            let cfg = Config::load(&config).map_err(piezod::error::Error::from)?;
+            let mut cfg = Config::load(&config).map_err(piezod::error::Error::from)?;
+            let fs = cfg.rt_loop.sample_rate_hz;
             if cfg.stage == StageKind::Nanopositioner {
+                let walking_only = [
+                    ("--controller", controller.is_some()),
+                    ("--velocity-um-s", velocity_um_s.is_some()),
+                    ("--duration-s", duration_s.is_some()),
+                    ("--settle-s", settle_s.is_some()),
+                    ("--record", record.is_some()),
+                ];
+                refuse_flags(&walking_only, "a walking-piezo profile")?;
+                cfg.check()?;
+                let iterations = bounded("--iterations", iterations.unwrap_or(30) as f64, 1.0, MAX_ITERATIONS)?;
+                let mismatch = match mismatch_bin_hz.zip(mismatch) {
+                    Some((f, m)) => {
+                        let f = bounded("--mismatch-bin-hz", f, f64::MIN_POSITIVE, fs / 2.0)?;
+                        Some((f, m, bounded("--mismatch-phi", mismatch_phi.unwrap_or(1.0), 0.0, 1.0)?))
+                    }
+                    None => None,
+                };
                 let spec = IicSpec {
-                    iterations,
-                    mismatch: mismatch_bin_hz.zip(mismatch).map(|(f, m)| (f, m, mismatch_phi)),
+                    iterations: iterations as usize,
+                    mismatch,
                     auto_tune: cfg.iic.auto_tune && !no_auto_tune,
                 };
                 return iic_cmd(&cfg, &spec, json, plot.as_deref());
             }
+            let nanopositioner_only = [
+                ("--iterations", iterations.is_some()),
+                ("--mismatch-bin-hz", mismatch_bin_hz.is_some()),
+                ("--no-auto-tune", no_auto_tune),
+            ];
+            refuse_flags(&nanopositioner_only, "a nanopositioner profile")?;
+            // The overrides are checked with the profile they change.
+            cfg.repetitive.controller = controller.unwrap_or(cfg.repetitive.controller);
+            cfg.reference.velocity_um_s = velocity_um_s.unwrap_or(cfg.reference.velocity_um_s);
+            cfg.check()?;
+            let duration_s = bounded("--duration-s", duration_s.unwrap_or(120.0), 1.0 / fs, MAX_SIMULATED_S)?;
+            let settle_s = bounded("--settle-s", settle_s.unwrap_or(duration_s / 2.0), 0.0, duration_s)?;
             let spec = SimulationSpec {
-                kind: controller.unwrap_or(cfg.repetitive.controller),
-                velocity_um_s: velocity_um_s.unwrap_or(cfg.reference.velocity_um_s),
+                kind: cfg.repetitive.controller,
+                velocity_um_s: cfg.reference.velocity_um_s,
                 duration_s,
-                settle_s: settle_s.unwrap_or(duration_s / 2.0),
+                settle_s,
             };
             simulate_cmd(&cfg, &spec, json, plot.as_deref(), record.as_deref())
         }

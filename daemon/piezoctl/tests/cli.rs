@@ -37,3 +37,52 @@ fn a_design_that_fails_criterion_8_exits_2() {
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stdout));
     assert!(String::from_utf8_lossy(&out.stdout).contains("FAILS"));
 }
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+const IIC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/nanopositioner-iic.toml");
+const WALKING: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/walking-piezo-dvrc.toml");
+
+#[test]
+fn usage_errors_have_their_own_exit_code_and_negative_numbers_are_values() {
+    let out = piezoctl(&["set", "--instance", "nobody", "velocity"]);
+    assert_eq!(out.status.code(), Some(64), "a missing value is a usage error: {}", stderr(&out));
+    let out = piezoctl(&["frobnicate"]);
+    assert_eq!(out.status.code(), Some(64));
+    for args in [&["velocity", "-10"][..], &["setpoint", "-1500"], &["feedback-gain", "-1"], &["triangle", "-5"]] {
+        let mut all = vec!["set", "--instance", "nobody"];
+        all.extend_from_slice(args);
+        let out = piezoctl(&all);
+        // Parsed, then no daemon to send it to: a transport error, not usage.
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains("nobody"), "{args:?}: {}", stderr(&out));
+    }
+}
+
+#[test]
+fn simulate_refuses_what_it_cannot_hold_and_flags_of_the_other_stage() {
+    for (args, says) in [
+        (vec!["--config", IIC, "--mismatch-bin-hz", "NaN", "--mismatch", "model-sign"], "--mismatch-bin-hz NaN"),
+        (vec!["--config", IIC, "--mismatch-bin-hz", "-5", "--mismatch", "model-sign"], "--mismatch-bin-hz -5"),
+        (vec!["--config", IIC, "--mismatch-bin-hz", "1e9", "--mismatch", "model-sign"], "--mismatch-bin-hz 1000000000"),
+        (vec!["--config", IIC, "--iterations", "1000000"], "--iterations 1000000"),
+        (vec!["--config", IIC, "--velocity-um-s", "5"], "--velocity-um-s applies to a walking-piezo profile only"),
+        (vec!["--config", WALKING, "--duration-s", "1e9"], "--duration-s 1000000000"),
+        (vec!["--config", WALKING, "--iterations", "3"], "--iterations applies to a nanopositioner profile only"),
+        (vec!["--config", WALKING, "--velocity-um-s", "1e-9"], "reference.velocity_um_s = 1e-9"),
+    ] {
+        let mut all = vec!["simulate"];
+        all.extend_from_slice(&args);
+        let out = piezoctl(&all);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(says), "{args:?}: {}", stderr(&out));
+    }
+}
+
+#[test]
+fn a_record_without_samples_fails() {
+    let out = piezoctl(&["record", "--instance", "nobody-here", "--duration", "0.2"]);
+    assert_ne!(out.status.code(), Some(0), "{}", stderr(&out));
+}

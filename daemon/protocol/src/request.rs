@@ -6,6 +6,7 @@
 use core::fmt;
 
 use crate::messages::{COMMAND_DATA, Command, CommandReply, VERSION};
+use crate::number::Compact;
 use crate::state::wire_enum;
 
 wire_enum! {
@@ -101,7 +102,8 @@ fn check(c: &Command) -> Result<(), Rejection> {
             .position(|a| !a.is_finite())
             .map(|i| Rejection::new(Reject::NotFinite, format!("{what} {i} is not finite")))
     };
-    match not_finite("argument", &c.args).or_else(|| not_finite("data entry", c.data())) {
+    // All of `data`, not only its first `len` entries: a NaN anywhere is refused.
+    match not_finite("argument", &c.args).or_else(|| not_finite("data entry", &c.data)) {
         Some(r) => Err(r),
         None => Ok(()),
     }
@@ -145,9 +147,21 @@ pub enum Request {
 /// `v` as a whole number of at least `min`, or why not.
 fn whole(v: f64, min: usize, what: &str) -> Result<usize, Rejection> {
     if v.fract() != 0.0 || v < min as f64 || v > u32::MAX as f64 {
-        return Err(Rejection::new(Reject::OutOfRange, format!("{what} {v} must be a whole number ≥ {min}")));
+        return Err(Rejection::new(
+            Reject::OutOfRange,
+            format!("{what} {} must be a whole number in [{min}, {}]", Compact(v), u32::MAX),
+        ));
     }
     Ok(v as usize)
+}
+
+/// An on/off argument: exactly 1 or 0.
+fn flag(v: f64, what: &str) -> Result<bool, Rejection> {
+    match v {
+        1.0 => Ok(true),
+        0.0 => Ok(false),
+        _ => Err(Rejection::new(Reject::OutOfRange, format!("{what} {} must be 1 (on) or 0 (off)", Compact(v)))),
+    }
 }
 
 /// 0 on the wire means "keep what runs".
@@ -165,10 +179,9 @@ impl TryFrom<&Command> for Request {
         let kind = CommandKind::try_from(c.kind)
             .map_err(|_| Rejection::new(Reject::Unknown, format!("unknown command kind {}", c.kind)))?;
         let [a0, a1, ..] = c.args;
-        let on = a0 != 0.0;
         Ok(match kind {
             CommandKind::FeedbackGain => Request::FeedbackGain { k: a0, f_zc_hz: a1 },
-            CommandKind::Repetitive => Request::Repetitive { enabled: on },
+            CommandKind::Repetitive => Request::Repetitive { enabled: flag(a0, "repetitive")? },
             CommandKind::DelayRange => {
                 Request::DelayRange { min_samples: whole(a0, 0, "m")?, max_samples: whole(a1, 0, "M")? }
             }
@@ -180,7 +193,11 @@ impl TryFrom<&Command> for Request {
                 if a0.fract() != 0.0 || !(1.0..data.len() as f64).contains(&a0) {
                     return Err(Rejection::new(
                         Reject::Length,
-                        format!("num length {a0} must be whole and leave a denominator in the {} entries", data.len()),
+                        format!(
+                            "num length {} must be whole and leave a denominator in the {} entries",
+                            Compact(a0),
+                            data.len()
+                        ),
                     ));
                 }
                 let (num, den) = data.split_at(a0 as usize);
@@ -190,7 +207,7 @@ impl TryFrom<&Command> for Request {
                     preview_samples: whole(a1, 0, "preview")?,
                 }
             }
-            CommandKind::IicLearning => Request::IicLearning { enabled: on },
+            CommandKind::IicLearning => Request::IicLearning { enabled: flag(a0, "iic-learning")? },
             CommandKind::IicReset => Request::IicReset,
             CommandKind::IicRho => Request::IicRho { rho: c.data().to_vec() },
             CommandKind::IicPhi => Request::IicPhi { phi: c.data().to_vec() },
@@ -219,6 +236,12 @@ impl Request {
             Request::Trial { .. } => CommandKind::Trial,
             Request::Setpoint { .. } => CommandKind::Setpoint,
         }
+    }
+
+    /// Whether every number it carries is finite (what decoding guarantees).
+    pub fn is_finite(&self) -> bool {
+        let (args, data) = self.wire();
+        args.iter().chain(&data).all(|v| v.is_finite())
     }
 
     /// The scalar arguments and the array of the wire form.
@@ -305,6 +328,13 @@ mod tests {
         assert_eq!(code(&Command::new(CommandKind::Trial as u32, [2.5, 0.0, 0.0, 0.0])), Reject::OutOfRange);
         assert_eq!(code(&Command::new(CommandKind::Trial as u32, [0.0; 4])), Reject::OutOfRange);
         assert_eq!(code(&Command::new(CommandKind::DelayRange as u32, [-1.0, 3.0, 0.0, 0.0])), Reject::OutOfRange);
+        let rc = |v| Command::new(CommandKind::Repetitive as u32, [v, 0.0, 0.0, 0.0]);
+        assert_eq!(code(&rc(0.5)), Reject::OutOfRange, "rc takes exactly 0 or 1");
+        assert_eq!(code(&rc(-1.0)), Reject::OutOfRange);
+        assert_eq!(Request::try_from(&rc(1.0)).unwrap(), Request::Repetitive { enabled: true });
+        let mut beyond = Command::with_data(CommandKind::QFilter as u32, [0.0; 4], &[0.5, 0.5]).unwrap();
+        beyond.data[7] = f64::NAN;
+        assert_eq!(code(&beyond), Reject::NotFinite, "a NaN beyond len is a NaN in the request");
         let l = Command::with_data(CommandKind::LearningFilter as u32, [2.0, 0.0, 0.0, 0.0], &[1.0, 2.0]).unwrap();
         assert_eq!(code(&l), Reject::Length, "no denominator left");
         let long = Request::QFilter { taps: vec![0.0; COMMAND_DATA + 1] };

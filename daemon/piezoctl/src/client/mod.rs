@@ -104,6 +104,9 @@ pub struct RecordReport {
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
     pub columns: Vec<&'static str>,
+    /// Why the record ended before its duration (a write to the CSV failed:
+    /// a full disk, say); `None`: it is complete.
+    pub partial: Option<String>,
 }
 
 const COLUMNS: [&str; 17] = [
@@ -144,7 +147,8 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
     let (mut samples, mut batches, mut gaps, mut lost) = (0u64, 0u64, 0u64, 0u64);
     let (mut next_seq, mut next_k, mut first_dropped, mut last_dropped) = (None::<u64>, None::<u64>, None, 0);
     let start = Instant::now();
-    while start.elapsed() < duration {
+    let mut partial = None;
+    'recording: while start.elapsed() < duration {
         while let Some(sample) = sub.receive().map_err(|e| TransportError::new("telemetry", e))? {
             let now = monotonic_ns();
             let b: &TelemetryBatch = &sample;
@@ -161,8 +165,8 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
                 }
                 next_k = Some(s.k + 1);
                 samples += 1;
-                if let Some(w) = csv.as_mut() {
-                    writeln!(
+                if let Some(w) = csv.as_mut()
+                    && let Err(e) = writeln!(
                         w,
                         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                         s.k,
@@ -183,7 +187,9 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
                         s.feedforward_v,
                         s.trial
                     )
-                    .map_err(|e| Error::file(csv_path, e))?;
+                {
+                    partial = Some(format!("cut short after {samples} samples: writing {}: {e}", csv_path.display()));
+                    break 'recording;
                 }
             }
             if let Some(last) = b.samples[..b.count as usize].last() {
@@ -192,8 +198,10 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
         }
         let _ = node.wait(Duration::from_micros(200));
     }
-    if let Some(mut w) = csv {
-        w.flush().map_err(|e| Error::file(csv_path, e))?;
+    if let Some(mut w) = csv
+        && let Err(e) = w.flush()
+    {
+        partial.get_or_insert(format!("cut short: writing {}: {e}", csv_path.display()));
     }
     let report = RecordReport {
         instance: instance.to_owned(),
@@ -206,6 +214,7 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
         latency_p99_us: latency.quantile_us(0.99),
         latency_max_us: latency.max_us(),
         columns: COLUMNS.to_vec(),
+        partial,
     };
     if let Some(p) = out {
         let sidecar = p.with_extension("csv.json");

@@ -23,6 +23,7 @@ pub enum OnOff {
 pub enum SetWhat {
     /// PI feedback K(s) = k (s + 2π f_zc)/s. With a repetitive part the
     /// daemon redesigns L for the new T; checked: loop stable, criterion (8).
+    #[command(allow_negative_numbers = true)]
     FeedbackGain {
         k: f64,
         #[arg(default_value_t = 5.0)]
@@ -33,6 +34,7 @@ pub enum SetWhat {
     /// DVRC delay range [m, M] in samples (checked against criterion (8)).
     DelayRange { m: usize, big_m: usize },
     /// Ramp velocity, continuing from where the reference stands.
+    #[command(allow_negative_numbers = true)]
     Velocity { um_s: f64 },
     /// A new Q filter: taps from a file, or a windowed low-pass designed
     /// here (as many taps as the running Q; checked against criterion (8)).
@@ -63,6 +65,7 @@ pub enum SetWhat {
     /// Nanopositioner: triangle amplitude (nm) and frequency (Hz; 0 keeps
     /// it). The learned feed-forward scales with the amplitude; a new trial
     /// length identifies G_m anew.
+    #[command(allow_negative_numbers = true)]
     Triangle {
         amplitude_nm: f64,
         #[arg(default_value_t = 0.0)]

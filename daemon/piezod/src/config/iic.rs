@@ -106,7 +106,14 @@ pub enum TrialError {
     NotPositive { sample_rate_hz: f64, f_hz: f64, periods: usize },
     #[error("reference frequency {f_hz} Hz: a period of {period} samples is not whole")]
     NotWhole { f_hz: f64, period: f64 },
+    #[error("reference frequency {f_hz} Hz: a period of {period} samples is shorter than {MIN_PERIOD_SAMPLES}")]
+    TooShort { f_hz: f64, period: usize },
+    #[error("{periods} periods of {period} samples are more than {MAX_TRIAL_SAMPLES} samples")]
+    TooLong { period: usize, periods: usize },
 }
+
+/// Fewest samples a triangle period may have: fewer is no triangle at all.
+pub const MIN_PERIOD_SAMPLES: usize = 4;
 
 /// Samples per trial: `periods` periods of `f_hz`, each a whole number of samples.
 pub fn trial_samples(sample_rate_hz: f64, f_hz: f64, periods: usize) -> Result<usize, TrialError> {
@@ -117,8 +124,16 @@ pub fn trial_samples(sample_rate_hz: f64, f_hz: f64, periods: usize) -> Result<u
     if (period - period.round()).abs() > 1e-9 {
         return Err(TrialError::NotWhole { f_hz, period });
     }
-    Ok(period.round() as usize * periods)
+    let period = period.round() as usize;
+    if period < MIN_PERIOD_SAMPLES {
+        return Err(TrialError::TooShort { f_hz, period });
+    }
+    period.checked_mul(periods).filter(|&n| n <= MAX_TRIAL_SAMPLES).ok_or(TrialError::TooLong { period, periods })
 }
+
+/// Longest trial anything may ask for (50 s at 20 kHz); a profile's
+/// `iic.max_trial_samples` bounds it further.
+pub const MAX_TRIAL_SAMPLES: usize = 1_000_000;
 
 impl IicConfig {
     /// The identification's feed-forward: the MLS repeated over a trial.

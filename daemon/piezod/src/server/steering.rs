@@ -8,7 +8,7 @@ use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Duration;
 
 use protocol::messages::{Command, CommandReply};
-use protocol::{Reject, Rejection, Request};
+use protocol::{Reject, Rejection, Request, State};
 
 use crate::rt::{LoopCommand, RtShared};
 use crate::stations::nanopositioner::{IicRequest, ToRt};
@@ -45,6 +45,10 @@ impl<S: StageRequests> Steering<S> {
         let outcome = Request::try_from(c).and_then(|r| {
             let what = r.kind().name();
             let reply = match r {
+                Request::ClearFault if self.shared.state() != State::Fault => Err(Rejection::new(
+                    Reject::NotApplicable,
+                    format!("nothing to clear: the loop is {}", self.shared.state().name()),
+                )),
                 Request::ClearFault => queue(&self.shared, LoopCommand::ClearFault),
                 r => self.stage.steer(r, &self.shared),
             };
@@ -75,6 +79,12 @@ impl StageRequests for Validator {
     type Change = WalkingChange;
 
     fn steer(&mut self, r: Request, changes: &RtShared<WalkingChange>) -> Result<String, Rejection> {
+        // Checked before validating: an accepted request becomes the
+        // validator's baseline, so it must then reach the loop. This thread
+        // is the queue's only producer, so the room seen here stays.
+        if changes.changes.is_full() {
+            return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
+        }
         let change = self.validate(&r)?;
         queue(changes, LoopCommand::Station(change))
     }

@@ -18,7 +18,7 @@ use super::{WalkingStage, hold_cycle};
 use crate::rt::{EventKind, FaultReason, RtStation};
 pub use change::WalkingChange;
 pub use reference::MotionReference;
-pub use validator::Validator;
+pub use validator::{Baseline, Validator};
 
 /// The protective limits of a cycle: sensor plausibility, following
 /// error, soft travel.

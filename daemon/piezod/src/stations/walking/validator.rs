@@ -43,6 +43,18 @@ pub struct Validator {
     travel_nm: (f64, f64),
 }
 
+/// What a validation may change: equal before and after every refused
+/// request (the request fuzz test holds the validator to it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Baseline {
+    feedback: PiParams,
+    t: (Vec<f64>, Vec<f64>),
+    preview_samples: usize,
+    q_taps: Vec<f64>,
+    range: Option<DelayRange>,
+    cruise_um_s: f64,
+}
+
 /// Longest a new L may take to settle before it takes over.
 const SETTLE_LIMIT_S: f64 = 10.0;
 
@@ -80,6 +92,18 @@ impl Validator {
             start_um_s: velocity_um_s.abs(),
             travel_nm,
         })
+    }
+
+    /// The state validations build on (see [`Baseline`]).
+    pub fn baseline(&self) -> Baseline {
+        Baseline {
+            feedback: self.params.feedback,
+            t: (self.t.num().coeffs().to_vec(), self.t.den().coeffs().to_vec()),
+            preview_samples: self.preview_samples,
+            q_taps: self.q_taps.clone(),
+            range: self.range,
+            cruise_um_s: self.cruise_um_s,
+        }
     }
 
     /// The change to queue, or why not. Accepted changes become the new
@@ -150,7 +174,7 @@ impl Validator {
         if !(k > 0.0 && f_zc_hz >= 0.0 && f_zc_hz < fs / 2.0) {
             return Err(Rejection::new(
                 Reject::OutOfRange,
-                format!("k = {k} must be > 0 and f_zc = {f_zc_hz} Hz in [0, f_s/2)"),
+                format!("k = {} must be > 0 and f_zc = {} Hz in [0, f_s/2)", Compact(k), Compact(f_zc_hz)),
             ));
         }
         let kz = PiParams { k, f_zc_hz }.discrete(fs).map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
@@ -299,7 +323,11 @@ impl Validator {
         if speed_um_s > self.max_velocity_um_s || speed_um_s <= 0.0 {
             return Err(Rejection::new(
                 Reject::OutOfRange,
-                format!("speed {speed_um_s} µm/s must be non-zero and within {:.0}", self.max_velocity_um_s),
+                format!(
+                    "speed {} µm/s must be non-zero and within {}",
+                    Compact(speed_um_s),
+                    Compact(self.max_velocity_um_s.round())
+                ),
             ));
         }
         Ok(())
@@ -311,7 +339,8 @@ impl Validator {
     /// holds it and criterion (8) passes for the wider range.
     fn range_for(&mut self, speed_um_s: f64) -> Result<Option<(usize, usize)>, Rejection> {
         let (Some(range), ControllerKind::Dvrc) = (self.range, self.kind) else { return Ok(None) };
-        let n = self.params.nominal_delay_samples(speed_um_s * 1e3) as f64;
+        // In floating point: a crawl gives an N no integer holds.
+        let n = (self.params.travel_per_period_nm() * self.params.sample_rate_hz / (speed_um_s * 1e3)).round();
         if (range.min_samples as f64..=range.max_samples as f64).contains(&n) {
             return Ok(None);
         }
@@ -322,8 +351,11 @@ impl Validator {
             return Err(Rejection::new(
                 Reject::OutOfRange,
                 format!(
-                    "at {speed_um_s} µm/s N = {n} needs [{m}, {big_m}], beyond what the memory holds ([{lo}, {}]): \
-                     restart with a profile for this speed",
+                    "at {} µm/s N = {} needs [{}, {}], beyond the memory's [{lo}, {}]: restart with a profile for it",
+                    Compact(speed_um_s),
+                    Compact(n),
+                    Compact(m),
+                    Compact(big_m),
                     self.memory_samples
                 ),
             ));

@@ -5,7 +5,7 @@
 use control_core::C64;
 use control_core::design::DiscreteTf;
 use control_core::iic::{FeedbackControllerParams, Tuner};
-use protocol::{LearnerState, Reject, Rejection, Request};
+use protocol::{Compact, LearnerState, Reject, Rejection, Request};
 
 use super::{Learner, Reference, rejection};
 use crate::config::trial_samples;
@@ -83,7 +83,7 @@ impl Learner {
     /// as the starting point, and C_fb switches with it at a trial boundary.
     fn feedback_gain(&mut self, gain: f64) -> Result<(), Rejection> {
         if gain <= 0.0 {
-            return Err(Rejection::new(Reject::OutOfRange, format!("C_fb gain {gain} must be > 0")));
+            return Err(Rejection::new(Reject::OutOfRange, format!("C_fb gain {} must be > 0", Compact(gain))));
         }
         let l = self.learning.as_ref().ok_or_else(identifying)?;
         let h = &self.identified.as_ref().ok_or_else(identifying)?.h;
@@ -97,7 +97,8 @@ impl Learner {
             return Err(Rejection::new(
                 Reject::Unstable,
                 format!(
-                    "with C_fb gain {gain} the identified loop keeps {margin_db:.2} dB gain margin, below {want_db} dB"
+                    "with C_fb gain {} the identified loop keeps {margin_db:.2} dB gain margin, below {want_db} dB",
+                    Compact(gain)
                 ),
             ));
         }
@@ -128,8 +129,10 @@ impl Learner {
             return Err(Rejection::new(
                 Reject::OutOfRange,
                 format!(
-                    "centre {} nm ± amplitude {} nm must stay within ±{travel} nm (iic.travel_nm)",
-                    r.offset_nm, r.amplitude_nm
+                    "centre {} nm ± amplitude {} nm must stay within ±{} nm (iic.travel_nm)",
+                    Compact(r.offset_nm),
+                    Compact(r.amplitude_nm),
+                    Compact(travel)
                 ),
             ));
         }
