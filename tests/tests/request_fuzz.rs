@@ -75,13 +75,13 @@ fn structured(rng: &mut Rng, q: &[f64]) -> Command {
         0 if n >= q.len() => {
             c.data[..q.len()].copy_from_slice(q);
             c.len = q.len() as u32;
-            if rng.next() % 2 == 0 {
+            if rng.next().is_multiple_of(2) {
                 c.data[(rng.next() % q.len() as u64) as usize] = rng.pick(VALUES);
             }
         }
         _ => c.data[..n].iter_mut().for_each(|v| *v = rng.pick(VALUES)),
     }
-    if rng.next() % 16 == 0 {
+    if rng.next().is_multiple_of(16) {
         // Anywhere beyond `len` too.
         c.data[(rng.next() % COMMAND_DATA as u64) as usize] = rng.pick(VALUES);
     }
@@ -90,17 +90,17 @@ fn structured(rng: &mut Rng, q: &[f64]) -> Command {
 
 fn random(rng: &mut Rng) -> Command {
     let mut c = Command::new(rng.next() as u32 % 20, [0.0; 4]);
-    if rng.next() % 4 == 0 {
+    if rng.next().is_multiple_of(4) {
         c.version = rng.next() as u32;
     }
     // Each field either garbage or left plausible, so that every check is reached.
-    if rng.next() % 2 == 0 {
+    if rng.next().is_multiple_of(2) {
         c.len = rng.next() as u32;
     }
-    if rng.next() % 2 == 0 {
+    if rng.next().is_multiple_of(2) {
         c.args.iter_mut().for_each(|a| *a = f64::from_bits(rng.next()));
     }
-    if rng.next() % 2 == 0 {
+    if rng.next().is_multiple_of(2) {
         let n = (rng.next() % COMMAND_DATA as u64) as usize;
         c.data[..n].iter_mut().for_each(|v| *v = f64::from_bits(rng.next()));
     }
@@ -122,7 +122,7 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     let (mut decoded, mut accepted, mut codes) = (0u64, 0u64, [0u64; 10]);
     for i in 0..1_000_000u32 {
-        let c = if i % 5 == 0 { random(&mut rng) } else { structured(&mut rng, &q) };
+        let c = if i.is_multiple_of(5) { random(&mut rng) } else { structured(&mut rng, &q) };
         let outcome = Request::try_from(&c).and_then(|r| {
             decoded += 1;
             assert!(r.is_finite(), "decoded with a non-finite value: {r:?}");
