@@ -16,7 +16,9 @@ The structures below mirror daemon/protocol/src/messages.rs field by field;
 import argparse
 import ctypes
 import math
+import os
 import sys
+import tempfile
 import time
 
 import iceoryx2 as iox2
@@ -99,6 +101,33 @@ def service(instance: str, what: str) -> "iox2.ServiceName":
     return iox2.ServiceName.new(f"piezod/{instance}/{what}")
 
 
+def runtime_dir() -> str:
+    """piezod's runtime directory, found as daemon/protocol/src/runtime.rs does."""
+    if "PIEZOD_RUNTIME_DIR" in os.environ:
+        return os.environ["PIEZOD_RUNTIME_DIR"]
+    if os.path.isdir("/run/piezod"):
+        return "/run/piezod"
+    if "XDG_RUNTIME_DIR" in os.environ:
+        return os.path.join(os.environ["XDG_RUNTIME_DIR"], "piezod")
+    return os.path.join(tempfile.gettempdir(), f"piezod-{os.getuid()}")
+
+
+def config_for(instance: str) -> "iox2.config.Config":
+    """The iceoryx2 configuration of the running instance: its root and prefix."""
+    directory = runtime_dir()
+    try:
+        with open(os.path.join(directory, f"{instance}.prefix")) as f:
+            prefix = f.read().strip()
+    except FileNotFoundError:
+        sys.exit(f"no piezod instance '{instance}' is running (nothing in {directory})")
+    except PermissionError:
+        sys.exit(f"permission denied: {directory} is the piezod group's (see deploy/SECURITY.md)")
+    config = iox2.config.default()
+    config.global_cfg.root_path = iox2.Path.new(os.path.join(directory, "iox2") + "/")
+    config.global_cfg.prefix = iox2.FileName.new(prefix)
+    return config
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--instance", default="walking-piezo")
@@ -107,7 +136,7 @@ def main() -> int:
     a = p.parse_args()
 
     iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
-    node = iox2.NodeBuilder.new().config(iox2.config.default()).create(iox2.ServiceType.Ipc)
+    node = iox2.NodeBuilder.new().config(config_for(a.instance)).create(iox2.ServiceType.Ipc)
 
     telemetry = node.service_builder(service(a.instance, "telemetry")).publish_subscribe(TelemetryBatch).open()
     subscriber = telemetry.subscriber_builder().create()

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 use control_core::design::{ControllerKind, DvrcDesign};
+use piezoctl::client::deadline::Deadline;
 use piezoctl::client::{self, set::SetWhat};
 use piezoctl::error::Error;
 use piezoctl::report::plot::{self, Panel, Series};
@@ -136,6 +137,9 @@ enum Command {
     },
 }
 
+/// Longest a verb may wait on a daemon beyond its own duration.
+const IPC_DEADLINE: Duration = Duration::from_secs(10);
+
 /// Exit code of a usage error (BSD's EX_USAGE): not 2, which means "rejected".
 const EXIT_USAGE: u8 = 64;
 
@@ -187,6 +191,7 @@ fn positive_s(flag: &str, v: f64) -> Result<Duration, Error> {
 fn run(cli: Cli) -> Result<ExitCode, Error> {
     match cli.command {
         Command::Status { instance, json } => {
+            let _deadline = Deadline::arm(IPC_DEADLINE, &instance);
             let s = client::read_status(&instance, Duration::from_secs(3))?;
             if json {
                 let line = client::status_line(&s);
@@ -215,6 +220,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Set { instance, what } => {
+            let _deadline = Deadline::arm(IPC_DEADLINE, &instance);
             let command = WireCommand::try_from(&what.request()?)?;
             let reply = client::send_command(&instance, command, Duration::from_secs(5))?;
             let text = reply.text();
@@ -222,7 +228,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             Ok(if reply.accepted == 1 { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
         Command::Record { instance, duration, out } => {
-            let r = client::record(&instance, positive_s("--duration", duration)?, out.as_deref())?;
+            let length = positive_s("--duration", duration)?;
+            let _deadline = Deadline::arm(length + IPC_DEADLINE, &instance);
+            let r = client::record(&instance, length, out.as_deref())?;
             println!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
             if let Some(why) = &r.partial {
                 return Err(Error::Invalid(format!("the record is partial: {why}")));

@@ -12,6 +12,7 @@ use piezod::console;
 use piezod::design_report::DesignSummary;
 use piezod::error::{Error, ensure};
 use piezod::rt::alloc_counter::CountingAllocator;
+use piezod::supervisor::claim::Claim;
 use piezod::supervisor::{self, RunOptions};
 
 /// Counts allocations per thread, so the final summary can show that the RT
@@ -84,7 +85,11 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
             if let Some(hal) = hal {
                 cfg.daemon.hal = hal;
             }
-            let opts = RunOptions { term, duration_s: duration, require_rt };
+            // The instance name becomes a path: checked before it is used.
+            cfg.check()?;
+            // Before the stage is opened: one daemon per instance.
+            let claim = Claim::take(&cfg.daemon.instance)?;
+            let opts = RunOptions { term, place: claim.place.clone(), duration_s: duration, require_rt };
             // The one place a backend is chosen; each runs the same stations.
             let report = match cfg.daemon.hal {
                 HalBackend::Sim => supervisor::run(&cfg, assemble::prepare(&cfg, &Simulator, require_rt)?, &opts)?,

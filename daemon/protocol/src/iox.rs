@@ -1,12 +1,15 @@
 //! How a daemon's iceoryx2 services are reached: the node every process
-//! opens, and the service names `piezod/<instance>/{telemetry,status,command}`.
+//! opens — with an iceoryx2 configuration of piezod's own ([`Place`]:
+//! the runtime directory and the running daemon's prefix) — and the service
+//! names `piezod/<instance>/{telemetry,status,command}`.
 
 use core::fmt;
+use std::path::PathBuf;
 
 use iceoryx2::config::Config as IoxConfig;
 use iceoryx2::prelude::*;
 
-use crate::messages;
+use crate::{messages, runtime};
 
 /// The telemetry batches (publish-subscribe of `TelemetryBatch`).
 pub const TELEMETRY: &str = "telemetry";
@@ -37,18 +40,61 @@ impl fmt::Display for TransportError {
 
 impl std::error::Error for TransportError {}
 
-/// An iceoryx2 node with an explicit default config (no "no config file"
-/// warning) and no signal handler of its own (piezod handles signals), after
-/// removing what dead processes left, so a daemon restarted after a crash can
-/// create its services again and a tool finds no stale ports.
-pub fn node() -> Result<Node<ipc::Service>, TransportError> {
-    let config = IoxConfig::default();
-    remove_dead_nodes(&config);
-    NodeBuilder::new()
-        .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| TransportError::new("iceoryx2 node", e))
+/// Where one run of an instance keeps its iceoryx2 files: the root under
+/// the runtime directory and the prefix of every file, in the root and in
+/// `/dev/shm`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Place {
+    pub dir: PathBuf,
+    pub prefix: String,
+}
+
+impl Place {
+    /// The place of the running `instance`, as a tool finds it.
+    pub fn of_running(instance: &str) -> Result<Self, TransportError> {
+        let dir = runtime::runtime_dir();
+        let prefix = runtime::running_prefix(&dir, instance).map_err(|e| TransportError {
+            what: match e {
+                runtime::Unreachable::NotRunning { .. } => format!("no piezod instance '{instance}' is running"),
+                _ => format!("piezod instance '{instance}'"),
+            },
+            detail: e.to_string(),
+        })?;
+        Ok(Self { dir, prefix })
+    }
+
+    /// The iceoryx2 configuration of this place.
+    pub fn config(&self) -> Result<IoxConfig, TransportError> {
+        let mut config = IoxConfig::default();
+        let root = runtime::iceoryx2_root(&self.dir);
+        let mut root = root.to_string_lossy().into_owned();
+        root.push('/');
+        config.global.set_root_path(
+            &Path::new(root.as_bytes()).map_err(|e| TransportError::new(format!("iceoryx2 root {root}"), e))?,
+        );
+        config.global.prefix = FileName::new(self.prefix.as_bytes())
+            .map_err(|e| TransportError::new(format!("iceoryx2 prefix {}", self.prefix), e))?;
+        Ok(config)
+    }
+
+    /// A node here with no signal handler of its own (piezod handles
+    /// signals), after removing what dead processes left, so a daemon
+    /// restarted after a crash can create its services again and a tool
+    /// finds no stale ports.
+    pub fn node(&self) -> Result<Node<ipc::Service>, TransportError> {
+        let config = self.config()?;
+        remove_dead_nodes(&config);
+        NodeBuilder::new()
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| TransportError::new(format!("iceoryx2 node in {}", self.dir.display()), e))
+    }
+}
+
+/// A tool's node for talking to the running `instance`.
+pub fn node(instance: &str) -> Result<Node<ipc::Service>, TransportError> {
+    Place::of_running(instance)?.node()
 }
 
 /// Releases the ports of processes that died without cleaning up (a

@@ -9,6 +9,7 @@ pub mod iox;
 pub mod messages;
 pub mod number;
 pub mod request;
+pub mod runtime;
 mod state;
 
 pub use number::Compact;

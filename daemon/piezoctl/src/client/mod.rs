@@ -1,6 +1,7 @@
 //! The tools' side of a running daemon's services: read its status, record
 //! telemetry with gap accounting, watch it ([`scope`]), change it ([`set`]).
 
+pub mod deadline;
 pub mod scope;
 pub mod set;
 
@@ -35,7 +36,7 @@ fn subscribe<T: std::fmt::Debug + ZeroCopySend>(
 
 /// The daemon's latest status (it keeps one in history, so this answers at once).
 pub fn read_status(instance: &str, timeout: Duration) -> Result<Status, Error> {
-    let node = node()?;
+    let node = node(instance)?;
     let sub = subscribe::<Status>(&node, instance, iox::STATUS)?;
     poll(&node, timeout, || Ok(sub.receive().map_err(|e| TransportError::new("status", e))?.map(|s| *s)))?
         .ok_or_else(|| Error::Invalid(format!("instance '{instance}' published no status within {timeout:?}")))
@@ -132,7 +133,7 @@ const COLUMNS: [&str; 17] = [
 /// Records `duration` of telemetry to CSV (`None`: only count). Floats are
 /// written with Rust's shortest round-trip formatting: they read back exactly.
 pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<RecordReport, Error> {
-    let node = node()?;
+    let node = node(instance)?;
     let sub = subscribe::<TelemetryBatch>(&node, instance, iox::TELEMETRY)?;
     let mut csv = match out {
         Some(p) => {
@@ -226,7 +227,7 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
 
 /// Sends one command and waits for the daemon's answer.
 pub fn send_command(instance: &str, command: Command, timeout: Duration) -> Result<CommandReply, Error> {
-    let node = node()?;
+    let node = node(instance)?;
     let service = node
         .service_builder(&service_name(instance, iox::COMMAND)?)
         .request_response::<Command, CommandReply>()

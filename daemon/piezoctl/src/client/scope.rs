@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use protocol::iox::{self, TransportError, node};
 use protocol::messages::{Status, TelemetryBatch};
 
+use super::deadline::Deadline;
 use super::{status_line, subscribe};
 
 const NS_PER_S: i64 = 1_000_000_000;
@@ -50,11 +51,16 @@ impl Trace {
     }
 }
 
+/// Longest the connection may take.
+const CONNECT_DEADLINE: Duration = Duration::from_secs(10);
+
 /// Prints status and trace each second for `duration` (`None`: until killed).
 pub fn run(instance: &str, duration: Option<Duration>, width: usize) -> Result<(), TransportError> {
-    let node = node()?;
+    let connecting = Deadline::arm(CONNECT_DEADLINE, instance);
+    let node = node(instance)?;
     let telemetry = subscribe::<TelemetryBatch>(&node, instance, iox::TELEMETRY)?;
     let status = subscribe::<Status>(&node, instance, iox::STATUS)?;
+    drop(connecting);
     let start = Instant::now();
     let (mut latest, mut second_start_ns, mut trace) = (None::<Status>, None::<i64>, Trace::new(width.max(1)));
     while duration.is_none_or(|d| start.elapsed() < d) {

@@ -10,7 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use iceoryx2::prelude::*;
-use protocol::iox::{self, TransportError};
+use protocol::iox::{self, Place, TransportError};
 use protocol::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
 
 use crate::rt::RtShared;
@@ -57,13 +57,14 @@ const CLEANUP_EVERY: Duration = Duration::from_secs(1);
 /// Runs until `ipc.stop`; `ready` reports whether the services exist.
 pub fn run<S: StageRequests>(
     instance: &str,
+    place: &Place,
     rt: &RtShared<S::Change>,
     ipc: &IpcShared,
     mut steering: Steering<S>,
     ready: std::sync::mpsc::SyncSender<Result<(), TransportError>>,
 ) -> Result<(), TransportError> {
     let setup = || -> Result<_, TransportError> {
-        let node = iox::node()?;
+        let node = place.node()?;
         let name = |what| iox::service_name(instance, what);
         let telemetry = node
             .service_builder(&name(iox::TELEMETRY)?)

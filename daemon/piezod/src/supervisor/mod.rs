@@ -5,6 +5,7 @@
 //! RT thread's event records turned into `tracing` events — until a signal,
 //! the duration, or the loop ends.
 
+pub mod claim;
 mod notify;
 mod report;
 pub mod signals;
@@ -14,7 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use protocol::iox::TransportError;
+use protocol::iox::{Place, TransportError};
 use protocol::{LearnerState, State};
 
 use crate::assemble::{self, NanopositionerParts, Prepared, PreparedStage, WalkingParts};
@@ -29,10 +30,12 @@ use notify::Notifier;
 pub use report::{RunReport, summary_text};
 
 /// How `piezod run` was asked to run.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct RunOptions {
     /// Set by a stop signal ([`signals::install`]).
     pub term: Arc<AtomicBool>,
+    /// Where this run's IPC lives ([`claim::Claim`]).
+    pub place: Place,
     /// Stop after this long (wall time); `None`: until a signal.
     pub duration_s: Option<f64>,
     /// Refuse to run without SCHED_FIFO (and the other RT settings).
@@ -87,7 +90,7 @@ impl Run<'_> {
     fn walking<S: WalkingStage + Send + 'static>(self, p: WalkingParts<S>, rt: RtParams) -> Result<RunReport, Error> {
         let cfg = self.cfg;
         let validator = assemble::walking_validator(cfg, *p.design, &p.plan)?;
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.ipc, Steering::new(validator, Arc::clone(&p.shared)))?;
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, Steering::new(validator, Arc::clone(&p.shared)))?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, None)
     }
@@ -108,7 +111,7 @@ impl Run<'_> {
                 .map_err(|e| Error::Setup(format!("cannot start the IIC learner: {e}")))?
         };
         let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared));
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.ipc, inbox)?;
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, inbox)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), Some(&p.stats))
     }
@@ -251,20 +254,29 @@ fn spawn_rt<T: RtStation + Send + 'static>(
 }
 
 /// Starts the IPC thread and waits until its services exist.
+/// Longest the iceoryx2 services may take to come up.
+const IPC_SETUP_TIMEOUT: Duration = Duration::from_secs(10);
+
 fn spawn_ipc<S: StageRequests + 'static>(
     instance: &str,
+    place: &Place,
     ipc: &Arc<IpcShared>,
     steering: Steering<S>,
 ) -> Result<JoinHandle<Result<(), TransportError>>, Error> {
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel(1);
-    let (instance, rt, ipc) = (instance.to_owned(), steering.shared(), Arc::clone(ipc));
+    let (instance, place, rt, ipc) = (instance.to_owned(), place.clone(), steering.shared(), Arc::clone(ipc));
     let handle = std::thread::Builder::new()
         .name("piezod-ipc".into())
-        .spawn(move || server::run(&instance, &rt, &ipc, steering, ready_tx))
+        .spawn(move || server::run(&instance, &place, &rt, &ipc, steering, ready_tx))
         .map_err(|e| Error::Setup(format!("cannot start the IPC thread: {e}")))?;
-    match ready_rx.recv() {
+    // Bounded: shared memory another process damaged must not hang the
+    // start (the IPC thread is left behind; the process ends with the error).
+    match ready_rx.recv_timeout(IPC_SETUP_TIMEOUT) {
         Ok(Ok(())) => Ok(handle),
         Ok(Err(e)) => Err(e.into()),
+        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Err(Error::Setup(format!(
+            "the IPC services did not come up within {IPC_SETUP_TIMEOUT:?} (damaged iceoryx2 files? see deploy/SECURITY.md)"
+        ))),
         Err(_) => Err(Error::Setup("the IPC thread ended before its services were up".into())),
     }
 }
