@@ -83,11 +83,7 @@ fn a_killed_subscriber_leaves_the_loop_alone_and_a_new_one_resumes() {
 #[test]
 fn a_stalled_subscriber_loses_batches_only_on_its_side() {
     let (daemon, instance) = start_daemon("stalled", "4000.0", "9");
-    let node = NodeBuilder::new()
-        .config(&Config::default())
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .unwrap();
+    let node = protocol::iox::node(&instance).unwrap();
     let name: ServiceName = service_name(&instance, "telemetry").as_str().try_into().unwrap();
     let service = node.service_builder(&name).publish_subscribe::<TelemetryBatch>().open().unwrap();
     let slow = service.subscriber_builder().create().unwrap();

@@ -97,3 +97,36 @@ fn a_stall_is_skipped_not_replayed_and_with_require_rt_is_a_fault_at_once() {
     assert!(fault.contains("periods late"), "{s}");
     assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]));
 }
+
+/// The iceoryx2 files of `instance` in the runtime directory and /dev/shm.
+fn iceoryx2_files(instance: &str) -> Vec<String> {
+    let dir = protocol::runtime::runtime_dir();
+    let root = protocol::runtime::iceoryx2_root(&dir);
+    let stem = protocol::runtime::instance_stem(instance);
+    [root.join("services"), root.join("nodes"), std::path::PathBuf::from("/dev/shm")]
+        .iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flat_map(|entries| entries.flatten().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|name| name.starts_with(&stem))
+        .collect()
+}
+
+#[test]
+fn a_killed_daemon_is_restarted_on_the_same_instance_and_its_leftovers_are_swept() {
+    let cfg = config("killed", "");
+    let instance = format!("test-{}-killed", std::process::id());
+    let first = spawn_run(&cfg, "20");
+    std::thread::sleep(Duration::from_millis(1500));
+    let prefix =
+        std::fs::read_to_string(protocol::runtime::prefix_file(&protocol::runtime::runtime_dir(), &instance)).unwrap();
+    kill(first.id(), "KILL");
+    let _ = first.wait_with_output();
+    assert!(iceoryx2_files(&instance).iter().any(|f| f.starts_with(&prefix)), "SIGKILL leaves files behind");
+    // The lock died with the process: the same instance starts again.
+    let second = spawn_run(&cfg, "2");
+    std::thread::sleep(Duration::from_millis(1000));
+    let left: Vec<String> = iceoryx2_files(&instance).into_iter().filter(|f| f.starts_with(&prefix)).collect();
+    assert!(left.is_empty(), "the restart sweeps the killed run's files: {left:?}");
+    let s = json(&second.wait_with_output().unwrap());
+    assert_eq!(s["final_state"], "stopped", "{s}");
+}

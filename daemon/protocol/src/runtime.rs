@@ -51,10 +51,18 @@ pub fn instance_stem(instance: &str) -> String {
 #[derive(Debug)]
 pub enum Unreachable {
     /// No daemon of that instance runs (or it never started here).
-    NotRunning { dir: PathBuf },
+    NotRunning {
+        dir: PathBuf,
+    },
     /// The runtime directory is not this user's to read.
-    PermissionDenied { dir: PathBuf, group: String },
-    Other { path: PathBuf, error: io::Error },
+    PermissionDenied {
+        dir: PathBuf,
+        group: String,
+    },
+    Other {
+        path: PathBuf,
+        error: io::Error,
+    },
 }
 
 impl std::fmt::Display for Unreachable {
@@ -76,10 +84,9 @@ pub fn running_prefix(dir: &Path, instance: &str) -> Result<String, Unreachable>
     let path = prefix_file(dir, instance);
     match std::fs::read_to_string(&path) {
         Ok(prefix) if prefix.starts_with(&instance_stem(instance)) => Ok(prefix.trim_end().to_owned()),
-        Ok(_) => Err(Unreachable::Other {
-            path,
-            error: io::Error::new(io::ErrorKind::InvalidData, "not a piezod prefix"),
-        }),
+        Ok(_) => {
+            Err(Unreachable::Other { path, error: io::Error::new(io::ErrorKind::InvalidData, "not a piezod prefix") })
+        }
         Err(e) if e.kind() == io::ErrorKind::NotFound => Err(Unreachable::NotRunning { dir: dir.to_owned() }),
         Err(e) if e.kind() == io::ErrorKind::PermissionDenied => {
             Err(Unreachable::PermissionDenied { dir: dir.to_owned(), group: owning_group(dir) })

@@ -53,7 +53,9 @@ impl Claim {
                 lock_path.display()
             )));
         }
-        lock.set_len(0).and_then(|()| write!(lock, "{}", std::process::id())).map_err(|e| refused(&dir, &lock_path, e))?;
+        lock.set_len(0)
+            .and_then(|()| write!(lock, "{}", std::process::id()))
+            .map_err(|e| refused(&dir, &lock_path, e))?;
         let prefix = format!("{}{:016x}.", runtime::instance_stem(instance), random_u64()?);
         sweep(&dir, instance);
         let prefix_file = runtime::prefix_file(&dir, instance);

@@ -90,7 +90,12 @@ impl Run<'_> {
     fn walking<S: WalkingStage + Send + 'static>(self, p: WalkingParts<S>, rt: RtParams) -> Result<RunReport, Error> {
         let cfg = self.cfg;
         let validator = assemble::walking_validator(cfg, *p.design, &p.plan)?;
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, Steering::new(validator, Arc::clone(&p.shared)))?;
+        let ipc = spawn_ipc(
+            &cfg.daemon.instance,
+            &self.opts.place,
+            &self.ipc,
+            Steering::new(validator, Arc::clone(&p.shared)),
+        )?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, None)
     }
