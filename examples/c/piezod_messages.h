@@ -71,6 +71,7 @@
 #define PIEZOD_LEARNER_LEARNING 1u
 #define PIEZOD_LEARNER_OFF 2u
 #define PIEZOD_LEARNER_HALTED 3u
+#define PIEZOD_LEARNER_STALLED 4u
 
 #define PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME "piezod::TelemetrySample::v2"
 typedef struct {

@@ -92,3 +92,15 @@ fn the_tuner_finds_the_bad_bin_itself_and_matches_the_hand_settings() {
     assert!(auto.max_error_fraction <= hand.max_error_fraction * 1.05);
     assert!(auto.max_error_fraction < 0.006);
 }
+
+#[test]
+fn learning_that_gets_nowhere_is_reported_stalled_and_convergence_is_not() {
+    // Issue 11, defect 10: with nothing to learn from, the learner said
+    // "learning" for 34 iterations stuck at 1563 nm. ρ = 0 learns nothing.
+    let mut cfg = profile();
+    cfg.iic.rho = 0.0;
+    let (stuck, _) = simulate_iic(&cfg, &IicSpec { iterations: 12, ..HAND }).unwrap();
+    assert_eq!(stuck.final_state, "stalled", "{:?}", stuck.rms_per_iteration_nm);
+    let learned = run(HAND);
+    assert_eq!(learned.final_state, "learning", "converged at the noise floor is not stalled");
+}

@@ -57,11 +57,12 @@ fn output_as(user: &str, dir: &str, program: &str, args: &[&str]) -> (Option<i32
 }
 
 fn start_service(dir: &str, cfg: &std::path::Path, instance: &str) -> Child {
-    let mut daemon = as_user(SERVICE, dir, &bin("piezod"), &["run", "--config", arg(cfg), "--duration", "30", "--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut daemon =
+        as_user(SERVICE, dir, &bin("piezod"), &["run", "--config", arg(cfg), "--duration", "30", "--json"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
     for _ in 0..100 {
         if output_as(SERVICE, dir, "piezoctl", &["status", "--instance", instance]).0 == Some(0) {
             return daemon;

@@ -86,6 +86,11 @@ wire_enum! {
         /// A diverging iteration was rolled back, or identification failed:
         /// new gains (or a reset) resume.
         Halted = 3 => "halted",
+        /// Learning goes on, but made no progress: over `iic.stall_iterations`
+        /// iterations the best error fell by less than 1 %, and it is still
+        /// above half the first trial's (a learner that converged has at
+        /// least halved it). New gains, a reset or more excitation may help.
+        Stalled = 4 => "stalled",
     }
 }
 
@@ -104,6 +109,6 @@ mod tests {
             assert_eq!(LearnerState::try_from(s as u32), Ok(s));
         }
         assert_eq!(State::try_from(5), Err(UnknownValue { of: "State", value: 5 }));
-        assert!(LearnerState::try_from(4).is_err());
+        assert!(LearnerState::try_from(5).is_err());
     }
 }

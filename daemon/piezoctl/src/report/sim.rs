@@ -249,6 +249,7 @@ pub fn iic_text(r: &IicReport) -> String {
     if let Some(i) = r.rolled_back_at {
         s += &format!("  DIVERGED at iteration {i}: feed-forward rolled back to the best one, learning stopped\n");
     }
+    s += &format!("  learner              {}\n", r.final_state);
     if r.tuning_events.is_empty() {
         s += "  tuner                no changes\n";
     }

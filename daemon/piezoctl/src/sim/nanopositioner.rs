@@ -69,6 +69,8 @@ pub struct IicReport {
     pub mismatch_bin_hz: Option<f64>,
     pub mismatch_bin_error_nm: Vec<f64>,
     pub rolled_back_at: Option<usize>,
+    /// The learner's state at the end ("learning", "stalled", …).
+    pub final_state: &'static str,
     pub speed_x_realtime: f64,
 }
 
@@ -176,6 +178,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
         mismatch_bin_hz: mismatch_bin.map(|b| b as f64 * bin_hz),
         mismatch_bin_error_nm,
         rolled_back_at,
+        final_state: stats.state().name(),
         speed_x_realtime: speed,
     };
     let traces =

@@ -81,6 +81,32 @@ struct Learning {
     tuner: Tuner,
     /// G_m as identified, or recomputed for a new C_fb gain.
     g_m: Vec<C64>,
+    progress: Progress,
+}
+
+/// Whether learning gets anywhere (see [`LearnerState::Stalled`]).
+#[derive(Debug, Clone, Copy)]
+struct Progress {
+    first_rms_nm: f64,
+    best_rms_nm: f64,
+    since_best: u32,
+}
+
+impl Progress {
+    const NONE: Self = Self { first_rms_nm: f64::NAN, best_rms_nm: f64::INFINITY, since_best: 0 };
+
+    /// Takes one trial's error; whether learning is stalled after it.
+    fn observe(&mut self, rms_nm: f64, stall_iterations: u32) -> bool {
+        if self.first_rms_nm.is_nan() {
+            self.first_rms_nm = rms_nm;
+        }
+        if rms_nm < 0.99 * self.best_rms_nm {
+            (self.best_rms_nm, self.since_best) = (rms_nm, 0);
+        } else {
+            self.since_best = self.since_best.saturating_add(1);
+        }
+        self.since_best >= stall_iterations && self.best_rms_nm > 0.5 * self.first_rms_nm
+    }
 }
 
 /// Changes the model and the initial gains of every learning start:
@@ -362,6 +388,15 @@ impl Learner {
         if l.updater.halted() {
             return;
         }
+        let stalled = l.progress.observe(rms, self.p.iic.stall_iterations);
+        let state = self.stats.state();
+        if stalled && state == LearnerState::Learning {
+            tracing::warn!(rms_nm = rms, iterations = self.p.iic.stall_iterations, "IIC stalled: no progress");
+            self.set_state(LearnerState::Stalled);
+        } else if !stalled && state == LearnerState::Stalled {
+            self.set_state(LearnerState::Learning);
+        }
+        let Some(l) = self.learning.as_mut() else { return };
         let outcome = l.updater.update(error);
         if let Ok(UpdateOutcome::Updated { .. }) = outcome {
             if auto_tune && l.tuner.observe(l.updater.error_spectrum()) {
@@ -391,7 +426,8 @@ impl Learner {
             hook(&mut model, &mut rho, &mut phi);
         }
         let updater = IicUpdater::new(self.n, &model, &rho, &phi, self.p.iic.divergence_factor).map_err(rejection)?;
-        self.learning = Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m });
+        self.learning =
+            Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m, progress: Progress::NONE });
         self.stats.iteration.store(0, Ordering::Relaxed);
         self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
         self.load(&vec![0.0; self.n], true);
@@ -413,4 +449,23 @@ fn rejection(e: IicError) -> Rejection {
 /// One trial of the reference: the triangle around its centre.
 fn reference_nm(r: &Reference, n: usize, sample_rate_hz: f64) -> Vec<f64> {
     triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm).into_iter().map(|x| x + r.offset_nm).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Progress;
+
+    #[test]
+    fn no_progress_is_a_stall_and_convergence_is_not() {
+        // ρ = 0: the error stays where it started.
+        let mut stuck = Progress::NONE;
+        let flags: Vec<bool> = (0..12).map(|_| stuck.observe(1563.0, 10)).collect();
+        assert!(!flags[9] && flags[10], "stalled after 10 iterations without progress: {flags:?}");
+        // Learning down to a floor: the error fell by far more than half.
+        let mut learning = Progress::NONE;
+        let converged = (0..40).map(|i| learning.observe((1563.0 * 0.5f64.powi(i)).max(2.3), 10)).last();
+        assert_eq!(converged, Some(false), "a converged learner is not stalled");
+        // New progress ends a stall.
+        assert!(!stuck.observe(1000.0, 10));
+    }
 }
