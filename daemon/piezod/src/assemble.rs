@@ -29,6 +29,8 @@ pub trait Backend {
     const OVERRUNS_HARMLESS: bool = false;
     fn walking(&self, cfg: &Config) -> Result<Self::Walking, Error>;
     fn nanopositioner(&self, cfg: &Config) -> Result<Self::Nanopositioner, Error>;
+    /// Where the device's output range comes from, for messages.
+    fn limits_source(&self, stage: StageKind) -> &'static str;
 }
 
 /// The simulated stages of the profile's `[sim]` and `[nanopositioner]`
@@ -49,6 +51,13 @@ impl Backend for Simulator {
     fn nanopositioner(&self, cfg: &Config) -> Result<NanopositionerSim, Error> {
         NanopositionerSim::new(&cfg.nanopositioner, cfg.rt_loop.sample_rate_hz)
             .map_err(|e| Error::design("simulator", e))
+    }
+
+    fn limits_source(&self, stage: StageKind) -> &'static str {
+        match stage {
+            StageKind::WalkingPiezo => "sim.dac_min_v/dac_max_v",
+            StageKind::Nanopositioner => "nanopositioner.dac_min_v/dac_max_v",
+        }
     }
 }
 
@@ -103,8 +112,13 @@ pub fn prepare<B: Backend>(
     let (stage, controller) = match cfg.stage {
         StageKind::WalkingPiezo => {
             let kind = cfg.repetitive.controller;
-            let (station, plan, design) =
-                walking_station(cfg, backend.walking(cfg)?, kind, cfg.reference.velocity_um_s)?;
+            let (station, plan, design) = walking_station(
+                cfg,
+                backend.walking(cfg)?,
+                backend.limits_source(cfg.stage),
+                kind,
+                cfg.reference.velocity_um_s,
+            )?;
             let parts = WalkingParts {
                 station: Box::new(station),
                 shared: RtShared::new(telemetry_samples(fs)),
@@ -113,9 +127,14 @@ pub fn prepare<B: Backend>(
             };
             (PreparedStage::Walking(parts), kind.name())
         }
-        StageKind::Nanopositioner => {
-            (PreparedStage::Nanopositioner(nanopositioner(cfg, backend.nanopositioner(cfg)?)?), "robust-iic")
-        }
+        StageKind::Nanopositioner => (
+            PreparedStage::Nanopositioner(nanopositioner(
+                cfg,
+                backend.nanopositioner(cfg)?,
+                backend.limits_source(cfg.stage),
+            )?),
+            "robust-iic",
+        ),
     };
     let rt = RtParams {
         period_ns: (1e9 / fs).round() as i64,
@@ -143,14 +162,19 @@ fn telemetry_samples(sample_rate_hz: f64) -> usize {
 /// The device's output range, read once: `safe_v` and the range the
 /// controller drives must lie inside it, or the profile is refused naming
 /// both.
-fn check_device_limits(dac: &impl PiezoDac, safe_v: f64, drives: Option<(&str, f64, f64)>) -> Result<(), Error> {
+fn check_device_limits(
+    dac: &impl PiezoDac,
+    source: &str,
+    safe_v: f64,
+    drives: Option<(&str, f64, f64)>,
+) -> Result<(), Error> {
     let (lo, hi) = dac.limits_v();
     ensure((lo..=hi).contains(&safe_v), || {
-        format!("daemon.safe_v = {safe_v} V lies outside the device's output range [{lo}, {hi}] V")
+        format!("daemon.safe_v = {safe_v} V lies outside the device's output range [{lo}, {hi}] V ({source})")
     })?;
     if let Some((what, min_v, max_v)) = drives {
         ensure(lo <= min_v && max_v <= hi, || {
-            format!("{what} [{min_v}, {max_v}] V exceeds the device's output range [{lo}, {hi}] V")
+            format!("{what} [{min_v}, {max_v}] V exceeds the device's output range [{lo}, {hi}] V ({source})")
         })?;
     }
     Ok(())
@@ -162,6 +186,7 @@ fn check_device_limits(dac: &impl PiezoDac, safe_v: f64, drives: Option<(&str, f
 pub fn walking_station<S: WalkingStage>(
     cfg: &Config,
     stage: S,
+    limits_source: &str,
     kind: ControllerKind,
     velocity_um_s: f64,
 ) -> Result<(WalkingStation<S>, ControllerPlan, DvrcDesign), Error> {
@@ -170,7 +195,7 @@ pub fn walking_station<S: WalkingStage>(
     ensure((a.min_v..=a.max_v).contains(&d.safe_v), || {
         format!("daemon.safe_v = {} V lies outside the actuator limits [{}, {}] V", d.safe_v, a.min_v, a.max_v)
     })?;
-    check_device_limits(&stage, d.safe_v, Some(("the actuator limits actuator.min_v/max_v", a.min_v, a.max_v)))?;
+    check_device_limits(&stage, limits_source, d.safe_v, Some(("actuator.min_v/max_v", a.min_v, a.max_v)))?;
     let params = cfg.dvrc_design_params();
     let design = DvrcDesign::new(&params).map_err(|e| Error::design("design failed", e))?;
     let velocity_nm_s = velocity_um_s * 1e3;
@@ -202,11 +227,15 @@ pub fn walking_validator(cfg: &Config, design: DvrcDesign, plan: &ControllerPlan
 /// The nanopositioner's station and learner against `stage`, sharing the
 /// queues the RT loop will use: what piezod runs and `piezoctl simulate`
 /// simulates.
-pub fn nanopositioner<S: NanopositionerStage>(cfg: &Config, stage: S) -> Result<NanopositionerParts<S>, Error> {
+pub fn nanopositioner<S: NanopositionerStage>(
+    cfg: &Config,
+    stage: S,
+    limits_source: &str,
+) -> Result<NanopositionerParts<S>, Error> {
     let (c, fs) = (&cfg.iic, cfg.rt_loop.sample_rate_hz);
     // The identification drives ±prbs_amplitude_v open loop: the device must take it.
     let prbs = ("the identification's PRBS ±iic.prbs_amplitude_v", -c.prbs_amplitude_v, c.prbs_amplitude_v);
-    check_device_limits(&stage, cfg.daemon.safe_v, Some(prbs))?;
+    check_device_limits(&stage, limits_source, cfg.daemon.safe_v, Some(prbs))?;
     let IicLoop { trial_samples: n, cfb, .. } = cfg.iic_loop()?;
     let capacity = c.max_trial_samples.max(n);
     let sos = cfb.to_sos().map_err(|e| Error::design("iic.feedback", e))?;

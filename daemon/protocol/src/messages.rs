@@ -53,6 +53,8 @@ pub const FLAG_IIC_MEASURING: u32 = 32;
 pub const FLAG_IIC_LEARNING_OFF: u32 = 64;
 /// The reference is held at a soft travel limit (it would go beyond).
 pub const FLAG_AT_TRAVEL_LIMIT: u32 = 128;
+/// The command exceeded the device's output range and was clamped to it.
+pub const FLAG_OUTPUT_SATURATED: u32 = 256;
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

@@ -60,6 +60,7 @@ fn the_c_header_matches_the_rust_messages() {
         ("PIEZOD_FLAG_IIC_MEASURING", FLAG_IIC_MEASURING),
         ("PIEZOD_FLAG_IIC_LEARNING_OFF", FLAG_IIC_LEARNING_OFF),
         ("PIEZOD_FLAG_AT_TRAVEL_LIMIT", FLAG_AT_TRAVEL_LIMIT),
+        ("PIEZOD_FLAG_OUTPUT_SATURATED", FLAG_OUTPUT_SATURATED),
     ]
     .iter()
     .map(|(c, v)| (c.to_string(), *v))

@@ -97,7 +97,8 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
     let mut cfg = cfg.clone();
     cfg.iic.auto_tune = spec.auto_tune;
     let stage = Simulator.nanopositioner(&cfg)?;
-    let NanopositionerParts { mut station, shared, learner, stats } = assemble::nanopositioner(&cfg, stage)?;
+    let NanopositionerParts { mut station, shared, learner, stats } =
+        assemble::nanopositioner(&cfg, stage, Simulator.limits_source(cfg.stage))?;
     let bin_hz = fs / n as f64;
     let mismatch_bin = spec.mismatch.map(|(f, ..)| (f / bin_hz).round() as usize);
     let mut learner = match spec.mismatch.zip(mismatch_bin) {

@@ -114,7 +114,8 @@ pub fn simulate(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport
         return Err(Error::Invalid(format!("settle time {} s must lie in [0, duration)", spec.settle_s)));
     }
     let stage = Simulator.walking(cfg)?;
-    let (mut station, plan, _) = walking_station(cfg, stage, spec.kind, spec.velocity_um_s)?;
+    let (mut station, plan, _) =
+        walking_station(cfg, stage, Simulator.limits_source(cfg.stage), spec.kind, spec.velocity_um_s)?;
     let fs = cfg.rt_loop.sample_rate_hz;
 
     let samples = (spec.duration_s * fs).round() as usize;

@@ -117,7 +117,7 @@ const OTHER: &[Bound] = &[
     b("sim.io_delay_samples", 0.0, 64.0),
     b("sim.dac_min_v", -1000.0, 1000.0),
     b("sim.dac_max_v", -1000.0, 1000.0),
-    b("iic.feedback.gain", -1e3, 1e3),
+    b("iic.feedback.gain", 1e-12, 1e3),
     b("iic.feedback.zeros", -10.0, 10.0),
     b("iic.feedback.poles", -10.0, 10.0),
     b("iic.feedback.error_unit_nm", 1e-3, 1e9),

@@ -8,7 +8,9 @@ use std::sync::atomic::Ordering;
 
 use control_core::iic::{IicTrial, TrialPhase};
 use hal::{DAC_CHANNELS, Error as _};
-use protocol::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING, TelemetrySample};
+use protocol::messages::{
+    FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING, FLAG_OUTPUT_SATURATED, TelemetrySample,
+};
 
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
 use crate::rt::{FaultReason, RtStation};
@@ -40,6 +42,8 @@ pub struct IicStation<S> {
     last_volts: [f64; DAC_CHANNELS],
     /// Largest |r − y| before the loop faults (LinuxCNC's FERROR).
     following_error_nm: f64,
+    /// The amplifier input's range (the device's `limits_v`).
+    output_v: (f64, f64),
     k: u64,
 }
 
@@ -49,6 +53,7 @@ impl<S: NanopositionerStage> IicStation<S> {
     pub fn new(stage: S, trial: IicTrial, link: Arc<IicLink>, safe_v: f64, following_error_nm: f64) -> Self {
         let safe_v = [safe_v; DAC_CHANNELS];
         Self {
+            output_v: stage.limits_v(),
             stage,
             reference: vec![0.0; trial.capacity()],
             trial,
@@ -198,7 +203,9 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
         let (feedforward_v, trial) = (self.trial.feedforward_now(), self.trial.trials_completed());
         let measuring = self.trial.phase() == TrialPhase::Measuring;
         let had_staged = self.trial.has_staged();
-        let u = self.trial.step(r - y);
+        let unlimited = self.trial.step(r - y);
+        // The device's range, not an error: a DAC refuses what lies beyond it.
+        let u = unlimited.clamp(self.output_v.0, self.output_v.1);
         let volts = [u, 0.0, 0.0, 0.0];
         self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()))?;
         self.last_volts = volts;
@@ -223,7 +230,7 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
             e_nm: r - y,
             capacitive_nm: y,
             volts,
-            flags: self.flags(measuring),
+            flags: self.flags(measuring) | if u == unlimited { 0 } else { FLAG_OUTPUT_SATURATED },
             feedforward_v,
             trial,
             ..TelemetrySample::default()
