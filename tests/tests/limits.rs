@@ -127,3 +127,15 @@ fn absurd_limits_are_refused_naming_the_key_and_a_switched_off_one_is_a_warning(
     assert_eq!(code, Some(0), "{text}");
     assert!(text.contains("WARNING: daemon.encoder_stuck_cycles = 0: the stuck-encoder fault is OFF"), "{text}");
 }
+
+#[test]
+fn a_fault_whose_safe_write_fails_says_so() {
+    // Issue 11, defect 2: "outputs driven to 0 V" was printed while they were not.
+    let cfg = config_with("dac-refuses", "", "", "[sim.fault]\nkind = \"dac-error\"\nat_s = 0.5");
+    let out = piezod(&["run", "--config", arg(&cfg), "--duration", "1.5", "--json"]);
+    assert_eq!(out.status.code(), Some(3));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("the outputs could NOT be driven to 0 V"), "{stderr}");
+    assert!(!stderr.contains("outputs driven to 0 V"), "{stderr}");
+    assert!(stderr.contains("the safe outputs were NOT written"), "{stderr}");
+}
