@@ -13,7 +13,7 @@
 use protocol::Compact;
 use toml::Value;
 
-use super::Config;
+use super::profile::Config;
 use crate::error::Error;
 
 /// The range of one key (`a.b.c`; an array's bound holds for each element).
@@ -34,7 +34,7 @@ const fn off(key: &'static str, min: f64, max: f64, value: f64, what: &'static s
     Bound { key, min, max, off: Some((value, what)) }
 }
 
-/// Largest of the walking piezo's plant bounds, repeated for `[sim.plant]`.
+/// The walking piezo's plant bounds, for `[plant]` and `[sim.plant]` alike.
 macro_rules! walking_plant {
     ($p:literal) => {
         [
@@ -249,7 +249,7 @@ fn check_one(key: &str, v: &Value) -> Result<Option<String>, Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::StageKind;
+    use crate::config::profile::StageKind;
 
     /// Both stages' profiles with every optional key set.
     fn complete_profiles() -> Vec<Config> {

@@ -8,7 +8,8 @@
 use protocol::Compact;
 use protocol::messages::TelemetrySample;
 
-use super::{Config, StageKind, trial_samples};
+use super::iic::trial_samples;
+use super::profile::{Config, StageKind};
 use crate::error::Error;
 
 /// Largest estimate a profile may need.

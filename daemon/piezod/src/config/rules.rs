@@ -4,7 +4,7 @@
 
 use protocol::Compact;
 
-use super::{Config, StageKind};
+use super::profile::{Config, StageKind};
 use crate::error::{Error, ensure};
 
 /// Longest instance name: it becomes a file name and an iceoryx2 service prefix.

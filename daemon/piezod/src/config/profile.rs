@@ -1,0 +1,253 @@
+//! The profile's types: the sections of a stage's TOML file, their paper
+//! defaults, reading and parsing. `Config::check` (in `check.rs`)
+//! validates it.
+
+use std::path::Path;
+
+use control_core::design::{
+    ActuatorParams, DvrcDesignParams, PiParams, QFilterParams, RepetitiveParams, WalkingPiezoPlant, ZpetcOptions,
+};
+use serde::{Deserialize, Serialize};
+use sim_hal::{NanopositionerSimParams, WalkingPiezoSimParams};
+
+use super::iic::IicConfig;
+use crate::error::ConfigError;
+use crate::rt::OverrunPolicy;
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Which stage the profile describes.
+    pub stage: StageKind,
+    #[serde(rename = "loop")]
+    pub rt_loop: LoopConfig,
+    pub plant: WalkingPiezoPlant,
+    pub feedback: PiParams,
+    pub learning: ZpetcOptions,
+    pub q_filter: QFilterParams,
+    pub repetitive: RepetitiveParams,
+    pub actuator: ActuatorParams,
+    pub reference: ReferenceConfig,
+    /// The daemon: real-time settings, fault limits, safe stop.
+    pub daemon: DaemonConfig,
+    /// The simulated stage (`--hal sim`, `piezoctl simulate`).
+    pub sim: WalkingPiezoSimParams,
+    /// Robust IIC (nanopositioner profiles).
+    pub iic: IicConfig,
+    /// The simulated nanopositioner axis.
+    pub nanopositioner: NanopositionerSimParams,
+    pub design: DesignConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopConfig {
+    pub sample_rate_hz: f64,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self { sample_rate_hz: 4000.0 }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StageKind {
+    /// Walking piezo actuator, DVRC family, 4 kHz.
+    #[default]
+    WalkingPiezo,
+    /// Nanopositioner x axis, robust IIC, 20 kHz.
+    Nanopositioner,
+}
+
+/// How piezod runs the loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// Names this daemon instance (systemd instance, IPC service prefix).
+    pub instance: String,
+    /// The HAL backend that drives the stage (`piezod run --hal` overrides).
+    pub hal: HalBackend,
+    /// SCHED_FIFO priority of the RT thread (1–99).
+    pub rt_priority: i32,
+    /// CPU the RT thread is pinned to; none: no pinning.
+    pub rt_cpu: Option<usize>,
+    pub rt_stack_kib: usize,
+    pub overrun_policy: OverrunPolicy,
+    /// More consecutive overruns than this is a fault.
+    pub max_consecutive_overruns: u64,
+    /// A wake-up later than this many periods is not caught up: the missed
+    /// cycles are skipped and counted (with `--require-rt` or on hardware:
+    /// a fault at once).
+    pub max_lateness_periods: u64,
+    /// Largest credible encoder change per cycle.
+    pub encoder_jump_limit_nm: f64,
+    /// Largest |reference − position| before the loop faults (LinuxCNC's
+    /// FERROR). Unset: the stage's default ([`Config::following_error_limit_nm`]).
+    pub following_error_limit_nm: Option<f64>,
+    /// Cycles of an unchanged encoder count while moving that mean "stuck" (0: off).
+    pub encoder_stuck_cycles: u64,
+    /// Voltage every DAC channel is driven to on fault and stop.
+    pub safe_v: f64,
+    /// Time of the ramp to the safe voltage on a stop.
+    pub stop_ramp_s: f64,
+    /// Interval of the live summary and the systemd STATUS line.
+    pub summary_interval_s: f64,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            instance: "walking-piezo".into(),
+            hal: HalBackend::Sim,
+            rt_priority: 80,
+            rt_cpu: None,
+            rt_stack_kib: 512,
+            overrun_policy: OverrunPolicy::CatchUp,
+            max_consecutive_overruns: 10,
+            max_lateness_periods: 40,
+            encoder_jump_limit_nm: 5000.0,
+            following_error_limit_nm: None,
+            encoder_stuck_cycles: 2000,
+            safe_v: 0.0,
+            stop_ramp_s: 0.1,
+            summary_interval_s: 1.0,
+        }
+    }
+}
+
+/// The backends piezod can drive a stage with.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum HalBackend {
+    /// The simulated stage of the profile's `[sim]` / `[nanopositioner]`
+    /// section, paced in real time.
+    #[default]
+    Sim,
+}
+
+/// The motion the stage runs when the daemon starts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceConfig {
+    /// Ramp velocity from the position at start (paper: 10 µm/s).
+    pub velocity_um_s: f64,
+    /// Soft travel limits (LinuxCNC's MIN_LIMIT/MAX_LIMIT): setpoints beyond
+    /// them are refused, a ramp that reaches one stops there and holds.
+    pub min_position_nm: f64,
+    pub max_position_nm: f64,
+}
+
+impl Default for ReferenceConfig {
+    fn default() -> Self {
+        Self { velocity_um_s: 10.0, min_position_nm: -5e6, max_position_nm: 5e6 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DesignConfig {
+    /// Points of the DC-to-Nyquist grid on which criterion (8) is checked.
+    pub criterion_grid_points: usize,
+}
+
+impl Default for DesignConfig {
+    fn default() -> Self {
+        Self { criterion_grid_points: 20_001 }
+    }
+}
+
+impl Config {
+    /// Reads and parses a profile; [`check`](Self::check) validates it.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
+        Self::parse(&text).map_err(|message| ConfigError::Parse { path: path.to_owned(), message })
+    }
+
+    /// Parses a profile. It must name its stage: an empty file, or one
+    /// that forgot `stage`, is not silently the walking piezo.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let table: toml::Table = toml::from_str(text).map_err(|e: toml::de::Error| e.to_string())?;
+        if !table.contains_key("stage") {
+            return Err("no stage: the profile must say stage = \"walking-piezo\" or stage = \"nanopositioner\" \
+                 (the shipped profiles in deploy/ are complete examples)"
+                .into());
+        }
+        toml::from_str(text).map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    /// The following-error limit: the profile's, or the stage's default —
+    /// 10 µm for the walking piezo (its feedback-only error at 10 µm/s is
+    /// ≈ 110 nm rms), 6 µm for the nanopositioner (before learning, the
+    /// feedback alone lags the 5 µm triangle by up to 3.2 µm; 2/3 of its travel).
+    pub fn following_error_limit_nm(&self) -> f64 {
+        self.daemon.following_error_limit_nm.unwrap_or(match self.stage {
+            StageKind::WalkingPiezo => 10_000.0,
+            StageKind::Nanopositioner => 6_000.0,
+        })
+    }
+
+    pub fn dvrc_design_params(&self) -> DvrcDesignParams {
+        DvrcDesignParams {
+            sample_rate_hz: self.rt_loop.sample_rate_hz,
+            plant: self.plant.clone(),
+            feedback: self.feedback,
+            learning: self.learning,
+            q_filter: self.q_filter,
+            repetitive: self.repetitive.clone(),
+            criterion_grid_points: self.design.criterion_grid_points,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_or_stageless_profile_is_refused() {
+        for text in ["", "[q_filter]\ntaps = 101\n"] {
+            assert!(Config::parse(text).unwrap_err().starts_with("no stage:"), "{text}");
+        }
+    }
+
+    #[test]
+    fn a_stage_alone_is_the_paper() {
+        let c = Config::parse("stage = \"walking-piezo\"\n").unwrap();
+        assert_eq!(c, Config::default());
+        assert_eq!(c.q_filter.taps, 101);
+        assert_eq!(c.plant.c, 14.9e9);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_their_name() {
+        let e = Config::parse("stage = \"walking-piezo\"\n[q_filter]\ntap = 101\n").unwrap_err().to_string();
+        assert!(e.contains("tap"), "{e}");
+        let e = Config::parse("stage = \"walking-piezo\"\n[nonsense]\n").unwrap_err().to_string();
+        assert!(e.contains("nonsense"), "{e}");
+    }
+
+    #[test]
+    fn wrong_types_are_rejected() {
+        assert!(Config::parse("stage = \"walking-piezo\"\n[q_filter]\ntaps = \"many\"\n").is_err());
+        assert!(Config::parse("stage = \"walking-piezo\"\n[q_filter]\nwindow = \"kaiser\"\n").is_err());
+        assert!(Config::parse("stage = \"walking-piezo\"\n[repetitive]\ndelay_variation_samples = -5\n").is_err());
+    }
+
+    #[test]
+    fn shipped_nanopositioner_profile_is_the_paper() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/nanopositioner-iic.toml");
+        let c = Config::load(&path).unwrap();
+        assert_eq!(c.stage, StageKind::Nanopositioner);
+        assert_eq!(c.rt_loop.sample_rate_hz, 20_000.0);
+        assert_eq!(c.iic, IicConfig::default());
+        assert_eq!(c.nanopositioner, NanopositionerSimParams::default());
+    }
+
+    #[test]
+    fn shipped_profile_parses_and_is_the_paper() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/walking-piezo-dvrc.toml");
+        assert_eq!(Config::load(&path).unwrap(), Config::default());
+    }
+}
