@@ -7,7 +7,7 @@
 //! The table is checked against the profile as serialised (every default
 //! included), and a test proves that every number of both stages has an
 //! entry. Cross-field rules (min below max, within the device, below
-//! Nyquist) are checked where the fields meet: [`super::Config::check`] and
+//! Nyquist) are checked where the fields meet: `Config::check` and
 //! the start-up in `assemble`.
 
 use protocol::Compact;

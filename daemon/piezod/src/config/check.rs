@@ -1,9 +1,10 @@
 //! [`Config::check`]: everything that can be known of a profile before
 //! anything is built or allocated.
 
+use super::bounds;
 use super::budget::MemoryBudget;
 use super::profile::Config;
-use super::{bounds, rules};
+use super::rules;
 use crate::error::Error;
 
 impl Config {

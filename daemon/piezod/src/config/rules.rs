@@ -1,5 +1,5 @@
 //! The rules between fields, checked after every value is within its
-//! bound ([`super::bounds`]) and before anything is built: what the device
+//! bound (`bounds.rs`) and before anything is built: what the device
 //! does not know (the device's own limits are checked when it is opened).
 
 use protocol::Compact;
