@@ -161,6 +161,11 @@ impl Run<'_> {
                 log_learner(instance, st, iic);
             }
             while let Some(i) = shared.intervals.pop() {
+                // The RT thread recorded a fault before the interval that
+                // shows it: drained after the pop, the status has its reason.
+                if let Some(fault) = events.drain(&shared.events, cfg.daemon.safe_v) {
+                    last_fault = Some(fault);
+                }
                 let line = report::live_line(&i, fs, iic, &self.limits_off);
                 crate::console::line(&line);
                 notifier.send(&format!("STATUS={line}"));
