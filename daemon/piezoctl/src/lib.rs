@@ -7,3 +7,13 @@ pub mod client;
 pub mod error;
 pub mod report;
 pub mod sim;
+
+/// `println!` that drops a failed write instead of panicking: `piezoctl
+/// record … | head`, a full disk or a closed terminal must not end a tool
+/// in a panic (piezod's `console` does the same).
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {
+        piezod::console::line(&format!($($arg)*))
+    };
+}

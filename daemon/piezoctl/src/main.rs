@@ -155,7 +155,7 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("piezoctl: {e}");
+            piezod::console::error(&format!("piezoctl: {e}"));
             ExitCode::from(e.exit_code())
         }
     }
@@ -195,7 +195,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let s = client::read_status(&instance, Duration::from_secs(3))?;
             if json {
                 let line = client::status_line(&s);
-                println!(
+                piezoctl::say!(
                     "{}",
                     serde_json::json!({"instance": instance, "state": s.state, "cycles": s.cycles,
                     "rms_error_nm": s.rms_error_nm, "overruns": s.overruns, "telemetry_dropped": s.telemetry_dropped,
@@ -205,7 +205,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     "fault": protocol::messages::text(&s.fault), "line": line})
                 );
             } else {
-                println!("{instance}: {}", client::status_line(&s));
+                piezoctl::say!("{instance}: {}", client::status_line(&s));
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -216,7 +216,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         }
         Command::Plot { csv, out } => {
             plot::render_png(&out, &sim_report::record_panels(&csv)?, 1000, 380)?;
-            println!("plot written to {}", out.display());
+            piezoctl::say!("plot written to {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Set { instance, what } => {
@@ -224,14 +224,17 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let command = WireCommand::try_from(&what.request()?)?;
             let reply = client::send_command(&instance, command, Duration::from_secs(5))?;
             let text = reply.text();
-            println!("{}", serde_json::json!({"accepted": reply.accepted == 1, "code": reply.code, "reason": text}));
+            piezoctl::say!(
+                "{}",
+                serde_json::json!({"accepted": reply.accepted == 1, "code": reply.code, "reason": text})
+            );
             Ok(if reply.accepted == 1 { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
         Command::Record { instance, duration, out } => {
             let length = positive_s("--duration", duration)?;
             let _deadline = Deadline::arm(length + IPC_DEADLINE, &instance);
             let r = client::record(&instance, length, out.as_deref())?;
-            println!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
+            piezoctl::say!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
             if let Some(why) = &r.partial {
                 return Err(Error::Invalid(format!("the record is partial: {why}")));
             }
@@ -331,7 +334,7 @@ fn design(
     if let Some(path) = plot_path {
         plot::render_png(path, &[criterion_panel(&d)], 1000, 600)?;
         if !json {
-            println!("plot written to {}", path.display());
+            piezoctl::say!("plot written to {}", path.display());
         }
     }
     let write = |path: &Path, text: String| std::fs::write(path, text).map_err(|e| Error::file(path, e));
@@ -405,9 +408,9 @@ fn iic_cmd(cfg: &Config, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -
 /// A report as one pretty JSON object (`--json`) or as its text.
 fn print_report<T: serde::Serialize>(json: bool, report: &T, text: impl FnOnce(&T) -> String) -> Result<(), Error> {
     if json {
-        println!("{}", serde_json::to_string_pretty(report).map_err(|e| Error::Invalid(e.to_string()))?);
+        piezoctl::say!("{}", serde_json::to_string_pretty(report).map_err(|e| Error::Invalid(e.to_string()))?);
     } else {
-        print!("{}", text(report));
+        piezod::console::text(&text(report));
     }
     Ok(())
 }

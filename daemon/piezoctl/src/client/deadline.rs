@@ -20,10 +20,10 @@ impl Deadline {
         let instance = instance.to_owned();
         let _ = std::thread::Builder::new().name("piezoctl-deadline".into()).spawn(move || {
             if armed.recv_timeout(limit) == Err(RecvTimeoutError::Timeout) {
-                eprintln!(
+                piezod::console::error(&format!(
                     "piezoctl: gave up after {limit:?}: instance '{instance}' did not answer \
                      (its iceoryx2 files may be damaged; restarting the daemon renews them, see deploy/SECURITY.md)"
-                );
+                ));
                 std::process::exit(1);
             }
         });

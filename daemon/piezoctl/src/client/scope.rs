@@ -73,9 +73,9 @@ pub fn run(instance: &str, duration: Option<Duration>, width: usize) -> Result<(
                 let t0 = *second_start_ns.get_or_insert(s.t_ns);
                 if s.t_ns - t0 >= NS_PER_S {
                     if let Some(st) = &latest {
-                        println!("{}", status_line(st));
+                        crate::say!("{}", status_line(st));
                     }
-                    println!("{}", trace.line());
+                    crate::say!("{}", trace.line());
                     trace = Trace::new(width.max(1));
                     second_start_ns = Some(s.t_ns);
                 }
