@@ -174,9 +174,15 @@ impl DvrcDesignParams {
         self.repetitive.period_rad * self.plant.travel_per_rad_nm()
     }
 
+    /// Samples per period at a constant speed, unrounded: a crawl gives a
+    /// figure no integer holds, which callers must be able to refuse.
+    pub fn nominal_delay(&self, velocity_nm_s: f64) -> f64 {
+        self.travel_per_period_nm() * self.sample_rate_hz / velocity_nm_s.abs()
+    }
+
     /// The memory-loop delay N at a constant speed: samples per period.
     pub fn nominal_delay_samples(&self, velocity_nm_s: f64) -> usize {
-        (self.travel_per_period_nm() * self.sample_rate_hz / velocity_nm_s.abs()).round() as usize
+        self.nominal_delay(velocity_nm_s).round() as usize
     }
 }
 

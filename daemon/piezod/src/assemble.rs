@@ -107,7 +107,17 @@ pub fn prepare<B: Backend>(
     backend: &B,
     require_rt: bool,
 ) -> Result<Prepared<B::Walking, B::Nanopositioner>, Error> {
-    let checked = cfg.check()?;
+    prepare_checked(cfg, cfg.check()?, backend, require_rt)
+}
+
+/// [`prepare`] for a profile `Config::check` has already passed, with what
+/// it found.
+pub fn prepare_checked<B: Backend>(
+    cfg: &Config,
+    checked: Checked,
+    backend: &B,
+    require_rt: bool,
+) -> Result<Prepared<B::Walking, B::Nanopositioner>, Error> {
     let (d, fs) = (&cfg.daemon, cfg.rt_loop.sample_rate_hz);
     let (stage, controller) = match cfg.stage {
         StageKind::WalkingPiezo => {

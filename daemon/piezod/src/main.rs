@@ -86,13 +86,15 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
                 cfg.daemon.hal = hal;
             }
             // The instance name becomes a path: checked before it is used.
-            cfg.check()?;
+            let checked = cfg.check()?;
             // Before the stage is opened: one daemon per instance.
             let claim = Claim::take(&cfg.daemon.instance)?;
             let opts = RunOptions { term, place: claim.place.clone(), duration_s: duration, require_rt };
             // The one place a backend is chosen; each runs the same stations.
             let report = match cfg.daemon.hal {
-                HalBackend::Sim => supervisor::run(&cfg, assemble::prepare(&cfg, &Simulator, require_rt)?, &opts)?,
+                HalBackend::Sim => {
+                    supervisor::run(&cfg, assemble::prepare_checked(&cfg, checked, &Simulator, require_rt)?, &opts)?
+                }
             };
             if json {
                 console::line(&serde_json::to_string(&report).map_err(|e| Error::Setup(e.to_string()))?);

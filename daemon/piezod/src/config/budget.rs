@@ -70,7 +70,7 @@ fn walking(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Err
     let v_nm_s = cfg.reference.velocity_um_s * 1e3;
     // N = P_α K0 f_s / |v|, computed in floating point: a slow ramp must
     // not become a huge allocation.
-    let nominal = params.travel_per_period_nm() * params.sample_rate_hz / v_nm_s.abs();
+    let nominal = params.nominal_delay(v_nm_s);
     if !(nominal.is_finite() && nominal <= MAX_DELAY_SAMPLES as f64) {
         let slowest = params.travel_per_period_nm() * params.sample_rate_hz / MAX_DELAY_SAMPLES as f64 / 1e3;
         return Err(Error::Invalid(format!(

@@ -4,6 +4,7 @@
 
 use protocol::Compact;
 
+use super::iic::MIN_PERIOD_SAMPLES;
 use super::profile::{Config, StageKind};
 use crate::error::{Error, ensure};
 
@@ -107,9 +108,9 @@ fn nanopositioner(cfg: &Config) -> Result<(), Error> {
         )
     })?;
     let period = cfg.rt_loop.sample_rate_hz / c.reference_frequency_hz;
-    ensure(period >= 4.0, || {
+    ensure(period >= MIN_PERIOD_SAMPLES as f64, || {
         format!(
-            "iic.reference_frequency_hz = {}: a period must be at least 4 samples",
+            "iic.reference_frequency_hz = {}: a period must be at least {MIN_PERIOD_SAMPLES} samples",
             Compact(c.reference_frequency_hz)
         )
     })?;

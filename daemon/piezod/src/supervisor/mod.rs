@@ -42,14 +42,13 @@ pub struct RunOptions {
     pub require_rt: bool,
 }
 
-/// What every stage's run shares: the profile, what runs, the options,
-/// the signal flag.
+/// What every stage's run shares: the profile, what runs, the options
+/// (with the signal flag).
 struct Run<'a> {
     cfg: &'a Config,
     controller: &'static str,
     backend: &'static str,
     opts: &'a RunOptions,
-    term: Arc<AtomicBool>,
     process_degraded: Vec<String>,
     /// Protective limits the profile switched off (warned at start, in every status line).
     limits_off: Vec<String>,
@@ -66,7 +65,6 @@ where
     for w in &checked.warnings {
         tracing::warn!("protective limit switched off by the profile: {w}");
     }
-    let term = Arc::clone(&opts.term);
     let mut process_degraded = Vec::new();
     if let Err(e) = rt::lock_memory() {
         process_degraded.push(e.to_string());
@@ -79,7 +77,7 @@ where
         )));
     }
     let limits_off = checked.warnings;
-    let run = Run { cfg, controller, backend, opts, term, process_degraded, limits_off, ipc: IpcShared::new() };
+    let run = Run { cfg, controller, backend, opts, process_degraded, limits_off, ipc: IpcShared::new() };
     match stage {
         PreparedStage::Walking(parts) => run.walking(parts, rt),
         PreparedStage::Nanopositioner(parts) => run.nanopositioner(parts, rt),
@@ -144,7 +142,8 @@ impl Run<'_> {
         while !rt_handle.is_finished() {
             std::thread::sleep(Duration::from_millis(10));
             let elapsed_s = started.elapsed().as_secs_f64();
-            let stop_due = self.term.load(Ordering::Relaxed) || self.opts.duration_s.is_some_and(|d| elapsed_s >= d);
+            let stop_due =
+                self.opts.term.load(Ordering::Relaxed) || self.opts.duration_s.is_some_and(|d| elapsed_s >= d);
             if stop_due && !shared.stop.swap(true, Ordering::AcqRel) {
                 tracing::info!(instance, "stopping: outputs ramp to daemon.safe_v = {} V", cfg.daemon.safe_v);
                 notifier.send("STOPPING=1");

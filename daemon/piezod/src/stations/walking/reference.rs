@@ -84,11 +84,6 @@ impl MotionReference {
         self.from_nm.is_some()
     }
 
-    /// The soft travel limits.
-    pub fn travel_nm(&self) -> (f64, f64) {
-        self.travel_nm
-    }
-
     fn continue_from(&mut self, k: u64, segment: Segment) {
         if let Some(from) = self.from_nm {
             // `at` with a known anchor ignores the measurement; a ramp held

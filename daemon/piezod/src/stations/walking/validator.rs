@@ -340,7 +340,7 @@ impl Validator {
     fn range_for(&mut self, speed_um_s: f64) -> Result<Option<(usize, usize)>, Rejection> {
         let (Some(range), ControllerKind::Dvrc) = (self.range, self.kind) else { return Ok(None) };
         // In floating point: a crawl gives an N no integer holds.
-        let n = (self.params.travel_per_period_nm() * self.params.sample_rate_hz / (speed_um_s * 1e3)).round();
+        let n = self.params.nominal_delay(speed_um_s * 1e3).round();
         if (range.min_samples as f64..=range.max_samples as f64).contains(&n) {
             return Ok(None);
         }
