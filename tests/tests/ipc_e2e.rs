@@ -216,14 +216,26 @@ fn valid_changes_take_effect_at_the_next_safe_point_without_a_jump() {
     assert!((slope(&rows[..1000]) - 2.5).abs() < 1e-6, "{}", slope(&rows[..1000]));
     let tail = &rows[rows.len() - 1000..];
     assert!((slope(tail) - 3.0).abs() < 1e-6, "{}", slope(tail));
-    // No jump in u: the largest sample-to-sample change after the switch is
-    // within twice the largest before it (the P-path step is |Δk|·|e| ≈ 10⁻⁴ Hz).
-    let steps = |w: &[(u64, f64, f64, u32)]| w.windows(2).map(|p| (p[1].2 - p[0].2).abs()).fold(0.0, f64::max);
-    let before = steps(&rows[..rows.len() / 3]);
-    let after = steps(&rows[rows.len() / 3..]);
-    assert!(after <= 2.0 * before, "u stepped by {after} Hz after the change, at most {before} Hz before");
+    // No jump in u where a change takes over: the L staging starts and ends
+    // (flag 8's edges; the gain switches with L) and the slope changes. Each
+    // step of u around them stays within the largest step before the first
+    // one (the P-path step is |Δk|·|e| ≈ 10⁻⁴ Hz). Only the switch samples
+    // are compared: later, at 12 µm/s, u legitimately moves faster and RC
+    // relearns, and the largest step over seconds says nothing about a jump.
+    let recorded_flags = flags(&out);
+    let flag_edges = recorded_flags.windows(2).enumerate().filter(|(_, f)| (f[0] ^ f[1]) & 8 != 0).map(|(i, _)| i + 1);
+    let slope_change = rows.windows(3).position(|w| ((w[2].1 - w[1].1) - (w[1].1 - w[0].1)).abs() > 0.1).map(|i| i + 1);
+    let switches = flag_edges.chain(slope_change).collect::<Vec<_>>();
+    assert_eq!(switches.len(), 3, "staging, takeover and the new slope: {switches:?}");
+    let step = |i: usize| (rows[i + 1].2 - rows[i].2).abs();
+    let first = *switches.iter().min().unwrap();
+    let before = (0..first - 2).map(step).fold(0.0, f64::max);
+    for &i in &switches {
+        let at = (i - 2..i + 2).map(step).fold(0.0, f64::max);
+        assert!(at <= before, "u stepped by {at} Hz at sample {i}, at most {before} Hz before any change");
+    }
     // The gain waited for its redesigned L to settle (flag 8), then both switched.
-    let staged = flags(&out).iter().map(|f| f & 8 != 0).collect::<Vec<_>>();
+    let staged = recorded_flags.iter().map(|f| f & 8 != 0).collect::<Vec<_>>();
     assert!(staged.iter().any(|&s| s), "the new L was never staged");
     assert!(!staged[staged.len() - 1], "the new L never took over");
     assert_eq!(finish(daemon)["changes_applied"], 3, "gain, L and velocity");
