@@ -49,10 +49,37 @@ impl core::fmt::Display for ErrorKind {
 
 impl core::error::Error for ErrorKind {}
 
+/// Where a device error arose and what was seen: fixed-size and
+/// `'static`, so the RT thread can carry it into a fault record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ErrorSite {
+    /// The device, e.g. `"subdevice 2 (encoder, EL5101)"`.
+    pub device: &'static str,
+    /// What happened, e.g. `"working counter"`.
+    pub what: &'static str,
+    /// What was seen and what was expected, when numbers say it.
+    pub observed: Option<(i64, i64)>,
+}
+
+impl core::fmt::Display for ErrorSite {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{}: {}", self.device, self.what)?;
+        if let Some((seen, expected)) = self.observed {
+            write!(f, " (got {seen}, expected {expected})")?;
+        }
+        Ok(())
+    }
+}
+
 /// A backend's error.
 pub trait Error: Debug {
     /// What went wrong, in the terms fault handling understands.
     fn kind(&self) -> ErrorKind;
+    /// Which device and what was seen, if the backend knows (a fieldbus
+    /// names the subdevice).
+    fn site(&self) -> Option<ErrorSite> {
+        None
+    }
 }
 
 impl Error for ErrorKind {

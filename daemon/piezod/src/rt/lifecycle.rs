@@ -10,7 +10,7 @@ pub enum FaultReason {
     EncoderError(hal::ErrorKind),
     CapacitiveError(hal::ErrorKind),
     DacError(hal::ErrorKind),
-    CycleError(hal::ErrorKind),
+    CycleError(hal::ErrorKind, Option<hal::ErrorSite>),
     NonFiniteReading {
         what: &'static str,
     },
@@ -47,7 +47,8 @@ impl fmt::Display for FaultReason {
             FaultReason::EncoderError(k) => write!(f, "encoder error: {}", k.as_str()),
             FaultReason::CapacitiveError(k) => write!(f, "capacitive sensor error: {}", k.as_str()),
             FaultReason::DacError(k) => write!(f, "DAC error: {}", k.as_str()),
-            FaultReason::CycleError(k) => write!(f, "process-image cycle error: {}", k.as_str()),
+            FaultReason::CycleError(k, None) => write!(f, "process-image cycle error: {}", k.as_str()),
+            FaultReason::CycleError(k, Some(site)) => write!(f, "process-image cycle error: {}: {site}", k.as_str()),
             FaultReason::NonFiniteReading { what } => write!(f, "non-finite reading from the {what}"),
             FaultReason::EncoderJump { delta_nm, limit_nm } => {
                 write!(f, "encoder jumped {delta_nm:.1} nm in one cycle (limit {limit_nm:.1} nm)")

@@ -25,11 +25,11 @@ fn hold_cycle<S: CycleIo + PiezoDac>(
     volts: [f64; DAC_CHANNELS],
     last_volts: &mut [f64; DAC_CHANNELS],
 ) -> Result<(), FaultReason> {
-    stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+    stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
     let written = stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
     if written.is_ok() {
         *last_volts = volts;
     }
-    stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+    stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
     written
 }

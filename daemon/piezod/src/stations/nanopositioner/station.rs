@@ -190,7 +190,7 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
     fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason> {
         let k = self.k;
         self.k += 1;
-        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
         let y = self.stage.displacement_nm().map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
         if !y.is_finite() {
             return Err(FaultReason::NonFiniteReading { what: "capacitive sensor" });
@@ -209,7 +209,7 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
         let volts = [u, 0.0, 0.0, 0.0];
         self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()))?;
         self.last_volts = volts;
-        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
         let trial_ended = self.trial.sample_in_trial() == 0;
         if had_staged && !self.trial.has_staged() {
             self.loaded();

@@ -142,7 +142,7 @@ impl<S: WalkingStage> WalkingStation<S> {
     pub fn cycle(&mut self) -> Result<CycleSample, FaultReason> {
         let k = self.k;
         self.k += 1;
-        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
         let counts = self.stage.counts().map_err(|e| FaultReason::EncoderError(e.kind()))?;
         let capacitive_nm = self.stage.displacement_nm().map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
         let velocity = self.reference.velocity_nm_s(k);
@@ -164,7 +164,7 @@ impl<S: WalkingStage> WalkingStation<S> {
             self.controller.step(r, y).map_err(|_| FaultReason::NonFiniteReading { what: "encoder or reference" })?;
         self.stage.write_volts(&out.volts).map_err(|e| FaultReason::DacError(e.kind()))?;
         self.last_volts = out.volts;
-        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind()))?;
+        self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
         Ok(CycleSample { k, r_nm: r, y_nm: y, capacitive_nm, out })
     }
 

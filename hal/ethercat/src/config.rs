@@ -1,0 +1,230 @@
+//! The `[ethercat]` section of a walking-piezo profile: the interface, the
+//! cycle's DC shift, the transport thread, the fault limits and the
+//! terminal map — which subdevice position is which terminal (vendor and
+//! product checked at start-up), where its values sit in its process data,
+//! and the analogue scaling of the amplifier and the sensor.
+
+use serde::{Deserialize, Serialize};
+
+/// Beckhoff's vendor ID and the product codes of the rig's terminals.
+pub const BECKHOFF: u32 = 0x0000_0002;
+pub const EK1100: u32 = 0x044c_2c52;
+pub const EL4134: u32 = 0x1026_3052;
+pub const EL5101: u32 = 0x13ed_3052;
+pub const EL3102: u32 = 0x0c1e_3052;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EthercatConfig {
+    /// The NIC the segment hangs on (raw-socket transport).
+    pub interface: String,
+    /// SYNC0 fires this long after the cycle's frame leaves (µs).
+    pub cycle_shift_us: f64,
+    /// A frame's reply later than this is a fault (µs; below the period,
+    /// so the fault lands in the cycle it happens).
+    pub frame_timeout_us: f64,
+    /// Cycles an input terminal may show the same TxPDO toggle before its
+    /// inputs count as stale.
+    pub stale_cycles: u32,
+    /// |DC time advance − host clock advance| over one cycle beyond this is
+    /// lost DC sync (ns).
+    pub dc_tolerance_ns: u64,
+    /// The DAC terminal's SyncManager watchdog: its outputs drop to 0 V
+    /// this long after the last frame (ms).
+    pub watchdog_ms: f64,
+    /// The transport thread (raw socket): CPU and SCHED_FIFO priority.
+    pub tx_rx_cpu: Option<usize>,
+    pub tx_rx_priority: Option<i32>,
+    pub coupler: Terminal,
+    pub dac: DacTerminal,
+    pub encoder: EncoderTerminal,
+    pub sensor: SensorTerminal,
+}
+
+/// A subdevice position and the identity expected there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Terminal {
+    pub position: u16,
+    pub vendor_id: u32,
+    pub product_id: u32,
+}
+
+/// The four-channel ±10 V output terminal and the piezo amplifier after it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DacTerminal {
+    #[serde(flatten)]
+    pub terminal: Terminal,
+    /// Byte offset in the terminal's outputs of the i16 for leg 1…4.
+    pub channel_offsets: [usize; 4],
+    pub full_scale_v: f64,
+    /// Leg volts per DAC volt, and leg volts at 0 V out.
+    pub amplifier_gain_v_per_v: f64,
+    pub amplifier_offset_v: f64,
+    /// The amplifier's output rails.
+    pub amplifier_min_v: f64,
+    pub amplifier_max_v: f64,
+}
+
+/// The incremental-encoder terminal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EncoderTerminal {
+    #[serde(flatten)]
+    pub terminal: Terminal,
+    /// Byte offsets in the terminal's inputs of the status byte and the
+    /// counter.
+    pub status_offset: usize,
+    pub counter_offset: usize,
+    /// 16 or 32.
+    pub counter_bits: u32,
+    pub nm_per_count: f64,
+    /// Status bit that flips with each new value (0: not checked).
+    pub toggle_mask: u8,
+}
+
+/// The ±10 V input terminal reading the capacitive sensor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorTerminal {
+    #[serde(flatten)]
+    pub terminal: Terminal,
+    pub status_offset: usize,
+    pub value_offset: usize,
+    pub full_scale_v: f64,
+    /// Sensor scale and the displacement at 0 V.
+    pub nm_per_v: f64,
+    pub offset_nm: f64,
+    pub toggle_mask: u8,
+    /// Status bits that mean the value is invalid (over/under-range, error).
+    pub error_mask: u8,
+}
+
+impl Default for EthercatConfig {
+    fn default() -> Self {
+        EthercatConfig {
+            interface: "eth1".into(),
+            cycle_shift_us: 125.0,
+            frame_timeout_us: 200.0,
+            stale_cycles: 3,
+            dc_tolerance_ns: 20_000,
+            watchdog_ms: 10.0,
+            tx_rx_cpu: None,
+            tx_rx_priority: None,
+            coupler: Terminal { position: 0, vendor_id: BECKHOFF, product_id: EK1100 },
+            dac: DacTerminal::default(),
+            encoder: EncoderTerminal::default(),
+            sensor: SensorTerminal::default(),
+        }
+    }
+}
+
+impl Default for DacTerminal {
+    fn default() -> Self {
+        DacTerminal {
+            terminal: Terminal { position: 1, vendor_id: BECKHOFF, product_id: EL4134 },
+            channel_offsets: [0, 2, 4, 6],
+            full_scale_v: 10.0,
+            amplifier_gain_v_per_v: 4.8,
+            amplifier_offset_v: 0.0,
+            amplifier_min_v: 0.0,
+            amplifier_max_v: 48.0,
+        }
+    }
+}
+
+impl Default for EncoderTerminal {
+    fn default() -> Self {
+        EncoderTerminal {
+            terminal: Terminal { position: 2, vendor_id: BECKHOFF, product_id: EL5101 },
+            status_offset: 0,
+            counter_offset: 1,
+            counter_bits: 16,
+            nm_per_count: 0.64,
+            toggle_mask: 0x80,
+        }
+    }
+}
+
+impl Default for SensorTerminal {
+    fn default() -> Self {
+        SensorTerminal {
+            terminal: Terminal { position: 3, vendor_id: BECKHOFF, product_id: EL3102 },
+            status_offset: 0,
+            value_offset: 1,
+            full_scale_v: 10.0,
+            nm_per_v: 1000.0,
+            offset_nm: 0.0,
+            toggle_mask: 0x80,
+            error_mask: 0x43,
+        }
+    }
+}
+
+impl EthercatConfig {
+    /// Checks what the bring-up relies on; the message names the key.
+    pub fn validate(&self, period_s: f64) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("ethercat.{name} = {v} must be finite and > 0")) }
+        };
+        positive("frame_timeout_us", self.frame_timeout_us)?;
+        positive("watchdog_ms", self.watchdog_ms)?;
+        positive("dac.full_scale_v", self.dac.full_scale_v)?;
+        positive("dac.amplifier_gain_v_per_v", self.dac.amplifier_gain_v_per_v)?;
+        positive("encoder.nm_per_count", self.encoder.nm_per_count)?;
+        positive("sensor.full_scale_v", self.sensor.full_scale_v)?;
+        if !(self.sensor.nm_per_v.is_finite() && self.sensor.nm_per_v != 0.0) {
+            return Err(format!("ethercat.sensor.nm_per_v = {} must be finite and non-zero", self.sensor.nm_per_v));
+        }
+        let period_us = period_s * 1e6;
+        if !(self.cycle_shift_us.is_finite() && (0.0..period_us).contains(&self.cycle_shift_us)) {
+            return Err(format!(
+                "ethercat.cycle_shift_us = {} must lie in [0, {period_us}) (the period)",
+                self.cycle_shift_us
+            ));
+        }
+        if self.frame_timeout_us >= period_us {
+            return Err(format!(
+                "ethercat.frame_timeout_us = {} must be below the period ({period_us} µs): a late frame is a fault in its own cycle",
+                self.frame_timeout_us
+            ));
+        }
+        if !(2.0 * period_s * 1e3..=6553.5).contains(&self.watchdog_ms) {
+            return Err(format!("ethercat.watchdog_ms = {} must lie in [2 periods, 6553.5 ms]", self.watchdog_ms));
+        }
+        if self.encoder.counter_bits != 16 && self.encoder.counter_bits != 32 {
+            return Err(format!("ethercat.encoder.counter_bits = {} must be 16 or 32", self.encoder.counter_bits));
+        }
+        if !(self.dac.amplifier_min_v.is_finite()
+            && self.dac.amplifier_max_v.is_finite()
+            && self.dac.amplifier_offset_v.is_finite()
+            && self.dac.amplifier_min_v < self.dac.amplifier_max_v)
+        {
+            return Err("ethercat.dac: amplifier_min_v < amplifier_max_v, all finite, with a finite offset".into());
+        }
+        if !self.sensor.offset_nm.is_finite() {
+            return Err("ethercat.sensor.offset_nm must be finite".into());
+        }
+        let positions = [
+            self.coupler.position,
+            self.dac.terminal.position,
+            self.encoder.terminal.position,
+            self.sensor.terminal.position,
+        ];
+        for (i, p) in positions.iter().enumerate() {
+            if positions[..i].contains(p) {
+                return Err(format!("ethercat: position {p} is given to two terminals"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The leg-voltage range the DAC and the amplifier can reach.
+    pub fn limits_v(&self) -> (f64, f64) {
+        let d = &self.dac;
+        let lo = d.amplifier_gain_v_per_v * -d.full_scale_v + d.amplifier_offset_v;
+        let hi = d.amplifier_gain_v_per_v * d.full_scale_v + d.amplifier_offset_v;
+        (lo.max(d.amplifier_min_v), hi.min(d.amplifier_max_v))
+    }
+}

@@ -1,0 +1,19 @@
+//! piezod's EtherCAT backend on ethercrab: the walking piezo's rig (EK1100
+//! coupler, EL4134 four-channel ±10 V outputs into the piezo amplifier,
+//! EL5101 incremental encoder, EL3102 ±10 V input for the capacitive
+//! sensor) behind the HAL traits, synchronised by distributed clocks.
+//!
+//! - [`config`]: the profile's `[ethercat]` section (terminal map, scaling).
+//! - [`stage`]: bring-up to OP and the per-cycle exchange with its checks.
+//! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames.
+//! - [`error`]: errors that name the subdevice.
+
+pub mod config;
+pub mod error;
+pub mod link;
+pub mod stage;
+
+pub use config::EthercatConfig;
+pub use error::EcError;
+pub use link::{Transport, Wire};
+pub use stage::{EthercatStage, Found, probe};

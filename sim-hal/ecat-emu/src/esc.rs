@@ -1,0 +1,366 @@
+//! One EtherCAT slave controller (ESC) as the MainDevice sees it: a 8 KiB
+//! address space of registers (0x0000–0x0FFF) and process RAM
+//! (0x1000–0x1FFF), with the side effects ethercrab relies on — station
+//! address, the AL state machine, the SII EEPROM interface, FMMUs and
+//! SyncManagers, the distributed-clock registers and the SM watchdog.
+//! Register numbers and bit layouts follow ETG.1000.4/.6 as public.
+
+use crate::sii::{SiiSpec, SmSpec};
+
+/// Bytes of the address space.
+pub const MEMORY_BYTES: usize = 0x2000;
+
+/// AL states (register 0x0130, low nibble).
+pub mod state {
+    pub const INIT: u8 = 0x01;
+    pub const PRE_OP: u8 = 0x02;
+    pub const BOOTSTRAP: u8 = 0x03;
+    pub const SAFE_OP: u8 = 0x04;
+    pub const OP: u8 = 0x08;
+}
+
+/// AL status codes (register 0x0134) the emulator reports.
+pub mod code {
+    pub const INVALID_STATE_CHANGE: u16 = 0x0011;
+    pub const UNKNOWN_STATE: u16 = 0x0012;
+    pub const BOOTSTRAP_NOT_SUPPORTED: u16 = 0x0013;
+    pub const SM_WATCHDOG: u16 = 0x001b;
+    pub const INVALID_OUTPUT_CONFIG: u16 = 0x001d;
+    pub const INVALID_INPUT_CONFIG: u16 = 0x001e;
+    pub const SYNC_ERROR: u16 = 0x002c;
+}
+
+const REG_STATION_ADDRESS: usize = 0x0010;
+const REG_DL_STATUS: usize = 0x0110;
+const REG_AL_CONTROL: usize = 0x0120;
+const REG_AL_STATUS: usize = 0x0130;
+const REG_AL_STATUS_CODE: usize = 0x0134;
+const REG_WATCHDOG_DIVIDER: usize = 0x0400;
+const REG_SM_WATCHDOG_TIME: usize = 0x0420;
+const REG_SM_WATCHDOG_STATUS: usize = 0x0440;
+const REG_SII_CONTROL: usize = 0x0502;
+const REG_SII_ADDRESS: usize = 0x0504;
+const REG_SII_DATA: usize = 0x0508;
+const REG_FMMU: usize = 0x0600;
+const REG_SM: usize = 0x0800;
+const REG_DC_PORT_TIMES: usize = 0x0900;
+const REG_DC_SYSTEM_TIME: usize = 0x0910;
+const REG_DC_RECEIVE_TIME: usize = 0x0918;
+const REG_DC_SYSTEM_OFFSET: usize = 0x0920;
+const REG_DC_TRANSMISSION_DELAY: usize = 0x0928;
+const REG_DC_SYSTEM_DIFFERENCE: usize = 0x092c;
+const REG_DC_SYNC_ACTIVE: usize = 0x0981;
+pub const FMMU_COUNT: usize = 8;
+const SM_COUNT: usize = 8;
+/// Bytes 0x0000–0x000F (type, revision, build, counts, RAM size, features)
+/// and the status registers are read-only to the master.
+const READ_ONLY: [(usize, usize); 3] = [(0x0000, 0x0010), (0x0110, 0x0112), (0x0130, 0x0136)];
+
+/// One mapping of logical addresses to this ESC's memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Fmmu {
+    pub logical_start: u32,
+    pub length: u16,
+    pub physical_start: u16,
+    pub read: bool,
+    pub write: bool,
+}
+
+/// One ESC.
+#[derive(Debug, Clone)]
+pub struct Esc {
+    mem: Vec<u8>,
+    sii: Vec<u8>,
+    spec: SiiSpec,
+    /// Offset of this ESC's local clock from the emulator's time (each
+    /// terminal powered up at its own moment).
+    clock_offset_ns: u64,
+    last_output_write_ns: Option<u64>,
+    watchdog_expired: bool,
+    /// A terminal that stopped answering (unplugged, dead): it forwards
+    /// frames without touching them.
+    pub silent: bool,
+}
+
+fn rd16(m: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([m[at], m[at + 1]])
+}
+
+fn rd64(m: &[u8], at: usize) -> u64 {
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&m[at..at + 8]);
+    u64::from_le_bytes(b)
+}
+
+impl Esc {
+    /// An ESC in INIT with the SII image of `spec`, DC-capable (64-bit).
+    pub fn new(spec: SiiSpec, clock_offset_ns: u64) -> Self {
+        let mut mem = vec![0u8; MEMORY_BYTES];
+        mem[0x0000] = 0x11; // type: ET1100-like
+        mem[0x0004] = FMMU_COUNT as u8;
+        mem[0x0005] = SM_COUNT as u8;
+        mem[0x0006] = 8; // KiB of process RAM
+        mem[0x0007] = 0x0f; // ports 0, 1: E-bus
+        // Features (0x0008): DC supported, 64-bit DC, enhanced DC sync,
+        // as the EL2828 of ethercrab's tests reports.
+        mem[0x0008] = 0xfc;
+        mem[0x0009] = 0x01;
+        mem[REG_SII_CONTROL] = 0x40; // SII reads 8 bytes at a time
+        mem[REG_WATCHDOG_DIVIDER..REG_WATCHDOG_DIVIDER + 2].copy_from_slice(&2498u16.to_le_bytes());
+        mem[REG_SM_WATCHDOG_TIME..REG_SM_WATCHDOG_TIME + 2].copy_from_slice(&1000u16.to_le_bytes());
+        mem[REG_SM_WATCHDOG_STATUS] = 1;
+        mem[REG_AL_STATUS] = state::INIT;
+        let sii = spec.image();
+        Esc { mem, sii, spec, clock_offset_ns, last_output_write_ns: None, watchdog_expired: false, silent: false }
+    }
+
+    pub fn spec(&self) -> &SiiSpec {
+        &self.spec
+    }
+
+    pub fn station_address(&self) -> u16 {
+        rd16(&self.mem, REG_STATION_ADDRESS)
+    }
+
+    /// The AL state (without the error flag).
+    pub fn al_state(&self) -> u8 {
+        self.mem[REG_AL_STATUS] & 0x0f
+    }
+
+    pub fn al_status_code(&self) -> u16 {
+        rd16(&self.mem, REG_AL_STATUS_CODE)
+    }
+
+    /// Sets the link bits of DL status: port 0 always, port 1 when a
+    /// terminal follows.
+    pub fn set_links(&mut self, downstream: bool) {
+        self.mem[REG_DL_STATUS] = 0x10 | if downstream { 0x20 } else { 0 } | 0x02;
+        self.mem[REG_DL_STATUS + 1] = 0x02 | if downstream { 0x08 } else { 0 };
+    }
+
+    fn local_time_ns(&self, now_ns: u64) -> u64 {
+        now_ns.wrapping_add(self.clock_offset_ns)
+    }
+
+    fn system_time_ns(&self, now_ns: u64) -> u64 {
+        self.local_time_ns(now_ns).wrapping_add(rd64(&self.mem, REG_DC_SYSTEM_OFFSET))
+    }
+
+    /// Moves this terminal's clock (a DC fault to inject).
+    pub fn jump_clock(&mut self, ns: u64) {
+        self.clock_offset_ns = self.clock_offset_ns.wrapping_add(ns);
+    }
+
+    /// Reads `buf.len()` bytes at `addr` (with the system time fresh).
+    /// `false` if the range is outside the address space.
+    pub fn read(&mut self, addr: usize, buf: &mut [u8], now_ns: u64, or: bool) -> bool {
+        let Some(end) = addr.checked_add(buf.len()).filter(|&e| e <= MEMORY_BYTES) else { return false };
+        if addr < REG_DC_SYSTEM_TIME + 8 && end > REG_DC_SYSTEM_TIME {
+            let t = self.system_time_ns(now_ns).to_le_bytes();
+            self.mem[REG_DC_SYSTEM_TIME..REG_DC_SYSTEM_TIME + 8].copy_from_slice(&t);
+        }
+        for (b, m) in buf.iter_mut().zip(&self.mem[addr..end]) {
+            *b = if or { *b | *m } else { *m };
+        }
+        true
+    }
+
+    /// Writes `data` at `addr` and runs the side effects of the registers
+    /// it touches. `false` if the range is outside the address space.
+    pub fn write(&mut self, addr: usize, data: &[u8], now_ns: u64) -> bool {
+        let Some(end) = addr.checked_add(data.len()).filter(|&e| e <= MEMORY_BYTES) else { return false };
+        let touches = |reg: usize, len: usize| addr < reg + len && end > reg;
+        let al_request = touches(REG_AL_CONTROL, 1);
+        let sii_command = touches(REG_SII_CONTROL + 1, 1);
+        let time_written = touches(REG_DC_SYSTEM_TIME, 8);
+        let old_time = self.system_time_ns(now_ns);
+        for (i, &b) in data.iter().enumerate() {
+            let at = addr + i;
+            if !READ_ONLY.iter().any(|&(lo, hi)| (lo..hi).contains(&at)) {
+                self.mem[at] = b;
+            }
+        }
+        if al_request {
+            self.al_request(rd16(&self.mem, REG_AL_CONTROL));
+        }
+        if sii_command {
+            self.sii_command();
+        }
+        if time_written {
+            self.adjust_clock(old_time, now_ns);
+        }
+        true
+    }
+
+    /// A write of the system time (FRMW/ARMW from the reference clock, or
+    /// the master's initial set): the difference is recorded in 0x092C
+    /// (sign in bit 31) and the local offset corrected by it.
+    fn adjust_clock(&mut self, before_ns: u64, now_ns: u64) {
+        let delay = u64::from(u32::from_le_bytes(
+            self.mem[REG_DC_TRANSMISSION_DELAY..REG_DC_TRANSMISSION_DELAY + 4].try_into().unwrap_or([0; 4]),
+        ));
+        let written = rd64(&self.mem, REG_DC_SYSTEM_TIME).wrapping_add(delay);
+        let diff = written.wrapping_sub(before_ns) as i64;
+        let magnitude = diff.unsigned_abs().min(0x7fff_ffff) as u32;
+        let reg = if diff < 0 { magnitude | 0x8000_0000 } else { magnitude };
+        self.mem[REG_DC_SYSTEM_DIFFERENCE..REG_DC_SYSTEM_DIFFERENCE + 4].copy_from_slice(&reg.to_le_bytes());
+        let offset = rd64(&self.mem, REG_DC_SYSTEM_OFFSET).wrapping_add(diff as u64);
+        self.mem[REG_DC_SYSTEM_OFFSET..REG_DC_SYSTEM_OFFSET + 8].copy_from_slice(&offset.to_le_bytes());
+        // Keep the register showing the time as it now stands.
+        let t = self.system_time_ns(now_ns).to_le_bytes();
+        self.mem[REG_DC_SYSTEM_TIME..REG_DC_SYSTEM_TIME + 8].copy_from_slice(&t);
+    }
+
+    /// |system time difference| of 0x092C, in ns.
+    pub fn system_time_difference_ns(&self) -> u32 {
+        u32::from_le_bytes(
+            self.mem[REG_DC_SYSTEM_DIFFERENCE..REG_DC_SYSTEM_DIFFERENCE + 4].try_into().unwrap_or([0; 4]),
+        ) & 0x7fff_ffff
+    }
+
+    /// Latches the port receive times of a write to 0x0900: the frame met
+    /// port 0 at `port0_ns` and came back through port 1 at `port1_ns`
+    /// (emulator time).
+    pub fn latch_receive_times(&mut self, port0_ns: u64, port1_ns: Option<u64>) {
+        let p0 = self.local_time_ns(port0_ns);
+        self.mem[REG_DC_PORT_TIMES..REG_DC_PORT_TIMES + 4].copy_from_slice(&(p0 as u32).to_le_bytes());
+        let p1 = port1_ns.map_or(0, |t| self.local_time_ns(t) as u32);
+        self.mem[REG_DC_PORT_TIMES + 4..REG_DC_PORT_TIMES + 8].copy_from_slice(&p1.to_le_bytes());
+        self.mem[REG_DC_RECEIVE_TIME..REG_DC_RECEIVE_TIME + 8].copy_from_slice(&p0.to_le_bytes());
+    }
+
+    fn sii_command(&mut self) {
+        let ctl = self.mem[REG_SII_CONTROL + 1];
+        if ctl & 0x01 != 0 {
+            let word = usize::from(rd16(&self.mem, REG_SII_ADDRESS));
+            for i in 0..8 {
+                self.mem[REG_SII_DATA + i] = self.sii.get(2 * word + i).copied().unwrap_or(0xff);
+            }
+        }
+        // Reads complete at once; writes (station alias) are not emulated:
+        // the command bits clear and the error bits stay 0.
+        self.mem[REG_SII_CONTROL + 1] = 0;
+    }
+
+    fn set_al_status(&mut self, state: u8, error: Option<u16>) {
+        self.mem[REG_AL_STATUS] = state | if error.is_some() { 0x10 } else { 0 };
+        let code = error.unwrap_or(0);
+        self.mem[REG_AL_STATUS_CODE..REG_AL_STATUS_CODE + 2].copy_from_slice(&code.to_le_bytes());
+    }
+
+    fn al_request(&mut self, control: u16) {
+        let requested = (control & 0x0f) as u8;
+        let acknowledge = control & 0x10 != 0;
+        let current = self.al_state();
+        let in_error = self.mem[REG_AL_STATUS] & 0x10 != 0;
+        if in_error && !acknowledge {
+            return;
+        }
+        let refusal = match requested {
+            state::INIT => None,
+            state::PRE_OP => None,
+            state::SAFE_OP if current == state::PRE_OP => self.process_data_config_error(),
+            state::SAFE_OP => (current != state::OP && current != state::SAFE_OP).then_some(code::INVALID_STATE_CHANGE),
+            state::OP => (current != state::SAFE_OP && current != state::OP).then_some(code::INVALID_STATE_CHANGE),
+            state::BOOTSTRAP => Some(code::BOOTSTRAP_NOT_SUPPORTED),
+            _ => Some(code::UNKNOWN_STATE),
+        };
+        match refusal {
+            Some(code) => self.set_al_status(current, Some(code)),
+            None => {
+                if requested == state::OP && current != state::OP {
+                    self.watchdog_expired = false;
+                    self.mem[REG_SM_WATCHDOG_STATUS] = 1;
+                }
+                self.set_al_status(requested, None);
+            }
+        }
+    }
+
+    /// PRE-OP → SAFE-OP checks each process-data SyncManager against the
+    /// SII: enabled, at the SII's address and with the SII's length.
+    fn process_data_config_error(&self) -> Option<u16> {
+        for (i, sm) in self.spec.sync_managers.iter().enumerate() {
+            let reg = REG_SM + 8 * i;
+            let ok =
+                rd16(&self.mem, reg) == sm.start && rd16(&self.mem, reg + 2) == sm.length && self.mem[reg + 6] & 1 == 1;
+            if !ok {
+                return Some(if sm.is_outputs() { code::INVALID_OUTPUT_CONFIG } else { code::INVALID_INPUT_CONFIG });
+            }
+        }
+        None
+    }
+
+    /// FMMU `i`, if enabled.
+    pub fn fmmu(&self, i: usize) -> Option<Fmmu> {
+        let r = self.mem.get(REG_FMMU + 16 * i..REG_FMMU + 16 * (i + 1)).filter(|_| i < FMMU_COUNT)?;
+        (r[12] & 1 == 1).then(|| Fmmu {
+            logical_start: u32::from_le_bytes([r[0], r[1], r[2], r[3]]),
+            length: u16::from_le_bytes([r[4], r[5]]),
+            physical_start: u16::from_le_bytes([r[8], r[9]]),
+            read: r[11] & 1 != 0,
+            write: r[11] & 2 != 0,
+        })
+    }
+
+    /// Process RAM the master wrote through an FMMU: retriggers the SM
+    /// watchdog when it is an output SyncManager's area.
+    pub fn process_data_written(&mut self, physical: usize, len: usize, now_ns: u64) {
+        if self.spec.sync_managers.iter().any(|sm| sm.is_outputs() && overlaps(sm, physical, len)) {
+            self.last_output_write_ns = Some(now_ns);
+        }
+    }
+
+    /// The SM watchdog: in OP, output SyncManagers not written for longer
+    /// than 0x0420 × (0x0400 + 2) × 40 ns expire; the terminal's outputs
+    /// drop to 0 and it falls back to SAFE-OP with code 0x001B, as Beckhoff
+    /// output terminals do. A watchdog time of 0 disables it.
+    pub fn run_watchdog(&mut self, now_ns: u64) {
+        let has_outputs = self.spec.sync_managers.iter().any(SmSpec::is_outputs);
+        let time = u64::from(rd16(&self.mem, REG_SM_WATCHDOG_TIME));
+        if !has_outputs || time == 0 || self.al_state() != state::OP || self.silent {
+            return;
+        }
+        let limit_ns = time * (u64::from(rd16(&self.mem, REG_WATCHDOG_DIVIDER)) + 2) * 40;
+        let since = now_ns.saturating_sub(self.last_output_write_ns.unwrap_or(now_ns));
+        if since > limit_ns {
+            self.watchdog_expired = true;
+            self.mem[REG_SM_WATCHDOG_STATUS] = 0;
+            self.set_al_status(state::SAFE_OP, Some(code::SM_WATCHDOG));
+        }
+    }
+
+    pub fn watchdog_expired(&self) -> bool {
+        self.watchdog_expired
+    }
+
+    /// Whether the outputs may drive the hardware: OP and the watchdog not
+    /// expired.
+    pub fn outputs_live(&self) -> bool {
+        self.al_state() == state::OP && !self.watchdog_expired
+    }
+
+    /// The terminal drops to SAFE-OP with an error code (a fault to inject).
+    pub fn leave_op(&mut self, code: u16) {
+        self.set_al_status(state::SAFE_OP, Some(code));
+    }
+
+    /// Whether DC SYNC0 was activated (0x0981 bits 0 and 1).
+    pub fn sync0_active(&self) -> bool {
+        self.mem[REG_DC_SYNC_ACTIVE] & 0x03 == 0x03
+    }
+
+    /// Process RAM, for the terminal's own side (the PDI).
+    pub fn ram(&self, at: u16, len: usize) -> &[u8] {
+        &self.mem[usize::from(at)..usize::from(at) + len]
+    }
+
+    pub fn ram_mut(&mut self, at: u16, len: usize) -> &mut [u8] {
+        &mut self.mem[usize::from(at)..usize::from(at) + len]
+    }
+}
+
+fn overlaps(sm: &SmSpec, physical: usize, len: usize) -> bool {
+    let start = usize::from(sm.start);
+    physical < start + usize::from(sm.length) && physical + len > start
+}

@@ -1,0 +1,19 @@
+//! An EtherCAT subdevice emulator for piezod's tests and for trying the
+//! EtherCAT path without hardware: the parts of an EtherCAT slave
+//! controller a MainDevice touches ([`esc`]), the frame's pass along a line
+//! of them ([`segment`]), hand-written SII images ([`sii`]) of EK1100-,
+//! EL4134-, EL5101- and EL3102-like terminals ([`terminals`]), and the rig
+//! with the walking-piezo simulator behind them ([`rig`]).
+//!
+//! Written from the public EtherCAT specification's register map, not from
+//! any MainDevice's code, so a test through it checks the MainDevice's
+//! reading of the registers against an independent one.
+
+pub mod esc;
+pub mod rig;
+pub mod segment;
+pub mod sii;
+pub mod terminals;
+
+pub use rig::{Faults, Rig, RigParams};
+pub use segment::{ETHERTYPE, NotEtherCat, Segment};

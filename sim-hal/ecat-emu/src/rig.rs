@@ -1,0 +1,189 @@
+//! The emulated rig: EK1100, EL4134, EL5101 and EL3102 in a line, with the
+//! walking-piezo simulator behind their process data. The EL4134's four
+//! outputs drive the piezo amplifier (gain, offset, rails) into the legs;
+//! the EL5101 counts the stage's encoder (16 bit, wrapping); channel 1 of
+//! the EL3102 reads the capacitive sensor's analogue output.
+//!
+//! Timing is the SyncManager-event kind: the terminals apply their outputs
+//! and latch new inputs once per process-data frame, after the frame has
+//! read the previous inputs — so one fieldbus cycle lies between a sample
+//! and the outputs computed from it, as on DC-synchronised hardware. The
+//! DC registers are emulated for the master's configuration and system
+//! time; SYNC0 is not time-triggered. Nothing here says anything about
+//! hardware timing.
+
+use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, PiezoDac};
+use sim_hal::WalkingPiezoSim;
+
+use crate::esc::Esc;
+use crate::segment::{NotEtherCat, Segment};
+use crate::terminals::{self, FULL_SCALE_COUNTS, FULL_SCALE_V, status};
+
+/// Wiring positions.
+pub const COUPLER: usize = 0;
+pub const DAC: usize = 1;
+pub const ENCODER: usize = 2;
+pub const ADC: usize = 3;
+
+/// The analogue side of the rig.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigParams {
+    /// Leg volts per volt of DAC output, and at 0 V.
+    pub amplifier_gain_v_per_v: f64,
+    pub amplifier_offset_v: f64,
+    /// Capacitive sensor: nm per volt of its output, and nm at 0 V.
+    pub sensor_nm_per_v: f64,
+    pub sensor_offset_nm: f64,
+    /// The EL5101's counter when the stage's encoder reads 0.
+    pub encoder_preset_counts: u16,
+}
+
+impl Default for RigParams {
+    fn default() -> Self {
+        RigParams {
+            amplifier_gain_v_per_v: 4.8,
+            amplifier_offset_v: 0.0,
+            sensor_nm_per_v: 1000.0,
+            sensor_offset_nm: 0.0,
+            encoder_preset_counts: 0,
+        }
+    }
+}
+
+/// What the emulator is told to do wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Faults {
+    /// Frames vanish on the wire.
+    pub drop_frames: bool,
+    /// Terminals whose inputs stop updating (their toggle stands still).
+    pub frozen: [bool; 4],
+}
+
+/// The rig.
+#[derive(Debug)]
+pub struct Rig {
+    pub segment: Segment,
+    sim: WalkingPiezoSim,
+    params: RigParams,
+    pub faults: Faults,
+    toggle: u8,
+    applied_v: [f64; DAC_CHANNELS],
+    frames: u64,
+}
+
+impl Rig {
+    /// The rig with the stage `sim` (its DAC range is the amplifier's
+    /// rails). Terminals get different clock offsets, as powered up apart.
+    pub fn new(mut sim: WalkingPiezoSim, params: RigParams) -> Self {
+        let specs = [terminals::ek1100(), terminals::el4134(), terminals::el5101(), terminals::el3102()];
+        let escs = specs.into_iter().enumerate().map(|(i, s)| Esc::new(s, 1_000_000 * (i as u64 + 1))).collect();
+        sim.begin_cycle().unwrap_or(());
+        let mut rig = Rig {
+            segment: Segment::new(escs),
+            sim,
+            params,
+            faults: Faults::default(),
+            toggle: 0,
+            applied_v: [0.0; DAC_CHANNELS],
+            frames: 0,
+        };
+        rig.latch_inputs();
+        rig
+    }
+
+    /// Replaces the terminal at `position` by one with another product ID
+    /// (a wrongly wired rig).
+    pub fn replace_product(&mut self, position: usize, product_id: u32) {
+        let mut spec = self.segment.escs[position].spec().clone();
+        spec.product_id = product_id;
+        self.segment.escs[position] = Esc::new(spec, 1_000_000);
+        let n = self.segment.escs.len();
+        self.segment.escs[position].set_links(position + 1 < n);
+    }
+
+    /// Passes one frame at emulator time `now_ns`. `Ok(false)`: it was
+    /// lost on the wire (no reply).
+    pub fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> Result<bool, NotEtherCat> {
+        self.segment.run_watchdogs(now_ns);
+        if self.faults.drop_frames {
+            return Ok(false);
+        }
+        let passed = self.segment.pass(frame, now_ns)?;
+        if passed.process_data {
+            self.frames += 1;
+            self.apply_outputs();
+            self.sim.end_cycle().unwrap_or(());
+            self.sim.begin_cycle().unwrap_or(());
+            self.latch_inputs();
+        }
+        Ok(true)
+    }
+
+    /// Runs the watchdogs without a frame (time passing, the master gone).
+    pub fn idle(&mut self, now_ns: u64) {
+        self.segment.run_watchdogs(now_ns);
+        if self.segment.escs[DAC].watchdog_expired() {
+            self.apply_outputs();
+        }
+    }
+
+    /// DAC counts → volts → amplifier → legs; 0 V out of OP or after the
+    /// watchdog, as the terminal does.
+    fn apply_outputs(&mut self) {
+        let dac = &self.segment.escs[DAC];
+        let live = dac.outputs_live();
+        let raw = dac.ram(terminals::DAC_OUTPUTS_AT, 2 * DAC_CHANNELS);
+        let (lo, hi) = self.sim.limits_v();
+        let mut legs = [0.0; DAC_CHANNELS];
+        for (ch, leg) in legs.iter_mut().enumerate() {
+            let counts = if live { i16::from_le_bytes([raw[2 * ch], raw[2 * ch + 1]]) } else { 0 };
+            let dac_v = f64::from(counts) / FULL_SCALE_COUNTS * FULL_SCALE_V;
+            // The amplifier saturates at its rails.
+            *leg = (self.params.amplifier_gain_v_per_v * dac_v + self.params.amplifier_offset_v).clamp(lo, hi);
+        }
+        self.applied_v = legs;
+        self.sim.write_volts(&legs).unwrap_or(());
+    }
+
+    /// The sensors into the input terminals' RAM, with a fresh toggle.
+    fn latch_inputs(&mut self) {
+        self.toggle ^= status::TOGGLE;
+        let counts = self.sim.counts().unwrap_or(0);
+        let nm = self.sim.displacement_nm().unwrap_or(0.0);
+        if !self.faults.frozen[ENCODER] {
+            let counter = (counts as u16).wrapping_add(self.params.encoder_preset_counts);
+            let ram = self.segment.escs[ENCODER].ram_mut(terminals::ENCODER_INPUTS_AT, 5);
+            ram[0] = self.toggle;
+            ram[1..3].copy_from_slice(&counter.to_le_bytes());
+        }
+        if !self.faults.frozen[ADC] {
+            let v = (nm - self.params.sensor_offset_nm) / self.params.sensor_nm_per_v;
+            let counts = (v / FULL_SCALE_V * FULL_SCALE_COUNTS).round();
+            let (value, flags) = if counts > FULL_SCALE_COUNTS {
+                (FULL_SCALE_COUNTS as i16, status::OVERRANGE | status::ERROR)
+            } else if counts < -FULL_SCALE_COUNTS {
+                (-FULL_SCALE_COUNTS as i16, status::UNDERRANGE | status::ERROR)
+            } else {
+                (counts as i16, 0)
+            };
+            let ram = self.segment.escs[ADC].ram_mut(terminals::ADC_INPUTS_AT, 6);
+            ram[0] = self.toggle | flags;
+            ram[1..3].copy_from_slice(&value.to_le_bytes());
+        }
+    }
+
+    /// Leg volts the amplifier drives now.
+    pub fn applied_v(&self) -> [f64; DAC_CHANNELS] {
+        self.applied_v
+    }
+
+    /// Process-data frames the terminals acted on.
+    pub fn process_frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// The simulated stage, for comparisons.
+    pub fn sim(&self) -> &WalkingPiezoSim {
+        &self.sim
+    }
+}
