@@ -29,7 +29,7 @@ fn the_stage_comes_up_in_op_and_reads_the_encoder_across_a_wrap() {
         EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(RigWire(rig(params)))))
             .unwrap();
     assert_eq!(stage.limits_v(), (0.0, 48.0));
-    let mut last = None;
+    let mut last: Option<i64> = None;
     for k in 0..4000 {
         stage.begin_cycle().unwrap();
         let c = stage.counts().unwrap();
