@@ -11,6 +11,7 @@ pub mod config;
 pub mod console;
 pub mod design_report;
 pub mod error;
+pub mod ethercat;
 pub mod logging;
 pub mod rt;
 pub mod server;

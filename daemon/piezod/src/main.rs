@@ -6,11 +6,13 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use clap::{Parser, Subcommand};
+use hal_ethercat::Transport;
 use piezod::assemble::{self, PreparedStage, Simulator};
 use piezod::config::{Config, HalBackend};
 use piezod::console;
 use piezod::design_report::DesignSummary;
 use piezod::error::{Error, ensure};
+use piezod::ethercat::{EmulatedWire, Ethercat, EthercatEmulated};
 use piezod::rt::alloc_counter::CountingAllocator;
 use piezod::supervisor::claim::Claim;
 use piezod::supervisor::{self, RunOptions};
@@ -51,6 +53,18 @@ enum Command {
     /// print what would run. Exit 0 if it would run, 2 if a stability gate
     /// fails, 1 on another error.
     CheckConfig { file: PathBuf },
+    /// A new rig's first step: bring the EtherCAT segment to PRE-OP and
+    /// list every subdevice — position, address, identity, state, process
+    /// data. `--emulated` probes the in-process emulator of `--config`.
+    Probe {
+        /// The NIC the segment hangs on (needs CAP_NET_RAW).
+        #[arg(long, required_unless_present = "emulated")]
+        interface: Option<String>,
+        #[arg(long, requires = "config")]
+        emulated: bool,
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -77,6 +91,7 @@ fn main() -> ExitCode {
 fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     match cli.command {
         Command::CheckConfig { file } => check_config(&Config::load(&file)?),
+        Command::Probe { interface, emulated, config } => probe(interface, emulated, config),
         Command::Run { config, hal, duration, require_rt, json } => {
             if let Some(d) = duration {
                 ensure(d.is_finite() && d > 0.0, || format!("--duration {d} must be > 0"))?;
@@ -95,6 +110,14 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
                 HalBackend::Sim => {
                     supervisor::run(&cfg, assemble::prepare_checked(&cfg, checked, &Simulator, require_rt)?, &opts)?
                 }
+                HalBackend::Ethercat => {
+                    supervisor::run(&cfg, assemble::prepare_checked(&cfg, checked, &Ethercat, require_rt)?, &opts)?
+                }
+                HalBackend::EthercatEmulated => supervisor::run(
+                    &cfg,
+                    assemble::prepare_checked(&cfg, checked, &EthercatEmulated, require_rt)?,
+                    &opts,
+                )?,
             };
             if json {
                 console::line(&serde_json::to_string(&report).map_err(|e| Error::Setup(e.to_string()))?);
@@ -109,10 +132,48 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     }
 }
 
-fn check_config(cfg: &Config) -> Result<(), Error> {
-    let p = match cfg.daemon.hal {
-        HalBackend::Sim => assemble::prepare(cfg, &Simulator, false)?,
+fn probe(interface: Option<String>, emulated: bool, config: Option<PathBuf>) -> Result<(), Error> {
+    let (transport, name) = match (emulated, config) {
+        (true, Some(path)) => {
+            let cfg = Config::load(&path)?;
+            cfg.check()?;
+            (Transport::InProcess(Box::new(EmulatedWire::new(&cfg)?)), "the emulated rig".to_string())
+        }
+        _ => (Transport::RawSocket, interface.clone().unwrap_or_default()),
     };
+    let found = hal_ethercat::probe(transport, interface.as_deref().unwrap_or("")).map_err(Error::Setup)?;
+    console::line(&format!("{} subdevice(s) on {name}:", found.len()));
+    console::line("pos  addr    vendor      product     revision    state                 in/out bytes  name");
+    for f in &found {
+        console::line(&format!(
+            "{:<4} {:#06x}  {:#010x}  {:#010x}  {:#010x}  {:<20}  {:>3}/{:<3}       {}",
+            f.position,
+            f.address,
+            f.vendor_id,
+            f.product_id,
+            f.revision,
+            f.state,
+            f.inputs_bytes,
+            f.outputs_bytes,
+            f.name
+        ));
+    }
+    Ok(())
+}
+
+fn check_config(cfg: &Config) -> Result<(), Error> {
+    match cfg.daemon.hal {
+        HalBackend::Sim => describe(cfg, assemble::prepare(cfg, &Simulator, false)?),
+        // The profile is checked against the emulated rig: the same terminal
+        // map and ranges, without opening the NIC.
+        HalBackend::Ethercat | HalBackend::EthercatEmulated => {
+            describe(cfg, assemble::prepare(cfg, &EthercatEmulated, false)?)
+        }
+    }
+}
+
+/// What `check-config` prints of a prepared loop.
+fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error> {
     let what = match &p.stage {
         PreparedStage::Walking(w) => {
             console::text(&DesignSummary::new(&cfg.dvrc_design_params(), &w.design).to_string());

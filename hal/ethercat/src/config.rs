@@ -54,8 +54,9 @@ pub struct Terminal {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DacTerminal {
-    #[serde(flatten)]
-    pub terminal: Terminal,
+    pub position: u16,
+    pub vendor_id: u32,
+    pub product_id: u32,
     /// Byte offset in the terminal's outputs of the i16 for leg 1…4.
     pub channel_offsets: [usize; 4],
     pub full_scale_v: f64,
@@ -71,8 +72,9 @@ pub struct DacTerminal {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EncoderTerminal {
-    #[serde(flatten)]
-    pub terminal: Terminal,
+    pub position: u16,
+    pub vendor_id: u32,
+    pub product_id: u32,
     /// Byte offsets in the terminal's inputs of the status byte and the
     /// counter.
     pub status_offset: usize,
@@ -88,8 +90,9 @@ pub struct EncoderTerminal {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorTerminal {
-    #[serde(flatten)]
-    pub terminal: Terminal,
+    pub position: u16,
+    pub vendor_id: u32,
+    pub product_id: u32,
     pub status_offset: usize,
     pub value_offset: usize,
     pub full_scale_v: f64,
@@ -109,7 +112,7 @@ impl Default for EthercatConfig {
             frame_timeout_us: 200.0,
             stale_cycles: 3,
             dc_tolerance_ns: 20_000,
-            watchdog_ms: 10.0,
+            watchdog_ms: 100.0,
             tx_rx_cpu: None,
             tx_rx_priority: None,
             coupler: Terminal { position: 0, vendor_id: BECKHOFF, product_id: EK1100 },
@@ -123,7 +126,9 @@ impl Default for EthercatConfig {
 impl Default for DacTerminal {
     fn default() -> Self {
         DacTerminal {
-            terminal: Terminal { position: 1, vendor_id: BECKHOFF, product_id: EL4134 },
+            position: 1,
+            vendor_id: BECKHOFF,
+            product_id: EL4134,
             channel_offsets: [0, 2, 4, 6],
             full_scale_v: 10.0,
             amplifier_gain_v_per_v: 4.8,
@@ -137,7 +142,9 @@ impl Default for DacTerminal {
 impl Default for EncoderTerminal {
     fn default() -> Self {
         EncoderTerminal {
-            terminal: Terminal { position: 2, vendor_id: BECKHOFF, product_id: EL5101 },
+            position: 2,
+            vendor_id: BECKHOFF,
+            product_id: EL5101,
             status_offset: 0,
             counter_offset: 1,
             counter_bits: 16,
@@ -150,7 +157,9 @@ impl Default for EncoderTerminal {
 impl Default for SensorTerminal {
     fn default() -> Self {
         SensorTerminal {
-            terminal: Terminal { position: 3, vendor_id: BECKHOFF, product_id: EL3102 },
+            position: 3,
+            vendor_id: BECKHOFF,
+            product_id: EL3102,
             status_offset: 0,
             value_offset: 1,
             full_scale_v: 10.0,
@@ -206,12 +215,7 @@ impl EthercatConfig {
         if !self.sensor.offset_nm.is_finite() {
             return Err("ethercat.sensor.offset_nm must be finite".into());
         }
-        let positions = [
-            self.coupler.position,
-            self.dac.terminal.position,
-            self.encoder.terminal.position,
-            self.sensor.terminal.position,
-        ];
+        let positions = [self.coupler.position, self.dac.position, self.encoder.position, self.sensor.position];
         for (i, p) in positions.iter().enumerate() {
             if positions[..i].contains(p) {
                 return Err(format!("ethercat: position {p} is given to two terminals"));
@@ -228,3 +232,16 @@ impl EthercatConfig {
         (lo.max(d.amplifier_min_v), hi.min(d.amplifier_max_v))
     }
 }
+
+/// The subdevice a terminal entry names.
+macro_rules! terminal_of {
+    ($($t:ty),*) => {$(
+        impl $t {
+            pub fn terminal(&self) -> Terminal {
+                Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id }
+            }
+        }
+    )*};
+}
+
+terminal_of!(DacTerminal, EncoderTerminal, SensorTerminal);

@@ -124,7 +124,10 @@ impl Link {
                     let _ = rx.receive_frame(&buf[..len]);
                 }
             }
-            if deadline.is_some_and(|d| Instant::now() >= d) {
+            // In process a frame is answered or lost at once: there is no
+            // wire time, and a host that preempts this thread (CI is no RT
+            // host) makes no frame late. The deadline is the socket's.
+            if matches!(self, Link::Socket) && deadline.is_some_and(|d| Instant::now() >= d) {
                 return Err(Missed::Late);
             }
             std::hint::spin_loop();

@@ -20,6 +20,8 @@ use crate::link::{Link, Missed, Transport, now_ns};
 pub const MAX_SUBDEVICES: usize = 16;
 pub const MAX_PDI: usize = 64;
 const MAX_FRAMES: usize = 16;
+/// ESC register of the SyncManager watchdog time.
+const SM_WATCHDOG_TIME: u16 = 0x0420;
 const FRAME_DATA: usize = PduStorage::element_size(1100);
 type Storage = PduStorage<MAX_FRAMES, FRAME_DATA>;
 type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op, HasDc>;
@@ -43,6 +45,9 @@ pub struct EthercatStage {
     sensor_status: u8,
     /// DC system time − host clock, tracked.
     dc_offset_ns: Option<i64>,
+    /// The SM watchdog's time (100 µs units), written by the first cycle.
+    watchdog_units: u16,
+    watchdog_armed: bool,
     /// The last exchange's failure, reported again by `begin_cycle`.
     failed: Option<EcError>,
 }
@@ -162,9 +167,9 @@ impl EthercatStage {
             .map_err(|e| format!("EtherCAT init: {e}"))?;
         let roles = [
             ("coupler", cfg.coupler),
-            ("DAC", cfg.dac.terminal),
-            ("encoder", cfg.encoder.terminal),
-            ("sensor", cfg.sensor.terminal),
+            ("DAC", cfg.dac.terminal()),
+            ("encoder", cfg.encoder.terminal()),
+            ("sensor", cfg.sensor.terminal()),
         ];
         for (role, t) in roles {
             let sd = group.subdevice(md, usize::from(t.position)).map_err(|_| {
@@ -195,14 +200,14 @@ impl EthercatStage {
         let group = link.run(group.into_pre_op_pdi(md), None).map_err(no_reply)?.map_err(|e| format!("PRE-OP: {e}"))?;
         // Process-data sizes: what the terminal map reads must be there.
         let need = [
-            (cfg.dac.terminal, 0, cfg.dac.channel_offsets.iter().max().copied().unwrap_or(0) + 2, "DAC outputs"),
+            (cfg.dac.terminal(), 0, cfg.dac.channel_offsets.iter().max().copied().unwrap_or(0) + 2, "DAC outputs"),
             (
-                cfg.encoder.terminal,
+                cfg.encoder.terminal(),
                 cfg.encoder.counter_offset.max(cfg.encoder.status_offset) + (cfg.encoder.counter_bits / 8) as usize,
                 0,
                 "encoder inputs",
             ),
-            (cfg.sensor.terminal, cfg.sensor.value_offset.max(cfg.sensor.status_offset) + 2, 0, "sensor inputs"),
+            (cfg.sensor.terminal(), cfg.sensor.value_offset.max(cfg.sensor.status_offset) + 2, 0, "sensor inputs"),
         ];
         for (t, inputs, outputs, what) in need {
             let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
@@ -214,13 +219,17 @@ impl EthercatStage {
                 ));
             }
         }
-        // The DAC's SM watchdog: 100 µs units (divider 2498 → (2498+2)·40 ns).
-        let dac = group.subdevice(md, usize::from(cfg.dac.terminal.position)).map_err(|e| e.to_string())?;
-        let units = (cfg.watchdog_ms * 10.0).round() as u16;
+        // The DAC's SM watchdog counts in 100 µs units (divider 2498 →
+        // (2498+2)·40 ns). It stays off (0) until the RT loop's first cycle
+        // arms it: between bring-up and that cycle no frames flow, and the
+        // outputs hold the 0 V written here.
+        let dac = group.subdevice(md, usize::from(cfg.dac.position)).map_err(|e| e.to_string())?;
         link.run(dac.register_write(0x0400u16, 2498u16), None)
             .map_err(no_reply)?
             .map_err(|e| format!("watchdog divider: {e}"))?;
-        link.run(dac.register_write(0x0420u16, units), None)
+        // Every terminal's watchdog off until then (the encoder terminal has
+        // outputs too): one broadcast write.
+        link.run(ethercrab::Command::bwr(SM_WATCHDOG_TIME).ignore_wkc().send(md, 0u16), None)
             .map_err(no_reply)?
             .map_err(|e| format!("SM watchdog: {e}"))?;
         let period = Duration::from_secs_f64(period_s);
@@ -241,9 +250,9 @@ impl EthercatStage {
             .sum();
         let names = Names {
             group: leak(format!("the EtherCAT segment on {}", cfg.interface)),
-            dac: role_name("DAC", &cfg.dac.terminal, product_name(cfg.dac.terminal.product_id)),
-            encoder: role_name("encoder", &cfg.encoder.terminal, product_name(cfg.encoder.terminal.product_id)),
-            sensor: role_name("sensor", &cfg.sensor.terminal, product_name(cfg.sensor.terminal.product_id)),
+            dac: role_name("DAC", &cfg.dac.terminal(), product_name(cfg.dac.product_id)),
+            encoder: role_name("encoder", &cfg.encoder.terminal(), product_name(cfg.encoder.product_id)),
+            sensor: role_name("sensor", &cfg.sensor.terminal(), product_name(cfg.sensor.product_id)),
             dc_reference: role_name("DC reference", &cfg.coupler, product_name(cfg.coupler.product_id)),
         };
         let mut stage = EthercatStage {
@@ -263,6 +272,8 @@ impl EthercatStage {
             sensor_v: 0.0,
             sensor_status: 0,
             dc_offset_ns: None,
+            watchdog_units: (cfg.watchdog_ms * 10.0).round() as u16,
+            watchdog_armed: false,
             failed: None,
         };
         // Exchange until every terminal reports OP (outputs at 0 V).
@@ -302,13 +313,13 @@ impl EthercatStage {
 
     fn read_counter(&self) -> u32 {
         let e = &self.cfg.encoder;
-        u32::from_le_bytes(self.input(&e.terminal, e.counter_offset, (e.counter_bits / 8) as usize))
+        u32::from_le_bytes(self.input(&e.terminal(), e.counter_offset, (e.counter_bits / 8) as usize))
     }
 
     fn decode_sensor(&mut self) {
         let s = &self.cfg.sensor;
-        let v = self.input(&s.terminal, s.value_offset, 2);
-        let status = self.input(&s.terminal, s.status_offset, 1)[0];
+        let v = self.input(&s.terminal(), s.value_offset, 2);
+        let status = self.input(&s.terminal(), s.status_offset, 1)[0];
         self.sensor_v = f64::from(i16::from_le_bytes([v[0], v[1]])) / 32767.0 * s.full_scale_v;
         self.sensor_status = status;
     }
@@ -317,7 +328,7 @@ impl EthercatStage {
     fn exchange(&mut self) -> Result<(), EcError> {
         // Outputs into the PDI.
         let dac = &self.cfg.dac;
-        if let Ok(sd) = self.group.subdevice(self.md, usize::from(dac.terminal.position)) {
+        if let Ok(sd) = self.group.subdevice(self.md, usize::from(dac.position)) {
             let mut out = sd.outputs_raw_mut();
             for (ch, &at) in dac.channel_offsets.iter().enumerate() {
                 if let Some(dst) = out.get_mut(at..at + 2) {
@@ -325,8 +336,16 @@ impl EthercatStage {
                 }
             }
         }
-        let host_before = now_ns();
         let deadline = Instant::now() + self.frame_timeout;
+        if !self.watchdog_armed {
+            let arm = ethercrab::Command::bwr(SM_WATCHDOG_TIME).ignore_wkc().send(self.md, self.watchdog_units);
+            let armed = matches!(self.link.run(arm, Some(deadline)), Ok(Ok(_)));
+            if !armed {
+                return Err(EcError::new(ErrorKind::Timeout, self.names.dac, "SM watchdog could not be armed", None));
+            }
+            self.watchdog_armed = true;
+        }
+        let host_before = now_ns();
         let response = match self.link.run(self.group.tx_rx_dc(self.md), Some(deadline)) {
             Ok(Ok(r)) => r,
             Ok(Err(_)) => {
@@ -387,7 +406,7 @@ impl EthercatStage {
         }
         // Freshness: each input terminal's toggle moves.
         let e = &self.cfg.encoder;
-        let bit = self.input(&e.terminal, e.status_offset, 1)[0] & e.toggle_mask;
+        let bit = self.input(&e.terminal(), e.status_offset, 1)[0] & e.toggle_mask;
         if self.encoder_toggle.stale(bit, self.cfg.stale_cycles, e.toggle_mask) {
             return Err(EcError::new(
                 ErrorKind::Timeout,
@@ -397,7 +416,7 @@ impl EthercatStage {
             ));
         }
         let s = &self.cfg.sensor;
-        let bit = self.input(&s.terminal, s.status_offset, 1)[0] & s.toggle_mask;
+        let bit = self.input(&s.terminal(), s.status_offset, 1)[0] & s.toggle_mask;
         if self.sensor_toggle.stale(bit, self.cfg.stale_cycles, s.toggle_mask) {
             return Err(EcError::new(
                 ErrorKind::Timeout,
@@ -410,11 +429,11 @@ impl EthercatStage {
     }
 
     fn name_of(&self, position: u16) -> &'static str {
-        if position == self.cfg.dac.terminal.position {
+        if position == self.cfg.dac.position {
             self.names.dac
-        } else if position == self.cfg.encoder.terminal.position {
+        } else if position == self.cfg.encoder.position {
             self.names.encoder
-        } else if position == self.cfg.sensor.terminal.position {
+        } else if position == self.cfg.sensor.position {
             self.names.sensor
         } else if position == self.cfg.coupler.position {
             self.names.dc_reference

@@ -30,7 +30,7 @@ fn the_stage_comes_up_in_op_and_reads_the_encoder_across_a_wrap() {
             .unwrap();
     assert_eq!(stage.limits_v(), (0.0, 48.0));
     let mut last: Option<i64> = None;
-    for k in 0..4000 {
+    for k in 0..40000 {
         stage.begin_cycle().unwrap();
         let c = stage.counts().unwrap();
         let nm = stage.displacement_nm().unwrap();

@@ -173,6 +173,10 @@ impl Esc {
         let al_request = touches(REG_AL_CONTROL, 1);
         let sii_command = touches(REG_SII_CONTROL + 1, 1);
         let time_written = touches(REG_DC_SYSTEM_TIME, 8);
+        // (Re)configuring the watchdog starts its count afresh.
+        if touches(REG_SM_WATCHDOG_TIME, 2) {
+            self.last_output_write_ns = Some(now_ns);
+        }
         let old_time = self.system_time_ns(now_ns);
         for (i, &b) in data.iter().enumerate() {
             let at = addr + i;

@@ -66,6 +66,55 @@ const SIM_PLANT: [Bound; 8] = walking_plant!("sim.plant");
 const SIM_FAULT: [Bound; 3] = sim_fault!("sim.fault");
 const NANO_FAULT: [Bound; 3] = sim_fault!("nanopositioner.fault");
 
+/// One terminal entry of `[ethercat]`: position, vendor, product.
+macro_rules! terminal {
+    ($p:literal) => {
+        [
+            b(concat!($p, ".position"), 0.0, 15.0),
+            b(concat!($p, ".vendor_id"), 0.0, 4_294_967_295.0),
+            b(concat!($p, ".product_id"), 0.0, 4_294_967_295.0),
+        ]
+    };
+}
+
+const COUPLER: [Bound; 3] = terminal!("ethercat.coupler");
+const DAC: [Bound; 3] = terminal!("ethercat.dac");
+const ENCODER: [Bound; 3] = terminal!("ethercat.encoder");
+const SENSOR: [Bound; 3] = terminal!("ethercat.sensor");
+
+/// The EtherCAT rig and its emulator (cross-field rules, e.g. the frame
+/// timeout below the period, are `EthercatConfig::validate`'s).
+const ETHERCAT: &[Bound] = &[
+    b("ethercat.cycle_shift_us", 0.0, 1e5),
+    b("ethercat.frame_timeout_us", 1.0, 1e5),
+    b("ethercat.stale_cycles", 1.0, 1000.0),
+    b("ethercat.dc_tolerance_ns", 100.0, 1e7),
+    b("ethercat.watchdog_ms", 0.1, 6553.5),
+    b("ethercat.tx_rx_cpu", 0.0, 1023.0),
+    b("ethercat.tx_rx_priority", 1.0, 99.0),
+    b("ethercat.dac.channel_offsets", 0.0, 62.0),
+    b("ethercat.dac.full_scale_v", 0.1, 100.0),
+    b("ethercat.dac.amplifier_gain_v_per_v", 1e-3, 1e3),
+    b("ethercat.dac.amplifier_offset_v", -1e3, 1e3),
+    b("ethercat.dac.amplifier_min_v", -1e3, 1e3),
+    b("ethercat.dac.amplifier_max_v", -1e3, 1e3),
+    b("ethercat.encoder.status_offset", 0.0, 63.0),
+    b("ethercat.encoder.counter_offset", 0.0, 63.0),
+    b("ethercat.encoder.counter_bits", 16.0, 32.0),
+    b("ethercat.encoder.nm_per_count", 1e-6, 1e6),
+    b("ethercat.encoder.toggle_mask", 0.0, 255.0),
+    b("ethercat.sensor.status_offset", 0.0, 63.0),
+    b("ethercat.sensor.value_offset", 0.0, 63.0),
+    b("ethercat.sensor.full_scale_v", 0.1, 100.0),
+    b("ethercat.sensor.nm_per_v", -1e9, 1e9),
+    b("ethercat.sensor.offset_nm", -1e9, 1e9),
+    b("ethercat.sensor.toggle_mask", 0.0, 255.0),
+    b("ethercat.sensor.error_mask", 0.0, 255.0),
+    b("emulator.encoder_preset_counts", 0.0, 65535.0),
+    b("emulator.fault.at_s", 0.0, 1e6),
+    b("emulator.fault.position", 0.0, 15.0),
+];
+
 const OTHER: &[Bound] = &[
     b("loop.sample_rate_hz", 100.0, 100_000.0),
     b("feedback.k", 1e-9, 1.0),
@@ -158,7 +207,8 @@ const OTHER: &[Bound] = &[
 pub const MAX_STOP_RAMP_S: f64 = 2.0;
 
 /// Every bound, in the order checked.
-pub const BOUNDS: [&[Bound]; 5] = [&WALKING_PLANT, &SIM_PLANT, &SIM_FAULT, &NANO_FAULT, OTHER];
+pub const BOUNDS: [&[Bound]; 10] =
+    [&WALKING_PLANT, &SIM_PLANT, &SIM_FAULT, &NANO_FAULT, OTHER, &COUPLER, &DAC, &ENCODER, &SENSOR, ETHERCAT];
 
 /// Longest arrays (`key`, most elements).
 pub const LENGTHS: &[(&str, usize)] = &[
@@ -265,6 +315,13 @@ mod tests {
             duration_s: Some(1.0),
         };
         walking.sim.fault = Some(fault);
+        walking.ethercat.tx_rx_cpu = Some(1);
+        walking.ethercat.tx_rx_priority = Some(80);
+        walking.emulator.fault = Some(crate::config::profile::EmulatedFault {
+            at_s: 1.0,
+            kind: crate::config::profile::EmulatedFaultKind::Silence,
+            position: 2,
+        });
         let mut nano = walking.clone();
         nano.stage = StageKind::Nanopositioner;
         nano.nanopositioner.fault = Some(fault);

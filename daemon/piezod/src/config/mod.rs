@@ -15,5 +15,8 @@ pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
 pub use check::Checked;
 pub use iic::{IicConfig, TrialError, trial_samples};
 pub use iic_loop::IicLoop;
-pub use profile::{Config, DaemonConfig, DesignConfig, HalBackend, LoopConfig, ReferenceConfig, StageKind};
+pub use profile::{
+    Config, DaemonConfig, DesignConfig, EmulatedFault, EmulatedFaultKind, EmulatorConfig, HalBackend, LoopConfig,
+    ReferenceConfig, StageKind,
+};
 pub use rules::MAX_INSTANCE_CHARS;

@@ -37,6 +37,47 @@ pub struct Config {
     /// The simulated nanopositioner axis.
     pub nanopositioner: NanopositionerSimParams,
     pub design: DesignConfig,
+    /// The EtherCAT rig (`--hal ethercat` / `ethercat-emulated`).
+    pub ethercat: hal_ethercat::EthercatConfig,
+    /// The EtherCAT emulator (`--hal ethercat-emulated`).
+    pub emulator: EmulatorConfig,
+}
+
+/// The in-process EtherCAT emulator's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorConfig {
+    /// The EL5101's counter when the stage's encoder reads 0 (near 65535:
+    /// the counter wraps early in the run).
+    pub encoder_preset_counts: u16,
+    /// A fault the emulator injects, for testing the fault handling.
+    pub fault: Option<EmulatedFault>,
+}
+
+/// A fault the EtherCAT emulator injects `at_s` after start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EmulatedFault {
+    pub at_s: f64,
+    pub kind: EmulatedFaultKind,
+    /// The subdevice position it concerns (unused for lost frames).
+    #[serde(default)]
+    pub position: u16,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EmulatedFaultKind {
+    /// Every frame from then on is lost.
+    LoseFrames,
+    /// The terminal stops answering: the working counter falls short.
+    Silence,
+    /// The terminal drops to SAFE-OP with an error.
+    LeaveOp,
+    /// The terminal's inputs stop updating.
+    FreezeInputs,
+    /// The terminal's clock jumps by 1 ms.
+    ClockJump,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -125,6 +166,12 @@ pub enum HalBackend {
     /// section, paced in real time.
     #[default]
     Sim,
+    /// The walking piezo's rig on EtherCAT (ethercrab, raw socket on
+    /// `ethercat.interface`).
+    Ethercat,
+    /// The same backend, through the in-process EtherCAT emulator with the
+    /// simulated stage behind it: the EtherCAT path without hardware.
+    EthercatEmulated,
 }
 
 /// The motion the stage runs when the daemon starts.
