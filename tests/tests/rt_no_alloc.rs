@@ -202,3 +202,30 @@ fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
     assert!(iterations >= 20 && rms < 5.0, "the learner must have worked: {iterations} iterations, {rms} nm");
     assert_eq!(allocs, 0, "the RT side called the allocator {allocs} times in {STEPS} cycles");
 }
+
+#[test]
+fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
+    // The whole DVRC cycle on the EtherCAT backend as `--hal
+    // ethercat-emulated` runs it: ethercrab's LRW + FRMW + state checks per
+    // cycle, pumped through the in-process emulator, 10⁶ cycles.
+    use piezod::assemble::{PreparedStage, WalkingParts, prepare};
+    use piezod::config::Config;
+    use piezod::ethercat::EthercatEmulated;
+    use piezod::rt::RtStation;
+
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
+    let cfg = Config::load(std::path::Path::new(path)).unwrap();
+    let PreparedStage::Walking(WalkingParts { mut station, .. }) =
+        prepare(&cfg, &EthercatEmulated, false).unwrap().stage
+    else {
+        panic!("a walking-piezo profile")
+    };
+    let mut run = |cycles: usize| {
+        for _ in 0..cycles {
+            station.run_cycle(0).unwrap();
+        }
+    };
+    run(10_000);
+    let ((), allocs) = count_allocations(|| run(STEPS));
+    assert_eq!(allocs, 0, "the EtherCAT cycle allocated {allocs} times in {STEPS} cycles");
+}

@@ -91,7 +91,7 @@ impl EmulatedWire {
             encoder_preset_counts: cfg.emulator.encoder_preset_counts,
         };
         let fault = match cfg.emulator.fault {
-            Some(f) if usize::from(f.position) >= ecat_emu::rig::ADC + 1 => {
+            Some(f) if usize::from(f.position) > ecat_emu::rig::ADC => {
                 return Err(Error::Invalid(format!(
                     "emulator.fault.position = {} is not a terminal of the rig (0…3)",
                     f.position

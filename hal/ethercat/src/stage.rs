@@ -362,6 +362,15 @@ impl EthercatStage {
             }
         };
         for (i, state) in response.subdevice_states.iter().enumerate() {
+            if *state == SubDeviceState::None {
+                let device = self.name_of(i as u16);
+                return Err(EcError::new(
+                    ErrorKind::Disconnected,
+                    device,
+                    "does not answer (no AL status reply)",
+                    None,
+                ));
+            }
             if *state != SubDeviceState::Op {
                 let device = self.name_of(i as u16);
                 return Err(EcError::new(
