@@ -108,8 +108,10 @@ fn probe_lists_the_four_terminals_of_the_emulated_rig() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.starts_with("4 subdevice(s)"), "{stdout}");
-    for (position, product) in ["0x044c2c52", "0x10263052", "0x13ed3052", "0x0c1e3052"].iter().enumerate() {
+    let terminals =
+        [("EK1100", "0x044c2c52"), ("EL4134", "0x10263052"), ("EL5101", "0x13ed3052"), ("EL3102", "0x0c1e3052")];
+    for (position, (name, product)) in terminals.iter().enumerate() {
         let line = stdout.lines().find(|l| l.starts_with(&format!("{position} "))).unwrap();
-        assert!(line.contains(product) && line.contains("Pre-Operational"), "{line}");
+        assert!(line.contains(product) && line.contains("Pre-Operational") && line.ends_with(name), "{line}");
     }
 }

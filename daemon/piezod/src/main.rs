@@ -143,10 +143,12 @@ fn probe(interface: Option<String>, emulated: bool, config: Option<PathBuf>) -> 
     };
     let found = hal_ethercat::probe(transport, interface.as_deref().unwrap_or("")).map_err(Error::Setup)?;
     console::line(&format!("{} subdevice(s) on {name}:", found.len()));
-    console::line("pos  addr    vendor      product     revision    state                 in/out bytes  name");
+    console::line(
+        "pos  addr    vendor      product     revision    state                               in/out bytes  name",
+    );
     for f in &found {
         console::line(&format!(
-            "{:<4} {:#06x}  {:#010x}  {:#010x}  {:#010x}  {:<20}  {:>3}/{:<3}       {}",
+            "{:<4} {:#06x}  {:#010x}  {:#010x}  {:#010x}  {:<34}  {:>3}/{:<3}       {}",
             f.position,
             f.address,
             f.vendor_id,

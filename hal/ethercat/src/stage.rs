@@ -43,8 +43,10 @@ pub struct EthercatStage {
     sensor_toggle: Toggle,
     sensor_v: f64,
     sensor_status: u8,
-    /// DC system time − host clock, tracked.
-    dc_offset_ns: Option<i64>,
+    /// Where DC system time − host clock lies, as far as the cycles so far
+    /// tell, and how far it may drift per cycle (1000 ppm of the period).
+    dc_window: Option<(i64, i64)>,
+    dc_drift_ns: i64,
     /// The SM watchdog's time (100 µs units), written by the first cycle.
     watchdog_units: u16,
     watchdog_armed: bool,
@@ -271,7 +273,8 @@ impl EthercatStage {
             sensor_toggle: Toggle::default(),
             sensor_v: 0.0,
             sensor_status: 0,
-            dc_offset_ns: None,
+            dc_window: None,
+            dc_drift_ns: (period_s * 1e9 / 1000.0).ceil() as i64,
             watchdog_units: (cfg.watchdog_ms * 10.0).round() as u16,
             watchdog_armed: false,
             failed: None,
@@ -389,29 +392,38 @@ impl EthercatStage {
                 Some((i64::from(response.working_counter), i64::from(self.expected_wkc))),
             ));
         }
-        // DC: the reference clock's time, read while the frame passed it,
-        // must lie between the frame's departure and return on the host's
-        // clock (after the offset between the two, tracked slowly so ppm
-        // drift between the clocks is no fault); a jump or a stop is.
+        // DC: the reference clock's time was read while the frame passed it,
+        // so DC − host lies in [dc − after, dc − before]. Those intervals
+        // of successive cycles must overlap (widened by the clocks' drift
+        // and the tolerance); a jump or a stopped clock breaks that. No
+        // estimate is involved, so a slow or preempted exchange only widens
+        // its own interval and is never a false fault.
         let host_after = now_ns();
         let dc = response.extra.dc_system_time as i64;
-        let mid = (host_before / 2 + host_after / 2) as i64;
-        let half = (host_after.saturating_sub(host_before) / 2) as i64;
-        let offset = dc.wrapping_sub(mid);
-        match self.dc_offset_ns {
-            None => self.dc_offset_ns = Some(offset),
-            Some(o) => {
-                let deviation = offset.wrapping_sub(o);
-                if deviation.unsigned_abs() > self.cfg.dc_tolerance_ns + half as u64 {
-                    return Err(EcError::new(
-                        ErrorKind::Other,
-                        self.names.dc_reference,
-                        "distributed clock lost sync (ns off the host clock; tolerance)",
-                        Some((deviation, self.cfg.dc_tolerance_ns as i64)),
-                    ));
-                }
-                self.dc_offset_ns = Some(o + deviation / 64);
+        let (lo_k, hi_k) = (dc.wrapping_sub(host_after as i64), dc.wrapping_sub(host_before as i64));
+        if let Some((lo, hi)) = self.dc_window {
+            let (lo, hi) = (lo - self.dc_drift_ns, hi + self.dc_drift_ns);
+            let tol = self.cfg.dc_tolerance_ns as i64;
+            let off = if lo_k > hi {
+                lo_k - hi
+            } else if hi_k < lo {
+                hi_k - lo
+            } else {
+                0
+            };
+            if off.abs() > tol {
+                self.dc_window = Some((lo_k, hi_k));
+                return Err(EcError::new(
+                    ErrorKind::Other,
+                    self.names.dc_reference,
+                    "distributed clock lost sync (ns off the host clock; tolerance)",
+                    Some((off, tol)),
+                ));
             }
+            let (nlo, nhi) = (lo.max(lo_k), hi.min(hi_k));
+            self.dc_window = Some(if nlo <= nhi { (nlo, nhi) } else { (lo_k, hi_k) });
+        } else {
+            self.dc_window = Some((lo_k, hi_k));
         }
         // Freshness: each input terminal's toggle moves.
         let e = &self.cfg.encoder;

@@ -1,48 +1,153 @@
 //! The backend against the emulator in process: the real ethercrab stack
 //! (init, SII, PDO map, DC, OP, LRW with working counters) — protocol and
-//! logic, not hardware timing.
+//! logic, not hardware timing. Each fault is injected between two cycles
+//! and must fail the very next exchange, naming the subdevice.
+
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
-use ecat_emu::{Rig, RigParams};
-use hal::{CapacitiveSensor, CycleIo, Encoder, PiezoDac};
-use hal_ethercat::{EthercatConfig, EthercatStage, Transport, Wire};
+use std::sync::{Arc, Mutex};
+
+use ecat_emu::{Rig, RigParams, esc, rig as at};
+use hal::{CapacitiveSensor, CycleIo, Encoder, Error as _, ErrorKind, PiezoDac};
+use hal_ethercat::{EcError, EthercatConfig, EthercatStage, Transport, Wire};
 use sim_hal::{WalkingPiezoSim, WalkingPiezoSimParams};
 
-struct RigWire(Rig);
+/// The rig, shared between the wire and the test.
+#[derive(Clone)]
+struct Shared(Arc<Mutex<Rig>>);
 
-impl Wire for RigWire {
+impl Wire for Shared {
     fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> bool {
-        self.0.pass(frame, now_ns).unwrap_or(false)
+        self.0.lock().unwrap().pass(frame, now_ns).unwrap_or(false)
     }
 }
 
-fn rig(params: RigParams) -> Rig {
+fn open(params: RigParams, change: impl FnOnce(&mut Rig)) -> (EthercatStage, Shared) {
     let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap();
-    Rig::new(sim, params)
+    let mut rig = Rig::new(sim, params);
+    change(&mut rig);
+    let shared = Shared(Arc::new(Mutex::new(rig)));
+    let stage = EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(shared.clone())));
+    (stage.unwrap(), shared)
+}
+
+/// One cycle with the legs at `v` volts.
+fn cycle(stage: &mut EthercatStage, v: [f64; 4]) -> Result<(), EcError> {
+    stage.begin_cycle()?;
+    stage.write_volts(&v)?;
+    stage.end_cycle()
+}
+
+fn walk(k: usize) -> [f64; 4] {
+    let a = k as f64 * 2e-3;
+    [24.0 + 20.0 * a.sin(), 24.0 - 20.0 * a.sin(), 24.0 + 20.0 * a.cos(), 24.0 - 20.0 * a.cos()]
 }
 
 #[test]
-fn the_stage_comes_up_in_op_and_reads_the_encoder_across_a_wrap() {
+fn the_encoder_counts_follow_the_stage_across_16_bit_wraps() {
     // Preset near the top of the 16-bit counter: the first counts wrap it.
-    let params = RigParams { encoder_preset_counts: 65530, ..RigParams::default() };
-    let mut stage =
-        EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(RigWire(rig(params)))))
-            .unwrap();
+    let (mut stage, rig) = open(RigParams { encoder_preset_counts: 65530, ..RigParams::default() }, |_| {});
     assert_eq!(stage.limits_v(), (0.0, 48.0));
-    let mut last: Option<i64> = None;
-    for k in 0..40000 {
+    let sim_counts = |rig: &Shared| rig.0.lock().unwrap().sim().clone().counts().unwrap();
+    let (c0, s0) = (stage.counts().unwrap(), sim_counts(&rig));
+    let mut wraps = 0;
+    let mut last_raw = 65530i64;
+    for k in 0..40_000 {
+        cycle(&mut stage, walk(k)).unwrap();
         stage.begin_cycle().unwrap();
-        let c = stage.counts().unwrap();
-        let nm = stage.displacement_nm().unwrap();
-        assert!(nm.is_finite());
-        if let Some(l) = last {
-            assert!((c - l).abs() < 100, "a jump of {} counts at cycle {k}", c - l);
-        }
-        last = Some(c);
-        // Walk the legs: a slow rotation of α.
-        let a = k as f64 * 2e-3;
-        let v = [24.0 + 20.0 * a.sin(), 24.0 - 20.0 * a.sin(), 24.0 + 20.0 * a.cos(), 24.0 - 20.0 * a.cos()];
-        stage.write_volts(&v).unwrap();
+        // The stage's counts lag the emulated encoder by one fieldbus cycle;
+        // after this begin they are the counts the last frame brought.
+        let c = stage.counts().unwrap() - c0;
+        let raw = (c + 65530).rem_euclid(65536);
+        wraps += i32::from((raw - last_raw).abs() > 30_000);
+        last_raw = raw;
+        let s = sim_counts(&rig) - s0;
+        assert!((c - s).abs() <= 20, "cycle {k}: stage {c} counts, simulator {s}");
         stage.end_cycle().unwrap();
+        assert!(stage.displacement_nm().unwrap().is_finite());
     }
+    assert!(wraps >= 1, "the counter never wrapped");
+}
+
+#[test]
+fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
+    type Inject = fn(&mut Rig);
+    let cases: [(Inject, ErrorKind, &str); 5] = [
+        (
+            |r| r.segment.escs[at::ENCODER].silent = true,
+            ErrorKind::Disconnected,
+            "subdevice 2 (encoder, EL5101): does not answer",
+        ),
+        (
+            |r| r.segment.escs[at::DAC].leave_op(esc::code::SYNC_ERROR),
+            ErrorKind::Disconnected,
+            "subdevice 1 (DAC, EL4134): left OP",
+        ),
+        (|r| r.faults.drop_frames = true, ErrorKind::Timeout, "frame lost"),
+        (
+            |r| r.segment.escs[at::COUPLER].jump_clock(1_000_000),
+            ErrorKind::Other,
+            "subdevice 0 (DC reference, EK1100): distributed clock lost sync",
+        ),
+        (|r| r.faults.frozen[at::ADC] = true, ErrorKind::Timeout, "subdevice 3 (sensor, EL3102): stale inputs"),
+    ];
+    for (inject, kind, says) in cases {
+        let (mut stage, rig) = open(RigParams::default(), |_| {});
+        for k in 0..100 {
+            cycle(&mut stage, walk(k)).unwrap();
+        }
+        inject(&mut rig.0.lock().unwrap());
+        // Stale inputs take `stale_cycles` (3) frames to tell, after the one
+        // that still brings the last fresh value; everything else fails the
+        // first exchange after the fault.
+        let allowed = if says.contains("stale") { EthercatConfig::default().stale_cycles + 2 } else { 1 };
+        let e = (0..allowed).find_map(|k| cycle(&mut stage, walk(k as usize)).err()).expect(says);
+        assert_eq!(e.kind(), kind, "{e}");
+        assert!(e.to_string().contains(says), "{e}");
+        // The fault stays until an exchange succeeds again.
+        assert!(stage.begin_cycle().is_err());
+    }
+}
+
+#[test]
+fn a_wrong_product_id_is_refused_naming_the_position_and_both_ids() {
+    let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap();
+    let mut rig = Rig::new(sim, RigParams::default());
+    rig.replace_product(at::DAC, 0x1024_3052); // an EL4132 where the EL4134 belongs
+    let e = EthercatStage::open(
+        &EthercatConfig::default(),
+        250e-6,
+        Transport::InProcess(Box::new(Shared(Arc::new(Mutex::new(rig))))),
+    )
+    .unwrap_err();
+    assert!(e.contains("position 1") && e.contains("0x10263052") && e.contains("0x10243052"), "{e}");
+}
+
+#[test]
+fn the_dac_watchdog_drops_the_outputs_to_0_v_when_the_frames_stop() {
+    let (mut stage, rig) = open(RigParams::default(), |_| {});
+    for k in 0..100 {
+        cycle(&mut stage, walk(k)).unwrap();
+    }
+    let mut rig = rig.0.lock().unwrap();
+    assert!(rig.applied_v().iter().any(|&v| v > 1.0), "the legs are driven");
+    // piezod gone: no frames for longer than watchdog_ms (100 ms).
+    let now = ethercrab_now();
+    rig.idle(now + 99_000_000);
+    assert!(rig.applied_v().iter().any(|&v| v > 1.0), "not before the watchdog time");
+    rig.idle(now + 101_000_000);
+    assert_eq!(rig.applied_v(), [0.0; 4]);
+    assert_eq!(rig.segment.escs[at::DAC].al_status_code(), esc::code::SM_WATCHDOG);
+}
+
+#[test]
+fn out_of_range_leg_volts_are_an_error_never_clipped() {
+    let (mut stage, _rig) = open(RigParams::default(), |_| {});
+    let e = stage.write_volts(&[24.0, 24.0, 24.0, 48.5]).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::OutOfRange);
+    assert!(stage.write_volts(&[f64::NAN, 0.0, 0.0, 0.0]).is_err(), "a NaN is refused");
+}
+
+fn ethercrab_now() -> u64 {
+    hal_ethercat::link::now_ns()
 }

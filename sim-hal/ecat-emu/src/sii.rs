@@ -138,10 +138,11 @@ fn strings(list: &[&str]) -> Vec<u8> {
     out
 }
 
-/// The general category: name = string 1, no CoE/FoE/EoE, ports 0 and 1
-/// E-bus, 32 bytes.
+/// The general category: order number and name = string 1, no
+/// CoE/FoE/EoE, ports 0 and 1 E-bus, 32 bytes.
 fn general() -> Vec<u8> {
     let mut g = vec![0u8; 32];
+    g[2] = 1; // order string index (what masters show as the device name)
     g[3] = 1; // name string index
     g[14] = 0x22; // ports 0/1: E-bus
     g
