@@ -115,3 +115,69 @@ fn probe_lists_the_four_terminals_of_the_emulated_rig() {
         assert!(line.contains(product) && line.contains("Pre-Operational") && line.ends_with(name), "{line}");
     }
 }
+
+/// The profile for a veth pair: piezod on `ecatA`, its RT thread (which
+/// sends and receives the frames) on CPU 1, the emulator on CPU 0.
+fn veth_profile() -> std::path::PathBuf {
+    let base = std::fs::read_to_string(ECAT).unwrap();
+    let text = base
+        .replace("interface = \"eth1\"", "interface = \"ecatA\"")
+        .replace("frame_timeout_us = 200.0", "frame_timeout_us = 240.0")
+        .replace("# rt_cpu = 3", "rt_cpu = 1\n#")
+        .replace("instance = \"walking-piezo-ecat\"", &format!("instance = \"test-{}-veth\"", std::process::id()));
+    let path = std::env::temp_dir().join(format!("piezod-test-{}-veth.toml", std::process::id()));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn over_a_veth_pair_the_raw_socket_transport_brings_the_emulator_to_op() {
+    // The real transport path: ethercrab's AF_PACKET socket on one end of a
+    // veth pair in a network namespace this test creates, the emulator as a
+    // process of its own on the other. Round trips are recorded, never
+    // gated: this VM is no real-time host.
+    // SAFETY: geteuid only reads the process's id.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("veth: needs root for a network namespace (CI runs as root); nothing checked");
+        return;
+    }
+    let cfg = veth_profile();
+    let script = format!(
+        "ip link add ecatA type veth peer name ecatB && ip link set ecatA up && ip link set ecatB up && \
+         (chrt -f 70 taskset -c 0 {emu} --interface ecatB --config {cfg} & echo $! > {pid}) && sleep 0.3 && \
+         {piezod} probe --interface ecatA --config {cfg} --exchange 4000 && \
+         {piezod} run --config {cfg} --duration 4 --json; echo \"exit=$?\"; kill $(cat {pid})",
+        emu = bin("ecat-emu").display(),
+        piezod = bin("piezod").display(),
+        cfg = cfg.display(),
+        pid = std::env::temp_dir().join(format!("piezod-test-{}-veth.pid", std::process::id())).display(),
+    );
+    let out = Command::new("unshare").args(["-n", "sh", "-c", &script]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // probe: all four terminals over the raw socket, then the round trips.
+    assert!(stdout.contains("4 subdevice(s) on ecatA"), "{stdout}\n{stderr}");
+    let rtt = stdout.lines().find(|l| l.starts_with("4000 exchanges")).unwrap_or_else(|| panic!("{stdout}\n{stderr}"));
+    println!("veth: {rtt}");
+    // A reply later than frame_timeout_us is this host's scheduling; any
+    // other failure (working counter, state, DC, refused frame) is not.
+    let other = stdout.lines().find(|l| l.starts_with("first failure other than lateness"));
+    assert!(other.is_none(), "{other:?}");
+    // run: OP and process data; a fault, if any, only for this host's timing.
+    let report = stdout.lines().find(|l| l.starts_with('{')).unwrap_or_else(|| panic!("{stdout}\n{stderr}"));
+    let r: serde_json::Value = serde_json::from_str(report).unwrap();
+    assert_eq!(r["backend"], "ethercat");
+    assert_eq!(r["rt_heap_allocations"], 0);
+    println!(
+        "veth run: {} cycles, exec time (compute + round trip) p99 {} µs max {} µs, fault {}",
+        r["cycles"], r["exec_time_p99_us"], r["exec_time_max_us"], r["fault"]
+    );
+    if let Some(f) = r["fault"].as_str() {
+        assert!(
+            f.contains("frame late") || f.contains("overruns") || f.contains("periods late"),
+            "not a timing fault: {f}"
+        );
+    } else {
+        assert!(stdout.contains("exit=0"), "{stdout}");
+    }
+}

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use clap::{Parser, Subcommand};
-use hal_ethercat::Transport;
+use hal_ethercat::{EthercatStage, Transport};
 use piezod::assemble::{self, PreparedStage, Simulator};
 use piezod::config::{Config, HalBackend};
 use piezod::console;
@@ -64,6 +64,10 @@ enum Command {
         emulated: bool,
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Then bring the segment to OP (needs `--config` for the terminal
+        /// map) and time this many process-data exchanges, one per period.
+        #[arg(long, requires = "config")]
+        exchange: Option<usize>,
     },
 }
 
@@ -91,7 +95,13 @@ fn main() -> ExitCode {
 fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     match cli.command {
         Command::CheckConfig { file } => check_config(&Config::load(&file)?),
-        Command::Probe { interface, emulated, config } => probe(interface, emulated, config),
+        Command::Probe { interface, emulated, config, exchange } => {
+            probe(interface.clone(), emulated, config.clone())?;
+            match (exchange, config) {
+                (Some(n), Some(path)) => round_trips(interface, emulated, &path, n),
+                _ => Ok(()),
+            }
+        }
         Command::Run { config, hal, duration, require_rt, json } => {
             if let Some(d) = duration {
                 ensure(d.is_finite() && d > 0.0, || format!("--duration {d} must be > 0"))?;
@@ -159,6 +169,40 @@ fn probe(interface: Option<String>, emulated: bool, config: Option<PathBuf>) -> 
             f.outputs_bytes,
             f.name
         ));
+    }
+    Ok(())
+}
+
+/// `probe --exchange N`: the segment at OP, N exchanges timed.
+fn round_trips(interface: Option<String>, emulated: bool, path: &std::path::Path, n: usize) -> Result<(), Error> {
+    let mut cfg = Config::load(path)?;
+    cfg.check()?;
+    if let Some(i) = interface {
+        cfg.ethercat.interface = i;
+    }
+    let transport =
+        if emulated { Transport::InProcess(Box::new(EmulatedWire::new(&cfg)?)) } else { Transport::RawSocket };
+    let mut stage =
+        EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)?;
+    let rt = stage.measure_round_trips(n);
+    console::line(&format!(
+        "{n} exchanges: round trip p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs; {} beyond frame_timeout_us = {}; {} failed",
+        rt.quantile_us(0.5),
+        rt.quantile_us(0.99),
+        rt.quantile_us(0.999),
+        rt.quantile_us(1.0),
+        rt.beyond_timeout,
+        cfg.ethercat.frame_timeout_us,
+        rt.failed.len()
+    ));
+    let bins: Vec<String> =
+        rt.histogram_us.iter().enumerate().filter(|(_, c)| **c > 0).map(|(us, c)| format!("{us}:{c}")).collect();
+    console::line(&format!("histogram (µs:count): {}", bins.join(" ")));
+    if let Some(first) = rt.failed.first() {
+        console::line(&format!("first failure: {first}"));
+    }
+    if let Some(other) = rt.failed.iter().find(|f| !f.contains("frame late")) {
+        console::line(&format!("first failure other than lateness: {other}"));
     }
     Ok(())
 }

@@ -1,5 +1,5 @@
 //! The `[ethercat]` section of a walking-piezo profile: the interface, the
-//! cycle's DC shift, the transport thread, the fault limits and the
+//! cycle's DC shift, the fault limits and the
 //! terminal map — which subdevice position is which terminal (vendor and
 //! product checked at start-up), where its values sit in its process data,
 //! and the analogue scaling of the amplifier and the sensor.
@@ -32,9 +32,6 @@ pub struct EthercatConfig {
     /// The DAC terminal's SyncManager watchdog: its outputs drop to 0 V
     /// this long after the last frame (ms).
     pub watchdog_ms: f64,
-    /// The transport thread (raw socket): CPU and SCHED_FIFO priority.
-    pub tx_rx_cpu: Option<usize>,
-    pub tx_rx_priority: Option<i32>,
     pub coupler: Terminal,
     pub dac: DacTerminal,
     pub encoder: EncoderTerminal,
@@ -113,8 +110,6 @@ impl Default for EthercatConfig {
             stale_cycles: 3,
             dc_tolerance_ns: 20_000,
             watchdog_ms: 100.0,
-            tx_rx_cpu: None,
-            tx_rx_priority: None,
             coupler: Terminal { position: 0, vendor_id: BECKHOFF, product_id: EK1100 },
             dac: DacTerminal::default(),
             encoder: EncoderTerminal::default(),

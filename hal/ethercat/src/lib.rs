@@ -5,15 +5,17 @@
 //!
 //! - [`config`]: the profile's `[ethercat]` section (terminal map, scaling).
 //! - [`stage`]: bring-up to OP and the per-cycle exchange with its checks.
-//! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames.
+//! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames
+//!   (`socket`: AF_PACKET, the RT thread sends, a receive thread receives).
 //! - [`error`]: errors that name the subdevice.
 
 pub mod config;
 pub mod error;
 pub mod link;
+mod socket;
 pub mod stage;
 
 pub use config::EthercatConfig;
 pub use error::EcError;
 pub use link::{Transport, Wire};
-pub use stage::{EthercatStage, Found, probe};
+pub use stage::{EthercatStage, Found, RoundTrips, probe};

@@ -1,10 +1,9 @@
 //! How frames reach the segment. In process, through a [`Wire`] on the
 //! calling thread: the RT thread pumps the frame ethercrab queued through
 //! it and hands the reply back — deterministic, no privileges, the whole
-//! MainDevice stack above the socket. Over a raw socket: ethercrab's
-//! AF_PACKET TX/RX task on a thread of its own (CPU and priority from the
-//! profile), and the RT thread spins on its frame until the deadline, as
-//! an RT core waiting for one frame does.
+//! MainDevice stack above the socket. Over a raw socket ([`crate::socket`]):
+//! the same thread sends the frame and polls the socket for its reply until
+//! the deadline, as an RT core waiting for one frame does.
 
 use std::future::Future;
 use std::pin::pin;
@@ -12,6 +11,8 @@ use std::task::{Context, Poll, Waker};
 use std::time::Instant;
 
 use ethercrab::{PduRx, PduTx};
+
+use crate::socket::RawSocket;
 
 /// Longest Ethernet frame handed through a wire.
 const FRAME_BYTES: usize = 1536;
@@ -49,14 +50,14 @@ pub enum Missed {
 
 pub(crate) enum Link {
     InProcess { tx: PduTx<'static>, rx: PduRx<'static>, wire: Box<dyn Wire>, buf: Box<[u8; FRAME_BYTES]> },
-    Socket,
+    Socket { tx: PduTx<'static>, rx: PduRx<'static>, socket: RawSocket, buf: Box<[u8; FRAME_BYTES]> },
 }
 
 impl core::fmt::Debug for Link {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(match self {
             Link::InProcess { .. } => "Link::InProcess",
-            Link::Socket => "Link::Socket",
+            Link::Socket { .. } => "Link::Socket",
         })
     }
 }
@@ -68,30 +69,17 @@ pub fn now_ns() -> u64 {
 }
 
 impl Link {
-    /// Opens the transport: for the raw socket, starts the TX/RX thread.
+    /// Opens the transport.
     pub(crate) fn open(
         transport: Transport,
         tx: PduTx<'static>,
         rx: PduRx<'static>,
         interface: &str,
-        cpu: Option<usize>,
-        priority: Option<i32>,
     ) -> Result<Link, String> {
         match transport {
             Transport::InProcess(wire) => Ok(Link::InProcess { tx, rx, wire, buf: Box::new([0; FRAME_BYTES]) }),
             Transport::RawSocket => {
-                let task = ethercrab::std::tx_rx_task(interface, tx, rx).map_err(|e| {
-                    format!("ethercat.interface {interface:?}: cannot open a raw socket: {e} (needs CAP_NET_RAW)")
-                })?;
-                std::thread::Builder::new()
-                    .name("piezod-ecat".into())
-                    .spawn(move || {
-                        place_thread(cpu, priority);
-                        // Ends only when the MainDevice goes away with the process.
-                        let _ = async_io::block_on(task);
-                    })
-                    .map_err(|e| format!("cannot start the EtherCAT TX/RX thread: {e}"))?;
-                Ok(Link::Socket)
+                Ok(Link::Socket { tx, rx, socket: RawSocket::open(interface)?, buf: Box::new([0; FRAME_BYTES]) })
             }
         }
     }
@@ -106,6 +94,18 @@ impl Link {
         loop {
             if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
                 return Ok(v);
+            }
+            if let Link::Socket { tx, rx, socket, buf } = self {
+                while let Some(frame) = tx.next_sendable_frame() {
+                    // A failed send leaves the frame to ethercrab's timeout
+                    // or this call's deadline.
+                    let _ = frame.send_blocking(|bytes| socket.send(bytes));
+                }
+                // Replies, our own frames and stale ones alike: ethercrab
+                // sorts them.
+                while let Some(n) = socket.recv(&mut buf[..]) {
+                    let _ = rx.receive_frame(&buf[..n]);
+                }
             }
             if let Link::InProcess { tx, rx, wire, buf } = self {
                 while let Some(frame) = tx.next_sendable_frame() {
@@ -127,28 +127,10 @@ impl Link {
             // In process a frame is answered or lost at once: there is no
             // wire time, and a host that preempts this thread (CI is no RT
             // host) makes no frame late. The deadline is the socket's.
-            if matches!(self, Link::Socket) && deadline.is_some_and(|d| Instant::now() >= d) {
+            if matches!(self, Link::Socket { .. }) && deadline.is_some_and(|d| Instant::now() >= d) {
                 return Err(Missed::Late);
             }
             std::hint::spin_loop();
-        }
-    }
-}
-
-/// Pins the calling thread and gives it SCHED_FIFO, where the profile asks.
-fn place_thread(cpu: Option<usize>, priority: Option<i32>) {
-    // SAFETY: plain libc calls on the calling thread with initialised
-    // arguments; failures leave the thread as it was (reported by the
-    // daemon's RT checks, not fatal for the transport).
-    unsafe {
-        if let Some(cpu) = cpu {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set);
-        }
-        if let Some(p) = priority {
-            let param = libc::sched_param { sched_priority: p };
-            libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
         }
     }
 }

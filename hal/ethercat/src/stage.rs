@@ -83,6 +83,31 @@ impl Toggle {
     }
 }
 
+/// Exchange round trips: a histogram in µs (the last bin: ≥ 1000 µs), the
+/// exchanges that failed and why, and how many took longer than
+/// `frame_timeout_us`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RoundTrips {
+    pub histogram_us: Vec<u64>,
+    pub failed: Vec<String>,
+    pub beyond_timeout: usize,
+}
+
+impl RoundTrips {
+    /// The `q`-quantile in µs.
+    pub fn quantile_us(&self, q: f64) -> usize {
+        let total: u64 = self.histogram_us.iter().sum();
+        let mut seen = 0;
+        for (us, &n) in self.histogram_us.iter().enumerate() {
+            seen += n;
+            if seen as f64 >= q * total as f64 {
+                return us;
+            }
+        }
+        self.histogram_us.len() - 1
+    }
+}
+
 /// A subdevice as the bring-up found it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Found {
@@ -111,14 +136,25 @@ fn product_name(id: u32) -> &'static str {
     }
 }
 
-fn main_device(
-    pdu_timeout: Duration,
-) -> Result<(&'static MainDevice<'static>, ethercrab::PduTx<'static>, ethercrab::PduRx<'static>), String> {
+/// How long one bring-up step (a future of many frames) may take.
+const BRING_UP_S: u64 = 10;
+
+fn bring_up_deadline() -> Option<Instant> {
+    Some(Instant::now() + Duration::from_secs(BRING_UP_S))
+}
+
+/// The MainDevice. ethercrab's own PDU timeout is "never": its timer would
+/// register with async-io's reactor on every frame, and when that reactor's
+/// thread lags, the registering thread (the RT one) inserts into its timer
+/// map itself — an allocation. [`Link::run`]'s deadline bounds every frame
+/// instead (bring-up: [`BRING_UP_S`] per step; a cycle: `frame_timeout_us`).
+fn main_device() -> Result<(&'static MainDevice<'static>, ethercrab::PduTx<'static>, ethercrab::PduRx<'static>), String>
+{
     // The storage and the MainDevice live as long as the process: the
     // stage borrows them for the RT thread's whole life.
     let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
     let (tx, rx, pdu_loop) = storage.try_split().map_err(|()| "EtherCAT frame storage already in use".to_string())?;
-    let timeouts = Timeouts { pdu: pdu_timeout, state_transition: Duration::from_secs(5), ..Timeouts::default() };
+    let timeouts = Timeouts { pdu: Duration::MAX, state_transition: Duration::from_secs(5), ..Timeouts::default() };
     let md = Box::leak(Box::new(MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default())));
     Ok((md, tx, rx))
 }
@@ -126,20 +162,20 @@ fn main_device(
 /// What `piezod probe` shows: every subdevice on the segment, its
 /// identity, state and process-data sizes, after a PRE-OP bring-up.
 pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String> {
-    let (md, tx, rx) = main_device(Duration::from_millis(30))?;
-    let mut link = Link::open(transport, tx, rx, interface, None, None)?;
+    let (md, tx, rx) = main_device()?;
+    let mut link = Link::open(transport, tx, rx, interface)?;
     let group = link
-        .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), None)
+        .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), bring_up_deadline())
         .map_err(|m| format!("no reply from the segment ({m:?})"))?
         .map_err(|e| format!("EtherCAT init: {e}"))?;
     let group = link
-        .run(group.into_pre_op_pdi(md), None)
+        .run(group.into_pre_op_pdi(md), bring_up_deadline())
         .map_err(|m| format!("no reply ({m:?})"))?
         .map_err(|e| format!("PRE-OP with PDI: {e}"))?;
     let mut out = vec![];
     for (i, sd) in group.iter(md).enumerate() {
         let id = sd.identity();
-        let status = link.run(sd.status(), None).ok().and_then(Result::ok);
+        let status = link.run(sd.status(), bring_up_deadline()).ok().and_then(Result::ok);
         out.push(Found {
             position: i as u16,
             address: sd.configured_address(),
@@ -160,11 +196,11 @@ impl EthercatStage {
     /// terminal's identity and process-data size against the profile.
     pub fn open(cfg: &EthercatConfig, period_s: f64, transport: Transport) -> Result<Self, String> {
         cfg.validate(period_s)?;
-        let (md, tx, rx) = main_device(Duration::from_millis(30))?;
-        let mut link = Link::open(transport, tx, rx, &cfg.interface, cfg.tx_rx_cpu, cfg.tx_rx_priority)?;
+        let (md, tx, rx) = main_device()?;
+        let mut link = Link::open(transport, tx, rx, &cfg.interface)?;
         let no_reply = |m: Missed| format!("EtherCAT: no reply from the segment on {:?} ({m:?})", cfg.interface);
         let mut group = link
-            .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), None)
+            .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), bring_up_deadline())
             .map_err(no_reply)?
             .map_err(|e| format!("EtherCAT init: {e}"))?;
         let roles = [
@@ -199,7 +235,10 @@ impl EthercatStage {
         for mut sd in group.iter_mut(md) {
             sd.set_dc_sync(DcSync::Sync0);
         }
-        let group = link.run(group.into_pre_op_pdi(md), None).map_err(no_reply)?.map_err(|e| format!("PRE-OP: {e}"))?;
+        let group = link
+            .run(group.into_pre_op_pdi(md), bring_up_deadline())
+            .map_err(no_reply)?
+            .map_err(|e| format!("PRE-OP: {e}"))?;
         // Process-data sizes: what the terminal map reads must be there.
         let need = [
             (cfg.dac.terminal(), 0, cfg.dac.channel_offsets.iter().max().copied().unwrap_or(0) + 2, "DAC outputs"),
@@ -226,12 +265,12 @@ impl EthercatStage {
         // arms it: between bring-up and that cycle no frames flow, and the
         // outputs hold the 0 V written here.
         let dac = group.subdevice(md, usize::from(cfg.dac.position)).map_err(|e| e.to_string())?;
-        link.run(dac.register_write(0x0400u16, 2498u16), None)
+        link.run(dac.register_write(0x0400u16, 2498u16), bring_up_deadline())
             .map_err(no_reply)?
             .map_err(|e| format!("watchdog divider: {e}"))?;
         // Every terminal's watchdog off until then (the encoder terminal has
         // outputs too): one broadcast write.
-        link.run(ethercrab::Command::bwr(SM_WATCHDOG_TIME).ignore_wkc().send(md, 0u16), None)
+        link.run(ethercrab::Command::bwr(SM_WATCHDOG_TIME).ignore_wkc().send(md, 0u16), bring_up_deadline())
             .map_err(no_reply)?
             .map_err(|e| format!("SM watchdog: {e}"))?;
         let period = Duration::from_secs_f64(period_s);
@@ -240,10 +279,18 @@ impl EthercatStage {
             sync0_period: period,
             sync0_shift: Duration::from_secs_f64(cfg.cycle_shift_us * 1e-6),
         };
-        let group =
-            link.run(group.configure_dc_sync(md, dc), None).map_err(no_reply)?.map_err(|e| format!("DC SYNC0: {e}"))?;
-        let group = link.run(group.into_safe_op(md), None).map_err(no_reply)?.map_err(|e| format!("SAFE-OP: {e}"))?;
-        let group = link.run(group.request_into_op(md), None).map_err(no_reply)?.map_err(|e| format!("OP: {e}"))?;
+        let group = link
+            .run(group.configure_dc_sync(md, dc), bring_up_deadline())
+            .map_err(no_reply)?
+            .map_err(|e| format!("DC SYNC0: {e}"))?;
+        let group = link
+            .run(group.into_safe_op(md), bring_up_deadline())
+            .map_err(no_reply)?
+            .map_err(|e| format!("SAFE-OP: {e}"))?;
+        let group = link
+            .run(group.request_into_op(md), bring_up_deadline())
+            .map_err(no_reply)?
+            .map_err(|e| format!("OP: {e}"))?;
         // Expected working counter of the LRW: 1 per terminal with inputs,
         // 2 per terminal with outputs.
         let expected_wkc = group
@@ -284,7 +331,7 @@ impl EthercatStage {
         loop {
             let response = stage
                 .link
-                .run(stage.group.tx_rx_dc(stage.md), None)
+                .run(stage.group.tx_rx_dc(stage.md), bring_up_deadline())
                 .map_err(no_reply)?
                 .map_err(|e| format!("OP: {e}"))?;
             if response.all_op() {
@@ -339,16 +386,18 @@ impl EthercatStage {
                 }
             }
         }
-        let deadline = Instant::now() + self.frame_timeout;
         if !self.watchdog_armed {
             let arm = ethercrab::Command::bwr(SM_WATCHDOG_TIME).ignore_wkc().send(self.md, self.watchdog_units);
-            let armed = matches!(self.link.run(arm, Some(deadline)), Ok(Ok(_)));
+            // Once, at the first cycle, with a longer deadline than a
+            // cycle's (a cold first frame may take longer).
+            let armed = matches!(self.link.run(arm, Some(Instant::now() + Duration::from_millis(100))), Ok(Ok(_)));
             if !armed {
                 return Err(EcError::new(ErrorKind::Timeout, self.names.dac, "SM watchdog could not be armed", None));
             }
             self.watchdog_armed = true;
         }
         let host_before = now_ns();
+        let deadline = Instant::now() + self.frame_timeout;
         let response = match self.link.run(self.group.tx_rx_dc(self.md), Some(deadline)) {
             Ok(Ok(r)) => r,
             Ok(Err(_)) => {
@@ -461,6 +510,30 @@ impl EthercatStage {
         } else {
             self.names.group
         }
+    }
+
+    /// Round trips of `cycles` process-data exchanges (outputs at 0 V), one
+    /// per period, outside any RT loop: what `piezod probe --exchange`
+    /// reports for a rig or a veth pair. Failed exchanges are counted, not
+    /// fatal.
+    pub fn measure_round_trips(&mut self, cycles: usize) -> RoundTrips {
+        let mut rt = RoundTrips { histogram_us: vec![0; 1001], failed: Vec::new(), beyond_timeout: 0 };
+        let period = Duration::from_nanos(self.period_ns);
+        let mut next = Instant::now();
+        for _ in 0..cycles {
+            let _ = self.write_volts(&[self.cfg.limits_v().0.max(0.0); DAC_CHANNELS]);
+            let start = Instant::now();
+            let r = self.end_cycle();
+            let us = start.elapsed().as_micros() as usize;
+            rt.histogram_us[us.min(1000)] += 1;
+            rt.beyond_timeout += usize::from(start.elapsed() > self.frame_timeout);
+            if let Err(e) = r {
+                rt.failed.push(e.to_string());
+            }
+            next += period;
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        }
+        rt
     }
 
     /// The SYNC0 period the segment runs at.

@@ -90,8 +90,6 @@ const ETHERCAT: &[Bound] = &[
     b("ethercat.stale_cycles", 1.0, 1000.0),
     b("ethercat.dc_tolerance_ns", 100.0, 1e7),
     b("ethercat.watchdog_ms", 0.1, 6553.5),
-    b("ethercat.tx_rx_cpu", 0.0, 1023.0),
-    b("ethercat.tx_rx_priority", 1.0, 99.0),
     b("ethercat.dac.channel_offsets", 0.0, 62.0),
     b("ethercat.dac.full_scale_v", 0.1, 100.0),
     b("ethercat.dac.amplifier_gain_v_per_v", 1e-3, 1e3),
@@ -315,8 +313,6 @@ mod tests {
             duration_s: Some(1.0),
         };
         walking.sim.fault = Some(fault);
-        walking.ethercat.tx_rx_cpu = Some(1);
-        walking.ethercat.tx_rx_priority = Some(80);
         walking.emulator.fault = Some(crate::config::profile::EmulatedFault {
             at_s: 1.0,
             kind: crate::config::profile::EmulatedFaultKind::Silence,
