@@ -24,52 +24,52 @@ fn no_nanopositioner() -> Error {
     )
 }
 
-/// The rig on `ethercat.interface` (needs CAP_NET_RAW).
-#[derive(Debug, Clone, Copy)]
-pub struct Ethercat;
+/// A `Backend` for the walking piezo on EtherCAT: `$name`, with
+/// `$transport` (an expression of `cfg`) carrying the frames.
+macro_rules! ethercat_backend {
+    ($(#[$doc:meta])* $ty:ident, $name:literal, harmless = $harmless:literal, |$cfg:ident| $transport:expr) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, Copy)]
+        pub struct $ty;
 
-impl Backend for Ethercat {
-    type Walking = EthercatStage;
-    type Nanopositioner = NanopositionerSim;
-    const NAME: &'static str = "ethercat";
+        impl Backend for $ty {
+            type Walking = EthercatStage;
+            type Nanopositioner = NanopositionerSim;
+            const NAME: &'static str = $name;
+            const OVERRUNS_HARMLESS: bool = $harmless;
 
-    fn walking(&self, cfg: &Config) -> Result<EthercatStage, Error> {
-        EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, Transport::RawSocket).map_err(Error::Setup)
-    }
+            fn walking(&self, $cfg: &Config) -> Result<EthercatStage, Error> {
+                let transport = $transport;
+                EthercatStage::open(&$cfg.ethercat, 1.0 / $cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)
+            }
 
-    fn nanopositioner(&self, _: &Config) -> Result<NanopositionerSim, Error> {
-        Err(no_nanopositioner())
-    }
+            fn nanopositioner(&self, _: &Config) -> Result<NanopositionerSim, Error> {
+                Err(no_nanopositioner())
+            }
 
-    fn limits_source(&self, _: StageKind) -> &'static str {
-        LIMITS_SOURCE
-    }
+            fn limits_source(&self, _: StageKind) -> &'static str {
+                LIMITS_SOURCE
+            }
+        }
+    };
 }
 
-/// ethercrab against the in-process emulator, the `[sim]` stage behind it.
-#[derive(Debug, Clone, Copy)]
-pub struct EthercatEmulated;
+ethercat_backend!(
+    /// The rig on `ethercat.interface` (needs CAP_NET_RAW).
+    Ethercat,
+    "ethercat",
+    harmless = false,
+    |cfg| Transport::RawSocket
+);
 
-impl Backend for EthercatEmulated {
-    type Walking = EthercatStage;
-    type Nanopositioner = NanopositionerSim;
-    const NAME: &'static str = "ethercat-emulated";
-    const OVERRUNS_HARMLESS: bool = true;
-
-    fn walking(&self, cfg: &Config) -> Result<EthercatStage, Error> {
-        let wire = EmulatedWire::new(cfg)?;
-        EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, Transport::InProcess(Box::new(wire)))
-            .map_err(Error::Setup)
-    }
-
-    fn nanopositioner(&self, _: &Config) -> Result<NanopositionerSim, Error> {
-        Err(no_nanopositioner())
-    }
-
-    fn limits_source(&self, _: StageKind) -> &'static str {
-        LIMITS_SOURCE
-    }
-}
+ethercat_backend!(
+    /// ethercrab against the in-process emulator, the `[sim]` stage behind
+    /// it. Overruns harm nothing: no hardware, and CI is no RT host.
+    EthercatEmulated,
+    "ethercat-emulated",
+    harmless = true,
+    |cfg| Transport::InProcess(Box::new(EmulatedWire::new(cfg)?))
+);
 
 /// The emulated rig as ethercrab's wire, with the profile's scheduled fault.
 #[derive(Debug)]

@@ -9,13 +9,16 @@
 //!   (`socket`: AF_PACKET, the RT thread sends, a receive thread receives).
 //! - [`error`]: errors that name the subdevice.
 
+mod bringup;
+mod checks;
 pub mod config;
 pub mod error;
 pub mod link;
 mod socket;
 pub mod stage;
 
+pub use bringup::{Found, RoundTrips, probe};
 pub use config::EthercatConfig;
 pub use error::EcError;
 pub use link::{Transport, Wire};
-pub use stage::{EthercatStage, Found, RoundTrips, probe};
+pub use stage::EthercatStage;
