@@ -81,7 +81,19 @@ impl EthercatStage {
     }
 
     /// The exchange and its checks; `Err` names the subdevice.
-    fn exchange(&mut self) -> Result<(), EcError> {
+    /// One exchange. The first result says whether the outputs reached the
+    /// DAC terminal (frame back, DAC in OP, working counter whole); the
+    /// second is a problem with the inputs (another terminal gone or out
+    /// of OP, DC, stale values), which `begin_cycle` reports: a fault of the
+    /// inputs leaves the safe outputs deliverable, and the log says so.
+    fn exchange(&mut self) -> (Result<(), EcError>, Option<EcError>) {
+        match self.exchange_frame() {
+            Err(e) => (Err(e), Some(e)),
+            Ok(inputs) => (Ok(()), inputs),
+        }
+    }
+
+    fn exchange_frame(&mut self) -> Result<Option<EcError>, EcError> {
         // Outputs into the PDI.
         let dac = &self.cfg.dac;
         if let Ok(sd) = self.group.subdevice(self.md, usize::from(dac.position)) {
@@ -119,27 +131,25 @@ impl EthercatStage {
                 ));
             }
         };
+        let mut inputs = None;
         for (i, state) in response.subdevice_states.iter().enumerate() {
-            if *state == SubDeviceState::None {
-                let device = self.name_of(i as u16);
-                return Err(EcError::new(
-                    ErrorKind::Disconnected,
-                    device,
-                    "does not answer (no AL status reply)",
-                    None,
-                ));
+            let device = self.name_of(i as u16);
+            let e = if *state == SubDeviceState::None {
+                EcError::new(ErrorKind::Disconnected, device, "does not answer (no AL status reply)", None)
+            } else if *state != SubDeviceState::Op {
+                let seen = Some((i64::from(u8::from(*state)), 8));
+                EcError::new(ErrorKind::Disconnected, device, "left OP (AL state, expected 8 = OP)", seen)
+            } else {
+                continue;
+            };
+            if i == usize::from(self.cfg.dac.position) {
+                return Err(e);
             }
-            if *state != SubDeviceState::Op {
-                let device = self.name_of(i as u16);
-                return Err(EcError::new(
-                    ErrorKind::Disconnected,
-                    device,
-                    "left OP (AL state, expected 8 = OP)",
-                    Some((i64::from(u8::from(*state)), 8)),
-                ));
-            }
+            inputs = inputs.or(Some(e));
         }
-        if response.working_counter != self.expected_wkc {
+        // A short working counter no state explains: who missed the
+        // outputs is unknown, so they count as not delivered.
+        if response.working_counter != self.expected_wkc && inputs.is_none() {
             return Err(EcError::new(
                 ErrorKind::Disconnected,
                 self.names.group,
@@ -158,33 +168,25 @@ impl EthercatStage {
         let (lo_k, hi_k) = (dc.wrapping_sub(host_after as i64), dc.wrapping_sub(host_before as i64));
         let tol = self.cfg.dc_tolerance_ns as i64;
         if let Err(off) = self.dc_window.check(lo_k, hi_k, self.dc_drift_ns, tol) {
-            return Err(EcError::new(
-                ErrorKind::Other,
-                self.names.dc_reference,
-                "distributed clock lost sync (ns off the host clock; tolerance)",
-                Some((off, tol)),
-            ));
+            let what = "distributed clock lost sync (ns off the host clock; tolerance)";
+            inputs = inputs.or(Some(EcError::new(ErrorKind::Other, self.names.dc_reference, what, Some((off, tol)))));
         }
         // Freshness: each input terminal's toggle moves.
         let (e, sn) = (&self.cfg.encoder, &self.cfg.sensor);
-        let inputs = [
+        let terminals = [
             (self.names.encoder, e.terminal(), e.status_offset, e.toggle_mask),
             (self.names.sensor, sn.terminal(), sn.status_offset, sn.toggle_mask),
         ];
-        for (i, (name, terminal, at, mask)) in inputs.into_iter().enumerate() {
+        for (i, (name, terminal, at, mask)) in terminals.into_iter().enumerate() {
             let bit = self.input(&terminal, at, 1)[0] & mask;
             let toggle = &mut self.toggles[i];
             if toggle.stale(bit, self.cfg.stale_cycles, mask) {
                 let seen = (i64::from(toggle.still), i64::from(self.cfg.stale_cycles));
-                return Err(EcError::new(
-                    ErrorKind::Timeout,
-                    name,
-                    "stale inputs (TxPDO toggle unchanged, cycles)",
-                    Some(seen),
-                ));
+                let what = "stale inputs (TxPDO toggle unchanged, cycles)";
+                inputs = inputs.or(Some(EcError::new(ErrorKind::Timeout, name, what, Some(seen))));
             }
         }
-        Ok(())
+        Ok(inputs)
     }
 
     fn name_of(&self, position: u16) -> &'static str {
@@ -229,11 +231,11 @@ impl CycleIo for EthercatStage {
     }
 
     fn end_cycle(&mut self) -> Result<(), EcError> {
-        let r = self.exchange();
-        // A failed exchange stays failed for the next begin; a later good
-        // one (the safe writes after a fault) clears it.
-        self.failed = r.err();
-        r
+        let (outputs, inputs) = self.exchange();
+        // Whatever failed stays failed for the next begin; a later good
+        // exchange (the safe writes after a fault) clears it.
+        self.failed = inputs;
+        outputs
     }
 }
 

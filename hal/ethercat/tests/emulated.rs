@@ -72,40 +72,60 @@ fn the_encoder_counts_follow_the_stage_across_16_bit_wraps() {
 #[test]
 fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
     type Inject = fn(&mut Rig);
-    let cases: [(Inject, ErrorKind, &str); 5] = [
+    // (fault, kind, reason, whether the safe outputs still reach the DAC)
+    let cases: [(Inject, ErrorKind, &str, bool); 5] = [
         (
             |r| r.segment.escs[at::ENCODER].silent = true,
             ErrorKind::Disconnected,
             "subdevice 2 (encoder, EL5101): does not answer",
+            true,
         ),
         (
             |r| r.segment.escs[at::DAC].leave_op(esc::code::SYNC_ERROR),
             ErrorKind::Disconnected,
             "subdevice 1 (DAC, EL4134): left OP",
+            false,
         ),
-        (|r| r.faults.drop_frames = true, ErrorKind::Timeout, "frame lost"),
+        (|r| r.faults.drop_frames = true, ErrorKind::Timeout, "frame lost", false),
         (
             |r| r.segment.escs[at::COUPLER].jump_clock(1_000_000),
             ErrorKind::Other,
             "subdevice 0 (DC reference, EK1100): distributed clock lost sync",
+            true,
         ),
-        (|r| r.faults.frozen[at::ADC] = true, ErrorKind::Timeout, "subdevice 3 (sensor, EL3102): stale inputs"),
+        (|r| r.faults.frozen[at::ADC] = true, ErrorKind::Timeout, "subdevice 3 (sensor, EL3102): stale inputs", true),
     ];
-    for (inject, kind, says) in cases {
+    for (inject, kind, says, deliverable) in cases {
         let (mut stage, rig) = open(RigParams::default(), |_| {});
         for k in 0..100 {
             cycle(&mut stage, walk(k)).unwrap();
         }
         inject(&mut rig.0.lock().unwrap());
-        // Stale inputs take `stale_cycles` (3) frames to tell, after the one
-        // that still brings the last fresh value; everything else fails the
-        // first exchange after the fault.
-        let allowed = if says.contains("stale") { EthercatConfig::default().stale_cycles + 2 } else { 1 };
+        // A fault of the outputs fails the first exchange after it; one of
+        // the inputs is seen by that exchange and reported by the next
+        // begin_cycle. Stale inputs take `stale_cycles` (3) frames more,
+        // after the one that still brings the last fresh value.
+        let allowed = if says.contains("stale") { EthercatConfig::default().stale_cycles + 3 } else { 2 };
         let e = (0..allowed).find_map(|k| cycle(&mut stage, walk(k as usize)).err()).expect(says);
         assert_eq!(e.kind(), kind, "{e}");
         assert!(e.to_string().contains(says), "{e}");
-        // The fault stays until an exchange succeeds again.
-        assert!(stage.begin_cycle().is_err());
+        // The safe write: 0 V reaches the legs, unless the fault is on the
+        // outputs' path: a DAC out of OP holds 0 V itself; with the frames
+        // gone, its SM watchdog drops the legs after watchdog_ms (100 ms).
+        stage.write_volts(&[0.0; 4]).unwrap();
+        assert_eq!(stage.end_cycle().is_ok(), deliverable, "{says}");
+        let mut r = rig.0.lock().unwrap();
+        if says == "frame lost" {
+            assert!(r.applied_v().iter().any(|&v| v > 1.0), "the legs hold until the watchdog");
+            r.idle(ethercrab_now() + 101_000_000);
+        }
+        assert_eq!(r.applied_v(), [0.0; 4], "{says}: the legs at 0 V");
+        drop(r);
+        // A lasting fault stays until the inputs are good again (a clock
+        // jump is one event: the next cycles are consistent again).
+        if !says.contains("distributed clock") {
+            assert!(stage.begin_cycle().is_err(), "{says}");
+        }
     }
 }
 
