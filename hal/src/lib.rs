@@ -108,6 +108,12 @@ pub trait CycleIo: ErrorType {
     /// Commits the outputs written during the cycle (fieldbus: send the
     /// frame; simulator: apply them and advance by one period).
     fn end_cycle(&mut self) -> Result<(), Self::Error>;
+    /// How much later (ns; negative: earlier) than one period after this
+    /// cycle the next should start, to stay in phase with the device's own
+    /// clock (a fieldbus's distributed clock). 0: the host clock leads.
+    fn phase_correction_ns(&self) -> i64 {
+        0
+    }
 }
 
 /// Incremental position encoder.
@@ -150,6 +156,10 @@ impl<T: CycleIo + ?Sized> CycleIo for &mut T {
 
     fn end_cycle(&mut self) -> Result<(), Self::Error> {
         T::end_cycle(self)
+    }
+
+    fn phase_correction_ns(&self) -> i64 {
+        T::phase_correction_ns(self)
     }
 }
 

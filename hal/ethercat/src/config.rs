@@ -18,7 +18,10 @@ pub const EL3102: u32 = 0x0c1e_3052;
 pub struct EthercatConfig {
     /// The NIC the segment hangs on (raw-socket transport).
     pub interface: String,
-    /// SYNC0 fires this long after the cycle's frame leaves (µs).
+    /// The cycle's frame leaves this long after SYNC0 (µs; ethercrab's
+    /// `sync0_shift`): the terminals latch inputs and apply outputs at
+    /// SYNC0, so the frame finds fresh inputs and its outputs wait for the
+    /// next pulse. The loop keeps this phase against the DC time.
     pub cycle_shift_us: f64,
     /// A frame's reply later than this is a fault (µs; below the period,
     /// so the fault lands in the cycle it happens).

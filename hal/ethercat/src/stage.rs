@@ -42,6 +42,11 @@ pub struct EthercatStage {
     /// tell, and how far it may drift per cycle (1000 ppm of the period).
     pub(crate) dc_window: DcWindow,
     pub(crate) dc_drift_ns: i64,
+    /// The cycle shift wanted (ns after SYNC0), and the next deadline's
+    /// correction toward it.
+    pub(crate) shift_ns: i64,
+    pub(crate) phase_correction_ns: i64,
+    pub(crate) phase_error_ns: i64,
     /// The SM watchdog's time (100 µs units), written by the first cycle.
     pub(crate) watchdog_units: u16,
     pub(crate) watchdog_armed: bool,
@@ -94,6 +99,8 @@ impl EthercatStage {
     }
 
     fn exchange_frame(&mut self) -> Result<Option<EcError>, EcError> {
+        // No phase information from a failed exchange: no nudge.
+        self.phase_correction_ns = 0;
         // Outputs into the PDI.
         let dac = &self.cfg.dac;
         if let Ok(sd) = self.group.subdevice(self.md, usize::from(dac.position)) {
@@ -166,6 +173,16 @@ impl EthercatStage {
         let host_after = now_ns();
         let dc = response.extra.dc_system_time as i64;
         let (lo_k, hi_k) = (dc.wrapping_sub(host_after as i64), dc.wrapping_sub(host_before as i64));
+        // Phase: where in its SYNC0 period (pulses at whole periods of DC
+        // time) this frame passed the reference, against the shift wanted.
+        let period = self.period_ns as i64;
+        let error = (dc - self.shift_ns).rem_euclid(period);
+        let error = if error >= period / 2 { error - period } else { error };
+        // Steer an eighth of it per cycle, at most 2 % of a period: a
+        // random start phase settles in a few dozen cycles, and 50 ppm of
+        // drift between the clocks (12.5 ns a cycle) is followed.
+        self.phase_correction_ns = (-error / 8).clamp(-period / 50, period / 50);
+        self.phase_error_ns = error;
         let tol = self.cfg.dc_tolerance_ns as i64;
         if let Err(off) = self.dc_window.check(lo_k, hi_k, self.dc_drift_ns, tol) {
             let what = "distributed clock lost sync (ns off the host clock; tolerance)";
@@ -203,6 +220,12 @@ impl EthercatStage {
         }
     }
 
+    /// How far the last frame passed the DC reference from the wanted
+    /// shift after SYNC0 (ns).
+    pub fn phase_error_ns(&self) -> i64 {
+        self.phase_error_ns
+    }
+
     /// The SYNC0 period the segment runs at.
     pub fn period_ns(&self) -> u64 {
         self.period_ns
@@ -228,6 +251,10 @@ impl CycleIo for EthercatStage {
         self.last_raw = raw;
         self.decode_sensor();
         Ok(())
+    }
+
+    fn phase_correction_ns(&self) -> i64 {
+        self.phase_correction_ns
     }
 
     fn end_cycle(&mut self) -> Result<(), EcError> {

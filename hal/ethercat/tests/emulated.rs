@@ -171,3 +171,37 @@ fn out_of_range_leg_volts_are_an_error_never_clipped() {
 fn ethercrab_now() -> u64 {
     hal_ethercat::link::now_ns()
 }
+
+#[test]
+fn a_loop_that_follows_the_phase_correction_locks_onto_the_dc_shift() {
+    // The RT loop's pacing, in small: absolute deadlines one period apart
+    // plus the stage's correction (spun to, so the sleep's granularity does
+    // not blur it). Whatever the start phase, the frames settle at the
+    // profile's shift after SYNC0 (125 µs).
+    let (mut stage, _rig) = open(RigParams::default(), |_| {});
+    let period = std::time::Duration::from_micros(250);
+    let mut deadline = std::time::Instant::now() + period;
+    let mut errors = vec![];
+    for k in 0..2000 {
+        while std::time::Instant::now() < deadline {
+            std::hint::spin_loop();
+        }
+        cycle(&mut stage, walk(k)).unwrap();
+        errors.push(stage.phase_error_ns());
+        let c = stage.phase_correction_ns();
+        deadline += period;
+        deadline = if c >= 0 {
+            deadline + std::time::Duration::from_nanos(c as u64)
+        } else {
+            deadline - std::time::Duration::from_nanos((-c) as u64)
+        };
+    }
+    let tail = &errors[1500..];
+    let median = {
+        let mut t = tail.to_vec();
+        t.sort_unstable();
+        t[t.len() / 2]
+    };
+    println!("phase error: first {} ns, median of the last 500 {median} ns", errors[0]);
+    assert!(median.abs() < 10_000, "the frames stay {median} ns off the shift");
+}

@@ -274,7 +274,9 @@ impl Loop {
             self.k = out.cycles;
             shared.cycles.store(out.cycles, Ordering::Release);
 
-            deadline += p.period_ns;
+            // One period on, nudged into phase with the device's clock
+            // (EtherCAT DC; 0 for the simulator).
+            deadline += p.period_ns + station.phase_correction_ns();
             if done > deadline {
                 out.overruns += 1;
                 self.consecutive_overruns += 1;

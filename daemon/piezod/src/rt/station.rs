@@ -34,6 +34,11 @@ pub trait RtStation {
     fn take_event(&mut self) -> Option<EventKind> {
         None
     }
+    /// The stage's [`hal::CycleIo::phase_correction_ns`]: added to the next
+    /// deadline, so the loop follows a fieldbus's clock.
+    fn phase_correction_ns(&self) -> i64 {
+        0
+    }
 }
 
 /// What the RT thread takes between two cycles: a station's change, or a

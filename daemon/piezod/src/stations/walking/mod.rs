@@ -200,6 +200,10 @@ impl<S: WalkingStage> WalkingStation<S> {
 impl<S: WalkingStage> RtStation for WalkingStation<S> {
     type Change = WalkingChange;
 
+    fn phase_correction_ns(&self) -> i64 {
+        self.stage.phase_correction_ns()
+    }
+
     #[inline]
     fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason> {
         let s = self.cycle()?;
