@@ -114,6 +114,9 @@ fn probe_lists_the_four_terminals_of_the_emulated_rig() {
         let line = stdout.lines().find(|l| l.starts_with(&format!("{position} "))).unwrap();
         assert!(line.contains(product) && line.contains("Pre-Operational") && line.ends_with(name), "{line}");
     }
+    // The PDO layouts from each SII, as `ethercat pdos` lists them.
+    assert!(stdout.contains("TxPDO 0x1a00 (SM1): 0x6000:01 8 bit, 0x6000:11 16 bit, 0x6000:12 16 bit"), "{stdout}");
+    assert_eq!(stdout.matches("RxPDO 0x16").count(), 5, "4 EL4134 channels + the EL5101's control: {stdout}");
 }
 
 /// The profile for a veth pair: piezod on `ecatA`, its RT thread (which

@@ -169,6 +169,9 @@ fn probe(interface: Option<String>, emulated: bool, config: Option<PathBuf>) -> 
             f.outputs_bytes,
             f.name
         ));
+        for pdo in &f.pdos {
+            console::line(&format!("       {pdo}"));
+        }
     }
     Ok(())
 }

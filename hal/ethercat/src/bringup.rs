@@ -55,6 +55,8 @@ pub struct Found {
     pub state: String,
     pub inputs_bytes: usize,
     pub outputs_bytes: usize,
+    /// The PDOs its SII lists.
+    pub pdos: Vec<crate::sii::SiiPdo>,
 }
 
 fn role_name(role: &str, t: &Terminal, product: &str) -> &'static str {
@@ -111,6 +113,18 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
     for (i, sd) in group.iter(md).enumerate() {
         let id = sd.identity();
         let status = link.run(sd.status(), bring_up_deadline()).ok().and_then(Result::ok);
+        let size = link.run(sd.eeprom_size(md), bring_up_deadline()).ok().and_then(Result::ok).unwrap_or(0);
+        // A read returns one SII chunk (4 or 8 bytes): read on to the size.
+        let mut sii = vec![0u8; size.min(64 * 1024)];
+        let mut at = 0;
+        while at < sii.len() {
+            let chunk = link.run(sd.eeprom_read_raw(md, (at / 2) as u16, &mut sii[at..]), bring_up_deadline());
+            match chunk {
+                Ok(Ok(n)) if n > 0 => at += n,
+                _ => break,
+            }
+        }
+        let pdos = crate::sii::pdos(&sii[..at]);
         out.push(Found {
             position: i as u16,
             address: sd.configured_address(),
@@ -121,6 +135,7 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
             state: status.map_or("unknown".into(), |(s, c)| format!("{s} ({c})")),
             inputs_bytes: sd.inputs_raw().len(),
             outputs_bytes: sd.outputs_raw().len(),
+            pdos,
         });
     }
     Ok(out)

@@ -14,6 +14,7 @@ mod checks;
 pub mod config;
 pub mod error;
 pub mod link;
+pub mod sii;
 mod socket;
 pub mod stage;
 

@@ -85,7 +85,7 @@ impl SiiSpec {
             words[0x09 + 2 * i] = (v >> 16) as u16;
         }
         // No mailbox (words 0x18..0x1C stay 0): PDOs come from the SII.
-        words[0x3e] = 1; // 2 kbit − 1
+        words[0x3e] = 15; // 16 kbit (2 KiB, as EL terminals have) − 1
         words[0x3f] = 1; // SII version
         let mut out = to_bytes(&words);
         category(&mut out, CAT_STRINGS, &strings(&[self.name]));
@@ -108,7 +108,7 @@ impl SiiSpec {
         out.extend_from_slice(&CAT_END.to_le_bytes());
         out.extend_from_slice(&[0, 0]);
         // Read past the end returns erased EEPROM (0xff), as a real one does.
-        out.resize(256 * 2, 0xff);
+        out.resize(2048, 0xff);
         out
     }
 }
