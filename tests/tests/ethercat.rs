@@ -54,6 +54,7 @@ fn faulted(name: &str, kind: &str, position: u16) -> serde_json::Value {
 fn each_injected_fieldbus_fault_ends_in_fault_naming_the_subdevice() {
     let cases = [
         ("silence", 2, "subdevice 2 (encoder, EL5101): does not answer"),
+        ("lose-mapping", 2, "working counter of the process data (got 3, expected 6)"),
         ("leave-op", 1, "subdevice 1 (DAC, EL4134): left OP"),
         ("freeze-inputs", 3, "subdevice 3 (sensor, EL3102): stale inputs"),
         ("freeze-inputs", 2, "subdevice 2 (encoder, EL5101): stale inputs"),

@@ -113,6 +113,7 @@ impl EmulatedWire {
         match f.kind {
             EmulatedFaultKind::LoseFrames => self.rig.faults.drop_frames = true,
             EmulatedFaultKind::Silence => self.rig.segment.escs[at].silent = true,
+            EmulatedFaultKind::LoseMapping => self.rig.segment.escs[at].lose_mapping(),
             EmulatedFaultKind::LeaveOp => self.rig.segment.escs[at].leave_op(code::SYNC_ERROR),
             EmulatedFaultKind::FreezeInputs => self.rig.faults.frozen[at] = true,
             EmulatedFaultKind::ClockJump => self.rig.segment.escs[at].jump_clock(1_000_000),

@@ -73,7 +73,13 @@ fn the_encoder_counts_follow_the_stage_across_16_bit_wraps() {
 fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
     type Inject = fn(&mut Rig);
     // (fault, kind, reason, whether the safe outputs still reach the DAC)
-    let cases: [(Inject, ErrorKind, &str, bool); 5] = [
+    let cases: [(Inject, ErrorKind, &str, bool); 6] = [
+        (
+            |r| r.segment.escs[at::ENCODER].lose_mapping(),
+            ErrorKind::Disconnected,
+            "working counter of the process data (got 3, expected 6)",
+            false,
+        ),
         (
             |r| r.segment.escs[at::ENCODER].silent = true,
             ErrorKind::Disconnected,

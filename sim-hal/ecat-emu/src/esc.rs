@@ -344,6 +344,13 @@ impl Esc {
         self.al_state() == state::OP && !self.watchdog_expired
     }
 
+    /// The terminal loses its process-data mapping (its FMMUs cleared): it
+    /// still answers register reads, but no logical datagram touches it
+    /// (a fault to inject: the working counter falls short).
+    pub fn lose_mapping(&mut self) {
+        self.mem[REG_FMMU..REG_FMMU + 16 * FMMU_COUNT].fill(0);
+    }
+
     /// The terminal drops to SAFE-OP with an error code (a fault to inject).
     pub fn leave_op(&mut self, code: u16) {
         self.set_al_status(state::SAFE_OP, Some(code));

@@ -70,8 +70,11 @@ pub struct EmulatedFault {
 pub enum EmulatedFaultKind {
     /// Every frame from then on is lost.
     LoseFrames,
-    /// The terminal stops answering: the working counter falls short.
+    /// The terminal stops answering at all.
     Silence,
+    /// The terminal loses its process-data mapping: it answers its AL
+    /// status, but the working counter falls short.
+    LoseMapping,
     /// The terminal drops to SAFE-OP with an error.
     LeaveOp,
     /// The terminal's inputs stop updating.
