@@ -148,6 +148,7 @@ fn over_a_veth_pair_the_raw_socket_transport_brings_the_emulator_to_op() {
     let cfg = veth_profile();
     let script = format!(
         "ip link add ecatA type veth peer name ecatB && ip link set ecatA up && ip link set ecatB up && \
+         ({piezod} probe --interface ecatA 2>&1; echo \"alone=$?\") && \
          (chrt -f 70 taskset -c 0 {emu} --interface ecatB --config {cfg} & echo $! > {pid}) && sleep 0.3 && \
          {piezod} probe --interface ecatA --config {cfg} --exchange 4000 && \
          {piezod} run --config {cfg} --duration 4 --json; echo \"exit=$?\"; kill $(cat {pid})",
@@ -159,6 +160,9 @@ fn over_a_veth_pair_the_raw_socket_transport_brings_the_emulator_to_op() {
     let out = Command::new("unshare").args(["-n", "sh", "-c", &script]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
+    // Before the emulator starts: nothing answers, and probe says where to look.
+    assert!(stdout.contains("no reply from the segment on \"ecatA\" within 10 s"), "{stdout}\n{stderr}");
+    assert!(stdout.contains("alone=1"), "{stdout}");
     // probe: all four terminals over the raw socket, then the round trips.
     assert!(stdout.contains("4 subdevice(s) on ecatA"), "{stdout}\n{stderr}");
     let rtt = stdout.lines().find(|l| l.starts_with("4000 exchanges")).unwrap_or_else(|| panic!("{stdout}\n{stderr}"));

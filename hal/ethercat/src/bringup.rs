@@ -96,6 +96,17 @@ fn main_device() -> Result<(&'static MainDevice<'static>, ethercrab::PduTx<'stat
     Ok((md, tx, rx))
 }
 
+/// A bring-up step without an answer, said so an operator knows where to
+/// look.
+fn no_reply(interface: &str, m: Missed) -> String {
+    match m {
+        Missed::Lost => "EtherCAT: the emulated segment lost a bring-up frame".into(),
+        Missed::Late => format!(
+            "EtherCAT: no reply from the segment on {interface:?} within {BRING_UP_S} s: is the coupler cabled to this NIC and powered (`ip link show {interface}` says LOWER_UP)?"
+        ),
+    }
+}
+
 /// What `piezod probe` shows: every subdevice on the segment, its
 /// identity, state and process-data sizes, after a PRE-OP bring-up.
 pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String> {
@@ -103,11 +114,11 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
     let mut link = Link::open(transport, tx, rx, interface)?;
     let group = link
         .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), bring_up_deadline())
-        .map_err(|m| format!("no reply from the segment ({m:?})"))?
+        .map_err(|m| no_reply(interface, m))?
         .map_err(|e| format!("EtherCAT init: {e}"))?;
     let group = link
         .run(group.into_pre_op_pdi(md), bring_up_deadline())
-        .map_err(|m| format!("no reply ({m:?})"))?
+        .map_err(|m| no_reply(interface, m))?
         .map_err(|e| format!("PRE-OP with PDI: {e}"))?;
     let mut out = vec![];
     for (i, sd) in group.iter(md).enumerate() {
@@ -148,7 +159,7 @@ impl EthercatStage {
         cfg.validate(period_s)?;
         let (md, tx, rx) = main_device()?;
         let mut link = Link::open(transport, tx, rx, &cfg.interface)?;
-        let no_reply = |m: Missed| format!("EtherCAT: no reply from the segment on {:?} ({m:?})", cfg.interface);
+        let no_reply = |m: Missed| no_reply(&cfg.interface, m);
         let mut group = link
             .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), bring_up_deadline())
             .map_err(no_reply)?
