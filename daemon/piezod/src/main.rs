@@ -241,10 +241,16 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
             cfg.iic.periods_per_trial
         ),
     };
+    let backend = match cfg.daemon.hal {
+        HalBackend::Ethercat => format!(
+            "ethercat on {:?} (checked against the emulated rig: the NIC is not opened)",
+            cfg.ethercat.interface
+        ),
+        _ => p.backend.to_string(),
+    };
     console::line(&format!(
-        "would run: {what}, {} Hz on {}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
+        "would run: {what}, {} Hz on {backend}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
         cfg.rt_loop.sample_rate_hz,
-        p.backend,
         cfg.daemon.rt_priority,
         cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
         cfg.daemon.overrun_policy,
