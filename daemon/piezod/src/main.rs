@@ -242,10 +242,9 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
         ),
     };
     let backend = match cfg.daemon.hal {
-        HalBackend::Ethercat => format!(
-            "ethercat on {:?} (checked against the emulated rig: the NIC is not opened)",
-            cfg.ethercat.interface
-        ),
+        HalBackend::Ethercat => {
+            format!("ethercat ({:?}; checked against the emulated rig, the NIC is not opened)", cfg.ethercat.interface)
+        }
         _ => p.backend.to_string(),
     };
     console::line(&format!(
