@@ -103,11 +103,6 @@ impl EmulatedWire {
         Ok(EmulatedWire { rig: Rig::new(sim, params), fault })
     }
 
-    /// The emulated rig (tests read its outputs).
-    pub fn rig(&self) -> &Rig {
-        &self.rig
-    }
-
     fn inject(&mut self, f: EmulatedFault) {
         let at = usize::from(f.position);
         match f.kind {

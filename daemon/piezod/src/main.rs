@@ -96,9 +96,19 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     match cli.command {
         Command::CheckConfig { file } => check_config(&Config::load(&file)?),
         Command::Probe { interface, emulated, config, exchange } => {
-            probe(interface.clone(), emulated, config.clone())?;
-            match (exchange, config) {
-                (Some(n), Some(path)) => round_trips(interface, emulated, &path, n),
+            // The profile, read once: the emulated rig and the terminal map.
+            let mut cfg = config.map(|path| Config::load(&path)).transpose()?;
+            if let Some(c) = &mut cfg {
+                c.check()?;
+                if let Some(i) = &interface {
+                    c.ethercat.interface = i.clone();
+                }
+            }
+            let interface =
+                interface.or_else(|| cfg.as_ref().map(|c| c.ethercat.interface.clone())).unwrap_or_default();
+            probe(&interface, emulated, cfg.as_ref())?;
+            match (exchange, &cfg) {
+                (Some(n), Some(cfg)) => round_trips(emulated, cfg, n),
                 _ => Ok(()),
             }
         }
@@ -142,16 +152,17 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     }
 }
 
-fn probe(interface: Option<String>, emulated: bool, config: Option<PathBuf>) -> Result<(), Error> {
-    let (transport, name) = match (emulated, config) {
-        (true, Some(path)) => {
-            let cfg = Config::load(&path)?;
-            cfg.check()?;
-            (Transport::InProcess(Box::new(EmulatedWire::new(&cfg)?)), "the emulated rig".to_string())
-        }
-        _ => (Transport::RawSocket, interface.clone().unwrap_or_default()),
-    };
-    let found = hal_ethercat::probe(transport, interface.as_deref().unwrap_or("")).map_err(Error::Setup)?;
+/// The frames' way for `probe`: the emulated rig of the profile, or the NIC.
+fn probe_transport(emulated: bool, cfg: Option<&Config>) -> Result<Transport, Error> {
+    match (emulated, cfg) {
+        (true, Some(cfg)) => Ok(Transport::InProcess(Box::new(EmulatedWire::new(cfg)?))),
+        _ => Ok(Transport::RawSocket),
+    }
+}
+
+fn probe(interface: &str, emulated: bool, cfg: Option<&Config>) -> Result<(), Error> {
+    let name = if emulated { "the emulated rig" } else { interface };
+    let found = hal_ethercat::probe(probe_transport(emulated, cfg)?, interface).map_err(Error::Setup)?;
     console::line(&format!("{} subdevice(s) on {name}:", found.len()));
     console::line(
         "pos  addr    vendor      product     revision    state                               in/out bytes  name",
@@ -177,14 +188,8 @@ fn probe(interface: Option<String>, emulated: bool, config: Option<PathBuf>) -> 
 }
 
 /// `probe --exchange N`: the segment at OP, N exchanges timed.
-fn round_trips(interface: Option<String>, emulated: bool, path: &std::path::Path, n: usize) -> Result<(), Error> {
-    let mut cfg = Config::load(path)?;
-    cfg.check()?;
-    if let Some(i) = interface {
-        cfg.ethercat.interface = i;
-    }
-    let transport =
-        if emulated { Transport::InProcess(Box::new(EmulatedWire::new(&cfg)?)) } else { Transport::RawSocket };
+fn round_trips(emulated: bool, cfg: &Config, n: usize) -> Result<(), Error> {
+    let transport = probe_transport(emulated, Some(cfg))?;
     let mut stage =
         EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)?;
     let rt = stage.measure_round_trips(n);

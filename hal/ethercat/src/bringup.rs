@@ -4,8 +4,8 @@
 
 use std::time::{Duration, Instant};
 
-use ethercrab::subdevice_group::DcConfiguration;
-use ethercrab::{DcSync, MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use ethercrab::subdevice_group::{DcConfiguration, PreOp};
+use ethercrab::{DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, Timeouts};
 use hal::{CycleIo, DAC_CHANNELS, PiezoDac};
 
 use crate::checks::{DcWindow, Toggle};
@@ -107,15 +107,25 @@ fn no_reply(interface: &str, m: Missed) -> String {
     }
 }
 
-/// What `piezod probe` shows: every subdevice on the segment, its
-/// identity, state and process-data sizes, after a PRE-OP bring-up.
-pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String> {
+/// The MainDevice, the transport and the segment found and initialised
+/// (INIT → PRE-OP): the first steps of `probe` and of `open`.
+fn init_segment(
+    transport: Transport,
+    interface: &str,
+) -> Result<(&'static MainDevice<'static>, Link, SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOp>), String> {
     let (md, tx, rx) = main_device()?;
     let mut link = Link::open(transport, tx, rx, interface)?;
     let group = link
         .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), bring_up_deadline())
         .map_err(|m| no_reply(interface, m))?
         .map_err(|e| format!("EtherCAT init: {e}"))?;
+    Ok((md, link, group))
+}
+
+/// What `piezod probe` shows: every subdevice on the segment, its
+/// identity, state and process-data sizes, after a PRE-OP bring-up.
+pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String> {
+    let (md, mut link, group) = init_segment(transport, interface)?;
     let group = link
         .run(group.into_pre_op_pdi(md), bring_up_deadline())
         .map_err(|m| no_reply(interface, m))?
@@ -157,13 +167,8 @@ impl EthercatStage {
     /// terminal's identity and process-data size against the profile.
     pub fn open(cfg: &EthercatConfig, period_s: f64, transport: Transport) -> Result<Self, String> {
         cfg.validate(period_s)?;
-        let (md, tx, rx) = main_device()?;
-        let mut link = Link::open(transport, tx, rx, &cfg.interface)?;
+        let (md, mut link, mut group) = init_segment(transport, &cfg.interface)?;
         let no_reply = |m: Missed| no_reply(&cfg.interface, m);
-        let mut group = link
-            .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), bring_up_deadline())
-            .map_err(no_reply)?
-            .map_err(|e| format!("EtherCAT init: {e}"))?;
         let roles = [
             ("coupler", cfg.coupler),
             ("DAC", cfg.dac.terminal()),
@@ -325,9 +330,9 @@ impl EthercatStage {
             let _ = self.write_volts(&[self.cfg.limits_v().0.max(0.0); DAC_CHANNELS]);
             let start = Instant::now();
             let r = self.end_cycle();
-            let us = start.elapsed().as_micros() as usize;
-            rt.histogram_us[us.min(1000)] += 1;
-            rt.beyond_timeout += usize::from(start.elapsed() > self.frame_timeout);
+            let took = start.elapsed();
+            rt.histogram_us[(took.as_micros() as usize).min(1000)] += 1;
+            rt.beyond_timeout += usize::from(took > self.frame_timeout);
             if let Err(e) = r {
                 rt.failed.push(e.to_string());
             }

@@ -16,6 +16,8 @@ use crate::error::{EcError, Names};
 use crate::link::{Link, Missed, now_ns};
 
 pub const MAX_SUBDEVICES: usize = 16;
+/// Counts of ±full scale of the 16-bit analogue terminals.
+const FULL_SCALE_COUNTS: f64 = 32767.0;
 pub const MAX_PDI: usize = 64;
 /// ESC register of the SyncManager watchdog time.
 pub(crate) const SM_WATCHDOG_TIME: u16 = 0x0420;
@@ -81,11 +83,10 @@ impl EthercatStage {
         let s = &self.cfg.sensor;
         let v = self.input(&s.terminal(), s.value_offset, 2);
         let status = self.input(&s.terminal(), s.status_offset, 1)[0];
-        self.sensor_v = f64::from(i16::from_le_bytes([v[0], v[1]])) / 32767.0 * s.full_scale_v;
+        self.sensor_v = f64::from(i16::from_le_bytes([v[0], v[1]])) / FULL_SCALE_COUNTS * s.full_scale_v;
         self.sensor_status = status;
     }
 
-    /// The exchange and its checks; `Err` names the subdevice.
     /// One exchange. The first result says whether the outputs reached the
     /// DAC terminal (frame back, DAC in OP, working counter whole); the
     /// second is a problem with the inputs (another terminal gone or out
@@ -225,11 +226,6 @@ impl EthercatStage {
     pub fn phase_error_ns(&self) -> i64 {
         self.phase_error_ns
     }
-
-    /// The SYNC0 period the segment runs at.
-    pub fn period_ns(&self) -> u64 {
-        self.period_ns
-    }
 }
 
 impl ErrorType for EthercatStage {
@@ -290,7 +286,7 @@ impl CapacitiveSensor for EthercatStage {
     }
 
     fn resolution_nm(&self) -> f64 {
-        (self.cfg.sensor.nm_per_v * self.cfg.sensor.full_scale_v / 32767.0).abs()
+        (self.cfg.sensor.nm_per_v * self.cfg.sensor.full_scale_v / FULL_SCALE_COUNTS).abs()
     }
 }
 
@@ -309,7 +305,8 @@ impl PiezoDac for EthercatStage {
                 ));
             }
             let dac_v = (v - d.amplifier_offset_v) / d.amplifier_gain_v_per_v;
-            *c = (dac_v / d.full_scale_v * 32767.0).round().clamp(-32767.0, 32767.0) as i16;
+            *c = (dac_v / d.full_scale_v * FULL_SCALE_COUNTS).round().clamp(-FULL_SCALE_COUNTS, FULL_SCALE_COUNTS)
+                as i16;
         }
         self.out_counts = counts;
         Ok(())

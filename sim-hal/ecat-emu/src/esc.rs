@@ -49,7 +49,6 @@ const REG_DC_RECEIVE_TIME: usize = 0x0918;
 const REG_DC_SYSTEM_OFFSET: usize = 0x0920;
 const REG_DC_TRANSMISSION_DELAY: usize = 0x0928;
 const REG_DC_SYSTEM_DIFFERENCE: usize = 0x092c;
-const REG_DC_SYNC_ACTIVE: usize = 0x0981;
 pub const FMMU_COUNT: usize = 8;
 const SM_COUNT: usize = 8;
 /// Bytes 0x0000–0x000F (type, revision, build, counts, RAM size, features)
@@ -215,13 +214,6 @@ impl Esc {
         self.mem[REG_DC_SYSTEM_TIME..REG_DC_SYSTEM_TIME + 8].copy_from_slice(&t);
     }
 
-    /// |system time difference| of 0x092C, in ns.
-    pub fn system_time_difference_ns(&self) -> u32 {
-        u32::from_le_bytes(
-            self.mem[REG_DC_SYSTEM_DIFFERENCE..REG_DC_SYSTEM_DIFFERENCE + 4].try_into().unwrap_or([0; 4]),
-        ) & 0x7fff_ffff
-    }
-
     /// Latches the port receive times of a write to 0x0900: the frame met
     /// port 0 at `port0_ns` and came back through port 1 at `port1_ns`
     /// (emulator time).
@@ -354,11 +346,6 @@ impl Esc {
     /// The terminal drops to SAFE-OP with an error code (a fault to inject).
     pub fn leave_op(&mut self, code: u16) {
         self.set_al_status(state::SAFE_OP, Some(code));
-    }
-
-    /// Whether DC SYNC0 was activated (0x0981 bits 0 and 1).
-    pub fn sync0_active(&self) -> bool {
-        self.mem[REG_DC_SYNC_ACTIVE] & 0x03 == 0x03
     }
 
     /// Process RAM, for the terminal's own side (the PDI).

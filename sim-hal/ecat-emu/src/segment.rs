@@ -111,9 +111,7 @@ impl Segment {
         let logical = u32::from_le_bytes([d[2], d[3], d[4], d[5]]);
         let mut wkc = u16::from_le_bytes([d[DATAGRAM_HEADER + len], d[DATAGRAM_HEADER + len + 1]]);
         let n = self.escs.len();
-        let (head, rest) = d.split_at_mut(DATAGRAM_HEADER);
-        let data = &mut rest[..len];
-        let _ = head;
+        let data = &mut d[DATAGRAM_HEADER..DATAGRAM_HEADER + len];
         for (i, esc) in self.escs.iter_mut().enumerate() {
             // A frame reaches terminal i on port 0 after i hops.
             let here_ns = now_ns + i as u64 * HOP_NS;
