@@ -21,7 +21,13 @@ fn a_delay_range_that_fails_criterion_8_is_refused_with_the_figures() {
     // M − m = 8900: bound −39.5 dB, below the −37.6 dB peak of the design.
     cfg.repetitive.delay_min_samples = Some(100);
     cfg.repetitive.delay_max_samples = Some(9000);
-    let spec = SimulationSpec { kind: ControllerKind::Dvrc, velocity_um_s: 10.0, duration_s: 1.0, settle_s: 0.0 };
+    let spec = SimulationSpec {
+        kind: ControllerKind::Dvrc,
+        velocity_um_s: 10.0,
+        duration_s: 1.0,
+        settle_s: 0.0,
+        noise_floor: false,
+    };
     let err = simulate(&cfg, &spec).unwrap_err();
     assert_eq!(err.exit_code(), 2, "a failed stability gate: {err}");
     let err = err.to_string();

@@ -8,11 +8,16 @@
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
 use control_core::design::ControllerKind;
+use control_core::rt::{DelayResolution, LearningPosition};
 use piezoctl::sim::walking::{SimulationReport, SimulationSpec, simulate};
 use piezod::config::Config;
 
 fn run(cfg: &Config, kind: ControllerKind, velocity_um_s: f64) -> SimulationReport {
-    let spec = SimulationSpec { kind, velocity_um_s, duration_s: 120.0, settle_s: 60.0 };
+    run_spec(cfg, kind, velocity_um_s, false)
+}
+
+fn run_spec(cfg: &Config, kind: ControllerKind, velocity_um_s: f64, noise_floor: bool) -> SimulationReport {
+    let spec = SimulationSpec { kind, velocity_um_s, duration_s: 120.0, settle_s: 60.0, noise_floor };
     let (report, _) = simulate(cfg, &spec).unwrap();
     println!(
         "{:>4} at {velocity_um_s} µm/s: rms {:.2} nm, N observed {:?}–{:?}, designed {:?}–{:?}, stable {}, events {:?}",
@@ -39,9 +44,9 @@ fn check_dvrc_against_baselines(velocity_um_s: f64) -> (f64, f64, f64) {
     // Paper: DVRC reduces the error by 97 % against feedback only.
     let reduction = 1.0 - dvrc.rms_error_nm / fb.rms_error_nm;
     assert!(reduction >= 0.97, "DVRC reduction {:.1} % < 97 %", 100.0 * reduction);
-    // Paper: DVRC 85 % better than RC (×6.6); we require at least ×5.
+    // Paper: DVRC 85 % better than RC (×6.6); we require at least ×8.
     let vs_rc = rc.rms_error_nm / dvrc.rms_error_nm;
-    assert!(vs_rc >= 5.0, "DVRC only {vs_rc:.1}× better than fixed-N RC");
+    assert!(vs_rc >= 8.0, "DVRC only {vs_rc:.1}× better than fixed-N RC");
 
     // Paper Fig. 5: N varies by about ±0.6 % and stays in the designed range.
     let (lo, hi) = (dvrc.delay_min.unwrap(), dvrc.delay_max.unwrap());
@@ -99,11 +104,116 @@ fn strong_high_harmonics_end_in_a_supervised_fade_out_not_a_divergence() {
     cfg.sim.disturbance_harmonics = (2..=20).collect();
     cfg.sim.disturbance_amplitude_nm = 30.0;
     let fb = run(&cfg, ControllerKind::None, 10.0);
-    let spec = SimulationSpec { kind: ControllerKind::Dvrc, velocity_um_s: 10.0, duration_s: 60.0, settle_s: 30.0 };
+    let spec = SimulationSpec {
+        kind: ControllerKind::Dvrc,
+        velocity_um_s: 10.0,
+        duration_s: 60.0,
+        settle_s: 30.0,
+        noise_floor: false,
+    };
     let (dvrc, trace) = simulate(&cfg, &spec).unwrap();
     assert!(!dvrc.stable);
     assert!(dvrc.events.iter().any(|e| e.message.contains("faded out")), "{:?}", dvrc.events);
     assert!(trace.e_nm.iter().chain(&trace.u_hz).chain(&trace.w_nm).all(|v| v.is_finite()));
     // After the fade-out the loop is back to feedback only, not worse.
     assert!(dvrc.rms_error_nm < 1.1 * fb.rms_error_nm, "{} vs {}", dvrc.rms_error_nm, fb.rms_error_nm);
+}
+
+/// One cell of the realisation × N-estimator table.
+struct Cell {
+    position: LearningPosition,
+    resolution: DelayResolution,
+    smoothing_hz: f64,
+}
+
+impl Cell {
+    fn config(&self) -> Config {
+        let mut cfg = Config::default();
+        cfg.repetitive.learning_filter_position = self.position;
+        cfg.repetitive.delay_resolution = self.resolution;
+        cfg.repetitive.delay_smoothing_hz = self.smoothing_hz;
+        cfg
+    }
+
+    fn name(&self) -> String {
+        let n = if self.smoothing_hz == 0.0 { "raw".into() } else { format!("tracked {} Hz", self.smoothing_hz) };
+        format!("L {:<13} N {:<14} {n:<14}", self.position.name(), self.resolution.name())
+    }
+}
+
+#[test]
+fn dvrc_as_printed_with_the_raw_n_of_eqs_6_7_reaches_the_targets() {
+    // Fig. 1 as printed (L before the memory) with eq. (7)'s whole-sample
+    // N, untracked: ≤ 1.6 nm at 10 µm/s, ≤ 2.0 nm at 15.6 µm/s, and ≥ 8×
+    // better than fixed-N RC at 10 µm/s (measured 1.53, 1.48 nm and 8.7×).
+    let printed = Cell {
+        position: LearningPosition::BeforeMemory,
+        resolution: DelayResolution::NearestSample,
+        smoothing_hz: 0.0,
+    }
+    .config();
+    let at_10 = run(&printed, ControllerKind::Dvrc, 10.0);
+    let at_15 = run(&printed, ControllerKind::Dvrc, 15.6);
+    assert!(at_10.stable && at_15.stable);
+    assert!(at_10.rms_error_nm <= 1.6, "printed DVRC at 10 µm/s: {:.3} nm", at_10.rms_error_nm);
+    assert!(at_15.rms_error_nm <= 2.0, "printed DVRC at 15.6 µm/s: {:.3} nm", at_15.rms_error_nm);
+    let rc = run(&printed, ControllerKind::Rc, 10.0);
+    assert!(
+        rc.rms_error_nm / at_10.rms_error_nm >= 8.0,
+        "RC {:.2} nm vs DVRC {:.2} nm",
+        rc.rms_error_nm,
+        at_10.rms_error_nm
+    );
+    // Its raw N spans the stage's own period variation (3128–3167 at 10 µm/s), no jitter beyond it.
+    let (lo, hi) = (at_10.delay_min.unwrap(), at_10.delay_max.unwrap());
+    assert!(lo >= 3124 && hi <= 3172, "raw N {lo}–{hi}");
+}
+
+#[test]
+fn the_default_dvrc_is_within_1_2_times_its_noise_floor_and_the_best_of_the_table() {
+    // Every realisation × N estimator at both velocities, each against its
+    // own noise floor (the same run with the disturbance off). Printed for
+    // the README's table.
+    let mut cells = Vec::new();
+    for position in [LearningPosition::BeforeMemory, LearningPosition::AfterMemory] {
+        for resolution in [DelayResolution::NearestSample, DelayResolution::Interpolated] {
+            for smoothing_hz in [0.0, 2.0] {
+                cells.push(Cell { position, resolution, smoothing_hz });
+            }
+        }
+    }
+    let mut worst_ratio = Vec::new();
+    for cell in &cells {
+        let cfg = cell.config();
+        let mut worst = 0.0_f64;
+        let mut line = cell.name();
+        for v in [10.0, 15.6] {
+            let r = run_spec(&cfg, ControllerKind::Dvrc, v, true);
+            let ratio = if r.stable { r.noise_floor_ratio.unwrap() } else { f64::INFINITY };
+            worst = worst.max(ratio);
+            line += &format!(
+                " | {v} µm/s: {:.3} nm, floor {:.3} nm, ×{ratio:.3}, N {}–{}{}",
+                r.rms_error_nm,
+                r.noise_floor_nm.unwrap(),
+                r.delay_min.unwrap(),
+                r.delay_max.unwrap(),
+                if r.stable { "" } else { " (supervisor faded RC out)" }
+            );
+        }
+        println!("{line}");
+        worst_ratio.push(worst);
+    }
+    let defaults = Config::default().repetitive;
+    let default_cell = cells
+        .iter()
+        .position(|c| {
+            c.position == defaults.learning_filter_position
+                && c.resolution == defaults.delay_resolution
+                && c.smoothing_hz == defaults.delay_smoothing_hz
+        })
+        .expect("the default is one of the table's cells");
+    // Target: ≤ 1.2× the floor at 10 and 15.6 µm/s (measured 1.147 and 1.127).
+    assert!(worst_ratio[default_cell] <= 1.2, "default DVRC at {:.3}× its noise floor", worst_ratio[default_cell]);
+    let best = worst_ratio.iter().copied().fold(f64::INFINITY, f64::min);
+    assert_eq!(worst_ratio[default_cell], best, "the default must be the table's best: {worst_ratio:?}");
 }

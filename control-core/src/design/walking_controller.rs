@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 use super::error::positive;
 use super::{CriterionReport, DelayRange, DesignError, DvrcDesign, DvrcDesignParams};
 use crate::rt::{
-    DelayEstimator, DelaySmoother, LegActuator, Repetition, RepetitiveController, WalkingPiezoController, WaveformTable,
+    DelayEstimator, DelayResolution, DelaySmoother, LearningPosition, LegActuator, Repetition, RepetitiveController,
+    WalkingPiezoController, WaveformTable,
 };
 
 /// Which repetitive controller runs on top of the feedback.
@@ -87,6 +88,10 @@ pub struct RepetitiveParams {
     pub delay_max_samples: Option<usize>,
     /// W of high-order RC (paper: (2, −1)).
     pub high_order_weights: Vec<f64>,
+    /// Where L sits in the memory loop (see `rt::LearningPosition`).
+    pub learning_filter_position: LearningPosition,
+    /// Whole-sample N (eq. (7)) or interpolated (see `rt::DelayResolution`).
+    pub delay_resolution: DelayResolution,
     /// Bandwidth of the tracking filter on N(α) (0: use the raw N of
     /// eqs. (6)–(7), as the paper). See `rt::DelaySmoother` for why.
     pub delay_smoothing_hz: f64,
@@ -105,7 +110,9 @@ impl Default for RepetitiveParams {
             delay_min_samples: None,
             delay_max_samples: None,
             high_order_weights: vec![2.0, -1.0],
-            delay_smoothing_hz: 0.5,
+            learning_filter_position: LearningPosition::default(),
+            delay_resolution: DelayResolution::default(),
+            delay_smoothing_hz: 2.0,
             memory_bound_nm: 2000.0,
             fade_out_s: 0.1,
         }
@@ -160,6 +167,7 @@ pub fn build_walking_controller(
     let fade = (positive("repetitive.fade_out_s", rep.fade_out_s)? * fs).round() as usize;
     let new_rc = |weights: &[f64], max_delay: usize| {
         RepetitiveController::new(
+            rep.learning_filter_position,
             design.learning.filter.to_sos()?,
             design.learning.preview_samples,
             &design.q_taps,
@@ -223,7 +231,11 @@ pub fn build_walking_controller(
                 0.0 => None,
                 f => Some(DelaySmoother::new(f, fs)?),
             };
-            (Repetition::Varying { rc, estimator, smoother, direction }, Some(range), Some(report))
+            (
+                Repetition::Varying { rc, estimator, smoother, direction, resolution: rep.delay_resolution },
+                Some(range),
+                Some(report),
+            )
         }
     };
     let hz_per_nm_s = 1.0 / params.travel_per_period_nm();

@@ -22,6 +22,34 @@ impl DelayEstimate {
     }
 }
 
+/// How finely the memory-loop delay is resolved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DelayResolution {
+    /// Eq. (7) as printed: N = k − k*, k* the nearest past sample.
+    NearestSample,
+    /// Eq. (5) on the sampled α: k* interpolated linearly between the two
+    /// samples that bracket `α_k − P_α`, and the memory read between two
+    /// samples. A whole-sample N misreads a period of, say, 3147.4 samples
+    /// by up to half a sample every period; at the sixth harmonic of the
+    /// walking piezo that alone leaves ≈0.35 nm. Reading `λ q_{k−n} +
+    /// (1 − λ) q_{k−n−1}` with n, n + 1 in [m, M] keeps Theorem 3's bound:
+    /// `‖v_k‖² ≤ λ‖q_{k−n}‖² + (1 − λ)‖q_{k−n−1}‖² ≤ Σ_{l=m}^{M} ‖q_{k−l}‖²`,
+    /// the only step of the proof that uses the delay, so criterion (8)
+    /// covers it unchanged.
+    #[default]
+    Interpolated,
+}
+
+impl DelayResolution {
+    pub fn name(self) -> &'static str {
+        match self {
+            DelayResolution::NearestSample => "nearest-sample",
+            DelayResolution::Interpolated => "interpolated",
+        }
+    }
+}
+
 /// Anomalies of the α sequence, counted since construction or reset.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct AlphaAnomalies {
@@ -56,6 +84,8 @@ pub struct DelayEstimator {
     /// Absolute index of the last sample with α ≤ target (candidate k*).
     pointer: u64,
     anomalies: AlphaAnomalies,
+    /// This sample's delay with k* interpolated (see [`DelayResolution`]).
+    interpolated: f64,
 }
 
 impl DelayEstimator {
@@ -78,6 +108,7 @@ impl DelayEstimator {
             start: 0.0,
             pointer: 0,
             anomalies: AlphaAnomalies::default(),
+            interpolated: 0.0,
         })
     }
 
@@ -100,6 +131,13 @@ impl DelayEstimator {
         self.min_samples = min_samples;
         self.max_samples = max_samples;
         Ok(())
+    }
+
+    /// The last sample's delay with k* interpolated linearly between the
+    /// two samples bracketing `α_k − P_α` (unclamped; meaningful once
+    /// [`update`](Self::update) returned a delay).
+    pub fn interpolated_samples(&self) -> f64 {
+        self.interpolated
     }
 
     pub fn anomalies(&self) -> AlphaAnomalies {
@@ -159,6 +197,13 @@ impl DelayEstimator {
         let p = self.pointer;
         let k_star = if p < k && (self.at(p + 1) - target).powi(2) < (self.at(p) - target).powi(2) { p + 1 } else { p };
         let raw = (k - k_star) as usize;
+        // α_p ≤ target < α_{p+1} (strictly increasing): the fraction lies in [0, 1).
+        self.interpolated = if p < k {
+            let (before, after) = (self.at(p), self.at(p + 1));
+            (k - p) as f64 - (target - before) / (after - before)
+        } else {
+            raw as f64
+        };
         if (self.min_samples..=self.max_samples).contains(&raw) {
             DelayEstimate::InRange(raw)
         } else {
@@ -215,6 +260,23 @@ mod tests {
             }
             assert_eq!(est.anomalies(), AlphaAnomalies::default());
         }
+    }
+
+    #[test]
+    fn interpolation_recovers_a_fractional_period() {
+        // α advances P/100.25 per sample: the nearest sample says 100 every
+        // time, a quarter sample short; the interpolated delay is 100.25.
+        let period = 1.0;
+        let mut est = DelayEstimator::new(period, 50, 200).unwrap();
+        let mut whole = std::collections::BTreeSet::new();
+        for k in 0..1000 {
+            let n = est.update(k as f64 * period / 100.25).samples();
+            if k > 200 {
+                whole.insert(n.unwrap());
+                assert!((est.interpolated_samples() - 100.25).abs() < 1e-9, "k {k}: {}", est.interpolated_samples());
+            }
+        }
+        assert_eq!(whole.into_iter().collect::<Vec<_>>(), vec![100]);
     }
 
     #[test]

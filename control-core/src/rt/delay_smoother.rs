@@ -36,10 +36,9 @@ impl DelaySmoother {
         Ok(Self { gain_position: 2.0 * w, gain_rate: w * w, estimate: None })
     }
 
-    /// Feeds the raw delay, returns the tracked delay rounded to samples.
+    /// Feeds the raw delay, returns the tracked delay (fractional samples).
     #[inline]
-    pub fn update(&mut self, raw_samples: usize) -> usize {
-        let raw = raw_samples as f64;
+    pub fn update(&mut self, raw: f64) -> f64 {
         let (n, rate) = match self.estimate {
             None => (raw, 0.0),
             Some((n, rate)) => {
@@ -49,7 +48,7 @@ impl DelaySmoother {
             }
         };
         self.estimate = Some((n, rate));
-        n.round().max(0.0) as usize
+        n.max(0.0)
     }
 
     pub fn reset(&mut self) {
@@ -64,13 +63,13 @@ mod tests {
     #[test]
     fn follows_a_drifting_delay_without_lag() {
         let mut s = DelaySmoother::new(0.5, 4000.0).unwrap();
-        let mut out = 0;
+        let mut out = 0i64;
         for k in 0..200_000u64 {
             // 3000 + 12 samples per second of drift.
-            out = s.update(3000 + (k * 12 / 4000) as usize);
+            out = s.update((3000 + k * 12 / 4000) as f64).round() as i64;
         }
         let truth = 3000 + 200_000 * 12 / 4000;
-        assert!((out as i64 - truth as i64).abs() <= 1, "{out} vs {truth}");
+        assert!((out - truth as i64).abs() <= 1, "{out} vs {truth}");
     }
 
     #[test]
@@ -79,8 +78,8 @@ mod tests {
         let mut worst = 0i64;
         for k in 0..100_000 {
             // ±100 samples at 5 Hz on top of 3100.
-            let raw = (3100.0 + 100.0 * (2.0 * std::f64::consts::PI * 5.0 * k as f64 / 4000.0).sin()) as usize;
-            let n = s.update(raw) as i64;
+            let raw = (3100.0 + 100.0 * (2.0 * std::f64::consts::PI * 5.0 * k as f64 / 4000.0).sin()).trunc();
+            let n = s.update(raw).round() as i64;
             if k > 40_000 {
                 worst = worst.max((n - 3100).abs());
             }

@@ -23,13 +23,14 @@ mod walking_controller;
 
 pub use actuator::{LegActuator, WaveformTable};
 pub use delay::DelayLine;
-pub use delay_estimator::{AlphaAnomalies, DelayEstimate, DelayEstimator};
+pub use delay_estimator::{AlphaAnomalies, DelayEstimate, DelayEstimator, DelayResolution};
 pub use delay_smoother::DelaySmoother;
 pub use error::FilterError;
 pub use fir::{Fir, asymmetric_tap};
 pub use pi::Pi;
 pub use repetitive::{
-    LearningFilter, MAX_LEARNING_SECTIONS, MAX_ORDER, MAX_Q_TAPS, QTaps, RcState, RcTrip, RepetitiveController,
+    LearningFilter, LearningPosition, MAX_LEARNING_SECTIONS, MAX_ORDER, MAX_Q_TAPS, QTaps, RcState, RcTrip,
+    RepetitiveController,
 };
 pub use sos::{Biquad, Sos};
 pub use state_space::StateSpace;

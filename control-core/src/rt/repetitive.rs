@@ -31,6 +31,38 @@ impl LearningFilter {
     }
 }
 
+/// Where the learning filter L sits in the memory loop; both realise the
+/// same `M(z)` of eq. (1) for a fixed N and differ in what the memory holds
+/// and which filter comes last before the output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LearningPosition {
+    /// As printed in Fig. 1: L filters the error in front of the memory,
+    /// Q filters what enters it, the output is read from it. Q is the last
+    /// filter: the RC output is low-passed, so L's high-frequency gain on
+    /// the measurement noise never reaches u and α, and the raw N(α) stays
+    /// as clean as the stage's own period: the realisation to use with the
+    /// raw N of eqs. (6)–(7).
+    BeforeMemory,
+    /// L after the memory: the memory holds a signal of the size of the
+    /// error, which reads at a varying (interpolated) position disturb
+    /// least; L's output is the RC output, with L's high-frequency gain on
+    /// the noise Q let through, which reaches u and α. With a tracked N it
+    /// is the closest to the noise floor; with the raw N that gain closes
+    /// a fast loop through α and N (README: DVRC realisations).
+    #[default]
+    AfterMemory,
+}
+
+impl LearningPosition {
+    pub fn name(self) -> &'static str {
+        match self {
+            LearningPosition::BeforeMemory => "before-memory",
+            LearningPosition::AfterMemory => "after-memory",
+        }
+    }
+}
+
 /// Why the supervisor took the repetitive controller out of the loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RcTrip {
@@ -70,15 +102,18 @@ pub enum RcState {
 /// `M = L W Q z^{−(N − q_d − l_d)} / (1 − Q W z^{−(N − q_d)})`,
 /// `W = Σ wᵢ z^{−(i−1)N}` (`W = 1`: eq. (1); `W = 2 − z^{−N}`: M_HO).
 ///
-/// Realisation: `q_k = Q(Σ wᵢ m_{k−D_k−(i−1)N_k})` with `D_k = N_k − l_d − q_d`,
-/// the memory stores `m_k = e_k + q_{k−l_d}`, and the output is `w_k = L(q)_k`.
-/// The delays of L and Q are thereby compensated inside the memory loop and
-/// the loop delay is exactly `N_k`. L sits after the memory, not before it:
-/// the memory then holds a signal of the size of the error, not L's large
-/// high-frequency gain on the measurement noise, which a varying read
-/// position would otherwise fold down into Q's pass band. `N_k` may change every sample (DVRC); the
-/// FIR Q then filters the sequence read at the varying delay, which is the
-/// varying-delay block `v_k = q_{k−N_k}` of Fig. 2.
+/// Both realisations read the memory at `D_k = N_k − l_d − q_d` (and, for
+/// W, whole periods further back), so the delays of L and Q are compensated
+/// inside the memory loop and the loop delay is exactly `N_k`:
+/// - [`LearningPosition::BeforeMemory`] (Fig. 1 as printed): the output is
+///   `w_k = Σ wᵢ q_{k−D_k−(i−1)N_k}`, and the memory stores
+///   `q_k = Q(L e + v)_k` with `v_k = w_{k−l_d}`, what the loop fed back.
+/// - [`LearningPosition::AfterMemory`]: the memory stores
+///   `m_k = e_k + q_{k−l_d}`, `q_k = Q(Σ wᵢ m_{k−D_k−(i−1)N_k})`, and the
+///   output is `w_k = L(q)_k`.
+///
+/// `N_k` may change every sample (DVRC); reading the memory at a varying
+/// position is the varying-delay block `v_k = q_{k−N_k}` of Fig. 2.
 ///
 /// A supervisor watches the output `w`: beyond `bound_nm` it fades out linearly
 /// over `fade_samples` and the state resets; a non-finite value switches it
@@ -97,8 +132,11 @@ pub struct RepetitiveController {
     q_delay_samples: usize,
     weights: [f64; MAX_ORDER],
     order: usize,
+    position: LearningPosition,
     memory: DelayLine,
-    recent_q: DelayLine,
+    /// The last `l_d` samples of what the loop fed back: `q` after the
+    /// memory, `w` before it.
+    recent: DelayLine,
     bound_nm: f64,
     fade_samples: usize,
     state: RcState,
@@ -110,6 +148,7 @@ impl RepetitiveController {
     /// `max_delay_samples` sizes the memory for delays up to that value.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
+        position: LearningPosition,
         learning: Sos,
         preview_samples: usize,
         q_taps: &[f64],
@@ -150,8 +189,9 @@ impl RepetitiveController {
             q_delay_samples,
             weights: w,
             order: weights.len(),
+            position,
             memory: DelayLine::new(0, capacity)?,
-            recent_q: DelayLine::new(preview_samples, preview_samples)?,
+            recent: DelayLine::new(preview_samples, preview_samples)?,
             bound_nm,
             fade_samples,
             state: RcState::Active,
@@ -186,9 +226,13 @@ impl RepetitiveController {
         &self.learning
     }
 
+    pub fn position(&self) -> LearningPosition {
+        self.position
+    }
+
     /// A new Q, same tap count and linear phase (so q_d, the delay the
     /// memory loop compensates, is unchanged). The memory keeps what it
-    /// learned: it stores `e + q`, which the next Q simply filters on.
+    /// learned, which the next Q simply filters on.
     /// Allocation-free; on `Err` nothing changed.
     pub fn set_q_taps(&mut self, taps: &[f64]) -> Result<(), &'static str> {
         if asymmetric_tap(taps).is_some() {
@@ -200,9 +244,9 @@ impl RepetitiveController {
     /// Stages a new L (the running one's section count and preview l_d):
     /// it runs from rest beside the old one for `l.settle_samples`, then
     /// takes over — swapping coefficients under a running state would kick
-    /// the output by L's large high-frequency gain. L sits after the memory,
-    /// so what the memory holds does not depend on it. Allocation-free; on
-    /// `Err` nothing changed.
+    /// the output by L's large high-frequency gain. The shadow sees L's
+    /// input, so it takes over where a filter running all along would be.
+    /// Allocation-free; on `Err` nothing changed.
     pub fn stage_learning(&mut self, l: &LearningFilter) -> Result<(), &'static str> {
         self.shadow.set_coefficients(l.gain, &l.sections)?;
         self.shadow.reset();
@@ -237,7 +281,7 @@ impl RepetitiveController {
         self.learning.reset();
         self.q.reset();
         self.memory.reset();
-        self.recent_q.reset();
+        self.recent.reset();
     }
 
     /// Off by request (no trip recorded); [`rearm`](Self::rearm) restarts it.
@@ -253,46 +297,69 @@ impl RepetitiveController {
     }
 
     /// One sample: tracking error in, RC output `w` out (added to the error
-    /// before the feedback controller). `delay_samples` is N for this sample
-    /// (`None` while α has not yet covered one period: output 0). Delays are
+    /// before the feedback controller). `delay_samples` is N for this sample,
+    /// whole or fractional (read between two samples, `rt::DelayResolution`;
+    /// `None` while α has not yet covered one period: output 0). Delays are
     /// clamped into what the memory can realise. O(taps), no allocation.
     #[inline]
-    pub fn step(&mut self, e: f64, delay_samples: Option<usize>) -> f64 {
+    pub fn step(&mut self, e: f64, delay_samples: Option<f64>) -> f64 {
         if self.state == RcState::Off {
             if self.learning_staged() {
                 self.switch_learning();
             }
             return 0.0;
         }
-        // q_k first: it reads m_{k−D} with D ≥ 1, stored before m_k exists
-        // (so "D samples ago" is `delayed(D − 1)` in the memory).
-        let q = match delay_samples {
-            None => self.q.step(0.0),
+        // The read comes first: it takes the sample stored D ≥ 1 steps ago,
+        // before this step stores its own (so "D ago" is `delayed(D − 1)`).
+        let read = match delay_samples {
+            None => 0.0,
             Some(n) => {
-                let n = n.clamp(self.min_delay_samples(), self.max_delay_samples());
-                let d = n - self.preview_samples - self.q_delay_samples;
+                let n = n.clamp(self.min_delay_samples() as f64, self.max_delay_samples() as f64);
+                let d = n - (self.preview_samples + self.q_delay_samples) as f64;
                 let mut read = 0.0;
                 for (i, w) in self.weights[..self.order].iter().enumerate() {
-                    read += w * self.memory.delayed(d - 1 + i * n);
+                    read += w * self.read_memory(d + i as f64 * n);
                 }
-                self.q.step(read)
+                read
             }
         };
-        self.recent_q.push(q);
-        let m = e + self.recent_q.delayed(self.preview_samples);
-        self.memory.push(m);
-        let w = self.learning.step(q);
+        let (stored, w, l_input) = match self.position {
+            LearningPosition::BeforeMemory => {
+                self.recent.push(read);
+                let fed_back = self.recent.delayed(self.preview_samples);
+                let q = self.q.step(self.learning.step(e) + fed_back);
+                self.memory.push(q);
+                (q, read, e)
+            }
+            LearningPosition::AfterMemory => {
+                let q = self.q.step(read);
+                self.recent.push(q);
+                let m = e + self.recent.delayed(self.preview_samples);
+                self.memory.push(m);
+                (m, self.learning.step(q), q)
+            }
+        };
         if let Some(n) = self.shadow_remaining {
-            // The shadow sees q_k too, so from the next sample on it carries
-            // on exactly where a filter running all along would be.
-            self.shadow.step(q);
+            // The shadow sees L's input too, so from the next sample on it
+            // carries on exactly where a filter running all along would be.
+            self.shadow.step(l_input);
             if n <= 1 {
                 self.switch_learning();
             } else {
                 self.shadow_remaining = Some(n - 1);
             }
         }
-        self.supervise(m, w)
+        self.supervise(stored, w)
+    }
+
+    /// The memory `d ≥ 1` samples ago, linearly interpolated between whole
+    /// samples (a whole `d` reads one sample exactly).
+    #[inline]
+    fn read_memory(&self, d: f64) -> f64 {
+        let whole = d.floor();
+        let fraction = d - whole;
+        let newer = self.memory.delayed(whole as usize - 1);
+        if fraction == 0.0 { newer } else { newer + fraction * (self.memory.delayed(whole as usize) - newer) }
     }
 
     /// Applies the fade gain and trips on divergence.
@@ -343,33 +410,57 @@ mod tests {
         Sos::new(1.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }]).unwrap()
     }
 
+    const POSITIONS: [LearningPosition; 2] = [LearningPosition::BeforeMemory, LearningPosition::AfterMemory];
+
+    fn rc_at(position: LearningPosition, weights: &[f64], bound: f64) -> RepetitiveController {
+        RepetitiveController::new(position, identity_sos(), 0, &[1.0], weights, 100, bound, 10).unwrap()
+    }
+
     fn rc(weights: &[f64], bound: f64) -> RepetitiveController {
-        RepetitiveController::new(identity_sos(), 0, &[1.0], weights, 100, bound, 10).unwrap()
+        rc_at(LearningPosition::default(), weights, bound)
     }
 
     #[test]
     fn standard_memory_loop_accumulates_each_period() {
         // L = Q = 1, l_d = q_d = 0: w_k = a_{k−N}, a_k = e_k + w_k, so with a
         // constant error the output grows by e every N samples.
-        let mut m = rc(&[1.0], 1e9);
-        let n = 10;
-        let mut w = 0.0;
-        for _ in 0..(3 * n) {
-            w = m.step(1.0, Some(n));
+        for position in POSITIONS {
+            let mut m = rc_at(position, &[1.0], 1e9);
+            let n = 10;
+            let mut w = 0.0;
+            for _ in 0..(3 * n) {
+                w = m.step(1.0, Some(n as f64));
+            }
+            assert_eq!(w, 2.0, "{position:?}: after three periods the output holds two periods of learning");
         }
-        assert_eq!(w, 2.0, "after three periods the output holds two periods of learning");
     }
 
     #[test]
     fn high_order_weights_extrapolate() {
         // W = 2 − z^{−N}: w_k = 2 a_{k−N} − a_{k−2N}.
-        let mut m = rc(&[2.0, -1.0], 1e9);
-        let mut outs = Vec::new();
-        for k in 0..40 {
-            outs.push(m.step(if k < 5 { 1.0 } else { 0.0 }, Some(10)));
+        for position in POSITIONS {
+            let mut m = rc_at(position, &[2.0, -1.0], 1e9);
+            let mut outs = Vec::new();
+            for k in 0..40 {
+                outs.push(m.step(if k < 5 { 1.0 } else { 0.0 }, Some(10.0)));
+            }
+            assert_eq!(outs[10], 2.0, "{position:?}");
+            assert_eq!(outs[20], 3.0, "{position:?}: 2·a[k−10] − a[k−20] = 2·2 − 1");
         }
-        assert_eq!(outs[10], 2.0);
-        assert_eq!(outs[20], 3.0, "2·a[k−10] − a[k−20] = 2·2 − 1");
+    }
+
+    #[test]
+    fn a_fractional_delay_reads_between_two_samples() {
+        // N = 10.5, L = Q = 1: a unit impulse comes back split over the
+        // samples 10 and 11, and a whole N = 10 brings it back at 10 alone.
+        for position in POSITIONS {
+            let mut m = rc_at(position, &[1.0], 1e9);
+            let outs: Vec<f64> = (0..13).map(|k| m.step(if k == 0 { 1.0 } else { 0.0 }, Some(10.5))).collect();
+            assert_eq!(&outs[9..13], &[0.0, 0.5, 0.5, 0.0], "{position:?}");
+            let mut m = rc_at(position, &[1.0], 1e9);
+            let outs: Vec<f64> = (0..12).map(|k| m.step(if k == 0 { 1.0 } else { 0.0 }, Some(10.0))).collect();
+            assert_eq!(&outs[9..12], &[0.0, 1.0, 0.0], "{position:?}");
+        }
     }
 
     #[test]
@@ -385,7 +476,7 @@ mod tests {
         let mut m = rc(&[1.0], 5.0);
         let mut outs = Vec::new();
         for _ in 0..200 {
-            outs.push(m.step(1.0, Some(10)));
+            outs.push(m.step(1.0, Some(10.0)));
         }
         assert!(matches!(m.trip(), Some(RcTrip::MemoryBound { .. })));
         assert_eq!(m.state(), RcState::Off);
@@ -398,31 +489,52 @@ mod tests {
     #[test]
     fn supervisor_switches_off_on_nan() {
         let mut m = rc(&[1.0], 5.0);
-        m.step(f64::NAN, Some(10));
+        m.step(f64::NAN, Some(10.0));
         assert_eq!(m.trip(), Some(RcTrip::NonFinite));
-        assert_eq!(m.step(1.0, Some(10)), 0.0);
+        assert_eq!(m.step(1.0, Some(10.0)), 0.0);
+    }
+
+    /// A runs L₁ = 0.5/(1 − 0.5 z⁻¹) (a filter with memory) throughout; B
+    /// runs L₀ = 1 and stages L₁ at sample 30 with 40 samples to settle.
+    /// Returns both outputs and whether B had an L staged, per sample.
+    fn staged_l_case(position: LearningPosition, n: usize, samples: usize) -> Vec<(f64, f64, bool)> {
+        let l1 = || Sos::new(0.5, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: -0.5, a2: 0.0 }]).unwrap();
+        let mut a = RepetitiveController::new(position, l1(), 0, &[1.0], &[1.0], 1000, 1e9, 10).unwrap();
+        let mut b = RepetitiveController::new(position, identity_sos(), 0, &[1.0], &[1.0], 1000, 1e9, 10).unwrap();
+        let staged = LearningFilter::from_sos(&l1(), 40).unwrap();
+        (0..samples)
+            .map(|k| {
+                if k == 30 {
+                    b.stage_learning(&staged).unwrap();
+                }
+                let e = (k as f64 * 0.3).sin();
+                (a.step(e, Some(n as f64)), b.step(e, Some(n as f64)), b.learning_staged())
+            })
+            .collect()
     }
 
     #[test]
     fn a_staged_l_takes_over_where_a_filter_running_all_along_would_be() {
-        // L₁ = 0.5/(1 − 0.5 z⁻¹): with memory. B runs L₀ = 1 and stages L₁
-        // at sample 30 with 40 samples to settle; from then on it must
-        // match A, which ran L₁ throughout (the memory does not depend on L).
-        let l1 = || Sos::new(0.5, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: -0.5, a2: 0.0 }]).unwrap();
-        let mut a = RepetitiveController::new(l1(), 0, &[1.0], &[1.0], 100, 1e9, 10).unwrap();
-        let mut b = rc(&[1.0], 1e9);
-        let staged = LearningFilter::from_sos(&l1(), 40).unwrap();
-        for k in 0..200 {
-            if k == 30 {
-                b.stage_learning(&staged).unwrap();
-            }
-            let e = (k as f64 * 0.3).sin();
-            let (wa, wb) = (a.step(e, Some(10)), b.step(e, Some(10)));
+        // After the memory, L is the last filter: B matches A from the
+        // takeover (sample 70) on, whatever the memory holds.
+        for (k, (wa, wb, staged)) in staged_l_case(LearningPosition::AfterMemory, 10, 200).into_iter().enumerate() {
             if k >= 70 {
-                assert!((wa - wb).abs() < 1e-9, "sample {k}: {wa} vs {wb}");
+                assert!((wa - wb).abs() < 1e-9, "after memory, sample {k}: {wa} vs {wb}");
             }
-            assert_eq!(b.learning_staged(), (30..69).contains(&k), "sample {k}");
+            assert_eq!(staged, (30..69).contains(&k), "sample {k}");
         }
+        // Before the memory, L feeds it: with N = 100 and Q = 1 the output at
+        // k ∈ [170, 200) is (L e)_{k−100} + w_{k−100}, and w_{k−100} = 0 (read
+        // before anything was stored), so B's L must match A's from k − 100 = 70.
+        for (k, (wa, wb, _)) in staged_l_case(LearningPosition::BeforeMemory, 100, 200).into_iter().enumerate() {
+            if k >= 170 {
+                assert!((wa - wb).abs() < 1e-9, "before memory, sample {k}: {wa} vs {wb}");
+            }
+            if (130..170).contains(&k) {
+                assert!((wa - wb).abs() > 1e-6, "sample {k} was learned with L₀ and must differ");
+            }
+        }
+        let mut b = rc(&[1.0], 1e9);
         let two_sections = Sos::new(1.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }; 2]).unwrap();
         let wrong = LearningFilter::from_sos(&two_sections, 0).unwrap();
         assert!(b.stage_learning(&wrong).is_err(), "another section count must be refused");
@@ -431,7 +543,17 @@ mod tests {
 
     #[test]
     fn a_new_q_must_keep_length_and_symmetry() {
-        let mut m = RepetitiveController::new(identity_sos(), 0, &[0.25, 0.5, 0.25], &[1.0], 100, 1e9, 10).unwrap();
+        let mut m = RepetitiveController::new(
+            LearningPosition::default(),
+            identity_sos(),
+            0,
+            &[0.25, 0.5, 0.25],
+            &[1.0],
+            100,
+            1e9,
+            10,
+        )
+        .unwrap();
         assert!(m.set_q_taps(&[0.2, 0.6, 0.2]).is_ok());
         assert_eq!(m.q_taps(), &[0.2, 0.6, 0.2]);
         assert!(m.set_q_taps(&[0.2, 0.6, 0.3]).is_err(), "asymmetric");
@@ -441,10 +563,20 @@ mod tests {
 
     #[test]
     fn rejects_bad_construction() {
-        let even_q = RepetitiveController::new(identity_sos(), 0, &[0.5, 0.5], &[1.0], 100, 1.0, 1);
+        let even_q =
+            RepetitiveController::new(LearningPosition::default(), identity_sos(), 0, &[0.5, 0.5], &[1.0], 100, 1.0, 1);
         assert!(even_q.is_err());
-        assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[], 100, 1.0, 1).is_err());
-        assert!(RepetitiveController::new(identity_sos(), 0, &[1.0], &[1.0], 100, f64::NAN, 1).is_err());
-        assert!(RepetitiveController::new(identity_sos(), 60, &[1.0; 81], &[1.0], 100, 1.0, 1).is_err());
+        assert!(
+            RepetitiveController::new(LearningPosition::default(), identity_sos(), 0, &[1.0], &[], 100, 1.0, 1)
+                .is_err()
+        );
+        assert!(
+            RepetitiveController::new(LearningPosition::default(), identity_sos(), 0, &[1.0], &[1.0], 100, f64::NAN, 1)
+                .is_err()
+        );
+        assert!(
+            RepetitiveController::new(LearningPosition::default(), identity_sos(), 60, &[1.0; 81], &[1.0], 100, 1.0, 1)
+                .is_err()
+        );
     }
 }

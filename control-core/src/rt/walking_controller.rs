@@ -1,5 +1,6 @@
 use super::{
-    DelayEstimate, DelayEstimator, DelaySmoother, LearningFilter, LegActuator, Pi, QTaps, RepetitiveController,
+    DelayEstimate, DelayEstimator, DelayResolution, DelaySmoother, LearningFilter, LegActuator, Pi, QTaps,
+    RepetitiveController,
 };
 use hal::DAC_CHANNELS;
 
@@ -13,8 +14,15 @@ pub enum Repetition {
     /// DVRC: N(α_k) estimated on line from the leg angle; `direction` (±1)
     /// makes the repetitive variable `direction·α` increasing for either
     /// direction of motion (footnote 1 of the paper).
-    /// `smoother`, when present, tracks N with a low bandwidth before use.
-    Varying { rc: RepetitiveController, estimator: DelayEstimator, smoother: Option<DelaySmoother>, direction: f64 },
+    /// `smoother`, when present, tracks N with a low bandwidth before use;
+    /// `resolution` says whether N is whole samples or interpolated.
+    Varying {
+        rc: RepetitiveController,
+        estimator: DelayEstimator,
+        smoother: Option<DelaySmoother>,
+        direction: f64,
+        resolution: DelayResolution,
+    },
 }
 
 /// A parameter change for the running controller, validated beforehand
@@ -243,15 +251,27 @@ impl WalkingPiezoController {
         let (w, delay) = match &mut self.repetition {
             Repetition::None => (0.0, None),
             Repetition::Fixed { rc, delay_samples } => {
-                (rc.step(e, Some(*delay_samples)), Some(DelayEstimate::InRange(*delay_samples)))
+                (rc.step(e, Some(*delay_samples as f64)), Some(DelayEstimate::InRange(*delay_samples)))
             }
-            Repetition::Varying { rc, estimator, smoother, direction } => {
+            Repetition::Varying { rc, estimator, smoother, direction, resolution } => {
                 let mut d = estimator.update(*direction * alpha);
-                if let (Some(s), Some(raw)) = (smoother.as_mut(), d.samples()) {
-                    let (m, big_m) = estimator.range();
-                    d = DelayEstimate::InRange(s.update(raw).clamp(m, big_m));
+                let (m, big_m) = estimator.range();
+                let used = d.samples().map(|n| {
+                    let raw = match resolution {
+                        DelayResolution::NearestSample => n as f64,
+                        DelayResolution::Interpolated => estimator.interpolated_samples(),
+                    };
+                    let tracked = smoother.as_mut().map_or(raw, |s| s.update(raw));
+                    let tracked = match resolution {
+                        DelayResolution::NearestSample => tracked.round(),
+                        DelayResolution::Interpolated => tracked,
+                    };
+                    tracked.clamp(m as f64, big_m as f64)
+                });
+                if let (Some(_), Some(n)) = (smoother.as_ref(), used) {
+                    d = DelayEstimate::InRange(n.round() as usize);
                 }
-                (rc.step(e, d.samples()), Some(d))
+                (rc.step(e, used), Some(d))
             }
         };
         if l_switched && let Some((k, f_zc_hz)) = self.pending_gain.take() {

@@ -118,6 +118,10 @@ enum Command {
         /// Every sample as CSV.
         #[arg(long, value_name = "FILE.csv")]
         record: Option<PathBuf>,
+        /// Walking piezo: also run with the disturbance off and report that
+        /// rms as `noise_floor_nm` (doubles the run time).
+        #[arg(long)]
+        noise_floor: bool,
         /// Nanopositioner profiles: learning iterations after identification
         /// (default 30, at most 1000).
         #[arg(long)]
@@ -256,6 +260,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             json,
             plot,
             record,
+            noise_floor,
             iterations,
             mismatch_bin_hz,
             mismatch,
@@ -271,6 +276,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     ("--duration-s", duration_s.is_some()),
                     ("--settle-s", settle_s.is_some()),
                     ("--record", record.is_some()),
+                    ("--noise-floor", noise_floor),
                 ];
                 refuse_flags(&walking_only, "a walking-piezo profile")?;
                 cfg.check()?;
@@ -306,6 +312,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 velocity_um_s: cfg.reference.velocity_um_s,
                 duration_s,
                 settle_s,
+                noise_floor,
             };
             simulate_cmd(&cfg, &spec, json, plot.as_deref(), record.as_deref())
         }

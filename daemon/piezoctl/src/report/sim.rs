@@ -22,6 +22,12 @@ pub fn text(r: &SimulationReport) -> String {
         r.controller, r.velocity_um_s, r.duration_s, r.settle_s, r.speed_x_realtime
     );
     s += &format!("  rms tracking error   {:.2} nm (max |e| {:.1} nm)\n", r.rms_error_nm, r.max_abs_error_nm);
+    if let (Some(floor), Some(ratio)) = (r.noise_floor_nm, r.noise_floor_ratio) {
+        s += &format!("  noise floor          {floor:.2} nm (disturbance off): error {ratio:.3}× the floor\n");
+    }
+    if !r.delay_estimate.is_empty() {
+        s += &format!("  memory loop          L {}, N {}\n", r.learning_filter_position, r.delay_estimate);
+    }
     s += &format!(
         "  memory-loop delay    nominal N = {}, designed {}, observed {}",
         r.nominal_delay,

@@ -22,6 +22,9 @@ pub struct SimulationSpec {
     pub duration_s: f64,
     /// Start of the steady-state window the figures are taken over.
     pub settle_s: f64,
+    /// Also run the same spec with the disturbance off and report its rms
+    /// as the noise floor (`SimulationReport::noise_floor_nm`).
+    pub noise_floor: bool,
 }
 
 /// The per-sample record of a run.
@@ -87,7 +90,19 @@ pub struct SimulationReport {
     pub settle_s: f64,
     /// Steady-state rms of r − y (encoder reading), over [settle_s, duration_s].
     pub rms_error_nm: f64,
+    /// The same run with `sim.disturbance_amplitude_nm = 0` (when asked):
+    /// what the sensor noise and its passage through the loop leave.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_floor_nm: Option<f64>,
+    /// `rms_error_nm / noise_floor_nm`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_floor_ratio: Option<f64>,
     pub max_abs_error_nm: f64,
+    /// Where L sits in the memory loop (`repetitive.learning_filter_position`).
+    pub learning_filter_position: &'static str,
+    /// How DVRC gets N: resolution and tracking (`repetitive.delay_resolution`,
+    /// `repetitive.delay_smoothing_hz`); empty for a fixed N.
+    pub delay_estimate: String,
     pub nominal_delay: usize,
     pub designed_delay_min: Option<usize>,
     pub designed_delay_max: Option<usize>,
@@ -104,9 +119,22 @@ pub struct SimulationReport {
     pub speed_x_realtime: f64,
 }
 
-/// Runs the spec; `Err` for configurations that cannot run (bad config,
-/// failed stability gate) with the reason.
+/// Runs the spec (and, when asked, its noise floor); `Err` for
+/// configurations that cannot run (bad config, failed stability gate) with
+/// the reason.
 pub fn simulate(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport, Trace), Error> {
+    let (mut report, trace) = run(cfg, spec)?;
+    if spec.noise_floor {
+        let mut quiet = cfg.clone();
+        quiet.sim.disturbance_amplitude_nm = 0.0;
+        let (floor, _) = run(&quiet, spec)?;
+        report.noise_floor_nm = Some(floor.rms_error_nm);
+        report.noise_floor_ratio = Some(report.rms_error_nm / floor.rms_error_nm);
+    }
+    Ok((report, trace))
+}
+
+fn run(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport, Trace), Error> {
     if !(spec.duration_s.is_finite() && spec.duration_s > 0.0) {
         return Err(Error::Invalid(format!("duration {} s must be > 0", spec.duration_s)));
     }
@@ -137,7 +165,7 @@ pub fn simulate(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport
         watch_supervisor(station.controller(), &mut last_state, t, &mut events);
     }
     let speed = trace.t_s.last().copied().unwrap_or(0.0) / wall.elapsed().as_secs_f64().max(1e-9);
-    let report = summarise(spec, &plan, station.controller(), &trace, events, faulted, speed);
+    let report = summarise(cfg, spec, &plan, station.controller(), &trace, events, faulted, speed);
     Ok((report, trace))
 }
 
@@ -154,7 +182,9 @@ fn watch_supervisor(controller: &WalkingPiezoController, last: &mut RcState, t: 
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn summarise(
+    cfg: &Config,
     spec: &SimulationSpec,
     plan: &ControllerPlan,
     controller: &WalkingPiezoController,
@@ -174,13 +204,25 @@ fn summarise(
         _ => (0, 0),
     };
     let tripped = controller.repetitive_controller().and_then(|rc| rc.trip()).is_some();
+    let rep = &cfg.repetitive;
+    let delay_estimate = match controller.repetition() {
+        Repetition::Varying { .. } if rep.delay_smoothing_hz > 0.0 => {
+            format!("{}, tracked at {} Hz", rep.delay_resolution.name(), rep.delay_smoothing_hz)
+        }
+        Repetition::Varying { .. } => format!("{}, raw", rep.delay_resolution.name()),
+        _ => String::new(),
+    };
     SimulationReport {
         controller: spec.kind.name(),
         velocity_um_s: spec.velocity_um_s,
         duration_s: spec.duration_s,
         settle_s: spec.settle_s,
         rms_error_nm: rms,
+        noise_floor_nm: None,
+        noise_floor_ratio: None,
         max_abs_error_nm: max_abs,
+        learning_filter_position: rep.learning_filter_position.name(),
+        delay_estimate,
         nominal_delay: plan.nominal_delay_samples,
         designed_delay_min: plan.delay_range.map(|r| r.min_samples),
         designed_delay_max: plan.delay_range.map(|r| r.max_samples),
