@@ -7,7 +7,7 @@
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
 use piezoctl::sim::nanopositioner::{IicReport, IicSpec, Mismatch, simulate_iic};
-use piezod::config::Config;
+use piezod::config::{Config, LearningBins};
 
 fn profile() -> Config {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
@@ -15,7 +15,11 @@ fn profile() -> Config {
 }
 
 fn run(spec: IicSpec) -> IicReport {
-    let (r, _) = simulate_iic(&profile(), &spec).unwrap();
+    run_with(&profile(), spec)
+}
+
+fn run_with(cfg: &Config, spec: IicSpec) -> IicReport {
+    let (r, _) = simulate_iic(cfg, &spec).unwrap();
     println!(
         "rms {:?}\nmax {:.3} %, bin {:?}: {:?}, rolled back {:?}, tuner {:?}",
         r.rms_per_iteration_nm.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>(),
@@ -31,24 +35,63 @@ fn run(spec: IicSpec) -> IicReport {
 const HAND: IicSpec = IicSpec { iterations: 30, mismatch: None, auto_tune: false };
 
 #[test]
-fn identification_matches_the_true_plant_within_5_percent_median_below_3700_hz() {
+fn identification_matches_the_true_plant_within_5_percent_median_over_the_learning_band() {
     let r = run(IicSpec { iterations: 0, ..HAND });
     assert!(r.identification_median_error < 0.05, "{}", r.identification_median_error);
-    assert!(r.identified_bins > 700, "most bins up to 3700 Hz must be usable: {}", r.identified_bins);
+    assert!(r.identified_bins > 1400, "most bins up to 7 kHz must be usable: {}", r.identified_bins);
     // The feedback loop of eq. (25) with the stage is stable, with margins.
     assert!(r.feedback_margins.phase_margin_deg.unwrap() > 30.0);
     assert!(r.feedback_margins.gain_margin_db.unwrap() > 3.0);
 }
 
 #[test]
-fn rms_falls_two_and_a_half_decades_in_9_iterations_and_max_error_ends_below_0_6_percent() {
+fn rms_falls_three_decades_to_1_56_nm_in_9_iterations_and_max_error_ends_below_0_4_percent() {
+    // Beyond the paper (its Fig. 5: nearly 3 decades, max < 0.5 %): the
+    // profile learns on every bin the identification trusts and only on the
+    // reference's harmonics. Measured 1.05 nm at iteration 9, max 0.138 %.
     let r = run(HAND);
     let e = &r.rms_per_iteration_nm;
-    let decades = (e[0] / e[9]).log10();
-    assert!(decades >= 2.5, "only {decades:.2} decades in 9 iterations");
     assert_eq!(e.len(), 31);
-    assert!(r.max_error_fraction < 0.006, "max error {:.3} % of the amplitude", 100.0 * r.max_error_fraction);
+    assert!(e[9] <= 1.56, "{:.3} nm at iteration 9 from {:.1} nm: {:.2} decades", e[9], e[0], (e[0] / e[9]).log10());
+    assert!(r.max_error_fraction < 0.004, "max error {:.3} % of the amplitude", 100.0 * r.max_error_fraction);
     assert!(r.rolled_back_at.is_none());
+}
+
+#[test]
+fn the_papers_settings_reproduce_its_figure_5_and_each_change_beyond_it_is_measured() {
+    // The paper's band (ρ = 0.6 up to 3700 Hz, every bin) against the two
+    // changes, each alone and together. Printed for the README.
+    let mut table = Vec::new();
+    for (cutoff_hz, bins) in [
+        (3700.0, LearningBins::All),
+        (3700.0, LearningBins::ReferenceHarmonics),
+        (9000.0, LearningBins::All),
+        (9000.0, LearningBins::ReferenceHarmonics),
+    ] {
+        let mut cfg = profile();
+        cfg.iic.learning_cutoff_hz = cutoff_hz;
+        cfg.iic.learning_bins = bins;
+        let r = run_with(&cfg, HAND);
+        let e = &r.rms_per_iteration_nm;
+        println!(
+            "cut-off {cutoff_hz} Hz, bins {bins:?}: {:.2} → {:.3} nm at iteration 9 ({:.2} decades), {:.3} nm at 30, max {:.3} %",
+            e[0],
+            e[9],
+            (e[0] / e[9]).log10(),
+            e[30],
+            100.0 * r.max_error_fraction
+        );
+        table.push((e[9], r.max_error_fraction));
+    }
+    // Paper: nearly 3 decades in 9 iterations (measured 2.82), max < 0.5 % (0.498 %).
+    let (paper_rms, paper_max) = table[0];
+    assert!((1563.0 / paper_rms).log10() >= 2.8, "paper settings: {paper_rms:.2} nm at iteration 9");
+    assert!(paper_max < 0.005, "paper settings: max {:.3} %", 100.0 * paper_max);
+    // The band is what matters: the triangle's harmonics above 3700 Hz
+    // are what the paper's settings leave (measured 2.38 → 1.05 nm).
+    assert!(table[2].0 < 0.6 * table[0].0, "{table:?}");
+    // Harmonic bins alone change little here: 0.3 nm of sensor noise is not the limit.
+    assert!(table[1].0 <= table[0].0 * 1.01 && table[3].0 <= table[2].0 * 1.01, "{table:?}");
 }
 
 #[test]

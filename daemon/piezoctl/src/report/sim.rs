@@ -234,6 +234,8 @@ pub fn iic_text(r: &IicReport) -> String {
         r.unusable_bins.len(),
         100.0 * r.identification_median_error
     );
+    s +=
+        &format!("  learning             {} bins up to {:.0} Hz (ρ ≠ 0)\n", r.learning_bins, r.highest_learning_bin_hz);
     s += "  rms error per iteration (nm):";
     for (i, v) in r.rms_per_iteration_nm.iter().enumerate() {
         if i % 10 == 0 {

@@ -62,6 +62,10 @@ pub struct IicReport {
     pub identification_median_error: f64,
     /// Iteration 0: no feed-forward.
     pub rms_per_iteration_nm: Vec<f64>,
+    /// Bins that learn at the end (ρ ≠ 0: `iic.learning_bins`, the cut-off
+    /// and the identification's trust), and the highest of them.
+    pub learning_bins: usize,
+    pub highest_learning_bin_hz: f64,
     pub max_error_fraction: f64,
     pub max_error_nm: f64,
     pub tuning_events: Vec<TuningEvent>,
@@ -166,7 +170,11 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
         .map_or(Vec::new(), |b| errors[..updates].iter().map(|e| 2.0 * dft_bin(e, b).norm() / n as f64).collect());
     let last = errors.last().cloned().unwrap_or_default();
     let max_error_nm = last.iter().fold(0.0_f64, |m, e| m.max(e.abs()));
+    let rho = learner.tuner().map_or(&[][..], |t| t.rho());
+    let learning = rho.iter().enumerate().filter(|(_, r)| **r != 0.0).map(|(k, _)| k);
     let report = IicReport {
+        learning_bins: learning.clone().count(),
+        highest_learning_bin_hz: learning.max().unwrap_or(0) as f64 * bin_hz,
         trial_samples: n,
         feedback_margins,
         identified_bins: n / 2 + 1 - ident.unusable.len(),

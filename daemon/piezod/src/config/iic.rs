@@ -19,9 +19,14 @@ pub struct IicConfig {
     pub periods_per_trial: usize,
     pub amplitude_nm: f64,
     /// Initial ρ on every usable bin up to `learning_cutoff_hz`, φ everywhere.
+    /// The paper stopped at 3700 Hz, where its stage converged; here the
+    /// identification's coherence test decides which bins are trusted, and
+    /// the default band (9 kHz) takes every trusted bin (README: robust IIC).
     pub rho: f64,
     pub phi: f64,
     pub learning_cutoff_hz: f64,
+    /// Which bins below the cut-off learn (see [`LearningBins`]).
+    pub learning_bins: LearningBins,
     /// Identification: MLS order, amplitude, trials recorded, coherence threshold.
     pub prbs_bits: u32,
     pub prbs_amplitude_v: f64,
@@ -54,7 +59,8 @@ impl Default for IicConfig {
             amplitude_nm: 5000.0,
             rho: 0.6,
             phi: 1.0,
-            learning_cutoff_hz: 3700.0,
+            learning_cutoff_hz: 9000.0,
+            learning_bins: LearningBins::ReferenceHarmonics,
             prbs_bits: 12,
             prbs_amplitude_v: 0.5,
             identification_trials: 20,
@@ -68,6 +74,20 @@ impl Default for IicConfig {
             min_gain_margin_db: 6.0,
         }
     }
+}
+
+/// Which DFT bins of a trial learn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LearningBins {
+    /// Every usable bin, as the paper.
+    All,
+    /// Only the harmonics of the reference: a trial holds P periods, so
+    /// the reference (and any error periodic in it) lives on every P-th
+    /// bin; the others carry only sensor noise, which learning there would
+    /// feed into the feed-forward. Learning on every P-th bin is learning
+    /// from the error averaged over the trial's periods.
+    ReferenceHarmonics,
 }
 
 /// Why a trial cannot be sized.
@@ -115,10 +135,18 @@ impl IicConfig {
         Ok((0..n).map(|k| self.prbs_amplitude_v * mls[k % mls.len()]).collect())
     }
 
-    /// ρ on every bin with a model up to the cut-off, 0 elsewhere; φ everywhere.
-    pub fn initial_gains(&self, g_m: &[C64], bin_hz: f64) -> (Vec<f64>, Vec<f64>) {
+    /// ρ on every learning bin (see [`LearningBins`]) with a model up to
+    /// the cut-off, 0 elsewhere; φ everywhere. `periods` is the trial's.
+    pub fn initial_gains(&self, g_m: &[C64], bin_hz: f64, periods: usize) -> (Vec<f64>, Vec<f64>) {
+        let learns = |k: usize| match self.learning_bins {
+            LearningBins::All => true,
+            LearningBins::ReferenceHarmonics => k.is_multiple_of(periods.max(1)),
+        };
         let rho = (0..g_m.len())
-            .map(|k| if g_m[k].norm() > 0.0 && k as f64 * bin_hz <= self.learning_cutoff_hz { self.rho } else { 0.0 })
+            .map(|k| {
+                let usable = g_m[k].norm() > 0.0 && k as f64 * bin_hz <= self.learning_cutoff_hz;
+                if usable && learns(k) { self.rho } else { 0.0 }
+            })
             .collect();
         (rho, vec![self.phi; g_m.len()])
     }

@@ -420,7 +420,7 @@ impl Learner {
     /// Learning from a zero feed-forward on an identified model.
     fn relearn(&mut self, g_m: Vec<C64>) -> Result<(), Rejection> {
         let bin_hz = self.p.sample_rate_hz / self.n as f64;
-        let (mut rho, mut phi) = self.p.iic.initial_gains(&g_m, bin_hz);
+        let (mut rho, mut phi) = self.p.iic.initial_gains(&g_m, bin_hz, self.reference.periods);
         let mut model = g_m.clone();
         if let Some(ModelHook(hook)) = self.hook.as_mut() {
             hook(&mut model, &mut rho, &mut phi);
