@@ -4,12 +4,14 @@
 
 mod error;
 mod fault;
+mod hysteresis;
 mod nanopositioner;
 mod rng;
 mod walking_piezo;
 
 pub use error::SimError;
 pub use fault::{SimFault, SimFaultKind};
+pub use hysteresis::HysteresisParams;
 pub use nanopositioner::{NanopositionerSim, NanopositionerSimParams};
 pub use rng::Rng;
 pub use walking_piezo::{WalkingPiezoSim, WalkingPiezoSimParams};

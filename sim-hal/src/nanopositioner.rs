@@ -1,6 +1,7 @@
 //! The x axis of the robust-IIC paper's nanopositioner at 20 kHz, with the
 //! plant sim-hal/MODELLING.md specifies: DAC channel 1 (index 0) drives the amplifier,
-//! the capacitive sensor reads the position.
+//! the capacitive sensor reads the position. Optional piezo hysteresis
+//! ([`crate::hysteresis`]) sits between the amplifier and the dynamics.
 
 use control_core::design::{DesignError, DiscreteTf};
 use control_core::iic::NanopositionerPlant;
@@ -9,6 +10,7 @@ use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorType, PiezoDac};
 use serde::{Deserialize, Serialize};
 
 use crate::fault::ScheduledFault;
+use crate::hysteresis::{Hysteresis, HysteresisParams};
 use crate::{Rng, SimError, SimFault, SimFaultKind};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -21,6 +23,8 @@ pub struct NanopositionerSimParams {
     pub capacitive_noise_nm: f64,
     pub dac_min_v: f64,
     pub dac_max_v: f64,
+    /// Piezo hysteresis between the amplifier and the dynamics (off by default).
+    pub hysteresis: HysteresisParams,
     /// A device fault to inject (`nan-reading` or `dac-error`), for testing
     /// the daemon's fault handling.
     pub fault: Option<SimFault>,
@@ -35,6 +39,7 @@ impl Default for NanopositionerSimParams {
             capacitive_noise_nm: 0.3,
             dac_min_v: -10.0,
             dac_max_v: 10.0,
+            hysteresis: HysteresisParams::default(),
             fault: None,
         }
     }
@@ -45,6 +50,7 @@ impl Default for NanopositionerSimParams {
 pub struct NanopositionerSim {
     /// H advanced by one sample: `step(u_k)` returns the position at k+1.
     plant: Sos,
+    hysteresis: Option<Hysteresis>,
     position_nm: f64,
     pending_v: f64,
     latched_nm: f64,
@@ -68,10 +74,12 @@ impl NanopositionerSim {
         if !(p.dac_min_v.is_finite() && p.dac_max_v.is_finite() && p.dac_min_v < p.dac_max_v) {
             return Err(bad("nanopositioner.dac_min_v/dac_max_v"));
         }
+        let hysteresis = Hysteresis::new(&p.hysteresis, (p.dac_min_v + p.dac_max_v) / 2.0).map_err(bad)?;
         let h = p.plant.discrete(sample_rate_hz)?;
         let advanced = DiscreteTf::new(h.num().coeffs()[1..].to_vec(), h.den().coeffs().to_vec(), h.ts_s())?;
         Ok(Self {
             plant: advanced.to_sos()?,
+            hysteresis,
             position_nm: 0.0,
             pending_v: 0.0,
             latched_nm: 0.0,
@@ -110,7 +118,11 @@ impl CycleIo for NanopositionerSim {
     }
 
     fn end_cycle(&mut self) -> Result<(), SimError> {
-        self.position_nm = self.plant.step(self.pending_v);
+        let v = match self.hysteresis.as_mut() {
+            Some(h) => h.step(self.pending_v),
+            None => self.pending_v,
+        };
+        self.position_nm = self.plant.step(v);
         self.samples += 1;
         Ok(())
     }

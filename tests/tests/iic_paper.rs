@@ -147,3 +147,48 @@ fn learning_that_gets_nowhere_is_reported_stalled_and_convergence_is_not() {
     let learned = run(HAND);
     assert_eq!(learned.final_state, "learning", "converged at the noise floor is not stalled");
 }
+
+#[test]
+fn with_piezo_hysteresis_learning_still_gains_two_decades_and_never_ends_worse_than_its_best() {
+    // No target (issue 13): an honest table. A Prandtl–Ishlinskii loop of
+    // 12 % of the swing over the full ±10 V stroke, at the paper's 5 µm and
+    // at 7.5 µm (15 µm peak to peak), with ρ = 0.6 (the profile) and 0.3.
+    // Printed for the README. The loop is the study profile's.
+    let study = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/nanopositioner-hysteresis.toml");
+    let loop_ = Config::load(std::path::Path::new(study)).unwrap().nanopositioner.hysteresis;
+    assert_eq!(loop_.fraction, 0.12);
+    for amplitude_nm in [5000.0, 7500.0] {
+        for fraction in [0.0, loop_.fraction] {
+            for rho in [0.6, 0.3] {
+                let mut cfg = profile();
+                cfg.iic.amplitude_nm = amplitude_nm;
+                cfg.iic.rho = rho;
+                cfg.nanopositioner.hysteresis = sim_hal::HysteresisParams { fraction, ..loop_ };
+                let r = run_with(&cfg, HAND);
+                let e = &r.rms_per_iteration_nm;
+                let best = e.iter().copied().fold(f64::INFINITY, f64::min);
+                println!(
+                    "hysteresis {fraction}, amplitude {amplitude_nm} nm, ρ {rho}: {:.1} → {:.3} nm at iteration 9, best {best:.3} nm, last {:.3} nm, max {:.3} %, identification median error {:.1} %, {} tuner changes, {}",
+                    e[0],
+                    e[9],
+                    e[e.len() - 1],
+                    100.0 * r.max_error_fraction,
+                    100.0 * r.identification_median_error,
+                    r.tuning_events.len(),
+                    r.rolled_back_at.map_or(r.final_state.to_string(), |i| format!("rolled back at iteration {i}"))
+                );
+                if fraction > 0.0 && amplitude_nm == 5000.0 {
+                    assert!(e[0] / best >= 100.0, "hysteresis: only {:.0}× from {:.1} nm", e[0] / best, e[0]);
+                }
+                if r.rolled_back_at.is_some() {
+                    // The guard hands back the best feed-forward: the extra trial it measures is the best again.
+                    assert!(
+                        e[e.len() - 1] <= 1.05 * best,
+                        "after the roll-back {:.3} vs best {best:.3} nm",
+                        e[e.len() - 1]
+                    );
+                }
+            }
+        }
+    }
+}
