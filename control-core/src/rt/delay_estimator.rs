@@ -50,6 +50,17 @@ impl DelayResolution {
     }
 }
 
+impl core::str::FromStr for DelayResolution {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [DelayResolution::NearestSample, DelayResolution::Interpolated]
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| format!("unknown delay resolution '{s}': expected nearest-sample or interpolated"))
+    }
+}
+
 /// Anomalies of the α sequence, counted since construction or reset.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct AlphaAnomalies {

@@ -63,6 +63,17 @@ impl LearningPosition {
     }
 }
 
+impl core::str::FromStr for LearningPosition {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [LearningPosition::BeforeMemory, LearningPosition::AfterMemory]
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown learning filter position '{s}': expected before-memory or after-memory"))
+    }
+}
+
 /// Why the supervisor took the repetitive controller out of the loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RcTrip {

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 use control_core::design::{ControllerKind, DvrcDesign};
+use control_core::rt::{DelayResolution, LearningPosition};
 use piezoctl::client::deadline::Deadline;
 use piezoctl::client::{self, set::SetWhat};
 use piezoctl::error::Error;
@@ -122,6 +123,18 @@ enum Command {
         /// rms as `noise_floor_nm` (doubles the run time).
         #[arg(long)]
         noise_floor: bool,
+        /// Walking piezo: before-memory (Fig. 1 as printed) or after-memory
+        /// (default: `repetitive.learning_filter_position`).
+        #[arg(long)]
+        learning_filter_position: Option<LearningPosition>,
+        /// Walking piezo: nearest-sample (eq. (7)) or interpolated
+        /// (default: `repetitive.delay_resolution`).
+        #[arg(long)]
+        delay_resolution: Option<DelayResolution>,
+        /// Walking piezo: bandwidth of the N tracker, 0 for the raw N
+        /// (default: `repetitive.delay_smoothing_hz`).
+        #[arg(long)]
+        delay_smoothing_hz: Option<f64>,
         /// Nanopositioner profiles: learning iterations after identification
         /// (default 30, at most 1000).
         #[arg(long)]
@@ -261,6 +274,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             plot,
             record,
             noise_floor,
+            learning_filter_position,
+            delay_resolution,
+            delay_smoothing_hz,
             iterations,
             mismatch_bin_hz,
             mismatch,
@@ -277,6 +293,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     ("--settle-s", settle_s.is_some()),
                     ("--record", record.is_some()),
                     ("--noise-floor", noise_floor),
+                    ("--learning-filter-position", learning_filter_position.is_some()),
+                    ("--delay-resolution", delay_resolution.is_some()),
+                    ("--delay-smoothing-hz", delay_smoothing_hz.is_some()),
                 ];
                 refuse_flags(&walking_only, "a walking-piezo profile")?;
                 cfg.check()?;
@@ -304,6 +323,10 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             // The overrides are checked with the profile they change.
             cfg.repetitive.controller = controller.unwrap_or(cfg.repetitive.controller);
             cfg.reference.velocity_um_s = velocity_um_s.unwrap_or(cfg.reference.velocity_um_s);
+            let rep = &mut cfg.repetitive;
+            rep.learning_filter_position = learning_filter_position.unwrap_or(rep.learning_filter_position);
+            rep.delay_resolution = delay_resolution.unwrap_or(rep.delay_resolution);
+            rep.delay_smoothing_hz = delay_smoothing_hz.unwrap_or(rep.delay_smoothing_hz);
             cfg.check()?;
             let duration_s = bounded("--duration-s", duration_s.unwrap_or(120.0), 1.0 / fs, MAX_SIMULATED_S)?;
             let settle_s = bounded("--settle-s", settle_s.unwrap_or(duration_s / 2.0), 0.0, duration_s)?;
