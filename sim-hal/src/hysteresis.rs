@@ -97,27 +97,22 @@ mod tests {
 
     /// Two cycles of a triangle of `n` samples each; the second, settled one.
     fn cycle_of(h: &mut Hysteresis, amplitude_v: f64, n: usize) -> Vec<(f64, f64)> {
-        let mut out = Vec::new();
-        for k in 0..2 * n {
-            let p = (k % n) as f64 / n as f64;
-            let tri = if p < 0.25 {
-                4.0 * p
-            } else if p < 0.75 {
-                2.0 - 4.0 * p
-            } else {
-                4.0 * p - 4.0
-            };
-            let v = amplitude_v * tri;
-            let y = h.step(v);
-            if k >= n {
-                out.push((v, y));
-            }
-        }
-        out
+        let v = control_core::iic::triangle_nm(2 * n, n as f64, 1.0, amplitude_v);
+        v.iter().map(|&v| (v, h.step(v))).skip(n).collect()
     }
 
     fn cycle(h: &mut Hysteresis, amplitude_v: f64) -> Vec<(f64, f64)> {
         cycle_of(h, amplitude_v, 400)
+    }
+
+    /// The loop's opening at the centre (input 0) and its output swing.
+    fn opening_and_swing(loop_: &[(f64, f64)]) -> (f64, f64) {
+        let span = |ys: &mut dyn Iterator<Item = f64>| {
+            let (lo, hi) = ys.fold((f64::MAX, f64::MIN), |(lo, hi), y| (lo.min(y), hi.max(y)));
+            hi - lo
+        };
+        let opening = span(&mut loop_.iter().filter(|(v, _)| v.abs() < 1e-9).map(|(_, y)| *y));
+        (opening, span(&mut loop_.iter().map(|(_, y)| *y)))
     }
 
     #[test]
@@ -125,11 +120,7 @@ mod tests {
         let p = HysteresisParams { fraction: 0.12, full_stroke_v: 20.0, operators: 16 };
         let mut h = Hysteresis::new(&p, 0.0).unwrap().unwrap();
         let loop_ = cycle(&mut h, 10.0);
-        let at_centre: Vec<f64> = loop_.iter().filter(|(v, _)| v.abs() < 1e-9).map(|(_, y)| *y).collect();
-        let opening =
-            at_centre.iter().copied().fold(f64::MIN, f64::max) - at_centre.iter().copied().fold(f64::MAX, f64::min);
-        let swing = loop_.iter().map(|(_, y)| *y).fold(f64::MIN, f64::max)
-            - loop_.iter().map(|(_, y)| *y).fold(f64::MAX, f64::min);
+        let (opening, swing) = opening_and_swing(&loop_);
         assert!((opening / swing - 0.12).abs() < 1e-9, "opening {opening} V of a {swing} V swing");
         // Rate independence: at half the speed, every other sample is the same loop.
         let mut h2 = Hysteresis::new(&p, 0.0).unwrap().unwrap();
@@ -141,10 +132,8 @@ mod tests {
     fn a_small_cycle_has_less_hysteresis_and_off_is_none() {
         let p = HysteresisParams { fraction: 0.12, full_stroke_v: 20.0, operators: 16 };
         let mut h = Hysteresis::new(&p, 0.0).unwrap().unwrap();
-        let small = cycle(&mut h, 2.0);
-        let at_centre: Vec<f64> = small.iter().filter(|(v, _)| v.abs() < 1e-9).map(|(_, y)| *y).collect();
-        let opening = at_centre[1] - at_centre[0];
-        assert!(opening.abs() < 0.12 * 4.0 * 0.5, "{opening}");
+        let (opening, swing) = opening_and_swing(&cycle(&mut h, 2.0));
+        assert!(opening > 0.0 && opening / swing < 0.06, "±2 V: opening {opening} V of a {swing} V swing");
         assert!(Hysteresis::new(&HysteresisParams::default(), 0.0).unwrap().is_none());
         assert!(Hysteresis::new(&HysteresisParams { fraction: f64::NAN, ..p }, 0.0).is_err());
         assert!(Hysteresis::new(&HysteresisParams { operators: 0, ..p }, 0.0).is_err());
