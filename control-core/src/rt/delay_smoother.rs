@@ -6,12 +6,14 @@ use super::FilterError;
 /// the raw N(α_k) of eqs. (6)–(7) responds within a few samples to the RC's
 /// own output. Where the learned signal is steep, that makes a fast inner
 /// loop (RC output → α → N → read position → RC output) which the stability
-/// proof, treating N as exogenous, does not cover; with the walking piezo's
-/// default disturbance it keeps DVRC far from its converged error. The true
-/// leg period varies slowly (step-size drift along the stroke, velocity
-/// changes), so tracking N with a bandwidth well below the disturbance
-/// harmonics keeps what DVRC needs and cuts the inner loop. The tracker is
-/// type 2: a steadily drifting N is followed without lag.
+/// proof, treating N as exogenous, does not cover; with L after the memory
+/// (whose high-frequency gain on the noise reaches α) it keeps DVRC far from
+/// its converged error. The true leg period varies slowly (step-size drift
+/// along the stroke, velocity changes, and within a leg cycle at the leg
+/// frequency), so a tracker of about the leg frequency (default 2 Hz; 1–5 Hz
+/// give the same error) keeps what DVRC needs and cuts the inner loop, which
+/// lives at tens of hertz and above. The tracker is type 2: a steadily
+/// drifting N is followed without lag.
 #[derive(Debug, Clone)]
 pub struct DelaySmoother {
     gain_position: f64,
