@@ -232,9 +232,18 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
         PreparedStage::Walking(w) => {
             console::text(&DesignSummary::new(&cfg.dvrc_design_params(), &w.design).to_string());
             let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
+            let rep = &cfg.repetitive;
+            let tracker = match rep.delay_smoothing_hz {
+                0.0 => "raw".to_string(),
+                f => format!("tracked at {f} Hz"),
+            };
             format!(
-                "{} at {} µm/s, nominal N = {}, delay range {range}",
-                p.controller, cfg.reference.velocity_um_s, w.plan.nominal_delay_samples
+                "{} at {} µm/s, nominal N = {}, delay range {range}, L {}, N {} {tracker}",
+                p.controller,
+                cfg.reference.velocity_um_s,
+                w.plan.nominal_delay_samples,
+                rep.learning_filter_position.name(),
+                rep.delay_resolution.name()
             )
         }
         PreparedStage::Nanopositioner(_) => format!(

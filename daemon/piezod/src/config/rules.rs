@@ -2,6 +2,8 @@
 //! bound (`bounds.rs`) and before anything is built: what the device
 //! does not know (the device's own limits are checked when it is opened).
 
+use control_core::design::ControllerKind;
+use control_core::rt::LearningPosition;
 use protocol::Compact;
 
 use super::iic::MIN_PERIOD_SAMPLES;
@@ -16,6 +18,26 @@ pub(super) fn check(cfg: &Config) -> Result<(), Error> {
     match cfg.stage {
         StageKind::WalkingPiezo => walking(cfg),
         StageKind::Nanopositioner => nanopositioner(cfg),
+    }
+}
+
+/// Combinations that run but are known to perform badly, one sentence
+/// each (shown with the warnings of limits switched off).
+pub(super) fn warnings(cfg: &Config) -> Vec<String> {
+    let rep = &cfg.repetitive;
+    let raw_after_memory = cfg.stage == StageKind::WalkingPiezo
+        && rep.controller == ControllerKind::Dvrc
+        && rep.learning_filter_position == LearningPosition::AfterMemory
+        && rep.delay_smoothing_hz == 0.0;
+    if raw_after_memory {
+        vec![
+            "repetitive.learning_filter_position = \"after-memory\" with the raw N (repetitive.delay_smoothing_hz = 0): \
+             L's gain on the noise reaches α and N, a loop the stability proof does not cover (README: 6.6–7.1 nm at \
+             10 µm/s, faded out at 15.6 µm/s); use \"before-memory\" or a tracker"
+                .into(),
+        ]
+    } else {
+        Vec::new()
     }
 }
 
