@@ -322,7 +322,9 @@ impl RepetitiveController {
         }
         // The read comes first: it takes the sample stored D ≥ 1 steps ago,
         // before this step stores its own (so "D ago" is `delayed(D − 1)`).
-        let read = match delay_samples {
+        // A non-finite N (no estimator produces one) reads nothing rather
+        // than an index computed from NaN.
+        let read = match delay_samples.filter(|n| n.is_finite()) {
             None => 0.0,
             Some(n) => {
                 let n = n.clamp(self.min_delay_samples() as f64, self.max_delay_samples() as f64);
@@ -471,6 +473,18 @@ mod tests {
             let mut m = rc_at(position, &[1.0], 1e9);
             let outs: Vec<f64> = (0..12).map(|k| m.step(if k == 0 { 1.0 } else { 0.0 }, Some(10.0))).collect();
             assert_eq!(&outs[9..12], &[0.0, 1.0, 0.0], "{position:?}");
+        }
+    }
+
+    #[test]
+    fn a_non_finite_delay_reads_nothing() {
+        for position in POSITIONS {
+            let mut m = rc_at(position, &[1.0], 1e9);
+            for _ in 0..30 {
+                assert_eq!(m.step(1.0, Some(f64::NAN)), 0.0, "{position:?}");
+                assert_eq!(m.step(1.0, Some(f64::INFINITY)), 0.0, "{position:?}");
+            }
+            assert_eq!(m.state(), RcState::Active);
         }
     }
 
