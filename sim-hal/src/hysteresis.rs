@@ -18,6 +18,8 @@ use serde::{Deserialize, Serialize};
 
 /// Most play operators a model may have.
 pub const MAX_OPERATORS: usize = 64;
+/// Widest loop a model may have (opening over swing): far beyond any piezo.
+pub const MAX_FRACTION: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -51,7 +53,7 @@ pub struct Hysteresis {
 impl Hysteresis {
     /// `None` when `fraction` is 0 (off); `Err` names the bad field.
     pub fn new(p: &HysteresisParams, centre_v: f64) -> Result<Option<Self>, &'static str> {
-        if !(p.fraction.is_finite() && (0.0..=0.5).contains(&p.fraction)) {
+        if !(p.fraction.is_finite() && (0.0..=MAX_FRACTION).contains(&p.fraction)) {
             return Err("nanopositioner.hysteresis.fraction");
         }
         if !(p.full_stroke_v.is_finite() && p.full_stroke_v > 0.0) {

@@ -11,7 +11,9 @@ mod walking_piezo;
 
 pub use error::SimError;
 pub use fault::{SimFault, SimFaultKind};
-pub use hysteresis::HysteresisParams;
+pub use hysteresis::{
+    HysteresisParams, MAX_FRACTION as MAX_HYSTERESIS_FRACTION, MAX_OPERATORS as MAX_HYSTERESIS_OPERATORS,
+};
 pub use nanopositioner::{NanopositionerSim, NanopositionerSimParams};
 pub use rng::Rng;
 pub use walking_piezo::{WalkingPiezoSim, WalkingPiezoSimParams};

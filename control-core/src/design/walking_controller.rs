@@ -28,10 +28,8 @@ impl std::str::FromStr for ControllerKind {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        [ControllerKind::None, ControllerKind::Rc, ControllerKind::Horc, ControllerKind::Dvrc]
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown controller '{s}': expected none, rc, horc or dvrc"))
+        let all = [ControllerKind::None, ControllerKind::Rc, ControllerKind::Horc, ControllerKind::Dvrc];
+        crate::parse_named(s, &all, ControllerKind::name, "controller")
     }
 }
 
@@ -99,6 +97,17 @@ pub struct RepetitiveParams {
     pub memory_bound_nm: f64,
     /// Fade-out time after a trip.
     pub fade_out_s: f64,
+}
+
+impl RepetitiveParams {
+    /// How DVRC gets its N, for reports: "interpolated, tracked at 2 Hz",
+    /// "nearest-sample, raw".
+    pub fn delay_estimate(&self) -> String {
+        match self.delay_smoothing_hz {
+            0.0 => format!("{}, raw", self.delay_resolution.name()),
+            f => format!("{}, tracked at {f} Hz", self.delay_resolution.name()),
+        }
+    }
 }
 
 impl Default for RepetitiveParams {

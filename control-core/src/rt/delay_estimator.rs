@@ -54,10 +54,8 @@ impl core::str::FromStr for DelayResolution {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        [DelayResolution::NearestSample, DelayResolution::Interpolated]
-            .into_iter()
-            .find(|r| r.name() == s)
-            .ok_or_else(|| format!("unknown delay resolution '{s}': expected nearest-sample or interpolated"))
+        let all = [DelayResolution::NearestSample, DelayResolution::Interpolated];
+        crate::parse_named(s, &all, DelayResolution::name, "delay resolution")
     }
 }
 

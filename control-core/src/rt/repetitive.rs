@@ -67,10 +67,8 @@ impl core::str::FromStr for LearningPosition {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        [LearningPosition::BeforeMemory, LearningPosition::AfterMemory]
-            .into_iter()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| format!("unknown learning filter position '{s}': expected before-memory or after-memory"))
+        let all = [LearningPosition::BeforeMemory, LearningPosition::AfterMemory];
+        crate::parse_named(s, &all, LearningPosition::name, "learning filter position")
     }
 }
 

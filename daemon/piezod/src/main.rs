@@ -233,17 +233,13 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
             console::text(&DesignSummary::new(&cfg.dvrc_design_params(), &w.design).to_string());
             let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
             let rep = &cfg.repetitive;
-            let tracker = match rep.delay_smoothing_hz {
-                0.0 => "raw".to_string(),
-                f => format!("tracked at {f} Hz"),
-            };
             format!(
-                "{} at {} µm/s, nominal N = {}, delay range {range}, L {}, N {} {tracker}",
+                "{} at {} µm/s, nominal N = {}, delay range {range}, L {}, N {}",
                 p.controller,
                 cfg.reference.velocity_um_s,
                 w.plan.nominal_delay_samples,
                 rep.learning_filter_position.name(),
-                rep.delay_resolution.name()
+                rep.delay_estimate()
             )
         }
         PreparedStage::Nanopositioner(_) => format!(

@@ -206,10 +206,7 @@ fn summarise(
     let tripped = controller.repetitive_controller().and_then(|rc| rc.trip()).is_some();
     let rep = &cfg.repetitive;
     let delay_estimate = match controller.repetition() {
-        Repetition::Varying { .. } if rep.delay_smoothing_hz > 0.0 => {
-            format!("{}, tracked at {} Hz", rep.delay_resolution.name(), rep.delay_smoothing_hz)
-        }
-        Repetition::Varying { .. } => format!("{}, raw", rep.delay_resolution.name()),
+        Repetition::Varying { .. } => rep.delay_estimate(),
         _ => String::new(),
     };
     SimulationReport {
