@@ -1,6 +1,6 @@
 /*
  * piezod's iceoryx2 payloads for C and C++ tools: the structs of
- * daemon/protocol/src/messages.rs, layout version 2, field for field.
+ * daemon/protocol/src/messages.rs, layout version 3, field for field.
  * `cargo test -p protocol --test c_header` compiles this header and checks
  * every size and offset against the Rust definitions.
  *
@@ -17,7 +17,7 @@
 
 #include <stdint.h>
 
-#define PIEZOD_VERSION 2u
+#define PIEZOD_VERSION 3u
 #define PIEZOD_BATCH_SAMPLES 64
 #define PIEZOD_TEXT_BYTES 128
 #define PIEZOD_COMMAND_DATA 4096
@@ -73,8 +73,23 @@
 #define PIEZOD_LEARNER_OFF 2u
 #define PIEZOD_LEARNER_HALTED 3u
 #define PIEZOD_LEARNER_STALLED 4u
+#define PIEZOD_LEARNER_WAITING 5u
 
-#define PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME "piezod::TelemetrySample::v2"
+/* Command.axis */
+#define PIEZOD_AXIS_X 0u
+#define PIEZOD_AXIS_Y 1u
+#define PIEZOD_AXIS_Z 2u
+
+/* A three-axis nanopositioner's y or z in a telemetry sample. */
+#define PIEZOD_AXIS_SAMPLE_TYPE_NAME "piezod::AxisSample::v3"
+typedef struct {
+    double r_nm;
+    double y_nm;
+    double e_nm;
+    double feedforward_v;
+} piezod_axis_sample;
+
+#define PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME "piezod::TelemetrySample::v3"
 typedef struct {
     uint64_t k;
     int64_t t_ns;
@@ -90,9 +105,10 @@ typedef struct {
     uint32_t flags;
     double feedforward_v;
     uint64_t trial;
+    piezod_axis_sample more_axes[2]; /* y, z; zero with one axis */
 } piezod_telemetry_sample;
 
-#define PIEZOD_TELEMETRY_BATCH_TYPE_NAME "piezod::TelemetryBatch::v2"
+#define PIEZOD_TELEMETRY_BATCH_TYPE_NAME "piezod::TelemetryBatch::v3"
 typedef struct {
     uint32_t version;
     uint32_t count;
@@ -102,7 +118,7 @@ typedef struct {
     piezod_telemetry_sample samples[PIEZOD_BATCH_SAMPLES];
 } piezod_telemetry_batch;
 
-#define PIEZOD_STATUS_TYPE_NAME "piezod::Status::v2"
+#define PIEZOD_STATUS_TYPE_NAME "piezod::Status::v3"
 typedef struct {
     uint32_t version;
     uint32_t state;
@@ -120,24 +136,26 @@ typedef struct {
     double wake_max_us;
     double exec_max_us;
     uint32_t iic_state;
-    uint32_t reserved;
+    uint32_t axes;
     uint64_t iic_iteration;
     double iic_trial_rms_nm;
     uint64_t iic_trial_samples;
+    uint32_t more_axes_iic_state[2];
+    double more_axes_trial_rms_nm[2];
     uint8_t fault[PIEZOD_TEXT_BYTES];
 } piezod_status;
 
-#define PIEZOD_COMMAND_TYPE_NAME "piezod::Command::v2"
+#define PIEZOD_COMMAND_TYPE_NAME "piezod::Command::v3"
 typedef struct {
     uint32_t version;
     uint32_t kind;
     uint32_t len;
-    uint32_t reserved;
+    uint32_t axis;
     double args[4];
     double data[PIEZOD_COMMAND_DATA];
 } piezod_command;
 
-#define PIEZOD_COMMAND_REPLY_TYPE_NAME "piezod::CommandReply::v2"
+#define PIEZOD_COMMAND_REPLY_TYPE_NAME "piezod::CommandReply::v3"
 typedef struct {
     uint32_t version;
     uint32_t accepted;

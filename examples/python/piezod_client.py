@@ -25,9 +25,22 @@ import iceoryx2 as iox2
 
 TEXT_BYTES = 128
 BATCH_SAMPLES = 64
-VERSION = 2
+VERSION = 3
 COMMAND_DATA = 4096
 CMD_VELOCITY = 4
+
+
+class AxisSample(ctypes.Structure):
+    _fields_ = [
+        ("r_nm", ctypes.c_double),
+        ("y_nm", ctypes.c_double),
+        ("e_nm", ctypes.c_double),
+        ("feedforward_v", ctypes.c_double),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "piezod::AxisSample::v3"
 
 
 class TelemetrySample(ctypes.Structure):
@@ -46,11 +59,12 @@ class TelemetrySample(ctypes.Structure):
         ("flags", ctypes.c_uint32),
         ("feedforward_v", ctypes.c_double),
         ("trial", ctypes.c_uint64),
+        ("more_axes", AxisSample * 2),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::TelemetrySample::v2"
+        return "piezod::TelemetrySample::v3"
 
 
 class TelemetryBatch(ctypes.Structure):
@@ -65,7 +79,7 @@ class TelemetryBatch(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::TelemetryBatch::v2"
+        return "piezod::TelemetryBatch::v3"
 
 
 class Command(ctypes.Structure):
@@ -73,14 +87,14 @@ class Command(ctypes.Structure):
         ("version", ctypes.c_uint32),
         ("kind", ctypes.c_uint32),
         ("len", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("axis", ctypes.c_uint32),
         ("args", ctypes.c_double * 4),
         ("data", ctypes.c_double * COMMAND_DATA),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::Command::v2"
+        return "piezod::Command::v3"
 
 
 class CommandReply(ctypes.Structure):
@@ -94,7 +108,7 @@ class CommandReply(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::CommandReply::v2"
+        return "piezod::CommandReply::v3"
 
 
 def service(instance: str, what: str) -> "iox2.ServiceName":

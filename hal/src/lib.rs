@@ -136,6 +136,22 @@ pub trait CapacitiveSensor: ErrorType {
     fn resolution_nm(&self) -> f64;
 }
 
+/// Most capacitive sensors one [`CapacitiveSensors`] device reads: one per
+/// axis of an x-y-z stage.
+pub const MAX_SENSOR_CHANNELS: usize = 3;
+
+/// Several capacitive sensors latched in the same cycle, one per axis of a
+/// multi-axis stage (channel 0 is x). A stage with one sensor has one channel.
+pub trait CapacitiveSensors: ErrorType {
+    /// Channels this device reads (1 to [`MAX_SENSOR_CHANNELS`]).
+    fn channels(&self) -> usize;
+    /// Latched displacement of `channel` in nm; a channel the device does
+    /// not have is an `OutOfRange` error.
+    fn displacement_nm_at(&mut self, channel: usize) -> Result<f64, Self::Error>;
+    /// Resolution of `channel` in nm.
+    fn resolution_nm_at(&self, channel: usize) -> f64;
+}
+
 /// Number of channels of the piezo waveform DAC.
 pub const DAC_CHANNELS: usize = 4;
 
@@ -184,6 +200,20 @@ impl<T: CapacitiveSensor + ?Sized> CapacitiveSensor for &mut T {
 
     fn resolution_nm(&self) -> f64 {
         T::resolution_nm(self)
+    }
+}
+
+impl<T: CapacitiveSensors + ?Sized> CapacitiveSensors for &mut T {
+    fn channels(&self) -> usize {
+        T::channels(self)
+    }
+
+    fn displacement_nm_at(&mut self, channel: usize) -> Result<f64, Self::Error> {
+        T::displacement_nm_at(self, channel)
+    }
+
+    fn resolution_nm_at(&self, channel: usize) -> f64 {
+        T::resolution_nm_at(self, channel)
     }
 }
 

@@ -1,12 +1,15 @@
-//! The x axis of the robust-IIC paper's nanopositioner at 20 kHz, with the
-//! plant sim-hal/MODELLING.md specifies: DAC channel 1 (index 0) drives the amplifier,
-//! the capacitive sensor reads the position. Optional piezo hysteresis
-//! ([`crate::hysteresis`]) sits between the amplifier and the dynamics.
+//! The robust-IIC paper's nanopositioner at 20 kHz, with the plant
+//! sim-hal/MODELLING.md specifies: DAC channel 1 (index 0) drives x's
+//! amplifier, capacitive sensor channel 0 reads x. Optional piezo
+//! hysteresis ([`crate::hysteresis`]) sits between x's amplifier and its
+//! dynamics. A three-axis stage adds y and z ([`CrossAxisParams`]: DAC
+//! channels 2 and 3, sensor channels 1 and 2), each with its own plant and
+//! a fraction of x's motion on its sensor.
 
 use control_core::design::{DesignError, DiscreteTf};
 use control_core::iic::NanopositionerPlant;
 use control_core::rt::Sos;
-use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, ErrorType, PiezoDac};
+use hal::{CapacitiveSensors, CycleIo, DAC_CHANNELS, ErrorKind, ErrorType, MAX_SENSOR_CHANNELS, PiezoDac};
 use serde::{Deserialize, Serialize};
 
 use crate::fault::ScheduledFault;
@@ -17,17 +20,23 @@ use crate::{Rng, SimError, SimFault, SimFaultKind};
 #[serde(deny_unknown_fields, default)]
 pub struct NanopositionerSimParams {
     pub seed: u64,
-    /// The true plant (the controller identifies it; it is never told).
+    /// x's true plant (the controller identifies it; it is never told).
     pub plant: NanopositionerPlant,
+    /// Every axis's sensor: resolution and noise.
     pub capacitive_resolution_nm: f64,
     pub capacitive_noise_nm: f64,
+    /// Every DAC channel's range.
     pub dac_min_v: f64,
     pub dac_max_v: f64,
-    /// Piezo hysteresis between the amplifier and the dynamics (off by default).
+    /// Piezo hysteresis between x's amplifier and its dynamics (off by default).
     pub hysteresis: HysteresisParams,
-    /// A device fault to inject (`nan-reading` or `dac-error`), for testing
-    /// the daemon's fault handling.
+    /// A device fault to inject (`nan-reading` on x's sensor, or
+    /// `dac-error`), for testing the daemon's fault handling.
     pub fault: Option<SimFault>,
+    /// y of a three-axis stage (absent: x alone, the paper's stage).
+    pub y: Option<CrossAxisParams>,
+    /// z of a three-axis stage (needs y).
+    pub z: Option<CrossAxisParams>,
 }
 
 impl Default for NanopositionerSimParams {
@@ -41,26 +50,69 @@ impl Default for NanopositionerSimParams {
             dac_max_v: 10.0,
             hysteresis: HysteresisParams::default(),
             fault: None,
+            y: None,
+            z: None,
         }
     }
 }
 
-/// The simulated axis. Implements [`CycleIo`], [`CapacitiveSensor`], [`PiezoDac`].
+/// y or z of a three-axis stage: its own plant, and the cross-coupling
+/// from x. The model: the axis's sensor reads `H_axis u_axis + c · x`, with
+/// x the true x position, so x's motion reaches the axis statically and
+/// through x's resonances (its 850 Hz mode) alike. y and z have no
+/// hysteresis, and nothing of y or z reaches x (the fast axis dominates).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrossAxisParams {
+    /// Amplifier input (V) to position (nm), in the form of x's.
+    pub plant: NanopositionerPlant,
+    /// `c`: nm on this axis per nm of x (−30 dB: 0.0316).
+    pub coupling_from_x: f64,
+}
+
+/// One simulated axis: its plant advanced by one sample (`step(u_k)`
+/// returns the position at k+1), what was written, and its sensor.
 #[derive(Debug, Clone)]
-pub struct NanopositionerSim {
-    /// H advanced by one sample: `step(u_k)` returns the position at k+1.
+struct SimAxis {
     plant: Sos,
-    hysteresis: Option<Hysteresis>,
     position_nm: f64,
     pending_v: f64,
     latched_nm: f64,
     rng: Rng,
+    coupling_from_x: f64,
+}
+
+impl SimAxis {
+    fn new(plant: &NanopositionerPlant, coupling: f64, seed: u64, fs: f64) -> Result<Self, DesignError> {
+        let h = plant.discrete(fs)?;
+        let advanced = DiscreteTf::new(h.num().coeffs()[1..].to_vec(), h.den().coeffs().to_vec(), h.ts_s())?;
+        Ok(Self {
+            plant: advanced.to_sos()?,
+            position_nm: 0.0,
+            pending_v: 0.0,
+            latched_nm: 0.0,
+            rng: Rng::new(seed),
+            coupling_from_x: coupling,
+        })
+    }
+}
+
+/// The simulated stage. Implements [`CycleIo`], [`CapacitiveSensors`], [`PiezoDac`].
+#[derive(Debug, Clone)]
+pub struct NanopositionerSim {
+    /// x, then y and z when the stage has them.
+    axes: heapless::Vec<SimAxis, MAX_SENSOR_CHANNELS>,
+    hysteresis: Option<Hysteresis>,
     resolution_nm: f64,
     noise_nm: f64,
     limits_v: (f64, f64),
     fault: Option<ScheduledFault>,
     samples: u64,
 }
+
+/// Seeds y's and z's sensor noise apart from x's, so that x's noise (and
+/// every single-axis figure) stays what it was.
+const AXIS_SEED_STEP: u64 = 0x5851_F42D_4C95_7F2D;
 
 impl NanopositionerSim {
     pub fn new(p: &NanopositionerSimParams, sample_rate_hz: f64) -> Result<Self, DesignError> {
@@ -74,16 +126,23 @@ impl NanopositionerSim {
         if !(p.dac_min_v.is_finite() && p.dac_max_v.is_finite() && p.dac_min_v < p.dac_max_v) {
             return Err(bad("nanopositioner.dac_min_v/dac_max_v"));
         }
+        if p.z.is_some() && p.y.is_none() {
+            return Err(bad("nanopositioner.z (needs nanopositioner.y)"));
+        }
         let hysteresis = Hysteresis::new(&p.hysteresis, (p.dac_min_v + p.dac_max_v) / 2.0).map_err(bad)?;
-        let h = p.plant.discrete(sample_rate_hz)?;
-        let advanced = DiscreteTf::new(h.num().coeffs()[1..].to_vec(), h.den().coeffs().to_vec(), h.ts_s())?;
+        let mut axes = heapless::Vec::new();
+        let x = SimAxis::new(&p.plant, 0.0, p.seed, sample_rate_hz)?;
+        let _ = axes.push(x);
+        for (i, a) in [&p.y, &p.z].into_iter().flatten().enumerate() {
+            if !a.coupling_from_x.is_finite() {
+                return Err(bad("nanopositioner.y/z.coupling_from_x"));
+            }
+            let seed = p.seed.wrapping_add((i as u64 + 1).wrapping_mul(AXIS_SEED_STEP));
+            let _ = axes.push(SimAxis::new(&a.plant, a.coupling_from_x, seed, sample_rate_hz)?);
+        }
         Ok(Self {
-            plant: advanced.to_sos()?,
+            axes,
             hysteresis,
-            position_nm: 0.0,
-            pending_v: 0.0,
-            latched_nm: 0.0,
-            rng: Rng::new(p.seed),
             resolution_nm: p.capacitive_resolution_nm,
             noise_nm: p.capacitive_noise_nm,
             limits_v: (p.dac_min_v, p.dac_max_v),
@@ -96,9 +155,14 @@ impl NanopositionerSim {
         self.fault.and_then(|f| f.active(self.samples)).is_some_and(|(k, _)| k == kind)
     }
 
-    /// True position (for tests and plots).
+    /// True position of x (for tests and plots).
     pub fn position_nm(&self) -> f64 {
-        self.position_nm
+        self.axes[0].position_nm
+    }
+
+    /// True position of axis `i` (0 x, 1 y, 2 z), coupling included.
+    pub fn axis_position_nm(&self, i: usize) -> Option<f64> {
+        self.axes.get(i).map(|a| a.position_nm)
     }
 }
 
@@ -108,44 +172,59 @@ impl ErrorType for NanopositionerSim {
 
 impl CycleIo for NanopositionerSim {
     fn begin_cycle(&mut self) -> Result<(), SimError> {
-        let noisy = self.position_nm + self.noise_nm * self.rng.normal();
-        self.latched_nm = if self.fault_now(SimFaultKind::NanReading) {
-            f64::NAN
-        } else {
-            (noisy / self.resolution_nm).round() * self.resolution_nm
-        };
+        let nan = self.fault_now(SimFaultKind::NanReading);
+        let (noise, resolution) = (self.noise_nm, self.resolution_nm);
+        for (i, a) in self.axes.iter_mut().enumerate() {
+            let noisy = a.position_nm + noise * a.rng.normal();
+            a.latched_nm = if nan && i == 0 { f64::NAN } else { (noisy / resolution).round() * resolution };
+        }
         Ok(())
     }
 
     fn end_cycle(&mut self) -> Result<(), SimError> {
+        // x is always there (`new`); the `else` only keeps this panic-free.
+        let Some((x, others)) = self.axes.split_first_mut() else { return Ok(()) };
         let v = match self.hysteresis.as_mut() {
-            Some(h) => h.step(self.pending_v),
-            None => self.pending_v,
+            Some(h) => h.step(x.pending_v),
+            None => x.pending_v,
         };
-        self.position_nm = self.plant.step(v);
+        x.position_nm = x.plant.step(v);
+        for a in others {
+            a.position_nm = a.plant.step(a.pending_v) + a.coupling_from_x * x.position_nm;
+        }
         self.samples += 1;
         Ok(())
     }
 }
 
-impl CapacitiveSensor for NanopositionerSim {
-    fn displacement_nm(&mut self) -> Result<f64, SimError> {
-        Ok(self.latched_nm)
+impl CapacitiveSensors for NanopositionerSim {
+    fn channels(&self) -> usize {
+        self.axes.len()
     }
 
-    fn resolution_nm(&self) -> f64 {
+    fn displacement_nm_at(&mut self, channel: usize) -> Result<f64, SimError> {
+        self.axes
+            .get(channel)
+            .map(|a| a.latched_nm)
+            .ok_or(SimError { kind: ErrorKind::OutOfRange, what: "no such capacitive sensor channel" })
+    }
+
+    fn resolution_nm_at(&self, _channel: usize) -> f64 {
         self.resolution_nm
     }
 }
 
 impl PiezoDac for NanopositionerSim {
-    /// Channel 1 (index 0) is the amplifier input; the others are unused.
+    /// Channel i (index i − 1) is axis i's amplifier input (x, y, z); the
+    /// others are unused.
     fn write_volts(&mut self, volts: &[f64; DAC_CHANNELS]) -> Result<(), SimError> {
         if self.fault_now(SimFaultKind::DacError) {
             return Err(SimError::DAC_LINK_LOST);
         }
         SimError::check_volts(volts, self.limits_v)?;
-        self.pending_v = volts[0];
+        for (a, v) in self.axes.iter_mut().zip(volts) {
+            a.pending_v = *v;
+        }
         Ok(())
     }
 
@@ -165,7 +244,7 @@ mod tests {
         let mut first_motion = None;
         for k in 0..40_000 {
             sim.begin_cycle().unwrap();
-            if first_motion.is_none() && sim.displacement_nm().unwrap() != 0.0 {
+            if first_motion.is_none() && sim.displacement_nm_at(0).unwrap() != 0.0 {
                 first_motion = Some(k);
             }
             sim.write_volts(&[1.0, 0.0, 0.0, 0.0]).unwrap();
@@ -175,6 +254,54 @@ mod tests {
         // Written in cycle 0: ZOH (1) + extra delay (1) → seen in cycle 2.
         assert_eq!(first_motion, Some(2));
         assert!(sim.write_volts(&[11.0, 0.0, 0.0, 0.0]).is_err());
+        assert!(sim.displacement_nm_at(1).is_err(), "one axis: no y sensor");
+    }
+
+    fn three_axes() -> NanopositionerSimParams {
+        let y = NanopositionerPlant { mode1_hz: 700.0, ..NanopositionerPlant::default() };
+        let z = NanopositionerPlant { dc_gain_nm_per_v: 200.0, ..NanopositionerPlant::default() };
+        NanopositionerSimParams {
+            capacitive_noise_nm: 0.0,
+            y: Some(CrossAxisParams { plant: y, coupling_from_x: 0.0316 }),
+            z: Some(CrossAxisParams { plant: z, coupling_from_x: -0.01 }),
+            ..NanopositionerSimParams::default()
+        }
+    }
+
+    #[test]
+    fn y_and_z_follow_their_own_channels_plus_a_fraction_of_x() {
+        let mut sim = NanopositionerSim::new(&three_axes(), 20_000.0).unwrap();
+        assert_eq!(sim.channels(), 3);
+        for _ in 0..40_000 {
+            sim.begin_cycle().unwrap();
+            sim.write_volts(&[1.0, 0.5, 2.0, 0.0]).unwrap();
+            sim.end_cycle().unwrap();
+        }
+        let at: Vec<f64> = (0..3).map(|i| sim.axis_position_nm(i).unwrap()).collect();
+        assert!((at[0] - 1000.0).abs() < 1e-6);
+        assert!((at[1] - (500.0 + 31.6)).abs() < 1e-6, "{}", at[1]);
+        assert!((at[2] - (400.0 - 10.0)).abs() < 1e-6, "{}", at[2]);
+        sim.begin_cycle().unwrap();
+        assert!((sim.displacement_nm_at(1).unwrap() - at[1]).abs() <= 0.22, "quantised to 0.44 nm");
+    }
+
+    #[test]
+    fn a_third_axis_leaves_x_exactly_as_it_was() {
+        let one = NanopositionerSimParams::default();
+        let three = NanopositionerSimParams { capacitive_noise_nm: 0.3, ..three_axes() };
+        let (mut a, mut b) =
+            (NanopositionerSim::new(&one, 20e3).unwrap(), NanopositionerSim::new(&three, 20e3).unwrap());
+        for k in 0..2000 {
+            let v = (k as f64 * 0.01).sin();
+            for s in [&mut a, &mut b] {
+                s.begin_cycle().unwrap();
+                s.write_volts(&[v, -v, v, 0.0]).unwrap();
+                s.end_cycle().unwrap();
+            }
+            assert_eq!(a.displacement_nm_at(0).unwrap().to_bits(), b.displacement_nm_at(0).unwrap().to_bits());
+        }
+        let z_alone = NanopositionerSimParams { y: None, ..three_axes() };
+        assert!(NanopositionerSim::new(&z_alone, 20e3).is_err(), "z needs y");
     }
 
     #[test]
@@ -185,7 +312,7 @@ mod tests {
         let nan: Vec<bool> = (0..40)
             .map(|_| {
                 sim.begin_cycle().unwrap();
-                let v = sim.displacement_nm().unwrap();
+                let v = sim.displacement_nm_at(0).unwrap();
                 sim.end_cycle().unwrap();
                 v.is_nan()
             })

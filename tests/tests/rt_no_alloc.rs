@@ -153,9 +153,18 @@ fn iic_run_time_step_and_between_trial_update_do_not_allocate() {
 
 #[test]
 fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
-    // piezod's nanopositioner loop as it runs: the RT side steps the
-    // station 10⁶ times (50 s at 20 kHz) while the learner thread
-    // identifies, learns and hands buffers back and forth.
+    iic_station_trading_buffers("nanopositioner-iic.toml");
+}
+
+#[test]
+fn the_three_axis_station_trading_buffers_with_its_three_learners_does_not_allocate() {
+    iic_station_trading_buffers("nanopositioner-3axis.toml");
+}
+
+/// piezod's nanopositioner loop as it runs: the RT side steps the station
+/// 10⁶ times (50 s at 20 kHz) while the learner thread identifies every
+/// axis in turn, learns and hands buffers back and forth.
+fn iic_station_trading_buffers(profile: &str) {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -164,18 +173,18 @@ fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
     use piezod::rt::{LoopCommand, RtStation};
     use protocol::LearnerState;
 
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
-    let cfg = Config::load(std::path::Path::new(path)).unwrap();
-    let PreparedStage::Nanopositioner(NanopositionerParts { mut station, shared, learner, stats }) =
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy").join(profile);
+    let cfg = Config::load(&path).unwrap();
+    let PreparedStage::Nanopositioner(NanopositionerParts { mut station, shared, learners, stats }) =
         prepare(&cfg, &Simulator, false).unwrap().stage
     else {
         panic!("a nanopositioner profile")
     };
     let (_requests, inbox) = std::sync::mpsc::sync_channel(1);
     let stop = Arc::new(AtomicBool::new(false));
-    let learner = {
+    let learners = {
         let stop = Arc::clone(&stop);
-        std::thread::spawn(move || learner.run(inbox, stop))
+        std::thread::spawn(move || learners.run(inbox, stop))
     };
     let n = 4000;
     // Each trial's end gives the learner (which polls each ms) time to answer.
@@ -194,12 +203,13 @@ fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
     run(n);
     let ((), allocs) = count_allocations(|| run(STEPS));
     stop.store(true, Ordering::Release);
-    learner.join().unwrap();
-    let (state, iterations, rms) =
-        (stats.state.load(Ordering::Relaxed), stats.iteration.load(Ordering::Relaxed), stats.trial_rms_nm());
-    println!("{} after {iterations} iterations, trial rms {rms:.2} nm", stats.state());
-    assert_eq!(state, LearnerState::Learning as u32);
-    assert!(iterations >= 20 && rms < 5.0, "the learner must have worked: {iterations} iterations, {rms} nm");
+    learners.join().unwrap();
+    for (axis, stats) in stats.iter().enumerate() {
+        let (state, iterations, rms) = (stats.state(), stats.iteration.load(Ordering::Relaxed), stats.trial_rms_nm());
+        println!("axis {axis}: {state} after {iterations} iterations, trial rms {rms:.2} nm");
+        assert_eq!(state, LearnerState::Learning);
+        assert!(iterations >= 20 && rms < 5.0, "the learner must have worked: {iterations} iterations, {rms} nm");
+    }
     assert_eq!(allocs, 0, "the RT side called the allocator {allocs} times in {STEPS} cycles");
 }
 

@@ -8,12 +8,13 @@ use std::sync::Arc;
 use control_core::design::{ControllerKind, ControllerPlan, DvrcDesign, build_walking_controller};
 use control_core::iic::IicTrial;
 use hal::PiezoDac;
+use protocol::Axis;
 use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 
-use crate::config::{Checked, Config, IicLoop, StageKind};
+use crate::config::{AxisLoop, Checked, Config, IicLoop, StageKind};
 use crate::error::{Error, ensure};
 use crate::rt::{RtParams, RtShared};
-use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, ToRt};
+use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, Learners, ToAxis};
 use crate::stations::walking::{Limits, Validator, WalkingChange, WalkingStation};
 use crate::stations::{NanopositionerStage, WalkingStage};
 
@@ -71,13 +72,14 @@ pub struct WalkingParts<S> {
     pub design: Box<DvrcDesign>,
 }
 
-/// The nanopositioner, built: its station, the queues it shares, its learner.
+/// The nanopositioner, built: its station, the queues it shares, its
+/// learners and their figures (x first).
 #[derive(Debug)]
 pub struct NanopositionerParts<S> {
     pub station: Box<IicStation<S>>,
-    pub shared: Arc<RtShared<ToRt>>,
-    pub learner: Box<Learner>,
-    pub stats: Arc<IicStats>,
+    pub shared: Arc<RtShared<ToAxis>>,
+    pub learners: Box<Learners>,
+    pub stats: Vec<Arc<IicStats>>,
 }
 
 /// The stage-specific half of what `prepare` built.
@@ -234,28 +236,41 @@ pub fn walking_validator(cfg: &Config, design: DvrcDesign, plan: &ControllerPlan
     )
 }
 
-/// The nanopositioner's station and learner against `stage`, sharing the
+/// The nanopositioner's station and learners against `stage`, sharing the
 /// queues the RT loop will use: what piezod runs and `piezoctl simulate`
-/// simulates.
+/// simulates. One trial, link and learner per axis the profile controls;
+/// the stage must read a capacitive sensor for each.
 pub fn nanopositioner<S: NanopositionerStage>(
     cfg: &Config,
     stage: S,
     limits_source: &str,
 ) -> Result<NanopositionerParts<S>, Error> {
     let (c, fs) = (&cfg.iic, cfg.rt_loop.sample_rate_hz);
-    // The identification drives ±prbs_amplitude_v open loop: the device must take it.
-    let prbs = ("the identification's PRBS ±iic.prbs_amplitude_v", -c.prbs_amplitude_v, c.prbs_amplitude_v);
-    check_device_limits(&stage, limits_source, cfg.daemon.safe_v, Some(prbs))?;
-    let IicLoop { trial_samples: n, cfb, .. } = cfg.iic_loop()?;
+    let IicLoop { trial_samples: n, axes } = cfg.iic_loop()?;
+    ensure(stage.channels() >= axes.len(), || {
+        format!("the profile controls {} axes; the stage reads {} capacitive sensors", axes.len(), stage.channels())
+    })?;
     let capacity = c.max_trial_samples.max(n);
-    let sos = cfb.to_sos().map_err(|e| Error::design("iic.feedback", e))?;
-    let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| Error::Invalid(format!("iic: {e}")))?;
-    let link = IicLink::new();
     let shared = RtShared::new(telemetry_samples(fs));
-    let stats = Arc::new(IicStats::default());
-    let params = LearnerParams { iic: c.clone(), sample_rate_hz: fs, cfb, capacity };
-    let learner = Learner::new(params, Arc::clone(&link), Arc::clone(&shared), Arc::clone(&stats))
-        .map_err(|e| Error::Invalid(format!("iic: {}", e.reason)))?;
-    let station = IicStation::new(stage, trial, link, cfg.daemon.safe_v, cfg.following_error_limit_nm());
-    Ok(NanopositionerParts { station: Box::new(station), shared, learner: Box::new(learner), stats })
+    let (mut players, mut learners, mut stats) = (Vec::new(), Vec::new(), Vec::new());
+    for AxisLoop { axis, iic, raster, cfb, .. } in axes {
+        // The identification drives ±prbs_amplitude_v open loop: the device must take it.
+        let (a, section) =
+            (iic.prbs_amplitude_v, if axis == Axis::X { "iic".to_string() } else { format!("iic.{axis}") });
+        let what = format!("the identification's PRBS ±{section}.prbs_amplitude_v");
+        check_device_limits(&stage, limits_source, cfg.daemon.safe_v, Some((&what, -a, a)))?;
+        let sos = cfb.to_sos().map_err(|e| Error::design(format!("iic feedback of {axis}"), e))?;
+        let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| Error::Invalid(format!("iic: {e}")))?;
+        let (link, axis_stats) = (IicLink::new(), Arc::new(IicStats::default()));
+        let params = LearnerParams { axis, iic, raster, sample_rate_hz: fs, cfb, capacity };
+        let learner = Learner::new(params, Arc::clone(&link), Arc::clone(&shared), Arc::clone(&axis_stats))
+            .map_err(|e| Error::Invalid(format!("iic ({axis}): {}", e.reason)))?;
+        players.push((trial, link));
+        learners.push(learner);
+        stats.push(axis_stats);
+    }
+    let station = IicStation::new(stage, players, cfg.daemon.safe_v, cfg.following_error_limit_nm())
+        .ok_or_else(|| Error::Invalid("iic: one to three axes".into()))?;
+    let learners = Box::new(Learners::new(learners));
+    Ok(NanopositionerParts { station: Box::new(station), shared, learners, stats })
 }

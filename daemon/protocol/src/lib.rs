@@ -1,8 +1,8 @@
 //! piezod's wire contract, shared by the daemon and every tool: the
 //! `#[repr(C)]` iceoryx2 payloads with their versions and type names
-//! ([`messages`]), the wire enums ([`State`], [`LearnerState`]), the typed
-//! [`Request`] with its [`Reject`] codes, and how to reach a daemon's
-//! services ([`iox`]). A C header (`examples/c/piezod_messages.h`) and the
+//! ([`messages`]), the wire enums ([`State`], [`LearnerState`], [`Axis`]),
+//! the typed [`Request`] (and [`Addressed`]: a request with its axis) with
+//! its [`Reject`] codes, and how to reach a daemon's services ([`iox`]). A C header (`examples/c/piezod_messages.h`) and the
 //! Python mirrors are checked against this crate.
 
 pub mod iox;
@@ -13,5 +13,5 @@ pub mod runtime;
 mod state;
 
 pub use number::Compact;
-pub use request::{CommandKind, Reject, Rejection, Request};
-pub use state::{LearnerState, State, UnknownValue};
+pub use request::{Addressed, CommandKind, Reject, Rejection, Request};
+pub use state::{Axis, LearnerState, State, UnknownValue};

@@ -8,7 +8,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Layout version of every message below.
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 /// Samples per telemetry batch.
 pub const BATCH_SAMPLES: usize = 64;
 /// Bytes of a reason or fault text (UTF-8, NUL-padded).
@@ -17,7 +17,7 @@ pub const TEXT_BYTES: usize = 128;
 /// One control cycle as the RT thread saw it.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::TelemetrySample::v2")]
+#[type_name("piezod::TelemetrySample::v3")]
 pub struct TelemetrySample {
     /// Cycle index since the loop started.
     pub k: u64,
@@ -42,6 +42,22 @@ pub struct TelemetrySample {
     pub feedforward_v: f64,
     /// IIC: trials completed (the trial this sample belongs to).
     pub trial: u64,
+    /// A three-axis nanopositioner's y and z (x is `r_nm`, `y_nm`, `e_nm`,
+    /// `volts[0]`, `feedforward_v`; y and z drive `volts[1]` and `volts[2]`).
+    /// Zero for a stage with one axis.
+    pub more_axes: [AxisSample; 2],
+}
+
+/// One further axis of a cycle: reference, measured position, error and
+/// the feed-forward part of its output.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("piezod::AxisSample::v3")]
+pub struct AxisSample {
+    pub r_nm: f64,
+    pub y_nm: f64,
+    pub e_nm: f64,
+    pub feedforward_v: f64,
 }
 
 pub const FLAG_RC_ACTIVE: u32 = 1;
@@ -59,7 +75,7 @@ pub const FLAG_OUTPUT_SATURATED: u32 = 256;
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::TelemetryBatch::v2")]
+#[type_name("piezod::TelemetryBatch::v3")]
 pub struct TelemetryBatch {
     pub version: u32,
     /// Valid entries of `samples`.
@@ -90,7 +106,7 @@ impl Default for TelemetryBatch {
 /// Once a second: the daemon's state and statistics.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::Status::v2")]
+#[type_name("piezod::Status::v3")]
 pub struct Status {
     pub version: u32,
     /// [`State`](crate::State) as its number (0 unconfigured … 4 stopping).
@@ -116,10 +132,15 @@ pub struct Status {
     /// 0 identifying, 1 learning, 2 off, 3 halted), iterations done, the last measured trial's rms
     /// error, and the trial length. Zero for the walking piezo.
     pub iic_state: u32,
-    pub reserved: u32,
+    /// Axes the stage controls: 1, or 3 for a three-axis nanopositioner.
+    pub axes: u32,
     pub iic_iteration: u64,
     pub iic_trial_rms_nm: f64,
     pub iic_trial_samples: u64,
+    /// A three-axis nanopositioner's y and z learners: state and the last
+    /// measured trial's rms (x's are `iic_state` and `iic_trial_rms_nm`).
+    pub more_axes_iic_state: [u32; 2],
+    pub more_axes_trial_rms_nm: [f64; 2],
     pub fault: [u8; TEXT_BYTES],
 }
 
@@ -142,10 +163,12 @@ impl Default for Status {
             wake_max_us: 0.0,
             exec_max_us: 0.0,
             iic_state: 0,
-            reserved: 0,
+            axes: 1,
             iic_iteration: 0,
             iic_trial_rms_nm: 0.0,
             iic_trial_samples: 0,
+            more_axes_iic_state: [0; 2],
+            more_axes_trial_rms_nm: [0.0; 2],
             fault: [0; TEXT_BYTES],
         }
     }
@@ -161,13 +184,15 @@ pub const COMMAND_DATA: usize = 4096;
 /// place that knows it.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::Command::v2")]
+#[type_name("piezod::Command::v3")]
 pub struct Command {
     pub version: u32,
     pub kind: u32,
     /// Valid entries of `data`.
     pub len: u32,
-    pub reserved: u32,
+    /// The axis addressed ([`Axis`](crate::Axis): 0 x, 1 y, 2 z); 0 for a
+    /// stage with one axis.
+    pub axis: u32,
     pub args: [f64; 4],
     pub data: [f64; COMMAND_DATA],
 }
@@ -175,7 +200,7 @@ pub struct Command {
 impl Command {
     /// A command of `kind` with scalar arguments only.
     pub fn new(kind: u32, args: [f64; 4]) -> Self {
-        Self { version: VERSION, kind, len: 0, reserved: 0, args, data: [0.0; COMMAND_DATA] }
+        Self { version: VERSION, kind, len: 0, axis: 0, args, data: [0.0; COMMAND_DATA] }
     }
 
     /// A command of `kind` carrying `data`; `None` when it does not fit.
@@ -195,7 +220,7 @@ impl Command {
 /// The daemon's answer to a [`Command`].
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::CommandReply::v2")]
+#[type_name("piezod::CommandReply::v3")]
 pub struct CommandReply {
     pub version: u32,
     /// 1 accepted (applied at the next cycle), 0 rejected.
@@ -265,7 +290,7 @@ mod tests {
 
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<TelemetrySample>(), 8 * 13 + 8 + 16);
+        assert_eq!(size_of::<TelemetrySample>(), 8 * 13 + 8 + 16 + 2 * 32);
         assert_eq!(size_of::<TelemetryBatch>(), 32 + BATCH_SAMPLES * size_of::<TelemetrySample>());
         assert_eq!(align_of::<TelemetryBatch>(), 8);
     }

@@ -7,7 +7,7 @@ use core::fmt;
 
 use crate::messages::{COMMAND_DATA, Command, CommandReply, VERSION};
 use crate::number::Compact;
-use crate::state::wire_enum;
+use crate::state::{Axis, wire_enum};
 
 wire_enum! {
     /// Why a request was refused: `CommandReply::code`.
@@ -273,10 +273,40 @@ impl Request {
     }
 }
 
+/// A request and the axis it addresses: what a [`Command`] decodes to.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Addressed {
+    pub axis: Axis,
+    pub request: Request,
+}
+
+impl TryFrom<&Command> for Addressed {
+    type Error = Rejection;
+
+    /// [`Request`]'s checks, then the axis (0, 1 or 2).
+    fn try_from(c: &Command) -> Result<Self, Rejection> {
+        let request = Request::try_from(c)?;
+        let axis = Axis::try_from(c.axis).map_err(|_| {
+            Rejection::new(Reject::OutOfRange, format!("axis {}: expected 0 (x), 1 (y) or 2 (z)", c.axis))
+        })?;
+        Ok(Self { axis, request })
+    }
+}
+
+impl TryFrom<&Addressed> for Command {
+    type Error = Rejection;
+
+    fn try_from(a: &Addressed) -> Result<Self, Rejection> {
+        let mut c = Command::try_from(&a.request)?;
+        c.axis = a.axis as u32;
+        Ok(c)
+    }
+}
+
 impl TryFrom<&Request> for Command {
     type Error = Rejection;
 
-    /// The wire form; an array longer than a command holds is refused.
+    /// The wire form, addressed to x; an array longer than a command holds is refused.
     fn try_from(r: &Request) -> Result<Self, Rejection> {
         let (args, data) = r.wire();
         Command::with_data(r.kind() as u32, args, &data).ok_or_else(|| {
@@ -314,6 +344,9 @@ mod tests {
         round_trip(Request::Triangle { amplitude_nm: 2500.0, frequency_hz: Some(25.0) });
         round_trip(Request::Trial { periods: 5 });
         round_trip(Request::Setpoint { nm: -300.0, speed_um_s: Some(4.0) });
+        let to_z = Addressed { axis: Axis::Z, request: Request::IicReset };
+        let c = Command::try_from(&to_z).unwrap();
+        assert_eq!((c.axis, Addressed::try_from(&c).unwrap()), (2, to_z));
     }
 
     #[test]
@@ -337,6 +370,9 @@ mod tests {
         assert_eq!(code(&beyond), Reject::NotFinite, "a NaN beyond len is a NaN in the request");
         let l = Command::with_data(CommandKind::LearningFilter as u32, [2.0, 0.0, 0.0, 0.0], &[1.0, 2.0]).unwrap();
         assert_eq!(code(&l), Reject::Length, "no denominator left");
+        let mut to_w = Command::new(CommandKind::IicReset as u32, [0.0; 4]);
+        to_w.axis = 3;
+        assert_eq!(Addressed::try_from(&to_w).unwrap_err().code, Reject::OutOfRange, "no axis 3");
         let long = Request::QFilter { taps: vec![0.0; COMMAND_DATA + 1] };
         assert_eq!(Command::try_from(&long).unwrap_err().code, Reject::Length);
     }

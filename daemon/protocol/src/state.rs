@@ -1,4 +1,5 @@
-//! The wire enums: what `Status::state` and `Status::iic_state` hold.
+//! The wire enums: what `Status::state` and `Status::iic_state` hold, and
+//! the axis a `Command` addresses.
 
 use core::fmt;
 
@@ -91,6 +92,26 @@ wire_enum! {
         /// above half the first trial's (a learner that converged has at
         /// least halved it). New gains, a reset or more excitation may help.
         Stalled = 4 => "stalled",
+        /// A three-axis stage identifies one axis at a time with the others
+        /// held still: this axis waits for its turn (or for the others to
+        /// finish before all start learning together).
+        Waiting = 5 => "waiting",
+    }
+}
+
+wire_enum! {
+    /// The axis a request addresses (`Command::axis`); a stage with one axis has x only.
+    Axis {
+        X = 0 => "x",
+        Y = 1 => "y",
+        Z = 2 => "z",
+    }
+}
+
+impl Axis {
+    /// The axis's index: its DAC channel and its place among the station's axes.
+    pub fn index(self) -> usize {
+        self as usize
     }
 }
 
@@ -109,6 +130,8 @@ mod tests {
             assert_eq!(LearnerState::try_from(s as u32), Ok(s));
         }
         assert_eq!(State::try_from(5), Err(UnknownValue { of: "State", value: 5 }));
-        assert!(LearnerState::try_from(5).is_err());
+        assert!(LearnerState::try_from(6).is_err());
+        assert_eq!(Axis::try_from(2), Ok(Axis::Z));
+        assert!(Axis::try_from(3).is_err());
     }
 }

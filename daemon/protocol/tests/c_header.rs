@@ -9,7 +9,7 @@ use std::process::Command as Process;
 
 use iceoryx2::prelude::ZeroCopySend;
 use protocol::messages::*;
-use protocol::{CommandKind, LearnerState, Reject, State};
+use protocol::{Axis, CommandKind, LearnerState, Reject, State};
 
 const HEADER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/c/piezod_messages.h");
 
@@ -36,15 +36,17 @@ fn the_c_header_matches_the_rust_messages() {
     let mut expected = layout! {
         TelemetrySample => "piezod_telemetry_sample" {
             k, t_ns, r_nm, y_nm, e_nm, w_nm, u_hz, alpha_rad, capacitive_nm, volts, delay_samples, flags,
-            feedforward_v, trial,
+            feedforward_v, trial, more_axes,
         },
+        AxisSample => "piezod_axis_sample" { r_nm, y_nm, e_nm, feedforward_v },
         TelemetryBatch => "piezod_telemetry_batch" { version, count, sequence, dropped_before, realtime_ns, samples },
         Status => "piezod_status" {
             version, state, sequence, cycles, overruns, telemetry_dropped, telemetry_batches, subscribers,
             subscriber_lost_batches, rms_error_nm, delay_min, delay_max, wake_p99_us, wake_max_us, exec_max_us,
-            iic_state, reserved, iic_iteration, iic_trial_rms_nm, iic_trial_samples, fault,
+            iic_state, axes, iic_iteration, iic_trial_rms_nm, iic_trial_samples, more_axes_iic_state,
+            more_axes_trial_rms_nm, fault,
         },
-        Command => "piezod_command" { version, kind, len, reserved, args, data },
+        Command => "piezod_command" { version, kind, len, axis, args, data },
         CommandReply => "piezod_command_reply" { version, accepted, code, reserved, text },
     };
     let mut constants: Vec<(String, u32)> = [
@@ -71,9 +73,11 @@ fn the_c_header_matches_the_rust_messages() {
     constants.extend(Reject::ALL.iter().map(|r| (macro_name("PIEZOD_REJECT", r.name()), *r as u32)));
     constants.extend(State::ALL.iter().map(|s| (macro_name("PIEZOD_STATE", s.name()), *s as u32)));
     constants.extend(LearnerState::ALL.iter().map(|s| (macro_name("PIEZOD_LEARNER", s.name()), *s as u32)));
+    constants.extend(Axis::ALL.iter().map(|a| (macro_name("PIEZOD_AXIS", a.name()), *a as u32)));
     expected.extend(constants.iter().map(|(c, v)| (format!("(unsigned long) {c}"), v.to_string())));
     let names = [
         ("PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME", type_name::<TelemetrySample>()),
+        ("PIEZOD_AXIS_SAMPLE_TYPE_NAME", type_name::<AxisSample>()),
         ("PIEZOD_TELEMETRY_BATCH_TYPE_NAME", type_name::<TelemetryBatch>()),
         ("PIEZOD_STATUS_TYPE_NAME", type_name::<Status>()),
         ("PIEZOD_COMMAND_TYPE_NAME", type_name::<Command>()),

@@ -6,6 +6,7 @@
 //! millisecond on its own thread; here it is polled at every trial
 //! boundary, between two station cycles, so a run is deterministic.
 
+use std::collections::BTreeMap;
 use std::sync::mpsc::sync_channel;
 use std::time::Instant;
 
@@ -15,8 +16,8 @@ use control_core::{C64, rms};
 use piezod::assemble::{self, Backend, NanopositionerParts, Simulator};
 use piezod::config::{Config, IicLoop};
 use piezod::rt::{LoopCommand, RtStation};
-use piezod::stations::nanopositioner::ModelHook;
-use protocol::LearnerState;
+use piezod::stations::nanopositioner::{Learner, Learners, ModelHook};
+use protocol::{Axis, LearnerState};
 use serde::Serialize;
 
 use crate::error::Error;
@@ -51,7 +52,8 @@ pub struct IicSpec {
     pub auto_tune: bool,
 }
 
-/// The figures of a run (`--json`).
+/// The figures of a run (`--json`): x's, and with several axes every
+/// axis's under `axes`.
 #[derive(Debug, Clone, Serialize)]
 pub struct IicReport {
     pub trial_samples: usize,
@@ -76,105 +78,129 @@ pub struct IicReport {
     /// The learner's state at the end ("learning", "stalled", …).
     pub final_state: &'static str,
     pub speed_x_realtime: f64,
+    /// A stage of several axes: each axis's figures, x's too.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub axes: Option<BTreeMap<&'static str, AxisReport>>,
 }
 
-/// What a run leaves for plots.
+/// One axis of a stage of several.
+#[derive(Debug, Clone, Serialize)]
+pub struct AxisReport {
+    pub rms_per_iteration_nm: Vec<f64>,
+    pub max_error_nm: f64,
+    /// Converged max |e| over the axis's amplitude (x: the triangle's, y:
+    /// half the image); none for an axis that holds (z).
+    pub max_error_fraction: Option<f64>,
+    /// This axis's converged rms in the same run with x still: no coupling to learn.
+    pub noise_floor_nm: f64,
+    /// The error on x's harmonics (every P-th bin of the trial, DC left
+    /// out), as an rms in the first and the last iteration, and how far it
+    /// fell: the coupled error (on y, with its raster's part on those bins).
+    pub x_harmonics_first_nm: f64,
+    pub x_harmonics_last_nm: f64,
+    pub x_harmonics_reduction_db: f64,
+    /// |this axis / x| measured while x identified, at x's harmonic
+    /// nearest its 850 Hz mode (with this axis's loop closed); none for x.
+    pub coupling_from_x_db: Option<f64>,
+    pub coupling_at_hz: f64,
+    pub learning_bins: usize,
+    pub final_state: &'static str,
+}
+
+/// What a run leaves for plots: x's traces, then every further axis's.
 #[derive(Debug, Clone)]
 pub struct IicTraces {
     pub reference_nm: Vec<f64>,
     pub first_error_nm: Vec<f64>,
     pub last_error_nm: Vec<f64>,
     pub fs_hz: f64,
+    pub more_axes: Vec<AxisTraces>,
+}
+
+#[derive(Debug, Clone)]
+pub struct AxisTraces {
+    pub name: &'static str,
+    pub reference_nm: Vec<f64>,
+    pub first_error_nm: Vec<f64>,
+    pub last_error_nm: Vec<f64>,
+    /// The converged error of the run with x still.
+    pub still_x_error_nm: Vec<f64>,
 }
 
 /// Trials a run may take beyond identification and the iterations before
 /// it counts as stuck (the learner never needs more than two per iteration).
 const SPARE_TRIALS: usize = 20;
 
+/// One run in virtual time: per axis the measured trials' errors and one
+/// trial of its reference, the learners as they ended, and how fast.
+struct Run {
+    errors: Vec<Vec<Vec<f64>>>,
+    references: Vec<Vec<f64>>,
+    rolled_back_at: Option<usize>,
+    learners: Box<Learners>,
+    speed_x_realtime: f64,
+}
+
 pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTraces), Error> {
     let fs = cfg.rt_loop.sample_rate_hz;
-    let IicLoop { trial_samples: n, cfb, axis: true_h } = cfg.iic_loop()?;
+    let IicLoop { trial_samples: n, axes } = cfg.iic_loop()?;
+    let x = &axes[0];
     let feedback_margins = margins(
-        &true_h.series(&cfb).map_err(|e| piezod::error::Error::design("C_fb with the simulated axis", e))?,
+        &x.plant.series(&x.cfb).map_err(|e| piezod::error::Error::design("C_fb with the simulated axis", e))?,
         &log_grid(1.0, fs / 2.0, 20_000).map_err(|e| piezod::error::Error::design("frequency grid", e))?,
     );
-    let mut cfg = cfg.clone();
-    cfg.iic.auto_tune = spec.auto_tune;
-    let stage = Simulator.nanopositioner(&cfg)?;
-    let NanopositionerParts { mut station, shared, learner, stats } =
-        assemble::nanopositioner(&cfg, stage, Simulator.limits_source(cfg.stage))?;
+    let run = run(cfg, spec, n)?;
+    // With several axes, the same run with x still: each axis's floor.
+    let still = match axes.len() {
+        1 => None,
+        _ => {
+            let mut still = cfg.clone();
+            still.iic.amplitude_nm = 0.0;
+            Some(self::run(&still, &IicSpec { mismatch: None, ..*spec }, n)?)
+        }
+    };
+    let xl = &run.learners.axes()[0];
+    let errors = &run.errors[0];
+    let ident = xl.identification().ok_or_else(|| Error::Invalid("no identification".into()))?;
+    let identification_median_error = median_error(ident, &x.plant, cfg.iic.learning_cutoff_hz);
     let bin_hz = fs / n as f64;
     let mismatch_bin = spec.mismatch.map(|(f, ..)| (f / bin_hz).round() as usize);
-    let mut learner = match spec.mismatch.zip(mismatch_bin) {
-        Some(((_, kind, phi_star), k)) => learner.with_model_hook(ModelHook(Box::new(move |g_m, rho, phi| {
-            match kind {
-                Mismatch::ModelSign => g_m[k] = -g_m[k],
-                Mismatch::RhoMinusOne => rho[k] = -1.0,
-            }
-            phi[k] = phi_star;
-        }))),
-        None => *learner,
-    };
-    let (_requests, inbox) = sync_channel(1);
-    let wall = Instant::now();
-    learner.start();
-
-    let max_trials = 2 * (cfg.iic.identification_trials + spec.iterations) + SPARE_TRIALS;
-    let period_ns = (1e9 / fs).round() as i64;
-    let (mut errors, mut seen, mut rolled_back_at) = (Vec::<Vec<f64>>::new(), 0, None);
-    let mut reference = vec![0.0; n];
-    let mut k = 0u64;
-    let done = |errors: &Vec<Vec<f64>>, rolled: Option<usize>| match rolled {
-        Some(i) => errors.len() > i,
-        None => errors.len() > spec.iterations,
-    };
-    while !done(&errors, rolled_back_at) {
-        if k as usize >= max_trials * n {
-            return Err(Error::Invalid(format!(
-                "IIC made no progress in {max_trials} trials (learner {}, {} trials learned)",
-                stats.state().name(),
-                errors.len()
-            )));
-        }
-        // The RT loop's safe point, then one cycle.
-        while let Some(LoopCommand::Station(change)) = shared.changes.pop() {
-            let _ = station.apply(change);
-        }
-        let s = station.run_cycle(k as i64 * period_ns).map_err(|f| Error::Invalid(format!("fault: {f}")))?;
-        reference[(k % n as u64) as usize] = s.r_nm;
-        k += 1;
-        if !k.is_multiple_of(n as u64) {
-            continue;
-        }
-        learner.poll(&inbox);
-        let (count, last) = learner.learned();
-        if count > seen {
-            seen = count;
-            errors.push(last.to_vec());
-        }
-        match stats.state() {
-            LearnerState::Halted if rolled_back_at.is_none() && learner.identification().is_some() => {
-                rolled_back_at = Some(errors.len());
-            }
-            LearnerState::Halted if learner.identification().is_none() => {
-                return Err(Error::Invalid("IIC halted: the identification failed".into()));
-            }
-            _ => {}
-        }
-    }
-    let ident = learner.identification().ok_or_else(|| Error::Invalid("no identification".into()))?;
-    let identification_median_error = median_error(ident, &true_h, cfg.iic.learning_cutoff_hz);
-    let speed = (k as f64 / fs) / wall.elapsed().as_secs_f64().max(1e-9);
     let updates = errors.len() - 1;
     let mismatch_bin_error_nm = mismatch_bin
         .map_or(Vec::new(), |b| errors[..updates].iter().map(|e| 2.0 * dft_bin(e, b).norm() / n as f64).collect());
     let last = errors.last().cloned().unwrap_or_default();
-    let max_error_nm = last.iter().fold(0.0_f64, |m, e| m.max(e.abs()));
-    let rho = learner.tuner().map_or(&[][..], |t| t.rho());
-    let learning = rho.iter().enumerate().filter(|(_, r)| **r != 0.0).map(|(k, _)| k);
+    let max_error_nm = max_abs(&last);
+    let (learning_bins, highest) = learning(xl);
+    let more = still.as_ref().map(|still| {
+        let periods = cfg.iic.periods_per_trial;
+        let mode_hz = bin_hz * periods as f64 * (850.0 / (bin_hz * periods as f64)).round();
+        axes.iter()
+            .enumerate()
+            .map(|(i, a)| {
+                let (l, e) = (&run.learners.axes()[i], &run.errors[i]);
+                let (first, last) = (&e[0], &e[e.len() - 1]);
+                let (h0, h1) = (harmonics_rms(first, periods), harmonics_rms(last, periods));
+                let amplitude = a.iic.amplitude_nm;
+                let report = AxisReport {
+                    rms_per_iteration_nm: e.iter().map(|e| rms(e)).collect(),
+                    max_error_nm: max_abs(last),
+                    max_error_fraction: (amplitude > 0.0).then(|| max_abs(last) / amplitude),
+                    noise_floor_nm: still.errors[i].last().map_or(f64::NAN, |e| rms(e)),
+                    x_harmonics_first_nm: h0,
+                    x_harmonics_last_nm: h1,
+                    x_harmonics_reduction_db: 20.0 * (h0 / h1).log10(),
+                    coupling_from_x_db: (i > 0).then(|| run.learners.coupling_db(a.axis, Axis::X, mode_hz)).flatten(),
+                    coupling_at_hz: mode_hz,
+                    learning_bins: learning(l).0,
+                    final_state: l.stats().state().name(),
+                };
+                (a.axis.name(), report)
+            })
+            .collect::<BTreeMap<_, _>>()
+    });
     let report = IicReport {
-        learning_bins: learning.clone().count(),
-        highest_learning_bin_hz: learning.max().unwrap_or(0) as f64 * bin_hz,
+        learning_bins,
+        highest_learning_bin_hz: highest as f64 * bin_hz,
         trial_samples: n,
         feedback_margins,
         identified_bins: n / 2 + 1 - ident.unusable.len(),
@@ -183,16 +209,138 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
         rms_per_iteration_nm: errors.iter().map(|e| rms(e)).collect(),
         max_error_fraction: max_error_nm / cfg.iic.amplitude_nm,
         max_error_nm,
-        tuning_events: learner.tuner().map_or(Vec::new(), |t| t.log().to_vec()),
+        tuning_events: xl.tuner().map_or(Vec::new(), |t| t.log().to_vec()),
         mismatch_bin_hz: mismatch_bin.map(|b| b as f64 * bin_hz),
         mismatch_bin_error_nm,
-        rolled_back_at,
-        final_state: stats.state().name(),
-        speed_x_realtime: speed,
+        rolled_back_at: run.rolled_back_at,
+        final_state: xl.stats().state().name(),
+        speed_x_realtime: run.speed_x_realtime,
+        axes: more,
     };
-    let traces =
-        IicTraces { reference_nm: reference, first_error_nm: errors[0].clone(), last_error_nm: last, fs_hz: fs };
+    let more_axes = (1..axes.len())
+        .map(|i| AxisTraces {
+            name: axes[i].axis.name(),
+            reference_nm: run.references[i].clone(),
+            first_error_nm: run.errors[i][0].clone(),
+            last_error_nm: run.errors[i].last().cloned().unwrap_or_default(),
+            still_x_error_nm: still.as_ref().and_then(|s| s.errors[i].last().cloned()).unwrap_or_default(),
+        })
+        .collect();
+    let traces = IicTraces {
+        reference_nm: run.references[0].clone(),
+        first_error_nm: errors[0].clone(),
+        last_error_nm: last,
+        fs_hz: fs,
+        more_axes,
+    };
     Ok((report, traces))
+}
+
+/// Runs the station and its learners in virtual time until every axis
+/// learned `spec.iterations` trials (or x rolled back and measured once more).
+fn run(cfg: &Config, spec: &IicSpec, n: usize) -> Result<Run, Error> {
+    let fs = cfg.rt_loop.sample_rate_hz;
+    let mut cfg = cfg.clone();
+    cfg.iic.auto_tune = spec.auto_tune;
+    let stage = Simulator.nanopositioner(&cfg)?;
+    let NanopositionerParts { mut station, shared, mut learners, stats } =
+        assemble::nanopositioner(&cfg, stage, Simulator.limits_source(cfg.stage))?;
+    let bin_hz = fs / n as f64;
+    if let Some((f, kind, phi_star)) = spec.mismatch {
+        let k = (f / bin_hz).round() as usize;
+        learners.axes_mut()[0].set_model_hook(ModelHook(Box::new(move |g_m, rho, phi| {
+            match kind {
+                Mismatch::ModelSign => g_m[k] = -g_m[k],
+                Mismatch::RhoMinusOne => rho[k] = -1.0,
+            }
+            phi[k] = phi_star;
+        })));
+    }
+    let axes = stats.len();
+    let (_requests, inbox) = sync_channel(1);
+    let wall = Instant::now();
+    learners.start();
+
+    let max_trials = 2 * (axes * cfg.iic.identification_trials + spec.iterations) + SPARE_TRIALS;
+    let period_ns = (1e9 / fs).round() as i64;
+    let (mut errors, mut seen) = (vec![Vec::<Vec<f64>>::new(); axes], vec![0; axes]);
+    let mut rolled_back_at = None;
+    let mut references = vec![vec![0.0; n]; axes];
+    let mut k = 0u64;
+    let axis_done = |i: usize, e: &Vec<Vec<f64>>, rolled: Option<usize>, l: &Learners| match (i, rolled) {
+        (0, Some(at)) => e.len() > at,
+        _ => {
+            e.len() > spec.iterations
+                || (i > 0 && stats[i].state() == LearnerState::Halted && l.axes()[i].identification().is_some())
+        }
+    };
+    while !(0..axes).all(|i| axis_done(i, &errors[i], rolled_back_at, &learners)) {
+        if k as usize >= max_trials * n {
+            return Err(Error::Invalid(format!(
+                "IIC made no progress in {max_trials} trials (x's learner {}, {} trials learned)",
+                stats[0].state().name(),
+                errors[0].len()
+            )));
+        }
+        // The RT loop's safe point, then one cycle.
+        while let Some(LoopCommand::Station(change)) = shared.changes.pop() {
+            let _ = station.apply(change);
+        }
+        let s = station.run_cycle(k as i64 * period_ns).map_err(|f| Error::Invalid(format!("fault: {f}")))?;
+        let j = (k % n as u64) as usize;
+        let r = std::iter::once(s.r_nm).chain(s.more_axes.iter().map(|a| a.r_nm));
+        references.iter_mut().zip(r).for_each(|(trial, r)| trial[j] = r);
+        k += 1;
+        if !k.is_multiple_of(n as u64) {
+            continue;
+        }
+        learners.poll(&inbox);
+        for (i, l) in learners.axes().iter().enumerate() {
+            let (count, last) = l.learned();
+            if count > seen[i] {
+                seen[i] = count;
+                errors[i].push(last.to_vec());
+            }
+        }
+        let x = &learners.axes()[0];
+        match stats[0].state() {
+            LearnerState::Halted if rolled_back_at.is_none() && x.identification().is_some() => {
+                rolled_back_at = Some(errors[0].len());
+            }
+            LearnerState::Halted if x.identification().is_none() => {
+                return Err(Error::Invalid("IIC halted: the identification failed".into()));
+            }
+            _ => {}
+        }
+    }
+    let speed_x_realtime = (k as f64 / fs) / wall.elapsed().as_secs_f64().max(1e-9);
+    Ok(Run { errors, references, rolled_back_at, learners, speed_x_realtime })
+}
+
+/// The bins that learn at the end (ρ ≠ 0) and the highest of them.
+fn learning(l: &Learner) -> (usize, usize) {
+    let rho = l.tuner().map_or(&[][..], |t| t.rho());
+    let learning = rho.iter().enumerate().filter(|(_, r)| **r != 0.0).map(|(k, _)| k);
+    (learning.clone().count(), learning.max().unwrap_or(0))
+}
+
+fn max_abs(e: &[f64]) -> f64 {
+    e.iter().fold(0.0_f64, |m, v| m.max(v.abs()))
+}
+
+/// The rms of the part of `e` on every `periods`-th bin but DC: what
+/// repeats with x's period.
+fn harmonics_rms(e: &[f64], periods: usize) -> f64 {
+    let n = e.len();
+    let power: f64 = (1..)
+        .map(|h| h * periods)
+        .take_while(|&b| b <= n / 2)
+        .map(|b| {
+            let weight = if 2 * b == n { 1.0 } else { 2.0 };
+            weight * dft_bin(e, b).norm_sqr()
+        })
+        .sum();
+    (power / (n as f64 * n as f64)).sqrt()
 }
 
 /// Bin `k` of the (unnormalised) DFT of `x`, as the updater's spectrum.

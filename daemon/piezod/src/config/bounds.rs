@@ -66,6 +66,57 @@ const SIM_PLANT: [Bound; 8] = walking_plant!("sim.plant");
 const SIM_FAULT: [Bound; 3] = sim_fault!("sim.fault");
 const NANO_FAULT: [Bound; 3] = sim_fault!("nanopositioner.fault");
 
+/// A nanopositioner axis's plant, for x, y and z alike.
+macro_rules! nano_plant {
+    ($p:literal) => {
+        [
+            b(concat!($p, ".dc_gain_nm_per_v"), -1e6, 1e6),
+            b(concat!($p, ".mode1_hz"), 1.0, 1e5),
+            b(concat!($p, ".mode1_zeta"), 1e-4, 10.0),
+            b(concat!($p, ".zero_hz"), 1.0, 1e5),
+            b(concat!($p, ".zero_zeta"), 1e-4, 10.0),
+            b(concat!($p, ".pole_hz"), 1.0, 1e5),
+            b(concat!($p, ".pole_zeta"), 1e-4, 10.0),
+            b(concat!($p, ".mode3_hz"), 1.0, 1e5),
+            b(concat!($p, ".mode3_zeta"), 1e-4, 10.0),
+            b(concat!($p, ".extra_delay_samples"), 0.0, 64.0),
+        ]
+    };
+}
+
+/// What every IIC axis has of its own, for `[iic]` (x) and `[iic.y]`, `[iic.z]`.
+macro_rules! iic_axis {
+    ($p:literal) => {
+        [
+            b(concat!($p, ".feedback.gain"), 1e-12, 1e3),
+            b(concat!($p, ".feedback.zeros"), -10.0, 10.0),
+            b(concat!($p, ".feedback.poles"), -10.0, 10.0),
+            b(concat!($p, ".feedback.error_unit_nm"), 1e-3, 1e9),
+            b(concat!($p, ".rho"), -2.0, 2.0),
+            b(concat!($p, ".phi"), 0.0, 1.0),
+            b(concat!($p, ".learning_cutoff_hz"), 1e-3, 50_000.0),
+            b(concat!($p, ".prbs_amplitude_v"), 1e-6, 1000.0),
+            b(concat!($p, ".travel_nm"), 1.0, 1e7),
+            b(concat!($p, ".offset_nm"), -1e7, 1e7),
+        ]
+    };
+}
+
+const NANO_PLANTS: [[Bound; 10]; 3] =
+    [nano_plant!("nanopositioner.plant"), nano_plant!("nanopositioner.y.plant"), nano_plant!("nanopositioner.z.plant")];
+const IIC_AXES: [[Bound; 10]; 3] = [iic_axis!("iic"), iic_axis!("iic.y"), iic_axis!("iic.z")];
+/// The cross-coupling and the raster of a three-axis stage.
+const MORE_AXES: &[Bound] = &[
+    b("nanopositioner.y.coupling_from_x", -1.0, 1.0),
+    b("nanopositioner.z.coupling_from_x", -1.0, 1.0),
+    b("iic.y.raster.lines", 2.0, 500.0),
+    b("iic.y.raster.pitch_nm", 0.0, 1e6),
+    b("iic.y.raster.step_s", 1e-5, 1.0),
+    b("iic.z.raster.lines", 2.0, 500.0),
+    b("iic.z.raster.pitch_nm", 0.0, 1e6),
+    b("iic.z.raster.step_s", 1e-5, 1.0),
+];
+
 /// One terminal entry of `[ethercat]`: position, vendor, product.
 macro_rules! terminal {
     ($p:literal) => {
@@ -164,25 +215,15 @@ const OTHER: &[Bound] = &[
     b("sim.io_delay_samples", 0.0, 64.0),
     b("sim.dac_min_v", -1000.0, 1000.0),
     b("sim.dac_max_v", -1000.0, 1000.0),
-    b("iic.feedback.gain", 1e-12, 1e3),
-    b("iic.feedback.zeros", -10.0, 10.0),
-    b("iic.feedback.poles", -10.0, 10.0),
-    b("iic.feedback.error_unit_nm", 1e-3, 1e9),
     b("iic.reference_frequency_hz", 0.01, 10_000.0),
     b("iic.periods_per_trial", 1.0, 1000.0),
     b("iic.amplitude_nm", 0.0, 1e7),
-    b("iic.rho", -2.0, 2.0),
-    b("iic.phi", 0.0, 1.0),
-    b("iic.learning_cutoff_hz", 1e-3, 50_000.0),
     b("iic.prbs_bits", 3.0, 16.0),
-    b("iic.prbs_amplitude_v", 1e-6, 1000.0),
     b("iic.identification_trials", 2.0, 200.0),
     b("iic.min_coherence", 0.0, 0.999),
     b("iic.divergence_factor", 1.01, 1000.0),
     b("iic.stall_iterations", 2.0, 10_000.0),
     b("iic.max_trial_samples", 16.0, 1e6),
-    b("iic.travel_nm", 1.0, 1e7),
-    b("iic.offset_nm", -1e7, 1e7),
     b("iic.min_gain_margin_db", 0.0, 60.0),
     b("nanopositioner.seed", 0.0, i64::MAX as f64),
     b("nanopositioner.capacitive_resolution_nm", 1e-3, 1e4),
@@ -192,24 +233,31 @@ const OTHER: &[Bound] = &[
     b("nanopositioner.hysteresis.fraction", 0.0, sim_hal::MAX_HYSTERESIS_FRACTION),
     b("nanopositioner.hysteresis.full_stroke_v", 1e-3, 2000.0),
     b("nanopositioner.hysteresis.operators", 1.0, sim_hal::MAX_HYSTERESIS_OPERATORS as f64),
-    b("nanopositioner.plant.dc_gain_nm_per_v", -1e6, 1e6),
-    b("nanopositioner.plant.mode1_hz", 1.0, 1e5),
-    b("nanopositioner.plant.mode1_zeta", 1e-4, 10.0),
-    b("nanopositioner.plant.zero_hz", 1.0, 1e5),
-    b("nanopositioner.plant.zero_zeta", 1e-4, 10.0),
-    b("nanopositioner.plant.pole_hz", 1.0, 1e5),
-    b("nanopositioner.plant.pole_zeta", 1e-4, 10.0),
-    b("nanopositioner.plant.mode3_hz", 1.0, 1e5),
-    b("nanopositioner.plant.mode3_zeta", 1e-4, 10.0),
-    b("nanopositioner.plant.extra_delay_samples", 0.0, 64.0),
 ];
 
 /// Longest stop ramp: well inside the units' `TimeoutStopSec=5s`.
 pub const MAX_STOP_RAMP_S: f64 = 2.0;
 
 /// Every bound, in the order checked.
-pub const BOUNDS: [&[Bound]; 10] =
-    [&WALKING_PLANT, &SIM_PLANT, &SIM_FAULT, &NANO_FAULT, OTHER, &COUPLER, &DAC, &ENCODER, &SENSOR, ETHERCAT];
+pub const BOUNDS: [&[Bound]; 17] = [
+    &WALKING_PLANT,
+    &SIM_PLANT,
+    &SIM_FAULT,
+    &NANO_FAULT,
+    &NANO_PLANTS[0],
+    &NANO_PLANTS[1],
+    &NANO_PLANTS[2],
+    &IIC_AXES[0],
+    &IIC_AXES[1],
+    &IIC_AXES[2],
+    MORE_AXES,
+    OTHER,
+    &COUPLER,
+    &DAC,
+    &ENCODER,
+    &SENSOR,
+    ETHERCAT,
+];
 
 /// Longest arrays (`key`, most elements).
 pub const LENGTHS: &[(&str, usize)] = &[
@@ -217,6 +265,10 @@ pub const LENGTHS: &[(&str, usize)] = &[
     ("sim.disturbance_harmonics", 32),
     ("iic.feedback.zeros", 32),
     ("iic.feedback.poles", 32),
+    ("iic.y.feedback.zeros", 32),
+    ("iic.y.feedback.poles", 32),
+    ("iic.z.feedback.zeros", 32),
+    ("iic.z.feedback.poles", 32),
 ];
 
 /// The bound of `key`, if the table has one.
@@ -324,7 +376,13 @@ mod tests {
         let mut nano = walking.clone();
         nano.stage = StageKind::Nanopositioner;
         nano.nanopositioner.fault = Some(fault);
-        vec![walking, nano]
+        let mut three = nano.clone();
+        let axis = sim_hal::CrossAxisParams { plant: Default::default(), coupling_from_x: 0.03 };
+        (three.nanopositioner.y, three.nanopositioner.z) = (Some(axis.clone()), Some(axis));
+        let raster = crate::config::Raster { lines: 5, pitch_nm: 200.0, step_s: 0.002 };
+        let y = crate::config::IicAxisConfig { raster: Some(raster), ..Default::default() };
+        (three.iic.y, three.iic.z) = (Some(y.clone()), Some(y));
+        vec![walking, nano, three]
     }
 
     #[test]

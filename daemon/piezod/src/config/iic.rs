@@ -6,6 +6,7 @@ use control_core::iic::{FeedbackControllerParams, prbs_mls};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use super::iic_axes::IicAxisConfig;
 use crate::error::Error;
 
 /// Robust IIC: trials, learning gains, identification (paper values).
@@ -48,6 +49,9 @@ pub struct IicConfig {
     pub offset_nm: f64,
     /// Gain margin a C_fb gain change must leave on the identified loop.
     pub min_gain_margin_db: f64,
+    /// The further axes of a three-axis stage (absent: x alone).
+    pub y: Option<IicAxisConfig>,
+    pub z: Option<IicAxisConfig>,
 }
 
 impl Default for IicConfig {
@@ -72,6 +76,8 @@ impl Default for IicConfig {
             travel_nm: 9_000.0,
             offset_nm: 0.0,
             min_gain_margin_db: 6.0,
+            y: None,
+            z: None,
         }
     }
 }

@@ -1,33 +1,67 @@
-//! The IIC loop a nanopositioner profile describes: trial length, C_fb,
-//! and the simulated axis it must hold.
+//! The IIC loop a nanopositioner profile describes: trial length, and per
+//! axis its learner's settings, C_fb, and the simulated axis it must hold.
 
 use control_core::design::{DiscreteTf, feedback};
+use protocol::Axis;
 
-use super::iic::trial_samples;
+use super::iic::{IicConfig, trial_samples};
+use super::iic_axes::Raster;
 use super::profile::Config;
 use crate::error::Error;
 
 /// The IIC loop a nanopositioner profile describes, checked.
 #[derive(Debug, Clone)]
 pub struct IicLoop {
+    /// The station's trial, every axis's.
     pub trial_samples: usize,
-    /// C_fb of eq. (25).
+    /// x, then y and z when the profile has them.
+    pub axes: Vec<AxisLoop>,
+}
+
+/// One axis of the loop.
+#[derive(Debug, Clone)]
+pub struct AxisLoop {
+    pub axis: Axis,
+    /// What its learner runs on ([`IicConfig::for_axis`]).
+    pub iic: IicConfig,
+    pub raster: Option<Raster>,
+    /// Its C_fb (eq. (25)'s form).
     pub cfb: DiscreteTf,
     /// The simulated axis' true plant.
-    pub axis: DiscreteTf,
+    pub plant: DiscreteTf,
 }
 
 impl Config {
-    /// Sizes the trial and discretises C_fb of a [checked](Config::check)
-    /// profile; the simulated axis is known, so a C_fb that cannot hold it
-    /// is refused.
+    /// Sizes the trial and discretises every axis's C_fb of a
+    /// [checked](Config::check) profile; the simulated axes are known, so
+    /// a C_fb that cannot hold its axis is refused.
     pub fn iic_loop(&self) -> Result<IicLoop, Error> {
         let (c, fs) = (&self.iic, self.rt_loop.sample_rate_hz);
         let trial_samples = trial_samples(fs, c.reference_frequency_hz, c.periods_per_trial)
             .map_err(|e| Error::Invalid(format!("iic: {e}")))?;
-        let cfb = c.feedback.discrete(fs).map_err(|e| Error::design("iic.feedback", e))?;
-        let axis = self.nanopositioner.plant.discrete(fs).map_err(|e| Error::design("nanopositioner.plant", e))?;
-        feedback(&axis, &cfb).map_err(|e| Error::design("iic.feedback with the simulated axis", e))?;
-        Ok(IicLoop { trial_samples, cfb, axis })
+        let sim = &self.nanopositioner;
+        let axes = c
+            .axes()
+            .into_iter()
+            .map(|axis| {
+                let (iic, raster) = c.for_axis(axis).ok_or_else(|| Error::Invalid(format!("iic.{axis}: missing")))?;
+                let (section, key, plant) = match axis {
+                    Axis::X => ("iic", "nanopositioner.plant", Some(&sim.plant)),
+                    Axis::Y => ("iic.y", "nanopositioner.y.plant", sim.y.as_ref().map(|a| &a.plant)),
+                    Axis::Z => ("iic.z", "nanopositioner.z.plant", sim.z.as_ref().map(|a| &a.plant)),
+                };
+                let plant = plant.ok_or_else(|| {
+                    Error::Invalid(format!(
+                        "{section} controls an axis the stage lacks: nanopositioner.{axis} is missing"
+                    ))
+                })?;
+                let cfb = iic.feedback.discrete(fs).map_err(|e| Error::design(format!("{section}.feedback"), e))?;
+                let plant = plant.discrete(fs).map_err(|e| Error::design(key, e))?;
+                feedback(&plant, &cfb)
+                    .map_err(|e| Error::design(format!("{section}.feedback with the simulated axis"), e))?;
+                Ok(AxisLoop { axis, iic, raster, cfb, plant })
+            })
+            .collect::<Result<_, Error>>()?;
+        Ok(IicLoop { trial_samples, axes })
     }
 }

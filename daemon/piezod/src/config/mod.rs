@@ -6,6 +6,7 @@ mod bounds;
 mod budget;
 mod check;
 mod iic;
+mod iic_axes;
 mod iic_loop;
 mod profile;
 mod rules;
@@ -14,7 +15,8 @@ pub use bounds::{BOUNDS, Bound, LENGTHS};
 pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
 pub use check::Checked;
 pub use iic::{IicConfig, LearningBins, TrialError, trial_samples};
-pub use iic_loop::IicLoop;
+pub use iic_axes::{IicAxisConfig, Raster};
+pub use iic_loop::{AxisLoop, IicLoop};
 pub use profile::{
     Config, DaemonConfig, DesignConfig, EmulatedFault, EmulatedFaultKind, EmulatorConfig, HalBackend, LoopConfig,
     ReferenceConfig, StageKind,

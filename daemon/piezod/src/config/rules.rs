@@ -136,6 +136,8 @@ fn nanopositioner(cfg: &Config) -> Result<(), Error> {
             Compact(c.reference_frequency_hz)
         )
     })?;
+    super::iic_axes::check(c, cfg.rt_loop.sample_rate_hz)?;
     let sim = &cfg.nanopositioner;
+    ensure(sim.z.is_none() || sim.y.is_some(), || "nanopositioner.z needs nanopositioner.y".into())?;
     ensure(sim.dac_min_v < sim.dac_max_v, || "nanopositioner.dac_min_v must be below nanopositioner.dac_max_v".into())
 }

@@ -8,19 +8,19 @@ use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Duration;
 
 use protocol::messages::{Command, CommandReply};
-use protocol::{Reject, Rejection, Request, State};
+use protocol::{Addressed, Axis, Reject, Rejection, Request, State};
 
 use crate::rt::{LoopCommand, RtShared};
-use crate::stations::nanopositioner::{IicRequest, ToRt};
+use crate::stations::nanopositioner::{IicRequest, ToAxis};
 use crate::stations::walking::{Validator, WalkingChange};
 
 /// A stage's side of the requests: all but clearing a fault.
 pub trait StageRequests: Send {
     /// The change type of the stage's station.
     type Change: Send;
-    /// One decoded request; the text of an acceptance. `changes` is the RT
-    /// loop's queue, for what the stage queues itself.
-    fn steer(&mut self, r: Request, changes: &RtShared<Self::Change>) -> Result<String, Rejection>;
+    /// One decoded request for one of its axes; the text of an acceptance.
+    /// `changes` is the RT loop's queue, for what the stage queues itself.
+    fn steer(&mut self, r: Addressed, changes: &RtShared<Self::Change>) -> Result<String, Rejection>;
 }
 
 /// What the IPC thread hands each command it receives to.
@@ -42,19 +42,29 @@ impl<S: StageRequests> Steering<S> {
 
     /// Decodes, validates and carries out (or queues) one command.
     pub fn handle(&mut self, c: &Command) -> CommandReply {
-        let outcome = Request::try_from(c).and_then(|r| {
-            let what = r.kind().name();
-            let reply = match r {
+        let outcome = Addressed::try_from(c).and_then(|a| {
+            let (what, axis) = (a.request.kind().name(), a.axis);
+            let reply = match a.request {
+                Request::ClearFault if a.axis != Axis::X => Err(Rejection::new(
+                    Reject::NotApplicable,
+                    "clearing a fault is the loop's, for every axis: address it to x",
+                )),
                 Request::ClearFault if self.shared.state() != State::Fault => Err(Rejection::new(
                     Reject::NotApplicable,
                     format!("nothing to clear: the loop is {}", self.shared.state().name()),
                 )),
                 Request::ClearFault => queue(&self.shared, LoopCommand::ClearFault),
-                r => self.stage.steer(r, &self.shared),
+                _ => self.stage.steer(a, &self.shared),
             };
             match &reply {
-                Ok(text) => tracing::info!(request = what, "{text}"),
-                Err(e) => tracing::info!(request = what, code = e.code.name(), reason = %e.reason, "request rejected"),
+                Ok(text) => tracing::info!(request = what, axis = %axis, "{text}"),
+                Err(e) => tracing::info!(
+                    request = what,
+                    axis = %axis,
+                    code = e.code.name(),
+                    reason = %e.reason,
+                    "request rejected"
+                ),
             }
             reply
         });
@@ -78,14 +88,20 @@ fn queue<C>(changes: &RtShared<C>, command: LoopCommand<C>) -> Result<String, Re
 impl StageRequests for Validator {
     type Change = WalkingChange;
 
-    fn steer(&mut self, r: Request, changes: &RtShared<WalkingChange>) -> Result<String, Rejection> {
+    fn steer(&mut self, a: Addressed, changes: &RtShared<WalkingChange>) -> Result<String, Rejection> {
+        if a.axis != Axis::X {
+            return Err(Rejection::new(
+                Reject::NotApplicable,
+                format!("a walking piezo has one axis, x, not {}", a.axis),
+            ));
+        }
         // Checked before validating: an accepted request becomes the
         // validator's baseline, so it must then reach the loop. This thread
         // is the queue's only producer, so the room seen here stays.
         if changes.changes.is_full() {
             return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
         }
-        let change = self.validate(&r)?;
+        let change = self.validate(&a.request)?;
         queue(changes, LoopCommand::Station(change))
     }
 }
@@ -93,15 +109,16 @@ impl StageRequests for Validator {
 /// How long the IPC thread waits for the learner's answer.
 const LEARNER_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// The nanopositioner: the learner validates and carries out (its buffers
-/// reach the RT thread through the change queue by its own hand).
+/// The nanopositioner: the learners validate and carry out, each axis's
+/// its own (their buffers reach the RT thread through the change queue by
+/// their own hand).
 #[derive(Debug)]
 pub struct LearnerInbox(pub SyncSender<IicRequest>);
 
 impl StageRequests for LearnerInbox {
-    type Change = ToRt;
+    type Change = ToAxis;
 
-    fn steer(&mut self, r: Request, _changes: &RtShared<ToRt>) -> Result<String, Rejection> {
+    fn steer(&mut self, r: Addressed, _changes: &RtShared<ToAxis>) -> Result<String, Rejection> {
         let (reply, answer) = sync_channel(1);
         if self.0.send(IicRequest { request: r, reply }).is_err() {
             return Err(Rejection::new(Reject::Busy, "the IIC learner has stopped"));

@@ -5,7 +5,7 @@
 pub mod nanopositioner;
 pub mod walking;
 
-use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
+use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
 
 use crate::rt::FaultReason;
 
@@ -13,9 +13,10 @@ use crate::rt::FaultReason;
 pub trait WalkingStage: CycleIo + Encoder + CapacitiveSensor + PiezoDac {}
 impl<T: CycleIo + Encoder + CapacitiveSensor + PiezoDac> WalkingStage for T {}
 
-/// What the nanopositioner's station needs of a backend.
-pub trait NanopositionerStage: CycleIo + CapacitiveSensor + PiezoDac {}
-impl<T: CycleIo + CapacitiveSensor + PiezoDac> NanopositionerStage for T {}
+/// What the nanopositioner's station needs of a backend: a capacitive
+/// sensor per axis, a DAC channel per axis.
+pub trait NanopositionerStage: CycleIo + CapacitiveSensors + PiezoDac {}
+impl<T: CycleIo + CapacitiveSensors + PiezoDac> NanopositionerStage for T {}
 
 /// One process-image cycle that only writes `volts` (kept in `last_volts`
 /// when the DAC took them), for every stage.

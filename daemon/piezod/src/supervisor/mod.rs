@@ -16,7 +16,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use protocol::iox::{Place, TransportError};
-use protocol::{LearnerState, State};
+use protocol::{Axis, State};
 
 use crate::assemble::{self, NanopositionerParts, Prepared, PreparedStage, WalkingParts};
 use crate::config::Config;
@@ -95,7 +95,7 @@ impl Run<'_> {
             Steering::new(validator, Arc::clone(&p.shared)),
         )?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
-        self.supervise(station, ipc, &p.shared, None, None)
+        self.supervise(station, ipc, &p.shared, None, &[])
     }
 
     fn nanopositioner<S: NanopositionerStage + Send + 'static>(
@@ -107,7 +107,7 @@ impl Run<'_> {
         let (requests, inbox) = std::sync::mpsc::sync_channel(8);
         let stop = Arc::new(AtomicBool::new(false));
         let learner = {
-            let (learner, stop) = (p.learner, Arc::clone(&stop));
+            let (learner, stop) = (p.learners, Arc::clone(&stop));
             std::thread::Builder::new()
                 .name("piezod-iic".into())
                 .spawn(move || learner.run(inbox, stop))
@@ -116,7 +116,7 @@ impl Run<'_> {
         let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared));
         let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, inbox)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
-        self.supervise(station, ipc, &p.shared, Some((learner, stop)), Some(&p.stats))
+        self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats)
     }
 
     /// The main thread's loop: every 10 ms until the RT thread ends.
@@ -126,7 +126,7 @@ impl Run<'_> {
         ipc_handle: JoinHandle<Result<(), TransportError>>,
         shared: &RtShared<C>,
         learner: Option<(JoinHandle<()>, Arc<AtomicBool>)>,
-        iic: Option<&IicStats>,
+        iic: &[Arc<IicStats>],
     ) -> Result<RunReport, Error> {
         let (cfg, fs) = (self.cfg, self.cfg.rt_loop.sample_rate_hz);
         let instance = cfg.daemon.instance.as_str();
@@ -138,7 +138,7 @@ impl Run<'_> {
         let mut last_interval: Option<Interval> = None;
         let mut last_fault: Option<String> = None;
         let mut events = logging::RtEventLog::new(instance, fs);
-        let mut learner_state = None;
+        let mut learner_states = vec![None; iic.len()];
         while !rt_handle.is_finished() {
             std::thread::sleep(Duration::from_millis(10));
             let elapsed_s = started.elapsed().as_secs_f64();
@@ -155,9 +155,11 @@ impl Run<'_> {
             if let Some(fault) = events.drain(&shared.events, cfg.daemon.safe_v) {
                 last_fault = Some(fault);
             }
-            if let Some(st) = iic.map(IicStats::state).filter(|s| learner_state != Some(*s)) {
-                learner_state = Some(st);
-                log_learner(instance, st, iic);
+            for (axis, (st, seen)) in iic.iter().zip(&mut learner_states).enumerate() {
+                if *seen != Some(st.state()) {
+                    *seen = Some(st.state());
+                    log_learner(instance, axis, st);
+                }
             }
             while let Some(i) = shared.intervals.pop() {
                 // The RT thread recorded a fault before the interval that
@@ -235,16 +237,17 @@ impl Run<'_> {
             subscriber_lost_batches: self.ipc.subscriber_lost.load(Ordering::Relaxed),
             changes_applied: shared.changes_applied.load(Ordering::Acquire),
             events_dropped: shared.events.dropped(),
-            iic_state: iic.map(|s| s.state().name()),
-            iic_iterations: iic.map(|s| s.iteration.load(Ordering::Relaxed)),
-            iic_trial_rms_nm: iic.map(IicStats::trial_rms_nm),
+            iic_state: iic.first().map(|s| s.state().name()),
+            iic_iterations: iic.first().map(|s| s.iteration.load(Ordering::Relaxed)),
+            iic_trial_rms_nm: iic.first().map(|s| s.trial_rms_nm()),
         })
     }
 }
 
-fn log_learner(instance: &str, state: LearnerState, iic: Option<&IicStats>) {
-    let iteration = iic.map_or(0, |s| s.iteration.load(Ordering::Relaxed));
-    tracing::info!(instance, learner = state.name(), iteration, "IIC learner state");
+fn log_learner(instance: &str, axis: usize, iic: &IicStats) {
+    let iteration = iic.iteration.load(Ordering::Relaxed);
+    let axis = Axis::try_from(axis as u32).map_or("?", Axis::name);
+    tracing::info!(instance, axis, learner = iic.state().name(), iteration, "IIC learner state");
 }
 
 /// Starts the RT thread with its own stack size.

@@ -2,9 +2,10 @@
 //! STATUS), the status the IPC thread publishes, and the final report.
 
 use std::fmt::Write as _;
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
-use protocol::messages;
+use protocol::{Axis, messages};
 use serde::Serialize;
 
 use crate::rt::Interval;
@@ -58,11 +59,16 @@ pub struct RunReport {
     pub iic_trial_rms_nm: Option<f64>,
 }
 
-/// The learner's part of the live summary.
-fn iic_line(s: &IicStats) -> String {
-    let mut line = format!("IIC {} iteration {}", s.state().name(), s.iteration.load(Ordering::Relaxed));
-    if s.trial_rms_nm().is_finite() && s.trial_rms_nm() > 0.0 {
-        let _ = write!(line, " trial rms {:.2} nm", s.trial_rms_nm());
+/// The learners' part of the live summary: x's, then each further axis's.
+fn iic_line(axes: &[Arc<IicStats>]) -> String {
+    let mut line = String::new();
+    for (i, s) in axes.iter().enumerate() {
+        let rms = s.trial_rms_nm();
+        let rms = if rms.is_finite() && rms > 0.0 { format!(" trial rms {rms:.2} nm") } else { String::new() };
+        let _ = match i {
+            0 => write!(line, "IIC {} iteration {}{rms}", s.state().name(), s.iteration.load(Ordering::Relaxed)),
+            _ => write!(line, "  {}: {}{rms}", Axis::ALL.get(i).map_or("?", |a| a.name()), s.state().name()),
+        };
     }
     line
 }
@@ -73,14 +79,19 @@ pub(super) fn publish_status(
     telemetry_dropped: u64,
     i: &Interval,
     fault: Option<&str>,
-    iic: Option<&IicStats>,
+    iic: &[Arc<IicStats>],
 ) {
     if let Ok(mut s) = ipc.status.lock() {
-        if let Some(st) = iic {
+        if let Some(st) = iic.first() {
             s.iic_state = st.state.load(Ordering::Relaxed);
             s.iic_iteration = st.iteration.load(Ordering::Relaxed);
             s.iic_trial_rms_nm = st.trial_rms_nm();
             s.iic_trial_samples = st.trial_samples.load(Ordering::Relaxed);
+        }
+        s.axes = iic.len().max(1) as u32;
+        for (i, st) in iic.iter().skip(1).take(2).enumerate() {
+            s.more_axes_iic_state[i] = st.state.load(Ordering::Relaxed);
+            s.more_axes_trial_rms_nm[i] = st.trial_rms_nm();
         }
         s.sequence = s.sequence.wrapping_add(1);
         s.state = i.state as u32;
@@ -101,7 +112,7 @@ pub(super) fn publish_status(
 
 /// The one-line live summary (also the systemd STATUS), with the learner's
 /// part for a nanopositioner.
-pub(super) fn live_line(i: &Interval, fs: f64, iic: Option<&IicStats>, limits_off: &[String]) -> String {
+pub(super) fn live_line(i: &Interval, fs: f64, iic: &[Arc<IicStats>], limits_off: &[String]) -> String {
     let mut s = format!("[{:>8.1} s] {:<8}", i.cycles as f64 / fs, i.state.name());
     if i.rms_error_nm.is_finite() {
         let _ = write!(s, " rms {:>8.2} nm", i.rms_error_nm);
@@ -114,8 +125,8 @@ pub(super) fn live_line(i: &Interval, fs: f64, iic: Option<&IicStats>, limits_of
         "  overruns {}  wake p99 {:.0} µs max {:.0} µs  exec max {:.1} µs",
         i.overruns_total, i.wake_p99_us, i.wake_max_us, i.exec_max_us
     );
-    if let Some(st) = iic {
-        let _ = write!(s, "  {}", iic_line(st));
+    if !iic.is_empty() {
+        let _ = write!(s, "  {}", iic_line(iic));
     }
     if !limits_off.is_empty() {
         let _ = write!(s, "  LIMITS OFF: {}", limits_off.join("; "));

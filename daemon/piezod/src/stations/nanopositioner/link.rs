@@ -1,14 +1,16 @@
 //! The nanopositioner's two threads exchange whole buffers, never share
-//! them: the learner sends [`ToRt`] messages through the RT loop's change
-//! queue (they are the station's changes), the RT thread swaps what it is
-//! given with what it holds and hands the old buffers back as [`FromRt`]
-//! through the [`IicLink`], so it never allocates or frees.
+//! them: each axis's learner sends [`ToRt`] messages through the RT loop's
+//! change queue (addressed to its axis: [`ToAxis`], the station's change),
+//! the RT thread swaps what it is given with what it holds and hands the
+//! old buffers back as [`FromRt`] through the axis's [`IicLink`], so it
+//! never allocates or frees.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use control_core::rt::Biquad;
 use crossbeam_queue::ArrayQueue;
+use protocol::Axis;
 
 /// Most second-order sections of a C_fb a running loop takes.
 pub const MAX_FEEDBACK_SECTIONS: usize = 8;
@@ -40,6 +42,13 @@ pub enum ToRt {
     /// Record the plant input and output over `u.len()` samples, from the
     /// start of the `skip_trials + 1`-th trial after the last load took effect.
     Record { u: Vec<f64>, y: Vec<f64>, skip_trials: u32 },
+}
+
+/// The station's change: a learner's message for its axis.
+#[derive(Debug)]
+pub struct ToAxis {
+    pub axis: Axis,
+    pub message: ToRt,
 }
 
 /// RT thread → learner.
@@ -86,6 +95,21 @@ impl ToRt {
             ToRt::Load { .. } => "feed-forward load",
             ToRt::Spare(_) => "capture buffer",
             ToRt::Record { .. } => "identification recording",
+        }
+    }
+
+    /// Gives every buffer the message holds to `f`.
+    pub fn into_buffers(self, mut f: impl FnMut(Vec<f64>)) {
+        match self {
+            ToRt::Load { feedforward, reference, .. } => {
+                f(feedforward);
+                reference.into_iter().for_each(f);
+            }
+            ToRt::Spare(b) => f(b),
+            ToRt::Record { u, y, .. } => {
+                f(u);
+                f(y);
+            }
         }
     }
 }

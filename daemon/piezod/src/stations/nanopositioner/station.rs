@@ -1,189 +1,66 @@
-//! The nanopositioner's RT side of robust IIC: read the capacitive sensor,
-//! play the trial (feedback + feed-forward), write the amplifier input.
-//! Everything that learns runs on the learner thread; the two exchange
-//! whole buffers (see [`super::link`]).
+//! The nanopositioner's RT side of robust IIC: read every axis's
+//! capacitive sensor, play each axis's trial (feedback + feed-forward),
+//! write every amplifier input, all in one cycle. Everything that learns
+//! runs on the learner thread; each axis exchanges whole buffers with its
+//! learner (see [`super::player`] and [`super::link`]).
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 
-use control_core::iic::{IicTrial, TrialPhase};
-use hal::{DAC_CHANNELS, Error as _};
-use protocol::messages::{
-    FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING, FLAG_OUTPUT_SATURATED, TelemetrySample,
-};
+use control_core::iic::IicTrial;
+use hal::{DAC_CHANNELS, Error as _, MAX_SENSOR_CHANNELS};
+use protocol::messages::{AxisSample, FLAG_OUTPUT_SATURATED, TelemetrySample};
 
-use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
+use super::link::{FromRt, IicLink, ToAxis};
+use super::player::AxisPlayer;
 use crate::rt::{FaultReason, RtStation};
 use crate::stations::{NanopositionerStage, hold_cycle};
 
-#[derive(Debug)]
-struct Recording {
-    u: Vec<f64>,
-    y: Vec<f64>,
-    skip_trials: u32,
-    started: bool,
-    pos: usize,
-}
+/// What a non-finite reading of each axis's sensor is called.
+const SENSOR_NAMES: [&str; MAX_SENSOR_CHANNELS] = ["capacitive sensor", "capacitive sensor y", "capacitive sensor z"];
 
-/// The nanopositioner axis and its trial.
+/// The nanopositioner: its axes (x, then y and z when it has them), each
+/// with its trial, in one cycle.
 #[derive(Debug)]
 pub struct IicStation<S> {
     stage: S,
-    trial: IicTrial,
-    reference: Vec<f64>,
-    staged_reference: Option<Vec<f64>>,
-    staged_feedback: Option<FeedbackCoefficients>,
-    generation: u64,
-    staged_generation: u64,
-    spare: Option<Vec<f64>>,
-    recording: Option<Recording>,
-    link: Arc<IicLink>,
+    axes: heapless::Vec<AxisPlayer, MAX_SENSOR_CHANNELS>,
     safe_v: [f64; DAC_CHANNELS],
     last_volts: [f64; DAC_CHANNELS],
-    /// Largest |r − y| before the loop faults (LinuxCNC's FERROR).
+    /// Largest |r − y| of any axis before the loop faults (LinuxCNC's FERROR).
     following_error_nm: f64,
-    /// The amplifier input's range (the device's `limits_v`).
+    /// The amplifier inputs' range (the device's `limits_v`).
     output_v: (f64, f64),
     k: u64,
 }
 
 impl<S: NanopositionerStage> IicStation<S> {
-    /// Starts on a zero reference with no feed-forward; the learner's first
-    /// load (the identification) follows.
-    pub fn new(stage: S, trial: IicTrial, link: Arc<IicLink>, safe_v: f64, following_error_nm: f64) -> Self {
+    /// One trial and link per axis, x first: axis i reads sensor channel i
+    /// and drives DAC channel i + 1 (index i). Every axis starts on a zero
+    /// reference with no feed-forward; its learner's first load follows.
+    /// `None` for no axis, or more than the station holds.
+    pub fn new(stage: S, axes: Vec<(IicTrial, Arc<IicLink>)>, safe_v: f64, following_error_nm: f64) -> Option<Self> {
+        let mut players = heapless::Vec::new();
+        for (trial, link) in axes {
+            players.push(AxisPlayer::new(trial, link)).ok()?;
+        }
+        if players.is_empty() {
+            return None;
+        }
         let safe_v = [safe_v; DAC_CHANNELS];
-        Self {
+        Some(Self {
             output_v: stage.limits_v(),
             stage,
-            reference: vec![0.0; trial.capacity()],
-            trial,
-            staged_reference: None,
-            staged_feedback: None,
-            generation: 0,
-            staged_generation: 0,
-            spare: None,
-            recording: None,
-            link,
+            axes: players,
             safe_v,
             last_volts: safe_v,
             following_error_nm,
             k: 0,
-        }
-    }
-
-    /// Takes what the learner sent: swapped in, what it replaces handed back.
-    fn take(&mut self, m: ToRt) {
-        match m {
-            ToRt::Load { feedforward, reference, feedback, trial_samples, generation } => {
-                self.load(feedforward, reference, feedback, trial_samples, generation)
-            }
-            ToRt::Spare(buf) => {
-                if let Some(old) = self.spare.replace(buf) {
-                    self.link.hand_back(FromRt::Spent(old));
-                }
-            }
-            ToRt::Record { u, y, skip_trials } => {
-                let rec = Recording { u, y, skip_trials, started: false, pos: 0 };
-                if let Some(old) = self.recording.replace(rec) {
-                    self.link.hand_back(FromRt::Spent(old.u));
-                    self.link.hand_back(FromRt::Spent(old.y));
-                }
-            }
-        }
-    }
-
-    fn load(
-        &mut self,
-        mut feedforward: Vec<f64>,
-        reference: Option<Vec<f64>>,
-        feedback: Option<FeedbackCoefficients>,
-        n: usize,
-        generation: u64,
-    ) {
-        let refuse = |link: &IicLink, feedforward, reference, reason| {
-            link.hand_back(FromRt::Refused { feedforward, reference, reason })
-        };
-        let fits = |r: &Vec<f64>| r.len() == self.trial.capacity() && r[..n.min(r.len())].iter().all(|v| v.is_finite());
-        match &reference {
-            None if n != self.trial.next_trial_samples() => {
-                return refuse(&self.link, feedforward, reference, "a new trial length needs its reference");
-            }
-            Some(r) if !fits(r) => return refuse(&self.link, feedforward, reference, "reference does not fit"),
-            _ => {}
-        }
-        if let Some(f) = &feedback
-            && let Err(reason) = self.trial.feedback().check_replacement(f.gain, &f.sections)
-        {
-            return refuse(&self.link, feedforward, reference, reason);
-        }
-        if let Err(reason) = self.trial.stage_buffer(&mut feedforward, n) {
-            return refuse(&self.link, feedforward, reference, reason);
-        }
-        // `feedforward` now holds the buffer staged before, if any.
-        self.link.hand_back(FromRt::Spent(feedforward));
-        // No reference: the one that will be current stays (a staged one too).
-        if let Some(r) = reference
-            && let Some(old) = self.staged_reference.replace(r)
-        {
-            self.link.hand_back(FromRt::Spent(old));
-        }
-        if feedback.is_some() {
-            self.staged_feedback = feedback;
-        }
-        self.staged_generation = generation;
-    }
-
-    /// After a step that ended a trial with a staged load: the reference
-    /// and the generation switch with the feed-forward.
-    fn loaded(&mut self) {
-        if let Some(mut r) = self.staged_reference.take() {
-            std::mem::swap(&mut self.reference, &mut r);
-            self.link.hand_back(FromRt::Spent(r));
-        }
-        if let Some(f) = self.staged_feedback.take() {
-            // Checked when staged: the section count cannot have changed.
-            let _ = self.trial.set_feedback(f.gain, &f.sections);
-        }
-        self.generation = self.staged_generation;
-    }
-
-    fn record(&mut self, u: f64, y: f64, trial_ended: bool) {
-        let Some(rec) = self.recording.as_mut() else { return };
-        if rec.started {
-            rec.u[rec.pos] = u;
-            rec.y[rec.pos] = y;
-            rec.pos += 1;
-            if rec.pos >= rec.u.len().min(rec.y.len())
-                && let Some(rec) = self.recording.take()
-            {
-                self.link.hand_back(FromRt::Recorded { u: rec.u, y: rec.y });
-            }
-        } else if trial_ended && !self.trial.has_staged() {
-            if rec.skip_trials == 0 {
-                rec.started = true;
-            } else {
-                rec.skip_trials -= 1;
-            }
-        }
-    }
-
-    fn flags(&self, measuring: bool) -> u32 {
-        let mut flags = 0;
-        if self.link.identifying.load(Ordering::Relaxed) {
-            flags |= FLAG_IIC_IDENTIFYING;
-        }
-        if measuring {
-            flags |= FLAG_IIC_MEASURING;
-        }
-        if self.link.learning_off.load(Ordering::Relaxed) {
-            flags |= FLAG_IIC_LEARNING_OFF;
-        }
-        flags
+        })
     }
 }
 
 impl<S: NanopositionerStage> RtStation for IicStation<S> {
-    type Change = ToRt;
+    type Change = ToAxis;
     const LOG_CHANGES: bool = false;
 
     #[inline]
@@ -191,50 +68,45 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
         let k = self.k;
         self.k += 1;
         self.stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
-        let y = self.stage.displacement_nm().map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
-        if !y.is_finite() {
-            return Err(FaultReason::NonFiniteReading { what: "capacitive sensor" });
+        let mut y = [0.0; MAX_SENSOR_CHANNELS];
+        for (i, axis) in self.axes.iter().enumerate() {
+            y[i] = self.stage.displacement_nm_at(i).map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
+            if !y[i].is_finite() {
+                return Err(FaultReason::NonFiniteReading { what: SENSOR_NAMES[i] });
+            }
+            let r = axis.reference_now();
+            if (r - y[i]).abs() > self.following_error_nm {
+                return Err(FaultReason::FollowingError { error_nm: r - y[i], limit_nm: self.following_error_nm });
+            }
         }
-        let j = self.trial.sample_in_trial();
-        let r = self.reference[j];
-        if (r - y).abs() > self.following_error_nm {
-            return Err(FaultReason::FollowingError { error_nm: r - y, limit_nm: self.following_error_nm });
+        let trial = self.axes[0].trial().trials_completed();
+        let mut volts = [0.0; DAC_CHANNELS];
+        let mut played = [None; MAX_SENSOR_CHANNELS];
+        let mut flags = 0;
+        for (i, axis) in self.axes.iter_mut().enumerate() {
+            let p = axis.play(y[i]);
+            // The device's range, not an error: a DAC refuses what lies beyond it.
+            volts[i] = p.unlimited_v.clamp(self.output_v.0, self.output_v.1);
+            flags |= p.flags | if volts[i] == p.unlimited_v { 0 } else { FLAG_OUTPUT_SATURATED };
+            played[i] = Some(p);
         }
-        let (feedforward_v, trial) = (self.trial.feedforward_now(), self.trial.trials_completed());
-        let measuring = self.trial.phase() == TrialPhase::Measuring;
-        let had_staged = self.trial.has_staged();
-        let unlimited = self.trial.step(r - y);
-        // The device's range, not an error: a DAC refuses what lies beyond it.
-        let u = unlimited.clamp(self.output_v.0, self.output_v.1);
-        let volts = [u, 0.0, 0.0, 0.0];
         self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()))?;
         self.last_volts = volts;
         self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
-        let trial_ended = self.trial.sample_in_trial() == 0;
-        if had_staged && !self.trial.has_staged() {
-            self.loaded();
+        let mut sample = TelemetrySample { k, t_ns: wake_ns, volts, flags, trial, ..TelemetrySample::default() };
+        for (i, (axis, p)) in self.axes.iter_mut().zip(played).enumerate() {
+            let Some(p) = p else { continue };
+            axis.after(&p, volts[i], y[i]);
+            let e = AxisSample { r_nm: p.r_nm, y_nm: y[i], e_nm: p.r_nm - y[i], feedforward_v: p.feedforward_v };
+            match i {
+                0 => {
+                    (sample.r_nm, sample.y_nm, sample.e_nm) = (e.r_nm, e.y_nm, e.e_nm);
+                    (sample.capacitive_nm, sample.feedforward_v) = (e.y_nm, e.feedforward_v);
+                }
+                _ => sample.more_axes[i - 1] = e,
+            }
         }
-        self.record(u, y, trial_ended);
-        if self.trial.capture_ready()
-            && let Some(mut buf) = self.spare.take()
-        {
-            self.trial.take_capture(&mut buf);
-            let n = self.trial.trial_samples();
-            self.link.hand_back(FromRt::Captured { error: buf, trial_samples: n, generation: self.generation });
-        }
-        Ok(TelemetrySample {
-            k,
-            t_ns: wake_ns,
-            r_nm: r,
-            y_nm: y,
-            e_nm: r - y,
-            capacitive_nm: y,
-            volts,
-            flags: self.flags(measuring) | if u == unlimited { 0 } else { FLAG_OUTPUT_SATURATED },
-            feedforward_v,
-            trial,
-            ..TelemetrySample::default()
-        })
+        Ok(sample)
     }
 
     fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
@@ -243,23 +115,24 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
     }
 
     /// Never refuses: a load that does not fit goes back to the learner
-    /// as `FromRt::Refused` (dropping it here would free on this thread).
-    fn apply(&mut self, change: ToRt) -> Result<(), &'static str> {
-        self.take(change);
+    /// as `FromRt::Refused` (dropping it here would free on this thread),
+    /// and so do the buffers of a message for an axis the station lacks
+    /// (to x's learner, which recycles them).
+    fn apply(&mut self, change: ToAxis) -> Result<(), &'static str> {
+        match self.axes.get_mut(change.axis.index()) {
+            Some(axis) => axis.take(change.message),
+            None => change.message.into_buffers(|b| self.axes[0].hand_back(FromRt::Spent(b))),
+        }
         Ok(())
     }
 
-    fn change_name(change: &ToRt) -> &'static str {
-        change.name()
+    fn change_name(change: &ToAxis) -> &'static str {
+        change.message.name()
     }
 
-    /// The trial starts over; an identification recording in progress
-    /// starts over too (the held outputs broke its periodic steady state).
+    /// Every axis's trial starts over (see `AxisPlayer::restart`).
     fn restart(&mut self) {
-        self.trial.restart();
-        if let Some(rec) = self.recording.as_mut() {
-            (rec.started, rec.pos, rec.skip_trials) = (false, 0, 1);
-        }
+        self.axes.iter_mut().for_each(AxisPlayer::restart);
     }
 
     fn last_volts(&self) -> [f64; DAC_CHANNELS] {
@@ -271,8 +144,15 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
     }
 }
 
+/// x's messages, for the tests below.
+#[cfg(test)]
+fn to_x(message: super::link::ToRt) -> ToAxis {
+    ToAxis { axis: protocol::Axis::X, message }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::super::link::ToRt;
     use super::*;
     use control_core::rt::{Biquad, Sos};
     use sim_hal::{NanopositionerSim, NanopositionerSimParams};
@@ -282,7 +162,7 @@ mod tests {
         let trial = IicTrial::with_capacity(zero, n, capacity).unwrap();
         let stage = NanopositionerSim::new(&NanopositionerSimParams::default(), 20_000.0).unwrap();
         let link = IicLink::new();
-        (IicStation::new(stage, trial, Arc::clone(&link), 0.0, 1e9), link)
+        (IicStation::new(stage, vec![(trial, Arc::clone(&link))], 0.0, 1e9).unwrap(), link)
     }
 
     fn returned(link: &IicLink) -> Vec<FromRt> {
@@ -296,17 +176,24 @@ mod tests {
         let mut ff = vec![0.0; 8];
         ff[..4].copy_from_slice(&[0.1, 0.2, 0.3, 0.4]);
         let reference = Some(vec![7.0; 8]);
-        s.apply(ToRt::Load { feedforward: ff, reference, feedback: None, trial_samples: 4, generation: 1 }).unwrap();
+        s.apply(to_x(ToRt::Load { feedforward: ff, reference, feedback: None, trial_samples: 4, generation: 1 }))
+            .unwrap();
         // A later load without a reference keeps the staged one.
         let mut ff2 = vec![0.0; 8];
         ff2[..4].copy_from_slice(&[0.5; 4]);
-        s.apply(ToRt::Load { feedforward: ff2, reference: None, feedback: None, trial_samples: 4, generation: 2 })
-            .unwrap();
+        s.apply(to_x(ToRt::Load {
+            feedforward: ff2,
+            reference: None,
+            feedback: None,
+            trial_samples: 4,
+            generation: 2,
+        }))
+        .unwrap();
         let mid: Vec<_> = (0..3).map(|_| s.run_cycle(0).unwrap()).collect();
         assert!(mid.iter().all(|t| t.r_nm == 0.0 && t.feedforward_v == 0.0), "nothing changes inside a trial");
         let next = s.run_cycle(0).unwrap();
         assert_eq!((next.r_nm, next.feedforward_v), (7.0, 0.5));
-        assert_eq!(s.generation, 2);
+        assert_eq!(s.axes[0].generation(), 2);
         let spent = returned(&link).iter().filter(|m| matches!(m, FromRt::Spent(_))).count();
         assert_eq!(spent, 3, "the zero feed-forward staged before, the first load's, and the old reference");
     }
@@ -314,33 +201,33 @@ mod tests {
     #[test]
     fn a_load_that_does_not_fit_comes_back_refused_and_changes_nothing() {
         let (mut s, link) = station(4, 8);
-        s.apply(ToRt::Load {
+        s.apply(to_x(ToRt::Load {
             feedforward: vec![0.0; 3],
             reference: None,
             feedback: None,
             trial_samples: 4,
             generation: 1,
-        })
+        }))
         .unwrap();
-        s.apply(ToRt::Load {
+        s.apply(to_x(ToRt::Load {
             feedforward: vec![0.0; 8],
             reference: None,
             feedback: None,
             trial_samples: 6,
             generation: 2,
-        })
+        }))
         .unwrap();
         s.run_cycle(0).unwrap();
         let back = returned(&link);
         assert_eq!(back.len(), 2);
         assert!(back.iter().all(|m| matches!(m, FromRt::Refused { .. })), "{back:?}");
-        assert!(!s.trial.has_staged());
+        assert!(!s.axes[0].trial().has_staged());
     }
 
     #[test]
     fn a_measured_trial_comes_back_in_a_spare_with_its_generation() {
         let (mut s, link) = station(4, 8);
-        s.apply(ToRt::Spare(vec![0.0; 8])).unwrap();
+        s.apply(to_x(ToRt::Spare(vec![0.0; 8]))).unwrap();
         for _ in 0..8 {
             s.run_cycle(0).unwrap(); // settle, then measure
         }

@@ -1,36 +1,41 @@
-//! The learner thread of a nanopositioner profile: everything of robust IIC
-//! that is not per-sample. It identifies G_m from a PRBS trial recording,
-//! then turns each measured trial's error into the next feed-forward
+//! The learner of one nanopositioner axis: everything of robust IIC that
+//! is not per-sample. It identifies G_m from a PRBS trial recording, then
+//! turns each measured trial's error into the next feed-forward
 //! (`U ← φ(U + ρ G_m⁻¹ E)`, with the tuner watching every bin), and it
 //! validates and carries out the IIC requests ([`requests`]). It talks to
-//! the RT thread only through the loop's change queue and the [`IicLink`]:
-//! whole buffers, swapped, never shared. One [`Learner::poll`] is one pass
-//! of its work: piezod calls it every millisecond on its own thread,
+//! the RT thread only through the loop's change queue and its axis's
+//! [`IicLink`]: whole buffers, swapped, never shared. The axes' learners
+//! run together in [`Learners`] ([`axes`]), whose one `poll` is one pass of
+//! their work: piezod calls it every millisecond on its own thread,
 //! `piezoctl simulate` between station cycles in virtual time.
 
+mod axes;
 mod requests;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender};
-use std::time::Duration;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::mpsc::SyncSender;
 
 use control_core::C64;
 use control_core::design::DiscreteTf;
+use control_core::design::welch_spectra;
 use control_core::iic::{
-    FeedbackControllerParams, Identified, IicError, IicUpdater, Tuner, UpdateOutcome, identify, triangle_nm,
+    FeedbackControllerParams, Identified, IicError, IicUpdater, Tuner, UpdateOutcome, identify, raster_staircase_nm,
+    triangle_nm,
 };
 use protocol::messages::CommandReply;
-use protocol::{LearnerState, Reject, Rejection, Request};
+use protocol::{Addressed, Axis, LearnerState, Reject, Rejection};
 
-use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
-use crate::config::{IicConfig, trial_samples};
+use super::link::{FeedbackCoefficients, FromRt, IicLink, ToAxis, ToRt};
+use crate::config::{IicConfig, Raster, trial_samples};
 use crate::rt::{LoopCommand, RtShared};
 
-/// A request for the learner and where its answer goes.
+pub use axes::{Coupling, Learners};
+
+/// A request for the learners, its axis, and where its answer goes.
 #[derive(Debug)]
 pub struct IicRequest {
-    pub request: Request,
+    pub request: Addressed,
     pub reply: SyncSender<CommandReply>,
 }
 
@@ -57,20 +62,39 @@ impl IicStats {
 /// Everything fixed at start.
 #[derive(Debug, Clone)]
 pub struct LearnerParams {
+    /// The axis this learner learns for.
+    pub axis: Axis,
+    /// The axis's settings ([`IicConfig::for_axis`]) and raster, if it scans one.
     pub iic: IicConfig,
+    pub raster: Option<Raster>,
     pub sample_rate_hz: f64,
     pub cfb: DiscreteTf,
     /// Length of every buffer exchanged with the RT thread.
     pub capacity: usize,
 }
 
-/// The reference as the user defined it.
+/// The reference as the user defined it: a triangle (x; 0 amplitude: a
+/// setpoint), or a raster's slow axis whose half height is the amplitude.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Reference {
     frequency_hz: f64,
     periods: usize,
     amplitude_nm: f64,
     offset_nm: f64,
+    raster: Option<Raster>,
+}
+
+/// What the running recording is for.
+#[derive(Debug)]
+enum Recording {
+    None,
+    /// This axis's PRBS experiment.
+    Identification,
+    /// Another axis's PRBS experiment, seen here: `excitation` is one trial of it.
+    Coupling {
+        from: Axis,
+        excitation: Vec<f64>,
+    },
 }
 
 /// Learning on the model of the last identification (whose Ĥ gives a new
@@ -127,7 +151,7 @@ impl std::fmt::Debug for ModelHook {
 pub struct Learner {
     p: LearnerParams,
     link: Arc<IicLink>,
-    rt: Arc<RtShared<ToRt>>,
+    rt: Arc<RtShared<ToAxis>>,
     stats: Arc<IicStats>,
     pool: Vec<Vec<f64>>,
     generation: u64,
@@ -145,19 +169,28 @@ pub struct Learner {
     leaked: u64,
     /// Measured trials taken while learning, and the last one's error.
     learned: (u64, Vec<f64>),
+    /// After an identification, wait (holding still) for [`Learners`] to
+    /// start the learning, instead of learning at once.
+    hold: bool,
+    recording: Recording,
+    /// The paths from other axes measured during their identification.
+    couplings: Vec<Coupling>,
 }
 
 /// Capture buffers in circulation between the two threads.
 const SPARES: usize = 2;
+/// Trials a coupling recording waits after its load: one more than an
+/// identification's, so that it ends before the exciting axis's (their
+/// loads may reach the RT thread a trial boundary apart).
+const COUPLING_SKIP: u32 = 2;
 /// Buffers the learner keeps for reuse.
 const POOL_LIMIT: usize = 16;
-const POLL: Duration = Duration::from_millis(1);
 
 impl Learner {
     pub fn new(
         p: LearnerParams,
         link: Arc<IicLink>,
-        rt: Arc<RtShared<ToRt>>,
+        rt: Arc<RtShared<ToAxis>>,
         stats: Arc<IicStats>,
     ) -> Result<Self, Rejection> {
         let c = &p.iic;
@@ -166,6 +199,7 @@ impl Learner {
             periods: c.periods_per_trial,
             amplitude_nm: c.amplitude_nm,
             offset_nm: c.offset_nm,
+            raster: p.raster,
         };
         let n = trial_samples(p.sample_rate_hz, reference.frequency_hz, reference.periods)
             .map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
@@ -187,15 +221,17 @@ impl Learner {
             hook: None,
             leaked: 0,
             learned: (0, Vec::new()),
+            hold: false,
+            recording: Recording::None,
+            couplings: Vec::new(),
         };
         me.check_reference(&reference, n)?;
         Ok(me)
     }
 
     /// Every learning start's model and gains pass through `hook` first.
-    pub fn with_model_hook(mut self, hook: ModelHook) -> Self {
+    pub fn set_model_hook(&mut self, hook: ModelHook) {
         self.hook = Some(hook);
-        self
     }
 
     /// The last identification, if one succeeded.
@@ -214,42 +250,73 @@ impl Learner {
         self.learning.as_ref().map(|l| &l.tuner)
     }
 
-    /// Hands the RT thread its capture buffers and starts the identification.
-    pub fn start(&mut self) {
+    pub fn axis(&self) -> Axis {
+        self.p.axis
+    }
+
+    pub fn stats(&self) -> &IicStats {
+        &self.stats
+    }
+
+    /// The paths from other axes into this one, as measured.
+    pub fn couplings(&self) -> &[Coupling] {
+        &self.couplings
+    }
+
+    /// Hands the RT thread this axis's capture buffers.
+    fn hand_spares(&mut self) {
         for _ in 0..SPARES {
             let spare = self.buffer();
             self.send(ToRt::Spare(spare));
         }
-        self.identify();
     }
 
-    /// One pass: everything the RT thread handed back, then the requests
-    /// that wait. Never blocks.
-    pub fn poll(&mut self, requests: &Receiver<IicRequest>) {
+    /// Everything the RT thread handed back. Never blocks.
+    fn poll_link(&mut self) {
         let leaked = self.link.leaked.load(Ordering::Relaxed);
         if leaked > self.leaked {
-            tracing::warn!(leaked, "the RT thread leaked IIC buffers: its return queue was full");
+            tracing::warn!(axis = %self.p.axis, leaked, "the RT thread leaked IIC buffers: its return queue was full");
             self.leaked = leaked;
         }
         while let Some(m) = self.link.from_rt.pop() {
             self.receive(m);
         }
-        while let Ok(r) = requests.try_recv() {
-            let reply = match self.request(&r.request) {
-                Ok(text) => CommandReply::accepted(&text),
-                Err(e) => e.into(),
-            };
-            let _ = r.reply.send(reply);
-        }
     }
 
-    /// The learner thread: [`start`](Self::start), then [`poll`](Self::poll)
-    /// every millisecond until `stop`.
-    pub fn run(mut self, requests: Receiver<IicRequest>, stop: Arc<AtomicBool>) {
-        self.start();
-        while !stop.load(Ordering::Acquire) {
-            self.poll(&requests);
-            std::thread::sleep(POLL);
+    /// Waiting for its turn: zero feed-forward on the still reference.
+    fn rest(&mut self) {
+        self.learning = None;
+        self.set_state(LearnerState::Waiting);
+        let still = Reference { amplitude_nm: 0.0, ..self.reference };
+        let ff = self.buffer_from(&vec![0.0; self.n]);
+        let r = self.buffer_from(&reference_nm(&still, self.n, self.p.sample_rate_hz));
+        self.send_load(ff, Some(r), None, self.n);
+    }
+
+    /// Records this axis while `from` plays `excitation` (one trial of its
+    /// PRBS), from the same boundary on as `from`'s own recording, and
+    /// ending before it: the path from `from` into this axis.
+    fn record_coupling(&mut self, from: Axis, excitation: Vec<f64>) {
+        let trials = self.p.iic.identification_trials.saturating_sub(COUPLING_SKIP as usize);
+        if trials < 2 {
+            return;
+        }
+        self.recording = Recording::Coupling { from, excitation };
+        let samples = trials * self.n;
+        let skip_trials = COUPLING_SKIP;
+        self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials });
+    }
+
+    /// Whether a recording is still out.
+    fn recording(&self) -> bool {
+        !matches!(self.recording, Recording::None)
+    }
+
+    /// Learning from a zero feed-forward on the model identified while holding.
+    fn begin_learning(&mut self) {
+        let Some(g_m) = self.identified.as_ref().map(|i| i.g_m.clone()) else { return };
+        if let Err(e) = self.relearn(g_m) {
+            self.halt(&format!("learning gains: {}", e.reason));
         }
     }
 
@@ -274,7 +341,7 @@ impl Learner {
     /// cycle, so the queue fills only when the loop has ended, and requests
     /// are refused before that (`request`).
     fn send(&self, m: ToRt) {
-        let _ = self.rt.changes.push(LoopCommand::Station(m));
+        let _ = self.rt.changes.push(LoopCommand::Station(ToAxis { axis: self.p.axis, message: m }));
     }
 
     /// A load of the next generation; the generation advances only if the
@@ -288,16 +355,15 @@ impl Learner {
     ) -> bool {
         let generation = self.generation + 1;
         let load = ToRt::Load { feedforward, reference, feedback, trial_samples, generation };
-        match self.rt.changes.push(LoopCommand::Station(load)) {
+        match self.rt.changes.push(LoopCommand::Station(ToAxis { axis: self.p.axis, message: load })) {
             Ok(()) => {
                 self.generation = generation;
                 self.stats.trial_samples.store(trial_samples as u64, Ordering::Relaxed);
                 true
             }
-            Err(LoopCommand::Station(ToRt::Load { feedforward, reference, .. })) => {
-                tracing::warn!("the RT thread takes no changes: IIC load dropped");
-                self.recycle(feedforward);
-                reference.into_iter().for_each(|r| self.recycle(r));
+            Err(LoopCommand::Station(ToAxis { message, .. })) => {
+                tracing::warn!(axis = %self.p.axis, "the RT thread takes no changes: IIC load dropped");
+                message.into_buffers(|b| self.recycle(b));
                 false
             }
             Err(_) => false,
@@ -335,17 +401,26 @@ impl Learner {
         let r = self.buffer_from(&reference_nm(&still, n, self.p.sample_rate_hz));
         self.send_load(ff, Some(r), None, n);
         let samples = self.p.iic.identification_trials * n;
+        self.recording = Recording::Identification;
         self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
     }
 
+    /// One trial of this axis's PRBS, as `identify` plays it.
+    fn excitation(&self) -> Option<Vec<f64>> {
+        self.p.iic.excitation_v(self.n).ok()
+    }
+
     fn halt(&self, why: &str) {
-        tracing::warn!(learner = LearnerState::Halted.name(), reason = why, "IIC halted");
+        tracing::warn!(axis = %self.p.axis, learner = LearnerState::Halted.name(), reason = why, "IIC halted");
         self.set_state(LearnerState::Halted);
     }
 
     fn receive(&mut self, m: FromRt) {
         match m {
-            FromRt::Recorded { u, y } => self.identified(&u, &y),
+            FromRt::Recorded { u, y } => match std::mem::replace(&mut self.recording, Recording::None) {
+                Recording::Coupling { from, excitation } => self.coupled(from, &excitation, &y),
+                _ => self.identified(&u, &y),
+            },
             FromRt::Captured { error, trial_samples, generation } => {
                 if generation == self.generation && trial_samples == self.n {
                     self.learn(&error[..trial_samples]);
@@ -371,9 +446,27 @@ impl Learner {
         let (bins, unusable) = (ident.g_m.len(), ident.unusable.len());
         let g_m = ident.g_m.clone();
         self.identified = Some(ident);
+        if self.hold {
+            tracing::info!(axis = %self.p.axis, bins, unusable, "IIC identified G_m; waiting for the other axes");
+            return self.rest();
+        }
         match self.relearn(g_m) {
-            Ok(()) => tracing::info!(bins, unusable, "IIC identified G_m; learning on the triangle"),
+            Ok(()) => tracing::info!(axis = %self.p.axis, bins, unusable, "IIC identified G_m; learning"),
             Err(e) => self.halt(&format!("learning gains: {}", e.reason)),
+        }
+    }
+
+    /// The path from `from`'s feed-forward into this axis's sensor (H1 of
+    /// the recorded position against `from`'s excitation; both periodic in
+    /// the trial, so any whole trial of one lines up with the other's).
+    fn coupled(&mut self, from: Axis, excitation: &[f64], y: &[f64]) {
+        let u: Vec<f64> = (0..y.len()).map(|k| excitation[k % excitation.len()]).collect();
+        match welch_spectra(&u, y, self.p.sample_rate_hz, self.n) {
+            Ok(s) => {
+                let t = s.sxy.iter().zip(&s.sxx).map(|(c, a)| if *a > 0.0 { c / a } else { C64::new(0.0, 0.0) });
+                self.couplings.push(Coupling { from, freqs_hz: s.freqs_hz.clone(), nm_per_v: t.collect() });
+            }
+            Err(e) => tracing::warn!(axis = %self.p.axis, from = %from, "coupling not measured: {e}"),
         }
     }
 
@@ -446,9 +539,16 @@ fn rejection(e: IicError) -> Rejection {
     Rejection::new(code, e.to_string())
 }
 
-/// One trial of the reference: the triangle around its centre.
+/// One trial of the reference around its centre: the triangle, or the raster's staircase.
 fn reference_nm(r: &Reference, n: usize, sample_rate_hz: f64) -> Vec<f64> {
-    triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm).into_iter().map(|x| x + r.offset_nm).collect()
+    let shape = match r.raster {
+        None => triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm),
+        Some(raster) => {
+            let step_samples = (raster.step_s * sample_rate_hz).round() as usize;
+            raster_staircase_nm(n, sample_rate_hz, r.frequency_hz, raster.lines, r.amplitude_nm, step_samples)
+        }
+    };
+    shape.into_iter().map(|x| x + r.offset_nm).collect()
 }
 
 #[cfg(test)]

@@ -1,0 +1,232 @@
+//! One axis's trial on the RT thread: what its learner loaded (feed-forward,
+//! reference, C_fb), played sample by sample, and what it measures for the
+//! learner (a trial's error, an identification recording). Every buffer is
+//! swapped in and handed back through the axis's [`IicLink`], never freed here.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use control_core::iic::{IicTrial, TrialPhase};
+use protocol::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING};
+
+use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
+
+#[derive(Debug)]
+struct Recording {
+    u: Vec<f64>,
+    y: Vec<f64>,
+    skip_trials: u32,
+    started: bool,
+    pos: usize,
+}
+
+/// What one sample of an axis's trial gives the station.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Played {
+    pub r_nm: f64,
+    /// C_fb + feed-forward, before the device's range.
+    pub unlimited_v: f64,
+    pub feedforward_v: f64,
+    pub flags: u32,
+    /// A staged load was waiting when the sample started.
+    had_staged: bool,
+}
+
+/// An axis's trial and everything exchanged with its learner.
+#[derive(Debug)]
+pub(super) struct AxisPlayer {
+    trial: IicTrial,
+    reference: Vec<f64>,
+    staged_reference: Option<Vec<f64>>,
+    staged_feedback: Option<FeedbackCoefficients>,
+    generation: u64,
+    staged_generation: u64,
+    spare: Option<Vec<f64>>,
+    recording: Option<Recording>,
+    link: Arc<IicLink>,
+}
+
+impl AxisPlayer {
+    /// Starts on a zero reference with no feed-forward; the learner's first
+    /// load follows.
+    pub fn new(trial: IicTrial, link: Arc<IicLink>) -> Self {
+        Self {
+            reference: vec![0.0; trial.capacity()],
+            trial,
+            staged_reference: None,
+            staged_feedback: None,
+            generation: 0,
+            staged_generation: 0,
+            spare: None,
+            recording: None,
+            link,
+        }
+    }
+
+    pub fn trial(&self) -> &IicTrial {
+        &self.trial
+    }
+
+    /// Hands a buffer back that belongs to no axis's message (see `IicStation::apply`).
+    pub fn hand_back(&self, m: FromRt) {
+        self.link.hand_back(m);
+    }
+
+    /// Takes what the learner sent: swapped in, what it replaces handed back.
+    pub fn take(&mut self, m: ToRt) {
+        match m {
+            ToRt::Load { feedforward, reference, feedback, trial_samples, generation } => {
+                self.load(feedforward, reference, feedback, trial_samples, generation)
+            }
+            ToRt::Spare(buf) => {
+                if let Some(old) = self.spare.replace(buf) {
+                    self.link.hand_back(FromRt::Spent(old));
+                }
+            }
+            ToRt::Record { u, y, skip_trials } => {
+                let rec = Recording { u, y, skip_trials, started: false, pos: 0 };
+                if let Some(old) = self.recording.replace(rec) {
+                    self.link.hand_back(FromRt::Spent(old.u));
+                    self.link.hand_back(FromRt::Spent(old.y));
+                }
+            }
+        }
+    }
+
+    fn load(
+        &mut self,
+        mut feedforward: Vec<f64>,
+        reference: Option<Vec<f64>>,
+        feedback: Option<FeedbackCoefficients>,
+        n: usize,
+        generation: u64,
+    ) {
+        let refuse = |link: &IicLink, feedforward, reference, reason| {
+            link.hand_back(FromRt::Refused { feedforward, reference, reason })
+        };
+        let fits = |r: &Vec<f64>| r.len() == self.trial.capacity() && r[..n.min(r.len())].iter().all(|v| v.is_finite());
+        match &reference {
+            None if n != self.trial.next_trial_samples() => {
+                return refuse(&self.link, feedforward, reference, "a new trial length needs its reference");
+            }
+            Some(r) if !fits(r) => return refuse(&self.link, feedforward, reference, "reference does not fit"),
+            _ => {}
+        }
+        if let Some(f) = &feedback
+            && let Err(reason) = self.trial.feedback().check_replacement(f.gain, &f.sections)
+        {
+            return refuse(&self.link, feedforward, reference, reason);
+        }
+        if let Err(reason) = self.trial.stage_buffer(&mut feedforward, n) {
+            return refuse(&self.link, feedforward, reference, reason);
+        }
+        // `feedforward` now holds the buffer staged before, if any.
+        self.link.hand_back(FromRt::Spent(feedforward));
+        // No reference: the one that will be current stays (a staged one too).
+        if let Some(r) = reference
+            && let Some(old) = self.staged_reference.replace(r)
+        {
+            self.link.hand_back(FromRt::Spent(old));
+        }
+        if feedback.is_some() {
+            self.staged_feedback = feedback;
+        }
+        self.staged_generation = generation;
+    }
+
+    /// The reference of the coming sample.
+    pub fn reference_now(&self) -> f64 {
+        self.reference[self.trial.sample_in_trial()]
+    }
+
+    /// One sample of the trial: `r − y` in, the output before the device's range out.
+    #[inline]
+    pub fn play(&mut self, y_nm: f64) -> Played {
+        let r_nm = self.reference_now();
+        let feedforward_v = self.trial.feedforward_now();
+        let measuring = self.trial.phase() == TrialPhase::Measuring;
+        let had_staged = self.trial.has_staged();
+        let unlimited_v = self.trial.step(r_nm - y_nm);
+        Played { r_nm, unlimited_v, feedforward_v, flags: self.flags(measuring), had_staged }
+    }
+
+    /// After the cycle's outputs went out: a load that took effect brings
+    /// its reference and C_fb; `u` (as written) and `y` feed a recording; a
+    /// measured trial's error goes back in a spare.
+    pub fn after(&mut self, played: &Played, u_v: f64, y_nm: f64) {
+        let trial_ended = self.trial.sample_in_trial() == 0;
+        if played.had_staged && !self.trial.has_staged() {
+            self.loaded();
+        }
+        self.record(u_v, y_nm, trial_ended);
+        if self.trial.capture_ready()
+            && let Some(mut buf) = self.spare.take()
+        {
+            self.trial.take_capture(&mut buf);
+            let n = self.trial.trial_samples();
+            self.link.hand_back(FromRt::Captured { error: buf, trial_samples: n, generation: self.generation });
+        }
+    }
+
+    /// After a step that ended a trial with a staged load: the reference
+    /// and the generation switch with the feed-forward.
+    fn loaded(&mut self) {
+        if let Some(mut r) = self.staged_reference.take() {
+            std::mem::swap(&mut self.reference, &mut r);
+            self.link.hand_back(FromRt::Spent(r));
+        }
+        if let Some(f) = self.staged_feedback.take() {
+            // Checked when staged: the section count cannot have changed.
+            let _ = self.trial.set_feedback(f.gain, &f.sections);
+        }
+        self.generation = self.staged_generation;
+    }
+
+    fn record(&mut self, u: f64, y: f64, trial_ended: bool) {
+        let Some(rec) = self.recording.as_mut() else { return };
+        if rec.started {
+            rec.u[rec.pos] = u;
+            rec.y[rec.pos] = y;
+            rec.pos += 1;
+            if rec.pos >= rec.u.len().min(rec.y.len())
+                && let Some(rec) = self.recording.take()
+            {
+                self.link.hand_back(FromRt::Recorded { u: rec.u, y: rec.y });
+            }
+        } else if trial_ended && !self.trial.has_staged() {
+            if rec.skip_trials == 0 {
+                rec.started = true;
+            } else {
+                rec.skip_trials -= 1;
+            }
+        }
+    }
+
+    fn flags(&self, measuring: bool) -> u32 {
+        let mut flags = 0;
+        if self.link.identifying.load(Ordering::Relaxed) {
+            flags |= FLAG_IIC_IDENTIFYING;
+        }
+        if measuring {
+            flags |= FLAG_IIC_MEASURING;
+        }
+        if self.link.learning_off.load(Ordering::Relaxed) {
+            flags |= FLAG_IIC_LEARNING_OFF;
+        }
+        flags
+    }
+
+    /// The trial starts over; an identification recording in progress
+    /// starts over too (the held outputs broke its periodic steady state).
+    pub fn restart(&mut self) {
+        self.trial.restart();
+        if let Some(rec) = self.recording.as_mut() {
+            (rec.started, rec.pos, rec.skip_trials) = (false, 0, 1);
+        }
+    }
+
+    #[cfg(test)]
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+}
