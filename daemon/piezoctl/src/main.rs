@@ -19,6 +19,7 @@ use piezoctl::sim::walking::{SimulationSpec, simulate};
 use piezod::config::{Config, StageKind};
 use piezod::design_report::DesignSummary;
 use protocol::messages::Command as WireCommand;
+use protocol::{Addressed, Axis};
 
 #[derive(Debug, Parser)]
 #[command(name = "piezoctl", version, about = "Design, simulate and steer piezod-controlled piezo stages")]
@@ -59,6 +60,9 @@ enum Command {
     Set {
         #[arg(long, default_value = "walking-piezo")]
         instance: String,
+        /// The axis the request addresses (a three-axis nanopositioner: x, y or z).
+        #[arg(long, default_value = "x", value_parser = parse_axis)]
+        axis: Axis,
         #[command(subcommand)]
         what: SetWhat,
     },
@@ -236,9 +240,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             piezoctl::say!("plot written to {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
-        Command::Set { instance, what } => {
+        Command::Set { instance, axis, what } => {
             let _deadline = Deadline::arm(IPC_DEADLINE, &instance);
-            let command = WireCommand::try_from(&what.request()?)?;
+            let command = WireCommand::try_from(&Addressed { axis, request: what.request()? })?;
             let reply = client::send_command(&instance, command, Duration::from_secs(5))?;
             let text = reply.text();
             piezoctl::say!(
@@ -433,6 +437,11 @@ fn iic_cmd(cfg: &Config, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -
         plot::render_png(path, &sim_report::iic_panels(&report, &traces)?, 1000, 380)?;
     }
     Ok(if report.rolled_back_at.is_none() { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// `x`, `y` or `z`.
+fn parse_axis(s: &str) -> Result<Axis, String> {
+    Axis::ALL.iter().copied().find(|a| a.name() == s).ok_or_else(|| format!("unknown axis '{s}': expected x, y or z"))
 }
 
 /// A report as one pretty JSON object (`--json`) or as its text.

@@ -15,7 +15,7 @@ use serde::Serialize;
 use piezod::rt::{LatencyHistogram, monotonic_ns};
 use protocol::iox::{self, TransportError, node, service_name};
 use protocol::messages::{Command, CommandReply, Status, TelemetryBatch, text};
-use protocol::{LearnerState, State};
+use protocol::{Axis, LearnerState, State};
 
 use crate::error::Error;
 
@@ -71,6 +71,14 @@ pub fn status_line(s: &Status) -> String {
     } else {
         String::new()
     };
+    let more: String = (1..s.axes.min(3) as usize)
+        .map(|i| {
+            let state = LearnerState::try_from(s.more_axes_iic_state[i - 1]).map_or("?", LearnerState::name);
+            let name = Axis::ALL.get(i).map_or("?", |a| a.name());
+            format!(" {name}: {state} trial rms {:.2} nm", s.more_axes_trial_rms_nm[i - 1])
+        })
+        .collect();
+    let iic = iic + &more;
     let delay = if s.delay_max > 0 { format!(" N {}–{}", s.delay_min, s.delay_max) } else { String::new() };
     format!(
         "{} cycles {} rms {:.2} nm{delay} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){iic}{}",
@@ -110,7 +118,7 @@ pub struct RecordReport {
     pub partial: Option<String>,
 }
 
-const COLUMNS: [&str; 17] = [
+const COLUMNS: [&str; 25] = [
     "k",
     "t_ns",
     "r_nm",
@@ -128,6 +136,14 @@ const COLUMNS: [&str; 17] = [
     "flags",
     "feedforward_v",
     "trial",
+    "y_r_nm",
+    "y_y_nm",
+    "y_e_nm",
+    "y_feedforward_v",
+    "z_r_nm",
+    "z_y_nm",
+    "z_e_nm",
+    "z_feedforward_v",
 ];
 
 /// Records `duration` of telemetry to CSV (`None`: only count). Floats are
@@ -169,7 +185,7 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
                 if let Some(w) = csv.as_mut()
                     && let Err(e) = writeln!(
                         w,
-                        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                         s.k,
                         s.t_ns,
                         s.r_nm,
@@ -186,7 +202,15 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
                         s.delay_samples,
                         s.flags,
                         s.feedforward_v,
-                        s.trial
+                        s.trial,
+                        s.more_axes[0].r_nm,
+                        s.more_axes[0].y_nm,
+                        s.more_axes[0].e_nm,
+                        s.more_axes[0].feedforward_v,
+                        s.more_axes[1].r_nm,
+                        s.more_axes[1].y_nm,
+                        s.more_axes[1].e_nm,
+                        s.more_axes[1].feedforward_v
                     )
                 {
                     partial = Some(format!("cut short after {samples} samples: writing {}: {e}", csv_path.display()));

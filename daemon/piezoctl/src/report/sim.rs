@@ -6,7 +6,7 @@ use std::path::Path;
 use control_core::design::welch_psd;
 
 use super::plot::{BLUE_LINE, GREY_LINE, ORANGE_LINE, Panel, Series};
-use crate::sim::nanopositioner::{IicReport, IicTraces};
+use crate::sim::nanopositioner::{AxisReport, IicReport, IicTraces};
 use crate::sim::walking::{SimulationReport, Trace};
 
 fn range(min: Option<usize>, max: Option<usize>) -> String {
@@ -267,6 +267,40 @@ pub fn iic_text(r: &IicReport) -> String {
             e.iteration, e.bin, e.f_hz, e.action, e.rho, e.phi
         );
     }
+    for (name, a) in r.axes.iter().flatten() {
+        s += &axis_text(name, a);
+    }
+    s
+}
+
+/// One axis of a stage of several: its rms per iteration against its floor
+/// (the run with x still), and what it kept of x's harmonics.
+fn axis_text(name: &str, a: &AxisReport) -> String {
+    let mut s = format!("  axis {name}: rms error per iteration (nm):");
+    for (i, v) in a.rms_per_iteration_nm.iter().enumerate() {
+        if i % 10 == 0 {
+            s += "\n   ";
+        }
+        s += &format!(" {v:9.3}");
+    }
+    let last = a.rms_per_iteration_nm.last().copied().unwrap_or(f64::NAN);
+    s += &format!(
+        "\n    converged {last:.3} nm = {:.2} × its floor {:.3} nm (x still); max |e| {:.2} nm{}; learner {}, {} bins\n",
+        last / a.noise_floor_nm,
+        a.noise_floor_nm,
+        a.max_error_nm,
+        a.max_error_fraction.map_or(String::new(), |f| format!(" = {:.3} % of its amplitude", 100.0 * f)),
+        a.final_state,
+        a.learning_bins,
+    );
+    s += &format!(
+        "    on x's harmonics {:.3} → {:.3} nm rms ({:.1} dB less){}\n",
+        a.x_harmonics_first_nm,
+        a.x_harmonics_last_nm,
+        a.x_harmonics_reduction_db,
+        a.coupling_from_x_db
+            .map_or(String::new(), |db| format!("; coupling from x measured {db:.1} dB at {:.0} Hz", a.coupling_at_hz)),
+    );
     s
 }
 
@@ -278,7 +312,7 @@ pub fn iic_panels(r: &IicReport, t: &IicTraces) -> Result<Vec<Panel>, String> {
         let (f, p) = welch_psd(e, t.fs_hz, e.len()).map_err(|e| format!("PSD: {e}"))?;
         Ok(f.into_iter().zip(p).skip(1).map(|(f, p)| (f, 10.0 * p.max(1e-12).log10())).collect())
     };
-    Ok(vec![
+    let mut panels = vec![
         Panel {
             title: "Reference, initial error, converged error × 100".into(),
             x_label: "time (s)".into(),
@@ -311,5 +345,36 @@ pub fn iic_panels(r: &IicReport, t: &IicTraces) -> Result<Vec<Panel>, String> {
                 Series::new("e_last", psd(&t.last_error_nm)?, BLUE_LINE),
             ],
         },
-    ])
+    ];
+    for a in &t.more_axes {
+        panels.push(Panel {
+            title: format!("{}: reference − its centre, initial error, converged error × 100", a.name),
+            x_label: "time (s)".into(),
+            y_label: "nm".into(),
+            log_x: false,
+            series: vec![
+                Series::new("r", series(&centred(&a.reference_nm), 1.0), GREY_LINE),
+                Series::new("e_0", series(&a.first_error_nm, 1.0), ORANGE_LINE),
+                Series::new("100 · e_last", series(&a.last_error_nm, 100.0), BLUE_LINE),
+            ],
+        });
+        panels.push(Panel {
+            title: format!("{}: the coupling from x before and after learning (PSD)", a.name),
+            x_label: "frequency (Hz)".into(),
+            y_label: "PSD (dB nm²/Hz)".into(),
+            log_x: true,
+            series: vec![
+                Series::new("e_0", psd(&a.first_error_nm)?, ORANGE_LINE),
+                Series::new("e_last", psd(&a.last_error_nm)?, BLUE_LINE),
+                Series::new("e_last, x still", psd(&a.still_x_error_nm)?, GREY_LINE),
+            ],
+        });
+    }
+    Ok(panels)
+}
+
+/// `r` less its mean: a held axis's height and an image's centre drop out.
+fn centred(r: &[f64]) -> Vec<f64> {
+    let mean = r.iter().sum::<f64>() / r.len().max(1) as f64;
+    r.iter().map(|v| v - mean).collect()
 }
