@@ -222,7 +222,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     "rms_error_nm": s.rms_error_nm, "overruns": s.overruns, "telemetry_dropped": s.telemetry_dropped,
                     "subscribers": s.subscribers, "subscriber_lost_batches": s.subscriber_lost_batches,
                     "iic_state": s.iic_state, "iic_iteration": s.iic_iteration, "iic_trial_rms_nm": s.iic_trial_rms_nm,
-                    "iic_trial_samples": s.iic_trial_samples,
+                    "iic_trial_samples": s.iic_trial_samples, "axes": s.axes,
+                    "more_axes_iic_state": s.more_axes_iic_state, "more_axes_trial_rms_nm": s.more_axes_trial_rms_nm,
                     "fault": protocol::messages::text(&s.fault), "line": line})
                 );
             } else {

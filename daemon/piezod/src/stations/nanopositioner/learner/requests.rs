@@ -166,7 +166,12 @@ impl Learner {
                 self.relearn(l.g_m)?
             }
             Some(mut l) => {
-                let factor = if before.amplitude_nm > 0.0 { next.amplitude_nm / before.amplitude_nm } else { 0.0 };
+                // Only the centre moved (a held axis's new height, too): the feed-forward stays.
+                let factor = match before.amplitude_nm {
+                    a if a == next.amplitude_nm => 1.0,
+                    a if a > 0.0 => next.amplitude_nm / a,
+                    _ => 0.0,
+                };
                 l.updater.scale_feedforward(factor);
                 let ff = l.updater.feedforward().to_vec();
                 self.learning = Some(l);
