@@ -242,14 +242,26 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
                 rep.delay_estimate()
             )
         }
-        PreparedStage::Nanopositioner(_) => format!(
-            "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
-            p.controller,
-            cfg.iic.identification_trials,
-            cfg.iic.amplitude_nm,
-            cfg.iic.reference_frequency_hz,
-            cfg.iic.periods_per_trial
-        ),
+        PreparedStage::Nanopositioner(_) => {
+            let c = &cfg.iic;
+            let mut what = format!(
+                "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
+                p.controller, c.identification_trials, c.amplitude_nm, c.reference_frequency_hz, c.periods_per_trial
+            );
+            for (name, a) in [("y", &c.y), ("z", &c.z)] {
+                let Some(a) = a else { continue };
+                what += &match a.raster {
+                    Some(r) => {
+                        format!("; {name} a raster of {} lines of {} nm around {} nm", r.lines, r.pitch_nm, a.offset_nm)
+                    }
+                    None => format!("; {name} holding {} nm", a.offset_nm),
+                };
+            }
+            if c.y.is_some() {
+                what += " (the axes identify in turn, the others held still)";
+            }
+            what
+        }
     };
     let backend = match cfg.daemon.hal {
         HalBackend::Ethercat => {

@@ -110,11 +110,16 @@ fn nanopositioner(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<
         )));
     }
     let capacity = c.max_trial_samples as u64;
-    // RT trial (active, staged, capture), reference and spare, the learner's
-    // pool of trial buffers, and its spectra (per bin: G_m, gains, U, E…).
-    parts.push(("trial buffers (iic.max_trial_samples)", capacity * 16 * F64 + (capacity / 2 + 1) * 12 * C64));
+    let axes = c.axes().len() as u64;
+    // Per axis: RT trial (active, staged, capture), reference and spare, the
+    // learner's pool of trial buffers, and its spectra (per bin: G_m, gains,
+    // U, E…); and a recording, since every axis records while one identifies.
+    parts.push((
+        "trial buffers (iic.max_trial_samples, every axis)",
+        axes * (capacity * 16 * F64 + (capacity / 2 + 1) * 12 * C64),
+    ));
     let recorded = c.identification_trials as u64 * n;
-    parts.push(("identification record (iic.identification_trials × trial)", recorded * 4 * F64));
+    parts.push(("identification records (iic.identification_trials × trial, every axis)", axes * recorded * 4 * F64));
     parts.push(("PRBS (iic.prbs_bits)", (1u64 << c.prbs_bits.min(16)) * F64));
     Ok(())
 }
