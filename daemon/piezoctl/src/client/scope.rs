@@ -1,6 +1,7 @@
 //! `piezoctl scope`: once a second, the daemon's status line and a
 //! terminal trace of the tracking error over that second — a sparkline of
-//! the rms per slice, scaled to the second's largest — from the telemetry.
+//! the rms per slice, scaled to the second's largest — from the telemetry;
+//! one trace per axis for a stage with several.
 
 use std::time::{Duration, Instant};
 
@@ -34,8 +35,8 @@ impl Trace {
         self.max_abs_nm = self.max_abs_nm.max(e_nm.abs());
     }
 
-    /// The sparkline; a slice without samples (lost or not yet sent) is blank.
-    pub fn line(&self) -> String {
+    /// The sparkline, labelled; a slice without samples (lost or not yet sent) is blank.
+    pub fn line(&self, label: &str) -> String {
         let rms: Vec<Option<f64>> =
             self.sum_e2.iter().zip(&self.count).map(|(s, &n)| (n > 0).then(|| (s / n as f64).sqrt())).collect();
         let top = rms.iter().flatten().fold(0.0_f64, |m, &v| m.max(v));
@@ -47,7 +48,7 @@ impl Trace {
                 Some(v) => BARS[((v / top) * (BARS.len() - 1) as f64).round() as usize],
             })
             .collect();
-        format!("e |{bars}| slice rms up to {top:.2} nm, max |e| {:.2} nm", self.max_abs_nm)
+        format!("{label} |{bars}| slice rms up to {top:.2} nm, max |e| {:.2} nm", self.max_abs_nm)
     }
 }
 
@@ -62,7 +63,8 @@ pub fn run(instance: &str, duration: Option<Duration>, width: usize) -> Result<(
     let status = subscribe::<Status>(&node, instance, iox::STATUS)?;
     drop(connecting);
     let start = Instant::now();
-    let (mut latest, mut second_start_ns, mut trace) = (None::<Status>, None::<i64>, Trace::new(width.max(1)));
+    let new = || [(); 3].map(|()| Trace::new(width.max(1)));
+    let (mut latest, mut second_start_ns, mut traces) = (None::<Status>, None::<i64>, new());
     while duration.is_none_or(|d| start.elapsed() < d) {
         while let Some(s) = status.receive().map_err(|e| TransportError::new("status", e))? {
             latest = Some(*s);
@@ -72,15 +74,22 @@ pub fn run(instance: &str, duration: Option<Duration>, width: usize) -> Result<(
                 // Seconds of the loop's own clock (the samples' wake-up stamps).
                 let t0 = *second_start_ns.get_or_insert(s.t_ns);
                 if s.t_ns - t0 >= NS_PER_S {
+                    let axes = latest.map_or(1, |st| st.axes.clamp(1, 3) as usize);
                     if let Some(st) = &latest {
                         crate::say!("{}", status_line(st));
                     }
-                    crate::say!("{}", trace.line());
-                    trace = Trace::new(width.max(1));
+                    for (trace, label) in
+                        traces.iter().zip(if axes > 1 { ["x", "y", "z"] } else { ["e"; 3] }).take(axes)
+                    {
+                        crate::say!("{}", trace.line(label));
+                    }
+                    traces = new();
                     second_start_ns = Some(s.t_ns);
                 }
                 let t0 = second_start_ns.unwrap_or(s.t_ns);
-                trace.add(((s.t_ns - t0) as f64 / NS_PER_S as f64).clamp(0.0, 1.0 - 1e-9), s.e_nm);
+                let phase = ((s.t_ns - t0) as f64 / NS_PER_S as f64).clamp(0.0, 1.0 - 1e-9);
+                let errors = [s.e_nm, s.more_axes[0].e_nm, s.more_axes[1].e_nm];
+                traces.iter_mut().zip(errors).for_each(|(t, e)| t.add(phase, e));
             }
         }
         let _ = node.wait(Duration::from_millis(5));
@@ -98,7 +107,7 @@ mod tests {
         t.add(0.1, 1.0);
         t.add(0.6, 4.0);
         t.add(0.9, -2.0);
-        let line = t.line();
+        let line = t.line("e");
         assert!(line.starts_with("e |▃ █▅|"), "1/4 and 1/2 of the top, rounded to eighths: {line}");
         assert!(line.contains("max |e| 4.00 nm"), "{line}");
     }

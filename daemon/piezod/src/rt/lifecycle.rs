@@ -21,8 +21,10 @@ pub enum FaultReason {
     EncoderStuck {
         cycles: u64,
     },
-    /// |reference − position| beyond the limit (LinuxCNC's FERROR).
+    /// |reference − position| beyond the limit (LinuxCNC's FERROR), on
+    /// `axis` of a stage with several ("": the stage's one axis).
     FollowingError {
+        axis: &'static str,
         error_nm: f64,
         limit_nm: f64,
     },
@@ -56,8 +58,9 @@ impl fmt::Display for FaultReason {
             FaultReason::EncoderStuck { cycles } => {
                 write!(f, "encoder count unchanged for {cycles} cycles while the legs move")
             }
-            FaultReason::FollowingError { error_nm, limit_nm } => {
-                write!(f, "following error {error_nm:.1} nm exceeds the limit {limit_nm:.1} nm")
+            FaultReason::FollowingError { axis, error_nm, limit_nm } => {
+                let on = if axis.is_empty() { String::new() } else { format!(" of {axis}") };
+                write!(f, "following error{on} {error_nm:.1} nm exceeds the limit {limit_nm:.1} nm")
             }
             FaultReason::OutsideTravel { position_nm, min_nm, max_nm } => {
                 write!(f, "stage at {position_nm:.1} nm lies outside the travel limits [{min_nm:.1}, {max_nm:.1}] nm")

@@ -15,8 +15,11 @@ use super::player::AxisPlayer;
 use crate::rt::{FaultReason, RtStation};
 use crate::stations::{NanopositionerStage, hold_cycle};
 
-/// What a non-finite reading of each axis's sensor is called.
+/// What a non-finite reading of each axis's sensor is called (x's as on a
+/// stage with one axis), and the axis a following error names on a stage
+/// with several.
 const SENSOR_NAMES: [&str; MAX_SENSOR_CHANNELS] = ["capacitive sensor", "capacitive sensor y", "capacitive sensor z"];
+const AXIS_NAMES: [&str; MAX_SENSOR_CHANNELS] = ["x", "y", "z"];
 
 /// The nanopositioner: its axes (x, then y and z when it has them), each
 /// with its trial, in one cycle.
@@ -76,7 +79,9 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
             }
             let r = axis.reference_now();
             if (r - y[i]).abs() > self.following_error_nm {
-                return Err(FaultReason::FollowingError { error_nm: r - y[i], limit_nm: self.following_error_nm });
+                let axis = if self.axes.len() > 1 { AXIS_NAMES[i] } else { "" };
+                let (error_nm, limit_nm) = (r - y[i], self.following_error_nm);
+                return Err(FaultReason::FollowingError { axis, error_nm, limit_nm });
             }
         }
         let trial = self.axes[0].trial().trials_completed();

@@ -157,7 +157,11 @@ impl<S: WalkingStage> WalkingStation<S> {
         }
         let r = self.reference.at(k, y);
         if (r - y).abs() > self.limits.following_error_nm {
-            return Err(FaultReason::FollowingError { error_nm: r - y, limit_nm: self.limits.following_error_nm });
+            return Err(FaultReason::FollowingError {
+                axis: "",
+                error_nm: r - y,
+                limit_nm: self.limits.following_error_nm,
+            });
         }
         self.controller.set_motion(velocity);
         let out =
