@@ -1,10 +1,12 @@
 //! Robust IIC on the simulated nanopositioner, in virtual time, through
 //! exactly what piezod runs: its `IicStation` cycles the simulated stage
-//! and its `Learner` identifies G_m with a PRBS, then learns the
-//! feed-forward trial by trial (one trial settles, the next is measured)
-//! with the tuner watching every bin. piezod polls the learner every
-//! millisecond on its own thread; here it is polled at every trial
-//! boundary, between two station cycles, so a run is deterministic.
+//! and its `Learners` identify each axis's G_m with a PRBS (one axis at a
+//! time), then learn the feed-forward trial by trial (one trial settles,
+//! the next is measured) with the tuner watching every bin. piezod polls
+//! the learners every millisecond on their own thread; here they are
+//! polled at every trial boundary, between two station cycles, so a run is
+//! deterministic. With several axes the same run follows with x still:
+//! each axis's floor.
 
 use std::collections::BTreeMap;
 use std::sync::mpsc::sync_channel;

@@ -3,10 +3,11 @@
 
 use control_core::C64;
 use control_core::iic::{FeedbackControllerParams, prbs_mls};
+use protocol::Axis;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::iic_axes::IicAxisConfig;
+use super::iic_axes::{IicAxisConfig, LearningBins, Raster};
 use crate::error::Error;
 
 /// Robust IIC: trials, learning gains, identification (paper values).
@@ -55,45 +56,34 @@ pub struct IicConfig {
 }
 
 impl Default for IicConfig {
+    /// The paper's values; what every axis has of its own is
+    /// [`IicAxisConfig`]'s default, x's as any other's.
     fn default() -> Self {
+        let axis = IicAxisConfig::default();
         Self {
-            feedback: FeedbackControllerParams::default(),
+            feedback: axis.feedback,
             reference_frequency_hz: 50.0,
             periods_per_trial: 10,
             amplitude_nm: 5000.0,
-            rho: 0.6,
-            phi: 1.0,
-            learning_cutoff_hz: 9000.0,
-            learning_bins: LearningBins::ReferenceHarmonics,
+            rho: axis.rho,
+            phi: axis.phi,
+            learning_cutoff_hz: axis.learning_cutoff_hz,
+            learning_bins: axis.learning_bins,
             prbs_bits: 12,
-            prbs_amplitude_v: 0.5,
+            prbs_amplitude_v: axis.prbs_amplitude_v,
             identification_trials: 20,
             min_coherence: 0.9,
             divergence_factor: 3.0,
             stall_iterations: 10,
             auto_tune: true,
             max_trial_samples: 8000,
-            travel_nm: 9_000.0,
-            offset_nm: 0.0,
+            travel_nm: axis.travel_nm,
+            offset_nm: axis.offset_nm,
             min_gain_margin_db: 6.0,
             y: None,
             z: None,
         }
     }
-}
-
-/// Which DFT bins of a trial learn.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum LearningBins {
-    /// Every usable bin, as the paper.
-    All,
-    /// Only the harmonics of the reference: a trial holds P periods, so
-    /// the reference (and any error periodic in it) lives on every P-th
-    /// bin; the others carry only sensor noise, which learning there would
-    /// feed into the feed-forward. Learning on every P-th bin is learning
-    /// from the error averaged over the trial's periods.
-    ReferenceHarmonics,
 }
 
 /// Why a trial cannot be sized.
@@ -155,5 +145,39 @@ impl IicConfig {
             })
             .collect();
         (rho, vec![self.phi; g_m.len()])
+    }
+}
+
+impl IicConfig {
+    /// The axes the profile controls: x, then y and z when it has them.
+    pub fn axes(&self) -> Vec<Axis> {
+        let more = [(Axis::Y, self.y.is_some()), (Axis::Z, self.z.is_some())];
+        std::iter::once(Axis::X).chain(more.into_iter().filter(|(_, on)| *on).map(|(a, _)| a)).collect()
+    }
+
+    /// What one axis's learner runs on: `[iic]` with the axis's own
+    /// numbers in x's places (a raster's half height as the amplitude),
+    /// and the axis's raster. `None` for an axis the profile lacks.
+    pub fn for_axis(&self, axis: Axis) -> Option<(IicConfig, Option<Raster>)> {
+        let a = match axis {
+            Axis::X => return Some((IicConfig { y: None, z: None, ..self.clone() }, None)),
+            Axis::Y => self.y.as_ref()?,
+            Axis::Z => self.z.as_ref()?,
+        };
+        let own = IicConfig {
+            feedback: a.feedback.clone(),
+            rho: a.rho,
+            phi: a.phi,
+            learning_cutoff_hz: a.learning_cutoff_hz,
+            learning_bins: a.learning_bins,
+            prbs_amplitude_v: a.prbs_amplitude_v,
+            travel_nm: a.travel_nm,
+            offset_nm: a.offset_nm,
+            amplitude_nm: a.raster.map_or(0.0, |r| r.half_height_nm()),
+            y: None,
+            z: None,
+            ..self.clone()
+        };
+        Some((own, a.raster))
     }
 }

@@ -14,8 +14,8 @@ mod rules;
 pub use bounds::{BOUNDS, Bound, LENGTHS};
 pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
 pub use check::Checked;
-pub use iic::{IicConfig, LearningBins, TrialError, trial_samples};
-pub use iic_axes::{IicAxisConfig, Raster};
+pub use iic::{IicConfig, TrialError, trial_samples};
+pub use iic_axes::{IicAxisConfig, LearningBins, Raster};
 pub use iic_loop::{AxisLoop, IicLoop};
 pub use profile::{
     Config, DaemonConfig, DesignConfig, EmulatedFault, EmulatedFaultKind, EmulatorConfig, HalBackend, LoopConfig,

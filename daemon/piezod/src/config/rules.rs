@@ -6,7 +6,7 @@ use control_core::design::ControllerKind;
 use control_core::rt::LearningPosition;
 use protocol::Compact;
 
-use super::iic::MIN_PERIOD_SAMPLES;
+use super::iic::{IicConfig, MIN_PERIOD_SAMPLES};
 use super::profile::{Config, StageKind};
 use crate::error::{Error, ensure};
 
@@ -136,8 +136,87 @@ fn nanopositioner(cfg: &Config) -> Result<(), Error> {
             Compact(c.reference_frequency_hz)
         )
     })?;
-    super::iic_axes::check(c, cfg.rt_loop.sample_rate_hz)?;
+    further_axes(c, cfg.rt_loop.sample_rate_hz)?;
     let sim = &cfg.nanopositioner;
     ensure(sim.z.is_none() || sim.y.is_some(), || "nanopositioner.z needs nanopositioner.y".into())?;
     ensure(sim.dac_min_v < sim.dac_max_v, || "nanopositioner.dac_min_v must be below nanopositioner.dac_max_v".into())
+}
+
+/// The rules of the further axes (`[iic]`'s own are in `rules.rs`): z
+/// needs y; each axis learns below Nyquist and stays within its travel; a
+/// raster fills the trial with its two images, one line per x period, and
+/// steps within half a period.
+fn further_axes(c: &IicConfig, sample_rate_hz: f64) -> Result<(), Error> {
+    ensure(c.y.is_some() || c.z.is_none(), || "iic.z needs iic.y: the axes are x, x-y or x-y-z".into())?;
+    let period = sample_rate_hz / c.reference_frequency_hz;
+    for (name, a) in [("iic.y", &c.y), ("iic.z", &c.z)] {
+        let Some(a) = a else { continue };
+        ensure(a.learning_cutoff_hz < sample_rate_hz / 2.0, || {
+            format!("{name}.learning_cutoff_hz = {} must be below Nyquist", Compact(a.learning_cutoff_hz))
+        })?;
+        let half = a.raster.map_or(0.0, |r| r.half_height_nm());
+        ensure(a.offset_nm.abs() + half <= a.travel_nm, || {
+            format!(
+                "{name}: the centre {} nm ± half the image, {} nm, must stay within ±{name}.travel_nm = {} nm",
+                Compact(a.offset_nm),
+                Compact(half),
+                Compact(a.travel_nm)
+            )
+        })?;
+        let Some(r) = a.raster else { continue };
+        ensure(c.periods_per_trial == 2 * r.lines, || {
+            format!(
+                "{name}.raster: a trial holds two images of {} lines, one per x period: iic.periods_per_trial must be {}, not {}",
+                r.lines,
+                2 * r.lines,
+                c.periods_per_trial
+            )
+        })?;
+        ensure(r.step_s * sample_rate_hz <= period / 2.0, || {
+            format!(
+                "{name}.raster.step_s = {} s: a line step must fit half an x period ({} s)",
+                Compact(r.step_s),
+                Compact(period / 2.0 / sample_rate_hz)
+            )
+        })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{IicAxisConfig, Raster};
+    use protocol::Axis;
+
+    #[test]
+    fn an_axis_runs_on_its_own_numbers_and_the_stations_trial() {
+        let raster = Raster { lines: 5, pitch_nm: 200.0, step_s: 0.002 };
+        let y = IicAxisConfig { rho: 0.3, offset_nm: 50.0, raster: Some(raster), ..IicAxisConfig::default() };
+        let c = IicConfig { y: Some(y), periods_per_trial: 10, ..IicConfig::default() };
+        assert_eq!(c.axes(), [Axis::X, Axis::Y]);
+        let (own, r) = c.for_axis(Axis::Y).unwrap();
+        assert_eq!((own.rho, own.offset_nm, own.amplitude_nm, own.periods_per_trial), (0.3, 50.0, 400.0, 10));
+        assert_eq!(r, Some(raster));
+        assert!(own.y.is_none() && c.for_axis(Axis::Z).is_none());
+        assert_eq!(c.for_axis(Axis::X).unwrap().0.rho, c.rho);
+        further_axes(&c, 20_000.0).unwrap();
+    }
+
+    #[test]
+    fn a_raster_that_does_not_fill_the_trial_or_leaves_the_travel_is_refused() {
+        let raster = Raster { lines: 4, pitch_nm: 200.0, step_s: 0.002 };
+        let y = IicAxisConfig { raster: Some(raster), ..IicAxisConfig::default() };
+        let c = IicConfig { y: Some(y.clone()), periods_per_trial: 10, ..IicConfig::default() };
+        let e = further_axes(&c, 20_000.0).unwrap_err().to_string();
+        assert!(e.contains("iic.periods_per_trial must be 8, not 10"), "{e}");
+        let far = IicAxisConfig { offset_nm: 8900.0, ..y.clone() };
+        let c = IicConfig { y: Some(far), periods_per_trial: 8, ..IicConfig::default() };
+        assert!(further_axes(&c, 20_000.0).unwrap_err().to_string().contains("must stay within ±iic.y.travel_nm"));
+        let slow = Raster { step_s: 0.02, ..raster };
+        let c = IicConfig { y: Some(IicAxisConfig { raster: Some(slow), ..y }), periods_per_trial: 8, ..c };
+        assert!(further_axes(&c, 20_000.0).unwrap_err().to_string().contains("half an x period"));
+        let z_alone = IicConfig { z: Some(IicAxisConfig::default()), ..IicConfig::default() };
+        assert!(further_axes(&z_alone, 20_000.0).unwrap_err().to_string().contains("iic.z needs iic.y"));
+    }
 }

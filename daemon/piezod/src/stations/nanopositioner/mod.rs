@@ -10,6 +10,7 @@ pub mod link;
 mod player;
 mod station;
 
-pub use learner::{Coupling, IicRequest, IicStats, Learner, LearnerParams, Learners, ModelHook};
+pub use learner::axes::Learners;
+pub use learner::{Coupling, IicRequest, IicStats, Learner, LearnerParams, ModelHook};
 pub use link::{FeedbackCoefficients, FromRt, IicLink, MAX_FEEDBACK_SECTIONS, ToAxis, ToRt};
 pub use station::IicStation;

@@ -4,7 +4,7 @@
 //! others hold still — their motion would reach its sensor through the
 //! coupling and bias G_m on exactly the bins that learn — so x identifies
 //! first while y and z rest, then y, then z; meanwhile every resting axis
-//! records what the exciting one does to it (a [`Coupling`]). When the
+//! records what the exciting one does to it (a [`super::Coupling`]). When the
 //! last axis has its model, all start learning at the same trial boundary.
 //! With one axis this is the single learner as before.
 
@@ -13,20 +13,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
-use control_core::C64;
 use protocol::messages::CommandReply;
 use protocol::{Addressed, Axis, LearnerState, Reject, Rejection, Request};
 
 use super::{IicRequest, Learner};
-
-/// The path from another axis's feed-forward into this axis's sensor,
-/// with this axis's loop closed, on the trial's bins.
-#[derive(Debug, Clone)]
-pub struct Coupling {
-    pub from: Axis,
-    pub freqs_hz: Vec<f64>,
-    pub nm_per_v: Vec<C64>,
-}
 
 /// Every axis's learner (x first).
 #[derive(Debug)]

@@ -5,11 +5,11 @@
 //! validates and carries out the IIC requests ([`requests`]). It talks to
 //! the RT thread only through the loop's change queue and its axis's
 //! [`IicLink`]: whole buffers, swapped, never shared. The axes' learners
-//! run together in [`Learners`] ([`axes`]), whose one `poll` is one pass of
+//! run together in `Learners` (module `axes`), whose one `poll` is one pass of
 //! their work: piezod calls it every millisecond on its own thread,
 //! `piezoctl simulate` between station cycles in virtual time.
 
-mod axes;
+pub mod axes;
 mod requests;
 
 use std::sync::Arc;
@@ -29,8 +29,6 @@ use protocol::{Addressed, Axis, LearnerState, Reject, Rejection};
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToAxis, ToRt};
 use crate::config::{IicConfig, Raster, trial_samples};
 use crate::rt::{LoopCommand, RtShared};
-
-pub use axes::{Coupling, Learners};
 
 /// A request for the learners, its axis, and where its answer goes.
 #[derive(Debug)]
@@ -82,6 +80,15 @@ struct Reference {
     amplitude_nm: f64,
     offset_nm: f64,
     raster: Option<Raster>,
+}
+
+/// The path from another axis's feed-forward into this axis's sensor,
+/// with this axis's loop closed, on the trial's bins.
+#[derive(Debug, Clone)]
+pub struct Coupling {
+    pub from: Axis,
+    pub freqs_hz: Vec<f64>,
+    pub nm_per_v: Vec<C64>,
 }
 
 /// What the running recording is for.
@@ -169,7 +176,7 @@ pub struct Learner {
     leaked: u64,
     /// Measured trials taken while learning, and the last one's error.
     learned: (u64, Vec<f64>),
-    /// After an identification, wait (holding still) for [`Learners`] to
+    /// After an identification, wait (holding still) for `Learners` to
     /// start the learning, instead of learning at once.
     hold: bool,
     recording: Recording,
