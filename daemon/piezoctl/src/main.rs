@@ -10,7 +10,8 @@ use clap::{Parser, Subcommand};
 use control_core::design::{ControllerKind, DvrcDesign};
 use control_core::rt::{DelayResolution, LearningPosition};
 use piezoctl::client::deadline::Deadline;
-use piezoctl::client::{self, set::SetWhat};
+use piezoctl::client::remote::Remote;
+use piezoctl::client::{self, Link, set::SetWhat};
 use piezoctl::error::Error;
 use piezoctl::report::plot::{self, Panel, Series};
 use piezoctl::report::sim as sim_report;
@@ -24,6 +25,14 @@ use protocol::{Addressed, Axis};
 #[derive(Debug, Parser)]
 #[command(name = "piezoctl", version, about = "Design, simulate and steer piezod-controlled piezo stages")]
 struct Cli {
+    /// Reach the daemon through a piezod-bridge at this Zenoh endpoint
+    /// (e.g. `tcp/10.0.0.2:7447`) instead of over iceoryx2 on this host:
+    /// status, scope, record, set and fleet.
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    zenoh: Option<String>,
+    /// With --zenoh: the host the instance runs on (its bridge's --host); default: any.
+    #[arg(long, global = true)]
+    host: Option<String>,
     #[command(subcommand)]
     command: Command,
 }
@@ -48,6 +57,12 @@ enum Command {
         /// Characters of the error trace.
         #[arg(long, default_value_t = 60)]
         width: usize,
+    },
+    /// Every instance visible: on this host, or with --zenoh every instance
+    /// a bridge serves (host, instance, state, rms, overruns, fault).
+    Fleet {
+        #[arg(long)]
+        json: bool,
     },
     /// Plot a `record` CSV: error, its PSD, and N(α).
     Plot {
@@ -210,10 +225,17 @@ fn positive_s(flag: &str, v: f64) -> Result<Duration, Error> {
 }
 
 fn run(cli: Cli) -> Result<ExitCode, Error> {
+    let link = || -> Result<Link, Error> {
+        match &cli.zenoh {
+            Some(endpoint) => Ok(Link::Remote(Remote::connect(endpoint, cli.host.as_deref())?)),
+            None if cli.host.is_some() => Err(Error::Invalid("--host needs --zenoh".into())),
+            None => Ok(Link::Local),
+        }
+    };
     match cli.command {
         Command::Status { instance, json } => {
             let _deadline = Deadline::arm(IPC_DEADLINE, &instance);
-            let s = client::read_status(&instance, Duration::from_secs(3))?;
+            let s = client::status(&link()?, &instance, Duration::from_secs(3))?;
             if json {
                 let line = client::status_line(&s);
                 piezoctl::say!(
@@ -233,9 +255,10 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         }
         Command::Scope { instance, duration, width } => {
             let duration = duration.map(|d| positive_s("--duration", d)).transpose()?;
-            client::scope::run(&instance, duration, width)?;
+            client::scope::run(link()?, &instance, duration, width)?;
             Ok(ExitCode::SUCCESS)
         }
+        Command::Fleet { json } => fleet(link()?, json),
         Command::Plot { csv, out } => {
             plot::render_png(&out, &sim_report::record_panels(&csv)?, 1000, 380)?;
             piezoctl::say!("plot written to {}", out.display());
@@ -244,7 +267,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         Command::Set { instance, axis, what } => {
             let _deadline = Deadline::arm(IPC_DEADLINE, &instance);
             let command = WireCommand::try_from(&Addressed { axis, request: what.request()? })?;
-            let reply = client::send_command(&instance, command, Duration::from_secs(5))?;
+            let reply = client::send_command(&link()?, &instance, command, Duration::from_secs(5))?;
             let text = reply.text();
             piezoctl::say!(
                 "{}",
@@ -255,7 +278,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         Command::Record { instance, duration, out } => {
             let length = positive_s("--duration", duration)?;
             let _deadline = Deadline::arm(length + IPC_DEADLINE, &instance);
-            let r = client::record(&instance, length, out.as_deref())?;
+            let r = client::record(&link()?, &instance, length, out.as_deref())?;
             piezoctl::say!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
             if let Some(why) = &r.partial {
                 return Err(Error::Invalid(format!("the record is partial: {why}")));
@@ -438,6 +461,32 @@ fn iic_cmd(cfg: &Config, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -
         plot::render_png(path, &sim_report::iic_panels(&report, &traces)?, 1000, 380)?;
     }
     Ok(if report.rolled_back_at.is_none() { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// `piezoctl fleet`: a line per instance (or one JSON array).
+fn fleet(link: Link, json: bool) -> Result<ExitCode, Error> {
+    let rows = match &link {
+        Link::Remote(r) => r.fleet(Duration::from_secs(3))?,
+        Link::Local => client::local_fleet(Duration::from_secs(2)),
+    };
+    if json {
+        piezoctl::say!("{}", serde_json::to_string(&rows).map_err(|e| Error::Invalid(e.to_string()))?);
+    } else if rows.is_empty() {
+        piezoctl::say!("no piezod instance visible");
+    }
+    for r in rows.iter().filter(|_| !json) {
+        let num = |v: Option<f64>| v.map_or("—".into(), |v| format!("{v:.2} nm"));
+        piezoctl::say!(
+            "{:<16} {:<24} {:<8} rms {:>10}  overruns {:>6}  {}",
+            r.host,
+            r.instance,
+            r.state.unwrap_or("no status"),
+            num(r.rms_error_nm),
+            r.overruns.map_or("—".into(), |o| o.to_string()),
+            r.fault.as_deref().map_or(String::new(), |f| format!("FAULT: {f}"))
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `x`, `y` or `z`.

@@ -2,12 +2,14 @@
 //! `#[repr(C)]` iceoryx2 payloads with their versions and type names
 //! ([`messages`]), the wire enums ([`State`], [`LearnerState`], [`Axis`]),
 //! the typed [`Request`] (and [`Addressed`]: a request with its axis) with
-//! its [`Reject`] codes, and how to reach a daemon's services ([`iox`]). A C header (`examples/c/piezod_messages.h`) and the
+//! its [`Reject`] codes, and how to reach a daemon's services: on the host
+//! ([`iox`]) and beyond it through `piezod-bridge` ([`remote`]). A C header (`examples/c/piezod_messages.h`) and the
 //! Python mirrors are checked against this crate.
 
 pub mod iox;
 pub mod messages;
 pub mod number;
+pub mod remote;
 pub mod request;
 pub mod runtime;
 mod state;

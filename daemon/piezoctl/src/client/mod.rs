@@ -1,7 +1,9 @@
 //! The tools' side of a running daemon's services: read its status, record
-//! telemetry with gap accounting, watch it ([`scope`]), change it ([`set`]).
+//! telemetry with gap accounting, watch it ([`scope`]), change it ([`set`]),
+//! on its host over iceoryx2 or from anywhere through a bridge ([`remote`]).
 
 pub mod deadline;
+pub mod remote;
 pub mod scope;
 pub mod set;
 
@@ -34,7 +36,70 @@ fn subscribe<T: std::fmt::Debug + ZeroCopySend>(
         .map_err(|e| TransportError::new(format!("{what} subscriber"), e))
 }
 
-/// The daemon's latest status (it keeps one in history, so this answers at once).
+/// Where the verbs reach a daemon: on this host over iceoryx2, or through
+/// a `piezod-bridge` over Zenoh.
+#[derive(Debug)]
+pub enum Link {
+    Local,
+    Remote(remote::Remote),
+}
+
+/// A daemon's telemetry, batch by batch, from either side of a [`Link`].
+enum Feed {
+    Local(Node<ipc::Service>, iceoryx2::port::subscriber::Subscriber<ipc::Service, TelemetryBatch, ()>),
+    Remote(remote::TelemetryFeed),
+}
+
+impl Feed {
+    fn open(link: &Link, instance: &str) -> Result<Self, Error> {
+        Ok(match link {
+            Link::Local => {
+                let node = node(instance)?;
+                let sub = subscribe::<TelemetryBatch>(&node, instance, iox::TELEMETRY)?;
+                Feed::Local(node, sub)
+            }
+            Link::Remote(r) => Feed::Remote(r.telemetry(instance)?),
+        })
+    }
+
+    /// The next batch, or `None` after a short wait.
+    fn next(&mut self) -> Result<Option<TelemetryBatch>, Error> {
+        const WAIT: Duration = Duration::from_micros(200);
+        match self {
+            Feed::Local(node, sub) => match sub.receive().map_err(|e| TransportError::new("telemetry", e))? {
+                Some(b) => Ok(Some(*b)),
+                None => {
+                    let _ = node.wait(WAIT);
+                    Ok(None)
+                }
+            },
+            Feed::Remote(feed) => feed.next(WAIT),
+        }
+    }
+}
+
+/// The daemon's latest status.
+pub fn status(link: &Link, instance: &str, timeout: Duration) -> Result<Status, Error> {
+    match link {
+        Link::Local => read_status(instance, timeout),
+        Link::Remote(r) => r.status(instance, timeout),
+    }
+}
+
+/// Every instance with a prefix file in this host's runtime directory,
+/// with its status (none for one that does not answer).
+pub fn local_fleet(timeout: Duration) -> Vec<remote::FleetRow> {
+    let dir = protocol::runtime::runtime_dir();
+    let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "this host".into());
+    let Ok(entries) = std::fs::read_dir(&dir) else { return Vec::new() };
+    let mut names: Vec<String> = entries
+        .filter_map(|e| e.ok()?.file_name().into_string().ok()?.strip_suffix(".prefix").map(str::to_owned))
+        .collect();
+    names.sort();
+    names.into_iter().map(|n| remote::FleetRow::of(&host, &n, read_status(&n, timeout).ok().as_ref())).collect()
+}
+
+/// The daemon's latest status on this host (it keeps one in history, so this answers at once).
 pub fn read_status(instance: &str, timeout: Duration) -> Result<Status, Error> {
     let node = node(instance)?;
     let sub = subscribe::<Status>(&node, instance, iox::STATUS)?;
@@ -147,10 +212,12 @@ const COLUMNS: [&str; 25] = [
 ];
 
 /// Records `duration` of telemetry to CSV (`None`: only count). Floats are
-/// written with Rust's shortest round-trip formatting: they read back exactly.
-pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<RecordReport, Error> {
-    let node = node(instance)?;
-    let sub = subscribe::<TelemetryBatch>(&node, instance, iox::TELEMETRY)?;
+/// written with Rust's shortest round-trip formatting: they read back
+/// exactly. The latency is from a sample's wake-up (the daemon host's
+/// monotonic clock) to this tool: meaningful on the daemon's host, and
+/// over Zenoh on loopback.
+pub fn record(link: &Link, instance: &str, duration: Duration, out: Option<&Path>) -> Result<RecordReport, Error> {
+    let mut feed = Feed::open(link, instance)?;
     let mut csv = match out {
         Some(p) => {
             let mut w = BufWriter::new(std::fs::File::create(p).map_err(|e| Error::file(p, e))?);
@@ -166,9 +233,9 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
     let start = Instant::now();
     let mut partial = None;
     'recording: while start.elapsed() < duration {
-        while let Some(sample) = sub.receive().map_err(|e| TransportError::new("telemetry", e))? {
+        while let Some(batch) = feed.next()? {
             let now = monotonic_ns();
-            let b: &TelemetryBatch = &sample;
+            let b: &TelemetryBatch = &batch;
             if let Some(expected) = next_seq {
                 gaps += b.sequence.saturating_sub(expected);
             }
@@ -221,7 +288,6 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
                 latency.record(now - last.t_ns);
             }
         }
-        let _ = node.wait(Duration::from_micros(200));
     }
     if let Some(mut w) = csv
         && let Err(e) = w.flush()
@@ -250,7 +316,10 @@ pub fn record(instance: &str, duration: Duration, out: Option<&Path>) -> Result<
 }
 
 /// Sends one command and waits for the daemon's answer.
-pub fn send_command(instance: &str, command: Command, timeout: Duration) -> Result<CommandReply, Error> {
+pub fn send_command(link: &Link, instance: &str, command: Command, timeout: Duration) -> Result<CommandReply, Error> {
+    if let Link::Remote(r) = link {
+        return r.command(instance, &command, timeout);
+    }
     let node = node(instance)?;
     let service = node
         .service_builder(&service_name(instance, iox::COMMAND)?)

@@ -6,10 +6,11 @@
 use std::time::{Duration, Instant};
 
 use protocol::iox::{self, TransportError, node};
-use protocol::messages::{Status, TelemetryBatch};
+use protocol::messages::Status;
 
 use super::deadline::Deadline;
-use super::{status_line, subscribe};
+use super::{Feed, Link, status_line, subscribe};
+use crate::error::Error;
 
 const NS_PER_S: i64 = 1_000_000_000;
 const BARS: [char; 8] = ['▁', '▂', '▃', '▄', '▅', '▆', '▇', '█'];
@@ -55,21 +56,59 @@ impl Trace {
 /// Longest the connection may take.
 const CONNECT_DEADLINE: Duration = Duration::from_secs(10);
 
+/// The daemon's status as it comes, from either side of a [`Link`].
+enum Statuses {
+    Local(iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, Status, ()>),
+    /// A thread that asks for the next status (one a second) over and over.
+    Remote(std::sync::mpsc::Receiver<Status>),
+}
+
+impl Statuses {
+    fn latest(&mut self) -> Result<Option<Status>, TransportError> {
+        let mut latest = None;
+        match self {
+            Statuses::Local(sub) => {
+                while let Some(s) = sub.receive().map_err(|e| TransportError::new("status", e))? {
+                    latest = Some(*s);
+                }
+            }
+            Statuses::Remote(rx) => latest = rx.try_iter().last(),
+        }
+        Ok(latest)
+    }
+}
+
 /// Prints status and trace each second for `duration` (`None`: until killed).
-pub fn run(instance: &str, duration: Option<Duration>, width: usize) -> Result<(), TransportError> {
+pub fn run(link: Link, instance: &str, duration: Option<Duration>, width: usize) -> Result<(), Error> {
     let connecting = Deadline::arm(CONNECT_DEADLINE, instance);
-    let node = node(instance)?;
-    let telemetry = subscribe::<TelemetryBatch>(&node, instance, iox::TELEMETRY)?;
-    let status = subscribe::<Status>(&node, instance, iox::STATUS)?;
+    let mut feed = Feed::open(&link, instance)?;
+    let mut statuses = match link {
+        Link::Local => {
+            let node = node(instance)?;
+            Statuses::Local(subscribe::<Status>(&node, instance, iox::STATUS)?)
+        }
+        Link::Remote(r) => {
+            let (tx, rx) = std::sync::mpsc::channel();
+            let name = instance.to_owned();
+            std::thread::spawn(move || {
+                while let Ok(s) = r.status(&name, Duration::from_secs(3)) {
+                    if tx.send(s).is_err() {
+                        break;
+                    }
+                }
+            });
+            Statuses::Remote(rx)
+        }
+    };
     drop(connecting);
     let start = Instant::now();
     let new = || [(); 3].map(|()| Trace::new(width.max(1)));
     let (mut latest, mut second_start_ns, mut traces) = (None::<Status>, None::<i64>, new());
     while duration.is_none_or(|d| start.elapsed() < d) {
-        while let Some(s) = status.receive().map_err(|e| TransportError::new("status", e))? {
-            latest = Some(*s);
+        if let Some(s) = statuses.latest()? {
+            latest = Some(s);
         }
-        while let Some(b) = telemetry.receive().map_err(|e| TransportError::new("telemetry", e))? {
+        while let Some(b) = feed.next()? {
             for s in &b.samples[..(b.count as usize).min(b.samples.len())] {
                 // Seconds of the loop's own clock (the samples' wake-up stamps).
                 let t0 = *second_start_ns.get_or_insert(s.t_ns);
@@ -92,7 +131,6 @@ pub fn run(instance: &str, duration: Option<Duration>, width: usize) -> Result<(
                 traces.iter_mut().zip(errors).for_each(|(t, e)| t.add(phase, e));
             }
         }
-        let _ = node.wait(Duration::from_millis(5));
     }
     Ok(())
 }

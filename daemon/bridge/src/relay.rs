@@ -1,0 +1,206 @@
+//! One served instance: its iceoryx2 ports on one side, its Zenoh
+//! publishers, queryable and liveliness token on the other. Built when the
+//! instance runs (its prefix file names this run's iceoryx2 prefix) and
+//! dropped when that run ends, which undeclares the token.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::client::Client;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use protocol::iox::{self, Place, TransportError, service_name};
+use protocol::messages::{Command, CommandReply, Status, TelemetryBatch};
+use protocol::remote::{self, Wire};
+use protocol::{Addressed, Rejection};
+use zenoh::Wait;
+use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::CongestionControl;
+use zenoh::query::{Query, Queryable};
+
+use crate::counters::Counters;
+
+/// How long a command may wait for the daemon's answer.
+const COMMAND_TIMEOUT: Duration = Duration::from_secs(2);
+/// A running daemon publishes its status every second: this much silence
+/// means the run ended (or hangs), and the relay is dropped.
+const STATUS_SILENCE: Duration = Duration::from_secs(3);
+
+/// The encoding of a payload on Zenoh: bytes, its schema the type name.
+pub fn encoding<T: Wire>() -> Encoding {
+    Encoding::APPLICATION_OCTET_STREAM.with_schema(T::wire_name())
+}
+
+pub struct Relay {
+    pub instance: String,
+    /// The run this relay is attached to.
+    pub prefix: String,
+    node: Node<ipc::Service>,
+    telemetry: Subscriber<ipc::Service, TelemetryBatch, ()>,
+    status: Subscriber<ipc::Service, Status, ()>,
+    commands: Client<ipc::Service, Command, (), CommandReply, ()>,
+    telemetry_out: Publisher<'static>,
+    status_out: Publisher<'static>,
+    queries: Queryable<FifoChannelHandler<Query>>,
+    _alive: LivelinessToken,
+    next_sequence: Option<u64>,
+    last_status: Instant,
+    pub counters: Counters,
+}
+
+impl std::fmt::Debug for Relay {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Relay").field("instance", &self.instance).field("prefix", &self.prefix).finish()
+    }
+}
+
+impl Relay {
+    /// Attaches to the run of `instance` at `place`, and declares its Zenoh side on `host`.
+    pub fn open(session: &zenoh::Session, host: &str, instance: &str, place: Place) -> Result<Self, String> {
+        let e = |e: TransportError| e.to_string();
+        let node = place.node().map_err(e)?;
+        let open_pubsub = |what: &str| service_name(instance, what).map_err(e);
+        let telemetry = node
+            .service_builder(&open_pubsub(iox::TELEMETRY)?)
+            .publish_subscribe::<TelemetryBatch>()
+            .open()
+            .map_err(|x| format!("{instance}: telemetry service: {x:?}"))?
+            .subscriber_builder()
+            .create()
+            .map_err(|x| format!("{instance}: telemetry subscriber: {x:?}"))?;
+        let status = node
+            .service_builder(&open_pubsub(iox::STATUS)?)
+            .publish_subscribe::<Status>()
+            .open()
+            .map_err(|x| format!("{instance}: status service: {x:?}"))?
+            .subscriber_builder()
+            .create()
+            .map_err(|x| format!("{instance}: status subscriber: {x:?}"))?;
+        let commands = node
+            .service_builder(&open_pubsub(iox::COMMAND)?)
+            .request_response::<Command, CommandReply>()
+            .open()
+            .map_err(|x| format!("{instance}: command service: {x:?}"))?
+            .client_builder()
+            .create()
+            .map_err(|x| format!("{instance}: command client: {x:?}"))?;
+        let z = |what: &str, x: zenoh::Error| format!("{instance}: zenoh {what}: {x}");
+        // Block, not drop: a slow remote subscriber slows the bridge (whose
+        // own iceoryx2 buffer then fills and is counted), never piezod.
+        let telemetry_out = session
+            .declare_publisher(remote::key(host, instance, iox::TELEMETRY))
+            .encoding(encoding::<TelemetryBatch>())
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|x| z("telemetry publisher", x))?;
+        let status_out = session
+            .declare_publisher(remote::key(host, instance, iox::STATUS))
+            .encoding(encoding::<Status>())
+            .wait()
+            .map_err(|x| z("status publisher", x))?;
+        let queries = session
+            .declare_queryable(remote::key(host, instance, iox::COMMAND))
+            .wait()
+            .map_err(|x| z("command queryable", x))?;
+        let alive = session
+            .liveliness()
+            .declare_token(remote::liveliness_key(host, instance))
+            .wait()
+            .map_err(|x| z("liveliness token", x))?;
+        tracing::info!(instance, prefix = place.prefix, "serving");
+        Ok(Self {
+            instance: instance.to_owned(),
+            prefix: place.prefix,
+            node,
+            telemetry,
+            status,
+            commands,
+            telemetry_out,
+            status_out,
+            queries,
+            _alive: alive,
+            next_sequence: None,
+            last_status: Instant::now(),
+            counters: Counters::default(),
+        })
+    }
+
+    /// Whether the run still answers: a status within the last seconds.
+    pub fn alive(&self) -> bool {
+        self.last_status.elapsed() < STATUS_SILENCE
+    }
+
+    /// Forwards what arrived since the last call; answers waiting commands.
+    pub fn pump(&mut self) {
+        while let Ok(Some(batch)) = self.telemetry.receive() {
+            let b: &TelemetryBatch = &batch;
+            if let Some(expected) = self.next_sequence {
+                self.counters.batches_missed += b.sequence.saturating_sub(expected);
+            }
+            self.next_sequence = Some(b.sequence + 1);
+            match self.telemetry_out.put(b.as_bytes()).wait() {
+                Ok(()) => self.counters.batches_forwarded += 1,
+                Err(_) => self.counters.publish_errors += 1,
+            }
+        }
+        while let Ok(Some(status)) = self.status.receive() {
+            self.last_status = Instant::now();
+            match self.status_out.put(status.as_bytes()).wait() {
+                Ok(()) => self.counters.statuses_forwarded += 1,
+                Err(_) => self.counters.publish_errors += 1,
+            }
+        }
+        while let Ok(Some(query)) = self.queries.try_recv() {
+            self.answer(&query);
+        }
+    }
+
+    /// A query's payload, checked as piezod checks it (version, length,
+    /// every number finite, kind, axis) before it is forwarded; a refusal
+    /// is answered here and never reaches the daemon.
+    fn answer(&mut self, query: &Query) {
+        let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let checked = Command::from_bytes(&bytes)
+            .ok_or_else(|| {
+                Rejection::new(
+                    protocol::Reject::Length,
+                    format!("a command is {} bytes, the query carried {}", size_of::<Command>(), bytes.len()),
+                )
+            })
+            .and_then(|c| Addressed::try_from(&c).map(|_| c));
+        let reply = match checked {
+            Err(r) => {
+                self.counters.commands_refused += 1;
+                CommandReply::from(r)
+            }
+            Ok(c) => self.forward(c),
+        };
+        let key = query.key_expr().clone();
+        if let Err(e) = query.reply(key, reply.as_bytes().to_vec()).encoding(encoding::<CommandReply>()).wait() {
+            tracing::warn!(instance = self.instance, "reply not sent: {e}");
+        }
+    }
+
+    fn forward(&mut self, c: Command) -> CommandReply {
+        let unanswered = |why: String| CommandReply::rejected(protocol::Reject::Busy as u32, &why);
+        let pending = match self.commands.send_copy(c) {
+            Ok(p) => p,
+            Err(e) => {
+                self.counters.commands_unanswered += 1;
+                return unanswered(format!("the bridge could not send it to '{}': {e:?}", self.instance));
+            }
+        };
+        let start = Instant::now();
+        while start.elapsed() < COMMAND_TIMEOUT {
+            if let Ok(Some(r)) = pending.receive() {
+                self.counters.commands_forwarded += 1;
+                return *r;
+            }
+            let _ = self.node.wait(Duration::from_millis(1));
+        }
+        self.counters.commands_unanswered += 1;
+        unanswered(format!("'{}' did not answer within {COMMAND_TIMEOUT:?}", self.instance))
+    }
+}

@@ -1,0 +1,205 @@
+//! The tools' verbs from another host: through a `piezod-bridge`, over
+//! Zenoh (`piezoctl --zenoh ENDPOINT …`). The payloads are the iceoryx2
+//! ones, as bytes (`protocol::remote`), so status, record, scope and set
+//! do exactly what they do on the daemon's host.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use protocol::iox;
+use protocol::messages::{Command, CommandReply, Status, TelemetryBatch};
+use protocol::remote::{self, Wire};
+use serde::Serialize;
+use zenoh::Wait;
+use zenoh::bytes::Encoding;
+use zenoh::handlers::{FifoChannel, FifoChannelHandler};
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+
+use crate::error::Error;
+
+/// Telemetry batches a remote subscriber buffers: 3 s at 20 kHz.
+const TELEMETRY_BUFFER: usize = 1024;
+
+/// A Zenoh session towards one or more bridges, and the host the verbs
+/// address (`*`: any, which must then be unambiguous).
+pub struct Remote {
+    session: zenoh::Session,
+    host: String,
+}
+
+impl std::fmt::Debug for Remote {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Remote").field("host", &self.host).finish()
+    }
+}
+
+fn zerr(what: &str) -> impl Fn(zenoh::Error) -> Error + '_ {
+    move |e| Error::Invalid(format!("zenoh {what}: {e}"))
+}
+
+impl Remote {
+    /// Connects to `endpoint` (e.g. `tcp/10.0.0.2:7447`); no multicast
+    /// scouting, so exactly that bridge (and what it routes) is reached.
+    pub fn connect(endpoint: &str, host: Option<&str>) -> Result<Self, Error> {
+        let mut config = zenoh::Config::default();
+        let set = |c: &mut zenoh::Config, k: &str, v: String| {
+            c.insert_json5(k, &v).map_err(|e| Error::Invalid(format!("zenoh configuration {k}: {e}")))
+        };
+        set(&mut config, "connect/endpoints", serde_json::json!([endpoint]).to_string())?;
+        set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        let host = host.unwrap_or("*");
+        if host != "*" && !remote::is_key_segment(host) {
+            return Err(Error::Invalid(format!("--host '{host}' cannot be part of a Zenoh key")));
+        }
+        let session = zenoh::open(config).wait().map_err(zerr("session"))?;
+        Ok(Self { session, host: host.to_owned() })
+    }
+
+    fn key(&self, instance: &str, what: &str) -> Result<String, Error> {
+        if !remote::is_key_segment(instance) {
+            return Err(Error::Invalid(format!("instance '{instance}' cannot be part of a Zenoh key")));
+        }
+        Ok(remote::key(&self.host, instance, what))
+    }
+
+    /// The instance's next status (one is published every second).
+    pub fn status(&self, instance: &str, timeout: Duration) -> Result<Status, Error> {
+        let sub = self.session.declare_subscriber(self.key(instance, iox::STATUS)?).wait().map_err(zerr("status"))?;
+        match sub.recv_timeout(timeout) {
+            Ok(Some(sample)) => decode(&sample, "status"),
+            _ => Err(Error::Invalid(format!(
+                "no status of '{instance}' on host {} within {timeout:?}: is its bridge running and reachable?",
+                self.host
+            ))),
+        }
+    }
+
+    /// The instance's telemetry from now on.
+    pub fn telemetry(&self, instance: &str) -> Result<TelemetryFeed, Error> {
+        let sub = self
+            .session
+            .declare_subscriber(self.key(instance, iox::TELEMETRY)?)
+            .with(FifoChannel::new(TELEMETRY_BUFFER))
+            .wait()
+            .map_err(zerr("telemetry"))?;
+        Ok(TelemetryFeed { sub })
+    }
+
+    /// Sends one command through the instance's bridge and waits for the answer.
+    pub fn command(&self, instance: &str, command: &Command, timeout: Duration) -> Result<CommandReply, Error> {
+        let replies = self
+            .session
+            .get(self.key(instance, iox::COMMAND)?)
+            .payload(command.as_bytes().to_vec())
+            .timeout(timeout)
+            .wait()
+            .map_err(zerr("command"))?;
+        let mut answers = Vec::new();
+        while let Ok(reply) = replies.recv() {
+            match reply.result() {
+                Ok(sample) => answers.push((sample.key_expr().to_string(), decode::<CommandReply>(sample, "reply")?)),
+                Err(e) => return Err(Error::Invalid(format!("the bridge answered with an error: {e:?}"))),
+            }
+        }
+        match answers.len() {
+            0 => Err(Error::Invalid(format!("no bridge serving '{instance}' on host {} answered", self.host))),
+            1 => Ok(answers.remove(0).1),
+            _ => Err(Error::Invalid(format!(
+                "'{instance}' answered from several hosts ({}): pick one with --host (the command reached every one)",
+                answers.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>().join(", ")
+            ))),
+        }
+    }
+
+    /// Every instance a bridge serves now, with its latest status.
+    pub fn fleet(&self, timeout: Duration) -> Result<Vec<FleetRow>, Error> {
+        let statuses = self.session.declare_subscriber("piezod/*/*/status").wait().map_err(zerr("status"))?;
+        let tokens =
+            self.session.liveliness().get(remote::ALL_INSTANCES).timeout(timeout).wait().map_err(zerr("fleet"))?;
+        let mut rows = BTreeMap::new();
+        while let Ok(reply) = tokens.recv() {
+            if let Ok(sample) = reply.result()
+                && let Some((host, instance)) = remote::parse_liveliness_key(sample.key_expr().as_str())
+            {
+                rows.insert(format!("{host}/{instance}"), FleetRow::of(host, instance, None));
+            }
+        }
+        // Every status comes once a second: wait for each instance's first.
+        let start = Instant::now();
+        while start.elapsed() < timeout && rows.values().any(|r| r.state.is_none()) {
+            if let Ok(Some(sample)) = statuses.recv_timeout(Duration::from_millis(50)) {
+                let key = sample.key_expr().as_str().trim_end_matches("/status").trim_start_matches("piezod/");
+                if let (Some(row), Ok(s)) = (rows.get_mut(key), decode::<Status>(&sample, "status")) {
+                    row.fill(&s);
+                }
+            }
+        }
+        Ok(rows.into_values().collect())
+    }
+}
+
+/// A remote subscriber's batches.
+pub struct TelemetryFeed {
+    sub: Subscriber<FifoChannelHandler<Sample>>,
+}
+
+impl std::fmt::Debug for TelemetryFeed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TelemetryFeed")
+    }
+}
+
+impl TelemetryFeed {
+    /// The next batch, waiting at most `wait`.
+    pub fn next(&self, wait: Duration) -> Result<Option<TelemetryBatch>, Error> {
+        match self.sub.recv_timeout(wait) {
+            Ok(Some(sample)) => decode(&sample, "telemetry").map(Some),
+            Ok(None) => Ok(None),
+            Err(e) => Err(Error::Invalid(format!("zenoh telemetry: {e}"))),
+        }
+    }
+}
+
+/// One instance of `piezoctl fleet`.
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetRow {
+    pub host: String,
+    pub instance: String,
+    /// `None`: no status arrived in time.
+    pub state: Option<&'static str>,
+    pub rms_error_nm: Option<f64>,
+    pub overruns: Option<u64>,
+    pub fault: Option<String>,
+}
+
+impl FleetRow {
+    /// The row of `instance` on `host`, with its status if one came.
+    pub fn of(host: &str, instance: &str, status: Option<&Status>) -> Self {
+        let (host, instance) = (host.to_owned(), instance.to_owned());
+        let mut row = Self { host, instance, state: None, rms_error_nm: None, overruns: None, fault: None };
+        if let Some(s) = status {
+            row.fill(s);
+        }
+        row
+    }
+
+    fn fill(&mut self, s: &Status) {
+        self.state = Some(protocol::State::try_from(s.state).map_or("?", protocol::State::name));
+        self.rms_error_nm = Some(s.rms_error_nm);
+        self.overruns = Some(s.overruns);
+        self.fault = Some(protocol::messages::text(&s.fault)).filter(|f| !f.is_empty());
+    }
+}
+
+/// A sample's payload as `T`, refusing another type or size.
+fn decode<T: Wire>(sample: &Sample, what: &str) -> Result<T, Error> {
+    // The bridge's encoding: bytes, with the payload's type name as its schema.
+    let expected = Encoding::APPLICATION_OCTET_STREAM.with_schema(T::wire_name());
+    if sample.encoding() != &expected {
+        return Err(Error::Invalid(format!("{what}: payload encoded as {}, expected {expected}", sample.encoding())));
+    }
+    let bytes = sample.payload().to_bytes();
+    T::from_bytes(&bytes)
+        .ok_or_else(|| Error::Invalid(format!("{what}: {} bytes, expected {}", bytes.len(), size_of::<T>())))
+}
