@@ -1,0 +1,143 @@
+//! piezod beyond its host: a piezod-bridge relays an instance over Zenoh,
+//! and piezoctl --zenoh (another process, its own Zenoh session) watches
+//! and steers it through it. Loopback TCP only, multicast scouting off.
+//! This proves the relaying and its recovery, not a network's timing.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+mod common;
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{IIC_PROFILE, bin, config, json, profile_with, spawn_run};
+
+/// A port of this test process's own (tests run in parallel).
+fn port(offset: u16) -> u16 {
+    20_000 + (std::process::id() % 20_000) as u16 + offset
+}
+
+/// A child process ended when the test ends, passed or not.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The tests of this file one at a time: each runs a 20 kHz or 4 kHz
+/// daemon, a bridge and a recorder, which on two cores is enough at once.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn bridge(port: u16, instance: &str) -> Guard {
+    Guard(
+        Command::new(bin("piezod-bridge"))
+            .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--multicast", "off", "--host", "test-host"])
+            .args(["--instance", instance])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+fn remote(port: u16, args: &[&str]) -> std::process::Output {
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    Command::new(bin("piezoctl")).args(["--zenoh", &endpoint, "--host", "test-host"]).args(args).output().unwrap()
+}
+
+/// Polls a remote status until it answers (the bridge attaches within 0.5 s).
+fn remote_status(port: u16, instance: &str, timeout: Duration) -> serde_json::Value {
+    let start = Instant::now();
+    loop {
+        let out = remote(port, &["status", "--instance", instance, "--json"]);
+        if out.status.success() {
+            return serde_json::from_slice(&out.stdout).unwrap();
+        }
+        assert!(start.elapsed() < timeout, "no status over Zenoh: {}", String::from_utf8_lossy(&out.stderr));
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = profile_with(IIC_PROFILE, "bridge-iic", "", "", "");
+    let instance = format!("test-{}-bridge-iic", std::process::id());
+    let daemon = spawn_run(&cfg, "20");
+    let p = port(0);
+    let relay = bridge(p, &instance);
+    remote_status(p, &instance, Duration::from_secs(8));
+    // 10 s of 20 kHz telemetry at a subscriber in another process.
+    let out = remote(p, &["record", "--instance", &instance, "--duration", "10"]);
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{r}");
+    assert_eq!((r["sequence_gaps"].as_u64(), r["lost_samples"].as_u64()), (Some(0), Some(0)), "{r}");
+    assert!(r["samples"].as_u64().unwrap() > 190_000, "{r}");
+    // A valid command is accepted and applied; a bad one refused with its code.
+    let ok: serde_json::Value =
+        serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "setpoint", "100"]).stdout).unwrap();
+    assert_eq!(ok["accepted"], true, "{ok}");
+    let nan: serde_json::Value =
+        serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "setpoint", "NaN"]).stdout).unwrap();
+    assert_eq!(nan["code"], 3, "{nan}");
+    let no_axis: serde_json::Value =
+        serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "--axis", "y", "iic-reset"]).stdout)
+            .unwrap();
+    assert_eq!(no_axis["code"], 7, "{no_axis}");
+    drop(relay);
+    let out = daemon.wait_with_output().unwrap();
+    let report = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{report}");
+}
+
+#[test]
+fn a_restarted_bridge_and_a_restarted_daemon_are_picked_up_again() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = config("bridge-restart", "");
+    let instance = format!("test-{}-bridge-restart", std::process::id());
+    let p = port(1);
+    let mut first = Guard(spawn_run(&cfg, "30"));
+    let relay = bridge(p, &instance);
+    remote_status(p, &instance, Duration::from_secs(8));
+    // A remote recorder across a bridge restart resumes by itself.
+    let endpoint = format!("tcp/127.0.0.1:{p}");
+    let recorder = Command::new(bin("piezoctl"))
+        .args(["--zenoh", &endpoint, "--host", "test-host", "record", "--instance", &instance, "--duration", "8"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    drop(relay);
+    std::thread::sleep(Duration::from_secs(1));
+    let relay = bridge(p, &instance);
+    let r: serde_json::Value = serde_json::from_slice(&recorder.wait_with_output().unwrap().stdout).unwrap();
+    println!("across the bridge restart: {r}");
+    // 8 s at 4 kHz; the second or so without a bridge is missing, and counted.
+    let samples = r["samples"].as_u64().unwrap();
+    assert!(samples > 4_000 * 4, "the recorder must have resumed after the restart: {r}");
+    assert!(r["lost_samples"].as_u64().unwrap() > 0, "the gap is counted: {r}");
+    // The daemon restarts (a new run, a new prefix): the bridge attaches to it by itself.
+    let _ = Command::new("kill").args(["-TERM", &first.0.id().to_string()]).status();
+    let _ = first.0.wait();
+    let second = spawn_run(&cfg, "15");
+    let start = Instant::now();
+    let mut s = remote_status(p, &instance, Duration::from_secs(10));
+    while s["state"] != 2 && start.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(200));
+        s = remote_status(p, &instance, Duration::from_secs(10));
+    }
+    assert_eq!(s["state"], 2, "the new run is active: {s}");
+    let fleet = remote(p, &["fleet", "--json"]);
+    let rows: serde_json::Value = serde_json::from_slice(&fleet.stdout).unwrap();
+    assert!(
+        rows.as_array().unwrap().iter().any(|r| r["instance"] == instance.as_str() && r["host"] == "test-host"),
+        "{rows}"
+    );
+    drop(relay);
+    let out = second.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+}
