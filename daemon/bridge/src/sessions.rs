@@ -20,8 +20,10 @@ use crate::relay::Relay;
 const SCAN: Duration = Duration::from_millis(500);
 /// How often the bridge's own status is published.
 const STATUS: Duration = Duration::from_secs(1);
-/// The pause between two passes over the relays: at 20 kHz a batch of 64
-/// samples comes every 3.2 ms.
+/// The pause between two passes over the relays (piezod signals no event
+/// to wait on). At 20 kHz a batch comes every 3.2 ms; 250 µs keeps the
+/// added latency small (p50 ≈ 0.38 ms end to end on loopback) for ≈ 10 % of
+/// a core; 1 ms halved the CPU and doubled the latency (README: the bridge).
 const PASS: Duration = Duration::from_micros(250);
 
 /// The Zenoh configuration: the file's, or Zenoh's default (a peer), with
