@@ -1,0 +1,184 @@
+"""Watch and steer a running piezod from Python.
+
+    import piezod
+    stage = piezod.connect("walking-piezo")                          # iceoryx2, on its host
+    stage = piezod.connect("walking-piezo", transport="zenoh",
+                           endpoint="tcp/10.0.0.2:7447")             # through piezod-bridge
+    rows = stage.telemetry(2.0)                                       # numpy structured array
+    stage.set_velocity(12.0)                                          # raises piezod.Rejected
+
+The setters mirror `piezoctl set`; the daemon validates every request and
+answers with a code and a reason, which a refusal raises as `Rejected`.
+"""
+
+import time
+from dataclasses import dataclass
+from typing import Dict, Iterator, Optional, Sequence
+
+import numpy as np
+
+from . import messages
+from .messages import REJECT, STATE, LEARNER_STATE, TelemetrySample
+from .transports import TransportError
+
+__all__ = ["connect", "Client", "Batch", "Rejected", "TransportError", "SAMPLE_DTYPE", "messages"]
+
+#: One telemetry sample as a numpy record: the fields of the C header's
+#: `piezod_telemetry_sample`, `volts` a (4,) array, `more_axes` (y, z) a
+#: (2,) array of records with `r_nm`, `y_nm`, `e_nm`, `feedforward_v`.
+SAMPLE_DTYPE = np.dtype(TelemetrySample)
+
+
+class Rejected(Exception):
+    """The daemon refused a request: its code (see `messages.REJECT`) and reason.
+    The loop runs on, unchanged."""
+
+    def __init__(self, code: int, reason: str):
+        self.code = code
+        self.name = REJECT.get(code, "unknown")
+        self.reason = reason
+        super().__init__(f"rejected ({self.name}, code {code}): {reason}")
+
+
+@dataclass
+class Batch:
+    """Consecutive samples as they arrived, and what went missing before them."""
+
+    samples: np.ndarray
+    sequence: int
+    #: Batches missing since the previous one (lost on the way).
+    sequence_gap: int
+    #: Samples missing since the previous batch, by cycle index.
+    lost_samples: int
+    #: Samples the daemon's RT ring could not hand over, since its start.
+    dropped_before: int
+
+
+def _rows(batch: messages.TelemetryBatch) -> np.ndarray:
+    n = min(batch.count, messages.BATCH_SAMPLES)
+    return np.frombuffer(bytes(batch.samples), dtype=SAMPLE_DTYPE, count=n).copy()
+
+
+class Client:
+    """One daemon instance over one transport (`connect` makes it)."""
+
+    def __init__(self, transport):
+        self._t = transport
+
+    def close(self) -> None:
+        self._t.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def status(self, timeout: float = 3.0) -> Dict[str, object]:
+        """The daemon's latest status, with the state names spelled out."""
+        s = self._t.status(timeout)
+        out = {name: getattr(s, name) for name, _ in messages.Status._fields_}
+        for name in ("more_axes_iic_state", "more_axes_trial_rms_nm"):
+            out[name] = list(out[name])
+        out["fault"] = messages.text(s.fault)
+        out["state_name"] = STATE.get(s.state, "?")
+        out["iic_state_name"] = LEARNER_STATE.get(s.iic_state, "?")
+        return out
+
+    def stream(self, timeout: float = 5.0) -> Iterator[Batch]:
+        """Batches as they come, with gap accounting; stops after `timeout`
+        seconds without one."""
+        next_seq: Optional[int] = None
+        next_k: Optional[int] = None
+        last = time.monotonic()
+        for b in self._t.batches():
+            if b is None:
+                if time.monotonic() - last > timeout:
+                    return
+                continue
+            last = time.monotonic()
+            rows = _rows(b)
+            gap = 0 if next_seq is None else max(0, b.sequence - next_seq)
+            lost = 0 if next_k is None or len(rows) == 0 else max(0, int(rows["k"][0]) - next_k)
+            next_seq = b.sequence + 1
+            if len(rows):
+                next_k = int(rows["k"][-1]) + 1
+            yield Batch(rows, b.sequence, gap, lost, b.dropped_before)
+
+    def telemetry(self, seconds: float) -> np.ndarray:
+        """`seconds` of telemetry from now: one row per sample (`SAMPLE_DTYPE`)."""
+        parts = []
+        end = time.monotonic() + seconds
+        for batch in self.stream():
+            parts.append(batch.samples)
+            if time.monotonic() >= end:
+                break
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=SAMPLE_DTYPE)
+
+    # Requests: the arguments as daemon/protocol/src/request.rs lays them out.
+
+    def _send(self, kind: str, args: Sequence[float] = (), data: Sequence[float] = (), axis: str = "x") -> str:
+        reply = self._t.request(messages.command(kind, args, data, axis), 5.0)
+        reason = messages.text(reply.text)
+        if reply.accepted != 1:
+            raise Rejected(reply.code, reason)
+        return reason
+
+    def set_feedback_gain(self, k: float, f_zc_hz: float = 5.0, axis: str = "x") -> str:
+        """Walking piezo: the PI's k and zero; nanopositioner: C_fb's gain."""
+        return self._send("feedback-gain", (k, f_zc_hz), axis=axis)
+
+    def set_rc(self, on: bool) -> str:
+        return self._send("repetitive", (1.0 if on else 0.0,))
+
+    def set_delay_range(self, m_samples: int, big_m_samples: int) -> str:
+        return self._send("delay-range", (m_samples, big_m_samples))
+
+    def set_velocity(self, um_s: float) -> str:
+        return self._send("velocity", (um_s,))
+
+    def set_q_filter(self, taps: Sequence[float]) -> str:
+        return self._send("q-filter", data=taps)
+
+    def set_learning_filter(self, num: Sequence[float], den: Sequence[float], preview_samples: int) -> str:
+        return self._send("learning-filter", (len(num), preview_samples), list(num) + list(den))
+
+    def set_setpoint(self, nm: float, speed_um_s: float = 0.0, axis: str = "x") -> str:
+        """Walking piezo: move there (0: the current speed) and hold; nanopositioner: the centre."""
+        return self._send("setpoint", (nm, speed_um_s), axis=axis)
+
+    def set_triangle(self, amplitude_nm: float, frequency_hz: float = 0.0, axis: str = "x") -> str:
+        return self._send("triangle", (amplitude_nm, frequency_hz), axis=axis)
+
+    def set_trial(self, periods: int, axis: str = "x") -> str:
+        return self._send("trial", (periods,), axis=axis)
+
+    def set_iic_learning(self, on: bool, axis: str = "x") -> str:
+        return self._send("iic-learning", (1.0 if on else 0.0,), axis=axis)
+
+    def iic_reset(self, axis: str = "x") -> str:
+        return self._send("iic-reset", axis=axis)
+
+    def set_iic_rho(self, rho: Sequence[float], axis: str = "x") -> str:
+        return self._send("iic-rho", data=rho, axis=axis)
+
+    def set_iic_phi(self, phi: Sequence[float], axis: str = "x") -> str:
+        return self._send("iic-phi", data=phi, axis=axis)
+
+    def clear_fault(self) -> str:
+        return self._send("clear-fault")
+
+
+def connect(instance: str, transport: str = "iceoryx2", endpoint: Optional[str] = None, host: Optional[str] = None) -> Client:
+    """A client of `instance`: over iceoryx2 on the daemon's host, or over
+    Zenoh through the piezod-bridge at `endpoint` (`host`: the bridge's
+    --host, default any)."""
+    from . import transports
+
+    if transport == "iceoryx2":
+        return Client(transports.Iceoryx2(instance))
+    if transport == "zenoh":
+        if not endpoint:
+            raise ValueError("transport='zenoh' needs endpoint='tcp/HOST:PORT' (a piezod-bridge's --listen)")
+        return Client(transports.Zenoh(instance, endpoint, host))
+    raise ValueError(f"transport {transport!r}: expected 'iceoryx2' or 'zenoh'")

@@ -1,0 +1,172 @@
+"""The two ways to a daemon: iceoryx2 on its host, Zenoh through a
+piezod-bridge. Both give the same three things: the latest status, the
+telemetry batches as they come, and a command's reply."""
+
+import os
+import tempfile
+import time
+from typing import Iterator, Optional
+
+from . import messages as m
+
+POLL_S = 0.0005
+
+
+class TransportError(Exception):
+    """The daemon (or its bridge) cannot be reached."""
+
+
+def runtime_dir() -> str:
+    """piezod's runtime directory, found as daemon/protocol/src/runtime.rs does."""
+    if "PIEZOD_RUNTIME_DIR" in os.environ:
+        return os.environ["PIEZOD_RUNTIME_DIR"]
+    if os.path.isdir("/run/piezod"):
+        return "/run/piezod"
+    if "XDG_RUNTIME_DIR" in os.environ:
+        return os.path.join(os.environ["XDG_RUNTIME_DIR"], "piezod")
+    return os.path.join(tempfile.gettempdir(), f"piezod-{os.getuid()}")
+
+
+class Iceoryx2:
+    """On the daemon's host: its own iceoryx2 root and this run's prefix."""
+
+    def __init__(self, instance: str):
+        import iceoryx2 as iox2
+
+        self._iox2 = iox2
+        directory = runtime_dir()
+        try:
+            with open(os.path.join(directory, f"{instance}.prefix")) as f:
+                prefix = f.read().strip()
+        except FileNotFoundError:
+            raise TransportError(f"no piezod instance '{instance}' is running (nothing in {directory})") from None
+        except PermissionError:
+            raise TransportError(f"permission denied: {directory} is the piezod group's (deploy/SECURITY.md)") from None
+        config = iox2.config.default()
+        config.global_cfg.root_path = iox2.Path.new(os.path.join(directory, "iox2") + "/")
+        config.global_cfg.prefix = iox2.FileName.new(prefix)
+        iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
+        self._node = iox2.NodeBuilder.new().config(config).create(iox2.ServiceType.Ipc)
+
+        def service(what):
+            return iox2.ServiceName.new(f"piezod/{instance}/{what}")
+
+        try:
+            self._telemetry = (
+                self._node.service_builder(service("telemetry"))
+                .publish_subscribe(m.TelemetryBatch)
+                .open()
+                .subscriber_builder()
+                .create()
+            )
+            self._status = (
+                self._node.service_builder(service("status")).publish_subscribe(m.Status).open().subscriber_builder().create()
+            )
+            commands = self._node.service_builder(service("command")).request_response(m.Command, m.CommandReply).open()
+            self._client = commands.client_builder().create()
+        except Exception as e:  # iceoryx2 raises its own types
+            raise TransportError(f"piezod instance '{instance}': {e}") from e
+
+    def status(self, timeout: float) -> m.Status:
+        deadline = time.monotonic() + timeout
+        latest = None
+        while latest is None and time.monotonic() < deadline:
+            while True:
+                s = self._status.receive()
+                if s is None:
+                    break
+                latest = m.Status.from_buffer_copy(s.payload().contents)
+            if latest is None:
+                time.sleep(0.001)
+        if latest is None:
+            raise TransportError(f"no status within {timeout} s")
+        return latest
+
+    def batches(self) -> Iterator[Optional[m.TelemetryBatch]]:
+        """Every batch as it comes; `None` when there was none for a moment."""
+        while True:
+            s = self._telemetry.receive()
+            if s is None:
+                time.sleep(POLL_S)
+                yield None
+            else:
+                yield m.TelemetryBatch.from_buffer_copy(s.payload().contents)
+
+    def request(self, command: m.Command, timeout: float) -> m.CommandReply:
+        pending = self._client.send_copy(command)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            r = pending.receive()
+            if r is not None:
+                return m.CommandReply.from_buffer_copy(r.payload().contents)
+            time.sleep(0.001)
+        raise TransportError(f"no answer within {timeout} s")
+
+    def close(self) -> None:
+        self._telemetry = self._status = self._client = self._node = None
+
+
+class Zenoh:
+    """From anywhere: the keys piezod-bridge serves (protocol/src/remote.rs)."""
+
+    def __init__(self, instance: str, endpoint: str, host: Optional[str] = None):
+        import json
+
+        import zenoh
+
+        self._zenoh = zenoh
+        config = zenoh.Config()
+        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        self._session = zenoh.open(config)
+        base = f"piezod/{host or '*'}/{instance}"
+        self._keys = {w: f"{base}/{w}" for w in ("telemetry", "status", "command")}
+        self._telemetry = self._session.declare_subscriber(
+            self._keys["telemetry"], zenoh.handlers.FifoChannel(1024)
+        )
+        self._instance = instance
+
+    def _decode(self, sample, cls):
+        expected = f"application/octet-stream;{cls.type_name()}"
+        if str(sample.encoding) != expected:
+            raise TransportError(f"payload encoded as {sample.encoding}, expected {expected}")
+        data = sample.payload.to_bytes()
+        if len(data) != __import__("ctypes").sizeof(cls):
+            raise TransportError(f"{len(data)} bytes for a {cls.__name__}")
+        return cls.from_buffer_copy(data)
+
+    def status(self, timeout: float) -> m.Status:
+        sub = self._session.declare_subscriber(self._keys["status"], self._zenoh.handlers.FifoChannel(16))
+        try:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                s = sub.try_recv()
+                if s is not None:
+                    return self._decode(s, m.Status)
+                time.sleep(0.005)
+        finally:
+            sub.undeclare()
+        raise TransportError(f"no status of '{self._instance}' within {timeout} s: is its bridge reachable?")
+
+    def batches(self) -> Iterator[Optional[m.TelemetryBatch]]:
+        while True:
+            s = self._telemetry.try_recv()
+            if s is None:
+                time.sleep(POLL_S)
+                yield None
+            else:
+                yield self._decode(s, m.TelemetryBatch)
+
+    def request(self, command: m.Command, timeout: float) -> m.CommandReply:
+        replies = list(self._session.get(self._keys["command"], payload=bytes(command), timeout=timeout))
+        answers = [r.ok for r in replies if r.ok is not None]
+        if not answers:
+            errors = [str(r.err.payload.to_string()) for r in replies if r.err is not None]
+            raise TransportError(f"no bridge serving '{self._instance}' answered {errors or ''}".strip())
+        if len(answers) > 1:
+            raise TransportError(f"'{self._instance}' answered from several hosts: pass host=")
+        return self._decode(answers[0], m.CommandReply)
+
+    def close(self) -> None:
+        self._telemetry.undeclare()
+        self._session.close()

@@ -1,0 +1,60 @@
+"""A live simulated piezod (the walking-piezo profile, 4 kHz) and a
+piezod-bridge in front of it on loopback, for the tests of both transports.
+The binaries come from `cargo build -p piezod -p piezod-bridge`
+(target/debug, or $PIEZOD_BIN and $PIEZOD_BRIDGE_BIN)."""
+
+import os
+import pathlib
+import re
+import socket
+import subprocess
+import tempfile
+import time
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _binary(env: str, name: str) -> str:
+    path = os.environ.get(env, str(ROOT / "target" / "debug" / name))
+    if not os.path.exists(path):
+        pytest.skip(f"{path} is missing: cargo build -p piezod -p piezod-bridge")
+    return path
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def daemon():
+    """(instance, zenoh endpoint) of a piezod running for the whole session."""
+    runtime = tempfile.mkdtemp(prefix="piezod-pytest-")
+    os.environ["PIEZOD_RUNTIME_DIR"] = runtime
+    instance = f"pytest-{os.getpid()}"
+    profile = pathlib.Path(runtime) / "profile.toml"
+    text = (ROOT / "deploy" / "walking-piezo-dvrc.toml").read_text()
+    profile.write_text(re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text))
+    piezod = subprocess.Popen(
+        [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "120"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    bridge = subprocess.Popen(
+        [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--listen", endpoint, "--multicast", "off", "--instance", instance],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 10
+    while not (pathlib.Path(runtime) / f"{instance}.prefix").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.5)  # the RT loop active, the bridge attached
+    yield instance, endpoint
+    for p in (bridge, piezod):
+        p.terminate()
+        p.wait(timeout=10)
