@@ -137,7 +137,16 @@ fn a_restarted_bridge_and_a_restarted_daemon_are_picked_up_again() {
         rows.as_array().unwrap().iter().any(|r| r["instance"] == instance.as_str() && r["host"] == "test-host"),
         "{rows}"
     );
+    // Through the bridge to the new run: a valid change reaches the loop,
+    // a bad one is refused at the bridge and changes nothing.
+    let ok: serde_json::Value =
+        serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "velocity", "12"]).stdout).unwrap();
+    assert_eq!(ok["accepted"], true, "{ok}");
+    let bad: serde_json::Value =
+        serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "velocity", "inf"]).stdout).unwrap();
+    assert_eq!(bad["code"], 3, "{bad}");
     drop(relay);
     let out = second.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0));
+    assert_eq!(json(&out)["changes_applied"], 1, "exactly the valid change was applied");
 }
