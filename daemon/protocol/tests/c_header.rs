@@ -4,51 +4,25 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
-use std::mem::{offset_of, size_of};
+mod common;
+
 use std::process::Command as Process;
 
-use iceoryx2::prelude::ZeroCopySend;
 use protocol::messages::*;
 use protocol::{Axis, CommandKind, LearnerState, Reject, State};
 
 const HEADER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/c/piezod_messages.h");
 
-/// `(C expression, value)` pairs: sizes and offsets of every field.
-macro_rules! layout {
-    ($($rust:ty => $c:literal { $($field:ident),* $(,)? }),* $(,)?) => {{
-        let mut v: Vec<(String, String)> = Vec::new();
-        $(
-            v.push((format!("sizeof({})", $c), size_of::<$rust>().to_string()));
-            $(v.push((format!("offsetof({}, {})", $c, stringify!($field)), offset_of!($rust, $field).to_string()));)*
-        )*
-        v
-    }};
-}
-
-/// The iceoryx2 type name of a payload.
-fn type_name<T: ZeroCopySend>() -> String {
-    // SAFETY: only reads the name; the layouts are what this test checks.
-    unsafe { <T as ZeroCopySend>::type_name() }.to_owned()
-}
-
 #[test]
 fn the_c_header_matches_the_rust_messages() {
-    let mut expected = layout! {
-        TelemetrySample => "piezod_telemetry_sample" {
-            k, t_ns, r_nm, y_nm, e_nm, w_nm, u_hz, alpha_rad, capacitive_nm, volts, delay_samples, flags,
-            feedforward_v, trial, more_axes,
-        },
-        AxisSample => "piezod_axis_sample" { r_nm, y_nm, e_nm, feedforward_v },
-        TelemetryBatch => "piezod_telemetry_batch" { version, count, sequence, dropped_before, realtime_ns, samples },
-        Status => "piezod_status" {
-            version, state, sequence, cycles, overruns, telemetry_dropped, telemetry_batches, subscribers,
-            subscriber_lost_batches, rms_error_nm, delay_min, delay_max, wake_p99_us, wake_max_us, exec_max_us,
-            iic_state, axes, iic_iteration, iic_trial_rms_nm, iic_trial_samples, more_axes_iic_state,
-            more_axes_trial_rms_nm, fault,
-        },
-        Command => "piezod_command" { version, kind, len, axis, args, data },
-        CommandReply => "piezod_command_reply" { version, accepted, code, reserved, text },
-    };
+    // `(C expression, value)` pairs: sizes and offsets of every field.
+    let mut expected: Vec<(String, String)> = Vec::new();
+    let mut names = Vec::new();
+    for l in common::layouts() {
+        expected.push((format!("sizeof({})", l.c), l.size.to_string()));
+        expected.extend(l.fields.iter().map(|(f, o)| (format!("offsetof({}, {f})", l.c), o.to_string())));
+        names.push((format!("PIEZOD_{}_TYPE_NAME", l.c.trim_start_matches("piezod_").to_uppercase()), l.type_name));
+    }
     let mut constants: Vec<(String, u32)> = [
         ("PIEZOD_VERSION", VERSION),
         ("PIEZOD_BATCH_SAMPLES", BATCH_SAMPLES as u32),
@@ -75,14 +49,6 @@ fn the_c_header_matches_the_rust_messages() {
     constants.extend(LearnerState::ALL.iter().map(|s| (macro_name("PIEZOD_LEARNER", s.name()), *s as u32)));
     constants.extend(Axis::ALL.iter().map(|a| (macro_name("PIEZOD_AXIS", a.name()), *a as u32)));
     expected.extend(constants.iter().map(|(c, v)| (format!("(unsigned long) {c}"), v.to_string())));
-    let names = [
-        ("PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME", type_name::<TelemetrySample>()),
-        ("PIEZOD_AXIS_SAMPLE_TYPE_NAME", type_name::<AxisSample>()),
-        ("PIEZOD_TELEMETRY_BATCH_TYPE_NAME", type_name::<TelemetryBatch>()),
-        ("PIEZOD_STATUS_TYPE_NAME", type_name::<Status>()),
-        ("PIEZOD_COMMAND_TYPE_NAME", type_name::<Command>()),
-        ("PIEZOD_COMMAND_REPLY_TYPE_NAME", type_name::<CommandReply>()),
-    ];
 
     let dir = std::env::temp_dir().join(format!("piezod-c-header-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -5,46 +5,23 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
-use std::mem::{offset_of, size_of};
+mod common;
+
 use std::process::Command as Process;
 
-use iceoryx2::prelude::ZeroCopySend;
-use protocol::messages::*;
+use protocol::messages::VERSION;
 
 const MIRRORS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../python/piezod/messages.py");
 
-/// `"Type.field offset"` and `"Type size"` lines, as the Python side prints them.
-macro_rules! layout {
-    ($($rust:ty => $py:literal { $($field:ident),* $(,)? }),* $(,)?) => {{
-        let mut v: Vec<String> = Vec::new();
-        $(
-            v.push(format!("{} size {}", $py, size_of::<$rust>()));
-            $(v.push(format!("{}.{} {}", $py, stringify!($field), offset_of!($rust, $field)));)*
-            // SAFETY: only reads the name.
-            v.push(format!("{} name {}", $py, unsafe { <$rust as ZeroCopySend>::type_name() }));
-        )*
-        v
-    }};
-}
-
 #[test]
 fn the_python_mirrors_match_the_rust_messages() {
-    let expected = layout! {
-        AxisSample => "AxisSample" { r_nm, y_nm, e_nm, feedforward_v },
-        TelemetrySample => "TelemetrySample" {
-            k, t_ns, r_nm, y_nm, e_nm, w_nm, u_hz, alpha_rad, capacitive_nm, volts, delay_samples, flags,
-            feedforward_v, trial, more_axes,
-        },
-        TelemetryBatch => "TelemetryBatch" { version, count, sequence, dropped_before, realtime_ns, samples },
-        Status => "Status" {
-            version, state, sequence, cycles, overruns, telemetry_dropped, telemetry_batches, subscribers,
-            subscriber_lost_batches, rms_error_nm, delay_min, delay_max, wake_p99_us, wake_max_us, exec_max_us,
-            iic_state, axes, iic_iteration, iic_trial_rms_nm, iic_trial_samples, more_axes_iic_state,
-            more_axes_trial_rms_nm, fault,
-        },
-        Command => "Command" { version, kind, len, axis, args, data },
-        CommandReply => "CommandReply" { version, accepted, code, reserved, text },
-    };
+    // `Type size N`, `Type.field offset`, `Type name T` lines, as the Python side prints them.
+    let mut expected = Vec::new();
+    for l in common::layouts() {
+        expected.push(format!("{} size {}", l.rust, l.size));
+        expected.extend(l.fields.iter().map(|(f, o)| format!("{}.{f} {o}", l.rust)));
+        expected.push(format!("{} name {}", l.rust, l.type_name));
+    }
     let script = format!(
         r#"
 import importlib.util
