@@ -2,6 +2,7 @@
 piezod-bridge. Both give the same three things: the latest status, the
 telemetry batches as they come, and a command's reply."""
 
+import ctypes
 import os
 import tempfile
 import time
@@ -131,7 +132,7 @@ class Zenoh:
         if str(sample.encoding) != expected:
             raise TransportError(f"payload encoded as {sample.encoding}, expected {expected}")
         data = sample.payload.to_bytes()
-        if len(data) != __import__("ctypes").sizeof(cls):
+        if len(data) != ctypes.sizeof(cls):
             raise TransportError(f"{len(data)} bytes for a {cls.__name__}")
         return cls.from_buffer_copy(data)
 
