@@ -1,10 +1,11 @@
 //! piezoctl, the user's tool for piezod: the client side of a running
 //! daemon's iceoryx2 services ([`client`]), virtual-time simulations that
 //! drive piezod's own stations ([`sim`]), and the reports and plots of both
-//! ([`report`]).
+//! ([`report`]), and the replay of piezod's flight-recorder dumps ([`replay`]).
 
 pub mod client;
 pub mod error;
+pub mod replay;
 pub mod report;
 pub mod sim;
 

@@ -91,6 +91,18 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Re-run a flight-recorder dump (piezod's `NAME.blackbox` directory) in
+    /// virtual time and check every output bit for bit. Exit 0 when
+    /// identical, 2 at the first divergence (printed), 1 on error.
+    Replay {
+        dump: PathBuf,
+        /// Run the recorded inputs through this profile instead, open loop,
+        /// and compare its outputs with the recorded ones.
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Print the DVRC design (T, L, Q and stability criterion (8)) of a config.
     ///
     /// Exits 0 when criterion (8) holds with Q, 2 when it does not, 1 on error.
@@ -289,6 +301,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let clean = r.sequence_gaps == 0 && r.lost_samples == 0;
             Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
+        Command::Replay { dump, profile, json } => piezoctl::replay::run(&dump, profile.as_deref(), json),
         Command::Design { config, json, plot, export_learning, export_q } => {
             design(&config, json, plot.as_deref(), export_learning.as_deref(), export_q.as_deref())
         }

@@ -133,7 +133,7 @@ pub fn prepare_checked<B: Backend>(
             )?;
             let parts = WalkingParts {
                 station: Box::new(station),
-                shared: RtShared::new(telemetry_samples(fs)),
+                shared: RtShared::new(telemetry_samples(fs), cfg.blackbox.ring_cycles(fs)),
                 plan,
                 design: Box::new(design),
             };
@@ -251,7 +251,7 @@ pub fn nanopositioner<S: NanopositionerStage>(
         format!("the profile controls {} axes; the stage reads {} capacitive sensors", axes.len(), stage.channels())
     })?;
     let capacity = c.max_trial_samples.max(n);
-    let shared = RtShared::new(telemetry_samples(fs));
+    let shared = RtShared::new(telemetry_samples(fs), cfg.blackbox.ring_cycles(fs));
     let (mut players, mut learners, mut stats) = (Vec::new(), Vec::new(), Vec::new());
     for AxisLoop { axis, iic, raster, cfb, .. } in axes {
         // The identification drives ±prbs_amplitude_v open loop: the device must take it.

@@ -4,9 +4,11 @@
 //!   cycles, generic over the HAL, with what validates their changes;
 //! - [`config`]: the TOML profile; [`assemble`]: profile + backend → stations;
 //! - [`server`]: the iceoryx2 services; [`logging`]: `tracing` and the RT records;
+//! - [`blackbox`]: the flight recorder's writer, its dumps, and replay;
 //! - [`supervisor`]: the composition root that runs it all.
 
 pub mod assemble;
+pub mod blackbox;
 pub mod config;
 pub mod console;
 pub mod design_report;

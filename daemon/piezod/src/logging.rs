@@ -5,6 +5,7 @@
 //! ([`RtEventLog`]), on the supervisor's thread.
 
 use std::io::IsTerminal as _;
+use std::path::PathBuf;
 
 use protocol::State;
 use tracing_subscriber::EnvFilter;
@@ -32,16 +33,30 @@ pub fn init() {
 
 /// Turns the RT thread's records into `tracing` events and reports the
 /// records the ring dropped.
-#[derive(Debug)]
 pub struct RtEventLog {
     instance: String,
     sample_rate_hz: f64,
     dropped_reported: u64,
+    /// Orders the flight recorder's dump of a fault and names its path.
+    on_fault: Option<Box<dyn FnMut(&str) -> Option<PathBuf>>>,
+}
+
+impl std::fmt::Debug for RtEventLog {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RtEventLog").field("instance", &self.instance).finish_non_exhaustive()
+    }
 }
 
 impl RtEventLog {
     pub fn new(instance: &str, sample_rate_hz: f64) -> Self {
-        Self { instance: instance.to_owned(), sample_rate_hz, dropped_reported: 0 }
+        Self { instance: instance.to_owned(), sample_rate_hz, dropped_reported: 0, on_fault: None }
+    }
+
+    /// Each fault orders a dump through `dump` (given the fault's text); its
+    /// path goes into the fault's event and the reason returned.
+    pub fn with_fault_dumps(mut self, dump: impl FnMut(&str) -> Option<PathBuf> + 'static) -> Self {
+        self.on_fault = Some(Box::new(dump));
+        self
     }
 
     /// Logs every record waiting in `ring`; returns the last fault's reason.
@@ -60,7 +75,7 @@ impl RtEventLog {
         fault
     }
 
-    fn log(&self, e: &RtEvent, safe_v: f64) -> Option<String> {
+    fn log(&mut self, e: &RtEvent, safe_v: f64) -> Option<String> {
         let (instance, k, t_ns) = (self.instance.as_str(), e.k, e.t_ns);
         let t_s = k as f64 / self.sample_rate_hz;
         match e.kind {
@@ -74,11 +89,21 @@ impl RtEventLog {
                 } else {
                     format!("the outputs could NOT be driven to {safe_v} V")
                 };
+                let dump = self.on_fault.as_mut().and_then(|f| f(&reason));
+                let instance = self.instance.as_str();
+                let Some(path) = dump else {
+                    tracing::error!(
+                        instance, k, t_ns, t_s, state = State::Fault.name(), reason = %reason, safe_v, safe_written,
+                        "FAULT: {reason}; {outputs}"
+                    );
+                    return Some(reason);
+                };
+                let blackbox = path.display().to_string();
                 tracing::error!(
                     instance, k, t_ns, t_s, state = State::Fault.name(), reason = %reason, safe_v, safe_written,
-                    "FAULT: {reason}; {outputs}"
+                    blackbox, "FAULT: {reason}; {outputs}; flight recorder: {blackbox}"
                 );
-                return Some(reason);
+                return Some(format!("{reason} (black box: {blackbox})"));
             }
             EventKind::SafeWriteRecovered { cycles } => {
                 tracing::warn!(

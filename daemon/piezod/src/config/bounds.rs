@@ -202,6 +202,7 @@ const OTHER: &[Bound] = &[
     // teardown must fit (a test reads the units).
     b("daemon.stop_ramp_s", 0.0, MAX_STOP_RAMP_S),
     b("daemon.summary_interval_s", 0.1, 3600.0),
+    b("blackbox.seconds", 0.0, 60.0),
     b("sim.seed", 0.0, i64::MAX as f64),
     b("sim.encoder_resolution_nm", 1e-3, 1e4),
     b("sim.encoder_noise_nm", 0.0, 1e4),

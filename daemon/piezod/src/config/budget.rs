@@ -11,6 +11,7 @@ use protocol::messages::TelemetrySample;
 use super::iic::trial_samples;
 use super::profile::{Config, StageKind};
 use crate::error::Error;
+use crate::rt::CycleRecord;
 
 /// Largest estimate a profile may need.
 pub const MEMORY_BUDGET_BYTES: u64 = 512 << 20;
@@ -46,7 +47,10 @@ impl MemoryBudget {
     pub fn of(cfg: &Config) -> Result<Self, Error> {
         let fs = cfg.rt_loop.sample_rate_hz;
         let telemetry = fs.ceil() as u64 * size_of::<TelemetrySample>() as u64;
-        let mut parts = vec![("telemetry ring (loop.sample_rate_hz)", telemetry)];
+        let b = &cfg.blackbox;
+        let records = (b.cycles(fs) + b.ring_cycles(fs)) as u64 * size_of::<CycleRecord>() as u64;
+        let mut parts =
+            vec![("telemetry ring (loop.sample_rate_hz)", telemetry), ("flight recorder (blackbox.seconds)", records)];
         match cfg.stage {
             StageKind::WalkingPiezo => walking(cfg, &mut parts)?,
             StageKind::Nanopositioner => nanopositioner(cfg, &mut parts)?,

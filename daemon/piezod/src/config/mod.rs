@@ -2,6 +2,7 @@
 //! not silently fall back to a default); every parameter defaults to the
 //! paper's value, so a file lists only what differs.
 
+mod blackbox;
 mod bounds;
 mod budget;
 mod check;
@@ -11,6 +12,7 @@ mod iic_loop;
 mod profile;
 mod rules;
 
+pub use blackbox::BlackboxConfig;
 pub use bounds::{BOUNDS, Bound, LENGTHS};
 pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
 pub use check::Checked;

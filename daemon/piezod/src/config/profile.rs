@@ -10,6 +10,7 @@ use control_core::design::{
 use serde::{Deserialize, Serialize};
 use sim_hal::{NanopositionerSimParams, WalkingPiezoSimParams};
 
+use super::blackbox::BlackboxConfig;
 use super::iic::IicConfig;
 use crate::error::ConfigError;
 use crate::rt::OverrunPolicy;
@@ -41,6 +42,8 @@ pub struct Config {
     pub ethercat: hal_ethercat::EthercatConfig,
     /// The EtherCAT emulator (`--hal ethercat-emulated`).
     pub emulator: EmulatorConfig,
+    /// The flight recorder.
+    pub blackbox: BlackboxConfig,
 }
 
 /// The in-process EtherCAT emulator's settings.

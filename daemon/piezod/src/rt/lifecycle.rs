@@ -43,6 +43,25 @@ pub enum FaultReason {
     },
 }
 
+impl FaultReason {
+    /// A number per kind of fault, for the flight recorder (0 is none).
+    pub fn code(&self) -> u8 {
+        match self {
+            FaultReason::EncoderError(_) => 1,
+            FaultReason::CapacitiveError(_) => 2,
+            FaultReason::DacError(_) => 3,
+            FaultReason::CycleError(..) => 4,
+            FaultReason::NonFiniteReading { .. } => 5,
+            FaultReason::EncoderJump { .. } => 6,
+            FaultReason::EncoderStuck { .. } => 7,
+            FaultReason::FollowingError { .. } => 8,
+            FaultReason::OutsideTravel { .. } => 9,
+            FaultReason::Overruns { .. } => 10,
+            FaultReason::Late { .. } => 11,
+        }
+    }
+}
+
 impl fmt::Display for FaultReason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

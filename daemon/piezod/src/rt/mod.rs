@@ -5,6 +5,9 @@
 //! learner: they sit above and hand in what the loop needs.
 
 pub mod alloc_counter;
+mod blackbox;
+mod change_log;
+mod cycle;
 mod events;
 mod histogram;
 mod lifecycle;
@@ -12,6 +15,12 @@ mod os;
 mod rt_loop;
 mod station;
 
+pub use blackbox::{
+    BlackboxRing, Call, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, IO_CALLS, IoRecord, NOT_READ,
+    status_code, status_kind,
+};
+pub use change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord};
+pub use cycle::{Lifecycle, Step};
 pub use events::{EventKind, EventRing, RtEvent};
 pub use histogram::LatencyHistogram;
 pub use lifecycle::FaultReason;

@@ -11,7 +11,10 @@ use protocol::messages::TelemetrySample;
 use serde::{Deserialize, Serialize};
 
 use super::alloc_counter::count_allocations;
-use super::events::{EventKind, EventRing, RtEvent};
+use super::blackbox::{BlackboxRing, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN};
+use super::change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord};
+use super::cycle::Lifecycle;
+use super::events::{EventKind, EventRing};
 use super::histogram::LatencyHistogram;
 use super::lifecycle::FaultReason;
 use super::os;
@@ -83,11 +86,17 @@ pub struct RtShared<C> {
     /// Validated changes, applied before the next cycle.
     pub changes: ArrayQueue<LoopCommand<C>>,
     pub changes_applied: AtomicU64,
+    /// Every cycle, in every state, for the flight recorder.
+    pub blackbox: BlackboxRing,
+    /// What was queued in `changes`, for the flight recorder (kept only
+    /// when it records).
+    pub change_log: ChangeLog,
 }
 
 impl<C> RtShared<C> {
-    /// `telemetry_capacity`: samples the ring holds.
-    pub fn new(telemetry_capacity: usize) -> Arc<Self> {
+    /// `telemetry_capacity`: samples the ring holds; `blackbox_capacity`:
+    /// cycle records the recorder's ring holds (0: no recorder).
+    pub fn new(telemetry_capacity: usize, blackbox_capacity: usize) -> Arc<Self> {
         Arc::new(Self {
             state: AtomicU32::new(State::Inactive as u32),
             cycles: AtomicU64::new(0),
@@ -99,6 +108,8 @@ impl<C> RtShared<C> {
             telemetry_dropped: AtomicU64::new(0),
             changes: ArrayQueue::new(16),
             changes_applied: AtomicU64::new(0),
+            blackbox: BlackboxRing::new(blackbox_capacity),
+            change_log: ChangeLog::default(),
         })
     }
 
@@ -106,7 +117,25 @@ impl<C> RtShared<C> {
         State::try_from(self.state.load(Ordering::Acquire)).unwrap_or(State::Unconfigured)
     }
 
-    fn set_state(&self, s: State) {
+    /// Queues `command` for the RT thread and, when the recorder is on,
+    /// logs its `record` with it (off the RT thread: the log locks).
+    pub fn submit(
+        &self,
+        command: LoopCommand<C>,
+        record: impl FnOnce(&C) -> ChangeRecord,
+    ) -> Result<(), LoopCommand<C>> {
+        if self.blackbox.enabled() {
+            let r = match &command {
+                LoopCommand::Station(c) => record(c),
+                LoopCommand::ClearFault => ChangeRecord::new(CLEAR_FAULT, serde_json::Value::Null),
+            };
+            self.change_log.logged(r, || self.changes.push(command))
+        } else {
+            self.changes.push(command)
+        }
+    }
+
+    pub(super) fn set_state(&self, s: State) {
         self.state.store(s as u32, Ordering::Release);
     }
 }
@@ -175,95 +204,41 @@ struct Loop {
     interval_n: u64,
     interval_delay: Option<(usize, usize)>,
     consecutive_overruns: u64,
-    /// Consecutive cycles in Fault whose safe write failed (0: it holds).
-    unsafe_cycles: u64,
-    /// Cycles done (the k of the next) and the wake time, for event records.
-    k: u64,
-    now_ns: i64,
 }
 
 impl Loop {
     fn run<T: RtStation>(&mut self, station: &mut T, p: &RtParams, shared: &RtShared<T::Change>, out: &mut RtOutcome) {
-        let mut state = State::Inactive;
-        let mut ramp_from = station.last_volts();
-        let mut ramp_k = 0u64;
         let mut deadline = os::monotonic_ns() + p.period_ns;
-        self.now_ns = deadline;
-        state = self.enter(State::Active, state, shared);
+        let mut life = Lifecycle::start(station, p.stop_ramp_cycles, deadline, shared);
         loop {
             os::sleep_until(deadline);
             let wake = os::monotonic_ns();
-            self.now_ns = wake;
+            life.now_ns = wake;
+            let mut record = CycleRecord { k: out.cycles, wake_ns: wake, deadline_ns: deadline, ..Default::default() };
             out.wake.record(wake - deadline);
             self.interval_wake.record(wake - deadline);
             let late_periods = u64::try_from((wake - deadline) / p.period_ns).unwrap_or(0);
+            record.late_periods = u32::try_from(late_periods).unwrap_or(u32::MAX);
             if late_periods >= p.max_lateness_periods {
                 // A stall: its cycles would run back to back on stale
                 // readings. Skip to the grid point of now and count them.
                 deadline += late_periods as i64 * p.period_ns;
                 out.skipped_periods += late_periods;
-                self.event(EventKind::Stalled { periods: late_periods }, shared);
-                if p.fault_on_overruns && state == State::Active {
-                    state = self.fault(FaultReason::Late { periods: late_periods }, station, state, shared, out);
+                life.event(EventKind::Stalled { periods: late_periods }, shared);
+                if p.fault_on_overruns && life.fault(FaultReason::Late { periods: late_periods }, station, shared) {
+                    record.flags |= FLAG_LATE_FAULT;
                 }
             }
             let stop = shared.stop.load(Ordering::Acquire);
-
-            match state {
-                State::Active if stop => {
-                    state = self.enter(State::Stopping, state, shared);
-                    ramp_from = station.last_volts();
-                }
-                State::Active => {
-                    // A clear-fault request while active has nothing to clear.
-                    let _ = self.apply_changes(station, shared);
-                    match station.run_cycle(wake) {
-                        Ok(s) => {
-                            self.account(s.e_nm, s.delay_samples as usize);
-                            if shared.telemetry.push(s).is_err() {
-                                shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                        Err(reason) => state = self.fault(reason, station, state, shared, out),
-                    }
-                    if let Some(kind) = station.take_event() {
-                        self.event(kind, shared);
-                    }
-                }
-                State::Fault if stop => break,
-                State::Fault if self.apply_changes(station, shared) => {
-                    station.restart();
-                    out.fault = None;
-                    out.faults_cleared += 1;
-                    state = self.enter(State::Active, state, shared);
-                    let _ = station.hold(station.safe_volts());
-                }
-                State::Fault => {
-                    // Retried every cycle: a device that refused the safe
-                    // write may take it later; the record says when.
-                    let held = station.hold(station.safe_volts());
-                    if held.is_ok() && self.unsafe_cycles > 0 {
-                        self.event(EventKind::SafeWriteRecovered { cycles: self.unsafe_cycles }, shared);
-                        self.unsafe_cycles = 0;
-                    } else if held.is_err() && self.unsafe_cycles > 0 {
-                        self.unsafe_cycles += 1;
-                    }
-                }
-                _ => {}
+            if stop {
+                record.flags |= FLAG_STOP_SEEN;
             }
-            if state == State::Stopping {
-                ramp_k += 1;
-                let f = (ramp_k as f64 / p.stop_ramp_cycles.max(1) as f64).min(1.0);
-                let safe = station.safe_volts();
-                let mut v = ramp_from;
-                for (vi, si) in v.iter_mut().zip(safe) {
-                    *vi += f * (si - *vi);
-                }
-                if let Err(reason) = station.hold(v) {
-                    self.event(EventKind::SafeWriteFailed(reason), shared);
-                }
-                if f >= 1.0 {
-                    break;
+            let step = life.step(station, stop, shared);
+            record.changes = step.changes;
+            if let Some(s) = step.sample {
+                self.account(s.e_nm, s.delay_samples as usize);
+                if shared.telemetry.push(s).is_err() {
+                    shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
                 }
             }
 
@@ -271,7 +246,7 @@ impl Loop {
             out.exec.record(done - wake);
             self.interval_exec_max_ns = self.interval_exec_max_ns.max(done - wake);
             out.cycles += 1;
-            self.k = out.cycles;
+            life.k = out.cycles;
             shared.cycles.store(out.cycles, Ordering::Release);
 
             // One period on, nudged into phase with the device's clock
@@ -285,62 +260,33 @@ impl Loop {
                     deadline += missed * p.period_ns;
                     out.skipped_periods += missed as u64;
                 }
-                if p.fault_on_overruns
-                    && state == State::Active
-                    && self.consecutive_overruns > p.max_consecutive_overruns
-                {
+                if p.fault_on_overruns && self.consecutive_overruns > p.max_consecutive_overruns {
                     let reason = FaultReason::Overruns { consecutive: self.consecutive_overruns };
-                    state = self.fault(reason, station, state, shared, out);
+                    if life.fault(reason, station, shared) {
+                        record.flags |= FLAG_OVERRUN_FAULT;
+                    }
                 }
             } else {
                 if self.consecutive_overruns > 0 {
-                    self.event(EventKind::OverrunBurst { cycles: self.consecutive_overruns }, shared);
+                    life.event(EventKind::OverrunBurst { cycles: self.consecutive_overruns }, shared);
                 }
                 self.consecutive_overruns = 0;
             }
+            record.exec_ns = done - wake;
+            record.state = life.state() as u8;
+            record.fault = life.fault.map_or(0, |f| f.code());
+            record.io = station.take_io();
+            shared.blackbox.push(record);
+            if step.end {
+                break;
+            }
             if out.cycles.is_multiple_of(p.summary_cycles) {
-                self.publish(state, out, shared);
+                self.publish(life.state(), out, shared);
             }
         }
-        shared.set_state(state);
-    }
-
-    #[inline]
-    fn event<C>(&self, kind: EventKind, shared: &RtShared<C>) {
-        shared.events.push(RtEvent { k: self.k, t_ns: self.now_ns, kind });
-    }
-
-    /// Moves the lifecycle to `to` and says so.
-    fn enter<C>(&self, to: State, from: State, shared: &RtShared<C>) -> State {
-        shared.set_state(to);
-        self.event(EventKind::State { from, to }, shared);
-        to
-    }
-
-    /// The safe point: between two cycles, before the sensors are read.
-    /// Returns whether a clear-fault request was among the changes.
-    fn apply_changes<T: RtStation>(&self, station: &mut T, shared: &RtShared<T::Change>) -> bool {
-        let mut clear = false;
-        while let Some(command) = shared.changes.pop() {
-            match command {
-                LoopCommand::ClearFault => clear = true,
-                LoopCommand::Station(change) => {
-                    let what = T::change_name(&change);
-                    // Validated off this thread; a refusal here would be a
-                    // bug there, and leaves the station unchanged.
-                    match station.apply(change) {
-                        Ok(()) => {
-                            shared.changes_applied.fetch_add(1, Ordering::Release);
-                            if T::LOG_CHANGES {
-                                self.event(EventKind::ChangeApplied { what }, shared);
-                            }
-                        }
-                        Err(reason) => self.event(EventKind::ChangeRefused { what, reason }, shared),
-                    }
-                }
-            }
-        }
-        clear
+        out.fault = life.fault;
+        out.faults_cleared = life.faults_cleared;
+        shared.set_state(life.state());
     }
 
     #[inline]
@@ -352,25 +298,6 @@ impl Loop {
         if n > 0 {
             self.interval_delay = Some(self.interval_delay.map_or((n, n), |(lo, hi)| (lo.min(n), hi.max(n))));
         }
-    }
-
-    /// Outputs to their safe values in the same cycle, the reason kept.
-    fn fault<T: RtStation>(
-        &mut self,
-        reason: FaultReason,
-        station: &mut T,
-        from: State,
-        shared: &RtShared<T::Change>,
-        out: &mut RtOutcome,
-    ) -> State {
-        let held = station.hold(station.safe_volts());
-        out.fault = Some(reason);
-        self.event(EventKind::Fault { reason, safe_written: held.is_ok() }, shared);
-        if let Err(e) = held {
-            self.unsafe_cycles = 1;
-            self.event(EventKind::SafeWriteFailed(e), shared);
-        }
-        self.enter(State::Fault, from, shared)
     }
 
     fn publish<C>(&mut self, state: State, out: &RtOutcome, shared: &RtShared<C>) {

@@ -3,6 +3,7 @@
 use hal::DAC_CHANNELS;
 use protocol::messages::TelemetrySample;
 
+use super::blackbox::IoRecord;
 use super::events::EventKind;
 use super::lifecycle::FaultReason;
 
@@ -24,6 +25,9 @@ pub trait RtStation {
     fn restart(&mut self);
     fn last_volts(&self) -> [f64; DAC_CHANNELS];
     fn safe_volts(&self) -> [f64; DAC_CHANNELS];
+    /// What the cycle's device calls returned and were given (the stage's
+    /// [`Tap`](crate::stations::Tap)), taken once per cycle for the flight recorder.
+    fn take_io(&mut self) -> IoRecord;
     /// A short name of a change, for the event log.
     fn change_name(change: &Self::Change) -> &'static str;
     /// Whether each applied change is worth an event (the nanopositioner's

@@ -8,9 +8,12 @@ use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Duration;
 
 use protocol::messages::{Command, CommandReply};
+use protocol::remote::Wire as _;
 use protocol::{Addressed, Axis, Reject, Rejection, Request, State};
 
-use crate::rt::{LoopCommand, RtShared};
+use serde_json::Value;
+
+use crate::rt::{CLEAR_FAULT, ChangeRecord, LoopCommand, RtShared};
 use crate::stations::nanopositioner::{IicRequest, ToAxis};
 use crate::stations::walking::{Validator, WalkingChange};
 
@@ -53,7 +56,10 @@ impl<S: StageRequests> Steering<S> {
                     Reject::NotApplicable,
                     format!("nothing to clear: the loop is {}", self.shared.state().name()),
                 )),
-                Request::ClearFault => queue(&self.shared, LoopCommand::ClearFault),
+                Request::ClearFault => {
+                    // `submit` records a clear-fault itself; this is never asked.
+                    queue(&self.shared, LoopCommand::ClearFault, |_| ChangeRecord::new(CLEAR_FAULT, Value::Null))
+                }
                 _ => self.stage.steer(a, &self.shared),
             };
             match &reply {
@@ -75,11 +81,18 @@ impl<S: StageRequests> Steering<S> {
     }
 }
 
-/// Queues `command` for the RT thread's next safe point.
-fn queue<C>(changes: &RtShared<C>, command: LoopCommand<C>) -> Result<String, Rejection> {
+/// The flight recorder's name of an accepted walking-piezo request (its
+/// `Command` bytes in hex: replay validates it again).
+pub const REQUEST: &str = "request";
+
+/// Queues `command` for the RT thread's next safe point, `record` for the recorder.
+fn queue<C>(
+    changes: &RtShared<C>,
+    command: LoopCommand<C>,
+    record: impl FnOnce(&C) -> ChangeRecord,
+) -> Result<String, Rejection> {
     changes
-        .changes
-        .push(command)
+        .submit(command, record)
         .map(|()| "accepted: applied before the next cycle".to_string())
         .map_err(|_| Rejection::new(Reject::Busy, "too many changes pending; retry"))
 }
@@ -102,8 +115,15 @@ impl StageRequests for Validator {
             return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
         }
         let change = self.validate(&a.request)?;
-        queue(changes, LoopCommand::Station(change))
+        queue(changes, LoopCommand::Station(change), |_| {
+            let hex = Command::try_from(&a).map(|c| hex(c.as_bytes())).unwrap_or_default();
+            ChangeRecord::new(REQUEST, serde_json::json!({ "command": hex }))
+        })
     }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// How long the IPC thread waits for the learner's answer.

@@ -3,11 +3,13 @@
 //! and a real backend run the same code.
 
 pub mod nanopositioner;
+mod tap;
 pub mod walking;
 
 use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
 
 use crate::rt::FaultReason;
+pub use tap::{DeviceInfo, Tap};
 
 /// What the walking piezo's station needs of a backend.
 pub trait WalkingStage: CycleIo + Encoder + CapacitiveSensor + PiezoDac {}

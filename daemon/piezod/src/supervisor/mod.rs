@@ -5,6 +5,7 @@
 //! RT thread's event records turned into `tracing` events — until a signal,
 //! the duration, or the loop ends.
 
+mod blackbox;
 pub mod claim;
 mod notify;
 mod report;
@@ -26,6 +27,7 @@ use crate::rt::{self, Interval, RtOutcome, RtParams, RtShared, RtStation};
 use crate::server::{self, IpcShared, LearnerInbox, StageRequests, Steering};
 use crate::stations::nanopositioner::IicStats;
 use crate::stations::{NanopositionerStage, WalkingStage};
+use blackbox::Writer;
 use notify::Notifier;
 pub use report::{RunReport, summary_text};
 
@@ -94,8 +96,9 @@ impl Run<'_> {
             &self.ipc,
             Steering::new(validator, Arc::clone(&p.shared)),
         )?;
+        let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
-        self.supervise(station, ipc, &p.shared, None, &[])
+        self.supervise(station, ipc, &p.shared, None, &[], recorder)
     }
 
     fn nanopositioner<S: NanopositionerStage + Send + 'static>(
@@ -115,8 +118,9 @@ impl Run<'_> {
         };
         let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared));
         let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, inbox)?;
+        let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
-        self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats)
+        self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats, recorder)
     }
 
     /// The main thread's loop: every 10 ms until the RT thread ends.
@@ -127,6 +131,7 @@ impl Run<'_> {
         shared: &RtShared<C>,
         learner: Option<(JoinHandle<()>, Arc<AtomicBool>)>,
         iic: &[Arc<IicStats>],
+        recorder: Option<Writer>,
     ) -> Result<RunReport, Error> {
         let (cfg, fs) = (self.cfg, self.cfg.rt_loop.sample_rate_hz);
         let instance = cfg.daemon.instance.as_str();
@@ -138,6 +143,9 @@ impl Run<'_> {
         let mut last_interval: Option<Interval> = None;
         let mut last_fault: Option<String> = None;
         let mut events = logging::RtEventLog::new(instance, fs);
+        if let Some(w) = &recorder {
+            events = events.with_fault_dumps(w.fault_dumps());
+        }
         let mut learner_states = vec![None; iic.len()];
         while !rt_handle.is_finished() {
             std::thread::sleep(Duration::from_millis(10));
@@ -186,6 +194,7 @@ impl Run<'_> {
         }
         let outcome = rt_handle.join().map_err(|_| Error::Setup("the RT thread panicked".into()))?;
         events.drain(&shared.events, cfg.daemon.safe_v);
+        let dumps = recorder.map(|w| w.finish(outcome.fault.is_some())).unwrap_or_default();
         if let Some((handle, stop)) = learner {
             stop.store(true, Ordering::Release);
             let _ = handle.join();
@@ -240,6 +249,8 @@ impl Run<'_> {
             iic_state: iic.first().map(|s| s.state().name()),
             iic_iterations: iic.first().map(|s| s.iteration.load(Ordering::Relaxed)),
             iic_trial_rms_nm: iic.first().map(|s| s.trial_rms_nm()),
+            blackbox_dumps: dumps.iter().map(|p| p.display().to_string()).collect(),
+            blackbox_incomplete_from: shared.blackbox.incomplete_from(),
         })
     }
 }

@@ -53,6 +53,10 @@ pub struct RunReport {
     pub changes_applied: u64,
     /// Event records of the RT thread its ring had no room for.
     pub events_dropped: u64,
+    /// The flight recorder's dumps written in this run.
+    pub blackbox_dumps: Vec<String>,
+    /// The first cycle the recorder lost (its writer fell behind), if any.
+    pub blackbox_incomplete_from: Option<u64>,
     /// Nanopositioner: the learner's state, iterations and last trial's rms error.
     pub iic_state: Option<&'static str>,
     pub iic_iterations: Option<u64>,

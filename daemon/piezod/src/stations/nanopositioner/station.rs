@@ -7,13 +7,13 @@
 use std::sync::Arc;
 
 use control_core::iic::IicTrial;
-use hal::{DAC_CHANNELS, Error as _, MAX_SENSOR_CHANNELS};
+use hal::{CapacitiveSensors as _, CycleIo as _, DAC_CHANNELS, Error as _, MAX_SENSOR_CHANNELS, PiezoDac as _};
 use protocol::messages::{AxisSample, FLAG_OUTPUT_SATURATED, TelemetrySample};
 
 use super::link::{FromRt, IicLink, ToAxis};
 use super::player::AxisPlayer;
-use crate::rt::{FaultReason, RtStation};
-use crate::stations::{NanopositionerStage, hold_cycle};
+use crate::rt::{FaultReason, IoRecord, RtStation};
+use crate::stations::{DeviceInfo, NanopositionerStage, Tap, hold_cycle};
 
 /// What a non-finite reading of each axis's sensor is called (x's as on a
 /// stage with one axis), and the axis a following error names on a stage
@@ -25,7 +25,7 @@ const AXIS_NAMES: [&str; MAX_SENSOR_CHANNELS] = ["x", "y", "z"];
 /// with its trial, in one cycle.
 #[derive(Debug)]
 pub struct IicStation<S> {
-    stage: S,
+    stage: Tap<S>,
     axes: heapless::Vec<AxisPlayer, MAX_SENSOR_CHANNELS>,
     safe_v: [f64; DAC_CHANNELS],
     last_volts: [f64; DAC_CHANNELS],
@@ -52,13 +52,20 @@ impl<S: NanopositionerStage> IicStation<S> {
         let safe_v = [safe_v; DAC_CHANNELS];
         Some(Self {
             output_v: stage.limits_v(),
-            stage,
+            stage: Tap::new(stage),
             axes: players,
             safe_v,
             last_volts: safe_v,
             following_error_nm,
             k: 0,
         })
+    }
+}
+
+impl<S: NanopositionerStage> IicStation<S> {
+    /// The device's constants, for the flight recorder's header.
+    pub fn device_info(&self) -> DeviceInfo {
+        self.stage.axes_info()
     }
 }
 
@@ -146,6 +153,10 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
 
     fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
         self.safe_v
+    }
+
+    fn take_io(&mut self) -> IoRecord {
+        self.stage.take()
     }
 }
 

@@ -9,13 +9,13 @@ mod reference;
 mod validator;
 
 use control_core::rt::{ControlChange, ControlOutput, DelayEstimate, RcState, RcTrip, WalkingPiezoController};
-use hal::{DAC_CHANNELS, Error as _};
+use hal::{CapacitiveSensor as _, CycleIo as _, DAC_CHANNELS, Encoder as _, Error as _, PiezoDac as _};
 use protocol::messages::{
     FLAG_AT_TRAVEL_LIMIT, FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
 };
 
-use super::{WalkingStage, hold_cycle};
-use crate::rt::{EventKind, FaultReason, RtStation};
+use super::{DeviceInfo, Tap, WalkingStage, hold_cycle};
+use crate::rt::{EventKind, FaultReason, IoRecord, RtStation};
 pub use change::WalkingChange;
 pub use reference::MotionReference;
 pub use validator::{Baseline, Validator};
@@ -48,7 +48,7 @@ pub struct CycleSample {
 /// The stage, its controller and the reference, as one cycle-able unit.
 #[derive(Debug)]
 pub struct WalkingStation<S> {
-    stage: S,
+    stage: Tap<S>,
     controller: WalkingPiezoController,
     reference: MotionReference,
     limits: Limits,
@@ -72,7 +72,7 @@ impl<S: WalkingStage> WalkingStation<S> {
     ) -> Self {
         let safe_v = [safe_v; DAC_CHANNELS];
         Self {
-            stage,
+            stage: Tap::new(stage),
             controller,
             reference: MotionReference::ramp(velocity_nm_s, sample_rate_hz, limits.travel_nm),
             limits,
@@ -83,6 +83,11 @@ impl<S: WalkingStage> WalkingStation<S> {
             last_volts: safe_v,
             reported_trip: None,
         }
+    }
+
+    /// The device's constants, for the flight recorder's header.
+    pub fn device_info(&self) -> DeviceInfo {
+        self.stage.walking_info()
     }
 
     pub fn controller(&self) -> &WalkingPiezoController {
@@ -260,6 +265,10 @@ impl<S: WalkingStage> RtStation for WalkingStation<S> {
 
     fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
         self.safe_v
+    }
+
+    fn take_io(&mut self) -> IoRecord {
+        self.stage.take()
     }
 }
 

@@ -348,7 +348,8 @@ impl Learner {
     /// cycle, so the queue fills only when the loop has ended, and requests
     /// are refused before that (`request`).
     fn send(&self, m: ToRt) {
-        let _ = self.rt.changes.push(LoopCommand::Station(ToAxis { axis: self.p.axis, message: m }));
+        let change = ToAxis { axis: self.p.axis, message: m };
+        let _ = self.rt.submit(LoopCommand::Station(change), ToAxis::record);
     }
 
     /// A load of the next generation; the generation advances only if the
@@ -362,7 +363,8 @@ impl Learner {
     ) -> bool {
         let generation = self.generation + 1;
         let load = ToRt::Load { feedforward, reference, feedback, trial_samples, generation };
-        match self.rt.changes.push(LoopCommand::Station(ToAxis { axis: self.p.axis, message: load })) {
+        let change = ToAxis { axis: self.p.axis, message: load };
+        match self.rt.submit(LoopCommand::Station(change), ToAxis::record) {
             Ok(()) => {
                 self.generation = generation;
                 self.stats.trial_samples.store(trial_samples as u64, Ordering::Relaxed);

@@ -1,0 +1,185 @@
+//! The loop's lifecycle, one cycle at a time and without the clock: what
+//! the RT loop does between waking and sleeping (Active → Fault/Stopping,
+//! the safe hold, the stop ramp, changes and clear-fault between cycles).
+//! The clock's and the signals' decisions come in as arguments, so replay
+//! runs exactly this code on a recording's decisions.
+
+use hal::DAC_CHANNELS;
+use protocol::State;
+use protocol::messages::TelemetrySample;
+
+use super::events::{EventKind, RtEvent};
+use super::lifecycle::FaultReason;
+use super::rt_loop::RtShared;
+use super::station::{LoopCommand, RtStation};
+
+/// What a cycle's step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The Active cycle's sample.
+    pub sample: Option<TelemetrySample>,
+    /// The loop is done (stopped, or asked to stop in Fault).
+    pub end: bool,
+    /// Commands taken from the change queue.
+    pub changes: u8,
+}
+
+/// The lifecycle's state between two cycles (fixed size).
+#[derive(Debug)]
+pub struct Lifecycle {
+    state: State,
+    ramp_from: [f64; DAC_CHANNELS],
+    ramp_k: u64,
+    stop_ramp_cycles: u64,
+    /// Consecutive cycles in Fault whose safe write failed (0: it holds).
+    unsafe_cycles: u64,
+    /// The fault the loop is in (`None` after a cleared one).
+    pub fault: Option<FaultReason>,
+    pub faults_cleared: u64,
+    /// The cycle (the k of the next) and the wake time, for event records.
+    pub k: u64,
+    pub now_ns: i64,
+}
+
+impl Lifecycle {
+    /// Enters Active from Inactive, stamped `now_ns`.
+    pub fn start<T: RtStation>(station: &T, stop_ramp_cycles: u64, now_ns: i64, shared: &RtShared<T::Change>) -> Self {
+        let mut l = Self {
+            state: State::Inactive,
+            ramp_from: station.last_volts(),
+            ramp_k: 0,
+            stop_ramp_cycles,
+            unsafe_cycles: 0,
+            fault: None,
+            faults_cleared: 0,
+            k: 0,
+            now_ns,
+        };
+        l.state = l.enter(State::Active, shared);
+        l
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    #[inline]
+    pub fn event<C>(&self, kind: EventKind, shared: &RtShared<C>) {
+        shared.events.push(RtEvent { k: self.k, t_ns: self.now_ns, kind });
+    }
+
+    /// Moves the lifecycle to `to` and says so.
+    fn enter<C>(&mut self, to: State, shared: &RtShared<C>) -> State {
+        shared.set_state(to);
+        self.event(EventKind::State { from: self.state, to }, shared);
+        self.state = to;
+        to
+    }
+
+    /// A fault while Active: outputs to their safe values in the same
+    /// cycle, the reason kept. Not Active: nothing to do (false).
+    pub fn fault<T: RtStation>(&mut self, reason: FaultReason, station: &mut T, shared: &RtShared<T::Change>) -> bool {
+        if self.state != State::Active {
+            return false;
+        }
+        let held = station.hold(station.safe_volts());
+        self.fault = Some(reason);
+        self.event(EventKind::Fault { reason, safe_written: held.is_ok() }, shared);
+        if let Err(e) = held {
+            self.unsafe_cycles = 1;
+            self.event(EventKind::SafeWriteFailed(e), shared);
+        }
+        self.enter(State::Fault, shared);
+        true
+    }
+
+    /// One cycle's work after waking; `stop`: a stop was requested.
+    pub fn step<T: RtStation>(&mut self, station: &mut T, stop: bool, shared: &RtShared<T::Change>) -> Step {
+        let mut step = Step { sample: None, end: false, changes: 0 };
+        match self.state {
+            State::Active if stop => {
+                self.enter(State::Stopping, shared);
+                self.ramp_from = station.last_volts();
+            }
+            State::Active => {
+                // A clear-fault request while active has nothing to clear.
+                let _ = self.apply_changes(station, shared, &mut step.changes);
+                match station.run_cycle(self.now_ns) {
+                    Ok(s) => step.sample = Some(s),
+                    Err(reason) => {
+                        self.fault(reason, station, shared);
+                    }
+                }
+                if let Some(kind) = station.take_event() {
+                    self.event(kind, shared);
+                }
+            }
+            State::Fault if stop => step.end = true,
+            State::Fault if self.apply_changes(station, shared, &mut step.changes) => {
+                station.restart();
+                self.fault = None;
+                self.faults_cleared += 1;
+                self.enter(State::Active, shared);
+                let _ = station.hold(station.safe_volts());
+            }
+            State::Fault => {
+                // Retried every cycle: a device that refused the safe
+                // write may take it later; the record says when.
+                let held = station.hold(station.safe_volts());
+                if held.is_ok() && self.unsafe_cycles > 0 {
+                    self.event(EventKind::SafeWriteRecovered { cycles: self.unsafe_cycles }, shared);
+                    self.unsafe_cycles = 0;
+                } else if held.is_err() && self.unsafe_cycles > 0 {
+                    self.unsafe_cycles += 1;
+                }
+            }
+            _ => {}
+        }
+        if self.state == State::Stopping {
+            step.end = self.ramp(station, shared);
+        }
+        step
+    }
+
+    /// One step of the safe-stop ramp; true when it has arrived.
+    fn ramp<T: RtStation>(&mut self, station: &mut T, shared: &RtShared<T::Change>) -> bool {
+        self.ramp_k += 1;
+        let f = (self.ramp_k as f64 / self.stop_ramp_cycles.max(1) as f64).min(1.0);
+        let safe = station.safe_volts();
+        let mut v = self.ramp_from;
+        for (vi, si) in v.iter_mut().zip(safe) {
+            *vi += f * (si - *vi);
+        }
+        if let Err(reason) = station.hold(v) {
+            self.event(EventKind::SafeWriteFailed(reason), shared);
+        }
+        f >= 1.0
+    }
+
+    /// The safe point: between two cycles, before the sensors are read.
+    /// Returns whether a clear-fault request was among the changes.
+    fn apply_changes<T: RtStation>(&self, station: &mut T, shared: &RtShared<T::Change>, taken: &mut u8) -> bool {
+        let mut clear = false;
+        while let Some(command) = shared.changes.pop() {
+            *taken = taken.saturating_add(1);
+            match command {
+                LoopCommand::ClearFault => clear = true,
+                LoopCommand::Station(change) => {
+                    let what = T::change_name(&change);
+                    // Validated off this thread; a refusal here would be a
+                    // bug there, and leaves the station unchanged.
+                    match station.apply(change) {
+                        Ok(()) => {
+                            shared.changes_applied.fetch_add(1, std::sync::atomic::Ordering::Release);
+                            if T::LOG_CHANGES {
+                                self.event(EventKind::ChangeApplied { what }, shared);
+                            }
+                        }
+                        Err(reason) => self.event(EventKind::ChangeRefused { what, reason }, shared),
+                    }
+                }
+            }
+        }
+        clear
+    }
+}

@@ -1,0 +1,118 @@
+//! A nanopositioner change as the flight recorder keeps it, and back: the
+//! buffers a load plays (exact, as arrays), the sizes of the storage the
+//! others hand over (their contents do not reach the outputs).
+
+use control_core::rt::Biquad;
+use protocol::Axis;
+use serde_json::json;
+
+use super::link::{FeedbackCoefficients, ToAxis, ToRt};
+use crate::rt::ChangeRecord;
+
+/// The recorder's names of the three messages.
+pub const LOAD: &str = "iic-load";
+pub const SPARE: &str = "iic-spare";
+pub const RECORD: &str = "iic-record";
+
+impl ToAxis {
+    /// The recorder's copy (allocates: called off the RT thread).
+    pub fn record(&self) -> ChangeRecord {
+        let axis = self.axis.name();
+        match &self.message {
+            ToRt::Load { feedforward, reference, feedback, trial_samples, generation } => {
+                let fields = json!({ "axis": axis, "trial_samples": trial_samples, "generation": generation,
+                    "len": feedforward.len(), "reference": reference.is_some(), "feedback": feedback.is_some() });
+                let mut r = ChangeRecord::new(LOAD, fields).with_array("feedforward", feedforward.clone());
+                if let Some(reference) = reference {
+                    r = r.with_array("reference", reference.clone());
+                }
+                if let Some(fb) = feedback {
+                    let mut c = vec![fb.gain];
+                    fb.sections.iter().for_each(|s| c.extend([s.b0, s.b1, s.b2, s.a1, s.a2]));
+                    r = r.with_array("feedback", c);
+                }
+                r
+            }
+            ToRt::Spare(b) => ChangeRecord::new(SPARE, json!({ "axis": axis, "len": b.len() })),
+            ToRt::Record { u, skip_trials, .. } => {
+                ChangeRecord::new(RECORD, json!({ "axis": axis, "len": u.len(), "skip_trials": skip_trials }))
+            }
+        }
+    }
+
+    /// The change a record describes, its storage allocated anew.
+    pub fn from_record(r: &ChangeRecord) -> Result<Self, String> {
+        let field = |name: &str| r.fields.get(name).ok_or_else(|| format!("{}: no field {name}", r.kind));
+        let uint = |name: &str| field(name)?.as_u64().ok_or_else(|| format!("{}: {name} is no count", r.kind));
+        let array = |name: &str| r.arrays.iter().find(|(n, _)| *n == name).map(|(_, v)| v.clone());
+        let axis_name = field("axis")?.as_str().unwrap_or_default();
+        let axis = *Axis::ALL.iter().find(|a| a.name() == axis_name).ok_or_else(|| format!("no axis {axis_name}"))?;
+        let len = usize::try_from(uint("len")?).map_err(|e| e.to_string())?;
+        let message = match r.kind {
+            LOAD => ToRt::Load {
+                feedforward: array("feedforward").ok_or("a load without its feed-forward")?,
+                reference: array("reference"),
+                feedback: array("feedback").map(|c| feedback(&c)).transpose()?,
+                trial_samples: usize::try_from(uint("trial_samples")?).map_err(|e| e.to_string())?,
+                generation: uint("generation")?,
+            },
+            SPARE => ToRt::Spare(vec![0.0; len]),
+            RECORD => ToRt::Record {
+                u: vec![0.0; len],
+                y: vec![0.0; len],
+                skip_trials: u32::try_from(uint("skip_trials")?).map_err(|e| e.to_string())?,
+            },
+            other => return Err(format!("{other} is no nanopositioner change")),
+        };
+        Ok(ToAxis { axis, message })
+    }
+}
+
+/// C_fb from its gain and sections, five coefficients each.
+fn feedback(c: &[f64]) -> Result<FeedbackCoefficients, String> {
+    let (gain, rest) = c.split_first().ok_or("an empty C_fb")?;
+    if rest.len() % 5 != 0 {
+        return Err("C_fb's sections are not five coefficients each".into());
+    }
+    let mut sections = heapless::Vec::new();
+    for s in rest.chunks_exact(5) {
+        let q = Biquad { b0: s[0], b1: s[1], b2: s[2], a1: s[3], a2: s[4] };
+        sections.push(q).map_err(|_| "C_fb has more sections than a running loop takes")?;
+    }
+    Ok(FeedbackCoefficients { gain: *gain, sections })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_load_comes_back_bit_for_bit() {
+        let mut sections = heapless::Vec::new();
+        sections.push(Biquad { b0: 0.1, b1: -0.2, b2: 1e-300, a1: -1.9, a2: 0.95 }).unwrap();
+        let feedback = Some(FeedbackCoefficients { gain: 3.3e-6, sections });
+        let message = ToRt::Load {
+            feedforward: vec![f64::MIN_POSITIVE, -0.0, 1.5],
+            reference: None,
+            feedback,
+            trial_samples: 3,
+            generation: 7,
+        };
+        let change = ToAxis { axis: Axis::Z, message };
+        let back = ToAxis::from_record(&change.record()).unwrap();
+        assert_eq!(back.axis, Axis::Z);
+        let (
+            ToRt::Load { feedforward: a, feedback: fa, .. },
+            ToRt::Load { feedforward: b, feedback: fb, generation, .. },
+        ) = (&change.message, &back.message)
+        else {
+            panic!("not a load")
+        };
+        assert_eq!(
+            a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+        assert_eq!(fa, fb);
+        assert_eq!(*generation, 7);
+    }
+}
