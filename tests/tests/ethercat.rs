@@ -85,7 +85,7 @@ fn a_wrong_product_id_is_refused_at_start_up_naming_the_position_and_both_ids() 
 
 #[test]
 fn sigterm_ramps_the_emulated_outputs_to_safe_v() {
-    let mut child = Command::new(bin("piezod"))
+    let mut child = common::command("piezod")
         .args(["run", "--config", arg(&emulated("term", "")), "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())

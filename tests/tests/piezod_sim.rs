@@ -31,7 +31,7 @@ fn a_bounded_run_exits_0_and_its_summary_shows_dvrc_working() {
 #[test]
 fn sigterm_mid_run_ramps_to_safe_outputs_within_a_second_and_exits_0() {
     let cfg = config("sigterm", "");
-    let mut child = Command::new(common::bin("piezod"))
+    let mut child = common::command("piezod")
         .args(["run", "--config", arg(&cfg), "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -148,7 +148,7 @@ fn systemd_hears_ready_status_watchdog_and_stopping() {
     let socket = UnixDatagram::bind(&path).unwrap();
     socket.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
     let cfg = config("notify", "");
-    let out = Command::new(common::bin("piezod"))
+    let out = common::command("piezod")
         .args(["run", "--config", arg(&cfg), "--duration", "3"])
         .env("NOTIFY_SOCKET", &path)
         .env("WATCHDOG_USEC", "1000000")

@@ -193,6 +193,7 @@ fn limited(program: &Path, args: &[&str], out: &Path) -> Result<Output, String> 
         .arg("--")
         .arg(program)
         .args(args)
+        .env("XDG_STATE_HOME", common::state_home())
         .stdout(file(&stdout)?)
         .stderr(file(&stderr)?)
         .spawn()

@@ -41,7 +41,7 @@ fn a_closed_stdout_changes_nothing_but_the_output() {
     // `piezod run | head -n 1`: the live line's write fails with EPIPE
     // from the second line on; before, that was a panic and an abort (134).
     let cfg = config("closed-stdout", "");
-    let mut daemon = Command::new(bin("piezod"))
+    let mut daemon = common::command("piezod")
         .args(["run", "--config", arg(&cfg), "--duration", "3"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -74,7 +74,7 @@ fn run_with_a_stall(cfg: &std::path::Path, seconds: &str, require_rt: bool) -> s
     if require_rt {
         args.push("--require-rt");
     }
-    let daemon = Command::new(bin("piezod")).args(&args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let daemon = common::command("piezod").args(&args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
     std::thread::sleep(Duration::from_millis(1000));
     kill(daemon.id(), "STOP");
     std::thread::sleep(Duration::from_millis(2000));

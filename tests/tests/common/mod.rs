@@ -57,8 +57,20 @@ pub fn bin(name: &str) -> PathBuf {
     path
 }
 
+/// Where the tests' flight-recorder dumps go (never the user's state directory).
+pub fn state_home() -> PathBuf {
+    std::env::temp_dir().join(format!("piezod-test-state-{}", std::process::id()))
+}
+
+/// The binary `name`, its dumps under [`state_home`].
+pub fn command(name: &str) -> Command {
+    let mut c = Command::new(bin(name));
+    c.env("XDG_STATE_HOME", state_home()).env_remove("LOGS_DIRECTORY");
+    c
+}
+
 pub fn piezod(args: &[&str]) -> Output {
-    Command::new(bin("piezod")).args(args).output().unwrap()
+    command("piezod").args(args).output().unwrap()
 }
 
 pub fn piezoctl(args: &[&str]) -> Output {
@@ -74,7 +86,7 @@ pub fn json(out: &Output) -> serde_json::Value {
 /// `piezod run --config cfg --duration seconds --json`, stdout piped for the
 /// final JSON report.
 pub fn spawn_run(cfg: &std::path::Path, seconds: &str) -> Child {
-    Command::new(bin("piezod"))
+    command("piezod")
         .args(["run", "--config", arg(cfg), "--duration", seconds, "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())

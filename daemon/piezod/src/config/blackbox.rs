@@ -15,8 +15,7 @@ pub struct BlackboxConfig {
     pub seconds: f64,
     /// Also write a dump when the run ends cleanly.
     pub dump_on_stop: bool,
-    /// Where dumps go; none: `$STATE_DIRECTORY/blackbox` under systemd,
-    /// else `piezod-blackbox` in the working directory.
+    /// Where dumps go; none: beside the log ([`directory`](Self::directory)).
     pub dir: Option<PathBuf>,
 }
 
@@ -38,15 +37,20 @@ impl BlackboxConfig {
         if self.seconds > 0.0 { (sample_rate_hz / 4.0).ceil() as usize } else { 0 }
     }
 
-    /// Where dumps go.
+    /// Where dumps go: `dir`, else beside the log — systemd's
+    /// `$LOGS_DIRECTORY/blackbox` (`LogsDirectory=piezod`: /var/log/piezod)
+    /// — else the user's state directory (`$XDG_STATE_HOME/piezod/blackbox`,
+    /// by default `~/.local/state/piezod/blackbox`).
     pub fn directory(&self) -> PathBuf {
-        self.dir.clone().unwrap_or_else(|| match std::env::var_os("STATE_DIRECTORY") {
-            // systemd may list several, colon-separated; the first is ours.
-            Some(dirs) => {
-                let first = dirs.to_string_lossy().split(':').next().unwrap_or_default().to_string();
-                PathBuf::from(first).join("blackbox")
-            }
-            None => PathBuf::from("piezod-blackbox"),
+        let env = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
+        // systemd may list several directories, colon-separated; the first is ours.
+        let logs = env("LOGS_DIRECTORY").and_then(|d| d.to_str().and_then(|d| d.split(':').next()).map(PathBuf::from));
+        self.dir.clone().unwrap_or_else(|| match logs {
+            Some(dir) => dir.join("blackbox"),
+            None => env("XDG_STATE_HOME")
+                .or_else(|| env("HOME").map(|h| h.join(".local/state")))
+                .unwrap_or_else(std::env::temp_dir)
+                .join("piezod/blackbox"),
         })
     }
 }

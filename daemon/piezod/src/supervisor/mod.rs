@@ -220,7 +220,11 @@ impl Run<'_> {
             controller: self.controller,
             backend: self.backend,
             final_state,
-            fault: outcome.fault.map(|f| f.to_string()),
+            // The last fault's message, with its dump's path when it has one.
+            fault: outcome.fault.map(|f| {
+                let text = f.to_string();
+                last_fault.filter(|m| m.starts_with(&text)).unwrap_or(text)
+            }),
             faults_cleared: outcome.faults_cleared,
             cycles: outcome.cycles,
             run_time_s: outcome.cycles as f64 / fs,

@@ -1,0 +1,160 @@
+//! The flight recorder end to end: piezod records every cycle in every
+//! state, dumps on a fault and at a clean stop, and `piezoctl replay`
+//! re-runs the recording bit for bit — through changes applied mid-run, a
+//! fault, a cleared fault and the stop ramp. The simulator's physics is
+//! stepped per cycle, so these runs prove the recorder and replay logic,
+//! not a real device's timing.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::{IIC_PROFILE, arg, config, json, piezoctl, profile_with, spawn_run};
+
+fn dumps_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("piezod-test-dumps-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn blackbox_section(dir: &Path) -> String {
+    format!("[blackbox]\nseconds = 20.0\ndump_on_stop = true\ndir = \"{}\"\n", dir.display())
+}
+
+fn set(instance: &str, what: &[&str]) {
+    let out = piezoctl(&[&["set", "--instance", instance], what].concat());
+    assert!(out.status.success(), "set {what:?}: {}", String::from_utf8_lossy(&out.stdout));
+}
+
+fn replay(dump: &str, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let out = piezoctl(&[&["replay", dump, "--json"], extra].concat());
+    (out.status.code(), json(&out))
+}
+
+fn instance(name: &str) -> String {
+    format!("test-{}-{name}", std::process::id())
+}
+
+/// A 7 s walking-piezo run: a velocity and a gain change, a NaN on the
+/// sensor at 3 s (a fault), cleared at 4.5 s, then the stop ramp.
+fn walking_run(name: &str) -> (serde_json::Value, PathBuf) {
+    let dir = dumps_dir(name);
+    let fault = "[sim.fault]\nkind = \"nan-reading\"\nat_s = 3.0\nduration_s = 0.2\n";
+    let cfg = config(name, &format!("{fault}{}", blackbox_section(&dir)));
+    let child = spawn_run(&cfg, "7");
+    let instance = instance(name);
+    std::thread::sleep(Duration::from_millis(1500));
+    set(&instance, &["velocity", "12"]);
+    set(&instance, &["feedback-gain", "3.0e-3"]);
+    std::thread::sleep(Duration::from_millis(3000));
+    set(&instance, &["clear-fault"]);
+    let out = child.wait_with_output().unwrap();
+    (json(&out), dir)
+}
+
+#[test]
+fn a_run_with_changes_a_fault_and_a_stop_replays_identical() {
+    let (s, _dir) = walking_run("bb-walk");
+    assert_eq!(s["final_state"], "stopped", "{s}");
+    assert_eq!(s["faults_cleared"], 1);
+    assert_eq!(s["rt_heap_allocations"], 0, "the RT thread allocated with the recorder on");
+    assert_eq!(s["blackbox_incomplete_from"], serde_json::Value::Null);
+    let dumps: Vec<&str> = s["blackbox_dumps"].as_array().unwrap().iter().map(|d| d.as_str().unwrap()).collect();
+    assert_eq!(dumps.len(), 2, "the fault's dump and the stop's: {dumps:?}");
+    assert!(dumps[0].ends_with("-fault.blackbox") && dumps[1].ends_with("-stop.blackbox"), "{dumps:?}");
+    // The stop's dump holds the whole run: Active, Fault, Active again, Stopping.
+    let changes: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(Path::new(dumps[1]).join("changes.json")).unwrap()).unwrap();
+    let kinds: Vec<&str> = changes.as_array().unwrap().iter().map(|c| c["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["request", "request", "clear-fault"], "{changes}");
+    for dump in dumps {
+        let (code, r) = replay(dump, &[]);
+        println!("{dump}: {}", r["verdict"]);
+        assert_eq!(code, Some(0), "{r}");
+        assert_eq!(r["identical"], true, "{r}");
+        assert!(r["cycles"].as_u64().unwrap() > 3 * 4000, "{r}");
+    }
+}
+
+#[test]
+fn a_flipped_bit_in_a_recorded_input_diverges_at_that_cycle() {
+    let name = "bb-flip";
+    let dir = dumps_dir(name);
+    let cfg = config(name, &blackbox_section(&dir));
+    let out = spawn_run(&cfg, "2").wait_with_output().unwrap();
+    let s = json(&out);
+    let dump = PathBuf::from(s["blackbox_dumps"][0].as_str().unwrap());
+    let (code, r) = replay(dump.to_str().unwrap(), &[]);
+    assert_eq!((code, &r["identical"]), (Some(0), &serde_json::json!(true)), "{r}");
+    // Flip the lowest bit of the encoder count at cycle 5000 (the header
+    // says where the rows start; `counts` follows 40 bytes of stamps and 4 of codes).
+    let copy = dir.join("flipped.blackbox");
+    std::fs::create_dir_all(copy.join("changes")).unwrap();
+    for f in ["header.json", "changes.json", "cycles.npy"] {
+        std::fs::copy(dump.join(f), copy.join(f)).unwrap();
+    }
+    let mut npy = std::fs::read(copy.join("cycles.npy")).unwrap();
+    let header = 10 + usize::from(u16::from_le_bytes([npy[8], npy[9]]));
+    let row = piezod::blackbox::npy::row_bytes();
+    npy[header + 5000 * row + 40] ^= 1;
+    std::fs::write(copy.join("cycles.npy"), npy).unwrap();
+    let (code, r) = replay(copy.to_str().unwrap(), &[]);
+    println!("{}", r["verdict"]);
+    assert_eq!(code, Some(2), "a divergence exits non-zero: {r}");
+    assert_eq!(r["divergence"]["k"], 5000, "{r}");
+    assert!(r["divergence"]["channel"].as_str().unwrap().starts_with("volts"), "{r}");
+}
+
+#[test]
+fn the_same_seed_and_profile_record_the_same_cycles() {
+    // Two runs: their recordings agree in every input, output, call and
+    // state, cycle for cycle, until the stop (which the wall clock times).
+    let record = |name: &str| {
+        let dir = dumps_dir(name);
+        let s = json(&spawn_run(&config(name, &blackbox_section(&dir)), "2").wait_with_output().unwrap());
+        let dump = piezod::blackbox::dump::read(Path::new(s["blackbox_dumps"][0].as_str().unwrap())).unwrap();
+        dump.cycles.into_iter().take_while(|c| c.flags == 0).collect::<Vec<_>>()
+    };
+    let (a, b) = (record("bb-same-a"), record("bb-same-b"));
+    let n = a.len().min(b.len());
+    assert!(n > 6000, "{} and {} cycles before the stops", a.len(), b.len());
+    for (x, y) in a[..n].iter().zip(&b[..n]) {
+        assert_eq!((x.k, x.state, x.fault, x.changes), (y.k, y.state, y.fault, y.changes));
+        assert_eq!(x.io.counts, y.io.counts, "cycle {}", x.k);
+        assert_eq!(x.io.sensor_nm.map(f64::to_bits), y.io.sensor_nm.map(f64::to_bits), "cycle {}", x.k);
+        assert_eq!(x.io.volts.map(f64::to_bits), y.io.volts.map(f64::to_bits), "cycle {}", x.k);
+        assert_eq!((x.io.calls, x.io.writes_hash), (y.io.calls, y.io.writes_hash), "cycle {}", x.k);
+    }
+    assert!(a[..n].iter().zip(&b[..n]).any(|(x, y)| x.wake_ns != y.wake_ns), "the wall-clock stamps are the runs' own");
+}
+
+#[test]
+fn the_nanopositioner_with_its_learner_replays_identical_and_another_profile_runs_open_loop() {
+    let name = "bb-iic";
+    let dir = dumps_dir(name);
+    let fault = "[nanopositioner.fault]\nkind = \"nan-reading\"\nat_s = 8.0\n";
+    let cfg = profile_with(IIC_PROFILE, name, "", "", &format!("{fault}{}", blackbox_section(&dir)));
+    let out = spawn_run(&cfg, "9").wait_with_output().unwrap();
+    let s = json(&out);
+    assert_eq!(s["final_state"], "fault", "{s}");
+    assert!(s["fault"].as_str().unwrap().contains("black box: "), "the fault names its dump: {s}");
+    let dump = s["blackbox_dumps"][0].as_str().unwrap();
+    let changes: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(Path::new(dump).join("changes.json")).unwrap()).unwrap();
+    let loads = changes.as_array().unwrap().iter().filter(|c| c["kind"] == "iic-load").count();
+    assert!(loads >= 5, "the learner's loads are recorded: {loads}");
+    let (code, r) = replay(dump, &[]);
+    println!("{}", r["verdict"]);
+    assert_eq!((code, &r["identical"]), (Some(0), &serde_json::json!(true)), "{r}");
+    // Two thirds of the C_fb gain, open loop on the same inputs: it runs, says so, and differs.
+    let other = profile_with(IIC_PROFILE, "bb-iic-other", "gain = 6.1078e-6", "gain = 4.0e-6", "");
+    let (code, r) = replay(dump, &["--profile", arg(&other)]);
+    println!("{}", r["verdict"]);
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["open_loop"], true);
+    assert!(r["verdict"].as_str().unwrap().contains("the real stage would have reacted"), "{r}");
+    assert!(r["differing_cycles"].as_u64().unwrap() > 0, "{r}");
+}
