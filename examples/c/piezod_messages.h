@@ -48,6 +48,7 @@
 #define PIEZOD_CMD_TRIANGLE 12u
 #define PIEZOD_CMD_TRIAL 13u
 #define PIEZOD_CMD_SETPOINT 14u
+#define PIEZOD_CMD_BLACKBOX_SAVE 15u
 
 /* CommandReply.code */
 #define PIEZOD_REJECT_VERSION 1u

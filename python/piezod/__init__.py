@@ -17,11 +17,11 @@ from typing import Dict, Iterator, Optional, Sequence
 
 import numpy as np
 
-from . import messages
+from . import blackbox, messages
 from .messages import REJECT, STATE, LEARNER_STATE, TelemetrySample
 from .transports import TransportError
 
-__all__ = ["connect", "Client", "Batch", "Rejected", "TransportError", "SAMPLE_DTYPE", "messages"]
+__all__ = ["connect", "Client", "Batch", "Rejected", "TransportError", "SAMPLE_DTYPE", "blackbox", "messages"]
 
 #: One telemetry sample as a numpy record: the fields of the C header's
 #: `piezod_telemetry_sample`, `volts` a (4,) array, `more_axes` (y, z) a
@@ -167,6 +167,11 @@ class Client:
 
     def clear_fault(self) -> str:
         return self._send("clear-fault")
+
+    def save_blackbox(self) -> str:
+        """Has the daemon write its flight recorder's window to a dump now;
+        returns the dump's path (read it with `piezod.blackbox.load`)."""
+        return self._send("blackbox-save")
 
 
 def connect(instance: str, transport: str = "iceoryx2", endpoint: Optional[str] = None, host: Optional[str] = None) -> Client:

@@ -41,6 +41,7 @@ CMD = {
     "triangle": 12,
     "trial": 13,
     "setpoint": 14,
+    "blackbox-save": 15,
 }
 
 # CommandReply.code

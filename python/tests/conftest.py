@@ -37,7 +37,8 @@ def daemon():
     instance = f"pytest-{os.getpid()}"
     profile = pathlib.Path(runtime) / "profile.toml"
     text = (ROOT / "deploy" / "walking-piezo-dvrc.toml").read_text()
-    profile.write_text(re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text))
+    text = re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text)
+    profile.write_text(f'{text}\n[blackbox]\ndir = "{runtime}/dumps"\n')
     piezod = subprocess.Popen(
         [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "120"],
         stdout=subprocess.DEVNULL,

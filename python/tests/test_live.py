@@ -1,7 +1,10 @@
 """The package against a live piezod, on both transports: status,
-telemetry as a numpy array without gaps, accepted and refused requests."""
+telemetry as a numpy array without gaps, accepted and refused requests,
+a flight-recorder dump on request read back."""
 
 import math
+import os
+import time
 
 import numpy as np
 import pytest
@@ -65,3 +68,21 @@ def test_a_valid_request_is_applied_and_a_bad_one_raises_with_its_code(daemon, t
 def test_zenoh_needs_an_endpoint():
     with pytest.raises(ValueError):
         piezod.connect("x", transport="zenoh")
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_a_blackbox_dump_on_request_reads_back_as_numpy(daemon, transport):
+    with client(daemon, transport) as c:
+        path = c.save_blackbox()
+    assert path.endswith("-request.blackbox"), path
+    deadline = time.monotonic() + 10
+    while not os.path.exists(os.path.join(path, "header.json")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    rec = piezod.blackbox.load(path)
+    assert rec.header["reason"] == "piezoctl blackbox save"
+    assert rec.complete and len(rec.cycles) == rec.header["cycles"] > 4000
+    k = rec.cycles["k"]
+    assert (np.diff(k) == 1).all(), "every cycle, none missing"
+    assert set(rec.cycles["state"]) == {2}, "active throughout"
+    assert np.isfinite(rec.cycles["volts"]).all() and (np.diff(rec.t_s) > 0).all()
+    assert rec.header["device"]["backend"] == "sim" and rec.header["profile"]["toml"].startswith("stage")

@@ -51,26 +51,31 @@ fn walking_run(name: &str) -> (serde_json::Value, PathBuf) {
     set(&instance, &["feedback-gain", "3.0e-3"]);
     std::thread::sleep(Duration::from_millis(3000));
     set(&instance, &["clear-fault"]);
+    std::thread::sleep(Duration::from_millis(500));
+    let copy = dir.join("saved.blackbox");
+    let saved = piezoctl(&["blackbox", "save", "--instance", &instance, "--out", arg(&copy)]);
+    assert!(saved.status.success(), "{}", String::from_utf8_lossy(&saved.stderr));
     let out = child.wait_with_output().unwrap();
-    (json(&out), dir)
+    (json(&out), copy)
 }
 
 #[test]
 fn a_run_with_changes_a_fault_and_a_stop_replays_identical() {
-    let (s, _dir) = walking_run("bb-walk");
+    let (s, saved) = walking_run("bb-walk");
     assert_eq!(s["final_state"], "stopped", "{s}");
     assert_eq!(s["faults_cleared"], 1);
     assert_eq!(s["rt_heap_allocations"], 0, "the RT thread allocated with the recorder on");
     assert_eq!(s["blackbox_incomplete_from"], serde_json::Value::Null);
     let dumps: Vec<&str> = s["blackbox_dumps"].as_array().unwrap().iter().map(|d| d.as_str().unwrap()).collect();
-    assert_eq!(dumps.len(), 2, "the fault's dump and the stop's: {dumps:?}");
-    assert!(dumps[0].ends_with("-fault.blackbox") && dumps[1].ends_with("-stop.blackbox"), "{dumps:?}");
+    assert_eq!(dumps.len(), 3, "the fault's dump, the one asked for and the stop's: {dumps:?}");
+    let tags = ["-fault.blackbox", "-request.blackbox", "-stop.blackbox"];
+    assert!(dumps.iter().zip(tags).all(|(d, t)| d.ends_with(t)), "{dumps:?}");
     // The stop's dump holds the whole run: Active, Fault, Active again, Stopping.
     let changes: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(Path::new(dumps[1]).join("changes.json")).unwrap()).unwrap();
+        serde_json::from_slice(&std::fs::read(Path::new(dumps[2]).join("changes.json")).unwrap()).unwrap();
     let kinds: Vec<&str> = changes.as_array().unwrap().iter().map(|c| c["kind"].as_str().unwrap()).collect();
     assert_eq!(kinds, ["request", "request", "clear-fault"], "{changes}");
-    for dump in dumps {
+    for dump in dumps.into_iter().chain([arg(&saved)]) {
         let (code, r) = replay(dump, &[]);
         println!("{dump}: {}", r["verdict"]);
         assert_eq!(code, Some(0), "{r}");

@@ -91,6 +91,11 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The running daemon's flight recorder.
+    Blackbox {
+        #[command(subcommand)]
+        what: BlackboxVerb,
+    },
     /// Re-run a flight-recorder dump (piezod's `NAME.blackbox` directory) in
     /// virtual time and check every output bit for bit. Exit 0 when
     /// identical, 2 at the first divergence (printed), 1 on error.
@@ -182,6 +187,18 @@ enum Command {
         /// Nanopositioner: keep ρ and φ as configured (no automated tuning).
         #[arg(long)]
         no_auto_tune: bool,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum BlackboxVerb {
+    /// Write the last `blackbox.seconds` of cycles to a dump now; prints its path.
+    Save {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+        /// Also copy the dump to this directory once written.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -300,6 +317,12 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             }
             let clean = r.sequence_gaps == 0 && r.lost_samples == 0;
             Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
+        }
+        Command::Blackbox { what: BlackboxVerb::Save { instance, out } } => {
+            let _deadline = Deadline::arm(IPC_DEADLINE + Duration::from_secs(30), &instance);
+            let path = client::blackbox::save(&link()?, &instance, out.as_deref())?;
+            piezoctl::say!("{}", path.display());
+            Ok(ExitCode::SUCCESS)
         }
         Command::Replay { dump, profile, json } => piezoctl::replay::run(&dump, profile.as_deref(), json),
         Command::Design { config, json, plot, export_learning, export_q } => {

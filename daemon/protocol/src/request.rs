@@ -49,6 +49,7 @@ wire_enum! {
         Triangle = 12 => "triangle",
         Trial = 13 => "trial",
         Setpoint = 14 => "setpoint",
+        BlackboxSave = 15 => "blackbox-save",
     }
 }
 
@@ -142,6 +143,8 @@ pub enum Request {
     /// Walking piezo: move to `nm` at `speed_um_s` (`None`: the current
     /// speed), then hold. Nanopositioner: the centre of the reference.
     Setpoint { nm: f64, speed_um_s: Option<f64> },
+    /// Write the flight recorder's window to a dump now (either stage; the loop's, addressed to x).
+    BlackboxSave,
 }
 
 /// `v` as a whole number of at least `min`, or why not.
@@ -214,6 +217,7 @@ impl TryFrom<&Command> for Request {
             CommandKind::Triangle => Request::Triangle { amplitude_nm: a0, frequency_hz: unless_zero(a1) },
             CommandKind::Trial => Request::Trial { periods: whole(a0, 1, "periods per trial")? },
             CommandKind::Setpoint => Request::Setpoint { nm: a0, speed_um_s: unless_zero(a1) },
+            CommandKind::BlackboxSave => Request::BlackboxSave,
         })
     }
 }
@@ -235,6 +239,7 @@ impl Request {
             Request::Triangle { .. } => CommandKind::Triangle,
             Request::Trial { .. } => CommandKind::Trial,
             Request::Setpoint { .. } => CommandKind::Setpoint,
+            Request::BlackboxSave => CommandKind::BlackboxSave,
         }
     }
 
@@ -257,7 +262,7 @@ impl Request {
                 (args(*min_samples as f64, *max_samples as f64), Vec::new())
             }
             Request::Velocity { um_s } => (args(*um_s, 0.0), Vec::new()),
-            Request::ClearFault | Request::IicReset => ([0.0; 4], Vec::new()),
+            Request::ClearFault | Request::IicReset | Request::BlackboxSave => ([0.0; 4], Vec::new()),
             Request::QFilter { taps: v } | Request::IicRho { rho: v } | Request::IicPhi { phi: v } => {
                 ([0.0; 4], v.clone())
             }
@@ -334,6 +339,7 @@ mod tests {
         round_trip(Request::DelayRange { min_samples: 3050, max_samples: 3238 });
         round_trip(Request::Velocity { um_s: -12.5 });
         round_trip(Request::ClearFault);
+        round_trip(Request::BlackboxSave);
         round_trip(Request::QFilter { taps: vec![0.25, 0.5, 0.25] });
         round_trip(Request::LearningFilter { num: vec![1.0, 2.0], den: vec![1.0, -0.5], preview_samples: 7 });
         round_trip(Request::IicLearning { enabled: false });

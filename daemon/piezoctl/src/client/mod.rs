@@ -1,7 +1,9 @@
 //! The tools' side of a running daemon's services: read its status, record
 //! telemetry with gap accounting, watch it ([`scope`]), change it ([`set`]),
-//! on its host over iceoryx2 or from anywhere through a bridge ([`remote`]).
+//! save its flight recorder ([`blackbox`]), on its host over iceoryx2 or
+//! from anywhere through a bridge ([`remote`]).
 
+pub mod blackbox;
 pub mod deadline;
 pub mod remote;
 pub mod scope;

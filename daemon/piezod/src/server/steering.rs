@@ -3,6 +3,7 @@
 //! [`StageRequests`] — the walking piezo's validator (its changes then go to
 //! the RT thread), or the nanopositioner's learner, which owns everything IIC.
 
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Duration;
@@ -26,16 +27,26 @@ pub trait StageRequests: Send {
     fn steer(&mut self, r: Addressed, changes: &RtShared<Self::Change>) -> Result<String, Rejection>;
 }
 
+/// Orders a flight-recorder dump and names its path (`None`: the recorder has stopped).
+pub type SaveDump = Box<dyn Fn() -> Option<PathBuf> + Send>;
+
 /// What the IPC thread hands each command it receives to.
-#[derive(Debug)]
 pub struct Steering<S: StageRequests> {
     stage: S,
     shared: Arc<RtShared<S::Change>>,
+    save_dump: Option<SaveDump>,
+}
+
+impl<S: StageRequests + std::fmt::Debug> std::fmt::Debug for Steering<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Steering").field("stage", &self.stage).field("recorder", &self.save_dump.is_some()).finish()
+    }
 }
 
 impl<S: StageRequests> Steering<S> {
-    pub fn new(stage: S, shared: Arc<RtShared<S::Change>>) -> Self {
-        Self { stage, shared }
+    /// `save_dump`: the flight recorder's, when the profile has one.
+    pub fn new(stage: S, shared: Arc<RtShared<S::Change>>, save_dump: Option<SaveDump>) -> Self {
+        Self { stage, shared, save_dump }
     }
 
     /// The RT loop's queues the requests go to.
@@ -56,6 +67,11 @@ impl<S: StageRequests> Steering<S> {
                     Reject::NotApplicable,
                     format!("nothing to clear: the loop is {}", self.shared.state().name()),
                 )),
+                Request::BlackboxSave if a.axis != Axis::X => Err(Rejection::new(
+                    Reject::NotApplicable,
+                    "the flight recorder is the loop's, for every axis: address it to x",
+                )),
+                Request::BlackboxSave => self.save_dump(),
                 Request::ClearFault => {
                     // `submit` records a clear-fault itself; this is never asked.
                     queue(&self.shared, LoopCommand::ClearFault, |_| ChangeRecord::new(CLEAR_FAULT, Value::Null))
@@ -78,6 +94,21 @@ impl<S: StageRequests> Steering<S> {
             Ok(text) => CommandReply::accepted(&text),
             Err(e) => e.into(),
         }
+    }
+}
+
+impl<S: StageRequests> Steering<S> {
+    /// Orders a dump of the flight recorder's window; the reply is its path.
+    fn save_dump(&self) -> Result<String, Rejection> {
+        let Some(save) = &self.save_dump else {
+            return Err(Rejection::new(
+                Reject::NotApplicable,
+                "no flight recorder: the profile has blackbox.seconds = 0",
+            ));
+        };
+        save()
+            .map(|path| path.display().to_string())
+            .ok_or_else(|| Rejection::new(Reject::Busy, "the flight recorder has stopped"))
     }
 }
 

@@ -14,6 +14,7 @@ use crate::blackbox::{self, Context, Order, Recorder};
 use crate::config::Config;
 use crate::error::Error;
 use crate::rt::RtShared;
+use crate::server::SaveDump;
 use crate::stations::DeviceInfo;
 
 /// The running writer.
@@ -64,9 +65,9 @@ impl Writer {
     }
 
     /// What orders a dump on request: for the IPC thread.
-    pub fn save_requests(&self) -> impl Fn() -> Option<PathBuf> + Send + Sync + 'static {
+    pub fn save_requests(&self) -> SaveDump {
         let (orders, context) = (self.orders.clone(), self.context.clone());
-        move || Self::order(&orders, &context, "request", "piezoctl blackbox save")
+        Box::new(move || Self::order(&orders, &context, "request", "piezoctl blackbox save"))
     }
 
     /// After the loop ended: the last dumps written (the stop's, when the

@@ -90,13 +90,9 @@ impl Run<'_> {
     fn walking<S: WalkingStage + Send + 'static>(self, p: WalkingParts<S>, rt: RtParams) -> Result<RunReport, Error> {
         let cfg = self.cfg;
         let validator = assemble::walking_validator(cfg, *p.design, &p.plan)?;
-        let ipc = spawn_ipc(
-            &cfg.daemon.instance,
-            &self.opts.place,
-            &self.ipc,
-            Steering::new(validator, Arc::clone(&p.shared)),
-        )?;
         let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
+        let steering = Steering::new(validator, Arc::clone(&p.shared), recorder.as_ref().map(Writer::save_requests));
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, steering)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, &[], recorder)
     }
@@ -116,9 +112,10 @@ impl Run<'_> {
                 .spawn(move || learner.run(inbox, stop))
                 .map_err(|e| Error::Setup(format!("cannot start the IIC learner: {e}")))?
         };
-        let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared));
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, inbox)?;
         let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
+        let save = recorder.as_ref().map(Writer::save_requests);
+        let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared), save);
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, inbox)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats, recorder)
     }

@@ -124,8 +124,8 @@ impl Validator {
             Request::LearningFilter { ref num, ref den, preview_samples } => {
                 self.learning_filter(num, den, preview_samples)
             }
-            Request::ClearFault => {
-                Err(Rejection::new(Reject::NotApplicable, "clearing a fault is the loop's, not the station's"))
+            Request::ClearFault | Request::BlackboxSave => {
+                Err(Rejection::new(Reject::NotApplicable, "the loop's to do, not the station's"))
             }
             Request::IicLearning { .. }
             | Request::IicReset

@@ -64,7 +64,9 @@ impl Learner {
                 self.feedback_gain(k)?;
                 Ok(applied)
             }
-            Request::ClearFault => Err(Rejection::new(Reject::NotApplicable, "clearing a fault is the loop's to do")),
+            Request::ClearFault | Request::BlackboxSave => {
+                Err(Rejection::new(Reject::NotApplicable, "the loop's to do, not the learner's"))
+            }
             Request::Repetitive { .. }
             | Request::DelayRange { .. }
             | Request::Velocity { .. }
