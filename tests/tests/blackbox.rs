@@ -163,3 +163,43 @@ fn the_nanopositioner_with_its_learner_replays_identical_and_another_profile_run
     assert!(r["verdict"].as_str().unwrap().contains("the real stage would have reacted"), "{r}");
     assert!(r["differing_cycles"].as_u64().unwrap() > 0, "{r}");
 }
+
+#[test]
+fn a_writer_that_cannot_keep_up_marks_the_dump_incomplete_from_the_first_lost_cycle() {
+    use std::sync::Arc;
+    use std::sync::atomic::Ordering;
+
+    use piezod::assemble::{PreparedStage, Simulator, WalkingParts, prepare};
+    use piezod::blackbox::header::Device;
+    use piezod::blackbox::{Context, Order, Recorder, dump, spawn};
+    use piezod::config::Config;
+
+    let cfg = Config::load(Path::new(common::PROFILE)).unwrap();
+    let prepared = prepare(&cfg, &Simulator, false).unwrap();
+    let PreparedStage::Walking(WalkingParts { station, shared, .. }) = prepared.stage else { panic!("walking") };
+    let device = Device { backend: "sim".into(), seed: Some(cfg.sim.seed), info: station.device_info() };
+    let recorder = Recorder::new(Context::new(&cfg, "dvrc", device), cfg.blackbox.cycles(4000.0));
+    let (orders, inbox) = std::sync::mpsc::channel();
+    // The RT ring holds a quarter second; a writer that drains every 0.6 s loses cycles.
+    let writer = spawn(recorder, Arc::clone(&shared), inbox, Duration::from_millis(600)).unwrap();
+    let rt = {
+        let (shared, params) = (Arc::clone(&shared), prepared.rt);
+        std::thread::spawn(move || piezod::rt::run(*station, params, shared))
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    shared.stop.store(true, Ordering::Release);
+    let outcome = rt.join().unwrap();
+    let path = dumps_dir("bb-throttled").join("throttled.blackbox");
+    orders.send(Order::Finish { dump: Some((path.clone(), "test".into())) }).unwrap();
+    assert_eq!(writer.join().unwrap(), [path.clone()]);
+    let d = dump::read(&path).unwrap();
+    let lost = d.header.incomplete_from.expect("the dump says it is incomplete");
+    println!("{} cycles run, the recording whole up to cycle {lost}", outcome.cycles);
+    assert_eq!(shared.blackbox.incomplete_from(), Some(lost));
+    assert!(lost >= 1000 && lost < outcome.cycles, "lost from {lost} of {}", outcome.cycles);
+    assert!(d.cycles.iter().take_while(|c| c.k < lost).enumerate().all(|(i, c)| c.k == i as u64));
+    let (code, r) = replay(arg(&path), &[]);
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["cycles"], lost, "replayed up to the first lost cycle: {r}");
+    assert!(r["stopped"].as_str().unwrap().contains(&format!("incomplete from cycle {lost}")), "{r}");
+}

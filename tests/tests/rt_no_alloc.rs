@@ -162,15 +162,18 @@ fn the_three_axis_station_trading_buffers_with_its_three_learners_does_not_alloc
 }
 
 /// piezod's nanopositioner loop as it runs: the RT side steps the station
-/// 10⁶ times (50 s at 20 kHz) while the learner thread identifies every
-/// axis in turn, learns and hands buffers back and forth.
+/// through the loop's lifecycle 10⁶ times (50 s at 20 kHz), a record per
+/// cycle into the flight recorder's ring, while the learner thread
+/// identifies every axis in turn, learns and hands buffers back and forth.
 fn iic_station_trading_buffers(profile: &str) {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
 
     use piezod::assemble::{NanopositionerParts, PreparedStage, Simulator, prepare};
     use piezod::config::Config;
-    use piezod::rt::{LoopCommand, RtStation};
+    use piezod::blackbox::header::Device;
+    use piezod::blackbox::{Context, Order, Recorder, spawn};
+    use piezod::rt::{CycleRecord, Lifecycle, RtStation};
     use protocol::LearnerState;
 
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy").join(profile);
@@ -186,15 +189,23 @@ fn iic_station_trading_buffers(profile: &str) {
         let stop = Arc::clone(&stop);
         std::thread::spawn(move || learners.run(inbox, stop))
     };
+    // The flight recorder on, as in piezod: its writer drains the ring and
+    // the change log the learner writes to while it queues.
+    let device = Device { backend: "sim".into(), seed: None, info: station.device_info() };
+    let recorder = Recorder::new(Context::new(&cfg, "robust-iic", device), cfg.blackbox.cycles(20_000.0));
+    let (orders, writer_inbox) = std::sync::mpsc::channel();
+    let writer = spawn(recorder, Arc::clone(&shared), writer_inbox, std::time::Duration::ZERO).unwrap();
     let n = 4000;
+    let mut life = Lifecycle::start(&*station, 0, 0, &shared);
     // Each trial's end gives the learner (which polls each ms) time to answer.
     let mut run = |cycles: usize| {
         for k in 0..cycles {
-            // The RT loop's safe point: the learner's buffers arrive as changes.
-            while let Some(LoopCommand::Station(change)) = shared.changes.pop() {
-                station.apply(change).unwrap();
-            }
-            station.run_cycle(0).unwrap();
+            // The RT loop's cycle without its clock: the learner's buffers
+            // arrive as changes at the safe point, the record goes to the ring.
+            let step = life.step(&mut *station, false, &shared);
+            assert!(step.sample.is_some() && life.state() == protocol::State::Active);
+            let record = CycleRecord { k: k as u64, changes: step.changes, io: station.take_io(), ..CycleRecord::default() };
+            shared.blackbox.push(record);
             if k % n == n - 1 {
                 std::thread::sleep(std::time::Duration::from_millis(3));
             }
@@ -204,6 +215,8 @@ fn iic_station_trading_buffers(profile: &str) {
     let ((), allocs) = count_allocations(|| run(STEPS));
     stop.store(true, Ordering::Release);
     learners.join().unwrap();
+    orders.send(Order::Finish { dump: None }).unwrap();
+    writer.join().unwrap();
     for (axis, stats) in stats.iter().enumerate() {
         let (state, iterations, rms) = (stats.state(), stats.iteration.load(Ordering::Relaxed), stats.trial_rms_nm());
         println!("axis {axis}: {state} after {iterations} iterations, trial rms {rms:.2} nm");
