@@ -170,9 +170,9 @@ fn iic_station_trading_buffers(profile: &str) {
     use std::sync::atomic::{AtomicBool, Ordering};
 
     use piezod::assemble::{NanopositionerParts, PreparedStage, Simulator, prepare};
-    use piezod::config::Config;
     use piezod::blackbox::header::Device;
     use piezod::blackbox::{Context, Order, Recorder, spawn};
+    use piezod::config::Config;
     use piezod::rt::{CycleRecord, Lifecycle, RtStation};
     use protocol::LearnerState;
 
@@ -204,7 +204,8 @@ fn iic_station_trading_buffers(profile: &str) {
             // arrive as changes at the safe point, the record goes to the ring.
             let step = life.step(&mut *station, false, &shared);
             assert!(step.sample.is_some() && life.state() == protocol::State::Active);
-            let record = CycleRecord { k: k as u64, changes: step.changes, io: station.take_io(), ..CycleRecord::default() };
+            let record =
+                CycleRecord { k: k as u64, changes: step.changes, io: station.take_io(), ..CycleRecord::default() };
             shared.blackbox.push(record);
             if k % n == n - 1 {
                 std::thread::sleep(std::time::Duration::from_millis(3));
