@@ -191,7 +191,7 @@ fn a_writer_that_cannot_keep_up_marks_the_dump_incomplete_from_the_first_lost_cy
     let outcome = rt.join().unwrap();
     let path = dumps_dir("bb-throttled").join("throttled.blackbox");
     orders.send(Order::Finish { dump: Some((path.clone(), "test".into())) }).unwrap();
-    assert_eq!(writer.join().unwrap(), [path.clone()]);
+    assert_eq!(writer.join().unwrap(), std::slice::from_ref(&path));
     let d = dump::read(&path).unwrap();
     let lost = d.header.incomplete_from.expect("the dump says it is incomplete");
     println!("{} cycles run, the recording whole up to cycle {lost}", outcome.cycles);

@@ -31,14 +31,16 @@ pub fn init() {
     let _ = tracing_subscriber::registry().with(filter).with(journald).with(stderr).try_init();
 }
 
+/// Orders the flight recorder's dump of a fault (given its text) and names its path.
+type FaultDump = Box<dyn FnMut(&str) -> Option<PathBuf>>;
+
 /// Turns the RT thread's records into `tracing` events and reports the
 /// records the ring dropped.
 pub struct RtEventLog {
     instance: String,
     sample_rate_hz: f64,
     dropped_reported: u64,
-    /// Orders the flight recorder's dump of a fault and names its path.
-    on_fault: Option<Box<dyn FnMut(&str) -> Option<PathBuf>>>,
+    on_fault: Option<FaultDump>,
 }
 
 impl std::fmt::Debug for RtEventLog {

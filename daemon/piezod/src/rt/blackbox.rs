@@ -141,7 +141,7 @@ pub struct CycleRecord {
     pub late_periods: u32,
     /// `protocol::State` after the cycle.
     pub state: u8,
-    /// The fault the loop holds after the cycle ([`fault_code`](super::FaultReason::code), 0: none).
+    /// The fault the loop holds after the cycle (`FaultReason::code`, 0: none).
     pub fault: u8,
     /// `FLAG_*`: the loop's decisions that came from the clock or a signal.
     pub flags: u8,

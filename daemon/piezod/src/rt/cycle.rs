@@ -10,7 +10,7 @@ use protocol::messages::TelemetrySample;
 
 use super::events::{EventKind, RtEvent};
 use super::lifecycle::FaultReason;
-use super::rt_loop::RtShared;
+use super::shared::RtShared;
 use super::station::{LoopCommand, RtStation};
 
 /// What a cycle's step did.

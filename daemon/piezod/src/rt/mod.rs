@@ -13,6 +13,7 @@ mod histogram;
 mod lifecycle;
 mod os;
 mod rt_loop;
+mod shared;
 mod station;
 
 pub use blackbox::{
@@ -25,5 +26,6 @@ pub use events::{EventKind, EventRing, RtEvent};
 pub use histogram::LatencyHistogram;
 pub use lifecycle::FaultReason;
 pub use os::{RtSetupError, hold_dma_latency_zero, lock_memory, monotonic_ns};
-pub use rt_loop::{Interval, OverrunPolicy, RtOutcome, RtParams, RtShared, run};
+pub use rt_loop::{OverrunPolicy, RtOutcome, RtParams, run};
+pub use shared::{Interval, RtShared};
 pub use station::{LoopCommand, RtStation};

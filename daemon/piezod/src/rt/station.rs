@@ -26,7 +26,7 @@ pub trait RtStation {
     fn last_volts(&self) -> [f64; DAC_CHANNELS];
     fn safe_volts(&self) -> [f64; DAC_CHANNELS];
     /// What the cycle's device calls returned and were given (the stage's
-    /// [`Tap`](crate::stations::Tap)), taken once per cycle for the flight recorder.
+    /// `stations::Tap`), taken once per cycle for the flight recorder.
     fn take_io(&mut self) -> IoRecord;
     /// A short name of a change, for the event log.
     fn change_name(change: &Self::Change) -> &'static str;
