@@ -282,6 +282,18 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
         cfg.daemon.safe_v,
         cfg.daemon.stop_ramp_s
     ));
+    let b = &cfg.blackbox;
+    console::line(&if b.seconds > 0.0 {
+        format!(
+            "flight recorder: every cycle of the last {} s ({} cycles), dumped to {} on a fault{}",
+            b.seconds,
+            b.cycles(cfg.rt_loop.sample_rate_hz),
+            b.directory().display(),
+            if b.dump_on_stop { " and at a clean stop" } else { "" }
+        )
+    } else {
+        "flight recorder: off (blackbox.seconds = 0)".to_string()
+    });
     console::line(&format!("memory: {}", p.checked.memory));
     for w in &p.checked.warnings {
         console::line(&format!("WARNING: {w}"));
