@@ -21,7 +21,12 @@ fn dumps_dir(name: &str) -> PathBuf {
 }
 
 fn blackbox_section(dir: &Path) -> String {
-    format!("[blackbox]\nseconds = 20.0\ndump_on_stop = true\ndir = \"{}\"\n", dir.display())
+    window_section(dir, 20.0)
+}
+
+/// A recorder keeping `seconds`, dumping at the stop too.
+fn window_section(dir: &Path, seconds: f64) -> String {
+    format!("[blackbox]\nseconds = {seconds}\ndump_on_stop = true\ndir = \"{}\"\n", dir.display())
 }
 
 fn set(instance: &str, what: &[&str]) {
@@ -74,7 +79,7 @@ fn a_run_with_changes_a_fault_and_a_stop_replays_identical() {
     let changes: serde_json::Value =
         serde_json::from_slice(&std::fs::read(Path::new(dumps[2]).join("changes.json")).unwrap()).unwrap();
     let kinds: Vec<&str> = changes.as_array().unwrap().iter().map(|c| c["kind"].as_str().unwrap()).collect();
-    assert_eq!(kinds, ["request", "request", "clear-fault"], "{changes}");
+    assert_eq!(kinds, ["walking", "walking", "clear-fault"], "{changes}");
     for dump in dumps.into_iter().chain([arg(&saved)]) {
         let (code, r) = replay(dump, &[]);
         println!("{dump}: {}", r["verdict"]);
@@ -137,11 +142,36 @@ fn the_same_seed_and_profile_record_the_same_cycles() {
 }
 
 #[test]
+fn a_run_longer_than_the_window_replays_from_its_checkpoint() {
+    // 1 s kept of a 4 s run with a change and a fault: the dumps start after
+    // cycle 0 and carry the controller's state there, from the recorder's shadow.
+    let name = "bb-window";
+    let dir = dumps_dir(name);
+    let fault = "[sim.fault]\nkind = \"nan-reading\"\nat_s = 3.0\n";
+    let child = spawn_run(&config(name, &format!("{fault}{}", window_section(&dir, 1.0))), "4");
+    std::thread::sleep(Duration::from_millis(1500));
+    set(&instance(name), &["velocity", "12"]);
+    let s = json(&child.wait_with_output().unwrap());
+    assert_eq!(s["final_state"], "fault", "{s}");
+    let dump = s["blackbox_dumps"][0].as_str().unwrap();
+    let header: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(Path::new(dump).join("header.json")).unwrap()).unwrap();
+    let first = header["first_k"].as_u64().unwrap();
+    assert!(first > 8000, "the window starts late: {header}");
+    assert_eq!(header["checkpoint_k"], first, "{header}");
+    let (code, r) = replay(dump, &[]);
+    println!("{}", r["verdict"]);
+    assert_eq!((code, &r["identical"]), (Some(0), &serde_json::json!(true)), "{r}");
+    assert_eq!((&r["from_checkpoint"], &r["cycles"]), (&serde_json::json!(first), &serde_json::json!(4000)), "{r}");
+}
+
+#[test]
 fn the_nanopositioner_with_its_learner_replays_identical_and_another_profile_runs_open_loop() {
+    // 3 s kept of 8.25: the learner's loads in the window, the rest in the checkpoint.
     let name = "bb-iic";
     let dir = dumps_dir(name);
     let fault = "[nanopositioner.fault]\nkind = \"nan-reading\"\nat_s = 8.0\n";
-    let cfg = profile_with(IIC_PROFILE, name, "", "", &format!("{fault}{}", blackbox_section(&dir)));
+    let cfg = profile_with(IIC_PROFILE, name, "", "", &format!("{fault}{}", window_section(&dir, 3.0)));
     let out = spawn_run(&cfg, "9").wait_with_output().unwrap();
     let s = json(&out);
     assert_eq!(s["final_state"], "fault", "{s}");
@@ -150,10 +180,11 @@ fn the_nanopositioner_with_its_learner_replays_identical_and_another_profile_run
     let changes: serde_json::Value =
         serde_json::from_slice(&std::fs::read(Path::new(dump).join("changes.json")).unwrap()).unwrap();
     let loads = changes.as_array().unwrap().iter().filter(|c| c["kind"] == "iic-load").count();
-    assert!(loads >= 5, "the learner's loads are recorded: {loads}");
+    assert!(loads >= 1, "the learner's loads are recorded: {changes}");
     let (code, r) = replay(dump, &[]);
     println!("{}", r["verdict"]);
     assert_eq!((code, &r["identical"]), (Some(0), &serde_json::json!(true)), "{r}");
+    assert!(r["from_checkpoint"].as_u64().unwrap() > 100_000, "{r}");
     // Two thirds of the C_fb gain, open loop on the same inputs: it runs, says so, and differs.
     let other = profile_with(IIC_PROFILE, "bb-iic-other", "gain = 6.1078e-6", "gain = 4.0e-6", "");
     let (code, r) = replay(dump, &["--profile", arg(&other)]);

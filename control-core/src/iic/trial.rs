@@ -4,7 +4,7 @@
 use crate::rt::{FilterError, Sos};
 
 /// Where the trial clock stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum TrialPhase {
     /// The first trial after a feed-forward change: the loop settles into its
     /// periodic steady state (the premise of IIC), nothing is recorded.
@@ -31,7 +31,7 @@ pub enum TrialPhase {
 /// [`capture_ready`]: Self::capture_ready
 /// [`release_capture`]: Self::release_capture
 /// [`take_capture`]: Self::take_capture
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct IicTrial {
     feedback: Sos,
     /// Buffers of `capacity` samples, the first `n` (`staged_n`) in use.

@@ -3,7 +3,7 @@ use hal::DAC_CHANNELS;
 
 /// The four leg voltages as a function of the leg angle α, tabulated over
 /// one period and linearly interpolated.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct WaveformTable {
     /// `points + 1` rows; the last repeats the first so interpolation never wraps.
     rows: Vec<[f64; DAC_CHANNELS]>,
@@ -84,7 +84,7 @@ impl WaveformTable {
 /// The walking piezo actuator as the controller drives it: the control
 /// signal is the leg frequency `u = f_α` (Hz), which integrates to the leg
 /// angle, `α += 2π u Ts`; the waveform table turns α into four volts.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct LegActuator {
     alpha_rad: f64,
     ts_s: f64,

@@ -2,7 +2,7 @@ use super::FilterError;
 
 /// Integer delay line with a fixed capacity and a delay that may vary per
 /// sample up to that capacity (the memory loop of repetitive control).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct DelayLine {
     buf: Vec<f64>,
     /// Index of the most recently pushed sample.

@@ -1,7 +1,7 @@
 use super::FilterError;
 
 /// What the estimator made of one sample of the repetitive variable α.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum DelayEstimate {
     /// α has not yet advanced one period `P_α` from its start: no delay yet.
     WarmingUp,
@@ -60,7 +60,7 @@ impl core::str::FromStr for DelayResolution {
 }
 
 /// Anomalies of the α sequence, counted since construction or reset.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct AlphaAnomalies {
     /// Samples where α did not increase (held at its running maximum).
     pub not_increasing: u64,
@@ -81,7 +81,7 @@ pub struct AlphaAnomalies {
 /// does not increase, or is not finite, is replaced by the running maximum and
 /// counted, so the estimate stays defined (N then grows while α stalls, and is
 /// clamped to M) and the caller's supervisor can see the anomaly.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct DelayEstimator {
     period: f64,
     min_samples: usize,

@@ -14,7 +14,7 @@ use super::FilterError;
 /// give the same error) keeps what DVRC needs and cuts the inner loop, which
 /// lives at tens of hertz and above. The tracker is type 2: a steadily
 /// drifting N is followed without lag.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct DelaySmoother {
     gain_position: f64,
     gain_rate: f64,

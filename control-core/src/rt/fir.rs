@@ -5,7 +5,7 @@ use super::{FilterError, check_coefficients};
 /// The history is kept twice in a buffer of `2·taps` samples, so the most
 /// recent `taps` inputs are always one contiguous slice: the inner product has
 /// no wrap-around branch and the compiler can vectorise it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Fir {
     taps: Vec<f64>,
     history: Vec<f64>,

@@ -9,7 +9,7 @@ use super::FilterError;
 /// the same transfer function but keeps the integrator as explicit state, so
 /// output limits can stop it winding up (the integrator is held so that the
 /// output sits at the limit).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Pi {
     kp: f64,
     /// `k ω Ts / 2`: weight of each of the two samples in the trapezoid.

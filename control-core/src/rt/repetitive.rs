@@ -12,7 +12,7 @@ pub const MAX_LEARNING_SECTIONS: usize = 16;
 pub type QTaps = heapless::Vec<f64, MAX_Q_TAPS>;
 
 /// A learning filter L as second-order sections in fixed storage (see [`QTaps`]).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LearningFilter {
     pub gain: f64,
     pub sections: heapless::Vec<Biquad, MAX_LEARNING_SECTIONS>,
@@ -73,7 +73,7 @@ impl core::str::FromStr for LearningPosition {
 }
 
 /// Why the supervisor took the repetitive controller out of the loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum RcTrip {
     /// The memory-loop output exceeded its bound (value in nm).
     MemoryBound { value_nm: f64, bound_nm: f64 },
@@ -94,7 +94,7 @@ impl core::fmt::Display for RcTrip {
 }
 
 /// State of the repetitive controller as the supervisor sees it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum RcState {
     Active,
     /// Fading out after a trip; `remaining` samples until off.
@@ -128,7 +128,7 @@ pub enum RcState {
 /// over `fade_samples` and the state resets; a non-finite value switches it
 /// off at once. The trip reason is kept for the user (sim-hal/MODELLING.md: criterion (8)
 /// treats N as exogenous, the closed loop need not obey it).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct RepetitiveController {
     learning: Sos,
     /// A staged L, fed the same input as `learning` until it has settled.

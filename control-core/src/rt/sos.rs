@@ -2,7 +2,7 @@ use super::{FilterError, check_coefficients};
 
 /// One second-order section
 /// `(b0 + b1 z⁻¹ + b2 z⁻²) / (1 + a1 z⁻¹ + a2 z⁻²)`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Biquad {
     pub b0: f64,
     pub b1: f64,
@@ -29,7 +29,7 @@ impl Biquad {
 /// Cascade of second-order sections in transposed direct form II, the
 /// numerically sound form for high-order or lightly damped filters (a
 /// single high-order polynomial in z⁻¹ loses its poles to rounding).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Sos {
     sections: Vec<Biquad>,
     state: Vec<[f64; 2]>,

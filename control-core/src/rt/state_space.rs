@@ -6,7 +6,7 @@ use super::{FilterError, check_coefficients};
 ///
 /// Matrices are stored flat (row-major) so `step` is two plain loops over
 /// preallocated storage: O(n²), no allocation.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct StateSpace {
     n: usize,
     a: Vec<f64>,

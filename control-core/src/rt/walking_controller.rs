@@ -5,7 +5,7 @@ use super::{
 use hal::DAC_CHANNELS;
 
 /// How the repetitive controller gets its delay N, if there is one.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub enum Repetition {
     /// Feedback only.
     None,
@@ -28,7 +28,7 @@ pub enum Repetition {
 /// A parameter change for the running controller, validated beforehand
 /// (stability, criterion (8)) and applied between two samples. Fixed-size:
 /// dropping one on the RT thread frees nothing.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[allow(clippy::large_enum_variant)] // boxing the taps would put the heap back on the RT thread
 pub enum ControlChange {
     /// New PI gains and, when the repetitive part has one, the L redesigned
@@ -50,7 +50,7 @@ pub enum ControlChange {
 }
 
 /// Everything one control step produced, for the HAL and for telemetry.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ControlOutput {
     pub e_nm: f64,
     /// Output of the repetitive controller, added to the error before K.
@@ -64,7 +64,7 @@ pub struct ControlOutput {
 }
 
 /// A control step refused its input; the controller's state is unchanged.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum StepError {
     /// The reference or the measurement was NaN or infinite.
     NonFiniteInput { r_nm: f64, y_nm: f64 },
@@ -82,7 +82,7 @@ impl core::fmt::Display for StepError {
 
 /// The walking-piezo control law of Fig. 1: `u = K(e + M(e))`, then the
 /// leg actuator turns the leg frequency u into α and four volts.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct WalkingPiezoController {
     feedback: Pi,
     /// PI gains waiting for their L to take over.

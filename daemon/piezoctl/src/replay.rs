@@ -44,6 +44,12 @@ pub fn run(path: &Path, profile: Option<&Path>, json: bool) -> Result<ExitCode, 
         Some(p) => (Config::load(p).map_err(piezod::error::Error::from)?, Mode::OpenLoop),
         None => (recorded, Mode::ClosedLoop),
     };
+    if mode == Mode::OpenLoop && h.first_k > 0 {
+        notes.push(format!(
+            "the other profile starts at rest at cycle {} (its state cannot come from the recorded one's)",
+            h.first_k
+        ));
+    }
     if mode == Mode::OpenLoop && ProfileText::of(&cfg).fnv1a64 != h.profile.fnv1a64 {
         notes.push(format!(
             "profile {} differs from the recorded one",
@@ -65,7 +71,8 @@ pub fn run(path: &Path, profile: Option<&Path>, json: bool) -> Result<ExitCode, 
             json!({ "identical": mode == Mode::ClosedLoop && out.divergence.is_none(), "cycles": out.cycles,
                 "open_loop": mode == Mode::OpenLoop, "divergence": divergence, "notes": notes,
                 "differing_cycles": out.differing_cycles, "max_abs_diff_v": out.max_abs_diff_v,
-                "changes_refused": out.changes_refused, "stopped": out.stopped, "verdict": text })
+                "changes_refused": out.changes_refused, "stopped": out.stopped, "from_checkpoint": out.from_checkpoint,
+                "verdict": text })
         );
     } else {
         crate::say!("{text}");
@@ -75,7 +82,10 @@ pub fn run(path: &Path, profile: Option<&Path>, json: bool) -> Result<ExitCode, 
 
 /// The one-line answer.
 fn verdict(out: &Outcome, mode: Mode, fs: f64) -> String {
-    let stopped = out.stopped.as_ref().map(|s| format!(" ({s}: replayed up to there)")).unwrap_or_default();
+    let mut stopped = out.stopped.as_ref().map(|s| format!(" ({s}: replayed up to there)")).unwrap_or_default();
+    if let Some(k) = out.from_checkpoint {
+        stopped += &format!(" from the checkpoint at cycle {k}");
+    }
     match (&out.divergence, mode) {
         (Some(d), _) => format!(
             "diverged at cycle {} (t = {:.6} s) on {}: expected {}, got {}",

@@ -1,7 +1,8 @@
 //! A dump on disk: a directory `NAME.blackbox/` holding `header.json`,
 //! `cycles.npy` (one row per cycle, [`npy::COLUMNS`]), `changes.json`
-//! (every change with the cycle it was applied before) and each change's
-//! buffers as `changes/N-NAME.npy`. numpy reads every file but the JSON
+//! (every change with the cycle it was applied before), each change's
+//! buffers as `changes/N-NAME.npy`, and, when the window starts after cycle
+//! 0, `checkpoint.bin`: the controller's state there (postcard). numpy reads every file but the JSON
 //! ones, which any JSON reader does.
 
 use std::fs;
@@ -20,6 +21,8 @@ pub struct Dump {
     pub header: Header,
     pub cycles: Vec<CycleRecord>,
     pub changes: Vec<(u64, ChangeRecord)>,
+    /// The controller's state before the first cycle (`checkpoint.bin`), when that is not cycle 0.
+    pub checkpoint: Option<Vec<u8>>,
 }
 
 /// Writes `dump` into the directory `dir` (created; an existing one is refused).
@@ -41,6 +44,9 @@ pub fn write(dir: &Path, dump: &Dump) -> Result<(), String> {
     let text = |v: &Value| serde_json::to_string_pretty(v).unwrap_or_default();
     fs::write(dir.join("changes.json"), text(&Value::Array(listed))).map_err(|e| err("changes.json", e))?;
     fs::write(dir.join("cycles.npy"), npy::encode(dump.cycles.iter().copied())).map_err(|e| err("cycles.npy", e))?;
+    if let Some(bytes) = &dump.checkpoint {
+        fs::write(dir.join("checkpoint.bin"), bytes).map_err(|e| err("checkpoint.bin", e))?;
+    }
     let header = serde_json::to_value(&dump.header).map_err(|e| e.to_string())?;
     fs::write(dir.join("header.json"), text(&header)).map_err(|e| err("header.json", e))
 }
@@ -76,13 +82,14 @@ pub fn read(dir: &Path) -> Result<Dump, String> {
         }
         changes.push((k, record));
     }
-    Ok(Dump { header, cycles, changes })
+    let checkpoint = header.checkpoint_k.map(|_| file("checkpoint.bin")).transpose()?;
+    Ok(Dump { header, cycles, changes, checkpoint })
 }
 
 /// Every change kind a dump may hold (the names are `'static`, as the recorder's).
 const KINDS: &[&str] = &[
     crate::rt::CLEAR_FAULT,
-    crate::server::REQUEST,
+    crate::stations::walking::WALKING_CHANGE,
     crate::stations::nanopositioner::LOAD,
     crate::stations::nanopositioner::SPARE,
     crate::stations::nanopositioner::RECORD,

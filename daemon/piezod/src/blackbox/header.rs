@@ -92,6 +92,11 @@ pub struct Header {
     /// recording is whole only before it.
     pub incomplete_from: Option<u64>,
     pub changes: usize,
+    /// The cycle `checkpoint.bin` holds the controller's state before (the
+    /// window's first, when it is not 0).
+    pub checkpoint_k: Option<u64>,
+    /// Why a window after cycle 0 has no checkpoint.
+    pub checkpoint_note: Option<String>,
     /// The columns of `cycles.npy` and the codes they hold.
     pub columns: serde_json::Value,
 }

@@ -13,6 +13,7 @@ use serde_json::Value;
 use super::dump::Dump;
 use super::header::{Build, Device, FORMAT, Header, ProfileText};
 use super::npy;
+use super::replay::{Outcome, Replayer};
 use crate::config::{Config, StageKind};
 use crate::rt::{ChangeRecord, CycleRecord, RtShared};
 
@@ -60,6 +61,12 @@ pub struct Recorder {
     /// Changes taken, with their cycle, from the window's first cycle on.
     changes: VecDeque<(u64, ChangeRecord)>,
     batch: Vec<CycleRecord>,
+    /// The recorded controller re-run on each cycle as it leaves the
+    /// window: its state is the checkpoint a dump needs when its window
+    /// starts after cycle 0 (and it checks, as it goes, that the run replays).
+    shadow: Option<Replayer>,
+    /// Why there is no shadow (any more).
+    shadow_note: Option<String>,
 }
 
 impl Recorder {
@@ -72,6 +79,34 @@ impl Recorder {
             pending: VecDeque::new(),
             changes: VecDeque::new(),
             batch: Vec::new(),
+            shadow: None,
+            shadow_note: Some("no shadow was started".into()),
+        }
+    }
+
+    /// Re-runs the controller on every cycle leaving the window (`Err`: why it cannot).
+    pub fn with_shadow(mut self, shadow: Result<Replayer, String>) -> Self {
+        (self.shadow, self.shadow_note) = match shadow {
+            Ok(s) => (Some(s), None),
+            Err(e) => (None, Some(format!("the shadow could not be built: {e}"))),
+        };
+        self
+    }
+
+    /// The shadow takes the cycle leaving the window, with its changes.
+    fn shadow_step(&mut self, r: &CycleRecord) {
+        let mut taken = Vec::new();
+        while self.changes.front().is_some_and(|(k, _)| *k == r.k) {
+            taken.extend(self.changes.pop_front().map(|(_, c)| c));
+        }
+        let Some(shadow) = &mut self.shadow else { return };
+        let mut out = Outcome::default();
+        shadow.step(r, taken.iter(), &mut out);
+        if let Some(d) = out.divergence {
+            tracing::warn!(instance = %self.context.instance, divergence = %d,
+                "the flight recorder's shadow diverged from the run: later dumps carry no checkpoint");
+            self.shadow = None;
+            self.shadow_note = Some(format!("the shadow diverged at {d}"));
         }
     }
 
@@ -89,17 +124,21 @@ impl Recorder {
             self.batch.push(r);
         }
         self.pending.extend(shared.change_log.take());
-        for r in self.batch.drain(..) {
+        let batch = std::mem::take(&mut self.batch);
+        for &r in &batch {
             for _ in 0..r.changes {
                 if let Some(c) = self.pending.pop_front() {
                     self.changes.push_back((r.k, c));
                 }
             }
-            if self.window.len() == self.capacity {
-                self.window.pop_front();
+            if self.window.len() == self.capacity
+                && let Some(old) = self.window.pop_front()
+            {
+                self.shadow_step(&old);
             }
             self.window.push_back(r);
         }
+        self.batch = batch;
         let first = self.window.front().map_or(0, |r| r.k);
         while self.changes.front().is_some_and(|(k, _)| *k < first) {
             self.changes.pop_front();
@@ -110,6 +149,14 @@ impl Recorder {
     pub fn snapshot(&self, reason: &str, incomplete_from: Option<u64>) -> Dump {
         let c = &self.context;
         let (first_k, last_k) = (self.window.front().map_or(0, |r| r.k), self.window.back().map_or(0, |r| r.k));
+        let (checkpoint, checkpoint_note) = match &self.shadow {
+            _ if first_k == 0 => (None, None),
+            Some(s) => match s.checkpoint() {
+                Ok(bytes) => (Some(bytes), None),
+                Err(e) => (None, Some(format!("the checkpoint could not be written: {e}"))),
+            },
+            None => (None, self.shadow_note.clone()),
+        };
         let header = Header {
             format: FORMAT.into(),
             instance: c.instance.clone(),
@@ -127,10 +174,12 @@ impl Recorder {
             cycles: self.window.len() as u64,
             incomplete_from,
             changes: self.changes.len(),
+            checkpoint_k: checkpoint.as_ref().map(|_| first_k),
+            checkpoint_note,
             columns: columns(),
         };
         let cycles = self.window.iter().copied().collect();
-        Dump { header, cycles, changes: self.changes.iter().cloned().collect() }
+        Dump { header, cycles, changes: self.changes.iter().cloned().collect(), checkpoint }
     }
 }
 

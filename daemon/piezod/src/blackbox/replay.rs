@@ -9,20 +9,19 @@
 use std::sync::{Arc, Mutex, PoisonError};
 
 use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
-use protocol::messages::Command;
-use protocol::remote::Wire as _;
-use protocol::{Addressed, State};
+use protocol::State;
 
 use super::dump::Dump;
 use crate::assemble::{self, Backend, PreparedStage};
 use crate::config::{Config, StageKind};
 use crate::error::Error;
 use crate::rt::{
-    Call, ChangeRecord, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, FaultReason, IoRecord,
-    Lifecycle, LoopCommand, NOT_READ, RtShared, RtStation, status_kind,
+    CLEAR_FAULT, Call, ChangeRecord, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, FaultReason,
+    IoRecord, Lifecycle, LifecycleState, LoopCommand, NOT_READ, RtShared, RtStation, status_kind,
 };
 use crate::stations::DeviceInfo;
-use crate::stations::nanopositioner::ToAxis;
+use crate::stations::nanopositioner::{IicStation, ToAxis};
+use crate::stations::walking::{WalkingChange, WalkingStation};
 
 /// One recorded cycle's answers, and what the replay asked that they lack.
 #[derive(Debug, Default)]
@@ -64,7 +63,7 @@ impl Feed {
 }
 
 /// The device of a replay: the recorded answers, the recorded constants.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct ReplayStage {
     feed: Arc<Mutex<Feed>>,
     info: DeviceInfo,
@@ -171,8 +170,14 @@ pub struct Divergence {
     pub got: String,
 }
 
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cycle {} on {}: expected {}, got {}", self.k, self.channel, self.expected, self.got)
+    }
+}
+
 /// What a replay found.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Outcome {
     /// Cycles replayed.
     pub cycles: u64,
@@ -185,6 +190,8 @@ pub struct Outcome {
     pub changes_refused: u64,
     /// Why the replay stopped before the recording's end.
     pub stopped: Option<String>,
+    /// The replay started from the dump's checkpoint at this cycle.
+    pub from_checkpoint: Option<u64>,
 }
 
 /// How to replay.
@@ -196,107 +203,78 @@ pub enum Mode {
     OpenLoop,
 }
 
-/// Replays `dump` with `cfg` (the recorded profile, or another in [`Mode::OpenLoop`]).
-pub fn replay(dump: &Dump, cfg: &Config, mode: Mode) -> Result<Outcome, String> {
-    let h = &dump.header;
-    if h.first_k != 0 {
-        return Err(format!(
-            "the recording starts at cycle {} (the run was longer than blackbox.seconds): replaying it needs the \
-             controller's state at that cycle, which dumps do not carry yet",
-            h.first_k
-        ));
-    }
-    let feed = Arc::new(Mutex::new(Feed { strict: mode == Mode::ClosedLoop, ..Feed::default() }));
-    let backend = Replayed(ReplayStage { feed: Arc::clone(&feed), info: h.device.info.clone() });
-    let prepared = assemble::prepare(cfg, &backend, false).map_err(|e| e.to_string())?;
-    let ramp = prepared.rt.stop_ramp_cycles;
-    match prepared.stage {
-        PreparedStage::Walking(parts) => {
-            let mut validator =
-                assemble::walking_validator(cfg, *parts.design, &parts.plan).map_err(|e| e.to_string())?;
-            let change = move |r: &ChangeRecord| {
-                let hex = r.fields["command"].as_str().unwrap_or_default();
-                let command = unhex(hex).and_then(|b| Command::from_bytes(&b)).ok_or("an unreadable request")?;
-                let a = Addressed::try_from(&command).map_err(|e| e.reason)?;
-                validator.validate(&a.request).map_err(|e| e.reason)
-            };
-            Ok(run(*parts.station, &parts.shared, ramp, dump, &feed, mode, change))
-        }
-        PreparedStage::Nanopositioner(parts) => {
-            let change = |r: &ChangeRecord| ToAxis::from_record(r);
-            Ok(run(*parts.station, &parts.shared, ramp, dump, &feed, mode, change))
-        }
-    }
-}
-
-fn unhex(s: &str) -> Option<Vec<u8>> {
-    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok()).collect()
-}
-
-/// The cycles of `dump` through `station`, the RT loop's lifecycle deciding as recorded.
-fn run<T: RtStation>(
-    mut station: T,
-    shared: &RtShared<T::Change>,
+/// A station on the recorded device with the loop's lifecycle, one
+/// recorded cycle at a time: what `replay` runs and the recorder's
+/// shadow, whose state is a dump's checkpoint.
+pub struct Stepper<T: RtStation> {
+    station: T,
+    shared: Arc<RtShared<T::Change>>,
+    life: Lifecycle,
     stop_ramp_cycles: u64,
-    dump: &Dump,
-    feed: &Mutex<Feed>,
+    feed: Arc<Mutex<Feed>>,
     mode: Mode,
-    mut change: impl FnMut(&ChangeRecord) -> Result<T::Change, String>,
-) -> Outcome {
-    let mut out = Outcome {
-        cycles: 0,
-        divergence: None,
-        max_abs_diff_v: [0.0; DAC_CHANNELS],
-        differing_cycles: 0,
-        changes_refused: 0,
-        stopped: None,
-    };
-    let first_wake = dump.cycles.first().map_or(0, |r| r.wake_ns);
-    let mut life = Lifecycle::start(&station, stop_ramp_cycles, first_wake, shared);
-    let mut changes = dump.changes.iter().peekable();
-    for (i, rec) in dump.cycles.iter().enumerate() {
-        if rec.k != i as u64 || dump.header.incomplete_from.is_some_and(|k| rec.k >= k) {
-            out.stopped = Some(format!("the recording is incomplete from cycle {}", rec.k.min(i as u64)));
-            break;
-        }
-        while let Some((_, c)) = changes.next_if(|(k, _)| *k == rec.k) {
-            let command = if c.kind == crate::rt::CLEAR_FAULT {
+    change: fn(&ChangeRecord) -> Result<T::Change, String>,
+}
+
+impl<T: RtStation> std::fmt::Debug for Stepper<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Stepper").field("k", &self.life.k).field("mode", &self.mode).finish_non_exhaustive()
+    }
+}
+
+/// What a checkpoint holds: the station without its device, the lifecycle.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Checkpoint<T> {
+    station: T,
+    life: LifecycleState,
+}
+
+impl<T> Stepper<T>
+where
+    T: RtStation + StageSwap + serde::Serialize + serde::de::DeserializeOwned,
+{
+    /// One recorded cycle: its changes applied first, the lifecycle's step
+    /// with the recorded decisions, the device calls compared.
+    pub fn step<'a>(
+        &mut self,
+        rec: &CycleRecord,
+        changes: impl Iterator<Item = &'a ChangeRecord>,
+        out: &mut Outcome,
+    ) -> bool {
+        for c in changes {
+            let command = if c.kind == CLEAR_FAULT {
                 Ok(LoopCommand::ClearFault)
             } else {
-                change(c).map(LoopCommand::Station)
+                (self.change)(c).map(LoopCommand::Station)
             };
             match command {
                 Ok(command) => {
-                    let _ = shared.changes.push(command);
+                    let _ = self.shared.changes.push(command);
                 }
                 Err(_) => out.changes_refused += 1,
             }
         }
         {
-            let mut f = feed.lock().unwrap_or_else(PoisonError::into_inner);
+            let mut f = self.feed.lock().unwrap_or_else(PoisonError::into_inner);
             (f.io, f.next_call, f.mismatch) = (rec.io, 0, None);
         }
+        let (station, shared, life) = (&mut self.station, &*self.shared, &mut self.life);
         life.now_ns = rec.wake_ns;
         if rec.flags & FLAG_LATE_FAULT != 0 {
-            life.fault(FaultReason::Late { periods: u64::from(rec.late_periods) }, &mut station, shared);
+            life.fault(FaultReason::Late { periods: u64::from(rec.late_periods) }, station, shared);
         }
-        let step = life.step(&mut station, rec.flags & FLAG_STOP_SEEN != 0, shared);
+        let step = life.step(station, rec.flags & FLAG_STOP_SEEN != 0, shared);
         if rec.flags & FLAG_OVERRUN_FAULT != 0 {
-            life.fault(FaultReason::Overruns { consecutive: 0 }, &mut station, shared);
+            life.fault(FaultReason::Overruns { consecutive: 0 }, station, shared);
         }
         life.k = rec.k + 1;
         while shared.telemetry.pop().is_some() {}
         while shared.events.pop().is_some() {}
         let got = station.take_io();
-        let mismatch = feed.lock().unwrap_or_else(PoisonError::into_inner).mismatch;
+        let mismatch = self.feed.lock().unwrap_or_else(PoisonError::into_inner).mismatch;
         out.cycles += 1;
-        match mode {
-            Mode::ClosedLoop => {
-                out.divergence = compare(rec, &got, life.state(), life.fault, mismatch);
-                if out.divergence.is_some() {
-                    break;
-                }
-            }
+        match self.mode {
+            Mode::ClosedLoop => out.divergence = compare(rec, &got, life.state(), life.fault_code(), mismatch),
             Mode::OpenLoop => {
                 let mut differs = false;
                 for (m, (a, b)) in out.max_abs_diff_v.iter_mut().zip(rec.io.volts.iter().zip(got.volts)) {
@@ -306,11 +284,147 @@ fn run<T: RtStation>(
                 out.differing_cycles += u64::from(differs);
             }
         }
-        if step.end {
+        step.end
+    }
+
+    /// The state before the next cycle, as bytes (postcard: floats bit for bit).
+    fn checkpoint(&self) -> Result<Vec<u8>, String> {
+        let c = Checkpoint { station: &self.station, life: self.life.checkpoint() };
+        postcard::to_allocvec(&c).map_err(|e| e.to_string())
+    }
+
+    /// Continues from a checkpoint (the device stays the recorded one).
+    fn resume(&mut self, bytes: &[u8], now_ns: i64) -> Result<u64, String> {
+        let c: Checkpoint<T> = postcard::from_bytes(bytes).map_err(|e| format!("the checkpoint: {e}"))?;
+        let mut station = c.station;
+        station.swap_stage_from(&mut self.station);
+        self.station = station;
+        self.life = Lifecycle::resume(&c.life, self.stop_ramp_cycles, now_ns);
+        Ok(c.life.k)
+    }
+}
+
+/// Moves the device from one station into another (a restored checkpoint
+/// has none of its own).
+pub trait StageSwap {
+    fn swap_stage_from(&mut self, other: &mut Self);
+}
+
+impl StageSwap for WalkingStation<ReplayStage> {
+    fn swap_stage_from(&mut self, other: &mut Self) {
+        self.set_stage(other.take_stage());
+    }
+}
+
+impl StageSwap for IicStation<ReplayStage> {
+    fn swap_stage_from(&mut self, other: &mut Self) {
+        self.set_stage(other.take_stage());
+    }
+}
+
+/// The recorded profile's station of either stage, stepped.
+#[derive(Debug)]
+pub enum Replayer {
+    Walking(Box<Stepper<WalkingStation<ReplayStage>>>),
+    Nanopositioner(Box<Stepper<IicStation<ReplayStage>>>),
+}
+
+impl Replayer {
+    /// `cfg`'s station on a device with the constants `info`, at cycle 0.
+    pub fn new(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Self, String> {
+        let feed = Arc::new(Mutex::new(Feed { strict: mode == Mode::ClosedLoop, ..Feed::default() }));
+        let backend = Replayed(ReplayStage { feed: Arc::clone(&feed), info: info.clone() });
+        let prepared = assemble::prepare(cfg, &backend, false).map_err(|e| e.to_string())?;
+        let stop_ramp_cycles = prepared.rt.stop_ramp_cycles;
+        Ok(match prepared.stage {
+            PreparedStage::Walking(p) => {
+                let life = Lifecycle::start(&*p.station, stop_ramp_cycles, 0, &p.shared);
+                let (station, shared, change) =
+                    (*p.station, p.shared, WalkingChange::from_record as fn(&ChangeRecord) -> _);
+                Replayer::Walking(Box::new(Stepper { station, shared, life, stop_ramp_cycles, feed, mode, change }))
+            }
+            PreparedStage::Nanopositioner(p) => {
+                let life = Lifecycle::start(&*p.station, stop_ramp_cycles, 0, &p.shared);
+                let (station, shared, change) = (*p.station, p.shared, ToAxis::from_record as fn(&ChangeRecord) -> _);
+                Replayer::Nanopositioner(Box::new(Stepper {
+                    station,
+                    shared,
+                    life,
+                    stop_ramp_cycles,
+                    feed,
+                    mode,
+                    change,
+                }))
+            }
+        })
+    }
+
+    /// See [`Stepper::step`]; true when the loop ended.
+    pub fn step<'a>(
+        &mut self,
+        rec: &CycleRecord,
+        changes: impl Iterator<Item = &'a ChangeRecord>,
+        out: &mut Outcome,
+    ) -> bool {
+        match self {
+            Replayer::Walking(s) => s.step(rec, changes, out),
+            Replayer::Nanopositioner(s) => s.step(rec, changes, out),
+        }
+    }
+
+    /// The state before the next cycle, as a dump's `checkpoint.bin`.
+    pub fn checkpoint(&self) -> Result<Vec<u8>, String> {
+        match self {
+            Replayer::Walking(s) => s.checkpoint(),
+            Replayer::Nanopositioner(s) => s.checkpoint(),
+        }
+    }
+
+    /// Continues from a checkpoint; the cycle it was taken before.
+    pub fn resume(&mut self, bytes: &[u8], now_ns: i64) -> Result<u64, String> {
+        match self {
+            Replayer::Walking(s) => s.resume(bytes, now_ns),
+            Replayer::Nanopositioner(s) => s.resume(bytes, now_ns),
+        }
+    }
+}
+
+/// Replays `dump` with `cfg` (the recorded profile, or another in
+/// [`Mode::OpenLoop`], which starts at rest), from its checkpoint when its
+/// window starts after cycle 0.
+pub fn replay(dump: &Dump, cfg: &Config, mode: Mode) -> Result<Outcome, String> {
+    let h = &dump.header;
+    let mut replayer = Replayer::new(cfg, &h.device.info, mode)?;
+    let mut out = Outcome::default();
+    // Another profile starts at rest: its state cannot come from the recorded one's.
+    if h.first_k != 0 && mode == Mode::ClosedLoop {
+        let bytes = dump.checkpoint.as_deref().ok_or_else(|| {
+            format!(
+                "the recording starts at cycle {} and carries no checkpoint of the controller's state there (its \
+                 recorder's shadow had stopped: see the header's checkpoint_note)",
+                h.first_k
+            )
+        })?;
+        let from = replayer.resume(bytes, dump.cycles.first().map_or(0, |r| r.wake_ns))?;
+        if from != h.first_k {
+            return Err(format!("the checkpoint is of cycle {from}, the recording starts at {}", h.first_k));
+        }
+        out.from_checkpoint = Some(from);
+    }
+    let mut changes = dump.changes.iter().peekable();
+    for (i, rec) in dump.cycles.iter().enumerate() {
+        let expected = h.first_k + i as u64;
+        if rec.k != expected || h.incomplete_from.is_some_and(|k| rec.k >= k) {
+            out.stopped = Some(format!("the recording is incomplete from cycle {}", rec.k.min(expected)));
+            break;
+        }
+        let now = std::iter::from_fn(|| changes.next_if(|(k, _)| *k == rec.k).map(|(_, c)| c));
+        let end = replayer.step(rec, now, &mut out);
+        if out.divergence.is_some() || end {
             break;
         }
     }
-    out
+    Ok(out)
 }
 
 /// The first of a cycle's channels that differs from the recording.
@@ -318,7 +432,7 @@ fn compare(
     rec: &CycleRecord,
     got: &IoRecord,
     state: State,
-    fault: Option<FaultReason>,
+    fault: u8,
     mismatch: Option<&'static str>,
 ) -> Option<Divergence> {
     let d = |channel: &str, expected: String, got: String| {
@@ -351,9 +465,8 @@ fn compare(
         let name = |s: u8| State::try_from(u32::from(s)).map_or("?", State::name);
         return d("state", name(rec.state).into(), state.name().into());
     }
-    let code = fault.map_or(0, |f| f.code());
-    if rec.fault != code {
-        return d("fault", rec.fault.to_string(), code.to_string());
+    if rec.fault != fault {
+        return d("fault", rec.fault.to_string(), fault.to_string());
     }
     None
 }

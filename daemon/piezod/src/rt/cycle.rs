@@ -24,6 +24,19 @@ pub struct Step {
     pub changes: u8,
 }
 
+/// The lifecycle in a flight-recorder checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LifecycleState {
+    /// `protocol::State`.
+    pub state: u32,
+    pub ramp_from: [f64; DAC_CHANNELS],
+    pub ramp_k: u64,
+    pub unsafe_cycles: u64,
+    pub fault: u8,
+    pub faults_cleared: u64,
+    pub k: u64,
+}
+
 /// The lifecycle's state between two cycles (fixed size).
 #[derive(Debug)]
 pub struct Lifecycle {
@@ -35,6 +48,9 @@ pub struct Lifecycle {
     unsafe_cycles: u64,
     /// The fault the loop is in (`None` after a cleared one).
     pub fault: Option<FaultReason>,
+    /// The code of a fault the loop was resumed in (a checkpoint keeps the
+    /// code, not the reason), until it is cleared.
+    resumed_fault: u8,
     pub faults_cleared: u64,
     /// The cycle (the k of the next) and the wake time, for event records.
     pub k: u64,
@@ -51,12 +67,47 @@ impl Lifecycle {
             stop_ramp_cycles,
             unsafe_cycles: 0,
             fault: None,
+            resumed_fault: 0,
             faults_cleared: 0,
             k: 0,
             now_ns,
         };
         l.state = l.enter(State::Active, shared);
         l
+    }
+
+    /// What a checkpoint keeps of the lifecycle.
+    pub fn checkpoint(&self) -> LifecycleState {
+        LifecycleState {
+            state: self.state as u32,
+            ramp_from: self.ramp_from,
+            ramp_k: self.ramp_k,
+            unsafe_cycles: self.unsafe_cycles,
+            fault: self.fault_code(),
+            faults_cleared: self.faults_cleared,
+            k: self.k,
+        }
+    }
+
+    /// The lifecycle where a checkpoint left it.
+    pub fn resume(s: &LifecycleState, stop_ramp_cycles: u64, now_ns: i64) -> Self {
+        Self {
+            state: State::try_from(s.state).unwrap_or(State::Active),
+            ramp_from: s.ramp_from,
+            ramp_k: s.ramp_k,
+            stop_ramp_cycles,
+            unsafe_cycles: s.unsafe_cycles,
+            fault: None,
+            resumed_fault: s.fault,
+            faults_cleared: s.faults_cleared,
+            k: s.k,
+            now_ns,
+        }
+    }
+
+    /// The fault's code ([`FaultReason::code`], 0: none).
+    pub fn fault_code(&self) -> u8 {
+        self.fault.map_or(self.resumed_fault, |f| f.code())
     }
 
     pub fn state(&self) -> State {
@@ -84,6 +135,7 @@ impl Lifecycle {
         }
         let held = station.hold(station.safe_volts());
         self.fault = Some(reason);
+        self.resumed_fault = 0;
         self.event(EventKind::Fault { reason, safe_written: held.is_ok() }, shared);
         if let Err(e) = held {
             self.unsafe_cycles = 1;
@@ -118,6 +170,7 @@ impl Lifecycle {
             State::Fault if self.apply_changes(station, shared, &mut step.changes) => {
                 station.restart();
                 self.fault = None;
+                self.resumed_fault = 0;
                 self.faults_cleared += 1;
                 self.enter(State::Active, shared);
                 let _ = station.hold(station.safe_volts());

@@ -21,7 +21,7 @@ pub use blackbox::{
     status_code, status_kind,
 };
 pub use change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord};
-pub use cycle::{Lifecycle, Step};
+pub use cycle::{Lifecycle, LifecycleState, Step};
 pub use events::{EventKind, EventRing, RtEvent};
 pub use histogram::LatencyHistogram;
 pub use lifecycle::FaultReason;

@@ -185,7 +185,7 @@ impl Loop {
             }
             record.exec_ns = done - wake;
             record.state = life.state() as u8;
-            record.fault = life.fault.map_or(0, |f| f.code());
+            record.fault = life.fault_code();
             record.io = station.take_io();
             shared.blackbox.push(record);
             if step.end {

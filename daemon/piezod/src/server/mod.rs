@@ -14,7 +14,7 @@ use protocol::iox::{self, Place, TransportError};
 use protocol::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
 
 use crate::rt::RtShared;
-pub use steering::{LearnerInbox, REQUEST, SaveDump, StageRequests, Steering};
+pub use steering::{LearnerInbox, SaveDump, StageRequests, Steering};
 
 /// What the IPC thread needs from the others.
 #[derive(Debug)]

@@ -9,7 +9,6 @@ use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Duration;
 
 use protocol::messages::{Command, CommandReply};
-use protocol::remote::Wire as _;
 use protocol::{Addressed, Axis, Reject, Rejection, Request, State};
 
 use serde_json::Value;
@@ -112,10 +111,6 @@ impl<S: StageRequests> Steering<S> {
     }
 }
 
-/// The flight recorder's name of an accepted walking-piezo request (its
-/// `Command` bytes in hex: replay validates it again).
-pub const REQUEST: &str = "request";
-
 /// Queues `command` for the RT thread's next safe point, `record` for the recorder.
 fn queue<C>(
     changes: &RtShared<C>,
@@ -146,15 +141,8 @@ impl StageRequests for Validator {
             return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
         }
         let change = self.validate(&a.request)?;
-        queue(changes, LoopCommand::Station(change), |_| {
-            let hex = Command::try_from(&a).map(|c| hex(c.as_bytes())).unwrap_or_default();
-            ChangeRecord::new(REQUEST, serde_json::json!({ "command": hex }))
-        })
+        queue(changes, LoopCommand::Station(change), WalkingChange::record)
     }
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// How long the IPC thread waits for the learner's answer.

@@ -10,7 +10,7 @@ use hal::{
 use crate::rt::{Call, IoRecord, status_code};
 
 /// A stage with its calls recorded.
-#[derive(Debug)]
+#[derive(Debug, Default)]
 pub struct Tap<S> {
     inner: S,
     io: IoRecord,
@@ -19,6 +19,10 @@ pub struct Tap<S> {
 impl<S> Tap<S> {
     pub fn new(inner: S) -> Self {
         Self { inner, io: IoRecord::default() }
+    }
+
+    pub fn into_inner(self) -> S {
+        self.inner
     }
 
     /// What the calls since the last take returned and were given.
@@ -110,7 +114,7 @@ impl<S: PiezoDac> PiezoDac for Tap<S> {
 
 /// What a device is, as far as replaying its recorded calls needs: the
 /// constants the station reads of it besides the per-cycle values.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DeviceInfo {
     /// The encoder's count length (walking piezo), none without one.
     pub nm_per_count: Option<f64>,

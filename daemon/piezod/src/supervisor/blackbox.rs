@@ -10,6 +10,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::blackbox::header::{Device, seed};
+use crate::blackbox::replay::{Mode, Replayer};
 use crate::blackbox::{self, Context, Order, Recorder};
 use crate::config::Config;
 use crate::error::Error;
@@ -38,9 +39,11 @@ impl Writer {
         if !shared.blackbox.enabled() {
             return Ok(None);
         }
+        let shadow = Replayer::new(cfg, &info, Mode::ClosedLoop);
         let device = Device { backend: backend.into(), seed: seed(cfg, backend), info };
         let context = Context::new(cfg, controller, device);
-        let recorder = Recorder::new(context.clone(), cfg.blackbox.cycles(cfg.rt_loop.sample_rate_hz));
+        let recorder =
+            Recorder::new(context.clone(), cfg.blackbox.cycles(cfg.rt_loop.sample_rate_hz)).with_shadow(shadow);
         let (orders, inbox) = channel();
         let handle = blackbox::spawn(recorder, Arc::clone(shared), inbox, Duration::ZERO)
             .map_err(|e| Error::Setup(format!("cannot start the flight recorder: {e}")))?;

@@ -16,7 +16,7 @@ use protocol::Axis;
 pub const MAX_FEEDBACK_SECTIONS: usize = 8;
 
 /// C_fb's coefficients in fixed storage: dropped on the RT thread, they free nothing.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FeedbackCoefficients {
     pub gain: f64,
     pub sections: heapless::Vec<Biquad, MAX_FEEDBACK_SECTIONS>,
@@ -114,14 +114,20 @@ impl ToRt {
     }
 }
 
-impl IicLink {
-    pub fn new() -> Arc<Self> {
-        Arc::new(Self {
+impl Default for IicLink {
+    fn default() -> Self {
+        Self {
             from_rt: ArrayQueue::new(64),
             leaked: AtomicU64::new(0),
             identifying: AtomicBool::new(true),
             learning_off: AtomicBool::new(false),
-        })
+        }
+    }
+}
+
+impl IicLink {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self::default())
     }
 
     pub(super) fn hand_back(&self, m: FromRt) {

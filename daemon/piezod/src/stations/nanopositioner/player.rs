@@ -11,7 +11,7 @@ use protocol::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_M
 
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
 
-#[derive(Debug)]
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 struct Recording {
     u: Vec<f64>,
     y: Vec<f64>,
@@ -33,7 +33,7 @@ pub(super) struct Played {
 }
 
 /// An axis's trial and everything exchanged with its learner.
-#[derive(Debug)]
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 pub(super) struct AxisPlayer {
     trial: IicTrial,
     reference: Vec<f64>,
@@ -43,6 +43,8 @@ pub(super) struct AxisPlayer {
     staged_generation: u64,
     spare: Option<Vec<f64>>,
     recording: Option<Recording>,
+    /// Not in a checkpoint: a restored player hands back to a link of its own.
+    #[serde(skip)]
     link: Arc<IicLink>,
 }
 

@@ -23,8 +23,11 @@ const AXIS_NAMES: [&str; MAX_SENSOR_CHANNELS] = ["x", "y", "z"];
 
 /// The nanopositioner: its axes (x, then y and z when it has them), each
 /// with its trial, in one cycle.
-#[derive(Debug)]
+/// Serialised without its stage and links: the flight recorder's checkpoint.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+#[serde(bound(deserialize = "S: Default"))]
 pub struct IicStation<S> {
+    #[serde(skip)]
     stage: Tap<S>,
     axes: heapless::Vec<AxisPlayer, MAX_SENSOR_CHANNELS>,
     safe_v: [f64; DAC_CHANNELS],
@@ -66,6 +69,20 @@ impl<S: NanopositionerStage> IicStation<S> {
     /// The device's constants, for the flight recorder's header.
     pub fn device_info(&self) -> DeviceInfo {
         self.stage.axes_info()
+    }
+
+    /// A checkpoint restored (it has no stage) gets its device back; its
+    /// players hand back to links of their own.
+    pub fn set_stage(&mut self, stage: S) {
+        self.stage = Tap::new(stage);
+    }
+
+    /// The device, leaving a default one in its place.
+    pub fn take_stage(&mut self) -> S
+    where
+        S: Default,
+    {
+        std::mem::take(&mut self.stage).into_inner()
     }
 }
 

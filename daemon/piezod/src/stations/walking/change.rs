@@ -2,9 +2,11 @@
 
 use control_core::rt::ControlChange;
 
+use crate::rt::ChangeRecord;
+
 /// A change the RT thread applies to the walking piezo between two cycles.
 /// Fixed size (the filters in `heapless` storage): dropping one frees nothing.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[allow(clippy::large_enum_variant)] // fixed size on purpose, see `ControlChange`
 pub enum WalkingChange {
     Control(ControlChange),
@@ -22,7 +24,21 @@ pub enum WalkingChange {
     },
 }
 
+/// The flight recorder's name of a walking-piezo change.
+pub const WALKING_CHANGE: &str = "walking";
+
 impl WalkingChange {
+    /// The recorder's copy: the change itself, exact (serde_json reads its
+    /// floats back bit for bit).
+    pub fn record(&self) -> ChangeRecord {
+        ChangeRecord::new(WALKING_CHANGE, serde_json::to_value(self).unwrap_or_default())
+    }
+
+    /// The change a record describes.
+    pub fn from_record(r: &ChangeRecord) -> Result<Self, String> {
+        serde_json::from_value(r.fields.clone()).map_err(|e| format!("a walking change: {e}"))
+    }
+
     /// A short name for the event log.
     pub fn name(&self) -> &'static str {
         match self {

@@ -16,13 +16,13 @@ use protocol::messages::{
 
 use super::{DeviceInfo, Tap, WalkingStage, hold_cycle};
 use crate::rt::{EventKind, FaultReason, IoRecord, RtStation};
-pub use change::WalkingChange;
+pub use change::{WALKING_CHANGE, WalkingChange};
 pub use reference::MotionReference;
 pub use validator::{Baseline, Validator};
 
 /// The protective limits of a cycle: sensor plausibility, following
 /// error, soft travel.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Limits {
     /// Largest credible change of the encoder reading in one cycle.
     pub encoder_jump_nm: f64,
@@ -46,8 +46,11 @@ pub struct CycleSample {
 }
 
 /// The stage, its controller and the reference, as one cycle-able unit.
-#[derive(Debug)]
+/// Serialised without its stage: the flight recorder's checkpoint.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+#[serde(bound(deserialize = "S: Default"))]
 pub struct WalkingStation<S> {
+    #[serde(skip)]
     stage: Tap<S>,
     controller: WalkingPiezoController,
     reference: MotionReference,
@@ -88,6 +91,19 @@ impl<S: WalkingStage> WalkingStation<S> {
     /// The device's constants, for the flight recorder's header.
     pub fn device_info(&self) -> DeviceInfo {
         self.stage.walking_info()
+    }
+
+    /// A checkpoint restored (it has no stage) gets its device back.
+    pub fn set_stage(&mut self, stage: S) {
+        self.stage = Tap::new(stage);
+    }
+
+    /// The device, leaving a default one in its place.
+    pub fn take_stage(&mut self) -> S
+    where
+        S: Default,
+    {
+        std::mem::take(&mut self.stage).into_inner()
     }
 
     pub fn controller(&self) -> &WalkingPiezoController {

@@ -4,13 +4,13 @@
 //! the reference stands, so it never jumps.
 
 /// What the reference does from `k_start` on.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 enum Segment {
     Ramp { velocity_nm_s: f64 },
     Move { target_nm: f64, speed_nm_s: f64 },
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct MotionReference {
     ts_s: f64,
     /// Soft travel limits: r never leaves them.
