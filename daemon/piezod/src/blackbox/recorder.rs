@@ -101,7 +101,7 @@ impl Recorder {
         }
         let Some(shadow) = &mut self.shadow else { return };
         let mut out = Outcome::default();
-        shadow.step(r, taken.iter(), &mut out);
+        shadow.step(r, &taken.iter().collect::<Vec<_>>(), &mut out);
         if let Some(d) = out.divergence {
             tracing::warn!(instance = %self.context.instance, divergence = %d,
                 "the flight recorder's shadow diverged from the run: later dumps carry no checkpoint");

@@ -19,9 +19,9 @@ use crate::rt::{
     CLEAR_FAULT, Call, ChangeRecord, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, FaultReason,
     IoRecord, Lifecycle, LifecycleState, LoopCommand, NOT_READ, RtShared, RtStation, status_kind,
 };
-use crate::stations::DeviceInfo;
-use crate::stations::nanopositioner::{IicStation, ToAxis};
-use crate::stations::walking::{WalkingChange, WalkingStation};
+use crate::stations::nanopositioner::ToAxis;
+use crate::stations::walking::WalkingChange;
+use crate::stations::{DeviceInfo, SetStage};
 
 /// One recorded cycle's answers, and what the replay asked that they lack.
 #[derive(Debug, Default)]
@@ -206,12 +206,12 @@ pub enum Mode {
 /// A station on the recorded device with the loop's lifecycle, one
 /// recorded cycle at a time: what `replay` runs and the recorder's
 /// shadow, whose state is a dump's checkpoint.
-pub struct Stepper<T: RtStation> {
+struct Stepper<T: RtStation> {
     station: T,
     shared: Arc<RtShared<T::Change>>,
     life: Lifecycle,
     stop_ramp_cycles: u64,
-    feed: Arc<Mutex<Feed>>,
+    stage: ReplayStage,
     mode: Mode,
     change: fn(&ChangeRecord) -> Result<T::Change, String>,
 }
@@ -229,18 +229,24 @@ struct Checkpoint<T> {
     life: LifecycleState,
 }
 
-impl<T> Stepper<T>
-where
-    T: RtStation + StageSwap + serde::Serialize + serde::de::DeserializeOwned,
-{
+/// The recorded profile's station of either stage, one recorded cycle at a time.
+pub trait Replay: std::fmt::Debug + Send {
     /// One recorded cycle: its changes applied first, the lifecycle's step
-    /// with the recorded decisions, the device calls compared.
-    pub fn step<'a>(
-        &mut self,
-        rec: &CycleRecord,
-        changes: impl Iterator<Item = &'a ChangeRecord>,
-        out: &mut Outcome,
-    ) -> bool {
+    /// with the recorded decisions, the device calls compared (closed loop)
+    /// or the outputs' differences counted (open loop); true when the loop ended.
+    fn step(&mut self, rec: &CycleRecord, changes: &[&ChangeRecord], out: &mut Outcome) -> bool;
+    /// The state before the next cycle, as bytes (postcard: floats bit for bit).
+    fn checkpoint(&self) -> Result<Vec<u8>, String>;
+    /// Continues from a checkpoint (the device stays the recorded one);
+    /// returns the cycle it was taken before.
+    fn resume(&mut self, bytes: &[u8], now_ns: i64) -> Result<u64, String>;
+}
+
+impl<T> Replay for Stepper<T>
+where
+    T: RtStation + SetStage<ReplayStage> + serde::Serialize + serde::de::DeserializeOwned + Send,
+{
+    fn step(&mut self, rec: &CycleRecord, changes: &[&ChangeRecord], out: &mut Outcome) -> bool {
         for c in changes {
             let command = if c.kind == CLEAR_FAULT {
                 Ok(LoopCommand::ClearFault)
@@ -255,7 +261,7 @@ where
             }
         }
         {
-            let mut f = self.feed.lock().unwrap_or_else(PoisonError::into_inner);
+            let mut f = self.stage.feed();
             (f.io, f.next_call, f.mismatch) = (rec.io, 0, None);
         }
         let (station, shared, life) = (&mut self.station, &*self.shared, &mut self.life);
@@ -271,7 +277,7 @@ where
         while shared.telemetry.pop().is_some() {}
         while shared.events.pop().is_some() {}
         let got = station.take_io();
-        let mismatch = self.feed.lock().unwrap_or_else(PoisonError::into_inner).mismatch;
+        let mismatch = self.stage.feed().mismatch;
         out.cycles += 1;
         match self.mode {
             Mode::ClosedLoop => out.divergence = compare(rec, &got, life.state(), life.fault_code(), mismatch),
@@ -287,106 +293,43 @@ where
         step.end
     }
 
-    /// The state before the next cycle, as bytes (postcard: floats bit for bit).
     fn checkpoint(&self) -> Result<Vec<u8>, String> {
         let c = Checkpoint { station: &self.station, life: self.life.checkpoint() };
         postcard::to_allocvec(&c).map_err(|e| e.to_string())
     }
 
-    /// Continues from a checkpoint (the device stays the recorded one).
     fn resume(&mut self, bytes: &[u8], now_ns: i64) -> Result<u64, String> {
         let c: Checkpoint<T> = postcard::from_bytes(bytes).map_err(|e| format!("the checkpoint: {e}"))?;
-        let mut station = c.station;
-        station.swap_stage_from(&mut self.station);
-        self.station = station;
+        self.station = c.station;
+        self.station.set_stage(self.stage.clone());
         self.life = Lifecycle::resume(&c.life, self.stop_ramp_cycles, now_ns);
         Ok(c.life.k)
     }
 }
 
-/// Moves the device from one station into another (a restored checkpoint
-/// has none of its own).
-pub trait StageSwap {
-    fn swap_stage_from(&mut self, other: &mut Self);
-}
+/// A [`Replay`] of either stage.
+pub type Replayer = Box<dyn Replay>;
 
-impl StageSwap for WalkingStation<ReplayStage> {
-    fn swap_stage_from(&mut self, other: &mut Self) {
-        self.set_stage(other.take_stage());
+/// `cfg`'s station on a device with the constants `info`, at cycle 0.
+pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer, String> {
+    let feed = Arc::new(Mutex::new(Feed { strict: mode == Mode::ClosedLoop, ..Feed::default() }));
+    let stage = ReplayStage { feed, info: info.clone() };
+    let prepared = assemble::prepare(cfg, &Replayed(stage.clone()), false).map_err(|e| e.to_string())?;
+    let stop_ramp_cycles = prepared.rt.stop_ramp_cycles;
+    fn stepper<T: RtStation>(
+        station: T,
+        shared: Arc<RtShared<T::Change>>,
+        (stop_ramp_cycles, stage, mode): (u64, ReplayStage, Mode),
+        change: fn(&ChangeRecord) -> Result<T::Change, String>,
+    ) -> Stepper<T> {
+        let life = Lifecycle::start(&station, stop_ramp_cycles, 0, &shared);
+        Stepper { station, shared, life, stop_ramp_cycles, stage, mode, change }
     }
-}
-
-impl StageSwap for IicStation<ReplayStage> {
-    fn swap_stage_from(&mut self, other: &mut Self) {
-        self.set_stage(other.take_stage());
-    }
-}
-
-/// The recorded profile's station of either stage, stepped.
-#[derive(Debug)]
-pub enum Replayer {
-    Walking(Box<Stepper<WalkingStation<ReplayStage>>>),
-    Nanopositioner(Box<Stepper<IicStation<ReplayStage>>>),
-}
-
-impl Replayer {
-    /// `cfg`'s station on a device with the constants `info`, at cycle 0.
-    pub fn new(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Self, String> {
-        let feed = Arc::new(Mutex::new(Feed { strict: mode == Mode::ClosedLoop, ..Feed::default() }));
-        let backend = Replayed(ReplayStage { feed: Arc::clone(&feed), info: info.clone() });
-        let prepared = assemble::prepare(cfg, &backend, false).map_err(|e| e.to_string())?;
-        let stop_ramp_cycles = prepared.rt.stop_ramp_cycles;
-        Ok(match prepared.stage {
-            PreparedStage::Walking(p) => {
-                let life = Lifecycle::start(&*p.station, stop_ramp_cycles, 0, &p.shared);
-                let (station, shared, change) =
-                    (*p.station, p.shared, WalkingChange::from_record as fn(&ChangeRecord) -> _);
-                Replayer::Walking(Box::new(Stepper { station, shared, life, stop_ramp_cycles, feed, mode, change }))
-            }
-            PreparedStage::Nanopositioner(p) => {
-                let life = Lifecycle::start(&*p.station, stop_ramp_cycles, 0, &p.shared);
-                let (station, shared, change) = (*p.station, p.shared, ToAxis::from_record as fn(&ChangeRecord) -> _);
-                Replayer::Nanopositioner(Box::new(Stepper {
-                    station,
-                    shared,
-                    life,
-                    stop_ramp_cycles,
-                    feed,
-                    mode,
-                    change,
-                }))
-            }
-        })
-    }
-
-    /// See [`Stepper::step`]; true when the loop ended.
-    pub fn step<'a>(
-        &mut self,
-        rec: &CycleRecord,
-        changes: impl Iterator<Item = &'a ChangeRecord>,
-        out: &mut Outcome,
-    ) -> bool {
-        match self {
-            Replayer::Walking(s) => s.step(rec, changes, out),
-            Replayer::Nanopositioner(s) => s.step(rec, changes, out),
-        }
-    }
-
-    /// The state before the next cycle, as a dump's `checkpoint.bin`.
-    pub fn checkpoint(&self) -> Result<Vec<u8>, String> {
-        match self {
-            Replayer::Walking(s) => s.checkpoint(),
-            Replayer::Nanopositioner(s) => s.checkpoint(),
-        }
-    }
-
-    /// Continues from a checkpoint; the cycle it was taken before.
-    pub fn resume(&mut self, bytes: &[u8], now_ns: i64) -> Result<u64, String> {
-        match self {
-            Replayer::Walking(s) => s.resume(bytes, now_ns),
-            Replayer::Nanopositioner(s) => s.resume(bytes, now_ns),
-        }
-    }
+    let how = (stop_ramp_cycles, stage, mode);
+    Ok(match prepared.stage {
+        PreparedStage::Walking(p) => Box::new(stepper(*p.station, p.shared, how, WalkingChange::from_record)),
+        PreparedStage::Nanopositioner(p) => Box::new(stepper(*p.station, p.shared, how, ToAxis::from_record)),
+    })
 }
 
 /// Replays `dump` with `cfg` (the recorded profile, or another in
@@ -394,7 +337,7 @@ impl Replayer {
 /// window starts after cycle 0.
 pub fn replay(dump: &Dump, cfg: &Config, mode: Mode) -> Result<Outcome, String> {
     let h = &dump.header;
-    let mut replayer = Replayer::new(cfg, &h.device.info, mode)?;
+    let mut replayer = replayer(cfg, &h.device.info, mode)?;
     let mut out = Outcome::default();
     // Another profile starts at rest: its state cannot come from the recorded one's.
     if h.first_k != 0 && mode == Mode::ClosedLoop {
@@ -418,8 +361,9 @@ pub fn replay(dump: &Dump, cfg: &Config, mode: Mode) -> Result<Outcome, String> 
             out.stopped = Some(format!("the recording is incomplete from cycle {}", rec.k.min(expected)));
             break;
         }
-        let now = std::iter::from_fn(|| changes.next_if(|(k, _)| *k == rec.k).map(|(_, c)| c));
-        let end = replayer.step(rec, now, &mut out);
+        let now: Vec<&ChangeRecord> =
+            std::iter::from_fn(|| changes.next_if(|(k, _)| *k == rec.k).map(|(_, c)| c)).collect();
+        let end = replayer.step(rec, &now, &mut out);
         if out.divergence.is_some() || end {
             break;
         }

@@ -9,7 +9,7 @@ pub mod walking;
 use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
 
 use crate::rt::FaultReason;
-pub use tap::{DeviceInfo, Tap};
+pub use tap::{DeviceInfo, SetStage, Tap};
 
 /// What the walking piezo's station needs of a backend.
 pub trait WalkingStage: CycleIo + Encoder + CapacitiveSensor + PiezoDac {}

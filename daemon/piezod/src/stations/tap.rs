@@ -21,10 +21,6 @@ impl<S> Tap<S> {
         Self { inner, io: IoRecord::default() }
     }
 
-    pub fn into_inner(self) -> S {
-        self.inner
-    }
-
     /// What the calls since the last take returned and were given.
     #[inline]
     pub fn take(&mut self) -> IoRecord {
@@ -110,6 +106,12 @@ impl<S: PiezoDac> PiezoDac for Tap<S> {
     fn limits_v(&self) -> (f64, f64) {
         self.inner.limits_v()
     }
+}
+
+/// A station whose device can be given back: a checkpoint restored has
+/// none of its own (it is serialised without it).
+pub trait SetStage<S> {
+    fn set_stage(&mut self, stage: S);
 }
 
 /// What a device is, as far as replaying its recorded calls needs: the

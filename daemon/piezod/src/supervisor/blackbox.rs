@@ -10,7 +10,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::blackbox::header::{Device, seed};
-use crate::blackbox::replay::{Mode, Replayer};
+use crate::blackbox::replay::{Mode, replayer};
 use crate::blackbox::{self, Context, Order, Recorder};
 use crate::config::Config;
 use crate::error::Error;
@@ -39,7 +39,7 @@ impl Writer {
         if !shared.blackbox.enabled() {
             return Ok(None);
         }
-        let shadow = Replayer::new(cfg, &info, Mode::ClosedLoop);
+        let shadow = replayer(cfg, &info, Mode::ClosedLoop);
         let device = Device { backend: backend.into(), seed: seed(cfg, backend), info };
         let context = Context::new(cfg, controller, device);
         let recorder =

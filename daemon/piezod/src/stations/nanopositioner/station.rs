@@ -13,7 +13,7 @@ use protocol::messages::{AxisSample, FLAG_OUTPUT_SATURATED, TelemetrySample};
 use super::link::{FromRt, IicLink, ToAxis};
 use super::player::AxisPlayer;
 use crate::rt::{FaultReason, IoRecord, RtStation};
-use crate::stations::{DeviceInfo, NanopositionerStage, Tap, hold_cycle};
+use crate::stations::{DeviceInfo, NanopositionerStage, SetStage, Tap, hold_cycle};
 
 /// What a non-finite reading of each axis's sensor is called (x's as on a
 /// stage with one axis), and the axis a following error names on a stage
@@ -70,19 +70,12 @@ impl<S: NanopositionerStage> IicStation<S> {
     pub fn device_info(&self) -> DeviceInfo {
         self.stage.axes_info()
     }
+}
 
-    /// A checkpoint restored (it has no stage) gets its device back; its
-    /// players hand back to links of their own.
-    pub fn set_stage(&mut self, stage: S) {
+/// A restored checkpoint's players hand back to links of their own.
+impl<S> SetStage<S> for IicStation<S> {
+    fn set_stage(&mut self, stage: S) {
         self.stage = Tap::new(stage);
-    }
-
-    /// The device, leaving a default one in its place.
-    pub fn take_stage(&mut self) -> S
-    where
-        S: Default,
-    {
-        std::mem::take(&mut self.stage).into_inner()
     }
 }
 

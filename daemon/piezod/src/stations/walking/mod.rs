@@ -14,7 +14,7 @@ use protocol::messages::{
     FLAG_AT_TRAVEL_LIMIT, FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
 };
 
-use super::{DeviceInfo, Tap, WalkingStage, hold_cycle};
+use super::{DeviceInfo, SetStage, Tap, WalkingStage, hold_cycle};
 use crate::rt::{EventKind, FaultReason, IoRecord, RtStation};
 pub use change::{WALKING_CHANGE, WalkingChange};
 pub use reference::MotionReference;
@@ -91,19 +91,6 @@ impl<S: WalkingStage> WalkingStation<S> {
     /// The device's constants, for the flight recorder's header.
     pub fn device_info(&self) -> DeviceInfo {
         self.stage.walking_info()
-    }
-
-    /// A checkpoint restored (it has no stage) gets its device back.
-    pub fn set_stage(&mut self, stage: S) {
-        self.stage = Tap::new(stage);
-    }
-
-    /// The device, leaving a default one in its place.
-    pub fn take_stage(&mut self) -> S
-    where
-        S: Default,
-    {
-        std::mem::take(&mut self.stage).into_inner()
     }
 
     pub fn controller(&self) -> &WalkingPiezoController {
@@ -219,6 +206,12 @@ impl<S: WalkingStage> WalkingStation<S> {
     pub fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
         self.k += 1;
         hold_cycle(&mut self.stage, volts, &mut self.last_volts)
+    }
+}
+
+impl<S> SetStage<S> for WalkingStation<S> {
+    fn set_stage(&mut self, stage: S) {
+        self.stage = Tap::new(stage);
     }
 }
 
