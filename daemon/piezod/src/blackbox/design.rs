@@ -1,6 +1,6 @@
 //! The design's outputs for a dump's header, as the controller stores
-//! them: the walking piezo's C_fb (the PI), ZPETC L and FIR Q; the
-//! nanopositioner's C_fb per axis (W, the learning weight per bin, is the
+//! them: the walking piezo's C_fb (the PI), ZPETC L, FIR Q and high-order
+//! RC's W; the nanopositioner's C_fb per axis (its feed-forward is the
 //! learner's and changes with every update: the loads it sends are in the
 //! recording itself).
 
@@ -25,6 +25,7 @@ pub fn outputs(cfg: &Config) -> Value {
                     "l": tf(&d.learning.filter),
                     "l_preview_samples": d.learning.preview_samples,
                     "q_taps": d.q_taps,
+                    "w": cfg.repetitive.high_order_weights,
                     "summary": DesignSummary::new(&params, &d),
                 }),
                 Err(e) => json!({ "error": e.to_string() }),
