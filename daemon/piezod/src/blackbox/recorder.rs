@@ -67,6 +67,8 @@ pub struct Recorder {
     shadow: Option<Replayer>,
     /// Why there is no shadow (any more).
     shadow_note: Option<String>,
+    /// The cycle the shadow takes next: a gap (lost records) ends it.
+    shadow_next: u64,
 }
 
 impl Recorder {
@@ -81,6 +83,7 @@ impl Recorder {
             batch: Vec::new(),
             shadow: None,
             shadow_note: Some("no shadow was started".into()),
+            shadow_next: 0,
         }
     }
 
@@ -100,6 +103,12 @@ impl Recorder {
             taken.extend(self.changes.pop_front().map(|(_, c)| c));
         }
         let Some(shadow) = &mut self.shadow else { return };
+        if r.k != self.shadow_next {
+            self.shadow = None;
+            self.shadow_note = Some(format!("the recording lost cycles from {} on", self.shadow_next));
+            return;
+        }
+        self.shadow_next = r.k + 1;
         let mut out = Outcome::default();
         shadow.step(r, &taken.iter().collect::<Vec<_>>(), &mut out);
         if let Some(d) = out.divergence {
