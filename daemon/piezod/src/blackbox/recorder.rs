@@ -119,10 +119,6 @@ impl Recorder {
         }
     }
 
-    pub fn context(&self) -> &Context {
-        &self.context
-    }
-
     /// Takes what the RT thread recorded since the last call.
     pub fn drain<C>(&mut self, shared: &RtShared<C>) {
         // The records first, then the log: a change the RT thread took is
