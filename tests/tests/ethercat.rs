@@ -8,7 +8,7 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use common::{arg, bin, json, piezod, profile_with, spawn_run};
@@ -42,32 +42,217 @@ fn dvrc_through_ethercrab_and_the_emulator_tracks_as_the_direct_simulator_does()
     assert!(rms_s <= 1.1 * rms_e + 0.3, "{rms_e} vs {rms_s}");
 }
 
-/// Runs the emulated rig with a fault injected at 2 s; returns the report.
-fn faulted(name: &str, kind: &str, position: u16) -> serde_json::Value {
-    let cfg = emulated(name, &format!("[emulator.fault]\nat_s = 2.0\nkind = \"{kind}\"\nposition = {position}\n"));
-    let out = spawn_run(&cfg, "4").wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(3), "a fault exits 3");
-    json(&out)
+/// One line of the emulator's wire log (`emulator.wire_log`): what the
+/// terminals saw, written on their side of the wire.
+#[derive(Debug, Clone)]
+struct Wire {
+    t_ns: u64,
+    event: String,
+    frame: u64,
+    live: bool,
+    legs_v: [f64; 4],
+}
+
+fn wire_log(path: &std::path::Path) -> Vec<Wire> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 12, "{l}");
+            assert!(!f[1].starts_with("lost"), "the wire log lost entries: {l}");
+            Wire {
+                t_ns: f[0].parse().unwrap(),
+                event: f[1].to_owned(),
+                frame: f[2].parse().unwrap(),
+                live: f[7] == "1",
+                legs_v: std::array::from_fn(|i| f[8 + i].parse().unwrap()),
+            }
+        })
+        .collect()
+}
+
+/// A profile on the emulator with a wire log and `extra`; returns it and
+/// the log's path.
+fn logged(name: &str, extra: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let log = std::env::temp_dir().join(format!("piezod-test-{}-{name}.wire.csv", std::process::id()));
+    let cfg = profile_with(
+        ECAT,
+        name,
+        "[emulator]                       # --hal ethercat-emulated only",
+        &format!("[emulator]\nwire_log = \"{}\"", log.display()),
+        extra,
+    );
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("hal = \"ethercat\"", "hal = \"ethercat-emulated\"");
+    std::fs::write(&cfg, text).unwrap();
+    (cfg, log)
+}
+
+/// The first frame from which every later frame carries 0 V (the profile's
+/// `safe_v`) on all four legs, or the watchdog dropped them.
+fn safe_from(wire: &[Wire]) -> Option<u64> {
+    let last_unsafe = wire.iter().rposition(|w| w.event == "frame" && w.live && w.legs_v != [0.0; 4]);
+    let after = last_unsafe.map_or(0, |i| i + 1);
+    wire[after..].iter().find(|w| w.event == "frame" || w.event == "watchdog").map(|w| w.frame)
+}
+
+/// Where a fault injected at 1 s leaves the legs, run for 3 s.
+struct Case {
+    kind: &'static str,
+    position: u16,
+    says: &'static str,
+    /// Frames from the injection until the fault is seen (stale inputs:
+    /// `ethercat.stale_cycles` + the frame in flight).
+    seen_within: u64,
+    /// The master loses the link for good: the run ends `daemon.dead_link_s`
+    /// after the fault, the last outputs unconfirmed, and what makes the
+    /// legs safe is the terminal (out of OP, or its watchdog).
+    link_dead: bool,
 }
 
 #[test]
-fn each_injected_fieldbus_fault_ends_in_fault_naming_the_subdevice() {
+fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle() {
+    let case = |kind, position, says, seen_within, link_dead| Case { kind, position, says, seen_within, link_dead };
     let cases = [
-        ("silence", 2, "subdevice 2 (encoder, EL5101): does not answer"),
-        ("lose-mapping", 2, "working counter of the process data (got 3, expected 6)"),
-        ("leave-op", 1, "subdevice 1 (DAC, EL4134): left OP"),
-        ("freeze-inputs", 3, "subdevice 3 (sensor, EL3102): stale inputs"),
-        ("freeze-inputs", 2, "subdevice 2 (encoder, EL5101): stale inputs"),
-        ("lose-frames", 0, "frame lost"),
-        ("clock-jump", 0, "subdevice 0 (DC reference, EK1100): distributed clock lost sync"),
+        case("silence", 0, "frame lost", 0, true),
+        case("silence", 1, "subdevice 1 (DAC, EL4134): does not answer", 0, true),
+        case("silence", 2, "subdevice 2 (encoder, EL5101): does not answer", 0, false),
+        case("lose-mapping", 2, "working counter of the process data (got 3, expected 6)", 0, false),
+        case("leave-op", 1, "subdevice 1 (DAC, EL4134): left OP", 0, true),
+        case("freeze-inputs", 3, "subdevice 3 (sensor, EL3102): stale inputs", 4, false),
+        case("freeze-inputs", 2, "subdevice 2 (encoder, EL5101): stale inputs", 4, false),
+        case("lose-frames", 0, "frame lost", 0, true),
+        case("clock-jump", 0, "subdevice 0 (DC reference, EK1100): distributed clock lost sync", 0, false),
     ];
-    for (kind, position, says) in cases {
-        let r = faulted(&format!("fault-{kind}-{position}"), kind, position);
+    // Two runs at a time (CI has two cores; overruns of the emulated rig
+    // are not faults).
+    let runs: Vec<_> = cases
+        .chunks(2)
+        .flat_map(|pair| {
+            let started: Vec<_> = pair
+                .iter()
+                .map(|c| {
+                    let name = format!("wire-{}-{}", c.kind, c.position);
+                    let fault =
+                        format!("[emulator.fault]\nat_s = 1.0\nkind = \"{}\"\nposition = {}\n", c.kind, c.position);
+                    let (cfg, log) = logged(&name, &fault);
+                    (c, spawn_run(&cfg, "3"), log)
+                })
+                .collect();
+            started.into_iter().map(|(c, child, log)| (c, child.wait_with_output().unwrap(), log)).collect::<Vec<_>>()
+        })
+        .collect();
+    for (c, out, log) in runs {
+        let what = format!("{} at {}", c.kind, c.position);
+        assert_eq!(out.status.code(), Some(3), "{what}: a fault exits 3");
+        let r = json(&out);
         let reason = r["fault"].as_str().unwrap();
-        assert!(reason.contains(says), "{kind} at {position}: {reason}");
+        assert!(reason.contains(c.says), "{what}: {reason}");
         assert_eq!(r["final_state"], "fault");
-        assert_eq!(r["rt_heap_allocations"], 0);
+        assert_eq!(r["rt_heap_allocations"], 0, "{what}");
+        let wire = wire_log(&log);
+        let injected = wire.iter().find(|w| w.event == "fault-injected").unwrap_or_else(|| panic!("{what}"));
+        let safe = safe_from(&wire).unwrap_or_else(|| panic!("{what}: the legs never reached 0 V on the wire"));
+        let after: Vec<&Wire> = wire.iter().filter(|w| w.event == "frame" && w.t_ns > injected.t_ns).collect();
+        if c.link_dead {
+            // The terminal holds the legs at 0 V: out of OP, or its
+            // watchdog (100 ms) — never the last live volts.
+            let run_s = r["run_time_s"].as_f64().unwrap();
+            assert!(run_s < 1.0 + 0.5 + 0.2, "{what}: a dead link ends the run after dead_link_s: {run_s} s");
+            assert!(r["outputs_unconfirmed_cycles"].as_u64().unwrap() >= 2000, "{what}: {r}");
+            let watchdog_ns = 100_000_000 + 1_000_000;
+            let by = wire.iter().find(|w| w.frame >= safe && (w.event == "frame" || w.event == "watchdog")).unwrap();
+            assert!(
+                safe <= injected.frame + 2 || by.t_ns <= injected.t_ns + watchdog_ns,
+                "{what}: safe from frame {safe} at {} ns, injected at frame {} at {} ns",
+                by.t_ns,
+                injected.frame,
+                injected.t_ns
+            );
+        } else {
+            // The link lives: the safe outputs go out in the very cycle the
+            // fault is seen, and a frame every cycle after.
+            assert!(
+                safe <= injected.frame + c.seen_within + 2,
+                "{what}: 0 V on the wire from frame {safe}, injected at {}",
+                injected.frame
+            );
+            assert!(after.len() > 7000, "{what}: {} frames in the 2 s after the fault", after.len());
+            assert_eq!(r["outputs_unconfirmed_cycles"], 0, "{what}");
+            let volts: Vec<f64> = r["final_volts"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            assert_eq!(volts, [0.0; 4], "{what}");
+        }
+        println!(
+            "{what}: 0 V on the wire from frame {safe} (injected at {}), {} frames after",
+            injected.frame,
+            after.len()
+        );
     }
+}
+
+#[test]
+fn clear_fault_after_the_fault_has_passed_drives_the_legs_again_and_the_stop_ramps_them_on_the_wire() {
+    let fault = "[emulator.fault]\nat_s = 1.0\nkind = \"freeze-inputs\"\nposition = 3\nfor_s = 0.3\n";
+    let (cfg, log) = logged("wire-clear", fault);
+    let mut child = spawn_run(&cfg, "30");
+    let instance = format!("test-{}-wire-clear", std::process::id());
+    // Bring-up takes a while: wait for the fault to pass on the wire.
+    let passed = |log: &std::path::Path| std::fs::read_to_string(log).is_ok_and(|t| t.contains(",fault-passed,"));
+    for _ in 0..200 {
+        if passed(&log) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let out = common::piezoctl(&["set", "--instance", &instance, "clear-fault"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: kill(2) on the child's pid.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let _ = child.stdin.take();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let r = json(&out);
+    assert_eq!((r["final_state"].as_str(), r["faults_cleared"].as_u64()), (Some("stopped"), Some(1)), "{r}");
+    let wire = wire_log(&log);
+    let frames: Vec<&Wire> = wire.iter().filter(|w| w.event == "frame").collect();
+    let at = |event: &str| wire.iter().find(|w| w.event == event).unwrap().frame;
+    let (injected, passed) = (at("fault-injected"), at("fault-passed"));
+    // In Fault: 0 V on every frame until the clear; then live again.
+    let zero = |w: &Wire| w.legs_v == [0.0; 4];
+    let fault_frames: Vec<&Wire> =
+        frames.iter().copied().filter(|w| w.frame > injected + 6 && w.frame <= passed).collect();
+    assert!(
+        fault_frames.len() > 1000 && fault_frames.iter().all(|w| zero(w)),
+        "{} frames in fault",
+        fault_frames.len()
+    );
+    let cleared =
+        frames.iter().position(|w| w.frame > passed && !zero(w)).expect("the legs move again after clear-fault");
+    assert!(frames[cleared].t_ns > wire.iter().find(|w| w.event == "fault-passed").unwrap().t_ns);
+    // The stop: the legs ramp (stop_ramp_s = 0.1 s, 400 frames) to 0 V and
+    // the last frame carries exactly 0 V.
+    let last = frames.last().unwrap();
+    assert_eq!(last.legs_v, [0.0; 4], "the last frame on the wire");
+    let last_live = frames.len() - 1 - frames.iter().rev().position(|w| !zero(w)).unwrap();
+    let ramp = &frames[last_live - 398..=last_live + 1];
+    for pair in ramp.windows(2) {
+        for leg in 0..4 {
+            let (a, b) = (pair[0].legs_v[leg], pair[1].legs_v[leg]);
+            assert!(b.abs() <= a.abs() + 1e-9, "the ramp moves toward 0 V: {a} then {b} on leg {leg}");
+        }
+    }
+    // A ramp, not a drop: halfway through, the highest leg is about half
+    // what it was when the ramp began.
+    let high = |w: &Wire| w.legs_v.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let (start, mid) = (high(ramp[0]), high(ramp[199]));
+    assert!(start > 5.0 && (0.4 * start..=0.6 * start).contains(&mid), "ramp from {start} V, halfway {mid} V");
+    println!(
+        "wire: 0 V in fault over {} frames, live again {} frames after the fault passed, ramp {start:.2} → 0 V",
+        fault_frames.len(),
+        frames[cleared].frame - passed,
+    );
 }
 
 #[test]
@@ -81,26 +266,6 @@ fn a_wrong_product_id_is_refused_at_start_up_naming_the_position_and_both_ids() 
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("position 2"), "{stderr}");
     assert!(stderr.contains("0x13ec3052") && stderr.contains("0x13ed3052"), "{stderr}");
-}
-
-#[test]
-fn sigterm_ramps_the_emulated_outputs_to_safe_v() {
-    let mut child = common::command("piezod")
-        .args(["run", "--config", arg(&emulated("term", "")), "--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_secs(3));
-    // SAFETY: kill(2) on the child's pid.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
-    let _ = child.stdin.take();
-    let out = child.wait_with_output().unwrap();
-    assert!(out.status.success());
-    let r = json(&out);
-    assert_eq!(r["final_state"], "stopped");
-    let volts: Vec<f64> = r["final_volts"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-    assert_eq!(volts, [0.0; 4], "the last outputs sent are daemon.safe_v");
 }
 
 #[test]

@@ -87,7 +87,7 @@ fn main() {
     let with = best_ns(|| {
         (0..CYCLES).for_each(|k| {
             cycle(black_box(&mut tapped), k);
-            black_box(tapped.take());
+            black_box(tapped.take([0.0; 4]));
         })
     });
     println!("{:<44} {without:>8.1} ns/cycle", "simulator cycle, bare");

@@ -13,7 +13,7 @@ use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 
 use crate::config::{AxisLoop, Checked, Config, IicLoop, StageKind};
 use crate::error::{Error, ensure};
-use crate::rt::{RtParams, RtShared};
+use crate::rt::{LifecycleLimits, RtParams, RtShared};
 use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, Learners, ToAxis};
 use crate::stations::walking::{Limits, Validator, WalkingChange, WalkingStation};
 use crate::stations::{NanopositionerStage, WalkingStage};
@@ -160,7 +160,10 @@ pub fn prepare_checked<B: Backend>(
         max_lateness_periods: d.max_lateness_periods,
         fault_on_overruns: require_rt || !B::OVERRUNS_HARMLESS,
         summary_cycles: ((d.summary_interval_s * fs).round() as u64).max(1),
-        stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,
+        lifecycle: LifecycleLimits {
+            stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,
+            dead_link_cycles: ((d.dead_link_s * fs).round() as u64).max(1),
+        },
         require_rt,
     };
     Ok(Prepared { stage, rt, controller, backend: B::NAME, checked })

@@ -117,6 +117,14 @@ impl RtEventLog {
                     "the safe outputs reached the device after {cycles} failed cycles"
                 );
             }
+            EventKind::LinkDead { cycles, reason } => {
+                tracing::error!(
+                    instance, k, t_ns, cycles, reason = %reason, safe_v,
+                    "the device has not confirmed the safe outputs for {cycles} cycles ({reason}): the link is dead, \
+                     piezod ends; what holds the outputs now is the device's own watchdog (EtherCAT: \
+                     ethercat.watchdog_ms)"
+                );
+            }
             EventKind::SafeWriteFailed(reason) => {
                 tracing::error!(instance, k, t_ns, reason = %reason, safe_v, "the safe outputs were NOT written: {reason}; retrying every cycle");
             }

@@ -8,11 +8,13 @@
 //! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames
 //!   (`socket`: AF_PACKET, the RT thread sends, a receive thread receives).
 //! - [`error`]: errors that name the subdevice.
+//! - `frames`: which received frames reach ethercrab (replies to ours only).
 
 mod bringup;
 mod checks;
 pub mod config;
 pub mod error;
+mod frames;
 pub mod link;
 pub mod sii;
 mod socket;

@@ -12,6 +12,7 @@ use std::time::Instant;
 
 use ethercrab::{PduRx, PduTx};
 
+use crate::frames::InFlight;
 use crate::socket::RawSocket;
 
 /// Longest Ethernet frame handed through a wire.
@@ -22,6 +23,12 @@ pub trait Wire: Send {
     /// Passes the Ethernet frame through the segment in place at time
     /// `now_ns`; `false`: no reply (the frame was lost).
     fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> bool;
+    /// The next frame the wire carries besides the replies (another
+    /// master's, a switch's, damaged ones), written into `buf`: its length,
+    /// `None` when there is none. Asked for after each reply.
+    fn foreign(&mut self, _buf: &mut [u8]) -> Option<usize> {
+        None
+    }
 }
 
 /// The transport a backend opens.
@@ -48,16 +55,26 @@ pub enum Missed {
     Late,
 }
 
-pub(crate) enum Link {
-    InProcess { tx: PduTx<'static>, rx: PduRx<'static>, wire: Box<dyn Wire>, buf: Box<[u8; FRAME_BYTES]> },
-    Socket { tx: PduTx<'static>, rx: PduRx<'static>, socket: RawSocket, buf: Box<[u8; FRAME_BYTES]> },
+/// The frames' path: the wire in process, or the socket.
+enum Path {
+    InProcess(Box<dyn Wire>),
+    Socket(RawSocket),
+}
+
+pub(crate) struct Link {
+    tx: PduTx<'static>,
+    rx: PduRx<'static>,
+    path: Path,
+    buf: Box<[u8; FRAME_BYTES]>,
+    /// What was sent and is awaited: only replies to it reach ethercrab.
+    flight: InFlight,
 }
 
 impl core::fmt::Debug for Link {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(match self {
-            Link::InProcess { .. } => "Link::InProcess",
-            Link::Socket { .. } => "Link::Socket",
+        f.write_str(match self.path {
+            Path::InProcess(_) => "Link::InProcess",
+            Path::Socket(_) => "Link::Socket",
         })
     }
 }
@@ -76,59 +93,87 @@ impl Link {
         rx: PduRx<'static>,
         interface: &str,
     ) -> Result<Link, String> {
-        match transport {
-            Transport::InProcess(wire) => Ok(Link::InProcess { tx, rx, wire, buf: Box::new([0; FRAME_BYTES]) }),
-            Transport::RawSocket => {
-                Ok(Link::Socket { tx, rx, socket: RawSocket::open(interface)?, buf: Box::new([0; FRAME_BYTES]) })
-            }
-        }
+        let path = match transport {
+            Transport::InProcess(wire) => Path::InProcess(wire),
+            Transport::RawSocket => Path::Socket(RawSocket::open(interface)?),
+        };
+        Ok(Link { tx, rx, path, buf: Box::new([0; FRAME_BYTES]), flight: InFlight::default() })
+    }
+
+    /// Frames received that answered nothing in flight (foreign, damaged,
+    /// duplicated or late), dropped without a word.
+    pub(crate) fn foreign_frames(&self) -> u64 {
+        self.flight.foreign
     }
 
     /// Runs `fut` to its end or `deadline`. In process, each frame it
-    /// queues goes through the wire between polls; a frame without reply
-    /// ends it at once as lost. No allocation: a no-op waker, the frame
-    /// buffer made at start-up.
+    /// queues goes through the wire between polls; a frame without a reply
+    /// that answers it ends the run at once as lost. No allocation: a no-op
+    /// waker, the frame buffer made at start-up.
     pub(crate) fn run<F: Future>(&mut self, fut: F, deadline: Option<Instant>) -> Result<F::Output, Missed> {
+        let result = self.pump(fut, deadline);
+        // Whatever was not answered by now is answered never: a late reply
+        // is foreign (ethercrab has released its slot).
+        self.flight.forget();
+        result
+    }
+
+    fn pump<F: Future>(&mut self, fut: F, deadline: Option<Instant>) -> Result<F::Output, Missed> {
         let mut fut = pin!(fut);
         let mut cx = Context::from_waker(Waker::noop());
+        let Link { tx, rx, path, buf, flight } = self;
         loop {
             if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
                 return Ok(v);
             }
-            if let Link::Socket { tx, rx, socket, buf } = self {
-                while let Some(frame) = tx.next_sendable_frame() {
-                    // A failed send leaves the frame to ethercrab's timeout
-                    // or this call's deadline.
-                    let _ = frame.send_blocking(|bytes| socket.send(bytes));
-                }
-                // Replies, our own frames and stale ones alike: ethercrab
-                // sorts them.
-                while let Some(n) = socket.recv(&mut buf[..]) {
-                    let _ = rx.receive_frame(&buf[..n]);
-                }
-            }
-            if let Link::InProcess { tx, rx, wire, buf } = self {
-                while let Some(frame) = tx.next_sendable_frame() {
-                    let mut len = 0;
-                    let sent = frame.send_blocking(|bytes| {
-                        len = bytes.len().min(FRAME_BYTES);
-                        buf[..len].copy_from_slice(&bytes[..len]);
-                        Ok(len)
-                    });
-                    if sent.is_err() {
-                        continue;
+            match path {
+                Path::Socket(socket) => {
+                    while let Some(frame) = tx.next_sendable_frame() {
+                        // A failed send leaves the frame to ethercrab's
+                        // timeout or this call's deadline.
+                        let _ = frame.send_blocking(|bytes| {
+                            flight.sent(bytes);
+                            socket.send(bytes)
+                        });
                     }
-                    if !wire.pass(&mut buf[..len], now_ns()) {
-                        return Err(Missed::Lost);
+                    // Replies to our frames go on; anything else is counted.
+                    while let Some(n) = socket.recv(&mut buf[..]) {
+                        if flight.answers(&buf[..n]) {
+                            let _ = rx.receive_frame(&buf[..n]);
+                        }
                     }
-                    let _ = rx.receive_frame(&buf[..len]);
+                    if deadline.is_some_and(|d| Instant::now() >= d) {
+                        return Err(Missed::Late);
+                    }
                 }
-            }
-            // In process a frame is answered or lost at once: there is no
-            // wire time, and a host that preempts this thread (CI is no RT
-            // host) makes no frame late. The deadline is the socket's.
-            if matches!(self, Link::Socket { .. }) && deadline.is_some_and(|d| Instant::now() >= d) {
-                return Err(Missed::Late);
+                // In process a frame is answered or lost at once: there is
+                // no wire time, and a host that preempts this thread (CI is
+                // no RT host) makes no frame late.
+                Path::InProcess(wire) => {
+                    while let Some(frame) = tx.next_sendable_frame() {
+                        let mut len = 0;
+                        let sent = frame.send_blocking(|bytes| {
+                            len = bytes.len().min(FRAME_BYTES);
+                            buf[..len].copy_from_slice(&bytes[..len]);
+                            flight.sent(&buf[..len]);
+                            Ok(len)
+                        });
+                        if sent.is_err() {
+                            continue;
+                        }
+                        // No reply, or one that answers nothing (a silent
+                        // first terminal returns the frame unmarked): lost.
+                        if !wire.pass(&mut buf[..len], now_ns()) || !flight.answers(&buf[..len]) {
+                            return Err(Missed::Lost);
+                        }
+                        let _ = rx.receive_frame(&buf[..len]);
+                        while let Some(n) = wire.foreign(&mut buf[..]) {
+                            if flight.answers(&buf[..n.min(FRAME_BYTES)]) {
+                                let _ = rx.receive_frame(&buf[..n.min(FRAME_BYTES)]);
+                            }
+                        }
+                    }
+                }
             }
             std::hint::spin_loop();
         }

@@ -221,6 +221,12 @@ impl EthercatStage {
         }
     }
 
+    /// Frames received that answered none of ours (foreign, damaged, late),
+    /// dropped before ethercrab saw them.
+    pub fn foreign_frames(&self) -> u64 {
+        self.link.foreign_frames()
+    }
+
     /// How far the last frame passed the DC reference from the wanted
     /// shift after SYNC0 (ns).
     pub fn phase_error_ns(&self) -> i64 {

@@ -79,6 +79,9 @@ pub struct Esc {
     /// A terminal that stopped answering (unplugged, dead): it forwards
     /// frames without touching them.
     pub silent: bool,
+    /// The FMMUs a lost mapping cleared, for its restoration (an array:
+    /// injected on the master's RT thread, which must not allocate).
+    lost_fmmus: Option<[u8; 16 * FMMU_COUNT]>,
 }
 
 fn rd16(m: &[u8], at: usize) -> u16 {
@@ -110,7 +113,16 @@ impl Esc {
         mem[REG_SM_WATCHDOG_STATUS] = 1;
         mem[REG_AL_STATUS] = state::INIT;
         let sii = spec.image();
-        Esc { mem, sii, spec, clock_offset_ns, last_output_write_ns: None, watchdog_expired: false, silent: false }
+        Esc {
+            mem,
+            sii,
+            spec,
+            clock_offset_ns,
+            last_output_write_ns: None,
+            watchdog_expired: false,
+            silent: false,
+            lost_fmmus: None,
+        }
     }
 
     pub fn spec(&self) -> &SiiSpec {
@@ -310,11 +322,13 @@ impl Esc {
     /// The SM watchdog: in OP, output SyncManagers not written for longer
     /// than 0x0420 × (0x0400 + 2) × 40 ns expire; the terminal's outputs
     /// drop to 0 and it falls back to SAFE-OP with code 0x001B, as Beckhoff
-    /// output terminals do. A watchdog time of 0 disables it.
+    /// output terminals do. A watchdog time of 0 disables it. A silent
+    /// terminal's runs too: cut off the bus, it sees no writes, and its own
+    /// clock keeps counting.
     pub fn run_watchdog(&mut self, now_ns: u64) {
         let has_outputs = self.spec.sync_managers.iter().any(SmSpec::is_outputs);
         let time = u64::from(rd16(&self.mem, REG_SM_WATCHDOG_TIME));
-        if !has_outputs || time == 0 || self.al_state() != state::OP || self.silent {
+        if !has_outputs || time == 0 || self.al_state() != state::OP {
             return;
         }
         let limit_ns = time * (u64::from(rd16(&self.mem, REG_WATCHDOG_DIVIDER)) + 2) * 40;
@@ -340,7 +354,21 @@ impl Esc {
     /// still answers register reads, but no logical datagram touches it
     /// (a fault to inject: the working counter falls short).
     pub fn lose_mapping(&mut self) {
-        self.mem[REG_FMMU..REG_FMMU + 16 * FMMU_COUNT].fill(0);
+        let fmmus = &mut self.mem[REG_FMMU..REG_FMMU + 16 * FMMU_COUNT];
+        if self.lost_fmmus.is_none() {
+            let mut kept = [0u8; 16 * FMMU_COUNT];
+            kept.copy_from_slice(fmmus);
+            self.lost_fmmus = Some(kept);
+        }
+        fmmus.fill(0);
+    }
+
+    /// The mapping a [`lose_mapping`](Self::lose_mapping) cleared comes back
+    /// (a loose contact that holds again).
+    pub fn restore_mapping(&mut self) {
+        if let Some(fmmus) = self.lost_fmmus.take() {
+            self.mem[REG_FMMU..REG_FMMU + 16 * FMMU_COUNT].copy_from_slice(&fmmus);
+        }
     }
 
     /// The terminal drops to SAFE-OP with an error code (a fault to inject).

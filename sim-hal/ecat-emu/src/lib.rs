@@ -15,5 +15,5 @@ pub mod segment;
 pub mod sii;
 pub mod terminals;
 
-pub use rig::{Faults, Rig, RigParams};
+pub use rig::{Faults, Rig, RigParams, WireEvent, WireWhat};
 pub use segment::{ETHERTYPE, NotEtherCat, Segment};

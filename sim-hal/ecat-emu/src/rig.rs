@@ -11,6 +11,11 @@
 //! DC registers are emulated for the master's configuration and system
 //! time; SYNC0 is not time-triggered. Nothing here says anything about
 //! hardware timing.
+//!
+//! What the legs get is logged here, on the terminals' side of the wire
+//! ([`WireEvent`]): every process-data frame's DAC words and the volts the
+//! amplifier then drives, and the moment a watchdog drops them — what a
+//! test holds the master to, never the master's own report.
 
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, PiezoDac};
 use sim_hal::WalkingPiezoSim;
@@ -59,6 +64,33 @@ pub struct Faults {
     pub frozen: [bool; 4],
 }
 
+/// What happened to the legs, as the terminals saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WireWhat {
+    /// A process-data frame passed: the EL4134 took its words.
+    Frame,
+    /// The EL4134's SM watchdog expired: its outputs dropped to 0 V.
+    Watchdog,
+    /// A note of the rig's owner (a fault injected or passed).
+    Note(&'static str),
+}
+
+/// One entry of the wire log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WireEvent {
+    /// Emulator time.
+    pub t_ns: u64,
+    pub what: WireWhat,
+    /// Process-data frames so far.
+    pub frame: u64,
+    /// The EL4134's output words in its process RAM.
+    pub dac_counts: [i16; DAC_CHANNELS],
+    /// Whether the terminal drives them (OP, watchdog not expired).
+    pub live: bool,
+    /// Leg volts the amplifier drives after the event.
+    pub legs_v: [f64; DAC_CHANNELS],
+}
+
 /// The rig.
 #[derive(Debug)]
 pub struct Rig {
@@ -69,6 +101,13 @@ pub struct Rig {
     toggle: u8,
     applied_v: [f64; DAC_CHANNELS],
     frames: u64,
+    /// The wire log, at most `log_capacity` entries between two takes (0:
+    /// off); entries beyond are counted, never allocated for.
+    log: Vec<WireEvent>,
+    log_capacity: usize,
+    log_lost: u64,
+    /// The DAC's watchdog expiry was logged.
+    watchdog_logged: bool,
 }
 
 impl Rig {
@@ -86,6 +125,10 @@ impl Rig {
             toggle: 0,
             applied_v: [0.0; DAC_CHANNELS],
             frames: 0,
+            log: Vec::new(),
+            log_capacity: 0,
+            log_lost: 0,
+            watchdog_logged: false,
         };
         rig.latch_inputs();
         rig
@@ -104,7 +147,7 @@ impl Rig {
     /// Passes one frame at emulator time `now_ns`. `Ok(false)`: it was
     /// lost on the wire (no reply).
     pub fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> Result<bool, NotEtherCat> {
-        self.segment.run_watchdogs(now_ns);
+        self.idle(now_ns);
         if self.faults.drop_frames {
             return Ok(false);
         }
@@ -112,6 +155,7 @@ impl Rig {
         if passed.process_data {
             self.frames += 1;
             self.apply_outputs();
+            self.note(now_ns, WireWhat::Frame);
             self.sim.end_cycle().unwrap_or(());
             self.sim.begin_cycle().unwrap_or(());
             self.latch_inputs();
@@ -119,12 +163,47 @@ impl Rig {
         Ok(true)
     }
 
-    /// Runs the watchdogs without a frame (time passing, the master gone).
+    /// Runs the watchdogs at `now_ns`, frame or not (time passing, the
+    /// master gone): an expired DAC watchdog drops the legs at once.
     pub fn idle(&mut self, now_ns: u64) {
         self.segment.run_watchdogs(now_ns);
-        if self.segment.escs[DAC].watchdog_expired() {
+        let expired = self.segment.escs[DAC].watchdog_expired();
+        if expired && !self.watchdog_logged {
             self.apply_outputs();
+            self.note(now_ns, WireWhat::Watchdog);
         }
+        self.watchdog_logged = expired;
+    }
+
+    /// Keeps a wire log of at most `capacity` entries between two
+    /// [`take_log`](Self::take_log)s (allocated here, once).
+    pub fn keep_log(&mut self, capacity: usize) {
+        self.log = Vec::with_capacity(capacity);
+        self.log_capacity = capacity;
+    }
+
+    /// The log since the last take, replaced by `spare` (cleared; its
+    /// capacity is the next batch's), and the entries lost for want of room
+    /// so far.
+    pub fn take_log(&mut self, mut spare: Vec<WireEvent>) -> (Vec<WireEvent>, u64) {
+        spare.clear();
+        (std::mem::replace(&mut self.log, spare), self.log_lost)
+    }
+
+    /// Logs `what` with the DAC's state now (nothing while the log is off).
+    pub fn note(&mut self, now_ns: u64, what: WireWhat) {
+        if self.log_capacity == 0 {
+            return;
+        }
+        if self.log.len() >= self.log.capacity() {
+            self.log_lost += 1;
+            return;
+        }
+        let dac = &self.segment.escs[DAC];
+        let raw = dac.ram(terminals::DAC_OUTPUTS_AT, 2 * DAC_CHANNELS);
+        let dac_counts = std::array::from_fn(|ch| i16::from_le_bytes([raw[2 * ch], raw[2 * ch + 1]]));
+        let live = dac.outputs_live();
+        self.log.push(WireEvent { t_ns: now_ns, what, frame: self.frames, dac_counts, live, legs_v: self.applied_v });
     }
 
     /// DAC counts → volts → amplifier → legs; 0 V out of OP or after the

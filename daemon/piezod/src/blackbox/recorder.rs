@@ -198,7 +198,7 @@ fn columns() -> Value {
         "flags": "1 stop seen, 2 late fault before the cycle, 4 overrun fault after it",
         "status": "counts_status, sensor_status: 0 not read, else 1 + the result (0 ok, 1 timeout, 2 out of range, 3 disconnected, 4 overrun, 5 other)",
         "calls": "n_calls entries: high nibble 1 begin_cycle, 2 end_cycle, 3 write_volts; low nibble the result as above",
-        "volts": "the cycle's last write_volts; writes_hash: FNV-1a over the bits of every write of the cycle",
+        "volts": "the outputs the device holds after the cycle (the last write taken and sent, carried over); writes_hash: FNV-1a over the bits of every write of the cycle",
     })
 }
 

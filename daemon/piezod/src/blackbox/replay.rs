@@ -17,7 +17,7 @@ use crate::config::{Config, StageKind};
 use crate::error::Error;
 use crate::rt::{
     CLEAR_FAULT, Call, ChangeRecord, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, FaultReason,
-    IoRecord, Lifecycle, LifecycleState, LoopCommand, NOT_READ, RtShared, RtStation, status_kind,
+    IoRecord, Lifecycle, LifecycleLimits, LifecycleState, LoopCommand, NOT_READ, RtShared, RtStation, status_kind,
 };
 use crate::stations::nanopositioner::ToAxis;
 use crate::stations::walking::WalkingChange;
@@ -210,7 +210,7 @@ struct Stepper<T: RtStation> {
     station: T,
     shared: Arc<RtShared<T::Change>>,
     life: Lifecycle,
-    stop_ramp_cycles: u64,
+    limits: LifecycleLimits,
     stage: ReplayStage,
     mode: Mode,
     change: fn(&ChangeRecord) -> Result<T::Change, String>,
@@ -302,7 +302,7 @@ where
         let c: Checkpoint<T> = postcard::from_bytes(bytes).map_err(|e| format!("the checkpoint: {e}"))?;
         self.station = c.station;
         self.station.set_stage(self.stage.clone());
-        self.life = Lifecycle::resume(&c.life, self.stop_ramp_cycles, now_ns);
+        self.life = Lifecycle::resume(&c.life, self.limits, now_ns);
         Ok(c.life.k)
     }
 }
@@ -315,17 +315,17 @@ pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer,
     let feed = Arc::new(Mutex::new(Feed { strict: mode == Mode::ClosedLoop, ..Feed::default() }));
     let stage = ReplayStage { feed, info: info.clone() };
     let prepared = assemble::prepare(cfg, &Replayed(stage.clone()), false).map_err(|e| e.to_string())?;
-    let stop_ramp_cycles = prepared.rt.stop_ramp_cycles;
+    let limits = prepared.rt.lifecycle;
     fn stepper<T: RtStation>(
         station: T,
         shared: Arc<RtShared<T::Change>>,
-        (stop_ramp_cycles, stage, mode): (u64, ReplayStage, Mode),
+        (limits, stage, mode): (LifecycleLimits, ReplayStage, Mode),
         change: fn(&ChangeRecord) -> Result<T::Change, String>,
     ) -> Stepper<T> {
-        let life = Lifecycle::start(&station, stop_ramp_cycles, 0, &shared);
-        Stepper { station, shared, life, stop_ramp_cycles, stage, mode, change }
+        let life = Lifecycle::start(&station, limits, 0, &shared);
+        Stepper { station, shared, life, limits, stage, mode, change }
     }
-    let how = (stop_ramp_cycles, stage, mode);
+    let how = (limits, stage, mode);
     Ok(match prepared.stage {
         PreparedStage::Walking(p) => Box::new(stepper(*p.station, p.shared, how, WalkingChange::from_record)),
         PreparedStage::Nanopositioner(p) => Box::new(stepper(*p.station, p.shared, how, ToAxis::from_record)),

@@ -162,6 +162,8 @@ const ETHERCAT: &[Bound] = &[
     b("emulator.encoder_preset_counts", 0.0, 65535.0),
     b("emulator.fault.at_s", 0.0, 1e6),
     b("emulator.fault.position", 0.0, 15.0),
+    b("emulator.fault.for_s", 1e-3, 1e6),
+    b("emulator.foreign_frames", 0.0, 8.0),
 ];
 
 const OTHER: &[Bound] = &[
@@ -201,6 +203,7 @@ const OTHER: &[Bound] = &[
     // The systemd units stop with TimeoutStopSec=5s: the ramp and the
     // teardown must fit (a test reads the units).
     b("daemon.stop_ramp_s", 0.0, MAX_STOP_RAMP_S),
+    b("daemon.dead_link_s", 0.01, 10.0),
     b("daemon.summary_interval_s", 0.1, 3600.0),
     b("blackbox.seconds", 0.0, 60.0),
     b("sim.seed", 0.0, i64::MAX as f64),
@@ -373,6 +376,7 @@ mod tests {
             at_s: 1.0,
             kind: crate::config::profile::EmulatedFaultKind::Silence,
             position: 2,
+            for_s: Some(1.0),
         });
         let mut nano = walking.clone();
         nano.stage = StageKind::Nanopositioner;

@@ -55,6 +55,14 @@ pub struct EmulatorConfig {
     pub encoder_preset_counts: u16,
     /// A fault the emulator injects, for testing the fault handling.
     pub fault: Option<EmulatedFault>,
+    /// A CSV file of what the terminals saw: every process-data frame's DAC
+    /// words and leg volts, watchdog expiries, the fault's start and end
+    /// (absolute; written off the RT thread).
+    pub wire_log: Option<std::path::PathBuf>,
+    /// Foreign frames the wire carries beside each reply (VLAN-tagged,
+    /// truncated, duplicated, unknown index), for testing that they never
+    /// reach ethercrab.
+    pub foreign_frames: u8,
 }
 
 /// A fault the EtherCAT emulator injects `at_s` after start.
@@ -66,6 +74,11 @@ pub struct EmulatedFault {
     /// The subdevice position it concerns (unused for lost frames).
     #[serde(default)]
     pub position: u16,
+    /// How long it lasts (s); none: for good. Only faults that can pass by
+    /// themselves (lose-frames, silence, lose-mapping, freeze-inputs): a
+    /// terminal out of OP or a clock off stays so until re-initialised.
+    #[serde(default)]
+    pub for_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -139,6 +152,10 @@ pub struct DaemonConfig {
     pub safe_v: f64,
     /// Time of the ramp to the safe voltage on a stop.
     pub stop_ramp_s: f64,
+    /// In Fault, how long the device may leave the safe outputs unconfirmed
+    /// (every cycle's write refused or its frame lost) before piezod calls
+    /// the link dead and ends (exit 3, saying so).
+    pub dead_link_s: f64,
     /// Interval of the live summary and the systemd STATUS line.
     pub summary_interval_s: f64,
 }
@@ -159,6 +176,7 @@ impl Default for DaemonConfig {
             encoder_stuck_cycles: 2000,
             safe_v: 0.0,
             stop_ramp_s: 0.1,
+            dead_link_s: 0.5,
             summary_interval_s: 1.0,
         }
     }

@@ -54,7 +54,25 @@ fn daemon(cfg: &Config) -> Result<(), Error> {
         let cpus = online_cpus();
         ensure(cpu < cpus, || format!("daemon.rt_cpu = {cpu}: this host has CPUs 0 to {}", cpus - 1))?;
     }
-    Ok(())
+    // A relative path would depend on the working directory of whoever
+    // starts piezod.
+    for (field, path) in [("blackbox.dir", &cfg.blackbox.dir), ("emulator.wire_log", &cfg.emulator.wire_log)] {
+        if let Some(p) = path {
+            ensure(p.is_absolute(), || format!("{field} = {p:?}: an absolute path"))?;
+        }
+    }
+    emulator_fault(cfg)
+}
+
+/// A fault with a duration must be one that can pass by itself.
+fn emulator_fault(cfg: &Config) -> Result<(), Error> {
+    use super::profile::EmulatedFaultKind::{ClockJump, LeaveOp};
+    let Some(f) = cfg.emulator.fault else { return Ok(()) };
+    ensure(f.for_s.is_none() || !matches!(f.kind, LeaveOp | ClockJump), || {
+        "emulator.fault.for_s: a terminal out of OP, or a clock that jumped, stays so until the master \
+         re-initialises it; only lose-frames, silence, lose-mapping and freeze-inputs pass by themselves"
+            .to_string()
+    })
 }
 
 /// CPUs the kernel has configured (ids run from 0).

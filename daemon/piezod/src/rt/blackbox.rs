@@ -81,7 +81,9 @@ pub struct IoRecord {
     /// in the high nibble, the [`status_code`] in the low one.
     pub calls: [u8; IO_CALLS],
     pub n_calls: u8,
-    /// What the cycle's last `write_volts` was given (taken or not).
+    /// The outputs the device holds after the cycle: the last write it took
+    /// and sent (`write_volts` and `end_cycle` both Ok), carried over from
+    /// earlier cycles when this one delivered none — never merely intended.
     pub volts: [f64; DAC_CHANNELS],
     /// FNV-1a over the bits of every write of the cycle, in order: two
     /// cycles that wrote different sequences differ here.
@@ -111,7 +113,6 @@ impl IoRecord {
                 self.writes_hash = (self.writes_hash ^ u64::from(b)).wrapping_mul(FNV_PRIME);
             }
         }
-        self.volts = *volts;
     }
 
     /// The `i`-th call of the cycle and its status code.
@@ -214,7 +215,6 @@ mod tests {
         a.wrote(&[1.0, 2.0, 3.0, 4.0]);
         a.wrote(&[0.0; 4]);
         b.wrote(&[0.0; 4]);
-        assert_eq!(a.volts, b.volts);
         assert_ne!(a.writes_hash, b.writes_hash, "the same last write after different ones");
     }
 }

@@ -24,6 +24,18 @@ pub struct Step {
     pub changes: u8,
 }
 
+/// The lifecycle's bounds, in cycles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LifecycleLimits {
+    /// The stop ramp's length.
+    pub stop_ramp_cycles: u64,
+    /// In Fault, consecutive cycles whose safe outputs the device did not
+    /// confirm (written and sent) before the loop gives up: the link is dead,
+    /// the loop ends and says so, and what holds the outputs then is the
+    /// device's own watchdog.
+    pub dead_link_cycles: u64,
+}
+
 /// The lifecycle in a flight-recorder checkpoint.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LifecycleState {
@@ -43,7 +55,7 @@ pub struct Lifecycle {
     state: State,
     ramp_from: [f64; DAC_CHANNELS],
     ramp_k: u64,
-    stop_ramp_cycles: u64,
+    limits: LifecycleLimits,
     /// Consecutive cycles in Fault whose safe write failed (0: it holds).
     unsafe_cycles: u64,
     /// The fault the loop is in (`None` after a cleared one).
@@ -59,12 +71,17 @@ pub struct Lifecycle {
 
 impl Lifecycle {
     /// Enters Active from Inactive, stamped `now_ns`.
-    pub fn start<T: RtStation>(station: &T, stop_ramp_cycles: u64, now_ns: i64, shared: &RtShared<T::Change>) -> Self {
+    pub fn start<T: RtStation>(
+        station: &T,
+        limits: LifecycleLimits,
+        now_ns: i64,
+        shared: &RtShared<T::Change>,
+    ) -> Self {
         let mut l = Self {
             state: State::Inactive,
             ramp_from: station.last_volts(),
             ramp_k: 0,
-            stop_ramp_cycles,
+            limits,
             unsafe_cycles: 0,
             fault: None,
             resumed_fault: 0,
@@ -90,12 +107,12 @@ impl Lifecycle {
     }
 
     /// The lifecycle where a checkpoint left it.
-    pub fn resume(s: &LifecycleState, stop_ramp_cycles: u64, now_ns: i64) -> Self {
+    pub fn resume(s: &LifecycleState, limits: LifecycleLimits, now_ns: i64) -> Self {
         Self {
             state: State::try_from(s.state).unwrap_or(State::Active),
             ramp_from: s.ramp_from,
             ramp_k: s.ramp_k,
-            stop_ramp_cycles,
+            limits,
             unsafe_cycles: s.unsafe_cycles,
             fault: None,
             resumed_fault: s.fault,
@@ -112,6 +129,12 @@ impl Lifecycle {
 
     pub fn state(&self) -> State {
         self.state
+    }
+
+    /// Consecutive cycles, up to now, whose safe outputs the device did not
+    /// confirm (0: they hold).
+    pub fn unconfirmed_cycles(&self) -> u64 {
+        self.unsafe_cycles
     }
 
     #[inline]
@@ -182,8 +205,15 @@ impl Lifecycle {
                 if held.is_ok() && self.unsafe_cycles > 0 {
                     self.event(EventKind::SafeWriteRecovered { cycles: self.unsafe_cycles }, shared);
                     self.unsafe_cycles = 0;
-                } else if held.is_err() && self.unsafe_cycles > 0 {
+                } else if let Err(reason) = held {
+                    if self.unsafe_cycles == 0 {
+                        self.event(EventKind::SafeWriteFailed(reason), shared);
+                    }
                     self.unsafe_cycles += 1;
+                    if self.unsafe_cycles >= self.limits.dead_link_cycles.max(1) {
+                        self.event(EventKind::LinkDead { cycles: self.unsafe_cycles, reason }, shared);
+                        step.end = true;
+                    }
                 }
             }
             _ => {}
@@ -197,7 +227,7 @@ impl Lifecycle {
     /// One step of the safe-stop ramp; true when it has arrived.
     fn ramp<T: RtStation>(&mut self, station: &mut T, shared: &RtShared<T::Change>) -> bool {
         self.ramp_k += 1;
-        let f = (self.ramp_k as f64 / self.stop_ramp_cycles.max(1) as f64).min(1.0);
+        let f = (self.ramp_k as f64 / self.limits.stop_ramp_cycles.max(1) as f64).min(1.0);
         let safe = station.safe_volts();
         let mut v = self.ramp_from;
         for (vi, si) in v.iter_mut().zip(safe) {

@@ -25,6 +25,9 @@ pub enum EventKind {
     SafeWriteFailed(FaultReason),
     /// A retried safe write reached the device after `cycles` failed cycles.
     SafeWriteRecovered { cycles: u64 },
+    /// The safe outputs were not confirmed for `cycles` cycles in a row (the
+    /// last failure: `reason`): the link is dead and the loop ends.
+    LinkDead { cycles: u64, reason: FaultReason },
     /// A wake-up `periods` periods late: those cycles were skipped.
     Stalled { periods: u64 },
     /// A run of consecutive overruns ended after `cycles` cycles.

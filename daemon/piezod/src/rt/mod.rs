@@ -21,11 +21,11 @@ pub use blackbox::{
     status_code, status_kind,
 };
 pub use change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord};
-pub use cycle::{Lifecycle, LifecycleState, Step};
+pub use cycle::{Lifecycle, LifecycleLimits, LifecycleState, Step};
 pub use events::{EventKind, EventRing, RtEvent};
 pub use histogram::LatencyHistogram;
 pub use lifecycle::FaultReason;
-pub use os::{RtSetupError, hold_dma_latency_zero, lock_memory, monotonic_ns};
+pub use os::{RtSetupError, hold_dma_latency_zero, lock_memory, monotonic_ns, set_fifo_priority};
 pub use rt_loop::{OverrunPolicy, RtOutcome, RtParams, run};
 pub use shared::{Interval, RtShared};
 pub use station::{LoopCommand, RtStation};

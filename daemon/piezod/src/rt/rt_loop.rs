@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::alloc_counter::count_allocations;
 use super::blackbox::{CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN};
-use super::cycle::Lifecycle;
+use super::cycle::{Lifecycle, LifecycleLimits};
 use super::events::EventKind;
 use super::histogram::LatencyHistogram;
 use super::lifecycle::FaultReason;
@@ -47,7 +47,7 @@ pub struct RtParams {
     pub fault_on_overruns: bool,
     /// Cycles per interval summary (one second).
     pub summary_cycles: u64,
-    pub stop_ramp_cycles: u64,
+    pub lifecycle: LifecycleLimits,
     pub require_rt: bool,
 }
 
@@ -68,7 +68,11 @@ pub struct RtOutcome {
     pub faults_cleared: u64,
     /// Heap allocations made by the RT thread inside the loop.
     pub rt_allocations: u64,
+    /// The outputs the device last confirmed (written and sent).
     pub final_volts: [f64; DAC_CHANNELS],
+    /// The last cycles in a row whose safe outputs the device did not
+    /// confirm (≥ the dead-link limit: the loop gave up on the link).
+    pub unconfirmed_cycles: u64,
 }
 
 /// Sets the thread up for real time, then runs the loop until stopped.
@@ -95,6 +99,7 @@ pub fn run<T: RtStation>(mut station: T, p: RtParams, shared: Arc<RtShared<T::Ch
         faults_cleared: 0,
         rt_allocations: 0,
         final_volts: station.last_volts(),
+        unconfirmed_cycles: 0,
     };
     if out.refused {
         return out;
@@ -120,7 +125,7 @@ struct Loop {
 impl Loop {
     fn run<T: RtStation>(&mut self, station: &mut T, p: &RtParams, shared: &RtShared<T::Change>, out: &mut RtOutcome) {
         let mut deadline = os::monotonic_ns() + p.period_ns;
-        let mut life = Lifecycle::start(station, p.stop_ramp_cycles, deadline, shared);
+        let mut life = Lifecycle::start(station, p.lifecycle, deadline, shared);
         loop {
             os::sleep_until(deadline);
             let wake = os::monotonic_ns();
@@ -197,6 +202,7 @@ impl Loop {
         }
         out.fault = life.fault;
         out.faults_cleared = life.faults_cleared;
+        out.unconfirmed_cycles = life.unconfirmed_cycles();
         shared.set_state(life.state());
     }
 

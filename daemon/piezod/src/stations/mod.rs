@@ -20,19 +20,25 @@ impl<T: CycleIo + Encoder + CapacitiveSensor + PiezoDac> WalkingStage for T {}
 pub trait NanopositionerStage: CycleIo + CapacitiveSensors + PiezoDac {}
 impl<T: CycleIo + CapacitiveSensors + PiezoDac> NanopositionerStage for T {}
 
-/// One process-image cycle that only writes `volts` (kept in `last_volts`
-/// when the DAC took them), for every stage.
+/// One process-image cycle that only writes `volts` (the safe values, or a
+/// step of the stop ramp), for every stage. Whatever the previous exchange
+/// returned, this cycle writes and sends: a backend that reports a failed
+/// exchange again at `begin_cycle` (stale inputs, a lost frame) must not keep
+/// the outputs off the wire. Inputs do not matter to a hold, so the latch's
+/// error is not returned; the write's or the commit's is. `last_volts` takes
+/// `volts` only when both held: it is what reached the device, never what was
+/// intended.
 #[inline]
 fn hold_cycle<S: CycleIo + PiezoDac>(
     stage: &mut S,
     volts: [f64; DAC_CHANNELS],
     last_volts: &mut [f64; DAC_CHANNELS],
 ) -> Result<(), FaultReason> {
-    stage.begin_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
+    let _ = stage.begin_cycle();
     let written = stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()));
-    if written.is_ok() {
+    let sent = stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()));
+    if written.is_ok() && sent.is_ok() {
         *last_volts = volts;
     }
-    stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
-    written
+    written.and(sent)
 }

@@ -21,10 +21,14 @@ impl<S> Tap<S> {
         Self { inner, io: IoRecord::default() }
     }
 
-    /// What the calls since the last take returned and were given.
+    /// What the calls since the last take returned and were given, with
+    /// `held`: the outputs the station knows the device took and sent (its
+    /// last delivered write, carried over cycles without one).
     #[inline]
-    pub fn take(&mut self) -> IoRecord {
-        core::mem::take(&mut self.io)
+    pub fn take(&mut self, held: [f64; DAC_CHANNELS]) -> IoRecord {
+        let mut io = core::mem::take(&mut self.io);
+        io.volts = held;
+        io
     }
 }
 

@@ -241,6 +241,7 @@ impl Run<'_> {
             degraded,
             limits_off: self.limits_off,
             final_volts: outcome.final_volts,
+            outputs_unconfirmed_cycles: outcome.unconfirmed_cycles,
             intervals_dropped: shared.intervals_dropped.load(Ordering::Relaxed),
             telemetry_dropped: shared.telemetry_dropped.load(Ordering::Relaxed),
             telemetry_batches: self.ipc.batches.load(Ordering::Relaxed),

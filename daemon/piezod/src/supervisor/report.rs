@@ -42,7 +42,11 @@ pub struct RunReport {
     pub degraded: Vec<String>,
     /// Protective limits the profile switched off.
     pub limits_off: Vec<String>,
+    /// The outputs the device last confirmed (written and sent).
     pub final_volts: [f64; 4],
+    /// The last cycles in a row whose safe outputs the device did not
+    /// confirm; non-zero: `final_volts` is older than the end of the run.
+    pub outputs_unconfirmed_cycles: u64,
     pub intervals_dropped: u64,
     /// Telemetry samples the ring could not take (the IPC thread fell behind).
     pub telemetry_dropped: u64,
@@ -164,6 +168,13 @@ pub fn summary_text(r: &RunReport) -> String {
     let _ = writeln!(s, "  execution time      p99 {:.0} µs, max {:.1} µs", r.exec_time_p99_us, r.exec_time_max_us);
     let _ = writeln!(s, "  RT heap allocations {}", r.rt_heap_allocations);
     let _ = writeln!(s, "  outputs at exit     {:?} V", r.final_volts);
+    if r.outputs_unconfirmed_cycles > 0 {
+        let _ = writeln!(
+            s,
+            "  NOT CONFIRMED       for the last {} cycles: the device's own watchdog holds the outputs",
+            r.outputs_unconfirmed_cycles
+        );
+    }
     if r.degraded.is_empty() {
         let _ = writeln!(s, "  real time           SCHED_FIFO, memory locked, DMA latency held");
     } else {

@@ -113,8 +113,9 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
             played[i] = Some(p);
         }
         self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()))?;
-        self.last_volts = volts;
         self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
+        // Only outputs the device took and sent are the DAC's volts.
+        self.last_volts = volts;
         let mut sample = TelemetrySample { k, t_ns: wake_ns, volts, flags, trial, ..TelemetrySample::default() };
         for (i, (axis, p)) in self.axes.iter_mut().zip(played).enumerate() {
             let Some(p) = p else { continue };
@@ -166,7 +167,7 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
     }
 
     fn take_io(&mut self) -> IoRecord {
-        self.stage.take()
+        self.stage.take(self.last_volts)
     }
 }
 

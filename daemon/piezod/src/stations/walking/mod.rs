@@ -175,8 +175,9 @@ impl<S: WalkingStage> WalkingStation<S> {
         let out =
             self.controller.step(r, y).map_err(|_| FaultReason::NonFiniteReading { what: "encoder or reference" })?;
         self.stage.write_volts(&out.volts).map_err(|e| FaultReason::DacError(e.kind()))?;
-        self.last_volts = out.volts;
         self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
+        // Only outputs the device took and sent are the legs' volts.
+        self.last_volts = out.volts;
         Ok(CycleSample { k, r_nm: r, y_nm: y, capacitive_nm, out })
     }
 
@@ -277,7 +278,7 @@ impl<S: WalkingStage> RtStation for WalkingStation<S> {
     }
 
     fn take_io(&mut self) -> IoRecord {
-        self.stage.take()
+        self.stage.take(self.last_volts)
     }
 }
 
