@@ -177,7 +177,14 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
                 "{what}: 0 V on the wire from frame {safe}, injected at {}",
                 injected.frame
             );
-            assert!(after.len() > 7000, "{what}: {} frames in the 2 s after the fault", after.len());
+            // One frame per loop cycle, counted on the wire (however many
+            // cycles this host managed in the 2 s).
+            let cycles_after = r["cycles"].as_u64().unwrap().saturating_sub(injected.frame);
+            assert!(
+                after.len() as u64 + 3 >= cycles_after && cycles_after > 1000,
+                "{what}: {} frames on the wire in the {cycles_after} cycles after the fault",
+                after.len()
+            );
             assert_eq!(r["outputs_unconfirmed_cycles"], 0, "{what}");
             let volts: Vec<f64> = r["final_volts"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
             assert_eq!(volts, [0.0; 4], "{what}");

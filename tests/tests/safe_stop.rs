@@ -20,20 +20,43 @@ fn kill(pid: u32, signal: &str) {
 
 #[test]
 fn every_terminating_signal_ramps_to_the_safe_outputs_and_exits_0() {
-    for signal in ["HUP", "QUIT", "USR1", "USR2", "TERM", "INT"] {
-        let cfg = config(&format!("signal-{signal}"), "");
-        let daemon = spawn_run(&cfg, "20");
-        std::thread::sleep(Duration::from_millis(1500));
+    // Every signal that ends a process by default and can be caught; the
+    // real-time ones at both ends and between.
+    let signals = [
+        "HUP", "QUIT", "USR1", "USR2", "TERM", "INT", "ALRM", "VTALRM", "PROF", "PWR", "XCPU", "IO", "STKFLT", "SYS",
+        "TRAP", "RTMIN", "RTMIN+7", "RTMAX-3", "RTMAX",
+    ];
+    // Four daemons at a time: this host has two cores.
+    for batch in signals.chunks(4) {
+        let daemons: Vec<_> = batch.iter().map(|sig| spawn_run(&config(&format!("signal-{sig}"), ""), "20")).collect();
+        std::thread::sleep(Duration::from_millis(2000));
         let sent = Instant::now();
-        kill(daemon.id(), signal);
-        let out = daemon.wait_with_output().unwrap();
-        let took = sent.elapsed();
-        assert_eq!(out.status.code(), Some(0), "{signal}: a safe stop, not death by signal");
-        let s = json(&out);
-        assert_eq!(s["final_state"], "stopped", "{signal}");
-        assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]), "{signal}");
-        assert!(took < Duration::from_secs(3), "{signal}: stopped in {took:?}");
+        for (daemon, signal) in daemons.iter().zip(batch) {
+            kill(daemon.id(), signal);
+        }
+        for (daemon, signal) in daemons.into_iter().zip(batch) {
+            let out = daemon.wait_with_output().unwrap();
+            let took = sent.elapsed();
+            assert_eq!(out.status.code(), Some(0), "{signal}: a safe stop, not death by signal");
+            let s = json(&out);
+            assert_eq!(s["final_state"], "stopped", "{signal}");
+            assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]), "{signal}");
+            assert!(took < Duration::from_secs(4), "{signal}: stopped in {took:?}");
+        }
     }
+}
+
+#[test]
+fn sigxfsz_is_caught_and_does_not_end_the_run() {
+    let cfg = config("signal-xfsz", "");
+    let daemon = spawn_run(&cfg, "3");
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(daemon.id(), "XFSZ");
+    let out = daemon.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "SIGXFSZ neither kills nor stops the run");
+    let s = json(&out);
+    assert_eq!(s["final_state"], "stopped");
+    assert!(s["run_time_s"].as_f64().unwrap() > 2.9, "it ran its full duration: {s}");
 }
 
 #[test]
@@ -55,17 +78,24 @@ fn a_closed_stdout_changes_nothing_but_the_output() {
 }
 
 #[test]
-fn a_second_signal_ends_a_stop_that_hangs() {
-    // The first signal asks for the safe stop; a second, while it is being
-    // honoured, ends the process at once (128 + SIGTERM).
+fn a_second_and_third_signal_during_the_ramp_do_not_cut_it_short() {
+    // A double Ctrl-C, then a TERM: the 2 s ramp runs to its end and the
+    // legs reach the safe outputs (only SIGKILL ends piezod without it).
     let cfg = config_replacing("second-signal", "stop_ramp_s = 0.1", "stop_ramp_s = 2.0");
     let daemon = spawn_run(&cfg, "20");
     std::thread::sleep(Duration::from_millis(1500));
-    kill(daemon.id(), "TERM");
+    let sent = Instant::now();
+    kill(daemon.id(), "INT");
+    std::thread::sleep(Duration::from_millis(200));
+    kill(daemon.id(), "INT");
     std::thread::sleep(Duration::from_millis(200));
     kill(daemon.id(), "TERM");
     let out = daemon.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(128 + 15));
+    assert_eq!(out.status.code(), Some(0));
+    assert!(sent.elapsed() >= Duration::from_millis(1900), "the ramp ran: {:?}", sent.elapsed());
+    let s = json(&out);
+    assert_eq!(s["final_state"], "stopped");
+    assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]));
 }
 
 /// Runs `cfg` for `seconds`, stopping the whole process for 2 s after 1 s.

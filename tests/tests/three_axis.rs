@@ -13,7 +13,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{arg, piezoctl, profile_with, spawn_run};
+use common::{arg, json, piezoctl, profile_with, spawn_run};
 use piezoctl::sim::nanopositioner::{IicSpec, simulate_iic};
 use piezod::config::Config;
 
@@ -140,6 +140,20 @@ fn piezod_runs_the_raster_in_real_time_with_every_axis_in_its_telemetry() {
         assert!(rms < 5.0, "{name}: rms {rms:.2} nm");
     }
 
+    // Setpoints across every axis's full travel: ramped at
+    // iic.setpoint_speed_nm_s, never a step that trips the following error.
+    for (axis, far) in [("x", 4000.0), ("y", 8000.0), ("z", 1800.0)] {
+        for centre in [far, -far, 0.0] {
+            let c = format!("{centre}");
+            assert_eq!(set(&instance, axis, &["setpoint", &c])["accepted"], true, "{axis} to {c}");
+            std::thread::sleep(Duration::from_millis(400));
+            let s = status(&instance).unwrap();
+            assert_eq!(s["state"], 2, "{axis} to {c} nm: still active: {s}");
+        }
+    }
+
     let out = daemon.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0));
+    let r = json(&out);
+    assert_eq!(r["fault"], serde_json::Value::Null, "{r}");
 }

@@ -24,8 +24,11 @@ fn run(program: &str, args: &[&str]) -> Output {
     Command::new(program).args(args).output().unwrap()
 }
 
-/// `useradd`/`groupadd` unless they exist (the names are the test's own).
+/// `useradd`/`groupadd` unless they exist (the names are the test's own);
+/// once at a time, as the tests run in parallel.
 fn ensure_accounts() {
+    static ONCE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = ONCE.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     if !run("getent", &["group", GROUP]).status.success() {
         assert!(run("groupadd", &["--system", GROUP]).status.success());
     }
@@ -141,5 +144,114 @@ fn outside_the_group_nothing_inside_it_everything() {
     assert_eq!(out.status.code(), Some(0));
     let s = common::json(&out);
     assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]), "{s}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `piezod run` as root with `env` (the runtime directory's variables
+/// cleared first), its exit code and output.
+fn root_run(cfg: &std::path::Path, env: &[(&str, &str)], seconds: &str) -> (Option<i32>, String) {
+    let mut c = common::command("piezod");
+    c.args(["run", "--config", arg(cfg), "--duration", seconds])
+        .env_remove("PIEZOD_RUNTIME_DIR")
+        .env_remove("XDG_RUNTIME_DIR")
+        .envs(env.iter().copied());
+    let out = c.output().unwrap();
+    (out.status.code(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+}
+
+#[test]
+fn a_planted_runtime_directory_is_refused_naming_its_owner() {
+    // SAFETY: geteuid only reads the process's id.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("trust: needs root to create its users (CI runs as root); nothing checked");
+        return;
+    }
+    if std::path::Path::new("/run/piezod").exists() {
+        eprintln!("trust: /run/piezod exists on this host, so the fallback is never used; nothing checked");
+        return;
+    }
+    ensure_accounts();
+    // A temporary directory like /tmp (sticky, world-writable): the
+    // fallback <tmp>/piezod-0 is where any local user can get first.
+    let tmp = std::env::temp_dir().join(format!("piezod-plant-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o1777)).unwrap();
+    let fallback = tmp.join("piezod-0");
+    let cfg = config("planted", "");
+    std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let env = [("TMPDIR", arg(&tmp))];
+    let plant = |args: &[&str]| {
+        let out = as_user(OUTSIDER, "", std::path::Path::new(args[0]), &args[1..]).output().unwrap();
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    };
+    // A directory of the outsider's, open to all, and one closed to all.
+    for mode in ["777", "700"] {
+        plant(&["/bin/mkdir", "-m", mode, arg(&fallback)]);
+        let (code, text) = root_run(&cfg, &env, "1");
+        assert_eq!(code, Some(1), "{text}");
+        assert!(text.contains(&format!("belongs to user {OUTSIDER}")) && text.contains("planted"), "{text}");
+        assert!(run("rm", &["-rf", arg(&fallback)]).status.success());
+    }
+    // A symlink to root's own directory.
+    let victim = tmp.join("victim");
+    std::fs::create_dir_all(&victim).unwrap();
+    plant(&["/bin/ln", "-s", arg(&victim), arg(&fallback)]);
+    let (code, text) = root_run(&cfg, &env, "1");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("symlink"), "{text}");
+    assert_eq!(std::fs::read_dir(&victim).unwrap().count(), 0, "nothing was written through the link");
+    assert!(run("rm", &["-f", arg(&fallback)]).status.success());
+    // Nothing planted: piezod makes it, root's, 0750, and runs.
+    let (code, text) = root_run(&cfg, &env, "1");
+    assert_eq!(code, Some(0), "{text}");
+    let meta = std::fs::symlink_metadata(&fallback).unwrap();
+    assert!(meta.is_dir() && std::os::unix::fs::MetadataExt::uid(&meta) == 0);
+    assert_eq!(meta.permissions().mode() & 0o777, 0o750);
+    let _ = std::fs::remove_dir_all(&tmp);
+}
+
+#[test]
+fn the_lock_can_be_neither_held_by_the_group_nor_broken_by_deleting_it() {
+    // SAFETY: geteuid only reads the process's id.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("trust: needs root to create its users (CI runs as root); nothing checked");
+        return;
+    }
+    ensure_accounts();
+    let dir = std::env::temp_dir().join(format!("piezod-lock-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    assert!(run("chown", &[&format!("{SERVICE}:{GROUP}"), arg(&dir)]).status.success());
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o750)).unwrap();
+    let dir_s = arg(&dir).to_owned();
+    let cfg = config("lock", "");
+    std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let instance = format!("test-{}-lock", std::process::id());
+    let daemon = start_service(&dir_s, &cfg, &instance);
+    let lock = dir.join(format!("{instance}.lock"));
+    assert_eq!(std::fs::metadata(&lock).unwrap().permissions().mode() & 0o777, 0o600, "the owner's alone");
+    // A member of the group cannot open the lock, so cannot hold it.
+    let member = Command::new("setpriv")
+        .args([&format!("--reuid={OUTSIDER}"), &format!("--regid={GROUP}"), "--clear-groups", "--", "flock", "-n"])
+        .arg(&lock)
+        .arg("true")
+        .output()
+        .unwrap();
+    assert!(!member.status.success(), "a group member took the lock");
+    // Deleted under the running daemon: a second daemon started at once is
+    // refused (the pid file names the first), and within a second the
+    // first has put its lock back, which refuses the next one as usual.
+    std::fs::remove_file(&lock).unwrap();
+    let args = ["run", "--config", arg(&cfg), "--duration", "2"];
+    let (code, text, _) = output_as(SERVICE, &dir_s, "piezod", &args);
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("is running as pid") || text.contains("already running"), "{text}");
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(lock.exists(), "the running daemon put its lock file back");
+    let (code, text, _) = output_as(SERVICE, &dir_s, "piezod", &args);
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("already running"), "{text}");
+    assert!(run("kill", &["-TERM", &daemon.id().to_string()]).status.success());
+    let out = daemon.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -272,7 +272,8 @@ pub fn nanopositioner<S: NanopositionerStage>(
         learners.push(learner);
         stats.push(axis_stats);
     }
-    let station = IicStation::new(stage, players, cfg.daemon.safe_v, cfg.following_error_limit_nm())
+    let ramp_nm = cfg.iic.setpoint_speed_nm_s / cfg.rt_loop.sample_rate_hz;
+    let station = IicStation::new(stage, players, cfg.daemon.safe_v, cfg.following_error_limit_nm(), ramp_nm)
         .ok_or_else(|| Error::Invalid("iic: one to three axes".into()))?;
     let learners = Box::new(Learners::new(learners));
     Ok(NanopositionerParts { station: Box::new(station), shared, learners, stats })

@@ -123,8 +123,8 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
             // The instance name becomes a path: checked before it is used.
             let checked = cfg.check()?;
             // Before the stage is opened: one daemon per instance.
-            let claim = Claim::take(&cfg.daemon.instance)?;
-            let opts = RunOptions { term, place: claim.place.clone(), duration_s: duration, require_rt };
+            let claim = Arc::new(Claim::take(&cfg.daemon.instance)?);
+            let opts = RunOptions { term, claim, duration_s: duration, require_rt };
             // The one place a backend is chosen; each runs the same stations.
             let report = match cfg.daemon.hal {
                 HalBackend::Sim => {

@@ -9,25 +9,142 @@
 //! 2. `/run/piezod` if it exists (systemd's `RuntimeDirectory=piezod`);
 //! 3. `$XDG_RUNTIME_DIR/piezod` (a desktop session's own directory);
 //! 4. `<temp dir>/piezod-<uid>`.
+//!
+//! Whichever it is, it is used only as verified ([`open_dir`]): a real
+//! directory (never a symlink), writable by its owner alone, and owned by
+//! this user — or, for `/run/piezod`, where only root creates, by the
+//! service. A directory another user planted (the fallback in a world-
+//! writable temp directory is where one could) is refused, naming its owner.
 
+use std::ffi::CString;
 use std::io;
-use std::os::unix::fs::MetadataExt as _;
+use std::os::fd::{FromRawFd as _, OwnedFd};
+use std::os::unix::ffi::OsStrExt as _;
+use std::os::unix::fs::{DirBuilderExt as _, MetadataExt as _};
 use std::path::{Path, PathBuf};
+
+/// The systemd service's runtime directory (`RuntimeDirectory=piezod`).
+pub const SYSTEM_DIR: &str = "/run/piezod";
+
+/// Who opens the runtime directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Opener {
+    /// The daemon: it creates the directory if missing and writes in it, so
+    /// it must be its own (root may use the service's `/run/piezod`).
+    Daemon,
+    /// A tool: it only reads; a directory named for it (`PIEZOD_RUNTIME_DIR`,
+    /// `/run/piezod`) may be the service's, the fallback in the temporary
+    /// directory — where anyone can create — must be its own or root's.
+    Tool,
+}
 
 /// The runtime directory of this user's (or the service's) piezod.
 pub fn runtime_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("PIEZOD_RUNTIME_DIR") {
         return dir.into();
     }
-    let system = Path::new("/run/piezod");
+    let system = Path::new(SYSTEM_DIR);
     if system.is_dir() {
         return system.into();
     }
     if let Some(dir) = std::env::var_os("XDG_RUNTIME_DIR") {
         return Path::new(&dir).join("piezod");
     }
+    fallback_dir()
+}
+
+/// `<temp dir>/piezod-<uid>`: the last resort, in a directory anyone may
+/// write to.
+fn fallback_dir() -> PathBuf {
     // SAFETY: getuid cannot fail and touches no memory.
     std::env::temp_dir().join(format!("piezod-{}", unsafe { libc::getuid() }))
+}
+
+/// Mode of a runtime directory piezod creates itself: the owner, and the
+/// owning group read (systemd's `RuntimeDirectoryMode=0750` does the same).
+const DIR_MODE: u32 = 0o750;
+
+/// The effective user id.
+pub fn euid() -> u32 {
+    // SAFETY: geteuid cannot fail and touches no memory.
+    unsafe { libc::geteuid() }
+}
+
+/// Opens `dir` as [`Opener`] may trust it: created fresh (owner and group
+/// only) by the daemon when missing, then opened without following a
+/// symlink and checked on the open descriptor — a directory, no write bits
+/// for group or others, the right owner. The error names what is wrong and
+/// whose the directory is.
+pub fn open_dir(dir: &Path, opener: Opener) -> Result<OwnedFd, String> {
+    if opener == Opener::Daemon && std::fs::symlink_metadata(dir).is_err() {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(DIR_MODE)
+            .create(dir)
+            .map_err(|e| format!("cannot create the runtime directory {}: {e}", dir.display()))?;
+    }
+    let path = CString::new(dir.as_os_str().as_bytes()).map_err(|e| format!("{}: {e}", dir.display()))?;
+    // SAFETY: open(2) on a NUL-terminated path; the descriptor returned is
+    // owned by the OwnedFd below and by nothing else.
+    let fd =
+        unsafe { libc::open(path.as_ptr(), libc::O_RDONLY | libc::O_DIRECTORY | libc::O_NOFOLLOW | libc::O_CLOEXEC) };
+    if fd < 0 {
+        let e = io::Error::last_os_error();
+        if e.kind() == io::ErrorKind::PermissionDenied {
+            return Err(format!(
+                "permission denied: {} belongs to group {} and you are not in it (see deploy/SECURITY.md)",
+                dir.display(),
+                owning_group(dir)
+            ));
+        }
+        let why = if e.raw_os_error() == Some(libc::ELOOP) || e.raw_os_error() == Some(libc::ENOTDIR) {
+            "not a directory (a symlink or a file: refused, someone may have planted it)".to_string()
+        } else {
+            e.to_string()
+        };
+        return Err(format!("runtime directory {}: {why}", dir.display()));
+    }
+    // SAFETY: fd is a fresh descriptor nothing else owns.
+    let fd = unsafe { OwnedFd::from_raw_fd(fd) };
+    let meta = std::fs::File::from(fd.try_clone().map_err(|e| e.to_string())?).metadata().map_err(|e| e.to_string())?;
+    let me = euid();
+    let owner_ok = match opener {
+        Opener::Daemon => meta.uid() == me || me == 0 && dir == Path::new(SYSTEM_DIR),
+        Opener::Tool => meta.uid() == me || meta.uid() == 0 || dir != fallback_dir(),
+    };
+    if !owner_ok {
+        return Err(format!(
+            "runtime directory {} belongs to {} (uid {}), not to this user (uid {me}): another user may have planted \
+             it; remove it, or set PIEZOD_RUNTIME_DIR to a directory of your own (deploy/SECURITY.md)",
+            dir.display(),
+            user_name(meta.uid()),
+            meta.uid()
+        ));
+    }
+    if meta.mode() & 0o022 != 0 {
+        return Err(format!(
+            "runtime directory {} is writable by {} (mode {:o}): anyone there could plant files; refused \
+             (chmod go-w, or remove it and let piezod create it)",
+            dir.display(),
+            if meta.mode() & 0o002 != 0 { "everyone" } else { "its group" },
+            meta.mode() & 0o7777
+        ));
+    }
+    Ok(fd)
+}
+
+/// The name of user `uid` (its number if /etc/passwd lacks it).
+fn user_name(uid: u32) -> String {
+    std::fs::read_to_string("/etc/passwd")
+        .ok()
+        .and_then(|users| {
+            users.lines().find_map(|line| {
+                let mut fields = line.split(':');
+                let name = fields.next()?;
+                (fields.nth(1)?.parse::<u32>().ok()? == uid).then(|| format!("user {name}"))
+            })
+        })
+        .unwrap_or_else(|| format!("user {uid}"))
 }
 
 /// The file that names a running instance's iceoryx2 prefix.
@@ -79,9 +196,14 @@ impl std::fmt::Display for Unreachable {
     }
 }
 
-/// The iceoryx2 prefix the running `instance` uses.
+/// The iceoryx2 prefix the running `instance` uses, from a directory
+/// this user may trust ([`open_dir`] as a tool).
 pub fn running_prefix(dir: &Path, instance: &str) -> Result<String, Unreachable> {
     let path = prefix_file(dir, instance);
+    if dir.exists() {
+        open_dir(dir, Opener::Tool)
+            .map_err(|why| Unreachable::Other { path: path.clone(), error: io::Error::other(why) })?;
+    }
     match std::fs::read_to_string(&path) {
         Ok(prefix) if prefix.starts_with(&instance_stem(instance)) => Ok(prefix.trim_end().to_owned()),
         Ok(_) => {

@@ -229,6 +229,7 @@ const OTHER: &[Bound] = &[
     b("iic.stall_iterations", 2.0, 10_000.0),
     b("iic.max_trial_samples", 16.0, 1e6),
     b("iic.min_gain_margin_db", 0.0, 60.0),
+    b("iic.setpoint_speed_nm_s", 1e2, 1e8),
     b("nanopositioner.seed", 0.0, i64::MAX as f64),
     b("nanopositioner.capacitive_resolution_nm", 1e-3, 1e4),
     b("nanopositioner.capacitive_noise_nm", 0.0, 1e4),

@@ -50,6 +50,12 @@ pub struct IicConfig {
     pub offset_nm: f64,
     /// Gain margin a C_fb gain change must leave on the identified loop.
     pub min_gain_margin_db: f64,
+    /// How fast every axis approaches a new reference (nm/s): a new centre
+    /// (a setpoint), amplitude or shape never jumps; the played reference
+    /// ramps from where it was at this speed, and the trial the ramp runs in
+    /// is not learned from. 0.2 mm/s takes the full 18 µm of travel in
+    /// 90 ms with a ramp-following error of ~0.3 µm (README: three axes).
+    pub setpoint_speed_nm_s: f64,
     /// The further axes of a three-axis stage (absent: x alone).
     pub y: Option<IicAxisConfig>,
     pub z: Option<IicAxisConfig>,
@@ -80,6 +86,7 @@ impl Default for IicConfig {
             travel_nm: axis.travel_nm,
             offset_nm: axis.offset_nm,
             min_gain_margin_db: 6.0,
+            setpoint_speed_nm_s: 2e5,
             y: None,
             z: None,
         }

@@ -1,102 +1,207 @@
 //! The instance claimed before the stage is opened: a lock the kernel
 //! holds (`flock` on `<runtime dir>/<instance>.lock`, released when the
 //! process ends however it ends), a fresh iceoryx2 prefix for this run,
-//! and a sweep of what earlier runs of the instance left. One daemon per
-//! instance, whatever `/tmp` cleaners or other users do: the lock is not a
-//! file's existence but a kernel lock on it, and the directory is the
-//! service's own (deploy/SECURITY.md).
+//! and a sweep of what earlier runs of the instance left.
+//!
+//! Nothing here uses a file another user could have planted: the runtime
+//! directory is opened as verified ([`runtime::open_dir`]: ours, a real
+//! directory, writable by us alone), and every file in it is opened under
+//! that descriptor (`openat`, `O_NOFOLLOW`). The lock file is the owner's
+//! alone (0600): `flock` needs only read access, so a group member who could
+//! open it could hold it and block the service's restart. A lock file
+//! deleted or replaced while the daemon runs would let a second daemon
+//! start beside it; so the start refuses when `<instance>.pid` names a live
+//! piezod, and [`Claim::check`] (every second) puts a missing lock file back
+//! under its lock, or ends the run safely when another process holds the
+//! one now at the path.
 
-use std::fs::{File, OpenOptions};
+use std::ffi::CString;
+use std::fs::File;
 use std::io::{Read as _, Write as _};
-use std::os::fd::AsRawFd as _;
-use std::os::unix::fs::{DirBuilderExt as _, OpenOptionsExt as _, PermissionsExt as _};
-use std::path::{Path, PathBuf};
+use std::os::fd::{AsRawFd as _, FromRawFd as _, OwnedFd};
+use std::os::unix::fs::MetadataExt as _;
+use std::path::PathBuf;
+use std::sync::Mutex;
 
 use protocol::iox::Place;
-use protocol::runtime;
+use protocol::runtime::{self, Opener};
 
 use crate::error::Error;
 
 /// Held for the daemon's life: dropping it (or dying) releases the instance.
 #[derive(Debug)]
 pub struct Claim {
-    _lock: File,
+    dir: OwnedFd,
+    instance: String,
+    /// The locked file, and every earlier one a check found deleted (still
+    /// held: their locks cost nothing).
+    lock: Mutex<Vec<File>>,
     pub place: Place,
-    prefix_file: PathBuf,
 }
 
-/// Mode of a runtime directory piezod creates itself: the owner, and the
-/// owning group read (systemd's `RuntimeDirectoryMode=0750` does the same).
-const DIR_MODE: u32 = 0o750;
+/// One file under the verified directory, never through a symlink.
+fn open_at(dir: &OwnedFd, name: &str, flags: i32, mode: u32) -> std::io::Result<File> {
+    let name = CString::new(name).map_err(std::io::Error::other)?;
+    // SAFETY: openat(2) on a directory descriptor we own and a NUL-terminated
+    // name; the returned descriptor is owned by the File and nothing else.
+    let fd = unsafe {
+        libc::openat(dir.as_raw_fd(), name.as_ptr(), flags | libc::O_NOFOLLOW | libc::O_CLOEXEC, mode as libc::c_uint)
+    };
+    if fd < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: fd is fresh and owned by nothing else.
+    Ok(unsafe { File::from(OwnedFd::from_raw_fd(fd)) })
+}
+
+/// The inode `name` names in the directory now (without following a
+/// symlink), if any.
+fn inode_at(dir: &OwnedFd, name: &str) -> Option<(u64, u64)> {
+    let name = CString::new(name).ok()?;
+    // SAFETY: fstatat(2) writes a stat into `st`, a plain-data value.
+    let mut st: libc::stat = unsafe { std::mem::zeroed() };
+    // SAFETY: as above; the name is NUL-terminated, the descriptor ours.
+    let rc = unsafe { libc::fstatat(dir.as_raw_fd(), name.as_ptr(), &raw mut st, libc::AT_SYMLINK_NOFOLLOW) };
+    (rc == 0).then_some((st.st_dev, st.st_ino))
+}
+
+fn inode_of(f: &File) -> Option<(u64, u64)> {
+    f.metadata().ok().map(|m| (m.dev(), m.ino()))
+}
+
+/// Takes the kernel lock of the file, without waiting.
+fn try_lock(f: &File) -> bool {
+    // SAFETY: flock on a descriptor the File owns.
+    unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) == 0 }
+}
+
+/// Writes `text` whole as `name`, through a temporary renamed over it: a
+/// reader never sees half of it.
+fn replace_at(dir: &OwnedFd, name: &str, text: &str) -> std::io::Result<()> {
+    let partial = format!("{name}.new");
+    let mut f = open_at(dir, &partial, libc::O_WRONLY | libc::O_CREAT | libc::O_TRUNC, 0o640)?;
+    // The mode asked for is masked by the umask; the one wanted is set.
+    f.set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o640))?;
+    f.write_all(text.as_bytes())?;
+    let (from, to) =
+        (CString::new(partial).map_err(std::io::Error::other)?, CString::new(name).map_err(std::io::Error::other)?);
+    // SAFETY: renameat(2) within one directory descriptor we own.
+    if unsafe { libc::renameat(dir.as_raw_fd(), from.as_ptr(), dir.as_raw_fd(), to.as_ptr()) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Whether `pid` is a live piezod other than this process.
+fn live_piezod(pid: u32) -> bool {
+    if pid == std::process::id() {
+        return false;
+    }
+    let exe = |p: &str| std::fs::read_link(format!("/proc/{p}/exe")).ok();
+    exe(&pid.to_string()).is_some_and(|theirs| exe("self").is_some_and(|ours| theirs == ours))
+}
 
 impl Claim {
     /// Claims `instance` in this host's runtime directory.
     pub fn take(instance: &str) -> Result<Self, Error> {
-        let dir = runtime::runtime_dir();
-        ensure_dir(&dir)?;
-        let lock_path = dir.join(format!("{instance}.lock"));
-        let mut lock = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .mode(0o640)
-            .open(&lock_path)
-            .map_err(|e| refused(&dir, &lock_path, e))?;
-        // SAFETY: flock on a descriptor this function owns.
-        if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let path = runtime::runtime_dir();
+        let dir = runtime::open_dir(&path, Opener::Daemon).map_err(Error::Setup)?;
+        let lock_name = format!("{instance}.lock");
+        let lock_path = path.join(&lock_name);
+        let mut lock = open_at(&dir, &lock_name, libc::O_RDWR | libc::O_CREAT, 0o600)
+            .map_err(|e| Error::Setup(format!("{}: {e}", lock_path.display())))?;
+        // An older piezod made it 0640: the group could hold it.
+        lock.set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o600))
+            .map_err(|e| Error::Setup(format!("{}: {e}", lock_path.display())))?;
+        let running = |pid: &str| {
+            Error::Setup(format!("instance '{instance}' is already running (pid {pid}; lock {})", lock_path.display()))
+        };
+        if !try_lock(&lock) {
             let mut pid = String::new();
-            let _ = lock.read_to_string(&mut pid);
+            let _ = (&lock).take(32).read_to_string(&mut pid);
+            return Err(running(pid.trim()));
+        }
+        if inode_at(&dir, &lock_name) != inode_of(&lock) {
+            return Err(Error::Setup(format!("{} was replaced while piezod took it: try again", lock_path.display())));
+        }
+        // A lock file deleted under a running daemon: its pid file remains.
+        let pid_name = format!("{instance}.pid");
+        let mut holder = String::new();
+        if let Ok(f) = open_at(&dir, &pid_name, libc::O_RDONLY, 0) {
+            let _ = f.take(32).read_to_string(&mut holder);
+        }
+        if holder.trim().parse().is_ok_and(live_piezod) {
+            // The running daemon puts its own lock file back (`check`).
+            let _ = std::fs::remove_file(&lock_path);
             return Err(Error::Setup(format!(
-                "instance '{instance}' is already running (pid {}; lock {})",
-                pid.trim(),
-                lock_path.display()
+                "instance '{instance}' is running as pid {} although its lock file was removed or replaced: \
+                 refused (two loops would drive one stage); stop that daemon first",
+                holder.trim()
             )));
         }
+        let pid = std::process::id().to_string();
         lock.set_len(0)
-            .and_then(|()| write!(lock, "{}", std::process::id()))
-            .map_err(|e| refused(&dir, &lock_path, e))?;
+            .and_then(|()| lock.write_all(pid.as_bytes()))
+            .and_then(|()| replace_at(&dir, &pid_name, &pid))
+            .map_err(|e| Error::Setup(format!("{}: {e}", lock_path.display())))?;
         let prefix = format!("{}{:016x}.", runtime::instance_stem(instance), random_u64()?);
-        sweep(&dir, instance);
-        let prefix_file = runtime::prefix_file(&dir, instance);
-        // Written whole, then renamed: a tool never reads half a prefix.
-        let partial = dir.join(format!("{instance}.prefix.new"));
-        std::fs::write(&partial, &prefix)
-            .and_then(|()| std::fs::set_permissions(&partial, std::fs::Permissions::from_mode(0o640)))
-            .and_then(|()| std::fs::rename(&partial, &prefix_file))
-            .map_err(|e| refused(&dir, &prefix_file, e))?;
-        Ok(Self { _lock: lock, place: Place { dir, prefix }, prefix_file })
+        sweep(&path, instance);
+        replace_at(&dir, &format!("{instance}.prefix"), &prefix)
+            .map_err(|e| Error::Setup(format!("{}: {e}", runtime::prefix_file(&path, instance).display())))?;
+        Ok(Self {
+            dir,
+            instance: instance.to_owned(),
+            lock: Mutex::new(vec![lock]),
+            place: Place { dir: path, prefix },
+        })
+    }
+
+    /// Whether the lock still guards the instance. A lock file deleted under
+    /// us is put back and locked again (`Ok(Some(what happened))`); one that
+    /// another process holds at the path is an error: another daemon may be
+    /// driving the stage, and this one must stop.
+    pub fn check(&self) -> Result<Option<String>, String> {
+        let name = format!("{}.lock", self.instance);
+        let mut held = self.lock.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let now = inode_at(&self.dir, &name);
+        if now.is_some() && now == held.last().and_then(inode_of) {
+            return Ok(None);
+        }
+        // A start refused for the running daemon holds the new file for a
+        // moment: a few tries before concluding that another daemon runs.
+        let mut tries = 0;
+        let f = loop {
+            let f =
+                open_at(&self.dir, &name, libc::O_RDWR | libc::O_CREAT, 0o600).map_err(|e| format!("{name}: {e}"))?;
+            if try_lock(&f) {
+                break f;
+            }
+            tries += 1;
+            if tries == 3 {
+                return Err(format!(
+                    "the lock file {name} was replaced and another process holds it: a second daemon may drive \
+                     this stage; stopping safely"
+                ));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        };
+        let _ = (&f).write_all(std::process::id().to_string().as_bytes());
+        held.push(f);
+        Ok(Some(format!("the lock file {name} was removed or replaced; piezod locked it again")))
+    }
+
+    fn remove(&self, name: &str) {
+        let Ok(name) = CString::new(name) else { return };
+        // SAFETY: unlinkat(2) within the directory descriptor we own.
+        unsafe { libc::unlinkat(self.dir.as_raw_fd(), name.as_ptr(), 0) };
     }
 }
 
 impl Drop for Claim {
-    /// The prefix goes with the run: a tool then says "not running".
+    /// The prefix and the pid go with the run: a tool then says "not running".
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.prefix_file);
-    }
-}
-
-/// The runtime directory, created owner-and-group-only if it is missing.
-fn ensure_dir(dir: &Path) -> Result<(), Error> {
-    if dir.is_dir() {
-        return Ok(());
-    }
-    std::fs::DirBuilder::new()
-        .recursive(true)
-        .mode(DIR_MODE)
-        .create(dir)
-        .map_err(|e| Error::Setup(format!("cannot create the runtime directory {}: {e}", dir.display())))
-}
-
-fn refused(dir: &Path, path: &Path, e: std::io::Error) -> Error {
-    if e.kind() == std::io::ErrorKind::PermissionDenied {
-        Error::Setup(format!(
-            "permission denied: {} belongs to group {} and this user may not write it (see deploy/SECURITY.md)",
-            dir.display(),
-            runtime::owning_group(dir)
-        ))
-    } else {
-        Error::Setup(format!("{}: {e}", path.display()))
+        self.remove(&format!("{}.prefix", self.instance));
+        self.remove(&format!("{}.pid", self.instance));
     }
 }
 
@@ -111,7 +216,7 @@ fn random_u64() -> Result<u64, Error> {
 /// Removes the iceoryx2 files earlier runs of `instance` left (a crash, a
 /// SIGKILL): with the lock held, no other run of it is alive. Files of other
 /// instances are never touched (their names start differently).
-fn sweep(dir: &Path, instance: &str) {
+fn sweep(dir: &std::path::Path, instance: &str) {
     let stem = runtime::instance_stem(instance);
     let root = runtime::iceoryx2_root(dir);
     for place in [root.clone(), root.join("services"), root.join("nodes"), PathBuf::from("/dev/shm")] {

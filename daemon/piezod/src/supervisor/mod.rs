@@ -36,8 +36,9 @@ pub use report::{RunReport, summary_text};
 pub struct RunOptions {
     /// Set by a stop signal ([`signals::install`]).
     pub term: Arc<AtomicBool>,
-    /// Where this run's IPC lives ([`claim::Claim`]).
-    pub place: Place,
+    /// The instance's lock and where this run's IPC lives, checked every
+    /// second ([`claim::Claim::check`]).
+    pub claim: Arc<claim::Claim>,
     /// Stop after this long (wall time); `None`: until a signal.
     pub duration_s: Option<f64>,
     /// Refuse to run without SCHED_FIFO (and the other RT settings).
@@ -92,7 +93,7 @@ impl Run<'_> {
         let validator = assemble::walking_validator(cfg, *p.design, &p.plan)?;
         let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
         let steering = Steering::new(validator, Arc::clone(&p.shared), recorder.as_ref().map(Writer::save_requests));
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, steering)?;
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.claim.place, &self.ipc, steering)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, &[], recorder)
     }
@@ -115,7 +116,7 @@ impl Run<'_> {
         let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
         let save = recorder.as_ref().map(Writer::save_requests);
         let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared), save);
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.place, &self.ipc, inbox)?;
+        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.claim.place, &self.ipc, inbox)?;
         let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats, recorder)
     }
@@ -144,6 +145,8 @@ impl Run<'_> {
             events = events.with_fault_dumps(w.fault_dumps());
         }
         let mut learner_states = vec![None; iic.len()];
+        let mut last_claim_check = Instant::now();
+        let mut claim_lost = None;
         while !rt_handle.is_finished() {
             std::thread::sleep(Duration::from_millis(10));
             let elapsed_s = started.elapsed().as_secs_f64();
@@ -179,6 +182,19 @@ impl Run<'_> {
                 report::publish_status(&self.ipc, dropped, &i, last_fault.as_deref(), iic);
                 last_interval = Some(i);
             }
+            if last_claim_check.elapsed() >= Duration::from_secs(1) {
+                last_claim_check = Instant::now();
+                match self.opts.claim.check() {
+                    Ok(None) => {}
+                    Ok(Some(repaired)) => tracing::warn!(instance, "{repaired}"),
+                    Err(lost) if claim_lost.is_none() => {
+                        tracing::error!(instance, "{lost}");
+                        shared.stop.store(true, Ordering::Release);
+                        claim_lost = Some(lost);
+                    }
+                    Err(_) => {}
+                }
+            }
             // The watchdog is fed only while the loop makes progress.
             if let Some(every) = notifier.watchdog_ping_interval() {
                 let cycles = shared.cycles.load(Ordering::Acquire);
@@ -208,6 +224,7 @@ impl Run<'_> {
         }
         let mut degraded = self.process_degraded;
         degraded.extend(outcome.degraded.iter().cloned());
+        degraded.extend(claim_lost);
         let final_state = match shared.state() {
             State::Stopping if outcome.fault.is_none() => "stopped",
             s => s.name(),

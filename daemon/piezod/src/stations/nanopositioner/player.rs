@@ -43,6 +43,16 @@ pub(super) struct AxisPlayer {
     staged_generation: u64,
     spare: Option<Vec<f64>>,
     recording: Option<Recording>,
+    /// A new reference never jumps: at the switch the played reference keeps
+    /// its value (`shift_nm` = old − new at the trial's first sample), then
+    /// the shift runs out at the axis's speed limit, `ramp_nm` a sample.
+    shift_nm: f64,
+    ramp_nm: f64,
+    /// The shift was non-zero in the trial running / in the last one: a
+    /// capture of that trial holds the ramp, not the periodic error, and is
+    /// not handed to the learner.
+    shifted_now: bool,
+    shifted_last: bool,
     /// Not in a checkpoint: a restored player hands back to a link of its own.
     #[serde(skip)]
     link: Arc<IicLink>,
@@ -50,8 +60,9 @@ pub(super) struct AxisPlayer {
 
 impl AxisPlayer {
     /// Starts on a zero reference with no feed-forward; the learner's first
-    /// load follows.
-    pub fn new(trial: IicTrial, link: Arc<IicLink>) -> Self {
+    /// load follows. A later new reference is approached at `ramp_nm` a
+    /// sample (the axis's speed limit over the sample rate).
+    pub fn new(trial: IicTrial, link: Arc<IicLink>, ramp_nm: f64) -> Self {
         Self {
             reference: vec![0.0; trial.capacity()],
             trial,
@@ -61,6 +72,10 @@ impl AxisPlayer {
             staged_generation: 0,
             spare: None,
             recording: None,
+            shift_nm: 0.0,
+            ramp_nm,
+            shifted_now: false,
+            shifted_last: false,
             link,
         }
     }
@@ -136,15 +151,19 @@ impl AxisPlayer {
         self.staged_generation = generation;
     }
 
-    /// The reference of the coming sample.
+    /// The reference of the coming sample, with what is left of a ramp.
     pub fn reference_now(&self) -> f64 {
-        self.reference[self.trial.sample_in_trial()]
+        self.reference[self.trial.sample_in_trial()] + self.shift_nm
     }
 
     /// One sample of the trial: `r − y` in, the output before the device's range out.
     #[inline]
     pub fn play(&mut self, y_nm: f64) -> Played {
         let r_nm = self.reference_now();
+        if self.shift_nm != 0.0 {
+            self.shifted_now = true;
+            self.shift_nm -= self.shift_nm.clamp(-self.ramp_nm, self.ramp_nm);
+        }
         let feedforward_v = self.trial.feedforward_now();
         let measuring = self.trial.phase() == TrialPhase::Measuring;
         let had_staged = self.trial.has_staged();
@@ -157,10 +176,17 @@ impl AxisPlayer {
     /// measured trial's error goes back in a spare.
     pub fn after(&mut self, played: &Played, u_v: f64, y_nm: f64) {
         let trial_ended = self.trial.sample_in_trial() == 0;
+        if trial_ended {
+            self.shifted_last = std::mem::take(&mut self.shifted_now);
+        }
         if played.had_staged && !self.trial.has_staged() {
             self.loaded();
         }
         self.record(u_v, y_nm, trial_ended);
+        if self.trial.capture_ready() && self.shifted_last {
+            // The ramp's trial: the next one is measured instead.
+            self.trial.release_capture();
+        }
         if self.trial.capture_ready()
             && let Some(mut buf) = self.spare.take()
         {
@@ -174,6 +200,11 @@ impl AxisPlayer {
     /// and the generation switch with the feed-forward.
     fn loaded(&mut self) {
         if let Some(mut r) = self.staged_reference.take() {
+            // The first load starts the axis from rest; every later one
+            // keeps the played reference continuous.
+            if self.generation > 0 {
+                self.shift_nm += self.reference[0] - r[0];
+            }
             std::mem::swap(&mut self.reference, &mut r);
             self.link.hand_back(FromRt::Spent(r));
         }

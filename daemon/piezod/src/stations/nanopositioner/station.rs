@@ -44,10 +44,18 @@ impl<S: NanopositionerStage> IicStation<S> {
     /// and drives DAC channel i + 1 (index i). Every axis starts on a zero
     /// reference with no feed-forward; its learner's first load follows.
     /// `None` for no axis, or more than the station holds.
-    pub fn new(stage: S, axes: Vec<(IicTrial, Arc<IicLink>)>, safe_v: f64, following_error_nm: f64) -> Option<Self> {
+    /// A new reference is approached at `ramp_nm` a sample (every axis's
+    /// speed limit over the sample rate).
+    pub fn new(
+        stage: S,
+        axes: Vec<(IicTrial, Arc<IicLink>)>,
+        safe_v: f64,
+        following_error_nm: f64,
+        ramp_nm: f64,
+    ) -> Option<Self> {
         let mut players = heapless::Vec::new();
         for (trial, link) in axes {
-            players.push(AxisPlayer::new(trial, link)).ok()?;
+            players.push(AxisPlayer::new(trial, link, ramp_nm)).ok()?;
         }
         if players.is_empty() {
             return None;
@@ -189,7 +197,7 @@ mod tests {
         let trial = IicTrial::with_capacity(zero, n, capacity).unwrap();
         let stage = NanopositionerSim::new(&NanopositionerSimParams::default(), 20_000.0).unwrap();
         let link = IicLink::new();
-        (IicStation::new(stage, vec![(trial, Arc::clone(&link))], 0.0, 1e9).unwrap(), link)
+        (IicStation::new(stage, vec![(trial, Arc::clone(&link))], 0.0, 1e9, 1e9).unwrap(), link)
     }
 
     fn returned(link: &IicLink) -> Vec<FromRt> {
