@@ -55,6 +55,7 @@ REJECT = {
     7: "not applicable",
     8: "busy",
     9: "length",
+    10: "denied",
 }
 
 STATE = {0: "unconfigured", 1: "inactive", 2: "active", 3: "fault", 4: "stopping"}

@@ -47,7 +47,8 @@ def daemon():
     port = _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     bridge = subprocess.Popen(
-        [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--listen", endpoint, "--multicast", "off", "--instance", instance],
+        [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--listen", endpoint, "--multicast", "off",
+         "--steer", "unauthenticated", "--instance", instance],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

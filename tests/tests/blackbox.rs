@@ -111,6 +111,16 @@ fn a_flipped_bit_in_a_recorded_input_diverges_at_that_cycle() {
     let row = piezod::blackbox::npy::row_bytes();
     npy[header + 5000 * row + 40] ^= 1;
     std::fs::write(copy.join("cycles.npy"), npy).unwrap();
+    // The header's hash of cycles.npy names the change as damage...
+    let out = piezoctl(&["replay", copy.to_str().unwrap(), "--json"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("cycles.npy") && stderr.contains("damaged"), "{stderr}");
+    // ...and without the hashes (a dump of an earlier build) the replay
+    // itself finds where the recording stops making sense.
+    let path = copy.join("header.json");
+    let mut h: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    h.as_object_mut().unwrap().remove("files");
+    std::fs::write(&path, serde_json::to_vec(&h).unwrap()).unwrap();
     let (code, r) = replay(copy.to_str().unwrap(), &[]);
     println!("{}", r["verdict"]);
     assert_eq!(code, Some(2), "a divergence exits non-zero: {r}");
@@ -149,7 +159,8 @@ fn a_run_longer_than_the_window_replays_from_its_checkpoint() {
     let dir = dumps_dir(name);
     let fault = "[sim.fault]\nkind = \"nan-reading\"\nat_s = 3.0\n";
     let child = spawn_run(&config(name, &format!("{fault}{}", window_section(&dir, 1.0))), "4");
-    std::thread::sleep(Duration::from_millis(1500));
+    common::wait_until_up(&instance(name));
+    std::thread::sleep(Duration::from_millis(500));
     set(&instance(name), &["velocity", "12"]);
     let s = json(&child.wait_with_output().unwrap());
     assert_eq!(s["final_state"], "fault", "{s}");

@@ -31,16 +31,60 @@ impl Drop for Guard {
 /// daemon, a bridge and a recorder, which on two cores is enough at once.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// A bridge of `instance` listening on `port`, steering from loopback.
 fn bridge(port: u16, instance: &str) -> Guard {
+    bridge_with(port, instance, &["--steer", "unauthenticated"])
+}
+
+fn bridge_with(port: u16, instance: &str, extra: &[&str]) -> Guard {
     Guard(
         Command::new(bin("piezod-bridge"))
             .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--multicast", "off", "--host", "test-host"])
             .args(["--instance", instance])
+            .args(extra)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .unwrap(),
     )
+}
+
+#[test]
+fn a_bridge_is_read_only_unless_told_and_a_second_one_stands_by() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = config("bridge-ro", "");
+    let instance = format!("test-{}-bridge-ro", std::process::id());
+    let daemon = Guard(spawn_run(&cfg, "30"));
+    let (pa, pb) = (port(2), port(3));
+    // A: read-only, attached first. B: steering, in the same Zenoh network.
+    let a = bridge_with(pa, &instance, &[]);
+    remote_status(pa, &instance, Duration::from_secs(8));
+    let b = bridge_with(pb, &instance, &["--steer", "unauthenticated", "--connect", &format!("tcp/127.0.0.1:{pa}")]);
+    std::thread::sleep(Duration::from_secs(2));
+    let set = |p| -> serde_json::Value {
+        serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "velocity", "11"]).stdout).unwrap()
+    };
+    // Only A answers (B stands by while A holds the instance): refused.
+    let refused = set(pb);
+    assert_eq!(refused["code"], 10, "{refused}");
+    assert!(refused["reason"].as_str().unwrap().contains("read-only"), "{refused}");
+    let s = remote_status(pa, &instance, Duration::from_secs(5));
+    assert_eq!(s["changes_applied"], 0, "{s}");
+    // A gone: B takes the instance over at its next scan and steers.
+    drop(a);
+    let start = Instant::now();
+    let accepted = loop {
+        let r = set(pb);
+        if r["accepted"] == true || start.elapsed() > Duration::from_secs(10) {
+            break r;
+        }
+        std::thread::sleep(Duration::from_millis(300));
+    };
+    assert_eq!(accepted["accepted"], true, "{accepted}");
+    let s = remote_status(pb, &instance, Duration::from_secs(5));
+    assert_eq!(s["changes_applied"], 1, "applied once, by one bridge: {s}");
+    drop(b);
+    drop(daemon);
 }
 
 fn remote(port: u16, args: &[&str]) -> std::process::Output {

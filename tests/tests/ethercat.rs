@@ -72,9 +72,11 @@ fn wire_log(path: &std::path::Path) -> Vec<Wire> {
         .collect()
 }
 
-/// A profile on the emulator with a wire log and `extra`; returns it and
-/// the log's path.
-fn logged(name: &str, extra: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+/// A profile on the emulator with a wire log, the EL4134's watchdog at
+/// `watchdog_ms` and `extra`; returns it and the log's path. Where the
+/// terminal's watchdog is not what a test watches, 1 s keeps a loaded CI
+/// host (its real-time threads throttled for tens of ms) from tripping it.
+fn logged(name: &str, watchdog_ms: u32, extra: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     let log = std::env::temp_dir().join(format!("piezod-test-{}-{name}.wire.csv", std::process::id()));
     let cfg = profile_with(
         ECAT,
@@ -83,7 +85,10 @@ fn logged(name: &str, extra: &str) -> (std::path::PathBuf, std::path::PathBuf) {
         &format!("[emulator]\nwire_log = \"{}\"", log.display()),
         extra,
     );
-    let text = std::fs::read_to_string(&cfg).unwrap().replace("hal = \"ethercat\"", "hal = \"ethercat-emulated\"");
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("hal = \"ethercat\"", "hal = \"ethercat-emulated\"")
+        .replace("watchdog_ms = 100.0", &format!("watchdog_ms = {watchdog_ms}.0"));
     std::fs::write(&cfg, text).unwrap();
     (cfg, log)
 }
@@ -106,23 +111,39 @@ struct Case {
     seen_within: u64,
     /// The master loses the link for good: the run ends `daemon.dead_link_s`
     /// after the fault, the last outputs unconfirmed, and what makes the
-    /// legs safe is the terminal (out of OP, or its watchdog).
+    /// legs safe is the terminal (out of OP, or its watchdog) or the frames
+    /// that still reach it.
     link_dead: bool,
+    /// The EL4134's and EL5101's SM watchdog: 100 ms where the terminal's
+    /// watchdog is what a case watches, else 1 s (a loaded CI host, its
+    /// real-time threads throttled for tens of ms, must not trip it).
+    watchdog_ms: u32,
 }
 
 #[test]
 fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle() {
-    let case = |kind, position, says, seen_within, link_dead| Case { kind, position, says, seen_within, link_dead };
+    let case = |kind, position, says, seen_within, link_dead, watchdog_ms| Case {
+        kind,
+        position,
+        says,
+        seen_within,
+        link_dead,
+        watchdog_ms,
+    };
     let cases = [
-        case("silence", 0, "frame lost", 0, true),
-        case("silence", 1, "subdevice 1 (DAC, EL4134): does not answer", 0, true),
-        case("silence", 2, "subdevice 2 (encoder, EL5101): does not answer", 0, false),
-        case("lose-mapping", 2, "working counter of the process data (got 3, expected 6)", 0, false),
-        case("leave-op", 1, "subdevice 1 (DAC, EL4134): left OP", 0, true),
-        case("freeze-inputs", 3, "subdevice 3 (sensor, EL3102): stale inputs", 4, false),
-        case("freeze-inputs", 2, "subdevice 2 (encoder, EL5101): stale inputs", 4, false),
-        case("lose-frames", 0, "frame lost", 0, true),
-        case("clock-jump", 0, "subdevice 0 (DC reference, EK1100): distributed clock lost sync", 0, false),
+        case("silence", 0, "frame lost", 0, true, 1000),
+        case("silence", 1, "subdevice 1 (DAC, EL4134): does not answer", 0, true, 100),
+        case("silence", 2, "subdevice 2 (encoder, EL5101): does not answer", 0, false, 1000),
+        // A short working counter no terminal's state explains: who missed
+        // the outputs is unknown, so none are confirmed (the DAC's frames
+        // still carry 0 V; the encoder's own watchdog, 1 s here, would
+        // explain it later than dead_link_s).
+        case("lose-mapping", 2, "working counter of the process data (got 3, expected 6)", 0, true, 1000),
+        case("leave-op", 1, "subdevice 1 (DAC, EL4134): left OP", 0, true, 1000),
+        case("freeze-inputs", 3, "subdevice 3 (sensor, EL3102): stale inputs", 4, false, 1000),
+        case("freeze-inputs", 2, "subdevice 2 (encoder, EL5101): stale inputs", 4, false, 1000),
+        case("lose-frames", 0, "frame lost", 0, true, 100),
+        case("clock-jump", 0, "subdevice 0 (DC reference, EK1100): distributed clock lost sync", 0, false, 1000),
     ];
     // Two runs at a time (CI has two cores; overruns of the emulated rig
     // are not faults).
@@ -135,7 +156,7 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
                     let name = format!("wire-{}-{}", c.kind, c.position);
                     let fault =
                         format!("[emulator.fault]\nat_s = 1.0\nkind = \"{}\"\nposition = {}\n", c.kind, c.position);
-                    let (cfg, log) = logged(&name, &fault);
+                    let (cfg, log) = logged(&name, c.watchdog_ms, &fault);
                     (c, spawn_run(&cfg, "3"), log)
                 })
                 .collect();
@@ -200,7 +221,7 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
 #[test]
 fn clear_fault_after_the_fault_has_passed_drives_the_legs_again_and_the_stop_ramps_them_on_the_wire() {
     let fault = "[emulator.fault]\nat_s = 1.0\nkind = \"freeze-inputs\"\nposition = 3\nfor_s = 0.3\n";
-    let (cfg, log) = logged("wire-clear", fault);
+    let (cfg, log) = logged("wire-clear", 1000, fault);
     let mut child = spawn_run(&cfg, "30");
     let instance = format!("test-{}-wire-clear", std::process::id());
     // Bring-up takes a while: wait for the fault to pass on the wire.

@@ -232,14 +232,18 @@ fn iic_station_trading_buffers(profile: &str) {
 fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
     // The whole DVRC cycle on the EtherCAT backend as `--hal
     // ethercat-emulated` runs it: ethercrab's LRW + FRMW + state checks per
-    // cycle, pumped through the in-process emulator, 10⁶ cycles.
+    // cycle, pumped through the in-process emulator, 10⁶ cycles — with four
+    // foreign frames on the wire after every reply (a duplicate, VLAN-tagged,
+    // truncated, an unknown index), which must reach neither ethercrab's
+    // error log nor the allocator.
     use piezod::assemble::{PreparedStage, WalkingParts, prepare};
     use piezod::config::Config;
     use piezod::ethercat::EthercatEmulated;
     use piezod::rt::RtStation;
 
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
-    let cfg = Config::load(std::path::Path::new(path)).unwrap();
+    let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
+    cfg.emulator.foreign_frames = 4;
     let PreparedStage::Walking(WalkingParts { mut station, .. }) =
         prepare(&cfg, &EthercatEmulated, false).unwrap().stage
     else {

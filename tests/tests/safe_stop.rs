@@ -22,10 +22,14 @@ fn kill(pid: u32, signal: &str) {
 fn every_terminating_signal_ramps_to_the_safe_outputs_and_exits_0() {
     // Every signal that ends a process by default and can be caught; the
     // real-time ones at both ends and between.
-    let signals = [
+    let named = [
         "HUP", "QUIT", "USR1", "USR2", "TERM", "INT", "ALRM", "VTALRM", "PROF", "PWR", "XCPU", "IO", "STKFLT", "SYS",
-        "TRAP", "RTMIN", "RTMIN+7", "RTMAX-3", "RTMAX",
+        "TRAP",
     ];
+    // kill(1) takes the real-time ones by number.
+    let (rtmin, rtmax) = (libc::SIGRTMIN(), libc::SIGRTMAX());
+    let realtime = [rtmin, rtmin + 7, rtmax - 3, rtmax].map(|n| n.to_string());
+    let signals: Vec<&str> = named.into_iter().chain(realtime.iter().map(String::as_str)).collect();
     // Four daemons at a time: this host has two cores.
     for batch in signals.chunks(4) {
         let daemons: Vec<_> = batch.iter().map(|sig| spawn_run(&config(&format!("signal-{sig}"), ""), "20")).collect();
@@ -99,13 +103,15 @@ fn a_second_and_third_signal_during_the_ramp_do_not_cut_it_short() {
 }
 
 /// Runs `cfg` for `seconds`, stopping the whole process for 2 s after 1 s.
-fn run_with_a_stall(cfg: &std::path::Path, seconds: &str, require_rt: bool) -> serde_json::Value {
+fn run_with_a_stall(cfg: &std::path::Path, instance: &str, seconds: &str, require_rt: bool) -> serde_json::Value {
     let mut args = vec!["run", "--config", arg(cfg), "--duration", seconds, "--json"];
     if require_rt {
         args.push("--require-rt");
     }
     let daemon = common::command("piezod").args(&args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
-    std::thread::sleep(Duration::from_millis(1000));
+    // The stall must hit the running loop, not a start-up a busy host slowed.
+    common::wait_until_up(instance);
+    std::thread::sleep(Duration::from_millis(300));
     kill(daemon.id(), "STOP");
     std::thread::sleep(Duration::from_millis(2000));
     kill(daemon.id(), "CONT");
@@ -115,14 +121,15 @@ fn run_with_a_stall(cfg: &std::path::Path, seconds: &str, require_rt: bool) -> s
 #[test]
 fn a_stall_is_skipped_not_replayed_and_with_require_rt_is_a_fault_at_once() {
     // Issue 11, defect 9: a 2 s stall replayed ~8000 cycles back to back.
-    let s = run_with_a_stall(&config("stall", ""), "5", false);
+    let instance = |name: &str| format!("test-{}-{name}", std::process::id());
+    let s = run_with_a_stall(&config("stall", ""), &instance("stall"), "6", false);
     let skipped = s["skipped_periods"].as_u64().unwrap();
     assert!(skipped > 7000, "the ~8000 stalled periods are skipped: {s}");
     assert_eq!(s["fault"], serde_json::Value::Null, "the simulator is not hurt by a stall: {s}");
     // With --require-rt the first wake-up after the stall faults; no stale
     // cycles run first (ordinary overruns may not fault first on a busy host).
     let cfg = config_replacing("stall-rt", "max_consecutive_overruns = 10", "max_consecutive_overruns = 10000");
-    let s = run_with_a_stall(&cfg, "5", true);
+    let s = run_with_a_stall(&cfg, &instance("stall-rt"), "6", true);
     let fault = s["fault"].as_str().unwrap_or_default();
     assert!(fault.contains("periods late"), "{s}");
     assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]));

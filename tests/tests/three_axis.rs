@@ -87,7 +87,7 @@ fn column(csv: &str, name: &str) -> Vec<f64> {
 fn piezod_runs_the_raster_in_real_time_with_every_axis_in_its_telemetry() {
     let cfg = profile_with(PROFILE, "3axis", "", "", "");
     let instance = format!("test-{}-3axis", std::process::id());
-    let daemon = spawn_run(&cfg, "40");
+    let daemon = spawn_run(&cfg, "120");
     // Three identifications of 22 trials of 0.2 s in turn (13 s), then learning.
     let start = Instant::now();
     let learning = |s: &serde_json::Value| s["iic_state"] == 1 && s["more_axes_iic_state"] == serde_json::json!([1, 1]);
@@ -152,6 +152,8 @@ fn piezod_runs_the_raster_in_real_time_with_every_axis_in_its_telemetry() {
         }
     }
 
+    // SAFETY: kill(2) on the child's pid.
+    assert_eq!(unsafe { libc::kill(daemon.id() as i32, libc::SIGTERM) }, 0);
     let out = daemon.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0));
     let r = json(&out);

@@ -18,6 +18,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 
+use crate::relay::Steering;
 use crate::sessions::Bridge;
 
 /// Relays piezod instances' telemetry, status and commands over Zenoh.
@@ -44,8 +45,28 @@ struct Cli {
     #[arg(long, value_parser = on_off)]
     multicast: Option<bool>,
     /// Stop after this many seconds (default: on SIGINT/SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_parser = seconds)]
     duration: Option<f64>,
+    /// Forward commands: `unauthenticated` forwards every peer's that reaches
+    /// the endpoint (a network that is itself the boundary: loopback, a
+    /// dedicated link). Without it the bridge is read-only and refuses every
+    /// command with code `denied` (deploy/SECURITY.md).
+    #[arg(long, value_parser = steer)]
+    steer: Option<Steering>,
+}
+
+fn seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("'{s}': a finite number of seconds ≥ 0")),
+    }
+}
+
+fn steer(s: &str) -> Result<Steering, String> {
+    match s {
+        "unauthenticated" => Ok(Steering::Unauthenticated),
+        _ => Err(format!("'{s}': the one way this build steers is 'unauthenticated' (see deploy/SECURITY.md)")),
+    }
 }
 
 fn on_off(s: &str) -> Result<bool, String> {
@@ -90,8 +111,9 @@ fn run(cli: Cli) -> Result<(), String> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("signal handler: {e}"))?;
     }
-    let mut bridge = Bridge::open(config, host, cli.instances)?;
-    let deadline = cli.duration.map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
+    let steering = cli.steer.unwrap_or(Steering::ReadOnly);
+    let mut bridge = Bridge::open(config, host, cli.instances, steering)?;
+    let deadline = cli.duration.map(|s| Instant::now() + Duration::from_secs_f64(s));
     while !stop.load(Ordering::Relaxed) && deadline.is_none_or(|d| Instant::now() < d) {
         bridge.pump();
     }

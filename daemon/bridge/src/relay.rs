@@ -24,6 +24,24 @@ use crate::counters::Counters;
 
 /// How long a command may wait for the daemon's answer.
 const COMMAND_TIMEOUT: Duration = Duration::from_secs(2);
+/// Commands answered in one pass: a flood of queries waits its turn and
+/// never keeps the status (and with it the relay's liveness) from flowing.
+const QUERIES_PER_PASS: usize = 4;
+/// At most one flight-recorder dump asked for through the bridge this often
+/// per instance (each writes tens of MB on the daemon's host).
+const BLACKBOX_SAVE_EVERY: Duration = Duration::from_secs(10);
+
+/// Whether the bridge forwards commands to the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Steering {
+    /// Every command is refused (code `denied`): the default, until steering
+    /// is asked for.
+    ReadOnly,
+    /// Commands from any peer that reaches the endpoint are forwarded
+    /// (`--steer unauthenticated`): only on a network that is itself the
+    /// boundary (deploy/SECURITY.md).
+    Unauthenticated,
+}
 /// A running daemon publishes its status every second: this much silence
 /// means the run ended (or hangs), and the relay is dropped.
 const STATUS_SILENCE: Duration = Duration::from_secs(3);
@@ -47,6 +65,8 @@ pub struct Relay {
     _alive: LivelinessToken,
     next_sequence: Option<u64>,
     last_status: Instant,
+    steering: Steering,
+    last_blackbox_save: Option<Instant>,
     pub counters: Counters,
 }
 
@@ -58,7 +78,26 @@ impl std::fmt::Debug for Relay {
 
 impl Relay {
     /// Attaches to the run of `instance` at `place`, and declares its Zenoh side on `host`.
-    pub fn open(session: &zenoh::Session, host: &str, instance: &str, place: Place) -> Result<Self, String> {
+    pub fn open(
+        session: &zenoh::Session,
+        host: &str,
+        instance: &str,
+        place: Place,
+        steering: Steering,
+    ) -> Result<Self, String> {
+        // One bridge per instance and host: a second would apply every
+        // command twice and publish every sample twice. It stands by (the
+        // next scan asks again) while another holds the instance's token.
+        let token = remote::liveliness_key(host, instance);
+        let others = session
+            .liveliness()
+            .get(&token)
+            .timeout(Duration::from_millis(300))
+            .wait()
+            .map_err(|x| format!("{instance}: liveliness query: {x}"))?;
+        if others.recv().is_ok_and(|r| r.result().is_ok()) {
+            return Err(format!("{instance}: another bridge serves it ({token}): standing by"));
+        }
         let e = |e: TransportError| e.to_string();
         let node = place.node().map_err(e)?;
         let open_pubsub = |what: &str| service_name(instance, what).map_err(e);
@@ -87,12 +126,13 @@ impl Relay {
             .create()
             .map_err(|x| format!("{instance}: command client: {x:?}"))?;
         let z = |what: &str, x: zenoh::Error| format!("{instance}: zenoh {what}: {x}");
-        // Block, not drop: a slow remote subscriber slows the bridge (whose
-        // own iceoryx2 buffer then fills and is counted), never piezod.
+        // Drop, not block: a slow remote subscriber loses batches (it sees
+        // the gap in their sequence numbers, which is its loss accounting)
+        // and never holds up the status, the commands or other subscribers.
         let telemetry_out = session
             .declare_publisher(remote::key(host, instance, iox::TELEMETRY))
             .encoding(encoding::<TelemetryBatch>())
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(CongestionControl::Drop)
             .wait()
             .map_err(|x| z("telemetry publisher", x))?;
         let status_out = session
@@ -123,6 +163,8 @@ impl Relay {
             _alive: alive,
             next_sequence: None,
             last_status: Instant::now(),
+            steering,
+            last_blackbox_save: None,
             counters: Counters::default(),
         })
     }
@@ -152,8 +194,11 @@ impl Relay {
                 Err(_) => self.counters.publish_errors += 1,
             }
         }
-        while let Ok(Some(query)) = self.queries.try_recv() {
-            self.answer(&query);
+        for _ in 0..QUERIES_PER_PASS {
+            match self.queries.try_recv() {
+                Ok(Some(query)) => self.answer(&query),
+                _ => break,
+            }
         }
     }
 
@@ -161,26 +206,53 @@ impl Relay {
     /// every number finite, kind, axis) before it is forwarded; a refusal
     /// is answered here and never reaches the daemon.
     fn answer(&mut self, query: &Query) {
-        let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-        let checked = Command::from_bytes(&bytes)
-            .ok_or_else(|| {
-                Rejection::new(
-                    protocol::Reject::Length,
-                    format!("a command is {} bytes, the query carried {}", size_of::<Command>(), bytes.len()),
-                )
-            })
-            .and_then(|c| Addressed::try_from(&c).map(|_| c));
-        let reply = match checked {
+        let reply = match self.check(query) {
             Err(r) => {
                 self.counters.commands_refused += 1;
                 CommandReply::from(r)
             }
-            Ok(c) => self.forward(c),
+            Ok(c) => {
+                tracing::info!(instance = self.instance, kind = c.kind, key = %query.key_expr(), "steering: forwarded from an unauthenticated peer");
+                self.forward(c)
+            }
         };
         let key = query.key_expr().clone();
         if let Err(e) = query.reply(key, reply.as_bytes().to_vec()).encoding(encoding::<CommandReply>()).wait() {
             tracing::warn!(instance = self.instance, "reply not sent: {e}");
         }
+    }
+
+    /// The command a query carries, if this bridge may forward it: steering
+    /// on, the length checked before a byte is copied, then checked as
+    /// piezod checks it, and at most one blackbox save per
+    /// [`BLACKBOX_SAVE_EVERY`].
+    fn check(&mut self, query: &Query) -> Result<Command, Rejection> {
+        if self.steering == Steering::ReadOnly {
+            return Err(Rejection::new(
+                protocol::Reject::Denied,
+                "this bridge is read-only: it forwards no commands until started with --steer (deploy/SECURITY.md)",
+            ));
+        }
+        let len = query.payload().map_or(0, zenoh::bytes::ZBytes::len);
+        if len != size_of::<Command>() {
+            return Err(Rejection::new(
+                protocol::Reject::Length,
+                format!("a command is {} bytes, the query carried {len}", size_of::<Command>()),
+            ));
+        }
+        let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let c = Command::from_bytes(&bytes).ok_or_else(|| Rejection::new(protocol::Reject::Length, "unreadable"))?;
+        let addressed = Addressed::try_from(&c)?;
+        if matches!(addressed.request, protocol::Request::BlackboxSave) {
+            if self.last_blackbox_save.is_some_and(|t| t.elapsed() < BLACKBOX_SAVE_EVERY) {
+                return Err(Rejection::new(
+                    protocol::Reject::Busy,
+                    format!("one blackbox save per {BLACKBOX_SAVE_EVERY:?} through the bridge"),
+                ));
+            }
+            self.last_blackbox_save = Some(Instant::now());
+        }
+        Ok(c)
     }
 
     fn forward(&mut self, c: Command) -> CommandReply {

@@ -14,7 +14,7 @@ use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
 use crate::counters::Counters;
-use crate::relay::Relay;
+use crate::relay::{Relay, Steering};
 
 /// How often the runtime directory is looked at again.
 const SCAN: Duration = Duration::from_millis(500);
@@ -54,6 +54,7 @@ pub fn zenoh_config(
 pub struct Bridge {
     session: zenoh::Session,
     host: String,
+    steering: Steering,
     /// The instances named on the command line; empty: all found.
     wanted: Vec<String>,
     relays: BTreeMap<String, Relay>,
@@ -73,17 +74,18 @@ impl std::fmt::Debug for Bridge {
 }
 
 impl Bridge {
-    pub fn open(config: zenoh::Config, host: String, wanted: Vec<String>) -> Result<Self, String> {
+    pub fn open(config: zenoh::Config, host: String, wanted: Vec<String>, steering: Steering) -> Result<Self, String> {
         let session = zenoh::open(config).wait().map_err(|e| format!("zenoh session: {e}"))?;
         let status_out = session
             .declare_publisher(remote::bridge_status_key(&host))
             .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
             .wait()
             .map_err(|e| format!("zenoh status publisher: {e}"))?;
-        tracing::info!(host, zid = %session.zid(), "bridge up");
+        tracing::info!(host, zid = %session.zid(), ?steering, "bridge up");
         Ok(Self {
             session,
             host,
+            steering,
             wanted,
             relays: BTreeMap::new(),
             resting: BTreeMap::new(),
@@ -140,7 +142,7 @@ impl Bridge {
                 None if self.ended.contains(&prefix) => continue,
                 None => {}
             }
-            match Relay::open(&self.session, &self.host, &name, Place { dir: dir.clone(), prefix }) {
+            match Relay::open(&self.session, &self.host, &name, Place { dir: dir.clone(), prefix }, self.steering) {
                 Ok(mut relay) => {
                     relay.counters = self.resting.remove(&name).unwrap_or_default();
                     relay.counters.attachments += 1;

@@ -29,6 +29,9 @@ wire_enum! {
         Busy = 8 => "busy",
         /// An array argument of the wrong length (or a filter of another structure).
         Length = 9 => "length",
+        /// The sender may not steer: a read-only bridge, or a peer without
+        /// the operator's credentials.
+        Denied = 10 => "denied",
     }
 }
 

@@ -211,3 +211,52 @@ fn a_loop_that_follows_the_phase_correction_locks_onto_the_dc_shift() {
     println!("phase error: first {} ns, median of the last 500 {median} ns", errors[0]);
     assert!(median.abs() < 10_000, "the frames stay {median} ns off the shift");
 }
+
+/// The rig's wire with foreign frames after each reply: the last reply
+/// again, VLAN-tagged, cut short, and with an index nobody sent.
+struct Junk {
+    rig: Shared,
+    last: Vec<u8>,
+    due: usize,
+}
+
+impl Wire for Junk {
+    fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> bool {
+        let ok = self.rig.pass(frame, now_ns);
+        self.last = frame.to_vec();
+        self.due = 4;
+        ok
+    }
+
+    fn foreign(&mut self, buf: &mut [u8]) -> Option<usize> {
+        self.due = self.due.checked_sub(1)?;
+        let mut f = self.last.clone();
+        match self.due {
+            3 => {}
+            2 => f.splice(12..12, [0x81, 0x00, 0x00, 0x05]).for_each(drop),
+            1 => f.truncate(17),
+            _ => f[17] ^= 0x80,
+        }
+        buf[..f.len()].copy_from_slice(&f);
+        Some(f.len())
+    }
+}
+
+#[test]
+fn foreign_frames_on_the_wire_are_counted_and_change_nothing() {
+    let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap();
+    let rig = Shared(Arc::new(Mutex::new(Rig::new(sim, RigParams::default()))));
+    let junk = Junk { rig: rig.clone(), last: Vec::new(), due: 0 };
+    let mut stage =
+        EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(junk))).unwrap();
+    // The first cycle also arms the watchdog (a frame of its own).
+    cycle(&mut stage, walk(0)).unwrap();
+    let before = stage.foreign_frames();
+    for k in 0..1000 {
+        cycle(&mut stage, walk(k)).unwrap();
+    }
+    assert_eq!(stage.foreign_frames() - before, 4000, "each of the four after each of the 1000 replies");
+    let applied = rig.0.lock().unwrap().applied_v();
+    // Within the EL4134's 16-bit step on the legs (0.3 mV × 4.8).
+    assert!(applied.iter().zip(walk(999)).all(|(a, w)| (a - w).abs() < 0.01), "{applied:?}");
+}

@@ -93,3 +93,14 @@ pub fn spawn_run(cfg: &std::path::Path, seconds: &str) -> Child {
         .spawn()
         .unwrap()
 }
+
+/// Waits (at most 20 s) until `instance` answers `piezoctl status`: a loaded
+/// host may take seconds to bring a daemon up, and a request before that
+/// finds nobody.
+pub fn wait_until_up(instance: &str) {
+    let start = std::time::Instant::now();
+    while !piezoctl(&["status", "--instance", instance]).status.success() {
+        assert!(start.elapsed() < std::time::Duration::from_secs(20), "{instance} did not come up");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+}

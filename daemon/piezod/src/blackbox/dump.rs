@@ -5,12 +5,15 @@
 //! 0, `checkpoint.bin`: the controller's state there (postcard). numpy reads every file but the JSON
 //! ones, which any JSON reader does.
 
+use std::collections::BTreeMap;
 use std::fs;
+use std::io::Read as _;
+use std::os::unix::fs::OpenOptionsExt as _;
 use std::path::Path;
 
 use serde_json::{Value, json};
 
-use super::header::Header;
+use super::header::{Header, fnv1a64};
 use super::npy;
 use crate::rt::{ChangeRecord, CycleRecord};
 
@@ -25,36 +28,97 @@ pub struct Dump {
     pub checkpoint: Option<Vec<u8>>,
 }
 
-/// Writes `dump` into the directory `dir` (created; an existing one is refused).
+/// Largest file of a dump piezod reads (a 10 s window at 100 kHz is 126 MB
+/// of cycles); a larger one is refused before any byte is read.
+const MAX_FILE_BYTES: u64 = 1 << 30;
+
+/// Writes `dump` into the directory `dir` (created; an existing one is
+/// refused). The header goes last, with every other file's hash.
+///
+/// Written as `<dir>.partial` and renamed when whole: a reader, the log and
+/// the retention only ever see complete dumps, and a failed write (a full
+/// disk, EFBIG) leaves nothing behind.
 pub fn write(dir: &Path, dump: &Dump) -> Result<(), String> {
     let err = |what: &str, e: std::io::Error| format!("{}: {what}: {e}", dir.display());
     fs::create_dir_all(dir.parent().unwrap_or(Path::new("."))).map_err(|e| err("parent directory", e))?;
-    fs::create_dir(dir).map_err(|e| err("create", e))?;
+    if dir.exists() {
+        return Err(format!("{}: exists already", dir.display()));
+    }
+    let mut partial = dir.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = std::path::PathBuf::from(partial);
+    fs::create_dir(&partial).map_err(|e| err("create", e))?;
+    let written = write_into(&partial, dump).and_then(|()| fs::rename(&partial, dir).map_err(|e| err("rename", e)));
+    if written.is_err() {
+        let _ = fs::remove_dir_all(&partial);
+    }
+    written
+}
+
+fn write_into(dir: &Path, dump: &Dump) -> Result<(), String> {
+    let err = |what: &str, e: std::io::Error| format!("{}: {what}: {e}", dir.display());
     fs::create_dir(dir.join("changes")).map_err(|e| err("create changes/", e))?;
+    let mut files = BTreeMap::new();
+    let mut put = |name: &str, bytes: Vec<u8>| {
+        files.insert(name.to_owned(), format!("{:016x}", fnv1a64(&bytes)));
+        fs::write(dir.join(name), bytes).map_err(|e| err(name, e))
+    };
     let mut listed = Vec::new();
     for (i, (k, c)) in dump.changes.iter().enumerate() {
         let mut arrays = serde_json::Map::new();
         for (name, values) in &c.arrays {
-            let file = format!("changes/{i}-{name}.npy");
-            fs::write(dir.join(&file), npy::encode_f64(values)).map_err(|e| err(&file, e))?;
+            let file = array_file(i, name);
+            put(&file, npy::encode_f64(values))?;
             arrays.insert((*name).to_string(), Value::String(file));
         }
         listed.push(json!({ "k": k, "kind": c.kind, "fields": c.fields, "arrays": arrays }));
     }
-    let text = |v: &Value| serde_json::to_string_pretty(v).unwrap_or_default();
-    fs::write(dir.join("changes.json"), text(&Value::Array(listed))).map_err(|e| err("changes.json", e))?;
-    fs::write(dir.join("cycles.npy"), npy::encode(dump.cycles.iter().copied())).map_err(|e| err("cycles.npy", e))?;
+    let text = |v: &Value| serde_json::to_string_pretty(v).unwrap_or_default().into_bytes();
+    put("changes.json", text(&Value::Array(listed)))?;
+    put("cycles.npy", npy::encode(dump.cycles.iter().copied()))?;
     if let Some(bytes) = &dump.checkpoint {
-        fs::write(dir.join("checkpoint.bin"), bytes).map_err(|e| err("checkpoint.bin", e))?;
+        put("checkpoint.bin", bytes.clone())?;
     }
-    let header = serde_json::to_value(&dump.header).map_err(|e| e.to_string())?;
+    let header = Header { files, ..dump.header.clone() };
+    let header = serde_json::to_value(&header).map_err(|e| e.to_string())?;
     fs::write(dir.join("header.json"), text(&header)).map_err(|e| err("header.json", e))
 }
 
-/// Reads a dump [`write`] wrote.
+/// The one name a change's array may have in a dump.
+fn array_file(index: usize, name: &str) -> String {
+    format!("changes/{index}-{name}.npy")
+}
+
+/// A regular file of the dump, bounded before it is read: never through a
+/// symlink, never a FIFO or device (opened without waiting, then checked).
+fn read_bounded(dir: &Path, name: &str) -> Result<Vec<u8>, String> {
+    let path = dir.join(name);
+    let say = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let f = fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
+        .open(&path)
+        .map_err(|e| say(&e))?;
+    let meta = f.metadata().map_err(|e| say(&e))?;
+    if !meta.is_file() {
+        return Err(say(&"not a regular file: refused"));
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(say(&format_args!("{} bytes, more than a dump holds ({MAX_FILE_BYTES}): refused", meta.len())));
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    f.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes).map_err(|e| say(&e))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(say(&"grew beyond what a dump holds while being read: refused"));
+    }
+    Ok(bytes)
+}
+
+/// Reads a dump [`write`] wrote: only its own files, each bounded and, when
+/// the header lists it, checked against its hash.
 pub fn read(dir: &Path) -> Result<Dump, String> {
-    let file = |name: &str| fs::read(dir.join(name)).map_err(|e| format!("{}: {e}", dir.join(name).display()));
-    let header: Header = serde_json::from_slice(&file("header.json")?).map_err(|e| format!("header.json: {e}"))?;
+    let header: Header =
+        serde_json::from_slice(&read_bounded(dir, "header.json")?).map_err(|e| format!("header.json: {e}"))?;
     if header.format != super::header::FORMAT {
         return Err(format!(
             "{} is format {}; this piezod reads {}",
@@ -63,11 +127,21 @@ pub fn read(dir: &Path) -> Result<Dump, String> {
             super::header::FORMAT
         ));
     }
+    let file = |name: &str| -> Result<Vec<u8>, String> {
+        let bytes = read_bounded(dir, name)?;
+        match header.files.get(name) {
+            Some(want) if *want != format!("{:016x}", fnv1a64(&bytes)) => Err(format!(
+                "{}: damaged (its hash differs from the header's: changed or cut after it was written)",
+                dir.join(name).display()
+            )),
+            _ => Ok(bytes),
+        }
+    };
     let cycles = npy::decode(&file("cycles.npy")?).map_err(|e| format!("cycles.npy: {e}"))?;
     let listed: Vec<Value> =
         serde_json::from_slice(&file("changes.json")?).map_err(|e| format!("changes.json: {e}"))?;
     let mut changes = Vec::new();
-    for c in listed {
+    for (i, c) in listed.into_iter().enumerate() {
         let k = c["k"].as_u64().ok_or("changes.json: a change without its cycle k")?;
         let kind = KINDS
             .iter()
@@ -77,7 +151,12 @@ pub fn read(dir: &Path) -> Result<Dump, String> {
         for (name, path) in c["arrays"].as_object().into_iter().flatten() {
             let name =
                 ARRAYS.iter().find(|n| *n == name).ok_or_else(|| format!("changes.json: unknown array {name}"))?;
-            let values = npy::decode_f64(&file(path.as_str().unwrap_or_default())?)?;
+            // Only the name the writer gives it: no path leaves the dump.
+            let expected = array_file(i, name);
+            if path.as_str() != Some(expected.as_str()) {
+                return Err(format!("changes.json: change {i}'s {name} is {path}, not {expected}: refused"));
+            }
+            let values = npy::decode_f64(&file(&expected)?).map_err(|e| format!("{expected}: {e}"))?;
             record = record.with_array(name, values);
         }
         changes.push((k, record));

@@ -99,6 +99,10 @@ pub struct Header {
     pub checkpoint_note: Option<String>,
     /// The columns of `cycles.npy` and the codes they hold.
     pub columns: serde_json::Value,
+    /// Every other file of the dump with its FNV-1a 64 (hex): a file changed
+    /// or cut after it was written is reported as damaged, not replayed.
+    #[serde(default)]
+    pub files: std::collections::BTreeMap<String, String>,
 }
 
 /// The simulator's seed of a profile run on `backend`.

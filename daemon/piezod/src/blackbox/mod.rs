@@ -9,6 +9,9 @@ pub mod header;
 pub mod npy;
 mod recorder;
 pub mod replay;
+mod retention;
+
+pub use retention::Retention;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -53,17 +56,25 @@ pub fn spawn<C: Send + 'static>(
     orders: Receiver<Order>,
     throttle: Duration,
 ) -> std::io::Result<JoinHandle<Vec<PathBuf>>> {
+    let retention = recorder.retention();
     std::thread::Builder::new().name("piezod-blackbox".into()).spawn(move || {
         let mut due: Vec<(Instant, PathBuf, String)> = Vec::new();
-        let mut writers = Vec::new();
+        let mut writers: Vec<JoinHandle<Option<PathBuf>>> = Vec::new();
+        let mut written = Vec::new();
+        let write = |path, dump| write_in_background(path, dump, retention.clone());
         loop {
+            // A finished writer is joined at once: its stack (locked, with
+            // the process's memory) goes with it, so saves keep no memory.
+            let (done, running): (Vec<_>, Vec<_>) = writers.into_iter().partition(JoinHandle::is_finished);
+            writers = running;
+            written.extend(done.into_iter().filter_map(|w| w.join().ok().flatten()));
             let order = orders.recv_timeout(DRAIN_EVERY.max(throttle));
             recorder.drain(&shared);
             let now = Instant::now();
             let ready;
             (ready, due) = due.into_iter().partition(|(at, ..)| *at <= now);
             for (_, path, reason) in ready {
-                writers.push(write_in_background(path, recorder.snapshot(&reason, shared.blackbox.incomplete_from())));
+                writers.push(write(path, recorder.snapshot(&reason, shared.blackbox.incomplete_from())));
             }
             let last = match order {
                 Ok(Order::Dump { path, reason, after }) => {
@@ -77,21 +88,25 @@ pub fn spawn<C: Send + 'static>(
             // The loop has ended: what it recorded last, and every dump still due.
             recorder.drain(&shared);
             for (path, reason) in due.drain(..).map(|(_, p, r)| (p, r)).chain(last) {
-                writers.push(write_in_background(path, recorder.snapshot(&reason, shared.blackbox.incomplete_from())));
+                writers.push(write(path, recorder.snapshot(&reason, shared.blackbox.incomplete_from())));
             }
             break;
         }
-        writers.into_iter().filter_map(|w| w.join().ok().flatten()).collect()
+        written.extend(writers.into_iter().filter_map(|w| w.join().ok().flatten()));
+        written
     })
 }
 
 /// Writes `dump` to `path` on a new thread and logs the outcome; the
 /// thread gives the path back when the dump is written.
-fn write_in_background(path: PathBuf, dump: Dump) -> JoinHandle<Option<PathBuf>> {
+fn write_in_background(path: PathBuf, dump: Dump, retention: Retention) -> JoinHandle<Option<PathBuf>> {
     std::thread::spawn(move || {
         let started = Instant::now();
         match dump::write(&path, &dump) {
             Ok(()) => {
+                for old in path.parent().map(|d| retention.apply(d)).unwrap_or_default() {
+                    tracing::info!(path = %old.display(), "flight recorder dump removed (blackbox.max_dumps, max_bytes)");
+                }
                 tracing::info!(
                 path = %path.display(),
                 cycles = dump.header.cycles,

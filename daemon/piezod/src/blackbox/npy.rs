@@ -90,7 +90,7 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<CycleRecord>, String> {
     if body.len() % row_bytes() != 0 {
         return Err(format!("{} bytes of rows are no whole number of {}-byte rows", body.len(), row_bytes()));
     }
-    Ok(body.chunks_exact(row_bytes()).map(|row| Reader(row).record()).collect())
+    body.chunks_exact(row_bytes()).map(|row| Reader(row).record()).collect()
 }
 
 /// A row read front to back.
@@ -115,7 +115,7 @@ impl Reader<'_> {
         f64::from_bits(self.u64())
     }
 
-    fn record(&mut self) -> CycleRecord {
+    fn record(&mut self) -> Result<CycleRecord, String> {
         let (k, wake_ns, deadline_ns, exec_ns) = (self.u64(), self.i64(), self.i64(), self.i64());
         let late_periods = u32::from_le_bytes(self.take());
         let [state, fault, flags, changes] = self.take();
@@ -124,9 +124,12 @@ impl Reader<'_> {
         io.sensor_status = self.take();
         io.calls = self.take();
         io.n_calls = self.u8();
+        if usize::from(io.n_calls) > io.calls.len() {
+            return Err(format!("cycle {k}: n_calls = {}, more than the {} a row holds", io.n_calls, io.calls.len()));
+        }
         io.volts = std::array::from_fn(|_| self.f64());
         io.writes_hash = self.u64();
-        CycleRecord { k, wake_ns, deadline_ns, exec_ns, late_periods, state, fault, flags, changes, io }
+        Ok(CycleRecord { k, wake_ns, deadline_ns, exec_ns, late_periods, state, fault, flags, changes, io })
     }
 }
 

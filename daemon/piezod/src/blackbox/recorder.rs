@@ -28,6 +28,7 @@ pub struct Context {
     pub device: Device,
     pub design: Value,
     pub dir: PathBuf,
+    pub retention: super::Retention,
 }
 
 impl Context {
@@ -41,6 +42,11 @@ impl Context {
             device,
             design: super::design::outputs(cfg),
             dir: cfg.blackbox.directory(),
+            retention: super::Retention {
+                instance: cfg.daemon.instance.clone(),
+                max_dumps: cfg.blackbox.max_dumps,
+                max_bytes: cfg.blackbox.max_bytes,
+            },
         }
     }
 
@@ -72,6 +78,11 @@ pub struct Recorder {
 }
 
 impl Recorder {
+    /// How many of its dumps the instance keeps.
+    pub fn retention(&self) -> super::Retention {
+        self.context.retention.clone()
+    }
+
     /// Holds the last `capacity` cycles (allocated here, once).
     pub fn new(context: Context, capacity: usize) -> Self {
         Self {
@@ -182,6 +193,7 @@ impl Recorder {
             checkpoint_k: checkpoint.as_ref().map(|_| first_k),
             checkpoint_note,
             columns: columns(),
+            files: Default::default(),
         };
         let cycles = self.window.iter().copied().collect();
         Dump { header, cycles, changes: self.changes.iter().cloned().collect(), checkpoint }

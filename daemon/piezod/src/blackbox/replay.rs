@@ -314,6 +314,9 @@ pub type Replayer = Box<dyn Replay>;
 pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer, String> {
     let feed = Arc::new(Mutex::new(Feed { strict: mode == Mode::ClosedLoop, ..Feed::default() }));
     let stage = ReplayStage { feed, info: info.clone() };
+    // No RT thread runs here: the recording host's CPU pinning is not this
+    // host's business.
+    let cfg = &Config { daemon: crate::config::DaemonConfig { rt_cpu: None, ..cfg.daemon.clone() }, ..cfg.clone() };
     let prepared = assemble::prepare(cfg, &Replayed(stage.clone()), false).map_err(|e| e.to_string())?;
     let limits = prepared.rt.lifecycle;
     fn stepper<T: RtStation>(

@@ -17,11 +17,15 @@ pub struct BlackboxConfig {
     pub dump_on_stop: bool,
     /// Where dumps go; none: beside the log ([`directory`](Self::directory)).
     pub dir: Option<PathBuf>,
+    /// The instance's dumps kept there at most, by count and by size: the
+    /// oldest go first (the newest always stays).
+    pub max_dumps: usize,
+    pub max_bytes: u64,
 }
 
 impl Default for BlackboxConfig {
     fn default() -> Self {
-        Self { seconds: 10.0, dump_on_stop: false, dir: None }
+        Self { seconds: 10.0, dump_on_stop: false, dir: None, max_dumps: 20, max_bytes: 1 << 30 }
     }
 }
 

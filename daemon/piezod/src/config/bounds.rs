@@ -206,6 +206,8 @@ const OTHER: &[Bound] = &[
     b("daemon.dead_link_s", 0.01, 10.0),
     b("daemon.summary_interval_s", 0.1, 3600.0),
     b("blackbox.seconds", 0.0, 60.0),
+    b("blackbox.max_dumps", 1.0, 10_000.0),
+    b("blackbox.max_bytes", 1e6, 1e13),
     b("sim.seed", 0.0, i64::MAX as f64),
     b("sim.encoder_resolution_nm", 1e-3, 1e4),
     b("sim.encoder_noise_nm", 0.0, 1e4),

@@ -15,6 +15,7 @@ pub const MAX_INSTANCE_CHARS: usize = 64;
 
 pub(super) fn check(cfg: &Config) -> Result<(), Error> {
     daemon(cfg)?;
+    other_stage_sections(cfg)?;
     match cfg.stage {
         StageKind::WalkingPiezo => walking(cfg),
         StageKind::Nanopositioner => nanopositioner(cfg),
@@ -62,6 +63,44 @@ fn daemon(cfg: &Config) -> Result<(), Error> {
         }
     }
     emulator_fault(cfg)
+}
+
+/// Sections only the other stage reads, set anyway: refused rather than
+/// ignored (a nanopositioner profile with `stage = "walking-piezo"` would
+/// otherwise run DVRC at its rate and drop its `[iic]` without a word).
+fn other_stage_sections(cfg: &Config) -> Result<(), Error> {
+    let d = Config::default();
+    let set: Vec<&str> = match cfg.stage {
+        StageKind::WalkingPiezo => {
+            vec![("iic", cfg.iic != d.iic), ("nanopositioner", cfg.nanopositioner != d.nanopositioner)]
+        }
+        StageKind::Nanopositioner => vec![
+            ("plant", cfg.plant != d.plant),
+            ("feedback", cfg.feedback != d.feedback),
+            ("learning", cfg.learning != d.learning),
+            ("q_filter", cfg.q_filter != d.q_filter),
+            ("repetitive", cfg.repetitive != d.repetitive),
+            ("actuator", cfg.actuator != d.actuator),
+            ("reference", cfg.reference != d.reference),
+            ("sim", cfg.sim != d.sim),
+            ("ethercat", cfg.ethercat != d.ethercat),
+            ("emulator", cfg.emulator != d.emulator),
+        ],
+    }
+    .into_iter()
+    .filter_map(|(name, differs)| differs.then_some(name))
+    .collect();
+    ensure(set.is_empty(), || {
+        format!(
+            "stage = \"{}\" but the profile sets [{}], which only the other stage reads: refused rather than ignored \
+             (is `stage` right?)",
+            match cfg.stage {
+                StageKind::WalkingPiezo => "walking-piezo",
+                StageKind::Nanopositioner => "nanopositioner",
+            },
+            set.join("], [")
+        )
+    })
 }
 
 /// A fault with a duration must be one that can pass by itself.
