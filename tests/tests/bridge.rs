@@ -65,11 +65,31 @@ fn a_bridge_is_read_only_unless_told_and_a_second_one_stands_by() {
         serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "velocity", "11"]).stdout).unwrap()
     };
     // Only A answers (B stands by while A holds the instance): refused.
-    let refused = set(pb);
+    let refused = set(pa);
     assert_eq!(refused["code"], 10, "{refused}");
     assert!(refused["reason"].as_str().unwrap().contains("read-only"), "{refused}");
     let s = remote_status(pa, &instance, Duration::from_secs(5));
     assert_eq!(s["changes_applied"], 0, "{s}");
+    // A third bridge names another host: a host-less set would reach both
+    // and is refused before anything is sent, naming them.
+    let c = Guard(
+        Command::new(bin("piezod-bridge"))
+            .args(["--listen", &format!("tcp/127.0.0.1:{}", port(4)), "--multicast", "off", "--host", "other-host"])
+            .args(["--instance", &instance, "--connect", &format!("tcp/127.0.0.1:{pa}")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let endpoint = format!("tcp/127.0.0.1:{pa}");
+    let out = Command::new(bin("piezoctl"))
+        .args(["--zenoh", &endpoint, "set", "--instance", &instance, "velocity", "11"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("several hosts") && err.contains("other-host"), "{err}");
+    drop(c);
     // A gone: B takes the instance over at its next scan and steers.
     drop(a);
     let start = Instant::now();

@@ -77,23 +77,30 @@ fn start_service(dir: &str, cfg: &std::path::Path, instance: &str) -> Child {
     panic!("the service's daemon did not come up")
 }
 
-#[test]
-fn outside_the_group_nothing_inside_it_everything() {
+/// As root (else `None`: it says so and the test checks nothing): the
+/// accounts, a runtime directory `piezod-<name>-<pid>` of the service's as
+/// systemd's RuntimeDirectory=piezod, RuntimeDirectoryMode=0750 makes it, a
+/// profile everyone can read, and the instance's name.
+fn service_setup(name: &str) -> Option<(std::path::PathBuf, std::path::PathBuf, String)> {
     // SAFETY: geteuid only reads the process's id.
     if unsafe { libc::geteuid() } != 0 {
         eprintln!("trust: needs root to create its users (CI runs as root); nothing checked");
-        return;
+        return None;
     }
     ensure_accounts();
-    let dir = std::env::temp_dir().join(format!("piezod-trust-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("piezod-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    // As systemd's RuntimeDirectory=piezod, RuntimeDirectoryMode=0750 makes it.
     assert!(run("chown", &[&format!("{SERVICE}:{GROUP}"), arg(&dir)]).status.success());
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o750)).unwrap();
-    let dir = arg(&dir).to_owned();
-    let cfg = config("trust", "");
+    let cfg = config(name, "");
     std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
-    let instance = format!("test-{}-trust", std::process::id());
+    Some((dir, cfg, format!("test-{}-{name}", std::process::id())))
+}
+
+#[test]
+fn outside_the_group_nothing_inside_it_everything() {
+    let Some((dir, cfg, instance)) = service_setup("trust") else { return };
+    let dir = arg(&dir).to_owned();
 
     // The outsider cannot take the name first, so cannot block the start.
     let (code, text, _) = output_as(OUTSIDER, &dir, "piezod", &["run", "--config", arg(&cfg), "--duration", "5"]);
@@ -212,20 +219,8 @@ fn a_planted_runtime_directory_is_refused_naming_its_owner() {
 
 #[test]
 fn the_lock_can_be_neither_held_by_the_group_nor_broken_by_deleting_it() {
-    // SAFETY: geteuid only reads the process's id.
-    if unsafe { libc::geteuid() } != 0 {
-        eprintln!("trust: needs root to create its users (CI runs as root); nothing checked");
-        return;
-    }
-    ensure_accounts();
-    let dir = std::env::temp_dir().join(format!("piezod-lock-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    assert!(run("chown", &[&format!("{SERVICE}:{GROUP}"), arg(&dir)]).status.success());
-    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o750)).unwrap();
+    let Some((dir, cfg, instance)) = service_setup("lock") else { return };
     let dir_s = arg(&dir).to_owned();
-    let cfg = config("lock", "");
-    std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
-    let instance = format!("test-{}-lock", std::process::id());
     let daemon = start_service(&dir_s, &cfg, &instance);
     let lock = dir.join(format!("{instance}.lock"));
     assert_eq!(std::fs::metadata(&lock).unwrap().permissions().mode() & 0o777, 0o600, "the owner's alone");

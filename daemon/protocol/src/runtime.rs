@@ -135,16 +135,19 @@ pub fn open_dir(dir: &Path, opener: Opener) -> Result<OwnedFd, String> {
 
 /// The name of user `uid` (its number if /etc/passwd lacks it).
 fn user_name(uid: u32) -> String {
-    std::fs::read_to_string("/etc/passwd")
-        .ok()
-        .and_then(|users| {
-            users.lines().find_map(|line| {
-                let mut fields = line.split(':');
-                let name = fields.next()?;
-                (fields.nth(1)?.parse::<u32>().ok()? == uid).then(|| format!("user {name}"))
-            })
+    format!("user {}", name_in("/etc/passwd", uid).unwrap_or_else(|| uid.to_string()))
+}
+
+/// The name an `/etc/passwd`- or `/etc/group`-like file gives the id `id`
+/// (name in the first field, the id in the third).
+fn name_in(file: &str, id: u32) -> Option<String> {
+    std::fs::read_to_string(file).ok().and_then(|entries| {
+        entries.lines().find_map(|line| {
+            let mut fields = line.split(':');
+            let name = fields.next()?;
+            (fields.nth(1)?.parse::<u32>().ok()? == id).then(|| name.to_owned())
         })
-        .unwrap_or_else(|| format!("user {uid}"))
+    })
 }
 
 /// The file that names a running instance's iceoryx2 prefix.
@@ -220,14 +223,5 @@ pub fn running_prefix(dir: &Path, instance: &str) -> Result<String, Unreachable>
 /// The name of the group that owns `dir` (its number if /etc/group lacks it).
 pub fn owning_group(dir: &Path) -> String {
     let Ok(gid) = std::fs::metadata(dir).map(|m| m.gid()) else { return "?".into() };
-    std::fs::read_to_string("/etc/group")
-        .ok()
-        .and_then(|groups| {
-            groups.lines().find_map(|line| {
-                let mut fields = line.split(':');
-                let name = fields.next()?;
-                (fields.nth(1)?.parse::<u32>().ok()? == gid).then(|| name.to_owned())
-            })
-        })
-        .unwrap_or_else(|| gid.to_string())
+    name_in("/etc/group", gid).unwrap_or_else(|| gid.to_string())
 }

@@ -87,10 +87,29 @@ impl Remote {
     }
 
     /// Sends one command through the instance's bridge and waits for the answer.
+    ///
+    /// Without `--host`, the hosts serving the instance are asked first (their
+    /// bridges' liveliness tokens): a command that would reach several is
+    /// refused before it is sent, naming them.
     pub fn command(&self, instance: &str, command: &Command, timeout: Duration) -> Result<CommandReply, Error> {
+        let key = if self.host == "*" {
+            let hosts = self.hosts_serving(instance, timeout)?;
+            match hosts.as_slice() {
+                [] => return Err(Error::Invalid(format!("no bridge serving '{instance}' on any host answered"))),
+                [one] => remote::key(one, instance, iox::COMMAND),
+                many => {
+                    return Err(Error::Invalid(format!(
+                        "'{instance}' runs on several hosts ({}): pick one with --host; nothing was sent",
+                        many.join(", ")
+                    )));
+                }
+            }
+        } else {
+            self.key(instance, iox::COMMAND)?
+        };
         let replies = self
             .session
-            .get(self.key(instance, iox::COMMAND)?)
+            .get(key)
             .payload(command.as_bytes().to_vec())
             .timeout(timeout)
             .wait()
@@ -110,6 +129,21 @@ impl Remote {
                 answers.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>().join(", ")
             ))),
         }
+    }
+
+    /// The hosts whose bridges serve `instance` now.
+    fn hosts_serving(&self, instance: &str, timeout: Duration) -> Result<Vec<String>, Error> {
+        let key = remote::liveliness_key("*", instance);
+        let tokens = self.session.liveliness().get(key).timeout(timeout).wait().map_err(zerr("liveliness"))?;
+        let mut hosts = std::collections::BTreeSet::new();
+        while let Ok(reply) = tokens.recv() {
+            if let Ok(sample) = reply.result()
+                && let Some((host, _)) = remote::parse_liveliness_key(sample.key_expr().as_str())
+            {
+                hosts.insert(host.to_owned());
+            }
+        }
+        Ok(hosts.into_iter().collect())
     }
 
     /// Every instance a bridge serves now, with its latest status.

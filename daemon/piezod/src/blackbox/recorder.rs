@@ -28,7 +28,7 @@ pub struct Context {
     pub device: Device,
     pub design: Value,
     pub dir: PathBuf,
-    pub retention: super::Retention,
+    pub retention: super::retention::Retention,
 }
 
 impl Context {
@@ -42,7 +42,7 @@ impl Context {
             device,
             design: super::design::outputs(cfg),
             dir: cfg.blackbox.directory(),
-            retention: super::Retention {
+            retention: super::retention::Retention {
                 instance: cfg.daemon.instance.clone(),
                 max_dumps: cfg.blackbox.max_dumps,
                 max_bytes: cfg.blackbox.max_bytes,
@@ -79,7 +79,7 @@ pub struct Recorder {
 
 impl Recorder {
     /// How many of its dumps the instance keeps.
-    pub fn retention(&self) -> super::Retention {
+    pub fn retention(&self) -> super::retention::Retention {
         self.context.retention.clone()
     }
 

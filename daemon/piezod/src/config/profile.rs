@@ -46,6 +46,9 @@ pub struct Config {
     pub blackbox: BlackboxConfig,
 }
 
+/// Largest profile file piezod reads (the shipped ones are < 10 KiB).
+pub const MAX_PROFILE_BYTES: u64 = 1 << 20;
+
 /// The in-process EtherCAT emulator's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -231,9 +234,25 @@ impl Default for DesignConfig {
 
 impl Config {
     /// Reads and parses a profile; [`check`](Self::check) validates it.
+    /// Reads a profile: a regular file of at most [`MAX_PROFILE_BYTES`]
+    /// (`/dev/urandom`, a FIFO or a huge file is refused before it is read).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
-        Self::parse(&text).map_err(|message| ConfigError::Parse { path: path.to_owned(), message })
+        use std::io::Read as _;
+        let parse = |message: String| ConfigError::Parse { path: path.to_owned(), message };
+        let io = |source| ConfigError::Io { path: path.to_owned(), source };
+        let meta = std::fs::metadata(path).map_err(io)?;
+        if !meta.is_file() {
+            return Err(parse("not a regular file: a profile is a TOML file".into()));
+        }
+        if meta.len() > MAX_PROFILE_BYTES {
+            return Err(parse(format!("{} bytes: a profile is at most {MAX_PROFILE_BYTES}", meta.len())));
+        }
+        let mut text = String::new();
+        std::fs::File::open(path).map_err(io)?.take(MAX_PROFILE_BYTES + 1).read_to_string(&mut text).map_err(io)?;
+        if text.len() as u64 > MAX_PROFILE_BYTES {
+            return Err(parse(format!("grew beyond {MAX_PROFILE_BYTES} bytes while being read")));
+        }
+        Self::parse(&text).map_err(parse)
     }
 
     /// Parses a profile. It must name its stage: an empty file, or one

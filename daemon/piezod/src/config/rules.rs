@@ -65,42 +65,58 @@ fn daemon(cfg: &Config) -> Result<(), Error> {
     emulator_fault(cfg)
 }
 
-/// Sections only the other stage reads, set anyway: refused rather than
-/// ignored (a nanopositioner profile with `stage = "walking-piezo"` would
-/// otherwise run DVRC at its rate and drop its `[iic]` without a word).
+/// Keys only the other stage reads, set anyway: refused, each named, rather
+/// than ignored (a nanopositioner profile with `stage = "walking-piezo"`
+/// would otherwise run DVRC at its rate and drop its `[iic]` without a word).
 fn other_stage_sections(cfg: &Config) -> Result<(), Error> {
     let d = Config::default();
-    let set: Vec<&str> = match cfg.stage {
-        StageKind::WalkingPiezo => {
-            vec![("iic", cfg.iic != d.iic), ("nanopositioner", cfg.nanopositioner != d.nanopositioner)]
-        }
-        StageKind::Nanopositioner => vec![
-            ("plant", cfg.plant != d.plant),
-            ("feedback", cfg.feedback != d.feedback),
-            ("learning", cfg.learning != d.learning),
-            ("q_filter", cfg.q_filter != d.q_filter),
-            ("repetitive", cfg.repetitive != d.repetitive),
-            ("actuator", cfg.actuator != d.actuator),
-            ("reference", cfg.reference != d.reference),
-            ("sim", cfg.sim != d.sim),
-            ("ethercat", cfg.ethercat != d.ethercat),
-            ("emulator", cfg.emulator != d.emulator),
+    let sections: &[&str] = match cfg.stage {
+        StageKind::WalkingPiezo => &["iic", "nanopositioner"],
+        StageKind::Nanopositioner => &[
+            "plant",
+            "feedback",
+            "learning",
+            "q_filter",
+            "repetitive",
+            "actuator",
+            "reference",
+            "sim",
+            "ethercat",
+            "emulator",
         ],
+    };
+    let (ours, theirs) = (toml::Value::try_from(cfg), toml::Value::try_from(&d));
+    let (Ok(ours), Ok(theirs)) = (ours, theirs) else { return Ok(()) };
+    let mut set = Vec::new();
+    for name in sections {
+        differing(name, ours.get(name), theirs.get(name), &mut set);
     }
-    .into_iter()
-    .filter_map(|(name, differs)| differs.then_some(name))
-    .collect();
     ensure(set.is_empty(), || {
+        let other = match cfg.stage {
+            StageKind::WalkingPiezo => "the nanopositioner",
+            StageKind::Nanopositioner => "the walking piezo",
+        };
         format!(
-            "stage = \"{}\" but the profile sets [{}], which only the other stage reads: refused rather than ignored \
-             (is `stage` right?)",
-            match cfg.stage {
-                StageKind::WalkingPiezo => "walking-piezo",
-                StageKind::Nanopositioner => "nanopositioner",
-            },
-            set.join("], [")
+            "{} set, but only {other} reads {}: refused rather than ignored (is `stage` right?)",
+            set.join(", "),
+            if set.len() == 1 { "it" } else { "them" }
         )
     })
+}
+
+/// The dotted keys under `at` where `a` differs from `b` (tables compared
+/// key by key, anything else as a whole).
+fn differing(at: &str, a: Option<&toml::Value>, b: Option<&toml::Value>, out: &mut Vec<String>) {
+    match (a, b) {
+        (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            for k in keys {
+                differing(&format!("{at}.{k}"), x.get(k), y.get(k), out);
+            }
+        }
+        (a, b) if a != b => out.push(at.to_owned()),
+        _ => {}
+    }
 }
 
 /// A fault with a duration must be one that can pass by itself.

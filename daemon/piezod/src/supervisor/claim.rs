@@ -199,9 +199,17 @@ impl Claim {
 
 impl Drop for Claim {
     /// The prefix and the pid go with the run: a tool then says "not running".
+    /// So does what iceoryx2 leaves of this run in `/dev/shm` (its global
+    /// management segment, 0666, outlives its nodes): the IPC has ended by now.
     fn drop(&mut self) {
         self.remove(&format!("{}.prefix", self.instance));
         self.remove(&format!("{}.pid", self.instance));
+        let Ok(entries) = std::fs::read_dir("/dev/shm") else { return };
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&self.place.prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
     }
 }
 
