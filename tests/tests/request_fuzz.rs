@@ -120,7 +120,7 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
     let q = design.q_taps.clone();
     let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
-    let (mut decoded, mut accepted, mut codes) = (0u64, 0u64, [0u64; 10]);
+    let (mut decoded, mut accepted, mut codes) = (0u64, 0u64, [0u64; 11]);
     for i in 0..1_000_000u32 {
         let c = if i.is_multiple_of(5) { random(&mut rng) } else { structured(&mut rng, &q) };
         let outcome = Request::try_from(&c).and_then(|r| {
@@ -147,8 +147,9 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
     }
     println!("1e6 commands: {decoded} decoded, {accepted} accepted; refusals by code {codes:?}");
     assert!(decoded > 100_000 && accepted > 100, "the generator must reach validation: {decoded}, {accepted}");
-    // Every code but Busy (no queue here: the Steering's, tested end to end).
-    for &code in Reject::ALL.iter().filter(|&&c| c != Reject::Busy) {
+    // Every code but Busy (no queue here: the Steering's, tested end to end)
+    // and Denied (a read-only bridge's, tests/bridge.rs).
+    for &code in Reject::ALL.iter().filter(|&&c| c != Reject::Busy && c != Reject::Denied) {
         assert!(codes[code as usize] > 0, "{code} never refused: {codes:?}");
     }
 }

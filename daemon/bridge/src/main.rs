@@ -112,7 +112,8 @@ fn run(cli: Cli) -> Result<(), String> {
         signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("signal handler: {e}"))?;
     }
     let steering = cli.steer.unwrap_or(Steering::ReadOnly);
-    let mut bridge = Bridge::open(config, host, cli.instances, steering)?;
+    let connects = config.get_json("connect/endpoints").is_ok_and(|e| e != "[]" && e != "null");
+    let mut bridge = Bridge::open(config, host, cli.instances, steering, connects)?;
     let deadline = cli.duration.map(|s| Instant::now() + Duration::from_secs_f64(s));
     while !stop.load(Ordering::Relaxed) && deadline.is_none_or(|d| Instant::now() < d) {
         bridge.pump();

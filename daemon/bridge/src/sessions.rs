@@ -74,8 +74,26 @@ impl std::fmt::Debug for Bridge {
 }
 
 impl Bridge {
-    pub fn open(config: zenoh::Config, host: String, wanted: Vec<String>, steering: Steering) -> Result<Self, String> {
+    /// `connects`: the configuration names endpoints to connect to; the
+    /// first scan then waits (at most 5 s) until a peer or router is
+    /// reached, so that another bridge's tokens are seen before this one
+    /// attaches.
+    pub fn open(
+        config: zenoh::Config,
+        host: String,
+        wanted: Vec<String>,
+        steering: Steering,
+        connects: bool,
+    ) -> Result<Self, String> {
         let session = zenoh::open(config).wait().map_err(|e| format!("zenoh session: {e}"))?;
+        let start = Instant::now();
+        while connects && start.elapsed() < Duration::from_secs(5) {
+            let info = session.info();
+            if info.peers_zid().wait().next().is_some() || info.routers_zid().wait().next().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
         let status_out = session
             .declare_publisher(remote::bridge_status_key(&host))
             .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
@@ -91,7 +109,10 @@ impl Bridge {
             resting: BTreeMap::new(),
             ended: BTreeSet::new(),
             status_out,
-            last_scan: None,
+            // The first scan waits a period: the connections to other
+            // bridges are up by then, and a second bridge of an instance
+            // sees the first one's token and stands by.
+            last_scan: Some(Instant::now()),
             last_status: Instant::now(),
         })
     }
