@@ -126,13 +126,15 @@ impl Relay {
             .create()
             .map_err(|x| format!("{instance}: command client: {x:?}"))?;
         let z = |what: &str, x: zenoh::Error| format!("{instance}: zenoh {what}: {x}");
-        // Drop, not block: a slow remote subscriber loses batches (it sees
-        // the gap in their sequence numbers, which is its loss accounting)
-        // and never holds up the status, the commands or other subscribers.
+        // Block, not drop: a slow remote subscriber slows the bridge (whose
+        // own iceoryx2 buffer then fills and is counted), never piezod. With
+        // drop, a VM stall of a few ms already lost batches on loopback (a
+        // gap in the 20 kHz test); what a slow subscriber costs the others
+        // is left open (deploy/SECURITY.md).
         let telemetry_out = session
             .declare_publisher(remote::key(host, instance, iox::TELEMETRY))
             .encoding(encoding::<TelemetryBatch>())
-            .congestion_control(CongestionControl::Drop)
+            .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|x| z("telemetry publisher", x))?;
         let status_out = session
