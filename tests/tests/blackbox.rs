@@ -158,7 +158,7 @@ fn a_run_longer_than_the_window_replays_from_its_checkpoint() {
     let name = "bb-window";
     let dir = dumps_dir(name);
     let fault = "[sim.fault]\nkind = \"nan-reading\"\nat_s = 3.0\n";
-    let child = spawn_run(&config(name, &format!("{fault}{}", window_section(&dir, 1.0))), "4");
+    let child = spawn_run(&config(name, &format!("{fault}{}", window_section(&dir, 1.0))), "6");
     common::wait_until_up(&instance(name));
     std::thread::sleep(Duration::from_millis(500));
     set(&instance(name), &["velocity", "12"]);
@@ -183,7 +183,9 @@ fn the_nanopositioner_with_its_learner_replays_identical_and_another_profile_run
     let dir = dumps_dir(name);
     let fault = "[nanopositioner.fault]\nkind = \"nan-reading\"\nat_s = 8.0\n";
     let cfg = profile_with(IIC_PROFILE, name, "", "", &format!("{fault}{}", window_section(&dir, 3.0)));
-    let out = spawn_run(&cfg, "9").wait_with_output().unwrap();
+    // The fault comes at cycle 160,000; a VM that stalls (stalls are
+    // skipped, not replayed) needs more than 8 s of wall time to get there.
+    let out = spawn_run(&cfg, "14").wait_with_output().unwrap();
     let s = json(&out);
     assert_eq!(s["final_state"], "fault", "{s}");
     assert!(s["fault"].as_str().unwrap().contains("black box: "), "the fault names its dump: {s}");
