@@ -49,12 +49,20 @@ fn walking_run(name: &str) -> (serde_json::Value, PathBuf) {
     let dir = dumps_dir(name);
     let fault = "[sim.fault]\nkind = \"nan-reading\"\nat_s = 3.0\nduration_s = 0.2\n";
     let cfg = config(name, &format!("{fault}{}", blackbox_section(&dir)));
-    let child = spawn_run(&cfg, "7");
+    let child = spawn_run(&cfg, "9");
     let instance = instance(name);
-    std::thread::sleep(Duration::from_millis(1500));
+    // On the run's own clock, not the wall's: a loaded host starts late and
+    // skips stalled periods.
+    common::wait_until_up(&instance);
+    std::thread::sleep(Duration::from_millis(500));
     set(&instance, &["velocity", "12"]);
     set(&instance, &["feedback-gain", "3.0e-3"]);
-    std::thread::sleep(Duration::from_millis(3000));
+    let start = std::time::Instant::now();
+    while piezoctl(&["status", "--instance", &instance, "--json"]).stdout.windows(9).all(|w| w != b"\"state\":3") {
+        assert!(start.elapsed() < Duration::from_secs(8), "no fault at 3 s");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(300));
     set(&instance, &["clear-fault"]);
     std::thread::sleep(Duration::from_millis(500));
     let copy = dir.join("saved.blackbox");
