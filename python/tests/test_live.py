@@ -73,14 +73,7 @@ def test_zenoh_needs_an_endpoint():
 @pytest.mark.parametrize("transport", TRANSPORTS)
 def test_a_blackbox_dump_on_request_reads_back_as_numpy(daemon, transport):
     with client(daemon, transport) as c:
-        try:
-            path = c.save_blackbox()
-        except piezod.Rejected as busy:
-            # The daemon takes one dump request per 5 s (the other
-            # transport's test asked a moment ago): it says so, with code 8.
-            assert busy.code == 8 and "one dump per" in busy.reason, busy.reason
-            time.sleep(5.5)
-            path = c.save_blackbox()
+        path = c.save_blackbox()
     assert path.endswith("-request.blackbox"), path
     deadline = time.monotonic() + 10
     while not os.path.exists(os.path.join(path, "header.json")) and time.monotonic() < deadline:

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::mpsc::{SyncSender, sync_channel};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use protocol::messages::{Command, CommandReply};
 use protocol::{Addressed, Axis, Reject, Rejection, Request, State};
@@ -34,13 +34,7 @@ pub struct Steering<S: StageRequests> {
     stage: S,
     shared: Arc<RtShared<S::Change>>,
     save_dump: Option<SaveDump>,
-    /// When the last dump was asked for: at most one per [`SAVE_EVERY`].
-    last_save: Option<Instant>,
 }
-
-/// Dumps asked for by request, at most one this often: each writes tens of
-/// MB, and a loop of requests must not fill the disk.
-const SAVE_EVERY: Duration = Duration::from_secs(5);
 
 impl<S: StageRequests + std::fmt::Debug> std::fmt::Debug for Steering<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -51,7 +45,7 @@ impl<S: StageRequests + std::fmt::Debug> std::fmt::Debug for Steering<S> {
 impl<S: StageRequests> Steering<S> {
     /// `save_dump`: the flight recorder's, when the profile has one.
     pub fn new(stage: S, shared: Arc<RtShared<S::Change>>, save_dump: Option<SaveDump>) -> Self {
-        Self { stage, shared, save_dump, last_save: None }
+        Self { stage, shared, save_dump }
     }
 
     /// The RT loop's queues the requests go to.
@@ -104,18 +98,13 @@ impl<S: StageRequests> Steering<S> {
 
 impl<S: StageRequests> Steering<S> {
     /// Orders a dump of the flight recorder's window; the reply is its path.
-    fn save_dump(&mut self) -> Result<String, Rejection> {
+    fn save_dump(&self) -> Result<String, Rejection> {
         let Some(save) = &self.save_dump else {
             return Err(Rejection::new(
                 Reject::NotApplicable,
                 "no flight recorder: the profile has blackbox.seconds = 0",
             ));
         };
-        if let Some(t) = self.last_save.filter(|t| t.elapsed() < SAVE_EVERY) {
-            let wait = SAVE_EVERY.saturating_sub(t.elapsed());
-            return Err(Rejection::new(Reject::Busy, format!("one dump per {SAVE_EVERY:?}: retry in {wait:.1?}")));
-        }
-        self.last_save = Some(Instant::now());
         save()
             .map(|path| path.display().to_string())
             .ok_or_else(|| Rejection::new(Reject::Busy, "the flight recorder has stopped"))
