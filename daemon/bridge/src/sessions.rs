@@ -23,7 +23,7 @@ const STATUS: Duration = Duration::from_secs(1);
 /// The pause between two passes over the relays (piezod signals no event
 /// to wait on). At 20 kHz a batch comes every 3.2 ms; 250 µs keeps the
 /// added latency small (p50 ≈ 0.38 ms end to end on loopback) for ≈ 10 % of
-/// a core; 1 ms halved the CPU and doubled the latency (README: the bridge).
+/// a core; 1 ms halved the CPU and doubled the latency (docs/bridge.md).
 const PASS: Duration = Duration::from_micros(250);
 
 /// The Zenoh configuration: the file's, or Zenoh's default (a peer), with
