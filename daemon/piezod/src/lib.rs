@@ -9,6 +9,7 @@
 
 pub mod assemble;
 pub mod blackbox;
+pub mod bounded_file;
 pub mod config;
 pub mod console;
 pub mod design_report;

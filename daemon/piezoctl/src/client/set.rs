@@ -112,7 +112,7 @@ impl SetWhat {
             }
             SetWhat::QFilter { .. } => return Err(Error::Invalid("q-filter needs --taps-file or --cutoff-hz".into())),
             SetWhat::LearningFilter { file } => {
-                let text = std::fs::read_to_string(file).map_err(|e| Error::file(file, e))?;
+                let text = read_text(file)?;
                 let l: LearningFile = toml::from_str(&text).map_err(|e| Error::file(file, e))?;
                 Request::LearningFilter { num: l.num, den: l.den, preview_samples: l.preview_samples }
             }
@@ -130,9 +130,20 @@ impl SetWhat {
     }
 }
 
+/// The most a request's file may hold: numbers as text for far more taps
+/// or bins than any request carries (the daemon bounds those).
+const MAX_INPUT_BYTES: u64 = 16 << 20;
+
+/// A request's file as text: a regular file of at most [`MAX_INPUT_BYTES`].
+fn read_text(path: &Path) -> Result<String, Error> {
+    let bytes = piezod::bounded_file::read(path, MAX_INPUT_BYTES, piezod::bounded_file::Links::Follow)
+        .map_err(|e| Error::file(path, e))?;
+    String::from_utf8(bytes).map_err(|e| Error::file(path, e))
+}
+
 /// Numbers separated by white space or commas; `#` starts a comment.
 pub fn read_numbers(path: &Path) -> Result<Vec<f64>, Error> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
+    let text = read_text(path)?;
     text.lines()
         .map(|l| l.split('#').next().unwrap_or_default())
         .flat_map(|l| l.split(|c: char| c == ',' || c.is_whitespace()))

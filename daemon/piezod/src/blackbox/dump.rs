@@ -7,8 +7,6 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::io::Read as _;
-use std::os::unix::fs::OpenOptionsExt as _;
 use std::path::Path;
 
 use serde_json::{Value, json};
@@ -90,28 +88,12 @@ fn array_file(index: usize, name: &str) -> String {
 }
 
 /// A regular file of the dump, bounded before it is read: never through a
-/// symlink, never a FIFO or device (opened without waiting, then checked).
+/// symlink, never a FIFO or device.
 fn read_bounded(dir: &Path, name: &str) -> Result<Vec<u8>, String> {
     let path = dir.join(name);
-    let say = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    let f = fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
-        .open(&path)
-        .map_err(|e| say(&e))?;
-    let meta = f.metadata().map_err(|e| say(&e))?;
-    if !meta.is_file() {
-        return Err(say(&"not a regular file: refused"));
-    }
-    if meta.len() > MAX_FILE_BYTES {
-        return Err(say(&format_args!("{} bytes, more than a dump holds ({MAX_FILE_BYTES}): refused", meta.len())));
-    }
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
-    f.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes).map_err(|e| say(&e))?;
-    if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(say(&"grew beyond what a dump holds while being read: refused"));
-    }
-    Ok(bytes)
+    crate::bounded_file::read(&path, MAX_FILE_BYTES, crate::bounded_file::Links::Refuse).map_err(|e| {
+        format!("{}: {e}: refused (a dump holds regular files of at most {MAX_FILE_BYTES} bytes)", path.display())
+    })
 }
 
 /// Reads a dump [`write`] wrote: only its own files, each bounded and, when

@@ -237,21 +237,14 @@ impl Config {
     /// Reads a profile: a regular file of at most [`MAX_PROFILE_BYTES`]
     /// (`/dev/urandom`, a FIFO or a huge file is refused before it is read).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        use std::io::Read as _;
+        use crate::bounded_file::{self, BoundedReadError, Links};
         let parse = |message: String| ConfigError::Parse { path: path.to_owned(), message };
-        let io = |source| ConfigError::Io { path: path.to_owned(), source };
-        let meta = std::fs::metadata(path).map_err(io)?;
-        if !meta.is_file() {
-            return Err(parse("not a regular file: a profile is a TOML file".into()));
-        }
-        if meta.len() > MAX_PROFILE_BYTES {
-            return Err(parse(format!("{} bytes: a profile is at most {MAX_PROFILE_BYTES}", meta.len())));
-        }
-        let mut text = String::new();
-        std::fs::File::open(path).map_err(io)?.take(MAX_PROFILE_BYTES + 1).read_to_string(&mut text).map_err(io)?;
-        if text.len() as u64 > MAX_PROFILE_BYTES {
-            return Err(parse(format!("grew beyond {MAX_PROFILE_BYTES} bytes while being read")));
-        }
+        let bytes = bounded_file::read(path, MAX_PROFILE_BYTES, Links::Follow).map_err(|e| match e {
+            BoundedReadError::Io(source) => ConfigError::Io { path: path.to_owned(), source },
+            BoundedReadError::NotRegular => parse("not a regular file: a profile is a TOML file".into()),
+            too_large => parse(format!("{too_large}: a profile is at most {MAX_PROFILE_BYTES} bytes")),
+        })?;
+        let text = String::from_utf8(bytes).map_err(|e| parse(format!("not UTF-8: {e}")))?;
         Self::parse(&text).map_err(parse)
     }
 
