@@ -7,7 +7,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use ecat_emu::{Rig, RigParams, esc, rig as at};
+use ecat_emu::{ForeignFrames, Rig, RigParams, esc, rig as at};
 use hal::{CapacitiveSensor, CycleIo, Encoder, Error as _, ErrorKind, PiezoDac};
 use hal_ethercat::{EcError, EthercatConfig, EthercatStage, Transport, Wire};
 use sim_hal::{WalkingPiezoSim, WalkingPiezoSimParams};
@@ -212,33 +212,21 @@ fn a_loop_that_follows_the_phase_correction_locks_onto_the_dc_shift() {
     assert!(median.abs() < 10_000, "the frames stay {median} ns off the shift");
 }
 
-/// The rig's wire with foreign frames after each reply: the last reply
-/// again, VLAN-tagged, cut short, and with an index nobody sent.
+/// The rig's wire with ecat-emu's four foreign frames after each reply.
 struct Junk {
     rig: Shared,
-    last: Vec<u8>,
-    due: usize,
+    foreign: ForeignFrames,
 }
 
 impl Wire for Junk {
     fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> bool {
         let ok = self.rig.pass(frame, now_ns);
-        self.last = frame.to_vec();
-        self.due = 4;
+        self.foreign.after_reply(frame);
         ok
     }
 
     fn foreign(&mut self, buf: &mut [u8]) -> Option<usize> {
-        self.due = self.due.checked_sub(1)?;
-        let mut f = self.last.clone();
-        match self.due {
-            3 => {}
-            2 => f.splice(12..12, [0x81, 0x00, 0x00, 0x05]).for_each(drop),
-            1 => f.truncate(17),
-            _ => f[17] ^= 0x80,
-        }
-        buf[..f.len()].copy_from_slice(&f);
-        Some(f.len())
+        self.foreign.next(buf)
     }
 }
 
@@ -246,7 +234,7 @@ impl Wire for Junk {
 fn foreign_frames_on_the_wire_are_counted_and_change_nothing() {
     let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap();
     let rig = Shared(Arc::new(Mutex::new(Rig::new(sim, RigParams::default()))));
-    let junk = Junk { rig: rig.clone(), last: Vec::new(), due: 0 };
+    let junk = Junk { rig: rig.clone(), foreign: ForeignFrames::new(4) };
     let mut stage =
         EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(junk))).unwrap();
     // The first cycle also arms the watchdog (a frame of its own).

@@ -1,7 +1,8 @@
 //! An EtherCAT subdevice emulator for piezod's tests and for trying the
 //! EtherCAT path without hardware: the parts of an EtherCAT slave
 //! controller a MainDevice touches ([`esc`]), the frame's pass along a line
-//! of them ([`segment`]), hand-written SII images ([`sii`]) of EK1100-,
+//! of them ([`segment`]), the foreign frames a shared link carries
+//! ([`foreign`]), hand-written SII images ([`sii`]) of EK1100-,
 //! EL4134-, EL5101- and EL3102-like terminals ([`terminals`]), and the rig
 //! with the walking-piezo simulator behind them ([`rig`]).
 //!
@@ -10,10 +11,12 @@
 //! reading of the registers against an independent one.
 
 pub mod esc;
+pub mod foreign;
 pub mod rig;
 pub mod segment;
 pub mod sii;
 pub mod terminals;
 
+pub use foreign::ForeignFrames;
 pub use rig::{Faults, Rig, RigParams, WireEvent, WireWhat};
 pub use segment::{ETHERTYPE, NotEtherCat, Segment};

@@ -20,7 +20,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use ecat_emu::esc::code;
-use ecat_emu::{Rig, RigParams, WireEvent, WireWhat};
+use ecat_emu::{ForeignFrames, Rig, RigParams, WireEvent, WireWhat};
 use hal_ethercat::Wire;
 use sim_hal::WalkingPiezoSim;
 
@@ -32,8 +32,6 @@ const CLOCK_TICK: Duration = Duration::from_millis(1);
 /// Wire-log entries between two ticks: 1 ms holds at most a few dozen
 /// frames; a stalled tick loses entries (counted in the log), never waits.
 const LOG_BATCH: usize = 4096;
-/// Longest frame the wire carries.
-const FRAME_BYTES: usize = 1536;
 
 /// The profile's fault: injected at a process-data frame, passed after its
 /// duration.
@@ -50,12 +48,8 @@ struct Scheduled {
 pub struct EmulatedWire {
     rig: Arc<Mutex<Rig>>,
     fault: Option<Scheduled>,
-    /// Foreign frames to deliver after each reply, and the next one's kind.
-    foreign_per_reply: u8,
-    foreign_due: u8,
-    foreign_kind: u8,
-    last_reply: Box<[u8; FRAME_BYTES]>,
-    last_len: usize,
+    /// Foreign frames to deliver after each reply.
+    foreign: ForeignFrames,
     clock: Option<(Arc<AtomicBool>, JoinHandle<()>)>,
 }
 
@@ -117,11 +111,7 @@ impl EmulatedWire {
         Ok(EmulatedWire {
             rig,
             fault,
-            foreign_per_reply: cfg.emulator.foreign_frames,
-            foreign_due: 0,
-            foreign_kind: 0,
-            last_reply: Box::new([0; FRAME_BYTES]),
-            last_len: 0,
+            foreign: ForeignFrames::new(cfg.emulator.foreign_frames),
             clock: Some((stop, clock)),
         })
     }
@@ -167,38 +157,14 @@ impl Wire for EmulatedWire {
             Self::schedule(&mut self.fault, &mut rig, now_ns);
             rig.pass(frame, now_ns).unwrap_or(false)
         };
-        if answered && self.foreign_per_reply > 0 {
-            self.last_len = frame.len().min(FRAME_BYTES);
-            self.last_reply[..self.last_len].copy_from_slice(&frame[..self.last_len]);
-            self.foreign_due = self.foreign_per_reply;
+        if answered {
+            self.foreign.after_reply(frame);
         }
         answered
     }
 
-    /// In turn: the last reply again (a duplicate), VLAN-tagged, cut after
-    /// the frame header, and with a datagram index nobody sent.
     fn foreign(&mut self, buf: &mut [u8]) -> Option<usize> {
-        if self.foreign_due == 0 || self.last_len < 18 || buf.len() < self.last_len + 4 {
-            return None;
-        }
-        self.foreign_due -= 1;
-        self.foreign_kind = (self.foreign_kind + 1) % 4;
-        let n = self.last_len;
-        buf[..n].copy_from_slice(&self.last_reply[..n]);
-        Some(match self.foreign_kind {
-            0 => n,
-            1 => {
-                // 802.1Q tag between the source MAC and the EtherType.
-                buf.copy_within(12..n, 16);
-                buf[12..16].copy_from_slice(&[0x81, 0x00, 0x00, 0x05]);
-                n + 4
-            }
-            2 => 17,
-            _ => {
-                buf[17] = buf[17].wrapping_add(0x80);
-                n
-            }
-        })
+        self.foreign.next(buf)
     }
 }
 
