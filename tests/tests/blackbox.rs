@@ -57,11 +57,8 @@ fn walking_run(name: &str) -> (serde_json::Value, PathBuf) {
     std::thread::sleep(Duration::from_millis(500));
     set(&instance, &["velocity", "12"]);
     set(&instance, &["feedback-gain", "3.0e-3"]);
-    let start = std::time::Instant::now();
-    while piezoctl(&["status", "--instance", &instance, "--json"]).stdout.windows(9).all(|w| w != b"\"state\":3") {
-        assert!(start.elapsed() < Duration::from_secs(8), "no fault at 3 s");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    let s = common::wait_for_status(&instance, Duration::from_secs(8), |s| s["state"] == 3);
+    assert_eq!(s["state"], 3, "no fault at 3 s: {s}");
     std::thread::sleep(Duration::from_millis(300));
     set(&instance, &["clear-fault"]);
     std::thread::sleep(Duration::from_millis(500));
@@ -110,10 +107,7 @@ fn a_flipped_bit_in_a_recorded_input_diverges_at_that_cycle() {
     // Flip the lowest bit of the encoder count at cycle 5000 (the header
     // says where the rows start; `counts` follows 40 bytes of stamps and 4 of codes).
     let copy = dir.join("flipped.blackbox");
-    std::fs::create_dir_all(copy.join("changes")).unwrap();
-    for f in ["header.json", "changes.json", "cycles.npy"] {
-        std::fs::copy(dump.join(f), copy.join(f)).unwrap();
-    }
+    common::copy_dump(&dump, &copy);
     let mut npy = std::fs::read(copy.join("cycles.npy")).unwrap();
     let header = 10 + usize::from(u16::from_le_bytes([npy[8], npy[9]]));
     let row = piezod::blackbox::npy::row_bytes();

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Duration;
 
-use common::{IIC_PROFILE, json, profile_with, spawn_run};
+use common::{IIC_PROFILE, copy_dump, dump_files, json, profile_with, spawn_run};
 
 /// A dump of a short run of `profile` keeping `seconds` (at the stop).
 fn source(name: &str, profile: &str, seconds: f64, run_s: &str) -> PathBuf {
@@ -23,25 +23,6 @@ fn source(name: &str, profile: &str, seconds: f64, run_s: &str) -> PathBuf {
     let cfg = profile_with(profile, name, "", "", &section);
     let s = json(&spawn_run(&cfg, run_s).wait_with_output().unwrap());
     PathBuf::from(s["blackbox_dumps"][0].as_str().unwrap())
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to.join("changes")).unwrap();
-    for name in files(from) {
-        std::fs::copy(from.join(&name), to.join(&name)).unwrap();
-    }
-}
-
-/// The dump's files, relative to it.
-fn files(dump: &Path) -> Vec<String> {
-    let mut names: Vec<String> =
-        std::fs::read_dir(dump).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
-    names.retain(|n| n != "changes");
-    for e in std::fs::read_dir(dump.join("changes")).unwrap().flatten() {
-        names.push(format!("changes/{}", e.file_name().to_string_lossy()));
-    }
-    names.sort();
-    names
 }
 
 /// What to do to one file of a copy.
@@ -119,7 +100,7 @@ fn no_crafted_dump_panics_or_hangs_and_damage_is_reported_as_damage() {
     // the walking one keeps 0.25 s of 1.5 s, so it has a checkpoint.
     let nano = source("fuzz-iic", IIC_PROFILE, 20.0, "1");
     let walk = source("fuzz-walk", common::PROFILE, 0.25, "1.5");
-    assert!(files(&walk).contains(&"checkpoint.bin".to_string()));
+    assert!(dump_files(&walk).contains(&"checkpoint.bin".to_string()));
     let work = std::env::temp_dir().join(format!("piezod-test-fuzz-{}-cases", std::process::id()));
     let harms = [
         Harm::Cut(0),
@@ -146,7 +127,7 @@ fn no_crafted_dump_panics_or_hangs_and_damage_is_reported_as_damage() {
     for src in [&nano, &walk] {
         // Every file of the walking dump; of the nanopositioner's, all but
         // the many arrays (two of them).
-        let mut names = files(src);
+        let mut names = dump_files(src);
         let arrays: Vec<String> = names.iter().filter(|n| n.starts_with("changes/")).cloned().collect();
         names.retain(|n| !n.starts_with("changes/"));
         names.extend(arrays.into_iter().take(2));
@@ -154,7 +135,7 @@ fn no_crafted_dump_panics_or_hangs_and_damage_is_reported_as_damage() {
             for how in &harms {
                 let case = work.join(format!("{cases}.blackbox"));
                 let _ = std::fs::remove_dir_all(&case);
-                copy_dir(src, &case);
+                copy_dump(src, &case);
                 let before = std::fs::read(case.join(name)).ok();
                 harm(&case.join(name), how);
                 // (Never read the FIFO or the links here: the test would wait.)
@@ -185,7 +166,7 @@ fn no_crafted_dump_panics_or_hangs_and_damage_is_reported_as_damage() {
     };
     for n_calls in [10u8, 200, 255] {
         let case = work.join(format!("{cases}.blackbox"));
-        copy_dir(&walk, &case);
+        copy_dump(&walk, &case);
         unhashed(&case);
         let at = row_calls_at(&case);
         let mut bytes = std::fs::read(case.join("cycles.npy")).unwrap();
@@ -195,10 +176,10 @@ fn no_crafted_dump_panics_or_hangs_and_damage_is_reported_as_damage() {
         assert!(answer.as_ref().is_err_and(|e| e.contains("n_calls")), "n_calls {n_calls}: {answer:?}");
         cases += 1;
     }
-    let array = files(&nano).into_iter().find(|n| n.starts_with("changes/")).unwrap();
+    let array = dump_files(&nano).into_iter().find(|n| n.starts_with("changes/")).unwrap();
     for outside in ["../x", "/etc/passwd", "changes/../../header.json", "header.json", "changes/0-feedforward.npy/"] {
         let case = work.join(format!("{cases}.blackbox"));
-        copy_dir(&nano, &case);
+        copy_dump(&nano, &case);
         unhashed(&case);
         let text = std::fs::read_to_string(case.join("changes.json")).unwrap();
         std::fs::write(case.join("changes.json"), text.replacen(&array, outside, 1)).unwrap();
@@ -208,7 +189,7 @@ fn no_crafted_dump_panics_or_hangs_and_damage_is_reported_as_damage() {
     }
     // A dump from a host with more CPUs than this one replays here.
     let case = work.join(format!("{cases}.blackbox"));
-    copy_dir(&walk, &case);
+    copy_dump(&walk, &case);
     let path = case.join("header.json");
     let mut h: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     let toml = h["profile"]["toml"].as_str().unwrap().replace("[daemon]\n", "[daemon]\nrt_cpu = 255\n");

@@ -8,14 +8,9 @@
 mod common;
 
 use std::process::{Child, Command};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use common::{IIC_PROFILE, arg, piezoctl, profile_with, spawn_run};
-
-fn status(instance: &str) -> Option<serde_json::Value> {
-    let out = piezoctl(&["status", "--instance", instance, "--json"]);
-    out.status.success().then(|| serde_json::from_slice(&out.stdout).unwrap())
-}
+use common::{IIC_PROFILE, arg, piezoctl, profile_with, spawn_run, status, wait_for_status as wait};
 
 fn set(instance: &str, what: &[&str]) -> serde_json::Value {
     let mut args = vec!["set", "--instance", instance];
@@ -25,19 +20,6 @@ fn set(instance: &str, what: &[&str]) -> serde_json::Value {
 
 fn iterations(s: &serde_json::Value) -> u64 {
     s["iic_iteration"].as_u64().unwrap()
-}
-
-/// Polls the status until `until` holds or `timeout` passes; the last status.
-fn wait(instance: &str, timeout: Duration, until: impl Fn(&serde_json::Value) -> bool) -> serde_json::Value {
-    let start = Instant::now();
-    loop {
-        let s = status(instance);
-        match s {
-            Some(s) if until(&s) || start.elapsed() > timeout => return s,
-            _ if start.elapsed() > timeout => panic!("no status from {instance}"),
-            _ => std::thread::sleep(Duration::from_millis(200)),
-        }
-    }
 }
 
 fn start(name: &str, seconds: &str, extra: &str) -> (Child, String) {

@@ -11,9 +11,9 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use common::{arg, json, piezoctl, profile_with, spawn_run};
+use common::{arg, json, piezoctl, profile_with, spawn_run, status, wait_for_status};
 use piezoctl::sim::nanopositioner::{IicSpec, simulate_iic};
 use piezod::config::Config;
 
@@ -65,11 +65,6 @@ fn every_axis_learns_to_its_floor_and_the_coupling_from_x_is_learned_away() {
     assert!(axes["y"].rms_per_iteration_nm[0] > 50.0 * axes["y"].rms_per_iteration_nm[30]);
 }
 
-fn status(instance: &str) -> Option<serde_json::Value> {
-    let out = piezoctl(&["status", "--instance", instance, "--json"]);
-    out.status.success().then(|| serde_json::from_slice(&out.stdout).unwrap())
-}
-
 fn set(instance: &str, axis: &str, what: &[&str]) -> serde_json::Value {
     let mut args = vec!["set", "--instance", instance, "--axis", axis];
     args.extend_from_slice(what);
@@ -89,15 +84,13 @@ fn piezod_runs_the_raster_in_real_time_with_every_axis_in_its_telemetry() {
     let instance = format!("test-{}-3axis", std::process::id());
     let daemon = spawn_run(&cfg, "120");
     // Three identifications of 22 trials of 0.2 s in turn (13 s), then learning.
-    let start = Instant::now();
-    let learning = |s: &serde_json::Value| s["iic_state"] == 1 && s["more_axes_iic_state"] == serde_json::json!([1, 1]);
-    let learned = loop {
-        match status(&instance) {
-            Some(s) if learning(&s) && s["iic_iteration"].as_u64().unwrap() >= 10 => break s,
-            _ if start.elapsed() > Duration::from_secs(30) => panic!("the axes did not learn: {:?}", status(&instance)),
-            _ => std::thread::sleep(Duration::from_millis(200)),
-        }
+    let learned_ten = |s: &serde_json::Value| {
+        s["iic_state"] == 1
+            && s["more_axes_iic_state"] == serde_json::json!([1, 1])
+            && s["iic_iteration"].as_u64() >= Some(10)
     };
+    let learned = wait_for_status(&instance, Duration::from_secs(30), learned_ten);
+    assert!(learned_ten(&learned), "the axes did not learn: {learned}");
     println!("{}", learned["line"]);
     assert_eq!(learned["axes"], 3);
     for (i, rms) in learned["more_axes_trial_rms_nm"].as_array().unwrap().iter().enumerate() {

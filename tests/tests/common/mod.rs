@@ -104,3 +104,47 @@ pub fn wait_until_up(instance: &str) {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
 }
+
+/// The instance's status as `piezoctl status --json` prints it; `None`
+/// when nobody answers.
+pub fn status(instance: &str) -> Option<serde_json::Value> {
+    let out = piezoctl(&["status", "--instance", instance, "--json"]);
+    out.status.success().then(|| serde_json::from_slice(&out.stdout).unwrap())
+}
+
+/// Polls the status until `until` holds or `timeout` passes, and returns
+/// the last one (the caller asserts on it); panics if none ever came.
+pub fn wait_for_status(
+    instance: &str,
+    timeout: std::time::Duration,
+    until: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let start = std::time::Instant::now();
+    loop {
+        match status(instance) {
+            Some(s) if until(&s) || start.elapsed() > timeout => return s,
+            _ if start.elapsed() > timeout => panic!("no status from {instance}"),
+            _ => std::thread::sleep(std::time::Duration::from_millis(200)),
+        }
+    }
+}
+
+/// The files of a flight-recorder dump, relative to it, sorted.
+pub fn dump_files(dump: &std::path::Path) -> Vec<String> {
+    let names = |d: &std::path::Path| -> Vec<String> {
+        std::fs::read_dir(d).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect()
+    };
+    let mut all = names(dump);
+    all.retain(|n| n != "changes");
+    all.extend(names(&dump.join("changes")).into_iter().map(|n| format!("changes/{n}")));
+    all.sort();
+    all
+}
+
+/// A copy of a dump's files in `to` (to harm one of them).
+pub fn copy_dump(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to.join("changes")).unwrap();
+    for name in dump_files(from) {
+        std::fs::copy(from.join(&name), to.join(&name)).unwrap();
+    }
+}
