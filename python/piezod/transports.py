@@ -121,10 +121,7 @@ class Zenoh:
         config.insert_json5("scouting/multicast/enabled", "false")
         self._session = zenoh.open(config)
         base = f"piezod/{host or '*'}/{instance}"
-        self._keys = {w: f"{base}/{w}" for w in ("telemetry", "status", "command")}
-        self._telemetry = self._session.declare_subscriber(
-            self._keys["telemetry"], zenoh.handlers.FifoChannel(1024)
-        )
+        self._keys = {w: f"{base}/{w}" for w in ("telemetry", "status", "command", "sync")}
         self._instance = instance
 
     def _decode(self, sample, cls):
@@ -149,14 +146,34 @@ class Zenoh:
             sub.undeclare()
         raise TransportError(f"no status of '{self._instance}' within {timeout} s: is its bridge reachable?")
 
+    def _sync(self, sub, timeout: float = 5.0) -> None:
+        """Waits until every bridge serving the instance has answered the
+        sync query, then drops what `sub` got before: batches after the
+        answer have no gap the bridge did not see (a new subscription is
+        not routed at once; protocol/src/remote.rs, SYNC)."""
+        replies = list(self._session.get(self._keys["sync"], timeout=timeout))
+        if not any(r.ok is not None for r in replies):
+            raise TransportError(f"no bridge serving '{self._instance}' answered within {timeout} s")
+        while sub.try_recv() is not None:
+            pass
+
     def batches(self) -> Iterator[Optional[m.TelemetryBatch]]:
-        while True:
-            s = self._telemetry.try_recv()
-            if s is None:
-                time.sleep(POLL_S)
-                yield None
-            else:
-                yield self._decode(s, m.TelemetryBatch)
+        # Subscribed only while a stream reads: a subscription nobody reads
+        # would fill its channel, and a full channel stalls this session's
+        # receiving (status and replies too) and, through the bridge's
+        # blocking congestion control, the bridge.
+        sub = self._session.declare_subscriber(self._keys["telemetry"], self._zenoh.handlers.FifoChannel(1024))
+        try:
+            self._sync(sub)
+            while True:
+                s = sub.try_recv()
+                if s is None:
+                    time.sleep(POLL_S)
+                    yield None
+                else:
+                    yield self._decode(s, m.TelemetryBatch)
+        finally:
+            sub.undeclare()
 
     def request(self, command: m.Command, timeout: float) -> m.CommandReply:
         replies = list(self._session.get(self._keys["command"], payload=bytes(command), timeout=timeout))
@@ -169,5 +186,4 @@ class Zenoh:
         return self._decode(answers[0], m.CommandReply)
 
     def close(self) -> None:
-        self._telemetry.undeclare()
         self._session.close()

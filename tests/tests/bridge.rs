@@ -139,7 +139,8 @@ fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = profile_with(IIC_PROFILE, "bridge-iic", "", "", "");
     let instance = format!("test-{}-bridge-iic", std::process::id());
-    let daemon = spawn_run(&cfg, "20");
+    // Long enough for everything below on a slow host; stopped by SIGTERM.
+    let daemon = spawn_run(&cfg, "60");
     let p = port(0);
     let relay = bridge(p, &instance);
     remote_status(p, &instance, Duration::from_secs(8));
@@ -152,6 +153,15 @@ fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
     // how many cycles a loaded VM fits into 10 s is its scheduling, not the
     // bridge's: that it ran at all is what this bound says.
     assert!(r["samples"].as_u64().unwrap() > 100_000, "{r}");
+    // A new subscription is routed within milliseconds, with batches in
+    // flight: each recording starts after the bridge's sync answer, so
+    // short ones in a row (the start is where the race was) have no gap.
+    for _ in 0..5 {
+        let out = remote(p, &["record", "--instance", &instance, "--duration", "1"]);
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!((r["sequence_gaps"].as_u64(), r["lost_samples"].as_u64()), (Some(0), Some(0)), "{r}");
+        assert!(r["samples"].as_u64().unwrap() > 0, "{r}");
+    }
     // A valid command is accepted and applied; a bad one refused with its code.
     let ok: serde_json::Value =
         serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "setpoint", "100"]).stdout).unwrap();
@@ -164,9 +174,10 @@ fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
             .unwrap();
     assert_eq!(no_axis["code"], 7, "{no_axis}");
     drop(relay);
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
     let out = daemon.wait_with_output().unwrap();
     let report = json(&out);
-    assert_eq!(out.status.code(), Some(0), "{report}");
+    assert_eq!(out.status.code(), Some(0), "a safe stop: {report}");
 }
 
 #[test]

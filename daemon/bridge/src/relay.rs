@@ -62,6 +62,7 @@ pub struct Relay {
     telemetry_out: Publisher<'static>,
     status_out: Publisher<'static>,
     queries: Queryable<FifoChannelHandler<Query>>,
+    syncs: Queryable<FifoChannelHandler<Query>>,
     _alive: LivelinessToken,
     next_sequence: Option<u64>,
     last_status: Instant,
@@ -146,6 +147,10 @@ impl Relay {
             .declare_queryable(remote::key(host, instance, iox::COMMAND))
             .wait()
             .map_err(|x| z("command queryable", x))?;
+        let syncs = session
+            .declare_queryable(remote::key(host, instance, remote::SYNC))
+            .wait()
+            .map_err(|x| z("sync queryable", x))?;
         let alive = session
             .liveliness()
             .declare_token(remote::liveliness_key(host, instance))
@@ -162,6 +167,7 @@ impl Relay {
             telemetry_out,
             status_out,
             queries,
+            syncs,
             _alive: alive,
             next_sequence: None,
             last_status: Instant::now(),
@@ -199,6 +205,16 @@ impl Relay {
         for _ in 0..QUERIES_PER_PASS {
             match self.queries.try_recv() {
                 Ok(Some(query)) => self.answer(&query),
+                _ => break,
+            }
+        }
+        // After this pass's batches: what the subscriber gets from now on
+        // has no gap (protocol::remote::SYNC). Empty, and costs nothing.
+        for _ in 0..QUERIES_PER_PASS {
+            match self.syncs.try_recv() {
+                Ok(Some(query)) => {
+                    let _ = query.reply(query.key_expr().clone(), Vec::<u8>::new()).wait();
+                }
                 _ => break,
             }
         }

@@ -118,9 +118,10 @@ pub struct Status {
     pub telemetry_batches: u64,
     /// Telemetry subscribers connected at the last publish.
     pub subscribers: u64,
-    /// Batches not delivered because a subscriber's buffer was full, summed
-    /// over subscribers since start: what slow (or dead, until cleaned up)
-    /// subscribers lost. The loop and the other subscribers lose nothing.
+    /// Batches not delivered because a subscriber's buffer was full (or the
+    /// publish itself failed: lost to each), summed over subscribers since
+    /// start: what slow (or dead, until cleaned up) subscribers lost. The
+    /// loop and the other subscribers lose nothing.
     pub subscriber_lost_batches: u64,
     pub rms_error_nm: f64,
     pub delay_min: u32,

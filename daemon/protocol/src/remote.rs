@@ -9,6 +9,9 @@
 //! - `piezod/H/I/status`: every `Status`;
 //! - `piezod/H/I/command`: a queryable; a query's payload is a `Command`,
 //!   its reply a `CommandReply`;
+//! - `piezod/H/I/sync`: a queryable the bridge answers itself, at once and
+//!   empty: a subscriber that asks after declaring itself receives every
+//!   telemetry batch after the answer (see [`SYNC`]);
 //! - `piezod/H/I`: a liveliness token while the bridge serves the instance;
 //! - `piezod-bridge/H/status`: the bridge's own counters (JSON).
 
@@ -23,6 +26,15 @@ pub const ROOT: &str = "piezod";
 pub fn key(host: &str, instance: &str, what: &str) -> String {
     format!("{ROOT}/{host}/{instance}/{what}")
 }
+
+/// The `what` of the sync queryable. A new Zenoh subscriber is not in the
+/// bridge's routes at once: for the first milliseconds some batches reach
+/// it and some do not (a subscriber declared while batches are in flight
+/// saw one batch, then a gap of six, on loopback). The bridge answers a
+/// sync query after it has taken every declaration sent before it (one
+/// link, in order), and sends every later batch on the same link: batches
+/// received after the answer have no gap the bridge did not see.
+pub const SYNC: &str = "sync";
 
 /// The liveliness token of an instance a bridge serves.
 pub fn liveliness_key(host: &str, instance: &str) -> String {

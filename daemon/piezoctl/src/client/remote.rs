@@ -21,6 +21,10 @@ use crate::error::Error;
 /// Telemetry batches a remote subscriber buffers: 3 s at 20 kHz.
 const TELEMETRY_BUFFER: usize = 1024;
 
+/// How long the bridges may take to answer the sync query (a bridge
+/// forwarding a command answers after it, within 2 s).
+const SYNC_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// A Zenoh session towards one or more bridges, and the host the verbs
 /// address (`*`: any, which must then be unambiguous).
 pub struct Remote {
@@ -75,7 +79,10 @@ impl Remote {
         }
     }
 
-    /// The instance's telemetry from now on.
+    /// The instance's telemetry from now on: from the first batch after
+    /// every serving bridge answered the sync query (`remote::SYNC`); what
+    /// came before, while the subscription was still being routed, is
+    /// dropped, so a gap counted later is one the bridge did not bridge.
     pub fn telemetry(&self, instance: &str) -> Result<TelemetryFeed, Error> {
         let sub = self
             .session
@@ -83,6 +90,16 @@ impl Remote {
             .with(FifoChannel::new(TELEMETRY_BUFFER))
             .wait()
             .map_err(zerr("telemetry"))?;
+        let replies =
+            self.session.get(self.key(instance, remote::SYNC)?).timeout(SYNC_TIMEOUT).wait().map_err(zerr("sync"))?;
+        // Every reply, not the first: with several bridges each must answer.
+        if std::iter::from_fn(|| replies.recv().ok()).filter(|r| r.result().is_ok()).count() == 0 {
+            return Err(Error::Invalid(format!(
+                "no bridge serving '{instance}' on host {} answered within {SYNC_TIMEOUT:?}",
+                self.host
+            )));
+        }
+        while let Ok(Some(_)) = sub.try_recv() {}
         Ok(TelemetryFeed { sub })
     }
 

@@ -24,7 +24,8 @@ pub struct IpcShared {
     pub batches: AtomicU64,
     /// Telemetry subscribers at the last publish.
     pub subscribers: AtomicU64,
-    /// Batches a full subscriber buffer refused, summed over subscribers.
+    /// Batches subscribers did not get (a full buffer, or a failed
+    /// publish: lost to each of them), summed over subscribers.
     pub subscriber_lost: AtomicU64,
     pub stop: AtomicBool,
 }
@@ -150,13 +151,22 @@ pub fn run<S: StageRequests>(
             // A subscriber attaching or leaving during `send` would be
             // counted as a loss: count against the smaller of the two counts.
             let before = subscribers();
-            if let Ok(sample) = telemetry.loan_uninit()
-                && let Ok(recipients) = sample.write_payload(batch).send()
-            {
-                let connected = before.min(subscribers());
-                ipc.subscribers.store(connected as u64, Ordering::Relaxed);
-                ipc.subscriber_lost.fetch_add(connected.saturating_sub(recipients) as u64, Ordering::Relaxed);
-            }
+            // A batch whose loan or send fails is lost to every subscriber:
+            // counted as such (and logged), never silently.
+            let recipients = match telemetry.loan_uninit().map(|s| s.write_payload(batch).send()) {
+                Ok(Ok(n)) => n,
+                Ok(Err(e)) => {
+                    tracing::warn!(sequence = batch.sequence, "telemetry batch not sent: {e:?}");
+                    0
+                }
+                Err(e) => {
+                    tracing::warn!(sequence = batch.sequence, "telemetry batch not loaned: {e:?}");
+                    0
+                }
+            };
+            let connected = before.min(subscribers());
+            ipc.subscribers.store(connected as u64, Ordering::Relaxed);
+            ipc.subscriber_lost.fetch_add(connected.saturating_sub(recipients) as u64, Ordering::Relaxed);
             ipc.batches.store(sequence, Ordering::Relaxed);
             if n < BATCH_SAMPLES {
                 break;
