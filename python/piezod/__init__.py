@@ -174,16 +174,25 @@ class Client:
         return self._send("blackbox-save")
 
 
-def connect(instance: str, transport: str = "iceoryx2", endpoint: Optional[str] = None, host: Optional[str] = None) -> Client:
+def connect(
+    instance: str,
+    transport: str = "iceoryx2",
+    endpoint: Optional[str] = None,
+    host: Optional[str] = None,
+    zenoh_config: Optional[str] = None,
+) -> Client:
     """A client of `instance`: over iceoryx2 on the daemon's host, or over
     Zenoh through the piezod-bridge at `endpoint` (`host`: the bridge's
-    --host, default any)."""
+    --host, default any). `zenoh_config`: a Zenoh client configuration
+    file (endpoint, user, password; deploy/zenoh/make-credentials.sh
+    writes one per user), for a bridge that authenticates; requests are
+    then sent as its user."""
     from . import transports
 
     if transport == "iceoryx2":
         return Client(transports.Iceoryx2(instance))
     if transport == "zenoh":
-        if not endpoint:
-            raise ValueError("transport='zenoh' needs endpoint='tcp/HOST:PORT' (a piezod-bridge's --listen)")
-        return Client(transports.Zenoh(instance, endpoint, host))
+        if not endpoint and not zenoh_config:
+            raise ValueError("transport='zenoh' needs endpoint='tcp/HOST:PORT' (a piezod-bridge's --listen) or zenoh_config=")
+        return Client(transports.Zenoh(instance, endpoint, host, zenoh_config))
     raise ValueError(f"transport {transport!r}: expected 'iceoryx2' or 'zenoh'")

@@ -110,18 +110,24 @@ class Iceoryx2:
 class Zenoh:
     """From anywhere: the keys piezod-bridge serves (protocol/src/remote.rs)."""
 
-    def __init__(self, instance: str, endpoint: str, host: Optional[str] = None):
+    def __init__(self, instance: str, endpoint: Optional[str], host: Optional[str] = None, config_file: Optional[str] = None):
         import json
 
         import zenoh
 
         self._zenoh = zenoh
-        config = zenoh.Config()
-        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+        if endpoint:
+            config.insert_json5("connect/endpoints", json.dumps([endpoint]))
         config.insert_json5("scouting/multicast/enabled", "false")
+        user = json.loads(config.get_json("transport/auth/usrpwd/user"))
         self._session = zenoh.open(config)
         base = f"piezod/{host or '*'}/{instance}"
         self._keys = {w: f"{base}/{w}" for w in ("telemetry", "status", "command", "sync")}
+        if user:
+            # An authenticating bridge learns the sender from the key (its
+            # access rules let this user query only its own).
+            self._keys["command"] += f"/{user}"
         self._instance = instance
 
     def _decode(self, sample, cls):

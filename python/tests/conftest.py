@@ -60,3 +60,28 @@ def daemon():
     for p in (bridge, piezod):
         p.terminate()
         p.wait(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def authenticating(daemon):
+    """(instance, credentials directory) of a second bridge in front of the
+    same daemon that authenticates its peers (deploy/zenoh/make-credentials.sh:
+    operator alice, viewer bob) and steers for operators only."""
+    instance, _ = daemon
+    creds = pathlib.Path(tempfile.mkdtemp(prefix="piezod-pytest-zenoh-"))
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    subprocess.run(
+        [str(ROOT / "deploy" / "zenoh" / "make-credentials.sh"), str(creds), endpoint, "operator:alice", "viewer:bob"],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    bridge = subprocess.Popen(
+        [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--zenoh-config", str(creds / "bridge.json5"),
+         "--steer", "authenticated", "--operators", str(creds / "operators"), "--instance", instance],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(1.5)  # attached
+    yield instance, creds
+    bridge.terminate()
+    bridge.wait(timeout=10)

@@ -1,7 +1,9 @@
 """The package against a live piezod, on both transports: status,
 telemetry as a numpy array without gaps, accepted and refused requests,
-a flight-recorder dump on request read back."""
+a flight-recorder dump on request read back; and an authenticating bridge
+that lets an operator steer, a viewer watch, and nobody else in."""
 
+import json
 import math
 import os
 import time
@@ -86,3 +88,69 @@ def test_a_blackbox_dump_on_request_reads_back_as_numpy(daemon, transport):
     assert set(rec.cycles["state"]) == {2}, "active throughout"
     assert np.isfinite(rec.cycles["volts"]).all() and (np.diff(rec.t_s) > 0).all()
     assert rec.header["device"]["backend"] == "sim" and rec.header["profile"]["toml"].startswith("stage")
+
+
+def as_user(authenticating, user):
+    instance, creds = authenticating
+    return piezod.connect(instance, transport="zenoh", zenoh_config=str(creds / f"{user}.json5"))
+
+
+def test_an_operator_steers_and_a_viewer_watches_and_is_told_why_not(authenticating):
+    with as_user(authenticating, "alice") as alice:
+        assert "accepted" in alice.set_velocity(11.5)
+    with as_user(authenticating, "bob") as bob:
+        assert bob.status()["state_name"] == "active"
+        assert len(bob.telemetry(0.5)) > 0
+        with pytest.raises(piezod.Rejected) as refused:
+            bob.set_velocity(12.0)
+        assert refused.value.code == 10 and "may watch" in refused.value.reason, refused.value.reason
+
+
+def test_a_viewer_can_neither_speak_for_an_operator_nor_pose_as_the_bridge(authenticating):
+    import socket
+    import threading
+
+    import zenoh
+
+    instance, creds = authenticating
+    session = zenoh.open(zenoh.Config.from_file(str(creds / "bob.json5")))
+    stop = threading.Event()
+
+    def pose_as_the_bridge():
+        while not stop.is_set():
+            session.put(f"piezod/{socket.gethostname()}/{instance}/status", b"bad")
+            time.sleep(0.01)
+
+    try:
+        # alice's key: the access rules drop bob's query, nothing answers.
+        replies = list(session.get(f"piezod/*/{instance}/command/alice", payload=b"x" * 8, timeout=2.0))
+        assert [r for r in replies if r.ok is not None] == []
+        # bob answers commands and publishes statuses of his own. Let
+        # through, alice's statuses would include his 3 bytes (undecodable:
+        # this test fails so with access control off) and her request could
+        # be answered by him.
+        fake = piezod.messages.CommandReply()
+        fake.accepted = 1
+        queryable = session.declare_queryable(
+            f"piezod/*/{instance}/command/**", lambda q: q.reply(q.key_expr, bytes(fake))
+        )
+        poser = threading.Thread(target=pose_as_the_bridge)
+        poser.start()
+        with as_user(authenticating, "alice") as alice:
+            assert "accepted" in alice.set_velocity(11.0)
+            for _ in range(3):
+                assert alice.status()["state_name"] == "active"
+        stop.set()
+        poser.join()
+        queryable.undeclare()
+    finally:
+        stop.set()
+        session.close()
+
+
+def test_a_peer_without_credentials_gets_nothing(authenticating):
+    instance, creds = authenticating
+    endpoint = json.loads((creds / "alice.json5").read_text())["connect"]["endpoints"][0]
+    with pytest.raises(piezod.TransportError):
+        with piezod.connect(instance, transport="zenoh", endpoint=endpoint) as stranger:
+            stranger.status()

@@ -237,3 +237,69 @@ fn a_restarted_bridge_and_a_restarted_daemon_are_picked_up_again() {
     assert_eq!(out.status.code(), Some(0));
     assert_eq!(json(&out)["changes_applied"], 1, "exactly the valid change was applied");
 }
+
+/// piezoctl through a bridge as the user of a client configuration.
+fn as_user(config: &std::path::Path, args: &[&str]) -> serde_json::Value {
+    let out = Command::new(bin("piezoctl"))
+        .args(["--zenoh-config", common::arg(config), "--host", "test-host"])
+        .args(args)
+        .output()
+        .unwrap();
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| serde_json::json!({ "stderr": String::from_utf8_lossy(&out.stderr) }))
+}
+
+#[test]
+fn an_authenticating_bridge_lets_operators_steer_viewers_watch_and_strangers_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = config("bridge-auth", "");
+    let instance = format!("test-{}-bridge-auth", std::process::id());
+    let daemon = spawn_run(&cfg, "60");
+    let p = port(4);
+    let creds = std::env::temp_dir().join(format!("piezod-test-{}-zenoh", std::process::id()));
+    let _ = std::fs::remove_dir_all(&creds);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/zenoh/make-credentials.sh");
+    let made = Command::new(script)
+        .args([common::arg(&creds), &format!("tcp/127.0.0.1:{p}"), "operator:alice", "viewer:bob"])
+        .output()
+        .unwrap();
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let (bridge_cfg, operators) = (creds.join("bridge.json5"), creds.join("operators"));
+    let relay = Guard(
+        Command::new(bin("piezod-bridge"))
+            .args(["--zenoh-config", common::arg(&bridge_cfg), "--steer", "authenticated"])
+            .args(["--operators", common::arg(&operators), "--host", "test-host", "--instance", &instance])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let (alice, bob) = (creds.join("alice.json5"), creds.join("bob.json5"));
+    let start = Instant::now();
+    while as_user(&bob, &["status", "--instance", &instance, "--json"])["state"] != 2 {
+        assert!(start.elapsed() < Duration::from_secs(10), "the viewer sees no status");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    // The viewer watches, without a gap, and is told why it may not steer.
+    let r = as_user(&bob, &["record", "--instance", &instance, "--duration", "1"]);
+    assert_eq!((r["sequence_gaps"].as_u64(), r["lost_samples"].as_u64()), (Some(0), Some(0)), "{r}");
+    let refused = as_user(&bob, &["set", "--instance", &instance, "velocity", "11"]);
+    assert_eq!(refused["code"], 10, "{refused}");
+    assert!(refused["reason"].as_str().unwrap().contains("'bob' may watch"), "{refused}");
+    // The operator steers.
+    let accepted = as_user(&alice, &["set", "--instance", &instance, "velocity", "11"]);
+    assert_eq!(accepted["accepted"], true, "{accepted}");
+    // Without credentials, or with a wrong password, nothing at all.
+    let stranger = remote(p, &["status", "--instance", &instance]);
+    assert!(!stranger.status.success(), "a peer without credentials saw a status");
+    let text = std::fs::read_to_string(&alice).unwrap();
+    let password = text.split("\"password\": \"").nth(1).unwrap().split('"').next().unwrap();
+    let forged = creds.join("forged.json5");
+    std::fs::write(&forged, text.replace(password, "guessed")).unwrap();
+    let guessed = as_user(&forged, &["set", "--instance", &instance, "velocity", "12"]);
+    assert!(guessed["stderr"].is_string(), "a wrong password reached the bridge: {guessed}");
+    drop(relay);
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    let report = json(&daemon.wait_with_output().unwrap());
+    assert_eq!(report["changes_applied"], 1, "the operator's change alone: {report}");
+}

@@ -9,6 +9,7 @@
 mod counters;
 mod relay;
 mod sessions;
+mod steering;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -18,8 +19,8 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 
-use crate::relay::Steering;
 use crate::sessions::Bridge;
+use crate::steering::Steering;
 
 /// Relays piezod instances' telemetry, status and commands over Zenoh.
 #[derive(Debug, Parser)]
@@ -47,25 +48,24 @@ struct Cli {
     /// Stop after this many seconds (default: on SIGINT/SIGTERM).
     #[arg(long, value_parser = seconds)]
     duration: Option<f64>,
-    /// Forward commands: `unauthenticated` forwards every peer's that reaches
-    /// the endpoint (a network that is itself the boundary: loopback, a
-    /// dedicated link). Without it the bridge is read-only and refuses every
-    /// command with code `denied` (deploy/SECURITY.md).
-    #[arg(long, value_parser = steer)]
-    steer: Option<Steering>,
+    /// Forward commands: `authenticated` those of the Zenoh users named in
+    /// `--operators` (the Zenoh configuration must authenticate every peer
+    /// and control access: deploy/zenoh/); `unauthenticated` every peer's
+    /// that reaches the endpoint (a network that is itself the boundary:
+    /// loopback, a dedicated link). Without it the bridge is read-only and
+    /// refuses every command with code `denied` (deploy/SECURITY.md).
+    #[arg(long, value_parser = ["authenticated", "unauthenticated"])]
+    steer: Option<String>,
+    /// With `--steer authenticated`: the file naming the Zenoh users who may
+    /// steer, one per line; every other authenticated user may watch.
+    #[arg(long, requires = "steer")]
+    operators: Option<PathBuf>,
 }
 
 fn seconds(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
         _ => Err(format!("'{s}': a finite number of seconds ≥ 0")),
-    }
-}
-
-fn steer(s: &str) -> Result<Steering, String> {
-    match s {
-        "unauthenticated" => Ok(Steering::Unauthenticated),
-        _ => Err(format!("'{s}': the one way this build steers is 'unauthenticated' (see deploy/SECURITY.md)")),
     }
 }
 
@@ -111,7 +111,13 @@ fn run(cli: Cli) -> Result<(), String> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("signal handler: {e}"))?;
     }
-    let steering = cli.steer.unwrap_or(Steering::ReadOnly);
+    let steering = match (cli.steer.as_deref(), &cli.operators) {
+        (None, _) => Steering::ReadOnly,
+        (Some("unauthenticated"), None) => Steering::Unauthenticated,
+        (Some("authenticated"), Some(file)) => Steering::authenticated(file, &config)?,
+        (Some("authenticated"), None) => return Err("--steer authenticated needs --operators FILE".into()),
+        (Some(_), _) => return Err("--operators goes with --steer authenticated only".into()),
+    };
     let connects = config.get_json("connect/endpoints").is_ok_and(|e| e != "[]" && e != "null");
     let mut bridge = Bridge::open(config, host, cli.instances, steering, connects)?;
     let deadline = cli.duration.map(|s| Instant::now() + Duration::from_secs_f64(s));

@@ -21,6 +21,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 
 use crate::counters::Counters;
+use crate::steering::{Sender, Steering};
 
 /// How long a command may wait for the daemon's answer.
 const COMMAND_TIMEOUT: Duration = Duration::from_secs(2);
@@ -31,17 +32,6 @@ const QUERIES_PER_PASS: usize = 4;
 /// per instance (each writes tens of MB on the daemon's host).
 const BLACKBOX_SAVE_EVERY: Duration = Duration::from_secs(10);
 
-/// Whether the bridge forwards commands to the daemon.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Steering {
-    /// Every command is refused (code `denied`): the default, until steering
-    /// is asked for.
-    ReadOnly,
-    /// Commands from any peer that reaches the endpoint are forwarded
-    /// (`--steer unauthenticated`): only on a network that is itself the
-    /// boundary (deploy/SECURITY.md).
-    Unauthenticated,
-}
 /// A running daemon publishes its status every second: this much silence
 /// means the run ended (or hangs), and the relay is dropped.
 const STATUS_SILENCE: Duration = Duration::from_secs(3);
@@ -144,7 +134,7 @@ impl Relay {
             .wait()
             .map_err(|x| z("status publisher", x))?;
         let queries = session
-            .declare_queryable(remote::key(host, instance, iox::COMMAND))
+            .declare_queryable(remote::command_key(host, instance, Some("**")))
             .wait()
             .map_err(|x| z("command queryable", x))?;
         let syncs = session
@@ -229,8 +219,8 @@ impl Relay {
                 self.counters.commands_refused += 1;
                 CommandReply::from(r)
             }
-            Ok(c) => {
-                tracing::info!(instance = self.instance, kind = c.kind, key = %query.key_expr(), "steering: forwarded from an unauthenticated peer");
+            Ok((c, sender)) => {
+                tracing::info!(instance = self.instance, kind = c.kind, key = %query.key_expr(), "steering: forwarded from {sender}");
                 self.forward(c)
             }
         };
@@ -240,17 +230,14 @@ impl Relay {
         }
     }
 
-    /// The command a query carries, if this bridge may forward it: steering
-    /// on, the length checked before a byte is copied, then checked as
-    /// piezod checks it, and at most one blackbox save per
-    /// [`BLACKBOX_SAVE_EVERY`].
-    fn check(&mut self, query: &Query) -> Result<Command, Rejection> {
-        if self.steering == Steering::ReadOnly {
-            return Err(Rejection::new(
-                protocol::Reject::Denied,
-                "this bridge is read-only: it forwards no commands until started with --steer (deploy/SECURITY.md)",
-            ));
-        }
+    /// The command a query carries and who sent it, if this bridge may
+    /// forward it: the sender may steer (the key's segment after `command`
+    /// names the user: [`Steering::judge`]), the length checked before a
+    /// byte is copied, then checked as piezod checks it, and at most one
+    /// blackbox save per [`BLACKBOX_SAVE_EVERY`].
+    fn check(&mut self, query: &Query) -> Result<(Command, Sender), Rejection> {
+        let user = query.key_expr().as_str().rsplit_once("/command/").map(|(_, u)| u);
+        let sender = self.steering.judge(user)?;
         let len = query.payload().map_or(0, zenoh::bytes::ZBytes::len);
         if len != size_of::<Command>() {
             return Err(Rejection::new(
@@ -270,7 +257,7 @@ impl Relay {
             }
             self.last_blackbox_save = Some(Instant::now());
         }
-        Ok(c)
+        Ok((c, sender))
     }
 
     fn forward(&mut self, c: Command) -> CommandReply {

@@ -14,7 +14,8 @@ use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
 use crate::counters::Counters;
-use crate::relay::{Relay, Steering};
+use crate::relay::Relay;
+use crate::steering::Steering;
 
 /// How often the runtime directory is looked at again.
 const SCAN: Duration = Duration::from_millis(500);
@@ -163,7 +164,13 @@ impl Bridge {
                 None if self.ended.contains(&prefix) => continue,
                 None => {}
             }
-            match Relay::open(&self.session, &self.host, &name, Place { dir: dir.clone(), prefix }, self.steering) {
+            match Relay::open(
+                &self.session,
+                &self.host,
+                &name,
+                Place { dir: dir.clone(), prefix },
+                self.steering.clone(),
+            ) {
                 Ok(mut relay) => {
                     relay.counters = self.resting.remove(&name).unwrap_or_default();
                     relay.counters.attachments += 1;

@@ -30,6 +30,12 @@ struct Cli {
     /// status, scope, record, set and fleet.
     #[arg(long, global = true, value_name = "ENDPOINT")]
     zenoh: Option<String>,
+    /// A Zenoh client configuration (JSON5) to reach the bridge with: its
+    /// endpoint, user and password (deploy/zenoh/make-credentials.sh
+    /// writes one per user); --zenoh may then be left out. Commands are sent
+    /// as its user, whom an authenticating bridge checks.
+    #[arg(long, global = true, value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
     /// With --zenoh: the host the instance runs on (its bridge's --host); default: any.
     #[arg(long, global = true)]
     host: Option<String>,
@@ -255,10 +261,12 @@ fn positive_s(flag: &str, v: f64) -> Result<Duration, Error> {
 
 fn run(cli: Cli) -> Result<ExitCode, Error> {
     let link = || -> Result<Link, Error> {
-        match &cli.zenoh {
-            Some(endpoint) => Ok(Link::Remote(Remote::connect(endpoint, cli.host.as_deref())?)),
-            None if cli.host.is_some() => Err(Error::Invalid("--host needs --zenoh".into())),
-            None => Ok(Link::Local),
+        match (&cli.zenoh, &cli.zenoh_config) {
+            (None, None) if cli.host.is_some() => Err(Error::Invalid("--host needs --zenoh".into())),
+            (None, None) => Ok(Link::Local),
+            (endpoint, file) => {
+                Ok(Link::Remote(Remote::connect(endpoint.as_deref(), file.as_deref(), cli.host.as_deref())?))
+            }
         }
     };
     match cli.command {

@@ -7,8 +7,9 @@
 //! Keys, for a daemon instance `I` on host `H`:
 //! - `piezod/H/I/telemetry`: every `TelemetryBatch`;
 //! - `piezod/H/I/status`: every `Status`;
-//! - `piezod/H/I/command`: a queryable; a query's payload is a `Command`,
-//!   its reply a `CommandReply`;
+//! - `piezod/H/I/command` and `piezod/H/I/command/<user>`: a queryable; a
+//!   query's payload is a `Command`, its reply a `CommandReply` (the user:
+//!   [`command_key`]);
 //! - `piezod/H/I/sync`: a queryable the bridge answers itself, at once and
 //!   empty: a subscriber that asks after declaring itself receives every
 //!   telemetry batch after the answer (see [`SYNC`]);
@@ -35,6 +36,18 @@ pub fn key(host: &str, instance: &str, what: &str) -> String {
 /// link, in order), and sends every later batch on the same link: batches
 /// received after the answer have no gap the bridge did not see.
 pub const SYNC: &str = "sync";
+
+/// The command key of an instance: `piezod/<host>/<instance>/command`, or
+/// with the sender's Zenoh user after it (`…/command/<user>`), which is
+/// how an authenticating bridge learns who sends (its access rules let a
+/// user query only the key with its own name: deploy/zenoh/).
+pub fn command_key(host: &str, instance: &str, user: Option<&str>) -> String {
+    let base = key(host, instance, crate::iox::COMMAND);
+    match user {
+        Some(u) => format!("{base}/{u}"),
+        None => base,
+    }
+}
 
 /// The liveliness token of an instance a bridge serves.
 pub fn liveliness_key(host: &str, instance: &str) -> String {

@@ -4,6 +4,7 @@
 //! do exactly what they do on the daemon's host.
 
 use std::collections::BTreeMap;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use protocol::iox;
@@ -30,6 +31,8 @@ const SYNC_TIMEOUT: Duration = Duration::from_secs(5);
 pub struct Remote {
     session: zenoh::Session,
     host: String,
+    /// The configuration's Zenoh user: commands go to its command key.
+    user: Option<String>,
 }
 
 impl std::fmt::Debug for Remote {
@@ -43,21 +46,35 @@ fn zerr(what: &str) -> impl Fn(zenoh::Error) -> Error + '_ {
 }
 
 impl Remote {
-    /// Connects to `endpoint` (e.g. `tcp/10.0.0.2:7447`); no multicast
-    /// scouting, so exactly that bridge (and what it routes) is reached.
-    pub fn connect(endpoint: &str, host: Option<&str>) -> Result<Self, Error> {
-        let mut config = zenoh::Config::default();
+    /// Connects to `endpoint` (e.g. `tcp/10.0.0.2:7447`) and/or with the
+    /// Zenoh configuration `file` (endpoints, user and password); no
+    /// multicast scouting, so exactly that bridge (and what it routes) is
+    /// reached.
+    pub fn connect(endpoint: Option<&str>, file: Option<&Path>, host: Option<&str>) -> Result<Self, Error> {
+        let mut config = match file {
+            Some(p) => zenoh::Config::from_file(p).map_err(|e| Error::file(p, e))?,
+            None => zenoh::Config::default(),
+        };
         let set = |c: &mut zenoh::Config, k: &str, v: String| {
             c.insert_json5(k, &v).map_err(|e| Error::Invalid(format!("zenoh configuration {k}: {e}")))
         };
-        set(&mut config, "connect/endpoints", serde_json::json!([endpoint]).to_string())?;
+        if let Some(endpoint) = endpoint {
+            set(&mut config, "connect/endpoints", serde_json::json!([endpoint]).to_string())?;
+        }
         set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        let user = config
+            .get_json("transport/auth/usrpwd/user")
+            .ok()
+            .and_then(|v| serde_json::from_str::<Option<String>>(&v).ok().flatten());
+        if let Some(u) = user.as_deref().filter(|u| !remote::is_key_segment(u)) {
+            return Err(Error::Invalid(format!("Zenoh user '{u}' cannot be part of a key")));
+        }
         let host = host.unwrap_or("*");
         if host != "*" && !remote::is_key_segment(host) {
             return Err(Error::Invalid(format!("--host '{host}' cannot be part of a Zenoh key")));
         }
         let session = zenoh::open(config).wait().map_err(zerr("session"))?;
-        Ok(Self { session, host: host.to_owned() })
+        Ok(Self { session, host: host.to_owned(), user })
     }
 
     fn key(&self, instance: &str, what: &str) -> Result<String, Error> {
@@ -113,7 +130,7 @@ impl Remote {
             let hosts = self.hosts_serving(instance, timeout)?;
             match hosts.as_slice() {
                 [] => return Err(Error::Invalid(format!("no bridge serving '{instance}' on any host answered"))),
-                [one] => remote::key(one, instance, iox::COMMAND),
+                [one] => remote::command_key(one, instance, self.user.as_deref()),
                 many => {
                     return Err(Error::Invalid(format!(
                         "'{instance}' runs on several hosts ({}): pick one with --host; nothing was sent",
@@ -122,7 +139,8 @@ impl Remote {
                 }
             }
         } else {
-            self.key(instance, iox::COMMAND)?
+            self.key(instance, iox::COMMAND)?; // refuses an instance that is no key segment
+            remote::command_key(&self.host, instance, self.user.as_deref())
         };
         let replies = self
             .session
