@@ -121,7 +121,10 @@ class Zenoh:
             config.insert_json5("connect/endpoints", json.dumps([endpoint]))
         config.insert_json5("scouting/multicast/enabled", "false")
         user = json.loads(config.get_json("transport/auth/usrpwd/user"))
-        self._session = zenoh.open(config)
+        try:
+            self._session = zenoh.open(config)
+        except zenoh.ZError as e:  # a client whose bridge is not reachable
+            raise TransportError(f"zenoh: {e}") from e
         base = f"piezod/{host or '*'}/{instance}"
         self._keys = {w: f"{base}/{w}" for w in ("telemetry", "status", "command", "sync")}
         if user:

@@ -29,6 +29,25 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _state(instance: str, **how) -> str:
+    """The instance's state name, or "" when nothing answers yet."""
+    import piezod
+
+    try:
+        with piezod.connect(instance, **how) as c:
+            return c.status(timeout=1.0)["state_name"]
+    except piezod.TransportError:  # not up yet
+        return ""
+
+
+def _wait_until(done, what: str, seconds: float = 30.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not done():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{what}: not within {seconds} s")
+        time.sleep(0.2)
+
+
 @pytest.fixture(scope="session")
 def daemon():
     """(instance, zenoh endpoint) of a piezod running for the whole session."""
@@ -52,10 +71,10 @@ def daemon():
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    deadline = time.monotonic() + 10
-    while not (pathlib.Path(runtime) / f"{instance}.prefix").exists() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(1.5)  # the RT loop active, the bridge attached
+    # Until the loop is active and the bridge attached: a loaded host takes
+    # seconds to start either.
+    _wait_until(lambda: _state(instance) == "active", "piezod active")
+    _wait_until(lambda: _state(instance, transport="zenoh", endpoint=endpoint) == "active", "the bridge attached")
     yield instance, endpoint
     for p in (bridge, piezod):
         p.terminate()
@@ -81,7 +100,8 @@ def authenticating(daemon):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    time.sleep(1.5)  # attached
+    viewer = str(creds / "bob.json5")
+    _wait_until(lambda: _state(instance, transport="zenoh", zenoh_config=viewer) == "active", "the bridge attached")
     yield instance, creds
     bridge.terminate()
     bridge.wait(timeout=10)
