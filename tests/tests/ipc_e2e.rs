@@ -297,6 +297,10 @@ fn a_cleared_fault_returns_to_active_from_where_the_stage_stands() {
         std::thread::sleep(Duration::from_millis(100));
     }
     assert!(saw_fault, "the injected jump must fault the loop");
+    // A change in Fault is taken, and the answer says it waits for the clear.
+    let held = set(&instance, &["velocity", "11"]);
+    assert_eq!(held["accepted"], true, "{held}");
+    assert!(held["reason"].as_str().unwrap().contains("acts after clear-fault"), "{held}");
     let reply = set(&instance, &["clear-fault"]);
     assert_eq!(reply["accepted"], true, "{reply}");
     std::thread::sleep(Duration::from_millis(2500));

@@ -75,6 +75,12 @@ impl<S: StageRequests> Steering<S> {
                     // `submit` records a clear-fault itself; this is never asked.
                     queue(&self.shared, LoopCommand::ClearFault, |_| ChangeRecord::new(CLEAR_FAULT, Value::Null))
                 }
+                // Taken in Fault too, but nothing moves until the fault is
+                // cleared: the answer says so rather than "applied".
+                _ if self.shared.state() == State::Fault => self
+                    .stage
+                    .steer(a, &self.shared)
+                    .map(|_| "accepted; the loop is in Fault: it acts after clear-fault".to_string()),
                 _ => self.stage.steer(a, &self.shared),
             };
             match &reply {
