@@ -84,7 +84,11 @@ class Iceoryx2:
         return latest
 
     def batches(self) -> Iterator[Optional[m.TelemetryBatch]]:
-        """Every batch as it comes; `None` when there was none for a moment."""
+        """Every batch from now on, as it comes; `None` when there was none
+        for a moment. What waited in the buffer since the last stream is
+        dropped first: a stream is fresh data, never seconds-old rows."""
+        while self._telemetry.receive() is not None:
+            pass
         while True:
             s = self._telemetry.receive()
             if s is None:

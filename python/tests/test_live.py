@@ -154,3 +154,14 @@ def test_a_peer_without_credentials_gets_nothing(authenticating):
     with pytest.raises(piezod.TransportError):
         with piezod.connect(instance, transport="zenoh", endpoint=endpoint) as stranger:
             stranger.status()
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_telemetry_after_a_pause_is_fresh(daemon, transport):
+    with client(daemon, transport) as c:
+        c.telemetry(0.2)
+        time.sleep(2.0)
+        started = time.monotonic_ns()
+        rows = c.telemetry(0.5)
+    # Stamps are the daemon host's CLOCK_MONOTONIC (this host): none from the pause.
+    assert len(rows) > 0 and int(rows["t_ns"][0]) > started - 200_000_000, (int(rows["t_ns"][0]), started)
