@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
 use protocol::iox::{self, Place, TransportError};
 use protocol::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
@@ -179,6 +180,9 @@ pub fn run<S: StageRequests>(
                 let _ = sample.write_payload(s).send();
             }
         }
+        // A new status subscriber gets the latest status (history 1) now,
+        // not with the next publish, up to a second later.
+        let _ = status.update_connections();
         // Commands: validated off the RT thread, applied at its next safe point.
         while let Ok(Some(request)) = server.receive() {
             let reply = steering.handle(request.payload());
