@@ -238,6 +238,12 @@ mod tests {
     use std::time::Duration;
 
     #[test]
+    fn the_longest_dump_name_is_what_the_profile_rule_counts() {
+        let name = format!("-{}-request.blackbox", utc_stamp(SystemTime::now()));
+        assert_eq!(name.len(), crate::config::DUMP_NAME_SUFFIX_BYTES);
+    }
+
+    #[test]
     fn utc_stamps_are_civil_dates() {
         assert_eq!(utc_stamp(UNIX_EPOCH), "19700101T000000.000Z");
         // 2026-12-16 11:24:00.5 UTC.

@@ -29,7 +29,17 @@ impl Default for BlackboxConfig {
     }
 }
 
+/// A dump's name beyond the instance: `-<UTC time to the ms>-<tag>.blackbox`,
+/// with the longest tag (`request`).
+pub const DUMP_NAME_SUFFIX_BYTES: usize = "-20261217T135000.000Z-request.blackbox".len();
+
 impl BlackboxConfig {
+    /// The length of the longest dump path for `instance`:
+    /// `<directory>/<instance><suffix>`. It must fit a save's answer.
+    pub fn longest_dump_path(&self, instance: &str) -> usize {
+        self.directory().as_os_str().len() + 1 + instance.len() + DUMP_NAME_SUFFIX_BYTES
+    }
+
     /// Cycle records the history holds at `sample_rate_hz`.
     pub fn cycles(&self, sample_rate_hz: f64) -> usize {
         (self.seconds * sample_rate_hz).ceil() as usize

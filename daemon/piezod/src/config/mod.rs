@@ -12,7 +12,7 @@ mod iic_loop;
 mod profile;
 mod rules;
 
-pub use blackbox::BlackboxConfig;
+pub use blackbox::{BlackboxConfig, DUMP_NAME_SUFFIX_BYTES};
 pub use bounds::{BOUNDS, Bound, LENGTHS};
 pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
 pub use check::Checked;

@@ -62,6 +62,16 @@ fn daemon(cfg: &Config) -> Result<(), Error> {
             ensure(p.is_absolute(), || format!("{field} = {p:?}: an absolute path"))?;
         }
     }
+    // A save's answer is the dump's path: it must never be cut.
+    let longest = cfg.blackbox.longest_dump_path(name);
+    let room = protocol::messages::TEXT_BYTES - 1;
+    ensure(cfg.blackbox.seconds == 0.0 || longest <= room, || {
+        format!(
+            "blackbox.dir {} with daemon.instance {name:?}: a dump's path would be {longest} bytes, and a save's answer \
+             holds {room}; choose a shorter blackbox.dir or instance",
+            cfg.blackbox.directory().display()
+        )
+    })?;
     emulator_fault(cfg)
 }
 
@@ -261,6 +271,19 @@ mod tests {
     use super::*;
     use crate::config::{IicAxisConfig, Raster};
     use protocol::Axis;
+
+    #[test]
+    fn a_dump_path_that_would_not_fit_a_saves_answer_is_refused() {
+        let mut cfg = Config::parse(include_str!("../../../../deploy/walking-piezo-dvrc.toml")).unwrap();
+        cfg.daemon.instance = "i".repeat(MAX_INSTANCE_CHARS);
+        cfg.blackbox.dir = Some("/var/log/piezod/blackbox".into());
+        daemon(&cfg).unwrap();
+        cfg.blackbox.dir = Some(format!("/{}", "d".repeat(40)).into());
+        let e = daemon(&cfg).unwrap_err().to_string();
+        assert!(e.contains("a dump's path would be 144 bytes") && e.contains("holds 127"), "{e}");
+        cfg.blackbox.seconds = 0.0;
+        daemon(&cfg).unwrap();
+    }
 
     #[test]
     fn an_axis_runs_on_its_own_numbers_and_the_stations_trial() {
