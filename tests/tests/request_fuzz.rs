@@ -1,7 +1,7 @@
 //! 10⁶ commands, random and structured, through decoding and the walking
 //! piezo's validation (issue 11, "a request fuzz test"): nothing panics,
-//! every refusal carries a documented code and a reason that fits its 128
-//! bytes, and a refused request leaves the validator's baseline — what the
+//! every refusal carries a documented code and a reason that fits its 127
+//! bytes (128 with the NUL), and a refused request leaves the validator's baseline — what the
 //! next validation builds on, and what the loop runs — exactly as it was.
 //! The nanopositioner's requests share the decoding; its learner is tested
 //! with its own requests in `iic_daemon`.
@@ -137,7 +137,8 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
             Ok(()) => accepted += 1,
             Err(e) => {
                 assert!(Reject::ALL.contains(&e.code));
-                assert!(!e.reason.is_empty() && e.reason.len() <= TEXT_BYTES, "{}: {}", e.reason.len(), e.reason);
+                // The reply keeps TEXT_BYTES - 1 bytes and a NUL.
+                assert!(!e.reason.is_empty() && e.reason.len() < TEXT_BYTES, "{}: {}", e.reason.len(), e.reason);
                 codes[e.code as usize] += 1;
                 if c.version != VERSION {
                     assert_eq!(e.code, Reject::Version);
@@ -152,4 +153,25 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
     for &code in Reject::ALL.iter().filter(|&&c| c != Reject::Busy && c != Reject::Denied) {
         assert!(codes[code as usize] > 0, "{code} never refused: {codes:?}");
     }
+}
+
+#[test]
+fn a_speed_the_memory_cannot_hold_is_refused_with_a_reason_that_fits_at_20_khz() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
+    let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
+    cfg.design.criterion_grid_points = 2;
+    cfg.rt_loop.sample_rate_hz = 20_000.0;
+    let PreparedStage::Walking(WalkingParts { plan, design, .. }) = prepare(&cfg, &Simulator, false).unwrap().stage
+    else {
+        panic!("a walking piezo profile")
+    };
+    let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
+    for um_s in [0.013_579, -0.024_681, 1.234_567] {
+        let Err(e) = validator.validate(&Request::Velocity { um_s }) else { continue };
+        assert!(e.reason.len() < TEXT_BYTES, "{} bytes: {}", e.reason.len(), e.reason);
+        println!("{um_s} µm/s: {}", e.reason);
+    }
+    let e = validator.validate(&Request::Velocity { um_s: 0.013_579 }).unwrap_err();
+    assert_eq!(e.code, Reject::OutOfRange, "{}", e.reason);
+    assert!(e.reason.contains("the memory holds") && e.reason.ends_with("a new profile"), "{}", e.reason);
 }

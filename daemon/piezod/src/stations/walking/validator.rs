@@ -351,9 +351,9 @@ impl Validator {
             return Err(Rejection::new(
                 Reject::OutOfRange,
                 format!(
-                    "at {} µm/s N = {} needs [{}, {}], beyond the memory's [{lo}, {}]: restart with a profile for it",
-                    Compact(speed_um_s),
+                    "N = {} at {} µm/s needs [{}, {}]; the memory holds [{lo}, {}]: a new profile",
                     Compact(n),
+                    Compact(speed_um_s),
                     Compact(m),
                     Compact(big_m),
                     self.memory_samples
