@@ -11,13 +11,14 @@ The setters mirror `piezoctl set`; the daemon validates every request and
 answers with a code and a reason, which a refusal raises as `Rejected`.
 """
 
+import os
 import time
 from dataclasses import dataclass
 from typing import Dict, Iterator, Optional, Sequence
 
 import numpy as np
 
-from . import blackbox, messages
+from . import blackbox, messages, transports
 from .messages import REJECT, STATE, LEARNER_STATE, TelemetrySample
 from .transports import TransportError
 
@@ -168,10 +169,21 @@ class Client:
     def clear_fault(self) -> str:
         return self._send("clear-fault")
 
-    def save_blackbox(self) -> str:
+    def save_blackbox(self, timeout: float = 30.0) -> str:
         """Has the daemon write its flight recorder's window to a dump now;
-        returns the dump's path (read it with `piezod.blackbox.load`)."""
-        return self._send("blackbox-save")
+        returns the dump's path (read it with `piezod.blackbox.load`). On
+        the daemon's host (iceoryx2) it returns once the dump is whole: the
+        daemon answers when it orders the dump, which appears under its
+        name (renamed from `.partial`) when written. Over Zenoh the dump is
+        on the daemon's host, and its path is returned at once."""
+        path = self._send("blackbox-save")
+        if isinstance(self._t, transports.Iceoryx2):
+            deadline = time.monotonic() + timeout
+            while not os.path.isfile(os.path.join(path, "header.json")):
+                if time.monotonic() > deadline:
+                    raise TransportError(f"{path} was not written within {timeout} s")
+                time.sleep(0.02)
+        return path
 
 
 def connect(

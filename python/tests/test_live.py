@@ -77,6 +77,8 @@ def test_a_blackbox_dump_on_request_reads_back_as_numpy(daemon, transport):
     with client(daemon, transport) as c:
         path = c.save_blackbox()
     assert path.endswith("-request.blackbox"), path
+    if transport == "iceoryx2":
+        assert os.path.isfile(os.path.join(path, "header.json")), "returned before the dump was whole"
     deadline = time.monotonic() + 10
     while not os.path.exists(os.path.join(path, "header.json")) and time.monotonic() < deadline:
         time.sleep(0.1)
