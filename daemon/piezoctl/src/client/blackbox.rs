@@ -1,6 +1,7 @@
 //! `piezoctl blackbox save [--out DIR]`: the running daemon writes its
-//! flight recorder's window now; with `--out` the dump is copied there once
-//! written (the daemon's own copy stays beside its log).
+//! flight recorder's window now; on the daemon's host the tool answers once
+//! the dump is whole, and with `--out` copies it there (the daemon's own
+//! copy stays beside its log).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -22,21 +23,25 @@ pub fn save(link: &Link, instance: &str, out: Option<&Path>) -> Result<PathBuf, 
         return Err(Error::Invalid(format!("refused (code {}): {}", reply.code, reply.text())));
     }
     let path = PathBuf::from(reply.text());
-    let Some(out) = out else { return Ok(path) };
     if matches!(link, Link::Remote(_)) {
-        return Err(Error::Invalid(format!(
-            "the dump is on the daemon's host, at {}: --out works on that host",
-            path.display()
-        )));
+        return match out {
+            None => Ok(path),
+            Some(_) => Err(Error::Invalid(format!(
+                "the dump is on the daemon's host, at {}: --out works on that host",
+                path.display()
+            ))),
+        };
     }
-    // header.json is written last: once it is there, the dump is whole.
+    // On this host the answer comes once the dump is whole: it appears
+    // under its name (renamed from `.partial`) when written.
     let started = Instant::now();
     while !path.join("header.json").is_file() {
         if started.elapsed() > WRITE_TIMEOUT {
             return Err(Error::Invalid(format!("{} did not appear within {WRITE_TIMEOUT:?}", path.display())));
         }
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(20));
     }
+    let Some(out) = out else { return Ok(path) };
     copy_dir(&path, out)
         .map_err(|e| Error::Invalid(format!("copying {} to {}: {e}", path.display(), out.display())))?;
     Ok(out.to_path_buf())
