@@ -128,7 +128,9 @@ fn a_stall_is_skipped_not_replayed_and_with_require_rt_is_a_fault_at_once() {
     assert_eq!(s["fault"], serde_json::Value::Null, "the simulator is not hurt by a stall: {s}");
     // With --require-rt the first wake-up after the stall faults; no stale
     // cycles run first (ordinary overruns may not fault first on a busy host).
-    let cfg = config_replacing("stall-rt", "max_consecutive_overruns = 10", "max_consecutive_overruns = 10000");
+    // (--require-rt also needs the RT thread pinned: CPU 1 of this host's.)
+    let cfg =
+        config_replacing("stall-rt", "max_consecutive_overruns = 10", "max_consecutive_overruns = 10000\nrt_cpu = 1");
     let s = run_with_a_stall(&cfg, &instance("stall-rt"), "6", true);
     let fault = s["fault"].as_str().unwrap_or_default();
     assert!(fault.contains("periods late"), "{s}");
@@ -153,17 +155,34 @@ fn a_killed_daemon_is_restarted_on_the_same_instance_and_its_leftovers_are_swept
     let cfg = config("killed", "");
     let instance = format!("test-{}-killed", std::process::id());
     let first = spawn_run(&cfg, "20");
-    std::thread::sleep(Duration::from_millis(1500));
+    // Up (its services made), not a fixed time: a loaded host starts late.
+    common::wait_until_up(&instance);
     let prefix =
         std::fs::read_to_string(protocol::runtime::prefix_file(&protocol::runtime::runtime_dir(), &instance)).unwrap();
     kill(first.id(), "KILL");
     let _ = first.wait_with_output();
     assert!(iceoryx2_files(&instance).iter().any(|f| f.starts_with(&prefix)), "SIGKILL leaves files behind");
     // The lock died with the process: the same instance starts again.
-    let second = spawn_run(&cfg, "2");
-    std::thread::sleep(Duration::from_millis(1000));
+    let second = spawn_run(&cfg, "4");
+    // The sweep comes at its start, before its services answer.
+    common::wait_until_up(&instance);
     let left: Vec<String> = iceoryx2_files(&instance).into_iter().filter(|f| f.starts_with(&prefix)).collect();
     assert!(left.is_empty(), "the restart sweeps the killed run's files: {left:?}");
     let s = json(&second.wait_with_output().unwrap());
     assert_eq!(s["final_state"], "stopped", "{s}");
+}
+
+#[test]
+fn require_rt_refuses_an_unpinned_rt_thread() {
+    // The profile leaves daemon.rt_cpu unset and this test's process may
+    // run on every CPU: not real time, so --require-rt does not run the loop.
+    if std::thread::available_parallelism().map_or(1, usize::from) < 2 {
+        println!("one CPU: every thread is pinned to it; nothing to refuse");
+        return;
+    }
+    let cfg = config("unpinned", "");
+    let out = common::piezod(&["run", "--config", arg(&cfg), "--duration", "2", "--require-rt", "--json"]);
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!out.status.success(), "{text}");
+    assert!(text.contains("not pinned to one CPU"), "{text}");
 }

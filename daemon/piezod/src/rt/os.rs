@@ -45,6 +45,27 @@ pub fn set_fifo_priority(priority: i32) -> Result<(), RtSetupError> {
     }
 }
 
+/// The one CPU the calling thread may run on, if its affinity allows
+/// exactly one (pinned by `daemon.rt_cpu`, or inherited from the unit's
+/// `CPUAffinity=`).
+pub fn single_cpu() -> Option<usize> {
+    // SAFETY: cpu_set_t is plain data, zero is a valid empty set that
+    // sched_getaffinity fills; CPU_ISSET reads indices below CPU_SETSIZE;
+    // pid 0 means the calling thread.
+    let set = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
+        }
+        set
+    };
+    let mut allowed = (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) });
+    match (allowed.next(), allowed.next()) {
+        (Some(cpu), None) => Some(cpu),
+        _ => None,
+    }
+}
+
 /// Pins the calling thread to one CPU.
 pub fn pin_to_cpu(cpu: usize) -> Result<(), RtSetupError> {
     if cpu >= libc::CPU_SETSIZE as usize {

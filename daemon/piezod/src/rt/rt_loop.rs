@@ -87,6 +87,11 @@ pub fn run<T: RtStation>(mut station: T, p: RtParams, shared: Arc<RtShared<T::Ch
     {
         degraded.push(e.to_string());
     }
+    // Real time means one CPU of its own: other threads and migrations
+    // would otherwise share the loop's.
+    if p.cpu.is_none() && os::single_cpu().is_none() {
+        degraded.push("the RT thread is not pinned to one CPU: set daemon.rt_cpu (or the unit's CPUAffinity=)".into());
+    }
     let mut out = RtOutcome {
         refused: p.require_rt && !degraded.is_empty(),
         degraded,
