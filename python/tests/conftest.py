@@ -73,12 +73,14 @@ def daemon():
     )
     # Until the loop is active and the bridge attached: a loaded host takes
     # seconds to start either.
-    _wait_until(lambda: _state(instance) == "active", "piezod active")
-    _wait_until(lambda: _state(instance, transport="zenoh", endpoint=endpoint) == "active", "the bridge attached")
-    yield instance, endpoint
-    for p in (bridge, piezod):
-        p.terminate()
-        p.wait(timeout=10)
+    try:
+        _wait_until(lambda: _state(instance) == "active", "piezod active")
+        _wait_until(lambda: _state(instance, transport="zenoh", endpoint=endpoint) == "active", "the bridge attached")
+        yield instance, endpoint
+    finally:  # also when they never came up: nothing outlives the tests
+        for p in (bridge, piezod):
+            p.terminate()
+            p.wait(timeout=10)
 
 
 @pytest.fixture(scope="session")
@@ -101,7 +103,9 @@ def authenticating(daemon):
         stderr=subprocess.DEVNULL,
     )
     viewer = str(creds / "bob.json5")
-    _wait_until(lambda: _state(instance, transport="zenoh", zenoh_config=viewer) == "active", "the bridge attached")
-    yield instance, creds
-    bridge.terminate()
-    bridge.wait(timeout=10)
+    try:
+        _wait_until(lambda: _state(instance, transport="zenoh", zenoh_config=viewer) == "active", "the bridge attached")
+        yield instance, creds
+    finally:  # also when it never attached: no bridge outlives the tests
+        bridge.terminate()
+        bridge.wait(timeout=10)
