@@ -37,11 +37,16 @@ fn bridge(port: u16, instance: &str) -> Guard {
 }
 
 fn bridge_with(port: u16, instance: &str, extra: &[&str]) -> Guard {
+    let listen = format!("tcp/127.0.0.1:{port}");
+    spawn_bridge(instance, &[&["--listen", &listen, "--multicast", "off"][..], extra].concat())
+}
+
+/// A bridge of `instance` as `test-host` with these arguments, quiet.
+fn spawn_bridge(instance: &str, args: &[&str]) -> Guard {
     Guard(
         Command::new(bin("piezod-bridge"))
-            .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--multicast", "off", "--host", "test-host"])
-            .args(["--instance", instance])
-            .args(extra)
+            .args(["--host", "test-host", "--instance", instance])
+            .args(args)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -265,14 +270,16 @@ fn an_authenticating_bridge_lets_operators_steer_viewers_watch_and_strangers_not
         .unwrap();
     assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
     let (bridge_cfg, operators) = (creds.join("bridge.json5"), creds.join("operators"));
-    let relay = Guard(
-        Command::new(bin("piezod-bridge"))
-            .args(["--zenoh-config", common::arg(&bridge_cfg), "--steer", "authenticated"])
-            .args(["--operators", common::arg(&operators), "--host", "test-host", "--instance", &instance])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
+    let relay = spawn_bridge(
+        &instance,
+        &[
+            "--zenoh-config",
+            common::arg(&bridge_cfg),
+            "--steer",
+            "authenticated",
+            "--operators",
+            common::arg(&operators),
+        ],
     );
     let (alice, bob) = (creds.join("alice.json5"), creds.join("bob.json5"));
     let start = Instant::now();
