@@ -124,6 +124,10 @@ class Zenoh:
         if endpoint:
             config.insert_json5("connect/endpoints", json.dumps([endpoint]))
         config.insert_json5("scouting/multicast/enabled", "false")
+        # A client of the bridges named, never a peer: a peer also connects
+        # to every peer a bridge tells it of, and a stopped one held later
+        # sessions up (as in piezoctl's client/remote.rs).
+        config.insert_json5("mode", '"client"')
         user = json.loads(config.get_json("transport/auth/usrpwd/user"))
         try:
             self._session = zenoh.open(config)

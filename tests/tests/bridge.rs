@@ -126,6 +126,13 @@ fn remote(port: u16, args: &[&str]) -> std::process::Output {
     Command::new(bin("piezoctl")).args(["--zenoh", &endpoint, "--host", "test-host"]).args(args).output().unwrap()
 }
 
+/// [`remote`]'s answer as JSON; a failure names what the tool said.
+fn remote_json(port: u16, args: &[&str]) -> serde_json::Value {
+    let out = remote(port, args);
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("{args:?}: {:?}: {}", out.status, String::from_utf8_lossy(&out.stderr)))
+}
+
 /// Polls a remote status until it answers (the bridge attaches within 0.5 s).
 fn remote_status(port: u16, instance: &str, timeout: Duration) -> serde_json::Value {
     let start = Instant::now();
@@ -183,6 +190,56 @@ fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
     let out = daemon.wait_with_output().unwrap();
     let report = json(&out);
     assert_eq!(out.status.code(), Some(0), "a safe stop: {report}");
+}
+
+#[test]
+fn a_stopped_remote_subscriber_costs_the_others_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = profile_with(IIC_PROFILE, "bridge-slow", "", "", "");
+    let instance = format!("test-{}-bridge-slow", std::process::id());
+    let daemon = spawn_run(&cfg, "90");
+    let p = port(5);
+    let relay = bridge(p, &instance);
+    // Learning (identified and designed), so that the learner answers a set at once.
+    let start = Instant::now();
+    while remote_status(p, &instance, Duration::from_secs(8))["iic_state"] != 1 {
+        assert!(start.elapsed() < Duration::from_secs(40), "the IIC never started learning");
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    // A subscriber of 20 s that stops reading (SIGSTOP) for about 7 of
+    // them: its socket buffers fill within a second or two at 20 kHz, and
+    // its batches are dropped from then on. (Stopped past Zenoh's 10 s
+    // lease, it would lose its session instead, and nothing would be
+    // congested any more.)
+    let endpoint = format!("tcp/127.0.0.1:{p}");
+    let slow = Command::new(bin("piezoctl"))
+        .args(["--zenoh", &endpoint, "--host", "test-host", "record", "--instance", &instance, "--duration", "20"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let signal = |name: &str| Command::new("kill").args([name, &slow.id().to_string()]).status().unwrap();
+    assert!(signal("-STOP").success());
+    std::thread::sleep(Duration::from_secs(1));
+    // Meanwhile another subscriber gets every batch, and commands are answered.
+    let r = remote_json(p, &["record", "--instance", &instance, "--duration", "4"]);
+    println!("beside a stopped subscriber: {r}");
+    assert_eq!((r["sequence_gaps"].as_u64(), r["lost_samples"].as_u64()), (Some(0), Some(0)), "{r}");
+    assert!(r["samples"].as_u64().unwrap() > 0, "{r}");
+    let ok = remote_json(p, &["set", "--instance", &instance, "setpoint", "100"]);
+    assert_eq!(ok["accepted"], true, "{ok}");
+    // The stopped one lost its own batches while it was stopped, and counts
+    // them when it reads on.
+    assert!(signal("-CONT").success());
+    let out = slow.wait_with_output().unwrap();
+    let lost: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("{:?}: {}", out.status, String::from_utf8_lossy(&out.stderr)));
+    println!("the stopped subscriber: {lost}");
+    assert!(lost["sequence_gaps"].as_u64().unwrap() > 0, "it was never congested: the test proves nothing: {lost}");
+    drop(relay);
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    assert_eq!(daemon.wait_with_output().unwrap().status.code(), Some(0));
 }
 
 #[test]

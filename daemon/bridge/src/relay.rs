@@ -117,15 +117,17 @@ impl Relay {
             .create()
             .map_err(|x| format!("{instance}: command client: {x:?}"))?;
         let z = |what: &str, x: zenoh::Error| format!("{instance}: zenoh {what}: {x}");
-        // Block, not drop: a slow remote subscriber slows the bridge (whose
-        // own iceoryx2 buffer then fills and is counted), never piezod. With
-        // drop, a VM stall of a few ms already lost batches on loopback (a
-        // gap in the 20 kHz test); what a slow subscriber costs the others
-        // is left open (deploy/SECURITY.md).
+        // Drop, not block: a subscriber that stops reading (a stopped
+        // process, a slow link) loses its own batches and costs the others
+        // nothing; with block it stalled this thread, and with it every
+        // other subscriber's telemetry and every command. The queues are
+        // sized so that a stall of the bridge's own Zenoh threads drops
+        // nothing ([`crate::sessions::zenoh_config`]); a subscriber counts
+        // what it lost by the batches' sequence numbers.
         let telemetry_out = session
             .declare_publisher(remote::key(host, instance, iox::TELEMETRY))
             .encoding(encoding::<TelemetryBatch>())
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(CongestionControl::Drop)
             .wait()
             .map_err(|x| z("telemetry publisher", x))?;
         let status_out = session

@@ -49,8 +49,26 @@ pub fn zenoh_config(
     if let Some(on) = multicast {
         config.insert_json5("scouting/multicast/enabled", &on.to_string()).map_err(|e| format!("--multicast: {e}"))?;
     }
+    for (key, zenoh_default, ours) in DROP_QUEUES {
+        let key = format!("transport/link/tx/queue/{key}");
+        if config.get_json(&key).is_ok_and(|v| v == zenoh_default) {
+            config.insert_json5(&key, ours).map_err(|e| format!("{key}: {e}"))?;
+        }
+    }
     Ok(config)
 }
+
+/// Telemetry is published with congestion control *drop*
+/// ([`crate::relay::Relay::open`]): a subscriber that stops reading loses
+/// its own batches, never the others'. Zenoh's defaults (2 batches queued
+/// per link, 1 ms before a drop) also dropped batches when the bridge's own
+/// Zenoh threads were held up for a few ms, as a loaded VM does; 16 queued
+/// batches (Zenoh's most; allocated only when used) and 20 ms ride that
+/// out. Only the first put to a stopped subscriber waits the 20 ms: Zenoh
+/// then drops at once until that link drains. A configuration file that
+/// sets other values keeps them.
+const DROP_QUEUES: [(&str, &str, &str); 2] =
+    [("size/data", "2", "16"), ("congestion_control/drop/wait_before_drop", "1000", "20000")];
 
 pub struct Bridge {
     session: zenoh::Session,

@@ -47,9 +47,9 @@ fn zerr(what: &str) -> impl Fn(zenoh::Error) -> Error + '_ {
 
 impl Remote {
     /// Connects to `endpoint` (e.g. `tcp/10.0.0.2:7447`) and/or with the
-    /// Zenoh configuration `file` (endpoints, user and password); no
-    /// multicast scouting, so exactly that bridge (and what it routes) is
-    /// reached.
+    /// Zenoh configuration `file` (endpoints, user and password), as a Zenoh
+    /// client with no multicast scouting, so exactly that bridge (and what
+    /// it routes) is reached.
     pub fn connect(endpoint: Option<&str>, file: Option<&Path>, host: Option<&str>) -> Result<Self, Error> {
         let mut config = match file {
             Some(p) => zenoh::Config::from_file(p).map_err(|e| Error::file(p, e))?,
@@ -62,6 +62,11 @@ impl Remote {
             set(&mut config, "connect/endpoints", serde_json::json!([endpoint]).to_string())?;
         }
         set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        // A client of the bridges it names, never a peer: a peer also
+        // connects to every peer a bridge tells it of (other tools, their
+        // Zenoh sessions), and one that is stopped mid-way (SIGSTOP, a
+        // hung host) held every later tool's status and record up past 10 s.
+        set(&mut config, "mode", "\"client\"".into())?;
         let user = config
             .get_json("transport/auth/usrpwd/user")
             .ok()
