@@ -269,9 +269,10 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             }
         }
     };
+    let remote = cli.zenoh.is_some() || cli.zenoh_config.is_some();
     match cli.command {
         Command::Status { instance, json } => {
-            let _deadline = Deadline::arm(IPC_DEADLINE, &instance);
+            let _deadline = Deadline::arm(IPC_DEADLINE, &instance, remote);
             let s = client::status(&link()?, &instance, Duration::from_secs(3))?;
             if json {
                 let line = client::status_line(&s);
@@ -302,7 +303,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Set { instance, axis, what } => {
-            let _deadline = Deadline::arm(IPC_DEADLINE, &instance);
+            let _deadline = Deadline::arm(IPC_DEADLINE, &instance, remote);
             let command = WireCommand::try_from(&Addressed { axis, request: what.request()? })?;
             let reply = client::send_command(&link()?, &instance, command, Duration::from_secs(5))?;
             let text = reply.text();
@@ -314,7 +315,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         }
         Command::Record { instance, duration, out } => {
             let length = positive_s("--duration", duration)?;
-            let _deadline = Deadline::arm(length + IPC_DEADLINE, &instance);
+            let _deadline = Deadline::arm(length + IPC_DEADLINE, &instance, remote);
             let r = client::record(&link()?, &instance, length, out.as_deref())?;
             piezoctl::say!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
             if let Some(why) = &r.partial {
@@ -327,7 +328,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
         Command::Blackbox { what: BlackboxVerb::Save { instance, out } } => {
-            let _deadline = Deadline::arm(IPC_DEADLINE + Duration::from_secs(30), &instance);
+            let _deadline = Deadline::arm(IPC_DEADLINE + Duration::from_secs(30), &instance, remote);
             let path = client::blackbox::save(&link()?, &instance, out.as_deref())?;
             piezoctl::say!("{}", path.display());
             Ok(ExitCode::SUCCESS)

@@ -80,7 +80,7 @@ impl Statuses {
 
 /// Prints status and trace each second for `duration` (`None`: until killed).
 pub fn run(link: Link, instance: &str, duration: Option<Duration>, width: usize) -> Result<(), Error> {
-    let connecting = Deadline::arm(CONNECT_DEADLINE, instance);
+    let connecting = Deadline::arm(CONNECT_DEADLINE, instance, matches!(link, Link::Remote(_)));
     let mut feed = Feed::open(&link, instance)?;
     let mut statuses = match link {
         Link::Local => {
