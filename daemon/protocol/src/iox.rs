@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use iceoryx2::config::Config as IoxConfig;
 use iceoryx2::prelude::*;
 
-use crate::{messages, runtime};
+use crate::{messages, runtime, shm};
 
 /// The telemetry batches (publish-subscribe of `TelemetryBatch`).
 pub const TELEMETRY: &str = "telemetry";
@@ -82,7 +82,7 @@ impl Place {
     /// restarted after a crash can create its services again and a tool
     /// finds no stale ports.
     pub fn node(&self) -> Result<Node<ipc::Service>, TransportError> {
-        shared_memory_room()?;
+        shm::room(0)?;
         let config = self.config()?;
         remove_dead_nodes(&config);
         NodeBuilder::new()
@@ -91,37 +91,6 @@ impl Place {
             .create::<ipc::Service>()
             .map_err(|e| TransportError::new(format!("iceoryx2 node in {}", self.dir.display()), e))
     }
-}
-
-/// Free space `/dev/shm` must have before a node maps segments there: a
-/// page of a full tmpfs mapping faults with SIGBUS when first touched, which
-/// no error handling can catch. A generous floor for a daemon's segments (a
-/// 20 kHz nanopositioner's are a few MB) and a tool's.
-const MIN_SHM_FREE_BYTES: u64 = 64 << 20;
-
-/// Refuses, naming the shortage, when `/dev/shm` is (nearly) full — before
-/// any segment is created. What fills it after this check can still end a
-/// process with SIGBUS (deploy/SECURITY.md, residual risk).
-pub fn shared_memory_room() -> Result<(), TransportError> {
-    // SAFETY: statvfs(3) writes a plain-data struct; the path is a literal.
-    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
-    // SAFETY: as above.
-    if unsafe { libc::statvfs(c"/dev/shm".as_ptr(), &raw mut st) } != 0 {
-        return Ok(()); // no /dev/shm to measure: iceoryx2 will say what it finds
-    }
-    let free = st.f_bavail.saturating_mul(st.f_frsize);
-    if free < MIN_SHM_FREE_BYTES {
-        return Err(TransportError {
-            what: "shared memory is exhausted".into(),
-            detail: format!(
-                "/dev/shm has {} MiB free, piezod needs at least {} MiB before it maps a segment (a full tmpfs \
-                 would end the process with SIGBUS); free it (who filled it: `du -a /dev/shm`)",
-                free >> 20,
-                MIN_SHM_FREE_BYTES >> 20
-            ),
-        });
-    }
-    Ok(())
 }
 
 /// A tool's node for talking to the running `instance`.

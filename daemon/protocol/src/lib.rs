@@ -12,6 +12,7 @@ pub mod number;
 pub mod remote;
 pub mod request;
 pub mod runtime;
+pub mod shm;
 mod state;
 
 pub use number::Compact;

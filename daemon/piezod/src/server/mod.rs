@@ -51,6 +51,11 @@ impl IpcShared {
 /// status what a slow subscriber lost. Discarding never blocks `send`.
 const SUBSCRIBER_BUFFER: usize = 1024;
 const MAX_SUBSCRIBERS: usize = 16;
+/// The telemetry publisher's data segment as iceoryx2 0.10 sizes it: a
+/// batch for every place in every subscriber's buffer and a few in flight
+/// (203,123,646 bytes measured in `/dev/shm` for these numbers; this says
+/// 203,427,840). Checked free before the service is made.
+const TELEMETRY_SEGMENT_BYTES: u64 = (MAX_SUBSCRIBERS * (SUBSCRIBER_BUFFER + 8) * size_of::<TelemetryBatch>()) as u64;
 /// Poll period of the IPC thread: bounds the telemetry latency.
 const POLL: Duration = Duration::from_millis(1);
 /// How often ports of dead processes are released.
@@ -66,6 +71,7 @@ pub fn run<S: StageRequests>(
     ready: std::sync::mpsc::SyncSender<Result<(), TransportError>>,
 ) -> Result<(), TransportError> {
     let setup = || -> Result<_, TransportError> {
+        protocol::shm::room(TELEMETRY_SEGMENT_BYTES)?;
         let node = place.node()?;
         let name = |what| iox::service_name(instance, what);
         let telemetry = node
