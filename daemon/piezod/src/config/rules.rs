@@ -222,7 +222,39 @@ fn nanopositioner(cfg: &Config) -> Result<(), Error> {
     further_axes(c, cfg.rt_loop.sample_rate_hz)?;
     let sim = &cfg.nanopositioner;
     ensure(sim.z.is_none() || sim.y.is_some(), || "nanopositioner.z needs nanopositioner.y".into())?;
-    ensure(sim.dac_min_v < sim.dac_max_v, || "nanopositioner.dac_min_v must be below nanopositioner.dac_max_v".into())
+    ensure(sim.dac_min_v < sim.dac_max_v, || "nanopositioner.dac_min_v must be below nanopositioner.dac_max_v".into())?;
+    travel_within_reach(cfg)
+}
+
+/// Each axis's travel within what its actuator reaches at DC, the DAC's
+/// range times the plant's gain: a travel beyond it is never a limit (the
+/// output saturates first, and the following error faults the stage).
+fn travel_within_reach(cfg: &Config) -> Result<(), Error> {
+    let (iic, sim) = (&cfg.iic, &cfg.nanopositioner);
+    let axes = [
+        ("iic", Some(iic.travel_nm), "nanopositioner.plant", Some(&sim.plant)),
+        ("iic.y", iic.y.as_ref().map(|a| a.travel_nm), "nanopositioner.y.plant", sim.y.as_ref().map(|y| &y.plant)),
+        ("iic.z", iic.z.as_ref().map(|a| a.travel_nm), "nanopositioner.z.plant", sim.z.as_ref().map(|z| &z.plant)),
+    ];
+    for (name, travel, plant_name, plant) in axes {
+        let (Some(travel), Some(plant)) = (travel, plant) else { continue };
+        let g = plant.dc_gain_nm_per_v;
+        let (a, b) = (g * sim.dac_min_v, g * sim.dac_max_v);
+        let (lo, hi) = (a.min(b), a.max(b));
+        ensure(-travel >= lo && travel <= hi, || {
+            format!(
+                "{name}.travel_nm = {} nm is beyond reach: nanopositioner.dac_min_v/dac_max_v = {}…{} V × \
+                 {plant_name}.dc_gain_nm_per_v = {} reach {}…{} nm",
+                Compact(travel),
+                Compact(sim.dac_min_v),
+                Compact(sim.dac_max_v),
+                Compact(g),
+                Compact(lo),
+                Compact(hi)
+            )
+        })?;
+    }
+    Ok(())
 }
 
 /// The rules of the further axes (`[iic]`'s own are in `rules.rs`): z
@@ -314,5 +346,18 @@ mod tests {
         assert!(further_axes(&c, 20_000.0).unwrap_err().to_string().contains("half an x period"));
         let z_alone = IicConfig { z: Some(IicAxisConfig::default()), ..IicConfig::default() };
         assert!(further_axes(&z_alone, 20_000.0).unwrap_err().to_string().contains("iic.z needs iic.y"));
+    }
+
+    #[test]
+    fn a_travel_beyond_the_dacs_reach_through_the_plant_is_refused() {
+        let mut cfg = Config { stage: StageKind::Nanopositioner, ..Config::default() };
+        travel_within_reach(&cfg).unwrap();
+        cfg.iic.travel_nm = 1e6;
+        let e = travel_within_reach(&cfg).unwrap_err().to_string();
+        assert!(e.contains("iic.travel_nm = 1e6 nm is beyond reach") && e.contains("reach -10000…10000 nm"), "{e}");
+        // A unipolar amplifier reaches one side of zero only.
+        cfg.iic.travel_nm = 9000.0;
+        cfg.nanopositioner.dac_min_v = 0.0;
+        assert!(travel_within_reach(&cfg).unwrap_err().to_string().contains("reach 0…10000 nm"));
     }
 }
