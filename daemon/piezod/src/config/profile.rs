@@ -234,8 +234,9 @@ impl Default for DesignConfig {
 
 impl Config {
     /// Reads and parses a profile; [`check`](Self::check) validates it.
-    /// Reads a profile: a regular file of at most [`MAX_PROFILE_BYTES`]
-    /// (`/dev/urandom`, a FIFO or a huge file is refused before it is read).
+    /// A profile is a regular file of at most [`MAX_PROFILE_BYTES`]
+    /// (`/dev/urandom`, a FIFO or a huge file is refused before it is read)
+    /// whose last line ends with a newline.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         use crate::bounded_file::{self, BoundedReadError, Links};
         let parse = |message: String| ConfigError::Parse { path: path.to_owned(), message };
@@ -245,6 +246,16 @@ impl Config {
             too_large => parse(format!("{too_large}: a profile is at most {MAX_PROFILE_BYTES} bytes")),
         })?;
         let text = String::from_utf8(bytes).map_err(|e| parse(format!("not UTF-8: {e}")))?;
+        // A text file ends with a newline (every editor writes one); one
+        // cut short mid-line (an interrupted copy, a full disk) may still
+        // parse, with a number cut to fewer digits.
+        if !text.is_empty() && !text.ends_with('\n') {
+            return Err(parse(
+                "the file does not end with a newline: it may have been cut short, and what a cut-short \
+                 profile lost would run on defaults; if it is whole, end its last line with a newline"
+                    .into(),
+            ));
+        }
         Self::parse(&text).map_err(parse)
     }
 
@@ -332,5 +343,17 @@ mod tests {
     fn shipped_profile_parses_and_is_the_paper() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/walking-piezo-dvrc.toml");
         assert_eq!(Config::load(&path).unwrap(), Config::default());
+    }
+
+    #[test]
+    fn a_profile_cut_mid_line_is_refused() {
+        let path = std::env::temp_dir().join(format!("piezod-unit-{}-cut.toml", std::process::id()));
+        // `travel_nm = 9000.0` cut after two digits still parses, as 90 nm.
+        std::fs::write(&path, "stage = \"nanopositioner\"\n[iic]\ntravel_nm = 90").unwrap();
+        let e = Config::load(&path).unwrap_err().to_string();
+        assert!(e.contains("does not end with a newline: it may have been cut short"), "{e}");
+        std::fs::write(&path, "stage = \"nanopositioner\"\n[iic]\ntravel_nm = 9000.0\n").unwrap();
+        assert_eq!(Config::load(&path).unwrap().iic.travel_nm, 9000.0);
+        let _ = std::fs::remove_file(&path);
     }
 }
