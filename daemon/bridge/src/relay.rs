@@ -122,7 +122,7 @@ impl Relay {
         // nothing; with block it stalled this thread, and with it every
         // other subscriber's telemetry and every command. The queues are
         // sized so that a stall of the bridge's own Zenoh threads drops
-        // nothing ([`crate::sessions::zenoh_config`]); a subscriber counts
+        // nothing (`DROP_QUEUES` in sessions.rs); a subscriber counts
         // what it lost by the batches' sequence numbers.
         let telemetry_out = session
             .declare_publisher(remote::key(host, instance, iox::TELEMETRY))
