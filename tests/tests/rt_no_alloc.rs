@@ -238,14 +238,14 @@ fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
     // error log nor the allocator.
     use piezod::assemble::{PreparedStage, WalkingParts, prepare};
     use piezod::config::Config;
-    use piezod::ethercat::EthercatEmulated;
+    use piezod::ethercat::{Emulator, Ethercat};
     use piezod::rt::RtStation;
 
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
     let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
     cfg.emulator.foreign_frames = 4;
     let PreparedStage::Walking(WalkingParts { mut station, .. }) =
-        prepare(&cfg, &EthercatEmulated, false).unwrap().stage
+        prepare(&cfg, &Ethercat::<Emulator>::new(), false).unwrap().stage
     else {
         panic!("a walking-piezo profile")
     };

@@ -12,7 +12,7 @@ use piezod::config::{Config, HalBackend};
 use piezod::console;
 use piezod::design_report::DesignSummary;
 use piezod::error::{Error, ensure};
-use piezod::ethercat::{EmulatedWire, Ethercat, EthercatEmulated};
+use piezod::ethercat::{EmulatedWire, Emulator, Ethercat, Rig};
 use piezod::rt::alloc_counter::CountingAllocator;
 use piezod::supervisor::claim::Claim;
 use piezod::supervisor::{self, RunOptions};
@@ -130,12 +130,14 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
                 HalBackend::Sim => {
                     supervisor::run(&cfg, assemble::prepare_checked(&cfg, checked, &Simulator, require_rt)?, &opts)?
                 }
-                HalBackend::Ethercat => {
-                    supervisor::run(&cfg, assemble::prepare_checked(&cfg, checked, &Ethercat, require_rt)?, &opts)?
-                }
+                HalBackend::Ethercat => supervisor::run(
+                    &cfg,
+                    assemble::prepare_checked(&cfg, checked, &Ethercat::<Rig>::new(), require_rt)?,
+                    &opts,
+                )?,
                 HalBackend::EthercatEmulated => supervisor::run(
                     &cfg,
-                    assemble::prepare_checked(&cfg, checked, &EthercatEmulated, require_rt)?,
+                    assemble::prepare_checked(&cfg, checked, &Ethercat::<Emulator>::new(), require_rt)?,
                     &opts,
                 )?,
             };
@@ -221,7 +223,7 @@ fn check_config(cfg: &Config) -> Result<(), Error> {
         // The profile is checked against the emulated rig: the same terminal
         // map and ranges, without opening the NIC.
         HalBackend::Ethercat | HalBackend::EthercatEmulated => {
-            describe(cfg, assemble::prepare(cfg, &EthercatEmulated, false)?)
+            describe(cfg, assemble::prepare(cfg, &Ethercat::<Emulator>::new(), false)?)
         }
     }
 }

@@ -1,11 +1,14 @@
 //! The EtherCAT backends of the walking piezo: the rig on a NIC (ethercrab
 //! over a raw socket), and the same stack through the in-process emulator
 //! with the profile's simulated stage behind its terminals — the EtherCAT
-//! path for anyone without hardware, and for the tests. The nanopositioner
-//! stays on its simulator: 20 kHz is below the 125 µs Beckhoff terminals
-//! need.
+//! path for anyone without hardware, and for the tests. One backend,
+//! [`Ethercat`], generic over the [`Wire`] that carries its frames. The
+//! nanopositioner stays on its simulator: 20 kHz is below the 125 µs
+//! Beckhoff terminals need.
 
 mod emulated;
+
+use std::marker::PhantomData;
 
 use hal_ethercat::{EthercatStage, Transport};
 use sim_hal::NanopositionerSim;
@@ -18,56 +21,79 @@ use crate::error::Error;
 /// Where the EtherCAT rig's output range comes from, for messages.
 const LIMITS_SOURCE: &str = "ethercat.dac (±full_scale_v × amplifier gain + offset, within the amplifier rails)";
 
-fn no_nanopositioner() -> Error {
-    Error::Invalid(
-        "the nanopositioner runs at 20 kHz, below the 125 µs cycle EtherCAT terminals need: run it with --hal sim"
-            .into(),
-    )
+/// What carries an EtherCAT backend's frames: the one thing in which the
+/// rig and its emulation differ.
+pub trait Wire {
+    /// Names the backend in reports and logs.
+    const NAME: &'static str;
+    /// As [`Backend::OVERRUNS_HARMLESS`].
+    const OVERRUNS_HARMLESS: bool;
+    /// The transport for the profile `cfg`.
+    fn transport(cfg: &Config) -> Result<Transport, Error>;
 }
 
-/// A `Backend` for the walking piezo on EtherCAT: `$name`, with
-/// `$transport` (an expression of `cfg`) carrying the frames.
-macro_rules! ethercat_backend {
-    ($(#[$doc:meta])* $ty:ident, $name:literal, harmless = $harmless:literal, |$cfg:ident| $transport:expr) => {
-        $(#[$doc])*
-        #[derive(Debug, Clone, Copy)]
-        pub struct $ty;
+/// The rig on `ethercat.interface` (needs CAP_NET_RAW).
+#[derive(Debug, Clone, Copy)]
+pub struct Rig;
 
-        impl Backend for $ty {
-            type Walking = EthercatStage;
-            type Nanopositioner = NanopositionerSim;
-            const NAME: &'static str = $name;
-            const OVERRUNS_HARMLESS: bool = $harmless;
+impl Wire for Rig {
+    const NAME: &'static str = "ethercat";
+    const OVERRUNS_HARMLESS: bool = false;
 
-            fn walking(&self, $cfg: &Config) -> Result<EthercatStage, Error> {
-                let transport = $transport;
-                EthercatStage::open(&$cfg.ethercat, 1.0 / $cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)
-            }
-
-            fn nanopositioner(&self, _: &Config) -> Result<NanopositionerSim, Error> {
-                Err(no_nanopositioner())
-            }
-
-            fn limits_source(&self, _: StageKind) -> &'static str {
-                LIMITS_SOURCE
-            }
-        }
-    };
+    fn transport(_: &Config) -> Result<Transport, Error> {
+        Ok(Transport::RawSocket)
+    }
 }
 
-ethercat_backend!(
-    /// The rig on `ethercat.interface` (needs CAP_NET_RAW).
-    Ethercat,
-    "ethercat",
-    harmless = false,
-    |cfg| Transport::RawSocket
-);
+/// The in-process emulator, the `[sim]` stage behind it. Overruns harm
+/// nothing: no hardware, and CI is no RT host.
+#[derive(Debug, Clone, Copy)]
+pub struct Emulator;
 
-ethercat_backend!(
-    /// ethercrab against the in-process emulator, the `[sim]` stage behind
-    /// it. Overruns harm nothing: no hardware, and CI is no RT host.
-    EthercatEmulated,
-    "ethercat-emulated",
-    harmless = true,
-    |cfg| Transport::InProcess(Box::new(EmulatedWire::new(cfg)?))
-);
+impl Wire for Emulator {
+    const NAME: &'static str = "ethercat-emulated";
+    const OVERRUNS_HARMLESS: bool = true;
+
+    fn transport(cfg: &Config) -> Result<Transport, Error> {
+        Ok(Transport::InProcess(Box::new(EmulatedWire::new(cfg)?)))
+    }
+}
+
+/// The walking piezo on EtherCAT, its frames carried by `W`.
+#[derive(Debug, Clone, Copy)]
+pub struct Ethercat<W>(PhantomData<W>);
+
+impl<W> Ethercat<W> {
+    pub const fn new() -> Self {
+        Self(PhantomData)
+    }
+}
+
+impl<W> Default for Ethercat<W> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<W: Wire> Backend for Ethercat<W> {
+    type Walking = EthercatStage;
+    type Nanopositioner = NanopositionerSim;
+    const NAME: &'static str = W::NAME;
+    const OVERRUNS_HARMLESS: bool = W::OVERRUNS_HARMLESS;
+
+    fn walking(&self, cfg: &Config) -> Result<EthercatStage, Error> {
+        let transport = W::transport(cfg)?;
+        EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)
+    }
+
+    fn nanopositioner(&self, _: &Config) -> Result<NanopositionerSim, Error> {
+        Err(Error::Invalid(
+            "the nanopositioner runs at 20 kHz, below the 125 µs cycle EtherCAT terminals need: run it with --hal sim"
+                .into(),
+        ))
+    }
+
+    fn limits_source(&self, _: StageKind) -> &'static str {
+        LIMITS_SOURCE
+    }
+}
