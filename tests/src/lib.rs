@@ -1,1 +1,1 @@
-//! Workspace-level tests live in `tests/tests/`; they share no helpers beyond the crates they test.
+//! Workspace-level tests live in `tests/tests/`, one file per subject; the end-to-end ones share the helpers of `tests/tests/common/` (finding and starting the binaries, profiles with an instance of their own, status polling).

@@ -6,7 +6,7 @@
 //! - [`config`]: the profile's `[ethercat]` section (terminal map, scaling).
 //! - [`stage`]: bring-up to OP and the per-cycle exchange with its checks.
 //! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames
-//!   (`socket`: AF_PACKET, the RT thread sends, a receive thread receives).
+//!   (`socket`: AF_PACKET; the RT thread sends and polls for the reply itself).
 //! - [`error`]: errors that name the subdevice.
 //! - `frames`: which received frames reach ethercrab (replies to ours only).
 

@@ -8,7 +8,7 @@
 
 const ETHERTYPE: u16 = 0x88a4;
 
-/// The socket, shared by the sending RT thread and the receive thread.
+/// The socket: the thread that runs the exchange both sends and receives on it.
 #[derive(Debug)]
 pub(crate) struct RawSocket {
     fd: i32,

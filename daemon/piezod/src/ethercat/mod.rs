@@ -2,7 +2,8 @@
 //! over a raw socket), and the same stack through the in-process emulator
 //! with the profile's simulated stage behind its terminals — the EtherCAT
 //! path for anyone without hardware, and for the tests. One backend,
-//! [`Ethercat`], generic over the [`Wire`] that carries its frames. The
+//! [`Ethercat`], generic over the [`Carrier`] of its frames (not
+//! `hal_ethercat::Wire`, the in-process link the emulator plugs into). The
 //! nanopositioner stays on its simulator: 20 kHz is below the 125 µs
 //! Beckhoff terminals need.
 
@@ -23,7 +24,7 @@ const LIMITS_SOURCE: &str = "ethercat.dac (±full_scale_v × amplifier gain + of
 
 /// What carries an EtherCAT backend's frames: the one thing in which the
 /// rig and its emulation differ.
-pub trait Wire {
+pub trait Carrier {
     /// Names the backend in reports and logs.
     const NAME: &'static str;
     /// As [`Backend::OVERRUNS_HARMLESS`].
@@ -36,7 +37,7 @@ pub trait Wire {
 #[derive(Debug, Clone, Copy)]
 pub struct Rig;
 
-impl Wire for Rig {
+impl Carrier for Rig {
     const NAME: &'static str = "ethercat";
     const OVERRUNS_HARMLESS: bool = false;
 
@@ -50,7 +51,7 @@ impl Wire for Rig {
 #[derive(Debug, Clone, Copy)]
 pub struct Emulator;
 
-impl Wire for Emulator {
+impl Carrier for Emulator {
     const NAME: &'static str = "ethercat-emulated";
     const OVERRUNS_HARMLESS: bool = true;
 
@@ -59,30 +60,30 @@ impl Wire for Emulator {
     }
 }
 
-/// The walking piezo on EtherCAT, its frames carried by `W`.
+/// The walking piezo on EtherCAT, its frames carried by `C`.
 #[derive(Debug, Clone, Copy)]
-pub struct Ethercat<W>(PhantomData<W>);
+pub struct Ethercat<C>(PhantomData<C>);
 
-impl<W> Ethercat<W> {
+impl<C> Ethercat<C> {
     pub const fn new() -> Self {
         Self(PhantomData)
     }
 }
 
-impl<W> Default for Ethercat<W> {
+impl<C> Default for Ethercat<C> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<W: Wire> Backend for Ethercat<W> {
+impl<C: Carrier> Backend for Ethercat<C> {
     type Walking = EthercatStage;
     type Nanopositioner = NanopositionerSim;
-    const NAME: &'static str = W::NAME;
-    const OVERRUNS_HARMLESS: bool = W::OVERRUNS_HARMLESS;
+    const NAME: &'static str = C::NAME;
+    const OVERRUNS_HARMLESS: bool = C::OVERRUNS_HARMLESS;
 
     fn walking(&self, cfg: &Config) -> Result<EthercatStage, Error> {
-        let transport = W::transport(cfg)?;
+        let transport = C::transport(cfg)?;
         EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)
     }
 
