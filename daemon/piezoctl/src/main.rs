@@ -275,17 +275,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let _deadline = Deadline::arm(IPC_DEADLINE, &instance, remote);
             let s = client::status(&link()?, &instance, Duration::from_secs(3))?;
             if json {
-                let line = client::status_line(&s);
-                piezoctl::say!(
-                    "{}",
-                    serde_json::json!({"instance": instance, "state": s.state, "cycles": s.cycles,
-                    "rms_error_nm": s.rms_error_nm, "overruns": s.overruns, "telemetry_dropped": s.telemetry_dropped,
-                    "subscribers": s.subscribers, "subscriber_lost_batches": s.subscriber_lost_batches,
-                    "iic_state": s.iic_state, "iic_iteration": s.iic_iteration, "iic_trial_rms_nm": s.iic_trial_rms_nm,
-                    "iic_trial_samples": s.iic_trial_samples, "axes": s.axes,
-                    "more_axes_iic_state": s.more_axes_iic_state, "more_axes_trial_rms_nm": s.more_axes_trial_rms_nm,
-                    "fault": protocol::messages::text(&s.fault), "line": line})
-                );
+                let view = client::StatusView::new(&instance, &s);
+                piezoctl::say!("{}", serde_json::to_string(&view).map_err(|e| Error::Invalid(e.to_string()))?);
             } else {
                 piezoctl::say!("{instance}: {}", client::status_line(&s));
             }

@@ -1,5 +1,6 @@
-//! The tools' side of a running daemon's services: read its status, record
-//! telemetry with gap accounting, watch it ([`scope`]), change it ([`set`]),
+//! The tools' side of a running daemon's services: read its status (and
+//! show it: `shown`), record telemetry with gap accounting, watch it
+//! ([`scope`]), change it ([`set`]),
 //! save its flight recorder ([`blackbox`]), on its host over iceoryx2 or
 //! from anywhere through a bridge ([`remote`]).
 
@@ -8,6 +9,9 @@ pub mod deadline;
 pub mod remote;
 pub mod scope;
 pub mod set;
+mod shown;
+
+pub use shown::{StatusView, status_line};
 
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -18,8 +22,7 @@ use serde::Serialize;
 
 use piezod::rt::{LatencyHistogram, monotonic_ns};
 use protocol::iox::{self, TransportError, node, service_name};
-use protocol::messages::{Command, CommandReply, Status, TelemetryBatch, text};
-use protocol::{Axis, LearnerState, State};
+use protocol::messages::{Command, CommandReply, Status, TelemetryBatch};
 
 use crate::error::Error;
 
@@ -123,44 +126,6 @@ fn poll<T>(
         let _ = node.wait(Duration::from_millis(1));
     }
     Ok(None)
-}
-
-pub fn status_line(s: &Status) -> String {
-    let fault = text(&s.fault);
-    let iic = if s.iic_trial_samples > 0 {
-        format!(
-            " IIC {} iteration {} trial rms {:.2} nm (N = {})",
-            LearnerState::try_from(s.iic_state).map_or("?", LearnerState::name),
-            s.iic_iteration,
-            s.iic_trial_rms_nm,
-            s.iic_trial_samples
-        )
-    } else {
-        String::new()
-    };
-    let more: String = (1..s.axes.min(3) as usize)
-        .map(|i| {
-            let state = LearnerState::try_from(s.more_axes_iic_state[i - 1]).map_or("?", LearnerState::name);
-            let name = Axis::ALL.get(i).map_or("?", |a| a.name());
-            format!(" {name}: {state} trial rms {:.2} nm", s.more_axes_trial_rms_nm[i - 1])
-        })
-        .collect();
-    let iic = iic + &more;
-    let delay = if s.delay_max > 0 { format!(" N {}–{}", s.delay_min, s.delay_max) } else { String::new() };
-    format!(
-        "{} cycles {} rms {:.2} nm{delay} overruns {} wake p99 {:.0} µs max {:.0} µs telemetry batches {} dropped {} subscribers {} (lost {} batches){iic}{}",
-        State::try_from(s.state).map_or("?", State::name),
-        s.cycles,
-        s.rms_error_nm,
-        s.overruns,
-        s.wake_p99_us,
-        s.wake_max_us,
-        s.telemetry_batches,
-        s.telemetry_dropped,
-        s.subscribers,
-        s.subscriber_lost_batches,
-        if fault.is_empty() { String::new() } else { format!(" FAULT: {fault}") }
-    )
 }
 
 /// What a recording got, and what it missed (the JSON sidecar of the CSV).
