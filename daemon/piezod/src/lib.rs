@@ -3,6 +3,7 @@
 //! - [`stations`]: the walking piezo's and the nanopositioner's control
 //!   cycles, generic over the HAL, with what validates their changes;
 //! - [`config`]: the TOML profile; [`assemble`]: profile + backend → stations;
+//!   [`check_report`]: what `check-config` prints;
 //! - [`server`]: the iceoryx2 services; [`logging`]: `tracing` and the RT records;
 //! - [`blackbox`]: the flight recorder's writer, its dumps, and replay;
 //! - [`supervisor`]: the composition root that runs it all.
@@ -10,6 +11,7 @@
 pub mod assemble;
 pub mod blackbox;
 pub mod bounded_file;
+pub mod check_report;
 pub mod config;
 pub mod console;
 pub mod design_report;

@@ -7,15 +7,14 @@ use std::sync::atomic::AtomicBool;
 
 use clap::{Parser, Subcommand};
 use hal_ethercat::{EthercatStage, Transport};
-use piezod::assemble::{self, PreparedStage, Simulator};
+use piezod::assemble::{self, Simulator};
 use piezod::config::{Config, HalBackend};
-use piezod::console;
-use piezod::design_report::DesignSummary;
 use piezod::error::{Error, ensure};
 use piezod::ethercat::{EmulatedWire, Emulator, Ethercat, Rig};
 use piezod::rt::alloc_counter::CountingAllocator;
 use piezod::supervisor::claim::Claim;
 use piezod::supervisor::{self, RunOptions};
+use piezod::{check_report, console};
 
 /// Counts allocations per thread, so the final summary can show that the RT
 /// thread made none (a check that costs one thread-local flag test).
@@ -94,7 +93,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     match cli.command {
-        Command::CheckConfig { file } => check_config(&Config::load(&file)?),
+        Command::CheckConfig { file } => check_report::check_config(&Config::load(&file)?),
         Command::Probe { interface, emulated, config, exchange } => {
             // The profile, read once: the emulated rig and the terminal map.
             let mut cfg = config.map(|path| Config::load(&path)).transpose()?;
@@ -213,92 +212,6 @@ fn round_trips(emulated: bool, cfg: &Config, n: usize) -> Result<(), Error> {
     }
     if let Some(other) = rt.failed.iter().find(|f| !f.contains("frame late")) {
         console::line(&format!("first failure other than lateness: {other}"));
-    }
-    Ok(())
-}
-
-fn check_config(cfg: &Config) -> Result<(), Error> {
-    match cfg.daemon.hal {
-        HalBackend::Sim => describe(cfg, assemble::prepare(cfg, &Simulator, false)?),
-        // The profile is checked against the emulated rig: the same terminal
-        // map and ranges, without opening the NIC.
-        HalBackend::Ethercat | HalBackend::EthercatEmulated => {
-            describe(cfg, assemble::prepare(cfg, &Ethercat::<Emulator>::new(), false)?)
-        }
-    }
-}
-
-/// What `check-config` prints of a prepared loop.
-fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error> {
-    let what = match &p.stage {
-        PreparedStage::Walking(w) => {
-            console::text(&DesignSummary::new(&cfg.dvrc_design_params(), &w.design).to_string());
-            let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
-            let rep = &cfg.repetitive;
-            format!(
-                "{} at {} µm/s, nominal N = {}, delay range {range}, L {}, N {}",
-                p.controller,
-                cfg.reference.velocity_um_s,
-                w.plan.nominal_delay_samples,
-                rep.learning_filter_position.name(),
-                rep.delay_estimate()
-            )
-        }
-        PreparedStage::Nanopositioner(_) => {
-            let c = &cfg.iic;
-            let mut what = format!(
-                "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
-                p.controller, c.identification_trials, c.amplitude_nm, c.reference_frequency_hz, c.periods_per_trial
-            );
-            for (name, a) in [("y", &c.y), ("z", &c.z)] {
-                let Some(a) = a else { continue };
-                what += &match a.raster {
-                    Some(r) => {
-                        format!("; {name} a raster of {} lines of {} nm around {} nm", r.lines, r.pitch_nm, a.offset_nm)
-                    }
-                    None => format!("; {name} holding {} nm", a.offset_nm),
-                };
-            }
-            if c.y.is_some() {
-                what += " (the axes identify in turn, the others held still)";
-            }
-            what
-        }
-    };
-    let backend = match cfg.daemon.hal {
-        HalBackend::Ethercat => {
-            format!("ethercat ({:?}; checked against the emulated rig, the NIC is not opened)", cfg.ethercat.interface)
-        }
-        _ => p.backend.to_string(),
-    };
-    console::line(&format!(
-        "would run: {what}, {} Hz on {backend}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
-        cfg.rt_loop.sample_rate_hz,
-        cfg.daemon.rt_priority,
-        cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
-        cfg.daemon.overrun_policy,
-    ));
-    console::line(&format!(
-        "limits: following error {} nm, safe output {} V, stop ramp {} s",
-        cfg.following_error_limit_nm(),
-        cfg.daemon.safe_v,
-        cfg.daemon.stop_ramp_s
-    ));
-    let b = &cfg.blackbox;
-    console::line(&if b.seconds > 0.0 {
-        format!(
-            "flight recorder: every cycle of the last {} s ({} cycles), dumped to {} on a fault{}",
-            b.seconds,
-            b.cycles(cfg.rt_loop.sample_rate_hz),
-            b.directory().display(),
-            if b.dump_on_stop { " and at a clean stop" } else { "" }
-        )
-    } else {
-        "flight recorder: off (blackbox.seconds = 0)".to_string()
-    });
-    console::line(&format!("memory: {}", p.checked.memory));
-    for w in &p.checked.warnings {
-        console::line(&format!("WARNING: {w}"));
     }
     Ok(())
 }

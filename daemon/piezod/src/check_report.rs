@@ -1,0 +1,99 @@
+//! `piezod check-config`: the profile checked as `run` checks it, the
+//! stage built against the backend it names (an EtherCAT profile against
+//! the emulated rig: the same terminal map and ranges, without opening the
+//! NIC), and what would run printed — design, rates, limits, recorder,
+//! memory and warnings.
+
+use crate::assemble::{self, PreparedStage, Simulator};
+use crate::config::{Config, HalBackend};
+use crate::console;
+use crate::design_report::DesignSummary;
+use crate::error::Error;
+use crate::ethercat::{Emulator, Ethercat};
+
+/// Checks `cfg` completely and prints what would run.
+pub fn check_config(cfg: &Config) -> Result<(), Error> {
+    match cfg.daemon.hal {
+        HalBackend::Sim => describe(cfg, assemble::prepare(cfg, &Simulator, false)?),
+        // The profile is checked against the emulated rig: the same terminal
+        // map and ranges, without opening the NIC.
+        HalBackend::Ethercat | HalBackend::EthercatEmulated => {
+            describe(cfg, assemble::prepare(cfg, &Ethercat::<Emulator>::new(), false)?)
+        }
+    }
+}
+
+/// What `check-config` prints of a prepared loop.
+fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error> {
+    let what = match &p.stage {
+        PreparedStage::Walking(w) => {
+            console::text(&DesignSummary::new(&cfg.dvrc_design_params(), &w.design).to_string());
+            let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
+            let rep = &cfg.repetitive;
+            format!(
+                "{} at {} µm/s, nominal N = {}, delay range {range}, L {}, N {}",
+                p.controller,
+                cfg.reference.velocity_um_s,
+                w.plan.nominal_delay_samples,
+                rep.learning_filter_position.name(),
+                rep.delay_estimate()
+            )
+        }
+        PreparedStage::Nanopositioner(_) => {
+            let c = &cfg.iic;
+            let mut what = format!(
+                "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
+                p.controller, c.identification_trials, c.amplitude_nm, c.reference_frequency_hz, c.periods_per_trial
+            );
+            for (name, a) in [("y", &c.y), ("z", &c.z)] {
+                let Some(a) = a else { continue };
+                what += &match a.raster {
+                    Some(r) => {
+                        format!("; {name} a raster of {} lines of {} nm around {} nm", r.lines, r.pitch_nm, a.offset_nm)
+                    }
+                    None => format!("; {name} holding {} nm", a.offset_nm),
+                };
+            }
+            if c.y.is_some() {
+                what += " (the axes identify in turn, the others held still)";
+            }
+            what
+        }
+    };
+    let backend = match cfg.daemon.hal {
+        HalBackend::Ethercat => {
+            format!("ethercat ({:?}; checked against the emulated rig, the NIC is not opened)", cfg.ethercat.interface)
+        }
+        _ => p.backend.to_string(),
+    };
+    console::line(&format!(
+        "would run: {what}, {} Hz on {backend}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
+        cfg.rt_loop.sample_rate_hz,
+        cfg.daemon.rt_priority,
+        cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
+        cfg.daemon.overrun_policy,
+    ));
+    console::line(&format!(
+        "limits: following error {} nm, safe output {} V, stop ramp {} s",
+        cfg.following_error_limit_nm(),
+        cfg.daemon.safe_v,
+        cfg.daemon.stop_ramp_s
+    ));
+    let b = &cfg.blackbox;
+    console::line(&if b.seconds > 0.0 {
+        format!(
+            "flight recorder: every cycle of the last {} s ({} cycles), dumped to {} on a fault{}",
+            b.seconds,
+            b.cycles(cfg.rt_loop.sample_rate_hz),
+            b.directory().display(),
+            if b.dump_on_stop { " and at a clean stop" } else { "" }
+        )
+    } else {
+        "flight recorder: off (blackbox.seconds = 0)".to_string()
+    });
+    console::line(&format!("memory: {}", p.checked.memory));
+    for w in &p.checked.warnings {
+        console::line(&format!("WARNING: {w}"));
+    }
+    Ok(())
+}
