@@ -100,7 +100,7 @@ fn bad_design_inputs_give_clear_errors() {
 
 #[test]
 fn a_coarse_grid_from_the_profile_cannot_hide_a_violation() {
-    // Issue 11, defect 1: with 2 grid points a 1500 Hz Q "held by 46.9 dB".
+    // Once, with 2 grid points, a 1500 Hz Q "held by 46.9 dB".
     let wide_q = |points| {
         let mut p = DvrcDesignParams { criterion_grid_points: points, ..DvrcDesignParams::default() };
         p.q_filter.cutoff_hz = 1500.0;

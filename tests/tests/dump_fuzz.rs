@@ -1,4 +1,4 @@
-//! Crafted flight-recorder dumps (issue 22, 8): every file of two real dumps
+//! Crafted flight-recorder dumps: every file of two real dumps
 //! cut, flipped, deleted, or replaced by a directory, a FIFO, a symlink to a
 //! device or a sparse 2 GiB file; rows with impossible call counts; change
 //! arrays pointing out of the dump. `piezoctl replay` on each must answer —

@@ -138,7 +138,7 @@ fn the_tuner_finds_the_bad_bin_itself_and_matches_the_hand_settings() {
 
 #[test]
 fn learning_that_gets_nowhere_is_reported_stalled_and_convergence_is_not() {
-    // Issue 11, defect 10: with nothing to learn from, the learner said
+    // Once, with nothing to learn from, the learner said
     // "learning" for 34 iterations stuck at 1563 nm. ρ = 0 learns nothing.
     let mut cfg = profile();
     cfg.iic.rho = 0.0;
@@ -150,7 +150,7 @@ fn learning_that_gets_nowhere_is_reported_stalled_and_convergence_is_not() {
 
 #[test]
 fn with_piezo_hysteresis_learning_still_gains_two_decades_and_never_ends_worse_than_its_best() {
-    // No target (issue 13): an honest table. A Prandtl–Ishlinskii loop of
+    // No target: an honest table. A Prandtl–Ishlinskii loop of
     // 12 % of the swing over the full ±10 V stroke, at the paper's 5 µm and
     // at 7.5 µm (15 µm peak to peak), with ρ = 0.6 (the profile) and 0.3.
     // Printed for docs/figures.md. The loop is the study profile's.

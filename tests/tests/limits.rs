@@ -1,4 +1,4 @@
-//! Limits that hold (issue 11): a following-error fault, soft travel limits,
+//! Limits that hold: a following-error fault, soft travel limits,
 //! a stability check no profile can coarsen, protective limits that cannot
 //! be switched off by an absurd value. Against the simulator: these prove
 //! the logic, not any hardware timing.
@@ -19,7 +19,7 @@ fn check_config(cfg: &std::path::Path) -> (Option<i32>, String) {
 
 #[test]
 fn legs_that_cannot_follow_end_in_a_following_error_fault() {
-    // Issue 11, defect 3: with the legs limited to 0.001 Hz the stage stands
+    // Once, with the legs limited to 0.001 Hz the stage stands
     // while the ramp runs away; before, it stayed Active as the error grew.
     let cfg = config_replacing("ferror", "max_leg_frequency_hz = 1000.0", "max_leg_frequency_hz = 0.001");
     let out = piezod(&["run", "--config", arg(&cfg), "--duration", "4", "--json"]);
@@ -48,7 +48,7 @@ fn set(instance: &str, what: &[&str]) -> serde_json::Value {
 
 #[test]
 fn feedback_alone_at_full_speed_faults_instead_of_running_away() {
-    // Issue 11, defect 3: controller none and 7869 µm/s left 179 µm of error, Active.
+    // Once, controller none and 7869 µm/s left 179 µm of error, Active.
     let cfg = config_replacing("ferror-fast", "controller = \"dvrc\"", "controller = \"none\"");
     let daemon = spawn_run(&cfg, "5");
     let instance = format!("test-{}-ferror-fast", std::process::id());
@@ -93,7 +93,7 @@ fn setpoints_beyond_the_travel_limits_are_refused_and_a_ramp_stops_at_one() {
 
 #[test]
 fn two_grid_points_do_not_make_a_wide_q_pass() {
-    // Issue 11, defect 1: "HOLDS, margin 46.9 dB" before; the design's own grid finds the violation.
+    // Once "HOLDS, margin 46.9 dB"; the design's own grid finds the violation.
     let cfg = config_with("grid", "criterion_grid_points = 20001", "criterion_grid_points = 2", "");
     let text = std::fs::read_to_string(&cfg).unwrap().replace("cutoff_hz = 220.0", "cutoff_hz = 1500.0");
     std::fs::write(&cfg, text).unwrap();
@@ -130,7 +130,7 @@ fn absurd_limits_are_refused_naming_the_key_and_a_switched_off_one_is_a_warning(
 
 #[test]
 fn a_fault_whose_safe_write_fails_says_so() {
-    // Issue 11, defect 2: "outputs driven to 0 V" was printed while they were not.
+    // Once "outputs driven to 0 V" was printed while they were not.
     let cfg = config_with("dac-refuses", "", "", "[sim.fault]\nkind = \"dac-error\"\nat_s = 0.5");
     let out = piezod(&["run", "--config", arg(&cfg), "--duration", "1.5", "--json"]);
     assert_eq!(out.status.code(), Some(3));

@@ -1,4 +1,4 @@
-//! Profile mutation (issue 11, "a suite that keeps it so"): every number of
+//! Profile mutation: every number of
 //! both shipped profiles — every key piezod reads, defaults included —
 //! deleted, of the wrong type, NaN, ±inf, 0, −1, 1e308 and i64::MAX, every
 //! array emptied, poisoned and made huge, plus combinations that are wrong

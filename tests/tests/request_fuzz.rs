@@ -1,5 +1,5 @@
 //! 10⁶ commands, random and structured, through decoding and the walking
-//! piezo's validation (issue 11, "a request fuzz test"): nothing panics,
+//! piezo's validation: nothing panics,
 //! every refusal carries a documented code and a reason that fits its 127
 //! bytes (128 with the NUL), and a refused request leaves the validator's baseline — what the
 //! next validation builds on, and what the loop runs — exactly as it was.

@@ -1,4 +1,4 @@
-//! Every way of ending reaches the safe stop (issue 11, defects 5 and 9):
+//! Every way of ending reaches the safe stop:
 //! each terminating signal, a closed stdout, a stall of the whole process.
 //! Against the simulator, on whatever latency this host gives: these prove
 //! the logic of the stop and of the catch-up bound, not hardware timing.
@@ -120,7 +120,7 @@ fn run_with_a_stall(cfg: &std::path::Path, instance: &str, seconds: &str, requir
 
 #[test]
 fn a_stall_is_skipped_not_replayed_and_with_require_rt_is_a_fault_at_once() {
-    // Issue 11, defect 9: a 2 s stall replayed ~8000 cycles back to back.
+    // Once, a 2 s stall replayed ~8000 cycles back to back.
     let instance = |name: &str| format!("test-{}-{name}", std::process::id());
     let s = run_with_a_stall(&config("stall", ""), &instance("stall"), "6", false);
     let skipped = s["skipped_periods"].as_u64().unwrap();
