@@ -224,7 +224,7 @@ fn a_writer_that_cannot_keep_up_marks_the_dump_incomplete_from_the_first_lost_cy
     let prepared = prepare(&cfg, &Simulator, false).unwrap();
     let PreparedStage::Walking(WalkingParts { station, shared, .. }) = prepared.stage else { panic!("walking") };
     let device = Device { backend: "sim".into(), seed: Some(cfg.sim.seed), info: station.device_info() };
-    let recorder = Recorder::new(Context::new(&cfg, "dvrc", device), cfg.blackbox.cycles(4000.0));
+    let recorder = Recorder::new(Context::new(&cfg, "dvrc", device), cfg.blackbox.cycles(cfg.rate()));
     let (orders, inbox) = std::sync::mpsc::channel();
     // The RT ring holds a quarter second; a writer that drains every 0.6 s loses cycles.
     let writer = spawn(recorder, Arc::clone(&shared), inbox, Duration::from_millis(600)).unwrap();

@@ -11,7 +11,7 @@
 use piezod::assemble::{PreparedStage, Simulator, WalkingParts, prepare, walking_validator};
 use piezod::config::Config;
 use protocol::messages::{COMMAND_DATA, Command, TEXT_BYTES, VERSION};
-use protocol::{CommandKind, Reject, Request};
+use protocol::{CommandKind, Reject, Rejection, Request, Routed, StageRequest, WalkingRequest};
 
 /// xorshift64*: reproducible, no dependency.
 struct Rng(u64);
@@ -127,7 +127,12 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
             decoded += 1;
             assert!(r.is_finite(), "decoded with a non-finite value: {r:?}");
             let before = validator.baseline();
-            let outcome = validator.validate(&r);
+            // Sorted as piezod's IPC thread sorts it: the loop's own
+            // requests never reach the validator.
+            let outcome = WalkingRequest::route(r.clone()).and_then(|routed| match routed {
+                Routed::Stage(w) => validator.validate(&w),
+                Routed::Loop(l) => Err(Rejection::new(Reject::NotApplicable, format!("{l:?}: the loop's"))),
+            });
             if outcome.is_err() {
                 assert_eq!(validator.baseline(), before, "a refused {r:?} changed the baseline");
             }
@@ -167,11 +172,11 @@ fn a_speed_the_memory_cannot_hold_is_refused_with_a_reason_that_fits_at_20_khz()
     };
     let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
     for um_s in [0.013_579, -0.024_681, 1.234_567] {
-        let Err(e) = validator.validate(&Request::Velocity { um_s }) else { continue };
+        let Err(e) = validator.validate(&WalkingRequest::Velocity { um_s }) else { continue };
         assert!(e.reason.len() < TEXT_BYTES, "{} bytes: {}", e.reason.len(), e.reason);
         println!("{um_s} µm/s: {}", e.reason);
     }
-    let e = validator.validate(&Request::Velocity { um_s: 0.013_579 }).unwrap_err();
+    let e = validator.validate(&WalkingRequest::Velocity { um_s: 0.013_579 }).unwrap_err();
     assert_eq!(e.code, Reject::OutOfRange, "{}", e.reason);
     assert!(e.reason.contains("the memory holds") && e.reason.ends_with("a new profile"), "{}", e.reason);
 }

@@ -192,7 +192,7 @@ fn iic_station_trading_buffers(profile: &str) {
     // The flight recorder on, as in piezod: its writer drains the ring and
     // the change log the learner writes to while it queues.
     let device = Device { backend: "sim".into(), seed: None, info: station.device_info() };
-    let recorder = Recorder::new(Context::new(&cfg, "robust-iic", device), cfg.blackbox.cycles(20_000.0));
+    let recorder = Recorder::new(Context::new(&cfg, "robust-iic", device), cfg.blackbox.cycles(cfg.rate()));
     let (orders, writer_inbox) = std::sync::mpsc::channel();
     let writer = spawn(recorder, Arc::clone(&shared), writer_inbox, std::time::Duration::ZERO).unwrap();
     let n = 4000;

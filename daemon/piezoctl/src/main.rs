@@ -348,7 +348,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             no_auto_tune,
         } => {
             let mut cfg = Config::load(&config).map_err(piezod::error::Error::from)?;
-            let fs = cfg.rt_loop.sample_rate_hz;
+            let fs = cfg.rate().hz();
             if cfg.stage == StageKind::Nanopositioner {
                 let walking_only = [
                     ("--controller", controller.is_some()),
@@ -484,7 +484,7 @@ fn simulate_cmd(
         sim_report::write_csv(path, &trace).map_err(|e| Error::file(path, e))?;
     }
     if let Some(path) = plot_path {
-        let fs = cfg.rt_loop.sample_rate_hz;
+        let fs = cfg.rate().hz();
         plot::render_png(path, &sim_report::panels(&report, &trace, fs)?, 1000, 380)?;
     }
     Ok(if report.stable { ExitCode::SUCCESS } else { ExitCode::from(2) })

@@ -46,12 +46,11 @@ impl Backend for Simulator {
     const OVERRUNS_HARMLESS: bool = true;
 
     fn walking(&self, cfg: &Config) -> Result<WalkingPiezoSim, Error> {
-        WalkingPiezoSim::new(&cfg.sim, cfg.rt_loop.sample_rate_hz).map_err(|e| Error::design("simulator", e))
+        WalkingPiezoSim::new(&cfg.sim, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))
     }
 
     fn nanopositioner(&self, cfg: &Config) -> Result<NanopositionerSim, Error> {
-        NanopositionerSim::new(&cfg.nanopositioner, cfg.rt_loop.sample_rate_hz)
-            .map_err(|e| Error::design("simulator", e))
+        NanopositionerSim::new(&cfg.nanopositioner, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))
     }
 
     fn limits_source(&self, stage: StageKind) -> &'static str {
@@ -120,7 +119,7 @@ pub fn prepare_checked<B: Backend>(
     backend: &B,
     require_rt: bool,
 ) -> Result<Prepared<B::Walking, B::Nanopositioner>, Error> {
-    let (d, fs) = (&cfg.daemon, cfg.rt_loop.sample_rate_hz);
+    let (d, rate) = (&cfg.daemon, checked.rate);
     let (stage, controller) = match cfg.stage {
         StageKind::WalkingPiezo => {
             let kind = cfg.repetitive.controller;
@@ -133,7 +132,7 @@ pub fn prepare_checked<B: Backend>(
             )?;
             let parts = WalkingParts {
                 station: Box::new(station),
-                shared: RtShared::new(telemetry_samples(fs), cfg.blackbox.ring_cycles(fs)),
+                shared: RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(rate)),
                 plan,
                 design: Box::new(design),
             };
@@ -149,7 +148,7 @@ pub fn prepare_checked<B: Backend>(
         ),
     };
     let rt = RtParams {
-        period_ns: (1e9 / fs).round() as i64,
+        period_ns: rate.period_ns(),
         priority: d.rt_priority,
         cpu: d.rt_cpu,
         // A quarter of the stack: more than the loop uses (≈ 50 KiB), with
@@ -159,19 +158,14 @@ pub fn prepare_checked<B: Backend>(
         max_consecutive_overruns: d.max_consecutive_overruns,
         max_lateness_periods: d.max_lateness_periods,
         fault_on_overruns: require_rt || !B::OVERRUNS_HARMLESS,
-        summary_cycles: ((d.summary_interval_s * fs).round() as u64).max(1),
+        summary_cycles: rate.cycles(d.summary_interval_s).max(1),
         lifecycle: LifecycleLimits {
-            stop_ramp_cycles: (d.stop_ramp_s * fs).round() as u64,
-            dead_link_cycles: ((d.dead_link_s * fs).round() as u64).max(1),
+            stop_ramp_cycles: rate.cycles(d.stop_ramp_s),
+            dead_link_cycles: rate.cycles(d.dead_link_s).max(1),
         },
         require_rt,
     };
     Ok(Prepared { stage, rt, controller, backend: B::NAME, checked })
-}
-
-/// One second of telemetry: the IPC thread may stall that long unnoticed.
-fn telemetry_samples(sample_rate_hz: f64) -> usize {
-    sample_rate_hz as usize
 }
 
 /// The device's output range, read once: `safe_v` and the range the
@@ -216,14 +210,13 @@ pub fn walking_station<S: WalkingStage>(
     let velocity_nm_s = velocity_um_s * 1e3;
     let (controller, plan) = build_walking_controller(&params, &design, a, kind, velocity_nm_s)
         .map_err(|e| Error::design(format!("controller {}", kind.name()), e))?;
-    let fs = params.sample_rate_hz;
     let limits = Limits {
         encoder_jump_nm: d.encoder_jump_limit_nm,
         stuck_cycles: d.encoder_stuck_cycles,
         following_error_nm: cfg.following_error_limit_nm(),
         travel_nm: (cfg.reference.min_position_nm, cfg.reference.max_position_nm),
     };
-    Ok((WalkingStation::new(stage, controller, velocity_nm_s, fs, limits, d.safe_v), plan, design))
+    Ok((WalkingStation::new(stage, controller, velocity_nm_s, cfg.rate(), limits, d.safe_v), plan, design))
 }
 
 /// The request validator of a walking piezo built from `cfg` with `design` and `plan`.
@@ -248,13 +241,13 @@ pub fn nanopositioner<S: NanopositionerStage>(
     stage: S,
     limits_source: &str,
 ) -> Result<NanopositionerParts<S>, Error> {
-    let (c, fs) = (&cfg.iic, cfg.rt_loop.sample_rate_hz);
+    let (c, rate) = (&cfg.iic, cfg.rate());
     let IicLoop { trial_samples: n, axes } = cfg.iic_loop()?;
     ensure(stage.channels() >= axes.len(), || {
         format!("the profile controls {} axes; the stage reads {} capacitive sensors", axes.len(), stage.channels())
     })?;
     let capacity = c.max_trial_samples.max(n);
-    let shared = RtShared::new(telemetry_samples(fs), cfg.blackbox.ring_cycles(fs));
+    let shared = RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(rate));
     let (mut players, mut learners, mut stats) = (Vec::new(), Vec::new(), Vec::new());
     for AxisLoop { axis, iic, raster, cfb, .. } in axes {
         // The identification drives ±prbs_amplitude_v open loop: the device must take it.
@@ -265,14 +258,14 @@ pub fn nanopositioner<S: NanopositionerStage>(
         let sos = cfb.to_sos().map_err(|e| Error::design(format!("iic feedback of {axis}"), e))?;
         let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| Error::Invalid(format!("iic: {e}")))?;
         let (link, axis_stats) = (IicLink::new(), Arc::new(IicStats::default()));
-        let params = LearnerParams { axis, iic, raster, sample_rate_hz: fs, cfb, capacity };
+        let params = LearnerParams { axis, iic, raster, rate, cfb, capacity };
         let learner = Learner::new(params, Arc::clone(&link), Arc::clone(&shared), Arc::clone(&axis_stats))
             .map_err(|e| Error::Invalid(format!("iic ({axis}): {}", e.reason)))?;
         players.push((trial, link));
         learners.push(learner);
         stats.push(axis_stats);
     }
-    let ramp_nm = cfg.iic.setpoint_speed_nm_s / cfg.rt_loop.sample_rate_hz;
+    let ramp_nm = c.setpoint_speed_nm_s / rate.hz();
     let station = IicStation::new(stage, players, cfg.daemon.safe_v, cfg.following_error_limit_nm(), ramp_nm)
         .ok_or_else(|| Error::Invalid("iic: one to three axes".into()))?;
     let learners = Box::new(Learners::new(learners));

@@ -68,7 +68,7 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
     };
     console::line(&format!(
         "would run: {what}, {} Hz on {backend}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
-        cfg.rt_loop.sample_rate_hz,
+        cfg.rate().hz(),
         cfg.daemon.rt_priority,
         cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
         cfg.daemon.overrun_policy,
@@ -84,7 +84,7 @@ fn describe<W, N>(cfg: &Config, p: assemble::Prepared<W, N>) -> Result<(), Error
         format!(
             "flight recorder: every cycle of the last {} s ({} cycles), dumped to {} on a fault{}",
             b.seconds,
-            b.cycles(cfg.rt_loop.sample_rate_hz),
+            b.cycles(cfg.rate()),
             b.directory().display(),
             if b.dump_on_stop { " and at a clean stop" } else { "" }
         )

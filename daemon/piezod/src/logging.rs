@@ -12,6 +12,7 @@ use tracing_subscriber::EnvFilter;
 use tracing_subscriber::layer::SubscriberExt as _;
 use tracing_subscriber::util::SubscriberInitExt as _;
 
+use crate::config::Rate;
 use crate::rt::{EventKind, EventRing, RtEvent};
 
 /// Installs the subscriber: journald when started by systemd and its
@@ -38,7 +39,7 @@ type FaultDump = Box<dyn FnMut(&str) -> Option<PathBuf>>;
 /// records the ring dropped.
 pub struct RtEventLog {
     instance: String,
-    sample_rate_hz: f64,
+    rate: Rate,
     dropped_reported: u64,
     on_fault: Option<FaultDump>,
 }
@@ -50,8 +51,8 @@ impl std::fmt::Debug for RtEventLog {
 }
 
 impl RtEventLog {
-    pub fn new(instance: &str, sample_rate_hz: f64) -> Self {
-        Self { instance: instance.to_owned(), sample_rate_hz, dropped_reported: 0, on_fault: None }
+    pub fn new(instance: &str, rate: Rate) -> Self {
+        Self { instance: instance.to_owned(), rate, dropped_reported: 0, on_fault: None }
     }
 
     /// Each fault orders a dump through `dump` (given the fault's text); its
@@ -79,7 +80,7 @@ impl RtEventLog {
 
     fn log(&mut self, e: &RtEvent, safe_v: f64) -> Option<String> {
         let (instance, k, t_ns) = (self.instance.as_str(), e.k, e.t_ns);
-        let t_s = k as f64 / self.sample_rate_hz;
+        let t_s = self.rate.time_s(k);
         match e.kind {
             EventKind::State { from, to } => {
                 tracing::info!(instance, k, t_ns, from = from.name(), state = to.name(), "state {from} → {to}");

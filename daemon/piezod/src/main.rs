@@ -191,8 +191,7 @@ fn probe(interface: &str, emulated: bool, cfg: Option<&Config>) -> Result<(), Er
 /// `probe --exchange N`: the segment at OP, N exchanges timed.
 fn round_trips(emulated: bool, cfg: &Config, n: usize) -> Result<(), Error> {
     let transport = probe_transport(emulated, Some(cfg))?;
-    let mut stage =
-        EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)?;
+    let mut stage = EthercatStage::open(&cfg.ethercat, cfg.rate().period_s(), transport).map_err(Error::Setup)?;
     let rt = stage.measure_round_trips(n);
     console::line(&format!(
         "{n} exchanges: round trip p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs; {} beyond frame_timeout_us = {}; {} failed",

@@ -7,12 +7,12 @@
 
 use piezod::assemble::{PreparedStage, Simulator, WalkingParts, prepare, walking_validator};
 use piezod::config::Config;
-use protocol::Request;
+use protocol::WalkingRequest;
 
 const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/walking-piezo-dvrc.toml");
 
 /// rms of e over `[from_s, to_s)` of a run that applies `request` at `at_s`.
-fn run(request: Option<Request>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64> {
+fn run(request: Option<WalkingRequest>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64> {
     let cfg = Config::load(std::path::Path::new(PROFILE)).unwrap();
     let PreparedStage::Walking(WalkingParts { mut station, plan, design, .. }) =
         prepare(&cfg, &Simulator, false).unwrap().stage
@@ -20,7 +20,7 @@ fn run(request: Option<Request>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64
         panic!("the profile is a walking piezo")
     };
     let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
-    let fs = cfg.rt_loop.sample_rate_hz;
+    let fs = cfg.rate().hz();
     let end_s = windows_s.iter().map(|w| w.1).fold(0.0, f64::max);
     let mut e = Vec::new();
     for k in 0..(end_s * fs) as usize {
@@ -45,7 +45,7 @@ fn a_larger_gain_with_its_redesigned_l_keeps_the_learning() {
     // memory's content is then off by (K_new − K_old)·q, which the RC
     // relearns within about a second.
     let windows = [(20.0, 30.0), (30.0, 32.0), (33.0, 43.0)];
-    let gain = Request::FeedbackGain { k: 3.0e-3, f_zc_hz: 5.0 };
+    let gain = WalkingRequest::Feedback { k: 3.0e-3, f_zc_hz: 5.0 };
     let [before, switch, after] = run(Some(gain), 30.0, &windows)[..] else { unreachable!() };
     println!("rms before {before:.2} nm, over the 2 s of the switch {switch:.2} nm, after {after:.2} nm");
     assert!(after < 1.2 * before, "the error grew from {before:.2} to {after:.2} nm");
@@ -56,7 +56,7 @@ fn a_larger_gain_with_its_redesigned_l_keeps_the_learning() {
 fn a_new_q_filter_keeps_the_learning() {
     let q = control_core::design::QFilterParams { cutoff_hz: 180.0, ..Default::default() }.design(4000.0).unwrap();
     let windows = [(20.0, 30.0), (30.0, 31.0), (40.0, 50.0)];
-    let change = Request::QFilter { taps: q };
+    let change = WalkingRequest::QFilter { taps: q };
     let [before, switch, after] = run(Some(change), 30.0, &windows)[..] else { unreachable!() };
     println!("rms before {before:.2} nm, in the second of the switch {switch:.2} nm, after {after:.2} nm");
     assert!(after < 2.0 * before, "the error grew from {before:.2} to {after:.2} nm");

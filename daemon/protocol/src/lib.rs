@@ -2,7 +2,7 @@
 //! `#[repr(C)]` iceoryx2 payloads with their versions and type names
 //! ([`messages`]), the wire enums ([`State`], [`LearnerState`], [`Axis`]),
 //! the typed [`Request`] (and [`Addressed`]: a request with its axis) with
-//! its [`Reject`] codes, and how to reach a daemon's services: on the host
+//! its [`Reject`] codes, sorted per stage ([`routed`]), and how to reach a daemon's services: on the host
 //! ([`iox`]) and beyond it through `piezod-bridge` ([`remote`]). A C header (`examples/c/piezod_messages.h`) and the
 //! Python mirrors are checked against this crate.
 
@@ -11,10 +11,12 @@ pub mod messages;
 pub mod number;
 pub mod remote;
 pub mod request;
+pub mod routed;
 pub mod runtime;
 pub mod shm;
 mod state;
 
 pub use number::Compact;
 pub use request::{Addressed, CommandKind, Reject, Rejection, Request};
+pub use routed::{LoopRequest, NanopositionerRequest, Routed, StageRequest, WalkingRequest};
 pub use state::{Axis, LearnerState, State, UnknownValue};

@@ -144,7 +144,7 @@ struct Run {
 }
 
 pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTraces), Error> {
-    let fs = cfg.rt_loop.sample_rate_hz;
+    let fs = cfg.rate().hz();
     let IicLoop { trial_samples: n, axes } = cfg.iic_loop()?;
     let x = &axes[0];
     let feedback_margins = margins(
@@ -241,7 +241,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
 /// Runs the station and its learners in virtual time until every axis
 /// learned `spec.iterations` trials (or x rolled back and measured once more).
 fn run(cfg: &Config, spec: &IicSpec, n: usize) -> Result<Run, Error> {
-    let fs = cfg.rt_loop.sample_rate_hz;
+    let fs = cfg.rate().hz();
     let mut cfg = cfg.clone();
     cfg.iic.auto_tune = spec.auto_tune;
     let stage = Simulator.nanopositioner(&cfg)?;

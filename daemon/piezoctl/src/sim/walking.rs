@@ -144,7 +144,7 @@ fn run(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport, Trace),
     let stage = Simulator.walking(cfg)?;
     let (mut station, plan, _) =
         walking_station(cfg, stage, Simulator.limits_source(cfg.stage), spec.kind, spec.velocity_um_s)?;
-    let fs = cfg.rt_loop.sample_rate_hz;
+    let fs = cfg.rate().hz();
 
     let samples = (spec.duration_s * fs).round() as usize;
     let mut trace = Trace::with_capacity(samples);

@@ -14,14 +14,14 @@ use super::dump::Dump;
 use super::header::{Build, Device, FORMAT, Header, ProfileText};
 use super::npy;
 use super::replay::{Outcome, Replayer};
-use crate::config::{Config, StageKind};
+use crate::config::{Config, Rate, StageKind};
 use crate::rt::{ChangeRecord, CycleRecord, RtShared};
 
 /// What every dump of a run says of where it came from.
 #[derive(Debug, Clone)]
 pub struct Context {
     pub instance: String,
-    pub sample_rate_hz: f64,
+    pub rate: Rate,
     pub stage: StageKind,
     pub controller: String,
     pub profile: ProfileText,
@@ -35,7 +35,7 @@ impl Context {
     pub fn new(cfg: &Config, controller: &str, device: Device) -> Self {
         Self {
             instance: cfg.daemon.instance.clone(),
-            sample_rate_hz: cfg.rt_loop.sample_rate_hz,
+            rate: cfg.rate(),
             stage: cfg.stage,
             controller: controller.into(),
             profile: ProfileText::of(cfg),
@@ -178,7 +178,7 @@ impl Recorder {
             instance: c.instance.clone(),
             reason: reason.into(),
             written_unix_s: SystemTime::now().duration_since(UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64()),
-            sample_rate_hz: c.sample_rate_hz,
+            sample_rate_hz: c.rate.hz(),
             stage: c.stage,
             controller: c.controller.clone(),
             build: Build::this(),

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use super::rate::Rate;
+
 /// The flight recorder. Every cycle of the last `seconds` is kept in
 /// memory; a fault (always), a clean stop (`dump_on_stop`) or `piezoctl
 /// blackbox save` writes it to `dir`.
@@ -40,15 +42,15 @@ impl BlackboxConfig {
         self.directory().as_os_str().len() + 1 + instance.len() + DUMP_NAME_SUFFIX_BYTES
     }
 
-    /// Cycle records the history holds at `sample_rate_hz`.
-    pub fn cycles(&self, sample_rate_hz: f64) -> usize {
-        (self.seconds * sample_rate_hz).ceil() as usize
+    /// Cycle records the history holds at `rate`.
+    pub fn cycles(&self, rate: Rate) -> usize {
+        rate.samples_in(self.seconds)
     }
 
     /// The RT thread's ring: a quarter second of cycles (the writer drains
     /// it every 10 ms), none without a recorder.
-    pub fn ring_cycles(&self, sample_rate_hz: f64) -> usize {
-        if self.seconds > 0.0 { (sample_rate_hz / 4.0).ceil() as usize } else { 0 }
+    pub fn ring_cycles(&self, rate: Rate) -> usize {
+        if self.seconds > 0.0 { rate.samples_in(0.25) } else { 0 }
     }
 
     /// Where dumps go: `dir`, else beside the log — systemd's

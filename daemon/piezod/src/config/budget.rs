@@ -45,10 +45,10 @@ const C64: u64 = 16;
 impl MemoryBudget {
     /// The estimate for `cfg`, whose values are already within their bounds.
     pub fn of(cfg: &Config) -> Result<Self, Error> {
-        let fs = cfg.rt_loop.sample_rate_hz;
-        let telemetry = fs.ceil() as u64 * size_of::<TelemetrySample>() as u64;
+        let rate = cfg.rate();
+        let telemetry = cfg.telemetry_samples() as u64 * size_of::<TelemetrySample>() as u64;
         let b = &cfg.blackbox;
-        let records = (b.cycles(fs) + b.ring_cycles(fs)) as u64 * size_of::<CycleRecord>() as u64;
+        let records = (b.cycles(rate) + b.ring_cycles(rate)) as u64 * size_of::<CycleRecord>() as u64;
         let mut parts =
             vec![("telemetry ring (loop.sample_rate_hz)", telemetry), ("flight recorder (blackbox.seconds)", records)];
         match cfg.stage {
@@ -102,14 +102,14 @@ fn walking(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Err
 
 fn nanopositioner(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Error> {
     let c = &cfg.iic;
-    let n = trial_samples(cfg.rt_loop.sample_rate_hz, c.reference_frequency_hz, c.periods_per_trial)
+    let n = trial_samples(cfg.rate(), c.reference_frequency_hz, c.periods_per_trial)
         .map_err(|e| Error::Invalid(format!("iic: {e}")))? as u64;
     if n > c.max_trial_samples as u64 {
         return Err(Error::Invalid(format!(
             "iic: a trial of {n} samples ({} periods of {} Hz at {} Hz) is longer than iic.max_trial_samples = {}",
             c.periods_per_trial,
             Compact(c.reference_frequency_hz),
-            Compact(cfg.rt_loop.sample_rate_hz),
+            Compact(cfg.rate().hz()),
             c.max_trial_samples
         )));
     }

@@ -4,6 +4,7 @@
 use super::bounds;
 use super::budget::MemoryBudget;
 use super::profile::Config;
+use super::rate::Rate;
 use super::rules;
 use crate::error::Error;
 
@@ -17,7 +18,7 @@ impl Config {
         rules::check(self)?;
         warnings.extend(rules::warnings(self));
         let memory = MemoryBudget::of(self)?;
-        Ok(Checked { warnings, memory })
+        Ok(Checked { warnings, memory, rate: self.rate() })
     }
 }
 
@@ -28,6 +29,8 @@ pub struct Checked {
     /// to perform badly, one sentence each.
     pub warnings: Vec<String>,
     pub memory: MemoryBudget,
+    /// The loop's rate, within its bound.
+    pub rate: Rate,
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! `[iic]`: the nanopositioner's robust IIC — trials, learning gains,
 //! identification — and the loop it describes, checked.
 
+use super::rate::Rate;
 use control_core::C64;
 use control_core::iic::{FeedbackControllerParams, prbs_mls};
 use protocol::Axis;
@@ -112,7 +113,8 @@ pub enum TrialError {
 pub const MIN_PERIOD_SAMPLES: usize = 4;
 
 /// Samples per trial: `periods` periods of `f_hz`, each a whole number of samples.
-pub fn trial_samples(sample_rate_hz: f64, f_hz: f64, periods: usize) -> Result<usize, TrialError> {
+pub fn trial_samples(rate: Rate, f_hz: f64, periods: usize) -> Result<usize, TrialError> {
+    let sample_rate_hz = rate.hz();
     if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0 && f_hz.is_finite() && f_hz > 0.0 && periods > 0) {
         return Err(TrialError::NotPositive { sample_rate_hz, f_hz, periods });
     }

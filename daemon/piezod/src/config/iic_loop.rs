@@ -36,8 +36,9 @@ impl Config {
     /// [checked](Config::check) profile; the simulated axes are known, so
     /// a C_fb that cannot hold its axis is refused.
     pub fn iic_loop(&self) -> Result<IicLoop, Error> {
-        let (c, fs) = (&self.iic, self.rt_loop.sample_rate_hz);
-        let trial_samples = trial_samples(fs, c.reference_frequency_hz, c.periods_per_trial)
+        let (c, rate) = (&self.iic, self.rate());
+        let fs = rate.hz();
+        let trial_samples = trial_samples(rate, c.reference_frequency_hz, c.periods_per_trial)
             .map_err(|e| Error::Invalid(format!("iic: {e}")))?;
         let sim = &self.nanopositioner;
         let axes = c

@@ -10,6 +10,7 @@ mod iic;
 mod iic_axes;
 mod iic_loop;
 mod profile;
+mod rate;
 mod rules;
 
 pub use blackbox::{BlackboxConfig, DUMP_NAME_SUFFIX_BYTES};
@@ -23,4 +24,5 @@ pub use profile::{
     Config, DaemonConfig, DesignConfig, EmulatedFault, EmulatedFaultKind, EmulatorConfig, HalBackend, LoopConfig,
     ReferenceConfig, StageKind,
 };
+pub use rate::Rate;
 pub use rules::MAX_INSTANCE_CHARS;

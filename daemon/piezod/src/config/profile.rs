@@ -12,6 +12,7 @@ use sim_hal::{NanopositionerSimParams, WalkingPiezoSimParams};
 
 use super::blackbox::BlackboxConfig;
 use super::iic::IicConfig;
+use super::rate::Rate;
 use crate::error::ConfigError;
 use crate::rt::OverrunPolicy;
 
@@ -282,9 +283,21 @@ impl Config {
         })
     }
 
+    /// The loop's rate: the one place the profile's `loop.sample_rate_hz`
+    /// is read.
+    pub fn rate(&self) -> Rate {
+        Rate::from_hz(self.rt_loop.sample_rate_hz)
+    }
+
+    /// The telemetry ring's length: one second, as long as the IPC thread
+    /// may stall unnoticed.
+    pub fn telemetry_samples(&self) -> usize {
+        self.rate().samples_in(1.0)
+    }
+
     pub fn dvrc_design_params(&self) -> DvrcDesignParams {
         DvrcDesignParams {
-            sample_rate_hz: self.rt_loop.sample_rate_hz,
+            sample_rate_hz: self.rate().hz(),
             plant: self.plant.clone(),
             feedback: self.feedback,
             learning: self.learning,

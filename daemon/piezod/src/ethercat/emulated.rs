@@ -59,8 +59,7 @@ fn lock(rig: &Mutex<Rig>) -> MutexGuard<'_, Rig> {
 
 impl EmulatedWire {
     pub fn new(cfg: &Config) -> Result<Self, Error> {
-        let sim =
-            WalkingPiezoSim::new(&cfg.sim, cfg.rt_loop.sample_rate_hz).map_err(|e| Error::design("simulator", e))?;
+        let sim = WalkingPiezoSim::new(&cfg.sim, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))?;
         let e = &cfg.ethercat;
         let params = RigParams {
             amplifier_gain_v_per_v: e.dac.amplifier_gain_v_per_v,
@@ -76,11 +75,7 @@ impl EmulatedWire {
                     f.position
                 )));
             }
-            Some(f) => Some(Scheduled {
-                at_frame: (f.at_s * cfg.rt_loop.sample_rate_hz).round() as u64,
-                fault: f,
-                until_ns: None,
-            }),
+            Some(f) => Some(Scheduled { at_frame: cfg.rate().cycles(f.at_s), fault: f, until_ns: None }),
             None => None,
         };
         let mut rig = Rig::new(sim, params);

@@ -84,7 +84,7 @@ impl<C: Carrier> Backend for Ethercat<C> {
 
     fn walking(&self, cfg: &Config) -> Result<EthercatStage, Error> {
         let transport = C::transport(cfg)?;
-        EthercatStage::open(&cfg.ethercat, 1.0 / cfg.rt_loop.sample_rate_hz, transport).map_err(Error::Setup)
+        EthercatStage::open(&cfg.ethercat, cfg.rate().period_s(), transport).map_err(Error::Setup)
     }
 
     fn nanopositioner(&self, _: &Config) -> Result<NanopositionerSim, Error> {

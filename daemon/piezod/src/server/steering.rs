@@ -1,5 +1,6 @@
-//! Where the IPC thread takes a request: clearing a fault goes to the RT
-//! loop for either stage; everything else to the stage's own
+//! Where the IPC thread takes a request: it is sorted once for the stage
+//! ([`StageRequest::route`]); clearing a fault and a flight-recorder dump
+//! are the loop's, for either stage; the rest goes to the stage's own
 //! [`StageRequests`] — the walking piezo's validator (its changes then go to
 //! the RT thread), or the nanopositioner's learner, which owns everything IIC.
 
@@ -9,7 +10,9 @@ use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Duration;
 
 use protocol::messages::{Command, CommandReply};
-use protocol::{Addressed, Axis, Reject, Rejection, Request, State};
+use protocol::{
+    Addressed, Axis, LoopRequest, NanopositionerRequest, Reject, Rejection, Routed, StageRequest, State, WalkingRequest,
+};
 
 use serde_json::Value;
 
@@ -21,9 +24,11 @@ use crate::stations::walking::{Validator, WalkingChange};
 pub trait StageRequests: Send {
     /// The change type of the stage's station.
     type Change: Send;
-    /// One decoded request for one of its axes; the text of an acceptance.
+    /// The stage's own requests.
+    type Request: StageRequest;
+    /// One request for one of its axes; the text of an acceptance.
     /// `changes` is the RT loop's queue, for what the stage queues itself.
-    fn steer(&mut self, r: Addressed, changes: &RtShared<Self::Change>) -> Result<String, Rejection>;
+    fn steer(&mut self, axis: Axis, r: Self::Request, changes: &RtShared<Self::Change>) -> Result<String, Rejection>;
 }
 
 /// Orders a flight-recorder dump and names its path (`None`: the recorder has stopped).
@@ -57,32 +62,32 @@ impl<S: StageRequests> Steering<S> {
     pub fn handle(&mut self, c: &Command) -> CommandReply {
         let outcome = Addressed::try_from(c).and_then(|a| {
             let (what, axis) = (a.request.kind().name(), a.axis);
-            let reply = match a.request {
-                Request::ClearFault if a.axis != Axis::X => Err(Rejection::new(
+            let reply = S::Request::route(a.request).and_then(|routed| match routed {
+                Routed::Loop(LoopRequest::ClearFault) if axis != Axis::X => Err(Rejection::new(
                     Reject::NotApplicable,
                     "clearing a fault is the loop's, for every axis: address it to x",
                 )),
-                Request::ClearFault if self.shared.state() != State::Fault => Err(Rejection::new(
+                Routed::Loop(LoopRequest::ClearFault) if self.shared.state() != State::Fault => Err(Rejection::new(
                     Reject::NotApplicable,
                     format!("nothing to clear: the loop is {}", self.shared.state().name()),
                 )),
-                Request::BlackboxSave if a.axis != Axis::X => Err(Rejection::new(
+                Routed::Loop(LoopRequest::BlackboxSave) if axis != Axis::X => Err(Rejection::new(
                     Reject::NotApplicable,
                     "the flight recorder is the loop's, for every axis: address it to x",
                 )),
-                Request::BlackboxSave => self.save_dump(),
-                Request::ClearFault => {
+                Routed::Loop(LoopRequest::BlackboxSave) => self.save_dump(),
+                Routed::Loop(LoopRequest::ClearFault) => {
                     // `submit` records a clear-fault itself; this is never asked.
                     queue(&self.shared, LoopCommand::ClearFault, |_| ChangeRecord::new(CLEAR_FAULT, Value::Null))
                 }
                 // Taken in Fault too, but nothing moves until the fault is
                 // cleared: the answer says so rather than "applied".
-                _ if self.shared.state() == State::Fault => self
+                Routed::Stage(r) if self.shared.state() == State::Fault => self
                     .stage
-                    .steer(a, &self.shared)
+                    .steer(axis, r, &self.shared)
                     .map(|_| "accepted; the loop is in Fault: it acts after clear-fault".to_string()),
-                _ => self.stage.steer(a, &self.shared),
-            };
+                Routed::Stage(r) => self.stage.steer(axis, r, &self.shared),
+            });
             match &reply {
                 Ok(text) => tracing::info!(request = what, axis = %axis, "{text}"),
                 Err(e) => tracing::info!(
@@ -132,13 +137,11 @@ fn queue<C>(
 /// The walking piezo: validated here, applied by the RT thread.
 impl StageRequests for Validator {
     type Change = WalkingChange;
+    type Request = WalkingRequest;
 
-    fn steer(&mut self, a: Addressed, changes: &RtShared<WalkingChange>) -> Result<String, Rejection> {
-        if a.axis != Axis::X {
-            return Err(Rejection::new(
-                Reject::NotApplicable,
-                format!("a walking piezo has one axis, x, not {}", a.axis),
-            ));
+    fn steer(&mut self, axis: Axis, r: WalkingRequest, changes: &RtShared<WalkingChange>) -> Result<String, Rejection> {
+        if axis != Axis::X {
+            return Err(Rejection::new(Reject::NotApplicable, format!("a walking piezo has one axis, x, not {axis}")));
         }
         // Checked before validating: an accepted request becomes the
         // validator's baseline, so it must then reach the loop. This thread
@@ -146,7 +149,7 @@ impl StageRequests for Validator {
         if changes.changes.is_full() {
             return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
         }
-        let change = self.validate(&a.request)?;
+        let change = self.validate(&r)?;
         queue(changes, LoopCommand::Station(change), WalkingChange::record)
     }
 }
@@ -162,10 +165,11 @@ pub struct LearnerInbox(pub SyncSender<IicRequest>);
 
 impl StageRequests for LearnerInbox {
     type Change = ToAxis;
+    type Request = NanopositionerRequest;
 
-    fn steer(&mut self, r: Addressed, _changes: &RtShared<ToAxis>) -> Result<String, Rejection> {
+    fn steer(&mut self, axis: Axis, r: NanopositionerRequest, _: &RtShared<ToAxis>) -> Result<String, Rejection> {
         let (reply, answer) = sync_channel(1);
-        if self.0.send(IicRequest { request: r, reply }).is_err() {
+        if self.0.send(IicRequest { axis, request: r, reply }).is_err() {
             return Err(Rejection::new(Reject::Busy, "the IIC learner has stopped"));
         }
         let reply = answer

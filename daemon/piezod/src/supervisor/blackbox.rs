@@ -42,8 +42,7 @@ impl Writer {
         let shadow = replayer(cfg, &info, Mode::ClosedLoop);
         let device = Device { backend: backend.into(), seed: seed(cfg, backend), info };
         let context = Context::new(cfg, controller, device);
-        let recorder =
-            Recorder::new(context.clone(), cfg.blackbox.cycles(cfg.rt_loop.sample_rate_hz)).with_shadow(shadow);
+        let recorder = Recorder::new(context.clone(), cfg.blackbox.cycles(cfg.rate())).with_shadow(shadow);
         let (orders, inbox) = channel();
         let handle = blackbox::spawn(recorder, Arc::clone(shared), inbox, Duration::ZERO)
             .map_err(|e| Error::Setup(format!("cannot start the flight recorder: {e}")))?;

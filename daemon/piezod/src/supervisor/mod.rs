@@ -131,7 +131,7 @@ impl Run<'_> {
         iic: &[Arc<IicStats>],
         recorder: Option<Writer>,
     ) -> Result<RunReport, Error> {
-        let (cfg, fs) = (self.cfg, self.cfg.rt_loop.sample_rate_hz);
+        let (cfg, rate) = (self.cfg, self.cfg.rate());
         let instance = cfg.daemon.instance.as_str();
         let notifier = Notifier::from_env();
         let started = Instant::now();
@@ -140,7 +140,7 @@ impl Run<'_> {
         let mut last_pinged_cycles = 0;
         let mut last_interval: Option<Interval> = None;
         let mut last_fault: Option<String> = None;
-        let mut events = logging::RtEventLog::new(instance, fs);
+        let mut events = logging::RtEventLog::new(instance, rate);
         if let Some(w) = &recorder {
             events = events.with_fault_dumps(w.fault_dumps());
         }
@@ -175,7 +175,7 @@ impl Run<'_> {
                 if let Some(fault) = events.drain(&shared.events, cfg.daemon.safe_v) {
                     last_fault = Some(fault);
                 }
-                let line = report::live_line(&i, fs, iic, &self.limits_off);
+                let line = report::live_line(&i, rate, iic, &self.limits_off);
                 crate::console::line(&line);
                 notifier.send(&format!("STATUS={line}"));
                 let dropped = shared.telemetry_dropped.load(Ordering::Relaxed);
@@ -241,7 +241,7 @@ impl Run<'_> {
             }),
             faults_cleared: outcome.faults_cleared,
             cycles: outcome.cycles,
-            run_time_s: outcome.cycles as f64 / fs,
+            run_time_s: rate.time_s(outcome.cycles),
             rms_error_last_interval_nm: last_interval.map(|i| i.rms_error_nm).filter(|v| v.is_finite()),
             delay_min: last_interval.and_then(|i| i.delay_range).map(|r| r.0),
             delay_max: last_interval.and_then(|i| i.delay_range).map(|r| r.1),

@@ -8,6 +8,7 @@ use std::sync::atomic::Ordering;
 use protocol::{Axis, messages};
 use serde::Serialize;
 
+use crate::config::Rate;
 use crate::rt::Interval;
 use crate::server::IpcShared;
 use crate::stations::nanopositioner::IicStats;
@@ -120,8 +121,8 @@ pub(super) fn publish_status(
 
 /// The one-line live summary (also the systemd STATUS), with the learner's
 /// part for a nanopositioner.
-pub(super) fn live_line(i: &Interval, fs: f64, iic: &[Arc<IicStats>], limits_off: &[String]) -> String {
-    let mut s = format!("[{:>8.1} s] {:<8}", i.cycles as f64 / fs, i.state.name());
+pub(super) fn live_line(i: &Interval, rate: Rate, iic: &[Arc<IicStats>], limits_off: &[String]) -> String {
+    let mut s = format!("[{:>8.1} s] {:<8}", rate.time_s(i.cycles), i.state.name());
     if i.rms_error_nm.is_finite() {
         let _ = write!(s, " rms {:>8.2} nm", i.rms_error_nm);
     }

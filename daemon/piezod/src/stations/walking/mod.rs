@@ -15,6 +15,7 @@ use protocol::messages::{
 };
 
 use super::{DeviceInfo, SetStage, Tap, WalkingStage, hold_cycle};
+use crate::config::Rate;
 use crate::rt::{EventKind, FaultReason, IoRecord, RtStation};
 pub use change::{WALKING_CHANGE, WalkingChange};
 pub use reference::MotionReference;
@@ -69,7 +70,7 @@ impl<S: WalkingStage> WalkingStation<S> {
         stage: S,
         controller: WalkingPiezoController,
         velocity_nm_s: f64,
-        sample_rate_hz: f64,
+        rate: Rate,
         limits: Limits,
         safe_v: f64,
     ) -> Self {
@@ -77,7 +78,7 @@ impl<S: WalkingStage> WalkingStation<S> {
         Self {
             stage: Tap::new(stage),
             controller,
-            reference: MotionReference::ramp(velocity_nm_s, sample_rate_hz, limits.travel_nm),
+            reference: MotionReference::ramp(velocity_nm_s, rate, limits.travel_nm),
             limits,
             safe_v,
             k: 0,

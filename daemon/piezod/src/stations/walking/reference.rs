@@ -3,6 +3,8 @@
 //! stands (as a move from rest does) and every change continues from where
 //! the reference stands, so it never jumps.
 
+use crate::config::Rate;
+
 /// What the reference does from `k_start` on.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 enum Segment {
@@ -23,14 +25,8 @@ pub struct MotionReference {
 
 impl MotionReference {
     /// A ramp at `velocity_nm_s` that stops at the travel limits `travel_nm`.
-    pub fn ramp(velocity_nm_s: f64, sample_rate_hz: f64, travel_nm: (f64, f64)) -> Self {
-        Self {
-            ts_s: 1.0 / sample_rate_hz,
-            travel_nm,
-            from_nm: None,
-            k_start: 0,
-            segment: Segment::Ramp { velocity_nm_s },
-        }
+    pub fn ramp(velocity_nm_s: f64, rate: Rate, travel_nm: (f64, f64)) -> Self {
+        Self { ts_s: rate.period_s(), travel_nm, from_nm: None, k_start: 0, segment: Segment::Ramp { velocity_nm_s } }
     }
 
     /// The unlimited r at `k` from the anchor `from`.
@@ -115,7 +111,7 @@ mod tests {
 
     #[test]
     fn ramps_from_the_stage_and_continues_without_a_jump() {
-        let mut r = MotionReference::ramp(1000.0, 1000.0, (-1e9, 1e9));
+        let mut r = MotionReference::ramp(1000.0, Rate::from_hz(1000.0), (-1e9, 1e9));
         assert_eq!(r.at(0, 50.0), 50.0);
         assert_eq!(r.at(10, 999.0), 60.0, "anchored once");
         r.set_velocity(10, -2000.0);
@@ -125,7 +121,7 @@ mod tests {
 
     #[test]
     fn a_move_arrives_and_holds() {
-        let mut r = MotionReference::ramp(1000.0, 1000.0, (-1e9, 1e9));
+        let mut r = MotionReference::ramp(1000.0, Rate::from_hz(1000.0), (-1e9, 1e9));
         r.at(0, 0.0);
         r.move_to(0, -5.0, 1000.0);
         assert_eq!(r.velocity_nm_s(2), -1000.0);
@@ -137,7 +133,7 @@ mod tests {
 
     #[test]
     fn a_ramp_stops_at_the_travel_limit_and_holds() {
-        let mut r = MotionReference::ramp(1000.0, 1000.0, (-100.0, 20.0));
+        let mut r = MotionReference::ramp(1000.0, Rate::from_hz(1000.0), (-100.0, 20.0));
         assert_eq!(r.at(0, 0.0), 0.0);
         assert!(!r.at_limit(10) && r.velocity_nm_s(10) == 1000.0);
         assert_eq!(r.at(20, 0.0), 20.0);

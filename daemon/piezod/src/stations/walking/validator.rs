@@ -10,7 +10,7 @@ use control_core::design::{
 };
 use control_core::rt::{ControlChange, LearningFilter, MAX_Q_TAPS, QTaps, asymmetric_tap};
 
-use protocol::{Compact, Reject, Rejection, Request};
+use protocol::{Compact, Reject, Rejection, WalkingRequest};
 
 use super::change::WalkingChange;
 use crate::error::Error;
@@ -107,35 +107,22 @@ impl Validator {
     }
 
     /// The change to queue, or why not. Accepted changes become the new
-    /// baseline for the next validation. Clearing a fault is the loop's,
-    /// not the station's: the caller queues it.
-    pub fn validate(&mut self, r: &Request) -> Result<WalkingChange, Rejection> {
+    /// baseline for the next validation.
+    pub fn validate(&mut self, r: &WalkingRequest) -> Result<WalkingChange, Rejection> {
         let control = |c| Ok(WalkingChange::Control(c));
         match *r {
-            Request::FeedbackGain { k, f_zc_hz } => self.feedback_gain(k, f_zc_hz),
-            Request::Repetitive { enabled } => {
+            WalkingRequest::Feedback { k, f_zc_hz } => self.feedback_gain(k, f_zc_hz),
+            WalkingRequest::Repetitive { enabled } => {
                 self.repetitive_part()?;
                 control(ControlChange::Repetitive { enabled })
             }
-            Request::DelayRange { min_samples, max_samples } => self.delay_range(min_samples, max_samples),
-            Request::Velocity { um_s } => self.velocity(um_s),
-            Request::Setpoint { nm, speed_um_s } => self.setpoint(nm, speed_um_s),
-            Request::QFilter { ref taps } => self.q_filter(taps),
-            Request::LearningFilter { ref num, ref den, preview_samples } => {
+            WalkingRequest::DelayRange { min_samples, max_samples } => self.delay_range(min_samples, max_samples),
+            WalkingRequest::Velocity { um_s } => self.velocity(um_s),
+            WalkingRequest::MoveTo { nm, speed_um_s } => self.setpoint(nm, speed_um_s),
+            WalkingRequest::QFilter { ref taps } => self.q_filter(taps),
+            WalkingRequest::LearningFilter { ref num, ref den, preview_samples } => {
                 self.learning_filter(num, den, preview_samples)
             }
-            Request::ClearFault | Request::BlackboxSave => {
-                Err(Rejection::new(Reject::NotApplicable, "the loop's to do, not the station's"))
-            }
-            Request::IicLearning { .. }
-            | Request::IicReset
-            | Request::IicRho { .. }
-            | Request::IicPhi { .. }
-            | Request::Triangle { .. }
-            | Request::Trial { .. } => Err(Rejection::new(
-                Reject::NotApplicable,
-                format!("{} applies to nanopositioner profiles", r.kind().name()),
-            )),
         }
     }
 

@@ -14,7 +14,7 @@ use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
 use protocol::messages::CommandReply;
-use protocol::{Addressed, Axis, LearnerState, Reject, Rejection, Request};
+use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
 use super::{IicRequest, Learner};
 
@@ -58,7 +58,7 @@ impl Learners {
         self.axes.iter_mut().for_each(Learner::poll_link);
         self.advance();
         while let Ok(r) = requests.try_recv() {
-            let reply = match self.request(&r.request) {
+            let reply = match self.request(r.axis, &r.request) {
                 Ok(text) => CommandReply::accepted(&text),
                 Err(e) => e.into(),
             };
@@ -142,37 +142,36 @@ impl Learners {
     /// Routes a request to its axis; what a station of several axes cannot
     /// take (another trial: the raster's lines are one x period each) or
     /// cannot take yet (while the axes identify in turn) is refused here.
-    fn request(&mut self, a: &Addressed) -> Result<String, Rejection> {
+    fn request(&mut self, axis: Axis, r: &NanopositionerRequest) -> Result<String, Rejection> {
         let names: Vec<&str> = self.axes.iter().map(|l| l.axis().name()).collect();
-        let Some(i) = self.axes.iter().position(|l| l.axis() == a.axis) else {
+        let Some(i) = self.axes.iter().position(|l| l.axis() == axis) else {
             return Err(Rejection::new(
                 Reject::NotApplicable,
-                format!("this stage has no {} axis (it controls {})", a.axis, names.join(", ")),
+                format!("this stage has no {axis} axis (it controls {})", names.join(", ")),
             ));
         };
         if self.axes.len() > 1 {
             let l = &self.axes[i];
             let na = |why: String| Err(Rejection::new(Reject::NotApplicable, why));
-            match a.request {
-                Request::Trial { .. } => {
+            match *r {
+                NanopositionerRequest::Trial { .. } => {
                     return na(
                         "a raster keeps its trial: two images of iic.y.raster.lines lines, one per x period".into()
                     );
                 }
-                Request::Triangle { frequency_hz: Some(f), .. } if f != l.reference.frequency_hz => {
+                NanopositionerRequest::Triangle { frequency_hz: Some(f), .. } if f != l.reference.frequency_hz => {
                     return na("a raster keeps x's period: its lines are one x period each".into());
                 }
-                Request::Triangle { .. } if a.axis != Axis::X => {
+                NanopositionerRequest::Triangle { .. } if axis != Axis::X => {
                     return na(format!(
-                        "{} follows the raster (its lines and pitch are the profile's), not a triangle",
-                        a.axis
+                        "{axis} follows the raster (its lines and pitch are the profile's), not a triangle"
                     ));
                 }
-                Request::IicReset if l.identification().is_none() => {
+                NanopositionerRequest::Reset if l.identification().is_none() => {
                     self.identify_from(0);
                     return Ok("accepted: identifying every axis in turn, the others held still".into());
                 }
-                Request::IicLearning { .. } => {}
+                NanopositionerRequest::Learning { .. } => {}
                 _ if self.identifying.is_some() => {
                     return Err(Rejection::new(
                         Reject::Busy,
@@ -185,6 +184,6 @@ impl Learners {
                 _ => {}
             }
         }
-        self.axes[i].request(&a.request)
+        self.axes[i].request(r)
     }
 }

@@ -24,16 +24,17 @@ use control_core::iic::{
     triangle_nm,
 };
 use protocol::messages::CommandReply;
-use protocol::{Addressed, Axis, LearnerState, Reject, Rejection};
+use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToAxis, ToRt};
-use crate::config::{IicConfig, Raster, trial_samples};
+use crate::config::{IicConfig, Raster, Rate, trial_samples};
 use crate::rt::{LoopCommand, RtShared};
 
 /// A request for the learners, its axis, and where its answer goes.
 #[derive(Debug)]
 pub struct IicRequest {
-    pub request: Addressed,
+    pub axis: Axis,
+    pub request: NanopositionerRequest,
     pub reply: SyncSender<CommandReply>,
 }
 
@@ -65,7 +66,7 @@ pub struct LearnerParams {
     /// The axis's settings ([`IicConfig::for_axis`]) and raster, if it scans one.
     pub iic: IicConfig,
     pub raster: Option<Raster>,
-    pub sample_rate_hz: f64,
+    pub rate: Rate,
     pub cfb: DiscreteTf,
     /// Length of every buffer exchanged with the RT thread.
     pub capacity: usize,
@@ -208,7 +209,7 @@ impl Learner {
             offset_nm: c.offset_nm,
             raster: p.raster,
         };
-        let n = trial_samples(p.sample_rate_hz, reference.frequency_hz, reference.periods)
+        let n = trial_samples(p.rate, reference.frequency_hz, reference.periods)
             .map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
         let (feedback, cfb) = (p.iic.feedback.clone(), p.cfb.clone());
         let me = Self {
@@ -296,7 +297,7 @@ impl Learner {
         self.set_state(LearnerState::Waiting);
         let still = Reference { amplitude_nm: 0.0, ..self.reference };
         let ff = self.buffer_from(&vec![0.0; self.n]);
-        let r = self.buffer_from(&reference_nm(&still, self.n, self.p.sample_rate_hz));
+        let r = self.buffer_from(&reference_nm(&still, self.n, self.p.rate));
         self.send_load(ff, Some(r), None, self.n);
     }
 
@@ -389,7 +390,7 @@ impl Learner {
     fn load(&mut self, feedforward: &[f64], with_reference: bool) {
         let ff = self.buffer_from(feedforward);
         let reference = with_reference.then(|| {
-            let r = reference_nm(&self.reference, self.n, self.p.sample_rate_hz);
+            let r = reference_nm(&self.reference, self.n, self.p.rate);
             self.buffer_from(&r)
         });
         self.send_load(ff, reference, None, self.n);
@@ -407,7 +408,7 @@ impl Learner {
         };
         let still = Reference { amplitude_nm: 0.0, ..self.reference };
         let ff = self.buffer_from(&excitation);
-        let r = self.buffer_from(&reference_nm(&still, n, self.p.sample_rate_hz));
+        let r = self.buffer_from(&reference_nm(&still, n, self.p.rate));
         self.send_load(ff, Some(r), None, n);
         let samples = self.p.iic.identification_trials * n;
         self.recording = Recording::Identification;
@@ -470,7 +471,7 @@ impl Learner {
     /// the trial, so any whole trial of one lines up with the other's).
     fn coupled(&mut self, from: Axis, excitation: &[f64], y: &[f64]) {
         let u: Vec<f64> = (0..y.len()).map(|k| excitation[k % excitation.len()]).collect();
-        match welch_spectra(&u, y, self.p.sample_rate_hz, self.n) {
+        match welch_spectra(&u, y, self.p.rate.hz(), self.n) {
             Ok(s) => {
                 let t = s.sxy.iter().zip(&s.sxx).map(|(c, a)| if *a > 0.0 { c / a } else { C64::new(0.0, 0.0) });
                 self.couplings.push(Coupling { from, freqs_hz: s.freqs_hz.clone(), nm_per_v: t.collect() });
@@ -521,7 +522,7 @@ impl Learner {
 
     /// Learning from a zero feed-forward on an identified model.
     fn relearn(&mut self, g_m: Vec<C64>) -> Result<(), Rejection> {
-        let bin_hz = self.p.sample_rate_hz / self.n as f64;
+        let bin_hz = self.p.rate.hz() / self.n as f64;
         let (mut rho, mut phi) = self.p.iic.initial_gains(&g_m, bin_hz, self.reference.periods);
         let mut model = g_m.clone();
         if let Some(ModelHook(hook)) = self.hook.as_mut() {
@@ -549,11 +550,12 @@ fn rejection(e: IicError) -> Rejection {
 }
 
 /// One trial of the reference around its centre: the triangle, or the raster's staircase.
-fn reference_nm(r: &Reference, n: usize, sample_rate_hz: f64) -> Vec<f64> {
+fn reference_nm(r: &Reference, n: usize, rate: Rate) -> Vec<f64> {
+    let sample_rate_hz = rate.hz();
     let shape = match r.raster {
         None => triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm),
         Some(raster) => {
-            let step_samples = (raster.step_s * sample_rate_hz).round() as usize;
+            let step_samples = rate.cycles(raster.step_s) as usize;
             raster_staircase_nm(n, sample_rate_hz, r.frequency_hz, raster.lines, r.amplitude_nm, step_samples)
         }
     };

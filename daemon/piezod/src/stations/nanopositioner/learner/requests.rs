@@ -5,7 +5,7 @@
 use control_core::C64;
 use control_core::design::DiscreteTf;
 use control_core::iic::{FeedbackControllerParams, Tuner};
-use protocol::{Compact, LearnerState, Reject, Rejection, Request};
+use protocol::{Compact, LearnerState, NanopositionerRequest, Reject, Rejection};
 
 use super::{Learner, Reference, rejection};
 use crate::config::trial_samples;
@@ -13,69 +13,66 @@ use crate::stations::nanopositioner::link::{FeedbackCoefficients, MAX_FEEDBACK_S
 
 impl Learner {
     /// Validates and carries out one request; the text of an acceptance.
-    pub(super) fn request(&mut self, r: &Request) -> Result<String, Rejection> {
+    pub(super) fn request(&mut self, r: &NanopositionerRequest) -> Result<String, Rejection> {
         if 2 * self.rt.changes.len() > self.rt.changes.capacity() {
             return Err(Rejection::new(Reject::Busy, "the loop is not taking changes: retry"));
         }
         let applied = "accepted: takes effect at the next trial boundary".to_string();
         match *r {
-            Request::IicLearning { enabled } => {
+            NanopositionerRequest::Learning { enabled } => {
                 self.enabled = enabled;
                 if self.learning.is_some() {
                     self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
                 }
                 Ok(format!("accepted: learning {}", if self.enabled { "on" } else { "off" }))
             }
-            Request::IicReset => {
+            NanopositionerRequest::Reset => {
                 match self.learning.take() {
                     Some(l) => self.relearn(l.g_m)?,
                     None => self.identify(),
                 }
                 Ok(applied)
             }
-            Request::IicRho { .. } | Request::IicPhi { .. } => {
-                let l = self.learning.as_mut().ok_or_else(identifying)?;
-                let (rho, phi) = match r {
-                    Request::IicRho { rho } => (rho.clone(), l.updater.phi().to_vec()),
-                    Request::IicPhi { phi } => (l.updater.rho().to_vec(), phi.clone()),
-                    _ => unreachable!("matched above"),
-                };
-                l.updater.set_gains(&rho, &phi).map_err(rejection)?;
-                l.tuner = Tuner::new(&rho, &phi, self.p.sample_rate_hz / self.n as f64);
-                if self.enabled {
-                    self.set_state(LearnerState::Learning);
-                }
-                Ok("accepted: used from the next update".into())
+            NanopositionerRequest::Rho { ref rho } => {
+                let l = self.learning.as_ref().ok_or_else(identifying)?;
+                let phi = l.updater.phi().to_vec();
+                self.set_gains(rho.clone(), phi)
             }
-            Request::Triangle { amplitude_nm, frequency_hz } => {
+            NanopositionerRequest::Phi { ref phi } => {
+                let l = self.learning.as_ref().ok_or_else(identifying)?;
+                let rho = l.updater.rho().to_vec();
+                self.set_gains(rho, phi.clone())
+            }
+            NanopositionerRequest::Triangle { amplitude_nm, frequency_hz } => {
                 let frequency_hz = frequency_hz.unwrap_or(self.reference.frequency_hz);
                 self.redefine(Reference { amplitude_nm, frequency_hz, ..self.reference })?;
                 Ok(applied)
             }
-            Request::Trial { periods } => {
+            NanopositionerRequest::Trial { periods } => {
                 self.redefine(Reference { periods, ..self.reference })?;
                 Ok(applied)
             }
-            Request::Setpoint { nm, .. } => {
+            NanopositionerRequest::Centre { nm } => {
                 self.redefine(Reference { offset_nm: nm, ..self.reference })?;
                 Ok(applied)
             }
-            Request::FeedbackGain { k, .. } => {
+            NanopositionerRequest::FeedbackGain { k } => {
                 self.feedback_gain(k)?;
                 Ok(applied)
             }
-            Request::ClearFault | Request::BlackboxSave => {
-                Err(Rejection::new(Reject::NotApplicable, "the loop's to do, not the learner's"))
-            }
-            Request::Repetitive { .. }
-            | Request::DelayRange { .. }
-            | Request::Velocity { .. }
-            | Request::QFilter { .. }
-            | Request::LearningFilter { .. } => Err(Rejection::new(
-                Reject::NotApplicable,
-                format!("{} applies to a walking piezo, not to a nanopositioner", r.kind().name()),
-            )),
         }
+    }
+
+    /// New learning gains ρ and φ, one per bin, used from the next update.
+    fn set_gains(&mut self, rho: Vec<f64>, phi: Vec<f64>) -> Result<String, Rejection> {
+        let bin_hz = self.p.rate.hz() / self.n as f64;
+        let l = self.learning.as_mut().ok_or_else(identifying)?;
+        l.updater.set_gains(&rho, &phi).map_err(rejection)?;
+        l.tuner = Tuner::new(&rho, &phi, bin_hz);
+        if self.enabled {
+            self.set_state(LearnerState::Learning);
+        }
+        Ok("accepted: used from the next update".into())
     }
 
     /// A new gain of C_fb (its zeros and poles stay). Checked on the
@@ -89,7 +86,7 @@ impl Learner {
         }
         let l = self.learning.as_ref().ok_or_else(identifying)?;
         let h = &self.identified.as_ref().ok_or_else(identifying)?.h;
-        let fs = self.p.sample_rate_hz;
+        let fs = self.p.rate.hz();
         let params = FeedbackControllerParams { gain, ..self.feedback.clone() };
         let cfb = params.discrete(fs).map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
         let freqs: Vec<f64> = (0..h.len()).map(|k| k as f64 * fs / self.n as f64).collect();
@@ -153,7 +150,7 @@ impl Learner {
     /// frequency: learning restarts on the same model. Another trial length:
     /// G_m must be identified on its bins first.
     fn redefine(&mut self, next: Reference) -> Result<(), Rejection> {
-        let n = trial_samples(self.p.sample_rate_hz, next.frequency_hz, next.periods)
+        let n = trial_samples(self.p.rate, next.frequency_hz, next.periods)
             .map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
         self.check_reference(&next, n)?;
         let before = std::mem::replace(&mut self.reference, next);
