@@ -28,6 +28,24 @@ def runtime_dir() -> str:
     return os.path.join(tempfile.gettempdir(), f"piezod-{os.getuid()}")
 
 
+def _ended_pid(path: str):
+    """The pid in `path` if that process is gone; None if it lives or the file says nothing."""
+    try:
+        with open(path) as f:
+            pid = int(f.read().strip())
+        if pid <= 0:
+            return None
+    except (OSError, ValueError):
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return pid
+    except PermissionError:
+        return None
+    return None
+
+
 class Iceoryx2:
     """On the daemon's host: its own iceoryx2 root and this run's prefix."""
 
@@ -36,6 +54,14 @@ class Iceoryx2:
 
         self._iox2 = iox2
         directory = runtime_dir()
+        # The pid first, as daemon/protocol/src/runtime.rs reads it: a killed
+        # run's prefix must not be used (its files would outlive the sweep).
+        ended = _ended_pid(os.path.join(directory, f"{instance}.pid"))
+        if ended is not None:
+            raise TransportError(
+                f"no piezod instance '{instance}' is running (its last run, pid {ended}, ended without stopping; "
+                "the next start cleans up)"
+            )
         try:
             with open(os.path.join(directory, f"{instance}.prefix")) as f:
                 prefix = f.read().strip()

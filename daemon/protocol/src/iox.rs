@@ -55,7 +55,9 @@ impl Place {
         let dir = runtime::runtime_dir();
         let prefix = runtime::running_prefix(&dir, instance).map_err(|e| TransportError {
             what: match e {
-                runtime::Unreachable::NotRunning { .. } => format!("no piezod instance '{instance}' is running"),
+                runtime::Unreachable::NotRunning { .. } | runtime::Unreachable::Ended { .. } => {
+                    format!("no piezod instance '{instance}' is running")
+                }
                 _ => format!("piezod instance '{instance}'"),
             },
             detail: e.to_string(),

@@ -155,6 +155,12 @@ pub fn prefix_file(dir: &Path, instance: &str) -> PathBuf {
     dir.join(format!("{instance}.prefix"))
 }
 
+/// The file that names a running instance's process id, written at its
+/// start after its prefix.
+pub fn pid_file(dir: &Path, instance: &str) -> PathBuf {
+    dir.join(format!("{instance}.pid"))
+}
+
 /// The iceoryx2 root directory inside the runtime directory.
 pub fn iceoryx2_root(dir: &Path) -> PathBuf {
     dir.join("iox2")
@@ -174,6 +180,11 @@ pub enum Unreachable {
     NotRunning {
         dir: PathBuf,
     },
+    /// Its last run ended without cleaning up (killed, or the host lost
+    /// power): its files stay until the next start sweeps them.
+    Ended {
+        pid: u32,
+    },
     /// The runtime directory is not this user's to read.
     PermissionDenied {
         dir: PathBuf,
@@ -189,6 +200,9 @@ impl std::fmt::Display for Unreachable {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Unreachable::NotRunning { dir } => write!(f, "not running (nothing in {})", dir.display()),
+            Unreachable::Ended { pid } => {
+                write!(f, "not running (its last run, pid {pid}, ended without stopping; the next start cleans up)")
+            }
             Unreachable::PermissionDenied { dir, group } => write!(
                 f,
                 "permission denied: {} belongs to group {group} and you are not in it (see deploy/SECURITY.md)",
@@ -201,11 +215,21 @@ impl std::fmt::Display for Unreachable {
 
 /// The iceoryx2 prefix the running `instance` uses, from a directory
 /// this user may trust ([`open_dir`] as a tool).
+///
+/// The pid is read first, and a run whose process is gone is not running:
+/// a tool that used a killed run's prefix would leave iceoryx2 files under
+/// it that a restart has already swept (the daemon writes its pid after
+/// the sweep and its prefix, so a live pid always comes with its prefix).
 pub fn running_prefix(dir: &Path, instance: &str) -> Result<String, Unreachable> {
     let path = prefix_file(dir, instance);
     if dir.exists() {
         open_dir(dir, Opener::Tool)
             .map_err(|why| Unreachable::Other { path: path.clone(), error: io::Error::other(why) })?;
+    }
+    if let Some(pid) = std::fs::read_to_string(pid_file(dir, instance)).ok().and_then(|p| p.trim().parse().ok())
+        && !alive(pid)
+    {
+        return Err(Unreachable::Ended { pid });
     }
     match std::fs::read_to_string(&path) {
         Ok(prefix) if prefix.starts_with(&instance_stem(instance)) => Ok(prefix.trim_end().to_owned()),
@@ -220,8 +244,39 @@ pub fn running_prefix(dir: &Path, instance: &str) -> Result<String, Unreachable>
     }
 }
 
+/// Whether process `pid` exists: signal 0 checks without sending, and
+/// answers EPERM for another user's process (also where /proc hides it).
+fn alive(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else { return false };
+    // SAFETY: kill(2) with signal 0 sends nothing; it only checks the pid.
+    pid > 0 && (unsafe { libc::kill(pid, 0) } == 0 || io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
+}
+
 /// The name of the group that owns `dir` (its number if /etc/group lacks it).
 pub fn owning_group(dir: &Path) -> String {
     let Ok(gid) = std::fs::metadata(dir).map(|m| m.gid()) else { return "?".into() };
     name_in("/etc/group", gid).unwrap_or_else(|| gid.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt as _;
+
+    #[test]
+    fn a_killed_runs_prefix_is_not_used() {
+        let dir = std::env::temp_dir().join(format!("piezod-unit-{}-runtime", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+        std::fs::write(prefix_file(&dir, "x"), "piezod.x.0123456789abcdef.\n").unwrap();
+        let mut gone = std::process::Command::new("true").spawn().unwrap();
+        gone.wait().unwrap();
+        std::fs::write(pid_file(&dir, "x"), gone.id().to_string()).unwrap();
+        let e = running_prefix(&dir, "x").unwrap_err();
+        assert!(matches!(e, Unreachable::Ended { pid } if pid == gone.id()), "{e}");
+        assert!(e.to_string().contains("ended without stopping"), "{e}");
+        std::fs::write(pid_file(&dir, "x"), std::process::id().to_string()).unwrap();
+        assert_eq!(running_prefix(&dir, "x").unwrap(), "piezod.x.0123456789abcdef.");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

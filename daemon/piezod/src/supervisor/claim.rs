@@ -142,12 +142,16 @@ impl Claim {
         let pid = std::process::id().to_string();
         lock.set_len(0)
             .and_then(|()| lock.write_all(pid.as_bytes()))
-            .and_then(|()| replace_at(&dir, &pid_name, &pid))
             .map_err(|e| Error::Setup(format!("{}: {e}", lock_path.display())))?;
+        // In this order: a tool reads the pid before the prefix, so while
+        // the pid is a dead run's it touches nothing the sweep would miss,
+        // and once it is ours the prefix is too.
         let prefix = format!("{}{:016x}.", runtime::instance_stem(instance), random_u64()?);
         sweep(&path, instance);
         replace_at(&dir, &format!("{instance}.prefix"), &prefix)
             .map_err(|e| Error::Setup(format!("{}: {e}", runtime::prefix_file(&path, instance).display())))?;
+        replace_at(&dir, &pid_name, &pid)
+            .map_err(|e| Error::Setup(format!("{}: {e}", runtime::pid_file(&path, instance).display())))?;
         Ok(Self {
             dir,
             instance: instance.to_owned(),
