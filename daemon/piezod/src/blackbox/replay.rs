@@ -17,10 +17,9 @@ use crate::config::{Config, StageKind};
 use crate::error::Error;
 use crate::rt::{
     CLEAR_FAULT, Call, ChangeRecord, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, FaultReason,
-    IoRecord, Lifecycle, LifecycleLimits, LifecycleState, LoopCommand, NOT_READ, RtShared, RtStation, status_kind,
+    IoRecord, Lifecycle, LifecycleLimits, LifecycleState, LoopCommand, NOT_READ, Recorded, RtShared, RtStation,
+    status_kind,
 };
-use crate::stations::nanopositioner::ToAxis;
-use crate::stations::walking::WalkingChange;
 use crate::stations::{DeviceInfo, SetStage};
 
 /// One recorded cycle's answers, and what the replay asked that they lack.
@@ -213,7 +212,6 @@ struct Stepper<T: RtStation> {
     limits: LifecycleLimits,
     stage: ReplayStage,
     mode: Mode,
-    change: fn(&ChangeRecord) -> Result<T::Change, String>,
 }
 
 impl<T: RtStation> std::fmt::Debug for Stepper<T> {
@@ -251,7 +249,7 @@ where
             let command = if c.kind == CLEAR_FAULT {
                 Ok(LoopCommand::ClearFault)
             } else {
-                (self.change)(c).map(LoopCommand::Station)
+                T::Change::from_record(c).map(LoopCommand::Station)
             };
             match command {
                 Ok(command) => {
@@ -323,15 +321,14 @@ pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer,
         station: T,
         shared: Arc<RtShared<T::Change>>,
         (limits, stage, mode): (LifecycleLimits, ReplayStage, Mode),
-        change: fn(&ChangeRecord) -> Result<T::Change, String>,
     ) -> Stepper<T> {
         let life = Lifecycle::start(&station, limits, 0, &shared);
-        Stepper { station, shared, life, limits, stage, mode, change }
+        Stepper { station, shared, life, limits, stage, mode }
     }
     let how = (limits, stage, mode);
     Ok(match prepared.stage {
-        PreparedStage::Walking(p) => Box::new(stepper(*p.station, p.shared, how, WalkingChange::from_record)),
-        PreparedStage::Nanopositioner(p) => Box::new(stepper(*p.station, p.shared, how, ToAxis::from_record)),
+        PreparedStage::Walking(p) => Box::new(stepper(*p.station, p.shared, how)),
+        PreparedStage::Nanopositioner(p) => Box::new(stepper(*p.station, p.shared, how)),
     })
 }
 

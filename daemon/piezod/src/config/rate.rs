@@ -3,7 +3,7 @@
 //! every part of the daemon turns seconds into cycles by the same rule.
 
 /// The rate the RT loop runs at. Within its bound (`loop.sample_rate_hz`,
-/// 100 Hz … 100 kHz) once [`Config::check`](super::Config::check) passed.
+/// 100 Hz … 100 kHz) once the profile's check passed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rate {
     hz: f64,

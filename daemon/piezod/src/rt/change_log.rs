@@ -26,6 +26,15 @@ impl ChangeRecord {
     }
 }
 
+/// A change the flight recorder keeps: its record is written when it is
+/// queued (off the RT thread), and replay reads it back into the change.
+pub trait Recorded: Sized {
+    /// The recorder's copy (allocates).
+    fn record(&self) -> ChangeRecord;
+    /// The change a record describes, or why it cannot be one.
+    fn from_record(r: &ChangeRecord) -> Result<Self, String>;
+}
+
 /// The recorder's name of a clear-fault request.
 pub const CLEAR_FAULT: &str = "clear-fault";
 

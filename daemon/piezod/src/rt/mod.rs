@@ -20,7 +20,7 @@ pub use blackbox::{
     BlackboxRing, Call, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, IO_CALLS, IoRecord, NOT_READ,
     status_code, status_kind,
 };
-pub use change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord};
+pub use change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord, Recorded};
 pub use cycle::{Lifecycle, LifecycleLimits, LifecycleState, Step};
 pub use events::{EventKind, EventRing, RtEvent};
 pub use histogram::LatencyHistogram;

@@ -11,7 +11,7 @@ use protocol::State;
 use protocol::messages::TelemetrySample;
 
 use super::blackbox::BlackboxRing;
-use super::change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord};
+use super::change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord, Recorded};
 use super::events::EventRing;
 use super::station::LoopCommand;
 
@@ -79,25 +79,23 @@ impl<C> RtShared<C> {
         State::try_from(self.state.load(Ordering::Acquire)).unwrap_or(State::Unconfigured)
     }
 
+    pub(super) fn set_state(&self, s: State) {
+        self.state.store(s as u32, Ordering::Release);
+    }
+}
+
+impl<C: Recorded> RtShared<C> {
     /// Queues `command` for the RT thread and, when the recorder is on,
-    /// logs its `record` with it (off the RT thread: the log locks).
-    pub fn submit(
-        &self,
-        command: LoopCommand<C>,
-        record: impl FnOnce(&C) -> ChangeRecord,
-    ) -> Result<(), LoopCommand<C>> {
+    /// logs its record with it (off the RT thread: the log locks).
+    pub fn submit(&self, command: LoopCommand<C>) -> Result<(), LoopCommand<C>> {
         if self.blackbox.enabled() {
             let r = match &command {
-                LoopCommand::Station(c) => record(c),
+                LoopCommand::Station(c) => c.record(),
                 LoopCommand::ClearFault => ChangeRecord::new(CLEAR_FAULT, serde_json::Value::Null),
             };
             self.change_log.logged(r, || self.changes.push(command))
         } else {
             self.changes.push(command)
         }
-    }
-
-    pub(super) fn set_state(&self, s: State) {
-        self.state.store(s as u32, Ordering::Release);
     }
 }

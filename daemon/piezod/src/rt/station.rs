@@ -4,6 +4,7 @@ use hal::DAC_CHANNELS;
 use protocol::messages::TelemetrySample;
 
 use super::blackbox::IoRecord;
+use super::change_log::Recorded;
 use super::events::EventKind;
 use super::lifecycle::FaultReason;
 
@@ -11,8 +12,9 @@ use super::lifecycle::FaultReason;
 /// allocation-free and panic-free.
 pub trait RtStation {
     /// What the stage takes between two cycles (validated off this thread).
-    /// Dropping one on the RT thread must free nothing.
-    type Change: Send;
+    /// Dropping one on the RT thread must free nothing. The flight
+    /// recorder keeps each as a record.
+    type Change: Send + Recorded;
     /// One control cycle; `wake_ns` stamps its telemetry. On `Err` nothing
     /// was written this cycle: the caller must drive the outputs safe.
     fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason>;

@@ -14,16 +14,14 @@ use protocol::{
     Addressed, Axis, LoopRequest, NanopositionerRequest, Reject, Rejection, Routed, StageRequest, State, WalkingRequest,
 };
 
-use serde_json::Value;
-
-use crate::rt::{CLEAR_FAULT, ChangeRecord, LoopCommand, RtShared};
+use crate::rt::{LoopCommand, Recorded, RtShared};
 use crate::stations::nanopositioner::{IicRequest, ToAxis};
 use crate::stations::walking::{Validator, WalkingChange};
 
 /// A stage's side of the requests: all but clearing a fault.
 pub trait StageRequests: Send {
     /// The change type of the stage's station.
-    type Change: Send;
+    type Change: Send + Recorded;
     /// The stage's own requests.
     type Request: StageRequest;
     /// One request for one of its axes; the text of an acceptance.
@@ -76,10 +74,7 @@ impl<S: StageRequests> Steering<S> {
                     "the flight recorder is the loop's, for every axis: address it to x",
                 )),
                 Routed::Loop(LoopRequest::BlackboxSave) => self.save_dump(),
-                Routed::Loop(LoopRequest::ClearFault) => {
-                    // `submit` records a clear-fault itself; this is never asked.
-                    queue(&self.shared, LoopCommand::ClearFault, |_| ChangeRecord::new(CLEAR_FAULT, Value::Null))
-                }
+                Routed::Loop(LoopRequest::ClearFault) => queue(&self.shared, LoopCommand::ClearFault),
                 // Taken in Fault too, but nothing moves until the fault is
                 // cleared: the answer says so rather than "applied".
                 Routed::Stage(r) if self.shared.state() == State::Fault => self
@@ -122,14 +117,10 @@ impl<S: StageRequests> Steering<S> {
     }
 }
 
-/// Queues `command` for the RT thread's next safe point, `record` for the recorder.
-fn queue<C>(
-    changes: &RtShared<C>,
-    command: LoopCommand<C>,
-    record: impl FnOnce(&C) -> ChangeRecord,
-) -> Result<String, Rejection> {
+/// Queues `command` for the RT thread's next safe point (and its record for the recorder).
+fn queue<C: Recorded>(changes: &RtShared<C>, command: LoopCommand<C>) -> Result<String, Rejection> {
     changes
-        .submit(command, record)
+        .submit(command)
         .map(|()| "accepted: applied before the next cycle".to_string())
         .map_err(|_| Rejection::new(Reject::Busy, "too many changes pending; retry"))
 }
@@ -150,7 +141,7 @@ impl StageRequests for Validator {
             return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
         }
         let change = self.validate(&r)?;
-        queue(changes, LoopCommand::Station(change), WalkingChange::record)
+        queue(changes, LoopCommand::Station(change))
     }
 }
 

@@ -7,16 +7,15 @@ use protocol::Axis;
 use serde_json::json;
 
 use super::link::{FeedbackCoefficients, ToAxis, ToRt};
-use crate::rt::ChangeRecord;
+use crate::rt::{ChangeRecord, Recorded};
 
 /// The recorder's names of the three messages.
 pub const LOAD: &str = "iic-load";
 pub const SPARE: &str = "iic-spare";
 pub const RECORD: &str = "iic-record";
 
-impl ToAxis {
-    /// The recorder's copy (allocates: called off the RT thread).
-    pub fn record(&self) -> ChangeRecord {
+impl Recorded for ToAxis {
+    fn record(&self) -> ChangeRecord {
         let axis = self.axis.name();
         match &self.message {
             ToRt::Load { feedforward, reference, feedback, trial_samples, generation } => {
@@ -40,8 +39,8 @@ impl ToAxis {
         }
     }
 
-    /// The change a record describes, its storage allocated anew.
-    pub fn from_record(r: &ChangeRecord) -> Result<Self, String> {
+    /// Its storage allocated anew.
+    fn from_record(r: &ChangeRecord) -> Result<Self, String> {
         let field = |name: &str| r.fields.get(name).ok_or_else(|| format!("{}: no field {name}", r.kind));
         let uint = |name: &str| field(name)?.as_u64().ok_or_else(|| format!("{}: {name} is no count", r.kind));
         let array = |name: &str| r.arrays.iter().find(|(n, _)| *n == name).map(|(_, v)| v.clone());

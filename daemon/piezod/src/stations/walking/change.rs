@@ -2,7 +2,7 @@
 
 use control_core::rt::ControlChange;
 
-use crate::rt::ChangeRecord;
+use crate::rt::{ChangeRecord, Recorded};
 
 /// A change the RT thread applies to the walking piezo between two cycles.
 /// Fixed size (the filters in `heapless` storage): dropping one frees nothing.
@@ -27,18 +27,19 @@ pub enum WalkingChange {
 /// The flight recorder's name of a walking-piezo change.
 pub const WALKING_CHANGE: &str = "walking";
 
-impl WalkingChange {
-    /// The recorder's copy: the change itself, exact (serde_json reads its
-    /// floats back bit for bit).
-    pub fn record(&self) -> ChangeRecord {
+/// The recorder's copy is the change itself, exact (serde_json reads its
+/// floats back bit for bit).
+impl Recorded for WalkingChange {
+    fn record(&self) -> ChangeRecord {
         ChangeRecord::new(WALKING_CHANGE, serde_json::to_value(self).unwrap_or_default())
     }
 
-    /// The change a record describes.
-    pub fn from_record(r: &ChangeRecord) -> Result<Self, String> {
+    fn from_record(r: &ChangeRecord) -> Result<Self, String> {
         serde_json::from_value(r.fields.clone()).map_err(|e| format!("a walking change: {e}"))
     }
+}
 
+impl WalkingChange {
     /// A short name for the event log.
     pub fn name(&self) -> &'static str {
         match self {

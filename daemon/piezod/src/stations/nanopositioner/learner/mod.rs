@@ -350,7 +350,7 @@ impl Learner {
     /// are refused before that (`request`).
     fn send(&self, m: ToRt) {
         let change = ToAxis { axis: self.p.axis, message: m };
-        let _ = self.rt.submit(LoopCommand::Station(change), ToAxis::record);
+        let _ = self.rt.submit(LoopCommand::Station(change));
     }
 
     /// A load of the next generation; the generation advances only if the
@@ -365,7 +365,7 @@ impl Learner {
         let generation = self.generation + 1;
         let load = ToRt::Load { feedforward, reference, feedback, trial_samples, generation };
         let change = ToAxis { axis: self.p.axis, message: load };
-        match self.rt.submit(LoopCommand::Station(change), ToAxis::record) {
+        match self.rt.submit(LoopCommand::Station(change)) {
             Ok(()) => {
                 self.generation = generation;
                 self.stats.trial_samples.store(trial_samples as u64, Ordering::Relaxed);
