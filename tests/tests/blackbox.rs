@@ -215,14 +215,14 @@ fn a_writer_that_cannot_keep_up_marks_the_dump_incomplete_from_the_first_lost_cy
     use std::sync::Arc;
     use std::sync::atomic::Ordering;
 
-    use piezod::assemble::{PreparedStage, Simulator, WalkingParts, prepare};
+    use piezod::assemble::{Simulator, WalkingParts, prepare_walking};
     use piezod::blackbox::header::Device;
     use piezod::blackbox::{Context, Order, Recorder, dump, spawn};
     use piezod::config::Config;
 
     let cfg = Config::load(Path::new(common::PROFILE)).unwrap();
-    let prepared = prepare(&cfg, &Simulator, false).unwrap();
-    let PreparedStage::Walking(WalkingParts { station, shared, .. }) = prepared.stage else { panic!("walking") };
+    let prepared = prepare_walking(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap();
+    let WalkingParts { station, shared, .. } = prepared.parts;
     let device = Device { backend: "sim".into(), seed: Some(cfg.sim.seed), info: station.device_info() };
     let recorder = Recorder::new(Context::new(&cfg, "dvrc", device), cfg.blackbox.cycles(cfg.rate()));
     let (orders, inbox) = std::sync::mpsc::channel();

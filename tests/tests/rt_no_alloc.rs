@@ -169,7 +169,7 @@ fn iic_station_trading_buffers(profile: &str) {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
 
-    use piezod::assemble::{NanopositionerParts, PreparedStage, Simulator, prepare};
+    use piezod::assemble::{NanopositionerParts, Simulator, prepare_nanopositioner};
     use piezod::blackbox::header::Device;
     use piezod::blackbox::{Context, Order, Recorder, spawn};
     use piezod::config::Config;
@@ -178,11 +178,8 @@ fn iic_station_trading_buffers(profile: &str) {
 
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy").join(profile);
     let cfg = Config::load(&path).unwrap();
-    let PreparedStage::Nanopositioner(NanopositionerParts { mut station, shared, learners, stats }) =
-        prepare(&cfg, &Simulator, false).unwrap().stage
-    else {
-        panic!("a nanopositioner profile")
-    };
+    let NanopositionerParts { mut station, shared, learners, stats } =
+        prepare_nanopositioner(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap().parts;
     let (_requests, inbox) = std::sync::mpsc::sync_channel(1);
     let stop = Arc::new(AtomicBool::new(false));
     let learners = {
@@ -236,7 +233,7 @@ fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
     // foreign frames on the wire after every reply (a duplicate, VLAN-tagged,
     // truncated, an unknown index), which must reach neither ethercrab's
     // error log nor the allocator.
-    use piezod::assemble::{PreparedStage, WalkingParts, prepare};
+    use piezod::assemble::{WalkingParts, prepare_walking};
     use piezod::config::Config;
     use piezod::ethercat::{Emulator, Ethercat};
     use piezod::rt::RtStation;
@@ -244,11 +241,8 @@ fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
     let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
     cfg.emulator.foreign_frames = 4;
-    let PreparedStage::Walking(WalkingParts { mut station, .. }) =
-        prepare(&cfg, &Ethercat::<Emulator>::new(), false).unwrap().stage
-    else {
-        panic!("a walking-piezo profile")
-    };
+    let WalkingParts { mut station, .. } =
+        prepare_walking(&cfg, cfg.check().unwrap(), &Ethercat::<Emulator>::new(), false).unwrap().parts;
     let mut run = |cycles: usize| {
         for _ in 0..cycles {
             station.run_cycle(0).unwrap();

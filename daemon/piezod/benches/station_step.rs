@@ -14,7 +14,7 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
 
-use piezod::assemble::{NanopositionerParts, PreparedStage, Simulator, prepare};
+use piezod::assemble::{NanopositionerParts, Simulator, prepare_nanopositioner};
 use piezod::config::Config;
 use piezod::rt::RtStation;
 
@@ -24,11 +24,9 @@ const REPEATS: usize = 5;
 fn ns_per_cycle(profile: &str) -> f64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy").join(profile);
     let cfg = Config::load(&path).expect("profile");
-    let PreparedStage::Nanopositioner(NanopositionerParts { mut station, .. }) =
-        prepare(&cfg, &Simulator, false).expect("prepared").stage
-    else {
-        panic!("{profile} is no nanopositioner profile")
-    };
+    let checked = cfg.check().expect("a valid profile");
+    let NanopositionerParts { mut station, .. } =
+        prepare_nanopositioner(&cfg, checked, &Simulator, false).expect("prepared").parts;
     let mut best = f64::INFINITY;
     for _ in 0..REPEATS {
         let start = Instant::now();

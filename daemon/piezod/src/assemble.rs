@@ -1,7 +1,8 @@
 //! Start-up: the profile validated completely and the loop built — the
 //! work of `piezod check-config`, and the first half of `run`. The one
-//! place that opens the backend a profile names ([`Backend`]); stations are
-//! built generically over what it returns. Errors name the field.
+//! place that opens the device a profile's stage needs through its backend
+//! ([`OpensWalking`], [`OpensNanopositioner`]); stations are built
+//! generically over what it returns. Errors name the field.
 
 use std::sync::Arc;
 
@@ -11,27 +12,40 @@ use hal::PiezoDac;
 use protocol::Axis;
 use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 
-use crate::config::{AxisLoop, Checked, Config, IicLoop, StageKind};
+use crate::config::{AxisLoop, Checked, Config, IicLoop};
 use crate::error::{Error, ensure};
 use crate::rt::{LifecycleLimits, RtParams, RtShared};
 use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, Learners, ToAxis};
 use crate::stations::walking::{Limits, Validator, WalkingChange, WalkingStation};
 use crate::stations::{NanopositionerStage, WalkingStage};
 
-/// A HAL backend: opens the stage a profile describes.
+/// A HAL backend: what it is called and how it takes a late cycle. It
+/// opens a device for each stage it can drive ([`OpensWalking`],
+/// [`OpensNanopositioner`]); a profile whose stage its backend cannot drive
+/// is refused at check time.
 pub trait Backend {
-    type Walking: WalkingStage + Send + 'static;
-    type Nanopositioner: NanopositionerStage + Send + 'static;
     /// Names the backend in reports and logs.
     const NAME: &'static str;
     /// Whether a late cycle harms nothing (a simulator: no hardware, and
     /// laptops and CI machines give no latency guarantee). Otherwise too
     /// many consecutive overruns are a fault.
     const OVERRUNS_HARMLESS: bool = false;
+}
+
+/// A backend that drives a walking piezo.
+pub trait OpensWalking: Backend {
+    type Walking: WalkingStage + Send + 'static;
     fn walking(&self, cfg: &Config) -> Result<Self::Walking, Error>;
+    /// Where the device's output range comes from, for messages.
+    fn walking_limits(&self) -> &'static str;
+}
+
+/// A backend that drives a nanopositioner.
+pub trait OpensNanopositioner: Backend {
+    type Nanopositioner: NanopositionerStage + Send + 'static;
     fn nanopositioner(&self, cfg: &Config) -> Result<Self::Nanopositioner, Error>;
     /// Where the device's output range comes from, for messages.
-    fn limits_source(&self, stage: StageKind) -> &'static str;
+    fn nanopositioner_limits(&self) -> &'static str;
 }
 
 /// The simulated stages of the profile's `[sim]` and `[nanopositioner]`
@@ -40,24 +54,31 @@ pub trait Backend {
 pub struct Simulator;
 
 impl Backend for Simulator {
-    type Walking = WalkingPiezoSim;
-    type Nanopositioner = NanopositionerSim;
     const NAME: &'static str = "sim";
     const OVERRUNS_HARMLESS: bool = true;
+}
+
+impl OpensWalking for Simulator {
+    type Walking = WalkingPiezoSim;
 
     fn walking(&self, cfg: &Config) -> Result<WalkingPiezoSim, Error> {
         WalkingPiezoSim::new(&cfg.sim, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))
     }
 
+    fn walking_limits(&self) -> &'static str {
+        "sim.dac_min_v/dac_max_v"
+    }
+}
+
+impl OpensNanopositioner for Simulator {
+    type Nanopositioner = NanopositionerSim;
+
     fn nanopositioner(&self, cfg: &Config) -> Result<NanopositionerSim, Error> {
         NanopositionerSim::new(&cfg.nanopositioner, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))
     }
 
-    fn limits_source(&self, stage: StageKind) -> &'static str {
-        match stage {
-            StageKind::WalkingPiezo => "sim.dac_min_v/dac_max_v",
-            StageKind::Nanopositioner => "nanopositioner.dac_min_v/dac_max_v",
-        }
+    fn nanopositioner_limits(&self) -> &'static str {
+        "nanopositioner.dac_min_v/dac_max_v"
     }
 }
 
@@ -81,17 +102,11 @@ pub struct NanopositionerParts<S> {
     pub stats: Vec<Arc<IicStats>>,
 }
 
-/// The stage-specific half of what `prepare` built.
+/// Everything checked and built before the loop may start: the stage's
+/// `parts` ([`WalkingParts`] or [`NanopositionerParts`]) and the loop's.
 #[derive(Debug)]
-pub enum PreparedStage<W, N> {
-    Walking(WalkingParts<W>),
-    Nanopositioner(NanopositionerParts<N>),
-}
-
-/// Everything checked and built before the loop may start.
-#[derive(Debug)]
-pub struct Prepared<W, N> {
-    pub stage: PreparedStage<W, N>,
+pub struct Prepared<P> {
+    pub parts: P,
     pub rt: RtParams,
     /// What runs: "none", "rc", "horc", "dvrc" or "robust-iic".
     pub controller: &'static str,
@@ -101,53 +116,44 @@ pub struct Prepared<W, N> {
     pub checked: Checked,
 }
 
-/// Validates the whole profile, opens the stage through `backend` and
-/// builds its loop.
-pub fn prepare<B: Backend>(
-    cfg: &Config,
-    backend: &B,
-    require_rt: bool,
-) -> Result<Prepared<B::Walking, B::Nanopositioner>, Error> {
-    prepare_checked(cfg, cfg.check()?, backend, require_rt)
-}
-
-/// [`prepare`] for a profile `Config::check` has already passed, with what
-/// it found.
-pub fn prepare_checked<B: Backend>(
+/// The walking piezo of `cfg` (checked: [`Config::check`] passed, with
+/// what it found), opened through `backend`, its loop built.
+pub fn prepare_walking<B: OpensWalking>(
     cfg: &Config,
     checked: Checked,
     backend: &B,
     require_rt: bool,
-) -> Result<Prepared<B::Walking, B::Nanopositioner>, Error> {
-    let (d, rate) = (&cfg.daemon, checked.rate);
-    let (stage, controller) = match cfg.stage {
-        StageKind::WalkingPiezo => {
-            let kind = cfg.repetitive.controller;
-            let (station, plan, design) = walking_station(
-                cfg,
-                backend.walking(cfg)?,
-                backend.limits_source(cfg.stage),
-                kind,
-                cfg.reference.velocity_um_s,
-            )?;
-            let parts = WalkingParts {
-                station: Box::new(station),
-                shared: RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(rate)),
-                plan,
-                design: Box::new(design),
-            };
-            (PreparedStage::Walking(parts), kind.name())
-        }
-        StageKind::Nanopositioner => (
-            PreparedStage::Nanopositioner(nanopositioner(
-                cfg,
-                backend.nanopositioner(cfg)?,
-                backend.limits_source(cfg.stage),
-            )?),
-            "robust-iic",
-        ),
+) -> Result<Prepared<WalkingParts<B::Walking>>, Error> {
+    let kind = cfg.repetitive.controller;
+    let (station, plan, design) =
+        walking_station(cfg, backend.walking(cfg)?, backend.walking_limits(), kind, cfg.reference.velocity_um_s)?;
+    let parts = WalkingParts {
+        station: Box::new(station),
+        shared: RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(checked.rate)),
+        plan,
+        design: Box::new(design),
     };
-    let rt = RtParams {
+    let rt = rt_params::<B>(cfg, &checked, require_rt);
+    Ok(Prepared { parts, rt, controller: kind.name(), backend: B::NAME, checked })
+}
+
+/// The nanopositioner of `cfg` (checked), opened through `backend`, its
+/// loop and learners built.
+pub fn prepare_nanopositioner<B: OpensNanopositioner>(
+    cfg: &Config,
+    checked: Checked,
+    backend: &B,
+    require_rt: bool,
+) -> Result<Prepared<NanopositionerParts<B::Nanopositioner>>, Error> {
+    let parts = nanopositioner(cfg, backend.nanopositioner(cfg)?, backend.nanopositioner_limits())?;
+    let rt = rt_params::<B>(cfg, &checked, require_rt);
+    Ok(Prepared { parts, rt, controller: "robust-iic", backend: B::NAME, checked })
+}
+
+/// The RT loop's settings, in cycles of the checked rate.
+fn rt_params<B: Backend>(cfg: &Config, checked: &Checked, require_rt: bool) -> RtParams {
+    let (d, rate) = (&cfg.daemon, checked.rate);
+    RtParams {
         period_ns: rate.period_ns(),
         priority: d.rt_priority,
         cpu: d.rt_cpu,
@@ -164,8 +170,7 @@ pub fn prepare_checked<B: Backend>(
             dead_link_cycles: rate.cycles(d.dead_link_s).max(1),
         },
         require_rt,
-    };
-    Ok(Prepared { stage, rt, controller, backend: B::NAME, checked })
+    }
 }
 
 /// The device's output range, read once: `safe_v` and the range the

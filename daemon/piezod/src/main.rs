@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use clap::{Parser, Subcommand};
 use hal_ethercat::{EthercatStage, Transport};
 use piezod::assemble::{self, Simulator};
-use piezod::config::{Config, HalBackend};
+use piezod::config::{Config, HalBackend, StageKind};
 use piezod::error::{Error, ensure};
 use piezod::ethercat::{EmulatedWire, Emulator, Ethercat, Rig};
 use piezod::rt::alloc_counter::CountingAllocator;
@@ -124,19 +124,27 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
             // Before the stage is opened: one daemon per instance.
             let claim = Arc::new(Claim::take(&cfg.daemon.instance)?);
             let opts = RunOptions { term, claim, duration_s: duration, require_rt };
-            // The one place a backend is chosen; each runs the same stations.
-            let report = match cfg.daemon.hal {
-                HalBackend::Sim => {
-                    supervisor::run(&cfg, assemble::prepare_checked(&cfg, checked, &Simulator, require_rt)?, &opts)?
-                }
-                HalBackend::Ethercat => supervisor::run(
+            // The one place a stage's backend is chosen (the check refused
+            // a pair that cannot run); each runs the same stations.
+            let report = match (cfg.stage, cfg.daemon.hal) {
+                (StageKind::WalkingPiezo, HalBackend::Sim) => supervisor::run_walking(
                     &cfg,
-                    assemble::prepare_checked(&cfg, checked, &Ethercat::<Rig>::new(), require_rt)?,
+                    assemble::prepare_walking(&cfg, checked, &Simulator, require_rt)?,
                     &opts,
                 )?,
-                HalBackend::EthercatEmulated => supervisor::run(
+                (StageKind::WalkingPiezo, HalBackend::Ethercat) => supervisor::run_walking(
                     &cfg,
-                    assemble::prepare_checked(&cfg, checked, &Ethercat::<Emulator>::new(), require_rt)?,
+                    assemble::prepare_walking(&cfg, checked, &Ethercat::<Rig>::new(), require_rt)?,
+                    &opts,
+                )?,
+                (StageKind::WalkingPiezo, HalBackend::EthercatEmulated) => supervisor::run_walking(
+                    &cfg,
+                    assemble::prepare_walking(&cfg, checked, &Ethercat::<Emulator>::new(), require_rt)?,
+                    &opts,
+                )?,
+                (StageKind::Nanopositioner, _) => supervisor::run_nanopositioner(
+                    &cfg,
+                    assemble::prepare_nanopositioner(&cfg, checked, &Simulator, require_rt)?,
                     &opts,
                 )?,
             };

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use piezod::assemble::{PreparedStage, Simulator, WalkingParts, prepare, walking_validator};
+use piezod::assemble::{Simulator, WalkingParts, prepare_walking, walking_validator};
 use piezod::config::Config;
 use protocol::WalkingRequest;
 
@@ -14,11 +14,8 @@ const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/walking
 /// rms of e over `[from_s, to_s)` of a run that applies `request` at `at_s`.
 fn run(request: Option<WalkingRequest>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64> {
     let cfg = Config::load(std::path::Path::new(PROFILE)).unwrap();
-    let PreparedStage::Walking(WalkingParts { mut station, plan, design, .. }) =
-        prepare(&cfg, &Simulator, false).unwrap().stage
-    else {
-        panic!("the profile is a walking piezo")
-    };
+    let WalkingParts { mut station, plan, design, .. } =
+        prepare_walking(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap().parts;
     let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
     let fs = cfg.rate().hz();
     let end_s = windows_s.iter().map(|w| w.1).fold(0.0, f64::max);

@@ -15,7 +15,7 @@ use std::time::Instant;
 use control_core::design::{DiscreteTf, Margins, log_grid, margins};
 use control_core::iic::{Identified, TuningEvent};
 use control_core::{C64, rms};
-use piezod::assemble::{self, Backend, NanopositionerParts, Simulator};
+use piezod::assemble::{self, NanopositionerParts, OpensNanopositioner, Simulator};
 use piezod::config::{Config, IicLoop};
 use piezod::rt::{LoopCommand, RtStation};
 use piezod::stations::nanopositioner::{Learner, Learners, ModelHook};
@@ -246,7 +246,7 @@ fn run(cfg: &Config, spec: &IicSpec, n: usize) -> Result<Run, Error> {
     cfg.iic.auto_tune = spec.auto_tune;
     let stage = Simulator.nanopositioner(&cfg)?;
     let NanopositionerParts { mut station, shared, mut learners, stats } =
-        assemble::nanopositioner(&cfg, stage, Simulator.limits_source(cfg.stage))?;
+        assemble::nanopositioner(&cfg, stage, Simulator.nanopositioner_limits())?;
     let bin_hz = fs / n as f64;
     if let Some((f, kind, phi_star)) = spec.mismatch {
         let k = (f / bin_hz).round() as usize;

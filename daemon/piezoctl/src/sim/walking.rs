@@ -8,7 +8,7 @@ use control_core::design::{ControllerKind, ControllerPlan};
 use control_core::rt::{DelayEstimate, RcState, Repetition, WalkingPiezoController};
 use serde::Serialize;
 
-use piezod::assemble::{Backend, Simulator, walking_station};
+use piezod::assemble::{OpensWalking, Simulator, walking_station};
 use piezod::config::Config;
 use piezod::stations::walking::CycleSample;
 
@@ -143,7 +143,7 @@ fn run(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport, Trace),
     }
     let stage = Simulator.walking(cfg)?;
     let (mut station, plan, _) =
-        walking_station(cfg, stage, Simulator.limits_source(cfg.stage), spec.kind, spec.velocity_um_s)?;
+        walking_station(cfg, stage, Simulator.walking_limits(), spec.kind, spec.velocity_um_s)?;
     let fs = cfg.rate().hz();
 
     let samples = (spec.duration_s * fs).round() as usize;

@@ -12,7 +12,7 @@ use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, E
 use protocol::State;
 
 use super::dump::Dump;
-use crate::assemble::{self, Backend, PreparedStage};
+use crate::assemble::{self, Backend, OpensNanopositioner, OpensWalking};
 use crate::config::{Config, StageKind};
 use crate::error::Error;
 use crate::rt::{
@@ -143,20 +143,34 @@ impl PiezoDac for ReplayStage {
 struct Replayed(ReplayStage);
 
 impl Backend for Replayed {
-    type Walking = ReplayStage;
-    type Nanopositioner = ReplayStage;
     const NAME: &'static str = "replay";
+}
+
+/// Where a replayed device's output range comes from, for messages.
+const REPLAYED_LIMITS: &str = "the recording's device.limits_v";
+
+/// The recording's device, whichever stage recorded it.
+impl OpensWalking for Replayed {
+    type Walking = ReplayStage;
 
     fn walking(&self, _cfg: &Config) -> Result<ReplayStage, Error> {
         Ok(self.0.clone())
     }
 
+    fn walking_limits(&self) -> &'static str {
+        REPLAYED_LIMITS
+    }
+}
+
+impl OpensNanopositioner for Replayed {
+    type Nanopositioner = ReplayStage;
+
     fn nanopositioner(&self, _cfg: &Config) -> Result<ReplayStage, Error> {
         Ok(self.0.clone())
     }
 
-    fn limits_source(&self, _stage: StageKind) -> &'static str {
-        "the recording's device.limits_v"
+    fn nanopositioner_limits(&self) -> &'static str {
+        REPLAYED_LIMITS
     }
 }
 
@@ -315,8 +329,7 @@ pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer,
     // No RT thread runs here: the recording host's CPU pinning is not this
     // host's business.
     let cfg = &Config { daemon: crate::config::DaemonConfig { rt_cpu: None, ..cfg.daemon.clone() }, ..cfg.clone() };
-    let prepared = assemble::prepare(cfg, &Replayed(stage.clone()), false).map_err(|e| e.to_string())?;
-    let limits = prepared.rt.lifecycle;
+    let (checked, backend) = (cfg.check().map_err(|e| e.to_string())?, Replayed(stage.clone()));
     fn stepper<T: RtStation>(
         station: T,
         shared: Arc<RtShared<T::Change>>,
@@ -325,10 +338,16 @@ pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer,
         let life = Lifecycle::start(&station, limits, 0, &shared);
         Stepper { station, shared, life, limits, stage, mode }
     }
-    let how = (limits, stage, mode);
-    Ok(match prepared.stage {
-        PreparedStage::Walking(p) => Box::new(stepper(*p.station, p.shared, how)),
-        PreparedStage::Nanopositioner(p) => Box::new(stepper(*p.station, p.shared, how)),
+    let e = |e: Error| e.to_string();
+    Ok(match cfg.stage {
+        StageKind::WalkingPiezo => {
+            let p = assemble::prepare_walking(cfg, checked, &backend, false).map_err(e)?;
+            Box::new(stepper(*p.parts.station, p.parts.shared, (p.rt.lifecycle, stage, mode)))
+        }
+        StageKind::Nanopositioner => {
+            let p = assemble::prepare_nanopositioner(cfg, checked, &backend, false).map_err(e)?;
+            Box::new(stepper(*p.parts.station, p.parts.shared, (p.rt.lifecycle, stage, mode)))
+        }
     })
 }
 

@@ -7,7 +7,7 @@ use control_core::rt::LearningPosition;
 use protocol::Compact;
 
 use super::iic::{IicConfig, MIN_PERIOD_SAMPLES};
-use super::profile::{Config, StageKind};
+use super::profile::{Config, HalBackend, StageKind};
 use crate::error::{Error, ensure};
 
 /// Longest instance name: it becomes a file name and an iceoryx2 service prefix.
@@ -16,10 +16,21 @@ pub const MAX_INSTANCE_CHARS: usize = 64;
 pub(super) fn check(cfg: &Config) -> Result<(), Error> {
     daemon(cfg)?;
     other_stage_sections(cfg)?;
+    backend_drives_the_stage(cfg)?;
     match cfg.stage {
         StageKind::WalkingPiezo => walking(cfg),
         StageKind::Nanopositioner => nanopositioner(cfg),
     }
+}
+
+/// The EtherCAT backends drive the walking piezo's rig only: the
+/// nanopositioner's 20 kHz loop is below the 125 µs cycle Beckhoff's
+/// terminals need.
+fn backend_drives_the_stage(cfg: &Config) -> Result<(), Error> {
+    ensure(cfg.stage == StageKind::WalkingPiezo || cfg.daemon.hal == HalBackend::Sim, || {
+        "the nanopositioner runs at 20 kHz, below the 125 µs cycle EtherCAT terminals need: run it with --hal sim"
+            .to_string()
+    })
 }
 
 /// Combinations that run but are known to perform badly, one sentence
@@ -346,6 +357,17 @@ mod tests {
         assert!(further_axes(&c, 20_000.0).unwrap_err().to_string().contains("half an x period"));
         let z_alone = IicConfig { z: Some(IicAxisConfig::default()), ..IicConfig::default() };
         assert!(further_axes(&z_alone, 20_000.0).unwrap_err().to_string().contains("iic.z needs iic.y"));
+    }
+
+    #[test]
+    fn the_nanopositioner_on_ethercat_is_refused_with_the_reason() {
+        let mut cfg = Config { stage: StageKind::Nanopositioner, ..Config::default() };
+        backend_drives_the_stage(&cfg).unwrap();
+        cfg.daemon.hal = HalBackend::EthercatEmulated;
+        let e = backend_drives_the_stage(&cfg).unwrap_err().to_string();
+        assert!(e.contains("below the 125 µs cycle EtherCAT terminals need"), "{e}");
+        cfg.stage = StageKind::WalkingPiezo;
+        backend_drives_the_stage(&cfg).unwrap();
     }
 
     #[test]

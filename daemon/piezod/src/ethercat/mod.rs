@@ -12,11 +12,10 @@ mod emulated;
 use std::marker::PhantomData;
 
 use hal_ethercat::{EthercatStage, Transport};
-use sim_hal::NanopositionerSim;
 
 pub use self::emulated::EmulatedWire;
-use crate::assemble::Backend;
-use crate::config::{Config, StageKind};
+use crate::assemble::{Backend, OpensWalking};
+use crate::config::Config;
 use crate::error::Error;
 
 /// Where the EtherCAT rig's output range comes from, for messages.
@@ -77,24 +76,21 @@ impl<C> Default for Ethercat<C> {
 }
 
 impl<C: Carrier> Backend for Ethercat<C> {
-    type Walking = EthercatStage;
-    type Nanopositioner = NanopositionerSim;
     const NAME: &'static str = C::NAME;
     const OVERRUNS_HARMLESS: bool = C::OVERRUNS_HARMLESS;
+}
+
+/// The walking piezo's rig: the only stage on EtherCAT (the profile rule
+/// `rules::backend_drives_the_stage` refuses the nanopositioner there).
+impl<C: Carrier> OpensWalking for Ethercat<C> {
+    type Walking = EthercatStage;
 
     fn walking(&self, cfg: &Config) -> Result<EthercatStage, Error> {
         let transport = C::transport(cfg)?;
         EthercatStage::open(&cfg.ethercat, cfg.rate().period_s(), transport).map_err(Error::Setup)
     }
 
-    fn nanopositioner(&self, _: &Config) -> Result<NanopositionerSim, Error> {
-        Err(Error::Invalid(
-            "the nanopositioner runs at 20 kHz, below the 125 µs cycle EtherCAT terminals need: run it with --hal sim"
-                .into(),
-        ))
-    }
-
-    fn limits_source(&self, _: StageKind) -> &'static str {
+    fn walking_limits(&self) -> &'static str {
         LIMITS_SOURCE
     }
 }

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use protocol::iox::{Place, TransportError};
 use protocol::{Axis, State};
 
-use crate::assemble::{self, NanopositionerParts, Prepared, PreparedStage, WalkingParts};
+use crate::assemble::{self, NanopositionerParts, Prepared, WalkingParts};
 use crate::config::Config;
 use crate::error::Error;
 use crate::logging;
@@ -58,32 +58,46 @@ struct Run<'a> {
     ipc: Arc<IpcShared>,
 }
 
-/// Runs the daemon until a signal, the duration, or the RT thread ends.
-pub fn run<W, N>(cfg: &Config, prepared: Prepared<W, N>, opts: &RunOptions) -> Result<RunReport, Error>
-where
-    W: WalkingStage + Send + 'static,
-    N: NanopositionerStage + Send + 'static,
-{
-    let Prepared { stage, rt, controller, backend, checked } = prepared;
-    for w in &checked.warnings {
-        tracing::warn!("protective limit switched off by the profile: {w}");
-    }
-    let mut process_degraded = Vec::new();
-    if let Err(e) = rt::lock_memory() {
-        process_degraded.push(e.to_string());
-    }
-    let _dma = rt::hold_dma_latency_zero().map_err(|e| process_degraded.push(e.to_string())).ok();
-    if opts.require_rt && !process_degraded.is_empty() {
-        return Err(Error::Setup(format!(
-            "refusing to run without real-time settings (--require-rt): {}",
-            process_degraded.join("; ")
-        )));
-    }
-    let limits_off = checked.warnings;
-    let run = Run { cfg, controller, backend, opts, process_degraded, limits_off, ipc: IpcShared::new() };
-    match stage {
-        PreparedStage::Walking(parts) => run.walking(parts, rt),
-        PreparedStage::Nanopositioner(parts) => run.nanopositioner(parts, rt),
+/// Runs the walking piezo until a signal, the duration, or the RT thread ends.
+pub fn run_walking<S: WalkingStage + Send + 'static>(
+    cfg: &Config,
+    prepared: Prepared<WalkingParts<S>>,
+    opts: &RunOptions,
+) -> Result<RunReport, Error> {
+    let (run, parts, rt) = Run::set_up(cfg, prepared, opts)?;
+    run.walking(parts, rt)
+}
+
+/// Runs the nanopositioner until a signal, the duration, or the RT thread ends.
+pub fn run_nanopositioner<S: NanopositionerStage + Send + 'static>(
+    cfg: &Config,
+    prepared: Prepared<NanopositionerParts<S>>,
+    opts: &RunOptions,
+) -> Result<RunReport, Error> {
+    let (run, parts, rt) = Run::set_up(cfg, prepared, opts)?;
+    run.nanopositioner(parts, rt)
+}
+
+impl<'a> Run<'a> {
+    /// The process set up for real time, whichever the stage.
+    fn set_up<P>(cfg: &'a Config, prepared: Prepared<P>, opts: &'a RunOptions) -> Result<(Self, P, RtParams), Error> {
+        let Prepared { parts, rt, controller, backend, checked } = prepared;
+        for w in &checked.warnings {
+            tracing::warn!("protective limit switched off by the profile: {w}");
+        }
+        let mut process_degraded = Vec::new();
+        if let Err(e) = rt::lock_memory() {
+            process_degraded.push(e.to_string());
+        }
+        let _dma = rt::hold_dma_latency_zero().map_err(|e| process_degraded.push(e.to_string())).ok();
+        if opts.require_rt && !process_degraded.is_empty() {
+            return Err(Error::Setup(format!(
+                "refusing to run without real-time settings (--require-rt): {}",
+                process_degraded.join("; ")
+            )));
+        }
+        let limits_off = checked.warnings;
+        Ok((Run { cfg, controller, backend, opts, process_degraded, limits_off, ipc: IpcShared::new() }, parts, rt))
     }
 }
 
