@@ -32,7 +32,7 @@ fn dvrc_through_ethercrab_and_the_emulator_tracks_as_the_direct_simulator_does()
     let (rms_e, rms_s) =
         (e["rms_error_last_interval_nm"].as_f64().unwrap(), s["rms_error_last_interval_nm"].as_f64().unwrap());
     println!("last-second rms: EtherCAT emulated {rms_e:.3} nm, direct simulator {rms_s:.3} nm");
-    // The bound (docs/ethercat.md): the EL4134's 16-bit LSB is
+    // The bound (hal/ethercat/README.md): the EL4134's 16-bit LSB is
     // 1.46 mV on the legs; as white noise (σ = LSB/√12) on 20 V sinusoids
     // it moves α by ≈ 1.5e-5 rad rms ≈ 0.02 nm of stage; the encoder counts
     // are the same integers; the loop delay is the same 3 samples (2 in the

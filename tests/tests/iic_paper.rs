@@ -60,7 +60,7 @@ fn rms_falls_three_decades_to_1_56_nm_in_9_iterations_and_max_error_ends_below_0
 #[test]
 fn the_papers_settings_reproduce_its_figure_5_and_each_change_beyond_it_is_measured() {
     // The paper's band (ρ = 0.6 up to 3700 Hz, every bin) against the two
-    // changes, each alone and together. Printed for docs/figures.md.
+    // changes, each alone and together. Printed for docs/results.md.
     let mut table = Vec::new();
     for (cutoff_hz, bins) in [
         (3700.0, LearningBins::All),
@@ -153,7 +153,7 @@ fn with_piezo_hysteresis_learning_still_gains_two_decades_and_never_ends_worse_t
     // No target: an honest table. A Prandtl–Ishlinskii loop of
     // 12 % of the swing over the full ±10 V stroke, at the paper's 5 µm and
     // at 7.5 µm (15 µm peak to peak), with ρ = 0.6 (the profile) and 0.3.
-    // Printed for docs/figures.md. The loop is the study profile's.
+    // Printed for docs/results.md. The loop is the study profile's.
     let study = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/nanopositioner-hysteresis.toml");
     let loop_ = Config::load(std::path::Path::new(study)).unwrap().nanopositioner.hysteresis;
     assert_eq!(loop_.fraction, 0.12);

@@ -173,7 +173,7 @@ fn dvrc_as_printed_with_the_raw_n_of_eqs_6_7_reaches_the_targets() {
 fn the_default_dvrc_is_within_1_2_times_its_noise_floor_and_the_best_of_the_table() {
     // Every realisation × N estimator at both velocities, each against its
     // own noise floor (the same run with the disturbance off). Printed for
-    // the table in docs/figures.md.
+    // the table in docs/results.md.
     let mut cells = Vec::new();
     for position in [LearningPosition::BeforeMemory, LearningPosition::AfterMemory] {
         for resolution in [DelayResolution::NearestSample, DelayResolution::Interpolated] {

@@ -49,7 +49,7 @@ pub enum LearningPosition {
     /// least; L's output is the RC output, with L's high-frequency gain on
     /// the noise Q let through, which reaches u and α. With a tracked N it
     /// is the closest to the noise floor; with the raw N that gain closes
-    /// a fast loop through α and N (docs/figures.md: DVRC realisations).
+    /// a fast loop through α and N (docs/results.md: DVRC realisations).
     #[default]
     AfterMemory,
 }

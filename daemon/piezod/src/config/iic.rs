@@ -24,7 +24,7 @@ pub struct IicConfig {
     /// Initial ρ on every usable bin up to `learning_cutoff_hz`, φ everywhere.
     /// The paper stopped at 3700 Hz, where its stage converged; here the
     /// identification's coherence test decides which bins are trusted, and
-    /// the default band (9 kHz) takes every trusted bin (docs/figures.md: robust IIC).
+    /// the default band (9 kHz) takes every trusted bin (docs/results.md: robust IIC).
     pub rho: f64,
     pub phi: f64,
     pub learning_cutoff_hz: f64,
@@ -55,7 +55,7 @@ pub struct IicConfig {
     /// (a setpoint), amplitude or shape never jumps; the played reference
     /// ramps from where it was at this speed, and the trial the ramp runs in
     /// is not learned from. 0.2 mm/s takes the full 18 µm of travel in
-    /// 90 ms with a ramp-following error of ~0.3 µm (docs/figures.md: three axes).
+    /// 90 ms with a ramp-following error of ~0.3 µm (docs/results.md: three axes).
     pub setpoint_speed_nm_s: f64,
     /// The further axes of a three-axis stage (absent: x alone).
     pub y: Option<IicAxisConfig>,

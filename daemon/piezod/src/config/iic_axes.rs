@@ -38,7 +38,7 @@ impl Default for IicAxisConfig {
             phi: 1.0,
             // The paper stopped at 3700 Hz, where its stage converged; here the
             // identification's coherence test decides which bins are trusted,
-            // and 9 kHz takes every trusted bin (docs/figures.md: robust IIC).
+            // and 9 kHz takes every trusted bin (docs/results.md: robust IIC).
             learning_cutoff_hz: 9000.0,
             learning_bins: LearningBins::ReferenceHarmonics,
             prbs_amplitude_v: 0.5,

@@ -44,7 +44,7 @@ pub(super) fn warnings(cfg: &Config) -> Vec<String> {
     if raw_after_memory {
         vec![
             "repetitive.learning_filter_position = \"after-memory\" with the raw N (repetitive.delay_smoothing_hz = 0): \
-             L's gain on the noise reaches α and N, a loop the stability proof does not cover (docs/figures.md: 6.6–7.1 nm at \
+             L's gain on the noise reaches α and N, a loop the stability proof does not cover (docs/results.md: 6.6–7.1 nm at \
              10 µm/s, faded out at 15.6 µm/s); use \"before-memory\" or a tracker"
                 .into(),
         ]
