@@ -247,23 +247,23 @@ pub fn nanopositioner<S: NanopositionerStage>(
     limits_source: &str,
 ) -> Result<NanopositionerParts<S>, Error> {
     let (c, rate) = (&cfg.iic, cfg.rate());
-    let IicLoop { trial_samples: n, axes } = cfg.iic_loop()?;
+    let IicLoop { trial_samples: n, trial: shared_trial, axes } = cfg.iic_loop()?;
     ensure(stage.channels() >= axes.len(), || {
         format!("the profile controls {} axes; the stage reads {} capacitive sensors", axes.len(), stage.channels())
     })?;
     let capacity = c.max_trial_samples.max(n);
     let shared = RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(rate));
     let (mut players, mut learners, mut stats) = (Vec::new(), Vec::new(), Vec::new());
-    for AxisLoop { axis, iic, raster, cfb, .. } in axes {
+    for AxisLoop { axis, own, cfb, .. } in axes {
         // The identification drives ±prbs_amplitude_v open loop: the device must take it.
         let (a, section) =
-            (iic.prbs_amplitude_v, if axis == Axis::X { "iic".to_string() } else { format!("iic.{axis}") });
+            (own.prbs_amplitude_v, if axis == Axis::X { "iic".to_string() } else { format!("iic.{axis}") });
         let what = format!("the identification's PRBS ±{section}.prbs_amplitude_v");
         check_device_limits(&stage, limits_source, cfg.daemon.safe_v, Some((&what, -a, a)))?;
         let sos = cfb.to_sos().map_err(|e| Error::design(format!("iic feedback of {axis}"), e))?;
         let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| Error::Invalid(format!("iic: {e}")))?;
         let (link, axis_stats) = (IicLink::new(), Arc::new(IicStats::default()));
-        let params = LearnerParams { axis, iic, raster, rate, cfb, capacity };
+        let params = LearnerParams { axis, trial: shared_trial.clone(), own, rate, cfb, capacity };
         let learner = Learner::new(params, Arc::clone(&link), Arc::clone(&shared), Arc::clone(&axis_stats))
             .map_err(|e| Error::Invalid(format!("iic ({axis}): {}", e.reason)))?;
         players.push((trial, link));

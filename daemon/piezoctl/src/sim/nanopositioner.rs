@@ -145,7 +145,7 @@ struct Run {
 
 pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTraces), Error> {
     let fs = cfg.rate().hz();
-    let IicLoop { trial_samples: n, axes } = cfg.iic_loop()?;
+    let IicLoop { trial_samples: n, axes, .. } = cfg.iic_loop()?;
     let x = &axes[0];
     let feedback_margins = margins(
         &x.plant.series(&x.cfb).map_err(|e| piezod::error::Error::design("C_fb with the simulated axis", e))?,
@@ -182,7 +182,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
                 let (l, e) = (&run.learners.axes()[i], &run.errors[i]);
                 let (first, last) = (&e[0], &e[e.len() - 1]);
                 let (h0, h1) = (harmonics_rms(first, periods), harmonics_rms(last, periods));
-                let amplitude = a.iic.amplitude_nm;
+                let amplitude = a.own.amplitude_nm;
                 let report = AxisReport {
                     rms_per_iteration_nm: e.iter().map(|e| rms(e)).collect(),
                     max_error_nm: max_abs(last),

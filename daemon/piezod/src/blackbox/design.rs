@@ -32,7 +32,7 @@ pub fn outputs(cfg: &Config) -> Value {
             }
         }
         StageKind::Nanopositioner => match cfg.iic_loop() {
-            Ok(IicLoop { trial_samples, axes }) => {
+            Ok(IicLoop { trial_samples, axes, .. }) => {
                 let axes: Vec<Value> =
                     axes.iter().map(|a| json!({ "axis": a.axis.name(), "c_fb": tf(&a.cfb) })).collect();
                 json!({ "trial_samples": trial_samples, "axes": axes })

@@ -1,15 +1,13 @@
 //! `[iic]`: the nanopositioner's robust IIC — trials, learning gains,
 //! identification — and the loop it describes, checked.
 
-use super::rate::Rate;
-use control_core::C64;
-use control_core::iic::{FeedbackControllerParams, prbs_mls};
+use control_core::iic::FeedbackControllerParams;
 use protocol::Axis;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::iic_axes::{IicAxisConfig, LearningBins, Raster};
-use crate::error::Error;
+use super::iic_axes::{IicAxisConfig, LearningBins};
+use super::rate::Rate;
 
 /// Robust IIC: trials, learning gains, identification (paper values).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -134,59 +132,9 @@ pub fn trial_samples(rate: Rate, f_hz: f64, periods: usize) -> Result<usize, Tri
 pub const MAX_TRIAL_SAMPLES: usize = 1_000_000;
 
 impl IicConfig {
-    /// The identification's feed-forward: the MLS repeated over a trial.
-    pub fn excitation_v(&self, n: usize) -> Result<Vec<f64>, Error> {
-        let mls = prbs_mls(self.prbs_bits).map_err(|e| Error::Invalid(format!("iic.prbs_bits: {e}")))?;
-        Ok((0..n).map(|k| self.prbs_amplitude_v * mls[k % mls.len()]).collect())
-    }
-
-    /// ρ on every learning bin (see [`LearningBins`]) with a model up to
-    /// the cut-off, 0 elsewhere; φ everywhere. `periods` is the trial's.
-    pub fn initial_gains(&self, g_m: &[C64], bin_hz: f64, periods: usize) -> (Vec<f64>, Vec<f64>) {
-        let learns = |k: usize| match self.learning_bins {
-            LearningBins::All => true,
-            LearningBins::ReferenceHarmonics => k.is_multiple_of(periods.max(1)),
-        };
-        let rho = (0..g_m.len())
-            .map(|k| {
-                let usable = g_m[k].norm() > 0.0 && k as f64 * bin_hz <= self.learning_cutoff_hz;
-                if usable && learns(k) { self.rho } else { 0.0 }
-            })
-            .collect();
-        (rho, vec![self.phi; g_m.len()])
-    }
-}
-
-impl IicConfig {
     /// The axes the profile controls: x, then y and z when it has them.
     pub fn axes(&self) -> Vec<Axis> {
         let more = [(Axis::Y, self.y.is_some()), (Axis::Z, self.z.is_some())];
         std::iter::once(Axis::X).chain(more.into_iter().filter(|(_, on)| *on).map(|(a, _)| a)).collect()
-    }
-
-    /// What one axis's learner runs on: `[iic]` with the axis's own
-    /// numbers in x's places (a raster's half height as the amplitude),
-    /// and the axis's raster. `None` for an axis the profile lacks.
-    pub fn for_axis(&self, axis: Axis) -> Option<(IicConfig, Option<Raster>)> {
-        let a = match axis {
-            Axis::X => return Some((IicConfig { y: None, z: None, ..self.clone() }, None)),
-            Axis::Y => self.y.as_ref()?,
-            Axis::Z => self.z.as_ref()?,
-        };
-        let own = IicConfig {
-            feedback: a.feedback.clone(),
-            rho: a.rho,
-            phi: a.phi,
-            learning_cutoff_hz: a.learning_cutoff_hz,
-            learning_bins: a.learning_bins,
-            prbs_amplitude_v: a.prbs_amplitude_v,
-            travel_nm: a.travel_nm,
-            offset_nm: a.offset_nm,
-            amplitude_nm: a.raster.map_or(0.0, |r| r.half_height_nm()),
-            y: None,
-            z: None,
-            ..self.clone()
-        };
-        Some((own, a.raster))
     }
 }

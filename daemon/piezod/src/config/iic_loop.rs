@@ -4,16 +4,17 @@
 use control_core::design::{DiscreteTf, feedback};
 use protocol::Axis;
 
-use super::iic::{IicConfig, trial_samples};
-use super::iic_axes::Raster;
+use super::iic::trial_samples;
+use super::iic_settings::{AxisSettings, TrialSettings};
 use super::profile::Config;
 use crate::error::Error;
 
 /// The IIC loop a nanopositioner profile describes, checked.
 #[derive(Debug, Clone)]
 pub struct IicLoop {
-    /// The station's trial, every axis's.
+    /// The station's trial, every axis's: its length and what the axes share.
     pub trial_samples: usize,
+    pub trial: TrialSettings,
     /// x, then y and z when the profile has them.
     pub axes: Vec<AxisLoop>,
 }
@@ -22,9 +23,8 @@ pub struct IicLoop {
 #[derive(Debug, Clone)]
 pub struct AxisLoop {
     pub axis: Axis,
-    /// What its learner runs on ([`IicConfig::for_axis`]).
-    pub iic: IicConfig,
-    pub raster: Option<Raster>,
+    /// What its learner runs on of its own.
+    pub own: AxisSettings,
     /// Its C_fb (eq. (25)'s form).
     pub cfb: DiscreteTf,
     /// The simulated axis' true plant.
@@ -45,7 +45,7 @@ impl Config {
             .axes()
             .into_iter()
             .map(|axis| {
-                let (iic, raster) = c.for_axis(axis).ok_or_else(|| Error::Invalid(format!("iic.{axis}: missing")))?;
+                let own = c.axis(axis).ok_or_else(|| Error::Invalid(format!("iic.{axis}: missing")))?;
                 let (section, key, plant) = match axis {
                     Axis::X => ("iic", "nanopositioner.plant", Some(&sim.plant)),
                     Axis::Y => ("iic.y", "nanopositioner.y.plant", sim.y.as_ref().map(|a| &a.plant)),
@@ -56,13 +56,13 @@ impl Config {
                         "{section} controls an axis the stage lacks: nanopositioner.{axis} is missing"
                     ))
                 })?;
-                let cfb = iic.feedback.discrete(fs).map_err(|e| Error::design(format!("{section}.feedback"), e))?;
+                let cfb = own.feedback.discrete(fs).map_err(|e| Error::design(format!("{section}.feedback"), e))?;
                 let plant = plant.discrete(fs).map_err(|e| Error::design(key, e))?;
                 feedback(&plant, &cfb)
                     .map_err(|e| Error::design(format!("{section}.feedback with the simulated axis"), e))?;
-                Ok(AxisLoop { axis, iic, raster, cfb, plant })
+                Ok(AxisLoop { axis, own, cfb, plant })
             })
             .collect::<Result<_, Error>>()?;
-        Ok(IicLoop { trial_samples, axes })
+        Ok(IicLoop { trial_samples, trial: c.trial(), axes })
     }
 }

@@ -9,6 +9,7 @@ mod check;
 mod iic;
 mod iic_axes;
 mod iic_loop;
+mod iic_settings;
 mod profile;
 mod rate;
 mod rules;
@@ -20,6 +21,7 @@ pub use check::Checked;
 pub use iic::{IicConfig, TrialError, trial_samples};
 pub use iic_axes::{IicAxisConfig, LearningBins, Raster};
 pub use iic_loop::{AxisLoop, IicLoop};
+pub use iic_settings::{AxisSettings, TrialSettings};
 pub use profile::{
     Config, DaemonConfig, DesignConfig, EmulatedFault, EmulatedFaultKind, EmulatorConfig, HalBackend, LoopConfig,
     ReferenceConfig, StageKind,

@@ -334,11 +334,11 @@ mod tests {
         let y = IicAxisConfig { rho: 0.3, offset_nm: 50.0, raster: Some(raster), ..IicAxisConfig::default() };
         let c = IicConfig { y: Some(y), periods_per_trial: 10, ..IicConfig::default() };
         assert_eq!(c.axes(), [Axis::X, Axis::Y]);
-        let (own, r) = c.for_axis(Axis::Y).unwrap();
-        assert_eq!((own.rho, own.offset_nm, own.amplitude_nm, own.periods_per_trial), (0.3, 50.0, 400.0, 10));
-        assert_eq!(r, Some(raster));
-        assert!(own.y.is_none() && c.for_axis(Axis::Z).is_none());
-        assert_eq!(c.for_axis(Axis::X).unwrap().0.rho, c.rho);
+        let own = c.axis(Axis::Y).unwrap();
+        assert_eq!((own.rho, own.offset_nm, own.amplitude_nm, c.trial().periods_per_trial), (0.3, 50.0, 400.0, 10));
+        assert_eq!(own.raster, Some(raster));
+        assert!(c.axis(Axis::Z).is_none());
+        assert_eq!(c.axis(Axis::X).unwrap().rho, c.rho);
         further_axes(&c, 20_000.0).unwrap();
     }
 

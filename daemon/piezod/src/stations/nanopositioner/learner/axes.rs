@@ -132,7 +132,7 @@ impl Learners {
 
     fn report_couplings(&self) {
         let x = &self.axes[0];
-        let mode_hz = x.p.iic.reference_frequency_hz * (850.0 / x.p.iic.reference_frequency_hz).round();
+        let mode_hz = x.p.trial.reference_frequency_hz * (850.0 / x.p.trial.reference_frequency_hz).round();
         for to in self.axes.iter().skip(1).map(Learner::axis) {
             let at_mode = self.coupling_db(to, Axis::X, mode_hz);
             tracing::info!(to = %to, at_hz = mode_hz, db = ?at_mode, "IIC: coupling from x measured");

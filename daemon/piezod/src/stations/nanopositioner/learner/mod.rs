@@ -27,7 +27,7 @@ use protocol::messages::CommandReply;
 use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToAxis, ToRt};
-use crate::config::{IicConfig, Raster, Rate, trial_samples};
+use crate::config::{AxisSettings, Raster, Rate, TrialSettings, trial_samples};
 use crate::rt::{LoopCommand, RtShared};
 
 /// A request for the learners, its axis, and where its answer goes.
@@ -63,9 +63,9 @@ impl IicStats {
 pub struct LearnerParams {
     /// The axis this learner learns for.
     pub axis: Axis,
-    /// The axis's settings ([`IicConfig::for_axis`]) and raster, if it scans one.
-    pub iic: IicConfig,
-    pub raster: Option<Raster>,
+    /// What the station's axes share, and what this one has of its own.
+    pub trial: TrialSettings,
+    pub own: AxisSettings,
     pub rate: Rate,
     pub cfb: DiscreteTf,
     /// Length of every buffer exchanged with the RT thread.
@@ -201,17 +201,16 @@ impl Learner {
         rt: Arc<RtShared<ToAxis>>,
         stats: Arc<IicStats>,
     ) -> Result<Self, Rejection> {
-        let c = &p.iic;
         let reference = Reference {
-            frequency_hz: c.reference_frequency_hz,
-            periods: c.periods_per_trial,
-            amplitude_nm: c.amplitude_nm,
-            offset_nm: c.offset_nm,
-            raster: p.raster,
+            frequency_hz: p.trial.reference_frequency_hz,
+            periods: p.trial.periods_per_trial,
+            amplitude_nm: p.own.amplitude_nm,
+            offset_nm: p.own.offset_nm,
+            raster: p.own.raster,
         };
         let n = trial_samples(p.rate, reference.frequency_hz, reference.periods)
             .map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
-        let (feedback, cfb) = (p.iic.feedback.clone(), p.cfb.clone());
+        let (feedback, cfb) = (p.own.feedback.clone(), p.cfb.clone());
         let me = Self {
             p,
             link,
@@ -305,7 +304,7 @@ impl Learner {
     /// PRBS), from the same boundary on as `from`'s own recording, and
     /// ending before it: the path from `from` into this axis.
     fn record_coupling(&mut self, from: Axis, excitation: Vec<f64>) {
-        let trials = self.p.iic.identification_trials.saturating_sub(COUPLING_SKIP as usize);
+        let trials = self.p.trial.identification_trials.saturating_sub(COUPLING_SKIP as usize);
         if trials < 2 {
             return;
         }
@@ -402,7 +401,7 @@ impl Learner {
         self.learning = None;
         self.set_state(LearnerState::Identifying);
         let n = self.n;
-        let excitation = match self.p.iic.excitation_v(n) {
+        let excitation = match self.p.trial.excitation_v(self.p.own.prbs_amplitude_v, n) {
             Ok(x) => x,
             Err(e) => return self.halt(&e.to_string()),
         };
@@ -410,14 +409,14 @@ impl Learner {
         let ff = self.buffer_from(&excitation);
         let r = self.buffer_from(&reference_nm(&still, n, self.p.rate));
         self.send_load(ff, Some(r), None, n);
-        let samples = self.p.iic.identification_trials * n;
+        let samples = self.p.trial.identification_trials * n;
         self.recording = Recording::Identification;
         self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
     }
 
     /// One trial of this axis's PRBS, as `identify` plays it.
     fn excitation(&self) -> Option<Vec<f64>> {
-        self.p.iic.excitation_v(self.n).ok()
+        self.p.trial.excitation_v(self.p.own.prbs_amplitude_v, self.n).ok()
     }
 
     fn halt(&self, why: &str) {
@@ -449,7 +448,7 @@ impl Learner {
     }
 
     fn identified(&mut self, u: &[f64], y: &[f64]) {
-        let ident = match identify(u, y, &self.cfb, self.n, self.p.iic.min_coherence) {
+        let ident = match identify(u, y, &self.cfb, self.n, self.p.trial.min_coherence) {
             Ok(i) => i,
             Err(e) => return self.halt(&format!("identification failed: {e}; `piezoctl set iic-reset` retries")),
         };
@@ -483,7 +482,7 @@ impl Learner {
     fn learn(&mut self, error: &[f64]) {
         let rms = control_core::rms(error);
         self.stats.trial_rms_bits.store(rms.to_bits(), Ordering::Relaxed);
-        let auto_tune = self.p.iic.auto_tune;
+        let auto_tune = self.p.trial.auto_tune;
         let Some(l) = self.learning.as_mut().filter(|_| self.enabled) else { return };
         self.learned.0 += 1;
         self.learned.1.clear();
@@ -491,10 +490,10 @@ impl Learner {
         if l.updater.halted() {
             return;
         }
-        let stalled = l.progress.observe(rms, self.p.iic.stall_iterations);
+        let stalled = l.progress.observe(rms, self.p.trial.stall_iterations);
         let state = self.stats.state();
         if stalled && state == LearnerState::Learning {
-            tracing::warn!(rms_nm = rms, iterations = self.p.iic.stall_iterations, "IIC stalled: no progress");
+            tracing::warn!(rms_nm = rms, iterations = self.p.trial.stall_iterations, "IIC stalled: no progress");
             self.set_state(LearnerState::Stalled);
         } else if !stalled && state == LearnerState::Stalled {
             self.set_state(LearnerState::Learning);
@@ -513,7 +512,7 @@ impl Learner {
             Ok(UpdateOutcome::Updated { .. }) => {}
             Ok(UpdateOutcome::RolledBack { error_rms_nm, best_rms_nm }) => self.halt(&format!(
                 "error {error_rms_nm:.2} nm rms grew beyond {}× the best {best_rms_nm:.2} nm: rolled back to the best feed-forward; set new ρ/φ to resume",
-                self.p.iic.divergence_factor
+                self.p.trial.divergence_factor
             )),
             Err(e) => return self.halt(&format!("update: {e}")),
         }
@@ -523,12 +522,12 @@ impl Learner {
     /// Learning from a zero feed-forward on an identified model.
     fn relearn(&mut self, g_m: Vec<C64>) -> Result<(), Rejection> {
         let bin_hz = self.p.rate.hz() / self.n as f64;
-        let (mut rho, mut phi) = self.p.iic.initial_gains(&g_m, bin_hz, self.reference.periods);
+        let (mut rho, mut phi) = self.p.own.initial_gains(&g_m, bin_hz, self.reference.periods);
         let mut model = g_m.clone();
         if let Some(ModelHook(hook)) = self.hook.as_mut() {
             hook(&mut model, &mut rho, &mut phi);
         }
-        let updater = IicUpdater::new(self.n, &model, &rho, &phi, self.p.iic.divergence_factor).map_err(rejection)?;
+        let updater = IicUpdater::new(self.n, &model, &rho, &phi, self.p.trial.divergence_factor).map_err(rejection)?;
         self.learning =
             Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m, progress: Progress::NONE });
         self.stats.iteration.store(0, Ordering::Relaxed);

@@ -91,7 +91,7 @@ impl Learner {
         let cfb = params.discrete(fs).map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
         let freqs: Vec<f64> = (0..h.len()).map(|k| k as f64 * fs / self.n as f64).collect();
         let margin_db = gain_margin_db(h, &self.cfb, &freqs, gain / self.feedback.gain);
-        let want_db = self.p.iic.min_gain_margin_db;
+        let want_db = self.p.trial.min_gain_margin_db;
         if margin_db < want_db {
             return Err(Rejection::new(
                 Reject::Unstable,
@@ -123,7 +123,7 @@ impl Learner {
     }
 
     pub(super) fn check_reference(&self, r: &Reference, n: usize) -> Result<(), Rejection> {
-        let travel = self.p.iic.travel_nm;
+        let travel = self.p.own.travel_nm;
         if !(r.amplitude_nm >= 0.0 && r.offset_nm.abs() + r.amplitude_nm <= travel) {
             return Err(Rejection::new(
                 Reject::OutOfRange,
