@@ -116,7 +116,7 @@ impl Learners {
         if self.axes.iter().any(Learner::recording) {
             return;
         }
-        let failed = self.axes[i].identification().is_none() || self.axes[i].stats.state() == LearnerState::Halted;
+        let failed = self.axes[i].identification().is_none() || self.axes[i].state() == LearnerState::Halted;
         if failed {
             self.identifying = None;
         } else if i + 1 < self.axes.len() {

@@ -167,6 +167,9 @@ pub struct Learner {
     n: usize,
     learning: Option<Learning>,
     enabled: bool,
+    /// Where the learner is: its own, published in `stats` and on the
+    /// link, never read back from them.
+    state: LearnerState,
     /// C_fb as the RT thread runs it (or will from the next boundary).
     feedback: FeedbackControllerParams,
     cfb: DiscreteTf,
@@ -222,6 +225,8 @@ impl Learner {
             n,
             learning: None,
             enabled: true,
+            // What a fresh `IicStats` reads: the identification comes first.
+            state: LearnerState::Identifying,
             feedback,
             cfb,
             identified: None,
@@ -242,6 +247,11 @@ impl Learner {
     }
 
     /// The last identification, if one succeeded.
+    /// Where the learner is (what its stats publish).
+    pub fn state(&self) -> LearnerState {
+        self.state
+    }
+
     pub fn identification(&self) -> Option<&Identified> {
         self.identified.as_ref()
     }
@@ -379,7 +389,8 @@ impl Learner {
         }
     }
 
-    fn set_state(&self, s: LearnerState) {
+    fn set_state(&mut self, s: LearnerState) {
+        self.state = s;
         self.stats.state.store(s as u32, Ordering::Relaxed);
         self.link.identifying.store(s == LearnerState::Identifying, Ordering::Relaxed);
         self.link.learning_off.store(s == LearnerState::Off, Ordering::Relaxed);
@@ -419,7 +430,7 @@ impl Learner {
         self.p.trial.excitation_v(self.p.own.prbs_amplitude_v, self.n).ok()
     }
 
-    fn halt(&self, why: &str) {
+    fn halt(&mut self, why: &str) {
         tracing::warn!(axis = %self.p.axis, learner = LearnerState::Halted.name(), reason = why, "IIC halted");
         self.set_state(LearnerState::Halted);
     }
@@ -491,7 +502,7 @@ impl Learner {
             return;
         }
         let stalled = l.progress.observe(rms, self.p.trial.stall_iterations);
-        let state = self.stats.state();
+        let state = self.state;
         if stalled && state == LearnerState::Learning {
             tracing::warn!(rms_nm = rms, iterations = self.p.trial.stall_iterations, "IIC stalled: no progress");
             self.set_state(LearnerState::Stalled);
