@@ -561,12 +561,12 @@ fn rejection(e: IicError) -> Rejection {
 
 /// One trial of the reference around its centre: the triangle, or the raster's staircase.
 fn reference_nm(r: &Reference, n: usize, rate: Rate) -> Vec<f64> {
-    let sample_rate_hz = rate.hz();
+    let fs = rate.hz();
     let shape = match r.raster {
-        None => triangle_nm(n, sample_rate_hz, r.frequency_hz, r.amplitude_nm),
+        None => triangle_nm(n, fs, r.frequency_hz, r.amplitude_nm),
         Some(raster) => {
             let step_samples = rate.cycles(raster.step_s) as usize;
-            raster_staircase_nm(n, sample_rate_hz, r.frequency_hz, raster.lines, r.amplitude_nm, step_samples)
+            raster_staircase_nm(n, fs, r.frequency_hz, raster.lines, r.amplitude_nm, step_samples)
         }
     };
     shape.into_iter().map(|x| x + r.offset_nm).collect()
