@@ -4,12 +4,14 @@
 //! (`U ← φ(U + ρ G_m⁻¹ E)`, with the tuner watching every bin), and it
 //! validates and carries out the IIC requests ([`requests`]). It talks to
 //! the RT thread only through the loop's change queue and its axis's
-//! [`IicLink`]: whole buffers, swapped, never shared. The axes' learners
+//! [`IicLink`]: whole buffers, swapped, never shared (`exchange`: the
+//! buffer pool and the sends). The axes' learners
 //! run together in `Learners` (module `axes`), whose one `poll` is one pass of
 //! their work: piezod calls it every millisecond on its own thread,
 //! `piezoctl simulate` between station cycles in virtual time.
 
 pub mod axes;
+mod exchange;
 mod requests;
 
 use std::sync::Arc;
@@ -26,9 +28,9 @@ use control_core::iic::{
 use protocol::messages::CommandReply;
 use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
-use super::link::{FeedbackCoefficients, FromRt, IicLink, ToAxis, ToRt};
+use super::link::{FromRt, IicLink, ToAxis, ToRt};
 use crate::config::{AxisSettings, Raster, Rate, TrialSettings, trial_samples};
-use crate::rt::{LoopCommand, RtShared};
+use crate::rt::RtShared;
 
 /// A request for the learners, its axis, and where its answer goes.
 #[derive(Debug)]
@@ -188,14 +190,10 @@ pub struct Learner {
     couplings: Vec<Coupling>,
 }
 
-/// Capture buffers in circulation between the two threads.
-const SPARES: usize = 2;
 /// Trials a coupling recording waits after its load: one more than an
 /// identification's, so that it ends before the exciting axis's (their
 /// loads may reach the RT thread a trial boundary apart).
 const COUPLING_SKIP: u32 = 2;
-/// Buffers the learner keeps for reuse.
-const POOL_LIMIT: usize = 16;
 
 impl Learner {
     pub fn new(
@@ -280,26 +278,6 @@ impl Learner {
         &self.couplings
     }
 
-    /// Hands the RT thread this axis's capture buffers.
-    fn hand_spares(&mut self) {
-        for _ in 0..SPARES {
-            let spare = self.buffer();
-            self.send(ToRt::Spare(spare));
-        }
-    }
-
-    /// Everything the RT thread handed back. Never blocks.
-    fn poll_link(&mut self) {
-        let leaked = self.link.leaked.load(Ordering::Relaxed);
-        if leaked > self.leaked {
-            tracing::warn!(axis = %self.p.axis, leaked, "the RT thread leaked IIC buffers: its return queue was full");
-            self.leaked = leaked;
-        }
-        while let Some(m) = self.link.from_rt.pop() {
-            self.receive(m);
-        }
-    }
-
     /// Waiting for its turn: zero feed-forward on the still reference.
     fn rest(&mut self) {
         self.learning = None;
@@ -334,58 +312,6 @@ impl Learner {
         let Some(g_m) = self.identified.as_ref().map(|i| i.g_m.clone()) else { return };
         if let Err(e) = self.relearn(g_m) {
             self.halt(&format!("learning gains: {}", e.reason));
-        }
-    }
-
-    fn buffer(&mut self) -> Vec<f64> {
-        self.pool.pop().unwrap_or_else(|| vec![0.0; self.p.capacity])
-    }
-
-    fn buffer_from(&mut self, data: &[f64]) -> Vec<f64> {
-        let mut b = self.buffer();
-        b[..data.len()].copy_from_slice(data);
-        b[data.len()..].fill(0.0);
-        b
-    }
-
-    fn recycle(&mut self, b: Vec<f64>) {
-        if b.len() == self.p.capacity && self.pool.len() < POOL_LIMIT {
-            self.pool.push(b);
-        }
-    }
-
-    /// Spares and recordings: the RT thread takes every change at its next
-    /// cycle, so the queue fills only when the loop has ended, and requests
-    /// are refused before that (`request`).
-    fn send(&self, m: ToRt) {
-        let change = ToAxis { axis: self.p.axis, message: m };
-        let _ = self.rt.submit(LoopCommand::Station(change));
-    }
-
-    /// A load of the next generation; the generation advances only if the
-    /// RT thread will see it, so its captures keep matching.
-    fn send_load(
-        &mut self,
-        feedforward: Vec<f64>,
-        reference: Option<Vec<f64>>,
-        feedback: Option<FeedbackCoefficients>,
-        trial_samples: usize,
-    ) -> bool {
-        let generation = self.generation + 1;
-        let load = ToRt::Load { feedforward, reference, feedback, trial_samples, generation };
-        let change = ToAxis { axis: self.p.axis, message: load };
-        match self.rt.submit(LoopCommand::Station(change)) {
-            Ok(()) => {
-                self.generation = generation;
-                self.stats.trial_samples.store(trial_samples as u64, Ordering::Relaxed);
-                true
-            }
-            Err(LoopCommand::Station(ToAxis { message, .. })) => {
-                tracing::warn!(axis = %self.p.axis, "the RT thread takes no changes: IIC load dropped");
-                message.into_buffers(|b| self.recycle(b));
-                false
-            }
-            Err(_) => false,
         }
     }
 
