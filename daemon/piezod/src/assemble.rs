@@ -129,11 +129,11 @@ pub fn prepare_walking<B: OpensWalking>(
         walking_station(cfg, backend.walking(cfg)?, backend.walking_limits(), kind, cfg.reference.velocity_um_s)?;
     let parts = WalkingParts {
         station: Box::new(station),
-        shared: RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(checked.rate)),
+        shared: RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(cfg.rate())),
         plan,
         design: Box::new(design),
     };
-    let rt = rt_params::<B>(cfg, &checked, require_rt);
+    let rt = rt_params::<B>(cfg, require_rt);
     Ok(Prepared { parts, rt, controller: kind.name(), backend: B::NAME, checked })
 }
 
@@ -146,13 +146,13 @@ pub fn prepare_nanopositioner<B: OpensNanopositioner>(
     require_rt: bool,
 ) -> Result<Prepared<NanopositionerParts<B::Nanopositioner>>, Error> {
     let parts = nanopositioner(cfg, backend.nanopositioner(cfg)?, backend.nanopositioner_limits())?;
-    let rt = rt_params::<B>(cfg, &checked, require_rt);
+    let rt = rt_params::<B>(cfg, require_rt);
     Ok(Prepared { parts, rt, controller: "robust-iic", backend: B::NAME, checked })
 }
 
-/// The RT loop's settings, in cycles of the checked rate.
-fn rt_params<B: Backend>(cfg: &Config, checked: &Checked, require_rt: bool) -> RtParams {
-    let (d, rate) = (&cfg.daemon, checked.rate);
+/// The RT loop's settings, in cycles of the loop's rate.
+fn rt_params<B: Backend>(cfg: &Config, require_rt: bool) -> RtParams {
+    let (d, rate) = (&cfg.daemon, cfg.rate());
     RtParams {
         period_ns: rate.period_ns(),
         priority: d.rt_priority,

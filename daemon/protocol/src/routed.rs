@@ -67,21 +67,13 @@ pub trait StageRequest: Sized {
     fn route(r: Request) -> Result<Routed<Self>, Rejection>;
 }
 
-fn for_the_loop(r: &Request) -> Option<LoopRequest> {
-    match r {
-        Request::ClearFault => Some(LoopRequest::ClearFault),
-        Request::BlackboxSave => Some(LoopRequest::BlackboxSave),
-        _ => None,
-    }
-}
-
 impl StageRequest for WalkingRequest {
+    /// Every variant is named, so a new request must be placed here.
     fn route(r: Request) -> Result<Routed<Self>, Rejection> {
-        if let Some(l) = for_the_loop(&r) {
-            return Ok(Routed::Loop(l));
-        }
         let kind = r.kind();
         Ok(Routed::Stage(match r {
+            Request::ClearFault => return Ok(Routed::Loop(LoopRequest::ClearFault)),
+            Request::BlackboxSave => return Ok(Routed::Loop(LoopRequest::BlackboxSave)),
             Request::FeedbackGain { k, f_zc_hz } => Self::Feedback { k, f_zc_hz },
             Request::Repetitive { enabled } => Self::Repetitive { enabled },
             Request::DelayRange { min_samples, max_samples } => Self::DelayRange { min_samples, max_samples },
@@ -89,7 +81,12 @@ impl StageRequest for WalkingRequest {
             Request::Setpoint { nm, speed_um_s } => Self::MoveTo { nm, speed_um_s },
             Request::QFilter { taps } => Self::QFilter { taps },
             Request::LearningFilter { num, den, preview_samples } => Self::LearningFilter { num, den, preview_samples },
-            _ => {
+            Request::IicLearning { .. }
+            | Request::IicReset
+            | Request::IicRho { .. }
+            | Request::IicPhi { .. }
+            | Request::Triangle { .. }
+            | Request::Trial { .. } => {
                 return Err(Rejection::new(
                     Reject::NotApplicable,
                     format!("{} applies to nanopositioner profiles", kind.name()),
@@ -102,13 +99,12 @@ impl StageRequest for WalkingRequest {
 impl StageRequest for NanopositionerRequest {
     /// A setpoint's speed and a feedback gain's zero crossing are the
     /// walking piezo's; the nanopositioner ramps at its profile's speed
-    /// and keeps C_fb's zeros.
+    /// and keeps C_fb's zeros. Every variant is named, as for the walking piezo.
     fn route(r: Request) -> Result<Routed<Self>, Rejection> {
-        if let Some(l) = for_the_loop(&r) {
-            return Ok(Routed::Loop(l));
-        }
         let kind = r.kind();
         Ok(Routed::Stage(match r {
+            Request::ClearFault => return Ok(Routed::Loop(LoopRequest::ClearFault)),
+            Request::BlackboxSave => return Ok(Routed::Loop(LoopRequest::BlackboxSave)),
             Request::FeedbackGain { k, .. } => Self::FeedbackGain { k },
             Request::IicLearning { enabled } => Self::Learning { enabled },
             Request::IicReset => Self::Reset,
@@ -117,7 +113,11 @@ impl StageRequest for NanopositionerRequest {
             Request::Triangle { amplitude_nm, frequency_hz } => Self::Triangle { amplitude_nm, frequency_hz },
             Request::Trial { periods } => Self::Trial { periods },
             Request::Setpoint { nm, .. } => Self::Centre { nm },
-            _ => {
+            Request::Repetitive { .. }
+            | Request::DelayRange { .. }
+            | Request::Velocity { .. }
+            | Request::QFilter { .. }
+            | Request::LearningFilter { .. } => {
                 return Err(Rejection::new(
                     Reject::NotApplicable,
                     format!("{} applies to a walking piezo, not to a nanopositioner", kind.name()),

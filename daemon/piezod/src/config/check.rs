@@ -4,7 +4,6 @@
 use super::bounds;
 use super::budget::MemoryBudget;
 use super::profile::Config;
-use super::rate::Rate;
 use super::rules;
 use crate::error::Error;
 
@@ -18,7 +17,7 @@ impl Config {
         rules::check(self)?;
         warnings.extend(rules::warnings(self));
         let memory = MemoryBudget::of(self)?;
-        Ok(Checked { warnings, memory, rate: self.rate() })
+        Ok(Checked { warnings, memory })
     }
 }
 
@@ -29,8 +28,6 @@ pub struct Checked {
     /// to perform badly, one sentence each.
     pub warnings: Vec<String>,
     pub memory: MemoryBudget,
-    /// The loop's rate, within its bound.
-    pub rate: Rate,
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! The loop's sample rate and what follows from it: the period, and how
-//! many cycles a time holds. Made once from the profile and passed on, so
-//! every part of the daemon turns seconds into cycles by the same rule.
+//! many cycles a time holds. Read from the profile in one place
+//! (`Config::rate`) and passed on, so every part of the daemon turns
+//! seconds into cycles by the same rule.
 
 /// The rate the RT loop runs at. Within its bound (`loop.sample_rate_hz`,
 /// 100 Hz … 100 kHz) once the profile's check passed.
