@@ -217,14 +217,16 @@ fn a_writer_that_cannot_keep_up_marks_the_dump_incomplete_from_the_first_lost_cy
 
     use piezod::assemble::{Simulator, WalkingParts, prepare_walking};
     use piezod::blackbox::header::Device;
-    use piezod::blackbox::{Context, Order, Recorder, dump, spawn};
+    use piezod::blackbox::{Context, Order, Recorder, design, dump, spawn};
     use piezod::config::Config;
 
     let cfg = Config::load(Path::new(common::PROFILE)).unwrap();
-    let prepared = prepare_walking(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap();
+    let profile = cfg.check().unwrap().walking().unwrap();
+    let prepared = prepare_walking(&profile, &Simulator, false).unwrap();
     let WalkingParts { station, shared, .. } = prepared.parts;
     let device = Device { backend: "sim".into(), seed: Some(cfg.sim.seed), info: station.device_info() };
-    let recorder = Recorder::new(Context::new(&cfg, "dvrc", device), cfg.blackbox.cycles(cfg.rate()));
+    let context = Context::new(&profile.common, "dvrc", device, design::walking(&profile));
+    let recorder = Recorder::new(context, profile.common.blackbox.cycles(profile.common.rate));
     let (orders, inbox) = std::sync::mpsc::channel();
     // The RT ring holds a quarter second; a writer that drains every 0.6 s loses cycles.
     let writer = spawn(recorder, Arc::clone(&shared), inbox, Duration::from_millis(600)).unwrap();

@@ -19,7 +19,7 @@ fn run(spec: IicSpec) -> IicReport {
 }
 
 fn run_with(cfg: &Config, spec: IicSpec) -> IicReport {
-    let (r, _) = simulate_iic(cfg, &spec).unwrap();
+    let (r, _) = simulate_iic(&cfg.check().unwrap().nanopositioner().unwrap(), &spec).unwrap();
     println!(
         "rms {:?}\nmax {:.3} %, bin {:?}: {:?}, rolled back {:?}, tuner {:?}",
         r.rms_per_iteration_nm.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>(),
@@ -142,7 +142,8 @@ fn learning_that_gets_nowhere_is_reported_stalled_and_convergence_is_not() {
     // "learning" for 34 iterations stuck at 1563 nm. ρ = 0 learns nothing.
     let mut cfg = profile();
     cfg.iic.rho = 0.0;
-    let (stuck, _) = simulate_iic(&cfg, &IicSpec { iterations: 12, ..HAND }).unwrap();
+    let (stuck, _) =
+        simulate_iic(&cfg.check().unwrap().nanopositioner().unwrap(), &IicSpec { iterations: 12, ..HAND }).unwrap();
     assert_eq!(stuck.final_state, "stalled", "{:?}", stuck.rms_per_iteration_nm);
     let learned = run(HAND);
     assert_eq!(learned.final_state, "learning", "converged at the noise floor is not stalled");

@@ -113,10 +113,10 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
     let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
     // The design's own minimum grid: the same checks, quicker.
     cfg.design.criterion_grid_points = 2;
-    let WalkingParts { plan, design, .. } =
-        prepare_walking(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap().parts;
+    let profile = cfg.check().unwrap().walking().unwrap();
+    let WalkingParts { plan, design, .. } = prepare_walking(&profile, &Simulator, false).unwrap().parts;
     let q = design.q_taps.clone();
-    let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
+    let mut validator = walking_validator(&profile, *design, &plan).unwrap();
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     let (mut decoded, mut accepted, mut codes) = (0u64, 0u64, [0u64; 11]);
     for i in 0..1_000_000u32 {
@@ -164,9 +164,9 @@ fn a_speed_the_memory_cannot_hold_is_refused_with_a_reason_that_fits_at_20_khz()
     let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
     cfg.design.criterion_grid_points = 2;
     cfg.rt_loop.sample_rate_hz = 20_000.0;
-    let WalkingParts { plan, design, .. } =
-        prepare_walking(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap().parts;
-    let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
+    let profile = cfg.check().unwrap().walking().unwrap();
+    let WalkingParts { plan, design, .. } = prepare_walking(&profile, &Simulator, false).unwrap().parts;
+    let mut validator = walking_validator(&profile, *design, &plan).unwrap();
     for um_s in [0.013_579, -0.024_681, 1.234_567] {
         let Err(e) = validator.validate(&WalkingRequest::Velocity { um_s }) else { continue };
         assert!(e.reason.len() < TEXT_BYTES, "{} bytes: {}", e.reason.len(), e.reason);

@@ -171,15 +171,16 @@ fn iic_station_trading_buffers(profile: &str) {
 
     use piezod::assemble::{NanopositionerParts, Simulator, prepare_nanopositioner};
     use piezod::blackbox::header::Device;
-    use piezod::blackbox::{Context, Order, Recorder, spawn};
+    use piezod::blackbox::{Context, Order, Recorder, design, spawn};
     use piezod::config::Config;
     use piezod::rt::{CycleRecord, Lifecycle, RtStation};
     use protocol::LearnerState;
 
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy").join(profile);
     let cfg = Config::load(&path).unwrap();
+    let profile = cfg.check().unwrap().nanopositioner().unwrap();
     let NanopositionerParts { mut station, shared, learners, stats } =
-        prepare_nanopositioner(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap().parts;
+        prepare_nanopositioner(&profile, &Simulator, false).unwrap().parts;
     let (_requests, inbox) = std::sync::mpsc::sync_channel(1);
     let stop = Arc::new(AtomicBool::new(false));
     let learners = {
@@ -189,7 +190,8 @@ fn iic_station_trading_buffers(profile: &str) {
     // The flight recorder on, as in piezod: its writer drains the ring and
     // the change log the learner writes to while it queues.
     let device = Device { backend: "sim".into(), seed: None, info: station.device_info() };
-    let recorder = Recorder::new(Context::new(&cfg, "robust-iic", device), cfg.blackbox.cycles(cfg.rate()));
+    let context = Context::new(&profile.common, "robust-iic", device, design::nanopositioner(&profile));
+    let recorder = Recorder::new(context, profile.common.blackbox.cycles(profile.common.rate));
     let (orders, writer_inbox) = std::sync::mpsc::channel();
     let writer = spawn(recorder, Arc::clone(&shared), writer_inbox, std::time::Duration::ZERO).unwrap();
     let n = 4000;
@@ -241,8 +243,9 @@ fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
     let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
     cfg.emulator.foreign_frames = 4;
+    let profile = cfg.check().unwrap().walking().unwrap();
     let WalkingParts { mut station, .. } =
-        prepare_walking(&cfg, cfg.check().unwrap(), &Ethercat::<Emulator>::new(), false).unwrap().parts;
+        prepare_walking(&profile, &Ethercat::<Emulator>::new(), false).unwrap().parts;
     let mut run = |cycles: usize| {
         for _ in 0..cycles {
             station.run_cycle(0).unwrap();

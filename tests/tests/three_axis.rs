@@ -23,7 +23,7 @@ const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositi
 fn every_axis_learns_to_its_floor_and_the_coupling_from_x_is_learned_away() {
     let cfg = Config::load(std::path::Path::new(PROFILE)).unwrap();
     let spec = IicSpec { iterations: 30, mismatch: None, auto_tune: cfg.iic.auto_tune };
-    let (r, traces) = simulate_iic(&cfg, &spec).unwrap();
+    let (r, traces) = simulate_iic(&cfg.check().unwrap().nanopositioner().unwrap(), &spec).unwrap();
     let axes = r.axes.as_ref().unwrap();
     for (name, a) in axes {
         let rms = &a.rms_per_iteration_nm;

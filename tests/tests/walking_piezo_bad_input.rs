@@ -28,13 +28,15 @@ fn a_delay_range_that_fails_criterion_8_is_refused_with_the_figures() {
         settle_s: 0.0,
         noise_floor: false,
     };
-    let err = simulate(&cfg, &spec).unwrap_err();
+    let err = simulate(&cfg.check().unwrap().walking().unwrap(), &spec).unwrap_err();
     assert_eq!(err.exit_code(), 2, "a failed stability gate: {err}");
     let err = err.to_string();
     assert!(err.contains("stability criterion violated") && err.contains("[100, 9000]"), "{err}");
     // The same range with only one bound given is refused too.
     cfg.repetitive.delay_max_samples = None;
-    assert!(simulate(&cfg, &spec).unwrap_err().to_string().contains("both or neither"));
+    assert!(
+        simulate(&cfg.check().unwrap().walking().unwrap(), &spec).unwrap_err().to_string().contains("both or neither")
+    );
 }
 
 #[test]

@@ -18,7 +18,7 @@ fn run(cfg: &Config, kind: ControllerKind, velocity_um_s: f64) -> SimulationRepo
 
 fn run_spec(cfg: &Config, kind: ControllerKind, velocity_um_s: f64, noise_floor: bool) -> SimulationReport {
     let spec = SimulationSpec { kind, velocity_um_s, duration_s: 120.0, settle_s: 60.0, noise_floor };
-    let (report, _) = simulate(cfg, &spec).unwrap();
+    let (report, _) = simulate(&cfg.check().unwrap().walking().unwrap(), &spec).unwrap();
     println!(
         "{:>4} at {velocity_um_s} µm/s: rms {:.2} nm, N observed {:?}–{:?}, designed {:?}–{:?}, stable {}, events {:?}",
         report.controller,
@@ -111,7 +111,7 @@ fn strong_high_harmonics_end_in_a_supervised_fade_out_not_a_divergence() {
         settle_s: 30.0,
         noise_floor: false,
     };
-    let (dvrc, trace) = simulate(&cfg, &spec).unwrap();
+    let (dvrc, trace) = simulate(&cfg.check().unwrap().walking().unwrap(), &spec).unwrap();
     assert!(!dvrc.stable);
     assert!(dvrc.events.iter().any(|e| e.message.contains("faded out")), "{:?}", dvrc.events);
     assert!(trace.e_nm.iter().chain(&trace.u_hz).chain(&trace.w_nm).all(|v| v.is_finite()));

@@ -17,7 +17,7 @@ use piezoctl::report::plot::{self, Panel, Series};
 use piezoctl::report::sim as sim_report;
 use piezoctl::sim::nanopositioner::{IicSpec, Mismatch, simulate_iic};
 use piezoctl::sim::walking::{SimulationSpec, simulate};
-use piezod::config::{Config, StageKind};
+use piezod::config::{Config, NanopositionerProfile, Profile, WalkingProfile};
 use piezod::design_report::DesignSummary;
 use protocol::messages::Command as WireCommand;
 use protocol::{Addressed, Axis};
@@ -348,8 +348,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             no_auto_tune,
         } => {
             let mut cfg = Config::load(&config).map_err(piezod::error::Error::from)?;
-            let fs = cfg.rate().hz();
-            if cfg.stage == StageKind::Nanopositioner {
+            if let Profile::Nanopositioner(p) = cfg.check()? {
+                let fs = p.common.rate.hz();
                 let walking_only = [
                     ("--controller", controller.is_some()),
                     ("--velocity-um-s", velocity_um_s.is_some()),
@@ -362,7 +362,6 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     ("--delay-smoothing-hz", delay_smoothing_hz.is_some()),
                 ];
                 refuse_flags(&walking_only, "a walking-piezo profile")?;
-                cfg.check()?;
                 let iterations = bounded("--iterations", iterations.unwrap_or(30) as f64, 1.0, MAX_ITERATIONS)?;
                 let mismatch = match mismatch_bin_hz.zip(mismatch) {
                     Some((f, m)) => {
@@ -374,9 +373,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 let spec = IicSpec {
                     iterations: iterations as usize,
                     mismatch,
-                    auto_tune: cfg.iic.auto_tune && !no_auto_tune,
+                    auto_tune: p.iic.trial.auto_tune && !no_auto_tune,
                 };
-                return iic_cmd(&cfg, &spec, json, plot.as_deref());
+                return iic_cmd(&p, &spec, json, plot.as_deref());
             }
             let nanopositioner_only = [
                 ("--iterations", iterations.is_some()),
@@ -391,17 +390,18 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             rep.learning_filter_position = learning_filter_position.unwrap_or(rep.learning_filter_position);
             rep.delay_resolution = delay_resolution.unwrap_or(rep.delay_resolution);
             rep.delay_smoothing_hz = delay_smoothing_hz.unwrap_or(rep.delay_smoothing_hz);
-            cfg.check()?;
+            let p = cfg.check()?.walking()?;
+            let fs = p.common.rate.hz();
             let duration_s = bounded("--duration-s", duration_s.unwrap_or(120.0), 1.0 / fs, MAX_SIMULATED_S)?;
             let settle_s = bounded("--settle-s", settle_s.unwrap_or(duration_s / 2.0), 0.0, duration_s)?;
             let spec = SimulationSpec {
-                kind: cfg.repetitive.controller,
-                velocity_um_s: cfg.reference.velocity_um_s,
+                kind: p.design.repetitive.controller,
+                velocity_um_s: p.reference.velocity_um_s,
                 duration_s,
                 settle_s,
                 noise_floor,
             };
-            simulate_cmd(&cfg, &spec, json, plot.as_deref(), record.as_deref())
+            simulate_cmd(&p, &spec, json, plot.as_deref(), record.as_deref())
         }
     }
 }
@@ -414,16 +414,16 @@ fn design(
     export_q: Option<&Path>,
 ) -> Result<ExitCode, Error> {
     let cfg = Config::load(config).map_err(piezod::error::Error::from)?;
-    if cfg.stage == StageKind::Nanopositioner {
+    let Profile::WalkingPiezo(p) = cfg.check()? else {
         return Err(Error::Invalid(
             "the design report is for DVRC profiles; for a nanopositioner profile, \
              `piezoctl simulate` reports the feedback margins, the identification and the learning"
                 .into(),
         ));
-    }
-    let params = cfg.dvrc_design_params();
-    let d = DvrcDesign::new(&params).map_err(|e| piezod::error::Error::design("design failed", e))?;
-    let summary = DesignSummary::new(&params, &d);
+    };
+    let params = &p.design;
+    let d = DvrcDesign::new(params).map_err(|e| piezod::error::Error::design("design failed", e))?;
+    let summary = DesignSummary::new(params, &d);
     print_report(json, &summary, |s| s.to_string())?;
     if let Some(path) = plot_path {
         plot::render_png(path, &[criterion_panel(&d)], 1000, 600)?;
@@ -472,26 +472,26 @@ fn criterion_panel(d: &DvrcDesign) -> Panel {
 }
 
 fn simulate_cmd(
-    cfg: &Config,
+    p: &WalkingProfile,
     spec: &SimulationSpec,
     json: bool,
     plot_path: Option<&Path>,
     record: Option<&Path>,
 ) -> Result<ExitCode, Error> {
-    let (report, trace) = simulate(cfg, spec)?;
+    let (report, trace) = simulate(p, spec)?;
     print_report(json, &report, sim_report::text)?;
     if let Some(path) = record {
         sim_report::write_csv(path, &trace).map_err(|e| Error::file(path, e))?;
     }
     if let Some(path) = plot_path {
-        let fs = cfg.rate().hz();
+        let fs = p.common.rate.hz();
         plot::render_png(path, &sim_report::panels(&report, &trace, fs)?, 1000, 380)?;
     }
     Ok(if report.stable { ExitCode::SUCCESS } else { ExitCode::from(2) })
 }
 
-fn iic_cmd(cfg: &Config, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, Error> {
-    let (report, traces) = simulate_iic(cfg, spec)?;
+fn iic_cmd(p: &NanopositionerProfile, spec: &IicSpec, json: bool, plot_path: Option<&Path>) -> Result<ExitCode, Error> {
+    let (report, traces) = simulate_iic(p, spec)?;
     print_report(json, &report, sim_report::iic_text)?;
     if let Some(path) = plot_path {
         plot::render_png(path, &sim_report::iic_panels(&report, &traces)?, 1000, 380)?;

@@ -45,11 +45,12 @@ fn sim() -> NanopositionerSim {
 fn dump_figures(sample_rate_hz: f64, label: &str) {
     let mut cfg = Config::default();
     cfg.rt_loop.sample_rate_hz = sample_rate_hz;
-    let shared = RtShared::<()>::new(1, cfg.blackbox.ring_cycles(cfg.rate()));
+    let common = cfg.check().expect("a valid profile").common().clone();
+    let shared = RtShared::<()>::new(1, common.blackbox.ring_cycles(common.rate));
     let info = DeviceInfo { nm_per_count: Some(1.0), resolution_nm: vec![0.1], limits_v: (-10.0, 10.0) };
     let device = Device { backend: "bench".into(), seed: None, info };
-    let cycles = cfg.blackbox.cycles(cfg.rate());
-    let mut recorder = Recorder::new(Context::new(&cfg, "bench", device), cycles);
+    let cycles = common.blackbox.cycles(common.rate);
+    let mut recorder = Recorder::new(Context::new(&common, "bench", device, serde_json::Value::Null), cycles);
     for k in 0..cycles as u64 {
         let mut r = CycleRecord { k, wake_ns: k as i64 * 50_000, state: 2, ..CycleRecord::default() };
         r.io.sensor_nm[0] = (k as f64).sin();

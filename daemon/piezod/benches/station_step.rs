@@ -24,9 +24,9 @@ const REPEATS: usize = 5;
 fn ns_per_cycle(profile: &str) -> f64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy").join(profile);
     let cfg = Config::load(&path).expect("profile");
-    let checked = cfg.check().expect("a valid profile");
+    let profile = cfg.check().expect("a valid profile").nanopositioner().expect("a nanopositioner");
     let NanopositionerParts { mut station, .. } =
-        prepare_nanopositioner(&cfg, checked, &Simulator, false).expect("prepared").parts;
+        prepare_nanopositioner(&profile, &Simulator, false).expect("prepared").parts;
     let mut best = f64::INFINITY;
     for _ in 0..REPEATS {
         let start = Instant::now();

@@ -12,7 +12,7 @@ use hal::PiezoDac;
 use protocol::Axis;
 use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 
-use crate::config::{AxisLoop, Checked, Config, IicLoop};
+use crate::config::{AxisLoop, Common, IicLoop, NanopositionerProfile, WalkingProfile};
 use crate::error::{Error, ensure};
 use crate::rt::{LifecycleLimits, RtParams, RtShared};
 use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, Learners, ToAxis};
@@ -35,7 +35,7 @@ pub trait Backend {
 /// A backend that drives a walking piezo.
 pub trait OpensWalking: Backend {
     type Walking: WalkingStage + Send + 'static;
-    fn walking(&self, cfg: &Config) -> Result<Self::Walking, Error>;
+    fn walking(&self, p: &WalkingProfile) -> Result<Self::Walking, Error>;
     /// Where the device's output range comes from, for messages.
     fn walking_limits(&self) -> &'static str;
 }
@@ -43,7 +43,7 @@ pub trait OpensWalking: Backend {
 /// A backend that drives a nanopositioner.
 pub trait OpensNanopositioner: Backend {
     type Nanopositioner: NanopositionerStage + Send + 'static;
-    fn nanopositioner(&self, cfg: &Config) -> Result<Self::Nanopositioner, Error>;
+    fn nanopositioner(&self, p: &NanopositionerProfile) -> Result<Self::Nanopositioner, Error>;
     /// Where the device's output range comes from, for messages.
     fn nanopositioner_limits(&self) -> &'static str;
 }
@@ -61,8 +61,8 @@ impl Backend for Simulator {
 impl OpensWalking for Simulator {
     type Walking = WalkingPiezoSim;
 
-    fn walking(&self, cfg: &Config) -> Result<WalkingPiezoSim, Error> {
-        WalkingPiezoSim::new(&cfg.sim, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))
+    fn walking(&self, p: &WalkingProfile) -> Result<WalkingPiezoSim, Error> {
+        WalkingPiezoSim::new(&p.sim, p.common.rate.hz()).map_err(|e| Error::design("simulator", e))
     }
 
     fn walking_limits(&self) -> &'static str {
@@ -73,8 +73,8 @@ impl OpensWalking for Simulator {
 impl OpensNanopositioner for Simulator {
     type Nanopositioner = NanopositionerSim;
 
-    fn nanopositioner(&self, cfg: &Config) -> Result<NanopositionerSim, Error> {
-        NanopositionerSim::new(&cfg.nanopositioner, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))
+    fn nanopositioner(&self, p: &NanopositionerProfile) -> Result<NanopositionerSim, Error> {
+        NanopositionerSim::new(&p.sim, p.common.rate.hz()).map_err(|e| Error::design("simulator", e))
     }
 
     fn nanopositioner_limits(&self) -> &'static str {
@@ -112,47 +112,43 @@ pub struct Prepared<P> {
     pub controller: &'static str,
     /// The backend's name.
     pub backend: &'static str,
-    /// Protective limits switched off, and the memory the profile needs.
-    pub checked: Checked,
 }
 
-/// The walking piezo of `cfg` (checked: [`Config::check`] passed, with
-/// what it found), opened through `backend`, its loop built.
+/// The walking piezo of `p`, opened through `backend`, its loop built.
 pub fn prepare_walking<B: OpensWalking>(
-    cfg: &Config,
-    checked: Checked,
+    p: &WalkingProfile,
     backend: &B,
     require_rt: bool,
 ) -> Result<Prepared<WalkingParts<B::Walking>>, Error> {
-    let kind = cfg.repetitive.controller;
+    let kind = p.design.repetitive.controller;
     let (station, plan, design) =
-        walking_station(cfg, backend.walking(cfg)?, backend.walking_limits(), kind, cfg.reference.velocity_um_s)?;
-    let parts = WalkingParts {
-        station: Box::new(station),
-        shared: RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(cfg.rate())),
-        plan,
-        design: Box::new(design),
-    };
-    let rt = rt_params::<B>(cfg, require_rt);
-    Ok(Prepared { parts, rt, controller: kind.name(), backend: B::NAME, checked })
+        walking_station(p, backend.walking(p)?, backend.walking_limits(), kind, p.reference.velocity_um_s)?;
+    let parts =
+        WalkingParts { station: Box::new(station), shared: shared_queues(&p.common), plan, design: Box::new(design) };
+    let rt = rt_params::<B>(&p.common, require_rt);
+    Ok(Prepared { parts, rt, controller: kind.name(), backend: B::NAME })
 }
 
-/// The nanopositioner of `cfg` (checked), opened through `backend`, its
-/// loop and learners built.
+/// The nanopositioner of `p`, opened through `backend`, its loop and
+/// learners built.
 pub fn prepare_nanopositioner<B: OpensNanopositioner>(
-    cfg: &Config,
-    checked: Checked,
+    p: &NanopositionerProfile,
     backend: &B,
     require_rt: bool,
 ) -> Result<Prepared<NanopositionerParts<B::Nanopositioner>>, Error> {
-    let parts = nanopositioner(cfg, backend.nanopositioner(cfg)?, backend.nanopositioner_limits())?;
-    let rt = rt_params::<B>(cfg, require_rt);
-    Ok(Prepared { parts, rt, controller: "robust-iic", backend: B::NAME, checked })
+    let parts = nanopositioner(p, backend.nanopositioner(p)?, backend.nanopositioner_limits())?;
+    let rt = rt_params::<B>(&p.common, require_rt);
+    Ok(Prepared { parts, rt, controller: "robust-iic", backend: B::NAME })
+}
+
+/// The queues the RT loop shares: the telemetry ring and the flight recorder's.
+fn shared_queues<C>(c: &Common) -> Arc<RtShared<C>> {
+    RtShared::new(c.telemetry_samples, c.blackbox.ring_cycles(c.rate))
 }
 
 /// The RT loop's settings, in cycles of the loop's rate.
-fn rt_params<B: Backend>(cfg: &Config, require_rt: bool) -> RtParams {
-    let (d, rate) = (&cfg.daemon, cfg.rate());
+fn rt_params<B: Backend>(c: &Common, require_rt: bool) -> RtParams {
+    let (d, rate) = (&c.daemon, c.rate);
     RtParams {
         period_ns: rate.period_ns(),
         priority: d.rt_priority,
@@ -198,42 +194,42 @@ fn check_device_limits(
 /// `stage`: device limits, design, stability gates, sensor limits — what
 /// piezod runs and `piezoctl simulate` simulates.
 pub fn walking_station<S: WalkingStage>(
-    cfg: &Config,
+    p: &WalkingProfile,
     stage: S,
     limits_source: &str,
     kind: ControllerKind,
     velocity_um_s: f64,
 ) -> Result<(WalkingStation<S>, ControllerPlan, DvrcDesign), Error> {
-    let d = &cfg.daemon;
-    let a = &cfg.actuator;
+    let d = &p.common.daemon;
+    let a = &p.actuator;
     ensure((a.min_v..=a.max_v).contains(&d.safe_v), || {
         format!("daemon.safe_v = {} V lies outside the actuator limits [{}, {}] V", d.safe_v, a.min_v, a.max_v)
     })?;
     check_device_limits(&stage, limits_source, d.safe_v, Some(("actuator.min_v/max_v", a.min_v, a.max_v)))?;
-    let params = cfg.dvrc_design_params();
-    let design = DvrcDesign::new(&params).map_err(|e| Error::design("design failed", e))?;
+    let params = &p.design;
+    let design = DvrcDesign::new(params).map_err(|e| Error::design("design failed", e))?;
     let velocity_nm_s = velocity_um_s * 1e3;
-    let (controller, plan) = build_walking_controller(&params, &design, a, kind, velocity_nm_s)
+    let (controller, plan) = build_walking_controller(params, &design, a, kind, velocity_nm_s)
         .map_err(|e| Error::design(format!("controller {}", kind.name()), e))?;
     let limits = Limits {
         encoder_jump_nm: d.encoder_jump_limit_nm,
         stuck_cycles: d.encoder_stuck_cycles,
-        following_error_nm: cfg.following_error_limit_nm(),
-        travel_nm: (cfg.reference.min_position_nm, cfg.reference.max_position_nm),
+        following_error_nm: p.common.following_error_nm,
+        travel_nm: (p.reference.min_position_nm, p.reference.max_position_nm),
     };
-    Ok((WalkingStation::new(stage, controller, velocity_nm_s, cfg.rate(), limits, d.safe_v), plan, design))
+    Ok((WalkingStation::new(stage, controller, velocity_nm_s, p.common.rate, limits, d.safe_v), plan, design))
 }
 
-/// The request validator of a walking piezo built from `cfg` with `design` and `plan`.
-pub fn walking_validator(cfg: &Config, design: DvrcDesign, plan: &ControllerPlan) -> Result<Validator, Error> {
+/// The request validator of a walking piezo built from `p` with `design` and `plan`.
+pub fn walking_validator(p: &WalkingProfile, design: DvrcDesign, plan: &ControllerPlan) -> Result<Validator, Error> {
     Validator::new(
-        cfg.dvrc_design_params(),
+        p.design.clone(),
         design,
         plan.kind,
         plan.delay_range,
-        cfg.actuator.max_leg_frequency_hz,
-        cfg.reference.velocity_um_s,
-        (cfg.reference.min_position_nm, cfg.reference.max_position_nm),
+        p.actuator.max_leg_frequency_hz,
+        p.reference.velocity_um_s,
+        (p.reference.min_position_nm, p.reference.max_position_nm),
     )
 }
 
@@ -242,24 +238,23 @@ pub fn walking_validator(cfg: &Config, design: DvrcDesign, plan: &ControllerPlan
 /// simulates. One trial, link and learner per axis the profile controls;
 /// the stage must read a capacitive sensor for each.
 pub fn nanopositioner<S: NanopositionerStage>(
-    cfg: &Config,
+    p: &NanopositionerProfile,
     stage: S,
     limits_source: &str,
 ) -> Result<NanopositionerParts<S>, Error> {
-    let (c, rate) = (&cfg.iic, cfg.rate());
-    let IicLoop { trial_samples: n, trial: shared_trial, axes } = cfg.iic_loop()?;
+    let (common, rate) = (&p.common, p.common.rate);
+    let IicLoop { trial_samples: n, capacity, trial: shared_trial, setpoint_speed_nm_s, axes } = p.iic.clone();
     ensure(stage.channels() >= axes.len(), || {
         format!("the profile controls {} axes; the stage reads {} capacitive sensors", axes.len(), stage.channels())
     })?;
-    let capacity = c.max_trial_samples.max(n);
-    let shared = RtShared::new(cfg.telemetry_samples(), cfg.blackbox.ring_cycles(rate));
+    let shared = shared_queues(common);
     let (mut players, mut learners, mut stats) = (Vec::new(), Vec::new(), Vec::new());
     for AxisLoop { axis, own, cfb, .. } in axes {
         // The identification drives ±prbs_amplitude_v open loop: the device must take it.
         let (a, section) =
             (own.prbs_amplitude_v, if axis == Axis::X { "iic".to_string() } else { format!("iic.{axis}") });
         let what = format!("the identification's PRBS ±{section}.prbs_amplitude_v");
-        check_device_limits(&stage, limits_source, cfg.daemon.safe_v, Some((&what, -a, a)))?;
+        check_device_limits(&stage, limits_source, common.daemon.safe_v, Some((&what, -a, a)))?;
         let sos = cfb.to_sos().map_err(|e| Error::design(format!("iic feedback of {axis}"), e))?;
         let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| Error::Invalid(format!("iic: {e}")))?;
         let (link, axis_stats) = (IicLink::new(), Arc::new(IicStats::default()));
@@ -270,8 +265,8 @@ pub fn nanopositioner<S: NanopositionerStage>(
         learners.push(learner);
         stats.push(axis_stats);
     }
-    let ramp_nm = c.setpoint_speed_nm_s / rate.hz();
-    let station = IicStation::new(stage, players, cfg.daemon.safe_v, cfg.following_error_limit_nm(), ramp_nm)
+    let ramp_nm = setpoint_speed_nm_s / rate.hz();
+    let station = IicStation::new(stage, players, common.daemon.safe_v, common.following_error_nm, ramp_nm)
         .ok_or_else(|| Error::Invalid("iic: one to three axes".into()))?;
     let learners = Box::new(Learners::new(learners));
     Ok(NanopositionerParts { station: Box::new(station), shared, learners, stats })

@@ -4,106 +4,107 @@
 //! NIC), and what would run printed — design, rates, limits, recorder,
 //! memory and warnings.
 
-use crate::assemble::{self, NanopositionerParts, Prepared, Simulator, WalkingParts};
-use crate::config::{Config, HalBackend, StageKind};
+use crate::assemble::{self, OpensNanopositioner, OpensWalking};
+use crate::backends::{self, Nic, StageJob};
+use crate::config::{Common, Config, HalBackend, NanopositionerProfile, WalkingProfile};
 use crate::console;
 use crate::design_report::DesignSummary;
 use crate::error::Error;
-use crate::ethercat::{Emulator, Ethercat};
 
 /// Checks `cfg` completely and prints what would run.
 pub fn check_config(cfg: &Config) -> Result<(), Error> {
-    let checked = cfg.check()?;
-    match (cfg.stage, cfg.daemon.hal) {
-        (StageKind::WalkingPiezo, HalBackend::Sim) => {
-            walking(cfg, assemble::prepare_walking(cfg, checked, &Simulator, false)?)
-        }
-        // The profile is checked against the emulated rig: the same terminal
-        // map and ranges, without opening the NIC.
-        (StageKind::WalkingPiezo, HalBackend::Ethercat | HalBackend::EthercatEmulated) => {
-            walking(cfg, assemble::prepare_walking(cfg, checked, &Ethercat::<Emulator>::new(), false)?)
-        }
-        (StageKind::Nanopositioner, _) => {
-            nanopositioner(cfg, assemble::prepare_nanopositioner(cfg, checked, &Simulator, false)?)
-        }
-    }
+    backends::with_backend(&cfg.check()?, Nic::Emulate, Report)
 }
 
-/// What `check-config` prints of a prepared walking piezo.
-fn walking<S>(cfg: &Config, p: Prepared<WalkingParts<S>>) -> Result<(), Error> {
-    let w = &p.parts;
-    console::text(&DesignSummary::new(&cfg.dvrc_design_params(), &w.design).to_string());
-    let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
-    let rep = &cfg.repetitive;
-    let what = format!(
-        "{} at {} µm/s, nominal N = {}, delay range {range}, L {}, N {}",
-        p.controller,
-        cfg.reference.velocity_um_s,
-        w.plan.nominal_delay_samples,
-        rep.learning_filter_position.name(),
-        rep.delay_estimate()
-    );
-    loop_and_limits(cfg, &p, &what)
-}
+/// What `check-config` prints of a prepared stage.
+struct Report;
 
-/// What `check-config` prints of a prepared nanopositioner.
-fn nanopositioner<S>(cfg: &Config, p: Prepared<NanopositionerParts<S>>) -> Result<(), Error> {
-    let c = &cfg.iic;
-    let mut what = format!(
-        "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
-        p.controller, c.identification_trials, c.amplitude_nm, c.reference_frequency_hz, c.periods_per_trial
-    );
-    for (name, a) in [("y", &c.y), ("z", &c.z)] {
-        let Some(a) = a else { continue };
-        what += &match a.raster {
-            Some(r) => {
-                format!("; {name} a raster of {} lines of {} nm around {} nm", r.lines, r.pitch_nm, a.offset_nm)
+impl StageJob for Report {
+    type Output = ();
+
+    fn walking<B: OpensWalking>(self, p: &WalkingProfile, backend: &B) -> Result<(), Error> {
+        let prepared = assemble::prepare_walking(p, backend, false)?;
+        let w = &prepared.parts;
+        console::text(&DesignSummary::new(&p.design, &w.design).to_string());
+        let range = w.plan.delay_range.map_or("—".into(), |r| format!("[{}, {}]", r.min_samples, r.max_samples));
+        let rep = &p.design.repetitive;
+        let what = format!(
+            "{} at {} µm/s, nominal N = {}, delay range {range}, L {}, N {}",
+            prepared.controller,
+            p.reference.velocity_um_s,
+            w.plan.nominal_delay_samples,
+            rep.learning_filter_position.name(),
+            rep.delay_estimate()
+        );
+        let backend = match p.hal {
+            HalBackend::Ethercat => {
+                format!(
+                    "ethercat ({:?}; checked against the emulated rig, the NIC is not opened)",
+                    p.ethercat.interface
+                )
             }
-            None => format!("; {name} holding {} nm", a.offset_nm),
+            _ => prepared.backend.to_string(),
         };
+        loop_and_limits(&p.common, &what, &backend);
+        Ok(())
     }
-    if c.y.is_some() {
-        what += " (the axes identify in turn, the others held still)";
+
+    fn nanopositioner<B: OpensNanopositioner>(self, p: &NanopositionerProfile, backend: &B) -> Result<(), Error> {
+        let prepared = assemble::prepare_nanopositioner(p, backend, false)?;
+        let (trial, x) = (&p.iic.trial, &p.iic.axes[0].own);
+        let mut what = format!(
+            "{}: identification ({} trials of PRBS), then learning on a {} nm, {} Hz triangle, {} periods per trial",
+            prepared.controller,
+            trial.identification_trials,
+            x.amplitude_nm,
+            trial.reference_frequency_hz,
+            trial.periods_per_trial
+        );
+        for a in &p.iic.axes[1..] {
+            let (name, own) = (a.axis.name(), &a.own);
+            what += &match own.raster {
+                Some(r) => {
+                    format!("; {name} a raster of {} lines of {} nm around {} nm", r.lines, r.pitch_nm, own.offset_nm)
+                }
+                None => format!("; {name} holding {} nm", own.offset_nm),
+            };
+        }
+        if p.iic.axes.len() > 1 {
+            what += " (the axes identify in turn, the others held still)";
+        }
+        loop_and_limits(&p.common, &what, prepared.backend);
+        Ok(())
     }
-    loop_and_limits(cfg, &p, &what)
 }
 
 /// The loop, its limits, the recorder, memory and warnings: the same for either stage.
-fn loop_and_limits<P>(cfg: &Config, p: &Prepared<P>, what: &str) -> Result<(), Error> {
-    let backend = match cfg.daemon.hal {
-        HalBackend::Ethercat => {
-            format!("ethercat ({:?}; checked against the emulated rig, the NIC is not opened)", cfg.ethercat.interface)
-        }
-        _ => p.backend.to_string(),
-    };
+fn loop_and_limits(c: &Common, what: &str, backend: &str) {
+    let d = &c.daemon;
     console::line(&format!(
         "would run: {what}, {} Hz on {backend}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
-        cfg.rate().hz(),
-        cfg.daemon.rt_priority,
-        cfg.daemon.rt_cpu.map_or("any".into(), |c| c.to_string()),
-        cfg.daemon.overrun_policy,
+        c.rate.hz(),
+        d.rt_priority,
+        d.rt_cpu.map_or("any".into(), |c| c.to_string()),
+        d.overrun_policy,
     ));
     console::line(&format!(
         "limits: following error {} nm, safe output {} V, stop ramp {} s",
-        cfg.following_error_limit_nm(),
-        cfg.daemon.safe_v,
-        cfg.daemon.stop_ramp_s
+        c.following_error_nm, d.safe_v, d.stop_ramp_s
     ));
-    let b = &cfg.blackbox;
+    let b = &c.blackbox;
     console::line(&if b.seconds > 0.0 {
         format!(
             "flight recorder: every cycle of the last {} s ({} cycles), dumped to {} on a fault{}",
             b.seconds,
-            b.cycles(cfg.rate()),
+            b.cycles(c.rate),
             b.directory().display(),
             if b.dump_on_stop { " and at a clean stop" } else { "" }
         )
     } else {
         "flight recorder: off (blackbox.seconds = 0)".to_string()
     });
-    console::line(&format!("memory: {}", p.checked.memory));
-    for w in &p.checked.warnings {
+    console::line(&format!("memory: {}", c.memory));
+    for w in &c.warnings {
         console::line(&format!("WARNING: {w}"));
     }
-    Ok(())
 }

@@ -9,6 +9,7 @@
 //! - [`supervisor`]: the composition root that runs it all.
 
 pub mod assemble;
+pub mod backends;
 pub mod blackbox;
 pub mod bounded_file;
 pub mod check_report;

@@ -7,10 +7,10 @@ use std::sync::atomic::AtomicBool;
 
 use clap::{Parser, Subcommand};
 use hal_ethercat::{EthercatStage, Transport};
-use piezod::assemble::{self, Simulator};
-use piezod::config::{Config, HalBackend, StageKind};
+use piezod::backends::{self, Nic};
+use piezod::config::{Config, HalBackend, WalkingProfile};
 use piezod::error::{Error, ensure};
-use piezod::ethercat::{EmulatedWire, Emulator, Ethercat, Rig};
+use piezod::ethercat::EmulatedWire;
 use piezod::rt::alloc_counter::CountingAllocator;
 use piezod::supervisor::claim::Claim;
 use piezod::supervisor::{self, RunOptions};
@@ -96,18 +96,20 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
         Command::CheckConfig { file } => check_report::check_config(&Config::load(&file)?),
         Command::Probe { interface, emulated, config, exchange } => {
             // The profile, read once: the emulated rig and the terminal map.
-            let mut cfg = config.map(|path| Config::load(&path)).transpose()?;
-            if let Some(c) = &mut cfg {
-                c.check()?;
-                if let Some(i) = &interface {
-                    c.ethercat.interface = i.clone();
-                }
-            }
+            let profile = config
+                .map(|path| {
+                    let mut cfg = Config::load(&path)?;
+                    if let Some(i) = &interface {
+                        cfg.ethercat.interface = i.clone();
+                    }
+                    cfg.check()?.walking()
+                })
+                .transpose()?;
             let interface =
-                interface.or_else(|| cfg.as_ref().map(|c| c.ethercat.interface.clone())).unwrap_or_default();
-            probe(&interface, emulated, cfg.as_ref())?;
-            match (exchange, &cfg) {
-                (Some(n), Some(cfg)) => round_trips(emulated, cfg, n),
+                interface.or_else(|| profile.as_ref().map(|p| p.ethercat.interface.clone())).unwrap_or_default();
+            probe(&interface, emulated, profile.as_ref())?;
+            match (exchange, &profile) {
+                (Some(n), Some(p)) => round_trips(emulated, p, n),
                 _ => Ok(()),
             }
         }
@@ -120,34 +122,11 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
                 cfg.daemon.hal = hal;
             }
             // The instance name becomes a path: checked before it is used.
-            let checked = cfg.check()?;
+            let profile = cfg.check()?;
             // Before the stage is opened: one daemon per instance.
-            let claim = Arc::new(Claim::take(&cfg.daemon.instance)?);
+            let claim = Arc::new(Claim::take(&profile.common().daemon.instance)?);
             let opts = RunOptions { term, claim, duration_s: duration, require_rt };
-            // The one place a stage's backend is chosen (the check refused
-            // a pair that cannot run); each runs the same stations.
-            let report = match (cfg.stage, cfg.daemon.hal) {
-                (StageKind::WalkingPiezo, HalBackend::Sim) => supervisor::run_walking(
-                    &cfg,
-                    assemble::prepare_walking(&cfg, checked, &Simulator, require_rt)?,
-                    &opts,
-                )?,
-                (StageKind::WalkingPiezo, HalBackend::Ethercat) => supervisor::run_walking(
-                    &cfg,
-                    assemble::prepare_walking(&cfg, checked, &Ethercat::<Rig>::new(), require_rt)?,
-                    &opts,
-                )?,
-                (StageKind::WalkingPiezo, HalBackend::EthercatEmulated) => supervisor::run_walking(
-                    &cfg,
-                    assemble::prepare_walking(&cfg, checked, &Ethercat::<Emulator>::new(), require_rt)?,
-                    &opts,
-                )?,
-                (StageKind::Nanopositioner, _) => supervisor::run_nanopositioner(
-                    &cfg,
-                    assemble::prepare_nanopositioner(&cfg, checked, &Simulator, require_rt)?,
-                    &opts,
-                )?,
-            };
+            let report = backends::with_backend(&profile, Nic::Open, supervisor::Runs(&opts))?;
             if json {
                 console::line(&serde_json::to_string(&report).map_err(|e| Error::Setup(e.to_string()))?);
             } else {
@@ -162,16 +141,16 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
 }
 
 /// The frames' way for `probe`: the emulated rig of the profile, or the NIC.
-fn probe_transport(emulated: bool, cfg: Option<&Config>) -> Result<Transport, Error> {
-    match (emulated, cfg) {
-        (true, Some(cfg)) => Ok(Transport::InProcess(Box::new(EmulatedWire::new(cfg)?))),
+fn probe_transport(emulated: bool, profile: Option<&WalkingProfile>) -> Result<Transport, Error> {
+    match (emulated, profile) {
+        (true, Some(p)) => Ok(Transport::InProcess(Box::new(EmulatedWire::new(p)?))),
         _ => Ok(Transport::RawSocket),
     }
 }
 
-fn probe(interface: &str, emulated: bool, cfg: Option<&Config>) -> Result<(), Error> {
+fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> Result<(), Error> {
     let name = if emulated { "the emulated rig" } else { interface };
-    let found = hal_ethercat::probe(probe_transport(emulated, cfg)?, interface).map_err(Error::Setup)?;
+    let found = hal_ethercat::probe(probe_transport(emulated, profile)?, interface).map_err(Error::Setup)?;
     console::line(&format!("{} subdevice(s) on {name}:", found.len()));
     console::line(
         "pos  addr    vendor      product     revision    state                               in/out bytes  name",
@@ -197,9 +176,9 @@ fn probe(interface: &str, emulated: bool, cfg: Option<&Config>) -> Result<(), Er
 }
 
 /// `probe --exchange N`: the segment at OP, N exchanges timed.
-fn round_trips(emulated: bool, cfg: &Config, n: usize) -> Result<(), Error> {
-    let transport = probe_transport(emulated, Some(cfg))?;
-    let mut stage = EthercatStage::open(&cfg.ethercat, cfg.rate().period_s(), transport).map_err(Error::Setup)?;
+fn round_trips(emulated: bool, p: &WalkingProfile, n: usize) -> Result<(), Error> {
+    let transport = probe_transport(emulated, Some(p))?;
+    let mut stage = EthercatStage::open(&p.ethercat, p.common.rate.period_s(), transport).map_err(Error::Setup)?;
     let rt = stage.measure_round_trips(n);
     console::line(&format!(
         "{n} exchanges: round trip p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs; {} beyond frame_timeout_us = {}; {} failed",
@@ -208,7 +187,7 @@ fn round_trips(emulated: bool, cfg: &Config, n: usize) -> Result<(), Error> {
         rt.quantile_us(0.999),
         rt.quantile_us(1.0),
         rt.beyond_timeout,
-        cfg.ethercat.frame_timeout_us,
+        p.ethercat.frame_timeout_us,
         rt.failed.len()
     ));
     let bins: Vec<String> =

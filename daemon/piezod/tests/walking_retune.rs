@@ -14,10 +14,10 @@ const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/walking
 /// rms of e over `[from_s, to_s)` of a run that applies `request` at `at_s`.
 fn run(request: Option<WalkingRequest>, at_s: f64, windows_s: &[(f64, f64)]) -> Vec<f64> {
     let cfg = Config::load(std::path::Path::new(PROFILE)).unwrap();
-    let WalkingParts { mut station, plan, design, .. } =
-        prepare_walking(&cfg, cfg.check().unwrap(), &Simulator, false).unwrap().parts;
-    let mut validator = walking_validator(&cfg, *design, &plan).unwrap();
-    let fs = cfg.rate().hz();
+    let profile = cfg.check().unwrap().walking().unwrap();
+    let WalkingParts { mut station, plan, design, .. } = prepare_walking(&profile, &Simulator, false).unwrap().parts;
+    let mut validator = walking_validator(&profile, *design, &plan).unwrap();
+    let fs = profile.common.rate.hz();
     let end_s = windows_s.iter().map(|w| w.1).fold(0.0, f64::max);
     let mut e = Vec::new();
     for k in 0..(end_s * fs) as usize {

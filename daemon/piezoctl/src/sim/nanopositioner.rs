@@ -16,7 +16,7 @@ use control_core::design::{DiscreteTf, Margins, log_grid, margins};
 use control_core::iic::{Identified, TuningEvent};
 use control_core::{C64, rms};
 use piezod::assemble::{self, NanopositionerParts, OpensNanopositioner, Simulator};
-use piezod::config::{Config, IicLoop};
+use piezod::config::{IicLoop, NanopositionerProfile};
 use piezod::rt::{LoopCommand, RtStation};
 use piezod::stations::nanopositioner::{Learner, Learners, ModelHook};
 use protocol::{Axis, LearnerState};
@@ -143,28 +143,29 @@ struct Run {
     speed_x_realtime: f64,
 }
 
-pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTraces), Error> {
-    let fs = cfg.rate().hz();
-    let IicLoop { trial_samples: n, axes, .. } = cfg.iic_loop()?;
+pub fn simulate_iic(p: &NanopositionerProfile, spec: &IicSpec) -> Result<(IicReport, IicTraces), Error> {
+    let fs = p.common.rate.hz();
+    let IicLoop { trial_samples: n, axes, .. } = &p.iic;
+    let n = *n;
     let x = &axes[0];
     let feedback_margins = margins(
         &x.plant.series(&x.cfb).map_err(|e| piezod::error::Error::design("C_fb with the simulated axis", e))?,
         &log_grid(1.0, fs / 2.0, 20_000).map_err(|e| piezod::error::Error::design("frequency grid", e))?,
     );
-    let run = run(cfg, spec, n)?;
+    let run = run(p, spec, n)?;
     // With several axes, the same run with x still: each axis's floor.
     let still = match axes.len() {
         1 => None,
         _ => {
-            let mut still = cfg.clone();
-            still.iic.amplitude_nm = 0.0;
+            let mut still = p.clone();
+            still.iic.axes[0].own.amplitude_nm = 0.0;
             Some(self::run(&still, &IicSpec { mismatch: None, ..*spec }, n)?)
         }
     };
     let xl = &run.learners.axes()[0];
     let errors = &run.errors[0];
     let ident = xl.identification().ok_or_else(|| Error::Invalid("no identification".into()))?;
-    let identification_median_error = median_error(ident, &x.plant, cfg.iic.learning_cutoff_hz);
+    let identification_median_error = median_error(ident, &x.plant, x.own.learning_cutoff_hz);
     let bin_hz = fs / n as f64;
     let mismatch_bin = spec.mismatch.map(|(f, ..)| (f / bin_hz).round() as usize);
     let updates = errors.len() - 1;
@@ -174,7 +175,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
     let max_error_nm = max_abs(&last);
     let (learning_bins, highest) = learning(xl);
     let more = still.as_ref().map(|still| {
-        let periods = cfg.iic.periods_per_trial;
+        let periods = p.iic.trial.periods_per_trial;
         let mode_hz = bin_hz * periods as f64 * (850.0 / (bin_hz * periods as f64)).round();
         axes.iter()
             .enumerate()
@@ -209,7 +210,7 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
         unusable_bins: ident.unusable.clone(),
         identification_median_error,
         rms_per_iteration_nm: errors.iter().map(|e| rms(e)).collect(),
-        max_error_fraction: max_error_nm / cfg.iic.amplitude_nm,
+        max_error_fraction: max_error_nm / x.own.amplitude_nm,
         max_error_nm,
         tuning_events: xl.tuner().map_or(Vec::new(), |t| t.log().to_vec()),
         mismatch_bin_hz: mismatch_bin.map(|b| b as f64 * bin_hz),
@@ -240,13 +241,13 @@ pub fn simulate_iic(cfg: &Config, spec: &IicSpec) -> Result<(IicReport, IicTrace
 
 /// Runs the station and its learners in virtual time until every axis
 /// learned `spec.iterations` trials (or x rolled back and measured once more).
-fn run(cfg: &Config, spec: &IicSpec, n: usize) -> Result<Run, Error> {
-    let fs = cfg.rate().hz();
-    let mut cfg = cfg.clone();
-    cfg.iic.auto_tune = spec.auto_tune;
-    let stage = Simulator.nanopositioner(&cfg)?;
+fn run(p: &NanopositionerProfile, spec: &IicSpec, n: usize) -> Result<Run, Error> {
+    let fs = p.common.rate.hz();
+    let mut p = p.clone();
+    p.iic.trial.auto_tune = spec.auto_tune;
+    let stage = Simulator.nanopositioner(&p)?;
     let NanopositionerParts { mut station, shared, mut learners, stats } =
-        assemble::nanopositioner(&cfg, stage, Simulator.nanopositioner_limits())?;
+        assemble::nanopositioner(&p, stage, Simulator.nanopositioner_limits())?;
     let bin_hz = fs / n as f64;
     if let Some((f, kind, phi_star)) = spec.mismatch {
         let k = (f / bin_hz).round() as usize;
@@ -263,8 +264,8 @@ fn run(cfg: &Config, spec: &IicSpec, n: usize) -> Result<Run, Error> {
     let wall = Instant::now();
     learners.start();
 
-    let max_trials = 2 * (axes * cfg.iic.identification_trials + spec.iterations) + SPARE_TRIALS;
-    let period_ns = (1e9 / fs).round() as i64;
+    let max_trials = 2 * (axes * p.iic.trial.identification_trials + spec.iterations) + SPARE_TRIALS;
+    let period_ns = p.common.rate.period_ns();
     let (mut errors, mut seen) = (vec![Vec::<Vec<f64>>::new(); axes], vec![0; axes]);
     let mut rolled_back_at = None;
     let mut references = vec![vec![0.0; n]; axes];

@@ -9,7 +9,7 @@ use control_core::rt::{DelayEstimate, RcState, Repetition, WalkingPiezoControlle
 use serde::Serialize;
 
 use piezod::assemble::{OpensWalking, Simulator, walking_station};
-use piezod::config::Config;
+use piezod::config::WalkingProfile;
 use piezod::stations::walking::CycleSample;
 
 use crate::error::Error;
@@ -122,10 +122,10 @@ pub struct SimulationReport {
 /// Runs the spec (and, when asked, its noise floor); `Err` for
 /// configurations that cannot run (bad config, failed stability gate) with
 /// the reason.
-pub fn simulate(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport, Trace), Error> {
-    let (mut report, trace) = run(cfg, spec)?;
+pub fn simulate(p: &WalkingProfile, spec: &SimulationSpec) -> Result<(SimulationReport, Trace), Error> {
+    let (mut report, trace) = run(p, spec)?;
     if spec.noise_floor {
-        let mut quiet = cfg.clone();
+        let mut quiet = p.clone();
         quiet.sim.disturbance_amplitude_nm = 0.0;
         let (floor, _) = run(&quiet, spec)?;
         report.noise_floor_nm = Some(floor.rms_error_nm);
@@ -134,17 +134,16 @@ pub fn simulate(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport
     Ok((report, trace))
 }
 
-fn run(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport, Trace), Error> {
+fn run(p: &WalkingProfile, spec: &SimulationSpec) -> Result<(SimulationReport, Trace), Error> {
     if !(spec.duration_s.is_finite() && spec.duration_s > 0.0) {
         return Err(Error::Invalid(format!("duration {} s must be > 0", spec.duration_s)));
     }
     if !(spec.settle_s.is_finite() && (0.0..spec.duration_s).contains(&spec.settle_s)) {
         return Err(Error::Invalid(format!("settle time {} s must lie in [0, duration)", spec.settle_s)));
     }
-    let stage = Simulator.walking(cfg)?;
-    let (mut station, plan, _) =
-        walking_station(cfg, stage, Simulator.walking_limits(), spec.kind, spec.velocity_um_s)?;
-    let fs = cfg.rate().hz();
+    let stage = Simulator.walking(p)?;
+    let (mut station, plan, _) = walking_station(p, stage, Simulator.walking_limits(), spec.kind, spec.velocity_um_s)?;
+    let fs = p.common.rate.hz();
 
     let samples = (spec.duration_s * fs).round() as usize;
     let mut trace = Trace::with_capacity(samples);
@@ -165,7 +164,7 @@ fn run(cfg: &Config, spec: &SimulationSpec) -> Result<(SimulationReport, Trace),
         watch_supervisor(station.controller(), &mut last_state, t, &mut events);
     }
     let speed = trace.t_s.last().copied().unwrap_or(0.0) / wall.elapsed().as_secs_f64().max(1e-9);
-    let report = summarise(cfg, spec, &plan, station.controller(), &trace, events, faulted, speed);
+    let report = summarise(p, spec, &plan, station.controller(), &trace, events, faulted, speed);
     Ok((report, trace))
 }
 
@@ -184,7 +183,7 @@ fn watch_supervisor(controller: &WalkingPiezoController, last: &mut RcState, t: 
 
 #[allow(clippy::too_many_arguments)]
 fn summarise(
-    cfg: &Config,
+    p: &WalkingProfile,
     spec: &SimulationSpec,
     plan: &ControllerPlan,
     controller: &WalkingPiezoController,
@@ -204,7 +203,7 @@ fn summarise(
         _ => (0, 0),
     };
     let tripped = controller.repetitive_controller().and_then(|rc| rc.trip()).is_some();
-    let rep = &cfg.repetitive;
+    let rep = &p.design.repetitive;
     let delay_estimate = match controller.repetition() {
         Repetition::Varying { .. } => rep.delay_estimate(),
         _ => String::new(),

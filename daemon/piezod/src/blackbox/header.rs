@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Config, StageKind};
+use crate::config::{Common, Config, StageKind};
 use crate::stations::DeviceInfo;
 
 /// The format this piezod writes and reads.
@@ -106,9 +106,6 @@ pub struct Header {
 }
 
 /// The simulator's seed of a profile run on `backend`.
-pub fn seed(cfg: &Config, backend: &str) -> Option<u64> {
-    (backend != "ethercat").then_some(match cfg.stage {
-        StageKind::WalkingPiezo => cfg.sim.seed,
-        StageKind::Nanopositioner => cfg.nanopositioner.seed,
-    })
+pub fn seed(common: &Common, backend: &str) -> Option<u64> {
+    (backend != "ethercat").then_some(common.sim_seed)
 }

@@ -14,7 +14,7 @@ use super::dump::Dump;
 use super::header::{Build, Device, FORMAT, Header, ProfileText};
 use super::npy;
 use super::replay::{Outcome, Replayer};
-use crate::config::{Config, Rate, StageKind};
+use crate::config::{Common, Rate, StageKind};
 use crate::rt::{ChangeRecord, CycleRecord, RtShared};
 
 /// What every dump of a run says of where it came from.
@@ -32,20 +32,23 @@ pub struct Context {
 }
 
 impl Context {
-    pub fn new(cfg: &Config, controller: &str, device: Device) -> Self {
+    /// The context of a run of the profile `common` is part of, whose
+    /// design is `design` (`blackbox::design`'s, for its stage).
+    pub fn new(common: &Common, controller: &str, device: Device, design: Value) -> Self {
+        let (cfg, b) = (&common.file, &common.blackbox);
         Self {
-            instance: cfg.daemon.instance.clone(),
-            rate: cfg.rate(),
+            instance: common.daemon.instance.clone(),
+            rate: common.rate,
             stage: cfg.stage,
             controller: controller.into(),
             profile: ProfileText::of(cfg),
             device,
-            design: super::design::outputs(cfg),
-            dir: cfg.blackbox.directory(),
+            design,
+            dir: b.directory(),
             retention: super::retention::Retention {
-                instance: cfg.daemon.instance.clone(),
-                max_dumps: cfg.blackbox.max_dumps,
-                max_bytes: cfg.blackbox.max_bytes,
+                instance: common.daemon.instance.clone(),
+                max_dumps: b.max_dumps,
+                max_bytes: b.max_bytes,
             },
         }
     }

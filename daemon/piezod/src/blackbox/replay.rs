@@ -13,7 +13,7 @@ use protocol::State;
 
 use super::dump::Dump;
 use crate::assemble::{self, Backend, OpensNanopositioner, OpensWalking};
-use crate::config::{Config, StageKind};
+use crate::config::{Config, NanopositionerProfile, Profile, WalkingProfile};
 use crate::error::Error;
 use crate::rt::{
     CLEAR_FAULT, Call, ChangeRecord, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, FaultReason,
@@ -153,7 +153,7 @@ const REPLAYED_LIMITS: &str = "the recording's device.limits_v";
 impl OpensWalking for Replayed {
     type Walking = ReplayStage;
 
-    fn walking(&self, _cfg: &Config) -> Result<ReplayStage, Error> {
+    fn walking(&self, _: &WalkingProfile) -> Result<ReplayStage, Error> {
         Ok(self.0.clone())
     }
 
@@ -165,7 +165,7 @@ impl OpensWalking for Replayed {
 impl OpensNanopositioner for Replayed {
     type Nanopositioner = ReplayStage;
 
-    fn nanopositioner(&self, _cfg: &Config) -> Result<ReplayStage, Error> {
+    fn nanopositioner(&self, _: &NanopositionerProfile) -> Result<ReplayStage, Error> {
         Ok(self.0.clone())
     }
 
@@ -329,7 +329,7 @@ pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer,
     // No RT thread runs here: the recording host's CPU pinning is not this
     // host's business.
     let cfg = &Config { daemon: crate::config::DaemonConfig { rt_cpu: None, ..cfg.daemon.clone() }, ..cfg.clone() };
-    let (checked, backend) = (cfg.check().map_err(|e| e.to_string())?, Replayed(stage.clone()));
+    let (profile, backend) = (cfg.check().map_err(|e| e.to_string())?, Replayed(stage.clone()));
     fn stepper<T: RtStation>(
         station: T,
         shared: Arc<RtShared<T::Change>>,
@@ -339,13 +339,13 @@ pub fn replayer(cfg: &Config, info: &DeviceInfo, mode: Mode) -> Result<Replayer,
         Stepper { station, shared, life, limits, stage, mode }
     }
     let e = |e: Error| e.to_string();
-    Ok(match cfg.stage {
-        StageKind::WalkingPiezo => {
-            let p = assemble::prepare_walking(cfg, checked, &backend, false).map_err(e)?;
+    Ok(match profile {
+        Profile::WalkingPiezo(p) => {
+            let p = assemble::prepare_walking(&p, &backend, false).map_err(e)?;
             Box::new(stepper(*p.parts.station, p.parts.shared, (p.rt.lifecycle, stage, mode)))
         }
-        StageKind::Nanopositioner => {
-            let p = assemble::prepare_nanopositioner(cfg, checked, &backend, false).map_err(e)?;
+        Profile::Nanopositioner(p) => {
+            let p = assemble::prepare_nanopositioner(&p, &backend, false).map_err(e)?;
             Box::new(stepper(*p.parts.station, p.parts.shared, (p.rt.lifecycle, stage, mode)))
         }
     })

@@ -9,7 +9,7 @@ use protocol::Compact;
 use protocol::messages::TelemetrySample;
 
 use super::iic::trial_samples;
-use super::profile::{Config, StageKind};
+use super::profile::Config;
 use crate::error::Error;
 use crate::rt::CycleRecord;
 
@@ -43,18 +43,24 @@ const F64: u64 = 8;
 const C64: u64 = 16;
 
 impl MemoryBudget {
-    /// The estimate for `cfg`, whose values are already within their bounds.
-    pub fn of(cfg: &Config) -> Result<Self, Error> {
-        let rate = cfg.rate();
-        let telemetry = cfg.telemetry_samples() as u64 * size_of::<TelemetrySample>() as u64;
-        let b = &cfg.blackbox;
-        let records = (b.cycles(rate) + b.ring_cycles(rate)) as u64 * size_of::<CycleRecord>() as u64;
-        let mut parts =
-            vec![("telemetry ring (loop.sample_rate_hz)", telemetry), ("flight recorder (blackbox.seconds)", records)];
-        match cfg.stage {
-            StageKind::WalkingPiezo => walking(cfg, &mut parts)?,
-            StageKind::Nanopositioner => nanopositioner(cfg, &mut parts)?,
-        }
+    /// The estimate for a walking piezo's `cfg`, whose values are already
+    /// within their bounds.
+    pub(super) fn walking(cfg: &Config) -> Result<Self, Error> {
+        let mut parts = shared(cfg);
+        walking(cfg, &mut parts)?;
+        Self::of(&parts)
+    }
+
+    /// The estimate for a nanopositioner's `cfg`, whose values are already
+    /// within their bounds.
+    pub(super) fn nanopositioner(cfg: &Config) -> Result<Self, Error> {
+        let mut parts = shared(cfg);
+        nanopositioner(cfg, &mut parts)?;
+        Self::of(&parts)
+    }
+
+    /// The sum of `parts`, refused beyond the budget.
+    fn of(parts: &[(&'static str, u64)]) -> Result<Self, Error> {
         let bytes = parts.iter().map(|(_, b)| b).sum();
         let (what, most) = parts.iter().max_by_key(|(_, b)| *b).copied().unwrap_or(("nothing", 0));
         let largest = format!("{what}: {:.1} MiB", most as f64 / (1 << 20) as f64);
@@ -67,6 +73,15 @@ impl MemoryBudget {
         }
         Ok(Self { bytes, largest })
     }
+}
+
+/// What every stage's loop keeps: the telemetry ring and the flight recorder.
+fn shared(cfg: &Config) -> Vec<(&'static str, u64)> {
+    let rate = cfg.rate();
+    let telemetry = cfg.telemetry_samples() as u64 * size_of::<TelemetrySample>() as u64;
+    let b = &cfg.blackbox;
+    let records = (b.cycles(rate) + b.ring_cycles(rate)) as u64 * size_of::<CycleRecord>() as u64;
+    vec![("telemetry ring (loop.sample_rate_hz)", telemetry), ("flight recorder (blackbox.seconds)", records)]
 }
 
 fn walking(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Error> {
@@ -134,12 +149,11 @@ mod tests {
 
     #[test]
     fn the_shipped_profiles_fit_with_room() {
-        for stage in [StageKind::WalkingPiezo, StageKind::Nanopositioner] {
-            let mut cfg = Config { stage, ..Config::default() };
-            if stage == StageKind::Nanopositioner {
-                cfg.rt_loop.sample_rate_hz = 20_000.0;
-            }
-            let b = MemoryBudget::of(&cfg).unwrap();
+        let nano = Config::parse("stage = \"nanopositioner\"\n[loop]\nsample_rate_hz = 20000.0\n").unwrap();
+        for (stage, b) in
+            [("walking", MemoryBudget::walking(&Config::default())), ("nano", MemoryBudget::nanopositioner(&nano))]
+        {
+            let b = b.unwrap();
             assert!(b.bytes < MEMORY_BUDGET_BYTES / 10, "{stage:?}: {b}");
         }
     }
@@ -148,14 +162,14 @@ mod tests {
     fn sizes_beyond_the_budget_are_refused_before_allocating() {
         let mut cfg = Config::default();
         cfg.reference.velocity_um_s = 1e-9;
-        let e = MemoryBudget::of(&cfg).unwrap_err().to_string();
+        let e = MemoryBudget::walking(&cfg).unwrap_err().to_string();
         assert!(e.contains("reference.velocity_um_s = 1e-9") && e.contains("at least"), "{e}");
-        let mut cfg = Config { stage: StageKind::Nanopositioner, ..Config::default() };
+        let mut cfg = Config::default();
         cfg.rt_loop.sample_rate_hz = 20_000.0;
         cfg.iic.identification_trials = 200;
         cfg.iic.max_trial_samples = 1_000_000;
         cfg.iic.reference_frequency_hz = 0.2;
-        let e = MemoryBudget::of(&cfg).unwrap_err().to_string();
+        let e = MemoryBudget::nanopositioner(&cfg).unwrap_err().to_string();
         assert!(e.contains("budget") && e.contains("identification"), "{e}");
     }
 }

@@ -1,33 +1,26 @@
 //! [`Config::check`]: everything that can be known of a profile before
-//! anything is built or allocated.
+//! anything is built or allocated, and the profile by stage it makes.
 
 use super::bounds;
-use super::budget::MemoryBudget;
-use super::profile::Config;
+use super::profile::{Config, StageKind};
 use super::rules;
+use super::stages::{NanopositionerProfile, Profile, WalkingProfile};
 use crate::error::Error;
 
 impl Config {
-    /// Every value within its bound, the sizes within the memory budget,
-    /// the cross-field rules: what can be known before anything is built
-    /// or allocated. Returns the warnings of protective limits switched off
-    /// and of combinations known to perform badly.
-    pub fn check(&self) -> Result<Checked, Error> {
-        let mut warnings = bounds::check(self)?;
+    /// Every value within its bound, the cross-field rules, the sizes
+    /// within the memory budget: what can be known before anything is built
+    /// or allocated. Returns the profile by stage, with the warnings of
+    /// protective limits switched off and of combinations known to perform
+    /// badly. The one place the stage is decided.
+    pub fn check(&self) -> Result<Profile, Error> {
+        let warnings = bounds::check(self)?;
         rules::check(self)?;
-        warnings.extend(rules::warnings(self));
-        let memory = MemoryBudget::of(self)?;
-        Ok(Checked { warnings, memory })
+        Ok(match self.stage {
+            StageKind::WalkingPiezo => Profile::WalkingPiezo(Box::new(WalkingProfile::of(self, warnings)?)),
+            StageKind::Nanopositioner => Profile::Nanopositioner(Box::new(NanopositionerProfile::of(self, warnings)?)),
+        })
     }
-}
-
-/// What [`Config::check`] found: warnings and the memory the profile needs.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Checked {
-    /// Protective limits the profile switched off, and combinations known
-    /// to perform badly, one sentence each.
-    pub warnings: Vec<String>,
-    pub memory: MemoryBudget,
 }
 
 #[cfg(test)]
@@ -38,11 +31,12 @@ mod tests {
     #[test]
     fn l_after_the_memory_with_the_raw_n_is_warned_of_and_the_default_is_not() {
         let mut cfg = Config::default();
-        assert_eq!(cfg.check().unwrap().warnings, Vec::<String>::new());
+        let warnings = |cfg: &Config| cfg.check().unwrap().common().warnings.clone();
+        assert_eq!(warnings(&cfg), Vec::<String>::new());
         cfg.repetitive.delay_smoothing_hz = 0.0;
-        let warned = cfg.check().unwrap().warnings;
+        let warned = warnings(&cfg);
         assert!(warned.len() == 1 && warned[0].contains("after-memory"), "{warned:?}");
         cfg.repetitive.learning_filter_position = LearningPosition::BeforeMemory;
-        assert_eq!(cfg.check().unwrap().warnings, Vec::<String>::new(), "the printed realisation takes the raw N");
+        assert_eq!(warnings(&cfg), Vec::<String>::new(), "the printed realisation takes the raw N");
     }
 }

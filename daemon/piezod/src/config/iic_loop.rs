@@ -14,7 +14,11 @@ use crate::error::Error;
 pub struct IicLoop {
     /// The station's trial, every axis's: its length and what the axes share.
     pub trial_samples: usize,
+    /// The longest trial it can switch to while running: its buffers' size.
+    pub capacity: usize,
     pub trial: TrialSettings,
+    /// How fast every axis approaches a new reference (nm/s).
+    pub setpoint_speed_nm_s: f64,
     /// x, then y and z when the profile has them.
     pub axes: Vec<AxisLoop>,
 }
@@ -31,16 +35,16 @@ pub struct AxisLoop {
     pub plant: DiscreteTf,
 }
 
-impl Config {
-    /// Sizes the trial and discretises every axis's C_fb of a
-    /// [checked](Config::check) profile; the simulated axes are known, so
-    /// a C_fb that cannot hold its axis is refused.
-    pub fn iic_loop(&self) -> Result<IicLoop, Error> {
-        let (c, rate) = (&self.iic, self.rate());
+impl IicLoop {
+    /// Sizes the trial and discretises every axis's C_fb of `cfg`, whose
+    /// values are within their bounds; the simulated axes are known, so a
+    /// C_fb that cannot hold its axis is refused.
+    pub(super) fn of(cfg: &Config) -> Result<Self, Error> {
+        let (c, rate) = (&cfg.iic, cfg.rate());
         let fs = rate.hz();
         let trial_samples = trial_samples(rate, c.reference_frequency_hz, c.periods_per_trial)
             .map_err(|e| Error::Invalid(format!("iic: {e}")))?;
-        let sim = &self.nanopositioner;
+        let sim = &cfg.nanopositioner;
         let axes = c
             .axes()
             .into_iter()
@@ -63,6 +67,12 @@ impl Config {
                 Ok(AxisLoop { axis, own, cfb, plant })
             })
             .collect::<Result<_, Error>>()?;
-        Ok(IicLoop { trial_samples, trial: c.trial(), axes })
+        Ok(Self {
+            trial_samples,
+            capacity: c.max_trial_samples.max(trial_samples),
+            trial: c.trial(),
+            setpoint_speed_nm_s: c.setpoint_speed_nm_s,
+            axes,
+        })
     }
 }

@@ -13,11 +13,11 @@ mod iic_settings;
 mod profile;
 mod rate;
 mod rules;
+mod stages;
 
 pub use blackbox::{BlackboxConfig, DUMP_NAME_SUFFIX_BYTES};
 pub use bounds::{BOUNDS, Bound, LENGTHS};
 pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
-pub use check::Checked;
 pub use iic::{IicConfig, TrialError, trial_samples};
 pub use iic_axes::{IicAxisConfig, LearningBins, Raster};
 pub use iic_loop::{AxisLoop, IicLoop};
@@ -28,3 +28,4 @@ pub use profile::{
 };
 pub use rate::Rate;
 pub use rules::MAX_INSTANCE_CHARS;
+pub use stages::{Common, NanopositionerProfile, Profile, WalkingProfile};

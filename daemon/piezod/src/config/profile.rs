@@ -148,7 +148,7 @@ pub struct DaemonConfig {
     /// Largest credible encoder change per cycle.
     pub encoder_jump_limit_nm: f64,
     /// Largest |reference − position| before the loop faults (LinuxCNC's
-    /// FERROR). Unset: the stage's default ([`Config::following_error_limit_nm`]).
+    /// FERROR). Unset: the stage's default (10 µm for the walking piezo, 6 µm for the nanopositioner).
     pub following_error_limit_nm: Option<f64>,
     /// Cycles of an unchanged encoder count while moving that mean "stuck" (0: off).
     pub encoder_stuck_cycles: u64,
@@ -272,17 +272,6 @@ impl Config {
         toml::from_str(text).map_err(|e: toml::de::Error| e.to_string())
     }
 
-    /// The following-error limit: the profile's, or the stage's default —
-    /// 10 µm for the walking piezo (its feedback-only error at 10 µm/s is
-    /// ≈ 110 nm rms), 6 µm for the nanopositioner (before learning, the
-    /// feedback alone lags the 5 µm triangle by up to 3.2 µm; 2/3 of its travel).
-    pub fn following_error_limit_nm(&self) -> f64 {
-        self.daemon.following_error_limit_nm.unwrap_or(match self.stage {
-            StageKind::WalkingPiezo => 10_000.0,
-            StageKind::Nanopositioner => 6_000.0,
-        })
-    }
-
     /// The loop's rate: the one place the profile's `loop.sample_rate_hz`
     /// is read.
     pub fn rate(&self) -> Rate {
@@ -291,11 +280,12 @@ impl Config {
 
     /// The telemetry ring's length: one second, as long as the IPC thread
     /// may stall unnoticed.
-    pub fn telemetry_samples(&self) -> usize {
+    pub(super) fn telemetry_samples(&self) -> usize {
         self.rate().samples_in(1.0)
     }
 
-    pub fn dvrc_design_params(&self) -> DvrcDesignParams {
+    /// The walking piezo's design inputs at the loop's rate.
+    pub(super) fn dvrc_design_params(&self) -> DvrcDesignParams {
         DvrcDesignParams {
             sample_rate_hz: self.rate().hz(),
             plant: self.plant.clone(),

@@ -7,38 +7,33 @@ use control_core::rt::LearningPosition;
 use protocol::Compact;
 
 use super::iic::{IicConfig, MIN_PERIOD_SAMPLES};
-use super::profile::{Config, HalBackend, StageKind};
+use super::profile::{Config, HalBackend};
 use crate::error::{Error, ensure};
 
 /// Longest instance name: it becomes a file name and an iceoryx2 service prefix.
 pub const MAX_INSTANCE_CHARS: usize = 64;
 
+/// The rules every stage's profile follows; each stage's own are
+/// [`walking`] and [`nanopositioner`].
 pub(super) fn check(cfg: &Config) -> Result<(), Error> {
-    daemon(cfg)?;
-    other_stage_sections(cfg)?;
-    backend_drives_the_stage(cfg)?;
-    match cfg.stage {
-        StageKind::WalkingPiezo => walking(cfg),
-        StageKind::Nanopositioner => nanopositioner(cfg),
-    }
+    daemon(cfg)
 }
 
 /// The EtherCAT backends drive the walking piezo's rig only: the
 /// nanopositioner's 20 kHz loop is below the 125 µs cycle Beckhoff's
 /// terminals need.
-fn backend_drives_the_stage(cfg: &Config) -> Result<(), Error> {
-    ensure(cfg.stage == StageKind::WalkingPiezo || cfg.daemon.hal == HalBackend::Sim, || {
+fn backend_drives_the_nanopositioner(cfg: &Config) -> Result<(), Error> {
+    ensure(cfg.daemon.hal == HalBackend::Sim, || {
         "the nanopositioner runs at 20 kHz, below the 125 µs cycle EtherCAT terminals need: run it with --hal sim"
             .to_string()
     })
 }
 
-/// Combinations that run but are known to perform badly, one sentence
-/// each (shown with the warnings of limits switched off).
-pub(super) fn warnings(cfg: &Config) -> Vec<String> {
+/// Combinations of the walking piezo that run but are known to perform
+/// badly, one sentence each (shown with the warnings of limits switched off).
+pub(super) fn walking_warnings(cfg: &Config) -> Vec<String> {
     let rep = &cfg.repetitive;
-    let raw_after_memory = cfg.stage == StageKind::WalkingPiezo
-        && rep.controller == ControllerKind::Dvrc
+    let raw_after_memory = rep.controller == ControllerKind::Dvrc
         && rep.learning_filter_position == LearningPosition::AfterMemory
         && rep.delay_smoothing_hz == 0.0;
     if raw_after_memory {
@@ -86,37 +81,19 @@ fn daemon(cfg: &Config) -> Result<(), Error> {
     emulator_fault(cfg)
 }
 
-/// Keys only the other stage reads, set anyway: refused, each named, rather
-/// than ignored (a nanopositioner profile with `stage = "walking-piezo"`
-/// would otherwise run DVRC at its rate and drop its `[iic]` without a word).
-fn other_stage_sections(cfg: &Config) -> Result<(), Error> {
+/// Keys only the other stage reads (`theirs`, the sections of `other`),
+/// set anyway: refused, each named, rather than ignored (a nanopositioner
+/// profile with `stage = "walking-piezo"` would otherwise run DVRC at its
+/// rate and drop its `[iic]` without a word).
+pub(super) fn other_stage_sections(cfg: &Config, theirs: &[&str], other: &str) -> Result<(), Error> {
     let d = Config::default();
-    let sections: &[&str] = match cfg.stage {
-        StageKind::WalkingPiezo => &["iic", "nanopositioner"],
-        StageKind::Nanopositioner => &[
-            "plant",
-            "feedback",
-            "learning",
-            "q_filter",
-            "repetitive",
-            "actuator",
-            "reference",
-            "sim",
-            "ethercat",
-            "emulator",
-        ],
-    };
-    let (ours, theirs) = (toml::Value::try_from(cfg), toml::Value::try_from(&d));
-    let (Ok(ours), Ok(theirs)) = (ours, theirs) else { return Ok(()) };
+    let (ours, defaults) = (toml::Value::try_from(cfg), toml::Value::try_from(&d));
+    let (Ok(ours), Ok(defaults)) = (ours, defaults) else { return Ok(()) };
     let mut set = Vec::new();
-    for name in sections {
-        differing(name, ours.get(name), theirs.get(name), &mut set);
+    for name in theirs {
+        differing(name, ours.get(name), defaults.get(name), &mut set);
     }
     ensure(set.is_empty(), || {
-        let other = match cfg.stage {
-            StageKind::WalkingPiezo => "the nanopositioner",
-            StageKind::Nanopositioner => "the walking piezo",
-        };
         format!(
             "{} set, but only {other} reads {}: refused rather than ignored (is `stage` right?)",
             set.join(", "),
@@ -158,7 +135,8 @@ fn online_cpus() -> usize {
     usize::try_from(n).unwrap_or(1).max(1)
 }
 
-fn walking(cfg: &Config) -> Result<(), Error> {
+/// The walking piezo's rules.
+pub(super) fn walking(cfg: &Config) -> Result<(), Error> {
     let (a, fs, r) = (&cfg.actuator, cfg.rt_loop.sample_rate_hz, &cfg.reference);
     let nyquist = fs / 2.0;
     ensure(a.min_v < a.max_v, || {
@@ -206,7 +184,9 @@ fn walking(cfg: &Config) -> Result<(), Error> {
     ensure(cfg.sim.dac_min_v < cfg.sim.dac_max_v, || "sim.dac_min_v must be below sim.dac_max_v".into())
 }
 
-fn nanopositioner(cfg: &Config) -> Result<(), Error> {
+/// The nanopositioner's rules.
+pub(super) fn nanopositioner(cfg: &Config) -> Result<(), Error> {
+    backend_drives_the_nanopositioner(cfg)?;
     let (c, nyquist) = (&cfg.iic, cfg.rt_loop.sample_rate_hz / 2.0);
     ensure(c.learning_cutoff_hz < nyquist, || {
         format!(
@@ -361,18 +341,21 @@ mod tests {
 
     #[test]
     fn the_nanopositioner_on_ethercat_is_refused_with_the_reason() {
-        let mut cfg = Config { stage: StageKind::Nanopositioner, ..Config::default() };
-        backend_drives_the_stage(&cfg).unwrap();
+        let nano = Config::parse("stage = \"nanopositioner\"\n[loop]\nsample_rate_hz = 20000.0\n").unwrap();
+        let mut cfg = nano.clone();
+        cfg.check().unwrap();
         cfg.daemon.hal = HalBackend::EthercatEmulated;
-        let e = backend_drives_the_stage(&cfg).unwrap_err().to_string();
+        let e = cfg.check().unwrap_err().to_string();
         assert!(e.contains("below the 125 µs cycle EtherCAT terminals need"), "{e}");
-        cfg.stage = StageKind::WalkingPiezo;
-        backend_drives_the_stage(&cfg).unwrap();
+        let mut cfg = Config::default();
+        cfg.daemon.hal = HalBackend::EthercatEmulated;
+        cfg.check().unwrap();
     }
 
     #[test]
     fn a_travel_beyond_the_dacs_reach_through_the_plant_is_refused() {
-        let mut cfg = Config { stage: StageKind::Nanopositioner, ..Config::default() };
+        // The rule reads [iic] and [nanopositioner] only.
+        let mut cfg = Config::default();
         travel_within_reach(&cfg).unwrap();
         cfg.iic.travel_nm = 1e6;
         let e = travel_within_reach(&cfg).unwrap_err().to_string();

@@ -24,7 +24,7 @@ use ecat_emu::{ForeignFrames, Rig, RigParams, WireEvent, WireWhat};
 use hal_ethercat::Wire;
 use sim_hal::WalkingPiezoSim;
 
-use crate::config::{Config, EmulatedFault, EmulatedFaultKind};
+use crate::config::{EmulatedFault, EmulatedFaultKind, WalkingProfile};
 use crate::error::Error;
 
 /// How often the terminals' clock runs the watchdogs and drains the log.
@@ -58,28 +58,28 @@ fn lock(rig: &Mutex<Rig>) -> MutexGuard<'_, Rig> {
 }
 
 impl EmulatedWire {
-    pub fn new(cfg: &Config) -> Result<Self, Error> {
-        let sim = WalkingPiezoSim::new(&cfg.sim, cfg.rate().hz()).map_err(|e| Error::design("simulator", e))?;
-        let e = &cfg.ethercat;
+    pub fn new(p: &WalkingProfile) -> Result<Self, Error> {
+        let sim = WalkingPiezoSim::new(&p.sim, p.common.rate.hz()).map_err(|e| Error::design("simulator", e))?;
+        let e = &p.ethercat;
         let params = RigParams {
             amplifier_gain_v_per_v: e.dac.amplifier_gain_v_per_v,
             amplifier_offset_v: e.dac.amplifier_offset_v,
             sensor_nm_per_v: e.sensor.nm_per_v,
             sensor_offset_nm: e.sensor.offset_nm,
-            encoder_preset_counts: cfg.emulator.encoder_preset_counts,
+            encoder_preset_counts: p.emulator.encoder_preset_counts,
         };
-        let fault = match cfg.emulator.fault {
+        let fault = match p.emulator.fault {
             Some(f) if usize::from(f.position) > ecat_emu::rig::ADC => {
                 return Err(Error::Invalid(format!(
                     "emulator.fault.position = {} is not a terminal of the rig (0…3)",
                     f.position
                 )));
             }
-            Some(f) => Some(Scheduled { at_frame: cfg.rate().cycles(f.at_s), fault: f, until_ns: None }),
+            Some(f) => Some(Scheduled { at_frame: p.common.rate.cycles(f.at_s), fault: f, until_ns: None }),
             None => None,
         };
         let mut rig = Rig::new(sim, params);
-        let log = match &cfg.emulator.wire_log {
+        let log = match &p.emulator.wire_log {
             Some(path) => {
                 rig.keep_log(LOG_BATCH);
                 let file = std::fs::File::create(path)
@@ -89,7 +89,7 @@ impl EmulatedWire {
             None => None,
         };
         let rig = Arc::new(Mutex::new(rig));
-        let priority = cfg.daemon.rt_priority;
+        let priority = p.common.daemon.rt_priority;
         let stop = Arc::new(AtomicBool::new(false));
         let clock = {
             let (rig, stop) = (Arc::clone(&rig), Arc::clone(&stop));
@@ -106,7 +106,7 @@ impl EmulatedWire {
         Ok(EmulatedWire {
             rig,
             fault,
-            foreign: ForeignFrames::new(cfg.emulator.foreign_frames),
+            foreign: ForeignFrames::new(p.emulator.foreign_frames),
             clock: Some((stop, clock)),
         })
     }

@@ -15,7 +15,7 @@ use hal_ethercat::{EthercatStage, Transport};
 
 pub use self::emulated::EmulatedWire;
 use crate::assemble::{Backend, OpensWalking};
-use crate::config::Config;
+use crate::config::WalkingProfile;
 use crate::error::Error;
 
 /// Where the EtherCAT rig's output range comes from, for messages.
@@ -28,8 +28,8 @@ pub trait Carrier {
     const NAME: &'static str;
     /// As [`Backend::OVERRUNS_HARMLESS`].
     const OVERRUNS_HARMLESS: bool;
-    /// The transport for the profile `cfg`.
-    fn transport(cfg: &Config) -> Result<Transport, Error>;
+    /// The transport for the profile `p`.
+    fn transport(p: &WalkingProfile) -> Result<Transport, Error>;
 }
 
 /// The rig on `ethercat.interface` (needs CAP_NET_RAW).
@@ -40,7 +40,7 @@ impl Carrier for Rig {
     const NAME: &'static str = "ethercat";
     const OVERRUNS_HARMLESS: bool = false;
 
-    fn transport(_: &Config) -> Result<Transport, Error> {
+    fn transport(_: &WalkingProfile) -> Result<Transport, Error> {
         Ok(Transport::RawSocket)
     }
 }
@@ -54,8 +54,8 @@ impl Carrier for Emulator {
     const NAME: &'static str = "ethercat-emulated";
     const OVERRUNS_HARMLESS: bool = true;
 
-    fn transport(cfg: &Config) -> Result<Transport, Error> {
-        Ok(Transport::InProcess(Box::new(EmulatedWire::new(cfg)?)))
+    fn transport(p: &WalkingProfile) -> Result<Transport, Error> {
+        Ok(Transport::InProcess(Box::new(EmulatedWire::new(p)?)))
     }
 }
 
@@ -81,13 +81,13 @@ impl<C: Carrier> Backend for Ethercat<C> {
 }
 
 /// The walking piezo's rig: the only stage on EtherCAT (the profile rule
-/// `rules::backend_drives_the_stage` refuses the nanopositioner there).
+/// `rules::backend_drives_the_nanopositioner` refuses the nanopositioner there).
 impl<C: Carrier> OpensWalking for Ethercat<C> {
     type Walking = EthercatStage;
 
-    fn walking(&self, cfg: &Config) -> Result<EthercatStage, Error> {
-        let transport = C::transport(cfg)?;
-        EthercatStage::open(&cfg.ethercat, cfg.rate().period_s(), transport).map_err(Error::Setup)
+    fn walking(&self, p: &WalkingProfile) -> Result<EthercatStage, Error> {
+        let transport = C::transport(p)?;
+        EthercatStage::open(&p.ethercat, p.common.rate.period_s(), transport).map_err(Error::Setup)
     }
 
     fn walking_limits(&self) -> &'static str {

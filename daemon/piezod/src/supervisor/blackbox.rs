@@ -12,7 +12,7 @@ use std::time::Duration;
 use crate::blackbox::header::{Device, seed};
 use crate::blackbox::replay::{Mode, replayer};
 use crate::blackbox::{self, Context, Order, Recorder};
-use crate::config::Config;
+use crate::config::Common;
 use crate::error::Error;
 use crate::rt::RtShared;
 use crate::server::SaveDump;
@@ -28,25 +28,26 @@ pub struct Writer {
 }
 
 impl Writer {
-    /// The writer of `cfg`'s recorder, `None` when it has none.
+    /// The writer of the flight recorder of `common` (the stage's `design`,
+    /// what runs on which backend), `None` when it has none.
     pub fn start<C: Send + 'static>(
-        cfg: &Config,
-        controller: &str,
-        backend: &str,
+        common: &Common,
+        design: serde_json::Value,
+        (controller, backend): (&str, &str),
         info: DeviceInfo,
         shared: &Arc<RtShared<C>>,
     ) -> Result<Option<Self>, Error> {
         if !shared.blackbox.enabled() {
             return Ok(None);
         }
-        let shadow = replayer(cfg, &info, Mode::ClosedLoop);
-        let device = Device { backend: backend.into(), seed: seed(cfg, backend), info };
-        let context = Context::new(cfg, controller, device);
-        let recorder = Recorder::new(context.clone(), cfg.blackbox.cycles(cfg.rate())).with_shadow(shadow);
+        let shadow = replayer(&common.file, &info, Mode::ClosedLoop);
+        let device = Device { backend: backend.into(), seed: seed(common, backend), info };
+        let context = Context::new(common, controller, device, design);
+        let recorder = Recorder::new(context.clone(), common.blackbox.cycles(common.rate)).with_shadow(shadow);
         let (orders, inbox) = channel();
         let handle = blackbox::spawn(recorder, Arc::clone(shared), inbox, Duration::ZERO)
             .map_err(|e| Error::Setup(format!("cannot start the flight recorder: {e}")))?;
-        Ok(Some(Self { orders, handle, context, dump_on_stop: cfg.blackbox.dump_on_stop }))
+        Ok(Some(Self { orders, handle, context, dump_on_stop: common.blackbox.dump_on_stop }))
     }
 
     /// Orders a dump tagged `tag` and names its path (`None`: the writer is gone).

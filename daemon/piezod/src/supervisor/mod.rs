@@ -19,8 +19,10 @@ use std::time::{Duration, Instant};
 use protocol::iox::{Place, TransportError};
 use protocol::{Axis, State};
 
-use crate::assemble::{self, NanopositionerParts, Prepared, WalkingParts};
-use crate::config::Config;
+use crate::assemble::{self, NanopositionerParts, OpensNanopositioner, OpensWalking, Prepared, WalkingParts};
+use crate::backends::StageJob;
+use crate::blackbox::design;
+use crate::config::{Common, NanopositionerProfile, WalkingProfile};
 use crate::error::Error;
 use crate::logging;
 use crate::rt::{self, Interval, RtOutcome, RtParams, RtShared, RtStation};
@@ -48,7 +50,7 @@ pub struct RunOptions {
 /// What every stage's run shares: the profile, what runs, the options
 /// (with the signal flag).
 struct Run<'a> {
-    cfg: &'a Config,
+    common: &'a Common,
     controller: &'static str,
     backend: &'static str,
     opts: &'a RunOptions,
@@ -58,31 +60,56 @@ struct Run<'a> {
     ipc: Arc<IpcShared>,
 }
 
+/// `piezod run` as a [`StageJob`]: the stage built on its backend and run
+/// until a signal, the duration, or the RT thread ends.
+#[derive(Debug, Clone, Copy)]
+pub struct Runs<'a>(pub &'a RunOptions);
+
+impl StageJob for Runs<'_> {
+    type Output = RunReport;
+
+    fn walking<B: OpensWalking>(self, p: &WalkingProfile, backend: &B) -> Result<RunReport, Error> {
+        run_walking(p, assemble::prepare_walking(p, backend, self.0.require_rt)?, self.0)
+    }
+
+    fn nanopositioner<B: OpensNanopositioner>(
+        self,
+        p: &NanopositionerProfile,
+        backend: &B,
+    ) -> Result<RunReport, Error> {
+        run_nanopositioner(p, assemble::prepare_nanopositioner(p, backend, self.0.require_rt)?, self.0)
+    }
+}
+
 /// Runs the walking piezo until a signal, the duration, or the RT thread ends.
-pub fn run_walking<S: WalkingStage + Send + 'static>(
-    cfg: &Config,
+fn run_walking<S: WalkingStage + Send + 'static>(
+    p: &WalkingProfile,
     prepared: Prepared<WalkingParts<S>>,
     opts: &RunOptions,
 ) -> Result<RunReport, Error> {
-    let (run, parts, rt) = Run::set_up(cfg, prepared, opts)?;
-    run.walking(parts, rt)
+    let (run, parts, rt) = Run::set_up(&p.common, prepared, opts)?;
+    run.walking(p, parts, rt)
 }
 
 /// Runs the nanopositioner until a signal, the duration, or the RT thread ends.
-pub fn run_nanopositioner<S: NanopositionerStage + Send + 'static>(
-    cfg: &Config,
+fn run_nanopositioner<S: NanopositionerStage + Send + 'static>(
+    p: &NanopositionerProfile,
     prepared: Prepared<NanopositionerParts<S>>,
     opts: &RunOptions,
 ) -> Result<RunReport, Error> {
-    let (run, parts, rt) = Run::set_up(cfg, prepared, opts)?;
-    run.nanopositioner(parts, rt)
+    let (run, parts, rt) = Run::set_up(&p.common, prepared, opts)?;
+    run.nanopositioner(p, parts, rt)
 }
 
 impl<'a> Run<'a> {
     /// The process set up for real time, whichever the stage.
-    fn set_up<P>(cfg: &'a Config, prepared: Prepared<P>, opts: &'a RunOptions) -> Result<(Self, P, RtParams), Error> {
-        let Prepared { parts, rt, controller, backend, checked } = prepared;
-        for w in &checked.warnings {
+    fn set_up<P>(
+        common: &'a Common,
+        prepared: Prepared<P>,
+        opts: &'a RunOptions,
+    ) -> Result<(Self, P, RtParams), Error> {
+        let Prepared { parts, rt, controller, backend } = prepared;
+        for w in &common.warnings {
             tracing::warn!("protective limit switched off by the profile: {w}");
         }
         let mut process_degraded = Vec::new();
@@ -96,28 +123,35 @@ impl<'a> Run<'a> {
                 process_degraded.join("; ")
             )));
         }
-        let limits_off = checked.warnings;
-        Ok((Run { cfg, controller, backend, opts, process_degraded, limits_off, ipc: IpcShared::new() }, parts, rt))
+        let limits_off = common.warnings.clone();
+        Ok((Run { common, controller, backend, opts, process_degraded, limits_off, ipc: IpcShared::new() }, parts, rt))
     }
 }
 
 impl Run<'_> {
-    fn walking<S: WalkingStage + Send + 'static>(self, p: WalkingParts<S>, rt: RtParams) -> Result<RunReport, Error> {
-        let cfg = self.cfg;
-        let validator = assemble::walking_validator(cfg, *p.design, &p.plan)?;
-        let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
+    fn walking<S: WalkingStage + Send + 'static>(
+        self,
+        profile: &WalkingProfile,
+        p: WalkingParts<S>,
+        rt: RtParams,
+    ) -> Result<RunReport, Error> {
+        let c = self.common;
+        let validator = assemble::walking_validator(profile, *p.design, &p.plan)?;
+        let what = (self.controller, self.backend);
+        let recorder = Writer::start(c, design::walking(profile), what, p.station.device_info(), &p.shared)?;
         let steering = Steering::new(validator, Arc::clone(&p.shared), recorder.as_ref().map(Writer::save_requests));
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.claim.place, &self.ipc, steering)?;
-        let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
+        let ipc = spawn_ipc(&c.daemon.instance, &self.opts.claim.place, &self.ipc, steering)?;
+        let station = spawn_rt(*p.station, rt, &p.shared, c.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, &[], recorder)
     }
 
     fn nanopositioner<S: NanopositionerStage + Send + 'static>(
         self,
+        profile: &NanopositionerProfile,
         p: NanopositionerParts<S>,
         rt: RtParams,
     ) -> Result<RunReport, Error> {
-        let cfg = self.cfg;
+        let c = self.common;
         let (requests, inbox) = std::sync::mpsc::sync_channel(8);
         let stop = Arc::new(AtomicBool::new(false));
         let learner = {
@@ -127,11 +161,12 @@ impl Run<'_> {
                 .spawn(move || learner.run(inbox, stop))
                 .map_err(|e| Error::Setup(format!("cannot start the IIC learner: {e}")))?
         };
-        let recorder = Writer::start(cfg, self.controller, self.backend, p.station.device_info(), &p.shared)?;
+        let what = (self.controller, self.backend);
+        let recorder = Writer::start(c, design::nanopositioner(profile), what, p.station.device_info(), &p.shared)?;
         let save = recorder.as_ref().map(Writer::save_requests);
         let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared), save);
-        let ipc = spawn_ipc(&cfg.daemon.instance, &self.opts.claim.place, &self.ipc, inbox)?;
-        let station = spawn_rt(*p.station, rt, &p.shared, cfg.daemon.rt_stack_kib * 1024)?;
+        let ipc = spawn_ipc(&c.daemon.instance, &self.opts.claim.place, &self.ipc, inbox)?;
+        let station = spawn_rt(*p.station, rt, &p.shared, c.daemon.rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats, recorder)
     }
 
@@ -145,8 +180,8 @@ impl Run<'_> {
         iic: &[Arc<IicStats>],
         recorder: Option<Writer>,
     ) -> Result<RunReport, Error> {
-        let (cfg, rate) = (self.cfg, self.cfg.rate());
-        let instance = cfg.daemon.instance.as_str();
+        let (c, rate) = (self.common, self.common.rate);
+        let instance = c.daemon.instance.as_str();
         let notifier = Notifier::from_env();
         let started = Instant::now();
         let mut ready_sent = false;
@@ -167,14 +202,14 @@ impl Run<'_> {
             let stop_due =
                 self.opts.term.load(Ordering::Relaxed) || self.opts.duration_s.is_some_and(|d| elapsed_s >= d);
             if stop_due && !shared.stop.swap(true, Ordering::AcqRel) {
-                tracing::info!(instance, "stopping: outputs ramp to daemon.safe_v = {} V", cfg.daemon.safe_v);
+                tracing::info!(instance, "stopping: outputs ramp to daemon.safe_v = {} V", c.daemon.safe_v);
                 notifier.send("STOPPING=1");
             }
             if !ready_sent && shared.state() != State::Inactive {
                 ready_sent = true;
                 notifier.send("READY=1");
             }
-            if let Some(fault) = events.drain(&shared.events, cfg.daemon.safe_v) {
+            if let Some(fault) = events.drain(&shared.events, c.daemon.safe_v) {
                 last_fault = Some(fault);
             }
             for (axis, (st, seen)) in iic.iter().zip(&mut learner_states).enumerate() {
@@ -186,7 +221,7 @@ impl Run<'_> {
             while let Some(i) = shared.intervals.pop() {
                 // The RT thread recorded a fault before the interval that
                 // shows it: drained after the pop, the status has its reason.
-                if let Some(fault) = events.drain(&shared.events, cfg.daemon.safe_v) {
+                if let Some(fault) = events.drain(&shared.events, c.daemon.safe_v) {
                     last_fault = Some(fault);
                 }
                 let line = report::live_line(&i, rate, iic, &self.limits_off);
@@ -220,7 +255,7 @@ impl Run<'_> {
             }
         }
         let outcome = rt_handle.join().map_err(|_| Error::Setup("the RT thread panicked".into()))?;
-        events.drain(&shared.events, cfg.daemon.safe_v);
+        events.drain(&shared.events, c.daemon.safe_v);
         let dumps = recorder.map(|w| w.finish(outcome.fault.is_some())).unwrap_or_default();
         if let Some((handle, stop)) = learner {
             stop.store(true, Ordering::Release);
