@@ -83,12 +83,6 @@ impl From<Rejection> for CommandReply {
     }
 }
 
-/// `None` for an acceptance, else the rejection a reply carries (an
-/// unknown code reads as [`Reject::Unknown`]).
-pub fn rejection(reply: &CommandReply) -> Option<Rejection> {
-    (reply.accepted != 1).then(|| Rejection::new(Reject::try_from(reply.code).unwrap_or(Reject::Unknown), reply.text()))
-}
-
 /// What every receiver checks first: the layout version, `len`, and that
 /// every argument and data entry is finite.
 fn check(c: &Command) -> Result<(), Rejection> {

@@ -163,12 +163,8 @@ impl StageRequests for LearnerInbox {
         if self.0.send(IicRequest { axis, request: r, reply }).is_err() {
             return Err(Rejection::new(Reject::Busy, "the IIC learner has stopped"));
         }
-        let reply = answer
+        answer
             .recv_timeout(LEARNER_TIMEOUT)
-            .map_err(|_| Rejection::new(Reject::Busy, "the IIC learner did not answer; retry"))?;
-        match protocol::request::rejection(&reply) {
-            None => Ok(reply.text()),
-            Some(e) => Err(e),
-        }
+            .map_err(|_| Rejection::new(Reject::Busy, "the IIC learner did not answer; retry"))?
     }
 }

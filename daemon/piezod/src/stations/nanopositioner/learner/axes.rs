@@ -13,7 +13,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
-use protocol::messages::CommandReply;
 use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
 use super::{IicRequest, Learner};
@@ -58,11 +57,7 @@ impl Learners {
         self.axes.iter_mut().for_each(Learner::poll_link);
         self.advance();
         while let Ok(r) = requests.try_recv() {
-            let reply = match self.request(r.axis, &r.request) {
-                Ok(text) => CommandReply::accepted(&text),
-                Err(e) => e.into(),
-            };
-            let _ = r.reply.send(reply);
+            let _ = r.reply.send(self.request(r.axis, &r.request));
         }
     }
 

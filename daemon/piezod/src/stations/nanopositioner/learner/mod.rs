@@ -5,13 +5,17 @@
 //! validates and carries out the IIC requests ([`requests`]). It talks to
 //! the RT thread only through the loop's change queue and its axis's
 //! [`IicLink`]: whole buffers, swapped, never shared (`exchange`: the
-//! buffer pool and the sends). The axes' learners
-//! run together in `Learners` (module `axes`), whose one `poll` is one pass of
+//! buffer pool and the sends). Where it is — identifying, waiting,
+//! learning, halted — is one `Phase` (module `phase`) that holds the
+//! learning it runs; its answers to requests go back to the server as they
+//! are, an acceptance's text or a `Rejection`. The axes' learners run
+//! together in `Learners` (module `axes`), whose one `poll` is one pass of
 //! their work: piezod calls it every millisecond on its own thread,
 //! `piezoctl simulate` between station cycles in virtual time.
 
 pub mod axes;
 mod exchange;
+mod phase;
 mod requests;
 
 use std::sync::Arc;
@@ -25,19 +29,20 @@ use control_core::iic::{
     FeedbackControllerParams, Identified, IicError, IicUpdater, Tuner, UpdateOutcome, identify, raster_staircase_nm,
     triangle_nm,
 };
-use protocol::messages::CommandReply;
 use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
+use self::phase::{Learning, Phase, Progress};
 use super::link::{FromRt, IicLink, ToAxis, ToRt};
 use crate::config::{AxisSettings, Raster, Rate, TrialSettings, trial_samples};
 use crate::rt::RtShared;
 
-/// A request for the learners, its axis, and where its answer goes.
+/// A request for the learners, its axis, and where its answer goes: the
+/// text of an acceptance or the rejection, as the server answers it.
 #[derive(Debug)]
 pub struct IicRequest {
     pub axis: Axis,
     pub request: NanopositionerRequest,
-    pub reply: SyncSender<CommandReply>,
+    pub reply: SyncSender<Result<String, Rejection>>,
 }
 
 /// The learner's figures for the status message and the live summary.
@@ -107,42 +112,6 @@ enum Recording {
     },
 }
 
-/// Learning on the model of the last identification (whose Ĥ gives a new
-/// G_m when C_fb changes).
-#[derive(Debug)]
-struct Learning {
-    updater: IicUpdater,
-    tuner: Tuner,
-    /// G_m as identified, or recomputed for a new C_fb gain.
-    g_m: Vec<C64>,
-    progress: Progress,
-}
-
-/// Whether learning gets anywhere (see [`LearnerState::Stalled`]).
-#[derive(Debug, Clone, Copy)]
-struct Progress {
-    first_rms_nm: f64,
-    best_rms_nm: f64,
-    since_best: u32,
-}
-
-impl Progress {
-    const NONE: Self = Self { first_rms_nm: f64::NAN, best_rms_nm: f64::INFINITY, since_best: 0 };
-
-    /// Takes one trial's error; whether learning is stalled after it.
-    fn observe(&mut self, rms_nm: f64, stall_iterations: u32) -> bool {
-        if self.first_rms_nm.is_nan() {
-            self.first_rms_nm = rms_nm;
-        }
-        if rms_nm < 0.99 * self.best_rms_nm {
-            (self.best_rms_nm, self.since_best) = (rms_nm, 0);
-        } else {
-            self.since_best = self.since_best.saturating_add(1);
-        }
-        self.since_best >= stall_iterations && self.best_rms_nm > 0.5 * self.first_rms_nm
-    }
-}
-
 /// Changes the model and the initial gains of every learning start:
 /// `(G_m, ρ, φ)` per bin. For studies of a mismatched model (the paper's
 /// Fig. 6) under `piezoctl simulate`; piezod never sets one.
@@ -167,11 +136,11 @@ pub struct Learner {
     generation: u64,
     reference: Reference,
     n: usize,
-    learning: Option<Learning>,
-    enabled: bool,
     /// Where the learner is: its own, published in `stats` and on the
     /// link, never read back from them.
-    state: LearnerState,
+    phase: Phase,
+    /// Whether measured trials are learned from (`iic-learning on|off`).
+    enabled: bool,
     /// C_fb as the RT thread runs it (or will from the next boundary).
     feedback: FeedbackControllerParams,
     cfb: DiscreteTf,
@@ -221,10 +190,9 @@ impl Learner {
             generation: 0,
             reference,
             n,
-            learning: None,
-            enabled: true,
             // What a fresh `IicStats` reads: the identification comes first.
-            state: LearnerState::Identifying,
+            phase: Phase::Identifying,
+            enabled: true,
             feedback,
             cfb,
             identified: None,
@@ -244,12 +212,12 @@ impl Learner {
         self.hook = Some(hook);
     }
 
-    /// The last identification, if one succeeded.
     /// Where the learner is (what its stats publish).
     pub fn state(&self) -> LearnerState {
-        self.state
+        self.phase.state(self.enabled)
     }
 
+    /// The last identification, if one succeeded.
     pub fn identification(&self) -> Option<&Identified> {
         self.identified.as_ref()
     }
@@ -262,7 +230,7 @@ impl Learner {
 
     /// The tuner of the running learning, if there is one.
     pub fn tuner(&self) -> Option<&Tuner> {
-        self.learning.as_ref().map(|l| &l.tuner)
+        self.phase.learning().map(|l| &l.tuner)
     }
 
     pub fn axis(&self) -> Axis {
@@ -280,8 +248,7 @@ impl Learner {
 
     /// Waiting for its turn: zero feed-forward on the still reference.
     fn rest(&mut self) {
-        self.learning = None;
-        self.set_state(LearnerState::Waiting);
+        self.set_phase(Phase::Waiting);
         let still = Reference { amplitude_nm: 0.0, ..self.reference };
         let ff = self.buffer_from(&vec![0.0; self.n]);
         let r = self.buffer_from(&reference_nm(&still, self.n, self.p.rate));
@@ -315,8 +282,14 @@ impl Learner {
         }
     }
 
-    fn set_state(&mut self, s: LearnerState) {
-        self.state = s;
+    fn set_phase(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.publish();
+    }
+
+    /// The state made from the phase, published in the stats and on the link.
+    fn publish(&self) {
+        let s = self.state();
         self.stats.state.store(s as u32, Ordering::Relaxed);
         self.link.identifying.store(s == LearnerState::Identifying, Ordering::Relaxed);
         self.link.learning_off.store(s == LearnerState::Off, Ordering::Relaxed);
@@ -335,8 +308,7 @@ impl Learner {
     /// Starts an identification: the PRBS around the centre, recorded after
     /// one settling trial.
     fn identify(&mut self) {
-        self.learning = None;
-        self.set_state(LearnerState::Identifying);
+        self.set_phase(Phase::Identifying);
         let n = self.n;
         let excitation = match self.p.trial.excitation_v(self.p.own.prbs_amplitude_v, n) {
             Ok(x) => x,
@@ -358,7 +330,8 @@ impl Learner {
 
     fn halt(&mut self, why: &str) {
         tracing::warn!(axis = %self.p.axis, learner = LearnerState::Halted.name(), reason = why, "IIC halted");
-        self.set_state(LearnerState::Halted);
+        let learning = self.phase.take_learning();
+        self.set_phase(Phase::Halted(learning));
     }
 
     fn receive(&mut self, m: FromRt) {
@@ -419,23 +392,25 @@ impl Learner {
     fn learn(&mut self, error: &[f64]) {
         let rms = control_core::rms(error);
         self.stats.trial_rms_bits.store(rms.to_bits(), Ordering::Relaxed);
-        let auto_tune = self.p.trial.auto_tune;
-        let Some(l) = self.learning.as_mut().filter(|_| self.enabled) else { return };
+        let (auto_tune, stall_iterations) = (self.p.trial.auto_tune, self.p.trial.stall_iterations);
+        let Some(l) = self.phase.learning_mut().filter(|_| self.enabled) else { return };
         self.learned.0 += 1;
         self.learned.1.clear();
         self.learned.1.extend_from_slice(error);
         if l.updater.halted() {
             return;
         }
-        let stalled = l.progress.observe(rms, self.p.trial.stall_iterations);
-        let state = self.state;
-        if stalled && state == LearnerState::Learning {
-            tracing::warn!(rms_nm = rms, iterations = self.p.trial.stall_iterations, "IIC stalled: no progress");
-            self.set_state(LearnerState::Stalled);
-        } else if !stalled && state == LearnerState::Stalled {
-            self.set_state(LearnerState::Learning);
+        let stalled = l.progress.observe(rms, stall_iterations);
+        if let Phase::Learning(l) = &mut self.phase
+            && l.stalled != stalled
+        {
+            if stalled {
+                tracing::warn!(rms_nm = rms, iterations = stall_iterations, "IIC stalled: no progress");
+            }
+            l.stalled = stalled;
+            self.publish();
         }
-        let Some(l) = self.learning.as_mut() else { return };
+        let Some(l) = self.phase.learning_mut() else { return };
         let outcome = l.updater.update(error);
         if let Ok(UpdateOutcome::Updated { .. }) = outcome {
             if auto_tune && l.tuner.observe(l.updater.error_spectrum()) {
@@ -465,10 +440,10 @@ impl Learner {
             hook(&mut model, &mut rho, &mut phi);
         }
         let updater = IicUpdater::new(self.n, &model, &rho, &phi, self.p.trial.divergence_factor).map_err(rejection)?;
-        self.learning =
-            Some(Learning { updater, tuner: Tuner::new(&rho, &phi, bin_hz), g_m, progress: Progress::NONE });
+        let tuner = Tuner::new(&rho, &phi, bin_hz);
+        let learning = Learning { updater, tuner, g_m, progress: Progress::NONE, stalled: false };
         self.stats.iteration.store(0, Ordering::Relaxed);
-        self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
+        self.set_phase(Phase::Learning(Box::new(learning)));
         self.load(&vec![0.0; self.n], true);
         Ok(())
     }
@@ -496,23 +471,4 @@ fn reference_nm(r: &Reference, n: usize, rate: Rate) -> Vec<f64> {
         }
     };
     shape.into_iter().map(|x| x + r.offset_nm).collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::Progress;
-
-    #[test]
-    fn no_progress_is_a_stall_and_convergence_is_not() {
-        // ρ = 0: the error stays where it started.
-        let mut stuck = Progress::NONE;
-        let flags: Vec<bool> = (0..12).map(|_| stuck.observe(1563.0, 10)).collect();
-        assert!(!flags[9] && flags[10], "stalled after 10 iterations without progress: {flags:?}");
-        // Learning down to a floor: the error fell by far more than half.
-        let mut learning = Progress::NONE;
-        let converged = (0..40).map(|i| learning.observe((1563.0 * 0.5f64.powi(i)).max(2.3), 10)).last();
-        assert_eq!(converged, Some(false), "a converged learner is not stalled");
-        // New progress ends a stall.
-        assert!(!stuck.observe(1000.0, 10));
-    }
 }

@@ -5,9 +5,9 @@
 use control_core::C64;
 use control_core::design::DiscreteTf;
 use control_core::iic::{FeedbackControllerParams, Tuner};
-use protocol::{Compact, LearnerState, NanopositionerRequest, Reject, Rejection};
+use protocol::{Compact, NanopositionerRequest, Reject, Rejection};
 
-use super::{Learner, Reference, rejection};
+use super::{Learner, Phase, Reference, rejection};
 use crate::config::trial_samples;
 use crate::stations::nanopositioner::link::{FeedbackCoefficients, MAX_FEEDBACK_SECTIONS};
 
@@ -21,25 +21,30 @@ impl Learner {
         match *r {
             NanopositionerRequest::Learning { enabled } => {
                 self.enabled = enabled;
-                if self.learning.is_some() {
-                    self.set_state(if self.enabled { LearnerState::Learning } else { LearnerState::Off });
+                // A halted or stalled learning is taken up again, as learning or off.
+                match self.phase.take_learning() {
+                    Some(mut l) => {
+                        l.stalled = false;
+                        self.set_phase(Phase::Learning(l));
+                    }
+                    None => self.publish(),
                 }
                 Ok(format!("accepted: learning {}", if self.enabled { "on" } else { "off" }))
             }
             NanopositionerRequest::Reset => {
-                match self.learning.take() {
-                    Some(l) => self.relearn(l.g_m)?,
+                match self.phase.learning().map(|l| l.g_m.clone()) {
+                    Some(g_m) => self.relearn(g_m)?,
                     None => self.identify(),
                 }
                 Ok(applied)
             }
             NanopositionerRequest::Rho { ref rho } => {
-                let l = self.learning.as_ref().ok_or_else(identifying)?;
+                let l = self.phase.learning().ok_or_else(identifying)?;
                 let phi = l.updater.phi().to_vec();
                 self.set_gains(rho.clone(), phi)
             }
             NanopositionerRequest::Phi { ref phi } => {
-                let l = self.learning.as_ref().ok_or_else(identifying)?;
+                let l = self.phase.learning().ok_or_else(identifying)?;
                 let rho = l.updater.rho().to_vec();
                 self.set_gains(rho, phi.clone())
             }
@@ -66,11 +71,15 @@ impl Learner {
     /// New learning gains ρ and φ, one per bin, used from the next update.
     fn set_gains(&mut self, rho: Vec<f64>, phi: Vec<f64>) -> Result<String, Rejection> {
         let bin_hz = self.p.rate.hz() / self.n as f64;
-        let l = self.learning.as_mut().ok_or_else(identifying)?;
+        let l = self.phase.learning_mut().ok_or_else(identifying)?;
         l.updater.set_gains(&rho, &phi).map_err(rejection)?;
         l.tuner = Tuner::new(&rho, &phi, bin_hz);
-        if self.enabled {
-            self.set_state(LearnerState::Learning);
+        // Learning on: new gains resume a halted or stalled learning.
+        if self.enabled
+            && let Some(mut l) = self.phase.take_learning()
+        {
+            l.stalled = false;
+            self.set_phase(Phase::Learning(l));
         }
         Ok("accepted: used from the next update".into())
     }
@@ -84,7 +93,7 @@ impl Learner {
         if gain <= 0.0 {
             return Err(Rejection::new(Reject::OutOfRange, format!("C_fb gain {} must be > 0", Compact(gain))));
         }
-        let l = self.learning.as_ref().ok_or_else(identifying)?;
+        let l = self.phase.learning().ok_or_else(identifying)?;
         let h = &self.identified.as_ref().ok_or_else(identifying)?.h;
         let fs = self.p.rate.hz();
         let params = FeedbackControllerParams { gain, ..self.feedback.clone() };
@@ -110,7 +119,7 @@ impl Learner {
         let g_m: Vec<C64> = (0..h.len())
             .map(|k| if l.g_m[k].norm() == 0.0 { l.g_m[k] } else { h[k] / (one + h[k] * cfb.eval_hz(freqs[k])) })
             .collect();
-        let l = self.learning.as_mut().ok_or_else(identifying)?;
+        let l = self.phase.learning_mut().ok_or_else(identifying)?;
         l.updater.set_model(&g_m).map_err(rejection)?;
         l.g_m = g_m;
         let ff = l.updater.feedforward().to_vec();
@@ -159,12 +168,14 @@ impl Learner {
             self.identify();
             return Ok(());
         }
-        match self.learning.take() {
+        let restart = next.frequency_hz != before.frequency_hz || next.periods != before.periods;
+        match self.phase.learning_mut() {
             None => self.identify(),
-            Some(l) if next.frequency_hz != before.frequency_hz || next.periods != before.periods => {
-                self.relearn(l.g_m)?
+            Some(l) if restart => {
+                let g_m = l.g_m.clone();
+                self.relearn(g_m)?
             }
-            Some(mut l) => {
+            Some(l) => {
                 // Only the centre moved (a held axis's new height, too): the feed-forward stays.
                 let factor = match before.amplitude_nm {
                     a if a == next.amplitude_nm => 1.0,
@@ -173,7 +184,6 @@ impl Learner {
                 };
                 l.updater.scale_feedforward(factor);
                 let ff = l.updater.feedforward().to_vec();
-                self.learning = Some(l);
                 self.load(&ff, true);
             }
         }
