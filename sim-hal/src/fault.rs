@@ -1,6 +1,7 @@
 //! Device faults the simulators inject, for testing the daemon's fault
 //! handling: what breaks, from when, for how long.
 
+use profile_bounds::{Bound, Bounded};
 use serde::{Deserialize, Serialize};
 
 /// What breaks, and when.
@@ -16,6 +17,12 @@ pub struct SimFault {
     /// How long the fault lasts (absent: for good).
     #[serde(default)]
     pub duration_s: Option<f64>,
+}
+
+/// The range of each of its numbers.
+impl Bounded for SimFault {
+    const BOUNDS: &'static [Bound] =
+        &[Bound::new("at_s", 0.0, 1e6), Bound::new("jump_nm", -1e9, 1e9), Bound::new("duration_s", 0.0, 1e6)];
 }
 
 impl SimFault {

@@ -14,6 +14,7 @@
 //! `fraction` is that ratio, which fixes w. Smaller cycles engage only
 //! the operators whose threshold they exceed: less hysteresis, lower gain.
 
+use profile_bounds::{Bound, Bounded};
 use serde::{Deserialize, Serialize};
 
 /// Most play operators a model may have.
@@ -31,6 +32,15 @@ pub struct HysteresisParams {
     pub full_stroke_v: f64,
     /// Play operators (1 to `MAX_OPERATORS`): more give a smoother loop.
     pub operators: usize,
+}
+
+/// The range of each of its numbers.
+impl Bounded for HysteresisParams {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("fraction", 0.0, MAX_FRACTION),
+        Bound::new("full_stroke_v", 1e-3, 2000.0),
+        Bound::new("operators", 1.0, MAX_OPERATORS as f64),
+    ];
 }
 
 impl Default for HysteresisParams {

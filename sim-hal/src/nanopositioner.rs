@@ -12,6 +12,8 @@ use control_core::rt::Sos;
 use hal::{CapacitiveSensors, CycleIo, DAC_CHANNELS, ErrorKind, ErrorType, MAX_SENSOR_CHANNELS, PiezoDac};
 use serde::{Deserialize, Serialize};
 
+use profile_bounds::{Bound, Bounded};
+
 use crate::fault::ScheduledFault;
 use crate::hysteresis::{Hysteresis, HysteresisParams};
 use crate::{Rng, SimError, SimFault, SimFaultKind};
@@ -37,6 +39,17 @@ pub struct NanopositionerSimParams {
     pub y: Option<CrossAxisParams>,
     /// z of a three-axis stage (needs y).
     pub z: Option<CrossAxisParams>,
+}
+
+/// The range of each of its numbers.
+impl Bounded for NanopositionerSimParams {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("seed", 0.0, i64::MAX as f64),
+        Bound::new("capacitive_resolution_nm", 1e-3, 1e4),
+        Bound::new("capacitive_noise_nm", 0.0, 1e4),
+        Bound::new("dac_min_v", -1000.0, 1000.0),
+        Bound::new("dac_max_v", -1000.0, 1000.0),
+    ];
 }
 
 impl Default for NanopositionerSimParams {
@@ -68,6 +81,11 @@ pub struct CrossAxisParams {
     pub plant: NanopositionerPlant,
     /// `c`: nm on this axis per nm of x (−30 dB: 0.0316).
     pub coupling_from_x: f64,
+}
+
+/// The range of each of its numbers.
+impl Bounded for CrossAxisParams {
+    const BOUNDS: &'static [Bound] = &[Bound::new("coupling_from_x", -1.0, 1.0)];
 }
 
 /// One simulated axis: its plant advanced by one sample (`step(u_k)`

@@ -15,6 +15,8 @@ use control_core::rt::Sos;
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
 use serde::{Deserialize, Serialize};
 
+use profile_bounds::{Bound, Bounded};
+
 use crate::fault::ScheduledFault;
 use crate::{Rng, SimError, SimFault, SimFaultKind};
 
@@ -48,6 +50,26 @@ pub struct WalkingPiezoSimParams {
     pub dac_max_v: f64,
     /// A device fault to inject, for testing the daemon's fault handling.
     pub fault: Option<SimFault>,
+}
+
+/// The range of each of its numbers.
+impl Bounded for WalkingPiezoSimParams {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("seed", 0.0, i64::MAX as f64),
+        Bound::new("encoder_resolution_nm", 1e-3, 1e4),
+        Bound::new("encoder_noise_nm", 0.0, 1e4),
+        Bound::new("capacitive_resolution_nm", 1e-3, 1e4),
+        Bound::new("capacitive_noise_nm", 0.0, 1e4),
+        Bound::new("gain_variation", -0.49, 0.49),
+        Bound::new("gain_variation_wavelength_um", 1e-3, 1e6),
+        Bound::new("disturbance_harmonics", 1.0, 64.0),
+        Bound::new("disturbance_amplitude_nm", 0.0, 1e5),
+        Bound::new("housing_coupling", 0.0, 10.0),
+        Bound::new("io_delay_samples", 0.0, 64.0),
+        Bound::new("dac_min_v", -1000.0, 1000.0),
+        Bound::new("dac_max_v", -1000.0, 1000.0),
+    ];
+    const LENGTHS: &'static [(&'static str, usize)] = &[("disturbance_harmonics", 32)];
 }
 
 impl Default for WalkingPiezoSimParams {

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use profile_bounds::{Bound, Bounded};
+
 use super::error::positive;
 use super::{
     ClosedLoop, ContinuousTf, CriterionGrid, CriterionReport, DelayRange, DesignError, DiscreteTf, Peak,
@@ -28,6 +30,20 @@ pub struct WalkingPiezoPlant {
     pub b_p2: f64,
     /// Measured 0.75 ms of calculation, sampling and quantisation delay: 3 samples at 4 kHz.
     pub io_delay_samples: usize,
+}
+
+/// The range of each of its numbers.
+impl Bounded for WalkingPiezoPlant {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("c", -1e13, 1e13),
+        Bound::new("f_p1_hz", 1.0, 1e5),
+        Bound::new("b_p1", 1e-4, 10.0),
+        Bound::new("f_z1_hz", 1.0, 1e5),
+        Bound::new("b_z1", 1e-4, 10.0),
+        Bound::new("f_p2_hz", 1.0, 1e5),
+        Bound::new("b_p2", 1e-4, 10.0),
+        Bound::new("io_delay_samples", 0.0, 64.0),
+    ];
 }
 
 impl Default for WalkingPiezoPlant {
@@ -107,6 +123,11 @@ pub struct PiParams {
     pub f_zc_hz: f64,
 }
 
+/// The range of each of its numbers.
+impl Bounded for PiParams {
+    const BOUNDS: &'static [Bound] = &[Bound::new("k", 1e-9, 1.0), Bound::new("f_zc_hz", 0.0, 1000.0)];
+}
+
 impl Default for PiParams {
     fn default() -> Self {
         Self { k: 2.8e-3, f_zc_hz: 5.0 }
@@ -134,6 +155,11 @@ pub struct QFilterParams {
     pub taps: usize,
     pub cutoff_hz: f64,
     pub window: Window,
+}
+
+/// The range of each of its numbers.
+impl Bounded for QFilterParams {
+    const BOUNDS: &'static [Bound] = &[Bound::new("taps", 1.0, 4001.0), Bound::new("cutoff_hz", 0.01, 50_000.0)];
 }
 
 impl Default for QFilterParams {

@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use profile_bounds::{Bound, Bounded};
+
 use super::error::positive;
 use super::{CriterionReport, DelayRange, DesignError, DvrcDesign, DvrcDesignParams};
 use crate::rt::{
@@ -57,6 +59,18 @@ pub struct ActuatorParams {
     pub max_leg_frequency_hz: f64,
 }
 
+/// The range of each of its numbers.
+impl Bounded for ActuatorParams {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("offset_v", -1000.0, 1000.0),
+        Bound::new("amplitude_v", 1e-3, 1000.0),
+        Bound::new("table_points", 16.0, 65_536.0),
+        Bound::new("min_v", -1000.0, 1000.0),
+        Bound::new("max_v", -1000.0, 1000.0),
+        Bound::new("max_leg_frequency_hz", 1e-3, 50_000.0),
+    ];
+}
+
 impl Default for ActuatorParams {
     fn default() -> Self {
         Self {
@@ -97,6 +111,21 @@ pub struct RepetitiveParams {
     pub memory_bound_nm: f64,
     /// Fade-out time after a trip.
     pub fade_out_s: f64,
+}
+
+/// The range of each of its numbers.
+impl Bounded for RepetitiveParams {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("period_rad", 1e-3, 1e3),
+        Bound::new("delay_variation_samples", 0.0, 100_000.0),
+        Bound::new("delay_min_samples", 1.0, 1e6),
+        Bound::new("delay_max_samples", 1.0, 1e6),
+        Bound::new("high_order_weights", -10.0, 10.0),
+        Bound::new("delay_smoothing_hz", 0.0, 100.0),
+        Bound::new("memory_bound_nm", 1.0, 1e6),
+        Bound::new("fade_out_s", 1e-3, 10.0),
+    ];
+    const LENGTHS: &'static [(&'static str, usize)] = &[("high_order_weights", 8)];
 }
 
 impl RepetitiveParams {

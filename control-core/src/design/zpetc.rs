@@ -1,5 +1,7 @@
 use serde::{Deserialize, Serialize};
 
+use profile_bounds::{Bound, Bounded};
+
 use super::{DesignError, DiscreteTf, Poly};
 use crate::C64;
 
@@ -12,6 +14,11 @@ pub struct ZpetcOptions {
     /// them would put lightly damped poles into L, which ring on any model
     /// error. 0 cancels every zero strictly inside the unit circle.
     pub min_zero_damping: f64,
+}
+
+/// The range of each of its numbers.
+impl Bounded for ZpetcOptions {
+    const BOUNDS: &'static [Bound] = &[Bound::new("min_zero_damping", 0.0, 1.0)];
 }
 
 impl Default for ZpetcOptions {

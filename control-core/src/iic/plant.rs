@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use profile_bounds::{Bound, Bounded};
+
 use crate::C64;
 use crate::design::{ContinuousTf, DesignError, DiscreteTf, Poly, Zpk, zoh};
 
@@ -23,6 +25,22 @@ pub struct NanopositionerPlant {
     pub mode3_zeta: f64,
     /// Delay beyond the ZOH's, samples.
     pub extra_delay_samples: usize,
+}
+
+/// The range of each of its numbers.
+impl Bounded for NanopositionerPlant {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("dc_gain_nm_per_v", -1e6, 1e6),
+        Bound::new("mode1_hz", 1.0, 1e5),
+        Bound::new("mode1_zeta", 1e-4, 10.0),
+        Bound::new("zero_hz", 1.0, 1e5),
+        Bound::new("zero_zeta", 1e-4, 10.0),
+        Bound::new("pole_hz", 1.0, 1e5),
+        Bound::new("pole_zeta", 1e-4, 10.0),
+        Bound::new("mode3_hz", 1.0, 1e5),
+        Bound::new("mode3_zeta", 1e-4, 10.0),
+        Bound::new("extra_delay_samples", 0.0, 64.0),
+    ];
 }
 
 impl Default for NanopositionerPlant {
@@ -83,6 +101,17 @@ pub struct FeedbackControllerParams {
     pub zeros: Vec<f64>,
     pub poles: Vec<f64>,
     pub error_unit_nm: f64,
+}
+
+/// The range of each of its numbers.
+impl Bounded for FeedbackControllerParams {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("gain", 1e-12, 1e3),
+        Bound::new("zeros", -10.0, 10.0),
+        Bound::new("poles", -10.0, 10.0),
+        Bound::new("error_unit_nm", 1e-3, 1e9),
+    ];
+    const LENGTHS: &'static [(&'static str, usize)] = &[("zeros", 32), ("poles", 32)];
 }
 
 impl Default for FeedbackControllerParams {

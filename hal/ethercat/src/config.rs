@@ -4,6 +4,7 @@
 //! product checked at start-up), where its values sit in its process data,
 //! and the analogue scaling of the amplifier and the sensor.
 
+use profile_bounds::{Bound, Bounded};
 use serde::{Deserialize, Serialize};
 
 /// Beckhoff's vendor ID and the product codes of the rig's terminals.
@@ -41,6 +42,24 @@ pub struct EthercatConfig {
     pub sensor: SensorTerminal,
 }
 
+/// A terminal's identity: its position and the identity it must report.
+const IDENTITY: [Bound; 3] = [
+    Bound::new("position", 0.0, 15.0),
+    Bound::new("vendor_id", 0.0, 4_294_967_295.0),
+    Bound::new("product_id", 0.0, 4_294_967_295.0),
+];
+
+/// The range of each of its numbers (cross-field rules, e.g. the frame timeout below the period, are `validate`'s).
+impl Bounded for EthercatConfig {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("cycle_shift_us", 0.0, 1e5),
+        Bound::new("frame_timeout_us", 1.0, 1e5),
+        Bound::new("stale_cycles", 1.0, 1000.0),
+        Bound::new("dc_tolerance_ns", 100.0, 1e7),
+        Bound::new("watchdog_ms", 0.1, 6553.5),
+    ];
+}
+
 /// A subdevice position and the identity expected there.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -48,6 +67,11 @@ pub struct Terminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
+}
+
+/// The range of each of its numbers.
+impl Bounded for Terminal {
+    const BOUNDS: &'static [Bound] = &IDENTITY;
 }
 
 /// The four-channel ±10 V output terminal and the piezo amplifier after it.
@@ -68,6 +92,21 @@ pub struct DacTerminal {
     pub amplifier_max_v: f64,
 }
 
+/// The range of each of its numbers.
+impl Bounded for DacTerminal {
+    const BOUNDS: &'static [Bound] = &[
+        IDENTITY[0],
+        IDENTITY[1],
+        IDENTITY[2],
+        Bound::new("channel_offsets", 0.0, 62.0),
+        Bound::new("full_scale_v", 0.1, 100.0),
+        Bound::new("amplifier_gain_v_per_v", 1e-3, 1e3),
+        Bound::new("amplifier_offset_v", -1e3, 1e3),
+        Bound::new("amplifier_min_v", -1e3, 1e3),
+        Bound::new("amplifier_max_v", -1e3, 1e3),
+    ];
+}
+
 /// The incremental-encoder terminal.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -86,6 +125,20 @@ pub struct EncoderTerminal {
     pub toggle_mask: u8,
 }
 
+/// The range of each of its numbers.
+impl Bounded for EncoderTerminal {
+    const BOUNDS: &'static [Bound] = &[
+        IDENTITY[0],
+        IDENTITY[1],
+        IDENTITY[2],
+        Bound::new("status_offset", 0.0, 63.0),
+        Bound::new("counter_offset", 0.0, 63.0),
+        Bound::new("counter_bits", 16.0, 32.0),
+        Bound::new("nm_per_count", 1e-6, 1e6),
+        Bound::new("toggle_mask", 0.0, 255.0),
+    ];
+}
+
 /// The ±10 V input terminal reading the capacitive sensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -102,6 +155,22 @@ pub struct SensorTerminal {
     pub toggle_mask: u8,
     /// Status bits that mean the value is invalid (over/under-range, error).
     pub error_mask: u8,
+}
+
+/// The range of each of its numbers.
+impl Bounded for SensorTerminal {
+    const BOUNDS: &'static [Bound] = &[
+        IDENTITY[0],
+        IDENTITY[1],
+        IDENTITY[2],
+        Bound::new("status_offset", 0.0, 63.0),
+        Bound::new("value_offset", 0.0, 63.0),
+        Bound::new("full_scale_v", 0.1, 100.0),
+        Bound::new("nm_per_v", -1e9, 1e9),
+        Bound::new("offset_nm", -1e9, 1e9),
+        Bound::new("toggle_mask", 0.0, 255.0),
+        Bound::new("error_mask", 0.0, 255.0),
+    ];
 }
 
 impl Default for EthercatConfig {

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use profile_bounds::{Bound, Bounded};
+
 use super::rate::Rate;
 
 /// The flight recorder. Every cycle of the last `seconds` is kept in
@@ -23,6 +25,12 @@ pub struct BlackboxConfig {
     /// oldest go first (the newest always stays).
     pub max_dumps: usize,
     pub max_bytes: u64,
+}
+
+/// The range of each of its numbers.
+impl Bounded for BlackboxConfig {
+    const BOUNDS: &'static [Bound] =
+        &[Bound::new("seconds", 0.0, 60.0), Bound::new("max_dumps", 1.0, 10_000.0), Bound::new("max_bytes", 1e6, 1e13)];
 }
 
 impl Default for BlackboxConfig {

@@ -6,6 +6,8 @@ use protocol::Axis;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use profile_bounds::{Bound, Bounded};
+
 use super::iic_axes::{IicAxisConfig, LearningBins};
 use super::rate::Rate;
 
@@ -58,6 +60,23 @@ pub struct IicConfig {
     /// The further axes of a three-axis stage (absent: x alone).
     pub y: Option<IicAxisConfig>,
     pub z: Option<IicAxisConfig>,
+}
+
+/// The range of each of its numbers (x's own numbers, which it shares with every axis, are `IicAxisConfig`'s).
+impl Bounded for IicConfig {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("reference_frequency_hz", 0.01, 10_000.0),
+        Bound::new("periods_per_trial", 1.0, 1000.0),
+        Bound::new("amplitude_nm", 0.0, 1e7),
+        Bound::new("prbs_bits", 3.0, 16.0),
+        Bound::new("identification_trials", 2.0, 200.0),
+        Bound::new("min_coherence", 0.0, 0.999),
+        Bound::new("divergence_factor", 1.01, 1000.0),
+        Bound::new("stall_iterations", 2.0, 10_000.0),
+        Bound::new("max_trial_samples", 16.0, 1e6),
+        Bound::new("min_gain_margin_db", 0.0, 60.0),
+        Bound::new("setpoint_speed_nm_s", 1e2, 1e8),
+    ];
 }
 
 impl Default for IicConfig {

@@ -8,6 +8,7 @@
 //! z a held height.
 
 use control_core::iic::FeedbackControllerParams;
+use profile_bounds::{Bound, Bounded};
 use serde::{Deserialize, Serialize};
 
 /// One further axis: its C_fb (eq. (25)'s form, its own numbers), its
@@ -27,6 +28,18 @@ pub struct IicAxisConfig {
     pub offset_nm: f64,
     /// y: the raster's slow axis. Absent: the axis holds `offset_nm`.
     pub raster: Option<Raster>,
+}
+
+/// The range of each of its numbers.
+impl Bounded for IicAxisConfig {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("rho", -2.0, 2.0),
+        Bound::new("phi", 0.0, 1.0),
+        Bound::new("learning_cutoff_hz", 1e-3, 50_000.0),
+        Bound::new("prbs_amplitude_v", 1e-6, 1000.0),
+        Bound::new("travel_nm", 1.0, 1e7),
+        Bound::new("offset_nm", -1e7, 1e7),
+    ];
 }
 
 impl Default for IicAxisConfig {
@@ -60,6 +73,12 @@ pub struct Raster {
     pub lines: usize,
     pub pitch_nm: f64,
     pub step_s: f64,
+}
+
+/// The range of each of its numbers.
+impl Bounded for Raster {
+    const BOUNDS: &'static [Bound] =
+        &[Bound::new("lines", 2.0, 500.0), Bound::new("pitch_nm", 0.0, 1e6), Bound::new("step_s", 1e-5, 1.0)];
 }
 
 impl Raster {

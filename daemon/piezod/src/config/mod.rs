@@ -16,7 +16,7 @@ mod rules;
 mod stages;
 
 pub use blackbox::{BlackboxConfig, DUMP_NAME_SUFFIX_BYTES};
-pub use bounds::{BOUNDS, Bound, LENGTHS};
+pub use bounds::{Bound, SECTIONS, Section};
 pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
 pub use iic::{IicConfig, TrialError, trial_samples};
 pub use iic_axes::{IicAxisConfig, LearningBins, Raster};

@@ -10,6 +10,8 @@ use control_core::design::{
 use serde::{Deserialize, Serialize};
 use sim_hal::{NanopositionerSimParams, WalkingPiezoSimParams};
 
+use profile_bounds::{Bound, Bounded};
+
 use super::blackbox::BlackboxConfig;
 use super::iic::IicConfig;
 use super::rate::Rate;
@@ -47,6 +49,9 @@ pub struct Config {
     pub blackbox: BlackboxConfig,
 }
 
+/// Longest stop ramp: well inside the units' `TimeoutStopSec=5s`.
+pub const MAX_STOP_RAMP_S: f64 = 2.0;
+
 /// Largest profile file piezod reads (the shipped ones are < 10 KiB).
 pub const MAX_PROFILE_BYTES: u64 = 1 << 20;
 
@@ -69,6 +74,12 @@ pub struct EmulatorConfig {
     pub foreign_frames: u8,
 }
 
+/// The range of each of its numbers.
+impl Bounded for EmulatorConfig {
+    const BOUNDS: &'static [Bound] =
+        &[Bound::new("encoder_preset_counts", 0.0, 65535.0), Bound::new("foreign_frames", 0.0, 8.0)];
+}
+
 /// A fault the EtherCAT emulator injects `at_s` after start.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -83,6 +94,12 @@ pub struct EmulatedFault {
     /// terminal out of OP or a clock off stays so until re-initialised.
     #[serde(default)]
     pub for_s: Option<f64>,
+}
+
+/// The range of each of its numbers.
+impl Bounded for EmulatedFault {
+    const BOUNDS: &'static [Bound] =
+        &[Bound::new("at_s", 0.0, 1e6), Bound::new("position", 0.0, 15.0), Bound::new("for_s", 1e-3, 1e6)];
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -107,6 +124,11 @@ pub enum EmulatedFaultKind {
 #[serde(deny_unknown_fields, default)]
 pub struct LoopConfig {
     pub sample_rate_hz: f64,
+}
+
+/// The range of each of its numbers.
+impl Bounded for LoopConfig {
+    const BOUNDS: &'static [Bound] = &[Bound::new("sample_rate_hz", 100.0, 100_000.0)];
 }
 
 impl Default for LoopConfig {
@@ -164,6 +186,26 @@ pub struct DaemonConfig {
     pub summary_interval_s: f64,
 }
 
+/// The range of each of its numbers.
+impl Bounded for DaemonConfig {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("rt_priority", 1.0, 99.0),
+        Bound::new("rt_cpu", 0.0, 1023.0),
+        Bound::new("rt_stack_kib", 256.0, 65_536.0),
+        Bound::new("max_consecutive_overruns", 1.0, 10_000.0),
+        Bound::new("max_lateness_periods", 1.0, 100_000.0),
+        Bound::new("encoder_jump_limit_nm", 1.0, 1e6),
+        Bound::new("encoder_stuck_cycles", 0.0, 1e7).or_off(0.0, "the stuck-encoder fault"),
+        Bound::new("following_error_limit_nm", 1.0, 1e6),
+        Bound::new("safe_v", -1000.0, 1000.0),
+        // The systemd units stop with TimeoutStopSec=5s: the ramp and the
+        // teardown must fit (a test reads the units).
+        Bound::new("stop_ramp_s", 0.0, MAX_STOP_RAMP_S),
+        Bound::new("dead_link_s", 0.01, 10.0),
+        Bound::new("summary_interval_s", 0.1, 3600.0),
+    ];
+}
+
 impl Default for DaemonConfig {
     fn default() -> Self {
         Self {
@@ -214,6 +256,15 @@ pub struct ReferenceConfig {
     pub max_position_nm: f64,
 }
 
+/// The range of each of its numbers.
+impl Bounded for ReferenceConfig {
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("velocity_um_s", -10_000.0, 10_000.0),
+        Bound::new("min_position_nm", -1e9, 1e9),
+        Bound::new("max_position_nm", -1e9, 1e9),
+    ];
+}
+
 impl Default for ReferenceConfig {
     fn default() -> Self {
         Self { velocity_um_s: 10.0, min_position_nm: -5e6, max_position_nm: 5e6 }
@@ -225,6 +276,12 @@ impl Default for ReferenceConfig {
 pub struct DesignConfig {
     /// Points of the DC-to-Nyquist grid on which criterion (8) is checked.
     pub criterion_grid_points: usize,
+}
+
+/// The range of each of its numbers.
+impl Bounded for DesignConfig {
+    const BOUNDS: &'static [Bound] =
+        &[Bound::new("criterion_grid_points", 2.0, control_core::design::MAX_GRID_POINTS as f64)];
 }
 
 impl Default for DesignConfig {
