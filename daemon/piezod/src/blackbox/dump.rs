@@ -153,6 +153,6 @@ const KINDS: &[&str] = &[
     crate::stations::walking::WALKING_CHANGE,
     crate::stations::nanopositioner::LOAD,
     crate::stations::nanopositioner::SPARE,
-    crate::stations::nanopositioner::RECORD,
+    crate::stations::nanopositioner::ACQUIRE,
 ];
 const ARRAYS: &[&str] = &["feedforward", "reference", "feedback"];

@@ -39,9 +39,10 @@ pub enum ToRt {
     },
     /// Storage the next measured trial's error is handed back in.
     Spare(Vec<f64>),
-    /// Record the plant input and output over `u.len()` samples, from the
+    /// Acquire the plant input and output (the identification's experiment)
+    /// over `u.len()` samples, from the
     /// start of the `skip_trials + 1`-th trial after the last load took effect.
-    Record { u: Vec<f64>, y: Vec<f64>, skip_trials: u32 },
+    Acquire { u: Vec<f64>, y: Vec<f64>, skip_trials: u32 },
 }
 
 /// The station's change: a learner's message for its axis.
@@ -55,23 +56,13 @@ pub struct ToAxis {
 #[derive(Debug)]
 pub enum FromRt {
     /// A measured trial's error, of the feed-forward of `generation`.
-    Captured {
-        error: Vec<f64>,
-        trial_samples: usize,
-        generation: u64,
-    },
-    Recorded {
-        u: Vec<f64>,
-        y: Vec<f64>,
-    },
+    Captured { error: Vec<f64>, trial_samples: usize, generation: u64 },
+    /// An acquisition's plant input and output, complete.
+    Acquired { u: Vec<f64>, y: Vec<f64> },
     /// A buffer the RT thread no longer holds.
     Spent(Vec<f64>),
     /// A load the RT thread could not take (a learner bug), its buffers back.
-    Refused {
-        feedforward: Vec<f64>,
-        reference: Option<Vec<f64>>,
-        reason: &'static str,
-    },
+    Refused { feedforward: Vec<f64>, reference: Option<Vec<f64>>, reason: &'static str },
 }
 
 /// The RT thread's way back to the learner, and the learner's state the
@@ -94,7 +85,7 @@ impl ToRt {
         match self {
             ToRt::Load { .. } => "feed-forward load",
             ToRt::Spare(_) => "capture buffer",
-            ToRt::Record { .. } => "identification recording",
+            ToRt::Acquire { .. } => "identification acquisition",
         }
     }
 
@@ -106,7 +97,7 @@ impl ToRt {
                 reference.into_iter().for_each(f);
             }
             ToRt::Spare(b) => f(b),
-            ToRt::Record { u, y, .. } => {
+            ToRt::Acquire { u, y, .. } => {
                 f(u);
                 f(y);
             }

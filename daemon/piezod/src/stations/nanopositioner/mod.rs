@@ -14,5 +14,5 @@ mod station;
 pub use learner::axes::Learners;
 pub use learner::{Coupling, IicRequest, IicStats, Learner, LearnerParams, ModelHook};
 pub use link::{FeedbackCoefficients, FromRt, IicLink, MAX_FEEDBACK_SECTIONS, ToAxis, ToRt};
-pub use recorded::{LOAD, RECORD, SPARE};
+pub use recorded::{ACQUIRE, LOAD, SPARE};
 pub use station::IicStation;

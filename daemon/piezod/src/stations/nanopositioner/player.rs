@@ -1,6 +1,6 @@
 //! One axis's trial on the RT thread: what its learner loaded (feed-forward,
 //! reference, C_fb), played sample by sample, and what it measures for the
-//! learner (a trial's error, an identification recording). Every buffer is
+//! learner (a trial's error, an identification acquisition). Every buffer is
 //! swapped in and handed back through the axis's [`IicLink`], never freed here.
 
 use std::sync::Arc;
@@ -12,7 +12,7 @@ use protocol::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_M
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
 
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
-struct Recording {
+struct Acquisition {
     u: Vec<f64>,
     y: Vec<f64>,
     skip_trials: u32,
@@ -42,7 +42,7 @@ pub(super) struct AxisPlayer {
     generation: u64,
     staged_generation: u64,
     spare: Option<Vec<f64>>,
-    recording: Option<Recording>,
+    acquisition: Option<Acquisition>,
     /// A new reference never jumps: at the switch the played reference keeps
     /// its value (`shift_nm` = old − new at the trial's first sample), then
     /// the shift runs out at the axis's speed limit, `ramp_nm` a sample.
@@ -71,7 +71,7 @@ impl AxisPlayer {
             generation: 0,
             staged_generation: 0,
             spare: None,
-            recording: None,
+            acquisition: None,
             shift_nm: 0.0,
             ramp_nm,
             shifted_now: false,
@@ -100,9 +100,9 @@ impl AxisPlayer {
                     self.link.hand_back(FromRt::Spent(old));
                 }
             }
-            ToRt::Record { u, y, skip_trials } => {
-                let rec = Recording { u, y, skip_trials, started: false, pos: 0 };
-                if let Some(old) = self.recording.replace(rec) {
+            ToRt::Acquire { u, y, skip_trials } => {
+                let rec = Acquisition { u, y, skip_trials, started: false, pos: 0 };
+                if let Some(old) = self.acquisition.replace(rec) {
                     self.link.hand_back(FromRt::Spent(old.u));
                     self.link.hand_back(FromRt::Spent(old.y));
                 }
@@ -172,7 +172,7 @@ impl AxisPlayer {
     }
 
     /// After the cycle's outputs went out: a load that took effect brings
-    /// its reference and C_fb; `u` (as written) and `y` feed a recording; a
+    /// its reference and C_fb; `u` (as written) and `y` feed an acquisition; a
     /// measured trial's error goes back in a spare.
     pub fn after(&mut self, played: &Played, u_v: f64, y_nm: f64) {
         let trial_ended = self.trial.sample_in_trial() == 0;
@@ -216,15 +216,15 @@ impl AxisPlayer {
     }
 
     fn record(&mut self, u: f64, y: f64, trial_ended: bool) {
-        let Some(rec) = self.recording.as_mut() else { return };
+        let Some(rec) = self.acquisition.as_mut() else { return };
         if rec.started {
             rec.u[rec.pos] = u;
             rec.y[rec.pos] = y;
             rec.pos += 1;
             if rec.pos >= rec.u.len().min(rec.y.len())
-                && let Some(rec) = self.recording.take()
+                && let Some(rec) = self.acquisition.take()
             {
-                self.link.hand_back(FromRt::Recorded { u: rec.u, y: rec.y });
+                self.link.hand_back(FromRt::Acquired { u: rec.u, y: rec.y });
             }
         } else if trial_ended && !self.trial.has_staged() {
             if rec.skip_trials == 0 {
@@ -249,11 +249,11 @@ impl AxisPlayer {
         flags
     }
 
-    /// The trial starts over; an identification recording in progress
+    /// The trial starts over; an identification acquisition in progress
     /// starts over too (the held outputs broke its periodic steady state).
     pub fn restart(&mut self) {
         self.trial.restart();
-        if let Some(rec) = self.recording.as_mut() {
+        if let Some(rec) = self.acquisition.as_mut() {
             (rec.started, rec.pos, rec.skip_trials) = (false, 0, 1);
         }
     }

@@ -9,10 +9,11 @@ use serde_json::json;
 use super::link::{FeedbackCoefficients, ToAxis, ToRt};
 use crate::rt::{ChangeRecord, Recorded};
 
-/// The recorder's names of the three messages.
+/// The flight recorder's names of the three messages (an acquisition's
+/// is "iic-record", the name dumps have always had).
 pub const LOAD: &str = "iic-load";
 pub const SPARE: &str = "iic-spare";
-pub const RECORD: &str = "iic-record";
+pub const ACQUIRE: &str = "iic-record";
 
 impl Recorded for ToAxis {
     fn record(&self) -> ChangeRecord {
@@ -33,8 +34,8 @@ impl Recorded for ToAxis {
                 r
             }
             ToRt::Spare(b) => ChangeRecord::new(SPARE, json!({ "axis": axis, "len": b.len() })),
-            ToRt::Record { u, skip_trials, .. } => {
-                ChangeRecord::new(RECORD, json!({ "axis": axis, "len": u.len(), "skip_trials": skip_trials }))
+            ToRt::Acquire { u, skip_trials, .. } => {
+                ChangeRecord::new(ACQUIRE, json!({ "axis": axis, "len": u.len(), "skip_trials": skip_trials }))
             }
         }
     }
@@ -56,7 +57,7 @@ impl Recorded for ToAxis {
                 generation: uint("generation")?,
             },
             SPARE => ToRt::Spare(vec![0.0; len]),
-            RECORD => ToRt::Record {
+            ACQUIRE => ToRt::Acquire {
                 u: vec![0.0; len],
                 y: vec![0.0; len],
                 skip_trials: u32::try_from(uint("skip_trials")?).map_err(|e| e.to_string())?,

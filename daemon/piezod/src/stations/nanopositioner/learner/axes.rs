@@ -102,13 +102,13 @@ impl Learners {
         self.identifying = Some(i);
     }
 
-    /// Once every recording of the running turn is back: the next axis's
+    /// Once every acquisition of the running turn is back: the next axis's
     /// turn, or, after the last, learning on every axis. A failed
     /// identification ends the sequence (its learner is halted; a reset
     /// starts it over).
     fn advance(&mut self) {
         let Some(i) = self.identifying else { return };
-        if self.axes.iter().any(Learner::recording) {
+        if self.axes.iter().any(Learner::acquiring) {
             return;
         }
         let failed = self.axes[i].identification().is_none() || self.axes[i].state() == LearnerState::Halted;

@@ -51,7 +51,7 @@ impl Learner {
         }
     }
 
-    /// Spares and recordings: the RT thread takes every change at its next
+    /// Spares and acquisitions: the RT thread takes every change at its next
     /// cycle, so the queue fills only when the loop has ended, and requests
     /// are refused before that (`request`).
     pub(super) fn send(&self, m: ToRt) {

@@ -1,5 +1,5 @@
 //! The learner of one nanopositioner axis: everything of robust IIC that
-//! is not per-sample. It identifies G_m from a PRBS trial recording, then
+//! is not per-sample. It identifies G_m from a PRBS acquisition, then
 //! turns each measured trial's error into the next feed-forward
 //! (`U ← φ(U + ρ G_m⁻¹ E)`, with the tuner watching every bin), and it
 //! validates and carries out the IIC requests ([`requests`]). It talks to
@@ -99,9 +99,9 @@ pub struct Coupling {
     pub nm_per_v: Vec<C64>,
 }
 
-/// What the running recording is for.
+/// What the running acquisition (the PRBS experiment's u and y, captured by the RT thread) is for.
 #[derive(Debug)]
-enum Recording {
+enum Acquisition {
     None,
     /// This axis's PRBS experiment.
     Identification,
@@ -154,12 +154,12 @@ pub struct Learner {
     /// After an identification, wait (holding still) for `Learners` to
     /// start the learning, instead of learning at once.
     hold: bool,
-    recording: Recording,
+    acquisition: Acquisition,
     /// The paths from other axes measured during their identification.
     couplings: Vec<Coupling>,
 }
 
-/// Trials a coupling recording waits after its load: one more than an
+/// Trials a coupling acquisition waits after its load: one more than an
 /// identification's, so that it ends before the exciting axis's (their
 /// loads may reach the RT thread a trial boundary apart).
 const COUPLING_SKIP: u32 = 2;
@@ -200,7 +200,7 @@ impl Learner {
             leaked: 0,
             learned: (0, Vec::new()),
             hold: false,
-            recording: Recording::None,
+            acquisition: Acquisition::None,
             couplings: Vec::new(),
         };
         me.check_reference(&reference, n)?;
@@ -256,22 +256,22 @@ impl Learner {
     }
 
     /// Records this axis while `from` plays `excitation` (one trial of its
-    /// PRBS), from the same boundary on as `from`'s own recording, and
+    /// PRBS), from the same boundary on as `from`'s own acquisition, and
     /// ending before it: the path from `from` into this axis.
     fn record_coupling(&mut self, from: Axis, excitation: Vec<f64>) {
         let trials = self.p.trial.identification_trials.saturating_sub(COUPLING_SKIP as usize);
         if trials < 2 {
             return;
         }
-        self.recording = Recording::Coupling { from, excitation };
+        self.acquisition = Acquisition::Coupling { from, excitation };
         let samples = trials * self.n;
         let skip_trials = COUPLING_SKIP;
-        self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials });
+        self.send(ToRt::Acquire { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials });
     }
 
-    /// Whether a recording is still out.
-    fn recording(&self) -> bool {
-        !matches!(self.recording, Recording::None)
+    /// Whether an acquisition is still out.
+    fn acquiring(&self) -> bool {
+        !matches!(self.acquisition, Acquisition::None)
     }
 
     /// Learning from a zero feed-forward on the model identified while holding.
@@ -319,8 +319,8 @@ impl Learner {
         let r = self.buffer_from(&reference_nm(&still, n, self.p.rate));
         self.send_load(ff, Some(r), None, n);
         let samples = self.p.trial.identification_trials * n;
-        self.recording = Recording::Identification;
-        self.send(ToRt::Record { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
+        self.acquisition = Acquisition::Identification;
+        self.send(ToRt::Acquire { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
     }
 
     /// One trial of this axis's PRBS, as `identify` plays it.
@@ -336,8 +336,8 @@ impl Learner {
 
     fn receive(&mut self, m: FromRt) {
         match m {
-            FromRt::Recorded { u, y } => match std::mem::replace(&mut self.recording, Recording::None) {
-                Recording::Coupling { from, excitation } => self.coupled(from, &excitation, &y),
+            FromRt::Acquired { u, y } => match std::mem::replace(&mut self.acquisition, Acquisition::None) {
+                Acquisition::Coupling { from, excitation } => self.coupled(from, &excitation, &y),
                 _ => self.identified(&u, &y),
             },
             FromRt::Captured { error, trial_samples, generation } => {
