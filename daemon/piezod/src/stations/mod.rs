@@ -2,14 +2,14 @@
 //! controller. Each is generic over the traits it needs, so the simulator
 //! and a real backend run the same code.
 
+pub mod io;
 pub mod nanopositioner;
-mod tap;
 pub mod walking;
 
 use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, Error as _, PiezoDac};
 
 use crate::rt::FaultReason;
-pub use tap::{DeviceInfo, SetStage, Tap};
+pub use io::{DeviceInfo, ReplayStage, SetStage, Tap};
 
 /// What the walking piezo's station needs of a backend.
 pub trait WalkingStage: CycleIo + Encoder + CapacitiveSensor + PiezoDac {}
