@@ -68,7 +68,19 @@ pub struct CriterionReport {
     pub curve_db: Vec<f64>,
 }
 
+impl CriterionReport {
+    /// The bytes a report on a grid of `points` allocates: its curve.
+    pub const fn bytes(points: usize) -> u64 {
+        points as u64 * size_of::<f64>() as u64
+    }
+}
+
 impl CriterionGrid {
+    /// The bytes a grid of `points` allocates: the frequencies and 1 − TL.
+    pub const fn bytes(points: usize) -> u64 {
+        points as u64 * (size_of::<f64>() + size_of::<C64>()) as u64
+    }
+
     /// The grid for `T` and `L`, with at least `min_points` points and as
     /// many as a Q of up to `q_taps` taps and the poles and zeros of T and
     /// L need. `T` must be stable (condition (a): the poles of S̄ are those of T).

@@ -7,6 +7,11 @@ use serde::Serialize;
 use crate::C64;
 use crate::design::{DesignError, DiscreteTf, welch_spectra};
 
+/// The bytes [`prbs_mls`] allocates for `bits` (at most 16).
+pub const fn prbs_mls_bytes(bits: u32) -> u64 {
+    ((1u64 << bits) - 1) * size_of::<f64>() as u64
+}
+
 /// Maximum-length sequence of `2^bits − 1` chips, ±1, from a Fibonacci LFSR
 /// with primitive feedback taps (3 ≤ bits ≤ 16).
 pub fn prbs_mls(bits: u32) -> Result<Vec<f64>, DesignError> {
@@ -57,6 +62,16 @@ pub struct Identified {
     /// Bins left out of learning (DC, low coherence, |G_m| ≈ 0), with the reason.
     pub unusable: Vec<(usize, &'static str)>,
     pub segments: usize,
+}
+
+impl Identified {
+    /// The bytes an identification on trials of `n` holds: per bin the
+    /// frequency, Ĥ, the coherence and G_m (the unusable bins' list at most
+    /// one entry per bin).
+    pub const fn bytes(n: usize) -> u64 {
+        let bins = n as u64 / 2 + 1;
+        bins * (2 * size_of::<f64>() + 2 * size_of::<C64>() + size_of::<(usize, &str)>()) as u64
+    }
 }
 
 /// H1 (`S_uy/S_uu`, Welch, Hann, half overlap, segments of `n`) from the

@@ -15,7 +15,7 @@ mod trial;
 mod tuner;
 mod update;
 
-pub use ident::{Identified, identify, prbs_mls};
+pub use ident::{Identified, identify, prbs_mls, prbs_mls_bytes};
 pub use plant::{FeedbackControllerParams, NanopositionerPlant};
 pub use trial::{IicTrial, TrialPhase};
 pub use tuner::{Tuner, TuningEvent};

@@ -52,6 +52,12 @@ impl IicTrial {
         Self::with_capacity(feedback, trial_samples, trial_samples)
     }
 
+    /// The bytes [`with_capacity`](Self::with_capacity) allocates: the
+    /// active, staged and captured trial.
+    pub const fn bytes(capacity: usize) -> u64 {
+        3 * capacity as u64 * size_of::<f64>() as u64
+    }
+
     /// Room for trials of up to `capacity` samples, starting with `trial_samples`.
     pub fn with_capacity(feedback: Sos, trial_samples: usize, capacity: usize) -> Result<Self, FilterError> {
         if trial_samples < 2 || trial_samples > capacity {
@@ -239,6 +245,14 @@ impl IicTrial {
 mod tests {
     use super::*;
     use crate::rt::Biquad;
+
+    #[test]
+    fn bytes_states_what_with_capacity_allocates() {
+        let sos = Sos::new(1.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }]).unwrap();
+        let t = IicTrial::with_capacity(sos, 100, 400).unwrap();
+        let held = (t.active.capacity() + t.staged.capacity() + t.capture.capacity()) * size_of::<f64>();
+        assert_eq!(IicTrial::bytes(400), held as u64);
+    }
 
     fn zero_feedback() -> Sos {
         Sos::new(0.0, vec![Biquad { b0: 1.0, b1: 0.0, b2: 0.0, a1: 0.0, a2: 0.0 }]).unwrap()

@@ -54,6 +54,12 @@ const GROWTH: f64 = 1.02;
 const NOISE_MULTIPLE: f64 = 4.0;
 
 impl Tuner {
+    /// The bytes [`new`](Self::new) allocates for `bins` bins (its log of
+    /// events grows by one per action, and is not in it).
+    pub const fn bytes(bins: usize) -> u64 {
+        bins as u64 * (5 * size_of::<f64>() + size_of::<Stage>() + 2) as u64
+    }
+
     pub fn new(rho: &[f64], phi: &[f64], bin_hz: f64) -> Self {
         let bins = rho.len();
         Self {

@@ -63,6 +63,16 @@ impl std::fmt::Debug for IicUpdater {
 }
 
 impl IicUpdater {
+    /// At most the bytes [`new`](Self::new) allocates for trials of `n`:
+    /// per bin G_m, the gain, U, E and the best U (complex), ρ and φ; per
+    /// sample the DFT's buffer, its scratch (at most `n`), u, and the two
+    /// plans' twiddles.
+    pub const fn bytes(n: usize) -> u64 {
+        let (n, bins) = (n as u64, n as u64 / 2 + 1);
+        let (f, c) = (size_of::<f64>() as u64, size_of::<C64>() as u64);
+        bins * (5 * c + 2 * f) + n * (4 * c + f)
+    }
+
     /// `g_m` on the `n/2 + 1` bins of the trial's real DFT (zero marks an
     /// unusable bin); initial gains `rho`, `phi` on the same bins.
     pub fn new(n: usize, g_m: &[C64], rho: &[f64], phi: &[f64], divergence_factor: f64) -> Result<Self, IicError> {

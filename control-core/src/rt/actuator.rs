@@ -11,6 +11,11 @@ pub struct WaveformTable {
 }
 
 impl WaveformTable {
+    /// The bytes a table of `points` allocates (one row repeated at the end).
+    pub const fn bytes(points: usize) -> u64 {
+        (points as u64 + 1) * (DAC_CHANNELS * size_of::<f64>()) as u64
+    }
+
     /// The default quadrature set `V0 ± A sin α`, `V0 ± A cos α` (legs
     /// pairs {A, D} and {B, C} in antiphase).
     pub fn sinusoidal(

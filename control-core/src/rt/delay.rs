@@ -23,6 +23,11 @@ impl DelayLine {
         Ok(Self { buf: vec![0.0; max_delay_samples + 1], head: 0, delay: delay_samples })
     }
 
+    /// The bytes [`new`](Self::new) allocates for `max_delay_samples`.
+    pub const fn bytes(max_delay_samples: usize) -> u64 {
+        (max_delay_samples as u64 + 1) * size_of::<f64>() as u64
+    }
+
     pub fn max_delay_samples(&self) -> usize {
         self.buf.len() - 1
     }
@@ -91,5 +96,11 @@ mod tests {
     #[test]
     fn rejects_delay_beyond_capacity() {
         assert!(DelayLine::new(6, 5).is_err());
+        let line = DelayLine::new(0, 5).unwrap();
+        assert_eq!(
+            DelayLine::bytes(5),
+            (line.buf.capacity() * size_of::<f64>()) as u64,
+            "bytes states what new allocates"
+        );
     }
 }

@@ -121,6 +121,11 @@ impl DelayEstimator {
         })
     }
 
+    /// The bytes [`new`](Self::new) allocates for a range up to `max_samples`: one period of α.
+    pub const fn bytes(max_samples: usize) -> u64 {
+        (max_samples as u64 + 2) * size_of::<f64>() as u64
+    }
+
     pub fn range(&self) -> (usize, usize) {
         (self.min_samples, self.max_samples)
     }

@@ -15,6 +15,12 @@ pub struct Fir {
 
 impl Fir {
     /// Builds the filter from its impulse response `taps` (`h_0` first).
+    /// The bytes [`new`](Self::new) allocates for `taps` taps: the taps and
+    /// a doubled history.
+    pub const fn bytes(taps: usize) -> u64 {
+        3 * taps as u64 * size_of::<f64>() as u64
+    }
+
     pub fn new(taps: &[f64]) -> Result<Self, FilterError> {
         check_coefficients("FIR taps", taps)?;
         Ok(Self { taps: taps.to_vec(), history: vec![0.0; 2 * taps.len()], pos: 0 })
@@ -99,6 +105,13 @@ pub fn asymmetric_tap(taps: &[f64]) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bytes_states_what_new_allocates() {
+        let f = Fir::new(&[0.25; 101]).unwrap();
+        let held = (f.taps.capacity() + f.history.capacity()) * size_of::<f64>();
+        assert_eq!(Fir::bytes(101), held as u64);
+    }
 
     #[test]
     fn impulse_response_equals_taps() {

@@ -153,6 +153,14 @@ pub struct RepetitiveController {
 }
 
 impl RepetitiveController {
+    /// The bytes [`new`](Self::new) allocates for `order` weights, delays up
+    /// to `max_delay_samples`, `q_taps` taps of Q and a preview of
+    /// `preview_samples`: the memory of `order` periods, Q, the recent samples
+    /// (L's few sections are left out).
+    pub const fn bytes(order: usize, max_delay_samples: usize, q_taps: usize, preview_samples: usize) -> u64 {
+        DelayLine::bytes(order * max_delay_samples) + DelayLine::bytes(preview_samples) + Fir::bytes(q_taps)
+    }
+
     /// `weights` is W (`[1.0]` standard, `[2.0, −1.0]` second order);
     /// `max_delay_samples` sizes the memory for delays up to that value.
     #[allow(clippy::too_many_arguments)]

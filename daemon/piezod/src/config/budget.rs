@@ -3,12 +3,20 @@
 //! what makes it large, instead of aborting on an allocation at start-up.
 //! The figures are upper estimates of the buffers that scale with the
 //! profile (fixed costs — code, threads' stacks, iceoryx2's segments — are
-//! not in them); `check-config` prints the total.
+//! not in them); `check-config` prints the total. Each allocating
+//! constructor of control-core states the bytes it allocates (its `bytes`),
+//! and the budget sums those; the plain buffers piezod's stations add are
+//! counted here, sized by the constants they are made with.
 
 use protocol::Compact;
 use protocol::messages::TelemetrySample;
 
+use control_core::design::{CriterionGrid, CriterionReport};
+use control_core::iic::{Identified, IicTrial, IicUpdater, Tuner, prbs_mls_bytes};
+use control_core::rt::{DelayEstimator, RepetitiveController, WaveformTable};
+
 use super::iic::trial_samples;
+use super::iic_loop::{POOL_BUFFERS, SPARE_BUFFERS};
 use super::profile::Config;
 use crate::error::Error;
 use crate::rt::CycleRecord;
@@ -102,16 +110,17 @@ fn walking(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Err
         )));
     }
     let rep = &cfg.repetitive;
-    let delay = (nominal as u64 + rep.delay_variation_samples as u64).max(rep.delay_max_samples.unwrap_or(0) as u64);
-    let order = rep.high_order_weights.len().max(1) as u64;
-    // The memory loop keeps `order` periods of w and of its filtered input,
-    // and the delay estimator one period of α.
-    parts.push(("memory loop (reference.velocity_um_s, repetitive.*)", delay * (2 * order + 1) * F64));
-    // Frequencies, 1 − TL, and two reports' curves (with and without Q).
-    let grid = cfg.design.criterion_grid_points as u64 * (F64 + C64 + 4 * F64);
+    let delay = (nominal as usize + rep.delay_variation_samples).max(rep.delay_max_samples.unwrap_or(0));
+    let order = rep.high_order_weights.len().max(1);
+    // As the constructors state them: the memory of `order` periods with Q,
+    // and the delay estimator's period of α (L's preview: a few samples).
+    let memory = RepetitiveController::bytes(order, delay, cfg.q_filter.taps, 0) + DelayEstimator::bytes(delay);
+    parts.push(("memory loop and Q (reference.velocity_um_s, repetitive.*, q_filter.taps)", memory));
+    // The design's grid and its two reports (with and without Q).
+    let points = cfg.design.criterion_grid_points;
+    let grid = CriterionGrid::bytes(points) + 2 * CriterionReport::bytes(points);
     parts.push(("criterion grid (design.criterion_grid_points)", grid));
-    parts.push(("leg waveform table (actuator.table_points)", cfg.actuator.table_points as u64 * 4 * F64));
-    parts.push(("Q filter (q_filter.taps)", cfg.q_filter.taps as u64 * 4 * F64));
+    parts.push(("leg waveform table (actuator.table_points)", WaveformTable::bytes(cfg.actuator.table_points)));
     Ok(())
 }
 
@@ -128,18 +137,26 @@ fn nanopositioner(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<
             c.max_trial_samples
         )));
     }
-    let capacity = c.max_trial_samples as u64;
+    let (capacity, bins) = (c.max_trial_samples, c.max_trial_samples / 2 + 1);
     let axes = c.axes().len() as u64;
-    // Per axis: RT trial (active, staged, capture), reference and spare, the
-    // learner's pool of trial buffers, and its spectra (per bin: G_m, gains,
-    // U, E…); and a recording, since every axis records while one identifies.
-    parts.push((
-        "trial buffers (iic.max_trial_samples, every axis)",
-        axes * (capacity * 16 * F64 + (capacity / 2 + 1) * 12 * C64),
-    ));
-    let recorded = c.identification_trials as u64 * n;
-    parts.push(("identification records (iic.identification_trials × trial, every axis)", axes * recorded * 4 * F64));
-    parts.push(("PRBS (iic.prbs_bits)", (1u64 << c.prbs_bits.min(16)) * F64));
+    // Per axis, as the constructors state them where they are control-core's:
+    // the RT thread's trial, its reference and the staged one, a spare; the
+    // learner's pool and the buffers in circulation, its last error, the
+    // learning (updater, tuner, G_m) and its identification.
+    let buffer = capacity as u64 * F64;
+    let player = IicTrial::bytes(capacity) + 3 * buffer;
+    let learner = (POOL_BUFFERS + SPARE_BUFFERS + 1) as u64 * buffer
+        + IicUpdater::bytes(capacity)
+        + Tuner::bytes(bins)
+        + bins as u64 * C64
+        + Identified::bytes(capacity);
+    parts.push(("trial buffers (iic.max_trial_samples, every axis)", axes * (player + learner)));
+    // An acquisition's u and y, there and back, and as much again while
+    // they are analysed (a coupling's excitation repeated, Welch's segments);
+    // every axis acquires while one identifies.
+    let acquired = c.identification_trials as u64 * n;
+    parts.push(("identification records (iic.identification_trials × trial, every axis)", axes * acquired * 4 * F64));
+    parts.push(("PRBS (iic.prbs_bits)", prbs_mls_bytes(c.prbs_bits.min(16))));
     Ok(())
 }
 

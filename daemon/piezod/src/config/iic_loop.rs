@@ -9,6 +9,12 @@ use super::iic_settings::{AxisSettings, TrialSettings};
 use super::profile::Config;
 use crate::error::Error;
 
+/// Trial buffers each learner keeps for reuse (sized here, where the memory
+/// budget counts them).
+pub const POOL_BUFFERS: usize = 16;
+/// Capture buffers in circulation between a learner and the RT thread.
+pub const SPARE_BUFFERS: usize = 2;
+
 /// The IIC loop a nanopositioner profile describes, checked.
 #[derive(Debug, Clone)]
 pub struct IicLoop {

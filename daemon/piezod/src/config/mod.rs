@@ -20,7 +20,7 @@ pub use bounds::{Bound, SECTIONS, Section};
 pub use budget::{MEMORY_BUDGET_BYTES, MemoryBudget};
 pub use iic::{IicConfig, TrialError, trial_samples};
 pub use iic_axes::{IicAxisConfig, LearningBins, Raster};
-pub use iic_loop::{AxisLoop, IicLoop};
+pub use iic_loop::{AxisLoop, IicLoop, POOL_BUFFERS, SPARE_BUFFERS};
 pub use iic_settings::{AxisSettings, TrialSettings};
 pub use profile::{
     Config, DaemonConfig, DesignConfig, EmulatedFault, EmulatedFaultKind, EmulatorConfig, HalBackend, LoopConfig,

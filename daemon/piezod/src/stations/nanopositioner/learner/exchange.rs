@@ -5,18 +5,14 @@
 use std::sync::atomic::Ordering;
 
 use super::Learner;
+use crate::config::{POOL_BUFFERS, SPARE_BUFFERS};
 use crate::rt::LoopCommand;
 use crate::stations::nanopositioner::link::{FeedbackCoefficients, ToAxis, ToRt};
-
-/// Capture buffers in circulation between the two threads.
-const SPARES: usize = 2;
-/// Buffers the learner keeps for reuse.
-const POOL_LIMIT: usize = 16;
 
 impl Learner {
     /// Hands the RT thread this axis's capture buffers.
     pub(super) fn hand_spares(&mut self) {
-        for _ in 0..SPARES {
+        for _ in 0..SPARE_BUFFERS {
             let spare = self.buffer();
             self.send(ToRt::Spare(spare));
         }
@@ -46,7 +42,7 @@ impl Learner {
     }
 
     pub(super) fn recycle(&mut self, b: Vec<f64>) {
-        if b.len() == self.p.capacity && self.pool.len() < POOL_LIMIT {
+        if b.len() == self.p.capacity && self.pool.len() < POOL_BUFFERS {
             self.pool.push(b);
         }
     }
