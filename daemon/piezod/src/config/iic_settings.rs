@@ -8,7 +8,7 @@ use control_core::iic::{FeedbackControllerParams, prbs_mls};
 use protocol::Axis;
 
 use super::iic::IicConfig;
-use super::iic_axes::{LearningBins, Raster};
+use super::iic_axes::{IicAxisConfig, LearningBins, Raster};
 use crate::error::Error;
 
 /// What every axis of the station shares.
@@ -95,36 +95,61 @@ impl IicConfig {
     }
 
     /// What `axis` has of its own; `None` for an axis the profile lacks.
+    /// x's numbers are `[iic]`'s own, with the triangle's amplitude; a
+    /// further axis's amplitude is its raster's half height (0: it holds).
     pub fn axis(&self, axis: Axis) -> Option<AxisSettings> {
-        let a = match axis {
-            Axis::X => {
-                return Some(AxisSettings {
-                    feedback: self.feedback.clone(),
-                    rho: self.rho,
-                    phi: self.phi,
-                    learning_cutoff_hz: self.learning_cutoff_hz,
-                    learning_bins: self.learning_bins,
-                    prbs_amplitude_v: self.prbs_amplitude_v,
-                    travel_nm: self.travel_nm,
-                    offset_nm: self.offset_nm,
-                    amplitude_nm: self.amplitude_nm,
-                    raster: None,
-                });
+        let (a, amplitude_nm) = match axis {
+            Axis::X => (self.x(), self.amplitude_nm),
+            Axis::Y | Axis::Z => {
+                let a = if axis == Axis::Y { self.y.clone() } else { self.z.clone() }?;
+                let half = a.raster.map_or(0.0, |r| r.half_height_nm());
+                (a, half)
             }
-            Axis::Y => self.y.as_ref()?,
-            Axis::Z => self.z.as_ref()?,
         };
-        Some(AxisSettings {
-            feedback: a.feedback.clone(),
-            rho: a.rho,
-            phi: a.phi,
-            learning_cutoff_hz: a.learning_cutoff_hz,
-            learning_bins: a.learning_bins,
-            prbs_amplitude_v: a.prbs_amplitude_v,
-            travel_nm: a.travel_nm,
-            offset_nm: a.offset_nm,
-            amplitude_nm: a.raster.map_or(0.0, |r| r.half_height_nm()),
-            raster: a.raster,
-        })
+        Some(AxisSettings::of(a, amplitude_nm))
+    }
+
+    /// x as an axis: `[iic]`'s per-axis numbers, without a raster.
+    fn x(&self) -> IicAxisConfig {
+        IicAxisConfig {
+            feedback: self.feedback.clone(),
+            rho: self.rho,
+            phi: self.phi,
+            learning_cutoff_hz: self.learning_cutoff_hz,
+            learning_bins: self.learning_bins,
+            prbs_amplitude_v: self.prbs_amplitude_v,
+            travel_nm: self.travel_nm,
+            offset_nm: self.offset_nm,
+            raster: None,
+        }
+    }
+}
+
+impl AxisSettings {
+    /// An axis's section as its learner runs it, its reference `amplitude_nm` high.
+    fn of(a: IicAxisConfig, amplitude_nm: f64) -> Self {
+        let IicAxisConfig {
+            feedback,
+            rho,
+            phi,
+            learning_cutoff_hz,
+            learning_bins,
+            prbs_amplitude_v,
+            travel_nm,
+            offset_nm,
+            raster,
+        } = a;
+        Self {
+            feedback,
+            rho,
+            phi,
+            learning_cutoff_hz,
+            learning_bins,
+            prbs_amplitude_v,
+            travel_nm,
+            offset_nm,
+            amplitude_nm,
+            raster,
+        }
     }
 }
