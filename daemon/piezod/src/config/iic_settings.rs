@@ -128,28 +128,17 @@ impl IicConfig {
 impl AxisSettings {
     /// An axis's section as its learner runs it, its reference `amplitude_nm` high.
     fn of(a: IicAxisConfig, amplitude_nm: f64) -> Self {
-        let IicAxisConfig {
-            feedback,
-            rho,
-            phi,
-            learning_cutoff_hz,
-            learning_bins,
-            prbs_amplitude_v,
-            travel_nm,
-            offset_nm,
-            raster,
-        } = a;
         Self {
-            feedback,
-            rho,
-            phi,
-            learning_cutoff_hz,
-            learning_bins,
-            prbs_amplitude_v,
-            travel_nm,
-            offset_nm,
+            feedback: a.feedback,
+            rho: a.rho,
+            phi: a.phi,
+            learning_cutoff_hz: a.learning_cutoff_hz,
+            learning_bins: a.learning_bins,
+            prbs_amplitude_v: a.prbs_amplitude_v,
+            travel_nm: a.travel_nm,
+            offset_nm: a.offset_nm,
             amplitude_nm,
-            raster,
+            raster: a.raster,
         }
     }
 }
