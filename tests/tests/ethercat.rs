@@ -139,7 +139,16 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
         // still carry 0 V; the encoder's own watchdog, 1 s here, would
         // explain it later than dead_link_s).
         case("lose-mapping", 2, "working counter of the process data (got 3, expected 6)", 0, true, 1000),
-        case("leave-op", 1, "subdevice 1 (DAC, EL4134): left OP", 0, true, 1000),
+        // The terminal's own reason comes with it (the emulator drops it
+        // to SAFE-OP with 0x002C, as a DC-synchronous terminal does).
+        case(
+            "leave-op",
+            1,
+            "subdevice 1 (DAC, EL4134): left OP with AL status code 0x002c: Fatal Sync Error; AL state (got 4, expected 8)",
+            0,
+            true,
+            1000,
+        ),
         case("freeze-inputs", 3, "subdevice 3 (sensor, EL3102): stale inputs", 4, false, 1000),
         case("freeze-inputs", 2, "subdevice 2 (encoder, EL5101): stale inputs", 4, false, 1000),
         case("lose-frames", 0, "frame lost", 0, true, 100),

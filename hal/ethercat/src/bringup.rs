@@ -8,6 +8,7 @@ use ethercrab::subdevice_group::{DcConfiguration, PreOp};
 use ethercrab::{DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, Timeouts};
 use hal::{CycleIo, DAC_CHANNELS, PiezoDac};
 
+use crate::al_status;
 use crate::checks::{DcWindow, Toggle};
 use crate::config::{EthercatConfig, Terminal};
 use crate::error::{Names, leak};
@@ -293,7 +294,9 @@ impl EthercatStage {
             watchdog_units: (cfg.watchdog_ms * 10.0).round() as u16,
             watchdog_armed: false,
             failed: None,
+            left_op: [None; MAX_SUBDEVICES],
         };
+        al_status::prepare();
         // Exchange until every terminal reports OP (outputs at 0 V).
         let start = Instant::now();
         loop {

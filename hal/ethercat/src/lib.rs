@@ -10,6 +10,7 @@
 //! - [`error`]: errors that name the subdevice.
 //! - `frames`: which received frames reach ethercrab (replies to ours only).
 
+mod al_status;
 mod bringup;
 mod checks;
 pub mod config;

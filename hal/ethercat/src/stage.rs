@@ -10,6 +10,7 @@ use ethercrab::subdevice_group::{HasDc, Op};
 use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
 
+use crate::al_status;
 use crate::checks::{DcWindow, Toggle};
 use crate::config::{EthercatConfig, Terminal};
 use crate::error::{EcError, Names};
@@ -19,6 +20,8 @@ pub const MAX_SUBDEVICES: usize = 16;
 /// Counts of ±full scale of the 16-bit analogue terminals.
 const FULL_SCALE_COUNTS: f64 = 32767.0;
 pub const MAX_PDI: usize = 64;
+/// ESC register of the AL status code: why a subdevice is not where it was asked to be.
+const AL_STATUS_CODE: u16 = 0x0134;
 /// ESC register of the SyncManager watchdog time.
 pub(crate) const SM_WATCHDOG_TIME: u16 = 0x0420;
 pub(crate) type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op, HasDc>;
@@ -54,6 +57,9 @@ pub struct EthercatStage {
     pub(crate) watchdog_armed: bool,
     /// The last exchange's failure, reported again by `begin_cycle`.
     pub(crate) failed: Option<EcError>,
+    /// Why each subdevice out of OP left it (its AL status code's text),
+    /// read once per departure; cleared when it is back in OP.
+    pub(crate) left_op: [Option<&'static str>; MAX_SUBDEVICES],
 }
 
 impl core::fmt::Debug for EthercatStage {
@@ -97,6 +103,24 @@ impl EthercatStage {
             Err(e) => (Err(e), Some(e)),
             Ok(inputs) => (Ok(()), inputs),
         }
+    }
+
+    /// Why subdevice `i` is out of OP: its AL status code, read once per
+    /// departure (one more frame, within the frame timeout).
+    fn why_not_op(&mut self, i: usize) -> &'static str {
+        if let Some(Some(why)) = self.left_op.get(i) {
+            return why;
+        }
+        let Ok(sd) = self.group.subdevice(self.md, i) else { return al_status::UNREAD };
+        let read = self.link.run(sd.register_read::<u16>(AL_STATUS_CODE), Some(Instant::now() + self.frame_timeout));
+        let why = match read {
+            Ok(Ok(code)) => al_status::left_op(code),
+            _ => return al_status::UNREAD,
+        };
+        if let Some(slot) = self.left_op.get_mut(i) {
+            *slot = Some(why);
+        }
+        why
     }
 
     fn exchange_frame(&mut self) -> Result<Option<EcError>, EcError> {
@@ -146,8 +170,11 @@ impl EthercatStage {
                 EcError::new(ErrorKind::Disconnected, device, "does not answer (no AL status reply)", None)
             } else if *state != SubDeviceState::Op {
                 let seen = Some((i64::from(u8::from(*state)), 8));
-                EcError::new(ErrorKind::Disconnected, device, "left OP (AL state, expected 8 = OP)", seen)
+                EcError::new(ErrorKind::Disconnected, device, self.why_not_op(i), seen)
             } else {
+                if let Some(why) = self.left_op.get_mut(i) {
+                    *why = None;
+                }
                 continue;
             };
             if i == usize::from(self.cfg.dac.position) {
