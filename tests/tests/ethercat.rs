@@ -320,6 +320,12 @@ fn probe_lists_the_four_terminals_of_the_emulated_rig() {
     // The PDO layouts from each SII, as `ethercat pdos` lists them.
     assert!(stdout.contains("TxPDO 0x1a00 (SM1): 0x6000:01 8 bit, 0x6000:11 16 bit, 0x6000:12 16 bit"), "{stdout}");
     assert_eq!(stdout.matches("RxPDO 0x16").count(), 5, "4 EL4134 channels + the EL5101's control: {stdout}");
+    // Each terminal's link and error registers, read over the wire: a
+    // fresh segment has no errors, and the last terminal closes it (a link
+    // on its input port only).
+    assert_eq!(stdout.matches("RX errors 0, lost links 0, watchdog expiries SM 0 PDI 0").count(), 4, "{stdout}");
+    let last = stdout.lines().skip_while(|l| !l.starts_with("3 ")).nth(1).unwrap();
+    assert!(last.trim_start().starts_with("link on ports [0] (DL status"), "{last}");
 }
 
 /// The profile for a veth pair: piezod on `ecatA`, its RT thread (which

@@ -168,6 +168,19 @@ fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> R
             f.outputs_bytes,
             f.name
         ));
+        match &f.health {
+            Some(h) => console::line(&format!(
+                "       link on ports {:?} (DL status {:#06x}), RX errors {}, lost links {}, watchdog expiries SM {} PDI {}, DC system-time difference {} ns",
+                h.ports_with_link(),
+                h.dl_status,
+                h.rx_errors,
+                h.lost_links,
+                h.sm_watchdog_expiries,
+                h.pdi_watchdog_expiries,
+                h.dc_difference_ns
+            )),
+            None => console::line("       link and error registers: no answer"),
+        }
         for pdo in &f.pdos {
             console::line(&format!("       {pdo}"));
         }

@@ -58,6 +58,57 @@ pub struct Found {
     pub outputs_bytes: usize,
     /// The PDOs its SII lists.
     pub pdos: Vec<crate::sii::SiiPdo>,
+    /// Its link and error registers, when they could be read.
+    pub health: Option<Health>,
+}
+
+/// A subdevice's link and error registers (ESC register map: Beckhoff's
+/// ESC datasheet, section II; the addresses as ethercrab's `RegisterAddress`
+/// names them where it does).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Health {
+    /// DL status (0x0110): bits 4–7 are the physical link of ports 0–3.
+    pub dl_status: u16,
+    /// Invalid frames and RX errors over the four ports (0x0300–0x0307).
+    pub rx_errors: u32,
+    /// Links lost over the four ports (0x0310–0x0313).
+    pub lost_links: u32,
+    /// Process-data (SM) and PDI watchdog expiries (0x0442, 0x0443).
+    pub sm_watchdog_expiries: u8,
+    pub pdi_watchdog_expiries: u8,
+    /// DC system-time difference (0x092C): local copy − received, ns
+    /// (bit 31 the sign, "local smaller").
+    pub dc_difference_ns: i64,
+}
+
+impl Health {
+    /// The ports with a physical link.
+    pub fn ports_with_link(&self) -> Vec<u8> {
+        (0..4u8).filter(|p| self.dl_status & (0x10 << p) != 0).collect()
+    }
+}
+
+/// The sum of the bytes of `word` (four 8-bit counters).
+fn counters(word: u32) -> u32 {
+    word.to_le_bytes().iter().map(|&b| u32::from(b)).sum()
+}
+
+/// Reads `sd`'s link and error registers; `None` when one does not answer.
+fn health<S>(link: &mut Link, sd: &ethercrab::SubDeviceRef<'_, S>) -> Option<Health> {
+    let mut read32 = |register: u16| link.run(sd.register_read::<u32>(register), bring_up_deadline()).ok()?.ok();
+    let (rx_low, rx_high, lost) = (read32(0x0300)?, read32(0x0304)?, read32(0x0310)?);
+    let watchdogs = read32(0x0440)?;
+    let difference = read32(0x092C)?;
+    let dl_status = read32(0x0110)? as u16;
+    let magnitude = i64::from(difference & 0x7fff_ffff);
+    Some(Health {
+        dl_status,
+        rx_errors: counters(rx_low) + counters(rx_high),
+        lost_links: counters(lost),
+        sm_watchdog_expiries: (watchdogs >> 16) as u8,
+        pdi_watchdog_expiries: (watchdogs >> 24) as u8,
+        dc_difference_ns: if difference & 0x8000_0000 != 0 { -magnitude } else { magnitude },
+    })
 }
 
 fn role_name(role: &str, t: &Terminal, product: &str) -> &'static str {
@@ -147,6 +198,7 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
             }
         }
         let pdos = crate::sii::pdos(&sii[..at]);
+        let health = health(&mut link, &sd);
         out.push(Found {
             position: i as u16,
             address: sd.configured_address(),
@@ -158,6 +210,7 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
             inputs_bytes: sd.inputs_raw().len(),
             outputs_bytes: sd.outputs_raw().len(),
             pdos,
+            health,
         });
     }
     Ok(out)
