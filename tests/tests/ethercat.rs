@@ -306,6 +306,28 @@ fn a_wrong_product_id_is_refused_at_start_up_naming_the_position_and_both_ids() 
 }
 
 #[test]
+fn a_terminal_of_another_revision_than_the_profile_names_is_refused_and_the_named_one_runs() {
+    // The emulated EL5101 reports revision 0x00100000 (its SII).
+    let run = |name: &str, revision: &str| {
+        let to = format!("product_id = 0x13ed3052\nrevision = {revision}");
+        let cfg = profile_with(ECAT, name, "product_id = 0x13ed3052", &to, "");
+        let cfg = std::fs::read_to_string(&cfg).unwrap().replace("hal = \"ethercat\"", "hal = \"ethercat-emulated\"");
+        let path = std::env::temp_dir().join(format!("piezod-test-{}-{name}-e.toml", std::process::id()));
+        std::fs::write(&path, cfg).unwrap();
+        piezod(&["run", "--config", arg(&path), "--duration", "1"])
+    };
+    let out = run("other-revision", "0x00120000");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("position 2 (encoder, EL5101): expected revision 0x00120000, found 0x00100000"),
+        "{stderr}"
+    );
+    let out = run("same-revision", "0x00100000");
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
 fn probe_lists_the_four_terminals_of_the_emulated_rig() {
     let out = piezod(&["probe", "--emulated", "--config", ECAT]);
     let stdout = String::from_utf8_lossy(&out.stdout);

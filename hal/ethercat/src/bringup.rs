@@ -251,6 +251,17 @@ impl EthercatStage {
                     sd.name()
                 ));
             }
+            if let Some(revision) = t.revision.filter(|&r| r != id.revision) {
+                return Err(format!(
+                    "subdevice at position {} ({role}, {}): expected revision {revision:#010x}, found {:#010x}: a terminal's \
+                     default process-data layout can differ between revisions; check the profile's offsets against this \
+                     revision's documentation before setting ethercat.{}.revision to it",
+                    t.position,
+                    product_name(t.product_id),
+                    id.revision,
+                    role.to_lowercase()
+                ));
+            }
         }
         for mut sd in group.iter_mut(md) {
             sd.set_dc_sync(DcSync::Sync0);

@@ -43,10 +43,11 @@ pub struct EthercatConfig {
 }
 
 /// A terminal's identity: its position and the identity it must report.
-const IDENTITY: [Bound; 3] = [
+const IDENTITY: [Bound; 4] = [
     Bound::new("position", 0.0, 15.0),
     Bound::new("vendor_id", 0.0, 4_294_967_295.0),
     Bound::new("product_id", 0.0, 4_294_967_295.0),
+    Bound::new("revision", 0.0, 4_294_967_295.0),
 ];
 
 /// The range of each of its numbers (cross-field rules, e.g. the frame timeout below the period, are `validate`'s).
@@ -67,6 +68,10 @@ pub struct Terminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
+    /// The revision it must report (the SII's revision number, e.g.
+    /// 0x00120000 for an EL5101-0000-0018): a terminal's default
+    /// process-data layout can differ between revisions. Unset: any.
+    pub revision: Option<u32>,
 }
 
 /// The range of each of its numbers.
@@ -81,6 +86,10 @@ pub struct DacTerminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
+    /// The revision it must report (the SII's revision number, e.g.
+    /// 0x00120000 for an EL5101-0000-0018): a terminal's default
+    /// process-data layout can differ between revisions. Unset: any.
+    pub revision: Option<u32>,
     /// Byte offset in the terminal's outputs of the i16 for leg 1…4.
     pub channel_offsets: [usize; 4],
     pub full_scale_v: f64,
@@ -98,6 +107,7 @@ impl Bounded for DacTerminal {
         IDENTITY[0],
         IDENTITY[1],
         IDENTITY[2],
+        IDENTITY[3],
         Bound::new("channel_offsets", 0.0, 62.0),
         Bound::new("full_scale_v", 0.1, 100.0),
         Bound::new("amplifier_gain_v_per_v", 1e-3, 1e3),
@@ -114,6 +124,10 @@ pub struct EncoderTerminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
+    /// The revision it must report (the SII's revision number, e.g.
+    /// 0x00120000 for an EL5101-0000-0018): a terminal's default
+    /// process-data layout can differ between revisions. Unset: any.
+    pub revision: Option<u32>,
     /// Byte offsets in the terminal's inputs of the status byte and the
     /// counter.
     pub status_offset: usize,
@@ -131,6 +145,7 @@ impl Bounded for EncoderTerminal {
         IDENTITY[0],
         IDENTITY[1],
         IDENTITY[2],
+        IDENTITY[3],
         Bound::new("status_offset", 0.0, 63.0),
         Bound::new("counter_offset", 0.0, 63.0),
         Bound::new("counter_bits", 16.0, 32.0),
@@ -146,6 +161,10 @@ pub struct SensorTerminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
+    /// The revision it must report (the SII's revision number, e.g.
+    /// 0x00120000 for an EL5101-0000-0018): a terminal's default
+    /// process-data layout can differ between revisions. Unset: any.
+    pub revision: Option<u32>,
     pub status_offset: usize,
     pub value_offset: usize,
     pub full_scale_v: f64,
@@ -163,6 +182,7 @@ impl Bounded for SensorTerminal {
         IDENTITY[0],
         IDENTITY[1],
         IDENTITY[2],
+        IDENTITY[3],
         Bound::new("status_offset", 0.0, 63.0),
         Bound::new("value_offset", 0.0, 63.0),
         Bound::new("full_scale_v", 0.1, 100.0),
@@ -182,7 +202,7 @@ impl Default for EthercatConfig {
             stale_cycles: 3,
             dc_tolerance_ns: 20_000,
             watchdog_ms: 100.0,
-            coupler: Terminal { position: 0, vendor_id: BECKHOFF, product_id: EK1100 },
+            coupler: Terminal { position: 0, vendor_id: BECKHOFF, product_id: EK1100, revision: None },
             dac: DacTerminal::default(),
             encoder: EncoderTerminal::default(),
             sensor: SensorTerminal::default(),
@@ -196,6 +216,7 @@ impl Default for DacTerminal {
             position: 1,
             vendor_id: BECKHOFF,
             product_id: EL4134,
+            revision: None,
             channel_offsets: [0, 2, 4, 6],
             full_scale_v: 10.0,
             amplifier_gain_v_per_v: 4.8,
@@ -212,6 +233,7 @@ impl Default for EncoderTerminal {
             position: 2,
             vendor_id: BECKHOFF,
             product_id: EL5101,
+            revision: None,
             status_offset: 0,
             counter_offset: 1,
             counter_bits: 16,
@@ -227,6 +249,7 @@ impl Default for SensorTerminal {
             position: 3,
             vendor_id: BECKHOFF,
             product_id: EL3102,
+            revision: None,
             status_offset: 0,
             value_offset: 1,
             full_scale_v: 10.0,
@@ -305,7 +328,12 @@ macro_rules! terminal_of {
     ($($t:ty),*) => {$(
         impl $t {
             pub fn terminal(&self) -> Terminal {
-                Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id }
+                Terminal {
+                    position: self.position,
+                    vendor_id: self.vendor_id,
+                    product_id: self.product_id,
+                    revision: self.revision,
+                }
             }
         }
     )*};

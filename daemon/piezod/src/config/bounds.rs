@@ -201,6 +201,9 @@ mod tests {
         let fault =
             SimFault { kind: sim_hal::SimFaultKind::NanReading, at_s: 1.0, jump_nm: 0.0, duration_s: Some(1.0) };
         walking.sim.fault = Some(fault);
+        let e = &mut walking.ethercat;
+        (e.coupler.revision, e.dac.revision, e.encoder.revision, e.sensor.revision) =
+            (Some(1), Some(2), Some(3), Some(4));
         walking.emulator.fault = Some(EmulatedFault {
             at_s: 1.0,
             kind: crate::config::profile::EmulatedFaultKind::Silence,
