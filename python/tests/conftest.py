@@ -30,22 +30,37 @@ def _free_port() -> int:
 
 
 def _state(instance: str, **how) -> str:
-    """The instance's state name, or "" when nothing answers yet."""
+    """The instance's state name."""
     import piezod
 
-    try:
-        with piezod.connect(instance, **how) as c:
-            return c.status(timeout=1.0)["state_name"]
-    except piezod.TransportError:  # not up yet
-        return ""
+    with piezod.connect(instance, **how) as c:
+        return c.status(timeout=5.0)["state_name"]
 
 
-def _wait_until(done, what: str, seconds: float = 30.0) -> None:
-    deadline = time.monotonic() + seconds
-    while not done():
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"{what}: not within {seconds} s")
-        time.sleep(0.2)
+class _Ready:
+    """A notify socket (systemd's protocol) a process is started with: piezod
+    and piezod-bridge each say READY=1 on it when they serve. Waited for,
+    not polled: nothing is asked of them before, and nothing twice."""
+
+    def __init__(self, directory: str, name: str):
+        self.path = os.path.join(directory, f"{name}.notify")
+        self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._socket.bind(self.path)
+
+    def env(self) -> dict:
+        return {**os.environ, "NOTIFY_SOCKET": self.path}
+
+    def wait(self, what: str, seconds: float = 30.0) -> None:
+        deadline = time.monotonic() + seconds
+        try:
+            while True:
+                self._socket.settimeout(max(deadline - time.monotonic(), 0.001))
+                if b"READY=1" in self._socket.recv(4096).split(b"\n"):
+                    return
+        except socket.timeout:
+            raise RuntimeError(f"{what}: no READY=1 within {seconds} s") from None
+        finally:
+            self._socket.close()
 
 
 @pytest.fixture(scope="session")
@@ -58,8 +73,10 @@ def daemon():
     text = (ROOT / "deploy" / "walking-piezo-dvrc.toml").read_text()
     text = re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text)
     profile.write_text(f'{text}\n[blackbox]\ndir = "{runtime}/dumps"\n')
+    daemon_ready, bridge_ready = _Ready(runtime, "piezod"), _Ready(runtime, "bridge")
     piezod = subprocess.Popen(
         [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "120"],
+        env=daemon_ready.env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -68,14 +85,17 @@ def daemon():
     bridge = subprocess.Popen(
         [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--listen", endpoint, "--multicast", "off",
          "--steer", "unauthenticated", "--instance", instance],
+        env=bridge_ready.env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    # Until the loop is active and the bridge attached: a loaded host takes
-    # seconds to start either.
+    # Until the loop runs and the bridge serves it (a loaded host takes
+    # seconds to start either), then asked once each.
     try:
-        _wait_until(lambda: _state(instance) == "active", "piezod active")
-        _wait_until(lambda: _state(instance, transport="zenoh", endpoint=endpoint) == "active", "the bridge attached")
+        daemon_ready.wait("piezod")
+        bridge_ready.wait("the bridge")
+        assert _state(instance) == "active"
+        assert _state(instance, transport="zenoh", endpoint=endpoint) == "active"
         yield instance, endpoint
     finally:  # also when they never came up: nothing outlives the tests
         for p in (bridge, piezod):
@@ -96,15 +116,18 @@ def authenticating(daemon):
         check=True,
         stdout=subprocess.DEVNULL,
     )
+    ready = _Ready(str(creds), "bridge")
     bridge = subprocess.Popen(
         [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--zenoh-config", str(creds / "bridge.json5"),
          "--steer", "authenticated", "--operators", str(creds / "operators"), "--instance", instance],
+        env=ready.env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     viewer = str(creds / "bob.json5")
     try:
-        _wait_until(lambda: _state(instance, transport="zenoh", zenoh_config=viewer) == "active", "the bridge attached")
+        ready.wait("the authenticating bridge")
+        assert _state(instance, transport="zenoh", zenoh_config=viewer) == "active"
         yield instance, creds
     finally:  # also when it never attached: no bridge outlives the tests
         bridge.terminate()

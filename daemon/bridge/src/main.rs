@@ -18,6 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::Parser;
+use protocol::notify::Notifier;
 
 use crate::sessions::Bridge;
 use crate::steering::Steering;
@@ -121,9 +122,17 @@ fn run(cli: Cli) -> Result<(), String> {
     let connects = config.get_json("connect/endpoints").is_ok_and(|e| e != "[]" && e != "null");
     let mut bridge = Bridge::open(config, host, cli.instances, steering, connects)?;
     let deadline = cli.duration.map(|s| Instant::now() + Duration::from_secs_f64(s));
+    // `READY=1` once it serves (systemd's notify protocol; whoever started
+    // it knows then that a Zenoh peer can reach the instances).
+    let (notifier, mut ready) = (Notifier::from_env(), false);
     while !stop.load(Ordering::Relaxed) && deadline.is_none_or(|d| Instant::now() < d) {
         bridge.pump();
+        if !ready && bridge.serving() {
+            notifier.send("READY=1");
+            ready = true;
+        }
     }
+    notifier.send("STOPPING=1");
     bridge.close();
     Ok(())
 }

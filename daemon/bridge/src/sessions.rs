@@ -151,6 +151,12 @@ impl Bridge {
         std::thread::sleep(PASS);
     }
 
+    /// Whether it serves what it was asked to: every instance named on the
+    /// command line attached (none named: every one found, from the start).
+    pub fn serving(&self) -> bool {
+        self.wanted.iter().all(|n| self.relays.contains_key(n))
+    }
+
     /// Ends every relay (their liveliness tokens go with them) and the session.
     pub fn close(mut self) {
         let names: Vec<String> = self.relays.keys().cloned().collect();

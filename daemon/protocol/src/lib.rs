@@ -8,6 +8,7 @@
 
 pub mod iox;
 pub mod messages;
+pub mod notify;
 pub mod number;
 pub mod remote;
 pub mod request;

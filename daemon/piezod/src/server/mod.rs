@@ -5,7 +5,7 @@
 
 mod steering;
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -28,6 +28,10 @@ pub struct IpcShared {
     /// Batches subscribers did not get (a full buffer, or a failed
     /// publish: lost to each of them), summed over subscribers.
     pub subscriber_lost: AtomicU64,
+    /// The loop's state in the last status published (unconfigured before
+    /// the first): what a client asking now is told, so "ready" can mean
+    /// what it sees.
+    pub published_state: AtomicU32,
     pub stop: AtomicBool,
 }
 
@@ -38,6 +42,7 @@ impl IpcShared {
             batches: AtomicU64::new(0),
             subscribers: AtomicU64::new(0),
             subscriber_lost: AtomicU64::new(0),
+            published_state: AtomicU32::new(protocol::State::Unconfigured as u32),
             stop: AtomicBool::new(false),
         })
     }
@@ -182,8 +187,10 @@ pub fn run<S: StageRequests>(
         let snapshot = ipc.status.lock().map(|s| *s).ok();
         if let Some(s) = snapshot.filter(|s| s.sequence != last_status_sequence) {
             last_status_sequence = s.sequence;
-            if let Ok(sample) = status.loan_uninit() {
-                let _ = sample.write_payload(s).send();
+            if let Ok(sample) = status.loan_uninit()
+                && sample.write_payload(s).send().is_ok()
+            {
+                ipc.published_state.store(s.state, Ordering::Release);
             }
         }
         // A new status subscriber gets the latest status (history 1) now,

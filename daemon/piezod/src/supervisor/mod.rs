@@ -7,7 +7,6 @@
 
 mod blackbox;
 pub mod claim;
-mod notify;
 mod report;
 pub mod signals;
 
@@ -17,6 +16,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use protocol::iox::{Place, TransportError};
+use protocol::notify::Notifier;
 use protocol::{Axis, State};
 
 use crate::assemble::{self, NanopositionerParts, OpensNanopositioner, OpensWalking, Prepared, WalkingParts};
@@ -30,7 +30,6 @@ use crate::server::{self, IpcShared, LearnerInbox, StageRequests, Steering};
 use crate::stations::nanopositioner::IicStats;
 use crate::stations::{NanopositionerStage, WalkingStage};
 use blackbox::Writer;
-use notify::Notifier;
 pub use report::{RunReport, summary_text};
 
 /// How `piezod run` was asked to run.
@@ -185,6 +184,8 @@ impl Run<'_> {
         let notifier = Notifier::from_env();
         let started = Instant::now();
         let mut ready_sent = false;
+        // The live line of an interval before READY=1: systemd hears it after.
+        let mut unsent_status: Option<String> = None;
         let mut last_ping = Instant::now();
         let mut last_pinged_cycles = 0;
         let mut last_interval: Option<Interval> = None;
@@ -205,9 +206,17 @@ impl Run<'_> {
                 tracing::info!(instance, "stopping: outputs ramp to daemon.safe_v = {} V", c.daemon.safe_v);
                 notifier.send("STOPPING=1");
             }
-            if !ready_sent && shared.state() != State::Inactive {
+            // Ready once the status clients are given says the loop runs
+            // (published after its first interval), not before: whoever
+            // waits for READY may ask the status at once.
+            let published = State::try_from(self.ipc.published_state.load(Ordering::Acquire));
+            let serving = matches!(published, Ok(State::Active | State::Fault | State::Stopping));
+            if !ready_sent && serving {
                 ready_sent = true;
                 notifier.send("READY=1");
+                if let Some(line) = unsent_status.take() {
+                    notifier.send(&format!("STATUS={line}"));
+                }
             }
             if let Some(fault) = events.drain(&shared.events, c.daemon.safe_v) {
                 last_fault = Some(fault);
@@ -226,7 +235,11 @@ impl Run<'_> {
                 }
                 let line = report::live_line(&i, rate, iic, &self.limits_off);
                 crate::console::line(&line);
-                notifier.send(&format!("STATUS={line}"));
+                if ready_sent {
+                    notifier.send(&format!("STATUS={line}"));
+                } else {
+                    unsent_status = Some(line);
+                }
                 let dropped = shared.telemetry_dropped.load(Ordering::Relaxed);
                 report::publish_status(&self.ipc, dropped, &i, last_fault.as_deref(), iic);
                 last_interval = Some(i);

@@ -1,6 +1,8 @@
 //! systemd's notify protocol (`sd_notify`), without libsystemd: one datagram
 //! per message to `$NOTIFY_SOCKET` (a path, or `@name` for the abstract
-//! namespace). Outside systemd every call is a no-op.
+//! namespace). Outside systemd (and without a `NOTIFY_SOCKET` of a test's
+//! or CI's own) every call is a no-op. piezod and piezod-bridge both say
+//! `READY=1` with it, each when it serves.
 
 use std::os::linux::net::SocketAddrExt;
 use std::os::unix::net::{SocketAddr, UnixDatagram};
