@@ -86,9 +86,7 @@ pub struct DacTerminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
-    /// The revision it must report (the SII's revision number, e.g.
-    /// 0x00120000 for an EL5101-0000-0018): a terminal's default
-    /// process-data layout can differ between revisions. Unset: any.
+    /// As [`Terminal::revision`].
     pub revision: Option<u32>,
     /// Byte offset in the terminal's outputs of the i16 for leg 1…4.
     pub channel_offsets: [usize; 4],
@@ -124,9 +122,7 @@ pub struct EncoderTerminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
-    /// The revision it must report (the SII's revision number, e.g.
-    /// 0x00120000 for an EL5101-0000-0018): a terminal's default
-    /// process-data layout can differ between revisions. Unset: any.
+    /// As [`Terminal::revision`].
     pub revision: Option<u32>,
     /// Byte offsets in the terminal's inputs of the status byte and the
     /// counter.
@@ -161,9 +157,7 @@ pub struct SensorTerminal {
     pub position: u16,
     pub vendor_id: u32,
     pub product_id: u32,
-    /// The revision it must report (the SII's revision number, e.g.
-    /// 0x00120000 for an EL5101-0000-0018): a terminal's default
-    /// process-data layout can differ between revisions. Unset: any.
+    /// As [`Terminal::revision`].
     pub revision: Option<u32>,
     pub status_offset: usize,
     pub value_offset: usize,
