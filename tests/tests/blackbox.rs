@@ -226,7 +226,7 @@ fn a_writer_that_cannot_keep_up_marks_the_dump_incomplete_from_the_first_lost_cy
     let WalkingParts { station, shared, .. } = prepared.parts;
     let device = Device { backend: "sim".into(), seed: Some(cfg.sim.seed), info: station.device_info() };
     let context = Context::new(&profile.common, "dvrc", device, design::walking(&profile));
-    let recorder = Recorder::new(context, profile.common.blackbox.cycles(profile.common.rate));
+    let recorder = Recorder::new(context, profile.common.blackbox().cycles(profile.common.rate));
     let (orders, inbox) = std::sync::mpsc::channel();
     // The RT ring holds a quarter second; a writer that drains every 0.6 s loses cycles.
     let writer = spawn(recorder, Arc::clone(&shared), inbox, Duration::from_millis(600)).unwrap();

@@ -191,7 +191,7 @@ fn iic_station_trading_buffers(profile: &str) {
     // the change log the learner writes to while it queues.
     let device = Device { backend: "sim".into(), seed: None, info: station.device_info() };
     let context = Context::new(&profile.common, "robust-iic", device, design::nanopositioner(&profile));
-    let recorder = Recorder::new(context, profile.common.blackbox.cycles(profile.common.rate));
+    let recorder = Recorder::new(context, profile.common.blackbox().cycles(profile.common.rate));
     let (orders, writer_inbox) = std::sync::mpsc::channel();
     let writer = spawn(recorder, Arc::clone(&shared), writer_inbox, std::time::Duration::ZERO).unwrap();
     let n = 4000;

@@ -46,10 +46,10 @@ fn dump_figures(sample_rate_hz: f64, label: &str) {
     let mut cfg = Config::default();
     cfg.rt_loop.sample_rate_hz = sample_rate_hz;
     let common = cfg.check().expect("a valid profile").common().clone();
-    let shared = RtShared::<()>::new(1, common.blackbox.ring_cycles(common.rate));
+    let shared = RtShared::<()>::new(1, common.blackbox().ring_cycles(common.rate));
     let info = DeviceInfo { nm_per_count: Some(1.0), resolution_nm: vec![0.1], limits_v: (-10.0, 10.0) };
     let device = Device { backend: "bench".into(), seed: None, info };
-    let cycles = common.blackbox.cycles(common.rate);
+    let cycles = common.blackbox().cycles(common.rate);
     let mut recorder = Recorder::new(Context::new(&common, "bench", device, serde_json::Value::Null), cycles);
     for k in 0..cycles as u64 {
         let mut r = CycleRecord { k, wake_ns: k as i64 * 50_000, state: 2, ..CycleRecord::default() };

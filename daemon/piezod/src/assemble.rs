@@ -143,12 +143,12 @@ pub fn prepare_nanopositioner<B: OpensNanopositioner>(
 
 /// The queues the RT loop shares: the telemetry ring and the flight recorder's.
 fn shared_queues<C>(c: &Common) -> Arc<RtShared<C>> {
-    RtShared::new(c.telemetry_samples, c.blackbox.ring_cycles(c.rate))
+    RtShared::new(c.telemetry_samples, c.blackbox().ring_cycles(c.rate))
 }
 
 /// The RT loop's settings, in cycles of the loop's rate.
 fn rt_params<B: Backend>(c: &Common, require_rt: bool) -> RtParams {
-    let (d, rate) = (&c.daemon, c.rate);
+    let (d, rate) = (&c.daemon(), c.rate);
     RtParams {
         period_ns: rate.period_ns(),
         priority: d.rt_priority,
@@ -200,7 +200,7 @@ pub fn walking_station<S: WalkingStage>(
     kind: ControllerKind,
     velocity_um_s: f64,
 ) -> Result<(WalkingStation<S>, ControllerPlan, DvrcDesign), Error> {
-    let d = &p.common.daemon;
+    let d = &p.common.daemon();
     let a = &p.actuator;
     ensure((a.min_v..=a.max_v).contains(&d.safe_v), || {
         format!("daemon.safe_v = {} V lies outside the actuator limits [{}, {}] V", d.safe_v, a.min_v, a.max_v)
@@ -254,7 +254,7 @@ pub fn nanopositioner<S: NanopositionerStage>(
         let (a, section) =
             (own.prbs_amplitude_v, if axis == Axis::X { "iic".to_string() } else { format!("iic.{axis}") });
         let what = format!("the identification's PRBS ±{section}.prbs_amplitude_v");
-        check_device_limits(&stage, limits_source, common.daemon.safe_v, Some((&what, -a, a)))?;
+        check_device_limits(&stage, limits_source, common.daemon().safe_v, Some((&what, -a, a)))?;
         let sos = cfb.to_sos().map_err(|e| Error::design(format!("iic feedback of {axis}"), e))?;
         let trial = IicTrial::with_capacity(sos, n, capacity).map_err(|e| Error::Invalid(format!("iic: {e}")))?;
         let (link, axis_stats) = (IicLink::new(), Arc::new(IicStats::default()));
@@ -266,7 +266,7 @@ pub fn nanopositioner<S: NanopositionerStage>(
         stats.push(axis_stats);
     }
     let ramp_nm = setpoint_speed_nm_s / rate.hz();
-    let station = IicStation::new(stage, players, common.daemon.safe_v, common.following_error_nm, ramp_nm)
+    let station = IicStation::new(stage, players, common.daemon().safe_v, common.following_error_nm, ramp_nm)
         .ok_or_else(|| Error::Invalid("iic: one to three axes".into()))?;
     let learners = Box::new(Learners::new(learners));
     Ok(NanopositionerParts { station: Box::new(station), shared, learners, stats })

@@ -79,7 +79,7 @@ impl StageJob for Report {
 
 /// The loop, its limits, the recorder, memory and warnings: the same for either stage.
 fn loop_and_limits(c: &Common, what: &str, backend: &str) {
-    let d = &c.daemon;
+    let d = &c.daemon();
     console::line(&format!(
         "would run: {what}, {} Hz on {backend}, SCHED_FIFO {} on CPU {}, overruns: {:?}",
         c.rate.hz(),
@@ -91,7 +91,7 @@ fn loop_and_limits(c: &Common, what: &str, backend: &str) {
         "limits: following error {} nm, safe output {} V, stop ramp {} s",
         c.following_error_nm, d.safe_v, d.stop_ramp_s
     ));
-    let b = &c.blackbox;
+    let b = &c.blackbox();
     console::line(&if b.seconds > 0.0 {
         format!(
             "flight recorder: every cycle of the last {} s ({} cycles), dumped to {} on a fault{}",

@@ -124,7 +124,7 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
             // The instance name becomes a path: checked before it is used.
             let profile = cfg.check()?;
             // Before the stage is opened: one daemon per instance.
-            let claim = Arc::new(Claim::take(&profile.common().daemon.instance)?);
+            let claim = Arc::new(Claim::take(&profile.common().daemon().instance)?);
             let opts = RunOptions { term, claim, duration_s: duration, require_rt };
             let report = backends::with_backend(&profile, Nic::Open, supervisor::Runs(&opts))?;
             if json {

@@ -35,9 +35,9 @@ impl Context {
     /// The context of a run of the profile `common` is part of, whose
     /// design is `design` (`blackbox::design`'s, for its stage).
     pub fn new(common: &Common, controller: &str, device: Device, design: Value) -> Self {
-        let (cfg, b) = (&common.file, &common.blackbox);
+        let (cfg, b) = (&common.file, &common.blackbox());
         Self {
-            instance: common.daemon.instance.clone(),
+            instance: common.daemon().instance.clone(),
             rate: common.rate,
             stage: cfg.stage,
             controller: controller.into(),
@@ -46,7 +46,7 @@ impl Context {
             design,
             dir: b.directory(),
             retention: super::retention::Retention {
-                instance: common.daemon.instance.clone(),
+                instance: common.daemon().instance.clone(),
                 max_dumps: b.max_dumps,
                 max_bytes: b.max_bytes,
             },

@@ -24,14 +24,13 @@ pub enum Profile {
 /// What every stage's profile holds.
 #[derive(Debug, Clone)]
 pub struct Common {
-    /// The profile file as read. Only the flight recorder reads it: it
-    /// writes it into every dump, and a replay checks it again.
+    /// The profile file as read: the flight recorder writes it into every
+    /// dump (a replay checks it again), and the sections every stage shares
+    /// are read from it.
     pub file: Config,
     pub rate: Rate,
     /// The telemetry ring's length.
     pub telemetry_samples: usize,
-    pub daemon: DaemonConfig,
-    pub blackbox: BlackboxConfig,
     /// Largest |reference − position| before the loop faults: the
     /// profile's, or its stage's default.
     pub following_error_nm: f64,
@@ -44,6 +43,16 @@ pub struct Common {
 }
 
 impl Common {
+    /// How piezod runs the loop (`[daemon]`).
+    pub fn daemon(&self) -> &DaemonConfig {
+        &self.file.daemon
+    }
+
+    /// The flight recorder (`[blackbox]`).
+    pub fn blackbox(&self) -> &BlackboxConfig {
+        &self.file.blackbox
+    }
+
     fn of(
         cfg: &Config,
         default_following_error_nm: f64,
@@ -55,8 +64,6 @@ impl Common {
             file: cfg.clone(),
             rate: cfg.rate(),
             telemetry_samples: cfg.telemetry_samples(),
-            daemon: cfg.daemon.clone(),
-            blackbox: cfg.blackbox.clone(),
             following_error_nm: cfg.daemon.following_error_limit_nm.unwrap_or(default_following_error_nm),
             sim_seed,
             warnings,

@@ -89,7 +89,7 @@ impl EmulatedWire {
             None => None,
         };
         let rig = Arc::new(Mutex::new(rig));
-        let priority = p.common.daemon.rt_priority;
+        let priority = p.common.daemon().rt_priority;
         let stop = Arc::new(AtomicBool::new(false));
         let clock = {
             let (rig, stop) = (Arc::clone(&rig), Arc::clone(&stop));

@@ -43,11 +43,11 @@ impl Writer {
         let shadow = replayer(&common.file, &info, Mode::ClosedLoop);
         let device = Device { backend: backend.into(), seed: seed(common, backend), info };
         let context = Context::new(common, controller, device, design);
-        let recorder = Recorder::new(context.clone(), common.blackbox.cycles(common.rate)).with_shadow(shadow);
+        let recorder = Recorder::new(context.clone(), common.blackbox().cycles(common.rate)).with_shadow(shadow);
         let (orders, inbox) = channel();
         let handle = blackbox::spawn(recorder, Arc::clone(shared), inbox, Duration::ZERO)
             .map_err(|e| Error::Setup(format!("cannot start the flight recorder: {e}")))?;
-        Ok(Some(Self { orders, handle, context, dump_on_stop: common.blackbox.dump_on_stop }))
+        Ok(Some(Self { orders, handle, context, dump_on_stop: common.blackbox().dump_on_stop }))
     }
 
     /// Orders a dump tagged `tag` and names its path (`None`: the writer is gone).

@@ -139,8 +139,8 @@ impl Run<'_> {
         let what = (self.controller, self.backend);
         let recorder = Writer::start(c, design::walking(profile), what, p.station.device_info(), &p.shared)?;
         let steering = Steering::new(validator, Arc::clone(&p.shared), recorder.as_ref().map(Writer::save_requests));
-        let ipc = spawn_ipc(&c.daemon.instance, &self.opts.claim.place, &self.ipc, steering)?;
-        let station = spawn_rt(*p.station, rt, &p.shared, c.daemon.rt_stack_kib * 1024)?;
+        let ipc = spawn_ipc(&c.daemon().instance, &self.opts.claim.place, &self.ipc, steering)?;
+        let station = spawn_rt(*p.station, rt, &p.shared, c.daemon().rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, &[], recorder)
     }
 
@@ -164,8 +164,8 @@ impl Run<'_> {
         let recorder = Writer::start(c, design::nanopositioner(profile), what, p.station.device_info(), &p.shared)?;
         let save = recorder.as_ref().map(Writer::save_requests);
         let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared), save);
-        let ipc = spawn_ipc(&c.daemon.instance, &self.opts.claim.place, &self.ipc, inbox)?;
-        let station = spawn_rt(*p.station, rt, &p.shared, c.daemon.rt_stack_kib * 1024)?;
+        let ipc = spawn_ipc(&c.daemon().instance, &self.opts.claim.place, &self.ipc, inbox)?;
+        let station = spawn_rt(*p.station, rt, &p.shared, c.daemon().rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats, recorder)
     }
 
@@ -180,7 +180,7 @@ impl Run<'_> {
         recorder: Option<Writer>,
     ) -> Result<RunReport, Error> {
         let (c, rate) = (self.common, self.common.rate);
-        let instance = c.daemon.instance.as_str();
+        let instance = c.daemon().instance.as_str();
         let notifier = Notifier::from_env();
         let started = Instant::now();
         let mut ready_sent = false;
@@ -203,7 +203,7 @@ impl Run<'_> {
             let stop_due =
                 self.opts.term.load(Ordering::Relaxed) || self.opts.duration_s.is_some_and(|d| elapsed_s >= d);
             if stop_due && !shared.stop.swap(true, Ordering::AcqRel) {
-                tracing::info!(instance, "stopping: outputs ramp to daemon.safe_v = {} V", c.daemon.safe_v);
+                tracing::info!(instance, "stopping: outputs ramp to daemon.safe_v = {} V", c.daemon().safe_v);
                 notifier.send("STOPPING=1");
             }
             // Ready once the status clients are given says the loop runs
@@ -218,7 +218,7 @@ impl Run<'_> {
                     notifier.send(&format!("STATUS={line}"));
                 }
             }
-            if let Some(fault) = events.drain(&shared.events, c.daemon.safe_v) {
+            if let Some(fault) = events.drain(&shared.events, c.daemon().safe_v) {
                 last_fault = Some(fault);
             }
             for (axis, (st, seen)) in iic.iter().zip(&mut learner_states).enumerate() {
@@ -230,7 +230,7 @@ impl Run<'_> {
             while let Some(i) = shared.intervals.pop() {
                 // The RT thread recorded a fault before the interval that
                 // shows it: drained after the pop, the status has its reason.
-                if let Some(fault) = events.drain(&shared.events, c.daemon.safe_v) {
+                if let Some(fault) = events.drain(&shared.events, c.daemon().safe_v) {
                     last_fault = Some(fault);
                 }
                 let line = report::live_line(&i, rate, iic, &self.limits_off);
@@ -268,7 +268,7 @@ impl Run<'_> {
             }
         }
         let outcome = rt_handle.join().map_err(|_| Error::Setup("the RT thread panicked".into()))?;
-        events.drain(&shared.events, c.daemon.safe_v);
+        events.drain(&shared.events, c.daemon().safe_v);
         let dumps = recorder.map(|w| w.finish(outcome.fault.is_some())).unwrap_or_default();
         if let Some((handle, stop)) = learner {
             stop.store(true, Ordering::Release);
