@@ -2,9 +2,15 @@
 //! address space of registers (0x0000–0x0FFF) and process RAM
 //! (0x1000–0x1FFF), with the side effects ethercrab relies on — station
 //! address, the AL state machine, the SII EEPROM interface, FMMUs and
-//! SyncManagers, the distributed-clock registers and the SM watchdog.
-//! Register numbers and bit layouts follow ETG.1000.4/.6 as public.
+//! SyncManagers (their settings writable only while disabled), the
+//! distributed-clock registers with SYNC0 generated from them, and the SM
+//! watchdog. Register numbers and bit layouts follow ETG.1000.4/.6 as
+//! public, and Beckhoff's ESC datasheet (section II, register description)
+//! where those leave a detail open. What the terminal's firmware adds on
+//! top — the watchdog and sync checks, OP only once in sync — is
+//! [`crate::firmware`].
 
+use crate::firmware::{AtSafeOp, Firmware, Verdict};
 use crate::sii::{SiiSpec, SmSpec};
 
 /// Bytes of the address space.
@@ -24,10 +30,9 @@ pub mod code {
     pub const INVALID_STATE_CHANGE: u16 = 0x0011;
     pub const UNKNOWN_STATE: u16 = 0x0012;
     pub const BOOTSTRAP_NOT_SUPPORTED: u16 = 0x0013;
-    pub const SM_WATCHDOG: u16 = 0x001b;
     pub const INVALID_OUTPUT_CONFIG: u16 = 0x001d;
     pub const INVALID_INPUT_CONFIG: u16 = 0x001e;
-    pub const SYNC_ERROR: u16 = 0x002c;
+    pub use crate::firmware::code::*;
 }
 
 const REG_STATION_ADDRESS: usize = 0x0010;
@@ -49,6 +54,14 @@ const REG_DC_RECEIVE_TIME: usize = 0x0918;
 const REG_DC_SYSTEM_OFFSET: usize = 0x0920;
 const REG_DC_TRANSMISSION_DELAY: usize = 0x0928;
 const REG_DC_SYSTEM_DIFFERENCE: usize = 0x092c;
+const REG_DC_ACTIVATION: usize = 0x0981;
+const REG_DC_START_TIME: usize = 0x0990;
+const REG_DC_SYNC0_CYCLE: usize = 0x09a0;
+/// 0x0981: cyclic operation and SYNC0 generation on.
+const DC_CYCLIC_SYNC0: u8 = 0x03;
+/// SM control byte (0x0804 + 8n), bit 6: writes to its buffer retrigger the
+/// process-data watchdog.
+pub const SM_WATCHDOG_TRIGGER: u8 = 0x40;
 pub const FMMU_COUNT: usize = 8;
 const SM_COUNT: usize = 8;
 /// Bytes 0x0000–0x000F (type, revision, build, counts, RAM size, features)
@@ -74,8 +87,15 @@ pub struct Esc {
     /// Offset of this ESC's local clock from the emulator's time (each
     /// terminal powered up at its own moment).
     clock_offset_ns: u64,
+    /// The last write to a SyncManager with the watchdog-trigger bit.
     last_output_write_ns: Option<u64>,
-    watchdog_expired: bool,
+    /// The next SYNC0 pulse (system time), once generation is on and its
+    /// start time was still ahead when it was switched on; whether one has
+    /// come yet.
+    next_sync0_ns: Option<u64>,
+    sync0_seen: bool,
+    /// The terminal's application: latched settings, sync checks.
+    pub firmware: Firmware,
     /// A terminal that stopped answering (unplugged, dead): it forwards
     /// frames without touching them.
     pub silent: bool,
@@ -119,7 +139,9 @@ impl Esc {
             spec,
             clock_offset_ns,
             last_output_write_ns: None,
-            watchdog_expired: false,
+            next_sync0_ns: None,
+            sync0_seen: false,
+            firmware: Firmware::default(),
             silent: false,
             lost_fmmus: None,
         }
@@ -184,14 +206,21 @@ impl Esc {
         let al_request = touches(REG_AL_CONTROL, 1);
         let sii_command = touches(REG_SII_CONTROL + 1, 1);
         let time_written = touches(REG_DC_SYSTEM_TIME, 8);
+        let activation = touches(REG_DC_ACTIVATION, 1);
         // (Re)configuring the watchdog starts its count afresh.
         if touches(REG_SM_WATCHDOG_TIME, 2) {
             self.last_output_write_ns = Some(now_ns);
         }
         let old_time = self.system_time_ns(now_ns);
+        // A SyncManager's settings (start, length, control) take writes
+        // only while it is disabled (datasheet: 0x0800–0x0805 "write
+        // access only if the SyncManager is deactivated").
+        let enabled: [bool; SM_COUNT] = std::array::from_fn(|i| self.mem[REG_SM + 8 * i + 6] & 1 != 0);
         for (i, &b) in data.iter().enumerate() {
             let at = addr + i;
-            if !READ_ONLY.iter().any(|&(lo, hi)| (lo..hi).contains(&at)) {
+            let sm_locked =
+                (REG_SM..REG_SM + 8 * SM_COUNT).contains(&at) && (at - REG_SM) % 8 < 6 && enabled[(at - REG_SM) / 8];
+            if !sm_locked && !READ_ONLY.iter().any(|&(lo, hi)| (lo..hi).contains(&at)) {
                 self.mem[at] = b;
             }
         }
@@ -204,7 +233,40 @@ impl Esc {
         if time_written {
             self.adjust_clock(old_time, now_ns);
         }
+        if activation {
+            self.sync0_switched(now_ns);
+        }
         true
+    }
+
+    /// 0x0981 written: SYNC0 generation starts at the start time 0x0990 —
+    /// if that lies ahead. One already passed is reached again only when
+    /// the 64-bit system time wraps: no pulse at all (what a start delay
+    /// too short for the writes before it does to a real ESC).
+    fn sync0_switched(&mut self, now_ns: u64) {
+        let on = self.mem[REG_DC_ACTIVATION] & DC_CYCLIC_SYNC0 == DC_CYCLIC_SYNC0;
+        let start = rd64(&self.mem, REG_DC_START_TIME);
+        self.next_sync0_ns = (on && start >= self.system_time_ns(now_ns)).then_some(start);
+        self.sync0_seen = false;
+    }
+
+    /// The SYNC0 pulses up to `now_ns` since the last call, and whether
+    /// SYNC0 runs (switched on, a pulse seen).
+    fn sync0_pulses(&mut self, now_ns: u64) -> (u64, bool) {
+        let cycle = self.sync0_cycle_ns();
+        let Some(next) = self.next_sync0_ns.filter(|_| cycle > 0) else { return (0, false) };
+        let now = self.system_time_ns(now_ns);
+        if now < next {
+            return (0, self.sync0_seen);
+        }
+        let n = (now - next) / cycle + 1;
+        self.next_sync0_ns = Some(next + n * cycle);
+        self.sync0_seen = true;
+        (n, true)
+    }
+
+    pub fn sync0_cycle_ns(&self) -> u64 {
+        u64::from(u32::from_le_bytes(self.mem[REG_DC_SYNC0_CYCLE..REG_DC_SYNC0_CYCLE + 4].try_into().unwrap_or([0; 4])))
     }
 
     /// A write of the system time (FRMW/ARMW from the reference clock, or
@@ -265,24 +327,54 @@ impl Esc {
             return;
         }
         let refusal = match requested {
-            state::INIT => None,
-            state::PRE_OP => None,
-            state::SAFE_OP if current == state::PRE_OP => self.process_data_config_error(),
+            state::INIT | state::PRE_OP => {
+                self.firmware.stop();
+                None
+            }
+            state::SAFE_OP if current == state::PRE_OP => {
+                self.process_data_config_error().or_else(|| self.firmware.start_inputs(self.at_safe_op()).err())
+            }
             state::SAFE_OP => (current != state::OP && current != state::SAFE_OP).then_some(code::INVALID_STATE_CHANGE),
-            state::OP => (current != state::SAFE_OP && current != state::OP).then_some(code::INVALID_STATE_CHANGE),
+            state::OP if current == state::SAFE_OP => {
+                if self.firmware.request_op() == Verdict::Stay {
+                    // Pending: the state (and any error) stays as it is
+                    // until the firmware grants OP.
+                    self.set_al_status(current, None);
+                    return;
+                }
+                None
+            }
+            state::OP => (current != state::OP).then_some(code::INVALID_STATE_CHANGE),
             state::BOOTSTRAP => Some(code::BOOTSTRAP_NOT_SUPPORTED),
             _ => Some(code::UNKNOWN_STATE),
         };
         match refusal {
             Some(code) => self.set_al_status(current, Some(code)),
-            None => {
-                if requested == state::OP && current != state::OP {
-                    self.watchdog_expired = false;
-                    self.mem[REG_SM_WATCHDOG_STATUS] = 1;
-                }
-                self.set_al_status(requested, None);
-            }
+            None => self.set_al_status(requested, None),
         }
+    }
+
+    /// What the firmware reads at PRE-OP → SAFE-OP.
+    fn at_safe_op(&self) -> AtSafeOp {
+        let outputs = self.output_sm_controls();
+        AtSafeOp {
+            has_outputs: outputs.clone().next().is_some(),
+            has_inputs: self.spec.sync_managers.iter().any(|sm| !sm.is_outputs()),
+            watchdog_time: rd16(&self.mem, REG_SM_WATCHDOG_TIME),
+            watchdog_divider: rd16(&self.mem, REG_WATCHDOG_DIVIDER),
+            watchdog_trigger: outputs.clone().any(|c| c & SM_WATCHDOG_TRIGGER != 0),
+            dc_sync: self.mem[REG_DC_ACTIVATION] & DC_CYCLIC_SYNC0 == DC_CYCLIC_SYNC0,
+        }
+    }
+
+    /// The control bytes, as configured, of the output SyncManagers.
+    fn output_sm_controls(&self) -> impl Iterator<Item = u8> + Clone + '_ {
+        self.spec
+            .sync_managers
+            .iter()
+            .enumerate()
+            .filter(|(_, sm)| sm.is_outputs())
+            .map(|(i, _)| self.mem[REG_SM + 8 * i + 4])
     }
 
     /// PRE-OP → SAFE-OP checks each process-data SyncManager against the
@@ -311,43 +403,60 @@ impl Esc {
         })
     }
 
-    /// Process RAM the master wrote through an FMMU: retriggers the SM
-    /// watchdog when it is an output SyncManager's area.
+    /// Process RAM the master wrote through an FMMU: an SM event of each
+    /// output SyncManager it covers, which retriggers the watchdog where
+    /// that SyncManager's control byte says so.
     pub fn process_data_written(&mut self, physical: usize, len: usize, now_ns: u64) {
-        if self.spec.sync_managers.iter().any(|sm| sm.is_outputs() && overlaps(sm, physical, len)) {
-            self.last_output_write_ns = Some(now_ns);
+        for (i, sm) in self.spec.sync_managers.iter().enumerate() {
+            if sm.is_outputs() && overlaps(sm, physical, len) {
+                self.firmware.output_event();
+                if self.mem[REG_SM + 8 * i + 4] & SM_WATCHDOG_TRIGGER != 0 {
+                    self.last_output_write_ns = Some(now_ns);
+                }
+            }
         }
     }
 
-    /// The SM watchdog: in OP, output SyncManagers not written for longer
-    /// than 0x0420 × (0x0400 + 2) × 40 ns expire; the terminal's outputs
-    /// drop to 0 and it falls back to SAFE-OP with code 0x001B, as Beckhoff
-    /// output terminals do. A watchdog time of 0 disables it. A silent
-    /// terminal's runs too: cut off the bus, it sees no writes, and its own
-    /// clock keeps counting.
-    pub fn run_watchdog(&mut self, now_ns: u64) {
-        let has_outputs = self.spec.sync_managers.iter().any(SmSpec::is_outputs);
-        let time = u64::from(rd16(&self.mem, REG_SM_WATCHDOG_TIME));
-        if !has_outputs || time == 0 || self.al_state() != state::OP {
-            return;
+    /// Process RAM the master read through an FMMU: an input SM event.
+    pub fn process_data_read(&mut self, physical: usize, len: usize) {
+        if self.spec.sync_managers.iter().any(|sm| !sm.is_outputs() && overlaps(sm, physical, len)) {
+            self.firmware.input_event();
         }
+    }
+
+    /// The process-data watchdog (ESC): expired when no triggering write
+    /// came for 0x0420 × (0x0400 + 2) × 40 ns — the time as it stands now;
+    /// 0 disables it. 0x0440 bit 0 shows it (1: running or off).
+    fn watchdog_ok(&mut self, now_ns: u64) -> bool {
+        let time = u64::from(rd16(&self.mem, REG_SM_WATCHDOG_TIME));
         let limit_ns = time * (u64::from(rd16(&self.mem, REG_WATCHDOG_DIVIDER)) + 2) * 40;
         let since = now_ns.saturating_sub(self.last_output_write_ns.unwrap_or(now_ns));
-        if since > limit_ns {
-            self.watchdog_expired = true;
-            self.mem[REG_SM_WATCHDOG_STATUS] = 0;
-            self.set_al_status(state::SAFE_OP, Some(code::SM_WATCHDOG));
+        let ok = time == 0 || since <= limit_ns;
+        self.mem[REG_SM_WATCHDOG_STATUS] = u8::from(ok);
+        ok
+    }
+
+    /// Time passing at `now_ns`, frame or not: the watchdog, SYNC0 and the
+    /// firmware's checks; a terminal that fails one leaves OP with its
+    /// code, one whose OP request waited for the sync sequence enters it.
+    /// A silent terminal's run too: cut off the bus, its own clock counts.
+    pub fn run_firmware(&mut self, now_ns: u64) {
+        let watchdog_ok = self.watchdog_ok(now_ns);
+        let (pulses, running) = self.sync0_pulses(now_ns);
+        let in_op = self.al_state() == state::OP;
+        let in_error = self.mem[REG_AL_STATUS] & 0x10 != 0;
+        match self.firmware.advance(pulses, self.sync0_cycle_ns(), running, in_op, watchdog_ok) {
+            Verdict::Stay => {}
+            Verdict::GrantOp if !in_error && self.al_state() == state::SAFE_OP => self.set_al_status(state::OP, None),
+            Verdict::GrantOp => {}
+            Verdict::Fail(code) => self.set_al_status(state::SAFE_OP, Some(code)),
         }
     }
 
-    pub fn watchdog_expired(&self) -> bool {
-        self.watchdog_expired
-    }
-
-    /// Whether the outputs may drive the hardware: OP and the watchdog not
-    /// expired.
+    /// Whether the outputs drive the hardware: in OP. Out of it (a
+    /// watchdog, a sync error, a request) the terminal holds them at 0 V.
     pub fn outputs_live(&self) -> bool {
-        self.al_state() == state::OP && !self.watchdog_expired
+        self.al_state() == state::OP
     }
 
     /// The terminal loses its process-data mapping (its FMMUs cleared): it

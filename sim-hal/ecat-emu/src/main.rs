@@ -62,19 +62,21 @@ fn rig_of(t: &toml::Table) -> Result<Rig, String> {
     let sim = WalkingPiezoSim::new(&sim_params, rate).map_err(|e| e.to_string())?;
     let d = RigParams::default();
     let preset = number(t, "emulator.encoder_preset_counts", 0.0)?;
+    let limit = number(t, "emulator.sync_error_limit", f64::from(d.sync_error_limit))?;
     let params = RigParams {
         amplifier_gain_v_per_v: number(t, "ethercat.dac.amplifier_gain_v_per_v", d.amplifier_gain_v_per_v)?,
         amplifier_offset_v: number(t, "ethercat.dac.amplifier_offset_v", d.amplifier_offset_v)?,
         sensor_nm_per_v: number(t, "ethercat.sensor.nm_per_v", d.sensor_nm_per_v)?,
         sensor_offset_nm: number(t, "ethercat.sensor.offset_nm", d.sensor_offset_nm)?,
         encoder_preset_counts: if (0.0..=65535.0).contains(&preset) { preset as u16 } else { 0 },
+        sync_error_limit: if (0.0..=65535.0).contains(&limit) { limit as u16 } else { d.sync_error_limit },
     };
     Ok(Rig::new(sim, params))
 }
 
 /// Answers every EtherCAT frame the master sends; between frames (1 ms
-/// receive timeout) runs the SM watchdogs, so the outputs drop when the
-/// master goes.
+/// receive timeout) runs the terminals' clocks, so the outputs drop when
+/// the master goes.
 fn serve(mut rig: Rig, socket: &socket::Raw) -> Result<(), String> {
     let mut buf = [0u8; 1536];
     loop {

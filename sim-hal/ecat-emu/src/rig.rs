@@ -7,14 +7,15 @@
 //! Timing is the SyncManager-event kind: the terminals apply their outputs
 //! and latch new inputs once per process-data frame, after the frame has
 //! read the previous inputs — so one fieldbus cycle lies between a sample
-//! and the outputs computed from it, as on DC-synchronised hardware. The
-//! DC registers are emulated for the master's configuration and system
-//! time; SYNC0 is not time-triggered. Nothing here says anything about
-//! hardware timing.
+//! and the outputs computed from it (real DC terminals take one cycle more:
+//! see the EtherCAT review's delay note). SYNC0 is generated from the DC
+//! registers and the terminals' firmware checks the frames against it
+//! ([`crate::firmware`]): a master whose frames pause loses OP here as on
+//! the rig. Nothing here says anything about hardware timing.
 //!
 //! What the legs get is logged here, on the terminals' side of the wire
 //! ([`WireEvent`]): every process-data frame's DAC words and the volts the
-//! amplifier then drives, and the moment a watchdog drops them — what a
+//! amplifier then drives, and the moment the EL4134 drops them — what a
 //! test holds the master to, never the master's own report.
 
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, PiezoDac};
@@ -22,6 +23,7 @@ use sim_hal::WalkingPiezoSim;
 
 use crate::esc::Esc;
 use crate::segment::{NotEtherCat, Segment};
+use crate::sii::SiiSpec;
 use crate::terminals::{self, FULL_SCALE_COUNTS, FULL_SCALE_V, status};
 
 /// Wiring positions.
@@ -41,6 +43,9 @@ pub struct RigParams {
     pub sensor_offset_nm: f64,
     /// The EL5101's counter when the stage's encoder reads 0.
     pub encoder_preset_counts: u16,
+    /// Every terminal's sync error counter limit (0x10F1:02): the SSC's 4
+    /// by default, what the terminals' firmware checks against.
+    pub sync_error_limit: u16,
 }
 
 impl Default for RigParams {
@@ -51,6 +56,7 @@ impl Default for RigParams {
             sensor_nm_per_v: 1000.0,
             sensor_offset_nm: 0.0,
             encoder_preset_counts: 0,
+            sync_error_limit: crate::firmware::DEFAULT_SYNC_ERROR_LIMIT,
         }
     }
 }
@@ -69,8 +75,9 @@ pub struct Faults {
 pub enum WireWhat {
     /// A process-data frame passed: the EL4134 took its words.
     Frame,
-    /// The EL4134's SM watchdog expired: its outputs dropped to 0 V.
-    Watchdog,
+    /// The EL4134 left OP (its watchdog, a sync error, a request): its
+    /// outputs dropped to 0 V.
+    Dropped,
     /// A note of the rig's owner (a fault injected or passed).
     Note(&'static str),
 }
@@ -106,8 +113,8 @@ pub struct Rig {
     log: Vec<WireEvent>,
     log_capacity: usize,
     log_lost: u64,
-    /// The DAC's watchdog expiry was logged.
-    watchdog_logged: bool,
+    /// The EL4134 drove its outputs when last looked at.
+    dac_live: bool,
 }
 
 impl Rig {
@@ -115,7 +122,15 @@ impl Rig {
     /// rails). Terminals get different clock offsets, as powered up apart.
     pub fn new(mut sim: WalkingPiezoSim, params: RigParams) -> Self {
         let specs = [terminals::ek1100(), terminals::el4134(), terminals::el5101(), terminals::el3102()];
-        let escs = specs.into_iter().enumerate().map(|(i, s)| Esc::new(s, 1_000_000 * (i as u64 + 1))).collect();
+        let escs = specs
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let mut esc = Esc::new(s, 1_000_000 * (i as u64 + 1));
+                esc.firmware.sync_error_limit = params.sync_error_limit;
+                esc
+            })
+            .collect();
         sim.begin_cycle().unwrap_or(());
         let mut rig = Rig {
             segment: Segment::new(escs),
@@ -128,7 +143,7 @@ impl Rig {
             log: Vec::new(),
             log_capacity: 0,
             log_lost: 0,
-            watchdog_logged: false,
+            dac_live: false,
         };
         rig.latch_inputs();
         rig
@@ -137,9 +152,17 @@ impl Rig {
     /// Replaces the terminal at `position` by one with another product ID
     /// (a wrongly wired rig).
     pub fn replace_product(&mut self, position: usize, product_id: u32) {
+        self.replace_terminal(position, |spec| spec.product_id = product_id);
+    }
+
+    /// Replaces the terminal at `position` by one whose SII `change` edits
+    /// (another revision, another edition of its description).
+    pub fn replace_terminal(&mut self, position: usize, change: impl FnOnce(&mut SiiSpec)) {
         let mut spec = self.segment.escs[position].spec().clone();
-        spec.product_id = product_id;
-        self.segment.escs[position] = Esc::new(spec, 1_000_000);
+        change(&mut spec);
+        let mut esc = Esc::new(spec, 1_000_000);
+        esc.firmware.sync_error_limit = self.params.sync_error_limit;
+        self.segment.escs[position] = esc;
         let n = self.segment.escs.len();
         self.segment.escs[position].set_links(position + 1 < n);
     }
@@ -163,16 +186,16 @@ impl Rig {
         Ok(true)
     }
 
-    /// Runs the watchdogs at `now_ns`, frame or not (time passing, the
-    /// master gone): an expired DAC watchdog drops the legs at once.
+    /// Runs the terminals' clocks to `now_ns`, frame or not (time passing,
+    /// the master gone): an EL4134 that leaves OP drops the legs at once.
     pub fn idle(&mut self, now_ns: u64) {
-        self.segment.run_watchdogs(now_ns);
-        let expired = self.segment.escs[DAC].watchdog_expired();
-        if expired && !self.watchdog_logged {
+        self.segment.run_firmware(now_ns);
+        let live = self.segment.escs[DAC].outputs_live();
+        if self.dac_live && !live {
             self.apply_outputs();
-            self.note(now_ns, WireWhat::Watchdog);
+            self.note(now_ns, WireWhat::Dropped);
         }
-        self.watchdog_logged = expired;
+        self.dac_live = live;
     }
 
     /// Keeps a wire log of at most `capacity` entries between two
@@ -206,8 +229,8 @@ impl Rig {
         self.log.push(WireEvent { t_ns: now_ns, what, frame: self.frames, dac_counts, live, legs_v: self.applied_v });
     }
 
-    /// DAC counts → volts → amplifier → legs; 0 V out of OP or after the
-    /// watchdog, as the terminal does.
+    /// DAC counts → volts → amplifier → legs; 0 V out of OP (after its
+    /// watchdog, a sync error), as the terminal does.
     fn apply_outputs(&mut self) {
         let dac = &self.segment.escs[DAC];
         let live = dac.outputs_live();

@@ -164,9 +164,9 @@ impl Segment {
         matches!(command, cmd::LRD | cmd::LWR | cmd::LRW)
     }
 
-    /// Runs every terminal's SM watchdog at `now_ns`.
-    pub fn run_watchdogs(&mut self, now_ns: u64) {
-        self.escs.iter_mut().for_each(|e| e.run_watchdog(now_ns));
+    /// Runs every terminal's watchdog, SYNC0 and firmware up to `now_ns`.
+    pub fn run_firmware(&mut self, now_ns: u64) {
+        self.escs.iter_mut().for_each(|e| e.run_firmware(now_ns));
     }
 }
 
@@ -185,6 +185,7 @@ fn logical_access(esc: &mut Esc, command: u8, address: u32, data: &mut [u8], now
         let n = (hi - lo) as usize;
         let window = &mut data[frame_at..frame_at + n];
         if f.read && command != cmd::LWR && esc.read(phys, window, now_ns, false) {
+            esc.process_data_read(phys, n);
             read = true;
         }
         if f.write && command != cmd::LRD && esc.write(phys, window, now_ns) {

@@ -91,3 +91,54 @@ fn the_al_state_machine_refuses_a_jump_and_reads_the_sii() {
     s.pass(&mut f, 0).unwrap();
     assert_eq!(u32::from_le_bytes(data(&f, 4).try_into().unwrap()), terminals::EL4134);
 }
+
+/// The EL4134 of `line()` at station 0x1001 in PRE-OP, its output
+/// SyncManager configured as its SII says (control 0x64: watchdog trigger).
+fn el4134_in_pre_op() -> Segment {
+    let mut s = line();
+    // APWR of its station address, then FPWRs to it.
+    let mut f = frame(2, 0xffff, 0x0010, &0x1001u16.to_le_bytes());
+    assert!(s.pass(&mut f, 0).is_ok());
+    write(&mut s, 0x0120, &[state::PRE_OP, 0]);
+    write(&mut s, 0x0800, &[0x00, 0x11, 0x08, 0x00, 0x64, 0x00, 0x01, 0x00]);
+    s
+}
+
+fn write(s: &mut Segment, ado: u16, data: &[u8]) {
+    let mut f = frame(5, 0x1001, ado, data);
+    assert!(s.pass(&mut f, 0).is_ok());
+    assert_eq!(wkc(&f), 1);
+}
+
+#[test]
+fn the_firmware_refuses_safe_op_when_the_watchdog_time_and_its_trigger_bit_disagree() {
+    // Time 0 with the trigger bit (what zeroing 0x0420 before SAFE-OP did):
+    // refused with 0x001F, the terminal stays in PRE-OP.
+    let mut s = el4134_in_pre_op();
+    write(&mut s, 0x0420, &0u16.to_le_bytes());
+    write(&mut s, 0x0120, &[state::SAFE_OP, 0]);
+    assert_eq!((s.escs[1].al_state(), s.escs[1].al_status_code()), (state::PRE_OP, code::INVALID_WATCHDOG_CONFIG));
+    // A time with the trigger bit: SAFE-OP, the watchdog latched active.
+    let mut s = el4134_in_pre_op();
+    write(&mut s, 0x0420, &1000u16.to_le_bytes());
+    write(&mut s, 0x0120, &[state::SAFE_OP, 0]);
+    assert_eq!(s.escs[1].al_state(), state::SAFE_OP);
+    assert!(s.escs[1].firmware.latched().watchdog_active);
+}
+
+#[test]
+fn a_syncmanager_takes_new_settings_only_while_disabled() {
+    let mut s = el4134_in_pre_op();
+    // Enabled: the control byte keeps 0x64.
+    write(&mut s, 0x0804, &[0x24]);
+    let mut f = frame(4, 0x1001, 0x0804, &[0]);
+    s.pass(&mut f, 0).unwrap();
+    assert_eq!(data(&f, 1), &[0x64]);
+    // Disabled, written, enabled again: it takes it.
+    write(&mut s, 0x0806, &[0]);
+    write(&mut s, 0x0804, &[0x24]);
+    write(&mut s, 0x0806, &[1]);
+    let mut f = frame(4, 0x1001, 0x0804, &[0]);
+    s.pass(&mut f, 0).unwrap();
+    assert_eq!(data(&f, 1), &[0x24]);
+}
