@@ -102,6 +102,14 @@ impl<T: ErrorType + ?Sized> ErrorType for &mut T {
 
 /// The cycle of a process image.
 pub trait CycleIo: ErrorType {
+    /// Called once, on the thread that then runs the cycles, just before
+    /// the first: a fieldbus finishes its bring-up here (EtherCAT: SAFE-OP
+    /// → OP, which DC terminals grant only to frames in step with SYNC0 and
+    /// hold only while they keep coming), so the first cycle follows its
+    /// last frame without a gap. Every wrapper forwards it.
+    fn start(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
     /// Latches this cycle's inputs (fieldbus: receive the frame; simulator:
     /// sample the sensors at the current instant).
     fn begin_cycle(&mut self) -> Result<(), Self::Error>;
@@ -166,6 +174,10 @@ pub trait PiezoDac: ErrorType {
 }
 
 impl<T: CycleIo + ?Sized> CycleIo for &mut T {
+    fn start(&mut self) -> Result<(), Self::Error> {
+        T::start(self)
+    }
+
     fn begin_cycle(&mut self) -> Result<(), Self::Error> {
         T::begin_cycle(self)
     }

@@ -98,7 +98,7 @@ fn logged(name: &str, watchdog_ms: u32, extra: &str) -> (std::path::PathBuf, std
 fn safe_from(wire: &[Wire]) -> Option<u64> {
     let last_unsafe = wire.iter().rposition(|w| w.event == "frame" && w.live && w.legs_v != [0.0; 4]);
     let after = last_unsafe.map_or(0, |i| i + 1);
-    wire[after..].iter().find(|w| w.event == "frame" || w.event == "watchdog").map(|w| w.frame)
+    wire[after..].iter().find(|w| w.event == "frame" || w.event == "dropped").map(|w| w.frame)
 }
 
 /// Where a fault injected at 1 s leaves the legs, run for 3 s.
@@ -136,9 +136,11 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
         case("silence", 2, "subdevice 2 (encoder, EL5101): does not answer", 0, false, 1000),
         // A short working counter no terminal's state explains: who missed
         // the outputs is unknown, so none are confirmed (the DAC's frames
-        // still carry 0 V; the encoder's own watchdog, 1 s here, would
-        // explain it later than dead_link_s).
-        case("lose-mapping", 2, "working counter of the process data (got 3, expected 6)", 0, true, 1000),
+        // still carry 0 V) until the encoder terminal, whose SM events
+        // stopped, leaves OP with a sync error (here within 100 ms, well
+        // inside dead_link_s): from then on its state explains the count
+        // and the DAC's 0 V are confirmed again.
+        case("lose-mapping", 2, "working counter of the process data (got 3, expected 6)", 0, false, 1000),
         // The terminal's own reason comes with it (the emulator drops it
         // to SAFE-OP with 0x002C, as a DC-synchronous terminal does).
         case(
@@ -191,7 +193,7 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
             assert!(run_s < 1.0 + 0.5 + 0.2, "{what}: a dead link ends the run after dead_link_s: {run_s} s");
             assert!(r["outputs_unconfirmed_cycles"].as_u64().unwrap() >= 2000, "{what}: {r}");
             let watchdog_ns = 100_000_000 + 1_000_000;
-            let by = wire.iter().find(|w| w.frame >= safe && (w.event == "frame" || w.event == "watchdog")).unwrap();
+            let by = wire.iter().find(|w| w.frame >= safe && (w.event == "frame" || w.event == "dropped")).unwrap();
             assert!(
                 safe <= injected.frame + 2 || by.t_ns <= injected.t_ns + watchdog_ns,
                 "{what}: safe from frame {safe} at {} ns, injected at frame {} at {} ns",

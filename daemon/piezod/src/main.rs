@@ -38,7 +38,8 @@ enum Command {
         /// The backend (default: the profile's `daemon.hal`).
         #[arg(long, value_enum)]
         hal: Option<HalBackend>,
-        /// Stop after this many seconds.
+        /// Stop after the loop has run this many seconds (from its first
+        /// cycle: a fieldbus's last bring-up step is not counted).
         #[arg(long)]
         duration: Option<f64>,
         /// Refuse to run without SCHED_FIFO, locked memory and CPU pinning.
@@ -192,6 +193,7 @@ fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> R
 fn round_trips(emulated: bool, p: &WalkingProfile, n: usize) -> Result<(), Error> {
     let transport = probe_transport(emulated, Some(p))?;
     let mut stage = EthercatStage::open(&p.ethercat, p.common.rate.period_s(), transport).map_err(Error::Setup)?;
+    stage.enter_op().map_err(|e| Error::Setup(e.to_string()))?;
     let rt = stage.measure_round_trips(n);
     console::line(&format!(
         "{n} exchanges: round trip p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs; {} beyond frame_timeout_us = {}; {} failed",

@@ -33,9 +33,13 @@ impl Wire for Timed {
 fn main() {
     let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).expect("simulator");
     let inside = Arc::new(Mutex::new(Duration::ZERO));
-    let wire = Timed { rig: Rig::new(sim, RigParams::default()), inside: Arc::clone(&inside) };
+    // The terminals' sync check off: this measures the exchange's cost, and
+    // a preempted benchmark must not end in a sync error.
+    let params = RigParams { sync_error_limit: 0, ..RigParams::default() };
+    let wire = Timed { rig: Rig::new(sim, params), inside: Arc::clone(&inside) };
     let mut stage = EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(wire)))
         .expect("bring-up");
+    stage.start().expect("OP");
     let mut cycle = |k: usize| {
         let (s, c) = (k as f64 * 0.002).sin_cos();
         stage.begin_cycle().expect("begin");

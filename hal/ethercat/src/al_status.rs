@@ -35,6 +35,14 @@ pub(crate) fn prepare() {
     texts();
 }
 
+/// `code` and its text, for messages off the RT thread.
+pub(crate) fn describe(code: u16) -> String {
+    match AlStatusCode::unpack_from_slice(&code.to_le_bytes()) {
+        Ok(c) if code < STANDARD_CODES => format!("AL status code {c}"),
+        _ => format!("vendor-specific AL status code {code:#06x}"),
+    }
+}
+
 /// "left OP" with the text of `code`.
 pub(crate) fn left_op(code: u16) -> &'static str {
     texts().get(usize::from(code)).copied().unwrap_or(VENDOR)

@@ -4,16 +4,18 @@
 
 use std::time::{Duration, Instant};
 
+use ethercrab::SubDeviceState;
 use ethercrab::subdevice_group::{DcConfiguration, PreOp};
 use ethercrab::{DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, Timeouts};
-use hal::{CycleIo, DAC_CHANNELS, PiezoDac};
+use hal::{CycleIo, DAC_CHANNELS, ErrorKind, PiezoDac};
 
 use crate::al_status;
 use crate::checks::{DcWindow, Toggle};
 use crate::config::{EthercatConfig, Terminal};
-use crate::error::{Names, leak};
+use crate::error::{EcError, Names, leak};
 use crate::link::{Link, Missed, Transport};
-use crate::stage::{EthercatStage, MAX_PDI, MAX_SUBDEVICES, SM_WATCHDOG_TIME};
+use crate::stage::{EthercatStage, MAX_PDI, MAX_SUBDEVICES};
+use crate::watchdog;
 
 const MAX_FRAMES: usize = 16;
 const FRAME_DATA: usize = PduStorage::element_size(1100);
@@ -127,6 +129,8 @@ fn product_name(id: u32) -> &'static str {
 
 /// How long one bring-up step (a future of many frames) may take.
 const BRING_UP_S: u64 = 10;
+/// How long the terminals may take from SAFE-OP to OP.
+pub const OP_WAIT_S: u64 = 5;
 
 fn bring_up_deadline() -> Option<Instant> {
     Some(Instant::now() + Duration::from_secs(BRING_UP_S))
@@ -172,6 +176,27 @@ fn init_segment(
         .map_err(|m| no_reply(interface, m))?
         .map_err(|e| format!("EtherCAT init: {e}"))?;
     Ok((md, link, group))
+}
+
+/// Which subdevices refused a transition and why (AL status 0x0130 with
+/// its error flag, AL status code 0x0134), read after it failed: "" when
+/// none says so.
+fn refusals(link: &mut Link, md: &MainDevice<'_>, who: &[(u16, String)]) -> String {
+    let mut out = String::new();
+    for (i, (address, name)) in who.iter().enumerate() {
+        let read = |link: &mut Link, register| {
+            link.run(ethercrab::Command::fprd(*address, register).receive::<u16>(md), bring_up_deadline())
+        };
+        let (Ok(Ok(status)), Ok(Ok(code))) = (read(link, 0x0130), read(link, 0x0134)) else { continue };
+        if status & 0x10 != 0 {
+            out += &format!(
+                "; subdevice {i} ({name}) refused it (AL state {}): {}",
+                status & 0x0f,
+                al_status::describe(code)
+            );
+        }
+    }
+    out
 }
 
 /// What `piezod probe` shows: every subdevice on the segment, its
@@ -291,22 +316,21 @@ impl EthercatStage {
                 ));
             }
         }
-        // The DAC's SM watchdog counts in 100 µs units (divider 2498 →
-        // (2498+2)·40 ns). It stays off (0) until the RT loop's first cycle
-        // arms it: between bring-up and that cycle no frames flow, and the
-        // outputs hold the 0 V written here.
-        let dac = group.subdevice(md, usize::from(cfg.dac.position)).map_err(|e| e.to_string())?;
-        link.run(dac.register_write(0x0400u16, 2498u16), bring_up_deadline())
-            .map_err(no_reply)?
-            .map_err(|e| format!("watchdog divider: {e}"))?;
-        // Every terminal's watchdog off until then (the encoder terminal has
-        // outputs too): one broadcast write.
-        link.run(ethercrab::Command::bwr(SM_WATCHDOG_TIME).ignore_wkc().send(md, 0u16), bring_up_deadline())
-            .map_err(no_reply)?
-            .map_err(|e| format!("SM watchdog: {e}"))?;
+        // The watchdog before SAFE-OP (watchdog.rs says why), on every
+        // terminal with outputs: the encoder terminal has some too.
+        let time = watchdog::units(cfg.watchdog_ms);
+        for (i, sd) in group.iter(md).enumerate() {
+            if !sd.outputs_raw().is_empty() {
+                let who = format!("subdevice {i} ({})", sd.name());
+                watchdog::arm(&mut link, &sd, time, &who, bring_up_deadline)?;
+            }
+        }
         let period = Duration::from_secs_f64(period_s);
+        // The first SYNC0 100 ms ahead, as ethercrab's examples start it:
+        // a start time that passes before the last terminal is written
+        // means no SYNC0 there at all.
         let dc = DcConfiguration {
-            start_delay: Duration::from_millis(10),
+            start_delay: Duration::from_millis(100),
             sync0_period: period,
             sync0_shift: Duration::from_secs_f64(cfg.cycle_shift_us * 1e-6),
         };
@@ -314,10 +338,16 @@ impl EthercatStage {
             .run(group.configure_dc_sync(md, dc), bring_up_deadline())
             .map_err(no_reply)?
             .map_err(|e| format!("DC SYNC0: {e}"))?;
-        let group = link
-            .run(group.into_safe_op(md), bring_up_deadline())
-            .map_err(no_reply)?
-            .map_err(|e| format!("SAFE-OP: {e}"))?;
+        let who: Vec<(u16, String)> =
+            group.iter(md).map(|sd| (sd.configured_address(), sd.name().to_string())).collect();
+        let group = match link.run(group.into_safe_op(md), bring_up_deadline()).map_err(no_reply)? {
+            Ok(g) => g,
+            Err(e) => return Err(format!("SAFE-OP: {e}{}", refusals(&mut link, md, &who))),
+        };
+        // OP is requested here and reached in `start`, on the thread that
+        // then runs the cycles: DC terminals grant it only after process
+        // data has come in step with SYNC0 for a while (the SSC: 200 ms),
+        // and count every SYNC0 without it once in OP.
         let group = link
             .run(group.request_into_op(md), bring_up_deadline())
             .map_err(no_reply)?
@@ -335,7 +365,8 @@ impl EthercatStage {
             sensor: role_name("sensor", &cfg.sensor.terminal(), product_name(cfg.sensor.product_id)),
             dc_reference: role_name("DC reference", &cfg.coupler, product_name(cfg.coupler.product_id)),
         };
-        let mut stage = EthercatStage {
+        al_status::prepare();
+        Ok(EthercatStage {
             md,
             group,
             link,
@@ -355,34 +386,45 @@ impl EthercatStage {
             phase_correction_ns: 0,
             phase_error_ns: 0,
             dc_drift_ns: (period_s * 1e9 / 1000.0).ceil() as i64,
-            watchdog_units: (cfg.watchdog_ms * 10.0).round() as u16,
-            watchdog_armed: false,
             failed: None,
             left_op: [None; MAX_SUBDEVICES],
-        };
-        al_status::prepare();
-        // Exchange until every terminal reports OP (outputs at 0 V).
+        })
+    }
+
+    /// SAFE-OP → OP on the calling thread: process data (outputs at 0 V)
+    /// once per SYNC0 period at the cycle shift after it, as ethercrab's
+    /// `next_cycle_wait` tells, until every terminal reports OP. Returns
+    /// right after that exchange, so the caller's first cycle follows
+    /// within a period. `Err` names the first terminal still out of OP
+    /// after [`OP_WAIT_S`] and why (its AL status code).
+    pub fn enter_op(&mut self) -> Result<(), EcError> {
         let start = Instant::now();
         loop {
-            let response = stage
-                .link
-                .run(stage.group.tx_rx_dc(stage.md), bring_up_deadline())
-                .map_err(no_reply)?
-                .map_err(|e| format!("OP: {e}"))?;
+            let sent = Instant::now();
+            let response = match self.link.run(self.group.tx_rx_dc(self.md), bring_up_deadline()) {
+                Ok(Ok(r)) => r,
+                Ok(Err(_)) => {
+                    return Err(EcError::new(ErrorKind::Other, self.names.group, "process-data frame refused", None));
+                }
+                Err(_) => {
+                    return Err(EcError::new(ErrorKind::Timeout, self.names.group, "no reply while entering OP", None));
+                }
+            };
             if response.all_op() {
                 break;
             }
-            if start.elapsed() > Duration::from_secs(5) {
-                return Err(format!(
-                    "EtherCAT: not every subdevice reached OP in 5 s: {:?}",
-                    response.subdevice_states
-                ));
+            if start.elapsed() > Duration::from_secs(OP_WAIT_S) {
+                let states = &response.subdevice_states;
+                let i = states.iter().position(|s| *s != SubDeviceState::Op).unwrap_or(0);
+                let seen = states.get(i).map(|s| (i64::from(u8::from(*s)), 8));
+                let why = self.why_not_op(i);
+                return Err(EcError::new(ErrorKind::Disconnected, self.name_of(i as u16), why, seen));
             }
-            std::thread::sleep(period);
+            std::thread::sleep((sent + response.extra.next_cycle_wait).saturating_duration_since(Instant::now()));
         }
-        stage.last_raw = stage.read_counter();
-        stage.decode_sensor();
-        Ok(stage)
+        self.last_raw = self.read_counter();
+        self.decode_sensor();
+        Ok(())
     }
 
     /// Round trips of `cycles` process-data exchanges (outputs at 0 V), one

@@ -4,7 +4,9 @@
 //! sensor) behind the HAL traits, synchronised by distributed clocks.
 //!
 //! - [`config`]: the profile's `[ethercat]` section (terminal map, scaling).
-//! - [`stage`]: bring-up to OP and the per-cycle exchange with its checks.
+//! - [`stage`]: the per-cycle exchange with its checks; `bringup`: the
+//!   segment to SAFE-OP with OP requested (`open`), OP on the RT thread
+//!   (`start`), and `probe`; `watchdog`: the SM watchdog set before SAFE-OP.
 //! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames
 //!   (`socket`: AF_PACKET; the RT thread sends and polls for the reply itself).
 //! - [`error`]: errors that name the subdevice.
@@ -20,6 +22,7 @@ pub mod link;
 pub mod sii;
 mod socket;
 pub mod stage;
+mod watchdog;
 
 pub use bringup::{Found, RoundTrips, probe};
 pub use config::EthercatConfig;

@@ -22,8 +22,6 @@ const FULL_SCALE_COUNTS: f64 = 32767.0;
 pub const MAX_PDI: usize = 64;
 /// ESC register of the AL status code: why a subdevice is not where it was asked to be.
 const AL_STATUS_CODE: u16 = 0x0134;
-/// ESC register of the SyncManager watchdog time.
-pub(crate) const SM_WATCHDOG_TIME: u16 = 0x0420;
 pub(crate) type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op, HasDc>;
 
 /// The rig's stage.
@@ -52,9 +50,6 @@ pub struct EthercatStage {
     pub(crate) shift_ns: i64,
     pub(crate) phase_correction_ns: i64,
     pub(crate) phase_error_ns: i64,
-    /// The SM watchdog's time (100 µs units), written by the first cycle.
-    pub(crate) watchdog_units: u16,
-    pub(crate) watchdog_armed: bool,
     /// The last exchange's failure, reported again by `begin_cycle`.
     pub(crate) failed: Option<EcError>,
     /// Why each subdevice out of OP left it (its AL status code's text),
@@ -107,7 +102,7 @@ impl EthercatStage {
 
     /// Why subdevice `i` is out of OP: its AL status code, read once per
     /// departure (one more frame, within the frame timeout).
-    fn why_not_op(&mut self, i: usize) -> &'static str {
+    pub(crate) fn why_not_op(&mut self, i: usize) -> &'static str {
         if let Some(Some(why)) = self.left_op.get(i) {
             return why;
         }
@@ -135,16 +130,6 @@ impl EthercatStage {
                     dst.copy_from_slice(&self.out_counts[ch].to_le_bytes());
                 }
             }
-        }
-        if !self.watchdog_armed {
-            let arm = ethercrab::Command::bwr(SM_WATCHDOG_TIME).ignore_wkc().send(self.md, self.watchdog_units);
-            // Once, at the first cycle, with a longer deadline than a
-            // cycle's (a cold first frame may take longer).
-            let armed = matches!(self.link.run(arm, Some(Instant::now() + Duration::from_millis(100))), Ok(Ok(_)));
-            if !armed {
-                return Err(EcError::new(ErrorKind::Timeout, self.names.dac, "SM watchdog could not be armed", None));
-            }
-            self.watchdog_armed = true;
         }
         let host_before = now_ns();
         let deadline = Instant::now() + self.frame_timeout;
@@ -234,7 +219,7 @@ impl EthercatStage {
         Ok(inputs)
     }
 
-    fn name_of(&self, position: u16) -> &'static str {
+    pub(crate) fn name_of(&self, position: u16) -> &'static str {
         if position == self.cfg.dac.position {
             self.names.dac
         } else if position == self.cfg.encoder.position {
@@ -266,6 +251,13 @@ impl ErrorType for EthercatStage {
 }
 
 impl CycleIo for EthercatStage {
+    /// The bring-up's last step, SAFE-OP → OP ([`EthercatStage::enter_op`]),
+    /// on the thread that runs the cycles: from the first OP frame on, the
+    /// frames do not pause.
+    fn start(&mut self) -> Result<(), EcError> {
+        self.enter_op()
+    }
+
     fn begin_cycle(&mut self) -> Result<(), EcError> {
         if let Some(e) = self.failed {
             return Err(e);

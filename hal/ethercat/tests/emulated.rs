@@ -1,7 +1,13 @@
 //! The backend against the emulator in process: the real ethercrab stack
-//! (init, SII, PDO map, DC, OP, LRW with working counters) — protocol and
-//! logic, not hardware timing. Each fault is injected between two cycles
-//! and must fail the very next exchange, naming the subdevice.
+//! (init, SII, PDO map, watchdog, DC, SAFE-OP, OP in step with SYNC0, LRW
+//! with working counters) — protocol and logic, not hardware timing. Each
+//! fault is injected between two cycles and must fail the very next
+//! exchange, naming the subdevice.
+//!
+//! The terminals' firmware counts SYNC0s without a frame on the host's
+//! clock; this host is no RT one, so the rigs here tolerate what its
+//! scheduling does ([`NON_RT_LIMIT`]) and the tests of that check set the
+//! firmware's own limit just before they drive the clock themselves.
 
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
@@ -22,13 +28,32 @@ impl Wire for Shared {
     }
 }
 
-fn open(params: RigParams, change: impl FnOnce(&mut Rig)) -> (EthercatStage, Shared) {
-    let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap();
-    let mut rig = Rig::new(sim, params);
+/// The sync error counter limit of the rigs here: 100 ms without frames
+/// at 4 kHz pass (a preempted test thread), 300 ms do not.
+const NON_RT_LIMIT: u16 = 1200;
+
+fn params() -> RigParams {
+    RigParams { sync_error_limit: NON_RT_LIMIT, ..RigParams::default() }
+}
+
+fn rig(params: RigParams) -> Rig {
+    Rig::new(WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap(), params)
+}
+
+/// The segment opened (SAFE-OP, OP requested), not started.
+fn opened(params: RigParams, change: impl FnOnce(&mut Rig)) -> (EthercatStage, Shared) {
+    let mut rig = rig(params);
     change(&mut rig);
     let shared = Shared(Arc::new(Mutex::new(rig)));
     let stage = EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(shared.clone())));
     (stage.unwrap(), shared)
+}
+
+/// The segment in OP, ready for its first cycle.
+fn open(params: RigParams, change: impl FnOnce(&mut Rig)) -> (EthercatStage, Shared) {
+    let (mut stage, rig) = opened(params, change);
+    stage.start().unwrap();
+    (stage, rig)
 }
 
 /// One cycle with the legs at `v` volts.
@@ -46,7 +71,7 @@ fn walk(k: usize) -> [f64; 4] {
 #[test]
 fn the_encoder_counts_follow_the_stage_across_16_bit_wraps() {
     // Preset near the top of the 16-bit counter: the first counts wrap it.
-    let (mut stage, rig) = open(RigParams { encoder_preset_counts: 65530, ..RigParams::default() }, |_| {});
+    let (mut stage, rig) = open(RigParams { encoder_preset_counts: 65530, ..params() }, |_| {});
     assert_eq!(stage.limits_v(), (0.0, 48.0));
     let sim_counts = |rig: &Shared| rig.0.lock().unwrap().sim().clone().counts().unwrap();
     let (c0, s0) = (stage.counts().unwrap(), sim_counts(&rig));
@@ -87,7 +112,7 @@ fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
             true,
         ),
         (
-            |r| r.segment.escs[at::DAC].leave_op(esc::code::SYNC_ERROR),
+            |r| r.segment.escs[at::DAC].leave_op(esc::code::FATAL_SYNC_ERROR),
             ErrorKind::Disconnected,
             "subdevice 1 (DAC, EL4134): left OP",
             false,
@@ -102,7 +127,7 @@ fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
         (|r| r.faults.frozen[at::ADC] = true, ErrorKind::Timeout, "subdevice 3 (sensor, EL3102): stale inputs", true),
     ];
     for (inject, kind, says, deliverable) in cases {
-        let (mut stage, rig) = open(RigParams::default(), |_| {});
+        let (mut stage, rig) = open(params(), |_| {});
         for k in 0..100 {
             cycle(&mut stage, walk(k)).unwrap();
         }
@@ -117,7 +142,8 @@ fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
         assert!(e.to_string().contains(says), "{e}");
         // The safe write: 0 V reaches the legs, unless the fault is on the
         // outputs' path: a DAC out of OP holds 0 V itself; with the frames
-        // gone, its SM watchdog drops the legs after watchdog_ms (100 ms).
+        // gone, it leaves OP when the SYNC0s without them reach its limit
+        // (here within 100 ms; on an RT host's limit, within a millisecond).
         stage.write_volts(&[0.0; 4]).unwrap();
         assert_eq!(stage.end_cycle().is_ok(), deliverable, "{says}");
         let mut r = rig.0.lock().unwrap();
@@ -137,8 +163,7 @@ fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
 
 #[test]
 fn a_wrong_product_id_is_refused_naming_the_position_and_both_ids() {
-    let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap();
-    let mut rig = Rig::new(sim, RigParams::default());
+    let mut rig = rig(params());
     rig.replace_product(at::DAC, 0x1024_3052); // an EL4132 where the EL4134 belongs
     let e = EthercatStage::open(
         &EthercatConfig::default(),
@@ -149,26 +174,77 @@ fn a_wrong_product_id_is_refused_naming_the_position_and_both_ids() {
     assert!(e.contains("position 1") && e.contains("0x10263052") && e.contains("0x10243052"), "{e}");
 }
 
+/// Whether the legs are driven.
+fn driven(rig: &Rig) -> bool {
+    rig.applied_v().iter().any(|&v| v > 1.0)
+}
+
 #[test]
 fn the_dac_watchdog_drops_the_outputs_to_0_v_when_the_frames_stop() {
-    let (mut stage, rig) = open(RigParams::default(), |_| {});
+    // The sync check off (limit 0): the watchdog alone guards the outputs.
+    let (mut stage, rig) = open(RigParams { sync_error_limit: 0, ..params() }, |_| {});
     for k in 0..100 {
         cycle(&mut stage, walk(k)).unwrap();
     }
     let mut rig = rig.0.lock().unwrap();
-    assert!(rig.applied_v().iter().any(|&v| v > 1.0), "the legs are driven");
+    assert!(driven(&rig), "the legs are driven");
     // piezod gone: no frames for longer than watchdog_ms (100 ms).
     let now = ethercrab_now();
     rig.idle(now + 99_000_000);
-    assert!(rig.applied_v().iter().any(|&v| v > 1.0), "not before the watchdog time");
+    assert!(driven(&rig), "not before the watchdog time");
     rig.idle(now + 101_000_000);
     assert_eq!(rig.applied_v(), [0.0; 4]);
     assert_eq!(rig.segment.escs[at::DAC].al_status_code(), esc::code::SM_WATCHDOG);
 }
 
 #[test]
+fn the_watchdog_guards_the_outputs_even_where_the_sii_leaves_its_trigger_bit_out() {
+    // An EL4134 description whose output SyncManager's control byte lacks
+    // the watchdog trigger (0x24 instead of 0x64): the master sets the
+    // bit before SAFE-OP (else the firmware refuses an armed watchdog with
+    // 0x001F), and the watchdog drops the legs when the frames stop.
+    let (mut stage, rig) = open(RigParams { sync_error_limit: 0, ..params() }, |r| {
+        r.replace_terminal(at::DAC, |sii| sii.sync_managers[0].control = 0x24);
+    });
+    for k in 0..100 {
+        cycle(&mut stage, walk(k)).unwrap();
+    }
+    let mut rig = rig.0.lock().unwrap();
+    assert!(driven(&rig));
+    rig.idle(ethercrab_now() + 101_000_000);
+    assert_eq!(rig.applied_v(), [0.0; 4]);
+    assert_eq!(rig.segment.escs[at::DAC].al_status_code(), esc::code::SM_WATCHDOG);
+}
+
+#[test]
+fn frames_that_pause_in_op_lose_it_and_a_pause_before_start_does_not() {
+    // Start-up work between bring-up and the loop (design, IPC, recorder:
+    // 0.29 s once measured) happens before `start`, in SAFE-OP with OP
+    // pending: the terminals wait, and OP then comes with the frames.
+    let (mut stage, rig) = opened(params(), |_| {});
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    stage.start().unwrap();
+    for k in 0..100 {
+        cycle(&mut stage, walk(k)).unwrap();
+    }
+    assert!(driven(&rig.0.lock().unwrap()));
+    // The same pause once in OP — what the bring-up did before it left OP
+    // to `start` — and the firmware's own limit (4): the DAC terminal
+    // leaves OP with a sync error and drops the legs.
+    {
+        let mut r = rig.0.lock().unwrap();
+        r.segment.escs.iter_mut().for_each(|e| e.firmware.sync_error_limit = 4);
+        r.idle(ethercrab_now() + 2_000_000);
+        assert_eq!(r.applied_v(), [0.0; 4], "2 ms without frames: the legs at 0 V");
+        assert_eq!(r.segment.escs[at::DAC].al_status_code(), esc::code::SYNC_ERROR);
+    }
+    let e = cycle(&mut stage, walk(0)).unwrap_err();
+    assert!(e.to_string().contains("subdevice 1 (DAC, EL4134): left OP with AL status code 0x001a"), "{e}");
+}
+
+#[test]
 fn out_of_range_leg_volts_are_an_error_never_clipped() {
-    let (mut stage, _rig) = open(RigParams::default(), |_| {});
+    let (mut stage, _rig) = open(params(), |_| {});
     let e = stage.write_volts(&[24.0, 24.0, 24.0, 48.5]).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::OutOfRange);
     assert!(stage.write_volts(&[f64::NAN, 0.0, 0.0, 0.0]).is_err(), "a NaN is refused");
@@ -184,7 +260,7 @@ fn a_loop_that_follows_the_phase_correction_locks_onto_the_dc_shift() {
     // plus the stage's correction (spun to, so the sleep's granularity does
     // not blur it). Whatever the start phase, the frames settle at the
     // profile's shift after SYNC0 (125 µs).
-    let (mut stage, _rig) = open(RigParams::default(), |_| {});
+    let (mut stage, _rig) = open(params(), |_| {});
     let period = std::time::Duration::from_micros(250);
     let mut deadline = std::time::Instant::now() + period;
     let mut errors = vec![];
@@ -232,12 +308,11 @@ impl Wire for Junk {
 
 #[test]
 fn foreign_frames_on_the_wire_are_counted_and_change_nothing() {
-    let sim = WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap();
-    let rig = Shared(Arc::new(Mutex::new(Rig::new(sim, RigParams::default()))));
+    let rig = Shared(Arc::new(Mutex::new(rig(params()))));
     let junk = Junk { rig: rig.clone(), foreign: ForeignFrames::new(4) };
     let mut stage =
         EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(junk))).unwrap();
-    // The first cycle also arms the watchdog (a frame of its own).
+    stage.start().unwrap();
     cycle(&mut stage, walk(0)).unwrap();
     let before = stage.foreign_frames();
     for k in 0..1000 {

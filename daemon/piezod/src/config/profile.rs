@@ -56,12 +56,20 @@ pub const MAX_STOP_RAMP_S: f64 = 2.0;
 pub const MAX_PROFILE_BYTES: u64 = 1 << 20;
 
 /// The in-process EtherCAT emulator's settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EmulatorConfig {
     /// The EL5101's counter when the stage's encoder reads 0 (near 65535:
     /// the counter wraps early in the run).
     pub encoder_preset_counts: u16,
+    /// The emulated terminals' sync error counter limit (0x10F1:02): each
+    /// SYNC0 without a frame adds 3 once two have passed, each frame takes
+    /// 1 off, and a terminal in OP at the limit leaves it (0x001A). The
+    /// slave stack's default, 4, is what a real terminal holds an RT host
+    /// to (one missed frame); a host that is not one (CI, a laptop) needs
+    /// room for its scheduling: 1200 lets 100 ms without frames pass at
+    /// 4 kHz, and still catches a bring-up that pauses them longer.
+    pub sync_error_limit: u16,
     /// A fault the emulator injects, for testing the fault handling.
     pub fault: Option<EmulatedFault>,
     /// A CSV file of what the terminals saw: every process-data frame's DAC
@@ -74,10 +82,25 @@ pub struct EmulatorConfig {
     pub foreign_frames: u8,
 }
 
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        EmulatorConfig {
+            encoder_preset_counts: 0,
+            sync_error_limit: ecat_emu::firmware::DEFAULT_SYNC_ERROR_LIMIT,
+            fault: None,
+            wire_log: None,
+            foreign_frames: 0,
+        }
+    }
+}
+
 /// The range of each of its numbers.
 impl Bounded for EmulatorConfig {
-    const BOUNDS: &'static [Bound] =
-        &[Bound::new("encoder_preset_counts", 0.0, 65535.0), Bound::new("foreign_frames", 0.0, 8.0)];
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("encoder_preset_counts", 0.0, 65535.0),
+        Bound::new("sync_error_limit", 0.0, 65535.0),
+        Bound::new("foreign_frames", 0.0, 8.0),
+    ];
 }
 
 /// A fault the EtherCAT emulator injects `at_s` after start.

@@ -2,9 +2,9 @@
 //! profile's scheduled fault, foreign frames on the wire, and the terminals'
 //! own clock.
 //!
-//! Real terminals count their SM watchdog on their own clock, whether frames
-//! come or not; so does this rig: a thread of the emulator's (not piezod's —
-//! it stands for the hardware) runs the watchdogs every millisecond and
+//! Real terminals count their SM watchdog and SYNC0 on their own clock,
+//! whether frames come or not; so does this rig: a thread of the emulator's
+//! (not piezod's — it stands for the hardware) runs them every millisecond and
 //! writes the wire log (`emulator.wire_log`). The RT thread and that thread
 //! share the rig behind a mutex held for microseconds: the lock is the
 //! emulated hardware's, the stand-in for the wire's own latency, and the
@@ -67,6 +67,7 @@ impl EmulatedWire {
             sensor_nm_per_v: e.sensor.nm_per_v,
             sensor_offset_nm: e.sensor.offset_nm,
             encoder_preset_counts: p.emulator.encoder_preset_counts,
+            sync_error_limit: p.emulator.sync_error_limit,
         };
         let fault = match p.emulator.fault {
             Some(f) if usize::from(f.position) > ecat_emu::rig::ADC => {
@@ -119,7 +120,7 @@ impl EmulatedWire {
             EmulatedFaultKind::Silence => rig.segment.escs[at].silent = on,
             EmulatedFaultKind::LoseMapping if on => rig.segment.escs[at].lose_mapping(),
             EmulatedFaultKind::LoseMapping => rig.segment.escs[at].restore_mapping(),
-            EmulatedFaultKind::LeaveOp => rig.segment.escs[at].leave_op(code::SYNC_ERROR),
+            EmulatedFaultKind::LeaveOp => rig.segment.escs[at].leave_op(code::FATAL_SYNC_ERROR),
             EmulatedFaultKind::FreezeInputs => rig.faults.frozen[at] = on,
             EmulatedFaultKind::ClockJump => rig.segment.escs[at].jump_clock(1_000_000),
         }
@@ -209,7 +210,7 @@ fn terminals_clock(rig: &Mutex<Rig>, stop: &AtomicBool, mut log: Option<impl Wri
 fn write_event(out: &mut impl Write, e: &WireEvent) -> std::io::Result<()> {
     let what = match e.what {
         WireWhat::Frame => "frame",
-        WireWhat::Watchdog => "watchdog",
+        WireWhat::Dropped => "dropped",
         WireWhat::Note(n) => n,
     };
     let [d0, d1, d2, d3] = e.dac_counts;

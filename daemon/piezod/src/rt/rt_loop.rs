@@ -73,6 +73,9 @@ pub struct RtOutcome {
     /// The last cycles in a row whose safe outputs the device did not
     /// confirm (≥ the dead-link limit: the loop gave up on the link).
     pub unconfirmed_cycles: u64,
+    /// Why the stage could not start (its bring-up's last step failed on
+    /// this thread): the loop did not run.
+    pub start_failed: Option<FaultReason>,
 }
 
 /// Sets the thread up for real time, then runs the loop until stopped.
@@ -105,8 +108,15 @@ pub fn run<T: RtStation>(mut station: T, p: RtParams, shared: Arc<RtShared<T::Ch
         rt_allocations: 0,
         final_volts: station.last_volts(),
         unconfirmed_cycles: 0,
+        start_failed: None,
     };
     if out.refused {
+        return out;
+    }
+    // The stage's last bring-up step, here: its first cycle follows it
+    // within a period.
+    if let Err(reason) = station.start() {
+        out.start_failed = Some(reason);
         return out;
     }
     let mut lp = Loop::default();

@@ -15,6 +15,9 @@ pub trait RtStation {
     /// Dropping one on the RT thread must free nothing. The flight
     /// recorder keeps each as a record.
     type Change: Send + Recorded;
+    /// The stage's [`hal::CycleIo::start`], once, on the RT thread, before
+    /// the first cycle; `Err`: the stage cannot run (the loop does not start).
+    fn start(&mut self) -> Result<(), FaultReason>;
     /// One control cycle; `wake_ns` stamps its telemetry. On `Err` nothing
     /// was written this cycle: the caller must drive the outputs safe.
     fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason>;

@@ -40,7 +40,8 @@ pub struct RunOptions {
     /// The instance's lock and where this run's IPC lives, checked every
     /// second ([`claim::Claim::check`]).
     pub claim: Arc<claim::Claim>,
-    /// Stop after this long (wall time); `None`: until a signal.
+    /// Stop after the loop has run this long (wall time from its first
+    /// cycle, seen to 10 ms); `None`: until a signal.
     pub duration_s: Option<f64>,
     /// Refuse to run without SCHED_FIFO (and the other RT settings).
     pub require_rt: bool,
@@ -182,7 +183,8 @@ impl Run<'_> {
         let (c, rate) = (self.common, self.common.rate);
         let instance = c.daemon().instance.as_str();
         let notifier = Notifier::from_env();
-        let started = Instant::now();
+        // When the loop was first seen cycling: the duration counts from there.
+        let mut started: Option<Instant> = None;
         let mut ready_sent = false;
         // The live line of an interval before READY=1: systemd hears it after.
         let mut unsent_status: Option<String> = None;
@@ -199,7 +201,10 @@ impl Run<'_> {
         let mut claim_lost = None;
         while !rt_handle.is_finished() {
             std::thread::sleep(Duration::from_millis(10));
-            let elapsed_s = started.elapsed().as_secs_f64();
+            if started.is_none() && shared.cycles.load(Ordering::Acquire) > 0 {
+                started = Some(Instant::now());
+            }
+            let elapsed_s = started.map_or(0.0, |t| t.elapsed().as_secs_f64());
             let stop_due =
                 self.opts.term.load(Ordering::Relaxed) || self.opts.duration_s.is_some_and(|d| elapsed_s >= d);
             if stop_due && !shared.stop.swap(true, Ordering::AcqRel) {
@@ -283,6 +288,9 @@ impl Run<'_> {
                 "refusing to run without real-time scheduling (--require-rt): {}",
                 outcome.degraded.join("; ")
             )));
+        }
+        if let Some(reason) = outcome.start_failed {
+            return Err(Error::Setup(format!("the stage did not start on the RT thread: {reason}")));
         }
         let mut degraded = self.process_degraded;
         degraded.extend(outcome.degraded.iter().cloned());

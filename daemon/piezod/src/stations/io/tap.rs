@@ -37,6 +37,12 @@ impl<S: ErrorType> ErrorType for Tap<S> {
 }
 
 impl<S: CycleIo> CycleIo for Tap<S> {
+    /// Before the first cycle, outside any record: a replay starts from
+    /// the first cycle's I/O.
+    fn start(&mut self) -> Result<(), Self::Error> {
+        self.inner.start()
+    }
+
     fn begin_cycle(&mut self) -> Result<(), Self::Error> {
         let r = self.inner.begin_cycle();
         self.io.call(Call::Begin, status_code(&r));

@@ -91,6 +91,10 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
     type Change = ToAxis;
     const LOG_CHANGES: bool = false;
 
+    fn start(&mut self) -> Result<(), FaultReason> {
+        self.stage.start().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))
+    }
+
     #[inline]
     fn run_cycle(&mut self, wake_ns: i64) -> Result<TelemetrySample, FaultReason> {
         let k = self.k;

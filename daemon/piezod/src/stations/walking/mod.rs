@@ -220,6 +220,10 @@ impl<S> SetStage<S> for WalkingStation<S> {
 impl<S: WalkingStage> RtStation for WalkingStation<S> {
     type Change = WalkingChange;
 
+    fn start(&mut self) -> Result<(), FaultReason> {
+        self.stage.start().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))
+    }
+
     fn phase_correction_ns(&self) -> i64 {
         self.stage.phase_correction_ns()
     }
