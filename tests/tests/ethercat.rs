@@ -345,11 +345,14 @@ fn probe_lists_the_four_terminals_of_the_emulated_rig() {
     assert!(stdout.contains("TxPDO 0x1a00 (SM1): 0x6000:01 8 bit, 0x6000:11 16 bit, 0x6000:12 16 bit"), "{stdout}");
     assert_eq!(stdout.matches("RxPDO 0x16").count(), 5, "4 EL4134 channels + the EL5101's control: {stdout}");
     // Each terminal's link and error registers, read over the wire: a
-    // fresh segment has no errors, and the last terminal closes it (a link
-    // on its input port only).
+    // fresh segment has no errors, the coupler's terminals hang on its
+    // E-bus port 3, and the last terminal closes the line (a link on its
+    // input port only).
     assert_eq!(stdout.matches("RX errors 0, lost links 0, watchdog expiries SM 0 PDI 0").count(), 4, "{stdout}");
-    let last = stdout.lines().skip_while(|l| !l.starts_with("3 ")).nth(1).unwrap();
-    assert!(last.trim_start().starts_with("link on ports [0] (DL status"), "{last}");
+    let links = |position: &str| stdout.lines().skip_while(|l| !l.starts_with(position)).nth(1).unwrap().trim_start();
+    assert!(links("0 ").starts_with("link on ports [0, 3] (DL status"), "{}", links("0 "));
+    assert!(links("1 ").starts_with("link on ports [0, 1] (DL status"), "{}", links("1 "));
+    assert!(links("3 ").starts_with("link on ports [0] (DL status"), "{}", links("3 "));
 }
 
 /// The profile for a veth pair: piezod on `ecatA`, its RT thread (which

@@ -5,9 +5,12 @@
 //! exchange, naming the subdevice.
 //!
 //! The terminals' firmware counts SYNC0s without a frame on the host's
-//! clock; this host is no RT one, so the rigs here tolerate what its
-//! scheduling does ([`NON_RT_LIMIT`]) and the tests of that check set the
-//! firmware's own limit just before they drive the clock themselves.
+//! clock. These tests' threads are ordinary ones sharing two cores with
+//! each other, off the CPU for milliseconds at a time, so the rigs here run
+//! with that check off (limit 0: OP still waits for SYNC0 and 200 ms); the
+//! test of the check sets the firmware's own limit just before it drives the
+//! clock itself, and the daemon's tests, whose RT thread runs at SCHED_FIFO,
+//! hold the check (`emulator.sync_error_limit`).
 
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
@@ -28,12 +31,9 @@ impl Wire for Shared {
     }
 }
 
-/// The sync error counter limit of the rigs here: 100 ms without frames
-/// at 4 kHz pass (a preempted test thread), 300 ms do not.
-const NON_RT_LIMIT: u16 = 1200;
-
+/// The rigs' settings: the sync check off (see above).
 fn params() -> RigParams {
-    RigParams { sync_error_limit: NON_RT_LIMIT, ..RigParams::default() }
+    RigParams { sync_error_limit: 0, ..RigParams::default() }
 }
 
 fn rig(params: RigParams) -> Rig {
@@ -182,7 +182,7 @@ fn driven(rig: &Rig) -> bool {
 #[test]
 fn the_dac_watchdog_drops_the_outputs_to_0_v_when_the_frames_stop() {
     // The sync check off (limit 0): the watchdog alone guards the outputs.
-    let (mut stage, rig) = open(RigParams { sync_error_limit: 0, ..params() }, |_| {});
+    let (mut stage, rig) = open(params(), |_| {});
     for k in 0..100 {
         cycle(&mut stage, walk(k)).unwrap();
     }
@@ -203,7 +203,7 @@ fn the_watchdog_guards_the_outputs_even_where_the_sii_leaves_its_trigger_bit_out
     // the watchdog trigger (0x24 instead of 0x64): the master sets the
     // bit before SAFE-OP (else the firmware refuses an armed watchdog with
     // 0x001F), and the watchdog drops the legs when the frames stop.
-    let (mut stage, rig) = open(RigParams { sync_error_limit: 0, ..params() }, |r| {
+    let (mut stage, rig) = open(params(), |r| {
         r.replace_terminal(at::DAC, |sii| sii.sync_managers[0].control = 0x24);
     });
     for k in 0..100 {
@@ -220,7 +220,8 @@ fn the_watchdog_guards_the_outputs_even_where_the_sii_leaves_its_trigger_bit_out
 fn frames_that_pause_in_op_lose_it_and_a_pause_before_start_does_not() {
     // Start-up work between bring-up and the loop (design, IPC, recorder:
     // 0.29 s once measured) happens before `start`, in SAFE-OP with OP
-    // pending: the terminals wait, and OP then comes with the frames.
+    // pending: the terminals wait (the EL4134's watchdog, 100 ms, runs out
+    // there unpunished), and OP then comes with the frames.
     let (mut stage, rig) = opened(params(), |_| {});
     std::thread::sleep(std::time::Duration::from_millis(300));
     stage.start().unwrap();

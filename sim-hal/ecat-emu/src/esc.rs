@@ -96,9 +96,15 @@ pub struct Esc {
     sync0_seen: bool,
     /// The terminal's application: latched settings, sync checks.
     pub firmware: Firmware,
-    /// A terminal that stopped answering (unplugged, dead): it forwards
-    /// frames without touching them.
+    /// A terminal that stopped answering (unplugged, dead). On E-bus the
+    /// frame then turns back at the one before it, so every terminal after
+    /// it is cut off too (the one before's DL status is left as it was).
     pub silent: bool,
+    /// The port the rest of the line hangs on: 1 on an E-bus terminal, 3
+    /// on an EK1100 (its E-bus; X2 is port 1). Source: Beckhoff's EK1100
+    /// documentation, "EtherCAT connection" and the ESC datasheet's port
+    /// order 0 → 3 → 1 → 2.
+    pub downstream_port: u8,
     /// The FMMUs a lost mapping cleared, for its restoration (an array:
     /// injected on the master's RT thread, which must not allocate).
     lost_fmmus: Option<[u8; 16 * FMMU_COUNT]>,
@@ -143,6 +149,7 @@ impl Esc {
             sync0_seen: false,
             firmware: Firmware::default(),
             silent: false,
+            downstream_port: 1,
             lost_fmmus: None,
         }
     }
@@ -164,11 +171,17 @@ impl Esc {
         rd16(&self.mem, REG_AL_STATUS_CODE)
     }
 
-    /// Sets the link bits of DL status: port 0 always, port 1 when a
-    /// terminal follows.
+    /// Sets the link bits of DL status (0x0110: bit 4 + n physical link
+    /// on port n, bit 9 + 2n communication on port n; bit 1 PDI
+    /// operational): port 0 always, the downstream port when a terminal
+    /// follows.
     pub fn set_links(&mut self, downstream: bool) {
-        self.mem[REG_DL_STATUS] = 0x10 | if downstream { 0x20 } else { 0 } | 0x02;
-        self.mem[REG_DL_STATUS + 1] = 0x02 | if downstream { 0x08 } else { 0 };
+        let mut status: u16 = 0x0002 | 0x0010 | 0x0200;
+        if downstream {
+            let n = self.downstream_port;
+            status |= (0x0010 << n) | (0x0200 << (2 * n));
+        }
+        self.mem[REG_DL_STATUS..REG_DL_STATUS + 2].copy_from_slice(&status.to_le_bytes());
     }
 
     fn local_time_ns(&self, now_ns: u64) -> u64 {
@@ -289,13 +302,19 @@ impl Esc {
     }
 
     /// Latches the port receive times of a write to 0x0900: the frame met
-    /// port 0 at `port0_ns` and came back through port 1 at `port1_ns`
-    /// (emulator time).
-    pub fn latch_receive_times(&mut self, port0_ns: u64, port1_ns: Option<u64>) {
+    /// port 0 at `port0_ns` and came back through the downstream port at
+    /// `back_ns` (emulator time); the other ports' times are 0.
+    pub fn latch_receive_times(&mut self, port0_ns: u64, back_ns: Option<u64>) {
         let p0 = self.local_time_ns(port0_ns);
-        self.mem[REG_DC_PORT_TIMES..REG_DC_PORT_TIMES + 4].copy_from_slice(&(p0 as u32).to_le_bytes());
-        let p1 = port1_ns.map_or(0, |t| self.local_time_ns(t) as u32);
-        self.mem[REG_DC_PORT_TIMES + 4..REG_DC_PORT_TIMES + 8].copy_from_slice(&p1.to_le_bytes());
+        let back = back_ns.map_or(0, |t| self.local_time_ns(t) as u32);
+        for n in 0..4 {
+            let t = match n {
+                0 => p0 as u32,
+                n if n == usize::from(self.downstream_port) => back,
+                _ => 0,
+            };
+            self.mem[REG_DC_PORT_TIMES + 4 * n..REG_DC_PORT_TIMES + 4 * n + 4].copy_from_slice(&t.to_le_bytes());
+        }
         self.mem[REG_DC_RECEIVE_TIME..REG_DC_RECEIVE_TIME + 8].copy_from_slice(&p0.to_le_bytes());
     }
 

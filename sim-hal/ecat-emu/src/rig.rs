@@ -128,6 +128,9 @@ impl Rig {
             .map(|(i, s)| {
                 let mut esc = Esc::new(s, 1_000_000 * (i as u64 + 1));
                 esc.firmware.sync_error_limit = params.sync_error_limit;
+                if i == COUPLER {
+                    esc.downstream_port = terminals::EK1100_EBUS_PORT;
+                }
                 esc
             })
             .collect();
@@ -162,6 +165,7 @@ impl Rig {
         change(&mut spec);
         let mut esc = Esc::new(spec, 1_000_000);
         esc.firmware.sync_error_limit = self.params.sync_error_limit;
+        esc.downstream_port = self.segment.escs[position].downstream_port;
         self.segment.escs[position] = esc;
         let n = self.segment.escs.len();
         self.segment.escs[position].set_links(position + 1 < n);

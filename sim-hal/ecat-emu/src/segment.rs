@@ -115,8 +115,9 @@ impl Segment {
         for (i, esc) in self.escs.iter_mut().enumerate() {
             // A frame reaches terminal i on port 0 after i hops.
             let here_ns = now_ns + i as u64 * HOP_NS;
+            // A silent terminal cuts off the line from here on.
             if esc.silent {
-                continue;
+                break;
             }
             let me = esc.station_address();
             let (addressed, by_position) = match command {
@@ -132,8 +133,8 @@ impl Segment {
                     let ok = esc.write(ado, data, here_ns);
                     if ok && ado <= 0x0900 && ado + len > 0x0900 {
                         // A write to 0x0900 latches the port receive times:
-                        // out on port 0, back on port 1 after the rest of
-                        // the line.
+                        // out on port 0, back on the downstream port after
+                        // the rest of the line.
                         let back = (i + 1 < n).then(|| here_ns + 2 * (n - 1 - i) as u64 * HOP_NS);
                         esc.latch_receive_times(here_ns, back);
                     }

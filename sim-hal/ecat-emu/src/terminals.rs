@@ -13,6 +13,10 @@ pub const EL4134: u32 = 0x1026_3052;
 pub const EL5101: u32 = 0x13ed_3052;
 pub const EL3102: u32 = 0x0c1e_3052;
 
+/// The EK1100's E-bus port: the terminals hang on its port 3 (port 1 is
+/// the X2 socket to a further coupler).
+pub const EK1100_EBUS_PORT: u8 = 3;
+
 /// Where each terminal's process data live in its RAM.
 pub const DAC_OUTPUTS_AT: u16 = 0x1100;
 pub const ENCODER_OUTPUTS_AT: u16 = 0x1000;
