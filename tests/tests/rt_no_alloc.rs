@@ -243,9 +243,15 @@ fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
     let mut cfg = Config::load(std::path::Path::new(path)).unwrap();
     cfg.emulator.foreign_frames = 4;
+    // The terminals' sync check off: this thread is an ordinary one beside
+    // the other tests' busy loops, off the CPU for milliseconds, and what
+    // is counted here is the allocator, not this host's scheduling.
+    cfg.emulator.sync_error_limit = 0;
     let profile = cfg.check().unwrap().walking().unwrap();
     let WalkingParts { mut station, .. } =
         prepare_walking(&profile, &Ethercat::<Emulator>::new(), false).unwrap().parts;
+    // OP, as the RT thread enters it before its first cycle.
+    station.start().unwrap();
     let mut run = |cycles: usize| {
         for _ in 0..cycles {
             station.run_cycle(0).unwrap();

@@ -73,8 +73,9 @@ pub struct EmulatorConfig {
     /// A fault the emulator injects, for testing the fault handling.
     pub fault: Option<EmulatedFault>,
     /// A CSV file of what the terminals saw: every process-data frame's DAC
-    /// words and leg volts, watchdog expiries, the fault's start and end
-    /// (absolute; written off the RT thread).
+    /// words and leg volts, the moment the EL4134 drops them (`dropped`: its
+    /// watchdog, a sync error), the fault's start and end (absolute; written
+    /// off the RT thread).
     pub wire_log: Option<std::path::PathBuf>,
     /// Foreign frames the wire carries beside each reply (VLAN-tagged,
     /// truncated, duplicated, unknown index), for testing that they never
