@@ -1,6 +1,8 @@
 //! Bring-up of the EtherCAT segment: the MainDevice, init, identities and
 //! process-data sizes checked against the profile, the SM watchdogs, DC
-//! SYNC0, SAFE-OP and OP — and `piezod probe`'s listing and round trips.
+//! SYNC0, SAFE-OP and the OP request (`open`), OP itself on the thread that
+//! runs the cycles (`enter_op`) — and `piezod probe`'s listing and round
+//! trips.
 
 use std::time::{Duration, Instant};
 
@@ -242,8 +244,11 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
 }
 
 impl EthercatStage {
-    /// Brings the segment to OP with DC SYNC0 at `period_s`, checking every
-    /// terminal's identity and process-data size against the profile.
+    /// Brings the segment to SAFE-OP with DC SYNC0 at `period_s` and OP
+    /// requested, checking every terminal's identity, revision and
+    /// process-data size against the profile and setting the watchdogs.
+    /// The terminals wait there (no frames needed) until
+    /// `enter_op`.
     pub fn open(cfg: &EthercatConfig, period_s: f64, transport: Transport) -> Result<Self, String> {
         cfg.validate(period_s)?;
         let (md, mut link, mut group) = init_segment(transport, &cfg.interface)?;
