@@ -228,11 +228,15 @@ impl Esc {
         // A SyncManager's settings (start, length, control) take writes
         // only while it is disabled (datasheet: 0x0800–0x0805 "write
         // access only if the SyncManager is deactivated").
-        let enabled: [bool; SM_COUNT] = std::array::from_fn(|i| self.mem[REG_SM + 8 * i + 6] & 1 != 0);
+        // Their enable bits as before this write, read only when it
+        // touches them (not for every process-data write).
+        let enabled: Option<[bool; SM_COUNT]> =
+            touches(REG_SM, 8 * SM_COUNT).then(|| std::array::from_fn(|i| self.mem[REG_SM + 8 * i + 6] & 1 != 0));
         for (i, &b) in data.iter().enumerate() {
             let at = addr + i;
-            let sm_locked =
-                (REG_SM..REG_SM + 8 * SM_COUNT).contains(&at) && (at - REG_SM) % 8 < 6 && enabled[(at - REG_SM) / 8];
+            let sm_locked = enabled.is_some_and(|on| {
+                (REG_SM..REG_SM + 8 * SM_COUNT).contains(&at) && (at - REG_SM) % 8 < 6 && on[(at - REG_SM) / 8]
+            });
             if !sm_locked && !READ_ONLY.iter().any(|&(lo, hi)| (lo..hi).contains(&at)) {
                 self.mem[at] = b;
             }
@@ -278,7 +282,7 @@ impl Esc {
         (n, true)
     }
 
-    pub fn sync0_cycle_ns(&self) -> u64 {
+    fn sync0_cycle_ns(&self) -> u64 {
         u64::from(u32::from_le_bytes(self.mem[REG_DC_SYNC0_CYCLE..REG_DC_SYNC0_CYCLE + 4].try_into().unwrap_or([0; 4])))
     }
 
@@ -356,8 +360,9 @@ impl Esc {
             state::SAFE_OP => (current != state::OP && current != state::SAFE_OP).then_some(code::INVALID_STATE_CHANGE),
             state::OP if current == state::SAFE_OP => {
                 if self.firmware.request_op() == Verdict::Stay {
-                    // Pending: the state (and any error) stays as it is
-                    // until the firmware grants OP.
+                    // Pending: the terminal stays in SAFE-OP (an error
+                    // acknowledged with the request is cleared) until the
+                    // firmware grants OP.
                     self.set_al_status(current, None);
                     return;
                 }
