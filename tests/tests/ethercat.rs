@@ -309,7 +309,7 @@ fn a_wrong_product_id_is_refused_at_start_up_naming_the_position_and_both_ids() 
 
 #[test]
 fn a_terminal_of_another_revision_than_the_profile_names_is_refused_and_the_named_one_runs() {
-    // The emulated EL5101 reports revision 0x00100000 (its SII).
+    // The emulated EL5101 reports revision 0x03ff0000 (its SII).
     let run = |name: &str, revision: &str| {
         let to = format!("product_id = 0x13ed3052\nrevision = {revision}");
         let cfg = profile_with(ECAT, name, "product_id = 0x13ed3052", &to, "");
@@ -322,10 +322,10 @@ fn a_terminal_of_another_revision_than_the_profile_names_is_refused_and_the_name
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert!(
-        stderr.contains("position 2 (encoder, EL5101): expected revision 0x00120000, found 0x00100000"),
+        stderr.contains("position 2 (encoder, EL5101): expected revision 0x00120000, found 0x03ff0000"),
         "{stderr}"
     );
-    let out = run("same-revision", "0x00100000");
+    let out = run("same-revision", "0x03ff0000");
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
@@ -341,9 +341,17 @@ fn probe_lists_the_four_terminals_of_the_emulated_rig() {
         let line = stdout.lines().find(|l| l.starts_with(&format!("{position} "))).unwrap();
         assert!(line.contains(product) && line.contains("Pre-Operational") && line.ends_with(name), "{line}");
     }
-    // The PDO layouts from each SII, as `ethercat pdos` lists them.
-    assert!(stdout.contains("TxPDO 0x1a00 (SM1): 0x6000:01 8 bit, 0x6000:11 16 bit, 0x6000:12 16 bit"), "{stdout}");
-    assert_eq!(stdout.matches("RxPDO 0x16").count(), 5, "4 EL4134 channels + the EL5101's control: {stdout}");
+    // Beckhoff's sizes (EL4134 0/8, EL5101 MDP 511 6/4, EL3102 AI
+    // Standard 8/0) and the mappings read over CoE, each entry's place.
+    for (position, bytes) in [(1, "0/8"), (2, "6/4"), (3, "8/0")] {
+        let line = stdout.lines().find(|l| l.starts_with(&format!("{position} "))).unwrap();
+        assert!(line.contains(bytes), "{line}");
+    }
+    assert!(stdout.contains("0x1603: 0x7030:01 16 bit @6.0"), "{stdout}");
+    assert!(stdout.contains("0x1602: 0x7010:01 1 bit @0.0") && stdout.contains("0x7010:11 16 bit @2.0"), "{stdout}");
+    assert!(stdout.contains("0x6010:10 1 bit @1.7, 0x6010:11 16 bit @2.0, 0x6010:12 16 bit @4.0"), "{stdout}");
+    assert!(stdout.contains("0x1802:09 1 bit @5.7, 0x6010:11 16 bit @6.0"), "{stdout}");
+    assert_eq!(stdout.matches("read over CoE").count(), 4, "EL4134 Rx, EL5101 Rx + Tx, EL3102 Tx: {stdout}");
     // Each terminal's link and error registers, read over the wire: a
     // fresh segment has no errors, the coupler's terminals hang on its
     // E-bus port 3, and the last terminal closes the line (a link on its

@@ -182,11 +182,51 @@ fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> R
             )),
             None => console::line("       link and error registers: no answer"),
         }
-        for pdo in &f.pdos {
-            console::line(&format!("       {pdo}"));
+        match &f.coe {
+            Some(coe) => {
+                let lists = [("RxPDOs (0x1C12, outputs)", &coe.rx_pdos), ("TxPDOs (0x1C13, inputs)", &coe.tx_pdos)];
+                for (what, pdos) in lists {
+                    if pdos.is_empty() {
+                        continue;
+                    }
+                    console::line(&format!("       {what}, read over CoE, byte.bit of each entry:"));
+                    for pdo in pdos {
+                        console::line(&format!("         {}", placed_listing(pdo, pdos)));
+                    }
+                }
+                let sync: Vec<String> = coe.sync.iter().map(|(o, v)| format!("{o} = {v}")).collect();
+                if !sync.is_empty() {
+                    console::line(&format!("       SM parameters (:01 sync mode, :05 minimum cycle ns): {}", sync.join(", ")));
+                }
+            }
+            None => {
+                for pdo in &f.pdos {
+                    console::line(&format!("       {pdo} (from the SII)"));
+                }
+            }
         }
     }
     Ok(())
+}
+
+/// One assigned PDO with each entry's place (byte.bit) in the process
+/// data of the PDOs assigned with it.
+fn placed_listing(pdo: &hal_ethercat::objects::Pdo, all: &[hal_ethercat::objects::Pdo]) -> String {
+    let start: usize = all
+        .iter()
+        .take_while(|p| p.index != pdo.index)
+        .flat_map(|p| &p.entries)
+        .map(|e| usize::from(e.1))
+        .sum();
+    let mut bit = start;
+    let mut parts = vec![];
+    for (o, bits) in &pdo.entries {
+        if o.0 != 0 {
+            parts.push(format!("{o} {bits} bit @{}.{}", bit / 8, bit % 8));
+        }
+        bit += usize::from(*bits);
+    }
+    format!("{:#06x}: {}", pdo.index, parts.join(", "))
 }
 
 /// `probe --exchange N`: the segment at OP, N exchanges timed.

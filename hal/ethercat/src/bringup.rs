@@ -1,5 +1,6 @@
-//! Bring-up of the EtherCAT segment: the MainDevice, init, identities and
-//! process-data sizes checked against the profile, the SM watchdogs, DC
+//! Bring-up of the EtherCAT segment: the MainDevice, init, identities
+//! checked against the profile, each terminal's start-up list over CoE and
+//! its PDO mapping read back into the cycle's layout, the SM watchdogs, DC
 //! SYNC0, SAFE-OP and the OP request (`open`), OP itself on the thread that
 //! runs the cycles (`enter_op`) — and `piezod probe`'s listing and round
 //! trips.
@@ -15,7 +16,10 @@ use crate::al_status;
 use crate::checks::{DcWindow, Toggle};
 use crate::config::{EthercatConfig, Terminal};
 use crate::error::{EcError, Names, leak};
+use crate::layout::Layout;
 use crate::link::{Link, Missed, Transport};
+use crate::objects::{Coe, Object, Pdo, RX_ASSIGN, TX_ASSIGN};
+use crate::terminals;
 use crate::stage::{EthercatStage, MAX_PDI, MAX_SUBDEVICES};
 use crate::watchdog;
 
@@ -62,8 +66,21 @@ pub struct Found {
     pub outputs_bytes: usize,
     /// The PDOs its SII lists.
     pub pdos: Vec<crate::sii::SiiPdo>,
+    /// Its PDO assignment and mappings read over CoE (RxPDOs, TxPDOs),
+    /// and its SM parameters (0x1C32/0x1C33 :01 sync mode, :05 minimum
+    /// cycle time in ns): `None` without CoE.
+    pub coe: Option<CoeView>,
     /// Its link and error registers, when they could be read.
     pub health: Option<Health>,
+}
+
+/// What `probe` reads over CoE.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CoeView {
+    pub rx_pdos: Vec<Pdo>,
+    pub tx_pdos: Vec<Pdo>,
+    /// (object, value) of those of 0x1C32:01/:05, 0x1C33:01/:05 it has.
+    pub sync: Vec<(Object, u32)>,
 }
 
 /// A subdevice's link and error registers (ESC register map: Beckhoff's
@@ -226,6 +243,7 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
         }
         let pdos = crate::sii::pdos(&sii[..at]);
         let health = health(&mut link, &sd);
+        let coe = coe_view(&mut Coe { link: &mut link, deadline: bring_up_deadline }, &sd);
         out.push(Found {
             position: i as u16,
             address: sd.configured_address(),
@@ -237,10 +255,28 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
             inputs_bytes: sd.inputs_raw().len(),
             outputs_bytes: sd.outputs_raw().len(),
             pdos,
+            coe,
             health,
         });
     }
     Ok(out)
+}
+
+/// The assignment, mappings and SM parameters of `sd`, if it has CoE.
+fn coe_view<S: std::ops::Deref<Target = ethercrab::SubDevice>>(
+    coe: &mut Coe<'_>,
+    sd: &ethercrab::SubDeviceRef<'_, S>,
+) -> Option<CoeView> {
+    let rx_pdos = coe.assignment(sd, RX_ASSIGN).ok()?;
+    let tx_pdos = coe.assignment(sd, TX_ASSIGN).ok()?;
+    let sync = [Object(0x1c32, 1), Object(0x1c32, 5), Object(0x1c33, 1), Object(0x1c33, 5)]
+        .into_iter()
+        .filter_map(|o| {
+            let bytes = if o.1 == 1 { 2 } else { 4 };
+            coe.number(sd, o, bytes).ok().map(|v| (o, v))
+        })
+        .collect();
+    Some(CoeView { rx_pdos, tx_pdos, sync })
 }
 
 impl EthercatStage {
@@ -293,6 +329,19 @@ impl EthercatStage {
                 ));
             }
         }
+        // The start-up lists, in PRE-OP, each setting read back.
+        let lists = [
+            ("DAC", cfg.dac.terminal(), terminals::dac_start_up()),
+            ("encoder", cfg.encoder.terminal(), terminals::encoder_start_up(cfg.encoder.counter_bits)),
+            ("sensor", cfg.sensor.terminal(), terminals::sensor_start_up()),
+        ];
+        for (role, t, steps) in &lists {
+            let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
+            let mut coe = Coe { link: &mut link, deadline: bring_up_deadline };
+            coe.start_up(&sd, steps).map_err(|e| {
+                format!("{}, revision {:#010x}: its start-up list: {e}", role_name(role, t, product_name(t.product_id)), sd.identity().revision)
+            })?;
+        }
         for mut sd in group.iter_mut(md) {
             sd.set_dc_sync(DcSync::Sync0);
         }
@@ -300,27 +349,32 @@ impl EthercatStage {
             .run(group.into_pre_op_pdi(md), bring_up_deadline())
             .map_err(no_reply)?
             .map_err(|e| format!("PRE-OP: {e}"))?;
-        // Process-data sizes: what the terminal map reads must be there.
-        let need = [
-            (cfg.dac.terminal(), 0, cfg.dac.channel_offsets.iter().max().copied().unwrap_or(0) + 2, "DAC outputs"),
-            (
-                cfg.encoder.terminal(),
-                cfg.encoder.counter_offset.max(cfg.encoder.status_offset) + (cfg.encoder.counter_bits / 8) as usize,
-                0,
-                "encoder inputs",
-            ),
-            (cfg.sensor.terminal(), cfg.sensor.value_offset.max(cfg.sensor.status_offset) + 2, 0, "sensor inputs"),
-        ];
-        for (t, inputs, outputs, what) in need {
+        // The mappings as assigned now, read over CoE: where each value
+        // sits. ethercrab sized the SyncManagers from the same objects;
+        // the sizes must agree.
+        let mut mappings: Vec<(&'static str, Vec<Pdo>)> = vec![];
+        for (role, t, _) in &lists {
             let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
+            let who = role_name(role, t, product_name(t.product_id));
+            let mut coe = Coe { link: &mut link, deadline: bring_up_deadline };
+            let (rx, tx) = (coe.assignment(&sd, RX_ASSIGN), coe.assignment(&sd, TX_ASSIGN));
+            let (rx, tx) = (rx.map_err(|e| format!("{who}: {e}"))?, tx.map_err(|e| format!("{who}: {e}"))?);
+            let bytes = |pdos: &[Pdo]| pdos.iter().flat_map(|p| &p.entries).map(|e| usize::from(e.1)).sum::<usize>().div_ceil(8);
             let (have_in, have_out) = (sd.inputs_raw().len(), sd.outputs_raw().len());
-            if have_in < inputs || have_out < outputs {
+            if (bytes(&tx), bytes(&rx)) != (have_in, have_out) {
                 return Err(format!(
-                    "subdevice at position {}: the {what} need {} input and {} output bytes, its PDOs give {have_in} and {have_out}",
-                    t.position, inputs, outputs
+                    "{who}: its mapping gives {} input and {} output bytes, the process data has {have_in} and {have_out}",
+                    bytes(&tx),
+                    bytes(&rx)
                 ));
             }
+            mappings.push((who, if *role == "DAC" { rx } else { tx }));
         }
+        let layout = Layout::resolve(
+            [(mappings[0].0, &mappings[0].1), (mappings[1].0, &mappings[1].1), (mappings[2].0, &mappings[2].1)],
+            cfg.encoder.counter_bits,
+            cfg.sensor.channel,
+        )?;
         // The watchdog before SAFE-OP (watchdog.rs says why), on every
         // terminal with outputs: the encoder terminal has some too.
         let time = watchdog::units(cfg.watchdog_ms);
@@ -376,6 +430,7 @@ impl EthercatStage {
             group,
             link,
             cfg: cfg.clone(),
+            layout,
             names,
             expected_wkc,
             frame_timeout: Duration::from_secs_f64(cfg.frame_timeout_us * 1e-6),
@@ -385,7 +440,8 @@ impl EthercatStage {
             last_raw: 0,
             toggles: [Toggle::default(); 2],
             sensor_v: 0.0,
-            sensor_status: 0,
+            sensor_invalid: None,
+            encoder_invalid: None,
             dc_window: DcWindow::default(),
             shift_ns: (cfg.cycle_shift_us * 1e3).round() as i64,
             phase_correction_ns: 0,

@@ -9,11 +9,8 @@ pub(crate) struct Toggle {
 }
 
 impl Toggle {
-    /// Whether the inputs are stale after this cycle's `bit`.
-    pub(crate) fn stale(&mut self, bit: u8, limit: u32, mask: u8) -> bool {
-        if mask == 0 {
-            return false;
-        }
+    /// Whether the inputs are stale after this cycle's toggle `bit`.
+    pub(crate) fn stale(&mut self, bit: u8, limit: u32) -> bool {
         if self.last == Some(bit) {
             self.still += 1;
         } else {
@@ -79,11 +76,10 @@ mod tests {
     #[test]
     fn a_toggle_that_stands_still_goes_stale_after_the_limit() {
         let mut t = Toggle::default();
-        assert!(!t.stale(0x80, 2, 0x80));
-        assert!(!t.stale(0x80, 2, 0x80));
-        assert!(!t.stale(0x80, 2, 0x80));
-        assert!(t.stale(0x80, 2, 0x80));
-        assert!(!t.stale(0x00, 2, 0x80), "a flip is fresh");
-        assert!(!t.stale(0x00, 0, 0x00), "mask 0: not checked");
+        assert!(!t.stale(1, 2));
+        assert!(!t.stale(1, 2));
+        assert!(!t.stale(1, 2));
+        assert!(t.stale(1, 2));
+        assert!(!t.stale(0, 2), "a flip is fresh");
     }
 }

@@ -1,8 +1,11 @@
 //! The `[ethercat]` section of a walking-piezo profile: the interface, the
-//! cycle's DC shift, the fault limits and the
-//! terminal map — which subdevice position is which terminal (vendor and
-//! product checked at start-up), where its values sit in its process data,
-//! and the analogue scaling of the amplifier and the sensor.
+//! cycle's DC shift, the fault limits and the terminal map — which
+//! subdevice position is which terminal (vendor, product and revision
+//! checked at start-up), the encoder's counter width and the sensor's
+//! channel, and the analogue scaling of the amplifier and the sensor.
+//! Where each value sits in the process data is not the profile's: the
+//! bring-up reads it from each terminal's PDO mapping over CoE
+//! (`layout.rs`).
 
 use profile_bounds::{Bound, Bounded};
 use serde::{Deserialize, Serialize};
@@ -88,8 +91,6 @@ pub struct DacTerminal {
     pub product_id: u32,
     /// As [`Terminal::revision`].
     pub revision: Option<u32>,
-    /// Byte offset in the terminal's outputs of the i16 for leg 1…4.
-    pub channel_offsets: [usize; 4],
     pub full_scale_v: f64,
     /// Leg volts per DAC volt, and leg volts at 0 V out.
     pub amplifier_gain_v_per_v: f64,
@@ -106,7 +107,6 @@ impl Bounded for DacTerminal {
         IDENTITY[1],
         IDENTITY[2],
         IDENTITY[3],
-        Bound::new("channel_offsets", 0.0, 62.0),
         Bound::new("full_scale_v", 0.1, 100.0),
         Bound::new("amplifier_gain_v_per_v", 1e-3, 1e3),
         Bound::new("amplifier_offset_v", -1e3, 1e3),
@@ -124,15 +124,10 @@ pub struct EncoderTerminal {
     pub product_id: u32,
     /// As [`Terminal::revision`].
     pub revision: Option<u32>,
-    /// Byte offsets in the terminal's inputs of the status byte and the
-    /// counter.
-    pub status_offset: usize,
-    pub counter_offset: usize,
-    /// 16 or 32.
+    /// 16 or 32: the MDP 511 maps 0x1602/0x1A03 or 0x1603/0x1A04 are
+    /// assigned at start-up.
     pub counter_bits: u32,
     pub nm_per_count: f64,
-    /// Status bit that flips with each new value (0: not checked).
-    pub toggle_mask: u8,
 }
 
 /// The range of each of its numbers.
@@ -142,11 +137,8 @@ impl Bounded for EncoderTerminal {
         IDENTITY[1],
         IDENTITY[2],
         IDENTITY[3],
-        Bound::new("status_offset", 0.0, 63.0),
-        Bound::new("counter_offset", 0.0, 63.0),
         Bound::new("counter_bits", 16.0, 32.0),
         Bound::new("nm_per_count", 1e-6, 1e6),
-        Bound::new("toggle_mask", 0.0, 255.0),
     ];
 }
 
@@ -159,15 +151,12 @@ pub struct SensorTerminal {
     pub product_id: u32,
     /// As [`Terminal::revision`].
     pub revision: Option<u32>,
-    pub status_offset: usize,
-    pub value_offset: usize,
+    /// The input the sensor is wired to: 1 or 2.
+    pub channel: u16,
     pub full_scale_v: f64,
     /// Sensor scale and the displacement at 0 V.
     pub nm_per_v: f64,
     pub offset_nm: f64,
-    pub toggle_mask: u8,
-    /// Status bits that mean the value is invalid (over/under-range, error).
-    pub error_mask: u8,
 }
 
 /// The range of each of its numbers.
@@ -177,13 +166,10 @@ impl Bounded for SensorTerminal {
         IDENTITY[1],
         IDENTITY[2],
         IDENTITY[3],
-        Bound::new("status_offset", 0.0, 63.0),
-        Bound::new("value_offset", 0.0, 63.0),
+        Bound::new("channel", 1.0, 2.0),
         Bound::new("full_scale_v", 0.1, 100.0),
         Bound::new("nm_per_v", -1e9, 1e9),
         Bound::new("offset_nm", -1e9, 1e9),
-        Bound::new("toggle_mask", 0.0, 255.0),
-        Bound::new("error_mask", 0.0, 255.0),
     ];
 }
 
@@ -211,7 +197,6 @@ impl Default for DacTerminal {
             vendor_id: BECKHOFF,
             product_id: EL4134,
             revision: None,
-            channel_offsets: [0, 2, 4, 6],
             full_scale_v: 10.0,
             amplifier_gain_v_per_v: 4.8,
             amplifier_offset_v: 0.0,
@@ -228,11 +213,8 @@ impl Default for EncoderTerminal {
             vendor_id: BECKHOFF,
             product_id: EL5101,
             revision: None,
-            status_offset: 0,
-            counter_offset: 1,
             counter_bits: 16,
             nm_per_count: 0.64,
-            toggle_mask: 0x80,
         }
     }
 }
@@ -244,13 +226,10 @@ impl Default for SensorTerminal {
             vendor_id: BECKHOFF,
             product_id: EL3102,
             revision: None,
-            status_offset: 0,
-            value_offset: 1,
+            channel: 1,
             full_scale_v: 10.0,
             nm_per_v: 1000.0,
             offset_nm: 0.0,
-            toggle_mask: 0x80,
-            error_mask: 0x43,
         }
     }
 }
@@ -289,6 +268,9 @@ impl EthercatConfig {
         if self.encoder.counter_bits != 16 && self.encoder.counter_bits != 32 {
             return Err(format!("ethercat.encoder.counter_bits = {} must be 16 or 32", self.encoder.counter_bits));
         }
+        if !(1..=2).contains(&self.sensor.channel) {
+            return Err(format!("ethercat.sensor.channel = {} must be 1 or 2", self.sensor.channel));
+        }
         if !(self.dac.amplifier_min_v.is_finite()
             && self.dac.amplifier_max_v.is_finite()
             && self.dac.amplifier_offset_v.is_finite()
@@ -317,20 +299,23 @@ impl EthercatConfig {
     }
 }
 
-/// The subdevice a terminal entry names.
-macro_rules! terminal_of {
-    ($($t:ty),*) => {$(
-        impl $t {
-            pub fn terminal(&self) -> Terminal {
-                Terminal {
-                    position: self.position,
-                    vendor_id: self.vendor_id,
-                    product_id: self.product_id,
-                    revision: self.revision,
-                }
-            }
-        }
-    )*};
+impl DacTerminal {
+    /// The subdevice it names.
+    pub fn terminal(&self) -> Terminal {
+        Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id, revision: self.revision }
+    }
 }
 
-terminal_of!(DacTerminal, EncoderTerminal, SensorTerminal);
+impl EncoderTerminal {
+    /// The subdevice it names.
+    pub fn terminal(&self) -> Terminal {
+        Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id, revision: self.revision }
+    }
+}
+
+impl SensorTerminal {
+    /// The subdevice it names.
+    pub fn terminal(&self) -> Terminal {
+        Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id, revision: self.revision }
+    }
+}

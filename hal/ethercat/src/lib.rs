@@ -4,6 +4,10 @@
 //! sensor) behind the HAL traits, synchronised by distributed clocks.
 //!
 //! - [`config`]: the profile's `[ethercat]` section (terminal map, scaling).
+//! - [`objects`]: process data by object — PDO assignment and mappings
+//!   read over CoE, start-up lists written and read back; `terminals`:
+//!   what piezod asks of the EL4134, EL5101 and EL3102 by object;
+//!   `layout`: where each cycle finds its values.
 //! - [`stage`]: the per-cycle exchange with its checks; `bringup`: the
 //!   segment to SAFE-OP with OP requested (`open`), OP on the RT thread
 //!   (`start`), and `probe`; `watchdog`: the SM watchdog set before SAFE-OP.
@@ -18,13 +22,16 @@ mod checks;
 pub mod config;
 pub mod error;
 mod frames;
+mod layout;
 pub mod link;
+pub mod objects;
 pub mod sii;
 mod socket;
 pub mod stage;
+mod terminals;
 mod watchdog;
 
-pub use bringup::{Found, RoundTrips, probe};
+pub use bringup::{CoeView, Found, RoundTrips, probe};
 pub use config::EthercatConfig;
 pub use error::EcError;
 pub use link::{Transport, Wire};

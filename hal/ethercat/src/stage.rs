@@ -12,8 +12,9 @@ use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType
 
 use crate::al_status;
 use crate::checks::{DcWindow, Toggle};
-use crate::config::{EthercatConfig, Terminal};
+use crate::config::EthercatConfig;
 use crate::error::{EcError, Names};
+use crate::layout::{Field, Layout};
 use crate::link::{Link, Missed, now_ns};
 
 pub const MAX_SUBDEVICES: usize = 16;
@@ -30,6 +31,8 @@ pub struct EthercatStage {
     pub(crate) group: OpGroup,
     pub(crate) link: Link,
     pub(crate) cfg: EthercatConfig,
+    /// Where each value sits, from the mappings read over CoE.
+    pub(crate) layout: Layout,
     pub(crate) names: Names,
     pub(crate) expected_wkc: u16,
     pub(crate) frame_timeout: Duration,
@@ -40,7 +43,10 @@ pub struct EthercatStage {
     /// The encoder's and the sensor's TxPDO toggles.
     pub(crate) toggles: [Toggle; 2],
     pub(crate) sensor_v: f64,
-    pub(crate) sensor_status: u8,
+    /// The first status bit that says the sensor's or the encoder's value
+    /// is invalid, as decoded this cycle.
+    pub(crate) sensor_invalid: Option<&'static str>,
+    pub(crate) encoder_invalid: Option<&'static str>,
     /// Where DC system time − host clock lies, as far as the cycles so far
     /// tell, and how far it may drift per cycle (1000 ppm of the period).
     pub(crate) dc_window: DcWindow,
@@ -64,28 +70,27 @@ impl core::fmt::Debug for EthercatStage {
 }
 
 impl EthercatStage {
-    fn input(&self, t: &Terminal, at: usize, len: usize) -> [u8; 4] {
-        let mut b = [0u8; 4];
-        if let Ok(sd) = self.group.subdevice(self.md, usize::from(t.position)) {
-            let inputs = sd.inputs_raw();
-            if let Some(src) = inputs.get(at..at + len) {
-                b[..len].copy_from_slice(src);
-            }
-        }
-        b
+    /// `f` in the inputs of the subdevice at `position`.
+    fn input(&self, position: u16, f: Field) -> u64 {
+        self.group.subdevice(self.md, usize::from(position)).map_or(0, |sd| f.read(&sd.inputs_raw()))
     }
 
-    pub(crate) fn read_counter(&self) -> u32 {
-        let e = &self.cfg.encoder;
-        u32::from_le_bytes(self.input(&e.terminal(), e.counter_offset, (e.counter_bits / 8) as usize))
+    /// The first of `flags` set in the inputs at `position`.
+    fn first_set(&self, position: u16, flags: &[Option<(&'static str, Field)>]) -> Option<&'static str> {
+        flags.iter().flatten().find(|(_, f)| self.input(position, *f) != 0).map(|(name, _)| *name)
+    }
+
+    pub(crate) fn read_counter(&mut self) -> u32 {
+        let position = self.cfg.encoder.position;
+        self.encoder_invalid = self.first_set(position, &self.layout.encoder_invalid);
+        self.input(position, self.layout.counter) as u32
     }
 
     pub(crate) fn decode_sensor(&mut self) {
         let s = &self.cfg.sensor;
-        let v = self.input(&s.terminal(), s.value_offset, 2);
-        let status = self.input(&s.terminal(), s.status_offset, 1)[0];
-        self.sensor_v = f64::from(i16::from_le_bytes([v[0], v[1]])) / FULL_SCALE_COUNTS * s.full_scale_v;
-        self.sensor_status = status;
+        let raw = self.input(s.position, self.layout.value) as u16 as i16;
+        self.sensor_v = f64::from(raw) / FULL_SCALE_COUNTS * s.full_scale_v;
+        self.sensor_invalid = self.first_set(s.position, &self.layout.sensor_invalid);
     }
 
     /// One exchange. The first result says whether the outputs reached the
@@ -122,11 +127,10 @@ impl EthercatStage {
         // No phase information from a failed exchange: no nudge.
         self.phase_correction_ns = 0;
         // Outputs into the PDI.
-        let dac = &self.cfg.dac;
-        if let Ok(sd) = self.group.subdevice(self.md, usize::from(dac.position)) {
+        if let Ok(sd) = self.group.subdevice(self.md, usize::from(self.cfg.dac.position)) {
             let mut out = sd.outputs_raw_mut();
-            for (ch, &at) in dac.channel_offsets.iter().enumerate() {
-                if let Some(dst) = out.get_mut(at..at + 2) {
+            for (ch, f) in self.layout.dac.iter().enumerate() {
+                if let Some(dst) = out.get_mut(f.byte..f.byte + 2) {
                     dst.copy_from_slice(&self.out_counts[ch].to_le_bytes());
                 }
             }
@@ -202,15 +206,14 @@ impl EthercatStage {
             inputs = inputs.or(Some(EcError::new(ErrorKind::Other, self.names.dc_reference, what, Some((off, tol)))));
         }
         // Freshness: each input terminal's toggle moves.
-        let (e, sn) = (&self.cfg.encoder, &self.cfg.sensor);
         let terminals = [
-            (self.names.encoder, e.terminal(), e.status_offset, e.toggle_mask),
-            (self.names.sensor, sn.terminal(), sn.status_offset, sn.toggle_mask),
+            (self.names.encoder, self.cfg.encoder.position, self.layout.encoder_toggle),
+            (self.names.sensor, self.cfg.sensor.position, self.layout.sensor_toggle),
         ];
-        for (i, (name, terminal, at, mask)) in terminals.into_iter().enumerate() {
-            let bit = self.input(&terminal, at, 1)[0] & mask;
+        for (i, (name, position, field)) in terminals.into_iter().enumerate() {
+            let bit = self.input(position, field) as u8;
             let toggle = &mut self.toggles[i];
-            if toggle.stale(bit, self.cfg.stale_cycles, mask) {
+            if toggle.stale(bit, self.cfg.stale_cycles) {
                 let seen = (i64::from(toggle.still), i64::from(self.cfg.stale_cycles));
                 let what = "stale inputs (TxPDO toggle unchanged, cycles)";
                 inputs = inputs.or(Some(EcError::new(ErrorKind::Timeout, name, what, Some(seen))));
@@ -289,7 +292,10 @@ impl CycleIo for EthercatStage {
 
 impl Encoder for EthercatStage {
     fn counts(&mut self) -> Result<i64, EcError> {
-        Ok(self.counts)
+        match self.encoder_invalid {
+            Some(why) => Err(EcError::new(ErrorKind::Other, self.names.encoder, why, None)),
+            None => Ok(self.counts),
+        }
     }
 
     fn nm_per_count(&self) -> f64 {
@@ -299,13 +305,8 @@ impl Encoder for EthercatStage {
 
 impl CapacitiveSensor for EthercatStage {
     fn displacement_nm(&mut self) -> Result<f64, EcError> {
-        if self.sensor_status & self.cfg.sensor.error_mask != 0 {
-            return Err(EcError::new(
-                ErrorKind::OutOfRange,
-                self.names.sensor,
-                "input over range or in error (status byte)",
-                Some((i64::from(self.sensor_status), 0)),
-            ));
+        if let Some(why) = self.sensor_invalid {
+            return Err(EcError::new(ErrorKind::OutOfRange, self.names.sensor, why, None));
         }
         Ok(self.cfg.sensor.offset_nm + self.cfg.sensor.nm_per_v * self.sensor_v)
     }

@@ -204,7 +204,7 @@ fn the_watchdog_guards_the_outputs_even_where_the_sii_leaves_its_trigger_bit_out
     // bit before SAFE-OP (else the firmware refuses an armed watchdog with
     // 0x001F), and the watchdog drops the legs when the frames stop.
     let (mut stage, rig) = open(params(), |r| {
-        r.replace_terminal(at::DAC, |sii| sii.sync_managers[0].control = 0x24);
+        r.replace_terminal(at::DAC, |t| t.sii.sync_managers[2].control = 0x24);
     });
     for k in 0..100 {
         cycle(&mut stage, walk(k)).unwrap();

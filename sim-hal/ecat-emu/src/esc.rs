@@ -3,15 +3,19 @@
 //! (0x1000–0x1FFF), with the side effects ethercrab relies on — station
 //! address, the AL state machine, the SII EEPROM interface, FMMUs and
 //! SyncManagers (their settings writable only while disabled), the
-//! distributed-clock registers with SYNC0 generated from them, and the SM
-//! watchdog. Register numbers and bit layouts follow ETG.1000.4/.6 as
+//! distributed-clock registers with SYNC0 generated from them, the SM
+//! watchdog, and the mailbox SyncManagers that carry CoE to the terminal's
+//! object dictionary (`coe.rs`, `mailbox.rs`), whose PDO assignment lays
+//! out the process image. Register numbers and bit layouts follow ETG.1000.4/.6 as
 //! public, and Beckhoff's ESC datasheet (section II, register description)
 //! where those leave a detail open. What the terminal's firmware adds on
 //! top — the watchdog and sync checks, OP only once in sync — is
 //! [`crate::firmware`].
 
+use crate::coe::{self, Dictionary, Placed, RX_ASSIGN, TX_ASSIGN};
 use crate::firmware::{AtSafeOp, Firmware, Verdict};
-use crate::sii::{SiiSpec, SmSpec};
+use crate::sii::SiiSpec;
+use crate::terminals::Description;
 
 /// Bytes of the address space.
 pub const MEMORY_BYTES: usize = 0x2000;
@@ -59,6 +63,8 @@ const REG_DC_START_TIME: usize = 0x0990;
 const REG_DC_SYNC0_CYCLE: usize = 0x09a0;
 /// 0x0981: cyclic operation and SYNC0 generation on.
 const DC_CYCLIC_SYNC0: u8 = 0x03;
+/// SM status (0x0805 + 8n), bit 3: the mailbox holds a message.
+const SM_MAILBOX_FULL: u8 = 0x08;
 /// SM control byte (0x0804 + 8n), bit 6: writes to its buffer retrigger the
 /// process-data watchdog.
 pub const SM_WATCHDOG_TRIGGER: u8 = 0x40;
@@ -78,12 +84,23 @@ pub struct Fmmu {
     pub write: bool,
 }
 
+/// The process image as the PDO assignment laid it out at PRE-OP →
+/// SAFE-OP: where each mapped entry lies in the output and input
+/// SyncManagers' buffers.
+#[derive(Debug, Clone, Default)]
+struct Images {
+    outputs: Vec<Placed>,
+    inputs: Vec<Placed>,
+}
+
 /// One ESC.
 #[derive(Debug, Clone)]
 pub struct Esc {
     mem: Vec<u8>,
     sii: Vec<u8>,
     spec: SiiSpec,
+    dictionary: Dictionary,
+    images: Option<Images>,
     /// Offset of this ESC's local clock from the emulator's time (each
     /// terminal powered up at its own moment).
     clock_offset_ns: u64,
@@ -121,8 +138,10 @@ fn rd64(m: &[u8], at: usize) -> u64 {
 }
 
 impl Esc {
-    /// An ESC in INIT with the SII image of `spec`, DC-capable (64-bit).
-    pub fn new(spec: SiiSpec, clock_offset_ns: u64) -> Self {
+    /// An ESC in INIT with the SII image and the dictionary of
+    /// `terminal`, DC-capable (64-bit).
+    pub fn new(terminal: Description, clock_offset_ns: u64) -> Self {
+        let Description { sii: spec, dictionary } = terminal;
         let mut mem = vec![0u8; MEMORY_BYTES];
         mem[0x0000] = 0x11; // type: ET1100-like
         mem[0x0004] = FMMU_COUNT as u8;
@@ -143,6 +162,8 @@ impl Esc {
             mem,
             sii,
             spec,
+            dictionary,
+            images: None,
             clock_offset_ns,
             last_output_write_ns: None,
             next_sync0_ns: None,
@@ -156,6 +177,21 @@ impl Esc {
 
     pub fn spec(&self) -> &SiiSpec {
         &self.spec
+    }
+
+    /// The terminal as it was made: its SII and its dictionary now.
+    pub fn description(&self) -> Description {
+        Description { sii: self.spec.clone(), dictionary: self.dictionary.clone() }
+    }
+
+    pub fn dictionary(&self) -> &Dictionary {
+        &self.dictionary
+    }
+
+    /// The dictionary, for settings a previous master left (Beckhoff
+    /// terminals keep CoE changes across power cycles).
+    pub fn dictionary_mut(&mut self) -> &mut Dictionary {
+        &mut self.dictionary
     }
 
     pub fn station_address(&self) -> u16 {
@@ -208,7 +244,37 @@ impl Esc {
         for (b, m) in buf.iter_mut().zip(&self.mem[addr..end]) {
             *b = if or { *b | *m } else { *m };
         }
+        // Reading the reply's last byte empties the mailbox (datasheet:
+        // the buffer is released once its last byte was read).
+        if let Some((i, _, _)) = self.mailbox_sm(2).filter(|&(_, s, l)| (addr..end).contains(&(s + l - 1))) {
+            self.mem[REG_SM + 8 * i + 5] &= !SM_MAILBOX_FULL;
+        }
         true
+    }
+
+    /// The enabled SyncManager of SII type `kind` (1 mailbox out, 2
+    /// mailbox in): its number, start and length as configured.
+    fn mailbox_sm(&self, kind: u8) -> Option<(usize, usize, usize)> {
+        let i = self.spec.sync_managers.iter().position(|sm| sm.kind == kind)?;
+        let reg = REG_SM + 8 * i;
+        let (start, len) = (usize::from(rd16(&self.mem, reg)), usize::from(rd16(&self.mem, reg + 2)));
+        (self.mem[reg + 6] & 1 == 1 && len > 0 && start + len <= MEMORY_BYTES).then_some((i, start, len))
+    }
+
+    /// A request's last byte arrived in the mailbox: the firmware serves
+    /// it (PRE-OP and above) and puts the reply into the other one.
+    fn mailbox_request(&mut self, start: usize, len: usize) {
+        let Some((i, reply_at, reply_len)) = self.mailbox_sm(2) else { return };
+        if self.al_state() == state::INIT || self.mem[REG_SM + 8 * i + 5] & SM_MAILBOX_FULL != 0 {
+            return;
+        }
+        let request = self.mem[start..start + len].to_vec();
+        let pre_op = self.al_state() == state::PRE_OP;
+        let reply = crate::mailbox::serve(&mut self.dictionary, &request, pre_op, reply_len);
+        let area = &mut self.mem[reply_at..reply_at + reply_len];
+        area.fill(0);
+        area[..reply.len().min(reply_len)].copy_from_slice(&reply[..reply.len().min(reply_len)]);
+        self.mem[REG_SM + 8 * i + 5] |= SM_MAILBOX_FULL;
     }
 
     /// Writes `data` at `addr` and runs the side effects of the registers
@@ -220,6 +286,7 @@ impl Esc {
         let sii_command = touches(REG_SII_CONTROL + 1, 1);
         let time_written = touches(REG_DC_SYSTEM_TIME, 8);
         let activation = touches(REG_DC_ACTIVATION, 1);
+        let request = self.mailbox_sm(1).filter(|&(_, s, l)| touches(s + l - 1, 1));
         // (Re)configuring the watchdog starts its count afresh.
         if touches(REG_SM_WATCHDOG_TIME, 2) {
             self.last_output_write_ns = Some(now_ns);
@@ -234,9 +301,11 @@ impl Esc {
             touches(REG_SM, 8 * SM_COUNT).then(|| std::array::from_fn(|i| self.mem[REG_SM + 8 * i + 6] & 1 != 0));
         for (i, &b) in data.iter().enumerate() {
             let at = addr + i;
-            let sm_locked = enabled.is_some_and(|on| {
-                (REG_SM..REG_SM + 8 * SM_COUNT).contains(&at) && (at - REG_SM) % 8 < 6 && on[(at - REG_SM) / 8]
-            });
+            let in_sm = (REG_SM..REG_SM + 8 * SM_COUNT).contains(&at);
+            // Bytes 0–4 locked while enabled; the status byte 5 is the
+            // ESC's own.
+            let sm_locked = in_sm
+                && ((at - REG_SM) % 8 == 5 || enabled.is_some_and(|on| (at - REG_SM) % 8 < 5 && on[(at - REG_SM) / 8]));
             if !sm_locked && !READ_ONLY.iter().any(|&(lo, hi)| (lo..hi).contains(&at)) {
                 self.mem[at] = b;
             }
@@ -252,6 +321,9 @@ impl Esc {
         }
         if activation {
             self.sync0_switched(now_ns);
+        }
+        if let Some((_, start, len)) = request {
+            self.mailbox_request(start, len);
         }
         true
     }
@@ -352,10 +424,16 @@ impl Esc {
         let refusal = match requested {
             state::INIT | state::PRE_OP => {
                 self.firmware.stop();
+                self.images = None;
                 None
             }
             state::SAFE_OP if current == state::PRE_OP => {
-                self.process_data_config_error().or_else(|| self.firmware.start_inputs(self.at_safe_op()).err())
+                let refused =
+                    self.process_data_config_error().or_else(|| self.firmware.start_inputs(self.at_safe_op()).err());
+                if refused.is_none() {
+                    self.latch_images();
+                }
+                refused
             }
             state::SAFE_OP => (current != state::OP && current != state::SAFE_OP).then_some(code::INVALID_STATE_CHANGE),
             state::OP if current == state::SAFE_OP => {
@@ -378,12 +456,32 @@ impl Esc {
         }
     }
 
+    /// The process image the assignment gives now, and the sync mode in
+    /// 0x1C32/0x1C33:01 (2: DC SYNC0, 1: SM event; ETG.1020).
+    fn latch_images(&mut self) {
+        let (outputs, _) = self.dictionary.image(RX_ASSIGN);
+        let (inputs, _) = self.dictionary.image(TX_ASSIGN);
+        self.images = Some(Images { outputs, inputs });
+        let mode: u16 = if self.firmware.latched().dc_sync { 2 } else { 1 };
+        for sm in [0x1c32, 0x1c33] {
+            if self.dictionary.get(sm, 1).is_some() {
+                self.dictionary.set(sm, 1, &mode.to_le_bytes(), coe::Access::ReadOnly);
+            }
+        }
+    }
+
+    /// Bytes of the output and input images the assignment gives now.
+    fn image_lengths(&self) -> (usize, usize) {
+        (self.dictionary.image(RX_ASSIGN).1, self.dictionary.image(TX_ASSIGN).1)
+    }
+
     /// What the firmware reads at PRE-OP → SAFE-OP.
     fn at_safe_op(&self) -> AtSafeOp {
         let outputs = self.output_sm_controls();
+        let (out_len, in_len) = self.image_lengths();
         AtSafeOp {
-            has_outputs: outputs.clone().next().is_some(),
-            has_inputs: self.spec.sync_managers.iter().any(|sm| !sm.is_outputs()),
+            has_outputs: out_len > 0 && outputs.clone().next().is_some(),
+            has_inputs: in_len > 0,
             watchdog_time: rd16(&self.mem, REG_SM_WATCHDOG_TIME),
             watchdog_divider: rd16(&self.mem, REG_WATCHDOG_DIVIDER),
             watchdog_trigger: outputs.clone().any(|c| c & SM_WATCHDOG_TRIGGER != 0),
@@ -401,13 +499,20 @@ impl Esc {
             .map(|(i, _)| self.mem[REG_SM + 8 * i + 4])
     }
 
-    /// PRE-OP → SAFE-OP checks each process-data SyncManager against the
-    /// SII: enabled, at the SII's address and with the SII's length.
+    /// PRE-OP → SAFE-OP checks each process-data SyncManager: at the SII's
+    /// address, enabled, and as long as the PDO assignment's image (SSC
+    /// `CheckSmSettings`); one with an empty image may stay off.
     fn process_data_config_error(&self) -> Option<u16> {
+        let (out_len, in_len) = self.image_lengths();
         for (i, sm) in self.spec.sync_managers.iter().enumerate() {
+            let want = match sm.kind {
+                3 => out_len,
+                4 => in_len,
+                _ => continue,
+            };
             let reg = REG_SM + 8 * i;
-            let ok =
-                rd16(&self.mem, reg) == sm.start && rd16(&self.mem, reg + 2) == sm.length && self.mem[reg + 6] & 1 == 1;
+            let (start, len, on) = (rd16(&self.mem, reg), usize::from(rd16(&self.mem, reg + 2)), self.mem[reg + 6] & 1 == 1);
+            let ok = if want == 0 { !on || len == 0 } else { start == sm.start && len == want && on };
             if !ok {
                 return Some(if sm.is_outputs() { code::INVALID_OUTPUT_CONFIG } else { code::INVALID_INPUT_CONFIG });
             }
@@ -427,12 +532,20 @@ impl Esc {
         })
     }
 
+    /// Whether SyncManager `i`, as configured and enabled, covers any of
+    /// `physical..physical + len`.
+    fn sm_covers(&self, i: usize, physical: usize, len: usize) -> bool {
+        let reg = REG_SM + 8 * i;
+        let (start, sm_len) = (usize::from(rd16(&self.mem, reg)), usize::from(rd16(&self.mem, reg + 2)));
+        self.mem[reg + 6] & 1 == 1 && physical < start + sm_len && physical + len > start
+    }
+
     /// Process RAM the master wrote through an FMMU: an SM event of each
     /// output SyncManager it covers, which retriggers the watchdog where
     /// that SyncManager's control byte says so.
     pub fn process_data_written(&mut self, physical: usize, len: usize, now_ns: u64) {
         for (i, sm) in self.spec.sync_managers.iter().enumerate() {
-            if sm.is_outputs() && overlaps(sm, physical, len) {
+            if sm.is_outputs() && self.sm_covers(i, physical, len) {
                 self.firmware.output_event();
                 if self.mem[REG_SM + 8 * i + 4] & SM_WATCHDOG_TRIGGER != 0 {
                     self.last_output_write_ns = Some(now_ns);
@@ -443,7 +556,8 @@ impl Esc {
 
     /// Process RAM the master read through an FMMU: an input SM event.
     pub fn process_data_read(&mut self, physical: usize, len: usize) {
-        if self.spec.sync_managers.iter().any(|sm| !sm.is_outputs() && overlaps(sm, physical, len)) {
+        let inputs = self.spec.sync_managers.iter().position(|sm| sm.is_inputs());
+        if inputs.is_some_and(|i| self.sm_covers(i, physical, len)) {
             self.firmware.input_event();
         }
     }
@@ -519,7 +633,27 @@ impl Esc {
     }
 }
 
-fn overlaps(sm: &SmSpec, physical: usize, len: usize) -> bool {
-    let start = usize::from(sm.start);
-    physical < start + usize::from(sm.length) && physical + len > start
+impl Esc {
+    /// The terminal's side of its inputs: `value` into the entry
+    /// `index:sub` wherever the latched assignment put it (nothing if it
+    /// is not mapped, or before SAFE-OP). Allocation-free: it runs on the
+    /// master's RT thread in in-process tests.
+    pub fn set_input(&mut self, index: u16, sub: u8, value: u64) {
+        let Some(placed) = self.images.as_ref().and_then(|i| find(&i.inputs, index, sub)) else { return };
+        let Some(sm) = self.spec.sync_managers.iter().find(|sm| sm.is_inputs()) else { return };
+        let at = usize::from(sm.start);
+        coe::put_bits(&mut self.mem[at..at + 64], placed.bit, placed.bits, value);
+    }
+
+    /// The master's value of the output entry `index:sub`, if mapped.
+    pub fn output(&self, index: u16, sub: u8) -> Option<u64> {
+        let placed = self.images.as_ref().and_then(|i| find(&i.outputs, index, sub))?;
+        let sm = self.spec.sync_managers.iter().find(|sm| sm.is_outputs())?;
+        let at = usize::from(sm.start);
+        Some(coe::get_bits(&self.mem[at..at + 64], placed.bit, placed.bits))
+    }
+}
+
+fn find(placed: &[Placed], index: u16, sub: u8) -> Option<Placed> {
+    placed.iter().copied().find(|p| (p.index, p.sub) == (index, sub))
 }

@@ -1,8 +1,13 @@
 //! The emulated rig: EK1100, EL4134, EL5101 and EL3102 in a line, with the
 //! walking-piezo simulator behind their process data. The EL4134's four
 //! outputs drive the piezo amplifier (gain, offset, rails) into the legs;
-//! the EL5101 counts the stage's encoder (16 bit, wrapping); channel 1 of
-//! the EL3102 reads the capacitive sensor's analogue output.
+//! the EL5101 counts the stage's encoder (16 or 32 bit as the master
+//! assigns, wrapping); channel 1 of the EL3102 reads the capacitive
+//! sensor's analogue output. Each terminal puts its values into the objects
+//! its maps name (`terminals.rs`) wherever the master's PDO assignment
+//! placed them, and honours the settings the master left in its dictionary
+//! (the EL4134's watchdog reaction and default output, the EL3102's
+//! presentation).
 //!
 //! Timing is the SyncManager-event kind: the terminals apply their outputs
 //! and latch new inputs once per process-data frame, after the frame has
@@ -23,8 +28,7 @@ use sim_hal::WalkingPiezoSim;
 
 use crate::esc::Esc;
 use crate::segment::{NotEtherCat, Segment};
-use crate::sii::SiiSpec;
-use crate::terminals::{self, FULL_SCALE_COUNTS, FULL_SCALE_V, status};
+use crate::terminals::{self, Description, FULL_SCALE_COUNTS, FULL_SCALE_V, ai, el5101_status};
 
 /// Wiring positions.
 pub const COUPLER: usize = 0;
@@ -105,7 +109,7 @@ pub struct Rig {
     sim: WalkingPiezoSim,
     params: RigParams,
     pub faults: Faults,
-    toggle: u8,
+    toggle: bool,
     applied_v: [f64; DAC_CHANNELS],
     frames: u64,
     /// The wire log, at most `log_capacity` entries between two takes (0:
@@ -140,7 +144,7 @@ impl Rig {
             sim,
             params,
             faults: Faults::default(),
-            toggle: 0,
+            toggle: false,
             applied_v: [0.0; DAC_CHANNELS],
             frames: 0,
             log: Vec::new(),
@@ -155,15 +159,21 @@ impl Rig {
     /// Replaces the terminal at `position` by one with another product ID
     /// (a wrongly wired rig).
     pub fn replace_product(&mut self, position: usize, product_id: u32) {
-        self.replace_terminal(position, |spec| spec.product_id = product_id);
+        self.replace_terminal(position, |t| t.sii.product_id = product_id);
     }
 
-    /// Replaces the terminal at `position` by one whose SII `change` edits
-    /// (another revision, another edition of its description).
-    pub fn replace_terminal(&mut self, position: usize, change: impl FnOnce(&mut SiiSpec)) {
-        let mut spec = self.segment.escs[position].spec().clone();
-        change(&mut spec);
-        let mut esc = Esc::new(spec, 1_000_000);
+    /// Replaces the terminal at `position` by one whose description
+    /// `change` edits (another revision, another edition of its SII,
+    /// settings another master left in its dictionary).
+    pub fn replace_terminal(&mut self, position: usize, change: impl FnOnce(&mut Description)) {
+        let mut terminal = self.segment.escs[position].description();
+        change(&mut terminal);
+        self.install(position, terminal);
+    }
+
+    /// Puts `terminal` at `position` (a terminal swapped for another).
+    pub fn install(&mut self, position: usize, terminal: Description) {
+        let mut esc = Esc::new(terminal, 1_000_000);
         esc.firmware.sync_error_limit = self.params.sync_error_limit;
         esc.downstream_port = self.segment.escs[position].downstream_port;
         self.segment.escs[position] = esc;
@@ -227,22 +237,28 @@ impl Rig {
             return;
         }
         let dac = &self.segment.escs[DAC];
-        let raw = dac.ram(terminals::DAC_OUTPUTS_AT, 2 * DAC_CHANNELS);
-        let dac_counts = std::array::from_fn(|ch| i16::from_le_bytes([raw[2 * ch], raw[2 * ch + 1]]));
+        let dac_counts = std::array::from_fn(|ch| dac_word(dac, ch));
         let live = dac.outputs_live();
         self.log.push(WireEvent { t_ns: now_ns, what, frame: self.frames, dac_counts, live, legs_v: self.applied_v });
     }
 
-    /// DAC counts → volts → amplifier → legs; 0 V out of OP (after its
-    /// watchdog, a sync error), as the terminal does.
+    /// DAC counts → volts → amplifier → legs. Out of OP (after its
+    /// watchdog, a sync error) each channel does what its 0x80n0:05 says
+    /// ([InfoSys] EL41xx): 0 = the default output 0x80n0:13, 1 = a ramp to
+    /// it (here: reached at once), 2 = hold the last value.
     fn apply_outputs(&mut self) {
         let dac = &self.segment.escs[DAC];
         let live = dac.outputs_live();
-        let raw = dac.ram(terminals::DAC_OUTPUTS_AT, 2 * DAC_CHANNELS);
         let (lo, hi) = self.sim.limits_v();
         let mut legs = [0.0; DAC_CHANNELS];
         for (ch, leg) in legs.iter_mut().enumerate() {
-            let counts = if live { i16::from_le_bytes([raw[2 * ch], raw[2 * ch + 1]]) } else { 0 };
+            let settings = 0x8000 + 0x10 * ch as u16;
+            let reaction = dac.dictionary().number(settings, 0x05).unwrap_or(0);
+            let counts = if live || reaction == 2 {
+                dac_word(dac, ch)
+            } else {
+                dac.dictionary().number(settings, 0x13).unwrap_or(0) as u16 as i16
+            };
             let dac_v = f64::from(counts) / FULL_SCALE_COUNTS * FULL_SCALE_V;
             // The amplifier saturates at its rails.
             *leg = (self.params.amplifier_gain_v_per_v * dac_v + self.params.amplifier_offset_v).clamp(lo, hi);
@@ -251,30 +267,40 @@ impl Rig {
         self.sim.write_volts(&legs).unwrap_or(());
     }
 
-    /// The sensors into the input terminals' RAM, with a fresh toggle.
+    /// The sensors into the input terminals' objects, with a fresh TxPDO
+    /// toggle. The encoder's counter goes to the MDP 511 object 0x6010:11
+    /// and the legacy one 0x6000:02: whichever is mapped, at its width.
     fn latch_inputs(&mut self) {
-        self.toggle ^= status::TOGGLE;
+        self.toggle = !self.toggle;
+        let toggle = u64::from(self.toggle);
         let counts = self.sim.counts().unwrap_or(0);
         let nm = self.sim.displacement_nm().unwrap_or(0.0);
         if !self.faults.frozen[ENCODER] {
-            let counter = (counts as u16).wrapping_add(self.params.encoder_preset_counts);
-            let ram = self.segment.escs[ENCODER].ram_mut(terminals::ENCODER_INPUTS_AT, 5);
-            ram[0] = self.toggle;
-            ram[1..3].copy_from_slice(&counter.to_le_bytes());
+            let counter = counts.wrapping_add(i64::from(self.params.encoder_preset_counts)) as u64;
+            let enc = &mut self.segment.escs[ENCODER];
+            enc.set_input(0x6010, 0x11, counter);
+            enc.set_input(0x6000, 0x02, counter);
+            enc.set_input(0x6010, el5101_status::TXPDO_TOGGLE, toggle);
         }
         if !self.faults.frozen[ADC] {
             let v = (nm - self.params.sensor_offset_nm) / self.params.sensor_nm_per_v;
             let counts = (v / FULL_SCALE_V * FULL_SCALE_COUNTS).round();
-            let (value, flags) = if counts > FULL_SCALE_COUNTS {
-                (FULL_SCALE_COUNTS as i16, status::OVERRANGE | status::ERROR)
-            } else if counts < -FULL_SCALE_COUNTS {
-                (-FULL_SCALE_COUNTS as i16, status::UNDERRANGE | status::ERROR)
-            } else {
-                (counts as i16, 0)
+            let (under, over) = (counts < -FULL_SCALE_COUNTS, counts > FULL_SCALE_COUNTS);
+            let value = counts.clamp(-FULL_SCALE_COUNTS, FULL_SCALE_COUNTS) as i16;
+            let adc = &mut self.segment.escs[ADC];
+            // 0x8000:02 presentation: 0 signed, 2 magnitude + sign bit.
+            let word = match adc.dictionary().number(0x8000, 0x02) {
+                Some(2) if value < 0 => 0x8000 | value.unsigned_abs(),
+                _ => value as u16,
             };
-            let ram = self.segment.escs[ADC].ram_mut(terminals::ADC_INPUTS_AT, 6);
-            ram[0] = self.toggle | flags;
-            ram[1..3].copy_from_slice(&value.to_le_bytes());
+            adc.set_input(0x6000, ai::VALUE, u64::from(word));
+            adc.set_input(0x6000, ai::UNDERRANGE, u64::from(under));
+            adc.set_input(0x6000, ai::OVERRANGE, u64::from(over));
+            adc.set_input(0x6000, ai::ERROR, u64::from(under || over));
+            adc.set_input(0x1800, ai::TXPDO_STATE, u64::from(under || over));
+            for param in [0x1800, 0x1802] {
+                adc.set_input(param, ai::TXPDO_TOGGLE, toggle);
+            }
         }
     }
 
@@ -288,8 +314,19 @@ impl Rig {
         self.frames
     }
 
+    /// The terminal at `position`, for a test's look at its dictionary.
+    pub fn terminal(&self, position: usize) -> &Esc {
+        &self.segment.escs[position]
+    }
+
     /// The simulated stage, for comparisons.
     pub fn sim(&self) -> &WalkingPiezoSim {
         &self.sim
     }
+}
+
+/// The EL4134's output word of channel `ch` (0x70n0:01) in its RAM, 0 if
+/// the master did not map it.
+fn dac_word(dac: &Esc, ch: usize) -> i16 {
+    dac.output(0x7000 + 0x10 * ch as u16, 1).unwrap_or(0) as u16 as i16
 }

@@ -8,14 +8,27 @@
 pub struct SmSpec {
     pub start: u16,
     pub length: u16,
-    /// SM control byte (0x64: buffered, master writes, watchdog trigger;
-    /// 0x20: buffered, master reads).
+    /// SM control byte (0x26: mailbox, master writes, PDI interrupt;
+    /// 0x22: mailbox, master reads; 0x64: buffered, master writes,
+    /// watchdog trigger; 0x20: buffered, master reads).
     pub control: u8,
-    /// 3 = process data the master writes, 4 = process data it reads.
+    /// ETG.2010's SM type: 1 = mailbox out (master → terminal), 2 =
+    /// mailbox in, 3 = process data the master writes, 4 = process data
+    /// it reads.
     pub kind: u8,
 }
 
 impl SmSpec {
+    /// The mailbox the master writes requests into.
+    pub const fn mailbox_out(start: u16, length: u16) -> Self {
+        SmSpec { start, length, control: 0x26, kind: 1 }
+    }
+
+    /// The mailbox the terminal writes replies into.
+    pub const fn mailbox_in(start: u16, length: u16) -> Self {
+        SmSpec { start, length, control: 0x22, kind: 2 }
+    }
+
     /// Process data the master writes (outputs), watchdog-triggering.
     pub const fn outputs(start: u16, length: u16) -> Self {
         SmSpec { start, length, control: 0x64, kind: 3 }
@@ -28,6 +41,10 @@ impl SmSpec {
 
     pub fn is_outputs(&self) -> bool {
         self.kind == 3
+    }
+
+    pub fn is_inputs(&self) -> bool {
+        self.kind == 4
     }
 }
 
@@ -72,6 +89,7 @@ const CAT_END: u16 = 0xffff;
 /// FMMU usage bytes of the FMMU category.
 const FMMU_OUTPUTS: u8 = 1;
 const FMMU_INPUTS: u8 = 2;
+const FMMU_MAILBOX_STATE: u8 = 3;
 
 impl SiiSpec {
     /// The EEPROM image, as bytes (little-endian words).
@@ -84,14 +102,25 @@ impl SiiSpec {
             words[0x08 + 2 * i] = v as u16;
             words[0x09 + 2 * i] = (v >> 16) as u16;
         }
-        // No mailbox (words 0x18..0x1C stay 0): PDOs come from the SII.
+        // The standard mailbox (words 0x18–0x1B: receive offset and size,
+        // send offset and size; 0x1C: protocols, 0x0004 = CoE); none (all
+        // 0) without mailbox SyncManagers: PDOs then come from the SII.
+        let find = |kind| self.sync_managers.iter().find(|sm| sm.kind == kind);
+        if let (Some(out), Some(inb)) = (find(1), find(2)) {
+            words[0x18..0x1d].copy_from_slice(&[out.start, out.length, inb.start, inb.length, 0x0004]);
+        }
         words[0x3e] = 15; // 16 kbit (2 KiB, as EL terminals have) − 1
         words[0x3f] = 1; // SII version
         let mut out = to_bytes(&words);
         category(&mut out, CAT_STRINGS, &strings(&[self.name]));
-        category(&mut out, CAT_GENERAL, &general());
-        let fmmus: Vec<u8> =
-            self.sync_managers.iter().map(|sm| if sm.is_outputs() { FMMU_OUTPUTS } else { FMMU_INPUTS }).collect();
+        category(&mut out, CAT_GENERAL, &general(find(1).is_some()));
+        // FMMU 0 for the outputs, 1 for the inputs, 2 for the mailbox
+        // status (what Beckhoff's SIIs list).
+        let fmmus: Vec<u8> = if self.sync_managers.is_empty() {
+            vec![]
+        } else {
+            vec![FMMU_OUTPUTS, FMMU_INPUTS, FMMU_MAILBOX_STATE]
+        };
         if !fmmus.is_empty() {
             category(&mut out, CAT_FMMU, &fmmus);
         }
@@ -138,12 +167,14 @@ fn strings(list: &[&str]) -> Vec<u8> {
     out
 }
 
-/// The general category: order number and name = string 1, no
-/// CoE/FoE/EoE, ports 0 and 1 E-bus, 32 bytes.
-fn general() -> Vec<u8> {
+/// The general category: order number and name = string 1; with a
+/// mailbox, CoE details SDO + PDO assignment + PDO configuration (bits 0,
+/// 2, 3; no SDO info, no complete access); ports 0 and 1 E-bus; 32 bytes.
+fn general(coe: bool) -> Vec<u8> {
     let mut g = vec![0u8; 32];
     g[2] = 1; // order string index (what masters show as the device name)
     g[3] = 1; // name string index
+    g[5] = if coe { 0x0d } else { 0 };
     g[14] = 0x22; // ports 0/1: E-bus
     g
 }

@@ -93,14 +93,15 @@ fn the_al_state_machine_refuses_a_jump_and_reads_the_sii() {
 }
 
 /// The EL4134 of `line()` at station 0x1001 in PRE-OP, its output
-/// SyncManager configured as its SII says (control 0x64: watchdog trigger).
+/// SyncManager (SM2) configured as its SII says (control 0x64: watchdog
+/// trigger), 8 bytes as its default PDO assignment gives.
 fn el4134_in_pre_op() -> Segment {
     let mut s = line();
     // APWR of its station address, then FPWRs to it.
     let mut f = frame(2, 0xffff, 0x0010, &0x1001u16.to_le_bytes());
     assert!(s.pass(&mut f, 0).is_ok());
     write(&mut s, 0x0120, &[state::PRE_OP, 0]);
-    write(&mut s, 0x0800, &[0x00, 0x11, 0x08, 0x00, 0x64, 0x00, 0x01, 0x00]);
+    write(&mut s, 0x0810, &[0x00, 0x11, 0x08, 0x00, 0x64, 0x00, 0x01, 0x00]);
     s
 }
 
@@ -130,15 +131,42 @@ fn the_firmware_refuses_safe_op_when_the_watchdog_time_and_its_trigger_bit_disag
 fn a_syncmanager_takes_new_settings_only_while_disabled() {
     let mut s = el4134_in_pre_op();
     // Enabled: the control byte keeps 0x64.
-    write(&mut s, 0x0804, &[0x24]);
-    let mut f = frame(4, 0x1001, 0x0804, &[0]);
+    write(&mut s, 0x0814, &[0x24]);
+    let mut f = frame(4, 0x1001, 0x0814, &[0]);
     s.pass(&mut f, 0).unwrap();
     assert_eq!(data(&f, 1), &[0x64]);
     // Disabled, written, enabled again: it takes it.
-    write(&mut s, 0x0806, &[0]);
-    write(&mut s, 0x0804, &[0x24]);
-    write(&mut s, 0x0806, &[1]);
-    let mut f = frame(4, 0x1001, 0x0804, &[0]);
+    write(&mut s, 0x0816, &[0]);
+    write(&mut s, 0x0814, &[0x24]);
+    write(&mut s, 0x0816, &[1]);
+    let mut f = frame(4, 0x1001, 0x0814, &[0]);
     s.pass(&mut f, 0).unwrap();
     assert_eq!(data(&f, 1), &[0x24]);
+}
+
+#[test]
+fn a_coe_upload_goes_through_the_mailbox_syncmanagers_and_reading_the_reply_empties_it() {
+    let mut s = line();
+    let mut f = frame(2, 0xffff, 0x0010, &0x1001u16.to_le_bytes());
+    assert!(s.pass(&mut f, 0).is_ok());
+    // SM0 (out) and SM1 (in) as the SII says, then PRE-OP.
+    write(&mut s, 0x0800, &[0x00, 0x10, 0x80, 0x00, 0x26, 0x00, 0x01, 0x00]);
+    write(&mut s, 0x0808, &[0x80, 0x10, 0x80, 0x00, 0x22, 0x00, 0x01, 0x00]);
+    write(&mut s, 0x0120, &[state::PRE_OP, 0]);
+    // Upload 0x1C12:01 (ETG.1000.6: mailbox header, CoE header service 2,
+    // command 0x40, index, sub-index), padded to the mailbox's 128 bytes.
+    let mut request = vec![0x0a, 0, 0, 0, 0, 0x13, 0x00, 0x20, 0x40, 0x12, 0x1c, 0x01, 0, 0, 0, 0];
+    request.resize(128, 0);
+    write(&mut s, 0x1000, &request);
+    let mut f = frame(4, 0x1001, 0x080d, &[0]);
+    s.pass(&mut f, 0).unwrap();
+    assert_eq!(data(&f, 1)[0] & 0x08, 0x08, "SM1 full: a reply waits");
+    let mut f = frame(4, 0x1001, 0x1080, &[0; 128]);
+    s.pass(&mut f, 0).unwrap();
+    let reply = data(&f, 16).to_vec();
+    assert_eq!(reply[7] >> 4, 3, "an SDO response");
+    assert_eq!((reply[8], &reply[9..12], &reply[12..14]), (0x4b, &[0x12, 0x1c, 0x01][..], &[0x00, 0x16][..]));
+    let mut f = frame(4, 0x1001, 0x080d, &[0]);
+    s.pass(&mut f, 0).unwrap();
+    assert_eq!(data(&f, 1)[0] & 0x08, 0, "read out: empty again");
 }

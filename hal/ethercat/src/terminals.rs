@@ -1,0 +1,95 @@
+//! What piezod asks of each terminal, by object: the start-up list written
+//! in PRE-OP and read back, and the entries the cycle reads or writes, each
+//! with the objects firmware editions use for it. From Beckhoff's terminal
+//! documentation (InfoSys: EL41xx, EL31xx, EL5101 object descriptions and
+//! predefined PDO assignments) and CoE listings of real terminals; the
+//! first power-up guide in the crate's README says what to compare with
+//! the ESI files of the terminals at hand.
+
+use crate::objects::{Object, RX_ASSIGN, Step, TX_ASSIGN};
+
+/// EL4134 channel `ch` (0…3): its output 0x70n0:01, INT16.
+pub fn dac_output(ch: u16) -> Object {
+    Object(0x7000 + 0x10 * ch, 0x01)
+}
+
+/// The EL4134's list: the four channel PDOs 0x1600–0x1603, and per
+/// channel (0x80n0) the watchdog reaction "default output" (:05 = 0) with
+/// the default output 0 V (:13), user scale off (:01), signed
+/// presentation (:02): a terminal another master left at "hold the last
+/// value" would keep the legs live after a fault.
+pub fn dac_start_up() -> Vec<Step> {
+    let mut steps = vec![Step::Assign(RX_ASSIGN, vec![0x1600, 0x1601, 0x1602, 0x1603])];
+    for ch in 0..4u16 {
+        let s = 0x8000 + 0x10 * ch;
+        steps.push(Step::Set(Object(s, 0x05), 0, 1, "watchdog reaction: the default output"));
+        steps.push(Step::Set(Object(s, 0x13), 0, 2, "the default output: 0 V"));
+        steps.push(Step::Set(Object(s, 0x01), 0, 1, "user scale off"));
+        steps.push(Step::Set(Object(s, 0x02), 0, 1, "signed presentation"));
+    }
+    steps
+}
+
+/// The EL5101's counter in the MDP 511 maps (0x6010:11, 16 or 32 bit).
+pub const COUNTER: [Object; 1] = [Object(0x6010, 0x11)];
+/// Its TxPDO toggle: 0x6010:10 in revision 0x03ff0000's listing, 0x1803:09
+/// / 0x1804:09 in the ESI digest of 0x1A03 / 0x1A04.
+pub const ENCODER_TOGGLE: [Object; 3] = [Object(0x6010, 0x10), Object(0x1803, 0x09), Object(0x1804, 0x09)];
+/// Bits that make its count invalid: TxPDO state, sync error.
+pub const ENCODER_INVALID: [(&str, [Object; 3]); 2] = [
+    ("count invalid (TxPDO state bit)", [Object(0x6010, 0x0f), Object(0x1803, 0x07), Object(0x1804, 0x07)]),
+    ("count not in step with SYNC0 (sync error bit)", [Object(0x6010, 0x0e), Object(0x1c32, 0x20), Object(0x1c32, 0x20)]),
+];
+
+/// The EL5101's list: "Standard 16 Bit (MDP 511)" (0x1602 + 0x1A03) or
+/// its 32-bit twin (0x1603 + 0x1A04), and 0x8010 as a position encoder
+/// needs it: no counter reset on the C track or the external input,
+/// quadrature (not up/down) counting, whole counts.
+pub fn encoder_start_up(counter_bits: u32) -> Vec<Step> {
+    let (rx, tx) = if counter_bits == 32 { (0x1603, 0x1a04) } else { (0x1602, 0x1a03) };
+    vec![
+        Step::Assign(RX_ASSIGN, vec![rx]),
+        Step::Assign(TX_ASSIGN, vec![tx]),
+        Step::Set(Object(0x8010, 0x01), 0, 1, "no counter reset on the C track"),
+        Step::Set(Object(0x8010, 0x02), 0, 1, "no counter reset on the external input"),
+        Step::Set(Object(0x8010, 0x03), 0, 1, "quadrature counting, not up/down"),
+        Step::Set(Object(0x8010, 0x0a), 0, 1, "whole counts (no micro increments)"),
+    ]
+}
+
+/// EL3102 channel `ch` (1, 2): its "AI Standard" entries (0x60n0) and
+/// its PDO's parameter object (0x1800, 0x1802).
+pub struct AiChannel {
+    pub value: Object,
+    pub toggle: Object,
+    pub invalid: [(&'static str, Object); 5],
+}
+
+pub fn ai_channel(ch: u16) -> AiChannel {
+    let (obj, param) = (0x6000 + 0x10 * (ch - 1), 0x1800 + 2 * (ch - 1));
+    AiChannel {
+        value: Object(obj, 0x11),
+        toggle: Object(param, 0x09),
+        invalid: [
+            ("input under range (status bit)", Object(obj, 0x01)),
+            ("input over range (status bit)", Object(obj, 0x02)),
+            ("input in error (status bit)", Object(obj, 0x07)),
+            ("input invalid (TxPDO state bit)", Object(param, 0x07)),
+            ("input not in step with SYNC0 (sync error bit)", Object(0x1c32, 0x20)),
+        ],
+    }
+}
+
+/// The EL3102's list: AI Standard for both channels (0x1A00, 0x1A02), and
+/// per channel user scale off, signed presentation, filter off (the
+/// filter decimates: no value per cycle).
+pub fn sensor_start_up() -> Vec<Step> {
+    let mut steps = vec![Step::Assign(TX_ASSIGN, vec![0x1a00, 0x1a02])];
+    for ch in 0..2u16 {
+        let s = 0x8000 + 0x10 * ch;
+        steps.push(Step::Set(Object(s, 0x01), 0, 1, "user scale off"));
+        steps.push(Step::Set(Object(s, 0x02), 0, 1, "signed presentation"));
+        steps.push(Step::Set(Object(s, 0x06), 0, 1, "filter off"));
+    }
+    steps
+}
