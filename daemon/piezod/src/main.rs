@@ -196,7 +196,10 @@ fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> R
                 }
                 let sync: Vec<String> = coe.sync.iter().map(|(o, v)| format!("{o} = {v}")).collect();
                 if !sync.is_empty() {
-                    console::line(&format!("       SM parameters (:01 sync mode, :05 minimum cycle ns): {}", sync.join(", ")));
+                    console::line(&format!(
+                        "       SM parameters (:01 sync mode, :05 minimum cycle ns): {}",
+                        sync.join(", ")
+                    ));
                 }
             }
             None => {
@@ -212,12 +215,8 @@ fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> R
 /// One assigned PDO with each entry's place (byte.bit) in the process
 /// data of the PDOs assigned with it.
 fn placed_listing(pdo: &hal_ethercat::objects::Pdo, all: &[hal_ethercat::objects::Pdo]) -> String {
-    let start: usize = all
-        .iter()
-        .take_while(|p| p.index != pdo.index)
-        .flat_map(|p| &p.entries)
-        .map(|e| usize::from(e.1))
-        .sum();
+    let start: usize =
+        all.iter().take_while(|p| p.index != pdo.index).flat_map(|p| &p.entries).map(|e| usize::from(e.1)).sum();
     let mut bit = start;
     let mut parts = vec![];
     for (o, bits) in &pdo.entries {

@@ -19,8 +19,8 @@ use crate::error::{EcError, Names, leak};
 use crate::layout::Layout;
 use crate::link::{Link, Missed, Transport};
 use crate::objects::{Coe, Object, Pdo, RX_ASSIGN, TX_ASSIGN};
-use crate::terminals;
 use crate::stage::{EthercatStage, MAX_PDI, MAX_SUBDEVICES};
+use crate::terminals;
 use crate::watchdog;
 
 const MAX_FRAMES: usize = 16;
@@ -339,7 +339,11 @@ impl EthercatStage {
             let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
             let mut coe = Coe { link: &mut link, deadline: bring_up_deadline };
             coe.start_up(&sd, steps).map_err(|e| {
-                format!("{}, revision {:#010x}: its start-up list: {e}", role_name(role, t, product_name(t.product_id)), sd.identity().revision)
+                format!(
+                    "{}, revision {:#010x}: its start-up list: {e}",
+                    role_name(role, t, product_name(t.product_id)),
+                    sd.identity().revision
+                )
             })?;
         }
         for mut sd in group.iter_mut(md) {
@@ -359,7 +363,9 @@ impl EthercatStage {
             let mut coe = Coe { link: &mut link, deadline: bring_up_deadline };
             let (rx, tx) = (coe.assignment(&sd, RX_ASSIGN), coe.assignment(&sd, TX_ASSIGN));
             let (rx, tx) = (rx.map_err(|e| format!("{who}: {e}"))?, tx.map_err(|e| format!("{who}: {e}"))?);
-            let bytes = |pdos: &[Pdo]| pdos.iter().flat_map(|p| &p.entries).map(|e| usize::from(e.1)).sum::<usize>().div_ceil(8);
+            let bytes = |pdos: &[Pdo]| {
+                pdos.iter().flat_map(|p| &p.entries).map(|e| usize::from(e.1)).sum::<usize>().div_ceil(8)
+            };
             let (have_in, have_out) = (sd.inputs_raw().len(), sd.outputs_raw().len());
             if (bytes(&tx), bytes(&rx)) != (have_in, have_out) {
                 return Err(format!(

@@ -302,20 +302,35 @@ impl EthercatConfig {
 impl DacTerminal {
     /// The subdevice it names.
     pub fn terminal(&self) -> Terminal {
-        Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id, revision: self.revision }
+        Terminal {
+            position: self.position,
+            vendor_id: self.vendor_id,
+            product_id: self.product_id,
+            revision: self.revision,
+        }
     }
 }
 
 impl EncoderTerminal {
     /// The subdevice it names.
     pub fn terminal(&self) -> Terminal {
-        Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id, revision: self.revision }
+        Terminal {
+            position: self.position,
+            vendor_id: self.vendor_id,
+            product_id: self.product_id,
+            revision: self.revision,
+        }
     }
 }
 
 impl SensorTerminal {
     /// The subdevice it names.
     pub fn terminal(&self) -> Terminal {
-        Terminal { position: self.position, vendor_id: self.vendor_id, product_id: self.product_id, revision: self.revision }
+        Terminal {
+            position: self.position,
+            vendor_id: self.vendor_id,
+            product_id: self.product_id,
+            revision: self.revision,
+        }
     }
 }

@@ -78,11 +78,7 @@ impl Terminal<'_> {
 impl Layout {
     /// The layout from the three terminals' mappings (`who` names them),
     /// for a counter of `counter_bits` and sensor channel `channel`.
-    pub(crate) fn resolve(
-        mappings: [(&str, &[Pdo]); 3],
-        counter_bits: u32,
-        channel: u16,
-    ) -> Result<Layout, String> {
+    pub(crate) fn resolve(mappings: [(&str, &[Pdo]); 3], counter_bits: u32, channel: u16) -> Result<Layout, String> {
         let [dac, encoder, sensor] = mappings.map(|(who, pdos)| Terminal { who, pdos, placed: place(pdos) });
         let mut out = [Field::default(); 4];
         for (ch, f) in out.iter_mut().enumerate() {

@@ -83,7 +83,13 @@ impl Coe<'_> {
         }
     }
 
-    fn write<S: Deref<Target = SubDevice>>(&mut self, sd: &SubDeviceRef<'_, S>, o: Object, v: u32, bytes: u8) -> Result<(), String> {
+    fn write<S: Deref<Target = SubDevice>>(
+        &mut self,
+        sd: &SubDeviceRef<'_, S>,
+        o: Object,
+        v: u32,
+        bytes: u8,
+    ) -> Result<(), String> {
         let future_result = match bytes {
             1 => self.link.run(sd.sdo_write(o.0, o.1, v as u8), (self.deadline)()),
             2 => self.link.run(sd.sdo_write(o.0, o.1, v as u16), (self.deadline)()),
@@ -97,7 +103,12 @@ impl Coe<'_> {
     }
 
     /// A number of `bytes` bytes.
-    pub(crate) fn number<S: Deref<Target = SubDevice>>(&mut self, sd: &SubDeviceRef<'_, S>, o: Object, bytes: u8) -> Result<u32, String> {
+    pub(crate) fn number<S: Deref<Target = SubDevice>>(
+        &mut self,
+        sd: &SubDeviceRef<'_, S>,
+        o: Object,
+        bytes: u8,
+    ) -> Result<u32, String> {
         Ok(match bytes {
             1 => u32::from(self.read::<S, u8>(sd, o)?),
             2 => u32::from(self.read::<S, u16>(sd, o)?),
@@ -106,7 +117,11 @@ impl Coe<'_> {
     }
 
     /// The PDOs assignment object `assign` lists and their mappings.
-    pub(crate) fn assignment<S: Deref<Target = SubDevice>>(&mut self, sd: &SubDeviceRef<'_, S>, assign: u16) -> Result<Vec<Pdo>, String> {
+    pub(crate) fn assignment<S: Deref<Target = SubDevice>>(
+        &mut self,
+        sd: &SubDeviceRef<'_, S>,
+        assign: u16,
+    ) -> Result<Vec<Pdo>, String> {
         let n: u8 = self.read(sd, Object(assign, 0))?;
         let mut pdos = vec![];
         for s in 1..=n {
@@ -124,7 +139,11 @@ impl Coe<'_> {
 
     /// Runs a start-up list: each step written, then read back. `Err`
     /// names the object, what was written and what reads.
-    pub(crate) fn start_up<S: Deref<Target = SubDevice>>(&mut self, sd: &SubDeviceRef<'_, S>, steps: &[Step]) -> Result<(), String> {
+    pub(crate) fn start_up<S: Deref<Target = SubDevice>>(
+        &mut self,
+        sd: &SubDeviceRef<'_, S>,
+        steps: &[Step],
+    ) -> Result<(), String> {
         for step in steps {
             match step {
                 Step::Assign(index, pdos) => {
@@ -135,11 +154,16 @@ impl Coe<'_> {
                     self.write(sd, Object(*index, 0), pdos.len() as u32, 1)?;
                     let read: Vec<u16> = self.assignment(sd, *index)?.iter().map(|p| p.index).collect();
                     if read != *pdos {
-                        return Err(format!("the PDO assignment {index:#06x} reads {read:#06x?} after {pdos:#06x?} was written"));
+                        return Err(format!(
+                            "the PDO assignment {index:#06x} reads {read:#06x?} after {pdos:#06x?} was written"
+                        ));
                     }
                 }
                 Step::Set(o, v, bytes, what) => {
-                    self.write(sd, *o, *v, *bytes)?;
+                    if let Err(e) = self.write(sd, *o, *v, *bytes) {
+                        let now = self.number(sd, *o, *bytes).map_or(String::new(), |r| format!("; it reads {r:#x}"));
+                        return Err(format!("{e} ({what}){now}"));
+                    }
                     let read = self.number(sd, *o, *bytes)?;
                     if read != *v {
                         return Err(format!("{o} ({what}) reads {read:#x} after {v:#x} was written"));

@@ -38,7 +38,10 @@ pub const ENCODER_TOGGLE: [Object; 3] = [Object(0x6010, 0x10), Object(0x1803, 0x
 /// Bits that make its count invalid: TxPDO state, sync error.
 pub const ENCODER_INVALID: [(&str, [Object; 3]); 2] = [
     ("count invalid (TxPDO state bit)", [Object(0x6010, 0x0f), Object(0x1803, 0x07), Object(0x1804, 0x07)]),
-    ("count not in step with SYNC0 (sync error bit)", [Object(0x6010, 0x0e), Object(0x1c32, 0x20), Object(0x1c32, 0x20)]),
+    (
+        "count not in step with SYNC0 (sync error bit)",
+        [Object(0x6010, 0x0e), Object(0x1c32, 0x20), Object(0x1c32, 0x20)],
+    ),
 ];
 
 /// The EL5101's list: "Standard 16 Bit (MDP 511)" (0x1602 + 0x1A03) or

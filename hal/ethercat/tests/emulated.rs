@@ -14,59 +14,14 @@
 
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
+mod common;
+
 use std::sync::{Arc, Mutex};
 
+use common::{Shared, cycle, driven, ethercrab_now, open, opened, params, rig, walk};
 use ecat_emu::{ForeignFrames, Rig, RigParams, esc, rig as at};
 use hal::{CapacitiveSensor, CycleIo, Encoder, Error as _, ErrorKind, PiezoDac};
-use hal_ethercat::{EcError, EthercatConfig, EthercatStage, Transport, Wire};
-use sim_hal::{WalkingPiezoSim, WalkingPiezoSimParams};
-
-/// The rig, shared between the wire and the test.
-#[derive(Clone)]
-struct Shared(Arc<Mutex<Rig>>);
-
-impl Wire for Shared {
-    fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> bool {
-        self.0.lock().unwrap().pass(frame, now_ns).unwrap_or(false)
-    }
-}
-
-/// The rigs' settings: the sync check off (see above).
-fn params() -> RigParams {
-    RigParams { sync_error_limit: 0, ..RigParams::default() }
-}
-
-fn rig(params: RigParams) -> Rig {
-    Rig::new(WalkingPiezoSim::new(&WalkingPiezoSimParams::default(), 4000.0).unwrap(), params)
-}
-
-/// The segment opened (SAFE-OP, OP requested), not started.
-fn opened(params: RigParams, change: impl FnOnce(&mut Rig)) -> (EthercatStage, Shared) {
-    let mut rig = rig(params);
-    change(&mut rig);
-    let shared = Shared(Arc::new(Mutex::new(rig)));
-    let stage = EthercatStage::open(&EthercatConfig::default(), 250e-6, Transport::InProcess(Box::new(shared.clone())));
-    (stage.unwrap(), shared)
-}
-
-/// The segment in OP, ready for its first cycle.
-fn open(params: RigParams, change: impl FnOnce(&mut Rig)) -> (EthercatStage, Shared) {
-    let (mut stage, rig) = opened(params, change);
-    stage.start().unwrap();
-    (stage, rig)
-}
-
-/// One cycle with the legs at `v` volts.
-fn cycle(stage: &mut EthercatStage, v: [f64; 4]) -> Result<(), EcError> {
-    stage.begin_cycle()?;
-    stage.write_volts(&v)?;
-    stage.end_cycle()
-}
-
-fn walk(k: usize) -> [f64; 4] {
-    let a = k as f64 * 2e-3;
-    [24.0 + 20.0 * a.sin(), 24.0 - 20.0 * a.sin(), 24.0 + 20.0 * a.cos(), 24.0 - 20.0 * a.cos()]
-}
+use hal_ethercat::{EthercatConfig, EthercatStage, Transport, Wire};
 
 #[test]
 fn the_encoder_counts_follow_the_stage_across_16_bit_wraps() {
@@ -174,11 +129,6 @@ fn a_wrong_product_id_is_refused_naming_the_position_and_both_ids() {
     assert!(e.contains("position 1") && e.contains("0x10263052") && e.contains("0x10243052"), "{e}");
 }
 
-/// Whether the legs are driven.
-fn driven(rig: &Rig) -> bool {
-    rig.applied_v().iter().any(|&v| v > 1.0)
-}
-
 #[test]
 fn the_dac_watchdog_drops_the_outputs_to_0_v_when_the_frames_stop() {
     // The sync check off (limit 0): the watchdog alone guards the outputs.
@@ -249,10 +199,6 @@ fn out_of_range_leg_volts_are_an_error_never_clipped() {
     let e = stage.write_volts(&[24.0, 24.0, 24.0, 48.5]).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::OutOfRange);
     assert!(stage.write_volts(&[f64::NAN, 0.0, 0.0, 0.0]).is_err(), "a NaN is refused");
-}
-
-fn ethercrab_now() -> u64 {
-    hal_ethercat::link::now_ns()
 }
 
 #[test]

@@ -161,10 +161,7 @@ impl Dictionary {
     /// What a PDO maps.
     pub fn mapping(&self, pdo: u16) -> Vec<Mapped> {
         let n = self.number(pdo, 0).unwrap_or(0) as u8;
-        (1..=n)
-            .filter_map(|s| self.number(pdo, s))
-            .map(|v| ((v >> 16) as u16, (v >> 8) as u8, v as u8))
-            .collect()
+        (1..=n).filter_map(|s| self.number(pdo, s)).map(|v| ((v >> 16) as u16, (v >> 8) as u8, v as u8)).collect()
     }
 
     /// The process image of an assignment: its PDOs' entries one after

@@ -511,7 +511,8 @@ impl Esc {
                 _ => continue,
             };
             let reg = REG_SM + 8 * i;
-            let (start, len, on) = (rd16(&self.mem, reg), usize::from(rd16(&self.mem, reg + 2)), self.mem[reg + 6] & 1 == 1);
+            let (start, len, on) =
+                (rd16(&self.mem, reg), usize::from(rd16(&self.mem, reg + 2)), self.mem[reg + 6] & 1 == 1);
             let ok = if want == 0 { !on || len == 0 } else { start == sm.start && len == want && on };
             if !ok {
                 return Some(if sm.is_outputs() { code::INVALID_OUTPUT_CONFIG } else { code::INVALID_INPUT_CONFIG });
@@ -643,6 +644,15 @@ impl Esc {
         let Some(sm) = self.spec.sync_managers.iter().find(|sm| sm.is_inputs()) else { return };
         let at = usize::from(sm.start);
         coe::put_bits(&mut self.mem[at..at + 64], placed.bit, placed.bits, value);
+    }
+
+    /// The value of the input entry `index:sub` as the master will read
+    /// it, if mapped.
+    pub fn input(&self, index: u16, sub: u8) -> Option<u64> {
+        let placed = self.images.as_ref().and_then(|i| find(&i.inputs, index, sub))?;
+        let sm = self.spec.sync_managers.iter().find(|sm| sm.is_inputs())?;
+        let at = usize::from(sm.start);
+        Some(coe::get_bits(&self.mem[at..at + 64], placed.bit, placed.bits))
     }
 
     /// The master's value of the output entry `index:sub`, if mapped.

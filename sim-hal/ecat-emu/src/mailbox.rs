@@ -126,7 +126,10 @@ mod tests {
         let r = serve(&mut d, &request(0x40, 0x1018, 1, [0; 4]), true, 128);
         assert_eq!((r[5], r[8], &r[12..16]), (0x53, 0x43, &[2, 0, 0, 0][..]), "expedited, 4 bytes, counter 5");
         let r = serve(&mut d, &request(0x40, 0x1008, 0, [0; 4]), true, 128);
-        assert_eq!((u16::from_le_bytes([r[0], r[1]]), r[8], &r[12..16], &r[16..]), (16, 0x41, &[6, 0, 0, 0][..], &b"EL3102"[..]));
+        assert_eq!(
+            (u16::from_le_bytes([r[0], r[1]]), r[8], &r[12..16], &r[16..]),
+            (16, 0x41, &[6, 0, 0, 0][..], &b"EL3102"[..])
+        );
         let r = serve(&mut d, &request(0x40, 0x1009, 0, [0; 4]), true, 128);
         assert_eq!((r[8], u32::from_le_bytes([r[12], r[13], r[14], r[15]])), (0x80, abort::NO_OBJECT));
         let code = |r: Vec<u8>| u32::from_le_bytes([r[12], r[13], r[14], r[15]]);

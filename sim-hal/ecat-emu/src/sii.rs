@@ -116,11 +116,8 @@ impl SiiSpec {
         category(&mut out, CAT_GENERAL, &general(find(1).is_some()));
         // FMMU 0 for the outputs, 1 for the inputs, 2 for the mailbox
         // status (what Beckhoff's SIIs list).
-        let fmmus: Vec<u8> = if self.sync_managers.is_empty() {
-            vec![]
-        } else {
-            vec![FMMU_OUTPUTS, FMMU_INPUTS, FMMU_MAILBOX_STATE]
-        };
+        let fmmus: Vec<u8> =
+            if self.sync_managers.is_empty() { vec![] } else { vec![FMMU_OUTPUTS, FMMU_INPUTS, FMMU_MAILBOX_STATE] };
         if !fmmus.is_empty() {
             category(&mut out, CAT_FMMU, &fmmus);
         }
