@@ -346,8 +346,12 @@ impl EthercatStage {
                 )
             })?;
         }
-        for mut sd in group.iter_mut(md) {
-            sd.set_dc_sync(DcSync::Sync0);
+        // SYNC0 for the terminals that latch and apply process data; the
+        // coupler has none (its ESI describes no DC op mode) and stays the
+        // reference clock only.
+        let coupler = usize::from(cfg.coupler.position);
+        for (i, mut sd) in group.iter_mut(md).enumerate() {
+            sd.set_dc_sync(if i == coupler { DcSync::Disabled } else { DcSync::Sync0 });
         }
         let group = link
             .run(group.into_pre_op_pdi(md), bring_up_deadline())

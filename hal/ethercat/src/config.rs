@@ -299,38 +299,27 @@ impl EthercatConfig {
     }
 }
 
+impl Terminal {
+    fn of(position: u16, vendor_id: u32, product_id: u32, revision: Option<u32>) -> Terminal {
+        Terminal { position, vendor_id, product_id, revision }
+    }
+}
+
+/// The subdevice each terminal entry names.
 impl DacTerminal {
-    /// The subdevice it names.
     pub fn terminal(&self) -> Terminal {
-        Terminal {
-            position: self.position,
-            vendor_id: self.vendor_id,
-            product_id: self.product_id,
-            revision: self.revision,
-        }
+        Terminal::of(self.position, self.vendor_id, self.product_id, self.revision)
     }
 }
 
 impl EncoderTerminal {
-    /// The subdevice it names.
     pub fn terminal(&self) -> Terminal {
-        Terminal {
-            position: self.position,
-            vendor_id: self.vendor_id,
-            product_id: self.product_id,
-            revision: self.revision,
-        }
+        Terminal::of(self.position, self.vendor_id, self.product_id, self.revision)
     }
 }
 
 impl SensorTerminal {
-    /// The subdevice it names.
     pub fn terminal(&self) -> Terminal {
-        Terminal {
-            position: self.position,
-            vendor_id: self.vendor_id,
-            product_id: self.product_id,
-            revision: self.revision,
-        }
+        Terminal::of(self.position, self.vendor_id, self.product_id, self.revision)
     }
 }

@@ -270,3 +270,18 @@ fn foreign_frames_on_the_wire_are_counted_and_change_nothing() {
     // Within the EL4134's 16-bit step on the legs (0.3 mV × 4.8).
     assert!(applied.iter().zip(walk(999)).all(|(a, w)| (a - w).abs() < 0.01), "{applied:?}");
 }
+
+#[test]
+fn sync0_is_switched_on_in_the_terminals_with_process_data_and_not_in_the_coupler() {
+    let (_stage, rig) = open(params(), |_| {});
+    let mut r = rig.0.lock().unwrap();
+    let activation = |r: &mut Rig, pos: usize| {
+        let mut b = [0u8];
+        assert!(r.segment.escs[pos].read(0x0981, &mut b, 0, false));
+        b[0]
+    };
+    assert_eq!(activation(&mut r, at::COUPLER), 0, "the EK1100: no SYNC0");
+    for pos in [at::DAC, at::ENCODER, at::ADC] {
+        assert_eq!(activation(&mut r, pos) & 0x03, 0x03, "terminal {pos}: cyclic + SYNC0");
+    }
+}
