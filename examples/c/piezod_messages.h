@@ -32,6 +32,7 @@
 #define PIEZOD_FLAG_IIC_LEARNING_OFF 64u
 #define PIEZOD_FLAG_AT_TRAVEL_LIMIT 128u
 #define PIEZOD_FLAG_OUTPUT_SATURATED 256u
+#define PIEZOD_FLAG_INPUTS_HELD 512u
 
 /* Command.kind (arguments: see daemon/protocol/src/request.rs) */
 #define PIEZOD_CMD_FEEDBACK_GAIN 1u

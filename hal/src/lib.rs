@@ -116,6 +116,13 @@ pub trait CycleIo: ErrorType {
     /// Commits the outputs written during the cycle (fieldbus: send the
     /// frame; simulator: apply them and advance by one period).
     fn end_cycle(&mut self) -> Result<(), Self::Error>;
+    /// Whether the inputs the last `begin_cycle` latched are new: `false`
+    /// when a fieldbus rode through a lost frame and its inputs are still
+    /// those of the frame before (the station holds its estimate and flags
+    /// the cycle). A simulator's are always new.
+    fn inputs_fresh(&self) -> bool {
+        true
+    }
     /// How much later (ns; negative: earlier) than one period after this
     /// cycle the next should start, to stay in phase with the device's own
     /// clock (a fieldbus's distributed clock). 0: the host clock leads.
@@ -184,6 +191,10 @@ impl<T: CycleIo + ?Sized> CycleIo for &mut T {
 
     fn end_cycle(&mut self) -> Result<(), Self::Error> {
         T::end_cycle(self)
+    }
+
+    fn inputs_fresh(&self) -> bool {
+        T::inputs_fresh(self)
     }
 
     fn phase_correction_ns(&self) -> i64 {

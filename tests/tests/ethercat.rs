@@ -11,7 +11,7 @@ mod common;
 use std::process::Command;
 use std::time::Duration;
 
-use common::{arg, bin, json, piezod, profile_with, spawn_run};
+use common::{arg, bin, json, piezoctl, piezod, profile_with, spawn_run, wait_until_up};
 
 const ECAT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
 
@@ -244,7 +244,7 @@ fn clear_fault_after_the_fault_has_passed_drives_the_legs_again_and_the_stop_ram
         std::thread::sleep(Duration::from_millis(50));
     }
     std::thread::sleep(Duration::from_millis(200));
-    let out = common::piezoctl(&["set", "--instance", &instance, "clear-fault"]);
+    let out = piezoctl(&["set", "--instance", &instance, "clear-fault"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
     std::thread::sleep(Duration::from_millis(1500));
     // SAFETY: kill(2) on the child's pid.
@@ -431,4 +431,35 @@ fn over_a_veth_pair_the_raw_socket_transport_brings_the_emulator_to_op() {
     } else {
         assert!(stdout.contains("exit=0"), "{stdout}");
     }
+}
+
+#[test]
+fn two_lost_frames_ride_through_flagged_in_telemetry_and_three_in_a_row_fault_naming_the_limit() {
+    let fault = |n: u32| format!("[emulator.fault]\nat_s = 3.0\nkind = \"lose-frames\"\nframes = {n}\n");
+    let ride = spawn_run(&emulated("ride-2", &fault(2)), "5");
+    let trip = spawn_run(&emulated("ride-3", &fault(3)), "5");
+    // The telemetry of the run that rides through, from before the loss
+    // (3 s into the run) to after it.
+    let instance = format!("test-{}-ride-2", std::process::id());
+    wait_until_up(&instance);
+    let out = std::env::temp_dir().join(format!("piezod-test-{}-ride-2.csv", std::process::id()));
+    let rec = piezoctl(&["record", "--instance", &instance, "--duration", "3.5", "--out", arg(&out)]);
+    assert!(rec.status.success(), "{}", String::from_utf8_lossy(&rec.stderr));
+    let (r, t) = (json(&ride.wait_with_output().unwrap()), json(&trip.wait_with_output().unwrap()));
+    assert_eq!(r["fault"], serde_json::Value::Null, "two lost frames ride through: {r}");
+    assert_eq!(r["rt_heap_allocations"], 0);
+    let reason = t["fault"].as_str().unwrap_or_default();
+    assert!(reason.contains("frame lost, more in a row than ethercat.max_missed_frames (got 3, expected 2)"), "{t}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let flags = header.iter().position(|h| *h == "flags").unwrap();
+    let held = text
+        .lines()
+        .skip(1)
+        .filter(|l| {
+            l.split(',').nth(flags).unwrap().parse::<u32>().unwrap() & protocol::messages::FLAG_INPUTS_HELD != 0
+        })
+        .count();
+    assert!(text.lines().count() > 1000, "the recording covers the loss");
+    assert_eq!(held, 2, "the two cycles after the lost frames ran on held inputs");
 }

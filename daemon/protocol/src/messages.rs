@@ -71,6 +71,9 @@ pub const FLAG_IIC_LEARNING_OFF: u32 = 64;
 pub const FLAG_AT_TRAVEL_LIMIT: u32 = 128;
 /// The command exceeded the device's output range and was clamped to it.
 pub const FLAG_OUTPUT_SATURATED: u32 = 256;
+/// No new measurement this cycle: the fieldbus rode through a lost frame
+/// (`ethercat.max_missed_frames`) and the loop ran on the last one.
+pub const FLAG_INPUTS_HELD: u32 = 512;
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

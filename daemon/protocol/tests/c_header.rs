@@ -37,6 +37,7 @@ fn the_c_header_matches_the_rust_messages() {
         ("PIEZOD_FLAG_IIC_LEARNING_OFF", FLAG_IIC_LEARNING_OFF),
         ("PIEZOD_FLAG_AT_TRAVEL_LIMIT", FLAG_AT_TRAVEL_LIMIT),
         ("PIEZOD_FLAG_OUTPUT_SATURATED", FLAG_OUTPUT_SATURATED),
+        ("PIEZOD_FLAG_INPUTS_HELD", FLAG_INPUTS_HELD),
     ]
     .iter()
     .map(|(c, v)| (c.to_string(), *v))

@@ -13,7 +13,7 @@ use ethercrab::{DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduStorage, S
 use hal::{CycleIo, DAC_CHANNELS, ErrorKind, PiezoDac};
 
 use crate::al_status;
-use crate::checks::{DcWindow, Toggle};
+use crate::checks::{DcWindow, MissedFrames, Toggle};
 use crate::config::{EthercatConfig, Terminal};
 use crate::error::{EcError, Names, leak};
 use crate::layout::Layout;
@@ -457,6 +457,8 @@ impl EthercatStage {
             phase_correction_ns: 0,
             phase_error_ns: 0,
             dc_drift_ns: (period_s * 1e9 / 1000.0).ceil() as i64,
+            missed: MissedFrames::new((1.0 / period_s).round() as u32),
+            fresh: true,
             failed: None,
             left_op: [None; MAX_SUBDEVICES],
         })

@@ -33,6 +33,14 @@ pub struct EthercatConfig {
     /// Cycles an input terminal may show the same TxPDO toggle before its
     /// inputs count as stale.
     pub stale_cycles: u32,
+    /// Lost or late frames in a row the loop rides through, told that its
+    /// inputs are not new (IgH- and SOEM-based controllers do the same);
+    /// one more is a fault. A DC terminal at the slave stack's sync error
+    /// limit (4) leaves OP at its third SYNC0 without a frame anyway.
+    pub max_missed_frames: u32,
+    /// Missed frames within one second beyond this are a fault, however
+    /// spread out.
+    pub max_missed_frames_per_s: u32,
     /// |DC time advance − host clock advance| over one cycle beyond this is
     /// lost DC sync (ns).
     pub dc_tolerance_ns: u64,
@@ -59,6 +67,8 @@ impl Bounded for EthercatConfig {
         Bound::new("cycle_shift_us", 0.0, 1e5),
         Bound::new("frame_timeout_us", 1.0, 1e5),
         Bound::new("stale_cycles", 1.0, 1000.0),
+        Bound::new("max_missed_frames", 0.0, 10.0),
+        Bound::new("max_missed_frames_per_s", 0.0, 1000.0),
         Bound::new("dc_tolerance_ns", 100.0, 1e7),
         Bound::new("watchdog_ms", 0.1, 6553.5),
     ];
@@ -180,6 +190,8 @@ impl Default for EthercatConfig {
             cycle_shift_us: 125.0,
             frame_timeout_us: 200.0,
             stale_cycles: 3,
+            max_missed_frames: 2,
+            max_missed_frames_per_s: 40,
             dc_tolerance_ns: 20_000,
             watchdog_ms: 100.0,
             coupler: Terminal { position: 0, vendor_id: BECKHOFF, product_id: EK1100, revision: None },
@@ -264,6 +276,9 @@ impl EthercatConfig {
         }
         if !(2.0 * period_s * 1e3..=6553.5).contains(&self.watchdog_ms) {
             return Err(format!("ethercat.watchdog_ms = {} must lie in [2 periods, 6553.5 ms]", self.watchdog_ms));
+        }
+        if self.max_missed_frames > 10 {
+            return Err(format!("ethercat.max_missed_frames = {} must be at most 10", self.max_missed_frames));
         }
         if self.encoder.counter_bits != 16 && self.encoder.counter_bits != 32 {
             return Err(format!("ethercat.encoder.counter_bits = {} must be 16 or 32", self.encoder.counter_bits));

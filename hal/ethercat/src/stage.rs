@@ -11,7 +11,7 @@ use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 use hal::{CapacitiveSensor, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
 
 use crate::al_status;
-use crate::checks::{DcWindow, Toggle};
+use crate::checks::{Breach, DcWindow, MissedFrames, Toggle};
 use crate::config::EthercatConfig;
 use crate::error::{EcError, Names};
 use crate::layout::{Field, Layout};
@@ -56,6 +56,10 @@ pub struct EthercatStage {
     pub(crate) shift_ns: i64,
     pub(crate) phase_correction_ns: i64,
     pub(crate) phase_error_ns: i64,
+    /// Lost or late frames, in a row and per second, and whether the last
+    /// exchange brought new inputs (`false`: ridden through).
+    pub(crate) missed: MissedFrames,
+    pub(crate) fresh: bool,
     /// The last exchange's failure, reported again by `begin_cycle`.
     pub(crate) failed: Option<EcError>,
     /// Why each subdevice out of OP left it (its AL status code's text),
@@ -142,16 +146,10 @@ impl EthercatStage {
             Ok(Err(_)) => {
                 return Err(EcError::new(ErrorKind::Other, self.names.group, "process-data frame refused", None));
             }
-            Err(Missed::Lost) => return Err(EcError::new(ErrorKind::Timeout, self.names.group, "frame lost", None)),
-            Err(Missed::Late) => {
-                return Err(EcError::new(
-                    ErrorKind::Timeout,
-                    self.names.group,
-                    "frame late (no reply within ethercat.frame_timeout_us)",
-                    None,
-                ));
-            }
+            Err(m) => return self.ride_through(m),
         };
+        self.missed.passed();
+        self.fresh = true;
         let mut inputs = None;
         for (i, state) in response.subdevice_states.iter().enumerate() {
             let device = self.name_of(i as u16);
@@ -222,6 +220,28 @@ impl EthercatStage {
         Ok(inputs)
     }
 
+    /// A frame lost or late: ridden through (its outputs go with the next
+    /// one, the inputs stay those of the last, `inputs_fresh` says so) up
+    /// to `max_missed_frames` in a row and `max_missed_frames_per_s`, a
+    /// fault beyond.
+    fn ride_through(&mut self, m: Missed) -> Result<Option<EcError>, EcError> {
+        self.fresh = false;
+        let (lost, late) = (
+            "frame lost, more in a row than ethercat.max_missed_frames",
+            "frame late (no reply within ethercat.frame_timeout_us), more in a row than ethercat.max_missed_frames",
+        );
+        let breach = self.missed.missed(self.cfg.max_missed_frames, self.cfg.max_missed_frames_per_s);
+        let (what, seen) = match breach {
+            Ok(()) => return Ok(None),
+            Err(Breach::InRow(n)) => (if m == Missed::Lost { lost } else { late }, (n, self.cfg.max_missed_frames)),
+            Err(Breach::PerSecond(n)) => (
+                "frames lost or late, more within a second than ethercat.max_missed_frames_per_s",
+                (n, self.cfg.max_missed_frames_per_s),
+            ),
+        };
+        Err(EcError::new(ErrorKind::Timeout, self.names.group, what, Some((i64::from(seen.0), i64::from(seen.1)))))
+    }
+
     pub(crate) fn name_of(&self, position: u16) -> &'static str {
         if position == self.cfg.dac.position {
             self.names.dac
@@ -275,6 +295,10 @@ impl CycleIo for EthercatStage {
         self.last_raw = raw;
         self.decode_sensor();
         Ok(())
+    }
+
+    fn inputs_fresh(&self) -> bool {
+        self.fresh
     }
 
     fn phase_correction_ns(&self) -> i64 {

@@ -72,7 +72,12 @@ fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
             "subdevice 1 (DAC, EL4134): left OP",
             false,
         ),
-        (|r| r.faults.drop_frames = true, ErrorKind::Timeout, "frame lost", false),
+        (
+            |r| r.faults.drop_frames = true,
+            ErrorKind::Timeout,
+            "frame lost, more in a row than ethercat.max_missed_frames (got 3, expected 2)",
+            false,
+        ),
         (
             |r| r.segment.escs[at::COUPLER].jump_clock(1_000_000),
             ErrorKind::Other,
@@ -91,7 +96,15 @@ fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
         // the inputs is seen by that exchange and reported by the next
         // begin_cycle. Stale inputs take `stale_cycles` (3) frames more,
         // after the one that still brings the last fresh value.
-        let allowed = if says.contains("stale") { EthercatConfig::default().stale_cycles + 3 } else { 2 };
+        // Lost frames ride through `max_missed_frames` (2) before the fault.
+        let defaults = EthercatConfig::default();
+        let allowed = if says.contains("stale") {
+            defaults.stale_cycles + 3
+        } else if says.contains("frame lost") {
+            defaults.max_missed_frames + 2
+        } else {
+            2
+        };
         let e = (0..allowed).find_map(|k| cycle(&mut stage, walk(k as usize)).err()).expect(says);
         assert_eq!(e.kind(), kind, "{e}");
         assert!(e.to_string().contains(says), "{e}");
@@ -102,7 +115,7 @@ fn each_fault_fails_the_next_exchange_naming_the_subdevice() {
         stage.write_volts(&[0.0; 4]).unwrap();
         assert_eq!(stage.end_cycle().is_ok(), deliverable, "{says}");
         let mut r = rig.0.lock().unwrap();
-        if says == "frame lost" {
+        if says.contains("frame lost") {
             assert!(r.applied_v().iter().any(|&v| v > 1.0), "the legs hold until the watchdog");
             r.idle(ethercrab_now() + 101_000_000);
         }
@@ -284,4 +297,36 @@ fn sync0_is_switched_on_in_the_terminals_with_process_data_and_not_in_the_couple
     for pos in [at::DAC, at::ENCODER, at::ADC] {
         assert_eq!(activation(&mut r, pos) & 0x03, 0x03, "terminal {pos}: cyclic + SYNC0");
     }
+}
+
+#[test]
+fn two_lost_frames_ride_through_with_the_inputs_held_and_a_third_in_a_row_faults() {
+    let (mut stage, rig) = open(params(), |_| {});
+    for k in 0..100 {
+        cycle(&mut stage, walk(k)).unwrap();
+    }
+    rig.0.lock().unwrap().faults.drop_next = 2;
+    // The two frames lost: no error, the inputs held and said to be.
+    stage.begin_cycle().unwrap();
+    let counts = stage.counts().unwrap();
+    stage.write_volts(&walk(100)).unwrap();
+    stage.end_cycle().unwrap();
+    for k in 101..103 {
+        stage.begin_cycle().unwrap();
+        assert!(!stage.inputs_fresh(), "cycle {k}: the inputs of the last frame that came back");
+        assert_eq!(stage.counts().unwrap(), counts);
+        stage.write_volts(&walk(k)).unwrap();
+        stage.end_cycle().unwrap();
+    }
+    stage.begin_cycle().unwrap();
+    assert!(stage.inputs_fresh(), "the frame after them came back");
+    stage.end_cycle().unwrap();
+    // Three in a row: the third is a fault naming the limit.
+    rig.0.lock().unwrap().faults.drop_next = 3;
+    let e = (0..3).find_map(|k| cycle(&mut stage, walk(200 + k)).err()).unwrap();
+    assert_eq!(e.kind(), ErrorKind::Timeout);
+    assert!(
+        e.to_string().contains("frame lost, more in a row than ethercat.max_missed_frames (got 3, expected 2)"),
+        "{e}"
+    );
 }

@@ -70,6 +70,8 @@ impl Default for RigParams {
 pub struct Faults {
     /// Frames vanish on the wire.
     pub drop_frames: bool,
+    /// The next this many frames vanish.
+    pub drop_next: u32,
     /// Terminals whose inputs stop updating (their toggle stands still).
     pub frozen: [bool; 4],
 }
@@ -185,7 +187,8 @@ impl Rig {
     /// lost on the wire (no reply).
     pub fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> Result<bool, NotEtherCat> {
         self.idle(now_ns);
-        if self.faults.drop_frames {
+        if self.faults.drop_frames || self.faults.drop_next > 0 {
+            self.faults.drop_next = self.faults.drop_next.saturating_sub(1);
             return Ok(false);
         }
         let passed = self.segment.pass(frame, now_ns)?;

@@ -209,6 +209,7 @@ mod tests {
             kind: crate::config::profile::EmulatedFaultKind::Silence,
             position: 2,
             for_s: Some(1.0),
+            frames: Some(2),
         });
         let mut nano = walking.clone();
         nano.stage = StageKind::Nanopositioner;

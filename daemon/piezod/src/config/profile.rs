@@ -118,12 +118,20 @@ pub struct EmulatedFault {
     /// terminal out of OP or a clock off stays so until re-initialised.
     #[serde(default)]
     pub for_s: Option<f64>,
+    /// lose-frames only: exactly this many process-data frames, then none
+    /// (what `ethercat.max_missed_frames` rides through, or not).
+    #[serde(default)]
+    pub frames: Option<u32>,
 }
 
 /// The range of each of its numbers.
 impl Bounded for EmulatedFault {
-    const BOUNDS: &'static [Bound] =
-        &[Bound::new("at_s", 0.0, 1e6), Bound::new("position", 0.0, 15.0), Bound::new("for_s", 1e-3, 1e6)];
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("at_s", 0.0, 1e6),
+        Bound::new("position", 0.0, 15.0),
+        Bound::new("for_s", 1e-3, 1e6),
+        Bound::new("frames", 1.0, 1e6),
+    ];
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

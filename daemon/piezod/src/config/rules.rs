@@ -117,14 +117,18 @@ fn differing(at: &str, a: Option<&toml::Value>, b: Option<&toml::Value>, out: &m
     }
 }
 
-/// A fault with a duration must be one that can pass by itself.
+/// A fault with a duration must be one that can pass by itself; a count
+/// of frames is lost frames'.
 fn emulator_fault(cfg: &Config) -> Result<(), Error> {
-    use super::profile::EmulatedFaultKind::{ClockJump, LeaveOp};
+    use super::profile::EmulatedFaultKind::{ClockJump, LeaveOp, LoseFrames};
     let Some(f) = cfg.emulator.fault else { return Ok(()) };
     ensure(f.for_s.is_none() || !matches!(f.kind, LeaveOp | ClockJump), || {
         "emulator.fault.for_s: a terminal out of OP, or a clock that jumped, stays so until the master \
          re-initialises it; only lose-frames, silence, lose-mapping and freeze-inputs pass by themselves"
             .to_string()
+    })?;
+    ensure(f.frames.is_none() || (f.kind == LoseFrames && f.for_s.is_none()), || {
+        "emulator.fault.frames: a count of lost frames is for kind = \"lose-frames\", without for_s".to_string()
     })
 }
 

@@ -116,7 +116,11 @@ impl EmulatedWire {
     fn apply(rig: &mut Rig, f: EmulatedFault, on: bool) {
         let at = usize::from(f.position);
         match f.kind {
-            EmulatedFaultKind::LoseFrames => rig.faults.drop_frames = on,
+            EmulatedFaultKind::LoseFrames => match f.frames {
+                Some(n) if on => rig.faults.drop_next = n,
+                Some(_) => {}
+                None => rig.faults.drop_frames = on,
+            },
             EmulatedFaultKind::Silence => rig.segment.escs[at].silent = on,
             EmulatedFaultKind::LoseMapping if on => rig.segment.escs[at].lose_mapping(),
             EmulatedFaultKind::LoseMapping => rig.segment.escs[at].restore_mapping(),

@@ -51,10 +51,15 @@ pub fn status_code<T, E: hal::Error>(r: &Result<T, E>) -> u8 {
     }
 }
 
-/// The kind a [`status_code`] stands for (`None`: ok).
+/// A `begin_cycle` that succeeded with the inputs of the frame before (a
+/// fieldbus rode through a lost one: `CycleIo::inputs_fresh` false).
+pub const STALE_INPUTS: u8 = 6;
+
+/// The kind a [`status_code`] stands for (`None`: ok, [`STALE_INPUTS`]
+/// included).
 pub fn status_kind(code: u8) -> Option<ErrorKind> {
     match code {
-        0 => None,
+        0 | STALE_INPUTS => None,
         1 => Some(ErrorKind::Timeout),
         2 => Some(ErrorKind::OutOfRange),
         3 => Some(ErrorKind::Disconnected),

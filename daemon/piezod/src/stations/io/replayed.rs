@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
 
 use super::tap::DeviceInfo;
-use crate::rt::{Call, IoRecord, NOT_READ, status_kind};
+use crate::rt::{Call, IoRecord, NOT_READ, STALE_INPUTS, status_kind};
 
 /// One recorded cycle's answers, and what the replay asked that they lack.
 #[derive(Debug, Default)]
@@ -18,6 +18,9 @@ struct Feed {
     /// Closed loop: the calls must come in the recorded order.
     strict: bool,
     mismatch: Option<&'static str>,
+    /// The last recorded `begin_cycle` brought the inputs of the frame
+    /// before (ridden through).
+    stale: bool,
 }
 
 impl Feed {
@@ -31,6 +34,9 @@ impl Feed {
         match found {
             Some((i, status)) => {
                 self.next_call = i + 1;
+                if call == Call::Begin {
+                    self.stale = status == STALE_INPUTS;
+                }
                 status_kind(status).map_or(Ok(()), Err)
             }
             None => {
@@ -90,6 +96,10 @@ impl CycleIo for ReplayStage {
 
     fn end_cycle(&mut self) -> Result<(), ErrorKind> {
         self.feed().call(Call::End)
+    }
+
+    fn inputs_fresh(&self) -> bool {
+        !self.feed().stale
     }
 }
 

@@ -7,7 +7,7 @@ use hal::{
     CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, ErrorType, MAX_SENSOR_CHANNELS, PiezoDac,
 };
 
-use crate::rt::{Call, IoRecord, status_code};
+use crate::rt::{Call, IoRecord, STALE_INPUTS, status_code};
 
 /// A stage with its calls recorded.
 #[derive(Debug, Default)]
@@ -45,7 +45,8 @@ impl<S: CycleIo> CycleIo for Tap<S> {
 
     fn begin_cycle(&mut self) -> Result<(), Self::Error> {
         let r = self.inner.begin_cycle();
-        self.io.call(Call::Begin, status_code(&r));
+        let stale = r.is_ok() && !self.inner.inputs_fresh();
+        self.io.call(Call::Begin, if stale { STALE_INPUTS } else { status_code(&r) });
         r
     }
 
@@ -53,6 +54,10 @@ impl<S: CycleIo> CycleIo for Tap<S> {
         let r = self.inner.end_cycle();
         self.io.call(Call::End, status_code(&r));
         r
+    }
+
+    fn inputs_fresh(&self) -> bool {
+        self.inner.inputs_fresh()
     }
 
     fn phase_correction_ns(&self) -> i64 {

@@ -11,7 +11,8 @@ mod validator;
 use control_core::rt::{ControlChange, ControlOutput, DelayEstimate, RcState, RcTrip, WalkingPiezoController};
 use hal::{CapacitiveSensor as _, CycleIo as _, DAC_CHANNELS, Encoder as _, Error as _, PiezoDac as _};
 use protocol::messages::{
-    FLAG_AT_TRAVEL_LIMIT, FLAG_DELAY_CLAMPED, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED, TelemetrySample,
+    FLAG_AT_TRAVEL_LIMIT, FLAG_DELAY_CLAMPED, FLAG_INPUTS_HELD, FLAG_LEARNING_STAGED, FLAG_RC_ACTIVE, FLAG_RC_TRIPPED,
+    TelemetrySample,
 };
 
 use super::{DeviceInfo, SetStage, Tap, WalkingStage, hold_cycle};
@@ -44,6 +45,8 @@ pub struct CycleSample {
     pub y_nm: f64,
     pub capacitive_nm: f64,
     pub out: ControlOutput,
+    /// The readings were new (not a ridden-through frame's repeat).
+    pub fresh: bool,
 }
 
 /// The stage, its controller and the reference, as one cycle-able unit.
@@ -155,7 +158,13 @@ impl<S: WalkingStage> WalkingStation<S> {
         let counts = self.stage.counts().map_err(|e| FaultReason::EncoderError(e.kind()))?;
         let capacitive_nm = self.stage.displacement_nm().map_err(|e| FaultReason::CapacitiveError(e.kind()))?;
         let velocity = self.reference.velocity_nm_s(k);
-        self.check_readings(counts, capacitive_nm, velocity != 0.0)?;
+        // A ridden-through frame repeats the last readings: the loop runs
+        // on them (its estimate held) and they are not checked again (the
+        // same counts twice are no stuck encoder).
+        let fresh = self.stage.inputs_fresh();
+        if fresh {
+            self.check_readings(counts, capacitive_nm, velocity != 0.0)?;
+        }
         let y = counts as f64 * self.stage.nm_per_count();
         // Beyond the limits only the start (or a restart) can find the
         // stage: the reference stays inside them and the following-error
@@ -179,7 +188,7 @@ impl<S: WalkingStage> WalkingStation<S> {
         self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
         // Only outputs the device took and sent are the legs' volts.
         self.last_volts = out.volts;
-        Ok(CycleSample { k, r_nm: r, y_nm: y, capacitive_nm, out })
+        Ok(CycleSample { k, r_nm: r, y_nm: y, capacitive_nm, out, fresh })
     }
 
     /// `moving`: the legs are commanded to move (a held setpoint is not).
@@ -244,7 +253,8 @@ impl<S: WalkingStage> RtStation for WalkingStation<S> {
             volts: s.out.volts,
             delay_samples: s.out.delay.and_then(DelayEstimate::samples).unwrap_or(0) as u32,
             flags: rc_flags(&self.controller, s.out.delay)
-                | if self.reference.at_limit(s.k) { FLAG_AT_TRAVEL_LIMIT } else { 0 },
+                | if self.reference.at_limit(s.k) { FLAG_AT_TRAVEL_LIMIT } else { 0 }
+                | if s.fresh { 0 } else { FLAG_INPUTS_HELD },
             ..TelemetrySample::default()
         })
     }
