@@ -116,6 +116,14 @@ pub trait CycleIo: ErrorType {
     /// Commits the outputs written during the cycle (fieldbus: send the
     /// frame; simulator: apply them and advance by one period).
     fn end_cycle(&mut self) -> Result<(), Self::Error>;
+    /// After a fault, on clear-fault, once per cycle (each after a cycle
+    /// that held the outputs safe): brings the device back to where cycles
+    /// can run — a fieldbus acknowledges a device's error and asks it back
+    /// into operation. `true` once it is there, `false` while on the way
+    /// (the loop stays in Fault, outputs safe, and asks again).
+    fn recover(&mut self) -> Result<bool, Self::Error> {
+        Ok(true)
+    }
     /// Whether the inputs the last `begin_cycle` latched are new: `false`
     /// when a fieldbus rode through a lost frame and its inputs are still
     /// those of the frame before (the station holds its estimate and flags
@@ -191,6 +199,10 @@ impl<T: CycleIo + ?Sized> CycleIo for &mut T {
 
     fn end_cycle(&mut self) -> Result<(), Self::Error> {
         T::end_cycle(self)
+    }
+
+    fn recover(&mut self) -> Result<bool, Self::Error> {
+        T::recover(self)
     }
 
     fn inputs_fresh(&self) -> bool {

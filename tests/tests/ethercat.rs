@@ -463,3 +463,40 @@ fn two_lost_frames_ride_through_flagged_in_telemetry_and_three_in_a_row_fault_na
     assert!(text.lines().count() > 1000, "the recording covers the loss");
     assert_eq!(held, 2, "the two cycles after the lost frames ran on held inputs");
 }
+
+#[test]
+fn clear_fault_brings_the_dac_terminal_back_from_safe_op_with_an_error_and_the_legs_move_again() {
+    // The EL4134 drops to SAFE-OP with 0x002C at 1 s; clear-fault must
+    // acknowledge it and bring it back to OP before the loop resumes.
+    let fault = "[emulator.fault]\nat_s = 1.0\nkind = \"leave-op\"\nposition = 1\n";
+    let (cfg, log) = logged("recover-op", 1000, fault);
+    // A DAC terminal out of OP takes no write (it holds its default output,
+    // 0 V by the start-up list), so its outputs stay unconfirmed and the
+    // loop would end after dead_link_s (0.5 s) as for a dead link: give the
+    // clear-fault room here.
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("dead_link_s = 0.5", "dead_link_s = 10.0");
+    std::fs::write(&cfg, text).unwrap();
+    let child = spawn_run(&cfg, "30");
+    let instance = format!("test-{}-recover-op", std::process::id());
+    let injected = |log: &std::path::Path| std::fs::read_to_string(log).is_ok_and(|t| t.contains(",fault-injected,"));
+    for _ in 0..200 {
+        if injected(&log) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let out = piezoctl(&["set", "--instance", &instance, "clear-fault"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+    std::thread::sleep(Duration::from_millis(2000));
+    // SAFETY: kill(2) on the child's pid.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let r = json(&out);
+    assert_eq!((r["final_state"].as_str(), r["faults_cleared"].as_u64()), (Some("stopped"), Some(1)), "{r}");
+    let wire = wire_log(&log);
+    let at = wire.iter().find(|w| w.event == "fault-injected").unwrap().frame;
+    let dropped = wire.iter().any(|w| w.event == "dropped" && w.frame >= at);
+    let live_again = wire.iter().any(|w| w.event == "frame" && w.frame > at + 800 && w.live && w.legs_v != [0.0; 4]);
+    assert!(dropped && live_again, "the DAC dropped the legs, then drove them again after the clear");
+}

@@ -195,7 +195,7 @@ fn iic_station_trading_buffers(profile: &str) {
     let (orders, writer_inbox) = std::sync::mpsc::channel();
     let writer = spawn(recorder, Arc::clone(&shared), writer_inbox, std::time::Duration::ZERO).unwrap();
     let n = 4000;
-    let limits = piezod::rt::LifecycleLimits { stop_ramp_cycles: 0, dead_link_cycles: 1 };
+    let limits = piezod::rt::LifecycleLimits { stop_ramp_cycles: 0, dead_link_cycles: 1, recover_cycles: 1 };
     let mut life = Lifecycle::start(&*station, limits, 0, &shared);
     // Each trial's end gives the learner (which polls each ms) time to answer.
     let mut run = |cycles: usize| {

@@ -19,6 +19,11 @@ use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, Le
 use crate::stations::walking::{Limits, Validator, WalkingChange, WalkingStation};
 use crate::stations::{NanopositionerStage, WalkingStage};
 
+/// How long a clear-fault request waits for the stage to come back into
+/// operation (an EtherCAT terminal out of OP: acknowledged, then OP after
+/// 200 ms of frames in step with SYNC0) before it lapses.
+const RECOVER_S: f64 = 2.0;
+
 /// A HAL backend: what it is called and how it takes a late cycle. It
 /// opens a device for each stage it can drive ([`OpensWalking`],
 /// [`OpensNanopositioner`]); a profile whose stage its backend cannot drive
@@ -164,6 +169,7 @@ fn rt_params<B: Backend>(c: &Common, require_rt: bool) -> RtParams {
         lifecycle: LifecycleLimits {
             stop_ramp_cycles: rate.cycles(d.stop_ramp_s),
             dead_link_cycles: rate.cycles(d.dead_link_s).max(1),
+            recover_cycles: rate.cycles(RECOVER_S).max(1),
         },
         require_rt,
     }

@@ -129,6 +129,24 @@ impl RtEventLog {
             EventKind::SafeWriteFailed(reason) => {
                 tracing::error!(instance, k, t_ns, reason = %reason, safe_v, "the safe outputs were NOT written: {reason}; retrying every cycle");
             }
+            EventKind::Recovering => {
+                tracing::info!(
+                    instance,
+                    k,
+                    t_ns,
+                    "clear-fault: the stage is on its way back; the loop resumes once it is there"
+                );
+            }
+            EventKind::RecoveryGaveUp { cycles, reason } => {
+                let why = reason.map_or("it was not ready".to_string(), |r| r.to_string());
+                tracing::error!(
+                    instance,
+                    k,
+                    t_ns,
+                    cycles,
+                    "clear-fault: the stage did not come back within {cycles} cycles ({why}); still in Fault, outputs safe"
+                );
+            }
             EventKind::Stalled { periods } => {
                 tracing::warn!(
                     instance,

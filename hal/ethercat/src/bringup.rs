@@ -459,6 +459,9 @@ impl EthercatStage {
             dc_drift_ns: (period_s * 1e9 / 1000.0).ceil() as i64,
             missed: MissedFrames::new((1.0 / period_s).round() as u32),
             fresh: true,
+            states: [SubDeviceState::None; MAX_SUBDEVICES],
+            n_states: 0,
+            op_asked: [0; MAX_SUBDEVICES],
             failed: None,
             left_op: [None; MAX_SUBDEVICES],
         })

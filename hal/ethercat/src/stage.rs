@@ -23,6 +23,9 @@ const FULL_SCALE_COUNTS: f64 = 32767.0;
 pub const MAX_PDI: usize = 64;
 /// ESC register of the AL status code: why a subdevice is not where it was asked to be.
 const AL_STATUS_CODE: u16 = 0x0134;
+/// AL control, and its value for "OP, error acknowledged".
+const AL_CONTROL: u16 = 0x0120;
+const AL_OP_ACKNOWLEDGED: u16 = 0x0018;
 pub(crate) type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op, HasDc>;
 
 /// The rig's stage.
@@ -60,6 +63,12 @@ pub struct EthercatStage {
     /// exchange brought new inputs (`false`: ridden through).
     pub(crate) missed: MissedFrames,
     pub(crate) fresh: bool,
+    /// Each subdevice's AL state as the last frame that came back said.
+    pub(crate) states: [SubDeviceState; MAX_SUBDEVICES],
+    pub(crate) n_states: usize,
+    /// Per subdevice, cycles since `recover` asked it back into OP (0: not
+    /// asked).
+    pub(crate) op_asked: [u32; MAX_SUBDEVICES],
     /// The last exchange's failure, reported again by `begin_cycle`.
     pub(crate) failed: Option<EcError>,
     /// Why each subdevice out of OP left it (its AL status code's text),
@@ -150,6 +159,10 @@ impl EthercatStage {
         };
         self.missed.passed();
         self.fresh = true;
+        self.n_states = response.subdevice_states.len().min(MAX_SUBDEVICES);
+        for (slot, s) in self.states.iter_mut().zip(response.subdevice_states.iter()) {
+            *slot = *s;
+        }
         let mut inputs = None;
         for (i, state) in response.subdevice_states.iter().enumerate() {
             let device = self.name_of(i as u16);
@@ -242,6 +255,39 @@ impl EthercatStage {
         Err(EcError::new(ErrorKind::Timeout, self.names.group, what, Some((i64::from(seen.0), i64::from(seen.1)))))
     }
 
+    /// `CycleIo::recover`: ready when the last frame came back with every
+    /// subdevice in OP and nothing wrong with the inputs; else each one out
+    /// of OP (and answering) is asked back — AL control OP with its error
+    /// acknowledged (ETG.1000.6: 0x0120 = 0x08 | 0x10), once a second at
+    /// most, the frames of the held cycles meanwhile giving a DC terminal
+    /// the SYNC0-phased sequence it grants OP on.
+    fn recover_step(&mut self) -> Result<bool, EcError> {
+        let states = &self.states[..self.n_states];
+        if self.fresh && self.failed.is_none() && !states.is_empty() && states.iter().all(|s| *s == SubDeviceState::Op)
+        {
+            self.op_asked = [0; MAX_SUBDEVICES];
+            return Ok(true);
+        }
+        let once_a_second = (1_000_000_000 / self.period_ns.max(1)) as u32;
+        for i in 0..self.n_states {
+            if matches!(self.states[i], SubDeviceState::Op | SubDeviceState::None) {
+                continue;
+            }
+            if self.op_asked[i] != 0 && self.op_asked[i] < once_a_second {
+                self.op_asked[i] += 1;
+                continue;
+            }
+            let Ok(sd) = self.group.subdevice(self.md, i) else { continue };
+            let deadline = Some(Instant::now() + self.frame_timeout);
+            if !matches!(self.link.run(sd.register_write::<u16>(AL_CONTROL, AL_OP_ACKNOWLEDGED), deadline), Ok(Ok(_))) {
+                let what = "no reply to the request back into OP (AL control)";
+                return Err(EcError::new(ErrorKind::Timeout, self.name_of(i as u16), what, None));
+            }
+            self.op_asked[i] = 1;
+        }
+        Ok(false)
+    }
+
     pub(crate) fn name_of(&self, position: u16) -> &'static str {
         if position == self.cfg.dac.position {
             self.names.dac
@@ -295,6 +341,10 @@ impl CycleIo for EthercatStage {
         self.last_raw = raw;
         self.decode_sensor();
         Ok(())
+    }
+
+    fn recover(&mut self) -> Result<bool, EcError> {
+        self.recover_step()
     }
 
     fn inputs_fresh(&self) -> bool {

@@ -330,3 +330,37 @@ fn two_lost_frames_ride_through_with_the_inputs_held_and_a_third_in_a_row_faults
         "{e}"
     );
 }
+
+#[test]
+fn recover_brings_a_terminal_back_from_safe_op_with_an_error_and_only_then_says_ready() {
+    let (mut stage, rig) = open(params(), |_| {});
+    for k in 0..100 {
+        cycle(&mut stage, walk(k)).unwrap();
+    }
+    rig.0.lock().unwrap().segment.escs[at::DAC].leave_op(esc::code::SYNC_ERROR);
+    let e = cycle(&mut stage, walk(100)).unwrap_err();
+    assert!(e.to_string().contains("left OP with AL status code 0x001a"), "{e}");
+    // Held cycles (0 V) with recover asked after each, as the loop does in
+    // Fault after a clear-fault request: the terminal is acknowledged and
+    // asked for OP, and granted it after 200 ms of frames in step.
+    let start = std::time::Instant::now();
+    let mut asked = 0;
+    loop {
+        let _ = stage.begin_cycle();
+        stage.write_volts(&[0.0; 4]).unwrap();
+        let _ = stage.end_cycle();
+        if stage.recover().unwrap() {
+            break;
+        }
+        asked += 1;
+        assert!(start.elapsed().as_secs() < 3, "not back in OP after 3 s");
+        std::thread::sleep(std::time::Duration::from_micros(250));
+    }
+    let waited = start.elapsed();
+    assert!(asked > 0 && waited.as_millis() >= 200, "ready only after the terminal's 200 ms: {waited:?}");
+    assert_eq!(rig.0.lock().unwrap().segment.escs[at::DAC].al_state(), esc::state::OP);
+    for k in 0..100 {
+        cycle(&mut stage, walk(k)).unwrap();
+    }
+    assert!(driven(&rig.0.lock().unwrap()), "the legs are driven again");
+}

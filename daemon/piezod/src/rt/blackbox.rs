@@ -22,6 +22,8 @@ pub enum Call {
     Begin = 1,
     End = 2,
     Write = 3,
+    /// `CycleIo::recover` after a cleared fault.
+    Recover = 4,
 }
 
 impl Call {
@@ -30,6 +32,7 @@ impl Call {
             1 => Some(Call::Begin),
             2 => Some(Call::End),
             3 => Some(Call::Write),
+            4 => Some(Call::Recover),
             _ => None,
         }
     }
@@ -55,11 +58,14 @@ pub fn status_code<T, E: hal::Error>(r: &Result<T, E>) -> u8 {
 /// fieldbus rode through a lost one: `CycleIo::inputs_fresh` false).
 pub const STALE_INPUTS: u8 = 6;
 
-/// The kind a [`status_code`] stands for (`None`: ok, [`STALE_INPUTS`]
-/// included).
+/// A `recover` that succeeded but is not there yet (`Ok(false)`).
+pub const RECOVERING: u8 = 7;
+
+/// The kind a [`status_code`] stands for (`None`: ok, [`STALE_INPUTS`] and
+/// [`RECOVERING`] included).
 pub fn status_kind(code: u8) -> Option<ErrorKind> {
     match code {
-        0 | STALE_INPUTS => None,
+        0 | STALE_INPUTS | RECOVERING => None,
         1 => Some(ErrorKind::Timeout),
         2 => Some(ErrorKind::OutOfRange),
         3 => Some(ErrorKind::Disconnected),

@@ -34,6 +34,9 @@ pub struct LifecycleLimits {
     /// the loop ends and says so, and what holds the outputs then is the
     /// device's own watchdog.
     pub dead_link_cycles: u64,
+    /// After a clear-fault request, cycles the stage may take to come back
+    /// into operation (`RtStation::recover`) before the request lapses.
+    pub recover_cycles: u64,
 }
 
 /// The lifecycle in a flight-recorder checkpoint.
@@ -47,6 +50,9 @@ pub struct LifecycleState {
     pub fault: u8,
     pub faults_cleared: u64,
     pub k: u64,
+    /// Cycles left for a clear-fault request's recovery (0: none asked).
+    #[serde(default)]
+    pub recovering: u64,
 }
 
 /// The lifecycle's state between two cycles (fixed size).
@@ -64,6 +70,8 @@ pub struct Lifecycle {
     /// code, not the reason), until it is cleared.
     resumed_fault: u8,
     pub faults_cleared: u64,
+    /// Cycles left for a clear-fault request's recovery (0: none asked).
+    recovering: u64,
     /// The cycle (the k of the next) and the wake time, for event records.
     pub k: u64,
     pub now_ns: i64,
@@ -86,6 +94,7 @@ impl Lifecycle {
             fault: None,
             resumed_fault: 0,
             faults_cleared: 0,
+            recovering: 0,
             k: 0,
             now_ns,
         };
@@ -103,6 +112,7 @@ impl Lifecycle {
             fault: self.fault_code(),
             faults_cleared: self.faults_cleared,
             k: self.k,
+            recovering: self.recovering,
         }
     }
 
@@ -117,6 +127,7 @@ impl Lifecycle {
             fault: None,
             resumed_fault: s.fault,
             faults_cleared: s.faults_cleared,
+            recovering: s.recovering,
             k: s.k,
             now_ns,
         }
@@ -190,15 +201,13 @@ impl Lifecycle {
                 }
             }
             State::Fault if stop => step.end = true,
-            State::Fault if self.apply_changes(station, shared, &mut step.changes) => {
-                station.restart();
-                self.fault = None;
-                self.resumed_fault = 0;
-                self.faults_cleared += 1;
-                self.enter(State::Active, shared);
-                let _ = station.hold(station.safe_volts());
-            }
             State::Fault => {
+                if self.apply_changes(station, shared, &mut step.changes) {
+                    self.recovering = self.limits.recover_cycles.max(1);
+                }
+                if self.recovering > 0 && self.try_clear(station, shared) {
+                    return step;
+                }
                 // Retried every cycle: a device that refused the safe
                 // write may take it later; the record says when.
                 let held = station.hold(station.safe_volts());
@@ -222,6 +231,32 @@ impl Lifecycle {
             step.end = self.ramp(station, shared);
         }
         step
+    }
+
+    /// A clear-fault request's cycle: the stage asked whether it is back
+    /// (`RtStation::recover`); if so the loop starts over, Active, with one
+    /// safe hold (true); if not it stays in Fault until the request lapses.
+    fn try_clear<T: RtStation>(&mut self, station: &mut T, shared: &RtShared<T::Change>) -> bool {
+        let answer = station.recover();
+        if let Ok(true) = answer {
+            self.recovering = 0;
+            station.restart();
+            self.fault = None;
+            self.resumed_fault = 0;
+            self.faults_cleared += 1;
+            self.enter(State::Active, shared);
+            let _ = station.hold(station.safe_volts());
+            return true;
+        }
+        if self.recovering == self.limits.recover_cycles.max(1) {
+            self.event(EventKind::Recovering, shared);
+        }
+        self.recovering -= 1;
+        if self.recovering == 0 {
+            let cycles = self.limits.recover_cycles.max(1);
+            self.event(EventKind::RecoveryGaveUp { cycles, reason: answer.err() }, shared);
+        }
+        false
     }
 
     /// One step of the safe-stop ramp; true when it has arrived.

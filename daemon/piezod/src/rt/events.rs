@@ -28,6 +28,13 @@ pub enum EventKind {
     /// The safe outputs were not confirmed for `cycles` cycles in a row (the
     /// last failure: `reason`): the link is dead and the loop ends.
     LinkDead { cycles: u64, reason: FaultReason },
+    /// A clear-fault request found the stage not ready to run: the loop
+    /// stays in Fault and asks it again each cycle.
+    Recovering,
+    /// The stage did not come back within `cycles` cycles of a clear-fault
+    /// request (the last answer's failure, if it failed): the loop stays in
+    /// Fault until the next request.
+    RecoveryGaveUp { cycles: u64, reason: Option<FaultReason> },
     /// A wake-up `periods` periods late: those cycles were skipped.
     Stalled { periods: u64 },
     /// A run of consecutive overruns ended after `cycles` cycles.

@@ -18,7 +18,7 @@ mod station;
 
 pub use blackbox::{
     BlackboxRing, Call, CycleRecord, FLAG_LATE_FAULT, FLAG_OVERRUN_FAULT, FLAG_STOP_SEEN, IO_CALLS, IoRecord, NOT_READ,
-    STALE_INPUTS, status_code, status_kind,
+    RECOVERING, STALE_INPUTS, status_code, status_kind,
 };
 pub use change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord, Recorded};
 pub use cycle::{Lifecycle, LifecycleLimits, LifecycleState, Step};

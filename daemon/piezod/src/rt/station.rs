@@ -26,6 +26,12 @@ pub trait RtStation {
     /// A validated change, between two cycles. `Err` is a bug of the
     /// validator and leaves the station unchanged.
     fn apply(&mut self, change: Self::Change) -> Result<(), &'static str>;
+    /// On clear-fault, once per Fault cycle until it says `true`: the
+    /// stage's [`hal::CycleIo::recover`] (a fieldbus brings its devices back
+    /// into operation). `Err`: not this cycle either.
+    fn recover(&mut self) -> Result<bool, FaultReason> {
+        Ok(true)
+    }
     /// Start over after a fault from where the stage stands.
     fn restart(&mut self);
     fn last_volts(&self) -> [f64; DAC_CHANNELS];

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
 
 use super::tap::DeviceInfo;
-use crate::rt::{Call, IoRecord, NOT_READ, STALE_INPUTS, status_kind};
+use crate::rt::{Call, IoRecord, NOT_READ, RECOVERING, STALE_INPUTS, status_kind};
 
 /// One recorded cycle's answers, and what the replay asked that they lack.
 #[derive(Debug, Default)]
@@ -25,6 +25,12 @@ struct Feed {
 
 impl Feed {
     fn call(&mut self, call: Call) -> Result<(), ErrorKind> {
+        self.status(call).map(|_| ())
+    }
+
+    /// The recorded status of the next `call` (0 where the recording lacks
+    /// it, which is noted), as a result.
+    fn status(&mut self, call: Call) -> Result<u8, ErrorKind> {
         let found = if self.strict {
             self.io.call_at(self.next_call).filter(|(c, _)| *c == call).map(|(_, s)| (self.next_call, s))
         } else {
@@ -37,11 +43,11 @@ impl Feed {
                 if call == Call::Begin {
                     self.stale = status == STALE_INPUTS;
                 }
-                status_kind(status).map_or(Ok(()), Err)
+                status_kind(status).map_or(Ok(status), Err)
             }
             None => {
                 self.mismatch.get_or_insert("a device call the recording does not have");
-                Ok(())
+                Ok(0)
             }
         }
     }
@@ -96,6 +102,10 @@ impl CycleIo for ReplayStage {
 
     fn end_cycle(&mut self) -> Result<(), ErrorKind> {
         self.feed().call(Call::End)
+    }
+
+    fn recover(&mut self) -> Result<bool, ErrorKind> {
+        self.feed().status(Call::Recover).map(|s| s != RECOVERING)
     }
 
     fn inputs_fresh(&self) -> bool {

@@ -7,7 +7,7 @@ use hal::{
     CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, ErrorType, MAX_SENSOR_CHANNELS, PiezoDac,
 };
 
-use crate::rt::{Call, IoRecord, STALE_INPUTS, status_code};
+use crate::rt::{Call, IoRecord, RECOVERING, STALE_INPUTS, status_code};
 
 /// A stage with its calls recorded.
 #[derive(Debug, Default)]
@@ -53,6 +53,12 @@ impl<S: CycleIo> CycleIo for Tap<S> {
     fn end_cycle(&mut self) -> Result<(), Self::Error> {
         let r = self.inner.end_cycle();
         self.io.call(Call::End, status_code(&r));
+        r
+    }
+
+    fn recover(&mut self) -> Result<bool, Self::Error> {
+        let r = self.inner.recover();
+        self.io.call(Call::Recover, if matches!(r, Ok(false)) { RECOVERING } else { status_code(&r) });
         r
     }
 

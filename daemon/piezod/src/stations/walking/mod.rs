@@ -233,6 +233,10 @@ impl<S: WalkingStage> RtStation for WalkingStation<S> {
         self.stage.start().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))
     }
 
+    fn recover(&mut self) -> Result<bool, FaultReason> {
+        self.stage.recover().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))
+    }
+
     fn phase_correction_ns(&self) -> i64 {
         self.stage.phase_correction_ns()
     }
