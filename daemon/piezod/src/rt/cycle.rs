@@ -301,3 +301,99 @@ impl Lifecycle {
         clear
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stations::walking::WalkingChange;
+
+    /// A station whose cycles fail while `failing` and whose stage says
+    /// "not yet" to the first `not_ready` recover calls.
+    struct Flaky {
+        failing: bool,
+        not_ready: u32,
+        asked: u32,
+    }
+
+    impl RtStation for Flaky {
+        type Change = WalkingChange;
+        fn start(&mut self) -> Result<(), FaultReason> {
+            Ok(())
+        }
+        fn run_cycle(&mut self, _: i64) -> Result<TelemetrySample, FaultReason> {
+            if self.failing {
+                Err(FaultReason::NonFiniteReading { what: "test" })
+            } else {
+                Ok(TelemetrySample::default())
+            }
+        }
+        fn hold(&mut self, _: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
+            Ok(())
+        }
+        fn apply(&mut self, _: WalkingChange) -> Result<(), &'static str> {
+            Ok(())
+        }
+        fn recover(&mut self) -> Result<bool, FaultReason> {
+            self.asked += 1;
+            Ok(self.asked > self.not_ready)
+        }
+        fn restart(&mut self) {}
+        fn last_volts(&self) -> [f64; DAC_CHANNELS] {
+            [0.0; DAC_CHANNELS]
+        }
+        fn safe_volts(&self) -> [f64; DAC_CHANNELS] {
+            [0.0; DAC_CHANNELS]
+        }
+        fn take_io(&mut self) -> super::super::blackbox::IoRecord {
+            super::super::blackbox::IoRecord::default()
+        }
+        fn change_name(_: &WalkingChange) -> &'static str {
+            "test"
+        }
+    }
+
+    const LIMITS: LifecycleLimits = LifecycleLimits { stop_ramp_cycles: 1, dead_link_cycles: 100, recover_cycles: 5 };
+
+    /// A lifecycle in Fault and its station, which now could run again.
+    fn in_fault(not_ready: u32) -> (Lifecycle, Flaky, std::sync::Arc<RtShared<WalkingChange>>) {
+        let shared = RtShared::new(16, 16);
+        let mut station = Flaky { failing: true, not_ready, asked: 0 };
+        let mut life = Lifecycle::start(&station, LIMITS, 0, &shared);
+        life.step(&mut station, false, &shared);
+        assert_eq!(life.state(), State::Fault);
+        station.failing = false;
+        (life, station, shared)
+    }
+
+    fn events(shared: &RtShared<WalkingChange>) -> Vec<EventKind> {
+        std::iter::from_fn(|| shared.events.pop()).map(|e| e.kind).collect()
+    }
+
+    #[test]
+    fn a_clear_fault_resumes_only_once_the_stage_says_it_is_ready() {
+        let (mut life, mut station, shared) = in_fault(3);
+        assert!(shared.submit(LoopCommand::ClearFault).is_ok());
+        for cycle in 0..3 {
+            life.step(&mut station, false, &shared);
+            assert_eq!(life.state(), State::Fault, "cycle {cycle}: the stage is not back yet");
+        }
+        assert!(events(&shared).contains(&EventKind::Recovering));
+        life.step(&mut station, false, &shared);
+        assert_eq!((life.state(), life.faults_cleared, station.asked), (State::Active, 1, 4));
+    }
+
+    #[test]
+    fn a_clear_fault_the_stage_does_not_answer_in_time_lapses_and_a_new_one_asks_again() {
+        let (mut life, mut station, shared) = in_fault(u32::MAX);
+        assert!(shared.submit(LoopCommand::ClearFault).is_ok());
+        for _ in 0..10 {
+            life.step(&mut station, false, &shared);
+        }
+        assert_eq!((life.state(), station.asked), (State::Fault, 5), "asked for recover_cycles (5) cycles only");
+        let gave_up = EventKind::RecoveryGaveUp { cycles: 5, reason: None };
+        assert!(events(&shared).contains(&gave_up));
+        assert!(shared.submit(LoopCommand::ClearFault).is_ok());
+        life.step(&mut station, false, &shared);
+        assert_eq!(station.asked, 6, "a new request asks again");
+    }
+}
