@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use ethercrab::SubDeviceState;
-use ethercrab::subdevice_group::{DcConfiguration, PreOp};
+use ethercrab::subdevice_group::{DcConfiguration, PreOp, PreOpPdi};
 use ethercrab::{DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, Timeouts};
 use hal::{CycleIo, DAC_CHANNELS, ErrorKind, PiezoDac};
 
@@ -121,15 +121,67 @@ fn health<S>(link: &mut Link, sd: &ethercrab::SubDeviceRef<'_, S>) -> Option<Hea
     let watchdogs = read32(0x0440)?;
     let difference = read32(0x092C)?;
     let dl_status = read32(0x0110)? as u16;
-    let magnitude = i64::from(difference & 0x7fff_ffff);
     Some(Health {
         dl_status,
         rx_errors: counters(rx_low) + counters(rx_high),
         lost_links: counters(lost),
         sm_watchdog_expiries: (watchdogs >> 16) as u8,
         pdi_watchdog_expiries: (watchdogs >> 24) as u8,
-        dc_difference_ns: if difference & 0x8000_0000 != 0 { -magnitude } else { magnitude },
+        dc_difference_ns: dc_difference(difference),
     })
+}
+
+/// 0x092C as ns: bit 31 is the sign ("local copy smaller"), not two's
+/// complement.
+fn dc_difference(raw: u32) -> i64 {
+    let magnitude = i64::from(raw & 0x7fff_ffff);
+    if raw & 0x8000_0000 != 0 { -magnitude } else { magnitude }
+}
+
+/// How long the clocks may take to settle, and how many rounds in a row
+/// they must stay within the bound.
+const DC_SETTLE_S: u64 = 5;
+const DC_SETTLED_ROUNDS: u32 = 100;
+
+/// Before SYNC0 is switched on: the reference clock's time sent round each
+/// millisecond (ethercrab's `tx_rx_sync_system_time`) until every
+/// terminal's system-time difference (0x092C) has stayed below `bound_ns`
+/// for [`DC_SETTLED_ROUNDS`] rounds, as ethercrab's DC example and SOEM
+/// practice wait; after [`DC_SETTLE_S`] the bring-up is refused naming the
+/// terminal furthest off.
+fn settle_dc(
+    link: &mut Link,
+    md: &MainDevice<'_>,
+    group: &SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOpPdi>,
+    bound_ns: u32,
+) -> Result<(), String> {
+    let start = Instant::now();
+    let mut settled = 0;
+    loop {
+        link.run(group.tx_rx_sync_system_time(md), bring_up_deadline())
+            .map_err(|_| "DC: no reply while the clocks settle".to_string())?
+            .map_err(|e| format!("DC: the clocks' settling frame: {e}"))?;
+        let mut worst: Option<(usize, String, i64)> = None;
+        for (i, sd) in group.iter(md).enumerate() {
+            let Ok(Ok(raw)) = link.run(sd.register_read::<u32>(0x092Cu16), bring_up_deadline()) else { continue };
+            let d = dc_difference(raw);
+            if worst.as_ref().is_none_or(|w| d.abs() > w.2.abs()) {
+                worst = Some((i, sd.name().to_string(), d));
+            }
+        }
+        let (i, name, d) = worst.unwrap_or((0, String::new(), 0));
+        settled = if d.unsigned_abs() < u64::from(bound_ns) { settled + 1 } else { 0 };
+        if settled >= DC_SETTLED_ROUNDS {
+            return Ok(());
+        }
+        if start.elapsed() > Duration::from_secs(DC_SETTLE_S) {
+            return Err(format!(
+                "DC: subdevice {i} ({name}) is {d} ns off the reference clock (system-time difference 0x092C) after \
+                 {DC_SETTLE_S} s, beyond ethercat.dc_settle_ns = {bound_ns}: its clock does not follow the reference"
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }
 
 fn role_name(role: &str, t: &Terminal, product: &str) -> &'static str {
@@ -385,6 +437,7 @@ impl EthercatStage {
             cfg.encoder.counter_bits,
             cfg.sensor.channel,
         )?;
+        settle_dc(&mut link, md, &group, cfg.dc_settle_ns)?;
         // The watchdog before SAFE-OP (watchdog.rs says why), on every
         // terminal with outputs: the encoder terminal has some too.
         let time = watchdog::units(cfg.watchdog_ms);

@@ -44,6 +44,9 @@ pub struct EthercatConfig {
     /// |DC time advance − host clock advance| over one cycle beyond this is
     /// lost DC sync (ns).
     pub dc_tolerance_ns: u64,
+    /// Before SYNC0 is switched on, every terminal's system-time difference
+    /// to the reference clock (0x092C) must stay below this (ns).
+    pub dc_settle_ns: u32,
     /// The DAC terminal's SyncManager watchdog: its outputs drop to 0 V
     /// this long after the last frame (ms).
     pub watchdog_ms: f64,
@@ -70,6 +73,7 @@ impl Bounded for EthercatConfig {
         Bound::new("max_missed_frames", 0.0, 10.0),
         Bound::new("max_missed_frames_per_s", 0.0, 1000.0),
         Bound::new("dc_tolerance_ns", 100.0, 1e7),
+        Bound::new("dc_settle_ns", 10.0, 1e7),
         Bound::new("watchdog_ms", 0.1, 6553.5),
     ];
 }
@@ -193,6 +197,7 @@ impl Default for EthercatConfig {
             max_missed_frames: 2,
             max_missed_frames_per_s: 40,
             dc_tolerance_ns: 20_000,
+            dc_settle_ns: 1000,
             watchdog_ms: 100.0,
             coupler: Terminal { position: 0, vendor_id: BECKHOFF, product_id: EK1100, revision: None },
             dac: DacTerminal::default(),

@@ -18,7 +18,7 @@ mod common;
 
 use std::sync::{Arc, Mutex};
 
-use common::{Shared, cycle, driven, ethercrab_now, open, opened, params, rig, walk};
+use common::{Shared, cycle, driven, ethercrab_now, open, opened, opened_with, params, rig, walk};
 use ecat_emu::{ForeignFrames, Rig, RigParams, esc, rig as at};
 use hal::{CapacitiveSensor, CycleIo, Encoder, Error as _, ErrorKind, PiezoDac};
 use hal_ethercat::{EthercatConfig, EthercatStage, Transport, Wire};
@@ -363,4 +363,16 @@ fn recover_brings_a_terminal_back_from_safe_op_with_an_error_and_only_then_says_
         cycle(&mut stage, walk(k)).unwrap();
     }
     assert!(driven(&rig.0.lock().unwrap()), "the legs are driven again");
+}
+
+#[test]
+fn a_terminal_whose_clock_cannot_follow_the_reference_is_refused_before_sync0_naming_it() {
+    // The rig's quartzes drift by tens of ppm, which a system-time write
+    // each millisecond holds well within 1 µs; one running 5000 ppm fast
+    // drifts 5 µs between two writes.
+    let (stage, _) = opened_with(&EthercatConfig::default(), params(), |r| {
+        r.segment.escs[at::ENCODER].drift_ppm = 5000;
+    });
+    let e = stage.unwrap_err();
+    assert!(e.contains("DC: subdevice 2 (EL5101) is") && e.contains("beyond ethercat.dc_settle_ns = 1000"), "{e}");
 }

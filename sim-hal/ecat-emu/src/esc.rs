@@ -104,6 +104,10 @@ pub struct Esc {
     /// Offset of this ESC's local clock from the emulator's time (each
     /// terminal powered up at its own moment).
     clock_offset_ns: u64,
+    /// How much faster this terminal's quartz runs than the emulator's time
+    /// (ppm): its clock drifts off the reference between two system-time
+    /// writes, which only correct its offset.
+    pub drift_ppm: i64,
     /// The last write to a SyncManager with the watchdog-trigger bit.
     last_output_write_ns: Option<u64>,
     /// The next SYNC0 pulse (system time), once generation is on and its
@@ -165,6 +169,7 @@ impl Esc {
             dictionary,
             images: None,
             clock_offset_ns,
+            drift_ppm: 0,
             last_output_write_ns: None,
             next_sync0_ns: None,
             sync0_seen: false,
@@ -221,7 +226,8 @@ impl Esc {
     }
 
     fn local_time_ns(&self, now_ns: u64) -> u64 {
-        now_ns.wrapping_add(self.clock_offset_ns)
+        let drift = (i128::from(now_ns) * i128::from(self.drift_ppm) / 1_000_000) as u64;
+        now_ns.wrapping_add(self.clock_offset_ns).wrapping_add(drift)
     }
 
     fn system_time_ns(&self, now_ns: u64) -> u64 {

@@ -30,6 +30,11 @@ use crate::esc::Esc;
 use crate::segment::{NotEtherCat, Segment};
 use crate::terminals::{self, Description, FULL_SCALE_COUNTS, FULL_SCALE_V, ai, el5101_status};
 
+/// Each terminal's quartz against the emulator's time (ppm): as crystals
+/// are, within ±50 ppm, so the master's drift compensation has something to
+/// follow (ours: no terminal's figure is published).
+const DRIFT_PPM: [i64; 4] = [20, -30, 45, -10];
+
 /// Wiring positions.
 pub const COUPLER: usize = 0;
 pub const DAC: usize = 1;
@@ -133,6 +138,7 @@ impl Rig {
             .enumerate()
             .map(|(i, s)| {
                 let mut esc = Esc::new(s, 1_000_000 * (i as u64 + 1));
+                esc.drift_ppm = DRIFT_PPM[i];
                 esc.firmware.sync_error_limit = params.sync_error_limit;
                 if i == COUPLER {
                     esc.downstream_port = terminals::EK1100_EBUS_PORT;
@@ -178,6 +184,7 @@ impl Rig {
         let mut esc = Esc::new(terminal, 1_000_000);
         esc.firmware.sync_error_limit = self.params.sync_error_limit;
         esc.downstream_port = self.segment.escs[position].downstream_port;
+        esc.drift_ppm = self.segment.escs[position].drift_ppm;
         self.segment.escs[position] = esc;
         let n = self.segment.escs.len();
         self.segment.escs[position].set_links(position + 1 < n);
