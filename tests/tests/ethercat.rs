@@ -352,6 +352,7 @@ fn probe_lists_the_four_terminals_of_the_emulated_rig() {
     assert!(stdout.contains("0x6010:10 1 bit @1.7, 0x6010:11 16 bit @2.0, 0x6010:12 16 bit @4.0"), "{stdout}");
     assert!(stdout.contains("0x1802:09 1 bit @5.7, 0x6010:11 16 bit @6.0"), "{stdout}");
     assert_eq!(stdout.matches("read over CoE").count(), 4, "EL4134 Rx, EL5101 Rx + Tx, EL3102 Tx: {stdout}");
+    assert_eq!(stdout.matches("firmware (0x100A): 03").count(), 3, "each CoE terminal's version: {stdout}");
     // Each terminal's link and error registers, read over the wire: a
     // fresh segment has no errors, the coupler's terminals hang on its
     // E-bus port 3, and the last terminal closes the line (a link on its

@@ -194,6 +194,9 @@ fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> R
                         console::line(&format!("         {}", placed_listing(pdo, pdos)));
                     }
                 }
+                if let Some(fw) = &coe.firmware {
+                    console::line(&format!("       firmware (0x100A): {fw}"));
+                }
                 let sync: Vec<String> = coe.sync.iter().map(|(o, v)| format!("{o} = {v}")).collect();
                 if !sync.is_empty() {
                     console::line(&format!(

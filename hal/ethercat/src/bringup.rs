@@ -74,6 +74,31 @@ pub struct Found {
     pub health: Option<Health>,
 }
 
+/// Beckhoff's EL41xx documentation: firmware 01 cannot run DC below 400 µs
+/// ("remains in SAFEOP"). The DAC terminal's version (0x100A) is read and a
+/// shorter period refused before anything else is set up; a terminal that
+/// does not say its version passes (probe shows what it says).
+fn dac_firmware_check(
+    link: &mut Link,
+    md: &MainDevice<'_>,
+    group: &SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOp>,
+    cfg: &EthercatConfig,
+    period_s: f64,
+) -> Result<(), String> {
+    let t = cfg.dac.terminal();
+    let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
+    let Ok(version) = (Coe { link, deadline: bring_up_deadline }).text(&sd, Object(0x100a, 0)) else { return Ok(()) };
+    if version.trim() == "01" && period_s < 400e-6 {
+        return Err(format!(
+            "{}: firmware {version} (0x100A) cannot run DC below 400 µs and stays in SAFE-OP (Beckhoff, EL41xx \
+             documentation); the profile's period is {:.0} µs: update the terminal's firmware or lengthen the period",
+            role_name("DAC", &t, product_name(t.product_id)),
+            period_s * 1e6
+        ));
+    }
+    Ok(())
+}
+
 /// What `probe` reads over CoE.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CoeView {
@@ -81,6 +106,8 @@ pub struct CoeView {
     pub tx_pdos: Vec<Pdo>,
     /// (object, value) of those of 0x1C32:01/:05, 0x1C33:01/:05 it has.
     pub sync: Vec<(Object, u32)>,
+    /// Its firmware version (0x100A), if it says.
+    pub firmware: Option<String>,
 }
 
 /// A subdevice's link and error registers (ESC register map: Beckhoff's
@@ -328,7 +355,8 @@ fn coe_view<S: std::ops::Deref<Target = ethercrab::SubDevice>>(
             coe.number(sd, o, bytes).ok().map(|v| (o, v))
         })
         .collect();
-    Some(CoeView { rx_pdos, tx_pdos, sync })
+    let firmware = coe.text(sd, Object(0x100a, 0)).ok();
+    Some(CoeView { rx_pdos, tx_pdos, sync, firmware })
 }
 
 impl EthercatStage {
@@ -381,6 +409,7 @@ impl EthercatStage {
                 ));
             }
         }
+        dac_firmware_check(&mut link, md, &group, cfg, period_s)?;
         // The start-up lists, in PRE-OP, each setting read back.
         let lists = [
             ("DAC", cfg.dac.terminal(), terminals::dac_start_up()),

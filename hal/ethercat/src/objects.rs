@@ -55,6 +55,31 @@ impl std::fmt::Display for Pdo {
     }
 }
 
+/// A visible string read over CoE (0x1008 name, 0x100A firmware version),
+/// up to 32 bytes: what ethercrab's `sdo_read` can carry without a heap.
+#[derive(Debug, Clone, Copy)]
+struct Text {
+    bytes: [u8; 32],
+    len: usize,
+}
+
+impl ethercrab::EtherCrabWireRead for Text {
+    fn unpack_from_slice(buf: &[u8]) -> Result<Self, ethercrab_wire::WireError> {
+        let mut bytes = [0u8; 32];
+        let len = buf.len().min(32);
+        bytes[..len].copy_from_slice(&buf[..len]);
+        Ok(Text { bytes, len })
+    }
+}
+
+impl ethercrab::EtherCrabWireSized for Text {
+    const PACKED_LEN: usize = 32;
+    type Buffer = [u8; 32];
+    fn buffer() -> [u8; 32] {
+        [0; 32]
+    }
+}
+
 /// One CoE step of a start-up list.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Step {
@@ -114,6 +139,16 @@ impl Coe<'_> {
             2 => u32::from(self.read::<S, u16>(sd, o)?),
             _ => self.read::<S, u32>(sd, o)?,
         })
+    }
+
+    /// A visible string (trailing NULs dropped).
+    pub(crate) fn text<S: Deref<Target = SubDevice>>(
+        &mut self,
+        sd: &SubDeviceRef<'_, S>,
+        o: Object,
+    ) -> Result<String, String> {
+        let t: Text = self.read(sd, o)?;
+        Ok(String::from_utf8_lossy(&t.bytes[..t.len]).trim_end_matches('\0').to_string())
     }
 
     /// The PDOs assignment object `assign` lists and their mappings.

@@ -105,3 +105,13 @@ fn a_sensor_over_range_is_an_error_naming_the_status_bit() {
     let e = stage.displacement_nm().unwrap_err();
     assert!(e.to_string().contains("subdevice 3 (sensor, EL3102): input over range (status bit)"), "{e}");
 }
+
+#[test]
+fn an_el4134_with_firmware_01_is_refused_at_a_period_below_400_us_naming_the_version() {
+    let (stage, _) = opened_with(&EthercatConfig::default(), params(), |r| {
+        r.replace_terminal(at::DAC, |t| t.dictionary.set(0x100a, 0, b"01", Access::ReadOnly));
+    });
+    let e = stage.unwrap_err();
+    assert!(e.contains("subdevice 1 (DAC, EL4134): firmware 01 (0x100A) cannot run DC below 400 µs"), "{e}");
+    assert!(e.contains("period is 250 µs"), "{e}");
+}

@@ -89,7 +89,9 @@ fn u16le(v: u16) -> Vec<u8> {
 fn common(d: &mut Dictionary, name: &str, product_id: u32, revision: u32) {
     d.set(0x1008, 0, name.as_bytes(), Access::ReadOnly);
     d.set(0x1009, 0, b"00", Access::ReadOnly);
-    d.set(0x100a, 0, b"01", Access::ReadOnly);
+    // Ours, and later than the EL41xx's 01 (which cannot run DC below
+    // 400 µs).
+    d.set(0x100a, 0, b"03", Access::ReadOnly);
     let identity: Vec<Vec<u8>> = [BECKHOFF, product_id, revision, 0].iter().map(|v| v.to_le_bytes().to_vec()).collect();
     d.set_list(0x1018, &identity, Access::ReadOnly);
     d.set_list(0x1c00, &[vec![1], vec![2], vec![3], vec![4]], Access::ReadOnly);
