@@ -39,10 +39,10 @@ pub(crate) struct Layout {
     pub(crate) dac: [Field; 4],
     pub(crate) counter: Field,
     pub(crate) encoder_toggle: Field,
-    pub(crate) encoder_invalid: [Option<(&'static str, Field)>; 2],
+    pub(crate) encoder_invalid: [Option<(&'static str, Field)>; 1],
     pub(crate) value: Field,
     pub(crate) sensor_toggle: Field,
-    pub(crate) sensor_invalid: [Option<(&'static str, Field)>; 5],
+    pub(crate) sensor_invalid: [Option<(&'static str, Field)>; 4],
 }
 
 /// Who a message is about and what it maps.
@@ -88,7 +88,7 @@ impl Layout {
             }
         }
         let ai = terminals::ai_channel(channel);
-        let mut sensor_invalid = [None; 5];
+        let mut sensor_invalid = [None; 4];
         for (slot, (name, o)) in sensor_invalid.iter_mut().zip(ai.invalid) {
             *slot = sensor.flag(name, &[o]);
         }

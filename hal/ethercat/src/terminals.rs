@@ -35,14 +35,13 @@ pub const COUNTER: [Object; 1] = [Object(0x6010, 0x11)];
 /// Its TxPDO toggle: 0x6010:10 in revision 0x03ff0000's listing, 0x1803:09
 /// / 0x1804:09 in the ESI digest of 0x1A03 / 0x1A04.
 pub const ENCODER_TOGGLE: [Object; 3] = [Object(0x6010, 0x10), Object(0x1803, 0x09), Object(0x1804, 0x09)];
-/// Bits that make its count invalid: TxPDO state, sync error.
-pub const ENCODER_INVALID: [(&str, [Object; 3]); 2] = [
-    ("count invalid (TxPDO state bit)", [Object(0x6010, 0x0f), Object(0x1803, 0x07), Object(0x1804, 0x07)]),
-    (
-        "count not in step with SYNC0 (sync error bit)",
-        [Object(0x6010, 0x0e), Object(0x1c32, 0x20), Object(0x1c32, 0x20)],
-    ),
-];
+/// The bit that makes its count invalid: TxPDO state. (The sync error
+/// bit, 0x6010:0E / 0x1C32:20, is not one: Beckhoff sets it for the cycle
+/// after a SYNC0 without new data — a frame ridden through — while the
+/// count stays good; a terminal that stays out of step leaves OP with
+/// 0x001A, which faults.)
+pub const ENCODER_INVALID: [(&str, [Object; 3]); 1] =
+    [("count invalid (TxPDO state bit)", [Object(0x6010, 0x0f), Object(0x1803, 0x07), Object(0x1804, 0x07)])];
 
 /// The EL5101's list: "Standard 16 Bit (MDP 511)" (0x1602 + 0x1A03) or
 /// its 32-bit twin (0x1603 + 0x1A04), and 0x8010 as a position encoder
@@ -65,7 +64,9 @@ pub fn encoder_start_up(counter_bits: u32) -> Vec<Step> {
 pub struct AiChannel {
     pub value: Object,
     pub toggle: Object,
-    pub invalid: [(&'static str, Object); 5],
+    /// The bits that make its value invalid (the sync error bit is not
+    /// one, as for the encoder).
+    pub invalid: [(&'static str, Object); 4],
 }
 
 pub fn ai_channel(ch: u16) -> AiChannel {
@@ -78,7 +79,6 @@ pub fn ai_channel(ch: u16) -> AiChannel {
             ("input over range (status bit)", Object(obj, 0x02)),
             ("input in error (status bit)", Object(obj, 0x07)),
             ("input invalid (TxPDO state bit)", Object(param, 0x07)),
-            ("input not in step with SYNC0 (sync error bit)", Object(0x1c32, 0x20)),
         ],
     }
 }

@@ -320,6 +320,14 @@ fn two_lost_frames_ride_through_with_the_inputs_held_and_a_third_in_a_row_faults
     }
     stage.begin_cycle().unwrap();
     assert!(stage.inputs_fresh(), "the frame after them came back");
+    // The terminals flag the missed SYNC0s with their sync error bit for a
+    // cycle, as Beckhoff's do (here in the inputs the next frame reads);
+    // the values stay good.
+    let sync_error = rig.0.lock().unwrap().terminal(at::ENCODER).input(0x6010, 0x0e);
+    assert_eq!(sync_error, Some(1), "the encoder's sync error bit after the lost frames");
+    stage.end_cycle().unwrap();
+    stage.begin_cycle().unwrap();
+    assert!(stage.counts().is_ok() && stage.displacement_nm().is_ok(), "the values with the sync error bit");
     stage.end_cycle().unwrap();
     // Three in a row: the third is a fault naming the limit.
     rig.0.lock().unwrap().faults.drop_next = 3;

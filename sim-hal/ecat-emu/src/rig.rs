@@ -117,6 +117,9 @@ pub struct Rig {
     params: RigParams,
     pub faults: Faults,
     toggle: bool,
+    /// A process-data frame was lost since the inputs were last latched:
+    /// the terminals' next inputs carry the sync error bit.
+    missed_since_latch: bool,
     applied_v: [f64; DAC_CHANNELS],
     frames: u64,
     /// The wire log, at most `log_capacity` entries between two takes (0:
@@ -153,6 +156,7 @@ impl Rig {
             params,
             faults: Faults::default(),
             toggle: false,
+            missed_since_latch: false,
             applied_v: [0.0; DAC_CHANNELS],
             frames: 0,
             log: Vec::new(),
@@ -196,6 +200,7 @@ impl Rig {
         self.idle(now_ns);
         if self.faults.drop_frames || self.faults.drop_next > 0 {
             self.faults.drop_next = self.faults.drop_next.saturating_sub(1);
+            self.missed_since_latch = true;
             return Ok(false);
         }
         let passed = self.segment.pass(frame, now_ns)?;
@@ -280,9 +285,15 @@ impl Rig {
     /// The sensors into the input terminals' objects, with a fresh TxPDO
     /// toggle. The encoder's counter goes to the MDP 511 object 0x6010:11
     /// and the legacy one 0x6000:02: whichever is mapped, at its width.
+    /// After a lost frame the sync error bit is set for one cycle, as
+    /// Beckhoff documents it ("a synchronisation error has occurred during
+    /// the previous cycle": a SYNC0 without new data).
     fn latch_inputs(&mut self) {
         self.toggle = !self.toggle;
         let toggle = u64::from(self.toggle);
+        let sync_error = u64::from(std::mem::take(&mut self.missed_since_latch));
+        self.segment.escs[ENCODER].set_input(0x6010, el5101_status::SYNC_ERROR, sync_error);
+        self.segment.escs[ADC].set_input(0x1c32, 0x20, sync_error);
         let counts = self.sim.counts().unwrap_or(0);
         let nm = self.sim.displacement_nm().unwrap_or(0.0);
         if !self.faults.frozen[ENCODER] {
