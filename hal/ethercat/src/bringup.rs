@@ -361,9 +361,10 @@ fn coe_view<S: std::ops::Deref<Target = ethercrab::SubDevice>>(
 
 impl EthercatStage {
     /// Brings the segment to SAFE-OP with DC SYNC0 at `period_s` and OP
-    /// requested, checking every terminal's identity, revision and
-    /// process-data size against the profile and setting the watchdogs.
-    /// The terminals wait there (no frames needed) until
+    /// requested: every terminal's identity and revision checked against
+    /// the profile, the DAC's firmware, the start-up lists written and read
+    /// back, the mappings read into the layout, the clocks settled, the
+    /// watchdogs set. The terminals wait there (no frames needed) until
     /// `enter_op`.
     pub fn open(cfg: &EthercatConfig, period_s: f64, transport: Transport) -> Result<Self, String> {
         cfg.validate(period_s)?;
@@ -399,9 +400,9 @@ impl EthercatStage {
             }
             if let Some(revision) = t.revision.filter(|&r| r != id.revision) {
                 return Err(format!(
-                    "subdevice at position {} ({role}, {}): expected revision {revision:#010x}, found {:#010x}: a terminal's \
-                     default process-data layout can differ between revisions; check the profile's offsets against this \
-                     revision's documentation before setting ethercat.{}.revision to it",
+                    "subdevice at position {} ({role}, {}): expected revision {revision:#010x}, found {:#010x}: another \
+                     revision may map other objects; check what `piezod probe` shows of it before setting \
+                     ethercat.{}.revision to it",
                     t.position,
                     product_name(t.product_id),
                     id.revision,
