@@ -469,8 +469,14 @@ fn two_lost_frames_ride_through_flagged_in_telemetry_and_three_in_a_row_fault_na
 fn clear_fault_brings_the_dac_terminal_back_from_safe_op_with_an_error_and_the_legs_move_again() {
     // The EL4134 drops to SAFE-OP with 0x002C at 1 s; clear-fault must
     // acknowledge it and bring it back to OP before the loop resumes.
-    let fault = "[emulator.fault]\nat_s = 1.0\nkind = \"leave-op\"\nposition = 1\n";
-    let (cfg, log) = logged("recover-op", 1000, fault);
+    let dumps = std::env::temp_dir().join(format!("piezod-test-{}-recover-op-dumps", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dumps);
+    let fault = format!(
+        "[emulator.fault]\nat_s = 1.0\nkind = \"leave-op\"\nposition = 1\n\
+         [blackbox]\nseconds = 10.0\ndump_on_stop = true\ndir = \"{}\"\n",
+        dumps.display()
+    );
+    let (cfg, log) = logged("recover-op", 1000, &fault);
     // A DAC terminal out of OP takes no write (it holds its default output,
     // 0 V by the start-up list), so its outputs stay unconfirmed and the
     // loop would end after dead_link_s (0.5 s) as for a dead link: give the
@@ -500,4 +506,16 @@ fn clear_fault_brings_the_dac_terminal_back_from_safe_op_with_an_error_and_the_l
     let dropped = wire.iter().any(|w| w.event == "dropped" && w.frame >= at);
     let live_again = wire.iter().any(|w| w.event == "frame" && w.frame > at + 800 && w.live && w.legs_v != [0.0; 4]);
     assert!(dropped && live_again, "the DAC dropped the legs, then drove them again after the clear");
+    // The stop's flight-recorder dump holds the fault, the cycles the
+    // recovery took (each `recover` answer recorded) and the run after:
+    // its replay makes the same decisions, bit for bit.
+    let stop_dump = r["blackbox_dumps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|d| d.as_str())
+        .find(|d| d.ends_with("-stop.blackbox"));
+    let replayed = piezoctl(&["replay", stop_dump.expect("a dump at the stop"), "--json"]);
+    let v = json(&replayed);
+    assert_eq!((replayed.status.code(), &v["identical"]), (Some(0), &serde_json::Value::Bool(true)), "{v}");
 }
