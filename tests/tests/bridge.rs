@@ -8,9 +8,10 @@
 mod common;
 
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use common::{IIC_PROFILE, bin, config, json, profile_with, spawn_run};
+use common::{IIC_PROFILE, bin, config, json, notify, profile_with, spawn_run, wait_until_up};
 
 /// A port of this test process's own (tests run in parallel).
 fn port(offset: u16) -> u16 {
@@ -31,27 +32,48 @@ impl Drop for Guard {
 /// daemon, a bridge and a recorder, which on two cores is enough at once.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// A running bridge (ended when the test ends) and what it tells systemd:
+/// its notify socket is the test's own.
+struct Bridge {
+    _process: Guard,
+    name: String,
+}
+
+impl Bridge {
+    /// Until it says READY=1: it serves its instance, a peer reaches it.
+    fn ready(&self) {
+        notify::wait_for_line(&self.name, "READY=1", Duration::from_secs(20));
+    }
+
+    /// Until it says `STATUS=serving …` with exactly this.
+    fn serving(&self, what: &str) {
+        notify::wait_for_line(&self.name, &format!("STATUS=serving {what}"), Duration::from_secs(20));
+    }
+}
+
 /// A bridge of `instance` listening on `port`, steering from loopback.
-fn bridge(port: u16, instance: &str) -> Guard {
+fn bridge(port: u16, instance: &str) -> Bridge {
     bridge_with(port, instance, &["--steer", "unauthenticated"])
 }
 
-fn bridge_with(port: u16, instance: &str, extra: &[&str]) -> Guard {
+fn bridge_with(port: u16, instance: &str, extra: &[&str]) -> Bridge {
     let listen = format!("tcp/127.0.0.1:{port}");
-    spawn_bridge(instance, &[&["--listen", &listen, "--multicast", "off"][..], extra].concat())
+    spawn_bridge("test-host", instance, &[&["--listen", &listen, "--multicast", "off"][..], extra].concat())
 }
 
-/// A bridge of `instance` as `test-host` with these arguments, quiet.
-fn spawn_bridge(instance: &str, args: &[&str]) -> Guard {
-    Guard(
-        Command::new(bin("piezod-bridge"))
-            .args(["--host", "test-host", "--instance", instance])
-            .args(args)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    )
+/// A bridge of `instance` as `host` with these arguments, quiet.
+fn spawn_bridge(host: &str, instance: &str, args: &[&str]) -> Bridge {
+    static STARTED: AtomicUsize = AtomicUsize::new(0);
+    let name = format!("bridge-{}-{}", std::process::id(), STARTED.fetch_add(1, Ordering::Relaxed));
+    let process = Command::new(bin("piezod-bridge"))
+        .args(["--host", host, "--instance", instance])
+        .args(args)
+        .env("NOTIFY_SOCKET", notify::socket(&name))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    Bridge { _process: Guard(process), name }
 }
 
 #[test]
@@ -60,10 +82,12 @@ fn a_bridge_is_read_only_unless_told_and_a_second_one_stands_by() {
     let cfg = config("bridge-ro", "");
     let instance = format!("test-{}-bridge-ro", std::process::id());
     let daemon = spawn_run(&cfg, "30");
+    wait_until_up(&instance);
     let (pa, pb) = (port(2), port(3));
     // A: read-only, attached first. B: steering, in the same Zenoh network.
     let a = bridge_with(pa, &instance, &[]);
-    remote_status(pa, &instance, Duration::from_secs(8));
+    a.ready();
+    remote_status(pa, "test-host", &instance);
     let set = |p| -> serde_json::Value {
         let out = remote(p, &["set", "--instance", &instance, "velocity", "11"]);
         serde_json::from_slice(&out.stdout).unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)))
@@ -76,44 +100,26 @@ fn a_bridge_is_read_only_unless_told_and_a_second_one_stands_by() {
     std::thread::sleep(Duration::from_secs(2));
     // A third bridge names another host: a host-less set would reach both
     // and is refused before anything is sent, naming them.
-    let c = Guard(
-        Command::new(bin("piezod-bridge"))
-            .args(["--listen", &format!("tcp/127.0.0.1:{}", port(4)), "--multicast", "off", "--host", "other-host"])
-            .args(["--instance", &instance, "--connect", &format!("tcp/127.0.0.1:{pa}")])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    // Until C's token has reached A, the set finds A alone (read-only: it
-    // refuses, so asking again changes nothing).
+    let listen = format!("tcp/127.0.0.1:{}", port(4));
     let endpoint = format!("tcp/127.0.0.1:{pa}");
-    let start = Instant::now();
-    let err = loop {
-        let out = Command::new(bin("piezoctl"))
-            .args(["--zenoh", &endpoint, "set", "--instance", &instance, "velocity", "11"])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr).into_owned();
-        if err.contains("several hosts") || start.elapsed() > Duration::from_secs(10) {
-            break err;
-        }
-        std::thread::sleep(Duration::from_millis(300));
-    };
+    let c = spawn_bridge("other-host", &instance, &["--listen", &listen, "--multicast", "off", "--connect", &endpoint]);
+    c.ready();
+    // C declared its liveliness token before it said READY=1, and before
+    // its first status; that status, seen through A, has crossed the C–A
+    // link behind the token: A knows C serves the instance.
+    remote_status(pa, "other-host", &instance);
+    let out = Command::new(bin("piezoctl"))
+        .args(["--zenoh", &endpoint, "set", "--instance", &instance, "velocity", "11"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(err.contains("several hosts") && err.contains("other-host") && err.contains("nothing was sent"), "{err}");
     drop(c);
-    // A gone: B takes the instance over at its next scan and steers.
+    // A gone: B takes the instance over at its next scan (and only then
+    // says READY=1) and steers.
     drop(a);
-    let start = Instant::now();
-    // (Until B has attached, nobody answers at all.)
-    let accepted = loop {
-        let out = remote(pb, &["set", "--instance", &instance, "velocity", "11"]);
-        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-        if r["accepted"] == true || start.elapsed() > Duration::from_secs(10) {
-            break r;
-        }
-        std::thread::sleep(Duration::from_millis(300));
-    };
+    b.ready();
+    let accepted = remote_json(pb, &["set", "--instance", &instance, "velocity", "11"]);
     assert_eq!(accepted["accepted"], true, "{accepted}");
     drop(b);
     let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
@@ -133,17 +139,17 @@ fn remote_json(port: u16, args: &[&str]) -> serde_json::Value {
         .unwrap_or_else(|_| panic!("{args:?}: {:?}: {}", out.status, String::from_utf8_lossy(&out.stderr)))
 }
 
-/// Polls a remote status until it answers (the bridge attaches within 0.5 s).
-fn remote_status(port: u16, instance: &str, timeout: Duration) -> serde_json::Value {
-    let start = Instant::now();
-    loop {
-        let out = remote(port, &["status", "--instance", instance, "--json"]);
-        if out.status.success() {
-            return serde_json::from_slice(&out.stdout).unwrap();
-        }
-        assert!(start.elapsed() < timeout, "no status over Zenoh: {}", String::from_utf8_lossy(&out.stderr));
-        std::thread::sleep(Duration::from_millis(200));
-    }
+/// The next status of `instance` on `host` through the bridge at `port`
+/// (piezoctl waits up to 3 s; one comes every second): once the bridge is
+/// ready it must answer.
+fn remote_status(port: u16, host: &str, instance: &str) -> serde_json::Value {
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let out = Command::new(bin("piezoctl"))
+        .args(["--zenoh", &endpoint, "--host", host, "status", "--instance", instance, "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "no status over Zenoh: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 #[test]
@@ -153,9 +159,11 @@ fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
     let instance = format!("test-{}-bridge-iic", std::process::id());
     // Long enough for everything below on a slow host; stopped by SIGTERM.
     let daemon = spawn_run(&cfg, "60");
+    wait_until_up(&instance);
     let p = port(0);
     let relay = bridge(p, &instance);
-    remote_status(p, &instance, Duration::from_secs(8));
+    relay.ready();
+    remote_status(p, "test-host", &instance);
     // 10 s of 20 kHz telemetry at a subscriber in another process.
     let out = remote(p, &["record", "--instance", &instance, "--duration", "10"]);
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -198,11 +206,14 @@ fn a_stopped_remote_subscriber_costs_the_others_nothing() {
     let cfg = profile_with(IIC_PROFILE, "bridge-slow", "", "", "");
     let instance = format!("test-{}-bridge-slow", std::process::id());
     let daemon = spawn_run(&cfg, "90");
+    wait_until_up(&instance);
     let p = port(5);
     let relay = bridge(p, &instance);
-    // Learning (identified and designed), so that the learner answers a set at once.
+    relay.ready();
+    // Learning (identified and designed), so that the learner answers a set
+    // at once: each status must answer, learning takes its time.
     let start = Instant::now();
-    while remote_status(p, &instance, Duration::from_secs(8))["iic_state"] != 1 {
+    while remote_status(p, "test-host", &instance)["iic_state"] != 1 {
         assert!(start.elapsed() < Duration::from_secs(40), "the IIC never started learning");
         std::thread::sleep(Duration::from_millis(300));
     }
@@ -249,8 +260,10 @@ fn a_restarted_bridge_and_a_restarted_daemon_are_picked_up_again() {
     let instance = format!("test-{}-bridge-restart", std::process::id());
     let p = port(1);
     let mut first = Guard(spawn_run(&cfg, "30"));
+    wait_until_up(&instance);
     let relay = bridge(p, &instance);
-    remote_status(p, &instance, Duration::from_secs(8));
+    relay.ready();
+    remote_status(p, "test-host", &instance);
     // A remote recorder across a bridge restart resumes by itself.
     let endpoint = format!("tcp/127.0.0.1:{p}");
     let recorder = Command::new(bin("piezoctl"))
@@ -273,12 +286,10 @@ fn a_restarted_bridge_and_a_restarted_daemon_are_picked_up_again() {
     let _ = Command::new("kill").args(["-TERM", &first.0.id().to_string()]).status();
     let _ = first.0.wait();
     let second = spawn_run(&cfg, "15");
-    let start = Instant::now();
-    let mut s = remote_status(p, &instance, Duration::from_secs(10));
-    while s["state"] != 2 && start.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(200));
-        s = remote_status(p, &instance, Duration::from_secs(10));
-    }
+    wait_until_up(&instance);
+    // This bridge attached to the first run once; the new run is its second.
+    relay.serving(&format!("{instance} (attachment 2)"));
+    let s = remote_status(p, "test-host", &instance);
     assert_eq!(s["state"], 2, "the new run is active: {s}");
     let fleet = remote(p, &["fleet", "--json"]);
     let rows: serde_json::Value = serde_json::from_slice(&fleet.stdout).unwrap();
@@ -317,6 +328,7 @@ fn an_authenticating_bridge_lets_operators_steer_viewers_watch_and_strangers_not
     let cfg = config("bridge-auth", "");
     let instance = format!("test-{}-bridge-auth", std::process::id());
     let daemon = spawn_run(&cfg, "60");
+    wait_until_up(&instance);
     let p = port(4);
     let creds = std::env::temp_dir().join(format!("piezod-test-{}-zenoh", std::process::id()));
     let _ = std::fs::remove_dir_all(&creds);
@@ -328,6 +340,7 @@ fn an_authenticating_bridge_lets_operators_steer_viewers_watch_and_strangers_not
     assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
     let (bridge_cfg, operators) = (creds.join("bridge.json5"), creds.join("operators"));
     let relay = spawn_bridge(
+        "test-host",
         &instance,
         &[
             "--zenoh-config",
@@ -339,11 +352,9 @@ fn an_authenticating_bridge_lets_operators_steer_viewers_watch_and_strangers_not
         ],
     );
     let (alice, bob) = (creds.join("alice.json5"), creds.join("bob.json5"));
-    let start = Instant::now();
-    while as_user(&bob, &["status", "--instance", &instance, "--json"])["state"] != 2 {
-        assert!(start.elapsed() < Duration::from_secs(10), "the viewer sees no status");
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    relay.ready();
+    let seen = as_user(&bob, &["status", "--instance", &instance, "--json"]);
+    assert_eq!(seen["state"], 2, "the viewer sees the active loop: {seen}");
     // The viewer watches, without a gap, and is told why it may not steer.
     let r = as_user(&bob, &["record", "--instance", &instance, "--duration", "1"]);
     assert_eq!((r["sequence_gaps"].as_u64(), r["lost_samples"].as_u64()), (Some(0), Some(0)), "{r}");

@@ -19,13 +19,7 @@ fn start_daemon(name: &str, rate: &str, seconds: &str) -> (Child, String) {
     let child = spawn_run(&cfg, seconds);
     // Until the services exist.
     let instance = format!("test-{}-{name}", std::process::id());
-    for _ in 0..100 {
-        let out = piezoctl(&["status", "--instance", &instance]);
-        if out.status.success() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    common::wait_until_up(&instance);
     (child, instance)
 }
 
@@ -284,19 +278,9 @@ fn a_cleared_fault_returns_to_active_from_where_the_stage_stands() {
     let cfg = config_with("clear", "", "", extra);
     let daemon = spawn_run(&cfg, "7");
     let instance = format!("test-{}-clear", std::process::id());
-    let state = |instance: &str| -> String {
-        let out = piezoctl(&["status", "--instance", instance, "--json"]);
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).map(|v| v["line"].to_string()).unwrap_or_default()
-    };
-    let mut saw_fault = false;
-    for _ in 0..60 {
-        if state(&instance).contains("fault") {
-            saw_fault = true;
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    assert!(saw_fault, "the injected jump must fault the loop");
+    let faulted = |s: &serde_json::Value| s["line"].to_string().contains("fault");
+    let s = common::wait_for_status(&instance, Duration::from_secs(6), faulted);
+    assert!(faulted(&s), "the injected jump must fault the loop: {s}");
     // A change in Fault is taken, and the answer says it waits for the clear.
     let held = set(&instance, &["velocity", "11"]);
     assert_eq!(held["accepted"], true, "{held}");
@@ -304,7 +288,8 @@ fn a_cleared_fault_returns_to_active_from_where_the_stage_stands() {
     let reply = set(&instance, &["clear-fault"]);
     assert_eq!(reply["accepted"], true, "{reply}");
     std::thread::sleep(Duration::from_millis(2500));
-    assert!(state(&instance).contains("active"), "{}", state(&instance));
+    let line = common::status(&instance).expect("the daemon answers its status")["line"].to_string();
+    assert!(line.contains("active"), "{line}");
     let s = finish(daemon);
     assert_eq!(s["fault"], serde_json::Value::Null, "{s}");
     assert_eq!(s["faults_cleared"], 1, "{s}");

@@ -30,16 +30,6 @@ fn legs_that_cannot_follow_end_in_a_following_error_fault() {
     assert_eq!(s["final_volts"], serde_json::json!([0.0, 0.0, 0.0, 0.0]));
 }
 
-fn wait_for_status(instance: &str) {
-    for _ in 0..100 {
-        if piezoctl(&["status", "--instance", instance]).status.success() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    panic!("{instance} never answered");
-}
-
 fn set(instance: &str, what: &[&str]) -> serde_json::Value {
     let mut args = vec!["set", "--instance", instance];
     args.extend_from_slice(what);
@@ -52,7 +42,7 @@ fn feedback_alone_at_full_speed_faults_instead_of_running_away() {
     let cfg = config_replacing("ferror-fast", "controller = \"dvrc\"", "controller = \"none\"");
     let daemon = spawn_run(&cfg, "5");
     let instance = format!("test-{}-ferror-fast", std::process::id());
-    wait_for_status(&instance);
+    common::wait_until_up(&instance);
     assert_eq!(set(&instance, &["velocity", "7869"])["accepted"], true);
     let out = daemon.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(3));
@@ -65,7 +55,7 @@ fn setpoints_beyond_the_travel_limits_are_refused_and_a_ramp_stops_at_one() {
     let cfg = config_with("travel", "velocity_um_s = 10.0", "velocity_um_s = 10.0\nmax_position_nm = 4000.0", "");
     let daemon = spawn_run(&cfg, "4");
     let instance = format!("test-{}-travel", std::process::id());
-    wait_for_status(&instance);
+    common::wait_until_up(&instance);
     for target in ["1e12", "-1e15", "1e308", "4001"] {
         let reply = set(&instance, &["setpoint", target]);
         assert_eq!(reply["accepted"], false, "{target}: {reply}");

@@ -108,7 +108,7 @@ fn run_with_a_stall(cfg: &std::path::Path, instance: &str, seconds: &str, requir
     if require_rt {
         args.push("--require-rt");
     }
-    let daemon = common::command("piezod").args(&args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let daemon = common::daemon_command(cfg).args(&args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
     // The stall must hit the running loop, not a start-up a busy host slowed.
     common::wait_until_up(instance);
     std::thread::sleep(Duration::from_millis(300));

@@ -62,19 +62,19 @@ fn output_as(user: &str, dir: &str, program: &str, args: &[&str]) -> (Option<i32
 fn start_service(dir: &str, cfg: &std::path::Path, instance: &str) -> Child {
     let mut daemon =
         as_user(SERVICE, dir, &bin("piezod"), &["run", "--config", arg(cfg), "--duration", "30", "--json"])
+            .env("NOTIFY_SOCKET", common::notify::socket(&common::instance_of(cfg)))
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-    for _ in 0..100 {
-        if output_as(SERVICE, dir, "piezoctl", &["status", "--instance", instance]).0 == Some(0) {
-            return daemon;
-        }
-        std::thread::sleep(Duration::from_millis(100));
+    common::wait_until_up(instance);
+    let (code, text, _) = output_as(SERVICE, dir, "piezoctl", &["status", "--instance", instance]);
+    if code != Some(0) {
+        let _ = daemon.kill();
+        let _ = daemon.wait();
+        panic!("the service's daemon is up but its user's status failed: {text}");
     }
-    let _ = daemon.kill();
-    let _ = daemon.wait();
-    panic!("the service's daemon did not come up")
+    daemon
 }
 
 /// As root (else `None`: it says so and the test checks nothing): the

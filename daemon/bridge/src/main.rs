@@ -123,13 +123,18 @@ fn run(cli: Cli) -> Result<(), String> {
     let mut bridge = Bridge::open(config, host, cli.instances, steering, connects)?;
     let deadline = cli.duration.map(|s| Instant::now() + Duration::from_secs_f64(s));
     // `READY=1` once it serves (systemd's notify protocol; whoever started
-    // it knows then that a Zenoh peer can reach the instances).
-    let (notifier, mut ready) = (Notifier::from_env(), false);
+    // it knows then that a Zenoh peer can reach the instances), and
+    // `STATUS=` whenever what it serves changes.
+    let (notifier, mut ready, mut said) = (Notifier::from_env(), false, None);
     while !stop.load(Ordering::Relaxed) && deadline.is_none_or(|d| Instant::now() < d) {
         bridge.pump();
         if !ready && bridge.serving() {
             notifier.send("READY=1");
             ready = true;
+        }
+        if said != Some(bridge.changes()) {
+            notifier.send(&format!("STATUS={}", bridge.summary()));
+            said = Some(bridge.changes());
         }
     }
     notifier.send("STOPPING=1");

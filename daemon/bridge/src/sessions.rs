@@ -84,6 +84,8 @@ pub struct Bridge {
     status_out: Publisher<'static>,
     last_scan: Option<Instant>,
     last_status: Instant,
+    /// Attachments and detachments so far: [`Self::summary`] changes with it.
+    changes: u64,
 }
 
 impl std::fmt::Debug for Bridge {
@@ -133,6 +135,7 @@ impl Bridge {
             // sees the first one's token and stands by.
             last_scan: Some(Instant::now()),
             last_status: Instant::now(),
+            changes: 0,
         })
     }
 
@@ -155,6 +158,23 @@ impl Bridge {
     /// command line attached (none named: every one found, from the start).
     pub fn serving(&self) -> bool {
         self.wanted.iter().all(|n| self.relays.contains_key(n))
+    }
+
+    /// Counts attachments and detachments: whoever shows [`Self::summary`]
+    /// asks for it again only when this has changed.
+    pub fn changes(&self) -> u64 {
+        self.changes
+    }
+
+    /// What it serves, for systemd's `STATUS=` (shown by `systemctl
+    /// status`): each attached instance with how many times it was attached
+    /// (a new run of its daemon is a new attachment), or that it stands by.
+    pub fn summary(&self) -> String {
+        if self.relays.is_empty() {
+            return "serving nothing yet".into();
+        }
+        let each = self.relays.iter().map(|(n, r)| format!("{n} (attachment {})", r.counters.attachments));
+        format!("serving {}", each.collect::<Vec<_>>().join(", "))
     }
 
     /// Ends every relay (their liveliness tokens go with them) and the session.
@@ -199,6 +219,7 @@ impl Bridge {
                     relay.counters = self.resting.remove(&name).unwrap_or_default();
                     relay.counters.attachments += 1;
                     self.relays.insert(name, relay);
+                    self.changes += 1;
                 }
                 // Starting up or stopping: the next scan tries again.
                 Err(e) => tracing::debug!(instance = name, "not attached yet: {e}"),
@@ -210,6 +231,7 @@ impl Bridge {
         if let Some(relay) = self.relays.remove(name) {
             tracing::info!(instance = name, prefix = relay.prefix, counters = ?relay.counters, "detached: {why}");
             self.resting.insert(name.to_owned(), relay.counters);
+            self.changes += 1;
         }
     }
 

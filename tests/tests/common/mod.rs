@@ -6,8 +6,11 @@
 #![allow(dead_code)] // each test file uses its own subset
 #![allow(clippy::unwrap_used)]
 
+pub mod notify;
+
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 pub const PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-dvrc.toml");
 pub const IIC_PROFILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/nanopositioner-iic.toml");
@@ -83,10 +86,25 @@ pub fn json(out: &Output) -> serde_json::Value {
     serde_json::from_str(last).unwrap_or_else(|e| panic!("no JSON summary ({e}) in:\n{stdout}"))
 }
 
+/// The `instance = "…"` a profile names.
+pub fn instance_of(cfg: &std::path::Path) -> String {
+    let text = std::fs::read_to_string(cfg).unwrap();
+    let line = text.lines().find(|l| l.starts_with("instance = ")).expect("the profile names its instance");
+    line.trim_start_matches("instance = ").split('"').nth(1).unwrap().to_owned()
+}
+
+/// `piezod` to run `cfg`, with a notify socket for its instance
+/// ([`wait_until_up`] waits on it).
+pub fn daemon_command(cfg: &std::path::Path) -> Command {
+    let mut c = command("piezod");
+    c.env("NOTIFY_SOCKET", notify::socket(&instance_of(cfg)));
+    c
+}
+
 /// `piezod run --config cfg --duration seconds --json`, stdout piped for the
 /// final JSON report.
 pub fn spawn_run(cfg: &std::path::Path, seconds: &str) -> Child {
-    command("piezod")
+    daemon_command(cfg)
         .args(["run", "--config", arg(cfg), "--duration", seconds, "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -94,15 +112,12 @@ pub fn spawn_run(cfg: &std::path::Path, seconds: &str) -> Child {
         .unwrap()
 }
 
-/// Waits (at most 20 s) until `instance` answers `piezoctl status`: a loaded
-/// host may take seconds to bring a daemon up, and a request before that
-/// finds nobody.
+/// Waits (at most 20 s: a loaded host may take seconds to bring a daemon
+/// up) for the daemon of `instance`, started by [`daemon_command`], to say
+/// READY=1 — which it says once its status is served. Nothing is asked
+/// before; once ready, it returns at once.
 pub fn wait_until_up(instance: &str) {
-    let start = std::time::Instant::now();
-    while !piezoctl(&["status", "--instance", instance]).status.success() {
-        assert!(start.elapsed() < std::time::Duration::from_secs(20), "{instance} did not come up");
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    }
+    notify::wait_for_line(instance, "READY=1", Duration::from_secs(20));
 }
 
 /// The instance's status as `piezoctl status --json` prints it; `None`
@@ -112,20 +127,23 @@ pub fn status(instance: &str) -> Option<serde_json::Value> {
     out.status.success().then(|| serde_json::from_slice(&out.stdout).unwrap())
 }
 
-/// Polls the status until `until` holds or `timeout` passes, and returns
-/// the last one (the caller asserts on it); panics if none ever came.
+/// Once the daemon is up, watches its status (every 200 ms) until `until`
+/// holds or `timeout` passes, and returns the last one (the caller asserts
+/// on it). Every status must answer: a failed one is a failure, not asked
+/// again.
 pub fn wait_for_status(
     instance: &str,
-    timeout: std::time::Duration,
+    timeout: Duration,
     until: impl Fn(&serde_json::Value) -> bool,
 ) -> serde_json::Value {
-    let start = std::time::Instant::now();
+    wait_until_up(instance);
+    let start = Instant::now();
     loop {
-        match status(instance) {
-            Some(s) if until(&s) || start.elapsed() > timeout => return s,
-            _ if start.elapsed() > timeout => panic!("no status from {instance}"),
-            _ => std::thread::sleep(std::time::Duration::from_millis(200)),
+        let s = status(instance).unwrap_or_else(|| panic!("{instance} is up but did not answer its status"));
+        if until(&s) || start.elapsed() > timeout {
+            return s;
         }
+        std::thread::sleep(Duration::from_millis(200));
     }
 }
 
