@@ -15,6 +15,21 @@ use common::{arg, bin, json, piezoctl, piezod, profile_with, spawn_run, wait_unt
 
 const ECAT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/walking-piezo-ethercat.toml");
 
+/// One piezod at a time in this file, each test's daemons one after
+/// another. On the 2-core CI VM a second piezod starting up beside a
+/// running emulated rig stalled a CPU for up to 100 ms, in about half of
+/// the runs of this file with two tests at a time: a SCHED_FIFO 90 probe
+/// pinned to that CPU stalled as long, so it is the host's, not piezod's
+/// scheduling; two simulator daemons, or one rig alone, showed no stall
+/// over 4 ms. The in-process terminals keep their SM watchdog (100 ms) and
+/// SYNC0 count on the real clock, as hardware does, and such a stall trips
+/// them: a fault the host made, in tests of logic, not timing.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// The EtherCAT profile on the emulator, with its own instance.
 fn emulated(name: &str, extra: &str) -> std::path::PathBuf {
     profile_with(ECAT, name, "hal = \"ethercat\"", "hal = \"ethercat-emulated\"", extra)
@@ -22,10 +37,10 @@ fn emulated(name: &str, extra: &str) -> std::path::PathBuf {
 
 #[test]
 fn dvrc_through_ethercrab_and_the_emulator_tracks_as_the_direct_simulator_does() {
-    // Both runs at once, 8 s each (DVRC has converged after ~3 s).
-    let ecat = spawn_run(&emulated("rms", ""), "8");
-    let sim = spawn_run(&common::config("ecat-rms-sim", ""), "8");
-    let (e, s) = (json(&ecat.wait_with_output().unwrap()), json(&sim.wait_with_output().unwrap()));
+    let _alone = one_at_a_time();
+    // One run after the other, 8 s each (DVRC has converged after ~3 s).
+    let e = json(&spawn_run(&emulated("rms", ""), "8").wait_with_output().unwrap());
+    let s = json(&spawn_run(&common::config("ecat-rms-sim", ""), "8").wait_with_output().unwrap());
     assert_eq!(e["backend"], "ethercat-emulated");
     assert_eq!(e["fault"], serde_json::Value::Null, "{e}");
     assert_eq!(e["rt_heap_allocations"], 0);
@@ -93,6 +108,17 @@ fn logged(name: &str, watchdog_ms: u32, extra: &str) -> (std::path::PathBuf, std
     (cfg, log)
 }
 
+/// Watches the emulator's wire log (it appends as frames pass) until it
+/// records `event`, at most 20 s (bring-up on a loaded host included).
+fn wait_for_wire_event(log: &std::path::Path, event: &str) {
+    let needle = format!(",{event},");
+    let start = std::time::Instant::now();
+    while !std::fs::read_to_string(log).is_ok_and(|t| t.contains(&needle)) {
+        assert!(start.elapsed() < Duration::from_secs(20), "the emulator logged no {event} within 20 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// The first frame from which every later frame carries 0 V (the profile's
 /// `safe_v`) on all four legs, or the watchdog dropped them.
 fn safe_from(wire: &[Wire]) -> Option<u64> {
@@ -156,25 +182,12 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
         case("lose-frames", 0, "frame lost", 0, true, 100),
         case("clock-jump", 0, "subdevice 0 (DC reference, EK1100): distributed clock lost sync", 0, false, 1000),
     ];
-    // Two runs at a time (CI has two cores; overruns of the emulated rig
-    // are not faults).
-    let runs: Vec<_> = cases
-        .chunks(2)
-        .flat_map(|pair| {
-            let started: Vec<_> = pair
-                .iter()
-                .map(|c| {
-                    let name = format!("wire-{}-{}", c.kind, c.position);
-                    let fault =
-                        format!("[emulator.fault]\nat_s = 1.0\nkind = \"{}\"\nposition = {}\n", c.kind, c.position);
-                    let (cfg, log) = logged(&name, c.watchdog_ms, &fault);
-                    (c, spawn_run(&cfg, "3"), log)
-                })
-                .collect();
-            started.into_iter().map(|(c, child, log)| (c, child.wait_with_output().unwrap(), log)).collect::<Vec<_>>()
-        })
-        .collect();
-    for (c, out, log) in runs {
+    let _alone = one_at_a_time();
+    for c in &cases {
+        let name = format!("wire-{}-{}", c.kind, c.position);
+        let fault = format!("[emulator.fault]\nat_s = 1.0\nkind = \"{}\"\nposition = {}\n", c.kind, c.position);
+        let (cfg, log) = logged(&name, c.watchdog_ms, &fault);
+        let out = spawn_run(&cfg, "3").wait_with_output().unwrap();
         let what = format!("{} at {}", c.kind, c.position);
         assert_eq!(out.status.code(), Some(3), "{what}: a fault exits 3");
         let r = json(&out);
@@ -231,18 +244,13 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
 
 #[test]
 fn clear_fault_after_the_fault_has_passed_drives_the_legs_again_and_the_stop_ramps_them_on_the_wire() {
+    let _alone = one_at_a_time();
     let fault = "[emulator.fault]\nat_s = 1.0\nkind = \"freeze-inputs\"\nposition = 3\nfor_s = 0.3\n";
     let (cfg, log) = logged("wire-clear", 1000, fault);
     let mut child = spawn_run(&cfg, "30");
     let instance = format!("test-{}-wire-clear", std::process::id());
     // Bring-up takes a while: wait for the fault to pass on the wire.
-    let passed = |log: &std::path::Path| std::fs::read_to_string(log).is_ok_and(|t| t.contains(",fault-passed,"));
-    for _ in 0..200 {
-        if passed(&log) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_wire_event(&log, "fault-passed");
     std::thread::sleep(Duration::from_millis(200));
     let out = piezoctl(&["set", "--instance", &instance, "clear-fault"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
@@ -296,6 +304,7 @@ fn clear_fault_after_the_fault_has_passed_drives_the_legs_again_and_the_stop_ram
 
 #[test]
 fn a_wrong_product_id_is_refused_at_start_up_naming_the_position_and_both_ids() {
+    let _alone = one_at_a_time();
     let cfg = profile_with(ECAT, "wrong-id", "product_id = 0x13ed3052", "product_id = 0x13ec3052", "");
     let cfg = std::fs::read_to_string(&cfg).unwrap().replace("hal = \"ethercat\"", "hal = \"ethercat-emulated\"");
     let path = std::env::temp_dir().join(format!("piezod-test-{}-wrong-id-e.toml", std::process::id()));
@@ -309,6 +318,7 @@ fn a_wrong_product_id_is_refused_at_start_up_naming_the_position_and_both_ids() 
 
 #[test]
 fn a_terminal_of_another_revision_than_the_profile_names_is_refused_and_the_named_one_runs() {
+    let _alone = one_at_a_time();
     // The emulated EL5101 reports revision 0x03ff0000 (its SII).
     let run = |name: &str, revision: &str| {
         let to = format!("product_id = 0x13ed3052\nrevision = {revision}");
@@ -331,6 +341,7 @@ fn a_terminal_of_another_revision_than_the_profile_names_is_refused_and_the_name
 
 #[test]
 fn probe_lists_the_four_terminals_of_the_emulated_rig() {
+    let _alone = one_at_a_time();
     let out = piezod(&["probe", "--emulated", "--config", ECAT]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -380,6 +391,7 @@ fn veth_profile() -> std::path::PathBuf {
 
 #[test]
 fn over_a_veth_pair_the_raw_socket_transport_brings_the_emulator_to_op() {
+    let _alone = one_at_a_time();
     // The real transport path: ethercrab's AF_PACKET socket on one end of a
     // veth pair in a network namespace this test creates, the emulator as a
     // process of its own on the other. Round trips are recorded, never
@@ -390,16 +402,26 @@ fn over_a_veth_pair_the_raw_socket_transport_brings_the_emulator_to_op() {
         return;
     }
     let cfg = veth_profile();
+    let tmp = |what: &str| std::env::temp_dir().join(format!("piezod-test-{}-veth.{what}", std::process::id()));
+    // tcpdump (as on a real rig's first power-up: hal/ethercat/README.md)
+    // records the probe's frames both ways, for the replay below.
+    let capture = tmp("pcap");
     let script = format!(
         "ip link add ecatA type veth peer name ecatB && ip link set ecatA up && ip link set ecatB up && \
          ({piezod} probe --interface ecatA 2>&1; echo \"alone=$?\") && \
          (chrt -f 70 taskset -c 0 {emu} --interface ecatB --config {cfg} & echo $! > {pid}) && sleep 0.3 && \
-         {piezod} probe --interface ecatA --config {cfg} --exchange 4000 && \
+         (tcpdump -i ecatA -B 16384 -w {capture} -U -s 0 ether proto 0x88a4 >/dev/null 2>{dump_log} & \
+          echo $! > {dump_pid}) && sleep 1 && \
+         {piezod} probe --interface ecatA --config {cfg} --exchange 4000; \
+         sleep 1.5; kill -INT $(cat {dump_pid}); \
          {piezod} run --config {cfg} --duration 4 --json; echo \"exit=$?\"; kill $(cat {pid})",
         emu = bin("ecat-emu").display(),
         piezod = bin("piezod").display(),
         cfg = cfg.display(),
-        pid = std::env::temp_dir().join(format!("piezod-test-{}-veth.pid", std::process::id())).display(),
+        capture = capture.display(),
+        pid = tmp("pid").display(),
+        dump_pid = tmp("tcpdump-pid").display(),
+        dump_log = tmp("tcpdump-log").display(),
     );
     let out = Command::new("unshare").args(["-n", "sh", "-c", &script]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -432,13 +454,33 @@ fn over_a_veth_pair_the_raw_socket_transport_brings_the_emulator_to_op() {
     } else {
         assert!(stdout.contains("exit=0"), "{stdout}");
     }
+    // The capture replayed (tcpdump dropped none: it says so on stop): the
+    // same probe, in process, answered from it, brings the segment to OP
+    // as the captured one did. When the captured exchanges all came back
+    // in time, the replay sends every captured frame and no other. (A
+    // reply its run gave up on because this host held the RT thread came
+    // back fast on the wire: the capture cannot tell, and the replay takes
+    // it.)
+    let dumped = std::fs::read_to_string(tmp("tcpdump-log")).unwrap();
+    assert!(dumped.lines().any(|l| l == "0 packets dropped by kernel"), "{dumped}");
+    let out = piezod(&["probe", "--replay", arg(&capture), "--config", arg(&cfg), "--exchange", "4000"]);
+    let replayed = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(replayed.contains("4000 exchanges"), "the replay reached OP: {replayed}\n{stderr}");
+    let line = replayed.lines().find(|l| l.starts_with("replay: ")).unwrap();
+    println!("veth {line}");
+    if rtt.contains("; 0 beyond frame_timeout_us") && rtt.ends_with("; 0 failed") {
+        assert!(out.status.success(), "{replayed}\n{stderr}");
+        let n: Vec<usize> = line.split(' ').filter_map(|w| w.parse().ok()).collect();
+        assert!(n.len() == 3 && n[0] == n[1] && n[1] == n[2], "every captured request, no other: {line}");
+    }
 }
 
 #[test]
 fn two_lost_frames_ride_through_flagged_in_telemetry_and_three_in_a_row_fault_naming_the_limit() {
+    let _alone = one_at_a_time();
     let fault = |n: u32| format!("[emulator.fault]\nat_s = 3.0\nkind = \"lose-frames\"\nframes = {n}\n");
     let ride = spawn_run(&emulated("ride-2", &fault(2)), "5");
-    let trip = spawn_run(&emulated("ride-3", &fault(3)), "5");
     // The telemetry of the run that rides through, from before the loss
     // (3 s into the run) to after it.
     let instance = format!("test-{}-ride-2", std::process::id());
@@ -446,7 +488,8 @@ fn two_lost_frames_ride_through_flagged_in_telemetry_and_three_in_a_row_fault_na
     let out = std::env::temp_dir().join(format!("piezod-test-{}-ride-2.csv", std::process::id()));
     let rec = piezoctl(&["record", "--instance", &instance, "--duration", "3.5", "--out", arg(&out)]);
     assert!(rec.status.success(), "{}", String::from_utf8_lossy(&rec.stderr));
-    let (r, t) = (json(&ride.wait_with_output().unwrap()), json(&trip.wait_with_output().unwrap()));
+    let r = json(&ride.wait_with_output().unwrap());
+    let t = json(&spawn_run(&emulated("ride-3", &fault(3)), "5").wait_with_output().unwrap());
     assert_eq!(r["fault"], serde_json::Value::Null, "two lost frames ride through: {r}");
     assert_eq!(r["rt_heap_allocations"], 0);
     let reason = t["fault"].as_str().unwrap_or_default();
@@ -467,6 +510,7 @@ fn two_lost_frames_ride_through_flagged_in_telemetry_and_three_in_a_row_fault_na
 
 #[test]
 fn clear_fault_brings_the_dac_terminal_back_from_safe_op_with_an_error_and_the_legs_move_again() {
+    let _alone = one_at_a_time();
     // The EL4134 drops to SAFE-OP with 0x002C at 1 s; clear-fault must
     // acknowledge it and bring it back to OP before the loop resumes.
     let dumps = std::env::temp_dir().join(format!("piezod-test-{}-recover-op-dumps", std::process::id()));
@@ -485,13 +529,7 @@ fn clear_fault_brings_the_dac_terminal_back_from_safe_op_with_an_error_and_the_l
     std::fs::write(&cfg, text).unwrap();
     let child = spawn_run(&cfg, "30");
     let instance = format!("test-{}-recover-op", std::process::id());
-    let injected = |log: &std::path::Path| std::fs::read_to_string(log).is_ok_and(|t| t.contains(",fault-injected,"));
-    for _ in 0..200 {
-        if injected(&log) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_wire_event(&log, "fault-injected");
     std::thread::sleep(Duration::from_millis(300));
     let out = piezoctl(&["set", "--instance", &instance, "clear-fault"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));

@@ -6,11 +6,11 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use clap::{Parser, Subcommand};
-use hal_ethercat::{EthercatStage, Transport};
+use hal_ethercat::replay::Replay;
 use piezod::backends::{self, Nic};
-use piezod::config::{Config, HalBackend, WalkingProfile};
+use piezod::config::{Config, HalBackend};
 use piezod::error::{Error, ensure};
-use piezod::ethercat::EmulatedWire;
+use piezod::ethercat::probe::{self, Segment};
 use piezod::rt::alloc_counter::CountingAllocator;
 use piezod::supervisor::claim::Claim;
 use piezod::supervisor::{self, RunOptions};
@@ -55,13 +55,20 @@ enum Command {
     CheckConfig { file: PathBuf },
     /// A new rig's first step: bring the EtherCAT segment to PRE-OP and
     /// list every subdevice — position, address, identity, state, process
-    /// data. `--emulated` probes the in-process emulator of `--config`.
+    /// data. `--emulated` probes the in-process emulator of `--config`,
+    /// `--replay` a recorded segment.
     Probe {
         /// The NIC the segment hangs on (needs CAP_NET_RAW).
-        #[arg(long, required_unless_present = "emulated")]
+        #[arg(long, required_unless_present_any = ["emulated", "replay"])]
         interface: Option<String>,
         #[arg(long, requires = "config")]
         emulated: bool,
+        /// Answer from this capture of a segment instead (Wireshark's
+        /// pcapng or tcpdump's pcap of a `probe` run, `--exchange` as
+        /// then): each frame must be the captured one; the first that is
+        /// not is named.
+        #[arg(long, conflicts_with = "emulated")]
+        replay: Option<PathBuf>,
         #[arg(long)]
         config: Option<PathBuf>,
         /// Then bring the segment to OP (needs `--config` for the terminal
@@ -95,7 +102,7 @@ fn main() -> ExitCode {
 fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
     match cli.command {
         Command::CheckConfig { file } => check_report::check_config(&Config::load(&file)?),
-        Command::Probe { interface, emulated, config, exchange } => {
+        Command::Probe { interface, emulated, replay, config, exchange } => {
             // The profile, read once: the emulated rig and the terminal map.
             let profile = config
                 .map(|path| {
@@ -108,11 +115,12 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
                 .transpose()?;
             let interface =
                 interface.or_else(|| profile.as_ref().map(|p| p.ethercat.interface.clone())).unwrap_or_default();
-            probe(&interface, emulated, profile.as_ref())?;
-            match (exchange, &profile) {
-                (Some(n), Some(p)) => round_trips(emulated, p, n),
-                _ => Ok(()),
-            }
+            let segment = match (emulated, replay) {
+                (true, _) => Segment::Emulated,
+                (false, Some(path)) => Segment::Replay(Replay::open(&path).map_err(Error::Invalid)?),
+                (false, None) => Segment::Nic,
+            };
+            probe::run(&interface, &segment, profile.as_ref(), exchange)
         }
         Command::Run { config, hal, duration, require_rt, json } => {
             if let Some(d) = duration {
@@ -139,122 +147,4 @@ fn run(cli: Cli, term: Arc<AtomicBool>) -> Result<(), Error> {
             }
         }
     }
-}
-
-/// The frames' way for `probe`: the emulated rig of the profile, or the NIC.
-fn probe_transport(emulated: bool, profile: Option<&WalkingProfile>) -> Result<Transport, Error> {
-    match (emulated, profile) {
-        (true, Some(p)) => Ok(Transport::InProcess(Box::new(EmulatedWire::new(p)?))),
-        _ => Ok(Transport::RawSocket),
-    }
-}
-
-fn probe(interface: &str, emulated: bool, profile: Option<&WalkingProfile>) -> Result<(), Error> {
-    let name = if emulated { "the emulated rig" } else { interface };
-    let found = hal_ethercat::probe(probe_transport(emulated, profile)?, interface).map_err(Error::Setup)?;
-    console::line(&format!("{} subdevice(s) on {name}:", found.len()));
-    console::line(
-        "pos  addr    vendor      product     revision    state                               in/out bytes  name",
-    );
-    for f in &found {
-        console::line(&format!(
-            "{:<4} {:#06x}  {:#010x}  {:#010x}  {:#010x}  {:<34}  {:>3}/{:<3}       {}",
-            f.position,
-            f.address,
-            f.vendor_id,
-            f.product_id,
-            f.revision,
-            f.state,
-            f.inputs_bytes,
-            f.outputs_bytes,
-            f.name
-        ));
-        match &f.health {
-            Some(h) => console::line(&format!(
-                "       link on ports {:?} (DL status {:#06x}), RX errors {}, lost links {}, watchdog expiries SM {} PDI {}, DC system-time difference {} ns",
-                h.ports_with_link(),
-                h.dl_status,
-                h.rx_errors,
-                h.lost_links,
-                h.sm_watchdog_expiries,
-                h.pdi_watchdog_expiries,
-                h.dc_difference_ns
-            )),
-            None => console::line("       link and error registers: no answer"),
-        }
-        match &f.coe {
-            Some(coe) => {
-                let lists = [("RxPDOs (0x1C12, outputs)", &coe.rx_pdos), ("TxPDOs (0x1C13, inputs)", &coe.tx_pdos)];
-                for (what, pdos) in lists {
-                    if pdos.is_empty() {
-                        continue;
-                    }
-                    console::line(&format!("       {what}, read over CoE, byte.bit of each entry:"));
-                    for pdo in pdos {
-                        console::line(&format!("         {}", placed_listing(pdo, pdos)));
-                    }
-                }
-                if let Some(fw) = &coe.firmware {
-                    console::line(&format!("       firmware (0x100A): {fw}"));
-                }
-                let sync: Vec<String> = coe.sync.iter().map(|(o, v)| format!("{o} = {v}")).collect();
-                if !sync.is_empty() {
-                    console::line(&format!(
-                        "       SM parameters (:01 sync mode, :05 minimum cycle ns): {}",
-                        sync.join(", ")
-                    ));
-                }
-            }
-            None => {
-                for pdo in &f.pdos {
-                    console::line(&format!("       {pdo} (from the SII)"));
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-/// One assigned PDO with each entry's place (byte.bit) in the process
-/// data of the PDOs assigned with it.
-fn placed_listing(pdo: &hal_ethercat::objects::Pdo, all: &[hal_ethercat::objects::Pdo]) -> String {
-    let start: usize =
-        all.iter().take_while(|p| p.index != pdo.index).flat_map(|p| &p.entries).map(|e| usize::from(e.1)).sum();
-    let mut bit = start;
-    let mut parts = vec![];
-    for (o, bits) in &pdo.entries {
-        if o.0 != 0 {
-            parts.push(format!("{o} {bits} bit @{}.{}", bit / 8, bit % 8));
-        }
-        bit += usize::from(*bits);
-    }
-    format!("{:#06x}: {}", pdo.index, parts.join(", "))
-}
-
-/// `probe --exchange N`: the segment at OP, N exchanges timed.
-fn round_trips(emulated: bool, p: &WalkingProfile, n: usize) -> Result<(), Error> {
-    let transport = probe_transport(emulated, Some(p))?;
-    let mut stage = EthercatStage::open(&p.ethercat, p.common.rate.period_s(), transport).map_err(Error::Setup)?;
-    stage.enter_op().map_err(|e| Error::Setup(e.to_string()))?;
-    let rt = stage.measure_round_trips(n);
-    console::line(&format!(
-        "{n} exchanges: round trip p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs; {} beyond frame_timeout_us = {}; {} failed",
-        rt.quantile_us(0.5),
-        rt.quantile_us(0.99),
-        rt.quantile_us(0.999),
-        rt.quantile_us(1.0),
-        rt.beyond_timeout,
-        p.ethercat.frame_timeout_us,
-        rt.failed.len()
-    ));
-    let bins: Vec<String> =
-        rt.histogram_us.iter().enumerate().filter(|(_, c)| **c > 0).map(|(us, c)| format!("{us}:{c}")).collect();
-    console::line(&format!("histogram (µs:count): {}", bins.join(" ")));
-    if let Some(first) = rt.failed.first() {
-        console::line(&format!("first failure: {first}"));
-    }
-    if let Some(other) = rt.failed.iter().find(|f| !f.contains("frame late")) {
-        console::line(&format!("first failure other than lateness: {other}"));
-    }
-    Ok(())
 }

@@ -5,10 +5,9 @@
 //! (a header it cannot parse, a frame index in no waiting slot) — from the
 //! thread that receives, which is the RT thread — so they are sorted out here,
 //! silently and counted: a frame goes on only when it is a well-formed,
-//! returning EtherCAT frame (ETG.1000.4 §5: EtherType 0x88A4, a type-1 frame
-//! header whose length fits, datagrams that chain within it; the first
-//! subdevice sets the U/L bit of the source MAC, SOEM issue 585) whose first
-//! datagram index is one of the frames this link has in flight.
+//! returning EtherCAT frame ([`datagrams`]; the first subdevice sets the U/L
+//! bit of the source MAC, SOEM issue 585) whose first datagram index is one
+//! of the frames this link has in flight.
 
 /// EtherType of EtherCAT (ETG.1000.4).
 const ETHERTYPE: u16 = 0x88a4;
@@ -24,32 +23,76 @@ const WKC: usize = 2;
 /// `bringup.rs`).
 const SLOTS: usize = 16;
 
-/// The first datagram's index of a well-formed returning EtherCAT frame,
-/// `None` for anything else.
-pub(crate) fn returning_index(frame: &[u8]) -> Option<u8> {
+/// One datagram of a frame: its command, index, address (ADP and ADO, as
+/// sent) and where its data lies in the frame.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct Datagram {
+    pub(crate) command: u8,
+    pub(crate) index: u8,
+    pub(crate) address: [u8; 4],
+    pub(crate) data: core::ops::Range<usize>,
+}
+
+/// The datagrams of a well-formed EtherCAT frame (ETG.1000.4 §5: EtherType
+/// 0x88A4, a type-1 frame header whose length fits, datagrams that chain
+/// within it), `None` for anything else. No allocation: the chain is walked
+/// once to check it, then again as it is iterated.
+pub(crate) fn datagrams(frame: &[u8]) -> Option<Datagrams<'_>> {
     let header = frame.get(ETHERNET_HEADER..ETHERNET_HEADER + FRAME_HEADER)?;
-    if u16::from_be_bytes([frame[12], frame[13]]) != ETHERTYPE || frame[6] & 0x02 == 0 {
+    if u16::from_be_bytes([*frame.get(12)?, *frame.get(13)?]) != ETHERTYPE {
         return None;
     }
     let header = u16::from_le_bytes([header[0], header[1]]);
-    let payload_len = usize::from(header & 0x07ff);
-    if header >> 12 != 1 {
+    let start = ETHERNET_HEADER + FRAME_HEADER;
+    let end = start + usize::from(header & 0x07ff);
+    if header >> 12 != 1 || end > frame.len() {
         return None;
     }
-    let payload = frame.get(ETHERNET_HEADER + FRAME_HEADER..ETHERNET_HEADER + FRAME_HEADER + payload_len)?;
-    let mut at = 0;
-    loop {
-        let d = payload.get(at..at + DATAGRAM_HEADER)?;
+    let all = Datagrams { frame: &frame[..end], at: Some(start), broken: false };
+    let mut check = all.clone();
+    while check.next().is_some() {}
+    (!check.broken).then_some(all)
+}
+
+/// The datagrams [`datagrams`] found, in order.
+#[derive(Debug, Clone)]
+pub(crate) struct Datagrams<'a> {
+    frame: &'a [u8],
+    at: Option<usize>,
+    /// A datagram overran the frame.
+    broken: bool,
+}
+
+impl Iterator for Datagrams<'_> {
+    type Item = Datagram;
+
+    fn next(&mut self) -> Option<Datagram> {
+        let at = self.at.take()?;
+        let Some(d) = self.frame.get(at..at + DATAGRAM_HEADER) else {
+            self.broken = true;
+            return None;
+        };
         let len_field = u16::from_le_bytes([d[6], d[7]]);
-        let end = at + DATAGRAM_HEADER + usize::from(len_field & 0x07ff) + WKC;
-        if end > payload.len() {
+        let data = at + DATAGRAM_HEADER..at + DATAGRAM_HEADER + usize::from(len_field & 0x07ff);
+        if data.end + WKC > self.frame.len() {
+            self.broken = true;
             return None;
         }
-        if len_field & 0x8000 == 0 {
-            return Some(payload[1]);
+        if len_field & 0x8000 != 0 {
+            self.at = Some(data.end + WKC);
         }
-        at = end;
+        Some(Datagram { command: d[0], index: d[1], address: [d[2], d[3], d[4], d[5]], data })
     }
+}
+
+/// The first datagram's index of a well-formed returning EtherCAT frame
+/// (the first subdevice sets the U/L bit of the source MAC, SOEM issue
+/// 585), `None` for anything else.
+pub(crate) fn returning_index(frame: &[u8]) -> Option<u8> {
+    if frame.get(6)? & 0x02 == 0 {
+        return None;
+    }
+    datagrams(frame)?.next().map(|d| d.index)
 }
 
 /// The first datagram index of a frame being sent.

@@ -13,6 +13,8 @@
 //!   (`start`), and `probe`; `watchdog`: the SM watchdog set before SAFE-OP.
 //! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames
 //!   (`socket`: AF_PACKET; the RT thread sends and polls for the reply itself).
+//! - [`replay`]: a pcapng capture of a segment as a [`Wire`], to replay a
+//!   recorded bring-up against this build.
 //! - [`error`]: errors that name the subdevice.
 //! - `frames`: which received frames reach ethercrab (replies to ours only).
 
@@ -25,6 +27,7 @@ mod frames;
 mod layout;
 pub mod link;
 pub mod objects;
+pub mod replay;
 pub mod sii;
 mod socket;
 pub mod stage;

@@ -8,7 +8,7 @@
 use std::future::Future;
 use std::pin::pin;
 use std::task::{Context, Poll, Waker};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use ethercrab::{PduRx, PduTx};
 
@@ -23,6 +23,13 @@ pub trait Wire: Send {
     /// Passes the Ethernet frame through the segment in place at time
     /// `now_ns`; `false`: no reply (the frame was lost).
     fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> bool;
+    /// Whether the last reply came later than `budget` after its frame:
+    /// never in process; in a replayed capture ([`crate::replay`]) by the
+    /// capture's own timestamps, so that a reply its run gave up on is late
+    /// again.
+    fn late(&mut self, _budget: Duration) -> bool {
+        false
+    }
     /// The next frame the wire carries besides the replies (another
     /// master's, a switch's, damaged ones), written into `buf`: its length,
     /// `None` when there is none. Asked for after each reply.
@@ -122,6 +129,7 @@ impl Link {
         let mut fut = pin!(fut);
         let mut cx = Context::from_waker(Waker::noop());
         let Link { tx, rx, path, buf, flight } = self;
+        let budget = deadline.map(|d| d.saturating_duration_since(Instant::now()));
         loop {
             if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
                 return Ok(v);
@@ -147,8 +155,8 @@ impl Link {
                     }
                 }
                 // In process a frame is answered or lost at once: there is
-                // no wire time, and a host that preempts this thread (CI is
-                // no RT host) makes no frame late.
+                // no wire time (but a replayed one's), and a host that
+                // preempts this thread (CI is no RT host) makes no frame late.
                 Path::InProcess(wire) => {
                     while let Some(frame) = tx.next_sendable_frame() {
                         let mut len = 0;
@@ -165,6 +173,12 @@ impl Link {
                         // first terminal returns the frame unmarked): lost.
                         if !wire.pass(&mut buf[..len], now_ns()) || !flight.answers(&buf[..len]) {
                             return Err(Missed::Lost);
+                        }
+                        // A replayed reply later than this exchange's
+                        // budget was given up by the captured run: so it is
+                        // here (measured on the capture, not on this host).
+                        if budget.is_some_and(|b| wire.late(b)) {
+                            return Err(Missed::Late);
                         }
                         let _ = rx.receive_frame(&buf[..len]);
                         while let Some(n) = wire.foreign(&mut buf[..]) {

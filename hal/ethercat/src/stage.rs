@@ -18,6 +18,15 @@ use crate::layout::{Field, Layout};
 use crate::link::{Link, Missed, now_ns};
 
 pub const MAX_SUBDEVICES: usize = 16;
+
+/// The per-second breach, named by the frame that tipped it: a late one
+/// says "frame late" as the in-a-row breach does (`piezod probe` tells
+/// lateness, this host's timing, from other failures by it).
+const PER_S_LATE: &str = "frames lost or late, more within a second than ethercat.max_missed_frames_per_s, \
+     the last one a frame late (no reply within ethercat.frame_timeout_us)";
+const PER_S_LOST: &str =
+    "frames lost or late, more within a second than ethercat.max_missed_frames_per_s, the last one lost";
+
 /// Counts of ±full scale of the 16-bit analogue terminals.
 const FULL_SCALE_COUNTS: f64 = 32767.0;
 pub const MAX_PDI: usize = 64;
@@ -247,10 +256,9 @@ impl EthercatStage {
         let (what, seen) = match breach {
             Ok(()) => return Ok(None),
             Err(Breach::InRow(n)) => (if m == Missed::Lost { lost } else { late }, (n, self.cfg.max_missed_frames)),
-            Err(Breach::PerSecond(n)) => (
-                "frames lost or late, more within a second than ethercat.max_missed_frames_per_s",
-                (n, self.cfg.max_missed_frames_per_s),
-            ),
+            Err(Breach::PerSecond(n)) => {
+                (if m == Missed::Lost { PER_S_LOST } else { PER_S_LATE }, (n, self.cfg.max_missed_frames_per_s))
+            }
         };
         Err(EcError::new(ErrorKind::Timeout, self.names.group, what, Some((i64::from(seen.0), i64::from(seen.1)))))
     }

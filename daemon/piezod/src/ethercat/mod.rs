@@ -3,11 +3,13 @@
 //! with the profile's simulated stage behind its terminals — the EtherCAT
 //! path for anyone without hardware, and for the tests. One backend,
 //! [`Ethercat`], generic over the [`Carrier`] of its frames (not
-//! `hal_ethercat::Wire`, the in-process link the emulator plugs into). The
-//! nanopositioner stays on its simulator: 20 kHz is below the 125 µs
-//! Beckhoff terminals need.
+//! `hal_ethercat::Wire`, the in-process link the emulator plugs into); and
+//! [`probe`], the `piezod probe` command. The nanopositioner stays on its
+//! simulator: a 50 µs cycle takes oversampling terminals and more than
+//! ethercrab 0.7 gives (hal/ethercat/README.md, "20 kHz on fast terminals").
 
 mod emulated;
+pub mod probe;
 
 use std::marker::PhantomData;
 
