@@ -8,13 +8,14 @@
 use std::time::{Duration, Instant};
 
 use ethercrab::SubDeviceState;
-use ethercrab::subdevice_group::{DcConfiguration, PreOp, PreOpPdi};
-use ethercrab::{DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, Timeouts};
+use ethercrab::subdevice_group::{DcConfiguration, PreOp};
+use ethercrab::{DefaultLock, MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, Timeouts};
 use hal::{CycleIo, DAC_CHANNELS, ErrorKind, PiezoDac};
 
 use crate::al_status;
 use crate::checks::{DcWindow, MissedFrames, Toggle};
 use crate::config::{EthercatConfig, Terminal};
+use crate::dc::{self, dc_difference};
 use crate::error::{EcError, Names, leak};
 use crate::layout::Layout;
 use crate::link::{Link, Missed, Transport};
@@ -70,6 +71,8 @@ pub struct Found {
     /// and its SM parameters (0x1C32/0x1C33 :01 sync mode, :05 minimum
     /// cycle time in ns): `None` without CoE.
     pub coe: Option<CoeView>,
+    /// The DC mode the bring-up gives it (`terminals::dc_mode`), said.
+    pub dc_mode: String,
     /// Its link and error registers, when they could be read.
     pub health: Option<Health>,
 }
@@ -158,59 +161,6 @@ fn health<S>(link: &mut Link, sd: &ethercrab::SubDeviceRef<'_, S>) -> Option<Hea
     })
 }
 
-/// 0x092C as ns: bit 31 is the sign ("local copy smaller"), not two's
-/// complement.
-fn dc_difference(raw: u32) -> i64 {
-    let magnitude = i64::from(raw & 0x7fff_ffff);
-    if raw & 0x8000_0000 != 0 { -magnitude } else { magnitude }
-}
-
-/// How long the clocks may take to settle, and how many rounds in a row
-/// they must stay within the bound.
-const DC_SETTLE_S: u64 = 5;
-const DC_SETTLED_ROUNDS: u32 = 100;
-
-/// Before SYNC0 is switched on: the reference clock's time sent round each
-/// millisecond (ethercrab's `tx_rx_sync_system_time`) until every
-/// terminal's system-time difference (0x092C) has stayed below `bound_ns`
-/// for [`DC_SETTLED_ROUNDS`] rounds, as ethercrab's DC example and SOEM
-/// practice wait; after [`DC_SETTLE_S`] the bring-up is refused naming the
-/// terminal furthest off.
-fn settle_dc(
-    link: &mut Link,
-    md: &MainDevice<'_>,
-    group: &SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOpPdi>,
-    bound_ns: u32,
-) -> Result<(), String> {
-    let start = Instant::now();
-    let mut settled = 0;
-    loop {
-        link.run(group.tx_rx_sync_system_time(md), bring_up_deadline())
-            .map_err(|_| "DC: no reply while the clocks settle".to_string())?
-            .map_err(|e| format!("DC: the clocks' settling frame: {e}"))?;
-        let mut worst: Option<(usize, String, i64)> = None;
-        for (i, sd) in group.iter(md).enumerate() {
-            let Ok(Ok(raw)) = link.run(sd.register_read::<u32>(0x092Cu16), bring_up_deadline()) else { continue };
-            let d = dc_difference(raw);
-            if worst.as_ref().is_none_or(|w| d.abs() > w.2.abs()) {
-                worst = Some((i, sd.name().to_string(), d));
-            }
-        }
-        let (i, name, d) = worst.unwrap_or((0, String::new(), 0));
-        settled = if d.unsigned_abs() < u64::from(bound_ns) { settled + 1 } else { 0 };
-        if settled >= DC_SETTLED_ROUNDS {
-            return Ok(());
-        }
-        if start.elapsed() > Duration::from_secs(DC_SETTLE_S) {
-            return Err(format!(
-                "DC: subdevice {i} ({name}) is {d} ns off the reference clock (system-time difference 0x092C) after \
-                 {DC_SETTLE_S} s, beyond ethercat.dc_settle_ns = {bound_ns}: its clock does not follow the reference"
-            ));
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-}
-
 fn role_name(role: &str, t: &Terminal, product: &str) -> &'static str {
     leak(format!("subdevice {} ({role}, {product})", t.position))
 }
@@ -230,7 +180,7 @@ const BRING_UP_S: u64 = 10;
 /// How long the terminals may take from SAFE-OP to OP.
 pub const OP_WAIT_S: u64 = 5;
 
-fn bring_up_deadline() -> Option<Instant> {
+pub(crate) fn bring_up_deadline() -> Option<Instant> {
     Some(Instant::now() + Duration::from_secs(BRING_UP_S))
 }
 
@@ -335,6 +285,8 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
             outputs_bytes: sd.outputs_raw().len(),
             pdos,
             coe,
+            dc_mode: terminals::dc_mode(id.product_id)
+                .map_or_else(|| "none (no DC op mode known: SYNC off)".to_string(), |m| m.to_string()),
             health,
         });
     }
@@ -428,13 +380,9 @@ impl EthercatStage {
                 )
             })?;
         }
-        // SYNC0 for the terminals that latch and apply process data; the
-        // coupler has none (its ESI describes no DC op mode) and stays the
-        // reference clock only.
-        let coupler = usize::from(cfg.coupler.position);
-        for (i, mut sd) in group.iter_mut(md).enumerate() {
-            sd.set_dc_sync(if i == coupler { DcSync::Disabled } else { DcSync::Sync0 });
-        }
+        // Each terminal's DC mode from its ESI op mode; the coupler has
+        // none and stays the reference clock only.
+        let dc_plan = dc::plan(md, &mut group);
         let group = link
             .run(group.into_pre_op_pdi(md), bring_up_deadline())
             .map_err(no_reply)?
@@ -467,7 +415,7 @@ impl EthercatStage {
             cfg.encoder.counter_bits,
             cfg.sensor.channel,
         )?;
-        settle_dc(&mut link, md, &group, cfg.dc_settle_ns)?;
+        dc::settle(&mut link, md, &group, cfg.dc_settle_ns)?;
         // The watchdog before SAFE-OP (watchdog.rs says why), on every
         // terminal with outputs: the encoder terminal has some too.
         let time = watchdog::units(cfg.watchdog_ms);
@@ -486,10 +434,12 @@ impl EthercatStage {
             sync0_period: period,
             sync0_shift: Duration::from_secs_f64(cfg.cycle_shift_us * 1e-6),
         };
+        dc::assign_units(&mut link, md, &dc_plan)?;
         let group = link
             .run(group.configure_dc_sync(md, dc), bring_up_deadline())
             .map_err(no_reply)?
             .map_err(|e| format!("DC SYNC0: {e}"))?;
+        dc::check(&mut link, md, &dc_plan)?;
         let who: Vec<(u16, String)> =
             group.iter(md).map(|sd| (sd.configured_address(), sd.name().to_string())).collect();
         let group = match link.run(group.into_safe_op(md), bring_up_deadline()).map_err(no_reply)? {

@@ -10,7 +10,8 @@
 //!   `layout`: where each cycle finds its values.
 //! - [`stage`]: the per-cycle exchange with its checks; `bringup`: the
 //!   segment to SAFE-OP with OP requested (`open`), OP on the RT thread
-//!   (`start`), and `probe`; `watchdog`: the SM watchdog set before SAFE-OP.
+//!   (`start`), and `probe`; `watchdog`: the SM watchdog set before SAFE-OP;
+//!   `dc`: each terminal's DC mode, and the clocks settled before SYNC0.
 //! - [`link`]: in-process ([`Wire`], for the emulator) or raw-socket frames
 //!   (`socket`: AF_PACKET; the RT thread sends and polls for the reply itself).
 //! - [`replay`]: a pcapng capture of a segment as a [`Wire`], to replay a
@@ -22,6 +23,7 @@ mod al_status;
 mod bringup;
 mod checks;
 pub mod config;
+mod dc;
 pub mod error;
 mod frames;
 mod layout;

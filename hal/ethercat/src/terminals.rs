@@ -6,7 +6,47 @@
 //! first power-up guide in the crate's README says what to compare with
 //! the ESI files of the terminals at hand.
 
+use crate::config::{EL3102, EL4134, EL5101};
 use crate::objects::{Object, RX_ASSIGN, Step, TX_ASSIGN};
+
+/// A terminal's DC op mode ("DC-Synchron") as its ESI describes it:
+/// AssignActivate (0x0980: the low byte says which latch units the
+/// terminal's own controller drives, the high byte is 0x0981's activation
+/// — cyclic operation, SYNC0, SYNC1) and, where it activates SYNC1, how
+/// long after SYNC0 that fires (ns; 0x09A4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DcMode {
+    pub assign_activate: u16,
+    pub sync1_after_ns: Option<u32>,
+}
+
+impl core::fmt::Display for DcMode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.sync1_after_ns {
+            Some(ns) => write!(f, "SYNC0 + SYNC1 {ns} ns after it (AssignActivate {:#06x})", self.assign_activate),
+            None => write!(f, "SYNC0 (AssignActivate {:#06x})", self.assign_activate),
+        }
+    }
+}
+
+/// The DC op mode of each terminal of the rig, from the EtherLab
+/// blockset's digests of Beckhoff's ESI files: `el4xxx.m` (EL4134
+/// revision 0x03f90000: 0x0700, SYNC1 10 µs after SYNC0), `el51xx.m`
+/// (EL5101: 0x0320, SYNC0 with latch unit 1 at the terminal),
+/// `el31xx_1.m` (EL3102 revision 0x00130000: 0x0700, SYNC1 5 µs after).
+/// A firmware running another mode than the master's refuses SAFE-OP
+/// (0x0030, "invalid DC SYNC configuration"; ethercrab's DC example
+/// found an EL4102 staying out of OP without its SYNC1). The coupler,
+/// and anything not listed, gets no SYNC: the first power-up guide says
+/// to compare these with the ESI files of the terminals at hand.
+pub fn dc_mode(product_id: u32) -> Option<DcMode> {
+    match product_id {
+        EL4134 => Some(DcMode { assign_activate: 0x0700, sync1_after_ns: Some(10_000) }),
+        EL5101 => Some(DcMode { assign_activate: 0x0320, sync1_after_ns: None }),
+        EL3102 => Some(DcMode { assign_activate: 0x0700, sync1_after_ns: Some(5_000) }),
+        _ => None,
+    }
+}
 
 /// EL4134 channel `ch` (0…3): its output 0x70n0:01, INT16.
 pub fn dac_output(ch: u16) -> Object {

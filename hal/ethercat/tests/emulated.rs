@@ -285,18 +285,34 @@ fn foreign_frames_on_the_wire_are_counted_and_change_nothing() {
 }
 
 #[test]
-fn sync0_is_switched_on_in_the_terminals_with_process_data_and_not_in_the_coupler() {
+fn each_terminal_runs_the_dc_mode_of_its_esi_and_the_coupler_none() {
     let (_stage, rig) = open(params(), |_| {});
     let mut r = rig.0.lock().unwrap();
-    let activation = |r: &mut Rig, pos: usize| {
-        let mut b = [0u8];
-        assert!(r.segment.escs[pos].read(0x0981, &mut b, 0, false));
-        b[0]
+    let read = |r: &mut Rig, pos: usize, at: usize, n: usize| {
+        let mut b = [0u8; 4];
+        assert!(r.segment.escs[pos].read(at, &mut b[..n], 0, false));
+        u32::from_le_bytes(b)
     };
-    assert_eq!(activation(&mut r, at::COUPLER), 0, "the EK1100: no SYNC0");
-    for pos in [at::DAC, at::ENCODER, at::ADC] {
-        assert_eq!(activation(&mut r, pos) & 0x03, 0x03, "terminal {pos}: cyclic + SYNC0");
-    }
+    assert_eq!(read(&mut r, at::COUPLER, 0x0980, 2), 0, "the EK1100: no SYNC");
+    // AssignActivate, and SYNC1's time after SYNC0 (EtherLab's digests of
+    // Beckhoff's ESI files, as the emulator's terminals note them).
+    assert_eq!((read(&mut r, at::DAC, 0x0980, 2), read(&mut r, at::DAC, 0x09a4, 4)), (0x0700, 10_000), "EL4134");
+    assert_eq!(read(&mut r, at::ENCODER, 0x0980, 2), 0x0320, "EL5101: SYNC0, latch unit 1 at the terminal");
+    assert_eq!((read(&mut r, at::ADC, 0x0980, 2), read(&mut r, at::ADC, 0x09a4, 4)), (0x0700, 5_000), "EL3102");
+    // The firmware took it: 0x1C32:01 says DC SYNC1 (3) or SYNC0 (2).
+    let mode = |r: &Rig, pos: usize| r.terminal(pos).dictionary().number(0x1c32, 1);
+    assert_eq!((mode(&r, at::DAC), mode(&r, at::ENCODER), mode(&r, at::ADC)), (Some(3), Some(2), Some(3)));
+}
+
+#[test]
+fn a_terminal_whose_firmware_runs_another_dc_mode_refuses_safe_op_and_is_named() {
+    // An EL4134 whose firmware wants SYNC0 alone: the master's SYNC0 +
+    // SYNC1 is refused at PRE-OP -> SAFE-OP with 0x0030.
+    let (opened, _) = opened_with(&EthercatConfig::default(), params(), |r| {
+        r.replace_terminal(at::DAC, |d| d.dc_mode = 0x03);
+    });
+    let e = opened.unwrap_err();
+    assert!(e.contains("subdevice 1 (EL4134) refused it") && e.contains("0x0030"), "{e}");
 }
 
 #[test]

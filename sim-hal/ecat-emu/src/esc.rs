@@ -13,7 +13,7 @@
 //! [`crate::firmware`].
 
 use crate::coe::{self, Dictionary, Placed, RX_ASSIGN, TX_ASSIGN};
-use crate::firmware::{AtSafeOp, Firmware, Verdict};
+use crate::firmware::{self, AtSafeOp, Firmware, Verdict};
 use crate::sii::SiiSpec;
 use crate::terminals::Description;
 
@@ -100,6 +100,8 @@ pub struct Esc {
     sii: Vec<u8>,
     spec: SiiSpec,
     dictionary: Dictionary,
+    /// Its firmware's DC mode (0x0981 in DC operation; `Description`).
+    dc_mode: u8,
     images: Option<Images>,
     /// Offset of this ESC's local clock from the emulator's time (each
     /// terminal powered up at its own moment).
@@ -145,7 +147,7 @@ impl Esc {
     /// An ESC in INIT with the SII image and the dictionary of
     /// `terminal`, DC-capable (64-bit).
     pub fn new(terminal: Description, clock_offset_ns: u64) -> Self {
-        let Description { sii: spec, dictionary } = terminal;
+        let Description { sii: spec, dictionary, dc_mode } = terminal;
         let mut mem = vec![0u8; MEMORY_BYTES];
         mem[0x0000] = 0x11; // type: ET1100-like
         mem[0x0004] = FMMU_COUNT as u8;
@@ -167,6 +169,7 @@ impl Esc {
             sii,
             spec,
             dictionary,
+            dc_mode,
             images: None,
             clock_offset_ns,
             drift_ppm: 0,
@@ -186,7 +189,7 @@ impl Esc {
 
     /// The terminal as it was made: its SII and its dictionary now.
     pub fn description(&self) -> Description {
-        Description { sii: self.spec.clone(), dictionary: self.dictionary.clone() }
+        Description { sii: self.spec.clone(), dictionary: self.dictionary.clone(), dc_mode: self.dc_mode }
     }
 
     pub fn dictionary(&self) -> &Dictionary {
@@ -468,7 +471,12 @@ impl Esc {
         let (outputs, _) = self.dictionary.image(RX_ASSIGN);
         let (inputs, _) = self.dictionary.image(TX_ASSIGN);
         self.images = Some(Images { outputs, inputs });
-        let mode: u16 = if self.firmware.latched().dc_sync { 2 } else { 1 };
+        let sync1 = self.mem[REG_DC_ACTIVATION] & firmware::DC_SYNC1 != 0;
+        let mode: u16 = match (self.firmware.latched().dc_sync, sync1) {
+            (true, true) => 3,
+            (true, false) => 2,
+            (false, _) => 1,
+        };
         for sm in [0x1c32, 0x1c33] {
             if self.dictionary.get(sm, 1).is_some() {
                 self.dictionary.set(sm, 1, &mode.to_le_bytes(), coe::Access::ReadOnly);
@@ -491,7 +499,8 @@ impl Esc {
             watchdog_time: rd16(&self.mem, REG_SM_WATCHDOG_TIME),
             watchdog_divider: rd16(&self.mem, REG_WATCHDOG_DIVIDER),
             watchdog_trigger: outputs.clone().any(|c| c & SM_WATCHDOG_TRIGGER != 0),
-            dc_sync: self.mem[REG_DC_ACTIVATION] & DC_CYCLIC_SYNC0 == DC_CYCLIC_SYNC0,
+            dc_activation: self.mem[REG_DC_ACTIVATION],
+            dc_mode: self.dc_mode,
         }
     }
 

@@ -11,6 +11,11 @@
 //!   output SyncManager's control byte) — or a trigger bit with time 0 — is
 //!   refused with 0x001F, "invalid watchdog configuration". A time written
 //!   later is not seen by this check.
+//! - **DC mode, at PRE-OP → SAFE-OP** (`StartInputHandler`): with SYNC0
+//!   or SYNC1 switched on in 0x0981, the register must be exactly the
+//!   firmware's own DC mode (cyclic + SYNC0, or cyclic + SYNC0 + SYNC1 —
+//!   what its ESI's `<Dc><OpMode>` AssignActivate says), else 0x0030,
+//!   "invalid DC SYNC configuration"; with neither it runs SM-synchronous.
 //! - **SYNC0 against SM events** (`ecatappl.c`, `Sync0_Isr` / `PDI_Isr`):
 //!   with DC synchronisation active (0x0981 cyclic + SYNC0 at the
 //!   transition), each SYNC0 counts up a counter an SM event resets; a
@@ -36,7 +41,13 @@ pub mod code {
     pub const SM_WATCHDOG: u16 = 0x001b;
     pub const INVALID_WATCHDOG_CONFIG: u16 = 0x001f;
     pub const FATAL_SYNC_ERROR: u16 = 0x002c;
+    pub const INVALID_DC_SYNC_CONFIG: u16 = 0x0030;
 }
+
+/// 0x0981's bits: cyclic operation, SYNC0, SYNC1.
+pub const DC_CYCLIC: u8 = 0x01;
+pub const DC_SYNC0: u8 = 0x02;
+pub const DC_SYNC1: u8 = 0x04;
 
 /// The SSC's default sync error counter limit (`MAX_SM_EVENT_MISSED`).
 pub const DEFAULT_SYNC_ERROR_LIMIT: u16 = 4;
@@ -63,8 +74,10 @@ pub struct AtSafeOp {
     pub watchdog_divider: u16,
     /// Bit 6 of the output SyncManager's control byte.
     pub watchdog_trigger: bool,
-    /// 0x0981 has cyclic operation and SYNC0 on.
-    pub dc_sync: bool,
+    /// 0x0981 as the master left it, and the firmware's own DC mode (its
+    /// value in DC operation; 0: the terminal has none).
+    pub dc_activation: u8,
+    pub dc_mode: u8,
 }
 
 /// The firmware's verdict after time passed.
@@ -121,7 +134,11 @@ impl Firmware {
             return Err(code::INVALID_WATCHDOG_CONFIG);
         }
         let has_process_data = at.has_outputs || at.has_inputs;
-        self.latched = Latched { watchdog_active: active, dc_sync: at.dc_sync && has_process_data };
+        let dc_on = at.dc_activation & (DC_SYNC0 | DC_SYNC1) != 0;
+        if has_process_data && dc_on && at.dc_activation != at.dc_mode {
+            return Err(code::INVALID_DC_SYNC_CONFIG);
+        }
+        self.latched = Latched { watchdog_active: active, dc_sync: dc_on && has_process_data };
         self.has_outputs = at.has_outputs;
         self.reset_sync();
         Ok(())
@@ -233,8 +250,30 @@ mod tests {
             watchdog_time: time,
             watchdog_divider: 2498,
             watchdog_trigger: trigger,
-            dc_sync: true,
+            dc_activation: DC_CYCLIC | DC_SYNC0,
+            dc_mode: DC_CYCLIC | DC_SYNC0,
         })
+    }
+
+    #[test]
+    fn dc_on_must_be_the_firmwares_own_mode_and_dc_off_runs_sm_synchronous() {
+        let at = |activation, mode| AtSafeOp {
+            has_outputs: false,
+            has_inputs: true,
+            watchdog_time: 0,
+            watchdog_divider: 2498,
+            watchdog_trigger: false,
+            dc_activation: activation,
+            dc_mode: mode,
+        };
+        let both = DC_CYCLIC | DC_SYNC0 | DC_SYNC1;
+        let mut fw = Firmware::default();
+        assert_eq!(fw.start_inputs(at(DC_CYCLIC | DC_SYNC0, both)), Err(code::INVALID_DC_SYNC_CONFIG));
+        assert_eq!(fw.start_inputs(at(both, DC_CYCLIC | DC_SYNC0)), Err(code::INVALID_DC_SYNC_CONFIG));
+        assert_eq!(fw.start_inputs(at(both, both)), Ok(()));
+        assert!(fw.latched().dc_sync);
+        assert_eq!(fw.start_inputs(at(0, both)), Ok(()));
+        assert!(!fw.latched().dc_sync, "no SYNC at all: SM-synchronous");
     }
 
     #[test]

@@ -7,9 +7,14 @@
 //!   revision 0x03ff0000 (0x1603/0x1A04 and the names of 0x6010:01–:10),
 //!   EL5101 revision 0x03fd0000 (0x1600/0x1A00 with 0x7000/0x6000 entries),
 //!   EL3104 revision 0x00100000 (the EL31xx "AI Standard" map).
-//! - **[EtherLab]** the EtherLab Simulink blockset's `el51xx.m`, generated
-//!   from Beckhoff's `Beckhoff EL5xxx.xml`: EL5101's 16-bit twins
-//!   0x1602/0x1A03, its 0x8010 settings, AssignActivate 0x0320.
+//! - **[EtherLab]** the EtherLab Simulink blockset's digests of Beckhoff's
+//!   ESI files: `el51xx.m` (from `Beckhoff EL5xxx.xml`): EL5101's 16-bit
+//!   twins 0x1602/0x1A03, its 0x8010 settings, AssignActivate 0x0320;
+//!   `el4xxx.m` (`Beckhoff EL4xxx.xml`): EL4134 revision 0x03f90000's
+//!   "DC-Synchron" op mode, AssignActivate 0x0700 with SYNC1 10 µs after
+//!   SYNC0; `el31xx_1.m` (`Beckhoff EL31xx.xml`): EL3102's "DC-Synchron",
+//!   AssignActivate 0x0700 with SYNC1 5 µs after SYNC0 (for revision
+//!   0x00130000; taken for ours).
 //! - **[InfoSys]** Beckhoff's terminal documentation: EL5101's predefined
 //!   assignment "Standard 16 Bit (MDP 511)" = 0x1602 + 0x1A03; EL41xx
 //!   settings 0x80n0 (:05 watchdog reaction 0 = default output, 2 = last
@@ -54,12 +59,20 @@ pub const MAILBOX_BYTES: u16 = 128;
 pub const OUTPUTS_AT: u16 = 0x1100;
 pub const INPUTS_AT: u16 = 0x1180;
 
-/// A terminal: what its SII says and what its CoE dictionary holds.
+/// A terminal: what its SII says, what its CoE dictionary holds, and the
+/// DC mode its firmware runs in DC operation — AssignActivate's high byte,
+/// what 0x0981 must then hold (0: no DC op mode).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Description {
     pub sii: SiiSpec,
     pub dictionary: Dictionary,
+    pub dc_mode: u8,
 }
+
+/// [EtherLab] the DC modes: cyclic + SYNC0 (EL5101), cyclic + SYNC0 +
+/// SYNC1 (EL4134, EL3102).
+const DC_SYNC0: u8 = 0x03;
+const DC_SYNC01: u8 = 0x07;
 
 /// [IgH] EL5101 revision 0x03ff0000's status bits 0x6010:01–:10 (latch C
 /// valid … TxPDO state :0F, TxPDO toggle :10), 1 bit each.
@@ -161,7 +174,7 @@ pub fn ek1100() -> Description {
         tx_pdos: vec![],
         rx_pdos: vec![],
     };
-    Description { sii, dictionary: Dictionary::default() }
+    Description { sii, dictionary: Dictionary::default(), dc_mode: 0 }
 }
 
 /// Four 16-bit ±10 V outputs.
@@ -178,7 +191,7 @@ pub fn el4134() -> Description {
     }
     assign(&mut d, RX_ASSIGN, &[0x1600, 0x1601, 0x1602, 0x1603]);
     assign(&mut d, TX_ASSIGN, &[]);
-    Description { sii: sii(EL4134, EL4134_REVISION, "EL4134", &d), dictionary: d }
+    Description { sii: sii(EL4134, EL4134_REVISION, "EL4134", &d), dictionary: d, dc_mode: DC_SYNC01 }
 }
 
 /// [IgH]/[EtherLab] the MDP 511 status of EL5101 revision 0x03ff0000,
@@ -216,7 +229,7 @@ pub fn el5101() -> Description {
     settings(&mut d, 0x8010, &[0x01, 0x02, 0x03, 0x04, 0x08, 0x0a, 0x0e]);
     assign(&mut d, RX_ASSIGN, &[0x1602]);
     assign(&mut d, TX_ASSIGN, &[0x1a03]);
-    Description { sii: sii(EL5101, EL5101_REVISION, "EL5101", &d), dictionary: d }
+    Description { sii: sii(EL5101, EL5101_REVISION, "EL5101", &d), dictionary: d, dc_mode: DC_SYNC0 }
 }
 
 /// [IgH] an EL5101 whose dictionary has only the legacy maps: 0x1600 =
@@ -232,7 +245,7 @@ pub fn el5101_legacy() -> Description {
     d.set(0x6000, 3, &u16le(0), Access::ReadOnly);
     assign(&mut d, RX_ASSIGN, &[0x1600]);
     assign(&mut d, TX_ASSIGN, &[0x1a00]);
-    Description { sii: sii(EL5101, EL5101_LEGACY_REVISION, "EL5101", &d), dictionary: d }
+    Description { sii: sii(EL5101, EL5101_LEGACY_REVISION, "EL5101", &d), dictionary: d, dc_mode: DC_SYNC0 }
 }
 
 /// [IgH] the AI Standard map of channel `ch` (0, 1): its PDO 0x1A00 +
@@ -273,7 +286,7 @@ pub fn el3102() -> Description {
     }
     assign(&mut d, RX_ASSIGN, &[]);
     assign(&mut d, TX_ASSIGN, &[0x1a00, 0x1a02]);
-    Description { sii: sii(EL3102, EL3102_REVISION, "EL3102", &d), dictionary: d }
+    Description { sii: sii(EL3102, EL3102_REVISION, "EL3102", &d), dictionary: d, dc_mode: DC_SYNC01 }
 }
 
 /// ±10 V full scale of the 16-bit analogue terminals.

@@ -103,6 +103,7 @@ fn probe(interface: &str, segment: &Segment, profile: Option<&WalkingProfile>) -
             )),
             None => console::line("       link and error registers: no answer"),
         }
+        console::line(&format!("       DC mode at bring-up: {}", f.dc_mode));
         match &f.coe {
             Some(coe) => {
                 let lists = [("RxPDOs (0x1C12, outputs)", &coe.rx_pdos), ("TxPDOs (0x1C13, inputs)", &coe.tx_pdos)];
