@@ -34,8 +34,17 @@ type Storage = PduStorage<MAX_FRAMES, FRAME_DATA>;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RoundTrips {
     pub histogram_us: Vec<u64>,
-    pub failed: Vec<String>,
+    pub failed: Vec<Failure>,
     pub beyond_timeout: usize,
+}
+
+/// A failed exchange: why, and whether it failed by its own lateness (its
+/// round trip beyond `frame_timeout_us`: this host's timing, not the
+/// segment's state).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Failure {
+    pub why: String,
+    pub late: bool,
 }
 
 impl RoundTrips {
@@ -90,7 +99,7 @@ fn dac_firmware_check(
 ) -> Result<(), String> {
     let t = cfg.dac.terminal();
     let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
-    let Ok(version) = (Coe { link, deadline: bring_up_deadline }).text(&sd, Object(0x100a, 0)) else { return Ok(()) };
+    let Ok(version) = (Coe { link, timeout: BRING_UP }).text(&sd, Object(0x100a, 0)) else { return Ok(()) };
     if version.trim() == "01" && period_s < 400e-6 {
         return Err(format!(
             "{}: firmware {version} (0x100A) cannot run DC below 400 µs and stays in SAFE-OP (Beckhoff, EL41xx \
@@ -146,7 +155,7 @@ fn counters(word: u32) -> u32 {
 
 /// Reads `sd`'s link and error registers; `None` when one does not answer.
 fn health<S>(link: &mut Link, sd: &ethercrab::SubDeviceRef<'_, S>) -> Option<Health> {
-    let mut read32 = |register: u16| link.run(sd.register_read::<u32>(register), bring_up_deadline()).ok()?.ok();
+    let mut read32 = |register: u16| link.run(sd.register_read::<u32>(register), BRING_UP).ok()?.ok();
     let (rx_low, rx_high, lost) = (read32(0x0300)?, read32(0x0304)?, read32(0x0310)?);
     let watchdogs = read32(0x0440)?;
     let difference = read32(0x092C)?;
@@ -180,9 +189,8 @@ const BRING_UP_S: u64 = 10;
 /// How long the terminals may take from SAFE-OP to OP.
 pub const OP_WAIT_S: u64 = 5;
 
-pub(crate) fn bring_up_deadline() -> Option<Instant> {
-    Some(Instant::now() + Duration::from_secs(BRING_UP_S))
-}
+/// A bring-up step's [`Link::run`] timeout.
+pub(crate) const BRING_UP: Duration = Duration::from_secs(BRING_UP_S);
 
 /// The MainDevice. ethercrab's own PDU timeout is "never": its timer would
 /// register with async-io's reactor on every frame, and when that reactor's
@@ -220,7 +228,7 @@ fn init_segment(
     let (md, tx, rx) = main_device()?;
     let mut link = Link::open(transport, tx, rx, interface)?;
     let group = link
-        .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), bring_up_deadline())
+        .run(md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now), BRING_UP)
         .map_err(|m| no_reply(interface, m))?
         .map_err(|e| format!("EtherCAT init: {e}"))?;
     Ok((md, link, group))
@@ -233,7 +241,7 @@ fn refusals(link: &mut Link, md: &MainDevice<'_>, who: &[(u16, String)]) -> Stri
     let mut out = String::new();
     for (i, (address, name)) in who.iter().enumerate() {
         let read = |link: &mut Link, register| {
-            link.run(ethercrab::Command::fprd(*address, register).receive::<u16>(md), bring_up_deadline())
+            link.run(ethercrab::Command::fprd(*address, register).receive::<u16>(md), BRING_UP)
         };
         let (Ok(Ok(status)), Ok(Ok(code))) = (read(link, 0x0130), read(link, 0x0134)) else { continue };
         if status & 0x10 != 0 {
@@ -252,19 +260,19 @@ fn refusals(link: &mut Link, md: &MainDevice<'_>, who: &[(u16, String)]) -> Stri
 pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String> {
     let (md, mut link, group) = init_segment(transport, interface)?;
     let group = link
-        .run(group.into_pre_op_pdi(md), bring_up_deadline())
+        .run(group.into_pre_op_pdi(md), BRING_UP)
         .map_err(|m| no_reply(interface, m))?
         .map_err(|e| format!("PRE-OP with PDI: {e}"))?;
     let mut out = vec![];
     for (i, sd) in group.iter(md).enumerate() {
         let id = sd.identity();
-        let status = link.run(sd.status(), bring_up_deadline()).ok().and_then(Result::ok);
-        let size = link.run(sd.eeprom_size(md), bring_up_deadline()).ok().and_then(Result::ok).unwrap_or(0);
+        let status = link.run(sd.status(), BRING_UP).ok().and_then(Result::ok);
+        let size = link.run(sd.eeprom_size(md), BRING_UP).ok().and_then(Result::ok).unwrap_or(0);
         // A read returns one SII chunk (4 or 8 bytes): read on to the size.
         let mut sii = vec![0u8; size.min(64 * 1024)];
         let mut at = 0;
         while at < sii.len() {
-            let chunk = link.run(sd.eeprom_read_raw(md, (at / 2) as u16, &mut sii[at..]), bring_up_deadline());
+            let chunk = link.run(sd.eeprom_read_raw(md, (at / 2) as u16, &mut sii[at..]), BRING_UP);
             match chunk {
                 Ok(Ok(n)) if n > 0 => at += n,
                 _ => break,
@@ -272,7 +280,7 @@ pub fn probe(transport: Transport, interface: &str) -> Result<Vec<Found>, String
         }
         let pdos = crate::sii::pdos(&sii[..at]);
         let health = health(&mut link, &sd);
-        let coe = coe_view(&mut Coe { link: &mut link, deadline: bring_up_deadline }, &sd);
+        let coe = coe_view(&mut Coe { link: &mut link, timeout: BRING_UP }, &sd);
         out.push(Found {
             position: i as u16,
             address: sd.configured_address(),
@@ -371,7 +379,7 @@ impl EthercatStage {
         ];
         for (role, t, steps) in &lists {
             let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
-            let mut coe = Coe { link: &mut link, deadline: bring_up_deadline };
+            let mut coe = Coe { link: &mut link, timeout: BRING_UP };
             coe.start_up(&sd, steps).map_err(|e| {
                 format!(
                     "{}, revision {:#010x}: its start-up list: {e}",
@@ -383,10 +391,8 @@ impl EthercatStage {
         // Each terminal's DC mode from its ESI op mode; the coupler has
         // none and stays the reference clock only.
         let dc_plan = dc::plan(md, &mut group);
-        let group = link
-            .run(group.into_pre_op_pdi(md), bring_up_deadline())
-            .map_err(no_reply)?
-            .map_err(|e| format!("PRE-OP: {e}"))?;
+        let group =
+            link.run(group.into_pre_op_pdi(md), BRING_UP).map_err(no_reply)?.map_err(|e| format!("PRE-OP: {e}"))?;
         // The mappings as assigned now, read over CoE: where each value
         // sits. ethercrab sized the SyncManagers from the same objects;
         // the sizes must agree.
@@ -394,7 +400,7 @@ impl EthercatStage {
         for (role, t, _) in &lists {
             let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
             let who = role_name(role, t, product_name(t.product_id));
-            let mut coe = Coe { link: &mut link, deadline: bring_up_deadline };
+            let mut coe = Coe { link: &mut link, timeout: BRING_UP };
             let (rx, tx) = (coe.assignment(&sd, RX_ASSIGN), coe.assignment(&sd, TX_ASSIGN));
             let (rx, tx) = (rx.map_err(|e| format!("{who}: {e}"))?, tx.map_err(|e| format!("{who}: {e}"))?);
             let bytes = |pdos: &[Pdo]| {
@@ -422,7 +428,7 @@ impl EthercatStage {
         for (i, sd) in group.iter(md).enumerate() {
             if !sd.outputs_raw().is_empty() {
                 let who = format!("subdevice {i} ({})", sd.name());
-                watchdog::arm(&mut link, &sd, time, &who, bring_up_deadline)?;
+                watchdog::arm(&mut link, &sd, time, &who, BRING_UP)?;
             }
         }
         let period = Duration::from_secs_f64(period_s);
@@ -436,13 +442,13 @@ impl EthercatStage {
         };
         dc::assign_units(&mut link, md, &dc_plan)?;
         let group = link
-            .run(group.configure_dc_sync(md, dc), bring_up_deadline())
+            .run(group.configure_dc_sync(md, dc), BRING_UP)
             .map_err(no_reply)?
             .map_err(|e| format!("DC SYNC0: {e}"))?;
         dc::check(&mut link, md, &dc_plan)?;
         let who: Vec<(u16, String)> =
             group.iter(md).map(|sd| (sd.configured_address(), sd.name().to_string())).collect();
-        let group = match link.run(group.into_safe_op(md), bring_up_deadline()).map_err(no_reply)? {
+        let group = match link.run(group.into_safe_op(md), BRING_UP).map_err(no_reply)? {
             Ok(g) => g,
             Err(e) => return Err(format!("SAFE-OP: {e}{}", refusals(&mut link, md, &who))),
         };
@@ -450,10 +456,7 @@ impl EthercatStage {
         // then runs the cycles: DC terminals grant it only after process
         // data has come in step with SYNC0 for a while (the SSC: 200 ms),
         // and count every SYNC0 without it once in OP.
-        let group = link
-            .run(group.request_into_op(md), bring_up_deadline())
-            .map_err(no_reply)?
-            .map_err(|e| format!("OP: {e}"))?;
+        let group = link.run(group.request_into_op(md), BRING_UP).map_err(no_reply)?.map_err(|e| format!("OP: {e}"))?;
         // Expected working counter of the LRW: 1 per terminal with inputs,
         // 2 per terminal with outputs.
         let expected_wkc = group
@@ -510,7 +513,7 @@ impl EthercatStage {
         let start = Instant::now();
         loop {
             let sent = Instant::now();
-            let response = match self.link.run(self.group.tx_rx_dc(self.md), bring_up_deadline()) {
+            let response = match self.link.run(self.group.tx_rx_dc(self.md), BRING_UP) {
                 Ok(Ok(r)) => r,
                 Ok(Err(_)) => {
                     return Err(EcError::new(ErrorKind::Other, self.names.group, "process-data frame refused", None));
@@ -550,9 +553,10 @@ impl EthercatStage {
             let r = self.end_cycle();
             let took = start.elapsed();
             rt.histogram_us[(took.as_micros() as usize).min(1000)] += 1;
-            rt.beyond_timeout += usize::from(took > self.frame_timeout);
+            let late = took > self.frame_timeout;
+            rt.beyond_timeout += usize::from(late);
             if let Err(e) = r {
-                rt.failed.push(e.to_string());
+                rt.failed.push(Failure { why: e.to_string(), late });
             }
             next += period;
             std::thread::sleep(next.saturating_duration_since(Instant::now()));

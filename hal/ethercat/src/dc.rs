@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use ethercrab::subdevice_group::PreOpPdi;
 use ethercrab::{DcSync, DefaultLock, MainDevice, SubDeviceGroup};
 
-use crate::bringup::bring_up_deadline;
+use crate::bringup::BRING_UP;
 use crate::link::Link;
 use crate::stage::{MAX_PDI, MAX_SUBDEVICES};
 use crate::terminals::{self, DcMode};
@@ -62,7 +62,7 @@ pub(crate) fn assign_units(link: &mut Link, md: &MainDevice<'_>, planned: &[Plan
     for p in planned {
         let Some(units) = p.mode.map(|m| (m.assign_activate & 0xff) as u8).filter(|&u| u != 0) else { continue };
         let write = ethercrab::Command::fpwr(p.address, CYCLIC_UNIT_CONTROL).send(md, units);
-        link.run(write, bring_up_deadline())
+        link.run(write, BRING_UP)
             .map_err(|_| format!("DC: subdevice {} ({}) did not answer the write of 0x0980", p.position, p.name))?
             .map_err(|e| format!("DC: subdevice {} ({}): 0x0980: {e}", p.position, p.name))?;
     }
@@ -78,10 +78,10 @@ pub(crate) fn check(link: &mut Link, md: &MainDevice<'_>, planned: &[Planned]) -
         let who = format!("DC: subdevice {} ({})", p.position, p.name);
         let read = |link: &mut Link, register, bytes| {
             let value = if bytes == 2 {
-                link.run(ethercrab::Command::fprd(p.address, register).receive::<u16>(md), bring_up_deadline())
+                link.run(ethercrab::Command::fprd(p.address, register).receive::<u16>(md), BRING_UP)
                     .map(|r| r.map(u32::from))
             } else {
-                link.run(ethercrab::Command::fprd(p.address, register).receive::<u32>(md), bring_up_deadline())
+                link.run(ethercrab::Command::fprd(p.address, register).receive::<u32>(md), BRING_UP)
             };
             value
                 .map_err(|_| format!("{who} did not answer the read of {register:#06x}"))?
@@ -134,12 +134,12 @@ pub(crate) fn settle(
     let start = Instant::now();
     let mut settled = 0;
     loop {
-        link.run(group.tx_rx_sync_system_time(md), bring_up_deadline())
+        link.run(group.tx_rx_sync_system_time(md), BRING_UP)
             .map_err(|_| "DC: no reply while the clocks settle".to_string())?
             .map_err(|e| format!("DC: the clocks' settling frame: {e}"))?;
         let mut worst: Option<(usize, String, i64)> = None;
         for (i, sd) in group.iter(md).enumerate() {
-            let Ok(Ok(raw)) = link.run(sd.register_read::<u32>(0x092Cu16), bring_up_deadline()) else { continue };
+            let Ok(Ok(raw)) = link.run(sd.register_read::<u32>(0x092Cu16), BRING_UP) else { continue };
             let d = dc_difference(raw);
             if worst.as_ref().is_none_or(|w| d.abs() > w.2.abs()) {
                 worst = Some((i, sd.name().to_string(), d));

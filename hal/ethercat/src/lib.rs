@@ -36,7 +36,7 @@ pub mod stage;
 mod terminals;
 mod watchdog;
 
-pub use bringup::{CoeView, Found, RoundTrips, probe};
+pub use bringup::{CoeView, Failure, Found, RoundTrips, probe};
 pub use config::EthercatConfig;
 pub use error::EcError;
 pub use link::{Transport, Wire};

@@ -23,11 +23,11 @@ pub trait Wire: Send {
     /// Passes the Ethernet frame through the segment in place at time
     /// `now_ns`; `false`: no reply (the frame was lost).
     fn pass(&mut self, frame: &mut [u8], now_ns: u64) -> bool;
-    /// Whether the last reply came later than `budget` after its frame:
+    /// Whether the last reply came later than `timeout` after its frame:
     /// never in process; in a replayed capture ([`crate::replay`]) by the
     /// capture's own timestamps, so that a reply its run gave up on is late
     /// again.
-    fn late(&mut self, _budget: Duration) -> bool {
+    fn late(&mut self, _timeout: Duration) -> bool {
         false
     }
     /// The next frame the wire carries besides the replies (another
@@ -113,23 +113,23 @@ impl Link {
         self.flight.foreign
     }
 
-    /// Runs `fut` to its end or `deadline`. In process, each frame it
-    /// queues goes through the wire between polls; a frame without a reply
-    /// that answers it ends the run at once as lost. No allocation: a no-op
-    /// waker, the frame buffer made at start-up.
-    pub(crate) fn run<F: Future>(&mut self, fut: F, deadline: Option<Instant>) -> Result<F::Output, Missed> {
-        let result = self.pump(fut, deadline);
+    /// Runs `fut` to its end, or `timeout` from now (late). In process,
+    /// each frame it queues goes through the wire between polls; a frame
+    /// without a reply that answers it ends the run at once as lost. No
+    /// allocation: a no-op waker, the frame buffer made at start-up.
+    pub(crate) fn run<F: Future>(&mut self, fut: F, timeout: Duration) -> Result<F::Output, Missed> {
+        let result = self.pump(fut, timeout);
         // Whatever was not answered by now is answered never: a late reply
         // is foreign (ethercrab has released its slot).
         self.flight.forget();
         result
     }
 
-    fn pump<F: Future>(&mut self, fut: F, deadline: Option<Instant>) -> Result<F::Output, Missed> {
+    fn pump<F: Future>(&mut self, fut: F, timeout: Duration) -> Result<F::Output, Missed> {
+        let deadline = Instant::now() + timeout;
         let mut fut = pin!(fut);
         let mut cx = Context::from_waker(Waker::noop());
         let Link { tx, rx, path, buf, flight } = self;
-        let budget = deadline.map(|d| d.saturating_duration_since(Instant::now()));
         loop {
             if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
                 return Ok(v);
@@ -150,7 +150,7 @@ impl Link {
                             let _ = rx.receive_frame(&buf[..n]);
                         }
                     }
-                    if deadline.is_some_and(|d| Instant::now() >= d) {
+                    if Instant::now() >= deadline {
                         return Err(Missed::Late);
                     }
                 }
@@ -175,9 +175,10 @@ impl Link {
                             return Err(Missed::Lost);
                         }
                         // A replayed reply later than this exchange's
-                        // budget was given up by the captured run: so it is
-                        // here (measured on the capture, not on this host).
-                        if budget.is_some_and(|b| wire.late(b)) {
+                        // timeout was given up by the captured run: so it
+                        // is here (measured on the capture, not on this
+                        // host).
+                        if wire.late(timeout) {
                             return Err(Missed::Late);
                         }
                         let _ = rx.receive_frame(&buf[..len]);

@@ -9,7 +9,7 @@
 
 use std::fmt::Write as _;
 use std::ops::Deref;
-use std::time::Instant;
+use std::time::Duration;
 
 use ethercrab::{SubDevice, SubDeviceRef};
 
@@ -90,10 +90,10 @@ pub enum Step {
     Set(Object, u32, u8, &'static str),
 }
 
-/// What a CoE exchange needs: the link and a deadline per transfer.
+/// What a CoE exchange needs: the link and a timeout per transfer.
 pub(crate) struct Coe<'l> {
     pub(crate) link: &'l mut Link,
-    pub(crate) deadline: fn() -> Option<Instant>,
+    pub(crate) timeout: Duration,
 }
 
 impl Coe<'_> {
@@ -101,7 +101,7 @@ impl Coe<'_> {
     where
         T: ethercrab::EtherCrabWireReadSized,
     {
-        match self.link.run(sd.sdo_read::<T>(o.0, o.1), (self.deadline)()) {
+        match self.link.run(sd.sdo_read::<T>(o.0, o.1), self.timeout) {
             Ok(Ok(v)) => Ok(v),
             Ok(Err(e)) => Err(format!("reading {o} over CoE: {e}")),
             Err(_) => Err(format!("reading {o} over CoE: no reply")),
@@ -116,9 +116,9 @@ impl Coe<'_> {
         bytes: u8,
     ) -> Result<(), String> {
         let future_result = match bytes {
-            1 => self.link.run(sd.sdo_write(o.0, o.1, v as u8), (self.deadline)()),
-            2 => self.link.run(sd.sdo_write(o.0, o.1, v as u16), (self.deadline)()),
-            _ => self.link.run(sd.sdo_write(o.0, o.1, v), (self.deadline)()),
+            1 => self.link.run(sd.sdo_write(o.0, o.1, v as u8), self.timeout),
+            2 => self.link.run(sd.sdo_write(o.0, o.1, v as u16), self.timeout),
+            _ => self.link.run(sd.sdo_write(o.0, o.1, v), self.timeout),
         };
         match future_result {
             Ok(Ok(())) => Ok(()),

@@ -60,7 +60,7 @@ pub struct ReplayLog {
     /// The first frame that was not the captured one.
     pub divergence: Option<String>,
     /// The first frame of this run (from 1) whose captured reply came
-    /// close to its exchange's budget, within [`MARGIN`] below it: its run
+    /// close to its exchange's timeout, within [`MARGIN`] below it: its run
     /// read it a poll later than tcpdump stamped it, and may have given up
     /// on it where this replay does not. From there on, that run's timing
     /// decided what it sent next.
@@ -114,13 +114,13 @@ impl Replay {
 }
 
 impl Wire for Replay {
-    fn late(&mut self, budget: Duration) -> bool {
+    fn late(&mut self, timeout: Duration) -> bool {
         let mut state = self.0.lock().unwrap_or_else(PoisonError::into_inner);
         let delay = state.last_delay;
-        if delay + MARGIN > budget && delay <= budget && state.log.first_marginal.is_none() {
+        if delay + MARGIN > timeout && delay <= timeout && state.log.first_marginal.is_none() {
             state.log.first_marginal = Some(state.log.sent);
         }
-        delay > budget
+        delay > timeout
     }
 
     fn pass(&mut self, frame: &mut [u8], _now_ns: u64) -> bool {
@@ -302,7 +302,7 @@ mod tests {
         let mut second = replay.clone();
         assert!(replay.pass(&mut sent, 0));
         assert_eq!(sent, answer(&a, &[8, 0]), "the capture's reply");
-        // Packets 1 and 4, 300 µs apart: late for a budget of 250 µs, close
+        // Packets 1 and 4, 300 µs apart: late for a timeout of 250 µs, close
         // to one of 320 µs, clearly in time for 400 µs.
         assert!(!replay.late(Duration::from_micros(400)));
         assert_eq!(replay.log().first_marginal, None);

@@ -4,7 +4,7 @@
 //! answer: working counter, states, DC time, freshness. `begin_cycle`
 //! decodes the inputs that frame brought back. Bring-up is `bringup.rs`.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use ethercrab::subdevice_group::{HasDc, Op};
 use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
@@ -134,7 +134,7 @@ impl EthercatStage {
             return why;
         }
         let Ok(sd) = self.group.subdevice(self.md, i) else { return al_status::UNREAD };
-        let read = self.link.run(sd.register_read::<u16>(AL_STATUS_CODE), Some(Instant::now() + self.frame_timeout));
+        let read = self.link.run(sd.register_read::<u16>(AL_STATUS_CODE), self.frame_timeout);
         let why = match read {
             Ok(Ok(code)) => al_status::left_op(code),
             _ => return al_status::UNREAD,
@@ -158,8 +158,7 @@ impl EthercatStage {
             }
         }
         let host_before = now_ns();
-        let deadline = Instant::now() + self.frame_timeout;
-        let response = match self.link.run(self.group.tx_rx_dc(self.md), Some(deadline)) {
+        let response = match self.link.run(self.group.tx_rx_dc(self.md), self.frame_timeout) {
             Ok(Ok(r)) => r,
             Ok(Err(_)) => {
                 return Err(EcError::new(ErrorKind::Other, self.names.group, "process-data frame refused", None));
@@ -286,8 +285,8 @@ impl EthercatStage {
                 continue;
             }
             let Ok(sd) = self.group.subdevice(self.md, i) else { continue };
-            let deadline = Some(Instant::now() + self.frame_timeout);
-            if !matches!(self.link.run(sd.register_write::<u16>(AL_CONTROL, AL_OP_ACKNOWLEDGED), deadline), Ok(Ok(_))) {
+            let write = sd.register_write::<u16>(AL_CONTROL, AL_OP_ACKNOWLEDGED);
+            if !matches!(self.link.run(write, self.frame_timeout), Ok(Ok(_))) {
                 let what = "no reply to the request back into OP (AL control)";
                 return Err(EcError::new(ErrorKind::Timeout, self.name_of(i as u16), what, None));
             }

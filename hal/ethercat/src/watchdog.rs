@@ -15,7 +15,7 @@
 //! master; bit 6 watchdog trigger), status, activate (bit 0 enable). A
 //! SyncManager's settings take writes only while it is disabled.
 
-use std::time::Instant;
+use std::time::Duration;
 
 use ethercrab::SubDeviceRef;
 
@@ -54,15 +54,15 @@ pub(crate) fn arm<S>(
     sd: &SubDeviceRef<'_, S>,
     time: u16,
     who: &str,
-    deadline: impl Fn() -> Option<Instant>,
+    timeout: Duration,
 ) -> Result<(), String> {
-    step(link.run(sd.register_write(REG_DIVIDER, DIVIDER), deadline()), who, "writing the watchdog divider 0x0400")?;
-    step(link.run(sd.register_write(REG_TIME, time), deadline()), who, "writing the watchdog time 0x0420")?;
-    let count: u8 = step(link.run(sd.register_read(REG_SM_COUNT), deadline()), who, "reading the SyncManager count")?;
+    step(link.run(sd.register_write(REG_DIVIDER, DIVIDER), timeout), who, "writing the watchdog divider 0x0400")?;
+    step(link.run(sd.register_write(REG_TIME, time), timeout), who, "writing the watchdog time 0x0420")?;
+    let count: u8 = step(link.run(sd.register_read(REG_SM_COUNT), timeout), who, "reading the SyncManager count")?;
     let mut outputs = 0;
     for n in 0..u16::from(count.min(16)) {
         let at = REG_SM + 8 * n;
-        let sm: [u8; 8] = step(link.run(sd.register_read(at), deadline()), who, "reading a SyncManager")?;
+        let sm: [u8; 8] = step(link.run(sd.register_read(at), timeout), who, "reading a SyncManager")?;
         let (control, enabled) = (sm[4], sm[6] & 1 != 0);
         if !enabled || control & SM_MODE_DIRECTION != SM_BUFFERED_WRITTEN_BY_MASTER {
             continue;
@@ -70,11 +70,11 @@ pub(crate) fn arm<S>(
         outputs += 1;
         if control & SM_WATCHDOG_TRIGGER == 0 {
             let what = "setting the output SyncManager's watchdog trigger";
-            step(link.run(sd.register_write(at + 6, 0u8), deadline()), who, what)?;
-            step(link.run(sd.register_write(at + 4, control | SM_WATCHDOG_TRIGGER), deadline()), who, what)?;
-            step(link.run(sd.register_write(at + 6, 1u8), deadline()), who, what)?;
+            step(link.run(sd.register_write(at + 6, 0u8), timeout), who, what)?;
+            step(link.run(sd.register_write(at + 4, control | SM_WATCHDOG_TRIGGER), timeout), who, what)?;
+            step(link.run(sd.register_write(at + 6, 1u8), timeout), who, what)?;
         }
-        let now: u8 = step(link.run(sd.register_read(at + 4), deadline()), who, "reading back SyncManager control")?;
+        let now: u8 = step(link.run(sd.register_read(at + 4), timeout), who, "reading back SyncManager control")?;
         if now & SM_WATCHDOG_TRIGGER == 0 {
             return Err(format!(
                 "{who}: SyncManager {n} keeps its watchdog-trigger bit off (control {now:#04x}): its outputs would be unguarded"
@@ -85,8 +85,8 @@ pub(crate) fn arm<S>(
         return Err(format!("{who}: has outputs but no enabled output SyncManager to guard"));
     }
     let (divider, read): (u16, u16) = (
-        step(link.run(sd.register_read(REG_DIVIDER), deadline()), who, "reading back 0x0400")?,
-        step(link.run(sd.register_read(REG_TIME), deadline()), who, "reading back 0x0420")?,
+        step(link.run(sd.register_read(REG_DIVIDER), timeout), who, "reading back 0x0400")?,
+        step(link.run(sd.register_read(REG_TIME), timeout), who, "reading back 0x0420")?,
     );
     if (divider, read) != (DIVIDER, time) {
         return Err(format!(

@@ -173,10 +173,10 @@ fn round_trips(segment: &Segment, p: &WalkingProfile, n: usize) -> Result<(), Er
         rt.histogram_us.iter().enumerate().filter(|(_, c)| **c > 0).map(|(us, c)| format!("{us}:{c}")).collect();
     console::line(&format!("histogram (µs:count): {}", bins.join(" ")));
     if let Some(first) = rt.failed.first() {
-        console::line(&format!("first failure: {first}"));
+        console::line(&format!("first failure: {}", first.why));
     }
-    if let Some(other) = rt.failed.iter().find(|f| !f.contains("frame late")) {
-        console::line(&format!("first failure other than lateness: {other}"));
+    if let Some(other) = rt.failed.iter().find(|f| !f.late) {
+        console::line(&format!("first failure other than lateness: {}", other.why));
     }
     Ok(())
 }
