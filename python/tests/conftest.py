@@ -9,7 +9,6 @@ import re
 import socket
 import subprocess
 import tempfile
-import time
 
 import pytest
 
@@ -37,30 +36,11 @@ def _state(instance: str, **how) -> str:
         return c.status(timeout=5.0)["state_name"]
 
 
-class _Ready:
-    """A notify socket (systemd's protocol) a process is started with: piezod
-    and piezod-bridge each say READY=1 on it when they serve. Waited for,
-    not polled: nothing is asked of them before, and nothing twice."""
+def _ready(directory: str, name: str):
+    """A notify socket a process is started with (`piezod.notify`)."""
+    from piezod.notify import ReadySocket
 
-    def __init__(self, directory: str, name: str):
-        self.path = os.path.join(directory, f"{name}.notify")
-        self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self._socket.bind(self.path)
-
-    def env(self) -> dict:
-        return {**os.environ, "NOTIFY_SOCKET": self.path}
-
-    def wait(self, what: str, seconds: float = 30.0) -> None:
-        deadline = time.monotonic() + seconds
-        try:
-            while True:
-                self._socket.settimeout(max(deadline - time.monotonic(), 0.001))
-                if b"READY=1" in self._socket.recv(4096).split(b"\n"):
-                    return
-        except socket.timeout:
-            raise RuntimeError(f"{what}: no READY=1 within {seconds} s") from None
-        finally:
-            self._socket.close()
+    return ReadySocket(os.path.join(directory, f"{name}.notify"))
 
 
 @pytest.fixture(scope="session")
@@ -73,7 +53,7 @@ def daemon():
     text = (ROOT / "deploy" / "walking-piezo-dvrc.toml").read_text()
     text = re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text)
     profile.write_text(f'{text}\n[blackbox]\ndir = "{runtime}/dumps"\n')
-    daemon_ready, bridge_ready = _Ready(runtime, "piezod"), _Ready(runtime, "bridge")
+    daemon_ready, bridge_ready = _ready(runtime, "piezod"), _ready(runtime, "bridge")
     piezod = subprocess.Popen(
         [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "120"],
         env=daemon_ready.env(),
@@ -116,7 +96,7 @@ def authenticating(daemon):
         check=True,
         stdout=subprocess.DEVNULL,
     )
-    ready = _Ready(str(creds), "bridge")
+    ready = _ready(str(creds), "bridge")
     bridge = subprocess.Popen(
         [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--zenoh-config", str(creds / "bridge.json5"),
          "--steer", "authenticated", "--operators", str(creds / "operators"), "--instance", instance],
