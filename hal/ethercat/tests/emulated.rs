@@ -305,11 +305,19 @@ fn each_terminal_runs_the_dc_mode_of_its_esi_and_the_coupler_none() {
 }
 
 #[test]
-fn a_terminal_whose_firmware_runs_another_dc_mode_refuses_safe_op_and_is_named() {
-    // An EL4134 whose firmware wants SYNC0 alone: the master's SYNC0 +
-    // SYNC1 is refused at PRE-OP -> SAFE-OP with 0x0030.
+fn a_terminal_whose_esi_gives_another_dc_mode_refuses_safe_op_and_is_named() {
+    // An ESI file given at test time (the fixture: an EL4134 of the
+    // emulated revision whose op mode is SYNC0 alone) replaces the
+    // emulator's description; the master's SYNC0 + SYNC1 is refused at
+    // PRE-OP -> SAFE-OP with 0x0030.
+    let esi = std::path::PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../sim-hal/ecat-emu/tests/fixtures/el4134-sync0-only.xml"
+    ));
     let (opened, _) = opened_with(&EthercatConfig::default(), params(), |r| {
-        r.replace_terminal(at::DAC, |d| d.dc_mode = 0x03);
+        let notes = r.load_esi(&[esi]).unwrap();
+        assert!(notes[1].starts_with("terminal 1 (EL4134, revision 0x03f90000): SyncManagers"), "{notes:?}");
+        assert!(notes[2].contains("the emulator's own description"), "{notes:?}");
     });
     let e = opened.unwrap_err();
     assert!(e.contains("subdevice 1 (EL4134) refused it") && e.contains("0x0030"), "{e}");

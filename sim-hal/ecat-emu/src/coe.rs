@@ -90,6 +90,23 @@ impl Dictionary {
         self.set_list(pdo, &values, access);
     }
 
+    /// The PDO mapping objects it holds (0x1600–0x17FF, 0x1A00–0x1BFF).
+    pub fn pdo_objects(&self) -> Vec<u16> {
+        let mut pdos: Vec<u16> = self
+            .entries
+            .iter()
+            .map(|e| e.index)
+            .filter(|i| (0x1600..0x1800).contains(i) || (0x1a00..0x1c00).contains(i))
+            .collect();
+        pdos.dedup();
+        pdos
+    }
+
+    /// Removes an object, every sub-index.
+    pub fn remove(&mut self, index: u16) {
+        self.entries.retain(|e| e.index != index);
+    }
+
     pub fn get(&self, index: u16, sub: u8) -> Option<&Entry> {
         self.entries.iter().find(|e| e.index == index && e.sub == sub)
     }

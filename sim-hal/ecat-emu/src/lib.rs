@@ -6,8 +6,9 @@
 //! frame's pass along a line of them ([`segment`]), the foreign frames a
 //! shared link carries ([`foreign`]), SII images ([`sii`]), the EK1100,
 //! EL4134, EL5101 and EL3102 as their published maps describe them
-//! ([`terminals`], each fact with its source), and the rig with the
-//! walking-piezo simulator behind them ([`rig`]).
+//! ([`terminals`], each fact with its source) or as ESI files given at
+//! test time describe them ([`esi`]), and the rig with the walking-piezo
+//! simulator behind them ([`rig`]).
 //!
 //! Written from the public EtherCAT specification's register map and the
 //! slave side's own code (ETG's Slave Stack Code for the firmware rules),
@@ -16,6 +17,7 @@
 
 pub mod coe;
 pub mod esc;
+pub mod esi;
 pub mod firmware;
 pub mod foreign;
 pub mod mailbox;

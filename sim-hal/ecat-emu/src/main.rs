@@ -2,7 +2,8 @@
 //! interface (one end of a veth pair), answering EtherCAT frames over an
 //! AF_PACKET raw socket — so piezod's normal raw-socket transport can be
 //! tested end to end. Reads the profile's `[loop]`, `[sim]`, `[ethercat]`
-//! scaling and `[emulator]` sections. Needs CAP_NET_RAW. Not a timing
+//! scaling and `[emulator]` sections (`emulator.esi`: ESI files whose
+//! descriptions replace the emulator's own, as in process). Needs CAP_NET_RAW. Not a timing
 //! reference: it answers as fast as this host schedules it.
 //!
 //! `ecat-emu --interface ecatB --config deploy/walking-piezo-ethercat.toml`
@@ -71,7 +72,19 @@ fn rig_of(t: &toml::Table) -> Result<Rig, String> {
         encoder_preset_counts: if (0.0..=65535.0).contains(&preset) { preset as u16 } else { 0 },
         sync_error_limit: if (0.0..=65535.0).contains(&limit) { limit as u16 } else { d.sync_error_limit },
     };
-    Ok(Rig::new(sim, params))
+    let mut rig = Rig::new(sim, params);
+    let esi = t.get("emulator").and_then(|e| e.get("esi")).and_then(toml::Value::as_array);
+    let files = esi
+        .into_iter()
+        .flatten()
+        .map(|v| v.as_str().map(std::path::PathBuf::from).ok_or_else(|| format!("emulator.esi: {v} is not a path")))
+        .collect::<Result<Vec<_>, _>>()?;
+    if !files.is_empty() {
+        for note in rig.load_esi(&files).map_err(|e| format!("emulator.esi: {e}"))? {
+            eprintln!("ecat-emu: {note}");
+        }
+    }
+    Ok(rig)
 }
 
 /// Answers every EtherCAT frame the master sends; between frames (1 ms

@@ -183,6 +183,31 @@ impl Rig {
         self.install(position, terminal);
     }
 
+    /// Each terminal an ESI file of `files` describes — the same product
+    /// and revision — as it describes it ([`crate::esi`]); a note per
+    /// terminal says where its description came from.
+    pub fn load_esi(&mut self, files: &[std::path::PathBuf]) -> Result<Vec<String>, String> {
+        let mut devices = Vec::new();
+        for f in files {
+            devices.extend(crate::esi::load(f)?.into_iter().map(|d| (f, d)));
+        }
+        let mut notes = Vec::new();
+        for position in 0..self.segment.escs.len() {
+            let mut terminal = self.segment.escs[position].description();
+            let (product, revision) = (terminal.sii.product_id, terminal.sii.revision);
+            let name = terminal.sii.name;
+            match devices.iter().find(|(_, d)| (d.product_id, d.revision) == (product, revision)) {
+                Some((file, d)) => {
+                    crate::esi::apply(&mut terminal, d);
+                    self.install(position, terminal);
+                    notes.push(format!("terminal {position} ({name}, revision {revision:#010x}): SyncManagers, PDOs, default assignment and DC mode from {}", file.display()));
+                }
+                None => notes.push(format!("terminal {position} ({name}, revision {revision:#010x}): the emulator's own description (no ESI device of that revision)")),
+            }
+        }
+        Ok(notes)
+    }
+
     /// Puts `terminal` at `position` (a terminal swapped for another).
     pub fn install(&mut self, position: usize, terminal: Description) {
         let mut esc = Esc::new(terminal, 1_000_000);

@@ -121,32 +121,48 @@ fn common(d: &mut Dictionary, name: &str, product_id: u32, revision: u32) {
 }
 
 fn sii(product_id: u32, revision: u32, name: &'static str, d: &Dictionary) -> SiiSpec {
+    let identity = SiiSpec {
+        vendor_id: BECKHOFF,
+        product_id,
+        revision,
+        serial: 0,
+        name,
+        sync_managers: vec![],
+        tx_pdos: vec![],
+        rx_pdos: vec![],
+    };
+    let sms = vec![
+        SmSpec::mailbox_out(MAILBOX_OUT_AT, MAILBOX_BYTES),
+        SmSpec::mailbox_in(MAILBOX_IN_AT, MAILBOX_BYTES),
+        SmSpec::outputs(OUTPUTS_AT, 0),
+        SmSpec::inputs(INPUTS_AT, 0),
+    ];
+    sii_from(&identity, d, sms)
+}
+
+/// The SII of `identity`'s terminal with dictionary `d`: its PDOs as
+/// assigned, `sync_managers` with the process-data ones as long as their
+/// images.
+pub(crate) fn sii_from(identity: &SiiSpec, d: &Dictionary, mut sync_managers: Vec<SmSpec>) -> SiiSpec {
     let (_, out_len) = d.image(RX_ASSIGN);
     let (_, in_len) = d.image(TX_ASSIGN);
+    for sm in &mut sync_managers {
+        if sm.is_outputs() {
+            sm.length = out_len as u16;
+        } else if sm.is_inputs() {
+            sm.length = in_len as u16;
+        }
+    }
     let pdos = |assign: u16, sm: u8| {
         d.assigned(assign)
             .into_iter()
             .map(|index| PdoSpec { index, sync_manager: sm, entries: d.mapping(index) })
             .collect::<Vec<_>>()
     };
-    SiiSpec {
-        vendor_id: BECKHOFF,
-        product_id,
-        revision,
-        serial: 0,
-        name,
-        sync_managers: vec![
-            SmSpec::mailbox_out(MAILBOX_OUT_AT, MAILBOX_BYTES),
-            SmSpec::mailbox_in(MAILBOX_IN_AT, MAILBOX_BYTES),
-            SmSpec::outputs(OUTPUTS_AT, out_len as u16),
-            SmSpec::inputs(INPUTS_AT, in_len as u16),
-        ],
-        tx_pdos: pdos(TX_ASSIGN, 3),
-        rx_pdos: pdos(RX_ASSIGN, 2),
-    }
+    SiiSpec { sync_managers, tx_pdos: pdos(TX_ASSIGN, 3), rx_pdos: pdos(RX_ASSIGN, 2), ..identity.clone() }
 }
 
-fn assign(d: &mut Dictionary, index: u16, pdos: &[u16]) {
+pub(crate) fn assign(d: &mut Dictionary, index: u16, pdos: &[u16]) {
     let values: Vec<Vec<u8>> = pdos.iter().map(|&p| u16le(p)).collect();
     d.set_list(index, &values, Access::PreOpOnly);
     // Room for more than the default: the master may assign up to 4.

@@ -81,6 +81,11 @@ pub struct EmulatorConfig {
     /// truncated, duplicated, unknown index), for testing that they never
     /// reach ethercrab.
     pub foreign_frames: u8,
+    /// ESI files (Beckhoff's XML device descriptions): each emulated
+    /// terminal one of them describes — same product and revision — takes
+    /// its SyncManagers, PDOs, default assignment and DC mode from it
+    /// instead of the emulator's own data.
+    pub esi: Vec<std::path::PathBuf>,
 }
 
 impl Default for EmulatorConfig {
@@ -91,6 +96,7 @@ impl Default for EmulatorConfig {
             fault: None,
             wire_log: None,
             foreign_frames: 0,
+            esi: Vec::new(),
         }
     }
 }

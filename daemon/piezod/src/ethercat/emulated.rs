@@ -80,6 +80,11 @@ impl EmulatedWire {
             None => None,
         };
         let mut rig = Rig::new(sim, params);
+        if !p.emulator.esi.is_empty() {
+            for note in rig.load_esi(&p.emulator.esi).map_err(|e| Error::Invalid(format!("emulator.esi: {e}")))? {
+                tracing::info!("emulator: {note}");
+            }
+        }
         let log = match &p.emulator.wire_log {
             Some(path) => {
                 rig.keep_log(LOG_BATCH);
