@@ -243,6 +243,44 @@ fn after_every_fieldbus_fault_the_wire_carries_the_safe_outputs_within_a_cycle()
 }
 
 #[test]
+fn a_segment_that_lost_power_holds_the_legs_at_0_v_and_the_run_ends_saying_it_needs_a_new_bring_up() {
+    let _alone = one_at_a_time();
+    // The supply fails at 1 s for 0.2 s: every frame lost, the terminals
+    // (the EL4134 with them) off, then back in INIT without addresses.
+    let fault = "[emulator.fault]\nat_s = 1.0\nkind = \"power-cycle\"\nposition = 0\nfor_s = 0.2\n";
+    let (cfg, log) = logged("wire-power", 1000, fault);
+    let run = common::daemon_command(&cfg)
+        .args(["run", "--config", arg(&cfg), "--duration", "3", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = run.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "a fault exits 3");
+    let r = json(&out);
+    assert!(r["fault"].as_str().unwrap().contains("frame lost"), "{r}");
+    // This process does not bring the segment up again: the safe outputs
+    // stay unconfirmed and the run ends after dead_link_s (0.5 s), saying
+    // why the terminals that came back do not answer.
+    let run_s = r["run_time_s"].as_f64().unwrap();
+    assert!(run_s < 1.0 + 0.5 + 0.2, "a dead link ends the run after dead_link_s: {run_s} s");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let dead = stderr.lines().find(|l| l.contains("the link is dead")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(dead.contains("subdevice 1 (DAC, EL4134): does not answer at its station address"), "{dead}");
+    assert!(dead.contains("restart piezod"), "{dead}");
+    // On the wire: the EL4134 dropped its outputs at the cut (the
+    // emulator's clock thread cuts the power within its next millisecond;
+    // 100 ms allows for a loaded host and is far below the 1 s watchdog
+    // of this profile, which the drop is not) and drove nothing after it.
+    let wire = wire_log(&log);
+    let cut = wire.iter().position(|w| w.event == "fault-injected").unwrap();
+    let dropped = wire[cut..].iter().find(|w| w.event == "dropped").expect("the EL4134 dropped its outputs");
+    assert!(dropped.t_ns <= wire[cut].t_ns + 100_000_000, "{} ns after the cut", dropped.t_ns - wire[cut].t_ns);
+    assert!(!wire[cut..].iter().any(|w| w.event == "frame" && w.live), "a live frame after the cut");
+    assert!(wire[cut..].iter().any(|w| w.event == "fault-passed"), "the power came back within the run");
+}
+
+#[test]
 fn clear_fault_after_the_fault_has_passed_drives_the_legs_again_and_the_stop_ramps_them_on_the_wire() {
     let _alone = one_at_a_time();
     let fault = "[emulator.fault]\nat_s = 1.0\nkind = \"freeze-inputs\"\nposition = 3\nfor_s = 0.3\n";

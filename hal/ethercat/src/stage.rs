@@ -27,6 +27,12 @@ const PER_S_LATE: &str = "frames lost or late, more within a second than etherca
 const PER_S_LOST: &str =
     "frames lost or late, more within a second than ethercat.max_missed_frames_per_s, the last one lost";
 
+/// A subdevice whose AL status does not come back: cut off, or back from a
+/// power loss without the address bring-up gave it (terminals power up in
+/// INIT, unaddressed), which this process does not redo.
+const NO_ANSWER: &str = "does not answer at its station address (no AL status reply): cut off the bus, or back \
+     from a power loss in INIT without its address, which takes a new bring-up (restart piezod)";
+
 /// Counts of ±full scale of the 16-bit analogue terminals.
 const FULL_SCALE_COUNTS: f64 = 32767.0;
 pub const MAX_PDI: usize = 64;
@@ -175,7 +181,7 @@ impl EthercatStage {
         for (i, state) in response.subdevice_states.iter().enumerate() {
             let device = self.name_of(i as u16);
             let e = if *state == SubDeviceState::None {
-                EcError::new(ErrorKind::Disconnected, device, "does not answer (no AL status reply)", None)
+                EcError::new(ErrorKind::Disconnected, device, NO_ANSWER, None)
             } else if *state != SubDeviceState::Op {
                 let seen = Some((i64::from(u8::from(*state)), 8));
                 EcError::new(ErrorKind::Disconnected, device, self.why_not_op(i), seen)

@@ -79,6 +79,10 @@ pub struct Faults {
     pub drop_next: u32,
     /// Terminals whose inputs stop updating (their toggle stands still).
     pub frozen: [bool; 4],
+    /// The segment's supply has failed and [`Rig::cut_power`] is due: it
+    /// re-creates every terminal, which allocates, so its owner calls it
+    /// off the thread that passes the frames.
+    pub power_cut_due: bool,
 }
 
 /// What happened to the legs, as the terminals saw it.
@@ -181,6 +185,18 @@ impl Rig {
         let mut terminal = self.segment.escs[position].description();
         change(&mut terminal);
         self.install(position, terminal);
+    }
+
+    /// The segment's supply fails: every terminal is as at power-on —
+    /// INIT, no station address, SyncManagers, FMMUs and DC off, outputs at
+    /// 0 V — with the CoE settings it had (Beckhoff's terminals keep them
+    /// across a power cycle). Frames are the owner's to drop meanwhile.
+    pub fn cut_power(&mut self) {
+        for position in 0..self.segment.escs.len() {
+            let terminal = self.segment.escs[position].description();
+            self.install(position, terminal);
+        }
+        self.faults.power_cut_due = false;
     }
 
     /// Each terminal an ESI file of `files` describes — the same product

@@ -156,6 +156,11 @@ pub enum EmulatedFaultKind {
     FreezeInputs,
     /// The terminal's clock jumps by 1 ms.
     ClockJump,
+    /// The segment's supply fails (`position` is ignored): every frame is
+    /// lost, every terminal drops its outputs to 0 V and comes back, when
+    /// `for_s` has passed, as at power-on — INIT, without its station
+    /// address — answering frames again.
+    PowerCycle,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -132,6 +132,11 @@ impl EmulatedWire {
             EmulatedFaultKind::LeaveOp => rig.segment.escs[at].leave_op(code::FATAL_SYNC_ERROR),
             EmulatedFaultKind::FreezeInputs => rig.faults.frozen[at] = on,
             EmulatedFaultKind::ClockJump => rig.segment.escs[at].jump_clock(1_000_000),
+            // The terminals are reset by the clock thread (it allocates).
+            EmulatedFaultKind::PowerCycle => {
+                rig.faults.drop_frames = on;
+                rig.faults.power_cut_due = on;
+            }
         }
     }
 
@@ -195,6 +200,9 @@ fn terminals_clock(rig: &Mutex<Rig>, stop: &AtomicBool, mut log: Option<impl Wri
         let last = stop.load(Ordering::Acquire);
         let (batch, lost) = {
             let mut rig = lock(rig);
+            if rig.faults.power_cut_due {
+                rig.cut_power();
+            }
             rig.idle(hal_ethercat::link::now_ns());
             rig.take_log(std::mem::take(&mut spare))
         };
