@@ -388,8 +388,11 @@ fn recover_brings_a_terminal_back_from_safe_op_with_an_error_and_only_then_says_
         assert!(start.elapsed().as_secs() < 3, "not back in OP after 3 s");
         std::thread::sleep(std::time::Duration::from_micros(250));
     }
+    // The firmware counts the 200 ms in whole SYNC0 periods from the
+    // request (the SSC in 1 ms ticks): the first may have begun before it.
     let waited = start.elapsed();
-    assert!(asked > 0 && waited.as_millis() >= 200, "ready only after the terminal's 200 ms: {waited:?}");
+    let at_least = std::time::Duration::from_micros(200_000 - 250);
+    assert!(asked > 0 && waited >= at_least, "ready only after the terminal's 200 ms: {waited:?}");
     assert_eq!(rig.0.lock().unwrap().segment.escs[at::DAC].al_state(), esc::state::OP);
     for k in 0..100 {
         cycle(&mut stage, walk(k)).unwrap();
