@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use ethercrab::SubDeviceState;
-use ethercrab::subdevice_group::{DcConfiguration, PreOp};
+use ethercrab::subdevice_group::{DcConfiguration, PreOp, PreOpPdi};
 use ethercrab::{DefaultLock, MainDevice, MainDeviceConfig, PduStorage, SubDeviceGroup, Timeouts};
 use hal::{CycleIo, DAC_CHANNELS, ErrorKind, PiezoDac};
 
@@ -319,6 +319,89 @@ fn coe_view<S: std::ops::Deref<Target = ethercrab::SubDevice>>(
     Some(CoeView { rx_pdos, tx_pdos, sync, firmware })
 }
 
+/// Each role's subdevice is there and is the terminal the profile names:
+/// vendor and product, and the revision where it names one.
+fn check_identities(
+    md: &MainDevice<'_>,
+    group: &SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOp>,
+    cfg: &EthercatConfig,
+) -> Result<(), String> {
+    let roles = [
+        ("coupler", cfg.coupler),
+        ("DAC", cfg.dac.terminal()),
+        ("encoder", cfg.encoder.terminal()),
+        ("sensor", cfg.sensor.terminal()),
+    ];
+    for (role, t) in roles {
+        let sd = group.subdevice(md, usize::from(t.position)).map_err(|_| {
+            format!("ethercat.{}: no subdevice at position {} ({} found)", role.to_lowercase(), t.position, group.len())
+        })?;
+        let id = sd.identity();
+        if (id.vendor_id, id.product_id) != (t.vendor_id, t.product_id) {
+            return Err(format!(
+                "subdevice at position {} ({role}): expected vendor {:#x} product {:#010x} ({}), found vendor {:#x} product {:#010x} ({})",
+                t.position,
+                t.vendor_id,
+                t.product_id,
+                product_name(t.product_id),
+                id.vendor_id,
+                id.product_id,
+                sd.name()
+            ));
+        }
+        if let Some(revision) = t.revision.filter(|&r| r != id.revision) {
+            return Err(format!(
+                "subdevice at position {} ({role}, {}): expected revision {revision:#010x}, found {:#010x}: another \
+                 revision may map other objects; check what `piezod probe` shows of it before setting \
+                 ethercat.{}.revision to it",
+                t.position,
+                product_name(t.product_id),
+                id.revision,
+                role.to_lowercase()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// One terminal's PDO assignment as read over CoE: who it is, its RxPDOs
+/// (outputs) and TxPDOs (inputs).
+struct Mapping {
+    who: &'static str,
+    rx: Vec<Pdo>,
+    tx: Vec<Pdo>,
+}
+
+/// The DAC's, the encoder's and the sensor's mappings (`lists` in that
+/// order), each checked against the process-data sizes ethercrab gave
+/// its SyncManagers from the same objects.
+fn read_mappings(
+    link: &mut Link,
+    md: &MainDevice<'_>,
+    group: &SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOpPdi>,
+    lists: &[(&str, Terminal, Vec<crate::objects::Step>); 3],
+) -> Result<[Mapping; 3], String> {
+    let read = |link: &mut Link, (role, t, _): &(&str, Terminal, Vec<crate::objects::Step>)| {
+        let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
+        let who = role_name(role, t, product_name(t.product_id));
+        let mut coe = Coe { link, timeout: BRING_UP };
+        let (rx, tx) = (coe.assignment(&sd, RX_ASSIGN), coe.assignment(&sd, TX_ASSIGN));
+        let (rx, tx) = (rx.map_err(|e| format!("{who}: {e}"))?, tx.map_err(|e| format!("{who}: {e}"))?);
+        let bytes =
+            |pdos: &[Pdo]| pdos.iter().flat_map(|p| &p.entries).map(|e| usize::from(e.1)).sum::<usize>().div_ceil(8);
+        let (have_in, have_out) = (sd.inputs_raw().len(), sd.outputs_raw().len());
+        if (bytes(&tx), bytes(&rx)) != (have_in, have_out) {
+            return Err(format!(
+                "{who}: its mapping gives {} input and {} output bytes, the process data has {have_in} and {have_out}",
+                bytes(&tx),
+                bytes(&rx)
+            ));
+        }
+        Ok(Mapping { who, rx, tx })
+    };
+    Ok([read(link, &lists[0])?, read(link, &lists[1])?, read(link, &lists[2])?])
+}
+
 impl EthercatStage {
     /// Brings the segment to SAFE-OP with DC SYNC0 at `period_s` and OP
     /// requested: every terminal's identity and revision checked against
@@ -330,46 +413,7 @@ impl EthercatStage {
         cfg.validate(period_s)?;
         let (md, mut link, mut group) = init_segment(transport, &cfg.interface)?;
         let no_reply = |m: Missed| no_reply(&cfg.interface, m);
-        let roles = [
-            ("coupler", cfg.coupler),
-            ("DAC", cfg.dac.terminal()),
-            ("encoder", cfg.encoder.terminal()),
-            ("sensor", cfg.sensor.terminal()),
-        ];
-        for (role, t) in roles {
-            let sd = group.subdevice(md, usize::from(t.position)).map_err(|_| {
-                format!(
-                    "ethercat.{}: no subdevice at position {} ({} found)",
-                    role.to_lowercase(),
-                    t.position,
-                    group.len()
-                )
-            })?;
-            let id = sd.identity();
-            if (id.vendor_id, id.product_id) != (t.vendor_id, t.product_id) {
-                return Err(format!(
-                    "subdevice at position {} ({role}): expected vendor {:#x} product {:#010x} ({}), found vendor {:#x} product {:#010x} ({})",
-                    t.position,
-                    t.vendor_id,
-                    t.product_id,
-                    product_name(t.product_id),
-                    id.vendor_id,
-                    id.product_id,
-                    sd.name()
-                ));
-            }
-            if let Some(revision) = t.revision.filter(|&r| r != id.revision) {
-                return Err(format!(
-                    "subdevice at position {} ({role}, {}): expected revision {revision:#010x}, found {:#010x}: another \
-                     revision may map other objects; check what `piezod probe` shows of it before setting \
-                     ethercat.{}.revision to it",
-                    t.position,
-                    product_name(t.product_id),
-                    id.revision,
-                    role.to_lowercase()
-                ));
-            }
-        }
+        check_identities(md, &group, cfg)?;
         dac_firmware_check(&mut link, md, &group, cfg, period_s)?;
         // The start-up lists, in PRE-OP, each setting read back.
         let lists = [
@@ -394,30 +438,10 @@ impl EthercatStage {
         let group =
             link.run(group.into_pre_op_pdi(md), BRING_UP).map_err(no_reply)?.map_err(|e| format!("PRE-OP: {e}"))?;
         // The mappings as assigned now, read over CoE: where each value
-        // sits. ethercrab sized the SyncManagers from the same objects;
-        // the sizes must agree.
-        let mut mappings: Vec<(&'static str, Vec<Pdo>)> = vec![];
-        for (role, t, _) in &lists {
-            let sd = group.subdevice(md, usize::from(t.position)).map_err(|e| e.to_string())?;
-            let who = role_name(role, t, product_name(t.product_id));
-            let mut coe = Coe { link: &mut link, timeout: BRING_UP };
-            let (rx, tx) = (coe.assignment(&sd, RX_ASSIGN), coe.assignment(&sd, TX_ASSIGN));
-            let (rx, tx) = (rx.map_err(|e| format!("{who}: {e}"))?, tx.map_err(|e| format!("{who}: {e}"))?);
-            let bytes = |pdos: &[Pdo]| {
-                pdos.iter().flat_map(|p| &p.entries).map(|e| usize::from(e.1)).sum::<usize>().div_ceil(8)
-            };
-            let (have_in, have_out) = (sd.inputs_raw().len(), sd.outputs_raw().len());
-            if (bytes(&tx), bytes(&rx)) != (have_in, have_out) {
-                return Err(format!(
-                    "{who}: its mapping gives {} input and {} output bytes, the process data has {have_in} and {have_out}",
-                    bytes(&tx),
-                    bytes(&rx)
-                ));
-            }
-            mappings.push((who, if *role == "DAC" { rx } else { tx }));
-        }
+        // sits (the DAC's outputs, the others' inputs).
+        let [dac, encoder, sensor] = read_mappings(&mut link, md, &group, &lists)?;
         let layout = Layout::resolve(
-            [(mappings[0].0, &mappings[0].1), (mappings[1].0, &mappings[1].1), (mappings[2].0, &mappings[2].1)],
+            [(dac.who, &dac.rx), (encoder.who, &encoder.tx), (sensor.who, &sensor.tx)],
             cfg.encoder.counter_bits,
             cfg.sensor.channel,
         )?;
