@@ -233,13 +233,14 @@ fn the_lock_can_be_neither_held_by_the_group_nor_broken_by_deleting_it() {
         .unwrap();
     assert!(!member.status.success(), "a group member took the lock");
     // Deleted under the running daemon: a second daemon started at once is
-    // refused (the pid file names the first), and within a second the
-    // first has put its lock back, which refuses the next one as usual.
+    // refused by the pid file, which names the first, before it touches
+    // the lock path; within a second the first has put its lock back,
+    // which refuses the next one as usual.
     std::fs::remove_file(&lock).unwrap();
     let args = ["run", "--config", arg(&cfg), "--duration", "2"];
     let (code, text, _) = output_as(SERVICE, &dir_s, "piezod", &args);
     assert_eq!(code, Some(1), "{text}");
-    assert!(text.contains("is running as pid") || text.contains("already running"), "{text}");
+    assert!(text.contains("is already running (pid"), "{text}");
     std::thread::sleep(Duration::from_millis(1500));
     assert!(lock.exists(), "the running daemon put its lock file back");
     let (code, text, _) = output_as(SERVICE, &dir_s, "piezod", &args);

@@ -108,14 +108,26 @@ impl Claim {
         let dir = runtime::open_dir(&path, Opener::Daemon).map_err(Error::Setup)?;
         let lock_name = format!("{instance}.lock");
         let lock_path = path.join(&lock_name);
+        let running = |pid: &str| {
+            Error::Setup(format!("instance '{instance}' is already running (pid {pid}; lock {})", lock_path.display()))
+        };
+        // A running daemon of the instance, by its pid file, is refused
+        // before the lock file is touched: a start beside it never holds
+        // a lock file at the path, so the running daemon's check (which
+        // puts back a lock file deleted under it) never finds one held.
+        let pid_name = format!("{instance}.pid");
+        let mut holder = String::new();
+        if let Ok(f) = open_at(&dir, &pid_name, libc::O_RDONLY, 0) {
+            let _ = f.take(32).read_to_string(&mut holder);
+        }
+        if holder.trim().parse().is_ok_and(live_piezod) {
+            return Err(running(holder.trim()));
+        }
         let mut lock = open_at(&dir, &lock_name, libc::O_RDWR | libc::O_CREAT, 0o600)
             .map_err(|e| Error::Setup(format!("{}: {e}", lock_path.display())))?;
         // An older piezod made it 0640: the group could hold it.
         lock.set_permissions(std::os::unix::fs::PermissionsExt::from_mode(0o600))
             .map_err(|e| Error::Setup(format!("{}: {e}", lock_path.display())))?;
-        let running = |pid: &str| {
-            Error::Setup(format!("instance '{instance}' is already running (pid {pid}; lock {})", lock_path.display()))
-        };
         if !try_lock(&lock) {
             let mut pid = String::new();
             let _ = (&lock).take(32).read_to_string(&mut pid);
@@ -123,21 +135,6 @@ impl Claim {
         }
         if inode_at(&dir, &lock_name) != inode_of(&lock) {
             return Err(Error::Setup(format!("{} was replaced while piezod took it: try again", lock_path.display())));
-        }
-        // A lock file deleted under a running daemon: its pid file remains.
-        let pid_name = format!("{instance}.pid");
-        let mut holder = String::new();
-        if let Ok(f) = open_at(&dir, &pid_name, libc::O_RDONLY, 0) {
-            let _ = f.take(32).read_to_string(&mut holder);
-        }
-        if holder.trim().parse().is_ok_and(live_piezod) {
-            // The running daemon puts its own lock file back (`check`).
-            let _ = std::fs::remove_file(&lock_path);
-            return Err(Error::Setup(format!(
-                "instance '{instance}' is running as pid {} although its lock file was removed or replaced: \
-                 refused (two loops would drive one stage); stop that daemon first",
-                holder.trim()
-            )));
         }
         let pid = std::process::id().to_string();
         lock.set_len(0)
@@ -171,24 +168,13 @@ impl Claim {
         if now.is_some() && now == held.last().and_then(inode_of) {
             return Ok(None);
         }
-        // A start refused for the running daemon holds the new file for a
-        // moment: a few tries before concluding that another daemon runs.
-        let mut tries = 0;
-        let f = loop {
-            let f =
-                open_at(&self.dir, &name, libc::O_RDWR | libc::O_CREAT, 0o600).map_err(|e| format!("{name}: {e}"))?;
-            if try_lock(&f) {
-                break f;
-            }
-            tries += 1;
-            if tries == 3 {
-                return Err(format!(
-                    "the lock file {name} was replaced and another process holds it: a second daemon may drive \
-                     this stage; stopping safely"
-                ));
-            }
-            std::thread::sleep(std::time::Duration::from_millis(50));
-        };
+        let f = open_at(&self.dir, &name, libc::O_RDWR | libc::O_CREAT, 0o600).map_err(|e| format!("{name}: {e}"))?;
+        if !try_lock(&f) {
+            return Err(format!(
+                "the lock file {name} was replaced and another process holds it: a second daemon may drive \
+                 this stage; stopping safely"
+            ));
+        }
         let _ = (&f).write_all(std::process::id().to_string().as_bytes());
         held.push(f);
         Ok(Some(format!("the lock file {name} was removed or replaced; piezod locked it again")))
