@@ -193,8 +193,8 @@ impl Rig {
     /// across a power cycle). Frames are the owner's to drop meanwhile.
     pub fn cut_power(&mut self) {
         for position in 0..self.segment.escs.len() {
-            let terminal = self.segment.escs[position].description();
-            self.install(position, terminal);
+            // Its description unchanged, the terminal new.
+            self.replace_terminal(position, |_| {});
         }
         self.faults.power_cut_due = false;
     }
