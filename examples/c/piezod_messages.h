@@ -7,7 +7,8 @@
  * Services of a daemon instance I: "piezod/I/telemetry" (publish-subscribe,
  * piezod_telemetry_batch), "piezod/I/status" (publish-subscribe,
  * piezod_status, history 1), "piezod/I/command" (request-response,
- * piezod_command -> piezod_command_reply). Open them, never create them:
+ * piezod_command -> piezod_command_reply), "piezod/I/record" (publish-subscribe,
+ * piezod_record_batch: the data recorder's rows). Open them, never create them:
  * the daemon creates them with the settings it needs. The iceoryx2 type name
  * of each payload is the PIEZOD_*_TYPE_NAME beside it. Shared memory belongs
  * to the daemon's user (mode 0600): run the tool as that user.
@@ -21,6 +22,8 @@
 #define PIEZOD_BATCH_SAMPLES 64
 #define PIEZOD_TEXT_BYTES 128
 #define PIEZOD_COMMAND_DATA 4096
+#define PIEZOD_RECORD_SIGNALS 32
+#define PIEZOD_RECORD_ROWS 64
 
 /* TelemetrySample.flags */
 #define PIEZOD_FLAG_RC_ACTIVE 1u
@@ -50,6 +53,9 @@
 #define PIEZOD_CMD_TRIAL 13u
 #define PIEZOD_CMD_SETPOINT 14u
 #define PIEZOD_CMD_BLACKBOX_SAVE 15u
+#define PIEZOD_CMD_RECORD_START 16u
+#define PIEZOD_CMD_RECORD_STOP 17u
+#define PIEZOD_CMD_RECORD_TRIGGER 18u
 
 /* CommandReply.code */
 #define PIEZOD_REJECT_VERSION 1u
@@ -140,6 +146,8 @@ typedef struct {
     double exec_max_us;
     uint32_t iic_state;
     uint32_t axes;
+    uint32_t stage; /* 0 walking piezo, 1 nanopositioner */
+    uint32_t reserved;
     uint64_t iic_iteration;
     double iic_trial_rms_nm;
     uint64_t iic_trial_samples;
@@ -163,8 +171,27 @@ typedef struct {
     uint32_t version;
     uint32_t accepted;
     uint32_t code;
-    uint32_t reserved;
+    uint32_t value;
     uint8_t text[PIEZOD_TEXT_BYTES];
 } piezod_command_reply;
+
+#define PIEZOD_RECORD_BATCH_TYPE_NAME "piezod::RecordBatch::v3"
+typedef struct {
+    uint32_t version;
+    uint32_t session;
+    uint64_t sequence;
+    uint32_t count;
+    uint32_t signals;
+    uint64_t dropped_before;
+    uint64_t trigger_k; /* UINT64_MAX before the trigger */
+    uint32_t ended;
+    uint32_t reserved;
+    int64_t realtime_ns;
+    int64_t monotonic_ns;
+    int64_t period_ns;
+    uint64_t k[PIEZOD_RECORD_ROWS];
+    int64_t t_ns[PIEZOD_RECORD_ROWS];
+    double values[PIEZOD_RECORD_ROWS][PIEZOD_RECORD_SIGNALS];
+} piezod_record_batch;
 
 #endif /* PIEZOD_MESSAGES_H */

@@ -5,6 +5,7 @@
     stage = piezod.connect("walking-piezo", transport="zenoh",
                            endpoint="tcp/10.0.0.2:7447")             # through piezod-bridge
     rows = stage.telemetry(2.0)                                       # numpy structured array
+    rec = piezod.read_mcap("run.mcap")                                # a data-recorder file
     stage.set_velocity(12.0)                                          # raises piezod.Rejected
 
 The setters mirror `piezoctl set`; the daemon validates every request and
@@ -18,11 +19,15 @@ from typing import Dict, Iterator, Optional, Sequence
 
 import numpy as np
 
-from . import blackbox, messages, transports
+from . import blackbox, messages, recording, transports
 from .messages import REJECT, STATE, LEARNER_STATE, TelemetrySample
+from .recording import McapRecording, read_mcap
 from .transports import TransportError
 
-__all__ = ["connect", "Client", "Batch", "Rejected", "TransportError", "SAMPLE_DTYPE", "blackbox", "messages"]
+__all__ = [
+    "connect", "Client", "Batch", "Rejected", "TransportError", "SAMPLE_DTYPE", "blackbox", "messages",
+    "McapRecording", "read_mcap",
+]
 
 #: One telemetry sample as a numpy record: the fields of the C header's
 #: `piezod_telemetry_sample`, `volts` a (4,) array, `more_axes` (y, z) a

@@ -13,6 +13,8 @@ VERSION = 3
 BATCH_SAMPLES = 64
 TEXT_BYTES = 128
 COMMAND_DATA = 4096
+RECORD_SIGNALS = 32
+RECORD_ROWS = 64
 
 # TelemetrySample.flags
 FLAG_RC_ACTIVE = 1
@@ -43,6 +45,9 @@ CMD = {
     "trial": 13,
     "setpoint": 14,
     "blackbox-save": 15,
+    "record-start": 16,
+    "record-stop": 17,
+    "record-trigger": 18,
 }
 
 # CommandReply.code
@@ -135,6 +140,8 @@ class Status(ctypes.Structure):
         ("exec_max_us", ctypes.c_double),
         ("iic_state", ctypes.c_uint32),
         ("axes", ctypes.c_uint32),
+        ("stage", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("iic_iteration", ctypes.c_uint64),
         ("iic_trial_rms_nm", ctypes.c_double),
         ("iic_trial_samples", ctypes.c_uint64),
@@ -168,7 +175,7 @@ class CommandReply(ctypes.Structure):
         ("version", ctypes.c_uint32),
         ("accepted", ctypes.c_uint32),
         ("code", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("value", ctypes.c_uint32),
         ("text", ctypes.c_uint8 * TEXT_BYTES),
     ]
 
@@ -177,7 +184,31 @@ class CommandReply(ctypes.Structure):
         return "piezod::CommandReply::v3"
 
 
-MESSAGES = [AxisSample, TelemetrySample, TelemetryBatch, Status, Command, CommandReply]
+class RecordBatch(ctypes.Structure):
+    _fields_ = [
+        ("version", ctypes.c_uint32),
+        ("session", ctypes.c_uint32),
+        ("sequence", ctypes.c_uint64),
+        ("count", ctypes.c_uint32),
+        ("signals", ctypes.c_uint32),
+        ("dropped_before", ctypes.c_uint64),
+        ("trigger_k", ctypes.c_uint64),
+        ("ended", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("realtime_ns", ctypes.c_int64),
+        ("monotonic_ns", ctypes.c_int64),
+        ("period_ns", ctypes.c_int64),
+        ("k", ctypes.c_uint64 * RECORD_ROWS),
+        ("t_ns", ctypes.c_int64 * RECORD_ROWS),
+        ("values", (ctypes.c_double * RECORD_SIGNALS) * RECORD_ROWS),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "piezod::RecordBatch::v3"
+
+
+MESSAGES = [AxisSample, TelemetrySample, TelemetryBatch, Status, Command, CommandReply, RecordBatch]
 
 
 def text(field) -> str:

@@ -261,3 +261,34 @@ fn the_walking_station_through_ethercrab_and_the_emulator_does_not_allocate() {
     let ((), allocs) = count_allocations(|| run(STEPS));
     assert_eq!(allocs, 0, "the EtherCAT cycle allocated {allocs} times in {STEPS} cycles");
 }
+
+#[test]
+fn the_data_recorder_copying_and_watching_its_trigger_does_not_allocate() {
+    use piezod::rt::recording::{Cycle, Order, RecordSpec, Recorder, RecorderShared};
+    use protocol::messages::{RECORD_SIGNALS, TelemetrySample};
+    use protocol::signals::{Signal, StageShape, Stamps, Trigger};
+
+    let shape = StageShape { walking: false, axes: 3 };
+    let list = Signal::parse_list("r_nm,y_nm,e_nm,u_v,ff_v,state,flags,wake_us,exec_us,trial", shape).unwrap();
+    let mut signals = [list[0]; RECORD_SIGNALS];
+    signals[..list.len()].copy_from_slice(&list);
+    let trigger = Trigger::parse("z.e_nm<>0.4", shape).unwrap();
+    let shared = RecorderShared::new(20_000);
+    let mut recorder = Recorder::default();
+    let step = |recorder: &mut Recorder, k: usize| {
+        let mut sample = TelemetrySample { e_nm: input(k), trial: k as u64 / 4000, ..Default::default() };
+        sample.more_axes[1].e_nm = input(k + 7);
+        let stamps = Stamps { wake_late_ns: (k % 5000) as i64, exec_ns: 3000, state: 2, fault: 0 };
+        recorder.cycle(&Cycle { k: k as u64, t_ns: k as i64 * 50_000, sample: &sample, stamps }, &shared);
+        // The IPC thread's side, emptying the ring now and then.
+        if k.is_multiple_of(64) {
+            while shared.rows.pop().is_some() {}
+        }
+    };
+    let spec = RecordSpec { session: 1, signals, n: list.len(), divider: 1, trigger };
+    shared.orders.push(Order::Arm(spec)).unwrap();
+    (0..10_000).for_each(|k| step(&mut recorder, k));
+    let ((), allocs) = count_allocations(|| (10_000..10_000 + STEPS).for_each(|k| step(&mut recorder, k)));
+    assert_eq!(shared.armed(), 1, "recording throughout");
+    assert_eq!(allocs, 0, "the recorder allocated {allocs} times in {STEPS} cycles");
+}

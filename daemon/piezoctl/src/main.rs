@@ -87,15 +87,47 @@ enum Command {
         #[command(subcommand)]
         what: SetWhat,
     },
-    /// Record telemetry to CSV (exact floats) plus a JSON sidecar with the
-    /// sample count, sequence gaps, lost samples and latency.
+    /// Record to a file. With --signals, the data recorder: the named
+    /// signals, every cycle or every --divide-th, from --pre seconds before
+    /// the trigger to --duration seconds after it (default: until Ctrl-C or
+    /// record-stop), to F.mcap or F.csv; every gap located in the file.
+    /// Without --signals, every telemetry field to CSV (also over --zenoh)
+    /// plus a JSON sidecar with the sample count, gaps and latency. Exit 2
+    /// when anything was lost or the file is partial.
     Record {
         #[arg(long, default_value = "walking-piezo")]
         instance: String,
-        #[arg(long, default_value_t = 10.0)]
-        duration: f64,
+        /// Seconds (after the trigger, with --signals); without --signals 10 by default.
+        #[arg(long)]
+        duration: Option<f64>,
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Signals, comma-separated: `e_nm` (every axis), `y.e_nm` (one), `state` (the loop's); see docs/recorder.md.
+        #[arg(long)]
+        signals: Option<String>,
+        /// immediate, command (then `piezoctl trigger`), fault, trial, or a
+        /// threshold crossing: 'e_nm>50' (rising), 'y.y_nm<-10' (falling), 'e_nm<>0' (either).
+        #[arg(long, default_value = "immediate")]
+        trigger: String,
+        /// Seconds kept before the trigger.
+        #[arg(long, default_value_t = 0.0)]
+        pre: f64,
+        /// One row every N cycles of the loop.
+        #[arg(long, default_value_t = 1)]
+        divide: u32,
+        /// MCAP chunks uncompressed (default: zstd).
+        #[arg(long)]
+        no_compression: bool,
+    },
+    /// Fire the running recording's `command` trigger.
+    Trigger {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
+    },
+    /// End the running recording (its tool then finishes the file).
+    RecordStop {
+        #[arg(long, default_value = "walking-piezo")]
+        instance: String,
     },
     /// The running daemon's flight recorder.
     Blackbox {
@@ -251,6 +283,23 @@ fn refuse_flags(flags: &[(&str, bool)], other: &str) -> Result<(), Error> {
 }
 
 /// `--duration` and its kin: finite and positive.
+/// `piezoctl trigger` and `record-stop`: prints the daemon's answer.
+fn recorder_request(instance: &str, r: protocol::Request) -> Result<ExitCode, Error> {
+    rejected_is_2(client::recording::control(instance, r).map(|session| piezoctl::say!("recording {session}")))
+}
+
+/// A request the daemon refused exits 2 (its reason printed), as `set` does.
+fn rejected_is_2(r: Result<(), Error>) -> Result<ExitCode, Error> {
+    match r {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        Err(Error::Request(rejection)) => {
+            piezod::console::error(&format!("piezoctl: {rejection}"));
+            Ok(ExitCode::from(2))
+        }
+        Err(e) => Err(e),
+    }
+}
+
 fn positive_s(flag: &str, v: f64) -> Result<Duration, Error> {
     if v.is_finite() && v > 0.0 {
         Ok(Duration::from_secs_f64(v))
@@ -304,7 +353,43 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             );
             Ok(if reply.accepted == 1 { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
-        Command::Record { instance, duration, out } => {
+        Command::Record { instance, duration, out, signals: Some(signals), trigger, pre, divide, no_compression } => {
+            let out =
+                out.ok_or_else(|| Error::Invalid("--signals records to a file: give --out F.mcap or F.csv".into()))?;
+            if remote {
+                return Err(Error::Invalid("the data recorder (--signals) works on the daemon's host; over --zenoh record telemetry without --signals".into()));
+            }
+            if !(pre.is_finite() && pre >= 0.0) {
+                return Err(Error::Invalid(format!("--pre {pre}: seconds ≥ 0")));
+            }
+            let duration_s = duration.map(|d| positive_s("--duration", d).map(|d| d.as_secs_f64())).transpose()?;
+            let divider = divide.max(1);
+            let o = client::recording::RecordOptions {
+                signals,
+                trigger,
+                pre_s: pre,
+                duration_s,
+                divider,
+                out,
+                compress: !no_compression,
+            };
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))
+                    .map_err(|e| Error::Invalid(e.to_string()))?;
+            }
+            let r = match client::recording::record(&instance, &o, &stop) {
+                Ok(r) => r,
+                Err(e) => return rejected_is_2(Err(e)),
+            };
+            piezoctl::say!("{}", serde_json::to_string(&r).map_err(|e| Error::Invalid(e.to_string()))?);
+            let clean = r.lost == 0 && r.partial.is_none() && r.rows > 0;
+            Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
+        }
+        Command::Trigger { instance } => recorder_request(&instance, protocol::Request::RecordTrigger),
+        Command::RecordStop { instance } => recorder_request(&instance, protocol::Request::RecordStop),
+        Command::Record { instance, duration, out, .. } => {
+            let duration = duration.unwrap_or(10.0);
             let length = positive_s("--duration", duration)?;
             let _deadline = Deadline::arm(length + IPC_DEADLINE, &instance, remote);
             let r = client::record(&link()?, &instance, length, out.as_deref())?;

@@ -1,7 +1,7 @@
 //! How a daemon's iceoryx2 services are reached: the node every process
 //! opens — with an iceoryx2 configuration of piezod's own ([`Place`]:
 //! the runtime directory and the running daemon's prefix) — and the service
-//! names `piezod/<instance>/{telemetry,status,command}`.
+//! names `piezod/<instance>/{telemetry,status,command,record}`.
 
 use core::fmt;
 use std::path::PathBuf;
@@ -17,6 +17,8 @@ pub const TELEMETRY: &str = "telemetry";
 pub const STATUS: &str = "status";
 /// Requests (request-response of `Command` → `CommandReply`).
 pub const COMMAND: &str = "command";
+/// The data recorder's rows (publish-subscribe of `RecordBatch`).
+pub const RECORD: &str = "record";
 
 /// An iceoryx2 call that failed, with what was being done.
 #[derive(Debug, Clone)]

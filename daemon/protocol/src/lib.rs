@@ -2,7 +2,7 @@
 //! `#[repr(C)]` iceoryx2 payloads with their versions and type names
 //! ([`messages`]), the wire enums ([`State`], [`LearnerState`], [`Axis`]),
 //! the typed [`Request`] (and [`Addressed`]: a request with its axis) with
-//! its [`Reject`] codes, sorted per stage ([`routed`]), and how to reach a daemon's services: on the host
+//! its [`Reject`] codes, sorted per stage ([`routed`]), the data recorder's signals and triggers ([`signals`]), and how to reach a daemon's services: on the host
 //! ([`iox`]) and beyond it through `piezod-bridge` ([`remote`]). A C header (`examples/c/piezod_messages.h`) and the
 //! Python mirrors are checked against this crate.
 
@@ -15,9 +15,10 @@ pub mod request;
 pub mod routed;
 pub mod runtime;
 pub mod shm;
+pub mod signals;
 mod state;
 
 pub use number::Compact;
 pub use request::{Addressed, CommandKind, Reject, Rejection, Request};
-pub use routed::{LoopRequest, NanopositionerRequest, Routed, StageRequest, WalkingRequest};
+pub use routed::{LoopRequest, NanopositionerRequest, Recording, Routed, StageRequest, WalkingRequest};
 pub use state::{Axis, LearnerState, State, UnknownValue};

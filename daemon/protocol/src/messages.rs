@@ -138,6 +138,10 @@ pub struct Status {
     pub iic_state: u32,
     /// Axes the stage controls: 1, or 3 for a three-axis nanopositioner.
     pub axes: u32,
+    /// 0 the walking piezo, 1 a nanopositioner (what the data recorder's
+    /// signal names are looked up against).
+    pub stage: u32,
+    pub reserved: u32,
     pub iic_iteration: u64,
     pub iic_trial_rms_nm: f64,
     pub iic_trial_samples: u64,
@@ -168,6 +172,8 @@ impl Default for Status {
             exec_max_us: 0.0,
             iic_state: 0,
             axes: 1,
+            stage: 0,
+            reserved: 0,
             iic_iteration: 0,
             iic_trial_rms_nm: 0.0,
             iic_trial_samples: 0,
@@ -231,7 +237,8 @@ pub struct CommandReply {
     pub accepted: u32,
     /// 0 ok; else a [`Reject`] code.
     pub code: u32,
-    pub reserved: u32,
+    /// A number the acceptance returns: a recording's session (0: none).
+    pub value: u32,
     pub text: [u8; TEXT_BYTES],
 }
 
@@ -247,7 +254,7 @@ impl CommandReply {
     }
 
     fn new(accepted: bool, code: u32, message: &str) -> Self {
-        let mut r = Self { version: VERSION, accepted: accepted as u32, code, reserved: 0, text: [0; TEXT_BYTES] };
+        let mut r = Self { version: VERSION, accepted: accepted as u32, code, value: 0, text: [0; TEXT_BYTES] };
         put_text(&mut r.text, message);
         r
     }
@@ -272,6 +279,74 @@ pub fn put_text(field: &mut [u8; TEXT_BYTES], s: &str) {
 pub fn text(field: &[u8; TEXT_BYTES]) -> String {
     let end = field.iter().position(|&b| b == 0).unwrap_or(TEXT_BYTES);
     String::from_utf8_lossy(&field[..end]).into_owned()
+}
+
+/// Values per row of a recording: the signals it names, at most.
+pub const RECORD_SIGNALS: usize = 32;
+/// Rows per recording batch.
+pub const RECORD_ROWS: usize = 64;
+/// `RecordBatch::trigger_k` before the trigger.
+pub const NOT_TRIGGERED: u64 = u64::MAX;
+
+/// Consecutive rows of one recording (a `record-start` request's session):
+/// per row its cycle k and the values of the signals the request named, in
+/// its order. The rows of a divided recording are `divider` cycles apart.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("piezod::RecordBatch::v3")]
+pub struct RecordBatch {
+    pub version: u32,
+    /// The recording this batch belongs to.
+    pub session: u32,
+    /// Increments by one per batch of the session, from 0: a gap means
+    /// batches lost to a slow subscriber.
+    pub sequence: u64,
+    /// Valid rows.
+    pub count: u32,
+    /// Valid values per row.
+    pub signals: u32,
+    /// Rows the RT thread could not hand over (its ring full) since the
+    /// session started: a jump of k this does not explain was lost in
+    /// transport.
+    pub dropped_before: u64,
+    /// The cycle the trigger fired on ([`NOT_TRIGGERED`] before).
+    pub trigger_k: u64,
+    /// 1: the session is over (stopped, or its subscriber gone) and this
+    /// is its last batch.
+    pub ended: u32,
+    pub reserved: u32,
+    /// CLOCK_REALTIME and CLOCK_MONOTONIC at the publish, ns: a row's wall
+    /// time is its `t_ns` + `realtime_ns` − `monotonic_ns`.
+    pub realtime_ns: i64,
+    pub monotonic_ns: i64,
+    /// The loop's period, ns: rows are `k` × this apart on its grid.
+    pub period_ns: i64,
+    pub k: [u64; RECORD_ROWS],
+    /// CLOCK_MONOTONIC at the row's cycle's wake-up, ns.
+    pub t_ns: [i64; RECORD_ROWS],
+    pub values: [[f64; RECORD_SIGNALS]; RECORD_ROWS],
+}
+
+impl Default for RecordBatch {
+    fn default() -> Self {
+        Self {
+            version: VERSION,
+            session: 0,
+            sequence: 0,
+            count: 0,
+            signals: 0,
+            dropped_before: 0,
+            trigger_k: NOT_TRIGGERED,
+            ended: 0,
+            reserved: 0,
+            realtime_ns: 0,
+            monotonic_ns: 0,
+            period_ns: 0,
+            k: [0; RECORD_ROWS],
+            t_ns: [0; RECORD_ROWS],
+            values: [[0.0; RECORD_SIGNALS]; RECORD_ROWS],
+        }
+    }
 }
 
 /// Service names of one daemon instance.

@@ -7,6 +7,7 @@ use core::fmt;
 
 use crate::messages::{COMMAND_DATA, Command, CommandReply, VERSION};
 use crate::number::Compact;
+use crate::signals::{Signal, Trigger};
 use crate::state::{Axis, wire_enum};
 
 wire_enum! {
@@ -53,6 +54,9 @@ wire_enum! {
         Trial = 13 => "trial",
         Setpoint = 14 => "setpoint",
         BlackboxSave = 15 => "blackbox-save",
+        RecordStart = 16 => "record-start",
+        RecordStop = 17 => "record-stop",
+        RecordTrigger = 18 => "record-trigger",
     }
 }
 
@@ -142,6 +146,13 @@ pub enum Request {
     Setpoint { nm: f64, speed_um_s: Option<f64> },
     /// Write the flight recorder's window to a dump now (either stage; the loop's, addressed to x).
     BlackboxSave,
+    /// Start a recording of `signals`, one row every `divider` cycles,
+    /// marked where `trigger` fires (the loop's, addressed to x).
+    RecordStart { signals: Vec<Signal>, divider: u32, trigger: Trigger },
+    /// End the running recording.
+    RecordStop,
+    /// Fire a recording's `command` trigger.
+    RecordTrigger,
 }
 
 /// `v` as a whole number of at least `min`, or why not.
@@ -215,8 +226,36 @@ impl TryFrom<&Command> for Request {
             CommandKind::Trial => Request::Trial { periods: whole(a0, 1, "periods per trial")? },
             CommandKind::Setpoint => Request::Setpoint { nm: a0, speed_um_s: unless_zero(a1) },
             CommandKind::BlackboxSave => Request::BlackboxSave,
+            CommandKind::RecordStart => record_start(c)?,
+            CommandKind::RecordStop => Request::RecordStop,
+            CommandKind::RecordTrigger => Request::RecordTrigger,
         })
     }
+}
+
+/// `record-start`: the trigger in the arguments; the divider, then the
+/// signals' ids, in the data.
+fn record_start(c: &Command) -> Result<Request, Rejection> {
+    let trigger = Trigger::from_wire(c.args)
+        .ok_or_else(|| Rejection::new(Reject::OutOfRange, "no such trigger (kind, signal or edge)"))?;
+    let Some((&divider, ids)) = c.data().split_first() else {
+        return Err(Rejection::new(Reject::Length, "record-start carries its divider and signals in data"));
+    };
+    let divider = whole(divider, 1, "divider")? as u32;
+    if ids.is_empty() || ids.len() > crate::messages::RECORD_SIGNALS {
+        return Err(Rejection::new(
+            Reject::Length,
+            format!("{} signals: a recording takes 1 to {}", ids.len(), crate::messages::RECORD_SIGNALS),
+        ));
+    }
+    let signals = ids
+        .iter()
+        .map(|&id| {
+            Signal::from_id(whole(id, 0, "signal id")? as u32)
+                .ok_or_else(|| Rejection::new(Reject::OutOfRange, format!("no signal has id {}", Compact(id))))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(Request::RecordStart { signals, divider, trigger })
 }
 
 impl Request {
@@ -237,6 +276,9 @@ impl Request {
             Request::Trial { .. } => CommandKind::Trial,
             Request::Setpoint { .. } => CommandKind::Setpoint,
             Request::BlackboxSave => CommandKind::BlackboxSave,
+            Request::RecordStart { .. } => CommandKind::RecordStart,
+            Request::RecordStop => CommandKind::RecordStop,
+            Request::RecordTrigger => CommandKind::RecordTrigger,
         }
     }
 
@@ -259,7 +301,15 @@ impl Request {
                 (args(*min_samples as f64, *max_samples as f64), Vec::new())
             }
             Request::Velocity { um_s } => (args(*um_s, 0.0), Vec::new()),
-            Request::ClearFault | Request::IicReset | Request::BlackboxSave => ([0.0; 4], Vec::new()),
+            Request::ClearFault
+            | Request::IicReset
+            | Request::BlackboxSave
+            | Request::RecordStop
+            | Request::RecordTrigger => ([0.0; 4], Vec::new()),
+            Request::RecordStart { signals, divider, trigger } => {
+                let ids = signals.iter().map(|s| s.id() as f64);
+                (trigger.wire(), std::iter::once(*divider as f64).chain(ids).collect())
+            }
             Request::QFilter { taps: v } | Request::IicRho { rho: v } | Request::IicPhi { phi: v } => {
                 ([0.0; 4], v.clone())
             }
@@ -337,6 +387,14 @@ mod tests {
         round_trip(Request::Velocity { um_s: -12.5 });
         round_trip(Request::ClearFault);
         round_trip(Request::BlackboxSave);
+        let shape = crate::signals::StageShape { walking: false, axes: 3 };
+        round_trip(Request::RecordStart {
+            signals: Signal::parse_list("e_nm,state", shape).unwrap(),
+            divider: 4,
+            trigger: Trigger::parse("z.y_nm<-3", shape).unwrap(),
+        });
+        round_trip(Request::RecordStop);
+        round_trip(Request::RecordTrigger);
         round_trip(Request::QFilter { taps: vec![0.25, 0.5, 0.25] });
         round_trip(Request::LearningFilter { num: vec![1.0, 2.0], den: vec![1.0, -0.5], preview_samples: 7 });
         round_trip(Request::IicLearning { enabled: false });

@@ -4,14 +4,41 @@
 //! handler matches only what it can do.
 
 use crate::request::{Reject, Rejection, Request};
+use crate::signals::{Signal, Trigger};
 
 /// What the loop does for any stage, on axis x.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum LoopRequest {
     /// Leave the Fault state: start over from where the stage stands.
     ClearFault,
     /// Write the flight recorder's window to a dump now.
     BlackboxSave,
+    /// The data recorder's.
+    Record(Recording),
+}
+
+/// A data-recorder request.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Recording {
+    Start { signals: Vec<Signal>, divider: u32, trigger: Trigger },
+    Stop,
+    Trigger,
+}
+
+/// The loop's part of a request (the kinds each stage's `route` hands it).
+fn loop_request(r: Request) -> Result<LoopRequest, Rejection> {
+    Ok(match r {
+        Request::ClearFault => LoopRequest::ClearFault,
+        Request::BlackboxSave => LoopRequest::BlackboxSave,
+        Request::RecordStart { signals, divider, trigger } => {
+            LoopRequest::Record(Recording::Start { signals, divider, trigger })
+        }
+        Request::RecordStop => LoopRequest::Record(Recording::Stop),
+        Request::RecordTrigger => LoopRequest::Record(Recording::Trigger),
+        other => {
+            return Err(Rejection::new(Reject::NotApplicable, format!("{} is not the loop's", other.kind().name())));
+        }
+    })
 }
 
 /// A walking piezo's requests.
@@ -72,8 +99,11 @@ impl StageRequest for WalkingRequest {
     fn route(r: Request) -> Result<Routed<Self>, Rejection> {
         let kind = r.kind();
         Ok(Routed::Stage(match r {
-            Request::ClearFault => return Ok(Routed::Loop(LoopRequest::ClearFault)),
-            Request::BlackboxSave => return Ok(Routed::Loop(LoopRequest::BlackboxSave)),
+            r @ (Request::ClearFault
+            | Request::BlackboxSave
+            | Request::RecordStart { .. }
+            | Request::RecordStop
+            | Request::RecordTrigger) => return loop_request(r).map(Routed::Loop),
             Request::FeedbackGain { k, f_zc_hz } => Self::Feedback { k, f_zc_hz },
             Request::Repetitive { enabled } => Self::Repetitive { enabled },
             Request::DelayRange { min_samples, max_samples } => Self::DelayRange { min_samples, max_samples },
@@ -103,8 +133,11 @@ impl StageRequest for NanopositionerRequest {
     fn route(r: Request) -> Result<Routed<Self>, Rejection> {
         let kind = r.kind();
         Ok(Routed::Stage(match r {
-            Request::ClearFault => return Ok(Routed::Loop(LoopRequest::ClearFault)),
-            Request::BlackboxSave => return Ok(Routed::Loop(LoopRequest::BlackboxSave)),
+            r @ (Request::ClearFault
+            | Request::BlackboxSave
+            | Request::RecordStart { .. }
+            | Request::RecordStop
+            | Request::RecordTrigger) => return loop_request(r).map(Routed::Loop),
             Request::FeedbackGain { k, .. } => Self::FeedbackGain { k },
             Request::IicLearning { enabled } => Self::Learning { enabled },
             Request::IicReset => Self::Reset,
@@ -143,8 +176,9 @@ mod tests {
         let e = NanopositionerRequest::route(Request::Velocity { um_s: 5.0 }).unwrap_err();
         assert_eq!(e.code, Reject::NotApplicable);
         assert!(e.reason.starts_with("velocity applies to a walking piezo"), "{}", e.reason);
-        for r in [WalkingRequest::route(Request::ClearFault), WalkingRequest::route(Request::BlackboxSave)] {
-            assert!(matches!(r, Ok(Routed::Loop(_))));
+        for r in [Request::ClearFault, Request::BlackboxSave, Request::RecordStop, Request::RecordTrigger] {
+            assert!(matches!(WalkingRequest::route(r.clone()), Ok(Routed::Loop(_))));
+            assert!(matches!(NanopositionerRequest::route(r), Ok(Routed::Loop(_))));
         }
         let setpoint = Request::Setpoint { nm: 10.0, speed_um_s: Some(2.0) };
         assert_eq!(

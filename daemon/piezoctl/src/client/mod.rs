@@ -1,11 +1,13 @@
 //! The tools' side of a running daemon's services: read its status (and
 //! show it: `shown`), record telemetry with gap accounting, watch it
 //! ([`scope`]), change it ([`set`]),
-//! save its flight recorder ([`blackbox`]), on its host over iceoryx2 or
+//! save its flight recorder ([`blackbox`]), run its data recorder
+//! ([`recording`]), on its host over iceoryx2 or
 //! from anywhere through a bridge ([`remote`]).
 
 pub mod blackbox;
 pub mod deadline;
+pub mod recording;
 pub mod remote;
 pub mod scope;
 pub mod set;

@@ -20,6 +20,7 @@ use super::iic_loop::{POOL_BUFFERS, SPARE_BUFFERS};
 use super::profile::Config;
 use crate::error::Error;
 use crate::rt::CycleRecord;
+use crate::rt::recording::RecordRow;
 
 /// Largest estimate a profile may need.
 pub const MEMORY_BUDGET_BYTES: u64 = 512 << 20;
@@ -83,13 +84,19 @@ impl MemoryBudget {
     }
 }
 
-/// What every stage's loop keeps: the telemetry ring and the flight recorder.
+/// What every stage's loop keeps: the telemetry ring, the data recorder's
+/// and the flight recorder.
 fn shared(cfg: &Config) -> Vec<(&'static str, u64)> {
     let rate = cfg.rate();
     let telemetry = cfg.telemetry_samples() as u64 * size_of::<TelemetrySample>() as u64;
+    let rows = cfg.telemetry_samples() as u64 * size_of::<RecordRow>() as u64;
     let b = &cfg.blackbox;
     let records = (b.cycles(rate) + b.ring_cycles(rate)) as u64 * size_of::<CycleRecord>() as u64;
-    vec![("telemetry ring (loop.sample_rate_hz)", telemetry), ("flight recorder (blackbox.seconds)", records)]
+    vec![
+        ("telemetry ring (loop.sample_rate_hz)", telemetry),
+        ("data recorder ring (loop.sample_rate_hz)", rows),
+        ("flight recorder (blackbox.seconds)", records),
+    ]
 }
 
 fn walking(cfg: &Config, parts: &mut Vec<(&'static str, u64)>) -> Result<(), Error> {

@@ -12,6 +12,7 @@ mod events;
 mod histogram;
 mod lifecycle;
 mod os;
+pub mod recording;
 mod rt_loop;
 mod shared;
 mod station;

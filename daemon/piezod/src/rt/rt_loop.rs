@@ -6,6 +6,7 @@ use std::sync::atomic::Ordering;
 
 use hal::DAC_CHANNELS;
 use protocol::State;
+use protocol::signals::Stamps;
 use serde::{Deserialize, Serialize};
 
 use super::alloc_counter::count_allocations;
@@ -15,6 +16,7 @@ use super::events::EventKind;
 use super::histogram::LatencyHistogram;
 use super::lifecycle::FaultReason;
 use super::os;
+use super::recording::{Cycle, Recorder, held_sample};
 use super::shared::{Interval, RtShared};
 use super::station::RtStation;
 
@@ -119,6 +121,7 @@ pub fn run<T: RtStation>(mut station: T, p: RtParams, shared: Arc<RtShared<T::Ch
         out.start_failed = Some(reason);
         return out;
     }
+    shared.recorder.period_ns.store(p.period_ns, Ordering::Release);
     let mut lp = Loop::default();
     let ((), allocations) = count_allocations(|| lp.run(&mut station, &p, &shared, &mut out));
     out.rt_allocations = allocations;
@@ -135,6 +138,7 @@ struct Loop {
     interval_n: u64,
     interval_delay: Option<(usize, usize)>,
     consecutive_overruns: u64,
+    recorder: Recorder,
 }
 
 impl Loop {
@@ -167,6 +171,7 @@ impl Loop {
             let step = life.step(station, stop, shared);
             record.changes = step.changes;
             if let Some(s) = step.sample {
+                self.recorder.last_trial = s.trial;
                 self.account(s.e_nm, s.delay_samples as usize);
                 if shared.telemetry.push(s).is_err() {
                     shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
@@ -208,6 +213,30 @@ impl Loop {
             record.fault = life.fault_code();
             record.io = station.take_io();
             shared.blackbox.push(record);
+            // After the cycle's outputs are out: a recording's copy delays
+            // nothing the device sees; its time is not in `exec_ns` (the
+            // next wake-up's lateness would show it).
+            if self.recorder.wanted(&shared.recorder) {
+                let held;
+                let sample = match &step.sample {
+                    Some(s) => s,
+                    None => {
+                        held = held_sample(station.last_volts(), self.recorder.last_trial);
+                        &held
+                    }
+                };
+                let stamps = Stamps {
+                    wake_late_ns: wake - record.deadline_ns,
+                    exec_ns: record.exec_ns,
+                    state: record.state as u32,
+                    fault: record.fault,
+                };
+                let cycle = Cycle { k: record.k, t_ns: wake, sample, stamps };
+                self.recorder.cycle(&cycle, &shared.recorder);
+                if step.end {
+                    self.recorder.end(&cycle, &shared.recorder);
+                }
+            }
             if step.end {
                 break;
             }

@@ -13,6 +13,7 @@ use protocol::messages::TelemetrySample;
 use super::blackbox::BlackboxRing;
 use super::change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord, Recorded};
 use super::events::EventRing;
+use super::recording::RecorderShared;
 use super::station::LoopCommand;
 
 /// One interval's figures, handed to the supervisor.
@@ -53,10 +54,13 @@ pub struct RtShared<C> {
     /// What was queued in `changes`, for the flight recorder (kept only
     /// when it records).
     pub change_log: ChangeLog,
+    /// The data recorder's orders and rows (a ring as long as telemetry's).
+    pub recorder: RecorderShared,
 }
 
 impl<C> RtShared<C> {
-    /// `telemetry_capacity`: samples the ring holds; `blackbox_capacity`:
+    /// `telemetry_capacity`: samples the ring holds (and rows the data
+    /// recorder's); `blackbox_capacity`:
     /// cycle records the recorder's ring holds (0: no recorder).
     pub fn new(telemetry_capacity: usize, blackbox_capacity: usize) -> Arc<Self> {
         Arc::new(Self {
@@ -72,6 +76,7 @@ impl<C> RtShared<C> {
             changes_applied: AtomicU64::new(0),
             blackbox: BlackboxRing::new(blackbox_capacity),
             change_log: ChangeLog::default(),
+            recorder: RecorderShared::new(telemetry_capacity),
         })
     }
 

@@ -1,8 +1,10 @@
 //! The IPC thread of piezod: drains the RT thread's telemetry ring into
-//! iceoryx2 batches, publishes the status once a second, and hands each
-//! request to its [`Steering`]. It owns every iceoryx2 port (they are not
+//! iceoryx2 batches (and the data recorder's rows: [`recording`]),
+//! publishes the status once a second, and hands each request to its
+//! [`Steering`]. It owns every iceoryx2 port (they are not
 //! `Send`, and their first sends allocate: the RT thread must never own one).
 
+mod recording;
 mod steering;
 
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
@@ -13,6 +15,7 @@ use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
 use protocol::iox::{self, Place, TransportError};
 use protocol::messages::{BATCH_SAMPLES, Command, CommandReply, Status, TelemetryBatch, VERSION};
+use protocol::signals::StageShape;
 
 use crate::rt::RtShared;
 pub use steering::{LearnerInbox, SaveDump, StageRequests, Steering};
@@ -36,6 +39,15 @@ pub struct IpcShared {
 }
 
 impl IpcShared {
+    /// Says in the status, from the first one on, which stage runs (what a
+    /// tool looks the recorder's signal names up against).
+    pub fn announce(&self, shape: StageShape) {
+        if let Ok(mut s) = self.status.lock() {
+            s.stage = u32::from(!shape.walking);
+            s.axes = shape.axes as u32;
+        }
+    }
+
     pub fn new() -> Arc<Self> {
         Arc::new(Self {
             status: Mutex::new(Status::default()),
@@ -116,9 +128,10 @@ pub fn run<S: StageRequests>(
             .map_err(|e| TransportError::new("telemetry publisher", e))?;
         let sp = status.publisher_builder().create().map_err(|e| TransportError::new("status publisher", e))?;
         let server = command.server_builder().create().map_err(|e| TransportError::new("command server", e))?;
-        Ok((node, telemetry, tp, sp, server))
+        let record = recording::RecordPump::create(&node, instance)?;
+        Ok((node, telemetry, tp, sp, server, record))
     };
-    let (node, telemetry_service, telemetry, status, server) = match setup() {
+    let (node, telemetry_service, telemetry, status, server, mut record) = match setup() {
         Ok(ports) => {
             let _ = ready.send(Ok(()));
             ports
@@ -184,6 +197,7 @@ pub fn run<S: StageRequests>(
                 break;
             }
         }
+        record.pump(&rt.recorder);
         let snapshot = ipc.status.lock().map(|s| *s).ok();
         if let Some(s) = snapshot.filter(|s| s.sequence != last_status_sequence) {
             last_status_sequence = s.sequence;

@@ -10,10 +10,12 @@ use std::sync::mpsc::{SyncSender, sync_channel};
 use std::time::Duration;
 
 use protocol::messages::{Command, CommandReply};
+use protocol::signals::StageShape;
 use protocol::{
     Addressed, Axis, LoopRequest, NanopositionerRequest, Reject, Rejection, Routed, StageRequest, State, WalkingRequest,
 };
 
+use super::recording::RecordControl;
 use crate::rt::{LoopCommand, Recorded, RtShared};
 use crate::stations::nanopositioner::{IicRequest, ToAxis};
 use crate::stations::walking::{Validator, WalkingChange};
@@ -37,6 +39,7 @@ pub struct Steering<S: StageRequests> {
     stage: S,
     shared: Arc<RtShared<S::Change>>,
     save_dump: Option<SaveDump>,
+    recorder: RecordControl,
 }
 
 impl<S: StageRequests + std::fmt::Debug> std::fmt::Debug for Steering<S> {
@@ -46,9 +49,10 @@ impl<S: StageRequests + std::fmt::Debug> std::fmt::Debug for Steering<S> {
 }
 
 impl<S: StageRequests> Steering<S> {
-    /// `save_dump`: the flight recorder's, when the profile has one.
-    pub fn new(stage: S, shared: Arc<RtShared<S::Change>>, save_dump: Option<SaveDump>) -> Self {
-        Self { stage, shared, save_dump }
+    /// `save_dump`: the flight recorder's, when the profile has one;
+    /// `shape`: the stage the data recorder's signals are checked against.
+    pub fn new(stage: S, shared: Arc<RtShared<S::Change>>, save_dump: Option<SaveDump>, shape: StageShape) -> Self {
+        Self { stage, shared, save_dump, recorder: RecordControl::new(shape) }
     }
 
     /// The RT loop's queues the requests go to.
@@ -60,7 +64,9 @@ impl<S: StageRequests> Steering<S> {
     pub fn handle(&mut self, c: &Command) -> CommandReply {
         let outcome = Addressed::try_from(c).and_then(|a| {
             let (what, axis) = (a.request.kind().name(), a.axis);
-            let reply = S::Request::route(a.request).and_then(|routed| match routed {
+            let reply =
+                S::Request::route(a.request).and_then(|routed| {
+                    match routed {
                 Routed::Loop(LoopRequest::ClearFault) if axis != Axis::X => Err(Rejection::new(
                     Reject::NotApplicable,
                     "clearing a fault is the loop's, for every axis: address it to x",
@@ -73,6 +79,11 @@ impl<S: StageRequests> Steering<S> {
                     Reject::NotApplicable,
                     "the flight recorder is the loop's, for every axis: address it to x",
                 )),
+                Routed::Loop(LoopRequest::Record(_)) if axis != Axis::X => Err(Rejection::new(
+                    Reject::NotApplicable,
+                    "the data recorder is the loop's, for every axis: address it to x (signals name their axes)",
+                )),
+                Routed::Loop(LoopRequest::Record(r)) => return self.recorder.handle(r, &self.shared.recorder),
                 Routed::Loop(LoopRequest::BlackboxSave) => self.save_dump(),
                 Routed::Loop(LoopRequest::ClearFault) => queue(&self.shared, LoopCommand::ClearFault),
                 // Taken in Fault too, but nothing moves until the fault is
@@ -82,9 +93,11 @@ impl<S: StageRequests> Steering<S> {
                     .steer(axis, r, &self.shared)
                     .map(|_| "accepted; the loop is in Fault: it acts after clear-fault".to_string()),
                 Routed::Stage(r) => self.stage.steer(axis, r, &self.shared),
-            });
+            }
+            .map(|text| (text, 0))
+                });
             match &reply {
-                Ok(text) => tracing::info!(request = what, axis = %axis, "{text}"),
+                Ok((text, _)) => tracing::info!(request = what, axis = %axis, "{text}"),
                 Err(e) => tracing::info!(
                     request = what,
                     axis = %axis,
@@ -96,7 +109,7 @@ impl<S: StageRequests> Steering<S> {
             reply
         });
         match outcome {
-            Ok(text) => CommandReply::accepted(&text),
+            Ok((text, value)) => CommandReply { value, ..CommandReply::accepted(&text) },
             Err(e) => e.into(),
         }
     }

@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 
 use protocol::iox::{Place, TransportError};
 use protocol::notify::Notifier;
+use protocol::signals::StageShape;
 use protocol::{Axis, State};
 
 use crate::assemble::{self, NanopositionerParts, OpensNanopositioner, OpensWalking, Prepared, WalkingParts};
@@ -139,7 +140,10 @@ impl Run<'_> {
         let validator = assemble::walking_validator(profile, *p.design, &p.plan)?;
         let what = (self.controller, self.backend);
         let recorder = Writer::start(c, design::walking(profile), what, p.station.device_info(), &p.shared)?;
-        let steering = Steering::new(validator, Arc::clone(&p.shared), recorder.as_ref().map(Writer::save_requests));
+        let shape = StageShape { walking: true, axes: 1 };
+        let save = recorder.as_ref().map(Writer::save_requests);
+        let steering = Steering::new(validator, Arc::clone(&p.shared), save, shape);
+        self.ipc.announce(shape);
         let ipc = spawn_ipc(&c.daemon().instance, &self.opts.claim.place, &self.ipc, steering)?;
         let station = spawn_rt(*p.station, rt, &p.shared, c.daemon().rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, None, &[], recorder)
@@ -164,7 +168,9 @@ impl Run<'_> {
         let what = (self.controller, self.backend);
         let recorder = Writer::start(c, design::nanopositioner(profile), what, p.station.device_info(), &p.shared)?;
         let save = recorder.as_ref().map(Writer::save_requests);
-        let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared), save);
+        let shape = StageShape { walking: false, axes: p.stats.len().max(1) };
+        let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared), save, shape);
+        self.ipc.announce(shape);
         let ipc = spawn_ipc(&c.daemon().instance, &self.opts.claim.place, &self.ipc, inbox)?;
         let station = spawn_rt(*p.station, rt, &p.shared, c.daemon().rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats, recorder)

@@ -43,10 +43,14 @@ pub fn layouts() -> Vec<Layout> {
         Status => "piezod_status" {
             version, state, sequence, cycles, overruns, telemetry_dropped, telemetry_batches, subscribers,
             subscriber_lost_batches, rms_error_nm, delay_min, delay_max, wake_p99_us, wake_max_us, exec_max_us,
-            iic_state, axes, iic_iteration, iic_trial_rms_nm, iic_trial_samples, more_axes_iic_state,
+            iic_state, axes, stage, reserved, iic_iteration, iic_trial_rms_nm, iic_trial_samples, more_axes_iic_state,
             more_axes_trial_rms_nm, fault,
         },
         Command => "piezod_command" { version, kind, len, axis, args, data },
-        CommandReply => "piezod_command_reply" { version, accepted, code, reserved, text },
+        CommandReply => "piezod_command_reply" { version, accepted, code, value, text },
+        RecordBatch => "piezod_record_batch" {
+            version, session, sequence, count, signals, dropped_before, trigger_k, ended, reserved, realtime_ns,
+            monotonic_ns, period_ns, k, t_ns, values,
+        },
     }
 }

@@ -1,0 +1,208 @@
+//! `piezoctl record --signals …`: the data recorder's tool side. It
+//! subscribes to the daemon's `record` service, starts a recording
+//! (`record-start`: the signals, the divider, the trigger), keeps the
+//! pre-trigger part in a ring and hands the rows in the window to a
+//! writer thread through a bounded queue ([`window`], [`sink`]). Nothing
+//! is lost silently: each gap in k is located with its cause and written
+//! into the file; a full disk ends the file cleanly, marked partial
+//! ([`reserve`]). The run ends at the window's end, on Ctrl-C, on
+//! `record-stop` from anyone, or when the daemon stops sending.
+
+pub mod read;
+mod report;
+mod reserve;
+pub mod sink;
+pub mod window;
+
+pub use report::RecordingReport;
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{TrySendError, sync_channel};
+use std::time::{Duration, Instant};
+
+use self::window::{Cause, Phase, Window};
+use super::{read_status, send_command, subscribe};
+use crate::error::Error;
+use protocol::iox::{self, TransportError};
+use protocol::messages::{Command, RecordBatch};
+use protocol::signals::{Signal, StageShape, Trigger};
+use protocol::{Addressed, Axis, Request};
+
+/// What to record, and where.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// Comma-separated signal names (`e_nm,y.u_v,state`).
+    pub signals: String,
+    pub trigger: String,
+    /// Seconds kept before the trigger.
+    pub pre_s: f64,
+    /// Seconds after the trigger (`None`: until stopped).
+    pub duration_s: Option<f64>,
+    pub divider: u32,
+    pub out: PathBuf,
+    /// MCAP chunks compressed with zstd.
+    pub compress: bool,
+}
+
+/// Batches the writer's queue holds (≥ 2 s of a 20 kHz loop in the IPC
+/// thread's ~20-row batches): beyond that the writer is too slow, and the
+/// rows are counted lost to it.
+const WRITER_QUEUE: usize = 2048;
+/// No batch for this long: the daemon has stopped sending.
+const SILENCE: Duration = Duration::from_secs(3);
+
+/// The running daemon's stage, as its status says.
+fn shape(instance: &str) -> Result<StageShape, Error> {
+    let s = read_status(instance, Duration::from_secs(2))?;
+    Ok(StageShape { walking: s.stage == 0, axes: (s.axes as usize).clamp(1, 3) })
+}
+
+/// Sends a recorder request; the session it concerns.
+fn request(instance: &str, request: Request) -> Result<u32, Error> {
+    let command = Command::try_from(&Addressed { axis: Axis::X, request })?;
+    let reply = send_command(&super::Link::Local, instance, command, Duration::from_secs(5))?;
+    if reply.accepted != 1 {
+        return Err(Error::Request(protocol::Rejection::new(
+            protocol::Reject::try_from(reply.code).unwrap_or(protocol::Reject::Unknown),
+            reply.text(),
+        )));
+    }
+    Ok(reply.value)
+}
+
+/// `piezoctl trigger` / `piezoctl record-stop`: the running recording's.
+pub fn control(instance: &str, r: Request) -> Result<u32, Error> {
+    request(instance, r)
+}
+
+/// Records on this host until the window is complete or the run is
+/// stopped; the report of what the file holds.
+pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<RecordingReport, Error> {
+    let shape = shape(instance)?;
+    let signals = Signal::parse_list(&o.signals, shape).map_err(|e| Error::Invalid(e.0))?;
+    let trigger = Trigger::parse(&o.trigger, shape).map_err(|e| Error::Invalid(e.0))?;
+    let sink = sink::open(&o.out, &signals, o.compress)?;
+    let full = sink.full();
+    // Subscribed first: no row of the session comes before the subscriber.
+    let node = iox::node(instance)?;
+    let sub = subscribe::<RecordBatch>(&node, instance, iox::RECORD)?;
+    let start = Request::RecordStart { signals: signals.clone(), divider: o.divider, trigger };
+    let session = request(instance, start)?;
+    let (tx, rx) = sync_channel::<Vec<window::Row>>(WRITER_QUEUE);
+    let writer = std::thread::Builder::new()
+        .name("piezoctl-writer".into())
+        .spawn(move || {
+            let mut sink = sink;
+            let failed = rx.iter().find_map(|rows| sink.rows(&rows).err());
+            (sink, failed)
+        })
+        .map_err(|e| Error::Invalid(format!("cannot start the writer: {e}")))?;
+
+    let mut window: Option<Window> = None;
+    let (mut first_k, mut last_k, mut rows, mut period_ns) = (None, None, 0u64, 0i64);
+    let (mut trigger_at, mut start_realtime_ns) = ((None, 0), 0);
+    let mut partial = None;
+    let mut last_batch = Instant::now();
+    let mut we_stop = true;
+    loop {
+        let batch = sub.receive().map_err(|e| TransportError::new("record", e))?;
+        let Some(b) = batch else {
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            if last_batch.elapsed() > SILENCE {
+                partial = Some(format!("the daemon sent nothing for {SILENCE:?}: it stopped, or its recording ended"));
+                we_stop = false;
+                break;
+            }
+            let _ = node.wait(Duration::from_millis(1));
+            continue;
+        };
+        if b.session != session {
+            continue;
+        }
+        if b.count > 0 && b.signals as usize != signals.len() {
+            partial =
+                Some(format!("the daemon sent {} values per row, not the {} asked for", b.signals, signals.len()));
+            break;
+        }
+        last_batch = Instant::now();
+        let w = window.get_or_insert_with(|| {
+            period_ns = b.period_ns.max(1);
+            let cycles = |s: f64| (s * 1e9 / period_ns as f64).round() as u64;
+            Window::new(o.divider, cycles(o.pre_s), o.duration_s.map(cycles))
+        });
+        let out = w.feed(&b);
+        if let (None, Phase::Recording { trigger_k, .. }) = (trigger_at.0, w.phase) {
+            let behind = (trigger_k as i64 - b.k[0] as i64) * period_ns;
+            trigger_at = (Some(trigger_k), b.realtime_ns - b.monotonic_ns + b.t_ns[0] + behind);
+        }
+        if let (Some(f), Some(l)) = (out.first(), out.last()) {
+            let (f, t, l, n) = (f.k, f.realtime_ns, l.k, out.len() as u64);
+            match tx.try_send(out) {
+                Ok(()) => {
+                    if first_k.is_none() {
+                        (first_k, start_realtime_ns) = (Some(f), t);
+                    }
+                    last_k = Some(l);
+                    rows += n;
+                }
+                Err(TrySendError::Full(_)) => w.lose(f, l, Cause::Writer),
+                Err(TrySendError::Disconnected(_)) => break,
+            }
+        }
+        if b.ended != 0 {
+            we_stop = false;
+        }
+        if w.phase == Phase::Done {
+            break;
+        }
+        if full.load(Ordering::Relaxed) {
+            partial = Some("the disk is full: the recording ended there".into());
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+    }
+    if we_stop {
+        let _ = request(instance, Request::RecordStop);
+    }
+    drop(tx);
+    let (sink, failed) = writer.join().map_err(|_| Error::Invalid("the writer thread panicked".into()))?;
+    if let Some(e) = failed {
+        partial.get_or_insert(format!("writing stopped: {e}"));
+    }
+    let window = window.unwrap_or_else(|| Window::new(o.divider, 0, None));
+    if trigger_at.0.is_none() {
+        partial.get_or_insert(format!("the trigger '{trigger}' never fired"));
+    }
+    let mut report = RecordingReport {
+        instance: instance.to_owned(),
+        session,
+        path: o.out.clone(),
+        signals: signals.iter().map(|s| s.name()).collect(),
+        units: signals.iter().map(|s| s.quantity.unit()).collect(),
+        divider: o.divider,
+        trigger: trigger.to_string(),
+        pre_s: o.pre_s,
+        duration_s: o.duration_s,
+        period_ns,
+        trigger_k: trigger_at.0,
+        trigger_realtime_ns: trigger_at.1,
+        first_k,
+        last_k,
+        start_realtime_ns,
+        rows,
+        lost: window.lost(),
+        losses: window.losses.clone(),
+        partial,
+        bytes: 0,
+        host: std::env::var("HOSTNAME").unwrap_or_default(),
+        piezoctl: env!("CARGO_PKG_VERSION"),
+        reserve_unsupported: false,
+    };
+    report.bytes = sink.finish(&report)?;
+    Ok(report)
+}

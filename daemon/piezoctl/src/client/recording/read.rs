@@ -1,0 +1,70 @@
+//! Reading a data-recorder MCAP back (for `piezoctl plot` and checks): every
+//! chunk's CRC verified, each signal group's rows by k, the metadata.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use mcap::read::Options;
+
+use crate::error::Error;
+
+/// One group's rows: k, the wall time, and each quantity's values by name.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Group {
+    pub k: Vec<u64>,
+    pub t_ns: Vec<u64>,
+    pub values: BTreeMap<String, Vec<f64>>,
+}
+
+/// A recording as read.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Recorded {
+    /// By topic: `/x`, `/y`, `/z`, `/loop`.
+    pub groups: BTreeMap<String, Group>,
+    /// By name (`piezod.recording`, `piezod.result`).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// The `/recorder/loss` messages, as JSON.
+    pub losses: Vec<serde_json::Value>,
+}
+
+impl Recorded {
+    /// A value of the `piezod.result` metadata.
+    pub fn result(&self, key: &str) -> Option<&str> {
+        self.metadata.get("piezod.result")?.get(key).map(String::as_str)
+    }
+}
+
+/// Reads `path`; a chunk whose CRC does not match, or a file without its
+/// summary, is an error.
+pub fn read(path: &Path) -> Result<Recorded, Error> {
+    let err = |e: mcap::McapError| Error::file(path, e);
+    let buf = std::fs::read(path).map_err(|e| Error::file(path, e))?;
+    let summary = mcap::Summary::read(&buf)
+        .map_err(err)?
+        .ok_or_else(|| Error::file(path, "no MCAP summary: the file did not end properly"))?;
+    let mut out = Recorded::default();
+    for index in &summary.metadata_indexes {
+        let m = mcap::read::metadata(&buf, index).map_err(err)?;
+        out.metadata.insert(m.name, m.metadata);
+    }
+    for message in mcap::MessageStream::new_with_options(&buf, Options::ValidateChunkCrcs.into()).map_err(err)? {
+        let message = message.map_err(err)?;
+        let row: serde_json::Value = serde_json::from_slice(&message.data)
+            .map_err(|e| Error::file(path, format!("a message is not JSON: {e}")))?;
+        let topic = message.channel.topic.as_str();
+        if topic.starts_with("/recorder/") {
+            if topic == "/recorder/loss" {
+                out.losses.push(row);
+            }
+            continue;
+        }
+        let group = out.groups.entry(topic.to_owned()).or_default();
+        let Some(fields) = row.as_object() else { continue };
+        group.k.push(fields.get("k").and_then(serde_json::Value::as_u64).unwrap_or(u64::MAX));
+        group.t_ns.push(message.log_time);
+        for (name, v) in fields.iter().filter(|(n, _)| *n != "k") {
+            group.values.entry(name.clone()).or_default().push(v.as_f64().unwrap_or(f64::NAN));
+        }
+    }
+    Ok(out)
+}
