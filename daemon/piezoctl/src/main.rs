@@ -70,7 +70,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Plot a `record` CSV: error, its PSD, and N(α).
+    /// Plot a recording: a data-recorder file (F.mcap, or its CSV) as a
+    /// panel per axis and the loop; a telemetry CSV as error, its PSD and N(α).
     Plot {
         csv: PathBuf,
         #[arg(long)]
@@ -338,7 +339,12 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         }
         Command::Fleet { json } => fleet(link()?, json),
         Command::Plot { csv, out } => {
-            plot::render_png(&out, &sim_report::record_panels(&csv)?, 1000, 380)?;
+            let panels = if piezoctl::report::recording::is_recording(&csv) {
+                piezoctl::report::recording::panels(&csv)?
+            } else {
+                sim_report::record_panels(&csv)?
+            };
+            plot::render_png(&out, &panels, 1000, 380)?;
             piezoctl::say!("plot written to {}", out.display());
             Ok(ExitCode::SUCCESS)
         }

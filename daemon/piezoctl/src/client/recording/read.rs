@@ -34,6 +34,42 @@ impl Recorded {
     }
 }
 
+/// Reads a data-recorder CSV (`k,t_realtime_ns,` then the signals' full
+/// names): a column `y.e_nm` goes to group `/y` as `e_nm`, a loop's to `/loop`.
+pub fn read_csv(path: &Path) -> Result<Recorded, Error> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    if header.get(..2) != Some(&["k", "t_realtime_ns"][..]) {
+        return Err(Error::file(path, "not a data-recorder CSV (its header starts k,t_realtime_ns)"));
+    }
+    let place = |name: &str| match name.split_once('.') {
+        Some((axis, q)) => (format!("/{axis}"), q.to_owned()),
+        None => ("/loop".to_owned(), name.to_owned()),
+    };
+    let mut out = Recorded::default();
+    for (i, line) in lines.enumerate() {
+        let bad = || Error::file(path, format!("line {} is malformed", i + 2));
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != header.len() {
+            return Err(bad());
+        }
+        let k: u64 = fields[0].parse().map_err(|_| bad())?;
+        let t: u64 = fields[1].parse().map_err(|_| bad())?;
+        let mut seen = std::collections::BTreeSet::new();
+        for (name, v) in header[2..].iter().zip(&fields[2..]) {
+            let (topic, quantity) = place(name);
+            let group = out.groups.entry(topic.clone()).or_default();
+            if seen.insert(topic) {
+                group.k.push(k);
+                group.t_ns.push(t);
+            }
+            group.values.entry(quantity).or_default().push(v.parse().map_err(|_| bad())?);
+        }
+    }
+    Ok(out)
+}
+
 /// Reads `path`; a chunk whose CRC does not match, or a file without its
 /// summary, is an error.
 pub fn read(path: &Path) -> Result<Recorded, Error> {

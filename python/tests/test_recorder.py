@@ -1,0 +1,69 @@
+"""The data recorder's files read by an independent reader: `piezoctl
+record --signals … --out F.mcap` against the live daemon, the file read
+with Foxglove's Python `mcap` (chunk CRCs checked) through
+`piezod.read_mcap`: every cycle once per channel, the metadata, the
+trigger; and a chunk with a flipped byte refused."""
+
+import json
+import os
+import pathlib
+import subprocess
+import tempfile
+
+import numpy as np
+import pytest
+
+import piezod
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _piezoctl(*args):
+    path = os.environ.get("PIEZOCTL_BIN", str(ROOT / "target" / "debug" / "piezoctl"))
+    if not os.path.exists(path):
+        pytest.skip(f"{path} is missing: cargo build -p piezoctl")
+    return subprocess.run([path, *args], capture_output=True, text=True, timeout=60)
+
+
+def test_a_recording_reads_back_every_cycle_once_with_its_metadata(daemon):
+    instance, _ = daemon
+    # The ramp's reference crosses a level 2 µm ahead of it in ~0.2 s.
+    with piezod.connect(instance) as c:
+        r = c.telemetry(0.1)["r_nm"]
+    level = r[-1] + np.sign(r[-1] - r[0]) * 2000.0
+    out = os.path.join(tempfile.mkdtemp(prefix="piezod-pytest-rec-"), "run.mcap")
+    run = _piezoctl("record", "--instance", instance, "--signals", "e_nm,r_nm,v1_v,state,wake_us",
+                    "--trigger", f"r_nm<>{level}", "--pre", "0.05", "--duration", "1", "--out", out)
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout.splitlines()[-1])
+    rec = piezod.read_mcap(out)
+    assert sorted(rec.groups) == ["/loop", "/x"]
+    x, lp = rec.groups["/x"], rec.groups["/loop"]
+    assert set(x.dtype.names) == {"t_ns", "k", "e_nm", "r_nm", "v1_v"}
+    assert len(x) == len(lp) == report["rows"] == 200 + 4000, "0.05 s before the trigger, 1 s after, at 4 kHz"
+    assert np.all(np.diff(x["k"]) == 1) and np.array_equal(x["k"], lp["k"])
+    assert np.all(np.diff(x["t_ns"]) > 0)
+    assert rec.trigger_k == report["trigger_k"] == x["k"][200]
+    before, at = x["r_nm"][199], x["r_nm"][200]
+    assert min(before, at) < level <= max(before, at) or at == level, "the trigger is the crossing cycle"
+    assert np.all(lp["state"] == 2)
+    assert rec.complete and rec.losses == []
+    meta = rec.metadata["piezod.recording"]
+    assert meta["signals"] == "x.e_nm,x.r_nm,x.v1_v,state,wake_us"
+    assert meta["period_ns"] == "250000"
+    assert rec.metadata["piezod.result"]["lost"] == "0"
+
+
+def test_a_flipped_byte_in_a_chunk_fails_its_crc(daemon):
+    from mcap.stream_reader import CRCValidationError
+
+    instance, _ = daemon
+    out = os.path.join(tempfile.mkdtemp(prefix="piezod-pytest-rec-"), "plain.mcap")
+    run = _piezoctl("record", "--instance", instance, "--signals", "e_nm", "--duration", "0.5",
+                    "--no-compression", "--out", out)
+    assert run.returncode == 0, run.stderr
+    data = bytearray(open(out, "rb").read())
+    data[len(data) // 3] ^= 0x10
+    open(out, "wb").write(bytes(data))
+    with pytest.raises(CRCValidationError):
+        piezod.read_mcap(out)
