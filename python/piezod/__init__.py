@@ -174,6 +174,76 @@ class Client:
     def clear_fault(self) -> str:
         return self._send("clear-fault")
 
+    # The data recorder (on the daemon's host; `piezoctl record --signals`
+    # streams to a file, this keeps the rows in memory).
+
+    def record(
+        self, signals: Sequence[str], seconds: float, trigger: str = "immediate", divider: int = 1, timeout: float = 10.0
+    ) -> Dict[str, object]:
+        """Records `signals` (names as `piezoctl record --signals` takes
+        them) for `seconds` from the trigger, every `divider`-th cycle:
+        ``{"k": array, "NAME": array …, "trigger_k", "lost", "session"}``,
+        `lost` counting the rows missing by k. Raises `Rejected` when the
+        daemon refuses (another recording running, a signal its stage lacks)."""
+        from .recording import signal_ids, trigger_args
+
+        if not hasattr(self._t, "record_batches"):
+            raise TransportError("the data recorder works over iceoryx2, on the daemon's host")
+        s = self.status()
+        ids = signal_ids(list(signals), walking=s["stage"] == 0, axes=int(s["axes"]))
+        names = [("" if messages.SIGNALS[i // 4] in messages.LOOP_SIGNALS else "xyz"[i % 4] + ".") + messages.SIGNALS[i // 4] for i in ids]
+        batches = self._t.record_batches()
+        next(batches)  # subscribed before the start
+        reply = self._t.request(messages.command("record-start", trigger_args(trigger), [divider] + ids), 5.0)
+        if reply.accepted != 1:
+            raise Rejected(reply.code, messages.text(reply.text))
+        session = reply.value
+        ks, rows, trigger_k, end_k, lost = [], [], None, None, 0
+        last = time.monotonic()
+        try:
+            for b in batches:
+                if b is None or b.session != session:
+                    if time.monotonic() - last > timeout:
+                        raise TransportError(f"recording {session}: nothing for {timeout} s")
+                    continue
+                last = time.monotonic()
+                if b.trigger_k != messages.NOT_TRIGGERED and trigger_k is None:
+                    trigger_k = b.trigger_k
+                    end_k = trigger_k + round(seconds * 1e9 / b.period_ns)
+                for i in range(min(b.count, messages.RECORD_ROWS)):
+                    k = b.k[i]
+                    if trigger_k is None or k < trigger_k:
+                        continue
+                    if k >= end_k:
+                        return self._recorded(names, ks, rows, trigger_k, lost, session)
+                    if ks and k != ks[-1] + divider:
+                        lost += (k - ks[-1]) // divider - 1
+                    ks.append(k)
+                    rows.append(list(b.values[i])[: len(ids)])
+                if b.ended:
+                    return self._recorded(names, ks, rows, trigger_k, lost, session)
+        finally:
+            try:
+                self._send("record-stop")
+            except Rejected:
+                pass  # it had ended already
+
+    @staticmethod
+    def _recorded(names, ks, rows, trigger_k, lost, session) -> Dict[str, object]:
+        values = np.array(rows, dtype=np.float64).reshape(len(rows), len(names))
+        out: Dict[str, object] = {"k": np.array(ks, dtype=np.uint64)}
+        out.update({n: values[:, j] for j, n in enumerate(names)})
+        out.update({"trigger_k": trigger_k, "lost": lost, "session": session})
+        return out
+
+    def record_trigger(self) -> str:
+        """Fires the running recording's `command` trigger."""
+        return self._send("record-trigger")
+
+    def record_stop(self) -> str:
+        """Ends the running recording."""
+        return self._send("record-stop")
+
     def save_blackbox(self, timeout: float = 30.0) -> str:
         """Has the daemon write its flight recorder's window to a dump now;
         returns the dump's path (read it with `piezod.blackbox.load`). On

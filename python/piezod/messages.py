@@ -50,6 +50,21 @@ CMD = {
     "record-trigger": 18,
 }
 
+# The data recorder's signals, in their wire order: a signal's id is
+# index × 4 + axis (x 0, y 1, z 2); the loop's are on x
+# (daemon/protocol/src/signals.rs).
+SIGNALS = [
+    "r_nm", "y_nm", "e_nm", "u_v", "ff_v", "cap_nm", "u_hz", "w_nm", "n_samples", "alpha_rad",
+    "v1_v", "v2_v", "v3_v", "v4_v", "trial", "state", "flags", "fault", "wake_us", "exec_us",
+]
+LOOP_SIGNALS = {"trial", "state", "flags", "fault", "wake_us", "exec_us"}
+WALKING_SIGNALS = {"cap_nm", "u_hz", "w_nm", "n_samples", "alpha_rad", "v1_v", "v2_v", "v3_v", "v4_v"}
+# record-start's trigger kinds (args[0]); a threshold's edge (args[2]).
+TRIGGER_KINDS = {"immediate": 0, "command": 1, "threshold": 2, "fault": 3, "trial": 4}
+EDGES = {">": 0, "<": 1, "<>": 2}
+# RecordBatch.trigger_k before the trigger.
+NOT_TRIGGERED = 2**64 - 1
+
 # CommandReply.code
 REJECT = {
     1: "version",

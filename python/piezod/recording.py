@@ -1,4 +1,6 @@
-"""Reading the data recorder's MCAP files (``piezoctl record --signals …
+"""The data recorder from Python: the names and triggers of a recording
+(``signal_ids``, ``trigger_args``, used by ``Client.record``) and reading
+its MCAP files (``piezoctl record --signals …
 --out F.mcap``) into numpy.
 
 A recording has one JSON channel per signal group: ``/x``, ``/y``, ``/z``
@@ -18,7 +20,7 @@ from typing import Dict, List
 
 import numpy as np
 
-__all__ = ["McapRecording", "read_mcap"]
+__all__ = ["McapRecording", "read_mcap", "signal_ids", "trigger_args"]
 
 
 @dataclass
@@ -71,3 +73,46 @@ def read_mcap(path: str, validate_crcs: bool = True) -> McapRecording:
             arr[n] = values
         groups[topic] = np.sort(arr, order="k")
     return McapRecording(groups, metadata, losses, trigger_k)
+
+
+def signal_ids(names: List[str], walking: bool, axes: int) -> List[int]:
+    """The wire ids of signal names as `piezoctl record --signals` takes
+    them: ``e_nm`` every axis the stage has, ``y.e_nm`` one, ``state`` the
+    loop's (the daemon checks each against its stage)."""
+    from .messages import LOOP_SIGNALS, SIGNALS, WALKING_SIGNALS
+
+    out: List[int] = []
+    for name in names:
+        axis_name, _, quantity = name.rpartition(".")
+        if quantity not in SIGNALS:
+            raise ValueError(f"unknown signal {name!r}: expected one of {', '.join(SIGNALS)}")
+        if axis_name:
+            chosen = ["xyz".index(axis_name)] if axis_name in ("x", "y", "z") else None
+            if chosen is None:
+                raise ValueError(f"{name!r}: the axis is x, y or z")
+        elif quantity in LOOP_SIGNALS or (walking and quantity in WALKING_SIGNALS):
+            chosen = [0]
+        else:
+            chosen = list(range(axes))
+        for a in chosen:
+            sid = SIGNALS.index(quantity) * 4 + a
+            if sid not in out:
+                out.append(sid)
+    return out
+
+
+def trigger_args(text: str) -> List[float]:
+    """record-start's four trigger arguments for ``immediate``, ``command``,
+    ``fault``, ``trial`` or a threshold (``x.e_nm>50``, ``<``, ``<>``; an
+    unqualified per-axis signal is x's)."""
+    from .messages import EDGES, TRIGGER_KINDS
+
+    text = text.strip()
+    if text in TRIGGER_KINDS and text != "threshold":
+        return [float(TRIGGER_KINDS[text]), 0.0, 0.0, 0.0]
+    for op in ("<>", ">", "<"):
+        if op in text:
+            name, level = (t.strip() for t in text.split(op, 1))
+            (sid,) = signal_ids([name if "." in name else f"x.{name}"], walking=False, axes=1)
+            return [float(TRIGGER_KINDS["threshold"]), float(sid), float(EDGES[op]), float(level)]
+    raise ValueError(f"trigger {text!r}: expected immediate, command, fault, trial, or SIGNAL>LEVEL, <, <>")

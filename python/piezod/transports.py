@@ -78,6 +78,8 @@ class Iceoryx2:
         def service(what):
             return iox2.ServiceName.new(f"piezod/{instance}/{what}")
 
+        self._service = service
+        self._record = None
         try:
             self._telemetry = (
                 self._node.service_builder(service("telemetry"))
@@ -123,6 +125,26 @@ class Iceoryx2:
             else:
                 yield m.TelemetryBatch.from_buffer_copy(s.payload().contents)
 
+    def record_batches(self) -> Iterator[Optional[m.RecordBatch]]:
+        """The data recorder's batches (every session's), as they come;
+        `None` when there was none for a moment. Subscribed at the first
+        call: subscribe before starting a recording."""
+        if self._record is None:
+            self._record = (
+                self._node.service_builder(self._service("record"))
+                .publish_subscribe(m.RecordBatch)
+                .open()
+                .subscriber_builder()
+                .create()
+            )
+        while True:
+            s = self._record.receive()
+            if s is None:
+                time.sleep(POLL_S)
+                yield None
+            else:
+                yield m.RecordBatch.from_buffer_copy(s.payload().contents)
+
     def request(self, command: m.Command, timeout: float) -> m.CommandReply:
         pending = self._client.send_copy(command)
         deadline = time.monotonic() + timeout
@@ -134,7 +156,7 @@ class Iceoryx2:
         raise TransportError(f"no answer within {timeout} s")
 
     def close(self) -> None:
-        self._telemetry = self._status = self._client = self._node = None
+        self._telemetry = self._status = self._client = self._record = self._node = None
 
 
 class Zenoh:

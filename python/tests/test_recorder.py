@@ -67,3 +67,17 @@ def test_a_flipped_byte_in_a_chunk_fails_its_crc(daemon):
     open(out, "wb").write(bytes(data))
     with pytest.raises(CRCValidationError):
         piezod.read_mcap(out)
+
+
+def test_the_client_records_in_memory_and_a_signal_the_stage_lacks_is_refused(daemon):
+    instance, _ = daemon
+    with piezod.connect(instance) as c:
+        r = c.record(["e_nm", "state", "x.v2_v"], 0.5, divider=2)
+        with pytest.raises(piezod.Rejected) as refused:
+            c.record(["y.e_nm"], 0.1)
+    assert len(r["k"]) == 1000, "0.5 s of 4 kHz, every 2nd cycle"
+    assert np.all(np.diff(r["k"].astype(np.int64)) == 2) and r["lost"] == 0
+    assert r["k"][0] == r["trigger_k"], "immediate: from the first armed cycle"
+    assert np.all(r["state"] == 2) and np.all(np.isfinite(r["x.e_nm"]))
+    assert sorted(k for k in r if "." in k or k == "state") == ["state", "x.e_nm", "x.v2_v"]
+    assert refused.value.code == 7 and "no y" in refused.value.reason

@@ -10,6 +10,7 @@ mod common;
 use std::process::Command as Process;
 
 use protocol::messages::VERSION;
+use protocol::signals::{Quantity, Scope};
 
 const MIRRORS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../python/piezod/messages.py");
 
@@ -35,6 +36,9 @@ for cls in m.MESSAGES:
         print(f"{{cls.__name__}}.{{name}}", getattr(cls, name).offset)
     print(cls.__name__, "name", cls.type_name())
 print("VERSION", m.VERSION)
+for i, name in enumerate(m.SIGNALS):
+    scope = "loop" if name in m.LOOP_SIGNALS else "walking" if name in m.WALKING_SIGNALS else "other"
+    print("SIGNAL", i, name, scope)
 "#
     );
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
@@ -44,6 +48,14 @@ print("VERSION", m.VERSION)
     let got: Vec<String> = String::from_utf8(out.stdout).unwrap().lines().map(str::to_owned).collect();
     let mut want = expected.clone();
     want.push(format!("VERSION {VERSION}"));
+    for (i, q) in Quantity::ALL.iter().enumerate() {
+        let scope = match q.scope() {
+            Scope::Loop => "loop",
+            Scope::Walking => "walking",
+            Scope::EveryAxis | Scope::NanopositionerAxis => "other",
+        };
+        want.push(format!("SIGNAL {i} {} {scope}", q.name()));
+    }
     let missing: Vec<&String> = want.iter().filter(|l| !got.contains(l)).collect();
     let extra: Vec<&String> = got.iter().filter(|l| !want.contains(l)).collect();
     assert!(

@@ -203,7 +203,17 @@ fn main_device() -> Result<(&'static MainDevice<'static>, ethercrab::PduTx<'stat
     // stage borrows them for the RT thread's whole life.
     let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
     let (tx, rx, pdu_loop) = storage.try_split().map_err(|()| "EtherCAT frame storage already in use".to_string())?;
-    let timeouts = Timeouts { pdu: Duration::MAX, state_transition: Duration::from_secs(5), ..Timeouts::default() };
+    // The EEPROM's busy flag gets 200 ms rather than ethercrab's 10: a bring-up
+    // on a loaded host (the emulator in process, CI's two cores) can be
+    // descheduled for longer than 10 ms between two polls, and the read
+    // then timed out though the ESC had answered. Bring-up only; the RT
+    // path waits on no EEPROM.
+    let timeouts = Timeouts {
+        pdu: Duration::MAX,
+        state_transition: Duration::from_secs(5),
+        eeprom: Duration::from_millis(200),
+        ..Timeouts::default()
+    };
     let md = Box::leak(Box::new(MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default())));
     Ok((md, tx, rx))
 }

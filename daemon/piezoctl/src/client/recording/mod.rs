@@ -199,10 +199,23 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
         losses: window.losses.clone(),
         partial,
         bytes: 0,
+        cpu_s: 0.0,
         host: std::env::var("HOSTNAME").unwrap_or_default(),
         piezoctl: env!("CARGO_PKG_VERSION"),
         reserve_unsupported: false,
     };
+    report.cpu_s = cpu_s();
     report.bytes = sink.finish(&report)?;
     Ok(report)
+}
+
+/// This process's CPU time so far (user + system), s.
+fn cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    s(u.ru_utime) + s(u.ru_stime)
 }

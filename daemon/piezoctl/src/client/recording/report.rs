@@ -36,6 +36,9 @@ pub struct RecordingReport {
     /// Why the file ends before its window did (`None`: complete).
     pub partial: Option<String>,
     pub bytes: u64,
+    /// CPU time this tool took (user + system, every thread: receiving,
+    /// windowing, encoding, compressing, writing), s.
+    pub cpu_s: f64,
     pub host: String,
     pub piezoctl: &'static str,
     /// The file system could not keep a reserve: a full disk would fail the file.
