@@ -2,7 +2,7 @@
 record --signals … --out F.mcap` against the live daemon, the file read
 with Foxglove's Python `mcap` (chunk CRCs checked) through
 `piezod.read_mcap`: every cycle once per channel, the metadata, the
-trigger; and a chunk with a flipped byte refused."""
+trigger; and a chunk with one digit changed refused by its CRC."""
 
 import json
 import os
@@ -54,7 +54,7 @@ def test_a_recording_reads_back_every_cycle_once_with_its_metadata(daemon):
     assert rec.metadata["piezod.result"]["lost"] == "0"
 
 
-def test_a_flipped_byte_in_a_chunk_fails_its_crc(daemon):
+def test_a_changed_digit_in_a_chunk_fails_its_crc(daemon):
     from mcap.stream_reader import CRCValidationError
 
     instance, _ = daemon
@@ -62,8 +62,17 @@ def test_a_flipped_byte_in_a_chunk_fails_its_crc(daemon):
     run = _piezoctl("record", "--instance", instance, "--signals", "e_nm", "--duration", "0.5",
                     "--no-compression", "--out", out)
     assert run.returncode == 0, run.stderr
+    from mcap.reader import make_reader
+
+    with open(out, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[0]
     data = bytearray(open(out, "rb").read())
-    data[len(data) // 3] ^= 0x10
+    # One digit changed in the chunk's records: the JSON stays valid, only the CRC can tell.
+    end = chunk.chunk_start_offset + chunk.chunk_length
+    i = end - chunk.compressed_size // 2
+    while not chr(data[i]).isdigit():
+        i += 1
+    data[i] ^= 0x01
     open(out, "wb").write(bytes(data))
     with pytest.raises(CRCValidationError):
         piezod.read_mcap(out)

@@ -85,6 +85,7 @@ fn a_run_with_changes_a_fault_and_a_stop_replays_identical() {
         serde_json::from_slice(&std::fs::read(Path::new(dumps[2]).join("changes.json")).unwrap()).unwrap();
     let kinds: Vec<&str> = changes.as_array().unwrap().iter().map(|c| c["kind"].as_str().unwrap()).collect();
     assert_eq!(kinds, ["walking", "walking", "clear-fault"], "{changes}");
+    let stop_dump = dumps[2].to_owned();
     for dump in dumps.into_iter().chain([arg(&saved)]) {
         let (code, r) = replay(dump, &[]);
         println!("{dump}: {}", r["verdict"]);
@@ -92,6 +93,20 @@ fn a_run_with_changes_a_fault_and_a_stop_replays_identical() {
         assert_eq!(r["identical"], true, "{r}");
         assert!(r["cycles"].as_u64().unwrap() > 3 * 4000, "{r}");
     }
+    // The stop's dump exported to MCAP: every cycle on its channel, and the
+    // export replays to the dump's own verdict.
+    let exported = dumps_dir("bb-walk-export").with_extension("mcap");
+    let out = piezoctl(&["blackbox", "export", &stop_dump, "--out", arg(&exported)]);
+    assert!(out.status.success(), "{out:?}");
+    let (code, r) = replay(arg(&exported), &[]);
+    let (_, from_dir) = replay(&stop_dump, &[]);
+    assert_eq!((code, &r["verdict"]), (Some(0), &from_dir["verdict"]), "{r}");
+    let bytes = std::fs::read(&exported).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let cycle = summary.channels.values().find(|c| c.topic == "/blackbox/cycle").unwrap().id;
+    let header: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(Path::new(&stop_dump).join("header.json")).unwrap()).unwrap();
+    assert_eq!(summary.stats.unwrap().channel_message_counts[&cycle], header["cycles"].as_u64().unwrap());
 }
 
 #[test]

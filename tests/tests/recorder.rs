@@ -67,6 +67,11 @@ fn three_axes_at_20_khz_every_cycle_once_a_threshold_with_its_pre_trigger_part_a
     let description = &file.metadata["piezod.recording"];
     assert_eq!(description["signals"], "x.e_nm,y.e_nm,z.e_nm,x.y_nm,y.y_nm,z.y_nm,x.u_v,y.u_v,z.u_v,state,wake_us");
     assert_eq!(description["period_ns"], "50000");
+    // What the daemon said of its run: controller, build, design, profile.
+    let run = &file.metadata["piezod.run"];
+    assert_eq!((run["controller"].as_str(), run["backend"].as_str(), run["axes"].as_str()), ("robust-iic", "sim", "3"));
+    assert_eq!(run["profile_fnv1a64"].len(), 16);
+    assert!(run["design"].len() > 100 && run["build"].contains("\"commit\""), "{run:?}");
 
     // A threshold on x's reference (a 50 Hz triangle of ±2.5 µm): the
     // trigger is the first cycle at or above 1 µm after one below, and the
@@ -90,15 +95,18 @@ fn three_axes_at_20_khz_every_cycle_once_a_threshold_with_its_pre_trigger_part_a
         x.k.iter().zip(&x.values["r_nm"]).filter(|(k, _)| **k < trigger_k).map(|(_, v)| *v).collect();
     assert!(before.last().unwrap() < &1000.0, "the row before the trigger is below its level");
 
-    // A flipped byte inside a chunk (uncompressed, so it is the records
-    // that change) fails its CRC.
+    // One digit changed inside a chunk (uncompressed, so a message's JSON
+    // stays valid: only the CRC can tell) fails the chunk's CRC.
     let plain = temp("rec3-plain.mcap");
     let (code, r) =
         record(&instance, &["--duration", "0.5", "--signals", "e_nm", "--no-compression", "--out", arg(&plain)]);
     assert_eq!(code, Some(0), "{r}");
     let mut bytes = std::fs::read(&plain).unwrap();
-    let middle = bytes.len() / 3;
-    bytes[middle] ^= 0x10;
+    let chunk = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes[0].clone();
+    let data = chunk.compressed_data_offset().unwrap() as usize;
+    let middle = data + chunk.compressed_size as usize / 2;
+    let digit = middle + bytes[middle..].iter().position(u8::is_ascii_digit).unwrap();
+    bytes[digit] ^= 0x01;
     let bad = temp("rec3-bad.mcap");
     std::fs::write(&bad, bytes).unwrap();
     let e = read(&bad).unwrap_err().to_string();
@@ -173,6 +181,7 @@ fn a_command_trigger_record_stop_and_a_second_start_refused_on_the_walking_piezo
     let sidecar: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(temp("reccmd.csv.json")).unwrap()).unwrap();
     assert_eq!(sidecar["trigger_k"], r["trigger_k"]);
+    assert!(sidecar["run"]["profile"]["toml"].as_str().unwrap().contains("[loop]"), "the profile as it runs");
     // With no recording running, a trigger and a stop are refused.
     assert_eq!(piezoctl(&["trigger", "--instance", &instance]).status.code(), Some(2));
     assert_eq!(piezoctl(&["record-stop", "--instance", &instance]).status.code(), Some(2));

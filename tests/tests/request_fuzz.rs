@@ -129,7 +129,9 @@ fn a_million_commands_never_panic_and_every_refused_one_changes_nothing() {
             // requests never reach the validator.
             let outcome = WalkingRequest::route(r.clone()).and_then(|routed| match routed {
                 Routed::Stage(w) => validator.validate(&w),
-                Routed::Loop(l) => Err(Rejection::new(Reject::NotApplicable, format!("{l:?}: the loop's"))),
+                Routed::Loop(_) => {
+                    Err(Rejection::new(Reject::NotApplicable, format!("{}: the loop's", r.kind().name())))
+                }
             });
             if outcome.is_err() {
                 assert_eq!(validator.baseline(), before, "a refused {r:?} changed the baseline");

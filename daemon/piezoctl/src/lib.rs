@@ -1,8 +1,10 @@
 //! piezoctl, the user's tool for piezod: the client side of a running
 //! daemon's iceoryx2 services ([`client`]), virtual-time simulations that
 //! drive piezod's own stations ([`sim`]), and the reports and plots of both
-//! ([`report`]), and the replay of piezod's flight-recorder dumps ([`replay`]).
+//! ([`report`]), and the replay of piezod's flight-recorder dumps ([`replay`]),
+//! also from their MCAP export ([`blackbox_mcap`]).
 
+pub mod blackbox_mcap;
 pub mod client;
 pub mod error;
 pub mod replay;

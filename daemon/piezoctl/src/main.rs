@@ -135,8 +135,8 @@ enum Command {
         #[command(subcommand)]
         what: BlackboxVerb,
     },
-    /// Re-run a flight-recorder dump (piezod's `NAME.blackbox` directory) in
-    /// virtual time and check every output bit for bit. Exit 0 when
+    /// Re-run a flight-recorder dump (piezod's `NAME.blackbox` directory, or
+    /// its `blackbox export` MCAP) in virtual time and check every output bit for bit. Exit 0 when
     /// identical, 2 at the first divergence (printed), 1 on error.
     Replay {
         dump: PathBuf,
@@ -238,6 +238,13 @@ enum BlackboxVerb {
         /// Also copy the dump to this directory once written.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// A dump as one MCAP file: its files as attachments (`piezoctl replay
+    /// F.mcap` replays it), its cycles and changes as channels to plot.
+    Export {
+        dump: PathBuf,
+        #[arg(long, value_name = "F.mcap")]
+        out: PathBuf,
     },
 }
 
@@ -413,6 +420,11 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let _deadline = Deadline::arm(IPC_DEADLINE + Duration::from_secs(30), &instance, remote);
             let path = client::blackbox::save(&link()?, &instance, out.as_deref())?;
             piezoctl::say!("{}", path.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Blackbox { what: BlackboxVerb::Export { dump, out } } => {
+            let bytes = piezoctl::blackbox_mcap::export(&dump, &out)?;
+            piezoctl::say!("{} ({bytes} bytes)", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Replay { dump, profile, json } => piezoctl::replay::run(&dump, profile.as_deref(), json),

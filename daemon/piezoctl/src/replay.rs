@@ -31,8 +31,16 @@ fn build_notes(recorded: &Build) -> Vec<String> {
         .collect()
 }
 
-/// Replays `path`; exit 0 when identical (or, open loop, always), 2 at a divergence.
+/// Replays `path` (a dump, or its MCAP export: unpacked first, into a
+/// directory removed after); exit 0 when identical (or, open loop, always),
+/// 2 at a divergence.
 pub fn run(path: &Path, profile: Option<&Path>, json: bool) -> Result<ExitCode, Error> {
+    if path.is_file() && path.extension().is_some_and(|e| e == "mcap") {
+        let scratch = std::env::temp_dir().join(format!("piezoctl-replay-{}", std::process::id()));
+        let outcome = crate::blackbox_mcap::unpack(path, &scratch).and_then(|dir| run(&dir, profile, json));
+        let _ = std::fs::remove_dir_all(&scratch);
+        return outcome;
+    }
     let d: Dump = dump::read(path)?;
     let h = &d.header;
     let recorded = Config::parse(&h.profile.toml).map_err(|e| format!("the recorded profile: {e}"))?;

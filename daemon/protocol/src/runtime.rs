@@ -161,6 +161,13 @@ pub fn pid_file(dir: &Path, instance: &str) -> PathBuf {
     dir.join(format!("{instance}.pid"))
 }
 
+/// What a running instance says of itself for the tools on its host
+/// (build, profile, design: the data recorder puts it into its files),
+/// JSON, written at its start and removed with its pid.
+pub fn run_file(dir: &Path, instance: &str) -> PathBuf {
+    dir.join(format!("{instance}.run.json"))
+}
+
 /// The iceoryx2 root directory inside the runtime directory.
 pub fn iceoryx2_root(dir: &Path) -> PathBuf {
     dir.join("iox2")

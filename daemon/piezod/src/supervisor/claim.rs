@@ -180,6 +180,13 @@ impl Claim {
         Ok(Some(format!("the lock file {name} was removed or replaced; piezod locked it again")))
     }
 
+    /// Writes what this run says of itself (`runtime::run_file`) for the
+    /// tools on this host; it goes with the run.
+    pub fn describe(&self, json: &str) -> Result<(), Error> {
+        let name = format!("{}.run.json", self.instance);
+        replace_at(&self.dir, &name, json).map_err(|e| Error::Setup(format!("{name}: {e}")))
+    }
+
     fn remove(&self, name: &str) {
         let Ok(name) = CString::new(name) else { return };
         // SAFETY: unlinkat(2) within the directory descriptor we own.
@@ -193,6 +200,7 @@ impl Drop for Claim {
     /// management segment, 0666, outlives its nodes): the IPC has ended by now.
     fn drop(&mut self) {
         self.remove(&format!("{}.prefix", self.instance));
+        self.remove(&format!("{}.run.json", self.instance));
         self.remove(&format!("{}.pid", self.instance));
         let Ok(entries) = std::fs::read_dir("/dev/shm") else { return };
         for e in entries.flatten() {

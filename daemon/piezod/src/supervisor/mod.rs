@@ -23,6 +23,7 @@ use protocol::{Axis, State};
 use crate::assemble::{self, NanopositionerParts, OpensNanopositioner, OpensWalking, Prepared, WalkingParts};
 use crate::backends::StageJob;
 use crate::blackbox::design;
+use crate::blackbox::header::{Build, ProfileText};
 use crate::config::{Common, NanopositionerProfile, WalkingProfile};
 use crate::error::Error;
 use crate::logging;
@@ -139,8 +140,9 @@ impl Run<'_> {
         let c = self.common;
         let validator = assemble::walking_validator(profile, *p.design, &p.plan)?;
         let what = (self.controller, self.backend);
-        let recorder = Writer::start(c, design::walking(profile), what, p.station.device_info(), &p.shared)?;
         let shape = StageShape { walking: true, axes: 1 };
+        self.describe(&design::walking(profile), shape)?;
+        let recorder = Writer::start(c, design::walking(profile), what, p.station.device_info(), &p.shared)?;
         let save = recorder.as_ref().map(Writer::save_requests);
         let steering = Steering::new(validator, Arc::clone(&p.shared), save, shape);
         self.ipc.announce(shape);
@@ -166,14 +168,33 @@ impl Run<'_> {
                 .map_err(|e| Error::Setup(format!("cannot start the IIC learner: {e}")))?
         };
         let what = (self.controller, self.backend);
+        let shape = StageShape { walking: false, axes: p.stats.len().max(1) };
+        self.describe(&design::nanopositioner(profile), shape)?;
         let recorder = Writer::start(c, design::nanopositioner(profile), what, p.station.device_info(), &p.shared)?;
         let save = recorder.as_ref().map(Writer::save_requests);
-        let shape = StageShape { walking: false, axes: p.stats.len().max(1) };
         let inbox = Steering::new(LearnerInbox(requests), Arc::clone(&p.shared), save, shape);
         self.ipc.announce(shape);
         let ipc = spawn_ipc(&c.daemon().instance, &self.opts.claim.place, &self.ipc, inbox)?;
         let station = spawn_rt(*p.station, rt, &p.shared, c.daemon().rt_stack_kib * 1024)?;
         self.supervise(station, ipc, &p.shared, Some((learner, stop)), &p.stats, recorder)
+    }
+
+    /// What this run says of itself to the tools on its host (the data
+    /// recorder's files carry it): the build, the profile as it runs, the design.
+    fn describe(&self, design: &serde_json::Value, shape: StageShape) -> Result<(), Error> {
+        let c = self.common;
+        let run = serde_json::json!({
+            "instance": c.daemon().instance,
+            "pid": std::process::id(),
+            "controller": self.controller,
+            "backend": self.backend,
+            "sample_rate_hz": c.rate.hz(),
+            "axes": shape.axes,
+            "build": Build::this(),
+            "profile": ProfileText::of(&c.file),
+            "design": design,
+        });
+        self.opts.claim.describe(&run.to_string())
     }
 
     /// The main thread's loop: every 10 ms until the RT thread ends.

@@ -18,7 +18,7 @@ pub use report::RecordingReport;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{TrySendError, sync_channel};
+use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant};
 
 use self::window::{Cause, Phase, Window};
@@ -58,6 +58,50 @@ fn shape(instance: &str) -> Result<StageShape, Error> {
     Ok(StageShape { walking: s.stage == 0, axes: (s.axes as usize).clamp(1, 3) })
 }
 
+/// What the writer was handed: the first and last k, the rows, the first row's time.
+#[derive(Debug, Default)]
+struct Written {
+    first_k: Option<u64>,
+    last_k: Option<u64>,
+    rows: u64,
+    start_realtime_ns: i64,
+}
+
+impl Written {
+    /// Hands `out` to the writer's queue; a full queue loses them, located
+    /// in `w` with the writer as the cause. False: the writer has stopped.
+    fn hand_over(&mut self, out: Vec<window::Row>, tx: &SyncSender<Vec<window::Row>>, w: &mut Window) -> bool {
+        let (Some(first), Some(last)) = (out.first(), out.last()) else { return true };
+        let (f, t, l, n) = (first.k, first.realtime_ns, last.k, out.len() as u64);
+        match tx.try_send(out) {
+            Ok(()) => {
+                if self.first_k.is_none() {
+                    (self.first_k, self.start_realtime_ns) = (Some(f), t);
+                }
+                self.last_k = Some(l);
+                self.rows += n;
+                true
+            }
+            Err(TrySendError::Full(_)) => {
+                w.lose(f, l, Cause::Writer);
+                true
+            }
+            Err(TrySendError::Disconnected(_)) => false,
+        }
+    }
+}
+
+/// What the running daemon says of itself (build, profile, design), when
+/// it is the run the pid file names; `None` for a daemon that wrote none.
+fn run_description(instance: &str) -> Option<serde_json::Value> {
+    use piezod::bounded_file::{Links, read};
+    let dir = protocol::runtime::runtime_dir();
+    let pid = std::fs::read_to_string(protocol::runtime::pid_file(&dir, instance)).ok()?;
+    let bytes = read(&protocol::runtime::run_file(&dir, instance), 4 << 20, Links::Refuse).ok()?;
+    let run: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+    (run["pid"].as_u64() == pid.trim().parse().ok()).then_some(run)
+}
+
 /// Sends a recorder request; the session it concerns.
 fn request(instance: &str, request: Request) -> Result<u32, Error> {
     let command = Command::try_from(&Addressed { axis: Axis::X, request })?;
@@ -82,6 +126,7 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
     let shape = shape(instance)?;
     let signals = Signal::parse_list(&o.signals, shape).map_err(|e| Error::Invalid(e.0))?;
     let trigger = Trigger::parse(&o.trigger, shape).map_err(|e| Error::Invalid(e.0))?;
+    let run = run_description(instance);
     let sink = sink::open(&o.out, &signals, o.compress)?;
     let full = sink.full();
     // Subscribed first: no row of the session comes before the subscriber.
@@ -100,8 +145,9 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
         .map_err(|e| Error::Invalid(format!("cannot start the writer: {e}")))?;
 
     let mut window: Option<Window> = None;
-    let (mut first_k, mut last_k, mut rows, mut period_ns) = (None, None, 0u64, 0i64);
-    let (mut trigger_at, mut start_realtime_ns) = ((None, 0), 0);
+    let mut period_ns = 0i64;
+    let mut written = Written::default();
+    let mut trigger_at = (None, 0);
     let mut partial = None;
     let mut last_batch = Instant::now();
     let mut we_stop = true;
@@ -138,19 +184,8 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
             let behind = (trigger_k as i64 - b.k[0] as i64) * period_ns;
             trigger_at = (Some(trigger_k), b.realtime_ns - b.monotonic_ns + b.t_ns[0] + behind);
         }
-        if let (Some(f), Some(l)) = (out.first(), out.last()) {
-            let (f, t, l, n) = (f.k, f.realtime_ns, l.k, out.len() as u64);
-            match tx.try_send(out) {
-                Ok(()) => {
-                    if first_k.is_none() {
-                        (first_k, start_realtime_ns) = (Some(f), t);
-                    }
-                    last_k = Some(l);
-                    rows += n;
-                }
-                Err(TrySendError::Full(_)) => w.lose(f, l, Cause::Writer),
-                Err(TrySendError::Disconnected(_)) => break,
-            }
+        if !written.hand_over(out, &tx, w) {
+            break;
         }
         if b.ended != 0 {
             we_stop = false;
@@ -191,10 +226,10 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
         period_ns,
         trigger_k: trigger_at.0,
         trigger_realtime_ns: trigger_at.1,
-        first_k,
-        last_k,
-        start_realtime_ns,
-        rows,
+        first_k: written.first_k,
+        last_k: written.last_k,
+        start_realtime_ns: written.start_realtime_ns,
+        rows: written.rows,
         lost: window.lost(),
         losses: window.losses.clone(),
         partial,
@@ -205,7 +240,7 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
         reserve_unsupported: false,
     };
     report.cpu_s = cpu_s();
-    report.bytes = sink.finish(&report)?;
+    report.bytes = sink.finish(&report, run.as_ref())?;
     Ok(report)
 }
 
@@ -218,4 +253,30 @@ fn cpu_s() -> f64 {
     }
     let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     s(u.ru_utime) + s(u.ru_stime)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::window::{Loss, Row, Window};
+    use super::*;
+
+    fn rows(ks: std::ops::Range<u64>) -> Vec<Row> {
+        ks.map(|k| Row { k, realtime_ns: k as i64, values: vec![k as f64] }).collect()
+    }
+
+    #[test]
+    fn a_writer_that_cannot_keep_up_loses_rows_counted_and_located() {
+        // A queue of one batch that nobody empties: the writer is stalled.
+        let (tx, rx) = sync_channel(1);
+        let (mut w, mut written) = (Window::new(1, 0, None), Written::default());
+        assert!(written.hand_over(rows(0..20), &tx, &mut w));
+        assert!(written.hand_over(rows(20..40), &tx, &mut w));
+        assert!(written.hand_over(rows(40..45), &tx, &mut w));
+        assert_eq!((written.first_k, written.last_k, written.rows), (Some(0), Some(19), 20));
+        let lost = |first_k, last_k, rows| Loss { first_k, last_k, rows, cause: Cause::Writer };
+        assert_eq!(w.losses, [lost(20, 39, 20), lost(40, 44, 5)]);
+        assert_eq!(rx.recv().unwrap().len(), 20, "what was handed over is whole");
+        drop(rx);
+        assert!(!written.hand_over(rows(45..46), &tx, &mut w), "the writer is gone");
+    }
 }

@@ -25,8 +25,9 @@ use crate::error::Error;
 pub trait Sink: Send {
     /// Appends rows (in k order).
     fn rows(&mut self, rows: &[Row]) -> Result<(), Error>;
-    /// Ends the file with the recording's report; its size in bytes.
-    fn finish(self: Box<Self>, report: &RecordingReport) -> Result<u64, Error>;
+    /// Ends the file with the recording's report and what the daemon said
+    /// of its run (build, profile, design); the file's size in bytes.
+    fn finish(self: Box<Self>, report: &RecordingReport, run: Option<&serde_json::Value>) -> Result<u64, Error>;
     /// Set when the disk is (nearly) full.
     fn full(&self) -> Arc<AtomicBool>;
 }
@@ -121,6 +122,19 @@ impl McapSink {
     }
 }
 
+/// The `piezod.run` metadata: what the daemon said of its run, each value
+/// a string (JSON where it is structured); the profile's text is the
+/// `profile.toml` attachment.
+fn run_metadata(run: &serde_json::Value) -> BTreeMap<String, String> {
+    let text = |v: &serde_json::Value| v.as_str().map_or_else(|| v.to_string(), str::to_owned);
+    let mut m: BTreeMap<String, String> = ["controller", "backend", "sample_rate_hz", "axes", "build", "design"]
+        .into_iter()
+        .map(|k| (k.to_owned(), text(&run[k])))
+        .collect();
+    m.insert("profile_fnv1a64".into(), text(&run["profile"]["fnv1a64"]));
+    m
+}
+
 /// A group's JSON Schema: k and its quantities (null where the cycle
 /// measured nothing).
 fn schema_of(topic: &str, columns: &[(usize, &'static str)]) -> String {
@@ -162,7 +176,7 @@ impl Sink for McapSink {
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>, report: &RecordingReport) -> Result<u64, Error> {
+    fn finish(mut self: Box<Self>, report: &RecordingReport, run: Option<&serde_json::Value>) -> Result<u64, Error> {
         for (i, loss) in report.losses.iter().enumerate() {
             let data = serde_json::to_vec(loss).unwrap_or_default();
             let t = report.start_realtime_ns
@@ -175,7 +189,21 @@ impl Sink for McapSink {
         }
         let mut report = report.clone();
         report.reserve_unsupported = self.unsupported_reserve;
-        for (name, value) in [("piezod.recording", report.description()), ("piezod.result", report.result())] {
+        let mut records = vec![("piezod.recording", report.description()), ("piezod.result", report.result())];
+        if let Some(run) = run {
+            records.push(("piezod.run", run_metadata(run)));
+            let profile = run["profile"]["toml"].as_str().unwrap_or_default();
+            let t = report.start_realtime_ns.max(0) as u64;
+            let attachment = mcap::Attachment {
+                log_time: t,
+                create_time: t,
+                name: "profile.toml".into(),
+                media_type: "application/toml".into(),
+                data: std::borrow::Cow::Borrowed(profile.as_bytes()),
+            };
+            self.writer.attach(&attachment).map_err(|e| Error::file(&self.path, e))?;
+        }
+        for (name, value) in records {
             let metadata = Metadata { name: name.to_owned(), metadata: value };
             self.writer.write_metadata(&metadata).map_err(|e| Error::file(&self.path, e))?;
         }
@@ -224,16 +252,73 @@ impl Sink for CsvSink {
         Ok(())
     }
 
-    fn finish(self: Box<Self>, report: &RecordingReport) -> Result<u64, Error> {
+    fn finish(self: Box<Self>, report: &RecordingReport, run: Option<&serde_json::Value>) -> Result<u64, Error> {
         let mut file = self.out.into_inner().map_err(|e| Error::file(&self.path, e.into_error()))?;
         file.release().map_err(|e| Error::file(&self.path, e))?;
         let sidecar = self.path.with_extension("csv.json");
-        let json = serde_json::to_string_pretty(report).map_err(|e| Error::file(&sidecar, e))?;
+        let mut value = serde_json::to_value(report).map_err(|e| Error::file(&sidecar, e))?;
+        value["run"] = run.cloned().unwrap_or_default();
+        let json = serde_json::to_string_pretty(&value).map_err(|e| Error::file(&sidecar, e))?;
         std::fs::write(&sidecar, json).map_err(|e| Error::file(&sidecar, e))?;
         Ok(std::fs::metadata(&self.path).map_err(|e| Error::file(&self.path, e))?.len())
     }
 
     fn full(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.full)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::read::read;
+    use super::super::window::{Cause, Loss};
+    use super::*;
+    use protocol::signals::StageShape;
+
+    #[test]
+    fn an_mcap_holds_each_group_and_its_losses_and_reads_back_exactly() {
+        let path = std::env::temp_dir().join(format!("piezoctl-sink-{}.mcap", std::process::id()));
+        let signals = Signal::parse_list("e_nm,state", StageShape { walking: false, axes: 2 }).unwrap();
+        let mut sink = open(&path, &signals, true).unwrap();
+        let row = |k: u64, e: f64| Row { k, realtime_ns: 1_000 + k as i64, values: vec![e, -e, 2.0] };
+        sink.rows(&[row(10, 0.1), row(11, f64::NAN), row(15, 1e-300)]).unwrap();
+        let loss = Loss { first_k: 12, last_k: 14, rows: 3, cause: Cause::Transport };
+        let report = RecordingReport {
+            instance: "i".into(),
+            session: 1,
+            path: path.clone(),
+            signals: signals.iter().map(|s| s.name()).collect(),
+            units: signals.iter().map(|s| s.quantity.unit()).collect(),
+            divider: 1,
+            trigger: "immediate".into(),
+            pre_s: 0.0,
+            duration_s: None,
+            period_ns: 50_000,
+            trigger_k: Some(10),
+            trigger_realtime_ns: 1_010,
+            first_k: Some(10),
+            last_k: Some(15),
+            start_realtime_ns: 1_010,
+            rows: 3,
+            lost: 3,
+            losses: vec![loss],
+            partial: None,
+            bytes: 0,
+            cpu_s: 0.0,
+            host: String::new(),
+            piezoctl: "test",
+            reserve_unsupported: false,
+        };
+        sink.finish(&report, None).unwrap();
+        let r = read(&path).unwrap();
+        assert_eq!(r.groups.keys().collect::<Vec<_>>(), ["/loop", "/x", "/y"]);
+        let x = &r.groups["/x"];
+        assert_eq!((x.k.clone(), x.t_ns.clone()), (vec![10, 11, 15], vec![1_010, 1_011, 1_015]));
+        let e = &x.values["e_nm"];
+        assert!(e[0] == 0.1 && e[1].is_nan() && e[2] == 1e-300, "exact, and null for NaN: {e:?}");
+        assert_eq!(r.groups["/y"].values["e_nm"][2], -1e-300);
+        assert_eq!(r.losses, [serde_json::json!({"first_k": 12, "last_k": 14, "rows": 3, "cause": "transport"})]);
+        assert_eq!((r.result("lost"), r.result("complete")), (Some("3"), Some("false")));
+        let _ = std::fs::remove_file(&path);
     }
 }
