@@ -46,6 +46,18 @@ def _ended_pid(path: str):
     return None
 
 
+def _received(subscriber, cls):
+    """What `subscriber` receives, copied as `cls`, forever; `None` when
+    there was nothing for a moment."""
+    while True:
+        s = subscriber.receive()
+        if s is None:
+            time.sleep(POLL_S)
+            yield None
+        else:
+            yield cls.from_buffer_copy(s.payload().contents)
+
+
 class Iceoryx2:
     """On the daemon's host: its own iceoryx2 root and this run's prefix."""
 
@@ -117,13 +129,7 @@ class Iceoryx2:
         dropped first: a stream is fresh data, never seconds-old rows."""
         while self._telemetry.receive() is not None:
             pass
-        while True:
-            s = self._telemetry.receive()
-            if s is None:
-                time.sleep(POLL_S)
-                yield None
-            else:
-                yield m.TelemetryBatch.from_buffer_copy(s.payload().contents)
+        yield from _received(self._telemetry, m.TelemetryBatch)
 
     def record_batches(self) -> Iterator[Optional[m.RecordBatch]]:
         """The data recorder's batches (every session's), as they come;
@@ -137,13 +143,7 @@ class Iceoryx2:
                 .subscriber_builder()
                 .create()
             )
-        while True:
-            s = self._record.receive()
-            if s is None:
-                time.sleep(POLL_S)
-                yield None
-            else:
-                yield m.RecordBatch.from_buffer_copy(s.payload().contents)
+        yield from _received(self._record, m.RecordBatch)
 
     def request(self, command: m.Command, timeout: float) -> m.CommandReply:
         pending = self._client.send_copy(command)

@@ -27,10 +27,12 @@ def _piezoctl(*args):
 
 def test_a_recording_reads_back_every_cycle_once_with_its_metadata(daemon):
     instance, _ = daemon
-    # The ramp's reference crosses a level 2 µm ahead of it in ~0.2 s.
+    # The ramp's reference (10–12 µm/s, as the other tests leave it) crosses
+    # a level 10 µm ahead of it in about a second: long after the recording
+    # is armed, however slowly the tool starts.
     with piezod.connect(instance) as c:
         r = c.telemetry(0.1)["r_nm"]
-    level = r[-1] + np.sign(r[-1] - r[0]) * 2000.0
+    level = r[-1] + np.sign(r[-1] - r[0]) * 10000.0
     out = os.path.join(tempfile.mkdtemp(prefix="piezod-pytest-rec-"), "run.mcap")
     run = _piezoctl("record", "--instance", instance, "--signals", "e_nm,r_nm,v1_v,state,wake_us",
                     "--trigger", f"r_nm<>{level}", "--pre", "0.05", "--duration", "1", "--out", out)

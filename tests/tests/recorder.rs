@@ -26,7 +26,11 @@ fn temp(name: &str) -> PathBuf {
 fn record(instance: &str, args: &[&str]) -> (Option<i32>, serde_json::Value) {
     let mut all = vec!["record", "--instance", instance];
     all.extend_from_slice(args);
-    let out = piezoctl(&all);
+    report(piezoctl(&all))
+}
+
+/// A finished `piezoctl record`'s exit code and the JSON report it printed last.
+fn report(out: std::process::Output) -> (Option<i32>, serde_json::Value) {
     let text = String::from_utf8_lossy(&out.stdout);
     let report = serde_json::from_str(text.lines().last().unwrap_or("null"))
         .unwrap_or_else(|_| panic!("no report: {text}{}", String::from_utf8_lossy(&out.stderr)));
@@ -127,14 +131,6 @@ fn spawn_record(instance: &str, args: &[&str]) -> std::process::Child {
         .unwrap()
 }
 
-fn report_of(child: std::process::Child) -> (Option<i32>, serde_json::Value) {
-    let out = child.wait_with_output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    let report = serde_json::from_str(text.lines().last().unwrap_or("null"))
-        .unwrap_or_else(|_| panic!("no report: {text}{}", String::from_utf8_lossy(&out.stderr)));
-    (out.status.code(), report)
-}
-
 /// Fires the command trigger as soon as a recording runs (until then it
 /// is refused: "no recording is running").
 fn trigger_once_running(instance: &str) {
@@ -166,7 +162,7 @@ fn a_command_trigger_record_stop_and_a_second_start_refused_on_the_walking_piezo
     assert!(String::from_utf8_lossy(&busy.stderr).contains("is running: end it first"), "{busy:?}");
     std::thread::sleep(Duration::from_millis(500));
     assert!(piezoctl(&["record-stop", "--instance", &instance]).status.success());
-    let (code, r) = report_of(child);
+    let (code, r) = report(child.wait_with_output().unwrap());
     println!("{r}");
     assert_eq!(code, Some(0), "{r}");
     let trigger_k = r["trigger_k"].as_u64().unwrap();

@@ -6,6 +6,7 @@
 
 mod recording;
 mod steering;
+mod streams;
 
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -91,18 +92,14 @@ pub fn run<S: StageRequests>(
         protocol::shm::room(TELEMETRY_SEGMENT_BYTES)?;
         let node = place.node()?;
         let name = |what| iox::service_name(instance, what);
-        let telemetry = node
-            .service_builder(&name(iox::TELEMETRY)?)
-            .publish_subscribe::<TelemetryBatch>()
-            .enable_safe_overflow(false)
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(0)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(1)
-            .create()
-            .map_err(|e| {
-                TransportError::new(format!("telemetry service (is instance '{instance}' already running?)"), e)
-            })?;
+        let what = format!("telemetry service (is instance '{instance}' already running?)");
+        let (telemetry, tp) = streams::discarding_service::<TelemetryBatch>(
+            &node,
+            &name(iox::TELEMETRY)?,
+            SUBSCRIBER_BUFFER,
+            MAX_SUBSCRIBERS,
+            &what,
+        )?;
         let status = node
             .service_builder(&name(iox::STATUS)?)
             .publish_subscribe::<Status>()
@@ -121,11 +118,6 @@ pub fn run<S: StageRequests>(
             .enable_safe_overflow_for_responses(true)
             .create()
             .map_err(|e| TransportError::new("command service", e))?;
-        let tp = telemetry
-            .publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .create()
-            .map_err(|e| TransportError::new("telemetry publisher", e))?;
         let sp = status.publisher_builder().create().map_err(|e| TransportError::new("status publisher", e))?;
         let server = command.server_builder().create().map_err(|e| TransportError::new("command server", e))?;
         let record = recording::RecordPump::create(&node, instance)?;

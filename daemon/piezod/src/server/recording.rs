@@ -50,21 +50,9 @@ impl std::fmt::Debug for RecordPump {
 impl RecordPump {
     pub fn create(node: &Node<ipc::Service>, instance: &str) -> Result<Self, TransportError> {
         protocol::shm::room(RECORD_SEGMENT_BYTES)?;
-        let service = node
-            .service_builder(&iox::service_name(instance, iox::RECORD)?)
-            .publish_subscribe::<RecordBatch>()
-            .enable_safe_overflow(false)
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(0)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(1)
-            .create()
-            .map_err(|e| TransportError::new("record service", e))?;
-        let publisher = service
-            .publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .create()
-            .map_err(|e| TransportError::new("record publisher", e))?;
+        let name = iox::service_name(instance, iox::RECORD)?;
+        let (service, publisher) =
+            super::streams::discarding_service(node, &name, SUBSCRIBER_BUFFER, MAX_SUBSCRIBERS, "record service")?;
         Ok(Self { service, publisher, batch: Box::default(), alone_since: None })
     }
 
