@@ -30,7 +30,7 @@ sleep 20
 # The daemon's wake-up p99 of each second, for $1 seconds, into file $2.
 watch_p99() {
     for _ in $(seq "$1"); do
-        "$piezoctl" status --instance "$instance" --json | sed -n 's/.*"wake_p99_us":\([0-9.e+-]*\).*/\1/p' >> "$2"
+        "$piezoctl" status --instance "$instance" --json | sed -n 's/.*wake p99 \([0-9.]*\) µs.*/\1/p' >> "$2"
         sleep 1
     done
 }
@@ -39,8 +39,8 @@ summary() { # median and max of a file of numbers
 }
 
 signals="e_nm,y_nm,r_nm,u_v,ff_v,state"
-watch_p99 "$seconds" "$work/p99-none"
-echo "without a recording: wake p99 $(summary "$work/p99-none")"
+watch_p99 "$seconds" "$work/p99-baseline"
+echo "without a recording: wake p99 $(summary "$work/p99-baseline")"
 failed=0
 for mode in zstd none; do
     flag=""

@@ -235,7 +235,8 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
         partial,
         bytes: 0,
         cpu_s: 0.0,
-        host: std::env::var("HOSTNAME").unwrap_or_default(),
+        // The kernel's name for this host (the daemon's: the recorder runs beside it).
+        host: std::fs::read_to_string("/proc/sys/kernel/hostname").map(|h| h.trim().to_owned()).unwrap_or_default(),
         piezoctl: env!("CARGO_PKG_VERSION"),
         reserve_unsupported: false,
     };
