@@ -39,7 +39,8 @@ rules='    { id: "watch-in", permission: "allow", flows: ["ingress"],
     { id: "watch-out", permission: "allow", flows: ["egress"],
       messages: ["put", "delete", "liveliness_token", "reply"],
       key_exprs: ["piezod/**", "piezod-bridge/**"] },
-    { id: "sync", permission: "allow", flows: ["ingress"], messages: ["query"], key_exprs: ["piezod/*/*/sync"] },'
+    { id: "ask", permission: "allow", flows: ["ingress"], messages: ["query"],
+      key_exprs: ["piezod/*/*/sync", "piezod/*/*/run"] },'
 subjects='' policies=''
 for entry in "$@"; do
     role=${entry%%:*} user=${entry#*:}
@@ -54,7 +55,7 @@ for entry in "$@"; do
     subjects+="
     { id: \"$user\", usernames: [\"$user\"] },"
     policies+="
-    { rules: [\"watch-in\", \"watch-out\", \"sync\", \"as-$user\"], subjects: [\"$user\"] },"
+    { rules: [\"watch-in\", \"watch-out\", \"ask\", \"as-$user\"], subjects: [\"$user\"] },"
     cat > "$dir/$user.json5" <<CLIENT
 {
   "mode": "client",

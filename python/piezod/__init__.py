@@ -174,7 +174,7 @@ class Client:
     def clear_fault(self) -> str:
         return self._send("clear-fault")
 
-    # The data recorder (on the daemon's host; `piezoctl record --signals`
+    # The data recorder (either transport; `piezoctl record --signals`
     # streams to a file, this keeps the rows in memory).
 
     def record(
@@ -187,8 +187,6 @@ class Client:
         daemon refuses (another recording running, a signal its stage lacks)."""
         from .recording import signal_ids, trigger_args
 
-        if not hasattr(self._t, "record_batches"):
-            raise TransportError("the data recorder works over iceoryx2, on the daemon's host")
         s = self.status()
         ids = signal_ids(list(signals), walking=s["stage"] == 0, axes=int(s["axes"]))
         names = [("" if messages.SIGNALS[i // 4] in messages.LOOP_SIGNALS else "xyz"[i % 4] + ".") + messages.SIGNALS[i // 4] for i in ids]

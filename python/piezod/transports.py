@@ -182,7 +182,7 @@ class Zenoh:
         except zenoh.ZError as e:  # a client whose bridge is not reachable
             raise TransportError(f"zenoh: {e}") from e
         base = f"piezod/{host or '*'}/{instance}"
-        self._keys = {w: f"{base}/{w}" for w in ("telemetry", "status", "command", "sync")}
+        self._keys = {w: f"{base}/{w}" for w in ("telemetry", "record", "status", "command", "sync")}
         if user:
             # An authenticating bridge learns the sender from the key (its
             # access rules let this user query only its own).
@@ -222,12 +222,12 @@ class Zenoh:
         while sub.try_recv() is not None:
             pass
 
-    def batches(self) -> Iterator[Optional[m.TelemetryBatch]]:
+    def _stream(self, what: str, cls):
         # Subscribed only while a stream reads: a subscription nobody reads
         # would fill its channel, and a full channel stalls this session's
-        # receiving (status and replies too) and, through the bridge's
-        # blocking congestion control, the bridge.
-        sub = self._session.declare_subscriber(self._keys["telemetry"], self._zenoh.handlers.FifoChannel(1024))
+        # receiving (status and replies too). Yields `None` once subscribed
+        # and synced, then every batch, `None` when there was none for a moment.
+        sub = self._session.declare_subscriber(self._keys[what], self._zenoh.handlers.FifoChannel(1024))
         try:
             self._sync(sub)
             while True:
@@ -236,9 +236,17 @@ class Zenoh:
                     time.sleep(POLL_S)
                     yield None
                 else:
-                    yield self._decode(s, m.TelemetryBatch)
+                    yield self._decode(s, cls)
         finally:
             sub.undeclare()
+
+    def batches(self) -> Iterator[Optional[m.TelemetryBatch]]:
+        yield from self._stream("telemetry", m.TelemetryBatch)
+
+    def record_batches(self) -> Iterator[Optional[m.RecordBatch]]:
+        """The data recorder's batches through the bridge (it relays them
+        while a recording it forwarded has a subscriber)."""
+        yield from self._stream("record", m.RecordBatch)
 
     def request(self, command: m.Command, timeout: float) -> m.CommandReply:
         replies = list(self._session.get(self._keys["command"], payload=bytes(command), timeout=timeout))

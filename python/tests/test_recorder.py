@@ -2,11 +2,13 @@
 record --signals … --out F.mcap` against the live daemon, the file read
 with Foxglove's Python `mcap` (chunk CRCs checked) through
 `piezod.read_mcap`: every cycle once per channel, the metadata, the
-trigger; and a chunk with one digit changed refused by its CRC."""
+trigger; and a chunk with one digit changed refused by its CRC. The
+same through the bridge: piezoctl and the client over Zenoh."""
 
 import json
 import os
 import pathlib
+import socket
 import subprocess
 import tempfile
 
@@ -91,4 +93,31 @@ def test_the_client_records_in_memory_and_a_signal_the_stage_lacks_is_refused(da
     assert r["k"][0] == r["trigger_k"], "immediate: from the first armed cycle"
     assert np.all(r["state"] == 2) and np.all(np.isfinite(r["x.e_nm"]))
     assert sorted(k for k in r if "." in k or k == "state") == ["state", "x.e_nm", "x.v2_v"]
+    assert refused.value.code == 7 and "no y" in refused.value.reason
+
+
+def test_a_recording_through_the_bridge_is_whole_and_names_the_daemons_run(daemon):
+    instance, endpoint = daemon
+    out = os.path.join(tempfile.mkdtemp(prefix="piezod-pytest-rec-"), "remote.mcap")
+    run = _piezoctl("--zenoh", endpoint, "record", "--instance", instance, "--signals", "e_nm,y_nm,state",
+                    "--duration", "1", "--out", out)
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout.splitlines()[-1])
+    rec = piezod.read_mcap(out)
+    x = rec.groups["/x"]
+    assert len(x) == report["rows"] == 4000 and np.all(np.diff(x["k"]) == 1), "1 s at 4 kHz, every cycle once"
+    assert rec.complete and rec.losses == [] and report["lost"] == 0
+    # The daemon's description of its run came through the bridge, and its host is the daemon's.
+    assert rec.metadata["piezod.run"]["controller"] == "dvrc" and "design" in rec.metadata["piezod.run"]
+    assert rec.metadata["piezod.recording"]["host"] == report["host"] == socket.gethostname()
+
+
+def test_the_client_records_over_zenoh_as_over_iceoryx2(daemon):
+    instance, endpoint = daemon
+    with piezod.connect(instance, transport="zenoh", endpoint=endpoint) as c:
+        r = c.record(["e_nm", "state"], 0.5)
+        with pytest.raises(piezod.Rejected) as refused:
+            c.record(["y.e_nm"], 0.1)
+    assert len(r["k"]) == 2000 and r["lost"] == 0
+    assert np.all(np.diff(r["k"].astype(np.int64)) == 1) and np.all(r["state"] == 2)
     assert refused.value.code == 7 and "no y" in refused.value.reason

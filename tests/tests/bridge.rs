@@ -152,18 +152,26 @@ fn remote_status(port: u16, host: &str, instance: &str) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-#[test]
-fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let cfg = profile_with(IIC_PROFILE, "bridge-iic", "", "", "");
-    let instance = format!("test-{}-bridge-iic", std::process::id());
-    // Long enough for everything below on a slow host; stopped by SIGTERM.
+/// A 20 kHz nanopositioner `name` (for 60 s: long enough for a test on a
+/// slow host; stopped by SIGTERM) and a steering bridge of it on
+/// `port(offset)`, once a status has crossed: the daemon, the bridge, the
+/// instance, the port.
+fn iic_behind_a_bridge(name: &str, offset: u16) -> (Child, Bridge, String, u16) {
+    let cfg = profile_with(IIC_PROFILE, name, "", "", "");
+    let instance = format!("test-{}-{name}", std::process::id());
     let daemon = spawn_run(&cfg, "60");
     wait_until_up(&instance);
-    let p = port(0);
+    let p = port(offset);
     let relay = bridge(p, &instance);
     relay.ready();
     remote_status(p, "test-host", &instance);
+    (daemon, relay, instance, p)
+}
+
+#[test]
+fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (daemon, relay, instance, p) = iic_behind_a_bridge("bridge-iic", 0);
     // 10 s of 20 kHz telemetry at a subscriber in another process.
     let out = remote(p, &["record", "--instance", &instance, "--duration", "10"]);
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -198,6 +206,78 @@ fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
     let out = daemon.wait_with_output().unwrap();
     let report = json(&out);
     assert_eq!(out.status.code(), Some(0), "a safe stop: {report}");
+}
+
+#[test]
+fn the_data_recorder_crosses_the_bridge_and_a_killed_remote_tool_releases_it() {
+    use piezoctl::client::recording::read::read;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (daemon, relay, instance, p) = iic_behind_a_bridge("bridge-rec", 6);
+    // The issue's command at 20 kHz, the file written on the tool's side.
+    let out = std::env::temp_dir().join(format!("piezod-test-{}-bridge-rec.mcap", std::process::id()));
+    let path = out.to_str().unwrap();
+    let run =
+        remote(p, &["record", "--instance", &instance, "--duration", "2", "--signals", "e_nm,y_nm,u_v", "--out", path]);
+    let r: serde_json::Value = serde_json::from_slice(&run.stdout)
+        .unwrap_or_else(|_| panic!("{:?}: {}", run.status, String::from_utf8_lossy(&run.stderr)));
+    println!("{r}");
+    assert_eq!(run.status.code(), Some(0), "{r}");
+    assert_eq!((r["rows"].as_u64(), r["lost"].as_u64()), (Some(40_000), Some(0)), "2 s of 20 kHz, nothing lost: {r}");
+    let file = read(&out).unwrap();
+    let x = &file.groups["/x"];
+    assert_eq!(x.k.len(), 40_000);
+    assert!(x.k.windows(2).all(|w| w[1] == w[0] + 1), "every cycle once");
+    assert_eq!(
+        file.metadata["piezod.run"]["controller"], "robust-iic",
+        "the run's description came through the bridge"
+    );
+    // A remote tool killed while its recording is armed: the bridge lets
+    // go of the stream, the daemon's lease ends the recording, and a new
+    // one on the daemon's host is accepted within seconds (not "running").
+    let mut armed = Command::new(bin("piezoctl"))
+        .args(["--zenoh", &format!("tcp/127.0.0.1:{p}"), "--host", "test-host", "record", "--instance", &instance])
+        .args(["--signals", "e_nm", "--trigger", "command", "--out", &format!("{path}.armed.mcap")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Asked by `trigger`, which subscribes to nothing (a tool that
+    // subscribed would itself hold the daemon's lease): refused with "no
+    // recording is running" before the remote start arrives and after it ends.
+    let trigger = || Command::new(bin("piezoctl")).args(["trigger", "--instance", &instance]).output().unwrap();
+    let started = Instant::now();
+    while !trigger().status.success() {
+        assert!(started.elapsed() < Duration::from_secs(20), "the remote recording never started");
+        std::thread::sleep(Duration::from_millis(25));
+    }
+    let local = || {
+        Command::new(bin("piezoctl"))
+            .args(["record", "--instance", &instance, "--signals", "e_nm", "--duration", "0.1"])
+            .args(["--out", &format!("{path}.local.csv")])
+            .output()
+            .unwrap()
+    };
+    let refused = local();
+    assert_eq!(refused.status.code(), Some(2), "the remote recording holds the recorder: {refused:?}");
+    armed.kill().unwrap();
+    let _ = armed.wait();
+    let killed = Instant::now();
+    loop {
+        let t = trigger();
+        if !t.status.success() {
+            assert!(String::from_utf8_lossy(&t.stderr).contains("no recording is running"), "{t:?}");
+            break;
+        }
+        assert!(killed.elapsed() < Duration::from_secs(15), "the recorder stayed held after its remote tool died");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let freed = killed.elapsed();
+    assert!(local().status.success(), "a new recording is accepted once the dead tool's ended");
+    println!("the recorder was free again {freed:?} after the remote tool was killed");
+    drop(relay);
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    let out = daemon.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "a safe stop: {}", json(&out));
 }
 
 #[test]

@@ -2,7 +2,8 @@
 //! running piezod (simulated stages), the files read back with their CRCs
 //! checked. Each trigger kind, the pre-trigger part, every cycle present
 //! once, losses never silent, a full disk ending the file cleanly, a
-//! corrupted chunk detected. Against the simulator: the protocol and the
+//! corrupted chunk detected, a threshold's cycle checked against the
+//! flight recorder. Against the simulator: the protocol and the
 //! logic, not a real disk's or host's timing.
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
@@ -98,6 +99,29 @@ fn three_axes_at_20_khz_every_cycle_once_a_threshold_with_its_pre_trigger_part_a
     let before: Vec<f64> =
         x.k.iter().zip(&x.values["r_nm"]).filter(|(k, _)| **k < trigger_k).map(|(_, v)| *v).collect();
     assert!(before.last().unwrap() < &1000.0, "the row before the trigger is below its level");
+
+    // A threshold checked against the flight recorder, which keeps every
+    // cycle's measurement on a path of its own (the device's reads, as the
+    // replay uses them): on x's measured position, the file's values are
+    // the dump's bit for bit, the trigger's cycle crossed the level, and no
+    // cycle between the file's first row and it did.
+    let out = temp("rec3-measured.mcap");
+    let args = ["--trigger", "x.y_nm>1000", "--pre", "0.1", "--duration", "0.2", "--signals", "x.y_nm"];
+    let (code, r) = record(&instance, &[&args[..], &["--out", arg(&out)]].concat());
+    assert_eq!(code, Some(0), "{r}");
+    let dump = temp("rec3.blackbox");
+    let saved = piezoctl(&["blackbox", "save", "--instance", &instance, "--out", arg(&dump)]);
+    assert!(saved.status.success(), "{saved:?}");
+    let cycles = piezod::blackbox::dump::read(&dump).unwrap().cycles;
+    let measured: std::collections::HashMap<u64, f64> = cycles.iter().map(|c| (c.k, c.io.sensor_nm[0])).collect();
+    let x = &read(&out).unwrap().groups["/x"];
+    for (k, y) in x.k.iter().zip(&x.values["y_nm"]) {
+        assert_eq!(measured[k].to_bits(), y.to_bits(), "k {k}: the file and the flight recorder differ");
+    }
+    let trigger_k = r["trigger_k"].as_u64().unwrap();
+    let crossed = |k: &u64| measured[&(k - 1)] < 1000.0 && measured[k] >= 1000.0;
+    assert_eq!((x.k[0] + 1..=trigger_k).find(crossed), Some(trigger_k), "the first crossing since the file's start");
+    let _ = std::fs::remove_dir_all(&dump);
 
     // One digit changed inside a chunk (uncompressed, so a message's JSON
     // stays valid: only the CRC can tell) fails the chunk's CRC.

@@ -9,6 +9,9 @@ pub struct Counters {
     /// Telemetry batches and status messages published on Zenoh.
     pub batches_forwarded: u64,
     pub statuses_forwarded: u64,
+    /// The data recorder's batches published on Zenoh (recordings started
+    /// through this bridge).
+    pub record_batches_forwarded: u64,
     /// Batches the bridge's own iceoryx2 subscriber missed (sequence gaps):
     /// it did not keep up, so they never reached Zenoh.
     pub batches_missed: u64,

@@ -1,12 +1,15 @@
 //! `piezod-bridge`: piezod beyond its host. For each daemon instance it
 //! serves (those named, or every instance it finds in piezod's runtime
 //! directory, as they come and go), it relays the iceoryx2 telemetry and
-//! status to Zenoh unchanged and answers Zenoh queries on the command key
-//! through the instance's request-response service (`protocol::remote`
-//! has the keys). A process of its own: never inside piezod, never on its
+//! status to Zenoh unchanged, the data recorder's rows while a recording
+//! started through it is listened to ([`recording`]), answers Zenoh queries
+//! on the command key through the instance's request-response service and
+//! on the run key with the run's description (`protocol::remote` has the keys). A process of its own: never inside piezod, never on its
 //! RT CPU (deploy/piezod-bridge@.service).
 
 mod counters;
+mod payload;
+mod recording;
 mod relay;
 mod sessions;
 mod steering;

@@ -21,6 +21,8 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 
 use crate::counters::Counters;
+use crate::payload::encoding;
+use crate::recording::RecordRelay;
 use crate::steering::{Sender, Steering};
 
 /// How long a command may wait for the daemon's answer.
@@ -36,11 +38,6 @@ const BLACKBOX_SAVE_EVERY: Duration = Duration::from_secs(10);
 /// means the run ended (or hangs), and the relay is dropped.
 const STATUS_SILENCE: Duration = Duration::from_secs(3);
 
-/// The encoding of a payload on Zenoh: bytes, its schema the type name.
-pub fn encoding<T: Wire>() -> Encoding {
-    Encoding::APPLICATION_OCTET_STREAM.with_schema(T::wire_name())
-}
-
 pub struct Relay {
     pub instance: String,
     /// The run this relay is attached to.
@@ -53,6 +50,8 @@ pub struct Relay {
     status_out: Publisher<'static>,
     queries: Queryable<FifoChannelHandler<Query>>,
     syncs: Queryable<FifoChannelHandler<Query>>,
+    runs: Queryable<FifoChannelHandler<Query>>,
+    record: RecordRelay,
     _alive: LivelinessToken,
     next_sequence: Option<u64>,
     last_status: Instant,
@@ -143,6 +142,11 @@ impl Relay {
             .declare_queryable(remote::key(host, instance, remote::SYNC))
             .wait()
             .map_err(|x| z("sync queryable", x))?;
+        let runs = session
+            .declare_queryable(remote::key(host, instance, remote::RUN))
+            .wait()
+            .map_err(|x| z("run queryable", x))?;
+        let record = RecordRelay::declare(session, host, instance)?;
         let alive = session
             .liveliness()
             .declare_token(remote::liveliness_key(host, instance))
@@ -160,6 +164,8 @@ impl Relay {
             status_out,
             queries,
             syncs,
+            runs,
+            record,
             _alive: alive,
             next_sequence: None,
             last_status: Instant::now(),
@@ -194,6 +200,7 @@ impl Relay {
                 Err(_) => self.counters.publish_errors += 1,
             }
         }
+        self.record.pump(&mut self.counters);
         for _ in 0..QUERIES_PER_PASS {
             match self.queries.try_recv() {
                 Ok(Some(query)) => self.answer(&query),
@@ -209,6 +216,24 @@ impl Relay {
                 }
                 _ => break,
             }
+        }
+        if let Ok(Some(query)) = self.runs.try_recv() {
+            self.describe(&query);
+        }
+    }
+
+    /// Answers a run-description query with the daemon's `<instance>.run.json`
+    /// (`runtime::current_run`), or an error when this run wrote none.
+    fn describe(&self, query: &Query) {
+        let run = protocol::runtime::current_run(&protocol::runtime::runtime_dir(), &self.instance);
+        let sent = match run {
+            Some(run) => {
+                query.reply(query.key_expr().clone(), run.to_string()).encoding(Encoding::APPLICATION_JSON).wait()
+            }
+            None => query.reply_err(format!("'{}' wrote no run description", self.instance)).wait(),
+        };
+        if let Err(e) = sent {
+            tracing::warn!(instance = self.instance, "run description not sent: {e}");
         }
     }
 
@@ -236,7 +261,8 @@ impl Relay {
     /// forward it: the sender may steer (the key's segment after `command`
     /// names the user: [`Steering::judge`]), the length checked before a
     /// byte is copied, then checked as piezod checks it, and at most one
-    /// blackbox save per [`BLACKBOX_SAVE_EVERY`].
+    /// blackbox save per [`BLACKBOX_SAVE_EVERY`]. A `record-start` has the
+    /// record stream held first ([`RecordRelay::hold`]).
     fn check(&mut self, query: &Query) -> Result<(Command, Sender), Rejection> {
         let user = query.key_expr().as_str().rsplit_once("/command/").map(|(_, u)| u);
         let sender = self.steering.judge(user)?;
@@ -258,6 +284,11 @@ impl Relay {
                 ));
             }
             self.last_blackbox_save = Some(Instant::now());
+        }
+        // The stream is held before the start reaches the daemon: the
+        // session's first rows find the bridge subscribed.
+        if matches!(addressed.request, protocol::Request::RecordStart { .. }) {
+            self.record.hold(&self.node).map_err(|why| Rejection::new(protocol::Reject::Busy, why))?;
         }
         Ok((c, sender))
     }

@@ -91,8 +91,9 @@ enum Command {
     /// Record to a file. With --signals, the data recorder: the named
     /// signals, every cycle or every --divide-th, from --pre seconds before
     /// the trigger to --duration seconds after it (default: until Ctrl-C or
-    /// record-stop), to F.mcap or F.csv; every gap located in the file.
-    /// Without --signals, every telemetry field to CSV (also over --zenoh)
+    /// record-stop), to F.mcap or F.csv on this host (over --zenoh too);
+    /// every gap located in the file.
+    /// Without --signals, every telemetry field to CSV
     /// plus a JSON sidecar with the sample count, gaps and latency. Exit 2
     /// when anything was lost or the file is partial.
     Record {
@@ -290,10 +291,9 @@ fn refuse_flags(flags: &[(&str, bool)], other: &str) -> Result<(), Error> {
     if given.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("{} applies to {other} only", given.join(", ")))) }
 }
 
-/// `--duration` and its kin: finite and positive.
 /// `piezoctl trigger` and `record-stop`: prints the daemon's answer.
-fn recorder_request(instance: &str, r: protocol::Request) -> Result<ExitCode, Error> {
-    rejected_is_2(client::recording::control(instance, r).map(|session| piezoctl::say!("recording {session}")))
+fn recorder_request(link: &Link, instance: &str, r: protocol::Request) -> Result<ExitCode, Error> {
+    rejected_is_2(client::recording::control(link, instance, r).map(|session| piezoctl::say!("recording {session}")))
 }
 
 /// A request the daemon refused exits 2 (its reason printed), as `set` does.
@@ -308,6 +308,7 @@ fn rejected_is_2(r: Result<(), Error>) -> Result<ExitCode, Error> {
     }
 }
 
+/// `--duration` and its kin: finite and positive.
 fn positive_s(flag: &str, v: f64) -> Result<Duration, Error> {
     if v.is_finite() && v > 0.0 {
         Ok(Duration::from_secs_f64(v))
@@ -369,9 +370,6 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         Command::Record { instance, duration, out, signals: Some(signals), trigger, pre, divide, no_compression } => {
             let out =
                 out.ok_or_else(|| Error::Invalid("--signals records to a file: give --out F.mcap or F.csv".into()))?;
-            if remote {
-                return Err(Error::Invalid("the data recorder (--signals) works on the daemon's host; over --zenoh record telemetry without --signals".into()));
-            }
             if !(pre.is_finite() && pre >= 0.0) {
                 return Err(Error::Invalid(format!("--pre {pre}: seconds ≥ 0")));
             }
@@ -391,7 +389,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))
                     .map_err(|e| Error::Invalid(e.to_string()))?;
             }
-            let r = match client::recording::record(&instance, &o, &stop) {
+            let r = match client::recording::record(&link()?, &instance, &o, &stop) {
                 Ok(r) => r,
                 Err(e) => return rejected_is_2(Err(e)),
             };
@@ -399,8 +397,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let clean = r.lost == 0 && r.partial.is_none() && r.rows > 0;
             Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
-        Command::Trigger { instance } => recorder_request(&instance, protocol::Request::RecordTrigger),
-        Command::RecordStop { instance } => recorder_request(&instance, protocol::Request::RecordStop),
+        Command::Trigger { instance } => recorder_request(&link()?, &instance, protocol::Request::RecordTrigger),
+        Command::RecordStop { instance } => recorder_request(&link()?, &instance, protocol::Request::RecordStop),
         Command::Record { instance, duration, out, .. } => {
             let duration = duration.unwrap_or(10.0);
             let length = positive_s("--duration", duration)?;

@@ -11,7 +11,6 @@
 pub mod assemble;
 pub mod backends;
 pub mod blackbox;
-pub mod bounded_file;
 pub mod check_report;
 pub mod config;
 pub mod console;

@@ -7,6 +7,10 @@
 //! Keys, for a daemon instance `I` on host `H`:
 //! - `piezod/H/I/telemetry`: every `TelemetryBatch`;
 //! - `piezod/H/I/status`: every `Status`;
+//! - `piezod/H/I/record`: the data recorder's `RecordBatch`es, while a
+//!   recording started through this bridge has a subscriber here;
+//! - `piezod/H/I/run`: a queryable answering the run's description (JSON:
+//!   build, profile, design; `runtime::current_run`);
 //! - `piezod/H/I/command` and `piezod/H/I/command/<user>`: a queryable; a
 //!   query's payload is a `Command`, its reply a `CommandReply` (the user:
 //!   [`command_key`]);
@@ -18,7 +22,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::messages::{Command, CommandReply, Status, TelemetryBatch};
+use crate::messages::{Command, CommandReply, RecordBatch, Status, TelemetryBatch};
 
 /// The first segment of every instance's keys.
 pub const ROOT: &str = "piezod";
@@ -36,6 +40,9 @@ pub fn key(host: &str, instance: &str, what: &str) -> String {
 /// link, in order), and sends every later batch on the same link: batches
 /// received after the answer have no gap the bridge did not see.
 pub const SYNC: &str = "sync";
+
+/// The `what` of the run-description queryable.
+pub const RUN: &str = "run";
 
 /// The command key of an instance: `piezod/<host>/<instance>/command`, or
 /// with the sender's Zenoh user after it (`…/command/<user>`), which is
@@ -77,7 +84,7 @@ pub fn is_key_segment(s: &str) -> bool {
     !s.is_empty() && !s.chars().any(|c| matches!(c, '/' | '*' | '$' | '?' | '#' | '@') || c.is_whitespace())
 }
 
-/// A payload sent as its bytes. Sealed: only the four messages, whose
+/// A payload sent as its bytes. Sealed: only the five messages, whose
 /// fields are integers, floats and byte arrays, so that every bit pattern
 /// of their size is a valid value and [`from_bytes`](Wire::from_bytes) is sound.
 pub trait Wire: ZeroCopySend + Copy + sealed::Sealed {
@@ -111,12 +118,14 @@ mod sealed {
     impl Sealed for super::Status {}
     impl Sealed for super::Command {}
     impl Sealed for super::CommandReply {}
+    impl Sealed for super::RecordBatch {}
 }
 
 impl Wire for TelemetryBatch {}
 impl Wire for Status {}
 impl Wire for Command {}
 impl Wire for CommandReply {}
+impl Wire for RecordBatch {}
 
 #[cfg(test)]
 mod tests {

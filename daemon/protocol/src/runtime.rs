@@ -168,6 +168,21 @@ pub fn run_file(dir: &Path, instance: &str) -> PathBuf {
     dir.join(format!("{instance}.run.json"))
 }
 
+/// Largest run description read (a profile and its design fit in a few kB).
+const MAX_RUN_BYTES: u64 = 4 << 20;
+
+/// What the running instance says of itself (its [`run_file`]), when it is
+/// the run the pid file names: a description left by an earlier run (a
+/// kill leaves both behind, a new run rewrites the pid first) is not
+/// this run's. `None` for a daemon that wrote none.
+pub fn current_run(dir: &Path, instance: &str) -> Option<serde_json::Value> {
+    use crate::bounded_file::{Links, read};
+    let pid = std::fs::read_to_string(pid_file(dir, instance)).ok()?;
+    let bytes = read(&run_file(dir, instance), MAX_RUN_BYTES, Links::Refuse).ok()?;
+    let run: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+    (run["pid"].as_u64() == pid.trim().parse().ok()).then_some(run)
+}
+
 /// The iceoryx2 root directory inside the runtime directory.
 pub fn iceoryx2_root(dir: &Path) -> PathBuf {
     dir.join("iox2")

@@ -51,29 +51,31 @@ pub enum Link {
     Remote(remote::Remote),
 }
 
-/// A daemon's telemetry, batch by batch, from either side of a [`Link`].
-enum Feed {
-    Local(Node<ipc::Service>, iceoryx2::port::subscriber::Subscriber<ipc::Service, TelemetryBatch, ()>),
-    Remote(remote::TelemetryFeed),
+/// A daemon's stream (telemetry, or the data recorder's rows), batch by
+/// batch, from either side of a [`Link`].
+enum Feed<T: protocol::remote::Wire + std::fmt::Debug + 'static> {
+    Local(Node<ipc::Service>, iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>),
+    Remote(remote::Feed<T>),
 }
 
-impl Feed {
-    fn open(link: &Link, instance: &str) -> Result<Self, Error> {
+impl<T: protocol::remote::Wire + std::fmt::Debug + 'static> Feed<T> {
+    /// Subscribed to `what` (`iox::TELEMETRY`, `iox::RECORD`) from now on.
+    fn open(link: &Link, instance: &str, what: &str) -> Result<Self, Error> {
         Ok(match link {
             Link::Local => {
                 let node = node(instance)?;
-                let sub = subscribe::<TelemetryBatch>(&node, instance, iox::TELEMETRY)?;
+                let sub = subscribe::<T>(&node, instance, what)?;
                 Feed::Local(node, sub)
             }
-            Link::Remote(r) => Feed::Remote(r.telemetry(instance)?),
+            Link::Remote(r) => Feed::Remote(r.feed(instance, what)?),
         })
     }
 
     /// The next batch, or `None` after a short wait.
-    fn next(&mut self) -> Result<Option<TelemetryBatch>, Error> {
+    fn next(&mut self) -> Result<Option<T>, Error> {
         const WAIT: Duration = Duration::from_micros(200);
         match self {
-            Feed::Local(node, sub) => match sub.receive().map_err(|e| TransportError::new("telemetry", e))? {
+            Feed::Local(node, sub) => match sub.receive().map_err(|e| TransportError::new("subscriber", e))? {
                 Some(b) => Ok(Some(*b)),
                 None => {
                     let _ = node.wait(WAIT);
@@ -186,7 +188,7 @@ const COLUMNS: [&str; 25] = [
 /// monotonic clock) to this tool: meaningful on the daemon's host, and
 /// over Zenoh on loopback.
 pub fn record(link: &Link, instance: &str, duration: Duration, out: Option<&Path>) -> Result<RecordReport, Error> {
-    let mut feed = Feed::open(link, instance)?;
+    let mut feed = Feed::<TelemetryBatch>::open(link, instance, iox::TELEMETRY)?;
     let mut csv = match out {
         Some(p) => {
             let mut w = BufWriter::new(std::fs::File::create(p).map_err(|e| Error::file(p, e))?);

@@ -1,14 +1,14 @@
 //! The tools' verbs from another host: through a `piezod-bridge`, over
 //! Zenoh (`piezoctl --zenoh ENDPOINT …`). The payloads are the iceoryx2
-//! ones, as bytes (`protocol::remote`), so status, record, scope and set
-//! do exactly what they do on the daemon's host.
+//! ones, as bytes (`protocol::remote`), so status, record (telemetry and the data
+//! recorder), scope and set do exactly what they do on the daemon's host.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use protocol::iox;
-use protocol::messages::{Command, CommandReply, Status, TelemetryBatch};
+use protocol::messages::{Command, CommandReply, Status};
 use protocol::remote::{self, Wire};
 use serde::Serialize;
 use zenoh::Wait;
@@ -19,8 +19,9 @@ use zenoh::sample::Sample;
 
 use crate::error::Error;
 
-/// Telemetry batches a remote subscriber buffers: 3 s at 20 kHz.
-const TELEMETRY_BUFFER: usize = 1024;
+/// Batches a remote subscriber buffers: 3 s of telemetry at 20 kHz, and
+/// ≥ 1 s of the recorder's (one per daemon poll, every millisecond).
+const STREAM_BUFFER: usize = 1024;
 
 /// How long the bridges may take to answer the sync query (a bridge
 /// forwarding a command answers after it, within 2 s).
@@ -101,17 +102,18 @@ impl Remote {
         }
     }
 
-    /// The instance's telemetry from now on: from the first batch after
-    /// every serving bridge answered the sync query (`remote::SYNC`); what
-    /// came before, while the subscription was still being routed, is
-    /// dropped, so a gap counted later is one the bridge did not bridge.
-    pub fn telemetry(&self, instance: &str) -> Result<TelemetryFeed, Error> {
+    /// The instance's stream `what` (`iox::TELEMETRY`, `iox::RECORD`)
+    /// from now on: from the first batch after every serving bridge
+    /// answered the sync query (`remote::SYNC`); what came before, while
+    /// the subscription was still being routed, is dropped, so a gap
+    /// counted later is one the bridge did not bridge.
+    pub fn feed<T: Wire>(&self, instance: &str, what: &str) -> Result<Feed<T>, Error> {
         let sub = self
             .session
-            .declare_subscriber(self.key(instance, iox::TELEMETRY)?)
-            .with(FifoChannel::new(TELEMETRY_BUFFER))
+            .declare_subscriber(self.key(instance, what)?)
+            .with(FifoChannel::new(STREAM_BUFFER))
             .wait()
-            .map_err(zerr("telemetry"))?;
+            .map_err(zerr(what))?;
         let replies =
             self.session.get(self.key(instance, remote::SYNC)?).timeout(SYNC_TIMEOUT).wait().map_err(zerr("sync"))?;
         // Every reply, not the first: with several bridges each must answer.
@@ -122,7 +124,16 @@ impl Remote {
             )));
         }
         while let Ok(Some(_)) = sub.try_recv() {}
-        Ok(TelemetryFeed { sub })
+        Ok(Feed { sub, what: what.to_owned(), payload: std::marker::PhantomData })
+    }
+
+    /// What the running instance says of itself (build, profile, design),
+    /// from its bridge (`remote::RUN`); `None` when none answered with one.
+    pub fn run(&self, instance: &str, timeout: Duration) -> Result<Option<serde_json::Value>, Error> {
+        let replies =
+            self.session.get(self.key(instance, remote::RUN)?).timeout(timeout).wait().map_err(zerr("run"))?;
+        Ok(std::iter::from_fn(|| replies.recv().ok())
+            .find_map(|r| serde_json::from_slice(&r.result().ok()?.payload().to_bytes()).ok()))
     }
 
     /// Sends one command through the instance's bridge and waits for the answer.
@@ -213,24 +224,26 @@ impl Remote {
     }
 }
 
-/// A remote subscriber's batches.
-pub struct TelemetryFeed {
+/// A remote subscriber's batches of `T`.
+pub struct Feed<T> {
     sub: Subscriber<FifoChannelHandler<Sample>>,
+    what: String,
+    payload: std::marker::PhantomData<T>,
 }
 
-impl std::fmt::Debug for TelemetryFeed {
+impl<T> std::fmt::Debug for Feed<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("TelemetryFeed")
+        f.debug_struct("Feed").field("what", &self.what).finish()
     }
 }
 
-impl TelemetryFeed {
+impl<T: Wire> Feed<T> {
     /// The next batch, waiting at most `wait`.
-    pub fn next(&self, wait: Duration) -> Result<Option<TelemetryBatch>, Error> {
+    pub fn next(&self, wait: Duration) -> Result<Option<T>, Error> {
         match self.sub.recv_timeout(wait) {
-            Ok(Some(sample)) => decode(&sample, "telemetry").map(Some),
+            Ok(Some(sample)) => decode(&sample, &self.what).map(Some),
             Ok(None) => Ok(None),
-            Err(e) => Err(Error::Invalid(format!("zenoh telemetry: {e}"))),
+            Err(e) => Err(Error::Invalid(format!("zenoh {}: {e}", self.what))),
         }
     }
 }

@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use protocol::iox::{self, TransportError, node};
-use protocol::messages::Status;
+use protocol::messages::{Status, TelemetryBatch};
 
 use super::deadline::Deadline;
 use super::{Feed, Link, status_line, subscribe};
@@ -81,7 +81,7 @@ impl Statuses {
 /// Prints status and trace each second for `duration` (`None`: until killed).
 pub fn run(link: Link, instance: &str, duration: Option<Duration>, width: usize) -> Result<(), Error> {
     let connecting = Deadline::arm(CONNECT_DEADLINE, instance, matches!(link, Link::Remote(_)));
-    let mut feed = Feed::open(&link, instance)?;
+    let mut feed = Feed::<TelemetryBatch>::open(&link, instance, iox::TELEMETRY)?;
     let mut statuses = match link {
         Link::Local => {
             let node = node(instance)?;

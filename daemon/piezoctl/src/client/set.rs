@@ -136,7 +136,7 @@ const MAX_INPUT_BYTES: u64 = 16 << 20;
 
 /// A request's file as text: a regular file of at most [`MAX_INPUT_BYTES`].
 fn read_text(path: &Path) -> Result<String, Error> {
-    let bytes = piezod::bounded_file::read(path, MAX_INPUT_BYTES, piezod::bounded_file::Links::Follow)
+    let bytes = protocol::bounded_file::read(path, MAX_INPUT_BYTES, protocol::bounded_file::Links::Follow)
         .map_err(|e| Error::file(path, e))?;
     String::from_utf8(bytes).map_err(|e| Error::file(path, e))
 }

@@ -91,7 +91,7 @@ fn array_file(index: usize, name: &str) -> String {
 /// symlink, never a FIFO or device.
 fn read_bounded(dir: &Path, name: &str) -> Result<Vec<u8>, String> {
     let path = dir.join(name);
-    crate::bounded_file::read(&path, MAX_FILE_BYTES, crate::bounded_file::Links::Refuse).map_err(|e| {
+    protocol::bounded_file::read(&path, MAX_FILE_BYTES, protocol::bounded_file::Links::Refuse).map_err(|e| {
         format!("{}: {e}: refused (a dump holds regular files of at most {MAX_FILE_BYTES} bytes)", path.display())
     })
 }

@@ -339,7 +339,7 @@ impl Config {
     /// (`/dev/urandom`, a FIFO or a huge file is refused before it is read)
     /// whose last line ends with a newline.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        use crate::bounded_file::{self, BoundedReadError, Links};
+        use protocol::bounded_file::{self, BoundedReadError, Links};
         let parse = |message: String| ConfigError::Parse { path: path.to_owned(), message };
         let bytes = bounded_file::read(path, MAX_PROFILE_BYTES, Links::Follow).map_err(|e| match e {
             BoundedReadError::Io(source) => ConfigError::Io { path: path.to_owned(), source },

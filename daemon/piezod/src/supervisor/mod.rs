@@ -186,6 +186,9 @@ impl Run<'_> {
         let run = serde_json::json!({
             "instance": c.daemon().instance,
             "pid": std::process::id(),
+            // The kernel's name for this host: a recording made through a
+            // bridge names the daemon's host, not the tool's.
+            "host": std::fs::read_to_string("/proc/sys/kernel/hostname").map(|h| h.trim().to_owned()).unwrap_or_default(),
             "controller": self.controller,
             "backend": self.backend,
             "sample_rate_hz": c.rate.hz(),

@@ -1,5 +1,6 @@
 //! `piezoctl record --signals …`: the data recorder's tool side. It
-//! subscribes to the daemon's `record` service, starts a recording
+//! subscribes to the daemon's `record` service (on its host, or through
+//! its bridge: the file is written where the tool runs), starts a recording
 //! (`record-start`: the signals, the divider, the trigger), keeps the
 //! pre-trigger part in a ring and hands the rows in the window to a
 //! writer thread through a bounded queue ([`window`], [`sink`]). Nothing
@@ -22,9 +23,9 @@ use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant};
 
 use self::window::{Cause, Phase, Window};
-use super::{read_status, send_command, subscribe};
+use super::{Feed, Link, send_command, status};
 use crate::error::Error;
-use protocol::iox::{self, TransportError};
+use protocol::iox;
 use protocol::messages::{Command, RecordBatch};
 use protocol::signals::{Signal, StageShape, Trigger};
 use protocol::{Addressed, Axis, Request};
@@ -53,9 +54,18 @@ const WRITER_QUEUE: usize = 2048;
 const SILENCE: Duration = Duration::from_secs(3);
 
 /// The running daemon's stage, as its status says.
-fn shape(instance: &str) -> Result<StageShape, Error> {
-    let s = read_status(instance, Duration::from_secs(2))?;
+fn shape(link: &Link, instance: &str) -> Result<StageShape, Error> {
+    let s = status(link, instance, Duration::from_secs(2))?;
     Ok(StageShape { walking: s.stage == 0, axes: (s.axes as usize).clamp(1, 3) })
+}
+
+/// What the running daemon says of itself (build, profile, design, host):
+/// read on its host, asked of its bridge from elsewhere.
+fn run_description(link: &Link, instance: &str) -> Result<Option<serde_json::Value>, Error> {
+    match link {
+        Link::Local => Ok(protocol::runtime::current_run(&protocol::runtime::runtime_dir(), instance)),
+        Link::Remote(r) => r.run(instance, Duration::from_secs(2)),
+    }
 }
 
 /// What the writer was handed: the first and last k, the rows, the first row's time.
@@ -91,21 +101,10 @@ impl Written {
     }
 }
 
-/// What the running daemon says of itself (build, profile, design), when
-/// it is the run the pid file names; `None` for a daemon that wrote none.
-fn run_description(instance: &str) -> Option<serde_json::Value> {
-    use piezod::bounded_file::{Links, read};
-    let dir = protocol::runtime::runtime_dir();
-    let pid = std::fs::read_to_string(protocol::runtime::pid_file(&dir, instance)).ok()?;
-    let bytes = read(&protocol::runtime::run_file(&dir, instance), 4 << 20, Links::Refuse).ok()?;
-    let run: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
-    (run["pid"].as_u64() == pid.trim().parse().ok()).then_some(run)
-}
-
 /// Sends a recorder request; the session it concerns.
-fn request(instance: &str, request: Request) -> Result<u32, Error> {
+fn request(link: &Link, instance: &str, request: Request) -> Result<u32, Error> {
     let command = Command::try_from(&Addressed { axis: Axis::X, request })?;
-    let reply = send_command(&super::Link::Local, instance, command, Duration::from_secs(5))?;
+    let reply = send_command(link, instance, command, Duration::from_secs(5))?;
     if reply.accepted != 1 {
         return Err(Error::Request(protocol::Rejection::new(
             protocol::Reject::try_from(reply.code).unwrap_or(protocol::Reject::Unknown),
@@ -116,24 +115,25 @@ fn request(instance: &str, request: Request) -> Result<u32, Error> {
 }
 
 /// `piezoctl trigger` / `piezoctl record-stop`: the running recording's.
-pub fn control(instance: &str, r: Request) -> Result<u32, Error> {
-    request(instance, r)
+pub fn control(link: &Link, instance: &str, r: Request) -> Result<u32, Error> {
+    request(link, instance, r)
 }
 
-/// Records on this host until the window is complete or the run is
-/// stopped; the report of what the file holds.
-pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<RecordingReport, Error> {
-    let shape = shape(instance)?;
+/// Records until the window is complete or the run is stopped, on the
+/// daemon's host or through its bridge (the rows streamed to this host,
+/// with the same accounting: a batch the bridge or the network dropped is
+/// a located transport loss); the report of what the file holds.
+pub fn record(link: &Link, instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<RecordingReport, Error> {
+    let shape = shape(link, instance)?;
     let signals = Signal::parse_list(&o.signals, shape).map_err(|e| Error::Invalid(e.0))?;
     let trigger = Trigger::parse(&o.trigger, shape).map_err(|e| Error::Invalid(e.0))?;
-    let run = run_description(instance);
+    let run = run_description(link, instance)?;
     let sink = sink::open(&o.out, &signals, o.compress)?;
     let full = sink.full();
     // Subscribed first: no row of the session comes before the subscriber.
-    let node = iox::node(instance)?;
-    let sub = subscribe::<RecordBatch>(&node, instance, iox::RECORD)?;
+    let mut feed = Feed::<RecordBatch>::open(link, instance, iox::RECORD)?;
     let start = Request::RecordStart { signals: signals.clone(), divider: o.divider, trigger };
-    let session = request(instance, start)?;
+    let session = request(link, instance, start)?;
     let (tx, rx) = sync_channel::<Vec<window::Row>>(WRITER_QUEUE);
     let writer = std::thread::Builder::new()
         .name("piezoctl-writer".into())
@@ -152,8 +152,7 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
     let mut last_batch = Instant::now();
     let mut we_stop = true;
     loop {
-        let batch = sub.receive().map_err(|e| TransportError::new("record", e))?;
-        let Some(b) = batch else {
+        let Some(b) = feed.next()? else {
             if stop.load(Ordering::Relaxed) {
                 break;
             }
@@ -162,7 +161,6 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
                 we_stop = false;
                 break;
             }
-            let _ = node.wait(Duration::from_millis(1));
             continue;
         };
         if b.session != session {
@@ -202,7 +200,7 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
         }
     }
     if we_stop {
-        let _ = request(instance, Request::RecordStop);
+        let _ = request(link, instance, Request::RecordStop);
     }
     drop(tx);
     let (sink, failed) = writer.join().map_err(|_| Error::Invalid("the writer thread panicked".into()))?;
@@ -235,8 +233,8 @@ pub fn record(instance: &str, o: &RecordOptions, stop: &AtomicBool) -> Result<Re
         partial,
         bytes: 0,
         cpu_s: 0.0,
-        // The kernel's name for this host (the daemon's: the recorder runs beside it).
-        host: std::fs::read_to_string("/proc/sys/kernel/hostname").map(|h| h.trim().to_owned()).unwrap_or_default(),
+        // The daemon's host, as it names itself.
+        host: run.as_ref().and_then(|r| r["host"].as_str()).unwrap_or_default().to_owned(),
         piezoctl: env!("CARGO_PKG_VERSION"),
         reserve_unsupported: false,
     };
