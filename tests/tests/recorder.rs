@@ -1,7 +1,7 @@
 //! The data recorder end to end: `piezoctl record --signals …` against a
 //! running piezod (simulated stages), the files read back with their CRCs
 //! checked. Each trigger kind, the pre-trigger part, every cycle present
-//! once, losses never silent, a full disk ending the file cleanly, a
+//! once, losses never silent (a stalled disk's located), a full disk ending the file cleanly, a
 //! corrupted chunk detected, a threshold's cycle checked against the
 //! flight recorder. Against the simulator: the protocol and the
 //! logic, not a real disk's or host's timing.
@@ -279,7 +279,7 @@ impl Drop for SmallDisk {
 }
 
 #[test]
-fn a_full_disk_ends_the_file_cleanly_marked_partial() {
+fn a_full_disk_ends_the_file_cleanly_marked_partial_and_a_stalled_one_locates_its_losses() {
     let cfg = common::config("recfull", "");
     let instance = common::instance_of(&cfg);
     let mut daemon = spawn_run(&cfg, "40");
@@ -300,6 +300,44 @@ fn a_full_disk_ends_the_file_cleanly_marked_partial() {
     assert_eq!(file.result("complete"), Some("false"));
     assert!(file.result("partial").unwrap().contains("disk is full"));
     drop(disk);
+
+    // A disk that stalls: the CSV goes into a FIFO whose reader takes
+    // nothing for 8 s, so the writer blocks and its queue (2048 batches,
+    // one per daemon poll: 2–4 s) overflows.
+    // What it could not take is counted and located (cause: writer), and
+    // the rows the file holds and the losses cover every cycle once.
+    let fifo = temp("stall.csv");
+    let _ = std::fs::remove_file(&fifo);
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            let mut f = std::fs::File::open(&fifo).unwrap();
+            std::thread::sleep(Duration::from_secs(8));
+            let mut text = String::new();
+            std::io::Read::read_to_string(&mut f, &mut text).unwrap();
+            text
+        })
+    };
+    let (code, r) = record(&instance, &["--duration", "10", "--signals", "e_nm,state", "--out", arg(&fifo)]);
+    println!("{r}");
+    let text = reader.join().unwrap();
+    assert_eq!((code, &r["partial"]), (Some(2), &serde_json::Value::Null), "lossy, not partial: {r}");
+    let losses = r["losses"].as_array().unwrap();
+    assert!(!losses.is_empty() && losses.iter().all(|l| l["cause"] == "writer"), "{r}");
+    assert!(losses.len() <= 3, "a stall is one loss, not one per batch: {r}");
+    assert_eq!(r["reserve_unsupported"], true, "a FIFO keeps no reserve");
+    let lost: u64 = losses.iter().map(|l| l["rows"].as_u64().unwrap()).sum();
+    assert_eq!(r["lost"].as_u64(), Some(lost));
+    let ks: Vec<u64> = text.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(ks.len() as u64, r["rows"].as_u64().unwrap(), "the file holds what the report says");
+    let mut covered: Vec<(u64, u64)> = ks.iter().map(|&k| (k, k)).collect();
+    covered.extend(losses.iter().map(|l| (l["first_k"].as_u64().unwrap(), l["last_k"].as_u64().unwrap())));
+    covered.sort_unstable();
+    let (first, last) = (r["trigger_k"].as_u64().unwrap(), ks.last().copied().unwrap());
+    assert_eq!(covered[0].0, first);
+    assert!(covered.windows(2).all(|w| w[1].0 == w[0].1 + 1), "rows and losses tile the cycles, none twice");
+    assert_eq!(covered.last().unwrap().1, last);
     let _ = daemon.kill();
     let _ = daemon.wait();
 }

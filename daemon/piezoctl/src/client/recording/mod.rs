@@ -236,7 +236,7 @@ pub fn record(link: &Link, instance: &str, o: &RecordOptions, stop: &AtomicBool)
         // The daemon's host, as it names itself.
         host: run.as_ref().and_then(|r| r["host"].as_str()).unwrap_or_default().to_owned(),
         piezoctl: env!("CARGO_PKG_VERSION"),
-        reserve_unsupported: false,
+        reserve_unsupported: sink.reserve_unsupported(),
     };
     report.cpu_s = cpu_s();
     report.bytes = sink.finish(&report, run.as_ref())?;
@@ -273,7 +273,7 @@ mod tests {
         assert!(written.hand_over(rows(40..45), &tx, &mut w));
         assert_eq!((written.first_k, written.last_k, written.rows), (Some(0), Some(19), 20));
         let lost = |first_k, last_k, rows| Loss { first_k, last_k, rows, cause: Cause::Writer };
-        assert_eq!(w.losses, [lost(20, 39, 20), lost(40, 44, 5)]);
+        assert_eq!(w.losses, [lost(20, 44, 25)], "one loss, however many batches it spans");
         assert_eq!(rx.recv().unwrap().len(), 20, "what was handed over is whole");
         drop(rx);
         assert!(!written.hand_over(rows(45..46), &tx, &mut w), "the writer is gone");

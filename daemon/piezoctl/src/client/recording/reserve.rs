@@ -27,8 +27,8 @@ pub struct Reserved {
     reserved_to: u64,
     /// The reserve could not grow: end the recording.
     full: Arc<AtomicBool>,
-    /// The file system cannot reserve (no `fallocate`): a full disk then
-    /// fails a write instead of ending the file cleanly.
+    /// The file cannot reserve (a file system without `fallocate`, a
+    /// pipe): a full disk then fails a write instead of ending the file cleanly.
     pub unsupported: bool,
 }
 
@@ -57,11 +57,14 @@ impl Reserved {
                     self.reserved_to += len;
                     return;
                 }
-                Err(e) if e.raw_os_error() == Some(libc::EOPNOTSUPP) => {
+                // No room: try the margin alone, then call the disk full.
+                Err(e) if matches!(e.raw_os_error(), Some(libc::ENOSPC | libc::EDQUOT | libc::EFBIG)) => {}
+                // This file cannot reserve (a file system without
+                // fallocate, a pipe, a device): written without a reserve.
+                Err(_) => {
                     self.unsupported = true;
                     return;
                 }
-                Err(_) => {}
             }
         }
         self.full.store(true, Ordering::Relaxed);
@@ -86,7 +89,11 @@ impl Reserved {
             }
             self.reserved_to = self.end;
         }
-        self.file.sync_data()
+        match self.file.sync_data() {
+            // A pipe or a character device has nothing to sync.
+            Err(e) if e.raw_os_error() == Some(libc::EINVAL) => Ok(()),
+            r => r,
+        }
     }
 }
 

@@ -30,6 +30,8 @@ pub trait Sink: Send {
     fn finish(self: Box<Self>, report: &RecordingReport, run: Option<&serde_json::Value>) -> Result<u64, Error>;
     /// Set when the disk is (nearly) full.
     fn full(&self) -> Arc<AtomicBool>;
+    /// The file cannot keep a reserve (a full disk then fails a write).
+    fn reserve_unsupported(&self) -> bool;
 }
 
 /// Opens the sink `path`'s extension names (`.mcap` or `.csv`).
@@ -187,8 +189,6 @@ impl Sink for McapSink {
             let data = serde_json::json!({"k": k, "trigger": report.trigger}).to_string();
             self.message(self.trigger_channel, 0, report.trigger_realtime_ns, data.as_bytes())?;
         }
-        let mut report = report.clone();
-        report.reserve_unsupported = self.unsupported_reserve;
         let mut records = vec![("piezod.recording", report.description()), ("piezod.result", report.result())];
         if let Some(run) = run {
             records.push(("piezod.run", run_metadata(run)));
@@ -215,6 +215,10 @@ impl Sink for McapSink {
 
     fn full(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.full)
+    }
+
+    fn reserve_unsupported(&self) -> bool {
+        self.unsupported_reserve
     }
 }
 
@@ -265,6 +269,10 @@ impl Sink for CsvSink {
 
     fn full(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.full)
+    }
+
+    fn reserve_unsupported(&self) -> bool {
+        self.out.get_ref().unsupported
     }
 }
 

@@ -144,6 +144,16 @@ impl Window {
             return;
         }
         let rows = (last_k - first_k) / self.divider + 1;
+        // A loss that goes on from the last one, for the same cause, is the
+        // same loss: a stall of seconds is one entry, not one per batch.
+        if let Some(l) = self.losses.last_mut()
+            && l.cause == cause
+            && first_k == l.last_k + self.divider
+        {
+            l.last_k = last_k;
+            l.rows += rows;
+            return;
+        }
         self.losses.push(Loss { first_k, last_k, rows, cause });
     }
 
@@ -221,6 +231,20 @@ mod tests {
         );
         w.lose(12, 20, Cause::Writer);
         assert_eq!(w.lost(), 3 + 2 + 9);
+        // A loss that goes on from the last, for the same cause, extends it;
+        // another cause, or a row between them, makes a new one.
+        w.lose(21, 30, Cause::Writer);
+        w.lose(31, 31, Cause::Transport);
+        w.lose(33, 34, Cause::Transport);
+        let tail = Loss { first_k: 12, last_k: 30, rows: 19, cause: Cause::Writer };
+        assert_eq!(
+            w.losses[2..],
+            [
+                tail,
+                Loss { first_k: 31, last_k: 31, rows: 1, cause: Cause::Transport },
+                Loss { first_k: 33, last_k: 34, rows: 2, cause: Cause::Transport }
+            ]
+        );
     }
 
     #[test]
