@@ -36,6 +36,9 @@
 #define PIEZOD_FLAG_AT_TRAVEL_LIMIT 128u
 #define PIEZOD_FLAG_OUTPUT_SATURATED 256u
 #define PIEZOD_FLAG_INPUTS_HELD 512u
+#define PIEZOD_FLAG_ON_TARGET_X 1024u
+#define PIEZOD_FLAG_ON_TARGET_Y 2048u
+#define PIEZOD_FLAG_ON_TARGET_Z 4096u
 
 /* Command.kind (arguments: see daemon/protocol/src/request.rs) */
 #define PIEZOD_CMD_FEEDBACK_GAIN 1u
@@ -56,6 +59,7 @@
 #define PIEZOD_CMD_RECORD_START 16u
 #define PIEZOD_CMD_RECORD_STOP 17u
 #define PIEZOD_CMD_RECORD_TRIGGER 18u
+#define PIEZOD_CMD_ON_TARGET 19u
 
 /* CommandReply.code */
 #define PIEZOD_REJECT_VERSION 1u
@@ -147,7 +151,7 @@ typedef struct {
     uint32_t iic_state;
     uint32_t axes;
     uint32_t stage; /* 0 walking piezo, 1 nanopositioner */
-    uint32_t reserved;
+    uint32_t on_target; /* bit i: axis i (x, y, z) on target */
     uint64_t iic_iteration;
     double iic_trial_rms_nm;
     uint64_t iic_trial_samples;

@@ -171,6 +171,11 @@ class Client:
     def set_iic_phi(self, phi: Sequence[float], axis: str = "x") -> str:
         return self._send("iic-phi", data=phi, axis=axis)
 
+    def set_on_target(self, window_nm: float, settle_s: float, axis: str = "x") -> str:
+        """The axis's on-target window and settling time (`status()["on_target"]`
+        bit i: axis i on target; telemetry flags `messages.FLAG_ON_TARGET_X << i`)."""
+        return self._send("on-target", [window_nm, settle_s], axis=axis)
+
     def clear_fault(self) -> str:
         return self._send("clear-fault")
 

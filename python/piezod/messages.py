@@ -27,6 +27,9 @@ FLAG_IIC_LEARNING_OFF = 64
 FLAG_AT_TRAVEL_LIMIT = 128
 FLAG_OUTPUT_SATURATED = 256
 FLAG_INPUTS_HELD = 512
+FLAG_ON_TARGET_X = 1024
+FLAG_ON_TARGET_Y = 2048
+FLAG_ON_TARGET_Z = 4096
 
 # Command.kind
 CMD = {
@@ -48,6 +51,7 @@ CMD = {
     "record-start": 16,
     "record-stop": 17,
     "record-trigger": 18,
+    "on-target": 19,
 }
 
 # The data recorder's signals, in their wire order: a signal's id is
@@ -56,6 +60,7 @@ CMD = {
 SIGNALS = [
     "r_nm", "y_nm", "e_nm", "u_v", "ff_v", "cap_nm", "u_hz", "w_nm", "n_samples", "alpha_rad",
     "v1_v", "v2_v", "v3_v", "v4_v", "trial", "state", "flags", "fault", "wake_us", "exec_us",
+    "on_target",
 ]
 LOOP_SIGNALS = {"trial", "state", "flags", "fault", "wake_us", "exec_us"}
 WALKING_SIGNALS = {"cap_nm", "u_hz", "w_nm", "n_samples", "alpha_rad", "v1_v", "v2_v", "v3_v", "v4_v"}
@@ -156,7 +161,7 @@ class Status(ctypes.Structure):
         ("iic_state", ctypes.c_uint32),
         ("axes", ctypes.c_uint32),
         ("stage", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("on_target", ctypes.c_uint32),
         ("iic_iteration", ctypes.c_uint64),
         ("iic_trial_rms_nm", ctypes.c_double),
         ("iic_trial_samples", ctypes.c_uint64),

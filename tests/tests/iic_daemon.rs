@@ -111,6 +111,60 @@ fn a_new_trial_length_identifies_again_and_a_cleared_fault_resumes_learning() {
     assert_eq!(daemon.wait().unwrap().code(), Some(0));
 }
 
+/// `piezoctl …`'s exit code and the JSON it printed.
+fn run_json(args: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let out = piezoctl(args);
+    let json = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("{args:?}: {:?} {}", out.status, String::from_utf8_lossy(&out.stderr)));
+    (out.status.code(), json)
+}
+
+#[test]
+fn a_held_setpoint_is_on_target_in_telemetry_status_and_recorder_and_a_tight_window_times_out() {
+    let (mut daemon, instance) = start("iic-on-target", "40", "");
+    // Learning (a setpoint takes effect at a trial boundary, after the identification).
+    wait(&instance, Duration::from_secs(25), |s| s["iic_state"] == 1);
+    // A moving reference (the triangle) is never on target.
+    let moving = wait(&instance, Duration::from_secs(3), |s| s["state"] == 2);
+    assert_eq!(moving["on_target"], serde_json::json!([]), "{moving}");
+    // Held (amplitude 0), then a move to 1 µm waited for.
+    assert_eq!(set(&instance, &["triangle", "0"])["accepted"], true);
+    let i = instance.as_str();
+    let (code, r) = run_json(&["set", "--instance", i, "setpoint", "1000", "--wait-on-target", "--timeout", "5"]);
+    println!("{r}");
+    assert_eq!((code, &r["on_target"]), (Some(0), &serde_json::json!(true)), "{r}");
+    assert!(r["e_nm"].as_f64().unwrap().abs() <= 10.0, "inside the profile's 10 nm window: {r}");
+    let held = wait(&instance, Duration::from_secs(3), |s| s["on_target"] == serde_json::json!(["x"]));
+    assert_eq!(held["on_target"], serde_json::json!(["x"]), "the status says so: {held}");
+    // The recorder's on_target column agrees with the error and the window.
+    let out = std::env::temp_dir().join(format!("piezod-test-{}-on-target.csv", std::process::id()));
+    let (code, rec) =
+        run_json(&["record", "--instance", i, "--signals", "on_target,e_nm", "--duration", "0.2", "--out", arg(&out)]);
+    assert_eq!(code, Some(0), "{rec}");
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let rows: Vec<(f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').skip(2).map(|x| x.parse().unwrap()).collect();
+            (v[0], v[1])
+        })
+        .collect();
+    assert_eq!(rows.len(), 4000);
+    assert!(rows.iter().all(|&(on, e)| on == 0.0 || e.abs() <= 10.0), "on target only inside the window");
+    assert!(rows.iter().filter(|r| r.0 == 1.0).count() > 3000, "held: on target nearly throughout");
+    // A window tighter than the noise: never on target, exit 3 at the timeout.
+    assert_eq!(set(&instance, &["on-target", "0.001", "0.01"])["accepted"], true);
+    let (code, r) = run_json(&["set", "--instance", i, "setpoint", "1500", "--wait-on-target", "--timeout", "1"]);
+    assert_eq!((code, &r["on_target"]), (Some(3), &serde_json::json!(false)), "{r}");
+    // Out of range and a missing axis are refused with their codes.
+    assert_eq!(set(&instance, &["on-target", "0", "0.01"])["code"], 4);
+    assert_eq!(set(&instance, &["on-target", "5", "11"])["code"], 4);
+    assert_eq!(set(&instance, &["--axis", "y", "on-target", "5", "0.01"])["code"], 7);
+    terminate(&mut daemon);
+    assert_eq!(daemon.wait().unwrap().code(), Some(0));
+}
+
 /// SIGTERM: the daemon ramps the outputs safe and exits 0.
 fn terminate(child: &mut Child) {
     let status = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();

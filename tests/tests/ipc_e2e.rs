@@ -254,14 +254,17 @@ fn a_setpoint_is_reached_and_held_and_motion_resumes_with_rc_relearning() {
     let here = read_motion(&out).last().unwrap().1;
     // 3 µm ahead at 10 µm/s: there in 0.3 s, then held.
     let target = (here + 3000.0).round();
-    let reply = set(&instance, &["setpoint", &target.to_string()]);
-    assert_eq!(reply["accepted"], true, "{reply}");
+    let reply = set(&instance, &["setpoint", &target.to_string(), "--wait-on-target", "--timeout", "3"]);
+    assert_eq!((&reply["accepted"], &reply["on_target"]), (&true.into(), &true.into()), "{reply}");
+    assert!(reply["waited_s"].as_f64().unwrap() >= 0.25, "3 µm at 10 µm/s take 0.3 s: {reply}");
     record_to(&instance, "1.5", &out);
     let rows = read_motion(&out);
     let held = &rows[rows.len() - 1000..];
     assert!(held.iter().all(|&(_, r, _, _)| r == target), "the reference must hold {target} nm");
     let worst = held.iter().map(|&(_, _, e, _)| e.abs()).fold(0.0, f64::max);
     assert!(worst < 10.0, "holding with feedback alone, |e| ≤ {worst} nm");
+    let on_target = protocol::messages::FLAG_ON_TARGET_X;
+    assert!(held.iter().all(|&(_, _, _, f)| f & on_target != 0), "inside the 10 nm window, held: on target");
     assert!(held.iter().all(|&(_, _, _, f)| f & 1 == 0), "RC is off while α stands still");
     // Moving again: RC relearns.
     assert_eq!(set(&instance, &["velocity", "10"])["accepted"], true);

@@ -357,15 +357,31 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Set { instance, axis, what } => {
-            let _deadline = Deadline::arm(IPC_DEADLINE, &instance, remote);
             let command = WireCommand::try_from(&Addressed { axis, request: what.request()? })?;
-            let reply = client::send_command(&link()?, &instance, command, Duration::from_secs(5))?;
-            let text = reply.text();
-            piezoctl::say!(
-                "{}",
-                serde_json::json!({"accepted": reply.accepted == 1, "code": reply.code, "reason": text})
-            );
-            Ok(if reply.accepted == 1 { ExitCode::SUCCESS } else { ExitCode::from(2) })
+            let (reply, waited) = match what {
+                SetWhat::Setpoint { nm, wait_on_target: true, timeout, .. } => {
+                    let timeout = positive_s("--timeout", timeout)?;
+                    let _deadline = Deadline::arm(IPC_DEADLINE + timeout, &instance, remote);
+                    client::on_target::set_and_wait(&link()?, &instance, axis, command, nm, timeout)?
+                }
+                _ => {
+                    let _deadline = Deadline::arm(IPC_DEADLINE, &instance, remote);
+                    (client::send_command(&link()?, &instance, command, Duration::from_secs(5))?, None)
+                }
+            };
+            let mut answer =
+                serde_json::json!({"accepted": reply.accepted == 1, "code": reply.code, "reason": reply.text()});
+            if let Some(w) = &waited {
+                answer["on_target"] = w.on_target.into();
+                answer["waited_s"] = w.waited_s.into();
+                answer["e_nm"] = w.e_nm.into();
+            }
+            piezoctl::say!("{answer}");
+            Ok(match (reply.accepted == 1, waited) {
+                (false, _) => ExitCode::from(2),
+                (true, Some(w)) if !w.on_target => ExitCode::from(3),
+                _ => ExitCode::SUCCESS,
+            })
         }
         Command::Record { instance, duration, out, signals: Some(signals), trigger, pre, divide, no_compression } => {
             let out =

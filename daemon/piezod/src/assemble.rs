@@ -128,8 +128,12 @@ pub fn prepare_walking<B: OpensWalking>(
     let kind = p.design.repetitive.controller;
     let (station, plan, design) =
         walking_station(p, backend.walking(p)?, backend.walking_limits(), kind, p.reference.velocity_um_s)?;
-    let parts =
-        WalkingParts { station: Box::new(station), shared: shared_queues(&p.common), plan, design: Box::new(design) };
+    let parts = WalkingParts {
+        station: Box::new(station),
+        shared: shared_queues(&p.common, 1),
+        plan,
+        design: Box::new(design),
+    };
     let rt = rt_params::<B>(&p.common, require_rt);
     Ok(Prepared { parts, rt, controller: kind.name(), backend: B::NAME })
 }
@@ -146,9 +150,13 @@ pub fn prepare_nanopositioner<B: OpensNanopositioner>(
     Ok(Prepared { parts, rt, controller: "robust-iic", backend: B::NAME })
 }
 
-/// The queues the RT loop shares: the telemetry ring and the flight recorder's.
-fn shared_queues<C>(c: &Common) -> Arc<RtShared<C>> {
-    RtShared::new(c.telemetry_samples, c.blackbox().ring_cycles(c.rate))
+/// The queues the RT loop shares (the telemetry ring and the flight
+/// recorder's), and the on-target window of each of the stage's `axes`.
+fn shared_queues<C>(c: &Common, axes: usize) -> Arc<RtShared<C>> {
+    let shared = RtShared::new(c.telemetry_samples, c.blackbox().ring_cycles(c.rate));
+    let l = &c.file.rt_loop;
+    shared.on_target.configure(axes, l.on_target_window_nm, l.on_target_settle_s);
+    shared
 }
 
 /// The RT loop's settings, in cycles of the loop's rate.
@@ -253,7 +261,7 @@ pub fn nanopositioner<S: NanopositionerStage>(
     ensure(stage.channels() >= axes.len(), || {
         format!("the profile controls {} axes; the stage reads {} capacitive sensors", axes.len(), stage.channels())
     })?;
-    let shared = shared_queues(common);
+    let shared = shared_queues(common, axes.len());
     let (mut players, mut learners, mut stats) = (Vec::new(), Vec::new(), Vec::new());
     for AxisLoop { axis, own, cfb, .. } in axes {
         // The identification drives ±prbs_amplitude_v open loop: the device must take it.

@@ -74,6 +74,14 @@ pub const FLAG_OUTPUT_SATURATED: u32 = 256;
 /// No new measurement this cycle: the fieldbus rode through a lost frame
 /// (`ethercat.max_missed_frames`) and the loop ran on the last one.
 pub const FLAG_INPUTS_HELD: u32 = 512;
+/// On target: the axis's reference has held still and its measured
+/// position stayed within the on-target window of it for the settling
+/// time (x, or the walking piezo's position; then y, z).
+pub const FLAG_ON_TARGET_X: u32 = 1024;
+pub const FLAG_ON_TARGET_Y: u32 = 2048;
+pub const FLAG_ON_TARGET_Z: u32 = 4096;
+/// The on-target flag of axis `i` (0 x, 1 y, 2 z) is `FLAG_ON_TARGET_X << i`.
+pub const ON_TARGET_SHIFT: u32 = 10;
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -141,7 +149,8 @@ pub struct Status {
     /// 0 the walking piezo, 1 a nanopositioner (what the data recorder's
     /// signal names are looked up against).
     pub stage: u32,
-    pub reserved: u32,
+    /// Bit i: axis i (x, y, z) is on target (`FLAG_ON_TARGET_X` shifted down to bit 0).
+    pub on_target: u32,
     pub iic_iteration: u64,
     pub iic_trial_rms_nm: f64,
     pub iic_trial_samples: u64,
@@ -173,7 +182,7 @@ impl Default for Status {
             iic_state: 0,
             axes: 1,
             stage: 0,
-            reserved: 0,
+            on_target: 0,
             iic_iteration: 0,
             iic_trial_rms_nm: 0.0,
             iic_trial_samples: 0,

@@ -57,6 +57,7 @@ wire_enum! {
         RecordStart = 16 => "record-start",
         RecordStop = 17 => "record-stop",
         RecordTrigger = 18 => "record-trigger",
+        OnTarget = 19 => "on-target",
     }
 }
 
@@ -153,6 +154,8 @@ pub enum Request {
     RecordStop,
     /// Fire a recording's `command` trigger.
     RecordTrigger,
+    /// The addressed axis's on-target window and settling time.
+    OnTarget { window_nm: f64, settle_s: f64 },
 }
 
 /// `v` as a whole number of at least `min`, or why not.
@@ -229,6 +232,7 @@ impl TryFrom<&Command> for Request {
             CommandKind::RecordStart => record_start(c)?,
             CommandKind::RecordStop => Request::RecordStop,
             CommandKind::RecordTrigger => Request::RecordTrigger,
+            CommandKind::OnTarget => Request::OnTarget { window_nm: a0, settle_s: a1 },
         })
     }
 }
@@ -279,6 +283,7 @@ impl Request {
             Request::RecordStart { .. } => CommandKind::RecordStart,
             Request::RecordStop => CommandKind::RecordStop,
             Request::RecordTrigger => CommandKind::RecordTrigger,
+            Request::OnTarget { .. } => CommandKind::OnTarget,
         }
     }
 
@@ -321,6 +326,7 @@ impl Request {
             }
             Request::Trial { periods } => (args(*periods as f64, 0.0), Vec::new()),
             Request::Setpoint { nm, speed_um_s } => (args(*nm, speed_um_s.unwrap_or(0.0)), Vec::new()),
+            Request::OnTarget { window_nm, settle_s } => (args(*window_nm, *settle_s), Vec::new()),
         }
     }
 }
@@ -405,6 +411,7 @@ mod tests {
         round_trip(Request::Triangle { amplitude_nm: 2500.0, frequency_hz: Some(25.0) });
         round_trip(Request::Trial { periods: 5 });
         round_trip(Request::Setpoint { nm: -300.0, speed_um_s: Some(4.0) });
+        round_trip(Request::OnTarget { window_nm: 5.0, settle_s: 0.01 });
         let to_z = Addressed { axis: Axis::Z, request: Request::IicReset };
         let c = Command::try_from(&to_z).unwrap();
         assert_eq!((c.axis, Addressed::try_from(&c).unwrap()), (2, to_z));

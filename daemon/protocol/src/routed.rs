@@ -6,7 +6,8 @@
 use crate::request::{Reject, Rejection, Request};
 use crate::signals::{Signal, Trigger};
 
-/// What the loop does for any stage, on axis x.
+/// What the loop does for any stage: on axis x, but for the on-target
+/// window, which is the addressed axis's.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LoopRequest {
     /// Leave the Fault state: start over from where the stage stands.
@@ -15,6 +16,8 @@ pub enum LoopRequest {
     BlackboxSave,
     /// The data recorder's.
     Record(Recording),
+    /// The addressed axis's on-target window and settling time.
+    OnTarget { window_nm: f64, settle_s: f64 },
 }
 
 /// A data-recorder request.
@@ -35,6 +38,7 @@ fn loop_request(r: Request) -> Result<LoopRequest, Rejection> {
         }
         Request::RecordStop => LoopRequest::Record(Recording::Stop),
         Request::RecordTrigger => LoopRequest::Record(Recording::Trigger),
+        Request::OnTarget { window_nm, settle_s } => LoopRequest::OnTarget { window_nm, settle_s },
         other => {
             return Err(Rejection::new(Reject::NotApplicable, format!("{} is not the loop's", other.kind().name())));
         }
@@ -103,7 +107,8 @@ impl StageRequest for WalkingRequest {
             | Request::BlackboxSave
             | Request::RecordStart { .. }
             | Request::RecordStop
-            | Request::RecordTrigger) => return loop_request(r).map(Routed::Loop),
+            | Request::RecordTrigger
+            | Request::OnTarget { .. }) => return loop_request(r).map(Routed::Loop),
             Request::FeedbackGain { k, f_zc_hz } => Self::Feedback { k, f_zc_hz },
             Request::Repetitive { enabled } => Self::Repetitive { enabled },
             Request::DelayRange { min_samples, max_samples } => Self::DelayRange { min_samples, max_samples },
@@ -137,7 +142,8 @@ impl StageRequest for NanopositionerRequest {
             | Request::BlackboxSave
             | Request::RecordStart { .. }
             | Request::RecordStop
-            | Request::RecordTrigger) => return loop_request(r).map(Routed::Loop),
+            | Request::RecordTrigger
+            | Request::OnTarget { .. }) => return loop_request(r).map(Routed::Loop),
             Request::FeedbackGain { k, .. } => Self::FeedbackGain { k },
             Request::IicLearning { enabled } => Self::Learning { enabled },
             Request::IicReset => Self::Reset,

@@ -51,6 +51,8 @@ wire_enum! {
         Wake = 18 => "wake_us",
         /// The cycle's execution time up to the record, µs.
         Exec = 19 => "exec_us",
+        /// 1 while the axis is on target (`messages::FLAG_ON_TARGET_X`), else 0.
+        OnTarget = 20 => "on_target",
     }
 }
 
@@ -71,7 +73,7 @@ impl Quantity {
     pub fn scope(self) -> Scope {
         use Quantity::*;
         match self {
-            Reference | Measured | Error => Scope::EveryAxis,
+            Reference | Measured | Error | OnTarget => Scope::EveryAxis,
             OutputVolts | Feedforward => Scope::NanopositionerAxis,
             Capacitive | OutputHz | Memory | Delay | Alpha | Leg1 | Leg2 | Leg3 | Leg4 => Scope::Walking,
             Trial | State | Flags | Fault | Wake | Exec => Scope::Loop,
@@ -199,6 +201,7 @@ impl Signal {
             (Fault, _) => stamps.fault as f64,
             (Wake, _) => stamps.wake_late_ns as f64 / 1000.0,
             (Exec, _) => stamps.exec_ns as f64 / 1000.0,
+            (OnTarget, _) => f64::from((s.flags >> (crate::messages::ON_TARGET_SHIFT + i as u32)) & 1),
         }
     }
 
@@ -432,8 +435,8 @@ mod tests {
         for s in Signal::every(THREE).into_iter().chain(Signal::every(WALKING)) {
             assert_eq!(Signal::from_id(s.id()), Some(s));
         }
-        assert_eq!(Signal::every(WALKING).len(), 12 + 6);
-        assert_eq!(Signal::every(THREE).len(), 15 + 6);
+        assert_eq!(Signal::every(WALKING).len(), 13 + 6);
+        assert_eq!(Signal::every(THREE).len(), 18 + 6);
         assert_eq!(Quantity::Wake.unit(), "us");
         assert_eq!(Quantity::Trial.unit(), "");
     }

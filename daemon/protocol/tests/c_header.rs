@@ -40,6 +40,9 @@ fn the_c_header_matches_the_rust_messages() {
         ("PIEZOD_FLAG_AT_TRAVEL_LIMIT", FLAG_AT_TRAVEL_LIMIT),
         ("PIEZOD_FLAG_OUTPUT_SATURATED", FLAG_OUTPUT_SATURATED),
         ("PIEZOD_FLAG_INPUTS_HELD", FLAG_INPUTS_HELD),
+        ("PIEZOD_FLAG_ON_TARGET_X", FLAG_ON_TARGET_X),
+        ("PIEZOD_FLAG_ON_TARGET_Y", FLAG_ON_TARGET_Y),
+        ("PIEZOD_FLAG_ON_TARGET_Z", FLAG_ON_TARGET_Z),
     ]
     .iter()
     .map(|(c, v)| (c.to_string(), *v))

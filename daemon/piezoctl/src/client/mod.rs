@@ -1,12 +1,13 @@
 //! The tools' side of a running daemon's services: read its status (and
 //! show it: `shown`), record telemetry with gap accounting, watch it
 //! ([`scope`]), change it ([`set`]),
-//! save its flight recorder ([`blackbox`]), run its data recorder
-//! ([`recording`]), on its host over iceoryx2 or
+//! wait for an axis on target ([`on_target`]), save its flight recorder
+//! ([`blackbox`]), run its data recorder ([`recording`]), on its host over iceoryx2 or
 //! from anywhere through a bridge ([`remote`]).
 
 pub mod blackbox;
 pub mod deadline;
+pub mod on_target;
 pub mod recording;
 pub mod remote;
 pub mod scope;

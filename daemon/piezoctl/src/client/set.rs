@@ -82,7 +82,18 @@ pub enum SetWhat {
         nm: f64,
         #[arg(long, default_value_t = 0.0)]
         speed_um_s: f64,
+        /// Then wait until the axis is on target there (exit 3 if it is not
+        /// within --timeout).
+        #[arg(long)]
+        wait_on_target: bool,
+        /// Seconds --wait-on-target waits.
+        #[arg(long, default_value_t = 5.0, requires = "wait_on_target")]
+        timeout: f64,
     },
+    /// The axis's on-target window (nm) and settling time (s): on target
+    /// once its reference holds still and the position has stayed within
+    /// the window of it that long.
+    OnTarget { window_nm: f64, settle_s: f64 },
 }
 
 /// The file format of `set learning-filter` (and `piezoctl design --export-learning`).
@@ -125,7 +136,10 @@ impl SetWhat {
                 Request::Triangle { amplitude_nm: *amplitude_nm, frequency_hz: nonzero(*frequency_hz) }
             }
             SetWhat::Trial { periods } => Request::Trial { periods: *periods },
-            SetWhat::Setpoint { nm, speed_um_s } => Request::Setpoint { nm: *nm, speed_um_s: nonzero(*speed_um_s) },
+            SetWhat::Setpoint { nm, speed_um_s, .. } => Request::Setpoint { nm: *nm, speed_um_s: nonzero(*speed_um_s) },
+            SetWhat::OnTarget { window_nm, settle_s } => {
+                Request::OnTarget { window_nm: *window_nm, settle_s: *settle_s }
+            }
         })
     }
 }

@@ -24,6 +24,8 @@ pub struct StatusView {
     pub axes: u32,
     pub more_axes_iic_state: [u32; 2],
     pub more_axes_trial_rms_nm: [f64; 2],
+    /// The axes on target at the status's second (`x`, `y`, `z`).
+    pub on_target: Vec<&'static str>,
     pub fault: String,
     pub line: String,
 }
@@ -46,6 +48,7 @@ impl StatusView {
             axes: s.axes,
             more_axes_iic_state: s.more_axes_iic_state,
             more_axes_trial_rms_nm: s.more_axes_trial_rms_nm,
+            on_target: Axis::ALL.iter().filter(|a| s.on_target >> a.index() & 1 == 1).map(|a| a.name()).collect(),
             fault: text(&s.fault),
             line: status_line(s),
         }

@@ -24,7 +24,7 @@ pub use iic_loop::{AxisLoop, IicLoop, POOL_BUFFERS, SPARE_BUFFERS};
 pub use iic_settings::{AxisSettings, TrialSettings};
 pub use profile::{
     Config, DaemonConfig, DesignConfig, EmulatedFault, EmulatedFaultKind, EmulatorConfig, HalBackend, LoopConfig,
-    ReferenceConfig, StageKind,
+    ON_TARGET_SETTLE_S, ON_TARGET_WINDOW_NM, ReferenceConfig, StageKind,
 };
 pub use rate::Rate;
 pub use rules::MAX_INSTANCE_CHARS;

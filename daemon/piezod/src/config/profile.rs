@@ -167,16 +167,30 @@ pub enum EmulatedFaultKind {
 #[serde(deny_unknown_fields, default)]
 pub struct LoopConfig {
     pub sample_rate_hz: f64,
+    /// On target: the reference held still and |reference − position| ≤
+    /// this window for `on_target_settle_s` (every axis; `piezoctl set
+    /// --axis A on-target` changes one at run time).
+    pub on_target_window_nm: f64,
+    pub on_target_settle_s: f64,
 }
 
 /// The range of each of its numbers.
 impl Bounded for LoopConfig {
-    const BOUNDS: &'static [Bound] = &[Bound::new("sample_rate_hz", 100.0, 100_000.0)];
+    const BOUNDS: &'static [Bound] = &[
+        Bound::new("sample_rate_hz", 100.0, 100_000.0),
+        Bound::new("on_target_window_nm", ON_TARGET_WINDOW_NM.0, ON_TARGET_WINDOW_NM.1),
+        Bound::new("on_target_settle_s", ON_TARGET_SETTLE_S.0, ON_TARGET_SETTLE_S.1),
+    ];
 }
+
+/// The on-target window's range (nm) and the settling time's (s), for the
+/// profile and the run-time request alike.
+pub const ON_TARGET_WINDOW_NM: (f64, f64) = (1e-3, 1e6);
+pub const ON_TARGET_SETTLE_S: (f64, f64) = (0.0, 10.0);
 
 impl Default for LoopConfig {
     fn default() -> Self {
-        Self { sample_rate_hz: 4000.0 }
+        Self { sample_rate_hz: 4000.0, on_target_window_nm: 10.0, on_target_settle_s: 0.01 }
     }
 }
 

@@ -11,6 +11,7 @@ mod cycle;
 mod events;
 mod histogram;
 mod lifecycle;
+pub mod on_target;
 mod os;
 pub mod recording;
 mod rt_loop;

@@ -15,6 +15,7 @@ use super::cycle::{Lifecycle, LifecycleLimits};
 use super::events::EventKind;
 use super::histogram::LatencyHistogram;
 use super::lifecycle::FaultReason;
+use super::on_target::OnTarget;
 use super::os;
 use super::recording::{Cycle, Recorder, held_sample};
 use super::shared::{Interval, RtShared};
@@ -139,6 +140,7 @@ struct Loop {
     interval_delay: Option<(usize, usize)>,
     consecutive_overruns: u64,
     recorder: Recorder,
+    on_target: OnTarget,
 }
 
 impl Loop {
@@ -168,14 +170,17 @@ impl Loop {
             if stop {
                 record.flags |= FLAG_STOP_SEEN;
             }
-            let step = life.step(station, stop, shared);
+            let mut step = life.step(station, stop, shared);
             record.changes = step.changes;
-            if let Some(s) = step.sample {
+            if let Some(s) = step.sample.as_mut() {
+                self.on_target.update(s, &shared.on_target);
                 self.recorder.last_trial = s.trial;
                 self.account(s.e_nm, s.delay_samples as usize);
-                if shared.telemetry.push(s).is_err() {
+                if shared.telemetry.push(*s).is_err() {
                     shared.telemetry_dropped.fetch_add(1, Ordering::Relaxed);
                 }
+            } else {
+                self.on_target.clear(&shared.on_target);
             }
 
             let done = os::monotonic_ns();

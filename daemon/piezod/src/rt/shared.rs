@@ -13,6 +13,7 @@ use protocol::messages::TelemetrySample;
 use super::blackbox::BlackboxRing;
 use super::change_log::{CLEAR_FAULT, ChangeLog, ChangeRecord, Recorded};
 use super::events::EventRing;
+use super::on_target::OnTargetShared;
 use super::recording::RecorderShared;
 use super::station::LoopCommand;
 
@@ -56,6 +57,8 @@ pub struct RtShared<C> {
     pub change_log: ChangeLog,
     /// The data recorder's orders and rows (a ring as long as telemetry's).
     pub recorder: RecorderShared,
+    /// Each axis's on-target window and settling time, and the latest bits.
+    pub on_target: OnTargetShared,
 }
 
 impl<C> RtShared<C> {
@@ -77,6 +80,7 @@ impl<C> RtShared<C> {
             blackbox: BlackboxRing::new(blackbox_capacity),
             change_log: ChangeLog::default(),
             recorder: RecorderShared::new(telemetry_capacity),
+            on_target: OnTargetShared::default(),
         })
     }
 

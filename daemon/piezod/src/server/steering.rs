@@ -84,6 +84,9 @@ impl<S: StageRequests> Steering<S> {
                     "the data recorder is the loop's, for every axis: address it to x (signals name their axes)",
                 )),
                 Routed::Loop(LoopRequest::Record(r)) => return self.recorder.handle(r, &self.shared.recorder),
+                Routed::Loop(LoopRequest::OnTarget { window_nm, settle_s }) => {
+                    self.on_target(axis, window_nm, settle_s)
+                }
                 Routed::Loop(LoopRequest::BlackboxSave) => self.save_dump(),
                 Routed::Loop(LoopRequest::ClearFault) => queue(&self.shared, LoopCommand::ClearFault),
                 // Taken in Fault too, but nothing moves until the fault is
@@ -116,6 +119,28 @@ impl<S: StageRequests> Steering<S> {
 }
 
 impl<S: StageRequests> Steering<S> {
+    /// Sets one axis's on-target window and settling time (read by the RT
+    /// thread from its next cycle; the profile's ranges).
+    fn on_target(&self, axis: Axis, window_nm: f64, settle_s: f64) -> Result<String, Rejection> {
+        use crate::config::{ON_TARGET_SETTLE_S, ON_TARGET_WINDOW_NM};
+        let ot = &self.shared.on_target;
+        if axis as usize >= ot.axes() {
+            return Err(Rejection::new(Reject::NotApplicable, format!("the stage has no {} axis", axis.name())));
+        }
+        let (w, s) = (ON_TARGET_WINDOW_NM, ON_TARGET_SETTLE_S);
+        if !(w.0..=w.1).contains(&window_nm) || !(s.0..=s.1).contains(&settle_s) {
+            return Err(Rejection::new(
+                Reject::OutOfRange,
+                format!(
+                    "on-target window {window_nm} nm in [{}, {}], settling {settle_s} s in [{}, {}]",
+                    w.0, w.1, s.0, s.1
+                ),
+            ));
+        }
+        ot.set(axis as usize, window_nm, settle_s);
+        Ok(format!("{}: on target within {window_nm} nm for {settle_s} s", axis.name()))
+    }
+
     /// Orders a dump of the flight recorder's window; the reply is its path.
     fn save_dump(&self) -> Result<String, Rejection> {
         let Some(save) = &self.save_dump else {

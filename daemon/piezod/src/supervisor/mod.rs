@@ -276,7 +276,7 @@ impl Run<'_> {
                     unsent_status = Some(line);
                 }
                 let dropped = shared.telemetry_dropped.load(Ordering::Relaxed);
-                report::publish_status(&self.ipc, dropped, &i, last_fault.as_deref(), iic);
+                report::publish_status(&self.ipc, dropped, &i, last_fault.as_deref(), iic, &shared.on_target);
                 last_interval = Some(i);
             }
             if last_claim_check.elapsed() >= Duration::from_secs(1) {

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use crate::config::Rate;
 use crate::rt::Interval;
+use crate::rt::on_target::OnTargetShared;
 use crate::server::IpcShared;
 use crate::stations::nanopositioner::IicStats;
 
@@ -89,8 +90,10 @@ pub(super) fn publish_status(
     i: &Interval,
     fault: Option<&str>,
     iic: &[Arc<IicStats>],
+    on_target: &OnTargetShared,
 ) {
     if let Ok(mut s) = ipc.status.lock() {
+        s.on_target = on_target.bits.load(Ordering::Relaxed);
         if let Some(st) = iic.first() {
             s.iic_state = st.state.load(Ordering::Relaxed);
             s.iic_iteration = st.iteration.load(Ordering::Relaxed);

@@ -43,7 +43,7 @@ pub fn layouts() -> Vec<Layout> {
         Status => "piezod_status" {
             version, state, sequence, cycles, overruns, telemetry_dropped, telemetry_batches, subscribers,
             subscriber_lost_batches, rms_error_nm, delay_min, delay_max, wake_p99_us, wake_max_us, exec_max_us,
-            iic_state, axes, stage, reserved, iic_iteration, iic_trial_rms_nm, iic_trial_samples, more_axes_iic_state,
+            iic_state, axes, stage, on_target, iic_iteration, iic_trial_rms_nm, iic_trial_samples, more_axes_iic_state,
             more_axes_trial_rms_nm, fault,
         },
         Command => "piezod_command" { version, kind, len, axis, args, data },
