@@ -20,7 +20,9 @@ piezoctl=${PIEZOCTL:-target/release/piezoctl}
 work=$(mktemp -d)
 instance="recbench-$$"
 sed "s/^instance = .*/instance = \"$instance\"/" deploy/nanopositioner-3axis.toml > "$work/bench.toml"
-"$piezod" run --config "$work/bench.toml" --duration $((3 * seconds + 60)) > /dev/null 2>&1 &
+# Long enough for the three phases however slowly the per-second status
+# reads run (each takes a second and a bit); ended by the trap below.
+"$piezod" run --config "$work/bench.toml" --duration $((5 * seconds + 120)) > /dev/null 2>&1 &
 daemon=$!
 trap 'kill "$daemon" 2>/dev/null || true; rm -rf "$work"' EXIT
 for _ in $(seq 200); do "$piezoctl" status --instance "$instance" > /dev/null 2>&1 && break; sleep 0.1; done
