@@ -238,18 +238,16 @@ fn the_data_recorder_crosses_the_bridge_and_a_killed_remote_tool_releases_it() {
         .args(["--zenoh", &format!("tcp/127.0.0.1:{p}"), "--host", "test-host", "record", "--instance", &instance])
         .args(["--signals", "e_nm", "--trigger", "command", "--out", &format!("{path}.armed.mcap")])
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    common::wait_armed(&mut armed);
     // Asked by `trigger`, which subscribes to nothing (a tool that
-    // subscribed would itself hold the daemon's lease): refused with "no
-    // recording is running" before the remote start arrives and after it ends.
+    // subscribed would itself hold the daemon's lease): accepted while the
+    // remote recording runs, refused with "no recording is running" after.
     let trigger = || Command::new(bin("piezoctl")).args(["trigger", "--instance", &instance]).output().unwrap();
-    let started = Instant::now();
-    while !trigger().status.success() {
-        assert!(started.elapsed() < Duration::from_secs(20), "the remote recording never started");
-        std::thread::sleep(Duration::from_millis(25));
-    }
+    let fired = trigger();
+    assert!(fired.status.success(), "the armed remote recording takes its trigger: {fired:?}");
     let local = || {
         Command::new(bin("piezoctl"))
             .args(["record", "--instance", &instance, "--signals", "e_nm", "--duration", "0.1"])

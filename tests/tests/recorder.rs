@@ -155,18 +155,6 @@ fn spawn_record(instance: &str, args: &[&str]) -> std::process::Child {
         .unwrap()
 }
 
-/// Fires the command trigger as soon as a recording runs (until then it
-/// is refused: "no recording is running").
-fn trigger_once_running(instance: &str) {
-    for _ in 0..200 {
-        if piezoctl(&["trigger", "--instance", instance]).status.success() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(25));
-    }
-    panic!("no recording started");
-}
-
 #[test]
 fn a_command_trigger_record_stop_and_a_second_start_refused_on_the_walking_piezo() {
     let cfg = common::config("reccmd", "");
@@ -174,12 +162,13 @@ fn a_command_trigger_record_stop_and_a_second_start_refused_on_the_walking_piezo
     let mut daemon = spawn_run(&cfg, "30");
     wait_until_up(&instance);
     let out = temp("reccmd.csv");
-    let child = spawn_record(
+    let mut child = spawn_record(
         &instance,
         &["--signals", "e_nm,r_nm,state,alpha_rad,v1_v", "--trigger", "command", "--out", arg(&out)],
     );
-    std::thread::sleep(Duration::from_millis(300));
-    trigger_once_running(&instance);
+    common::wait_armed(&mut child);
+    let fired = piezoctl(&["trigger", "--instance", &instance]);
+    assert!(fired.status.success(), "the armed recording takes its trigger: {fired:?}");
     // A second start is refused with its reason while this one runs.
     let busy = piezoctl(&["record", "--instance", &instance, "--signals", "e_nm", "--out", arg(&temp("busy.csv"))]);
     assert_eq!(busy.status.code(), Some(2));

@@ -166,3 +166,26 @@ pub fn copy_dump(from: &std::path::Path, to: &std::path::Path) {
         std::fs::copy(from.join(&name), to.join(&name)).unwrap();
     }
 }
+
+/// Until the background `piezoctl record` says its recording is armed
+/// (its stderr, which must be piped): from then on a `trigger` reaches it,
+/// so the caller triggers once and asserts the answer instead of retrying
+/// a refusal. Its stderr is drained from here on, so it never blocks.
+pub fn wait_armed(record: &mut Child) {
+    use std::io::BufRead as _;
+    let stderr = record.stderr.take().expect("the recorder's stderr is piped");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let (start, mut said) = (Instant::now(), Vec::new());
+    while let Ok(line) = rx.recv_timeout(Duration::from_secs(30).saturating_sub(start.elapsed())) {
+        if line.contains(" armed, trigger ") {
+            return;
+        }
+        said.push(line);
+    }
+    panic!("the recording was never armed; piezoctl said: {said:?}");
+}

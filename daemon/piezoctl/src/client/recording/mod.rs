@@ -134,6 +134,9 @@ pub fn record(link: &Link, instance: &str, o: &RecordOptions, stop: &AtomicBool)
     let mut feed = Feed::<RecordBatch>::open(link, instance, iox::RECORD)?;
     let start = Request::RecordStart { signals: signals.clone(), divider: o.divider, trigger };
     let session = request(link, instance, start)?;
+    // On stderr, for whoever waits to trigger it (a person, a script): from
+    // now on `piezoctl trigger` reaches this recording.
+    piezod::console::error(&format!("piezoctl: recording {session} armed, trigger '{trigger}'"));
     let (tx, rx) = sync_channel::<Vec<window::Row>>(WRITER_QUEUE);
     let writer = std::thread::Builder::new()
         .name("piezoctl-writer".into())
