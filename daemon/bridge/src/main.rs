@@ -4,8 +4,9 @@
 //! status to Zenoh unchanged, the data recorder's rows while a recording
 //! started through it is listened to ([`recording`]), answers Zenoh queries
 //! on the command key through the instance's request-response service and
-//! on the run key with the run's description (`protocol::remote` has the keys). A process of its own: never inside piezod, never on its
-//! RT CPU (deploy/piezod-bridge@.service).
+//! on the run key with the run's description (`protocol::remote` has the
+//! keys). A process of its own: never inside piezod, never on its RT CPU
+//! (deploy/piezod-bridge@.service).
 
 mod counters;
 mod payload;

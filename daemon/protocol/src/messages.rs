@@ -48,6 +48,17 @@ pub struct TelemetrySample {
     pub more_axes: [AxisSample; 2],
 }
 
+impl TelemetrySample {
+    /// Axis `i`'s reference, position, error and feed-forward (0 x, 1 y, 2 z).
+    #[inline]
+    pub fn axis(&self, i: usize) -> AxisSample {
+        match i {
+            0 => AxisSample { r_nm: self.r_nm, y_nm: self.y_nm, e_nm: self.e_nm, feedforward_v: self.feedforward_v },
+            _ => self.more_axes[(i - 1).min(1)],
+        }
+    }
+}
+
 /// One further axis of a cycle: reference, measured position, error and
 /// the feed-forward part of its output.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -80,8 +91,7 @@ pub const FLAG_INPUTS_HELD: u32 = 512;
 pub const FLAG_ON_TARGET_X: u32 = 1024;
 pub const FLAG_ON_TARGET_Y: u32 = 2048;
 pub const FLAG_ON_TARGET_Z: u32 = 4096;
-/// The on-target flag of axis `i` (0 x, 1 y, 2 z) is `FLAG_ON_TARGET_X << i`.
-pub const ON_TARGET_SHIFT: u32 = 10;
+// The on-target flag of axis i (0 x, 1 y, 2 z) is `FLAG_ON_TARGET_X << i`.
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

@@ -10,7 +10,7 @@
 //! - `piezod/H/I/record`: the data recorder's `RecordBatch`es, while a
 //!   recording started through this bridge has a subscriber here;
 //! - `piezod/H/I/run`: a queryable answering the run's description (JSON:
-//!   build, profile, design; `runtime::current_run`);
+//!   build, profile, design, host; `runtime::current_run`);
 //! - `piezod/H/I/command` and `piezod/H/I/command/<user>`: a queryable; a
 //!   query's payload is a `Command`, its reply a `CommandReply` (the user:
 //!   [`command_key`]);

@@ -175,16 +175,11 @@ impl Signal {
     pub fn value(self, s: &TelemetrySample, stamps: &Stamps) -> f64 {
         use Quantity::*;
         let i = self.axis.index();
-        let other = |f: fn(&crate::messages::AxisSample) -> f64| f(&s.more_axes[i.max(1) - 1]);
         match (self.quantity, i) {
-            (Reference, 0) => s.r_nm,
-            (Reference, _) => other(|a| a.r_nm),
-            (Measured, 0) => s.y_nm,
-            (Measured, _) => other(|a| a.y_nm),
-            (Error, 0) => s.e_nm,
-            (Error, _) => other(|a| a.e_nm),
-            (Feedforward, 0) => s.feedforward_v,
-            (Feedforward, _) => other(|a| a.feedforward_v),
+            (Reference, _) => s.axis(i).r_nm,
+            (Measured, _) => s.axis(i).y_nm,
+            (Error, _) => s.axis(i).e_nm,
+            (Feedforward, _) => s.axis(i).feedforward_v,
             (OutputVolts, _) => s.volts[i.min(3)],
             (Capacitive, _) => s.capacitive_nm,
             (OutputHz, _) => s.u_hz,
@@ -201,7 +196,13 @@ impl Signal {
             (Fault, _) => stamps.fault as f64,
             (Wake, _) => stamps.wake_late_ns as f64 / 1000.0,
             (Exec, _) => stamps.exec_ns as f64 / 1000.0,
-            (OnTarget, _) => f64::from((s.flags >> (crate::messages::ON_TARGET_SHIFT + i as u32)) & 1),
+            (OnTarget, _) => {
+                if s.flags & (crate::messages::FLAG_ON_TARGET_X << i) != 0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
         }
     }
 

@@ -48,10 +48,8 @@ pub fn set_and_wait(
     while start.elapsed() < timeout {
         let Some(b) = feed.next()? else { continue };
         for s in &b.samples[..(b.count as usize).min(b.samples.len())] {
-            last = match axis.index() {
-                0 => (s.r_nm, s.e_nm),
-                i => (s.more_axes[i - 1].r_nm, s.more_axes[i - 1].e_nm),
-            };
+            let a = s.axis(axis.index());
+            last = (a.r_nm, a.e_nm);
             if s.flags & flag != 0 && at_target(last.0) {
                 let waited_s = start.elapsed().as_secs_f64();
                 return Ok((reply, Some(Waited { on_target: true, waited_s, r_nm: last.0, e_nm: last.1 })));

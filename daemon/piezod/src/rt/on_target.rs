@@ -78,15 +78,12 @@ impl OnTarget {
     pub fn update(&mut self, sample: &mut TelemetrySample, shared: &OnTargetShared) {
         let mut bits = 0;
         for axis in 0..shared.axes() {
-            let (r, y) = match axis {
-                0 => (sample.r_nm, sample.y_nm),
-                _ => (sample.more_axes[axis - 1].r_nm, sample.more_axes[axis - 1].y_nm),
-            };
+            let a = sample.axis(axis);
             let window = f64::from_bits(shared.window_nm[axis].load(Ordering::Relaxed));
             let settle_ns = shared.settle_ns[axis].load(Ordering::Relaxed);
-            let still = r == self.last_r_nm[axis];
-            self.last_r_nm[axis] = r;
-            if still && (r - y).abs() <= window {
+            let still = a.r_nm == self.last_r_nm[axis];
+            self.last_r_nm[axis] = a.r_nm;
+            if still && (a.r_nm - a.y_nm).abs() <= window {
                 let since = *self.inside_since_ns[axis].get_or_insert(sample.t_ns);
                 if sample.t_ns - since >= settle_ns {
                     bits |= 1 << axis;
