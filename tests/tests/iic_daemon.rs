@@ -141,15 +141,8 @@ fn a_held_setpoint_is_on_target_in_telemetry_status_and_recorder_and_a_tight_win
     let (code, rec) =
         run_json(&["record", "--instance", i, "--signals", "on_target,e_nm", "--duration", "0.2", "--out", arg(&out)]);
     assert_eq!(code, Some(0), "{rec}");
-    let csv = std::fs::read_to_string(&out).unwrap();
-    let rows: Vec<(f64, f64)> = csv
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').skip(2).map(|x| x.parse().unwrap()).collect();
-            (v[0], v[1])
-        })
-        .collect();
+    let x = &piezoctl::client::recording::read::read_csv(&out).unwrap().groups["/x"];
+    let rows: Vec<(f64, f64)> = x.values["on_target"].iter().copied().zip(x.values["e_nm"].iter().copied()).collect();
     assert_eq!(rows.len(), 4000);
     assert!(rows.iter().all(|&(on, e)| on == 0.0 || e.abs() <= 10.0), "on target only inside the window");
     assert!(rows.iter().filter(|r| r.0 == 1.0).count() > 3000, "held: on target nearly throughout");
