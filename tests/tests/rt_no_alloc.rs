@@ -1,6 +1,7 @@
-//! Every run-time type of control-core, the whole DVRC cycle and the IIC
-//! station with its learner step 10⁶ times in steady state without a
-//! single allocator call (allocation or free).
+//! Every run-time type of control-core, the whole DVRC cycle, the IIC
+//! station with its learner, the data recorder and the on-target tracker
+//! step 10⁶ times in steady state without a single allocator call
+//! (allocation or free).
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
@@ -291,4 +292,31 @@ fn the_data_recorder_copying_and_watching_its_trigger_does_not_allocate() {
     let ((), allocs) = count_allocations(|| (10_000..10_000 + STEPS).for_each(|k| step(&mut recorder, k)));
     assert_eq!(shared.armed(), 1, "recording throughout");
     assert_eq!(allocs, 0, "the recorder allocated {allocs} times in {STEPS} cycles");
+}
+
+#[test]
+fn the_on_target_tracker_of_three_axes_does_not_allocate() {
+    use piezod::rt::on_target::{OnTarget, OnTargetShared};
+    use protocol::messages::{FLAG_ON_TARGET_X, TelemetrySample};
+
+    let shared = OnTargetShared::default();
+    shared.configure(3, 1.0, 0.001);
+    let mut tracker = OnTarget::default();
+    let mut on = 0u64;
+    // A reference held for 0.1 s, then stepped: each axis settles, is on
+    // target, and starts over at the next step.
+    let mut step = |k: usize| {
+        let r = (k / 2000) as f64 * 100.0;
+        let mut sample = TelemetrySample { k: k as u64, t_ns: k as i64 * 50_000, r_nm: r, ..Default::default() };
+        sample.y_nm = r + input(k);
+        for a in &mut sample.more_axes {
+            (a.r_nm, a.y_nm) = (r, r + input(k + 3));
+        }
+        tracker.update(&mut sample, &shared);
+        on += u64::from(sample.flags & FLAG_ON_TARGET_X != 0);
+    };
+    (0..10_000).for_each(&mut step);
+    let ((), allocs) = count_allocations(|| (10_000..10_000 + STEPS).for_each(&mut step));
+    assert!(on > 0, "the tracker found x on target");
+    assert_eq!(allocs, 0, "the on-target tracker allocated {allocs} times in {STEPS} cycles");
 }
