@@ -188,6 +188,21 @@ pub trait PiezoDac: ErrorType {
     fn limits_v(&self) -> (f64, f64);
 }
 
+/// Most digital lines one [`DigitalOutputs`] device drives.
+pub const MAX_OUTPUT_LINES: u32 = 32;
+
+/// Digital output lines (trigger outputs, scan clocks), written as one bit
+/// mask a cycle — bit i is line i — and committed with the cycle's other
+/// outputs at [`CycleIo::end_cycle`], so a line changes on the cycle's
+/// grid: its timing resolution is one cycle. The shape of embedded-hal's
+/// `OutputPin`, for a process image rather than a pin.
+pub trait DigitalOutputs: ErrorType {
+    /// Lines this device drives (0 to [`MAX_OUTPUT_LINES`]); bits above are ignored.
+    fn output_lines(&self) -> u32;
+    /// Sets every line for this cycle.
+    fn write_lines(&mut self, bits: u32) -> Result<(), Self::Error>;
+}
+
 impl<T: CycleIo + ?Sized> CycleIo for &mut T {
     fn start(&mut self) -> Result<(), Self::Error> {
         T::start(self)
@@ -249,6 +264,16 @@ impl<T: CapacitiveSensors + ?Sized> CapacitiveSensors for &mut T {
 
     fn resolution_nm_at(&self, channel: usize) -> f64 {
         T::resolution_nm_at(self, channel)
+    }
+}
+
+impl<T: DigitalOutputs + ?Sized> DigitalOutputs for &mut T {
+    fn output_lines(&self) -> u32 {
+        T::output_lines(self)
+    }
+
+    fn write_lines(&mut self, bits: u32) -> Result<(), Self::Error> {
+        T::write_lines(self, bits)
     }
 }
 

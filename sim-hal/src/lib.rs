@@ -14,6 +14,6 @@ pub use fault::{SimFault, SimFaultKind};
 pub use hysteresis::{
     HysteresisParams, MAX_FRACTION as MAX_HYSTERESIS_FRACTION, MAX_OPERATORS as MAX_HYSTERESIS_OPERATORS,
 };
-pub use nanopositioner::{CrossAxisParams, NanopositionerSim, NanopositionerSimParams};
+pub use nanopositioner::{CrossAxisParams, NanopositionerSim, NanopositionerSimParams, SIM_OUTPUT_LINES};
 pub use rng::Rng;
 pub use walking_piezo::{WalkingPiezoSim, WalkingPiezoSimParams};

@@ -9,7 +9,9 @@
 use control_core::design::{DesignError, DiscreteTf};
 use control_core::iic::NanopositionerPlant;
 use control_core::rt::Sos;
-use hal::{CapacitiveSensors, CycleIo, DAC_CHANNELS, ErrorKind, ErrorType, MAX_SENSOR_CHANNELS, PiezoDac};
+use hal::{
+    CapacitiveSensors, CycleIo, DAC_CHANNELS, DigitalOutputs, ErrorKind, ErrorType, MAX_SENSOR_CHANNELS, PiezoDac,
+};
 use serde::{Deserialize, Serialize};
 
 use profile_bounds::{Bound, Bounded};
@@ -126,7 +128,15 @@ pub struct NanopositionerSim {
     limits_v: (f64, f64),
     fault: Option<ScheduledFault>,
     samples: u64,
+    /// The digital outputs: written this cycle, committed at its end, and
+    /// each line's rising edges so far (what a counter on the line would count).
+    pending_lines: u32,
+    lines: u32,
+    rising_edges: [u64; SIM_OUTPUT_LINES as usize],
 }
+
+/// Digital output lines the simulated stage has (a controller's trigger connector).
+pub const SIM_OUTPUT_LINES: u32 = 8;
 
 /// Seeds y's and z's sensor noise apart from x's, so that x's noise (and
 /// every single-axis figure) stays what it was.
@@ -166,7 +176,20 @@ impl NanopositionerSim {
             limits_v: (p.dac_min_v, p.dac_max_v),
             fault: p.fault.map(|f| f.in_samples(sample_rate_hz)),
             samples: 0,
+            pending_lines: 0,
+            lines: 0,
+            rising_edges: [0; SIM_OUTPUT_LINES as usize],
         })
+    }
+
+    /// The digital outputs as committed at the last cycle's end.
+    pub fn lines(&self) -> u32 {
+        self.lines
+    }
+
+    /// Rising edges line `line` made so far (0 for a line it lacks).
+    pub fn rising_edges(&self, line: u32) -> u64 {
+        self.rising_edges.get(line as usize).copied().unwrap_or(0)
     }
 
     fn fault_now(&self, kind: SimFaultKind) -> bool {
@@ -211,6 +234,11 @@ impl CycleIo for NanopositionerSim {
             a.position_nm = a.plant.step(a.pending_v) + a.coupling_from_x * x.position_nm;
         }
         self.samples += 1;
+        let rising = self.pending_lines & !self.lines;
+        for (line, count) in self.rising_edges.iter_mut().enumerate() {
+            *count += u64::from(rising >> line & 1);
+        }
+        self.lines = self.pending_lines;
         Ok(())
     }
 }
@@ -248,6 +276,18 @@ impl PiezoDac for NanopositionerSim {
 
     fn limits_v(&self) -> (f64, f64) {
         self.limits_v
+    }
+}
+
+impl DigitalOutputs for NanopositionerSim {
+    fn output_lines(&self) -> u32 {
+        SIM_OUTPUT_LINES
+    }
+
+    /// Lines it lacks are ignored, as a connector without those pins would.
+    fn write_lines(&mut self, bits: u32) -> Result<(), SimError> {
+        self.pending_lines = bits & ((1 << SIM_OUTPUT_LINES) - 1);
+        Ok(())
     }
 }
 
@@ -337,5 +377,18 @@ mod tests {
             .collect();
         assert_eq!(nan.iter().position(|&b| b), Some(20));
         assert_eq!(nan.iter().filter(|&&b| b).count(), 10);
+    }
+
+    #[test]
+    fn digital_lines_change_at_the_cycles_end_and_count_their_rising_edges() {
+        let mut sim = NanopositionerSim::new(&NanopositionerSimParams::default(), 20_000.0).unwrap();
+        sim.write_lines(0b101).unwrap();
+        assert_eq!(sim.lines(), 0, "not before the commit");
+        for bits in [0b101, 0b101, 0b000, 0b111, 0x0100_0001] {
+            sim.write_lines(bits).unwrap();
+            sim.end_cycle().unwrap();
+            assert_eq!(sim.lines(), bits & 0xff, "a line it lacks is ignored");
+        }
+        assert_eq!((0..4).map(|l| sim.rising_edges(l)).collect::<Vec<_>>(), [2, 1, 2, 0]);
     }
 }
