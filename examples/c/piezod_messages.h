@@ -40,6 +40,11 @@
 #define PIEZOD_FLAG_ON_TARGET_Y 2048u
 #define PIEZOD_FLAG_ON_TARGET_Z 4096u
 
+/* TelemetrySample.lines: a raster wave's scan clocks */
+#define PIEZOD_LINE_PIXEL_CLOCK 1u
+#define PIEZOD_LINE_LINE_CLOCK 2u
+#define PIEZOD_LINE_FRAME_CLOCK 4u
+
 /* Command.kind (arguments: see daemon/protocol/src/request.rs) */
 #define PIEZOD_CMD_FEEDBACK_GAIN 1u
 #define PIEZOD_CMD_REPETITIVE 2u
@@ -60,6 +65,11 @@
 #define PIEZOD_CMD_RECORD_STOP 17u
 #define PIEZOD_CMD_RECORD_TRIGGER 18u
 #define PIEZOD_CMD_ON_TARGET 19u
+#define PIEZOD_CMD_WAVE_LOAD 20u /* args: part, parts, token; data: the wave crate's wire form */
+#define PIEZOD_CMD_WAVE_START 21u
+#define PIEZOD_CMD_WAVE_STOP 22u
+#define PIEZOD_CMD_WAVE_SHOW 23u
+#define PIEZOD_CMD_TRIGGER_DISTANCE 24u /* args: start, step, stop (nm), width (s); data: line[, measured, rising] */
 
 /* CommandReply.code */
 #define PIEZOD_REJECT_VERSION 1u
@@ -102,7 +112,7 @@ typedef struct {
     double feedforward_v;
 } piezod_axis_sample;
 
-#define PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME "piezod::TelemetrySample::v3"
+#define PIEZOD_TELEMETRY_SAMPLE_TYPE_NAME "piezod::TelemetrySample::v4"
 typedef struct {
     uint64_t k;
     int64_t t_ns;
@@ -116,12 +126,14 @@ typedef struct {
     double volts[4];
     uint32_t delay_samples;
     uint32_t flags;
+    uint32_t lines;    /* digital outputs the device took: PIEZOD_LINE_* */
+    uint32_t reserved; /* zero */
     double feedforward_v;
     uint64_t trial;
     piezod_axis_sample more_axes[2]; /* y, z; zero with one axis */
 } piezod_telemetry_sample;
 
-#define PIEZOD_TELEMETRY_BATCH_TYPE_NAME "piezod::TelemetryBatch::v3"
+#define PIEZOD_TELEMETRY_BATCH_TYPE_NAME "piezod::TelemetryBatch::v4"
 typedef struct {
     uint32_t version;
     uint32_t count;

@@ -31,6 +31,11 @@ FLAG_ON_TARGET_X = 1024
 FLAG_ON_TARGET_Y = 2048
 FLAG_ON_TARGET_Z = 4096
 
+# TelemetrySample.lines: a raster wave's scan clocks
+LINE_PIXEL_CLOCK = 1
+LINE_LINE_CLOCK = 2
+LINE_FRAME_CLOCK = 4
+
 # Command.kind
 CMD = {
     "feedback-gain": 1,
@@ -52,6 +57,11 @@ CMD = {
     "record-stop": 17,
     "record-trigger": 18,
     "on-target": 19,
+    "wave-load": 20,
+    "wave-start": 21,
+    "wave-stop": 22,
+    "wave-show": 23,
+    "trigger-distance": 24,
 }
 
 # The data recorder's signals, in their wire order: a signal's id is
@@ -60,9 +70,9 @@ CMD = {
 SIGNALS = [
     "r_nm", "y_nm", "e_nm", "u_v", "ff_v", "cap_nm", "u_hz", "w_nm", "n_samples", "alpha_rad",
     "v1_v", "v2_v", "v3_v", "v4_v", "trial", "state", "flags", "fault", "wake_us", "exec_us",
-    "on_target",
+    "on_target", "lines",
 ]
-LOOP_SIGNALS = {"trial", "state", "flags", "fault", "wake_us", "exec_us"}
+LOOP_SIGNALS = {"trial", "state", "flags", "fault", "wake_us", "exec_us", "lines"}
 WALKING_SIGNALS = {"cap_nm", "u_hz", "w_nm", "n_samples", "alpha_rad", "v1_v", "v2_v", "v3_v", "v4_v"}
 # record-start's trigger kinds (args[0]); a threshold's edge (args[2]).
 TRIGGER_KINDS = {"immediate": 0, "command": 1, "threshold": 2, "fault": 3, "trial": 4}
@@ -116,6 +126,8 @@ class TelemetrySample(ctypes.Structure):
         ("volts", ctypes.c_double * 4),
         ("delay_samples", ctypes.c_uint32),
         ("flags", ctypes.c_uint32),
+        ("lines", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("feedforward_v", ctypes.c_double),
         ("trial", ctypes.c_uint64),
         ("more_axes", AxisSample * 2),
@@ -123,7 +135,7 @@ class TelemetrySample(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::TelemetrySample::v3"
+        return "piezod::TelemetrySample::v4"
 
 
 class TelemetryBatch(ctypes.Structure):
@@ -138,7 +150,7 @@ class TelemetryBatch(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "piezod::TelemetryBatch::v3"
+        return "piezod::TelemetryBatch::v4"
 
 
 class Status(ctypes.Structure):

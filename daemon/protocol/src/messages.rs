@@ -17,7 +17,7 @@ pub const TEXT_BYTES: usize = 128;
 /// One control cycle as the RT thread saw it.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::TelemetrySample::v3")]
+#[type_name("piezod::TelemetrySample::v4")]
 pub struct TelemetrySample {
     /// Cycle index since the loop started.
     pub k: u64,
@@ -38,6 +38,11 @@ pub struct TelemetrySample {
     /// new L (and the gain that goes with it) settles, not yet in use;
     /// IIC: bit 4 identifying, bit 5 a measured trial, bit 6 learning off.
     pub flags: u32,
+    /// The digital output lines the device took this cycle (bit i: line i;
+    /// `LINE_*` say which is which); 0 on a stage without lines.
+    pub lines: u32,
+    /// Zero: keeps `feedforward_v` on its 8 bytes.
+    pub reserved: u32,
     /// IIC: the feed-forward part of `volts[0]`.
     pub feedforward_v: f64,
     /// IIC: trials completed (the trial this sample belongs to).
@@ -91,12 +96,19 @@ pub const FLAG_INPUTS_HELD: u32 = 512;
 pub const FLAG_ON_TARGET_X: u32 = 1024;
 pub const FLAG_ON_TARGET_Y: u32 = 2048;
 pub const FLAG_ON_TARGET_Z: u32 = 4096;
+
+/// [`TelemetrySample::lines`]: a raster wave's pixel clock (a pulse as
+/// each pixel of a trace starts), line clock (each trace) and frame clock
+/// (each image's first trace), as `wave::ScanClocks` places them.
+pub const LINE_PIXEL_CLOCK: u32 = 1;
+pub const LINE_LINE_CLOCK: u32 = 2;
+pub const LINE_FRAME_CLOCK: u32 = 4;
 // The on-target flag of axis i (0 x, 1 y, 2 z) is `FLAG_ON_TARGET_X << i`.
 
 /// Consecutive samples of one stretch of cycles.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("piezod::TelemetryBatch::v3")]
+#[type_name("piezod::TelemetryBatch::v4")]
 pub struct TelemetryBatch {
     pub version: u32,
     /// Valid entries of `samples`.
@@ -388,7 +400,7 @@ mod tests {
 
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<TelemetrySample>(), 8 * 13 + 8 + 16 + 2 * 32);
+        assert_eq!(size_of::<TelemetrySample>(), 8 * 13 + 8 + 8 + 16 + 2 * 32);
         assert_eq!(size_of::<TelemetryBatch>(), 32 + BATCH_SAMPLES * size_of::<TelemetrySample>());
         assert_eq!(align_of::<TelemetryBatch>(), 8);
     }

@@ -142,7 +142,7 @@ mod tests {
         let mut odd = vec![0u8; size_of::<Command>() + 1];
         odd[1..].copy_from_slice(c.as_bytes());
         assert_eq!(Command::from_bytes(&odd[1..]).unwrap().version, VERSION, "unaligned bytes read");
-        assert_eq!(TelemetryBatch::wire_name(), "piezod::TelemetryBatch::v3");
+        assert_eq!(TelemetryBatch::wire_name(), "piezod::TelemetryBatch::v4");
     }
 
     #[test]

@@ -58,6 +58,11 @@ wire_enum! {
         RecordStop = 17 => "record-stop",
         RecordTrigger = 18 => "record-trigger",
         OnTarget = 19 => "on-target",
+        WaveLoad = 20 => "wave-load",
+        WaveStart = 21 => "wave-start",
+        WaveStop = 22 => "wave-stop",
+        WaveShow = 23 => "wave-show",
+        TriggerDistance = 24 => "trigger-distance",
     }
 }
 
@@ -156,7 +161,36 @@ pub enum Request {
     RecordTrigger,
     /// The addressed axis's on-target window and settling time.
     OnTarget { window_nm: f64, settle_s: f64 },
+    /// Part `part` (from 0) of `parts` of a wave table's numbers (the
+    /// `wave` crate's wire form), all of one upload `token`; the last part
+    /// loads the wave, checked, without playing it.
+    WaveLoad { part: u32, parts: u32, token: u32, data: Vec<f64> },
+    /// Play the loaded wave (from the next trial boundary).
+    WaveStart,
+    /// Stop the wave at the end of its period: the stage holds where it starts.
+    WaveStop,
+    /// What wave is loaded and whether it plays.
+    WaveShow,
+    /// A position-distance trigger on digital line `line` for the addressed
+    /// axis (`None`: the line's trigger off).
+    TriggerDistance { line: u32, spec: Option<DistanceSpec> },
 }
+
+/// A position-distance trigger: a pulse of `width_s` each time the
+/// position passes the next of `start_nm, start_nm + step_nm, …` up to
+/// `stop_nm`, while it rises (`rising`) or falls, on the measured position or the reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DistanceSpec {
+    pub measured: bool,
+    pub start_nm: f64,
+    pub step_nm: f64,
+    pub stop_nm: f64,
+    pub rising: bool,
+    pub width_s: f64,
+}
+
+/// The most parts one wave upload may have: 256 × 4096 numbers.
+pub const WAVE_PARTS: u32 = 256;
 
 /// `v` as a whole number of at least `min`, or why not.
 fn whole(v: f64, min: usize, what: &str) -> Result<usize, Rejection> {
@@ -233,8 +267,42 @@ impl TryFrom<&Command> for Request {
             CommandKind::RecordStop => Request::RecordStop,
             CommandKind::RecordTrigger => Request::RecordTrigger,
             CommandKind::OnTarget => Request::OnTarget { window_nm: a0, settle_s: a1 },
+            CommandKind::WaveLoad => wave_load(c)?,
+            CommandKind::WaveStart => Request::WaveStart,
+            CommandKind::WaveStop => Request::WaveStop,
+            CommandKind::WaveShow => Request::WaveShow,
+            CommandKind::TriggerDistance => trigger_distance(c)?,
         })
     }
+}
+
+/// `trigger-distance`: start, step, stop and width in the arguments; the
+/// line, then (for a trigger, not for off) measured and rising flags, in the data.
+fn trigger_distance(c: &Command) -> Result<Request, Rejection> {
+    let [start_nm, step_nm, stop_nm, width_s] = c.args;
+    let (line, spec) = match *c.data() {
+        [line] => (line, None),
+        [line, measured, rising] => {
+            let (measured, rising) = (flag(measured, "measured")?, flag(rising, "rising")?);
+            (line, Some(DistanceSpec { measured, start_nm, step_nm, stop_nm, rising, width_s }))
+        }
+        _ => return Err(Rejection::new(Reject::Length, "trigger-distance carries [line] or [line, measured, rising]")),
+    };
+    Ok(Request::TriggerDistance { line: whole(line, 0, "line")? as u32, spec })
+}
+
+/// `wave-load`: part, parts and token in the arguments, the part's numbers in the data.
+fn wave_load(c: &Command) -> Result<Request, Rejection> {
+    let [part, parts, token, _] = c.args;
+    let parts = whole(parts, 1, "parts")? as u32;
+    if parts > WAVE_PARTS {
+        return Err(Rejection::new(Reject::Length, format!("{parts} parts: a wave takes at most {WAVE_PARTS}")));
+    }
+    let part = whole(part, 0, "part")? as u32;
+    if part >= parts {
+        return Err(Rejection::new(Reject::OutOfRange, format!("part {part} of {parts}: parts count from 0")));
+    }
+    Ok(Request::WaveLoad { part, parts, token: whole(token, 0, "token")? as u32, data: c.data().to_vec() })
 }
 
 /// `record-start`: the trigger in the arguments; the divider, then the
@@ -284,6 +352,11 @@ impl Request {
             Request::RecordStop => CommandKind::RecordStop,
             Request::RecordTrigger => CommandKind::RecordTrigger,
             Request::OnTarget { .. } => CommandKind::OnTarget,
+            Request::WaveLoad { .. } => CommandKind::WaveLoad,
+            Request::WaveStart => CommandKind::WaveStart,
+            Request::WaveStop => CommandKind::WaveStop,
+            Request::WaveShow => CommandKind::WaveShow,
+            Request::TriggerDistance { .. } => CommandKind::TriggerDistance,
         }
     }
 
@@ -310,7 +383,18 @@ impl Request {
             | Request::IicReset
             | Request::BlackboxSave
             | Request::RecordStop
-            | Request::RecordTrigger => ([0.0; 4], Vec::new()),
+            | Request::RecordTrigger
+            | Request::WaveStart
+            | Request::WaveStop
+            | Request::WaveShow => ([0.0; 4], Vec::new()),
+            Request::WaveLoad { part, parts, token, data } => {
+                ([f64::from(*part), f64::from(*parts), f64::from(*token), 0.0], data.clone())
+            }
+            Request::TriggerDistance { line, spec: None } => ([0.0; 4], vec![f64::from(*line)]),
+            Request::TriggerDistance { line, spec: Some(d) } => (
+                [d.start_nm, d.step_nm, d.stop_nm, d.width_s],
+                vec![f64::from(*line), flag(d.measured), flag(d.rising)],
+            ),
             Request::RecordStart { signals, divider, trigger } => {
                 let ids = signals.iter().map(|s| s.id() as f64);
                 (trigger.wire(), std::iter::once(*divider as f64).chain(ids).collect())
@@ -412,6 +496,14 @@ mod tests {
         round_trip(Request::Trial { periods: 5 });
         round_trip(Request::Setpoint { nm: -300.0, speed_um_s: Some(4.0) });
         round_trip(Request::OnTarget { window_nm: 5.0, settle_s: 0.01 });
+        round_trip(Request::WaveLoad { part: 1, parts: 3, token: 77, data: vec![1.0, 2.5] });
+        round_trip(Request::WaveStart);
+        round_trip(Request::WaveStop);
+        round_trip(Request::WaveShow);
+        round_trip(Request::TriggerDistance { line: 3, spec: None });
+        let spec =
+            DistanceSpec { measured: true, start_nm: -1.0, step_nm: 0.5, stop_nm: 2.0, rising: false, width_s: 1e-4 };
+        round_trip(Request::TriggerDistance { line: 4, spec: Some(spec) });
         let to_z = Addressed { axis: Axis::Z, request: Request::IicReset };
         let c = Command::try_from(&to_z).unwrap();
         assert_eq!((c.axis, Addressed::try_from(&c).unwrap()), (2, to_z));

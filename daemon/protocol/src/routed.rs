@@ -3,7 +3,7 @@
 //! terms. A request for the other stage is refused here, so each stage's
 //! handler matches only what it can do.
 
-use crate::request::{Reject, Rejection, Request};
+use crate::request::{DistanceSpec, Reject, Rejection, Request};
 use crate::signals::{Signal, Trigger};
 
 /// What the loop does for any stage: on axis x, but for the on-target
@@ -68,21 +68,51 @@ pub enum WalkingRequest {
 #[derive(Debug, Clone, PartialEq)]
 pub enum NanopositionerRequest {
     /// C_fb's gain (its zeros and poles stay).
-    FeedbackGain { k: f64 },
+    FeedbackGain {
+        k: f64,
+    },
     /// Learning on or off (the feed-forward stays).
-    Learning { enabled: bool },
+    Learning {
+        enabled: bool,
+    },
     /// Feed-forward to zero, learning anew on the model.
     Reset,
     /// ρ on each of the trial's N/2 + 1 DFT bins.
-    Rho { rho: Vec<f64> },
+    Rho {
+        rho: Vec<f64>,
+    },
     /// φ on each bin.
-    Phi { phi: Vec<f64> },
+    Phi {
+        phi: Vec<f64>,
+    },
     /// The triangle's amplitude, and its frequency (`None` keeps it).
-    Triangle { amplitude_nm: f64, frequency_hz: Option<f64> },
+    Triangle {
+        amplitude_nm: f64,
+        frequency_hz: Option<f64>,
+    },
     /// Triangle periods per trial.
-    Trial { periods: usize },
+    Trial {
+        periods: usize,
+    },
     /// The centre of the reference.
-    Centre { nm: f64 },
+    Centre {
+        nm: f64,
+    },
+    /// A part of a wave table's upload (see [`Request::WaveLoad`]).
+    WaveLoad {
+        part: u32,
+        parts: u32,
+        token: u32,
+        data: Vec<f64>,
+    },
+    WaveStart,
+    WaveStop,
+    WaveShow,
+    /// A position-distance trigger on a digital line (`None`: off).
+    TriggerDistance {
+        line: u32,
+        spec: Option<DistanceSpec>,
+    },
 }
 
 /// A request sorted for a stage whose own requests are `S`.
@@ -127,6 +157,21 @@ impl StageRequest for WalkingRequest {
                     format!("{} applies to nanopositioner profiles", kind.name()),
                 ));
             }
+            Request::WaveLoad { .. } | Request::WaveStart | Request::WaveStop | Request::WaveShow => {
+                return Err(Rejection::new(
+                    Reject::NotApplicable,
+                    format!(
+                        "{}: wave tables play on nanopositioner profiles; a walking piezo follows its ramp or setpoint",
+                        kind.name()
+                    ),
+                ));
+            }
+            Request::TriggerDistance { .. } => {
+                return Err(Rejection::new(
+                    Reject::NotApplicable,
+                    "trigger outputs drive the nanopositioner's digital lines; the walking piezo's terminals have none",
+                ));
+            }
         }))
     }
 }
@@ -152,6 +197,11 @@ impl StageRequest for NanopositionerRequest {
             Request::Triangle { amplitude_nm, frequency_hz } => Self::Triangle { amplitude_nm, frequency_hz },
             Request::Trial { periods } => Self::Trial { periods },
             Request::Setpoint { nm, .. } => Self::Centre { nm },
+            Request::WaveLoad { part, parts, token, data } => Self::WaveLoad { part, parts, token, data },
+            Request::WaveStart => Self::WaveStart,
+            Request::WaveStop => Self::WaveStop,
+            Request::WaveShow => Self::WaveShow,
+            Request::TriggerDistance { line, spec } => Self::TriggerDistance { line, spec },
             Request::Repetitive { .. }
             | Request::DelayRange { .. }
             | Request::Velocity { .. }

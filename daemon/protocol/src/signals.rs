@@ -53,6 +53,8 @@ wire_enum! {
         Exec = 19 => "exec_us",
         /// 1 while the axis is on target (`messages::FLAG_ON_TARGET_X`), else 0.
         OnTarget = 20 => "on_target",
+        /// The digital output lines as the device took them (`messages::LINE_*` bits).
+        Lines = 21 => "lines",
     }
 }
 
@@ -76,7 +78,7 @@ impl Quantity {
             Reference | Measured | Error | OnTarget => Scope::EveryAxis,
             OutputVolts | Feedforward => Scope::NanopositionerAxis,
             Capacitive | OutputHz | Memory | Delay | Alpha | Leg1 | Leg2 | Leg3 | Leg4 => Scope::Walking,
-            Trial | State | Flags | Fault | Wake | Exec => Scope::Loop,
+            Trial | State | Flags | Fault | Wake | Exec | Lines => Scope::Loop,
         }
     }
 
@@ -193,6 +195,7 @@ impl Signal {
             (Trial, _) => s.trial as f64,
             (State, _) => stamps.state as f64,
             (Flags, _) => s.flags as f64,
+            (Lines, _) => s.lines as f64,
             (Fault, _) => stamps.fault as f64,
             (Wake, _) => stamps.wake_late_ns as f64 / 1000.0,
             (Exec, _) => stamps.exec_ns as f64 / 1000.0,
@@ -436,8 +439,8 @@ mod tests {
         for s in Signal::every(THREE).into_iter().chain(Signal::every(WALKING)) {
             assert_eq!(Signal::from_id(s.id()), Some(s));
         }
-        assert_eq!(Signal::every(WALKING).len(), 13 + 6);
-        assert_eq!(Signal::every(THREE).len(), 18 + 6);
+        assert_eq!(Signal::every(WALKING).len(), 13 + 7);
+        assert_eq!(Signal::every(THREE).len(), 18 + 7);
         assert_eq!(Quantity::Wake.unit(), "us");
         assert_eq!(Quantity::Trial.unit(), "");
     }

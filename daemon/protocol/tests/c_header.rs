@@ -43,6 +43,9 @@ fn the_c_header_matches_the_rust_messages() {
         ("PIEZOD_FLAG_ON_TARGET_X", FLAG_ON_TARGET_X),
         ("PIEZOD_FLAG_ON_TARGET_Y", FLAG_ON_TARGET_Y),
         ("PIEZOD_FLAG_ON_TARGET_Z", FLAG_ON_TARGET_Z),
+        ("PIEZOD_LINE_PIXEL_CLOCK", LINE_PIXEL_CLOCK),
+        ("PIEZOD_LINE_LINE_CLOCK", LINE_LINE_CLOCK),
+        ("PIEZOD_LINE_FRAME_CLOCK", LINE_FRAME_CLOCK),
     ]
     .iter()
     .map(|(c, v)| (c.to_string(), *v))

@@ -36,8 +36,8 @@ pub fn layouts() -> Vec<Layout> {
     layouts! {
         AxisSample => "piezod_axis_sample" { r_nm, y_nm, e_nm, feedforward_v },
         TelemetrySample => "piezod_telemetry_sample" {
-            k, t_ns, r_nm, y_nm, e_nm, w_nm, u_hz, alpha_rad, capacitive_nm, volts, delay_samples, flags,
-            feedforward_v, trial, more_axes,
+            k, t_ns, r_nm, y_nm, e_nm, w_nm, u_hz, alpha_rad, capacitive_nm, volts, delay_samples, flags, lines,
+            reserved, feedforward_v, trial, more_axes,
         },
         TelemetryBatch => "piezod_telemetry_batch" { version, count, sequence, dropped_before, realtime_ns, samples },
         Status => "piezod_status" {
