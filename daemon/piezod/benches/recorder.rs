@@ -47,7 +47,8 @@ fn dump_figures(sample_rate_hz: f64, label: &str) {
     cfg.rt_loop.sample_rate_hz = sample_rate_hz;
     let common = cfg.check().expect("a valid profile").common().clone();
     let shared = RtShared::<()>::new(1, common.blackbox().ring_cycles(common.rate));
-    let info = DeviceInfo { nm_per_count: Some(1.0), resolution_nm: vec![0.1], limits_v: (-10.0, 10.0) };
+    let info =
+        DeviceInfo { nm_per_count: Some(1.0), resolution_nm: vec![0.1], limits_v: (-10.0, 10.0), output_lines: 0 };
     let device = Device { backend: "bench".into(), seed: None, info };
     let cycles = common.blackbox().cycles(common.rate);
     let mut recorder = Recorder::new(Context::new(&common, "bench", device, serde_json::Value::Null), cycles);

@@ -15,7 +15,9 @@ use sim_hal::{NanopositionerSim, WalkingPiezoSim};
 use crate::config::{AxisLoop, Common, IicLoop, NanopositionerProfile, WalkingProfile};
 use crate::error::{Error, ensure};
 use crate::rt::{LifecycleLimits, RtParams, RtShared};
-use crate::stations::nanopositioner::{IicLink, IicStation, IicStats, Learner, LearnerParams, Learners, ToAxis};
+use crate::stations::nanopositioner::{
+    FEEDFORWARD_FADE_S, IicLink, IicStation, IicStats, Learner, LearnerParams, Learners, Ramps, ToAxis,
+};
 use crate::stations::walking::{Limits, Validator, WalkingChange, WalkingStation};
 use crate::stations::{NanopositionerStage, WalkingStage};
 
@@ -279,8 +281,11 @@ pub fn nanopositioner<S: NanopositionerStage>(
         learners.push(learner);
         stats.push(axis_stats);
     }
-    let ramp_nm = setpoint_speed_nm_s / rate.hz();
-    let station = IicStation::new(stage, players, common.daemon().safe_v, common.following_error_nm, ramp_nm)
+    let ramps = Ramps {
+        reference_nm: setpoint_speed_nm_s / rate.hz(),
+        feedforward_fade_cycles: rate.cycles(FEEDFORWARD_FADE_S) as u32,
+    };
+    let station = IicStation::new(stage, players, common.daemon().safe_v, common.following_error_nm, ramps)
         .ok_or_else(|| Error::Invalid("iic: one to three axes".into()))?;
     let learners = Box::new(Learners::new(learners));
     Ok(NanopositionerParts { station: Box::new(station), shared, learners, stats })

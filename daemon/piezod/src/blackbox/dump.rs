@@ -154,5 +154,6 @@ const KINDS: &[&str] = &[
     crate::stations::nanopositioner::LOAD,
     crate::stations::nanopositioner::SPARE,
     crate::stations::nanopositioner::ACQUIRE,
+    crate::stations::nanopositioner::DISTANCE,
 ];
 const ARRAYS: &[&str] = &["feedforward", "reference", "feedback"];

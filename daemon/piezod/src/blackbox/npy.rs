@@ -181,7 +181,7 @@ mod tests {
         assert_eq!(back[0].io.sensor_nm[0].to_bits(), 0x7ff8_0000_dead_beef);
         assert_eq!(back[0].io.sensor_nm[1].to_bits(), (-0.0f64).to_bits());
         assert_eq!((back[0].k, back[0].io.calls[8], back[0].io.writes_hash), (7, 0x31, u64::MAX));
-        assert_eq!(row_bytes(), 126);
+        assert_eq!(row_bytes(), 129);
         assert!(decode(&file[..file.len() - 1]).is_err(), "a cut row is refused");
         assert_eq!(decode_f64(&encode_f64(&[0.5, -2.0])).unwrap(), vec![0.5, -2.0]);
     }

@@ -57,6 +57,12 @@ pub struct IicConfig {
     /// is not learned from. 0.2 mm/s takes the full 18 µm of travel in
     /// 90 ms with a ramp-following error of ~0.3 µm (docs/results.md: three axes).
     pub setpoint_speed_nm_s: f64,
+    /// The fastest and the most accelerating a wave table may move any
+    /// axis, measured on the samples it plays (`piezoctl wave load`
+    /// refuses a wave beyond them, naming the segment). The defaults take
+    /// the paper's 50 Hz, 5 µm triangle (1 mm/s, 4·10¹⁰ nm/s² at its sampled turns).
+    pub wave_max_speed_nm_s: f64,
+    pub wave_max_acceleration_nm_s2: f64,
     /// The further axes of a three-axis stage (absent: x alone).
     pub y: Option<IicAxisConfig>,
     pub z: Option<IicAxisConfig>,
@@ -76,6 +82,8 @@ impl Bounded for IicConfig {
         Bound::new("max_trial_samples", 16.0, 1e6),
         Bound::new("min_gain_margin_db", 0.0, 60.0),
         Bound::new("setpoint_speed_nm_s", 1e2, 1e8),
+        Bound::new("wave_max_speed_nm_s", 1.0, 1e9),
+        Bound::new("wave_max_acceleration_nm_s2", 1.0, 1e14),
     ];
 }
 
@@ -105,6 +113,8 @@ impl Default for IicConfig {
             offset_nm: axis.offset_nm,
             min_gain_margin_db: 6.0,
             setpoint_speed_nm_s: 2e5,
+            wave_max_speed_nm_s: 5e6,
+            wave_max_acceleration_nm_s2: 1e11,
             y: None,
             z: None,
         }

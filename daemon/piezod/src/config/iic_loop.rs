@@ -3,6 +3,7 @@
 
 use control_core::design::{DiscreteTf, feedback};
 use protocol::Axis;
+use wave::{AxisLimits, Compiled, Limits, WaveError, WaveFile};
 
 use super::iic::trial_samples;
 use super::iic_settings::{AxisSettings, TrialSettings};
@@ -80,5 +81,29 @@ impl IicLoop {
             setpoint_speed_nm_s: c.setpoint_speed_nm_s,
             axes,
         })
+    }
+}
+
+impl IicLoop {
+    /// What the stage allows a wave: each axis's travel around 0 and the
+    /// shared speed and acceleration limits, and the longest trial.
+    pub fn wave_limits(&self) -> Limits {
+        let mut axes = [None; 3];
+        for a in &self.axes {
+            let t = a.own.travel_nm;
+            axes[a.axis.index()] = Some(AxisLimits {
+                min_nm: -t,
+                max_nm: t,
+                max_speed_nm_s: self.trial.wave_max_speed_nm_s,
+                max_acceleration_nm_s2: self.trial.wave_max_acceleration_nm_s2,
+            });
+        }
+        Limits { axes, max_period_samples: self.capacity, budget: "iic.max_trial_samples" }
+    }
+
+    /// `file` compiled at the loop's `rate_hz` and checked against [`wave_limits`](Self::wave_limits).
+    pub fn wave(&self, file: &WaveFile, rate_hz: f64) -> Result<Compiled, WaveError> {
+        let limits = self.wave_limits();
+        wave::check(wave::compile(file, rate_hz, &limits)?, &limits)
     }
 }

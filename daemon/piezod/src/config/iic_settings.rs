@@ -30,6 +30,9 @@ pub struct TrialSettings {
     pub auto_tune: bool,
     /// Gain margin a C_fb gain change must leave on the identified loop.
     pub min_gain_margin_db: f64,
+    /// A wave table's limits on every axis (nm/s, nm/s²).
+    pub wave_max_speed_nm_s: f64,
+    pub wave_max_acceleration_nm_s2: f64,
 }
 
 impl TrialSettings {
@@ -91,6 +94,8 @@ impl IicConfig {
             stall_iterations: self.stall_iterations,
             auto_tune: self.auto_tune,
             min_gain_margin_db: self.min_gain_margin_db,
+            wave_max_speed_nm_s: self.wave_max_speed_nm_s,
+            wave_max_acceleration_nm_s2: self.wave_max_acceleration_nm_s2,
         }
     }
 

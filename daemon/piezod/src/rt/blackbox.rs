@@ -10,10 +10,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crossbeam_queue::ArrayQueue;
 use hal::{DAC_CHANNELS, ErrorKind, MAX_SENSOR_CHANNELS};
 
-/// Most process-image calls (`begin_cycle`, `end_cycle`, `write_volts`) one
-/// cycle makes: a control cycle (3), a fault's safe hold in the same cycle
-/// (3) and a late wake-up's (3).
-pub const IO_CALLS: usize = 9;
+/// Most process-image calls (`begin_cycle`, `end_cycle`, `write_volts`,
+/// `write_lines`) one cycle makes: a control cycle (4), a fault's safe hold
+/// in the same cycle (4) and a late wake-up's (4).
+pub const IO_CALLS: usize = 12;
 
 /// Which process-image call an [`IoRecord::calls`] entry is (high nibble).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -24,6 +24,8 @@ pub enum Call {
     Write = 3,
     /// `CycleIo::recover` after a cleared fault.
     Recover = 4,
+    /// `DigitalOutputs::write_lines`.
+    WriteLines = 5,
 }
 
 impl Call {
@@ -33,6 +35,7 @@ impl Call {
             2 => Some(Call::End),
             3 => Some(Call::Write),
             4 => Some(Call::Recover),
+            5 => Some(Call::WriteLines),
             _ => None,
         }
     }
@@ -116,13 +119,24 @@ impl IoRecord {
 
     #[inline]
     pub fn wrote(&mut self, volts: &[f64; DAC_CHANNELS]) {
+        for v in volts {
+            self.hash(&v.to_bits().to_le_bytes());
+        }
+    }
+
+    /// Digital lines written, into the same hash as the volts.
+    #[inline]
+    pub fn wrote_lines(&mut self, bits: u32) {
+        self.hash(&bits.to_le_bytes());
+    }
+
+    #[inline]
+    fn hash(&mut self, bytes: &[u8]) {
         if self.writes_hash == 0 {
             self.writes_hash = FNV_OFFSET;
         }
-        for v in volts {
-            for b in v.to_bits().to_le_bytes() {
-                self.writes_hash = (self.writes_hash ^ u64::from(b)).wrapping_mul(FNV_PRIME);
-            }
+        for &b in bytes {
+            self.writes_hash = (self.writes_hash ^ u64::from(b)).wrapping_mul(FNV_PRIME);
         }
     }
 

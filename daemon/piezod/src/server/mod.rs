@@ -7,6 +7,8 @@
 mod recording;
 mod steering;
 mod streams;
+mod triggers;
+mod waves;
 
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -20,6 +22,8 @@ use protocol::signals::StageShape;
 
 use crate::rt::RtShared;
 pub use steering::{LearnerInbox, SaveDump, StageRequests, Steering};
+pub use triggers::TriggerDesk;
+pub use waves::WaveDesk;
 
 /// What the IPC thread needs from the others.
 #[derive(Debug)]

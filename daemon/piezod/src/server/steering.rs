@@ -16,8 +16,10 @@ use protocol::{
 };
 
 use super::recording::RecordControl;
+use super::triggers::TriggerDesk;
+use super::waves::WaveDesk;
 use crate::rt::{LoopCommand, Recorded, RtShared};
-use crate::stations::nanopositioner::{IicRequest, ToAxis};
+use crate::stations::nanopositioner::{IicRequest, LearnerOrder, ToAxis};
 use crate::stations::walking::{Validator, WalkingChange};
 
 /// A stage's side of the requests: all but clearing a fault.
@@ -188,21 +190,54 @@ const LEARNER_TIMEOUT: Duration = Duration::from_secs(1);
 
 /// The nanopositioner: the learners validate and carry out, each axis's
 /// its own (their buffers reach the RT thread through the change queue by
-/// their own hand).
+/// their own hand); wave tables are loaded and checked here first.
 #[derive(Debug)]
-pub struct LearnerInbox(pub SyncSender<IicRequest>);
+pub struct LearnerInbox {
+    pub learners: SyncSender<IicRequest>,
+    pub waves: WaveDesk,
+    pub triggers: TriggerDesk,
+}
 
-impl StageRequests for LearnerInbox {
-    type Change = ToAxis;
-    type Request = NanopositionerRequest;
-
-    fn steer(&mut self, axis: Axis, r: NanopositionerRequest, _: &RtShared<ToAxis>) -> Result<String, Rejection> {
+impl LearnerInbox {
+    /// One order for the learners, and their answer.
+    fn ask(&self, axis: Axis, order: LearnerOrder) -> Result<String, Rejection> {
         let (reply, answer) = sync_channel(1);
-        if self.0.send(IicRequest { axis, request: r, reply }).is_err() {
+        if self.learners.send(IicRequest { axis, order, reply }).is_err() {
             return Err(Rejection::new(Reject::Busy, "the IIC learner has stopped"));
         }
         answer
             .recv_timeout(LEARNER_TIMEOUT)
             .map_err(|_| Rejection::new(Reject::Busy, "the IIC learner did not answer; retry"))?
+    }
+}
+
+impl StageRequests for LearnerInbox {
+    type Change = ToAxis;
+    type Request = NanopositionerRequest;
+
+    fn steer(&mut self, axis: Axis, r: NanopositionerRequest, changes: &RtShared<ToAxis>) -> Result<String, Rejection> {
+        use NanopositionerRequest::{TriggerDistance, WaveLoad, WaveShow, WaveStart, WaveStop};
+        if matches!(r, WaveLoad { .. } | WaveStart | WaveStop | WaveShow) && axis != Axis::X {
+            return Err(Rejection::new(Reject::NotApplicable, "a wave names its own axes: address it to x"));
+        }
+        match r {
+            WaveLoad { part, parts, token, data } => self.waves.part(part, parts, token, data),
+            TriggerDistance { line, spec } => {
+                let change = self.triggers.distance(axis, line, spec)?;
+                queue(changes, LoopCommand::Station(change))
+            }
+            WaveShow => self.waves.show(),
+            WaveStart => {
+                let text = self.ask(axis, LearnerOrder::PlayWave(self.waves.loaded()?))?;
+                self.waves.set_playing(true);
+                Ok(text)
+            }
+            WaveStop => {
+                let text = self.ask(axis, LearnerOrder::StopWave)?;
+                self.waves.set_playing(false);
+                Ok(text)
+            }
+            r => self.ask(axis, LearnerOrder::Request(r)),
+        }
     }
 }

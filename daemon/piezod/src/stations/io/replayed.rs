@@ -5,7 +5,9 @@
 
 use std::sync::{Arc, Mutex, PoisonError};
 
-use hal::{CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, ErrorKind, ErrorType, PiezoDac};
+use hal::{
+    CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, DigitalOutputs, Encoder, ErrorKind, ErrorType, PiezoDac,
+};
 
 use super::tap::DeviceInfo;
 use crate::rt::{Call, IoRecord, NOT_READ, RECOVERING, STALE_INPUTS, status_kind};
@@ -160,5 +162,15 @@ impl PiezoDac for ReplayStage {
 
     fn limits_v(&self) -> (f64, f64) {
         self.info.limits_v
+    }
+}
+
+impl DigitalOutputs for ReplayStage {
+    fn output_lines(&self) -> u32 {
+        self.info.output_lines
+    }
+
+    fn write_lines(&mut self, _bits: u32) -> Result<(), ErrorKind> {
+        self.feed().call(Call::WriteLines)
     }
 }

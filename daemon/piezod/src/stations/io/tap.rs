@@ -4,7 +4,8 @@
 //! allocation; the station takes the record once per cycle.
 
 use hal::{
-    CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, Encoder, ErrorType, MAX_SENSOR_CHANNELS, PiezoDac,
+    CapacitiveSensor, CapacitiveSensors, CycleIo, DAC_CHANNELS, DigitalOutputs, Encoder, ErrorType,
+    MAX_SENSOR_CHANNELS, PiezoDac,
 };
 
 use crate::rt::{Call, IoRecord, RECOVERING, STALE_INPUTS, status_code};
@@ -19,6 +20,12 @@ pub struct Tap<S> {
 impl<S> Tap<S> {
     pub fn new(inner: S) -> Self {
         Self { inner, io: IoRecord::default() }
+    }
+
+    /// The device itself (tests read the simulator's lines through it).
+    #[cfg(test)]
+    pub fn inner(&self) -> &S {
+        &self.inner
     }
 
     /// What the calls since the last take returned and were given, with
@@ -129,6 +136,19 @@ impl<S: PiezoDac> PiezoDac for Tap<S> {
     }
 }
 
+impl<S: DigitalOutputs> DigitalOutputs for Tap<S> {
+    fn output_lines(&self) -> u32 {
+        self.inner.output_lines()
+    }
+
+    fn write_lines(&mut self, bits: u32) -> Result<(), Self::Error> {
+        let r = self.inner.write_lines(bits);
+        self.io.wrote_lines(bits);
+        self.io.call(Call::WriteLines, status_code(&r));
+        r
+    }
+}
+
 /// A station whose device can be given back: a checkpoint restored has
 /// none of its own (it is serialised without it).
 pub trait SetStage<S> {
@@ -145,6 +165,9 @@ pub struct DeviceInfo {
     pub resolution_nm: Vec<f64>,
     /// The DAC's output range.
     pub limits_v: (f64, f64),
+    /// Digital output lines (0: none; a dump from before they existed).
+    #[serde(default)]
+    pub output_lines: u32,
 }
 
 impl<S: PiezoDac> Tap<S> {
@@ -158,15 +181,17 @@ impl<S: PiezoDac> Tap<S> {
             nm_per_count: Some(nm_per_count),
             resolution_nm: vec![resolution],
             limits_v: self.inner.limits_v(),
+            output_lines: 0,
         }
     }
 
     /// A multi-axis stage's constants.
     pub fn axes_info(&self) -> DeviceInfo
     where
-        S: CapacitiveSensors,
+        S: CapacitiveSensors + DigitalOutputs,
     {
         let resolution_nm = (0..self.inner.channels()).map(|i| self.inner.resolution_nm_at(i)).collect();
-        DeviceInfo { nm_per_count: None, resolution_nm, limits_v: self.inner.limits_v() }
+        let output_lines = self.inner.output_lines();
+        DeviceInfo { nm_per_count: None, resolution_nm, limits_v: self.inner.limits_v(), output_lines }
     }
 }

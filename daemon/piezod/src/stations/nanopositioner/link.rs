@@ -7,6 +7,9 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use wave::ScanClocks;
+
+use super::distance::DistanceTrigger;
 
 use control_core::rt::Biquad;
 use crossbeam_queue::ArrayQueue;
@@ -28,11 +31,13 @@ pub struct FeedbackCoefficients {
 #[allow(clippy::large_enum_variant)] // C_fb inline on purpose: see `FeedbackCoefficients`
 pub enum ToRt {
     /// From the next trial boundary on: play `feedforward` (and follow
-    /// `reference`, and run `feedback` as C_fb, when given) with
+    /// `reference` with its `clocks`, and run `feedback` as C_fb, when given) with
     /// `trial_samples` per trial.
     Load {
         feedforward: Vec<f64>,
         reference: Option<Vec<f64>>,
+        /// With a reference: the scan clocks it carries (a raster wave's, on x), or none.
+        clocks: Option<ScanClocks>,
         feedback: Option<FeedbackCoefficients>,
         trial_samples: usize,
         generation: u64,
@@ -43,9 +48,12 @@ pub enum ToRt {
     /// over `u.len()` samples, from the
     /// start of the `skip_trials + 1`-th trial after the last load took effect.
     Acquire { u: Vec<f64>, y: Vec<f64>, skip_trials: u32 },
+    /// A position-distance trigger on digital line `line` from this axis's
+    /// position (`None`: the line's trigger off); from the server, not a learner.
+    Distance { line: u32, trigger: Option<DistanceTrigger> },
 }
 
-/// The station's change: a learner's message for its axis.
+/// The station's change: a learner's (or the server's) message for its axis.
 #[derive(Debug)]
 pub struct ToAxis {
     pub axis: Axis,
@@ -86,6 +94,7 @@ impl ToRt {
             ToRt::Load { .. } => "feed-forward load",
             ToRt::Spare(_) => "capture buffer",
             ToRt::Acquire { .. } => "identification acquisition",
+            ToRt::Distance { .. } => "position-distance trigger",
         }
     }
 
@@ -101,6 +110,7 @@ impl ToRt {
                 f(u);
                 f(y);
             }
+            ToRt::Distance { .. } => {}
         }
     }
 }

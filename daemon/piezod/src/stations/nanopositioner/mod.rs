@@ -5,14 +5,17 @@
 //! together (the identifications in turn); they exchange whole buffers
 //! ([`link`]).
 
+mod distance;
 mod learner;
 pub mod link;
 mod player;
 mod recorded;
 mod station;
 
+pub use distance::DistanceTrigger;
 pub use learner::axes::Learners;
-pub use learner::{Coupling, IicRequest, IicStats, Learner, LearnerParams, ModelHook};
+pub use learner::{Coupling, IicRequest, IicStats, Learner, LearnerOrder, LearnerParams, ModelHook};
 pub use link::{FeedbackCoefficients, FromRt, IicLink, MAX_FEEDBACK_SECTIONS, ToAxis, ToRt};
-pub use recorded::{ACQUIRE, LOAD, SPARE};
+pub use player::{FEEDFORWARD_FADE_S, Ramps};
+pub use recorded::{ACQUIRE, DISTANCE, LOAD, SPARE};
 pub use station::IicStation;

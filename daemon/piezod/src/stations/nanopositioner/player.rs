@@ -9,7 +9,13 @@ use std::sync::atomic::Ordering;
 use control_core::iic::{IicTrial, TrialPhase};
 use protocol::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_MEASURING};
 
+use wave::ScanClocks;
+
+use super::distance::Distance;
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
+
+/// Position-distance triggers one axis may run: one per line beyond the scan clocks'.
+pub const MAX_DISTANCE_TRIGGERS: usize = 5;
 
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
 struct Acquisition {
@@ -20,6 +26,22 @@ struct Acquisition {
     pos: usize,
 }
 
+/// How a switch of reference or feed-forward is smoothed: the played
+/// reference approaches a new one at `reference_nm` a sample; a jump of
+/// the feed-forward at a trial boundary (a wave that stops at a turn, a
+/// new shape learned from zero) is faded out linearly over
+/// `feedforward_fade_cycles`, so the stage's lightly damped mode (850 Hz
+/// in the paper's) never sees a step of volts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ramps {
+    pub reference_nm: f64,
+    pub feedforward_fade_cycles: u32,
+}
+
+/// How long a feed-forward jump takes to fade: 20 ms puts its spectrum
+/// below ~50 Hz, far under the modes, and is one tenth of the paper's trial.
+pub const FEEDFORWARD_FADE_S: f64 = 0.02;
+
 /// What one sample of an axis's trial gives the station.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Played {
@@ -28,6 +50,8 @@ pub(super) struct Played {
     pub unlimited_v: f64,
     pub feedforward_v: f64,
     pub flags: u32,
+    /// The digital lines its scan clocks drive this sample (`LINE_*`).
+    pub lines: u32,
     /// A staged load was waiting when the sample started.
     had_staged: bool,
 }
@@ -38,7 +62,15 @@ pub(super) struct AxisPlayer {
     trial: IicTrial,
     reference: Vec<f64>,
     staged_reference: Option<Vec<f64>>,
+    /// The staged reference's scan clocks.
+    staged_clocks: Option<ScanClocks>,
     staged_feedback: Option<FeedbackCoefficients>,
+    /// The current reference's scan clocks and the sample they are at,
+    /// counted from the trial boundary the reference took effect at.
+    clocks: Option<ScanClocks>,
+    clock_s: u64,
+    /// Position-distance triggers on this axis's position, one per line.
+    distance: heapless::Vec<Distance, MAX_DISTANCE_TRIGGERS>,
     generation: u64,
     staged_generation: u64,
     spare: Option<Vec<f64>>,
@@ -48,6 +80,11 @@ pub(super) struct AxisPlayer {
     /// the shift runs out at the axis's speed limit, `ramp_nm` a sample.
     shift_nm: f64,
     ramp_nm: f64,
+    /// Likewise the feed-forward: the old one's last value less the new
+    /// one's first, run out by `ff_fade_v` a sample.
+    ff_shift_v: f64,
+    ff_fade_v: f64,
+    fade_cycles: u32,
     /// The shift was non-zero in the trial running / in the last one: a
     /// capture of that trial holds the ramp, not the periodic error, and is
     /// not handed to the learner.
@@ -60,20 +97,26 @@ pub(super) struct AxisPlayer {
 
 impl AxisPlayer {
     /// Starts on a zero reference with no feed-forward; the learner's first
-    /// load follows. A later new reference is approached at `ramp_nm` a
-    /// sample (the axis's speed limit over the sample rate).
-    pub fn new(trial: IicTrial, link: Arc<IicLink>, ramp_nm: f64) -> Self {
+    /// load follows. A later switch is smoothed by `ramps`.
+    pub fn new(trial: IicTrial, link: Arc<IicLink>, ramps: Ramps) -> Self {
         Self {
             reference: vec![0.0; trial.capacity()],
             trial,
             staged_reference: None,
+            staged_clocks: None,
             staged_feedback: None,
+            clocks: None,
+            clock_s: 0,
+            distance: heapless::Vec::new(),
             generation: 0,
             staged_generation: 0,
             spare: None,
             acquisition: None,
             shift_nm: 0.0,
-            ramp_nm,
+            ramp_nm: ramps.reference_nm,
+            ff_shift_v: 0.0,
+            ff_fade_v: 0.0,
+            fade_cycles: ramps.feedforward_fade_cycles.max(1),
             shifted_now: false,
             shifted_last: false,
             link,
@@ -92,12 +135,19 @@ impl AxisPlayer {
     /// Takes what the learner sent: swapped in, what it replaces handed back.
     pub fn take(&mut self, m: ToRt) {
         match m {
-            ToRt::Load { feedforward, reference, feedback, trial_samples, generation } => {
-                self.load(feedforward, reference, feedback, trial_samples, generation)
+            ToRt::Load { feedforward, reference, clocks, feedback, trial_samples, generation } => {
+                self.load(feedforward, reference.map(|r| (r, clocks)), feedback, trial_samples, generation)
             }
             ToRt::Spare(buf) => {
                 if let Some(old) = self.spare.replace(buf) {
                     self.link.hand_back(FromRt::Spent(old));
+                }
+            }
+            ToRt::Distance { line, trigger } => {
+                self.distance.retain(|d| d.spec.line != line);
+                if let Some(t) = trigger {
+                    // Room for every line the server lets through (it checks the line).
+                    let _ = self.distance.push(Distance::new(t));
                 }
             }
             ToRt::Acquire { u, y, skip_trials } => {
@@ -113,11 +163,12 @@ impl AxisPlayer {
     fn load(
         &mut self,
         mut feedforward: Vec<f64>,
-        reference: Option<Vec<f64>>,
+        reference: Option<(Vec<f64>, Option<ScanClocks>)>,
         feedback: Option<FeedbackCoefficients>,
         n: usize,
         generation: u64,
     ) {
+        let (reference, clocks) = reference.map_or((None, None), |(r, c)| (Some(r), c));
         let refuse = |link: &IicLink, feedforward, reference, reason| {
             link.hand_back(FromRt::Refused { feedforward, reference, reason })
         };
@@ -140,10 +191,11 @@ impl AxisPlayer {
         // `feedforward` now holds the buffer staged before, if any.
         self.link.hand_back(FromRt::Spent(feedforward));
         // No reference: the one that will be current stays (a staged one too).
-        if let Some(r) = reference
-            && let Some(old) = self.staged_reference.replace(r)
-        {
-            self.link.hand_back(FromRt::Spent(old));
+        if let Some(r) = reference {
+            self.staged_clocks = clocks;
+            if let Some(old) = self.staged_reference.replace(r) {
+                self.link.hand_back(FromRt::Spent(old));
+            }
         }
         if feedback.is_some() {
             self.staged_feedback = feedback;
@@ -164,11 +216,22 @@ impl AxisPlayer {
             self.shifted_now = true;
             self.shift_nm -= self.shift_nm.clamp(-self.ramp_nm, self.ramp_nm);
         }
-        let feedforward_v = self.trial.feedforward_now();
+        let feedforward_v = self.trial.feedforward_now() + self.ff_shift_v;
         let measuring = self.trial.phase() == TrialPhase::Measuring;
         let had_staged = self.trial.has_staged();
-        let unlimited_v = self.trial.step(r_nm - y_nm);
-        Played { r_nm, unlimited_v, feedforward_v, flags: self.flags(measuring), had_staged }
+        let unlimited_v = self.trial.step(r_nm - y_nm) + self.ff_shift_v;
+        let mut lines = self.clocks.map_or(0, |c| u32::from(c.at(self.clock_s)));
+        self.clock_s += 1;
+        for d in &mut self.distance {
+            if d.step(if d.spec.measured { y_nm } else { r_nm }) {
+                lines |= 1 << d.spec.line;
+            }
+        }
+        if self.ff_shift_v != 0.0 {
+            self.shifted_now = true;
+            self.ff_shift_v -= self.ff_shift_v.clamp(-self.ff_fade_v, self.ff_fade_v);
+        }
+        Played { r_nm, unlimited_v, feedforward_v, flags: self.flags(measuring), lines, had_staged }
     }
 
     /// After the cycle's outputs went out: a load that took effect brings
@@ -180,7 +243,7 @@ impl AxisPlayer {
             self.shifted_last = std::mem::take(&mut self.shifted_now);
         }
         if played.had_staged && !self.trial.has_staged() {
-            self.loaded();
+            self.loaded(played.feedforward_v);
         }
         self.record(u_v, y_nm, trial_ended);
         if self.trial.capture_ready() && self.shifted_last {
@@ -197,8 +260,11 @@ impl AxisPlayer {
     }
 
     /// After a step that ended a trial with a staged load: the reference
-    /// and the generation switch with the feed-forward.
-    fn loaded(&mut self) {
+    /// and the generation switch with the feed-forward, which continues from
+    /// `last_ff_v` (the sample just played) and fades to the new one.
+    fn loaded(&mut self, last_ff_v: f64) {
+        self.ff_shift_v = last_ff_v - self.trial.feedforward_now();
+        self.ff_fade_v = self.ff_shift_v.abs() / f64::from(self.fade_cycles);
         if let Some(mut r) = self.staged_reference.take() {
             // The first load starts the axis from rest; every later one
             // keeps the played reference continuous.
@@ -207,6 +273,7 @@ impl AxisPlayer {
             }
             std::mem::swap(&mut self.reference, &mut r);
             self.link.hand_back(FromRt::Spent(r));
+            (self.clocks, self.clock_s) = (self.staged_clocks.take(), 0);
         }
         if let Some(f) = self.staged_feedback.take() {
             // Checked when staged: the section count cannot have changed.
@@ -253,6 +320,8 @@ impl AxisPlayer {
     /// starts over too (the held outputs broke its periodic steady state).
     pub fn restart(&mut self) {
         self.trial.restart();
+        self.clock_s = 0;
+        self.distance.iter_mut().for_each(Distance::rearm);
         if let Some(rec) = self.acquisition.as_mut() {
             (rec.started, rec.pos, rec.skip_trials) = (false, 0, 1);
         }

@@ -6,6 +6,7 @@ use control_core::rt::Biquad;
 use protocol::Axis;
 use serde_json::json;
 
+use super::distance::DistanceTrigger;
 use super::link::{FeedbackCoefficients, ToAxis, ToRt};
 use crate::rt::{ChangeRecord, Recorded};
 
@@ -14,14 +15,17 @@ use crate::rt::{ChangeRecord, Recorded};
 pub const LOAD: &str = "iic-load";
 pub const SPARE: &str = "iic-spare";
 pub const ACQUIRE: &str = "iic-record";
+pub const DISTANCE: &str = "iic-distance-trigger";
 
 impl Recorded for ToAxis {
     fn record(&self) -> ChangeRecord {
         let axis = self.axis.name();
         match &self.message {
-            ToRt::Load { feedforward, reference, feedback, trial_samples, generation } => {
+            ToRt::Load { feedforward, reference, clocks, feedback, trial_samples, generation } => {
+                let clocks = clocks.map(|c| [c.pixels, c.lines, c.pixel_samples, c.width_samples]);
                 let fields = json!({ "axis": axis, "trial_samples": trial_samples, "generation": generation,
-                    "len": feedforward.len(), "reference": reference.is_some(), "feedback": feedback.is_some() });
+                    "len": feedforward.len(), "reference": reference.is_some(), "feedback": feedback.is_some(),
+                    "clocks": clocks });
                 let mut r = ChangeRecord::new(LOAD, fields).with_array("feedforward", feedforward.clone());
                 if let Some(reference) = reference {
                     r = r.with_array("reference", reference.clone());
@@ -36,6 +40,13 @@ impl Recorded for ToAxis {
             ToRt::Spare(b) => ChangeRecord::new(SPARE, json!({ "axis": axis, "len": b.len() })),
             ToRt::Acquire { u, skip_trials, .. } => {
                 ChangeRecord::new(ACQUIRE, json!({ "axis": axis, "len": u.len(), "skip_trials": skip_trials }))
+            }
+            ToRt::Distance { line, trigger } => {
+                let spec = trigger.map(|t| {
+                    json!({ "measured": t.measured, "rising": t.rising, "width": t.width,
+                        "start_nm": t.start_nm, "step_nm": t.step_nm, "stop_nm": t.stop_nm })
+                });
+                ChangeRecord::new(DISTANCE, json!({ "axis": axis, "len": 0, "line": line, "trigger": spec }))
             }
         }
     }
@@ -52,6 +63,7 @@ impl Recorded for ToAxis {
             LOAD => ToRt::Load {
                 feedforward: array("feedforward").ok_or("a load without its feed-forward")?,
                 reference: array("reference"),
+                clocks: r.fields.get("clocks").and_then(scan_clocks),
                 feedback: array("feedback").map(|c| feedback(&c)).transpose()?,
                 trial_samples: usize::try_from(uint("trial_samples")?).map_err(|e| e.to_string())?,
                 generation: uint("generation")?,
@@ -62,10 +74,44 @@ impl Recorded for ToAxis {
                 y: vec![0.0; len],
                 skip_trials: u32::try_from(uint("skip_trials")?).map_err(|e| e.to_string())?,
             },
+            DISTANCE => ToRt::Distance {
+                line: u32::try_from(uint("line")?).map_err(|e| e.to_string())?,
+                trigger: r
+                    .fields
+                    .get("trigger")
+                    .filter(|t| !t.is_null())
+                    .map(|t| distance(t, uint("line")?))
+                    .transpose()?,
+            },
             other => return Err(format!("{other} is no nanopositioner change")),
         };
         Ok(ToAxis { axis, message })
     }
+}
+
+/// A position-distance trigger's fields. f64 fields travel as JSON numbers,
+/// which `serde_json` (with `float_roundtrip`) gives back bit for bit.
+fn distance(t: &serde_json::Value, line: u64) -> Result<DistanceTrigger, String> {
+    let number = |name: &str| t.get(name).and_then(serde_json::Value::as_f64).ok_or(format!("trigger: no {name}"));
+    let flag = |name: &str| t.get(name).and_then(serde_json::Value::as_bool).ok_or(format!("trigger: no {name}"));
+    let width = t.get("width").and_then(serde_json::Value::as_u64).and_then(|w| u32::try_from(w).ok());
+    Ok(DistanceTrigger {
+        line: u32::try_from(line).map_err(|e| e.to_string())?,
+        measured: flag("measured")?,
+        start_nm: number("start_nm")?,
+        step_nm: number("step_nm")?,
+        stop_nm: number("stop_nm")?,
+        rising: flag("rising")?,
+        width: width.ok_or("trigger: no width")?,
+    })
+}
+
+/// A load's scan clocks: `[pixels, lines, pixel_samples, width_samples]` (absent or null: none).
+fn scan_clocks(v: &serde_json::Value) -> Option<wave::ScanClocks> {
+    let n: Vec<u32> =
+        v.as_array()?.iter().map(|x| x.as_u64().and_then(|x| u32::try_from(x).ok())).collect::<Option<_>>()?;
+    let [pixels, lines, pixel_samples, width_samples] = n[..] else { return None };
+    Some(wave::ScanClocks { pixels, lines, pixel_samples, width_samples })
 }
 
 /// C_fb from its gain and sections, five coefficients each.
@@ -91,9 +137,11 @@ mod tests {
         let mut sections = heapless::Vec::new();
         sections.push(Biquad { b0: 0.1, b1: -0.2, b2: 1e-300, a1: -1.9, a2: 0.95 }).unwrap();
         let feedback = Some(FeedbackCoefficients { gain: 3.3e-6, sections });
+        let clocks = Some(wave::ScanClocks { pixels: 64, lines: 32, pixel_samples: 3, width_samples: 1 });
         let message = ToRt::Load {
             feedforward: vec![f64::MIN_POSITIVE, -0.0, 1.5],
-            reference: None,
+            reference: Some(vec![2.0; 3]),
+            clocks,
             feedback,
             trial_samples: 3,
             generation: 7,
@@ -102,8 +150,8 @@ mod tests {
         let back = ToAxis::from_record(&change.record()).unwrap();
         assert_eq!(back.axis, Axis::Z);
         let (
-            ToRt::Load { feedforward: a, feedback: fa, .. },
-            ToRt::Load { feedforward: b, feedback: fb, generation, .. },
+            ToRt::Load { feedforward: a, feedback: fa, clocks: ca, .. },
+            ToRt::Load { feedforward: b, feedback: fb, clocks: cb, generation, .. },
         ) = (&change.message, &back.message)
         else {
             panic!("not a load")
@@ -113,6 +161,26 @@ mod tests {
             b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         );
         assert_eq!(fa, fb);
+        assert_eq!(ca, cb);
         assert_eq!(*generation, 7);
+    }
+
+    #[test]
+    fn a_distance_trigger_and_its_switching_off_come_back_exactly() {
+        let trigger = DistanceTrigger {
+            line: 5,
+            measured: true,
+            start_nm: -1_234.567_890_123,
+            step_nm: 0.1,
+            stop_nm: 1e-300,
+            rising: false,
+            width: 3,
+        };
+        for t in [Some(trigger), None] {
+            let change = ToAxis { axis: Axis::Y, message: ToRt::Distance { line: 5, trigger: t } };
+            let back = ToAxis::from_record(&change.record()).unwrap();
+            let ToRt::Distance { line, trigger: got } = back.message else { panic!("not a trigger") };
+            assert_eq!((back.axis, line, got), (Axis::Y, 5, t));
+        }
     }
 }

@@ -7,11 +7,14 @@
 use std::sync::Arc;
 
 use control_core::iic::IicTrial;
-use hal::{CapacitiveSensors as _, CycleIo as _, DAC_CHANNELS, Error as _, MAX_SENSOR_CHANNELS, PiezoDac as _};
+use hal::{
+    CapacitiveSensors as _, CycleIo as _, DAC_CHANNELS, DigitalOutputs as _, Error as _, MAX_SENSOR_CHANNELS,
+    PiezoDac as _,
+};
 use protocol::messages::{AxisSample, FLAG_OUTPUT_SATURATED, TelemetrySample};
 
-use super::link::{FromRt, IicLink, ToAxis};
-use super::player::AxisPlayer;
+use super::link::{FromRt, IicLink, ToAxis, ToRt};
+use super::player::{AxisPlayer, Ramps};
 use crate::rt::{FaultReason, IoRecord, RtStation};
 use crate::stations::{DeviceInfo, NanopositionerStage, SetStage, Tap, hold_cycle};
 
@@ -44,18 +47,17 @@ impl<S: NanopositionerStage> IicStation<S> {
     /// and drives DAC channel i + 1 (index i). Every axis starts on a zero
     /// reference with no feed-forward; its learner's first load follows.
     /// `None` for no axis, or more than the station holds.
-    /// A new reference is approached at `ramp_nm` a sample (every axis's
-    /// speed limit over the sample rate).
+    /// A switch of reference or feed-forward is smoothed by `ramps`.
     pub fn new(
         stage: S,
         axes: Vec<(IicTrial, Arc<IicLink>)>,
         safe_v: f64,
         following_error_nm: f64,
-        ramp_nm: f64,
+        ramps: Ramps,
     ) -> Option<Self> {
         let mut players = heapless::Vec::new();
         for (trial, link) in axes {
-            players.push(AxisPlayer::new(trial, link, ramp_nm)).ok()?;
+            players.push(AxisPlayer::new(trial, link, ramps)).ok()?;
         }
         if players.is_empty() {
             return None;
@@ -124,11 +126,13 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
             flags |= p.flags | if volts[i] == p.unlimited_v { 0 } else { FLAG_OUTPUT_SATURATED };
             played[i] = Some(p);
         }
+        let lines = played.iter().flatten().fold(0, |bits, p| bits | p.lines);
         self.stage.write_volts(&volts).map_err(|e| FaultReason::DacError(e.kind()))?;
+        self.stage.write_lines(lines).map_err(|e| FaultReason::DacError(e.kind()))?;
         self.stage.end_cycle().map_err(|e| FaultReason::CycleError(e.kind(), e.site()))?;
         // Only outputs the device took and sent are the DAC's volts.
         self.last_volts = volts;
-        let mut sample = TelemetrySample { k, t_ns: wake_ns, volts, flags, trial, ..TelemetrySample::default() };
+        let mut sample = TelemetrySample { k, t_ns: wake_ns, volts, flags, lines, trial, ..TelemetrySample::default() };
         for (i, (axis, p)) in self.axes.iter_mut().zip(played).enumerate() {
             let Some(p) = p else { continue };
             axis.after(&p, volts[i], y[i]);
@@ -146,7 +150,9 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
 
     fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
         self.k += 1;
-        hold_cycle(&mut self.stage, volts, &mut self.last_volts)
+        hold_cycle(&mut self.stage, volts, &mut self.last_volts, |s| {
+            s.write_lines(0).map_err(|e| FaultReason::DacError(e.kind()))
+        })
     }
 
     /// Never refuses: a load that does not fit goes back to the learner
@@ -154,6 +160,12 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
     /// and so do the buffers of a message for an axis the station lacks
     /// (to x's learner, which recycles them).
     fn apply(&mut self, change: ToAxis) -> Result<(), &'static str> {
+        // A line is driven from one axis: set on one, it leaves the others.
+        if let ToRt::Distance { line, .. } = change.message {
+            for a in &mut self.axes {
+                a.take(ToRt::Distance { line, trigger: None });
+            }
+        }
         match self.axes.get_mut(change.axis.index()) {
             Some(axis) => axis.take(change.message),
             None => change.message.into_buffers(|b| self.axes[0].hand_back(FromRt::Spent(b))),
@@ -185,7 +197,7 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
 
 /// x's messages, for the tests below.
 #[cfg(test)]
-fn to_x(message: super::link::ToRt) -> ToAxis {
+fn to_x(message: ToRt) -> ToAxis {
     ToAxis { axis: protocol::Axis::X, message }
 }
 
@@ -193,7 +205,9 @@ fn to_x(message: super::link::ToRt) -> ToAxis {
 mod tests {
     use super::super::link::ToRt;
     use super::*;
+    use crate::rt::Call;
     use control_core::rt::{Biquad, Sos};
+    use protocol::messages::{LINE_FRAME_CLOCK, LINE_LINE_CLOCK, LINE_PIXEL_CLOCK};
     use sim_hal::{NanopositionerSim, NanopositionerSimParams};
 
     fn station(n: usize, capacity: usize) -> (IicStation<NanopositionerSim>, Arc<IicLink>) {
@@ -201,11 +215,41 @@ mod tests {
         let trial = IicTrial::with_capacity(zero, n, capacity).unwrap();
         let stage = NanopositionerSim::new(&NanopositionerSimParams::default(), 20_000.0).unwrap();
         let link = IicLink::new();
-        (IicStation::new(stage, vec![(trial, Arc::clone(&link))], 0.0, 1e9, 1e9).unwrap(), link)
+        let ramps = Ramps { reference_nm: 1e9, feedforward_fade_cycles: 1 };
+        (IicStation::new(stage, vec![(trial, Arc::clone(&link))], 0.0, 1e9, ramps).unwrap(), link)
     }
 
     fn returned(link: &IicLink) -> Vec<FromRt> {
         std::iter::from_fn(|| link.from_rt.pop()).collect()
+    }
+
+    #[test]
+    fn a_references_scan_clocks_drive_the_lines_from_its_boundary_and_a_hold_drives_them_low() {
+        let (mut s, _link) = station(8, 8);
+        s.run_cycle(0).unwrap();
+        // Two pixels of two cycles a trace: a line is 8 cycles, a frame 2 lines.
+        let clocks = Some(wave::ScanClocks { pixels: 2, lines: 2, pixel_samples: 2, width_samples: 1 });
+        let load = ToRt::Load {
+            feedforward: vec![0.0; 8],
+            reference: Some(vec![0.0; 8]),
+            clocks,
+            feedback: None,
+            trial_samples: 8,
+            generation: 1,
+        };
+        s.apply(to_x(load)).unwrap();
+        let before: Vec<u32> = (0..7).map(|_| s.run_cycle(0).unwrap().lines).collect();
+        assert_eq!(before, [0; 7], "nothing before the boundary");
+        let lines: Vec<u32> = (0..17).map(|_| s.run_cycle(0).unwrap().lines).collect();
+        let (p, l, f) = (LINE_PIXEL_CLOCK, LINE_LINE_CLOCK, LINE_FRAME_CLOCK);
+        let line = |first: u32| [first, 0, p, 0, 0, 0, 0, 0];
+        let expected: Vec<u32> = line(p | l | f).into_iter().chain(line(p | l)).chain([p | l | f]).collect();
+        assert_eq!(lines, expected);
+        let io = s.take_io();
+        assert!((0..io.n_calls as usize).any(|i| io.call_at(i) == Some((Call::WriteLines, 0))));
+        assert_eq!(s.stage.inner().lines(), p | l | f, "the device took them");
+        s.hold([0.0; DAC_CHANNELS]).unwrap();
+        assert_eq!(s.stage.inner().lines(), 0, "held: every line low");
     }
 
     #[test]
@@ -215,14 +259,22 @@ mod tests {
         let mut ff = vec![0.0; 8];
         ff[..4].copy_from_slice(&[0.1, 0.2, 0.3, 0.4]);
         let reference = Some(vec![7.0; 8]);
-        s.apply(to_x(ToRt::Load { feedforward: ff, reference, feedback: None, trial_samples: 4, generation: 1 }))
-            .unwrap();
+        s.apply(to_x(ToRt::Load {
+            feedforward: ff,
+            reference,
+            clocks: None,
+            feedback: None,
+            trial_samples: 4,
+            generation: 1,
+        }))
+        .unwrap();
         // A later load without a reference keeps the staged one.
         let mut ff2 = vec![0.0; 8];
         ff2[..4].copy_from_slice(&[0.5; 4]);
         s.apply(to_x(ToRt::Load {
             feedforward: ff2,
             reference: None,
+            clocks: None,
             feedback: None,
             trial_samples: 4,
             generation: 2,
@@ -230,8 +282,11 @@ mod tests {
         .unwrap();
         let mid: Vec<_> = (0..3).map(|_| s.run_cycle(0).unwrap()).collect();
         assert!(mid.iter().all(|t| t.r_nm == 0.0 && t.feedforward_v == 0.0), "nothing changes inside a trial");
+        // The feed-forward continues from where it was and fades (here in one cycle).
         let next = s.run_cycle(0).unwrap();
-        assert_eq!((next.r_nm, next.feedforward_v), (7.0, 0.5));
+        assert_eq!((next.r_nm, next.feedforward_v), (7.0, 0.0));
+        let after = s.run_cycle(0).unwrap();
+        assert_eq!((after.r_nm, after.feedforward_v), (7.0, 0.5));
         assert_eq!(s.axes[0].generation(), 2);
         let spent = returned(&link).iter().filter(|m| matches!(m, FromRt::Spent(_))).count();
         assert_eq!(spent, 3, "the zero feed-forward staged before, the first load's, and the old reference");
@@ -243,6 +298,7 @@ mod tests {
         s.apply(to_x(ToRt::Load {
             feedforward: vec![0.0; 3],
             reference: None,
+            clocks: None,
             feedback: None,
             trial_samples: 4,
             generation: 1,
@@ -251,6 +307,7 @@ mod tests {
         s.apply(to_x(ToRt::Load {
             feedforward: vec![0.0; 8],
             reference: None,
+            clocks: None,
             feedback: None,
             trial_samples: 6,
             generation: 2,

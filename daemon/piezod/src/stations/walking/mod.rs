@@ -216,7 +216,7 @@ impl<S: WalkingStage> WalkingStation<S> {
     #[inline]
     pub fn hold(&mut self, volts: [f64; DAC_CHANNELS]) -> Result<(), FaultReason> {
         self.k += 1;
-        hold_cycle(&mut self.stage, volts, &mut self.last_volts)
+        hold_cycle(&mut self.stage, volts, &mut self.last_volts, |_| Ok(()))
     }
 }
 

@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
-use super::{IicRequest, Learner};
+use super::{IicRequest, Learner, LearnerOrder};
 
 /// Every axis's learner (x first).
 #[derive(Debug)]
@@ -57,7 +57,12 @@ impl Learners {
         self.axes.iter_mut().for_each(Learner::poll_link);
         self.advance();
         while let Ok(r) = requests.try_recv() {
-            let _ = r.reply.send(self.request(r.axis, &r.request));
+            let answer = match &r.order {
+                LearnerOrder::Request(request) => self.request(r.axis, request),
+                LearnerOrder::PlayWave(wave) => self.play_wave(wave),
+                LearnerOrder::StopWave => self.stop_wave(),
+            };
+            let _ = r.reply.send(answer);
         }
     }
 
@@ -83,6 +88,16 @@ impl Learners {
         let k = (f_hz / bin_hz).round() as usize;
         let (t, g) = (c.nm_per_v.get(k)?, g_m.get(k)?);
         (g.norm() > 0.0).then(|| 20.0 * (t.norm() / g.norm()).log10())
+    }
+
+    /// The axis whose identification runs, while the sequence runs.
+    pub(super) fn identifying(&self) -> Option<usize> {
+        self.identifying
+    }
+
+    /// Every axis identifies again, in turn, from x.
+    pub(super) fn identify_all(&mut self) {
+        self.identify_from(0);
     }
 
     /// Axis `i` identifies; every other axis rests and records what it does.

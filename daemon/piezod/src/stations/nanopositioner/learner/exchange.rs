@@ -3,6 +3,7 @@
 //! for, and comes back to the pool), and the sends through the change queue.
 
 use std::sync::atomic::Ordering;
+use wave::ScanClocks;
 
 use super::Learner;
 use crate::config::{POOL_BUFFERS, SPARE_BUFFERS};
@@ -60,12 +61,13 @@ impl Learner {
     pub(super) fn send_load(
         &mut self,
         feedforward: Vec<f64>,
-        reference: Option<Vec<f64>>,
+        reference: Option<(Vec<f64>, Option<ScanClocks>)>,
         feedback: Option<FeedbackCoefficients>,
         trial_samples: usize,
     ) -> bool {
         let generation = self.generation + 1;
-        let load = ToRt::Load { feedforward, reference, feedback, trial_samples, generation };
+        let (reference, clocks) = reference.map_or((None, None), |(r, c)| (Some(r), c));
+        let load = ToRt::Load { feedforward, reference, clocks, feedback, trial_samples, generation };
         let change = ToAxis { axis: self.p.axis, message: load };
         match self.rt.submit(LoopCommand::Station(change)) {
             Ok(()) => {

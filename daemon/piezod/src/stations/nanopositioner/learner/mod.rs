@@ -16,7 +16,9 @@
 pub mod axes;
 mod exchange;
 mod phase;
+mod reference;
 mod requests;
+mod waves;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
@@ -25,24 +27,33 @@ use std::sync::mpsc::SyncSender;
 use control_core::C64;
 use control_core::design::DiscreteTf;
 use control_core::design::welch_spectra;
-use control_core::iic::{
-    FeedbackControllerParams, Identified, IicError, IicUpdater, Tuner, UpdateOutcome, identify, raster_staircase_nm,
-    triangle_nm,
-};
+use control_core::iic::{FeedbackControllerParams, Identified, IicError, IicUpdater, Tuner, UpdateOutcome, identify};
 use protocol::{Axis, LearnerState, NanopositionerRequest, Reject, Rejection};
 
 use self::phase::{Learning, Phase, Progress};
+use self::reference::{Reference, Shape};
 use super::link::{FromRt, IicLink, ToAxis, ToRt};
-use crate::config::{AxisSettings, Raster, Rate, TrialSettings, trial_samples};
+use crate::config::{AxisSettings, Rate, TrialSettings};
 use crate::rt::RtShared;
 
-/// A request for the learners, its axis, and where its answer goes: the
+/// An order for the learners, its axis, and where its answer goes: the
 /// text of an acceptance or the rejection, as the server answers it.
 #[derive(Debug)]
 pub struct IicRequest {
     pub axis: Axis,
-    pub request: NanopositionerRequest,
+    pub order: LearnerOrder,
     pub reply: SyncSender<Result<String, Rejection>>,
+}
+
+/// What the learners are asked to do.
+#[derive(Debug)]
+pub enum LearnerOrder {
+    /// A decoded request of the stage (not the wave table's, which the server keeps).
+    Request(NanopositionerRequest),
+    /// Play a wave, compiled and checked against the profile (`IicLoop::wave`).
+    PlayWave(Arc<wave::Compiled>),
+    /// Stop it at the end of its period.
+    StopWave,
 }
 
 /// The learner's figures for the status message and the live summary.
@@ -77,17 +88,6 @@ pub struct LearnerParams {
     pub cfb: DiscreteTf,
     /// Length of every buffer exchanged with the RT thread.
     pub capacity: usize,
-}
-
-/// The reference as the user defined it: a triangle (x; 0 amplitude: a
-/// setpoint), or a raster's slow axis whose half height is the amplitude.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Reference {
-    frequency_hz: f64,
-    periods: usize,
-    amplitude_nm: f64,
-    offset_nm: f64,
-    raster: Option<Raster>,
 }
 
 /// The path from another axis's feed-forward into this axis's sensor,
@@ -176,10 +176,9 @@ impl Learner {
             periods: p.trial.periods_per_trial,
             amplitude_nm: p.own.amplitude_nm,
             offset_nm: p.own.offset_nm,
-            raster: p.own.raster,
+            shape: p.own.raster.map_or(Shape::Triangle, Shape::Raster),
         };
-        let n = trial_samples(p.rate, reference.frequency_hz, reference.periods)
-            .map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
+        let n = reference.trial_samples(p.rate).map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
         let (feedback, cfb) = (p.own.feedback.clone(), p.cfb.clone());
         let me = Self {
             p,
@@ -188,7 +187,7 @@ impl Learner {
             stats,
             pool: Vec::new(),
             generation: 0,
-            reference,
+            reference: reference.clone(),
             n,
             // What a fresh `IicStats` reads: the identification comes first.
             phase: Phase::Identifying,
@@ -249,10 +248,9 @@ impl Learner {
     /// Waiting for its turn: zero feed-forward on the still reference.
     fn rest(&mut self) {
         self.set_phase(Phase::Waiting);
-        let still = Reference { amplitude_nm: 0.0, ..self.reference };
         let ff = self.buffer_from(&vec![0.0; self.n]);
-        let r = self.buffer_from(&reference_nm(&still, self.n, self.p.rate));
-        self.send_load(ff, Some(r), None, self.n);
+        let r = self.buffer_from(&self.reference.still().samples(self.n, self.p.rate));
+        self.send_load(ff, Some((r, None)), None, self.n);
     }
 
     /// Records this axis while `from` plays `excitation` (one trial of its
@@ -299,8 +297,8 @@ impl Learner {
     fn load(&mut self, feedforward: &[f64], with_reference: bool) {
         let ff = self.buffer_from(feedforward);
         let reference = with_reference.then(|| {
-            let r = reference_nm(&self.reference, self.n, self.p.rate);
-            self.buffer_from(&r)
+            let r = self.reference.samples(self.n, self.p.rate);
+            (self.buffer_from(&r), self.reference.clocks())
         });
         self.send_load(ff, reference, None, self.n);
     }
@@ -314,10 +312,9 @@ impl Learner {
             Ok(x) => x,
             Err(e) => return self.halt(&e.to_string()),
         };
-        let still = Reference { amplitude_nm: 0.0, ..self.reference };
         let ff = self.buffer_from(&excitation);
-        let r = self.buffer_from(&reference_nm(&still, n, self.p.rate));
-        self.send_load(ff, Some(r), None, n);
+        let r = self.buffer_from(&self.reference.still().samples(n, self.p.rate));
+        self.send_load(ff, Some((r, None)), None, n);
         let samples = self.p.trial.identification_trials * n;
         self.acquisition = Acquisition::Identification;
         self.send(ToRt::Acquire { u: vec![0.0; samples], y: vec![0.0; samples], skip_trials: 1 });
@@ -458,17 +455,4 @@ fn rejection(e: IicError) -> Rejection {
         IicError::OutOfRange { .. } | IicError::LearningOnZeroModel { .. } => Reject::OutOfRange,
     };
     Rejection::new(code, e.to_string())
-}
-
-/// One trial of the reference around its centre: the triangle, or the raster's staircase.
-fn reference_nm(r: &Reference, n: usize, rate: Rate) -> Vec<f64> {
-    let fs = rate.hz();
-    let shape = match r.raster {
-        None => triangle_nm(n, fs, r.frequency_hz, r.amplitude_nm),
-        Some(raster) => {
-            let step_samples = rate.cycles(raster.step_s) as usize;
-            raster_staircase_nm(n, fs, r.frequency_hz, raster.lines, r.amplitude_nm, step_samples)
-        }
-    };
-    shape.into_iter().map(|x| x + r.offset_nm).collect()
 }

@@ -8,7 +8,6 @@ use control_core::iic::{FeedbackControllerParams, Tuner};
 use protocol::{Compact, NanopositionerRequest, Reject, Rejection};
 
 use super::{Learner, Phase, Reference, rejection};
-use crate::config::trial_samples;
 use crate::stations::nanopositioner::link::{FeedbackCoefficients, MAX_FEEDBACK_SECTIONS};
 
 impl Learner {
@@ -48,23 +47,41 @@ impl Learner {
                 let rho = l.updater.rho().to_vec();
                 self.set_gains(rho, phi.clone())
             }
+            NanopositionerRequest::Triangle { .. }
+            | NanopositionerRequest::Trial { .. }
+            | NanopositionerRequest::Centre { .. }
+                if self.reference.is_wave() =>
+            {
+                Err(Rejection::new(
+                    Reject::NotApplicable,
+                    "a wave plays: it sets the reference until `piezoctl wave stop`",
+                ))
+            }
             NanopositionerRequest::Triangle { amplitude_nm, frequency_hz } => {
                 let frequency_hz = frequency_hz.unwrap_or(self.reference.frequency_hz);
-                self.redefine(Reference { amplitude_nm, frequency_hz, ..self.reference })?;
+                self.redefine(Reference { amplitude_nm, frequency_hz, ..self.reference.clone() })?;
                 Ok(applied)
             }
             NanopositionerRequest::Trial { periods } => {
-                self.redefine(Reference { periods, ..self.reference })?;
+                self.redefine(Reference { periods, ..self.reference.clone() })?;
                 Ok(applied)
             }
             NanopositionerRequest::Centre { nm } => {
-                self.redefine(Reference { offset_nm: nm, ..self.reference })?;
+                self.redefine(Reference { offset_nm: nm, ..self.reference.clone() })?;
                 Ok(applied)
             }
             NanopositionerRequest::FeedbackGain { k } => {
                 self.feedback_gain(k)?;
                 Ok(applied)
             }
+            NanopositionerRequest::WaveLoad { .. }
+            | NanopositionerRequest::WaveStart
+            | NanopositionerRequest::WaveStop
+            | NanopositionerRequest::WaveShow
+            | NanopositionerRequest::TriggerDistance { .. } => Err(Rejection::new(
+                Reject::NotApplicable,
+                "wave tables and trigger outputs are checked by the IPC thread, not by an axis's learner",
+            )),
         }
     }
 
@@ -133,7 +150,9 @@ impl Learner {
 
     pub(super) fn check_reference(&self, r: &Reference, n: usize) -> Result<(), Rejection> {
         let travel = self.p.own.travel_nm;
-        if !(r.amplitude_nm >= 0.0 && r.offset_nm.abs() + r.amplitude_nm <= travel) {
+        // A wave's travel, speed and acceleration were checked when it was compiled.
+        let within = r.amplitude_nm >= 0.0 && r.offset_nm.abs() + r.amplitude_nm <= travel;
+        if !(within || r.is_wave()) {
             return Err(Rejection::new(
                 Reject::OutOfRange,
                 format!(
@@ -158,17 +177,22 @@ impl Learner {
     /// and the centre is the feedback's. The same trial length with another
     /// frequency: learning restarts on the same model. Another trial length:
     /// G_m must be identified on its bins first.
-    fn redefine(&mut self, next: Reference) -> Result<(), Rejection> {
-        let n = trial_samples(self.p.rate, next.frequency_hz, next.periods)
-            .map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
+    pub(super) fn redefine(&mut self, next: Reference) -> Result<(), Rejection> {
+        let n = next.trial_samples(self.p.rate).map_err(|e| Rejection::new(Reject::OutOfRange, e.to_string()))?;
         self.check_reference(&next, n)?;
-        let before = std::mem::replace(&mut self.reference, next);
+        let before = std::mem::replace(&mut self.reference, next.clone());
         if n != self.n {
             self.n = n;
             self.identify();
             return Ok(());
         }
-        let restart = next.frequency_hz != before.frequency_hz || next.periods != before.periods;
+        // A motion from a still reference has no feed-forward to scale, and
+        // a still trial's error is no yardstick for a moving one's: learning restarts.
+        let from_still = before.amplitude_nm == 0.0 && next.amplitude_nm != 0.0;
+        let restart = from_still
+            || next.frequency_hz != before.frequency_hz
+            || next.periods != before.periods
+            || next.shape != before.shape;
         match self.phase.learning_mut() {
             None => self.identify(),
             Some(l) if restart => {
