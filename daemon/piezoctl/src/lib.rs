@@ -10,6 +10,7 @@ pub mod error;
 pub mod replay;
 pub mod report;
 pub mod sim;
+pub mod wave_file;
 
 /// `println!` that drops a failed write instead of panicking: `piezoctl
 /// record … | head`, a full disk or a closed terminal must not end a tool

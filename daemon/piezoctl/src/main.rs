@@ -17,6 +17,7 @@ use piezoctl::report::plot::{self, Panel, Series};
 use piezoctl::report::sim as sim_report;
 use piezoctl::sim::nanopositioner::{IicSpec, Mismatch, simulate_iic};
 use piezoctl::sim::walking::{SimulationSpec, simulate};
+use piezoctl::sim::wave::simulate_wave;
 use piezod::config::{Config, NanopositionerProfile, Profile, WalkingProfile};
 use piezod::design_report::DesignSummary;
 use protocol::messages::Command as WireCommand;
@@ -131,6 +132,17 @@ enum Command {
         #[arg(long, default_value = "walking-piezo")]
         instance: String,
     },
+    /// Wave tables (nanopositioner; docs/waves.md): load a wave file into
+    /// the daemon (checked there against the profile's travel, speed,
+    /// acceleration and longest trial), start it (the IIC learns it), stop
+    /// it (at the end of its period, holding where it starts), show what is
+    /// loaded. Exit 2 when the daemon refuses, with its reason.
+    Wave {
+        #[arg(long, global = true, default_value = "nanopositioner")]
+        instance: String,
+        #[command(subcommand)]
+        what: WaveWhat,
+    },
     /// The running daemon's flight recorder.
     Blackbox {
         #[command(subcommand)]
@@ -227,6 +239,11 @@ enum Command {
         /// Nanopositioner: keep ρ and φ as configured (no automated tuning).
         #[arg(long)]
         no_auto_tune: bool,
+        /// Nanopositioner: learn this wave table (docs/waves.md) instead of
+        /// the profile's reference; a raster reports its clocks and the
+        /// error at its pixel pulses.
+        #[arg(long, value_name = "WAVE.toml")]
+        wave: Option<PathBuf>,
     },
 }
 
@@ -286,6 +303,21 @@ fn bounded(flag: &str, v: f64, lo: f64, hi: f64) -> Result<f64, Error> {
 }
 
 /// Refuses the flags that were given (`true`) but belong to `other`.
+#[derive(Debug, Subcommand)]
+enum WaveWhat {
+    /// Load a wave file (TOML: segments per axis, or a raster; docs/waves.md).
+    Load {
+        #[arg(long)]
+        file: PathBuf,
+    },
+    /// Play the loaded wave from the next trial boundary.
+    Start,
+    /// Stop it at the end of its period.
+    Stop,
+    /// What is loaded, and whether it plays.
+    Show,
+}
+
 fn refuse_flags(flags: &[(&str, bool)], other: &str) -> Result<(), Error> {
     let given: Vec<&str> = flags.iter().filter(|(_, on)| *on).map(|(f, _)| *f).collect();
     if given.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("{} applies to {other} only", given.join(", ")))) }
@@ -413,6 +445,17 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let clean = r.lost == 0 && r.partial.is_none() && r.rows > 0;
             Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(2) })
         }
+        Command::Wave { instance, what } => {
+            let _deadline = Deadline::arm(IPC_DEADLINE, &instance, remote);
+            let link = link()?;
+            let answer = match what {
+                WaveWhat::Load { file } => client::wave::load(&link, &instance, &file),
+                WaveWhat::Start => client::wave::order(&link, &instance, protocol::Request::WaveStart),
+                WaveWhat::Stop => client::wave::order(&link, &instance, protocol::Request::WaveStop),
+                WaveWhat::Show => client::wave::order(&link, &instance, protocol::Request::WaveShow),
+            };
+            rejected_is_2(answer.map(|text| piezoctl::say!("{text}")))
+        }
         Command::Trigger { instance } => recorder_request(&link()?, &instance, protocol::Request::RecordTrigger),
         Command::RecordStop { instance } => recorder_request(&link()?, &instance, protocol::Request::RecordStop),
         Command::Record { instance, duration, out, .. } => {
@@ -463,6 +506,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             mismatch,
             mismatch_phi,
             no_auto_tune,
+            wave,
         } => {
             let mut cfg = Config::load(&config).map_err(piezod::error::Error::from)?;
             if let Profile::Nanopositioner(p) = cfg.check()? {
@@ -492,12 +536,17 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     mismatch,
                     auto_tune: p.iic.trial.auto_tune && !no_auto_tune,
                 };
+                if let Some(path) = wave {
+                    refuse_flags(&[("--plot", plot.is_some()), ("--mismatch", spec.mismatch.is_some())], "--wave")?;
+                    return wave_cmd(&p, &path, &spec, json);
+                }
                 return iic_cmd(&p, &spec, json, plot.as_deref());
             }
             let nanopositioner_only = [
                 ("--iterations", iterations.is_some()),
                 ("--mismatch-bin-hz", mismatch_bin_hz.is_some()),
                 ("--no-auto-tune", no_auto_tune),
+                ("--wave", wave.is_some()),
             ];
             refuse_flags(&nanopositioner_only, "a nanopositioner profile")?;
             // The overrides are checked with the profile they change.
@@ -614,6 +663,15 @@ fn iic_cmd(p: &NanopositionerProfile, spec: &IicSpec, json: bool, plot_path: Opt
         plot::render_png(path, &sim_report::iic_panels(&report, &traces)?, 1000, 380)?;
     }
     Ok(if report.rolled_back_at.is_none() { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// `simulate --wave`: the wave compiled and checked as piezod would, then learned.
+fn wave_cmd(p: &NanopositionerProfile, path: &Path, spec: &IicSpec, json: bool) -> Result<ExitCode, Error> {
+    let file = piezoctl::wave_file::read(path)?;
+    let wave = p.iic.wave(&file, p.common.rate.hz()).map_err(|e| Error::file(path, e))?;
+    let report = simulate_wave(p, &wave, spec)?;
+    print_report(json, &report, sim_report::wave_text)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `piezoctl fleet`: a line per instance (or one JSON array).

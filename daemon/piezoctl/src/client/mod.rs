@@ -13,6 +13,7 @@ pub mod remote;
 pub mod scope;
 pub mod set;
 mod shown;
+pub mod wave;
 
 pub use shown::{StatusView, status_line};
 
@@ -26,6 +27,7 @@ use serde::Serialize;
 use piezod::rt::{LatencyHistogram, monotonic_ns};
 use protocol::iox::{self, TransportError, node, service_name};
 use protocol::messages::{Command, CommandReply, Status, TelemetryBatch};
+use protocol::{Addressed, Axis, Request};
 
 use crate::error::Error;
 
@@ -285,6 +287,20 @@ pub fn record(link: &Link, instance: &str, duration: Duration, out: Option<&Path
         std::fs::write(&sidecar, json).map_err(|e| Error::file(&sidecar, e))?;
     }
     Ok(report)
+}
+
+/// Sends one request of the loop or the stage (addressed to x) and waits
+/// for the daemon's acceptance; a refusal is [`Error::Request`].
+pub fn ask(link: &Link, instance: &str, request: Request) -> Result<CommandReply, Error> {
+    let command = Command::try_from(&Addressed { axis: Axis::X, request })?;
+    let reply = send_command(link, instance, command, Duration::from_secs(5))?;
+    if reply.accepted != 1 {
+        return Err(Error::Request(protocol::Rejection::new(
+            protocol::Reject::try_from(reply.code).unwrap_or(protocol::Reject::Unknown),
+            reply.text(),
+        )));
+    }
+    Ok(reply)
 }
 
 /// Sends one command and waits for the daemon's answer.

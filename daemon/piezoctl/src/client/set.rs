@@ -9,7 +9,7 @@ use clap::Subcommand;
 use control_core::design::{QFilterParams, Window};
 use serde::{Deserialize, Serialize};
 
-use protocol::Request;
+use protocol::{DistanceSpec, Request};
 
 use crate::error::Error;
 
@@ -94,6 +94,26 @@ pub enum SetWhat {
     /// once its reference holds still and the position has stayed within
     /// the window of it that long.
     OnTarget { window_nm: f64, settle_s: f64 },
+    /// Nanopositioner: a position-distance trigger on digital line LINE
+    /// (3 to 7): a pulse each time the axis's reference (or, with
+    /// --measured, its measured position) passes the next of START, START +
+    /// STEP, … up to STOP, while it rises (or, with --falling, falls).
+    #[command(allow_negative_numbers = true)]
+    TriggerDistance {
+        line: u32,
+        start_nm: f64,
+        step_nm: f64,
+        stop_nm: f64,
+        #[arg(long)]
+        measured: bool,
+        #[arg(long)]
+        falling: bool,
+        /// The pulse's length: whole cycles (default one at 20 kHz).
+        #[arg(long, default_value_t = 50e-6)]
+        width_s: f64,
+    },
+    /// Nanopositioner: line LINE's trigger off.
+    TriggerOff { line: u32 },
 }
 
 /// The file format of `set learning-filter` (and `piezoctl design --export-learning`).
@@ -140,6 +160,12 @@ impl SetWhat {
             SetWhat::OnTarget { window_nm, settle_s } => {
                 Request::OnTarget { window_nm: *window_nm, settle_s: *settle_s }
             }
+            SetWhat::TriggerDistance { line, start_nm, step_nm, stop_nm, measured, falling, width_s } => {
+                let (start_nm, step_nm, stop_nm, width_s) = (*start_nm, *step_nm, *stop_nm, *width_s);
+                let spec = DistanceSpec { measured: *measured, start_nm, step_nm, stop_nm, rising: !falling, width_s };
+                Request::TriggerDistance { line: *line, spec: Some(spec) }
+            }
+            SetWhat::TriggerOff { line } => Request::TriggerDistance { line: *line, spec: None },
         })
     }
 }
@@ -149,7 +175,7 @@ impl SetWhat {
 const MAX_INPUT_BYTES: u64 = 16 << 20;
 
 /// A request's file as text: a regular file of at most [`MAX_INPUT_BYTES`].
-fn read_text(path: &Path) -> Result<String, Error> {
+pub(crate) fn read_text(path: &Path) -> Result<String, Error> {
     let bytes = protocol::bounded_file::read(path, MAX_INPUT_BYTES, protocol::bounded_file::Links::Follow)
         .map_err(|e| Error::file(path, e))?;
     String::from_utf8(bytes).map_err(|e| Error::file(path, e))

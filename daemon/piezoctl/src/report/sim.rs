@@ -8,6 +8,7 @@ use control_core::design::welch_psd;
 use super::plot::{BLUE_LINE, GREY_LINE, ORANGE_LINE, Panel, Series};
 use crate::sim::nanopositioner::{AxisReport, IicReport, IicTraces};
 use crate::sim::walking::{SimulationReport, Trace};
+use crate::sim::wave::WaveReport;
 
 fn range(min: Option<usize>, max: Option<usize>) -> String {
     match (min, max) {
@@ -377,4 +378,36 @@ pub fn iic_panels(r: &IicReport, t: &IicTraces) -> Result<Vec<Panel>, String> {
 fn centred(r: &[f64]) -> Vec<f64> {
     let mean = r.iter().sum::<f64>() / r.len().max(1) as f64;
     r.iter().map(|v| v - mean).collect()
+}
+
+/// `simulate --wave`'s text.
+pub fn wave_text(r: &WaveReport) -> String {
+    let mut s = format!(
+        "robust IIC on a wave: period {} cycles ({:.4} s), trial {} cycles, x {}\n",
+        r.period_samples, r.period_s, r.trial_samples, r.final_state
+    );
+    for n in &r.notes {
+        s += &format!("  note: {n}\n");
+    }
+    let series = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" ");
+    s += &format!("  x rms per iteration (nm): {}\n", series(&r.rms_per_iteration_nm));
+    for (axis, v) in &r.more_axes_rms_per_iteration_nm {
+        s += &format!("  {axis} rms per iteration (nm): {}\n", series(v));
+    }
+    s += &format!("  converged max |e| on x  {:.2} nm\n", r.max_error_nm);
+    if let Some(c) = &r.raster {
+        s += &format!(
+            "  clocks                  {} pixel, {} line pulses, {} whole frames ({} pixel and {} line pulses each)\n",
+            c.pixel_pulses,
+            c.line_pulses,
+            c.frames,
+            c.pixel_pulses_per_frame.map_or("—".into(), |v| v.to_string()),
+            c.line_pulses_per_frame.map_or("—".into(), |v| v.to_string())
+        );
+        s += &format!(
+            "  error at pixel pulses   {:.3} nm rms (max {:.2}), without learning {:.2} nm rms\n",
+            c.pixel_error_rms_nm, c.pixel_error_max_nm, c.pixel_error_rms_unlearned_nm
+        );
+    }
+    s + &format!("  speed                   {:.0}× real time\n", r.speed_x_realtime)
 }

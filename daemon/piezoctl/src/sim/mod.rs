@@ -3,3 +3,4 @@
 
 pub mod nanopositioner;
 pub mod walking;
+pub mod wave;

@@ -19,8 +19,10 @@ use piezod::assemble::{self, NanopositionerParts, OpensNanopositioner, Simulator
 use piezod::config::{IicLoop, NanopositionerProfile};
 use piezod::rt::{LoopCommand, RtStation};
 use piezod::stations::nanopositioner::{Learner, Learners, ModelHook};
+use protocol::messages::{LINE_FRAME_CLOCK, LINE_LINE_CLOCK, LINE_PIXEL_CLOCK};
 use protocol::{Axis, LearnerState};
 use serde::Serialize;
+use wave::Compiled;
 
 use crate::error::Error;
 
@@ -135,12 +137,54 @@ const SPARE_TRIALS: usize = 20;
 
 /// One run in virtual time: per axis the measured trials' errors and one
 /// trial of its reference, the learners as they ended, and how fast.
-struct Run {
-    errors: Vec<Vec<Vec<f64>>>,
-    references: Vec<Vec<f64>>,
-    rolled_back_at: Option<usize>,
-    learners: Box<Learners>,
-    speed_x_realtime: f64,
+pub(crate) struct Run {
+    pub errors: Vec<Vec<Vec<f64>>>,
+    pub references: Vec<Vec<f64>>,
+    pub rolled_back_at: Option<usize>,
+    pub learners: Box<Learners>,
+    pub speed_x_realtime: f64,
+    pub trial_samples: usize,
+    /// What the station drove on its digital lines.
+    pub lines: LineCounts,
+}
+
+/// The station's digital lines as a counter on each would see them: the
+/// rising edges of the pixel, line and frame clocks, the pulses of each
+/// whole frame, and where in the trial the last trial's pixel pulses were.
+#[derive(Debug, Clone, Default)]
+pub struct LineCounts {
+    before: u32,
+    pub pixels: u64,
+    pub lines: u64,
+    pub frames: u64,
+    /// (pixel, line) pulses of each frame followed by another.
+    pub per_frame: Vec<(u64, u64)>,
+    in_frame: (u64, u64),
+    /// The trial sample of each pixel pulse in the last trial.
+    pub pixel_at: Vec<usize>,
+}
+
+impl LineCounts {
+    fn observe(&mut self, bits: u32, j: usize) {
+        let rising = bits & !self.before;
+        self.before = bits;
+        if j == 0 {
+            self.pixel_at.clear();
+        }
+        if rising & LINE_FRAME_CLOCK != 0 {
+            if self.frames > 0 {
+                self.per_frame.push(self.in_frame);
+            }
+            (self.frames, self.in_frame) = (self.frames + 1, (0, 0));
+        }
+        if rising & LINE_PIXEL_CLOCK != 0 {
+            (self.pixels, self.in_frame.0) = (self.pixels + 1, self.in_frame.0 + 1);
+            self.pixel_at.push(j);
+        }
+        if rising & LINE_LINE_CLOCK != 0 {
+            (self.lines, self.in_frame.1) = (self.lines + 1, self.in_frame.1 + 1);
+        }
+    }
 }
 
 pub fn simulate_iic(p: &NanopositionerProfile, spec: &IicSpec) -> Result<(IicReport, IicTraces), Error> {
@@ -152,14 +196,14 @@ pub fn simulate_iic(p: &NanopositionerProfile, spec: &IicSpec) -> Result<(IicRep
         &x.plant.series(&x.cfb).map_err(|e| piezod::error::Error::design("C_fb with the simulated axis", e))?,
         &log_grid(1.0, fs / 2.0, 20_000).map_err(|e| piezod::error::Error::design("frequency grid", e))?,
     );
-    let run = run(p, spec, n)?;
+    let run = run(p, spec, n, None)?;
     // With several axes, the same run with x still: each axis's floor.
     let still = match axes.len() {
         1 => None,
         _ => {
             let mut still = p.clone();
             still.iic.axes[0].own.amplitude_nm = 0.0;
-            Some(self::run(&still, &IicSpec { mismatch: None, ..*spec }, n)?)
+            Some(self::run(&still, &IicSpec { mismatch: None, ..*spec }, n, None)?)
         }
     };
     let xl = &run.learners.axes()[0];
@@ -240,8 +284,10 @@ pub fn simulate_iic(p: &NanopositionerProfile, spec: &IicSpec) -> Result<(IicRep
 }
 
 /// Runs the station and its learners in virtual time until every axis
-/// learned `spec.iterations` trials (or x rolled back and measured once more).
-fn run(p: &NanopositionerProfile, spec: &IicSpec, n: usize) -> Result<Run, Error> {
+/// learned `spec.iterations` trials (or x rolled back and measured once more),
+/// playing `wave` from the start when there is one (then the trial is the
+/// learners' for it, not `n`).
+pub(crate) fn run(p: &NanopositionerProfile, spec: &IicSpec, n: usize, wave: Option<&Compiled>) -> Result<Run, Error> {
     let fs = p.common.rate.hz();
     let mut p = p.clone();
     p.iic.trial.auto_tune = spec.auto_tune;
@@ -261,8 +307,14 @@ fn run(p: &NanopositionerProfile, spec: &IicSpec, n: usize) -> Result<Run, Error
     }
     let axes = stats.len();
     let (_requests, inbox) = sync_channel(1);
+    let mut n = n;
+    if let Some(w) = wave {
+        learners.preload_wave(w).map_err(|e| Error::Invalid(format!("wave: {}", e.reason)))?;
+        n = learners.wave_trial_samples(w.period_samples());
+    }
     let wall = Instant::now();
     learners.start();
+    let mut lines = LineCounts::default();
 
     let max_trials = 2 * (axes * p.iic.trial.identification_trials + spec.iterations) + SPARE_TRIALS;
     let period_ns = p.common.rate.period_ns();
@@ -291,6 +343,7 @@ fn run(p: &NanopositionerProfile, spec: &IicSpec, n: usize) -> Result<Run, Error
         }
         let s = station.run_cycle(k as i64 * period_ns).map_err(|f| Error::Invalid(format!("fault: {f}")))?;
         let j = (k % n as u64) as usize;
+        lines.observe(s.lines, j);
         let r = std::iter::once(s.r_nm).chain(s.more_axes.iter().map(|a| a.r_nm));
         references.iter_mut().zip(r).for_each(|(trial, r)| trial[j] = r);
         k += 1;
@@ -317,7 +370,7 @@ fn run(p: &NanopositionerProfile, spec: &IicSpec, n: usize) -> Result<Run, Error
         }
     }
     let speed_x_realtime = (k as f64 / fs) / wall.elapsed().as_secs_f64().max(1e-9);
-    Ok(Run { errors, references, rolled_back_at, learners, speed_x_realtime })
+    Ok(Run { errors, references, rolled_back_at, learners, speed_x_realtime, trial_samples: n, lines })
 }
 
 /// The bins that learn at the end (ρ ≠ 0) and the highest of them.

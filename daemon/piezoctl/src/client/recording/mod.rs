@@ -23,12 +23,12 @@ use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant};
 
 use self::window::{Cause, Phase, Window};
-use super::{Feed, Link, send_command, status};
+use super::{Feed, Link, status};
 use crate::error::Error;
+use protocol::Request;
 use protocol::iox;
-use protocol::messages::{Command, RecordBatch};
+use protocol::messages::RecordBatch;
 use protocol::signals::{Signal, StageShape, Trigger};
-use protocol::{Addressed, Axis, Request};
 
 /// What to record, and where.
 #[derive(Debug, Clone)]
@@ -103,15 +103,7 @@ impl Written {
 
 /// Sends a recorder request; the session it concerns.
 fn request(link: &Link, instance: &str, request: Request) -> Result<u32, Error> {
-    let command = Command::try_from(&Addressed { axis: Axis::X, request })?;
-    let reply = send_command(link, instance, command, Duration::from_secs(5))?;
-    if reply.accepted != 1 {
-        return Err(Error::Request(protocol::Rejection::new(
-            protocol::Reject::try_from(reply.code).unwrap_or(protocol::Reject::Unknown),
-            reply.text(),
-        )));
-    }
-    Ok(reply.value)
+    super::ask(link, instance, request).map(|reply| reply.value)
 }
 
 /// `piezoctl trigger` / `piezoctl record-stop`: the running recording's.
