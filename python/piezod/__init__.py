@@ -19,14 +19,14 @@ from typing import Dict, Iterator, Optional, Sequence
 
 import numpy as np
 
-from . import blackbox, messages, recording, transports
+from . import blackbox, messages, recording, transports, waves
 from .messages import REJECT, STATE, LEARNER_STATE, TelemetrySample
 from .recording import McapRecording, read_mcap
 from .transports import TransportError
 
 __all__ = [
     "connect", "Client", "Batch", "Rejected", "TransportError", "SAMPLE_DTYPE", "blackbox", "messages",
-    "McapRecording", "read_mcap",
+    "McapRecording", "read_mcap", "waves",
 ]
 
 #: One telemetry sample as a numpy record: the fields of the C header's
@@ -170,6 +170,46 @@ class Client:
 
     def set_iic_phi(self, phi: Sequence[float], axis: str = "x") -> str:
         return self._send("iic-phi", data=phi, axis=axis)
+
+    def load_wave(self, wave) -> str:
+        """Loads a wave table (a file's path, or the same as a dict:
+        `piezod.waves`) into the daemon, which checks it; not playing yet.
+        The daemon's answer, or `Rejected` naming what failed."""
+        if isinstance(wave, (str, os.PathLike)):
+            wave = waves.read(wave)
+        numbers = waves.encode(wave)
+        n = messages.COMMAND_DATA
+        parts = [numbers[i:i + n] for i in range(0, len(numbers), n)]
+        token = int.from_bytes(os.urandom(4), "little")
+        reason = ""
+        for i, part in enumerate(parts):
+            reason = self._send("wave-load", (i, len(parts), token), part)
+        return reason
+
+    def start_wave(self) -> str:
+        """Plays the loaded wave from the next trial boundary (the IIC learns it)."""
+        return self._send("wave-start")
+
+    def stop_wave(self) -> str:
+        """Stops it at the end of its period: the stage holds where it starts."""
+        return self._send("wave-stop")
+
+    def show_wave(self) -> str:
+        """What wave is loaded, and whether it plays."""
+        return self._send("wave-show")
+
+    def set_trigger_distance(self, line: int, start_nm: float, step_nm: float, stop_nm: float, *,
+                             measured: bool = False, rising: bool = True, width_s: float = 50e-6,
+                             axis: str = "x") -> str:
+        """A position-distance trigger on digital line `line` (3 to 7): a
+        pulse of `width_s` each time the axis's reference (or measured
+        position) passes the next of start, start + step, … up to stop."""
+        data = (line, 1.0 if measured else 0.0, 1.0 if rising else 0.0)
+        return self._send("trigger-distance", (start_nm, step_nm, stop_nm, width_s), data, axis=axis)
+
+    def set_trigger_off(self, line: int) -> str:
+        """Line `line`'s trigger off."""
+        return self._send("trigger-distance", (), (line,))
 
     def set_on_target(self, window_nm: float, settle_s: float, axis: str = "x") -> str:
         """The axis's on-target window and settling time (`status()["on_target"]`

@@ -112,3 +112,27 @@ def authenticating(daemon):
     finally:  # also when it never attached: no bridge outlives the tests
         bridge.terminate()
         bridge.wait(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def nanopositioner(daemon):
+    """The instance of a second piezod, the simulated nanopositioner (IIC
+    at 20 kHz), in the same runtime directory, for the wave tables."""
+    runtime = os.environ["PIEZOD_RUNTIME_DIR"]
+    instance = f"pytest-iic-{os.getpid()}"
+    profile = pathlib.Path(runtime) / "nanopositioner.toml"
+    text = (ROOT / "deploy" / "nanopositioner-iic.toml").read_text()
+    profile.write_text(re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text))
+    ready = _ready(runtime, "nanopositioner")
+    piezod = subprocess.Popen(
+        [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "60"],
+        env=ready.env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        ready.wait("the nanopositioner's piezod")
+        yield instance
+    finally:
+        piezod.terminate()
+        piezod.wait(timeout=10)
