@@ -201,6 +201,27 @@ fn twenty_khz_telemetry_and_commands_cross_the_bridge() {
         serde_json::from_slice(&remote(p, &["set", "--instance", &instance, "--axis", "y", "iic-reset"]).stdout)
             .unwrap();
     assert_eq!(no_axis["code"], 7, "{no_axis}");
+    // A wave of 8000 points travels in two parts and is loaded; one beyond
+    // the travel is refused with the daemon's reason; both over Zenoh.
+    let dir = std::env::temp_dir().join(format!("piezod-test-{}-bridge-wave", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let points: Vec<String> =
+        (0..8000).map(|k| format!("{:.6}", 100.0 * (std::f64::consts::TAU * k as f64 / 8000.0).sin())).collect();
+    std::fs::write(dir.join("p.txt"), points.join("\n")).unwrap();
+    let wave = dir.join("w.toml");
+    std::fs::write(&wave, "[x]\nsegments = [{ kind = \"points\", file = \"p.txt\", dt_s = 5e-5 }]\n").unwrap();
+    let out = remote(p, &["wave", "load", "--instance", &instance, "--file", wave.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{said} {}", String::from_utf8_lossy(&out.stderr));
+    assert!(said.starts_with("loaded: x over 8000 cycles"), "{said}");
+    std::fs::write(&wave, "[x]\nsegments = [{ kind = \"line\", from_nm = 0.0, to_nm = 20000.0, duration_s = 0.1 }]\n")
+        .unwrap();
+    let out = remote(p, &["wave", "load", "--instance", &instance, "--file", wave.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("outside the travel"), "{out:?}");
+    let out = remote(p, &["wave", "show", "--instance", &instance]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("x over 8000 cycles"), "the refused one replaced nothing");
+    std::fs::remove_dir_all(&dir).unwrap();
     drop(relay);
     let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
     let out = daemon.wait_with_output().unwrap();

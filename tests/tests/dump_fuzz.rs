@@ -161,10 +161,10 @@ fn no_crafted_dump_panics_or_hangs_and_damage_is_reported_as_damage() {
         let bytes = std::fs::read(dump.join("cycles.npy")).unwrap();
         let body = u16::from_le_bytes([bytes[8], bytes[9]]) as usize + 10;
         // k, wake, deadline, exec (4 × 8), late (4), state..changes (4),
-        // counts (8), counts_status (1), sensors (3 × 8), their status (3), calls (9).
-        body + 32 + 4 + 4 + 8 + 1 + 24 + 3 + 9
+        // counts (8), counts_status (1), sensors (3 × 8), their status (3), calls (IO_CALLS).
+        body + 32 + 4 + 4 + 8 + 1 + 24 + 3 + piezod::rt::IO_CALLS
     };
-    for n_calls in [10u8, 200, 255] {
+    for n_calls in [piezod::rt::IO_CALLS as u8 + 1, 200, 255] {
         let case = work.join(format!("{cases}.blackbox"));
         copy_dump(&walk, &case);
         unhashed(&case);

@@ -109,11 +109,20 @@ fn logged(name: &str, watchdog_ms: u32, extra: &str) -> (std::path::PathBuf, std
 }
 
 /// Watches the emulator's wire log (it appends as frames pass) until it
-/// records `event`, at most 20 s (bring-up on a loaded host included).
-fn wait_for_wire_event(log: &std::path::Path, event: &str) {
+/// records `event`, at most 20 s (bring-up on a loaded host included). A
+/// daemon that ended first fails the test with its report (why it ended:
+/// a bring-up error, a fault before the injection), not with a timeout.
+fn wait_for_wire_event(log: &std::path::Path, event: &str, daemon: &mut std::process::Child) {
     let needle = format!(",{event},");
     let start = std::time::Instant::now();
     while !std::fs::read_to_string(log).is_ok_and(|t| t.contains(&needle)) {
+        if let Ok(Some(status)) = daemon.try_wait() {
+            let mut report = String::new();
+            if let Some(out) = daemon.stdout.as_mut() {
+                let _ = std::io::Read::read_to_string(out, &mut report);
+            }
+            panic!("piezod ended ({status}) before the emulator logged {event}: {report}");
+        }
         assert!(start.elapsed() < Duration::from_secs(20), "the emulator logged no {event} within 20 s");
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -288,7 +297,7 @@ fn clear_fault_after_the_fault_has_passed_drives_the_legs_again_and_the_stop_ram
     let mut child = spawn_run(&cfg, "30");
     let instance = format!("test-{}-wire-clear", std::process::id());
     // Bring-up takes a while: wait for the fault to pass on the wire.
-    wait_for_wire_event(&log, "fault-passed");
+    wait_for_wire_event(&log, "fault-passed", &mut child);
     std::thread::sleep(Duration::from_millis(200));
     let out = piezoctl(&["set", "--instance", &instance, "clear-fault"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
@@ -565,9 +574,9 @@ fn clear_fault_brings_the_dac_terminal_back_from_safe_op_with_an_error_and_the_l
     // clear-fault room here.
     let text = std::fs::read_to_string(&cfg).unwrap().replace("dead_link_s = 0.5", "dead_link_s = 10.0");
     std::fs::write(&cfg, text).unwrap();
-    let child = spawn_run(&cfg, "30");
+    let mut child = spawn_run(&cfg, "30");
     let instance = format!("test-{}-recover-op", std::process::id());
-    wait_for_wire_event(&log, "fault-injected");
+    wait_for_wire_event(&log, "fault-injected", &mut child);
     std::thread::sleep(Duration::from_millis(300));
     let out = piezoctl(&["set", "--instance", &instance, "clear-fault"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));

@@ -268,7 +268,7 @@ impl Drop for SmallDisk {
 }
 
 #[test]
-fn a_full_disk_ends_the_file_cleanly_marked_partial_and_a_stalled_one_locates_its_losses() {
+fn a_full_disk_ends_the_file_cleanly_marked_partial() {
     let cfg = common::config("recfull", "");
     let instance = common::instance_of(&cfg);
     let mut daemon = spawn_run(&cfg, "40");
@@ -289,26 +289,44 @@ fn a_full_disk_ends_the_file_cleanly_marked_partial_and_a_stalled_one_locates_it
     assert_eq!(file.result("complete"), Some("false"));
     assert!(file.result("partial").unwrap().contains("disk is full"));
     drop(disk);
+    let _ = daemon.kill();
+    let _ = daemon.wait();
+}
 
+#[test]
+fn a_stalled_disk_locates_its_losses_and_rows_and_losses_tile_the_cycles() {
+    // 20 kHz: the queue's 2048 batches hold at most 6.5 s of rows whatever
+    // the IPC thread's batch size (≤ 64 rows), so an 8 s stall overflows it
+    // on a loaded host too (at 4 kHz, large batches held it all).
+    let name = "recstall";
+    let cfg = profile_with(common::IIC_PROFILE, name, "", "", "");
+    let instance = format!("test-{}-{name}", std::process::id());
+    let mut daemon = spawn_run(&cfg, "40");
+    wait_until_up(&instance);
     // A disk that stalls: the CSV goes into a FIFO whose reader takes
-    // nothing for 8 s, so the writer blocks and its queue (2048 batches,
-    // one per daemon poll: 2–4 s) overflows.
+    // nothing for 8 s from the moment the recording is armed, so the
+    // writer blocks and its queue overflows.
     // What it could not take is counted and located (cause: writer), and
     // the rows the file holds and the losses cover every cycle once.
     let fifo = temp("stall.csv");
     let _ = std::fs::remove_file(&fifo);
     assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let (armed, when_armed) = std::sync::mpsc::channel::<()>();
     let reader = {
         let fifo = fifo.clone();
         std::thread::spawn(move || {
             let mut f = std::fs::File::open(&fifo).unwrap();
+            when_armed.recv().unwrap();
             std::thread::sleep(Duration::from_secs(8));
             let mut text = String::new();
             std::io::Read::read_to_string(&mut f, &mut text).unwrap();
             text
         })
     };
-    let (code, r) = record(&instance, &["--duration", "10", "--signals", "e_nm,state", "--out", arg(&fifo)]);
+    let mut child = spawn_record(&instance, &["--duration", "10", "--signals", "e_nm,state", "--out", arg(&fifo)]);
+    common::wait_armed(&mut child);
+    armed.send(()).unwrap();
+    let (code, r) = report(child.wait_with_output().unwrap());
     println!("{r}");
     let text = reader.join().unwrap();
     assert_eq!((code, &r["partial"]), (Some(2), &serde_json::Value::Null), "lossy, not partial: {r}");

@@ -154,19 +154,26 @@ fn iic_run_time_step_and_between_trial_update_do_not_allocate() {
 
 #[test]
 fn the_iic_station_trading_buffers_with_its_learner_does_not_allocate() {
-    iic_station_trading_buffers("nanopositioner-iic.toml");
+    iic_station_trading_buffers("nanopositioner-iic.toml", None);
 }
 
 #[test]
 fn the_three_axis_station_trading_buffers_with_its_three_learners_does_not_allocate() {
-    iic_station_trading_buffers("nanopositioner-3axis.toml");
+    iic_station_trading_buffers("nanopositioner-3axis.toml", None);
+}
+
+#[test]
+fn the_iic_station_learning_a_raster_and_driving_its_scan_clocks_does_not_allocate() {
+    iic_station_trading_buffers("nanopositioner-iic.toml", Some("raster-64.toml"));
 }
 
 /// piezod's nanopositioner loop as it runs: the RT side steps the station
 /// through the loop's lifecycle 10⁶ times (50 s at 20 kHz), a record per
 /// cycle into the flight recorder's ring, while the learner thread
-/// identifies every axis in turn, learns and hands buffers back and forth.
-fn iic_station_trading_buffers(profile: &str) {
+/// identifies every axis in turn, learns and hands buffers back and forth;
+/// with a wave from `examples/waves`, the learners play it from the start
+/// and the station drives its scan clocks on the digital lines.
+fn iic_station_trading_buffers(profile: &str, wave: Option<&str>) {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -180,8 +187,16 @@ fn iic_station_trading_buffers(profile: &str) {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy").join(profile);
     let cfg = Config::load(&path).unwrap();
     let profile = cfg.check().unwrap().nanopositioner().unwrap();
-    let NanopositionerParts { mut station, shared, learners, stats } =
+    let NanopositionerParts { mut station, shared, mut learners, stats } =
         prepare_nanopositioner(&profile, &Simulator, false).unwrap().parts;
+    let mut n = 4000;
+    if let Some(name) = wave {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/waves");
+        let file = piezoctl::wave_file::read(&dir.join(name)).unwrap();
+        let wave = profile.iic.wave(&file, profile.common.rate.hz()).unwrap();
+        learners.preload_wave(&wave).unwrap();
+        n = learners.wave_trial_samples(wave.period_samples());
+    }
     let (_requests, inbox) = std::sync::mpsc::sync_channel(1);
     let stop = Arc::new(AtomicBool::new(false));
     let learners = {
@@ -195,16 +210,17 @@ fn iic_station_trading_buffers(profile: &str) {
     let recorder = Recorder::new(context, profile.common.blackbox().cycles(profile.common.rate));
     let (orders, writer_inbox) = std::sync::mpsc::channel();
     let writer = spawn(recorder, Arc::clone(&shared), writer_inbox, std::time::Duration::ZERO).unwrap();
-    let n = 4000;
     let limits = piezod::rt::LifecycleLimits { stop_ramp_cycles: 0, dead_link_cycles: 1, recover_cycles: 1 };
     let mut life = Lifecycle::start(&*station, limits, 0, &shared);
     // Each trial's end gives the learner (which polls each ms) time to answer.
+    let mut pixel_pulses = 0u64;
     let mut run = |cycles: usize| {
         for k in 0..cycles {
             // The RT loop's cycle without its clock: the learner's buffers
             // arrive as changes at the safe point, the record goes to the ring.
             let step = life.step(&mut *station, false, &shared);
             assert!(step.sample.is_some() && life.state() == protocol::State::Active);
+            pixel_pulses += step.sample.map_or(0, |s| u64::from(s.lines & protocol::messages::LINE_PIXEL_CLOCK));
             let record =
                 CycleRecord { k: k as u64, changes: step.changes, io: station.take_io(), ..CycleRecord::default() };
             shared.blackbox.push(record);
@@ -226,6 +242,10 @@ fn iic_station_trading_buffers(profile: &str) {
         assert!(iterations >= 20 && rms < 5.0, "the learner must have worked: {iterations} iterations, {rms} nm");
     }
     assert_eq!(allocs, 0, "the RT side called the allocator {allocs} times in {STEPS} cycles");
+    if wave.is_some() {
+        // Learning starts after the identification (20 trials): the clocks run from then on.
+        assert!(pixel_pulses > 100_000, "{pixel_pulses} cycles of pixel pulses: the clocks ran");
+    }
 }
 
 #[test]

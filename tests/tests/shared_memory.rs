@@ -48,7 +48,8 @@ fn a_daemon_without_room_for_its_segments_refuses_to_start() {
 
 #[test]
 fn a_dev_shm_filled_while_the_daemon_runs_stops_the_tools_with_an_error_and_not_the_daemon() {
-    // 300 MiB: room for the daemon; then filled to the last byte. The
+    // 400 MiB: room for the daemon (300 MiB stopped holding it when the
+    // telemetry sample grew by the digital lines' 8 bytes); then filled to the last byte. The
     // daemon's segments were written whole when made, so it runs on and
     // stops safely; a tool refuses before it maps anything.
     let script = r#"
@@ -61,7 +62,7 @@ fn a_dev_shm_filled_while_the_daemon_runs_stops_the_tools_with_an_error_and_not_
         sleep 2
         kill -TERM $d; wait $d; echo "daemon=$?"
     "#;
-    let Some(out) = in_small_shm("shm-filled", "300m", script) else { return };
+    let Some(out) = in_small_shm("shm-filled", "400m", script) else { return };
     assert!(out.contains("free=0"), "the filler must fill it: {out}");
     assert!(out.contains("status=1") && out.contains("shared memory is exhausted"), "{out}");
     assert!(out.contains("daemon=0"), "a safe stop, not SIGBUS (daemon=135): {out}");
