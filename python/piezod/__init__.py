@@ -91,6 +91,12 @@ class Client:
         out["iic_state_name"] = LEARNER_STATE.get(s.iic_state, "?")
         return out
 
+    def run(self, timeout: float = 3.0) -> Dict[str, object]:
+        """What the running daemon says of itself: instance, host, build,
+        backend, sample rate, axes, its design, and `profile` (`toml`: the
+        profile as it runs, every default filled in)."""
+        return self._t.run(timeout)
+
     def stream(self, timeout: float = 5.0) -> Iterator[Batch]:
         """Batches as they come, with gap accounting; stops after `timeout`
         seconds without one."""

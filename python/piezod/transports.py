@@ -81,6 +81,7 @@ class Iceoryx2:
             raise TransportError(f"no piezod instance '{instance}' is running (nothing in {directory})") from None
         except PermissionError:
             raise TransportError(f"permission denied: {directory} is the piezod group's (deploy/SECURITY.md)") from None
+        self._directory, self._instance = directory, instance
         config = iox2.config.default()
         config.global_cfg.root_path = iox2.Path.new(os.path.join(directory, "iox2") + "/")
         config.global_cfg.prefix = iox2.FileName.new(prefix)
@@ -145,6 +146,23 @@ class Iceoryx2:
             )
         yield from _received(self._record, m.RecordBatch)
 
+    def run(self, timeout: float) -> dict:
+        """What the running instance says of itself (build, profile, design),
+        from the file it writes beside its prefix (daemon/protocol/src/runtime.rs)."""
+        import json
+
+        path = os.path.join(self._directory, f"{self._instance}.run.json")
+        try:
+            with open(os.path.join(self._directory, f"{self._instance}.pid")) as f:
+                pid = int(f.read().strip())
+            with open(path) as f:
+                run = json.load(f)
+        except (OSError, ValueError) as e:
+            raise TransportError(f"{path}: {e}") from e
+        if run.get("pid") != pid:
+            raise TransportError(f"{path} describes run {run.get('pid')}, not the running {pid}")
+        return run
+
     def request(self, command: m.Command, timeout: float) -> m.CommandReply:
         pending = self._client.send_copy(command)
         deadline = time.monotonic() + timeout
@@ -182,7 +200,7 @@ class Zenoh:
         except zenoh.ZError as e:  # a client whose bridge is not reachable
             raise TransportError(f"zenoh: {e}") from e
         base = f"piezod/{host or '*'}/{instance}"
-        self._keys = {w: f"{base}/{w}" for w in ("telemetry", "record", "status", "command", "sync")}
+        self._keys = {w: f"{base}/{w}" for w in ("telemetry", "record", "status", "command", "sync", "run")}
         if user:
             # An authenticating bridge learns the sender from the key (its
             # access rules let this user query only its own).
@@ -247,6 +265,15 @@ class Zenoh:
         """The data recorder's batches through the bridge (it relays them
         while a recording it forwarded has a subscriber)."""
         yield from self._stream("record", m.RecordBatch)
+
+    def run(self, timeout: float) -> dict:
+        """What the running instance says of itself, from its bridge (protocol/src/remote.rs, RUN)."""
+        import json
+
+        for r in self._session.get(self._keys["run"], timeout=timeout):
+            if r.ok is not None:
+                return json.loads(r.ok.payload.to_bytes())
+        raise TransportError(f"no bridge serving '{self._instance}' described its run within {timeout} s")
 
     def request(self, command: m.Command, timeout: float) -> m.CommandReply:
         replies = list(self._session.get(self._keys["command"], payload=bytes(command), timeout=timeout))

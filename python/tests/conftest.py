@@ -3,6 +3,7 @@ piezod-bridge in front of it on loopback, for the tests of both transports.
 The binaries come from `cargo build -p piezod -p piezod-bridge`
 (target/debug, or $PIEZOD_BIN and $PIEZOD_BRIDGE_BIN)."""
 
+import contextlib
 import os
 import pathlib
 import re
@@ -55,7 +56,7 @@ def daemon():
     profile.write_text(f'{text}\n[blackbox]\ndir = "{runtime}/dumps"\n')
     daemon_ready, bridge_ready = _ready(runtime, "piezod"), _ready(runtime, "bridge")
     piezod = subprocess.Popen(
-        [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "120"],
+        [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "600"],
         env=daemon_ready.env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -114,25 +115,40 @@ def authenticating(daemon):
         bridge.wait(timeout=10)
 
 
-@pytest.fixture(scope="session")
-def nanopositioner(daemon):
-    """The instance of a second piezod, the simulated nanopositioner (IIC
-    at 20 kHz), in the same runtime directory, for the wave tables."""
+@contextlib.contextmanager
+def running_piezod(name: str, profile: str, extra: str = ""):
+    """A piezod of `deploy/<profile>` (its instance `pytest-<name>-<pid>`,
+    `extra` appended to the profile) in the session's runtime directory,
+    until the block ends; yields the instance."""
     runtime = os.environ["PIEZOD_RUNTIME_DIR"]
-    instance = f"pytest-iic-{os.getpid()}"
-    profile = pathlib.Path(runtime) / "nanopositioner.toml"
-    text = (ROOT / "deploy" / "nanopositioner-iic.toml").read_text()
-    profile.write_text(re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text))
-    ready = _ready(runtime, "nanopositioner")
+    instance = f"pytest-{name}-{os.getpid()}"
+    path = pathlib.Path(runtime) / f"{name}.toml"
+    text = (ROOT / "deploy" / profile).read_text()
+    path.write_text(re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text) + extra)
+    ready = _ready(runtime, name)
     piezod = subprocess.Popen(
-        [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(profile), "--duration", "60"],
+        [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(path), "--duration", "600"],
         env=ready.env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     try:
-        ready.wait("the nanopositioner's piezod")
+        ready.wait(f"the {name} piezod")
         yield instance
     finally:
         piezod.terminate()
         piezod.wait(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def start_piezod(daemon):
+    """`running_piezod`, for a test's own daemons (in the session's runtime directory)."""
+    return running_piezod
+
+
+@pytest.fixture(scope="session")
+def nanopositioner(daemon):
+    """The instance of a second piezod, the simulated nanopositioner (IIC
+    at 20 kHz), in the same runtime directory, for the wave tables."""
+    with running_piezod("iic", "nanopositioner-iic.toml") as instance:
+        yield instance
