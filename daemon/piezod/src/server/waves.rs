@@ -109,3 +109,51 @@ fn rejection(e: WaveError) -> Rejection {
     };
     Rejection::new(code, e.to_string())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    /// The default nanopositioner's desk, and a sine wave's wire form.
+    fn desk_and_wave() -> (WaveDesk, Vec<f64>) {
+        let text = include_str!("../../../../deploy/nanopositioner-iic.toml");
+        let p = Config::parse(text).unwrap().check().unwrap().nanopositioner().unwrap();
+        let text =
+            "[x]\nsegments = [{ kind = \"sine\", amplitude_nm = 1000.0, frequency_hz = 100.0, duration_s = 0.1 }]";
+        let file: wave::WaveFile = toml::from_str(text).unwrap();
+        (WaveDesk::new(p.iic, p.common.rate.hz()), wave::wire::encode(&file).unwrap())
+    }
+
+    #[test]
+    fn parts_in_order_load_the_wave() {
+        let (mut desk, numbers) = desk_and_wave();
+        let (a, b) = numbers.split_at(3);
+        assert_eq!(desk.part(0, 2, 7, a.to_vec()).unwrap(), "part 1 of 2 taken");
+        assert!(desk.part(1, 2, 7, b.to_vec()).unwrap().starts_with("loaded: x over 2000 cycles"));
+        assert!(desk.show().unwrap().ends_with("not playing"));
+    }
+
+    #[test]
+    fn a_part_out_of_order_or_of_another_upload_ends_the_upload_and_loads_nothing() {
+        let (mut desk, numbers) = desk_and_wave();
+        let (a, rest) = numbers.split_at(3);
+        let (b, c) = rest.split_at(3);
+        // The second part skipped.
+        desk.part(0, 3, 7, a.to_vec()).unwrap();
+        let skipped = desk.part(2, 3, 7, c.to_vec()).unwrap_err();
+        assert_eq!(skipped.code, Reject::OutOfRange);
+        assert!(skipped.reason.contains("part 2 of 3 (upload 7) is not the one expected"), "{}", skipped.reason);
+        // The upload is gone: its second part is not taken either.
+        assert!(desk.part(1, 3, 7, b.to_vec()).is_err(), "nothing of the ended upload is kept");
+        // A part of another upload in between ends this one too.
+        desk.part(0, 3, 7, a.to_vec()).unwrap();
+        assert!(desk.part(1, 3, 8, b.to_vec()).is_err());
+        assert!(desk.part(1, 3, 7, b.to_vec()).is_err());
+        assert!(desk.loaded().is_err(), "nothing was loaded");
+        // Sent again from part 0, in order, it loads.
+        desk.part(0, 3, 9, a.to_vec()).unwrap();
+        desk.part(1, 3, 9, b.to_vec()).unwrap();
+        assert!(desk.part(2, 3, 9, c.to_vec()).unwrap().starts_with("loaded:"));
+    }
+}
