@@ -69,7 +69,9 @@
 #define PIEZOD_CMD_WAVE_START 21u
 #define PIEZOD_CMD_WAVE_STOP 22u
 #define PIEZOD_CMD_WAVE_SHOW 23u
-#define PIEZOD_CMD_TRIGGER_DISTANCE 24u /* args: start, step, stop (nm), width (s); data: line[, measured, rising] */
+#define PIEZOD_CMD_TRIGGER_DISTANCE 24u /* args: start, step, stop (nm), width (s); data: line[, measured, rising]; data [line] alone: the line's trigger off */
+#define PIEZOD_CMD_TRIGGER_BAND 25u /* args: min, max (nm); data: line, measured, inside */
+#define PIEZOD_CMD_TRIGGER_ON_TARGET 26u /* data: line */
 
 /* CommandReply.code */
 #define PIEZOD_REJECT_VERSION 1u

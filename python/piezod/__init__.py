@@ -213,8 +213,21 @@ class Client:
         data = (line, 1.0 if measured else 0.0, 1.0 if rising else 0.0)
         return self._send("trigger-distance", (start_nm, step_nm, stop_nm, width_s), data, axis=axis)
 
+    def set_trigger_band(self, line: int, min_nm: float, max_nm: float, *, measured: bool = True,
+                         inside: bool = True, axis: str = "x") -> str:
+        """Digital line `line` (3 to 7) high while the axis's measured
+        position (or, `measured=False`, its reference) lies inside
+        [min_nm, max_nm] (or, `inside=False`, outside it)."""
+        data = (line, 1.0 if measured else 0.0, 1.0 if inside else 0.0)
+        return self._send("trigger-band", (min_nm, max_nm), data, axis=axis)
+
+    def set_trigger_on_target(self, line: int, axis: str = "x") -> str:
+        """Digital line `line` (3 to 7) high while the axis is on target (its
+        window and settling time, as `set_on_target` sets them)."""
+        return self._send("trigger-on-target", (), (line,), axis=axis)
+
     def set_trigger_off(self, line: int) -> str:
-        """Line `line`'s trigger off."""
+        """Line `line`'s trigger (of any kind) off."""
         return self._send("trigger-distance", (), (line,))
 
     def set_on_target(self, window_nm: float, settle_s: float, axis: str = "x") -> str:

@@ -62,6 +62,8 @@ CMD = {
     "wave-stop": 22,
     "wave-show": 23,
     "trigger-distance": 24,
+    "trigger-band": 25,
+    "trigger-on-target": 26,
 }
 
 # The data recorder's signals, in their wire order: a signal's id is

@@ -41,3 +41,19 @@ def test_a_wave_file_loads_a_bad_one_is_refused_and_a_loaded_one_starts_and_stop
         assert "from the next boundary" in stage.start_wave()
         assert stage.show_wave().endswith("; playing")
         assert "stops at the end of its period" in stage.stop_wave()
+
+
+def test_trigger_outputs_are_checked_by_the_daemon_and_an_on_target_line_follows_its_window(nanopositioner):
+    with piezod.connect(nanopositioner) as stage:
+        with pytest.raises(piezod.Rejected) as empty:
+            stage.set_trigger_band(4, 10.0, 10.0)
+        assert empty.value.code == 4 and "min below max" in empty.value.reason
+        with pytest.raises(piezod.Rejected) as clock:
+            stage.set_trigger_on_target(1)
+        assert "0–2 carry the scan clocks" in clock.value.reason
+        assert stage.set_trigger_band(4, -1000.0, 1000.0, inside=False).startswith("accepted")
+        assert stage.set_trigger_on_target(5).startswith("accepted")
+        assert "on-target line 5 too" in stage.set_on_target(5.0, 0.002)
+        for line in (4, 5):
+            assert stage.set_trigger_off(line).startswith("accepted")
+        assert "line" not in stage.set_on_target(10.0, 0.01), "line 5 no longer follows"

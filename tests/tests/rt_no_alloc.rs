@@ -163,7 +163,7 @@ fn the_three_axis_station_trading_buffers_with_its_three_learners_does_not_alloc
 }
 
 #[test]
-fn the_iic_station_learning_a_raster_and_driving_its_scan_clocks_does_not_allocate() {
+fn the_iic_station_learning_a_raster_and_driving_its_scan_clocks_and_triggers_does_not_allocate() {
     iic_station_trading_buffers("nanopositioner-iic.toml", Some("raster-64.toml"));
 }
 
@@ -172,7 +172,8 @@ fn the_iic_station_learning_a_raster_and_driving_its_scan_clocks_does_not_alloca
 /// cycle into the flight recorder's ring, while the learner thread
 /// identifies every axis in turn, learns and hands buffers back and forth;
 /// with a wave from `examples/waves`, the learners play it from the start
-/// and the station drives its scan clocks on the digital lines.
+/// and the station drives its scan clocks on the digital lines, and a
+/// position-distance, a band and an on-target trigger on lines 3 to 5.
 fn iic_station_trading_buffers(profile: &str, wave: Option<&str>) {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -212,8 +213,29 @@ fn iic_station_trading_buffers(profile: &str, wave: Option<&str>) {
     let writer = spawn(recorder, Arc::clone(&shared), writer_inbox, std::time::Duration::ZERO).unwrap();
     let limits = piezod::rt::LifecycleLimits { stop_ramp_cycles: 0, dead_link_cycles: 1, recover_cycles: 1 };
     let mut life = Lifecycle::start(&*station, limits, 0, &shared);
+    if wave.is_some() {
+        use piezod::rt::LoopCommand;
+        use piezod::stations::nanopositioner::{
+            BandTrigger, DistanceTrigger, OnTargetTrigger, ToAxis, ToRt, TriggerSpec,
+        };
+        let distance = DistanceTrigger {
+            measured: true,
+            start_nm: -2000.0,
+            step_nm: 100.0,
+            stop_nm: 2000.0,
+            rising: true,
+            width: 1,
+        };
+        let band = BandTrigger { measured: false, min_nm: -500.0, max_nm: 500.0, inside: true };
+        let on_target = OnTargetTrigger { window_nm: 10.0, settle_cycles: 200 };
+        let specs = [TriggerSpec::Distance(distance), TriggerSpec::Band(band), TriggerSpec::OnTarget(on_target)];
+        for (line, spec) in (3..).zip(specs) {
+            let message = ToRt::Trigger { line, trigger: Some(spec) };
+            shared.submit(LoopCommand::Station(ToAxis { axis: protocol::Axis::X, message })).unwrap();
+        }
+    }
     // Each trial's end gives the learner (which polls each ms) time to answer.
-    let mut pixel_pulses = 0u64;
+    let (mut pixel_pulses, mut trigger_lines) = (0u64, 0u32);
     let mut run = |cycles: usize| {
         for k in 0..cycles {
             // The RT loop's cycle without its clock: the learner's buffers
@@ -221,6 +243,7 @@ fn iic_station_trading_buffers(profile: &str, wave: Option<&str>) {
             let step = life.step(&mut *station, false, &shared);
             assert!(step.sample.is_some() && life.state() == protocol::State::Active);
             pixel_pulses += step.sample.map_or(0, |s| u64::from(s.lines & protocol::messages::LINE_PIXEL_CLOCK));
+            trigger_lines |= step.sample.map_or(0, |s| s.lines & 0b11_1000);
             let record =
                 CycleRecord { k: k as u64, changes: step.changes, io: station.take_io(), ..CycleRecord::default() };
             shared.blackbox.push(record);
@@ -245,6 +268,8 @@ fn iic_station_trading_buffers(profile: &str, wave: Option<&str>) {
     if wave.is_some() {
         // Learning starts after the identification (20 trials): the clocks run from then on.
         assert!(pixel_pulses > 100_000, "{pixel_pulses} cycles of pixel pulses: the clocks ran");
+        // The raster's fast axis sweeps through the thresholds and the band.
+        assert_eq!(trigger_lines & 0b1_1000, 0b1_1000, "the distance and band lines went high: {trigger_lines:b}");
     }
 }
 
@@ -320,7 +345,7 @@ fn the_on_target_tracker_of_three_axes_does_not_allocate() {
     use protocol::messages::{FLAG_ON_TARGET_X, TelemetrySample};
 
     let shared = OnTargetShared::default();
-    shared.configure(3, 1.0, 0.001);
+    shared.configure(3, 1.0, 0.001, 20_000.0);
     let mut tracker = OnTarget::default();
     let mut on = 0u64;
     // A reference held for 0.1 s, then stepped: each axis settles, is on

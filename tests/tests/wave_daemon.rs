@@ -200,3 +200,79 @@ fn position_distance_pulses_land_within_one_cycles_travel_of_their_thresholds_an
     assert_eq!(out.status.code(), Some(0));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn band_and_on_target_lines_agree_with_the_position_and_the_on_target_flag_cycle_for_cycle() {
+    let name = "band";
+    let cfg = profile_with(IIC_PROFILE, name, "", "", "");
+    let daemon = spawn_run(&cfg, "25");
+    let instance = format!("test-{}-{name}", std::process::id());
+    let i = instance.as_str();
+    wait(i, Duration::from_secs(20), |s| s["iic_state"] == 1);
+    let set = |what: &[&str]| {
+        let mut args = vec!["set", "--instance", i];
+        args.extend_from_slice(what);
+        let (code, out, _) = run(&args);
+        (code, out)
+    };
+    let (code, out) = set(&["trigger-band", "4", "10", "10"]);
+    assert_eq!(code, Some(2), "an empty band is refused: {out}");
+    assert!(out.contains("min below max"), "{out}");
+    for what in [&["triangle", "0"][..], &["trigger-band", "4", "-1000", "1000"], &["trigger-on-target", "5"]] {
+        let (code, out) = set(what);
+        assert_eq!(code, Some(0), "{what:?}: {out}");
+    }
+    let (code, out) = set(&["on-target", "5", "0.002"]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("on-target line 5 too"), "the line follows the new window: {out}");
+    std::thread::sleep(Duration::from_millis(400));
+
+    // Held at 0, then a step to 2 µm while recording: out of the band, off
+    // target while it ramps, on target again once settled.
+    let dir = std::env::temp_dir().join(format!("piezod-test-{}-band", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("b.csv");
+    let step = std::thread::spawn({
+        let i = instance.clone();
+        move || {
+            std::thread::sleep(Duration::from_millis(50));
+            run(&["set", "--instance", &i, "setpoint", "2000"])
+        }
+    });
+    let file = record(i, "y_nm,on_target,lines", "0.6", &csv);
+    assert_eq!(step.join().unwrap().0, Some(0));
+    let (y, on) = (&file.groups["/x"].values["y_nm"], &file.groups["/x"].values["on_target"]);
+    let bits: Vec<u32> = file.groups["/loop"].values["lines"].iter().map(|&b| b as u32).collect();
+    let edges = |line: u32| {
+        let high: Vec<bool> = bits.iter().map(|b| b & (1 << line) != 0).collect();
+        let rises = high.windows(2).filter(|w| !w[0] && w[1]).count();
+        (rises, high.windows(2).filter(|w| w[0] && !w[1]).count(), high)
+    };
+    let (_, band_falls, band) = edges(4);
+    let (target_rises, target_falls, target) = edges(5);
+    for k in 0..y.len() {
+        assert_eq!(band[k], (-1000.0..=1000.0).contains(&y[k]), "cycle {k}: the band line at y = {} nm", y[k]);
+        assert_eq!(target[k], on[k] == 1.0, "cycle {k}: the on-target line and flag");
+    }
+    assert!(band_falls >= 1 && target_falls >= 1 && target_rises >= 1, "the step left the band and target");
+    assert!(target[0] && target[y.len() - 1], "on target before and after the step");
+
+    // A window tighter than the noise: the line follows it and stays low.
+    assert_eq!(set(&["on-target", "0.001", "0.01"]).0, Some(0));
+    std::thread::sleep(Duration::from_millis(50));
+    let file = record(i, "on_target,lines", "0.1", &csv);
+    let bits = &file.groups["/loop"].values["lines"];
+    assert!(bits.iter().all(|&b| (b as u32) & 32 == 0), "never on target in 1 pm: the line stays low");
+    assert!(file.groups["/x"].values["on_target"].iter().all(|&v| v == 0.0));
+    for line in ["4", "5"] {
+        assert_eq!(set(&["trigger-off", line]).0, Some(0));
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    let file = record(i, "lines", "0.05", &csv);
+    assert!(file.groups["/loop"].values["lines"].iter().all(|&b| b == 0.0), "off: every line low");
+    let out = daemon.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let report = common::json(&out);
+    assert_eq!(report["rt_heap_allocations"], 0, "triggers and recordings on the RT thread: {report}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -157,7 +157,7 @@ pub fn prepare_nanopositioner<B: OpensNanopositioner>(
 fn shared_queues<C>(c: &Common, axes: usize) -> Arc<RtShared<C>> {
     let shared = RtShared::new(c.telemetry_samples, c.blackbox().ring_cycles(c.rate));
     let l = &c.file.rt_loop;
-    shared.on_target.configure(axes, l.on_target_window_nm, l.on_target_settle_s);
+    shared.on_target.configure(axes, l.on_target_window_nm, l.on_target_settle_s, c.rate.hz());
     shared
 }
 

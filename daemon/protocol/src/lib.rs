@@ -21,6 +21,6 @@ pub mod signals;
 mod state;
 
 pub use number::Compact;
-pub use request::{Addressed, CommandKind, DistanceSpec, Reject, Rejection, Request, WAVE_PARTS};
+pub use request::{Addressed, BandSpec, CommandKind, DistanceSpec, Reject, Rejection, Request, WAVE_PARTS};
 pub use routed::{LoopRequest, NanopositionerRequest, Recording, Routed, StageRequest, WalkingRequest};
 pub use state::{Axis, LearnerState, State, UnknownValue};

@@ -63,6 +63,8 @@ wire_enum! {
         WaveStop = 22 => "wave-stop",
         WaveShow = 23 => "wave-show",
         TriggerDistance = 24 => "trigger-distance",
+        TriggerBand = 25 => "trigger-band",
+        TriggerOnTarget = 26 => "trigger-on-target",
     }
 }
 
@@ -172,8 +174,23 @@ pub enum Request {
     /// What wave is loaded and whether it plays.
     WaveShow,
     /// A position-distance trigger on digital line `line` for the addressed
-    /// axis (`None`: the line's trigger off).
+    /// axis (`None`: the line's trigger, of whatever kind, off).
     TriggerDistance { line: u32, spec: Option<DistanceSpec> },
+    /// Digital line `line` high while the addressed axis's position lies
+    /// inside (or outside) a band.
+    TriggerBand { line: u32, spec: BandSpec },
+    /// Digital line `line` high while the addressed axis is on target.
+    TriggerOnTarget { line: u32 },
+}
+
+/// A band trigger: high while the measured position (`measured`, else the
+/// reference) lies inside `[min_nm, max_nm]` (`inside`, else outside it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BandSpec {
+    pub measured: bool,
+    pub min_nm: f64,
+    pub max_nm: f64,
+    pub inside: bool,
 }
 
 /// A position-distance trigger: a pulse of `width_s` each time the
@@ -272,6 +289,11 @@ impl TryFrom<&Command> for Request {
             CommandKind::WaveStop => Request::WaveStop,
             CommandKind::WaveShow => Request::WaveShow,
             CommandKind::TriggerDistance => trigger_distance(c)?,
+            CommandKind::TriggerBand => trigger_band(c)?,
+            CommandKind::TriggerOnTarget => match *c.data() {
+                [line] => Request::TriggerOnTarget { line: whole(line, 0, "line")? as u32 },
+                _ => return Err(Rejection::new(Reject::Length, "trigger-on-target carries [line]")),
+            },
         })
     }
 }
@@ -289,6 +311,16 @@ fn trigger_distance(c: &Command) -> Result<Request, Rejection> {
         _ => return Err(Rejection::new(Reject::Length, "trigger-distance carries [line] or [line, measured, rising]")),
     };
     Ok(Request::TriggerDistance { line: whole(line, 0, "line")? as u32, spec })
+}
+
+/// `trigger-band`: min and max in the arguments; the line, measured and inside flags in the data.
+fn trigger_band(c: &Command) -> Result<Request, Rejection> {
+    let [min_nm, max_nm, ..] = c.args;
+    let [line, measured, inside] = *c.data() else {
+        return Err(Rejection::new(Reject::Length, "trigger-band carries [line, measured, inside]"));
+    };
+    let spec = BandSpec { measured: flag(measured, "measured")?, min_nm, max_nm, inside: flag(inside, "inside")? };
+    Ok(Request::TriggerBand { line: whole(line, 0, "line")? as u32, spec })
 }
 
 /// `wave-load`: part, parts and token in the arguments, the part's numbers in the data.
@@ -357,6 +389,8 @@ impl Request {
             Request::WaveStop => CommandKind::WaveStop,
             Request::WaveShow => CommandKind::WaveShow,
             Request::TriggerDistance { .. } => CommandKind::TriggerDistance,
+            Request::TriggerBand { .. } => CommandKind::TriggerBand,
+            Request::TriggerOnTarget { .. } => CommandKind::TriggerOnTarget,
         }
     }
 
@@ -390,7 +424,12 @@ impl Request {
             Request::WaveLoad { part, parts, token, data } => {
                 ([f64::from(*part), f64::from(*parts), f64::from(*token), 0.0], data.clone())
             }
-            Request::TriggerDistance { line, spec: None } => ([0.0; 4], vec![f64::from(*line)]),
+            Request::TriggerDistance { line, spec: None } | Request::TriggerOnTarget { line } => {
+                ([0.0; 4], vec![f64::from(*line)])
+            }
+            Request::TriggerBand { line, spec: b } => {
+                (args(b.min_nm, b.max_nm), vec![f64::from(*line), flag(b.measured), flag(b.inside)])
+            }
             Request::TriggerDistance { line, spec: Some(d) } => (
                 [d.start_nm, d.step_nm, d.stop_nm, d.width_s],
                 vec![f64::from(*line), flag(d.measured), flag(d.rising)],
@@ -504,6 +543,9 @@ mod tests {
         let spec =
             DistanceSpec { measured: true, start_nm: -1.0, step_nm: 0.5, stop_nm: 2.0, rising: false, width_s: 1e-4 };
         round_trip(Request::TriggerDistance { line: 4, spec: Some(spec) });
+        let band = BandSpec { measured: false, min_nm: -3.5, max_nm: 12.0, inside: false };
+        round_trip(Request::TriggerBand { line: 5, spec: band });
+        round_trip(Request::TriggerOnTarget { line: 6 });
         let to_z = Addressed { axis: Axis::Z, request: Request::IicReset };
         let c = Command::try_from(&to_z).unwrap();
         assert_eq!((c.axis, Addressed::try_from(&c).unwrap()), (2, to_z));

@@ -3,7 +3,7 @@
 //! terms. A request for the other stage is refused here, so each stage's
 //! handler matches only what it can do.
 
-use crate::request::{DistanceSpec, Reject, Rejection, Request};
+use crate::request::{BandSpec, DistanceSpec, Reject, Rejection, Request};
 use crate::signals::{Signal, Trigger};
 
 /// What the loop does for any stage: on axis x, but for the on-target
@@ -108,10 +108,19 @@ pub enum NanopositionerRequest {
     WaveStart,
     WaveStop,
     WaveShow,
-    /// A position-distance trigger on a digital line (`None`: off).
+    /// A position-distance trigger on a digital line (`None`: the line's trigger off).
     TriggerDistance {
         line: u32,
         spec: Option<DistanceSpec>,
+    },
+    /// A line high while the position is inside (or outside) a band.
+    TriggerBand {
+        line: u32,
+        spec: BandSpec,
+    },
+    /// A line high while the axis is on target.
+    TriggerOnTarget {
+        line: u32,
     },
 }
 
@@ -166,7 +175,7 @@ impl StageRequest for WalkingRequest {
                     ),
                 ));
             }
-            Request::TriggerDistance { .. } => {
+            Request::TriggerDistance { .. } | Request::TriggerBand { .. } | Request::TriggerOnTarget { .. } => {
                 return Err(Rejection::new(
                     Reject::NotApplicable,
                     "trigger outputs drive the nanopositioner's digital lines; the walking piezo's terminals have none",
@@ -202,6 +211,8 @@ impl StageRequest for NanopositionerRequest {
             Request::WaveStop => Self::WaveStop,
             Request::WaveShow => Self::WaveShow,
             Request::TriggerDistance { line, spec } => Self::TriggerDistance { line, spec },
+            Request::TriggerBand { line, spec } => Self::TriggerBand { line, spec },
+            Request::TriggerOnTarget { line } => Self::TriggerOnTarget { line },
             Request::Repetitive { .. }
             | Request::DelayRange { .. }
             | Request::Velocity { .. }

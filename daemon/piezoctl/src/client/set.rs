@@ -9,7 +9,7 @@ use clap::Subcommand;
 use control_core::design::{QFilterParams, Window};
 use serde::{Deserialize, Serialize};
 
-use protocol::{DistanceSpec, Request};
+use protocol::{BandSpec, DistanceSpec, Request};
 
 use crate::error::Error;
 
@@ -112,7 +112,23 @@ pub enum SetWhat {
         #[arg(long, default_value_t = 50e-6)]
         width_s: f64,
     },
-    /// Nanopositioner: line LINE's trigger off.
+    /// Nanopositioner: digital line LINE (3 to 7) high while the axis's
+    /// measured position (or, with --reference, its reference) lies inside
+    /// [MIN, MAX] (or, with --outside, outside it).
+    #[command(allow_negative_numbers = true)]
+    TriggerBand {
+        line: u32,
+        min_nm: f64,
+        max_nm: f64,
+        #[arg(long)]
+        reference: bool,
+        #[arg(long)]
+        outside: bool,
+    },
+    /// Nanopositioner: digital line LINE (3 to 7) high while the axis is on
+    /// target (its window and settling time, as `set on-target` sets them).
+    TriggerOnTarget { line: u32 },
+    /// Nanopositioner: line LINE's trigger (of whatever kind) off.
     TriggerOff { line: u32 },
 }
 
@@ -165,6 +181,11 @@ impl SetWhat {
                 let spec = DistanceSpec { measured: *measured, start_nm, step_nm, stop_nm, rising: !falling, width_s };
                 Request::TriggerDistance { line: *line, spec: Some(spec) }
             }
+            SetWhat::TriggerBand { line, min_nm, max_nm, reference, outside } => {
+                let spec = BandSpec { measured: !reference, min_nm: *min_nm, max_nm: *max_nm, inside: !outside };
+                Request::TriggerBand { line: *line, spec }
+            }
+            SetWhat::TriggerOnTarget { line } => Request::TriggerOnTarget { line: *line },
             SetWhat::TriggerOff { line } => Request::TriggerDistance { line: *line, spec: None },
         })
     }

@@ -154,6 +154,6 @@ const KINDS: &[&str] = &[
     crate::stations::nanopositioner::LOAD,
     crate::stations::nanopositioner::SPARE,
     crate::stations::nanopositioner::ACQUIRE,
-    crate::stations::nanopositioner::DISTANCE,
+    crate::stations::nanopositioner::TRIGGER,
 ];
 const ARRAYS: &[&str] = &["feedforward", "reference", "feedback"];

@@ -16,7 +16,7 @@ use protocol::{
 };
 
 use super::recording::RecordControl;
-use super::triggers::TriggerDesk;
+use super::triggers::{TriggerChange, TriggerDesk};
 use super::waves::WaveDesk;
 use crate::rt::{LoopCommand, Recorded, RtShared};
 use crate::stations::nanopositioner::{IicRequest, LearnerOrder, ToAxis};
@@ -31,6 +31,19 @@ pub trait StageRequests: Send {
     /// One request for one of its axes; the text of an acceptance.
     /// `changes` is the RT loop's queue, for what the stage queues itself.
     fn steer(&mut self, axis: Axis, r: Self::Request, changes: &RtShared<Self::Change>) -> Result<String, Rejection>;
+
+    /// `axis`'s on-target window and settling time are about to change:
+    /// whatever of the stage follows them is queued (nothing, unless the
+    /// stage's outputs depend on them); the text adds to the acceptance.
+    fn on_target_moved(
+        &mut self,
+        _axis: Axis,
+        _window_nm: f64,
+        _settle_s: f64,
+        _changes: &RtShared<Self::Change>,
+    ) -> Result<String, Rejection> {
+        Ok(String::new())
+    }
 }
 
 /// Orders a flight-recorder dump and names its path (`None`: the recorder has stopped).
@@ -123,7 +136,7 @@ impl<S: StageRequests> Steering<S> {
 impl<S: StageRequests> Steering<S> {
     /// Sets one axis's on-target window and settling time (read by the RT
     /// thread from its next cycle; the profile's ranges).
-    fn on_target(&self, axis: Axis, window_nm: f64, settle_s: f64) -> Result<String, Rejection> {
+    fn on_target(&mut self, axis: Axis, window_nm: f64, settle_s: f64) -> Result<String, Rejection> {
         use crate::config::{ON_TARGET_SETTLE_S, ON_TARGET_WINDOW_NM};
         let ot = &self.shared.on_target;
         if axis as usize >= ot.axes() {
@@ -139,8 +152,9 @@ impl<S: StageRequests> Steering<S> {
                 ),
             ));
         }
-        ot.set(axis as usize, window_nm, settle_s);
-        Ok(format!("{}: on target within {window_nm} nm for {settle_s} s", axis.name()))
+        let followed = self.stage.on_target_moved(axis, window_nm, settle_s, &self.shared)?;
+        self.shared.on_target.set(axis as usize, window_nm, settle_s);
+        Ok(format!("{}: on target within {window_nm} nm for {settle_s} s{followed}", axis.name()))
     }
 
     /// Orders a dump of the flight recorder's window; the reply is its path.
@@ -199,6 +213,13 @@ pub struct LearnerInbox {
 }
 
 impl LearnerInbox {
+    /// Queues a checked trigger and notes it once the loop's queue took it.
+    fn trigger(&mut self, c: TriggerChange, changes: &RtShared<ToAxis>) -> Result<String, Rejection> {
+        let text = queue(changes, LoopCommand::Station(c.to_rt()))?;
+        self.triggers.taken(c);
+        Ok(text)
+    }
+
     /// One order for the learners, and their answer.
     fn ask(&self, axis: Axis, order: LearnerOrder) -> Result<String, Rejection> {
         let (reply, answer) = sync_channel(1);
@@ -216,15 +237,22 @@ impl StageRequests for LearnerInbox {
     type Request = NanopositionerRequest;
 
     fn steer(&mut self, axis: Axis, r: NanopositionerRequest, changes: &RtShared<ToAxis>) -> Result<String, Rejection> {
-        use NanopositionerRequest::{TriggerDistance, WaveLoad, WaveShow, WaveStart, WaveStop};
+        use NanopositionerRequest::{
+            TriggerBand, TriggerDistance, TriggerOnTarget, WaveLoad, WaveShow, WaveStart, WaveStop,
+        };
         if matches!(r, WaveLoad { .. } | WaveStart | WaveStop | WaveShow) && axis != Axis::X {
             return Err(Rejection::new(Reject::NotApplicable, "a wave names its own axes: address it to x"));
         }
         match r {
             WaveLoad { part, parts, token, data } => self.waves.part(part, parts, token, data),
-            TriggerDistance { line, spec } => {
-                let change = self.triggers.distance(axis, line, spec)?;
-                queue(changes, LoopCommand::Station(change))
+            TriggerDistance { line, spec } => self.trigger(self.triggers.distance(axis, line, spec)?, changes),
+            TriggerBand { line, spec } => self.trigger(self.triggers.band(axis, line, spec)?, changes),
+            TriggerOnTarget { line } => {
+                if axis as usize >= changes.on_target.axes() {
+                    return Err(Rejection::new(Reject::NotApplicable, format!("the stage has no {axis} axis")));
+                }
+                let (window_nm, settle_s) = changes.on_target.settings(axis as usize);
+                self.trigger(self.triggers.on_target(axis, line, window_nm, settle_s)?, changes)
             }
             WaveShow => self.waves.show(),
             WaveStart => {
@@ -239,5 +267,25 @@ impl StageRequests for LearnerInbox {
             }
             r => self.ask(axis, LearnerOrder::Request(r)),
         }
+    }
+
+    /// An on-target trigger carries the window: each of the axis's follows it.
+    fn on_target_moved(
+        &mut self,
+        axis: Axis,
+        window_nm: f64,
+        settle_s: f64,
+        changes: &RtShared<ToAxis>,
+    ) -> Result<String, Rejection> {
+        let following = self.triggers.following(axis, window_nm, settle_s);
+        // This thread is the queue's only producer: the room seen here stays.
+        if changes.changes.capacity() - changes.changes.len() < following.len() {
+            return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
+        }
+        let lines: Vec<String> = following.iter().map(|c| c.line.to_string()).collect();
+        for c in following {
+            self.trigger(c, changes)?;
+        }
+        Ok(if lines.is_empty() { String::new() } else { format!(" (on-target line {} too)", lines.join(", ")) })
     }
 }

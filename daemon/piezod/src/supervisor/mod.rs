@@ -173,7 +173,7 @@ impl Run<'_> {
         let recorder = Writer::start(c, design::nanopositioner(profile), what, p.station.device_info(), &p.shared)?;
         let save = recorder.as_ref().map(Writer::save_requests);
         let waves = WaveDesk::new(profile.iic.clone(), c.rate.hz());
-        let triggers = TriggerDesk { rate_hz: c.rate.hz(), output_lines: p.station.device_info().output_lines };
+        let triggers = TriggerDesk::new(c.rate.hz(), p.station.device_info().output_lines);
         let learners = LearnerInbox { learners: requests, waves, triggers };
         let inbox = Steering::new(learners, Arc::clone(&p.shared), save, shape);
         self.ipc.announce(shape);

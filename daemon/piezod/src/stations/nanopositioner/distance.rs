@@ -13,8 +13,6 @@ use serde::{Deserialize, Serialize};
 /// What the user asked for (checked by the server before it reaches the loop).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DistanceTrigger {
-    /// The digital line it drives.
-    pub line: u32,
     /// The measured position (else the reference).
     pub measured: bool,
     pub start_nm: f64,
@@ -86,7 +84,7 @@ mod tests {
     use super::*;
 
     fn spec(rising: bool) -> DistanceTrigger {
-        DistanceTrigger { line: 3, measured: false, start_nm: 0.0, step_nm: 100.0, stop_nm: 1000.0, rising, width: 2 }
+        DistanceTrigger { measured: false, start_nm: 0.0, step_nm: 100.0, stop_nm: 1000.0, rising, width: 2 }
     }
 
     /// The cycles whose pulse starts, over the positions `p`.

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use wave::ScanClocks;
 
-use super::distance::DistanceTrigger;
+use super::line_trigger::TriggerSpec;
 
 use control_core::rt::Biquad;
 use crossbeam_queue::ArrayQueue;
@@ -48,9 +48,9 @@ pub enum ToRt {
     /// over `u.len()` samples, from the
     /// start of the `skip_trials + 1`-th trial after the last load took effect.
     Acquire { u: Vec<f64>, y: Vec<f64>, skip_trials: u32 },
-    /// A position-distance trigger on digital line `line` from this axis's
-    /// position (`None`: the line's trigger off); from the server, not a learner.
-    Distance { line: u32, trigger: Option<DistanceTrigger> },
+    /// A trigger output on digital line `line` from this axis's position
+    /// (`None`: the line's trigger off); from the server, not a learner.
+    Trigger { line: u32, trigger: Option<TriggerSpec> },
 }
 
 /// The station's change: a learner's (or the server's) message for its axis.
@@ -94,7 +94,8 @@ impl ToRt {
             ToRt::Load { .. } => "feed-forward load",
             ToRt::Spare(_) => "capture buffer",
             ToRt::Acquire { .. } => "identification acquisition",
-            ToRt::Distance { .. } => "position-distance trigger",
+            ToRt::Trigger { trigger: Some(t), .. } => t.name(),
+            ToRt::Trigger { trigger: None, .. } => "trigger off",
         }
     }
 
@@ -110,7 +111,7 @@ impl ToRt {
                 f(u);
                 f(y);
             }
-            ToRt::Distance { .. } => {}
+            ToRt::Trigger { .. } => {}
         }
     }
 }

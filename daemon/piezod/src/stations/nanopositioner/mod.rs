@@ -7,6 +7,7 @@
 
 mod distance;
 mod learner;
+mod line_trigger;
 pub mod link;
 mod player;
 mod recorded;
@@ -15,7 +16,8 @@ mod station;
 pub use distance::DistanceTrigger;
 pub use learner::axes::Learners;
 pub use learner::{Coupling, IicRequest, IicStats, Learner, LearnerOrder, LearnerParams, ModelHook};
+pub use line_trigger::{BandTrigger, OnTargetTrigger, TriggerSpec};
 pub use link::{FeedbackCoefficients, FromRt, IicLink, MAX_FEEDBACK_SECTIONS, ToAxis, ToRt};
 pub use player::{FEEDFORWARD_FADE_S, Ramps};
-pub use recorded::{ACQUIRE, DISTANCE, LOAD, SPARE};
+pub use recorded::{ACQUIRE, LOAD, SPARE, TRIGGER};
 pub use station::IicStation;

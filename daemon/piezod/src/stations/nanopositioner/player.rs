@@ -11,11 +11,11 @@ use protocol::messages::{FLAG_IIC_IDENTIFYING, FLAG_IIC_LEARNING_OFF, FLAG_IIC_M
 
 use wave::ScanClocks;
 
-use super::distance::Distance;
+use super::line_trigger::LineTrigger;
 use super::link::{FeedbackCoefficients, FromRt, IicLink, ToRt};
 
-/// Position-distance triggers one axis may run: one per line beyond the scan clocks'.
-pub const MAX_DISTANCE_TRIGGERS: usize = 5;
+/// Trigger outputs one axis may run: one per line beyond the scan clocks'.
+pub const MAX_LINE_TRIGGERS: usize = 5;
 
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
 struct Acquisition {
@@ -69,8 +69,10 @@ pub(super) struct AxisPlayer {
     /// counted from the trial boundary the reference took effect at.
     clocks: Option<ScanClocks>,
     clock_s: u64,
-    /// Position-distance triggers on this axis's position, one per line.
-    distance: heapless::Vec<Distance, MAX_DISTANCE_TRIGGERS>,
+    /// Trigger outputs on this axis's position, one per line, and the
+    /// cycles played (the on-target trigger's clock).
+    triggers: heapless::Vec<LineTrigger, MAX_LINE_TRIGGERS>,
+    cycles: u64,
     generation: u64,
     staged_generation: u64,
     spare: Option<Vec<f64>>,
@@ -107,7 +109,8 @@ impl AxisPlayer {
             staged_feedback: None,
             clocks: None,
             clock_s: 0,
-            distance: heapless::Vec::new(),
+            triggers: heapless::Vec::new(),
+            cycles: 0,
             generation: 0,
             staged_generation: 0,
             spare: None,
@@ -143,11 +146,11 @@ impl AxisPlayer {
                     self.link.hand_back(FromRt::Spent(old));
                 }
             }
-            ToRt::Distance { line, trigger } => {
-                self.distance.retain(|d| d.spec.line != line);
-                if let Some(t) = trigger {
+            ToRt::Trigger { line, trigger } => {
+                self.triggers.retain(|t| t.line != line);
+                if let Some(spec) = trigger {
                     // Room for every line the server lets through (it checks the line).
-                    let _ = self.distance.push(Distance::new(t));
+                    let _ = self.triggers.push(LineTrigger::new(line, spec));
                 }
             }
             ToRt::Acquire { u, y, skip_trials } => {
@@ -222,11 +225,12 @@ impl AxisPlayer {
         let unlimited_v = self.trial.step(r_nm - y_nm) + self.ff_shift_v;
         let mut lines = self.clocks.map_or(0, |c| u32::from(c.at(self.clock_s)));
         self.clock_s += 1;
-        for d in &mut self.distance {
-            if d.step(if d.spec.measured { y_nm } else { r_nm }) {
-                lines |= 1 << d.spec.line;
+        for t in &mut self.triggers {
+            if t.step(self.cycles, r_nm, y_nm) {
+                lines |= 1 << t.line;
             }
         }
+        self.cycles += 1;
         if self.ff_shift_v != 0.0 {
             self.shifted_now = true;
             self.ff_shift_v -= self.ff_shift_v.clamp(-self.ff_fade_v, self.ff_fade_v);
@@ -321,7 +325,7 @@ impl AxisPlayer {
     pub fn restart(&mut self) {
         self.trial.restart();
         self.clock_s = 0;
-        self.distance.iter_mut().for_each(Distance::rearm);
+        self.triggers.iter_mut().for_each(LineTrigger::rearm);
         if let Some(rec) = self.acquisition.as_mut() {
             (rec.started, rec.pos, rec.skip_trials) = (false, 0, 1);
         }

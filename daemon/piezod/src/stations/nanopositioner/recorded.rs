@@ -6,7 +6,6 @@ use control_core::rt::Biquad;
 use protocol::Axis;
 use serde_json::json;
 
-use super::distance::DistanceTrigger;
 use super::link::{FeedbackCoefficients, ToAxis, ToRt};
 use crate::rt::{ChangeRecord, Recorded};
 
@@ -15,7 +14,7 @@ use crate::rt::{ChangeRecord, Recorded};
 pub const LOAD: &str = "iic-load";
 pub const SPARE: &str = "iic-spare";
 pub const ACQUIRE: &str = "iic-record";
-pub const DISTANCE: &str = "iic-distance-trigger";
+pub const TRIGGER: &str = "iic-trigger";
 
 impl Recorded for ToAxis {
     fn record(&self) -> ChangeRecord {
@@ -41,12 +40,10 @@ impl Recorded for ToAxis {
             ToRt::Acquire { u, skip_trials, .. } => {
                 ChangeRecord::new(ACQUIRE, json!({ "axis": axis, "len": u.len(), "skip_trials": skip_trials }))
             }
-            ToRt::Distance { line, trigger } => {
-                let spec = trigger.map(|t| {
-                    json!({ "measured": t.measured, "rising": t.rising, "width": t.width,
-                        "start_nm": t.start_nm, "step_nm": t.step_nm, "stop_nm": t.stop_nm })
-                });
-                ChangeRecord::new(DISTANCE, json!({ "axis": axis, "len": 0, "line": line, "trigger": spec }))
+            // The spec in serde's form: its f64 fields travel as JSON
+            // numbers, which `serde_json` (with `float_roundtrip`) gives back bit for bit.
+            ToRt::Trigger { line, trigger } => {
+                ChangeRecord::new(TRIGGER, json!({ "axis": axis, "len": 0, "line": line, "trigger": trigger }))
             }
         }
     }
@@ -74,36 +71,14 @@ impl Recorded for ToAxis {
                 y: vec![0.0; len],
                 skip_trials: u32::try_from(uint("skip_trials")?).map_err(|e| e.to_string())?,
             },
-            DISTANCE => ToRt::Distance {
+            TRIGGER => ToRt::Trigger {
                 line: u32::try_from(uint("line")?).map_err(|e| e.to_string())?,
-                trigger: r
-                    .fields
-                    .get("trigger")
-                    .filter(|t| !t.is_null())
-                    .map(|t| distance(t, uint("line")?))
-                    .transpose()?,
+                trigger: serde_json::from_value(field("trigger")?.clone()).map_err(|e| format!("{TRIGGER}: {e}"))?,
             },
             other => return Err(format!("{other} is no nanopositioner change")),
         };
         Ok(ToAxis { axis, message })
     }
-}
-
-/// A position-distance trigger's fields. f64 fields travel as JSON numbers,
-/// which `serde_json` (with `float_roundtrip`) gives back bit for bit.
-fn distance(t: &serde_json::Value, line: u64) -> Result<DistanceTrigger, String> {
-    let number = |name: &str| t.get(name).and_then(serde_json::Value::as_f64).ok_or(format!("trigger: no {name}"));
-    let flag = |name: &str| t.get(name).and_then(serde_json::Value::as_bool).ok_or(format!("trigger: no {name}"));
-    let width = t.get("width").and_then(serde_json::Value::as_u64).and_then(|w| u32::try_from(w).ok());
-    Ok(DistanceTrigger {
-        line: u32::try_from(line).map_err(|e| e.to_string())?,
-        measured: flag("measured")?,
-        start_nm: number("start_nm")?,
-        step_nm: number("step_nm")?,
-        stop_nm: number("stop_nm")?,
-        rising: flag("rising")?,
-        width: width.ok_or("trigger: no width")?,
-    })
 }
 
 /// A load's scan clocks: `[pixels, lines, pixel_samples, width_samples]` (absent or null: none).
@@ -166,9 +141,10 @@ mod tests {
     }
 
     #[test]
-    fn a_distance_trigger_and_its_switching_off_come_back_exactly() {
-        let trigger = DistanceTrigger {
-            line: 5,
+    fn every_trigger_and_its_switching_off_come_back_exactly() {
+        use super::super::distance::DistanceTrigger;
+        use super::super::line_trigger::{BandTrigger, OnTargetTrigger, TriggerSpec};
+        let distance = DistanceTrigger {
             measured: true,
             start_nm: -1_234.567_890_123,
             step_nm: 0.1,
@@ -176,10 +152,13 @@ mod tests {
             rising: false,
             width: 3,
         };
-        for t in [Some(trigger), None] {
-            let change = ToAxis { axis: Axis::Y, message: ToRt::Distance { line: 5, trigger: t } };
+        let band = BandTrigger { measured: false, min_nm: -0.1, max_nm: 1.0 / 3.0, inside: false };
+        let on_target = OnTargetTrigger { window_nm: 2.000_000_000_000_1, settle_cycles: 200 };
+        let specs = [TriggerSpec::Distance(distance), TriggerSpec::Band(band), TriggerSpec::OnTarget(on_target)];
+        for t in specs.map(Some).into_iter().chain([None]) {
+            let change = ToAxis { axis: Axis::Y, message: ToRt::Trigger { line: 5, trigger: t } };
             let back = ToAxis::from_record(&change.record()).unwrap();
-            let ToRt::Distance { line, trigger: got } = back.message else { panic!("not a trigger") };
+            let ToRt::Trigger { line, trigger: got } = back.message else { panic!("not a trigger") };
             assert_eq!((back.axis, line, got), (Axis::Y, 5, t));
         }
     }

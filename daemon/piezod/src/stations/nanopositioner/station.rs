@@ -161,9 +161,9 @@ impl<S: NanopositionerStage> RtStation for IicStation<S> {
     /// (to x's learner, which recycles them).
     fn apply(&mut self, change: ToAxis) -> Result<(), &'static str> {
         // A line is driven from one axis: set on one, it leaves the others.
-        if let ToRt::Distance { line, .. } = change.message {
+        if let ToRt::Trigger { line, .. } = change.message {
             for a in &mut self.axes {
-                a.take(ToRt::Distance { line, trigger: None });
+                a.take(ToRt::Trigger { line, trigger: None });
             }
         }
         match self.axes.get_mut(change.axis.index()) {

@@ -78,7 +78,9 @@ impl Learner {
             | NanopositionerRequest::WaveStart
             | NanopositionerRequest::WaveStop
             | NanopositionerRequest::WaveShow
-            | NanopositionerRequest::TriggerDistance { .. } => Err(Rejection::new(
+            | NanopositionerRequest::TriggerDistance { .. }
+            | NanopositionerRequest::TriggerBand { .. }
+            | NanopositionerRequest::TriggerOnTarget { .. } => Err(Rejection::new(
                 Reject::NotApplicable,
                 "wave tables and trigger outputs are checked by the IPC thread, not by an axis's learner",
             )),
