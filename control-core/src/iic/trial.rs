@@ -113,6 +113,13 @@ impl IicTrial {
         self.active[self.k]
     }
 
+    /// Right after a staged buffer took over at a boundary: what the
+    /// replaced one would have played next (it sits in the staged slot
+    /// until the next `stage_buffer`), the sample a switch is smoothed from.
+    pub fn replaced_feedforward_now(&self) -> f64 {
+        self.staged[self.k]
+    }
+
     /// C_fb as it runs.
     pub fn feedback(&self) -> &Sos {
         &self.feedback

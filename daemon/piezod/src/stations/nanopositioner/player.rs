@@ -247,7 +247,7 @@ impl AxisPlayer {
             self.shifted_last = std::mem::take(&mut self.shifted_now);
         }
         if played.had_staged && !self.trial.has_staged() {
-            self.loaded(played.feedforward_v);
+            self.loaded();
         }
         self.record(u_v, y_nm, trial_ended);
         if self.trial.capture_ready() && self.shifted_last {
@@ -264,10 +264,15 @@ impl AxisPlayer {
     }
 
     /// After a step that ended a trial with a staged load: the reference
-    /// and the generation switch with the feed-forward, which continues from
-    /// `last_ff_v` (the sample just played) and fades to the new one.
-    fn loaded(&mut self, last_ff_v: f64) {
-        self.ff_shift_v = last_ff_v - self.trial.feedforward_now();
+    /// and the generation switch with the feed-forward, which continues as
+    /// the replaced one would have (its sample at this point of the trial,
+    /// with what was left of an earlier fade) and fades to the new one. Not
+    /// from the sample just played: a learned feed-forward changes fast
+    /// between samples (at a triangle's or a raster's turn, volts in a
+    /// cycle), and fading that step out put a 2 µm excursion into every
+    /// loaded trial of a raster.
+    fn loaded(&mut self) {
+        self.ff_shift_v += self.trial.replaced_feedforward_now() - self.trial.feedforward_now();
         self.ff_fade_v = self.ff_shift_v.abs() / f64::from(self.fade_cycles);
         if let Some(mut r) = self.staged_reference.take() {
             // The first load starts the axis from rest; every later one

@@ -293,6 +293,27 @@ mod tests {
     }
 
     #[test]
+    fn the_same_feedforward_loaded_again_plays_on_unchanged_across_the_boundary() {
+        // A feed-forward that changes fast from sample to sample, as a
+        // learned one does at a turn: a switch must fade from what the old
+        // buffer would have played at that sample, not from the one before.
+        let a = [0.1, 0.9, -0.4, 0.3];
+        let load = |generation| {
+            let mut ff = vec![0.0; 8];
+            ff[..4].copy_from_slice(&a);
+            ToRt::Load { feedforward: ff, reference: None, clocks: None, feedback: None, trial_samples: 4, generation }
+        };
+        let (mut s, _link) = station(4, 8);
+        s.apply(to_x(load(1))).unwrap();
+        let first: Vec<f64> = (0..8).map(|_| s.run_cycle(0).unwrap().feedforward_v).collect();
+        // From zero: the switch's sample continues the zero buffer, then a.
+        assert_eq!(first, [0.0, 0.0, 0.0, 0.0, 0.0, 0.9, -0.4, 0.3]);
+        s.apply(to_x(load(2))).unwrap();
+        let again: Vec<f64> = (0..4).map(|_| s.run_cycle(0).unwrap().feedforward_v).collect();
+        assert_eq!(again, a, "nothing to fade: the played feed-forward is a, sample for sample");
+    }
+
+    #[test]
     fn a_load_that_does_not_fit_comes_back_refused_and_changes_nothing() {
         let (mut s, link) = station(4, 8);
         s.apply(to_x(ToRt::Load {
