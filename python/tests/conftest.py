@@ -116,34 +116,54 @@ def authenticating(daemon):
 
 
 @contextlib.contextmanager
+def _serving(args, name: str, what: str):
+    """`args` started with a notify socket named `name`, until the block
+    ends; the block starts once it says it serves."""
+    ready = _ready(os.environ["PIEZOD_RUNTIME_DIR"], name)
+    process = subprocess.Popen(args, env=ready.env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        ready.wait(what)
+        yield
+    finally:  # also when it never came up: nothing outlives the tests
+        process.terminate()
+        process.wait(timeout=10)
+
+
+@contextlib.contextmanager
 def running_piezod(name: str, profile: str, extra: str = ""):
     """A piezod of `deploy/<profile>` (its instance `pytest-<name>-<pid>`,
     `extra` appended to the profile) in the session's runtime directory,
     until the block ends; yields the instance."""
-    runtime = os.environ["PIEZOD_RUNTIME_DIR"]
     instance = f"pytest-{name}-{os.getpid()}"
-    path = pathlib.Path(runtime) / f"{name}.toml"
+    path = pathlib.Path(os.environ["PIEZOD_RUNTIME_DIR"]) / f"{name}.toml"
     text = (ROOT / "deploy" / profile).read_text()
     path.write_text(re.sub(r'(?m)^instance = .*$', f'instance = "{instance}"', text) + extra)
-    ready = _ready(runtime, name)
-    piezod = subprocess.Popen(
-        [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(path), "--duration", "600"],
-        env=ready.env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        ready.wait(f"the {name} piezod")
+    args = [_binary("PIEZOD_BIN", "piezod"), "run", "--config", str(path), "--duration", "600"]
+    with _serving(args, name, f"the {name} piezod"):
         yield instance
-    finally:
-        piezod.terminate()
-        piezod.wait(timeout=10)
+
+
+@contextlib.contextmanager
+def running_bridge(instance: str):
+    """A piezod-bridge in front of `instance` on a free loopback port, steering
+    unauthenticated, until the block ends; yields its endpoint."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    args = [_binary("PIEZOD_BRIDGE_BIN", "piezod-bridge"), "--listen", endpoint, "--multicast", "off",
+            "--steer", "unauthenticated", "--instance", instance]
+    with _serving(args, f"bridge-{instance}", f"the bridge of {instance}"):
+        yield endpoint
 
 
 @pytest.fixture(scope="session")
 def start_piezod(daemon):
     """`running_piezod`, for a test's own daemons (in the session's runtime directory)."""
     return running_piezod
+
+
+@pytest.fixture(scope="session")
+def start_bridge(daemon):
+    """`running_bridge`, for a test's own daemons."""
+    return running_bridge
 
 
 @pytest.fixture(scope="session")

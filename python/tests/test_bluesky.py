@@ -80,6 +80,18 @@ def test_a_step_scan_reads_each_point_on_target(nanopositioner_stage, RE):
     assert location["setpoint"] == 2000.0 and abs(location["readback"] - 2000.0) <= window
 
 
+def test_the_nanopositioner_steps_over_zenoh_as_over_iceoryx2(nanopositioner_stage, start_bridge, RE):
+    instance = nanopositioner_stage.link.instance
+    with start_bridge(instance) as endpoint:
+        remote = _connected(RE, Nanopositioner(instance, transport="zenoh", endpoint=endpoint, name="remote"))
+        try:
+            events = _events(RE, scan([], remote.x, 1500.0, -1500.0, 3))["primary"]
+            got = [e["data"]["remote-x"] for e in events]
+            assert all(abs(y - t) <= 10.0 for y, t in zip(got, (1500.0, 0.0, -1500.0))), got
+        finally:
+            remote.link.close()
+
+
 def test_a_move_beyond_the_travel_is_refused_by_the_daemon_and_the_stage_stays(nanopositioner_stage, RE):
     stage = nanopositioner_stage
     RE(bps.mv(stage.x, 500.0))
