@@ -150,21 +150,29 @@ fn a_raster_loaded_and_started_is_learned_refused_waves_change_nothing_and_a_sto
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A nanopositioner instance `name` running for `seconds`, learning (the
+/// profile's 5 µm, 50 Hz triangle plays once the identification is done).
+fn learning(name: &str, seconds: &str) -> (std::process::Child, String) {
+    let cfg = profile_with(IIC_PROFILE, name, "", "", "");
+    let daemon = spawn_run(&cfg, seconds);
+    let instance = format!("test-{}-{name}", std::process::id());
+    wait(&instance, Duration::from_secs(20), |s| s["iic_state"] == 1);
+    (daemon, instance)
+}
+
+/// `piezoctl set --instance I what…`: exit code and stdout.
+fn steer(instance: &str, what: &[&str]) -> (Option<i32>, String) {
+    let mut args = vec!["set", "--instance", instance];
+    args.extend_from_slice(what);
+    let (code, out, _) = run(&args);
+    (code, out)
+}
+
 #[test]
 fn position_distance_pulses_land_within_one_cycles_travel_of_their_thresholds_and_stop_when_off() {
-    let name = "distance";
-    let cfg = profile_with(IIC_PROFILE, name, "", "", "");
-    let daemon = spawn_run(&cfg, "20");
-    let instance = format!("test-{}-{name}", std::process::id());
+    let (daemon, instance) = learning("distance", "20");
     let i = instance.as_str();
-    // The profile's 5 µm, 50 Hz triangle plays once the identification is done.
-    wait(i, Duration::from_secs(20), |s| s["iic_state"] == 1);
-    let set = |what: &[&str]| {
-        let mut args = vec!["set", "--instance", i];
-        args.extend_from_slice(what);
-        let (code, out, _) = run(&args);
-        (code, out)
-    };
+    let set = |what: &[&str]| steer(i, what);
     let (code, out) = set(&["trigger-distance", "1", "-4000", "500", "4000"]);
     assert_eq!(code, Some(2), "line 1 is the line clock's: {out}");
     assert!(out.contains("0–2 carry the scan clocks"), "{out}");
@@ -203,18 +211,9 @@ fn position_distance_pulses_land_within_one_cycles_travel_of_their_thresholds_an
 
 #[test]
 fn band_and_on_target_lines_agree_with_the_position_and_the_on_target_flag_cycle_for_cycle() {
-    let name = "band";
-    let cfg = profile_with(IIC_PROFILE, name, "", "", "");
-    let daemon = spawn_run(&cfg, "25");
-    let instance = format!("test-{}-{name}", std::process::id());
+    let (daemon, instance) = learning("band", "25");
     let i = instance.as_str();
-    wait(i, Duration::from_secs(20), |s| s["iic_state"] == 1);
-    let set = |what: &[&str]| {
-        let mut args = vec!["set", "--instance", i];
-        args.extend_from_slice(what);
-        let (code, out, _) = run(&args);
-        (code, out)
-    };
+    let set = |what: &[&str]| steer(i, what);
     let (code, out) = set(&["trigger-band", "4", "10", "10"]);
     assert_eq!(code, Some(2), "an empty band is refused: {out}");
     assert!(out.contains("min below max"), "{out}");
@@ -236,7 +235,7 @@ fn band_and_on_target_lines_agree_with_the_position_and_the_on_target_flag_cycle
         let i = instance.clone();
         move || {
             std::thread::sleep(Duration::from_millis(50));
-            run(&["set", "--instance", &i, "setpoint", "2000"])
+            steer(&i, &["setpoint", "2000"])
         }
     });
     let file = record(i, "y_nm,on_target,lines", "0.6", &csv);
