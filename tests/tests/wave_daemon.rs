@@ -63,23 +63,23 @@ fn a_raster_loaded_and_started_is_learned_refused_waves_change_nothing_and_a_sto
     // Refused by the daemon, each with its reason; nothing is loaded.
     let dir = std::env::temp_dir().join(format!("piezod-test-{}-waves", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let far = dir.join("far.toml");
-    std::fs::write(
-        &far,
+    // `text` written to `name` in `dir` and loaded: exit 2, and its stderr.
+    let refused = |name: &str, text: &str| {
+        let file = dir.join(name);
+        std::fs::write(&file, text).unwrap();
+        let (code, _, err) = wave(i, &["load", "--file", arg(&file)]);
+        assert_eq!(code, Some(2), "{err}");
+        err
+    };
+    let err = refused(
+        "far.toml",
         "[x]\nsegments = [{ kind = \"sine\", amplitude_nm = 9500.0, frequency_hz = 50.0, duration_s = 0.1 }]\n",
-    )
-    .unwrap();
-    let (code, _, err) = wave(i, &["load", "--file", arg(&far)]);
-    assert_eq!(code, Some(2), "{err}");
+    );
     assert!(err.contains("x segment 1 (sine): reaches") && err.contains("outside the travel"), "{err}");
-    let counted = dir.join("counted.toml");
-    std::fs::write(
-        &counted,
+    let err = refused(
+        "counted.toml",
         "cycles = 3\n[x]\nsegments = [{ kind = \"line\", from_nm = 0.0, to_nm = 0.0, duration_s = 0.1 }]\n",
-    )
-    .unwrap();
-    let (code, _, err) = wave(i, &["load", "--file", arg(&counted)]);
-    assert_eq!(code, Some(2), "{err}");
+    );
     assert!(err.contains("cycles must be 0"), "{err}");
     assert_eq!(wave(i, &["show"]).0, Some(2), "a refused wave is not loaded");
 
