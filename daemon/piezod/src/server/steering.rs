@@ -171,12 +171,14 @@ impl<S: StageRequests> Steering<S> {
     }
 }
 
+/// The refusal when the RT loop's change queue has no room.
+fn queue_full() -> Rejection {
+    Rejection::new(Reject::Busy, "too many changes pending; retry")
+}
+
 /// Queues `command` for the RT thread's next safe point (and its record for the recorder).
 fn queue<C: Recorded>(changes: &RtShared<C>, command: LoopCommand<C>) -> Result<String, Rejection> {
-    changes
-        .submit(command)
-        .map(|()| "accepted: applied before the next cycle".to_string())
-        .map_err(|_| Rejection::new(Reject::Busy, "too many changes pending; retry"))
+    changes.submit(command).map(|()| "accepted: applied before the next cycle".to_string()).map_err(|_| queue_full())
 }
 
 /// The walking piezo: validated here, applied by the RT thread.
@@ -192,7 +194,7 @@ impl StageRequests for Validator {
         // validator's baseline, so it must then reach the loop. This thread
         // is the queue's only producer, so the room seen here stays.
         if changes.changes.is_full() {
-            return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
+            return Err(queue_full());
         }
         let change = self.validate(&r)?;
         queue(changes, LoopCommand::Station(change))
@@ -280,7 +282,7 @@ impl StageRequests for LearnerInbox {
         let following = self.triggers.following(axis, window_nm, settle_s);
         // This thread is the queue's only producer: the room seen here stays.
         if changes.changes.capacity() - changes.changes.len() < following.len() {
-            return Err(Rejection::new(Reject::Busy, "too many changes pending; retry"));
+            return Err(queue_full());
         }
         let lines: Vec<String> = following.iter().map(|c| c.line.to_string()).collect();
         for c in following {
